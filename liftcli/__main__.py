@@ -1,0 +1,3 @@
+from liftcli.cli import main
+
+raise SystemExit(main())

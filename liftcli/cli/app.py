@@ -1,0 +1,101 @@
+"""The typer application: command groups joined with ``add_typer``; errors mapped once here."""
+
+from __future__ import annotations
+
+import os
+import sys
+import traceback
+from typing import Any
+
+import typer
+from typer.core import TyperGroup
+
+try:  # typer >= 0.22 vendors click
+    from typer._click import exceptions as click_exc
+except ImportError:  # pragma: no cover - older typer depends on click
+    from click import exceptions as click_exc  # type: ignore[no-redef]
+
+from liftcli import __version__
+from liftcli.errors import EXIT_BAD_INPUT, EXIT_INTERNAL, LiftError
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split())
+
+
+class LiftGroup(TyperGroup):
+    """Runs the CLI and turns every failure into one line on stderr and an exit code.
+
+    0 done, 1 internal error, 2 bad input (usage errors included), 3 protective stop.
+    """
+
+    def main(self, *args: Any, **kwargs: Any) -> Any:  # type: ignore[override]
+        kwargs["standalone_mode"] = False
+        try:
+            rv = super().main(*args, **kwargs)
+        except LiftError as exc:
+            _fail(f"error: {exc}", exc.exit_code)
+        except click_exc.NoArgsIsHelpError as exc:
+            typer.echo(exc.ctx.get_help() if exc.ctx else str(exc), err=True)
+            sys.exit(EXIT_BAD_INPUT)
+        except click_exc.UsageError as exc:
+            hint = f" (see '{exc.ctx.command_path} --help')" if exc.ctx else ""
+            _fail(f"error: {exc.format_message()}{hint}", EXIT_BAD_INPUT)
+        except typer.Abort:
+            _fail("aborted", 130)
+        except click_exc.ClickException as exc:
+            _fail(f"error: {exc.format_message()}", exc.exit_code)
+        except KeyboardInterrupt:
+            _fail("interrupted", 130)
+        except Exception as exc:  # a bug: say so in one line, keep the traceback for a developer
+            if os.environ.get("LIFTCLI_DEBUG"):
+                traceback.print_exc()
+            _fail(
+                f"internal error: {type(exc).__name__}: {exc} (set LIFTCLI_DEBUG=1 for details)",
+                EXIT_INTERNAL,
+            )
+        sys.exit(rv if isinstance(rv, int) else 0)
+
+
+def _fail(message: str, code: int) -> None:
+    typer.echo(f"liftcli: {_one_line(message)}", err=True)
+    sys.exit(code)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"liftcli {__version__}")
+        raise typer.Exit()
+
+
+app = typer.Typer(
+    cls=LiftGroup,
+    name="liftcli",
+    help="Comfortable lift trajectories for a piggyback patient-transfer robot.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="Print the version and exit."
+    ),
+) -> None:
+    """liftcli turns a care-receiver's height and weight into a comfortable lift.
+
+    Exit codes: 0 done, 1 internal error, 2 bad input, 3 protective stop.
+    """
+
+
+def _register() -> None:
+    from liftcli.cli import profile, trajectory
+
+    app.add_typer(profile.app, name="profile")
+    app.add_typer(trajectory.app, name="trajectory")
+
+
+_register()

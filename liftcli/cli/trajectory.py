@@ -1,0 +1,140 @@
+"""``liftcli trajectory``: generate, preview and export lift trajectories."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
+
+import typer
+
+from liftcli.cli.common import ProfilesDirOption, RobotConfigOption, out_console, warn
+
+if TYPE_CHECKING:
+    from liftcli.pipeline import Plan
+
+app = typer.Typer(help="Lift trajectories: generate, preview, export.", no_args_is_help=True)
+
+ForcesOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--forces",
+        help="Comfort forces CSV: posture,chest_n,armpit_n,foot_x_n,foot_y_n (postures 0-4).",
+        show_default=False,
+    ),
+]
+DurationOption = Annotated[
+    float, typer.Option("--duration", help="Lift duration in seconds (knots scale with it).")
+]
+RateOption = Annotated[float, typer.Option("--rate", help="Sample rate in Hz.")]
+
+
+def _plan(profile_id: str, profiles_dir, forces, robot_config, duration, rate) -> Plan:  # type: ignore[no-untyped-def]
+    from liftcli.pipeline import plan
+
+    result = plan(
+        profile_id,
+        profiles_folder=profiles_dir,
+        forces_path=forces,
+        robot_config=robot_config,
+        duration_s=duration,
+        rate_hz=rate,
+    )
+    for message in result.source.warnings:
+        warn(message)
+    for finding in result.trajectory.findings:
+        warn(finding.message)
+    return result
+
+
+@app.command("generate")
+def generate(
+    profile_id: Annotated[str, typer.Argument(metavar="ID", help="Profile id.")],
+    forces: ForcesOption = None,
+    duration: DurationOption = 26.0,
+    rate: RateOption = 100.0,
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", help="Write .json or .csv here (default: print JSON).",
+                     show_default=False),
+    ] = None,
+    profiles_dir: ProfilesDirOption = None,
+    robot_config: RobotConfigOption = None,
+) -> None:
+    """Compute the lift trajectory for a profile; write it as JSON or CSV."""
+    from liftcli import export
+
+    if out is not None:
+        export.output_format(out)  # refuse a bad name before any work
+    result = _plan(profile_id, profiles_dir, forces, robot_config, duration, rate)
+    if out is None:
+        typer.echo(export.render_json(result.trajectory, result.samples, result.robot, rate), nl=False)
+        return
+    export.write_trajectory(out, result.trajectory, result.samples, result.robot, rate)
+    typer.echo(f"wrote {out} ({len(result.samples.t_s)} samples, {result.trajectory.duration_s:g} s)")
+
+
+@app.command("preview")
+def preview(
+    profile_id: Annotated[str, typer.Argument(metavar="ID", help="Profile id.")],
+    forces: ForcesOption = None,
+    duration: DurationOption = 26.0,
+    profiles_dir: ProfilesDirOption = None,
+    robot_config: RobotConfigOption = None,
+    width: Annotated[int, typer.Option("--width", help="Plot width in characters.")] = 100,
+    height: Annotated[int, typer.Option("--height", help="Plot height in lines.")] = 24,
+) -> None:
+    """A keyframe table and a terminal plot of x, y and alpha against time."""
+    result = _plan(profile_id, profiles_dir, forces, robot_config, duration, 100.0)
+    render_keyframes(result)
+    typer.echo(render_plot(result, width, height))
+
+
+def render_keyframes(result: Plan) -> None:
+    from rich.table import Table
+
+    p = result.profile
+    table = Table(
+        "posture", "t (s)", "x (mm)", "y (mm)", "α (deg)", "x raw", "y raw", "α raw", "λ", "μ",
+        "knee (deg)",
+        title=f"{p.id}: {p.height_mm:.0f} mm, {p.weight_kg:g} kg, {result.trajectory.duration_s:g} s"
+        f" lift ({result.source.origin})",
+    )
+    for k in result.trajectory.keyframes:
+        assert k.raw.calf_rad is not None
+        table.add_row(
+            f"C{k.posture}", f"{k.t_s:.1f}", f"{k.x_m * 1000:.0f}", f"{k.y_m * 1000:.0f}",
+            f"{k.alpha_deg:.1f}", f"{k.raw.x_m * 1000:.0f}", f"{k.raw.y_m * 1000:.0f}",
+            f"{k.raw.alpha_deg:.1f}", f"{k.compensation.lambda_:.3f}", f"{k.compensation.mu:.3f}",
+            f"{math.degrees(k.raw.knee_flexion_rad):.0f}",
+        )
+    out_console().print(table)
+
+
+def render_plot(result: Plan, width: int, height: int) -> str:
+    import plotext as plt
+
+    s = result.samples
+    plt.clear_figure()
+    plt.plot_size(max(40, width), max(12, height))
+    plt.theme("clear")
+    plt.subplots(3, 1)
+    for row, (label, values) in enumerate(
+        (
+            ("x (mm)", s.position[:, 0] * 1000),
+            ("y (mm)", s.position[:, 1] * 1000),
+            ("alpha (deg)", [math.degrees(a) for a in s.position[:, 2]]),
+        ),
+        start=1,
+    ):
+        plt.subplot(row, 1)
+        plt.plot(s.t_s.tolist(), list(values), marker="braille")
+        kt = [k.t_s for k in result.trajectory.keyframes]
+        kv = [
+            (k.x_m * 1000, k.y_m * 1000, k.alpha_deg)[row - 1] for k in result.trajectory.keyframes
+        ]
+        plt.scatter(kt, kv, marker="o")
+        plt.ylabel(label)
+        if row == 3:
+            plt.xlabel("t (s)")
+    return plt.build()

@@ -1,0 +1,140 @@
+"""Trajectory export: CSV for the robot, JSON for people and tools. Degrees only here, at the edge.
+
+CSV columns: ``t_s,x_m,y_m,alpha_deg,vx_m_s,vy_m_s,valpha_deg_s``, one row per sample.
+JSON: ``profile``, ``forces``, ``keyframes``, ``samples`` (the CSV columns as arrays),
+``warnings``, and the parameters that made it.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from liftcli import __version__
+from liftcli.errors import InputError
+from liftcli.profiles import atomic_write_private
+from liftcli.robotconfig import RobotConfig
+from liftcli.trajectory import Samples, Trajectory
+
+CSV_COLUMNS = ("t_s", "x_m", "y_m", "alpha_deg", "vx_m_s", "vy_m_s", "valpha_deg_s")
+FORMAT_VERSION = 1
+
+
+def sample_columns(samples: Samples) -> dict[str, np.ndarray]:
+    pos, vel = samples.position, samples.velocity
+    return {
+        "t_s": samples.t_s,
+        "x_m": pos[:, 0],
+        "y_m": pos[:, 1],
+        "alpha_deg": np.degrees(pos[:, 2]),
+        "vx_m_s": vel[:, 0],
+        "vy_m_s": vel[:, 1],
+        "valpha_deg_s": np.degrees(vel[:, 2]),
+    }
+
+
+def render_csv(samples: Samples) -> str:
+    cols = sample_columns(samples)
+    table = np.column_stack([cols[c] for c in CSV_COLUMNS])
+    buf = io.StringIO()
+    buf.write(",".join(CSV_COLUMNS) + "\n")
+    np.savetxt(buf, table, delimiter=",", fmt=["%.4f"] + ["%.9g"] * 6)
+    return buf.getvalue()
+
+
+def keyframe_dicts(traj: Trajectory) -> list[dict[str, Any]]:
+    out = []
+    for k in traj.keyframes:
+        raw = k.raw
+        assert raw.calf_rad is not None and raw.thigh_rad is not None
+        out.append(
+            {
+                "posture": k.posture,
+                "t_s": k.t_s,
+                "x_m": k.x_m,
+                "y_m": k.y_m,
+                "alpha_deg": k.alpha_deg,
+                "x_raw_m": raw.x_m,
+                "y_raw_m": raw.y_m,
+                "alpha_raw_deg": raw.alpha_deg,
+                "lambda": k.compensation.lambda_,
+                "mu": k.compensation.mu,
+                "delta_deg": k.compensation.delta_deg,
+                "calf_deg": math.degrees(raw.calf_rad),
+                "thigh_deg": math.degrees(raw.thigh_rad),
+                "knee_flexion_deg": math.degrees(raw.knee_flexion_rad),
+                "hip_flexion_deg": math.degrees(raw.hip_flexion_rad),
+                "sensitivity_per_1pct": {
+                    s.force: {
+                        "dx_mm": _finite_or_none(s.dx_m * 1000),
+                        "dy_mm": _finite_or_none(s.dy_m * 1000),
+                        "dalpha_deg": _finite_or_none(math.degrees(s.dalpha_rad)),
+                    }
+                    for s in k.sensitivity
+                },
+            }
+        )
+    return out
+
+
+def _finite_or_none(v: float) -> float | None:
+    return v if math.isfinite(v) else None
+
+
+def trajectory_document(
+    traj: Trajectory, samples: Samples, robot: RobotConfig, rate_hz: float
+) -> dict[str, Any]:
+    return {
+        "format": "liftcli-trajectory",
+        "format_version": FORMAT_VERSION,
+        "liftcli_version": __version__,
+        "profile": traj.profile.to_dict(),
+        "duration_s": traj.duration_s,
+        "rate_hz": rate_hz,
+        "robot": robot.to_dict(),
+        "forces": [
+            {"posture": i, "chest_n": f.chest_n, "armpit_n": f.armpit_n, "foot_x_n": f.foot_x_n,
+             "foot_y_n": f.foot_y_n}
+            for i, f in enumerate(traj.forces)
+        ],
+        "keyframes": keyframe_dicts(traj),
+        "samples": {name: col.tolist() for name, col in sample_columns(samples).items()},
+        "warnings": [f.to_dict() for f in traj.findings],
+    }
+
+
+def render_json(traj: Trajectory, samples: Samples, robot: RobotConfig, rate_hz: float) -> str:
+    return json.dumps(trajectory_document(traj, samples, robot, rate_hz), indent=1) + "\n"
+
+
+def output_format(path: Path) -> str:
+    suffix = path.suffix.lower()
+    if suffix not in (".json", ".csv"):
+        raise InputError(f"--out {path}: use a .json or .csv file name")
+    return suffix[1:]
+
+
+def write_trajectory(
+    path: Path, traj: Trajectory, samples: Samples, robot: RobotConfig, rate_hz: float
+) -> None:
+    fmt = output_format(path)
+    text = render_json(traj, samples, robot, rate_hz) if fmt == "json" else render_csv(samples)
+    atomic_write_private(path, text)
+
+
+def read_trajectory_csv(path: Path) -> dict[str, np.ndarray]:
+    """Read a trajectory CSV back (for review and tests); columns as named in the header."""
+    try:
+        with path.open(encoding="utf-8") as fh:
+            header = fh.readline().strip().split(",")
+            data = np.loadtxt(fh, delimiter=",", ndmin=2)
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: not a trajectory CSV ({exc})") from None
+    if tuple(header) != CSV_COLUMNS:
+        raise InputError(f"{path}: header must be {','.join(CSV_COLUMNS)}")
+    return {name: data[:, i] for i, name in enumerate(CSV_COLUMNS)}

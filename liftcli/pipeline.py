@@ -1,0 +1,61 @@
+"""The whole planning job behind ``trajectory generate`` and ``trajectory preview``.
+
+profile id -> profile -> comfort forces (a file, or later the force model) -> trajectory,
+checked against the robot's limits and sampled.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from liftcli.compensation import PAPER_DURATION_S
+from liftcli.errors import InputError
+from liftcli.profiles import Profile, load_profile, profiles_dir
+from liftcli.robotconfig import RobotConfig, load_robot_config
+from liftcli.statics import ComfortForces
+from liftcli.trajectory import DEFAULT_RATE_HZ, Samples, Trajectory, generate
+
+
+@dataclass(frozen=True)
+class ForceSource:
+    """Where a plan's comfort forces came from, and what the source says about them."""
+
+    forces: tuple[ComfortForces, ...]
+    origin: str  # "file:PATH" or "model:ID"
+    warnings: tuple[str, ...] = ()
+    in_training_range: bool | None = None  # None when no model was involved
+
+
+@dataclass(frozen=True)
+class Plan:
+    profile: Profile
+    robot: RobotConfig
+    source: ForceSource
+    trajectory: Trajectory
+    samples: Samples
+    rate_hz: float
+
+
+def resolve_forces(profile: Profile, forces_path: Path | None) -> ForceSource:
+    if forces_path is None:
+        raise InputError("no comfort forces: pass --forces FILE")
+    from liftcli.forces.table import read_forces_csv
+
+    return ForceSource(read_forces_csv(forces_path), f"file:{forces_path}")
+
+
+def plan(
+    profile_id: str,
+    *,
+    profiles_folder: Path | None = None,
+    forces_path: Path | None = None,
+    robot_config: Path | None = None,
+    duration_s: float = PAPER_DURATION_S,
+    rate_hz: float = DEFAULT_RATE_HZ,
+) -> Plan:
+    profile = load_profile(profile_id, profiles_dir(profiles_folder))
+    robot = load_robot_config(robot_config)
+    source = resolve_forces(profile, forces_path)
+    traj, samples = generate(profile, source.forces, robot, duration_s, rate_hz)
+    return Plan(profile, robot, source, traj, samples, rate_hz)

@@ -1,0 +1,239 @@
+"""Care-receiver profiles: pseudonymous id, height, weight; TOML files readable by owner only.
+
+A profile file (``profiles/ID.toml``)::
+
+    schema = 1
+    id = "demo"
+    height_mm = 1736
+    weight_kg = 68.8
+    sex = "male"          # optional: female or male
+    note = "..."          # optional, free text; keep names and other identifiers out
+
+Writes are atomic (temporary file in the same folder, fsync, rename) and the file is created
+with mode 0600, since a profile holds health data.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import tempfile
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+from liftcli.errors import (
+    OutOfRangeError,
+    ProfileError,
+    ProfileExistsError,
+    ProfileNotFoundError,
+)
+
+SCHEMA_VERSION = 1
+ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+HEIGHT_RANGE_MM = (1200, 2100)
+WEIGHT_RANGE_KG = (30, 150)
+SEXES = ("female", "male")
+PROFILES_ENV = "LIFTCLI_PROFILES"
+_KEYS = {"schema", "id", "height_mm", "weight_kg", "sex", "note"}
+
+
+@dataclass(frozen=True)
+class Profile:
+    id: str
+    height_m: float
+    weight_kg: float
+    sex: str | None = None
+    note: str = ""
+
+    @property
+    def height_mm(self) -> float:
+        return self.height_m * 1000.0
+
+    def to_dict(self) -> dict[str, object]:
+        d: dict[str, object] = {
+            "id": self.id,
+            "height_mm": _mm_value(self.height_mm),
+            "weight_kg": self.weight_kg,
+        }
+        if self.sex:
+            d["sex"] = self.sex
+        if self.note:
+            d["note"] = self.note
+        return d
+
+
+def _mm_value(height_mm: float) -> float | int:
+    rounded = round(height_mm, 6)
+    return int(rounded) if rounded == int(rounded) else rounded
+
+
+def validate_id(profile_id: str) -> str:
+    if not ID_PATTERN.fullmatch(profile_id):
+        raise ProfileError(
+            f"profile id {profile_id!r} is not valid: use 1-64 letters, digits, '-' or '_'"
+        )
+    return profile_id
+
+
+def _number(field: str, value: object, low: float, high: float, unit: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ProfileError(f"{field} must be a number, got {value!r}")
+    if not math.isfinite(value) or not low <= value <= high:
+        raise OutOfRangeError(field, value, low, high, unit)
+    return float(value)
+
+
+def make_profile(
+    profile_id: str,
+    height_mm: float,
+    weight_kg: float,
+    sex: str | None = None,
+    note: str = "",
+) -> Profile:
+    """Validate and build a profile; the only way a Profile should be constructed from input."""
+    validate_id(profile_id)
+    h = _number("height_mm", height_mm, *HEIGHT_RANGE_MM, "mm")
+    w = _number("weight_kg", weight_kg, *WEIGHT_RANGE_KG, "kg")
+    if sex is not None and sex not in SEXES:
+        raise ProfileError(f"sex {sex!r} is not one of: {', '.join(SEXES)}")
+    if not isinstance(note, str):
+        raise ProfileError(f"note must be text, got {note!r}")
+    return Profile(profile_id, h / 1000.0, w, sex, note)
+
+
+def profiles_dir(explicit: str | Path | None = None) -> Path:
+    """``--profiles-dir``, else $LIFTCLI_PROFILES, else ./profiles."""
+    if explicit:
+        return Path(explicit)
+    env = os.environ.get(PROFILES_ENV)
+    return Path(env) if env else Path("profiles")
+
+
+def profile_path(folder: Path, profile_id: str) -> Path:
+    return folder / f"{validate_id(profile_id)}.toml"
+
+
+def parse_profile(text: str, source: str) -> Profile:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ProfileError(f"{source}: not valid TOML ({exc})") from None
+    unknown = sorted(set(data) - _KEYS)
+    if unknown:
+        raise ProfileError(f"{source}: unknown field {unknown[0]!r}")
+    for key in ("id", "height_mm", "weight_kg"):
+        if key not in data:
+            raise ProfileError(f"{source}: missing field {key!r}")
+    if data.get("schema", SCHEMA_VERSION) != SCHEMA_VERSION:
+        raise ProfileError(f"{source}: schema {data['schema']!r} is not supported (expected 1)")
+    if not isinstance(data["id"], str):
+        raise ProfileError(f"{source}: id must be text")
+    try:
+        return make_profile(
+            data["id"], data["height_mm"], data["weight_kg"], data.get("sex"), data.get("note", "")
+        )
+    except ProfileError as exc:
+        raise ProfileError(f"{source}: {exc}") from None
+
+
+def load_profile_file(path: str | Path) -> Profile:
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ProfileError(f"{p}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ProfileError(f"{p}: cannot read ({exc})") from None
+    return parse_profile(text, str(p))
+
+
+def load_profile(profile_id: str, folder: Path) -> Profile:
+    path = profile_path(folder, profile_id)
+    if not path.exists():
+        raise ProfileNotFoundError(profile_id, str(folder))
+    profile = load_profile_file(path)
+    if profile.id != profile_id:
+        raise ProfileError(f"{path}: holds id {profile.id!r}, not {profile_id!r}")
+    return profile
+
+
+def _toml_string(value: str) -> str:
+    out = ['"']
+    for ch in value:
+        if ch == '"':
+            out.append('\\"')
+        elif ch == "\\":
+            out.append("\\\\")
+        elif ch == "\n":
+            out.append("\\n")
+        elif ch == "\t":
+            out.append("\\t")
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04x}")
+        else:
+            out.append(ch)
+    out.append('"')
+    return "".join(out)
+
+
+def render_profile(profile: Profile) -> str:
+    lines = [
+        "# liftcli care-receiver profile (pseudonymous; holds health data: keep it private)",
+        f"schema = {SCHEMA_VERSION}",
+        f"id = {_toml_string(profile.id)}",
+        f"height_mm = {_mm_value(profile.height_mm)!r}",
+        f"weight_kg = {profile.weight_kg!r}",
+    ]
+    if profile.sex:
+        lines.append(f"sex = {_toml_string(profile.sex)}")
+    if profile.note:
+        lines.append(f"note = {_toml_string(profile.note)}")
+    return "\n".join(lines) + "\n"
+
+
+def atomic_write_private(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically, mode 0600, never leaving a partial file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        os.fchmod(fd, 0o600)
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def save_profile(profile: Profile, folder: Path, *, force: bool = False) -> Path:
+    path = profile_path(folder, profile.id)
+    if path.exists() and not force:
+        raise ProfileExistsError(str(path))
+    atomic_write_private(path, render_profile(profile))
+    return path
+
+
+@dataclass(frozen=True)
+class ProfileListing:
+    profiles: tuple[Profile, ...]
+    invalid: tuple[tuple[str, str], ...]  # (file name, reason)
+
+
+def list_profiles(folder: Path) -> ProfileListing:
+    if not folder.is_dir():
+        raise ProfileError(f"profile folder {folder} does not exist")
+    good: list[Profile] = []
+    bad: list[tuple[str, str]] = []
+    for path in sorted(folder.glob("*.toml")):
+        try:
+            good.append(load_profile_file(path))
+        except ProfileError as exc:
+            bad.append((path.name, str(exc)))
+    return ProfileListing(tuple(good), tuple(bad))

@@ -1,0 +1,181 @@
+"""The robot's geometry and axis limits: one documented configuration, overridable by TOML.
+
+The defaults live in ``liftcli/data/robot.toml`` (read once, with comments explaining each
+value). A user file overrides any subset of keys; unknown keys are refused so that a typo
+never silently falls back to a default.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from liftcli.errors import ConfigError
+
+AXES = ("x", "y", "alpha")
+
+
+@dataclass(frozen=True)
+class AxisLimits:
+    """One axis: range, speed and acceleration limits, SI (m or rad)."""
+
+    name: str
+    min: float
+    max: float
+    max_speed: float
+    max_accel: float
+    unit: str  # "m" or "rad": what the SI values above are in
+
+    def contains(self, value: float) -> bool:
+        return self.min <= value <= self.max
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    name: str
+    ankle_x_m: float
+    ankle_y_m: float
+    saddle_height_m: float
+    x: AxisLimits
+    y: AxisLimits
+    alpha: AxisLimits
+
+    def axis(self, name: str) -> AxisLimits:
+        return {"x": self.x, "y": self.y, "alpha": self.alpha}[name]
+
+    def to_dict(self) -> dict[str, Any]:
+        """Edge units (m, deg), the same shape as the TOML file."""
+        return {
+            "name": self.name,
+            "ankle": {"x_m": self.ankle_x_m, "y_m": self.ankle_y_m},
+            "saddle": {"height_m": self.saddle_height_m},
+            "axes": {
+                "x": _linear_axis_dict(self.x),
+                "y": _linear_axis_dict(self.y),
+                "alpha": {
+                    "min_deg": math.degrees(self.alpha.min),
+                    "max_deg": math.degrees(self.alpha.max),
+                    "max_speed_deg_s": math.degrees(self.alpha.max_speed),
+                    "max_accel_deg_s2": math.degrees(self.alpha.max_accel),
+                },
+            },
+        }
+
+
+def _linear_axis_dict(axis: AxisLimits) -> dict[str, float]:
+    return {
+        "min_m": axis.min,
+        "max_m": axis.max,
+        "max_speed_m_s": axis.max_speed,
+        "max_accel_m_s2": axis.max_accel,
+    }
+
+
+_SCHEMA: dict[str, Any] = {
+    "name": str,
+    "ankle": {"x_m": float, "y_m": float},
+    "saddle": {"height_m": float},
+    "axes": {
+        "x": {"min_m": float, "max_m": float, "max_speed_m_s": float, "max_accel_m_s2": float},
+        "y": {"min_m": float, "max_m": float, "max_speed_m_s": float, "max_accel_m_s2": float},
+        "alpha": {
+            "min_deg": float,
+            "max_deg": float,
+            "max_speed_deg_s": float,
+            "max_accel_deg_s2": float,
+        },
+    },
+}
+
+
+def _merge(
+    base: dict[str, Any], override: dict[str, Any], schema: dict[str, Any], where: str
+) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in override.items():
+        path = f"{where}.{key}" if where else key
+        if key not in schema:
+            raise ConfigError(f"robot config: unknown key {path!r}")
+        expected = schema[key]
+        if isinstance(expected, dict):
+            if not isinstance(value, dict):
+                raise ConfigError(f"robot config: {path!r} must be a table")
+            out[key] = _merge(base.get(key, {}), value, expected, path)
+        elif expected is float:
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ConfigError(f"robot config: {path!r} must be a number, got {value!r}")
+            if not math.isfinite(value):
+                raise ConfigError(f"robot config: {path!r} must be finite, got {value!r}")
+            out[key] = float(value)
+        else:
+            if not isinstance(value, expected):
+                raise ConfigError(f"robot config: {path!r} must be a string, got {value!r}")
+            out[key] = value
+    return out
+
+
+def _read_toml(text: str, source: str) -> dict[str, Any]:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"robot config {source}: not valid TOML ({exc})") from None
+
+
+def _default_dict() -> dict[str, Any]:
+    text = resources.files("liftcli").joinpath("data/robot.toml").read_text(encoding="utf-8")
+    return _read_toml(text, "(built-in)")
+
+
+def load_robot_config(path: str | Path | None = None) -> RobotConfig:
+    """The built-in configuration, with the keys of ``path`` (if given) laid over it."""
+    data = _merge({}, _default_dict(), _SCHEMA, "")
+    if path is not None:
+        p = Path(path)
+        try:
+            text = p.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise ConfigError(f"robot config {p}: cannot read ({exc.strerror})") from None
+        data = _merge(data, _read_toml(text, str(p)), _SCHEMA, "")
+    return _build(data)
+
+
+def _build(d: dict[str, Any]) -> RobotConfig:
+    ax = d["axes"]
+    axes = {
+        "x": AxisLimits("x", **_lin(ax["x"]), unit="m"),
+        "y": AxisLimits("y", **_lin(ax["y"]), unit="m"),
+        "alpha": AxisLimits(
+            "alpha",
+            min=math.radians(ax["alpha"]["min_deg"]),
+            max=math.radians(ax["alpha"]["max_deg"]),
+            max_speed=math.radians(ax["alpha"]["max_speed_deg_s"]),
+            max_accel=math.radians(ax["alpha"]["max_accel_deg_s2"]),
+            unit="rad",
+        ),
+    }
+    for axis in axes.values():
+        if axis.min >= axis.max:
+            raise ConfigError(f"robot config: axis {axis.name} has min >= max")
+        if axis.max_speed <= 0 or axis.max_accel <= 0:
+            raise ConfigError(f"robot config: axis {axis.name} needs positive speed and accel")
+    return RobotConfig(
+        name=d["name"],
+        ankle_x_m=d["ankle"]["x_m"],
+        ankle_y_m=d["ankle"]["y_m"],
+        saddle_height_m=d["saddle"]["height_m"],
+        **axes,
+    )
+
+
+def _lin(a: dict[str, float]) -> dict[str, float]:
+    return {
+        "min": a["min_m"],
+        "max": a["max_m"],
+        "max_speed": a["max_speed_m_s"],
+        "max_accel": a["max_accel_m_s2"],
+    }
+

@@ -1,0 +1,308 @@
+"""Planar four-link statics of the care-receiver on the chest holder (the paper's Eqs. 1-5).
+
+Frame and signs (``docs/model.md`` has the diagram):
+
+* robot frame: x horizontal, positive from the robot toward the person; y up; the person faces
+  the robot (-x) and leans onto the chest holder;
+* link angles are measured from +x, counter-clockwise: ``calf_rad`` (theta1, ankle to knee),
+  ``thigh_rad`` (theta2, knee to hip); the torso points from hip to head at pi - alpha, so the
+  holder angle alpha is the torso's inclination to the ground, leaning toward the robot;
+* external forces on the person: the chest force ``chest_n`` along the holder's normal
+  n = (sin a, cos a) (up and away from the robot); the armpit force ``armpit_n`` along the torso
+  toward the head u = (-cos a, sin a); the pedal's friction ``foot_x_n`` toward the robot, i.e.
+  (-foot_x_n, 0); the pedal's upward push ``foot_y_n``; gravity at each link's centre of mass;
+* every internal force obeys Newton's third law; ankle, knee and hip are passive (no moment),
+  the pedal and the chest holder may carry a moment (M_p, M_c), which is why the foot's and the
+  torso's moment balances do not constrain the posture.
+
+What follows from that (derived in ``docs/model.md``):
+
+* calf, moment about the knee:  cos(t1) * N1 = l1 * sin(t1) * Fpx,
+  N1 = k1 * G1 - l1 * (Fpy - G0), k1 = calf centre of mass from the knee;
+* thigh, moment about the hip:  cos(t2) * N2 = l2 * sin(t2) * Fpx,
+  N2 = (l2 - k2) * G2 - l2 * (Fpy - G0 - G1), k2 = thigh centre of mass from the knee;
+* torso, horizontal balance:    Fc * sin(a) - Fa * cos(a) = Fpx;
+* whole body, vertical balance: Fpy + Fc * cos(a) + Fa * sin(a) = 0.904 G - hand support.
+
+The inverse (forces to pose) uses the first three, which do not involve the hands' grip; the
+forward statics (pose to forces) also needs the fourth. Each link's angle is the root with the
+upper joint above the lower one (knee above ankle, hip above knee). Every function here
+broadcasts over numpy arrays; the public scalar functions wrap them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from liftcli.body import Body
+from liftcli.errors import InfeasibleForcesError, InfeasiblePoseError
+from liftcli.robotconfig import RobotConfig, load_robot_config
+
+
+@dataclass(frozen=True)
+class ComfortForces:
+    """The four measured forces at one posture (Table 5's columns), in newtons."""
+
+    chest_n: float  # normal to the chest holder
+    armpit_n: float  # along the torso, toward the head
+    foot_x_n: float  # the pedal's friction on the foot, toward the robot
+    foot_y_n: float  # the pedal's upward push on the foot
+
+    def as_tuple(self) -> tuple[float, float, float, float]:
+        return (self.chest_n, self.armpit_n, self.foot_x_n, self.foot_y_n)
+
+    def scaled(self, field: str, factor: float) -> ComfortForces:
+        values = dict(zip(FORCE_FIELDS, self.as_tuple(), strict=True))
+        values[field] *= factor
+        return ComfortForces(**values)
+
+
+FORCE_FIELDS = ("chest_n", "armpit_n", "foot_x_n", "foot_y_n")
+
+
+@dataclass(frozen=True)
+class HolderPose:
+    """The chest-holder joint's pose in the robot frame, with the person's joint angles.
+
+    ``calf_rad`` and ``thigh_rad`` may be None for a pose given only as (x, y, alpha); the
+    forward statics then takes the flexed-knee solution of the leg's inverse kinematics.
+    """
+
+    x_m: float
+    y_m: float
+    alpha_rad: float
+    calf_rad: float | None = None  # theta1: ankle -> knee, from +x
+    thigh_rad: float | None = None  # theta2: knee -> hip, from +x
+
+    @property
+    def alpha_deg(self) -> float:
+        return math.degrees(self.alpha_rad)
+
+    @property
+    def knee_flexion_rad(self) -> float:
+        """Positive when the knee bends forward (toward the robot), negative when hyperextended."""
+        if self.calf_rad is None or self.thigh_rad is None:
+            raise ValueError("pose has no joint angles")
+        return _wrap_pi(self.calf_rad - self.thigh_rad)
+
+    @property
+    def hip_flexion_rad(self) -> float:
+        """Trunk-thigh flexion: 0 standing straight, pi/2 sitting upright."""
+        if self.thigh_rad is None:
+            raise ValueError("pose has no joint angles")
+        return math.pi - ((self.thigh_rad + self.alpha_rad) % (2 * math.pi))
+
+
+def _wrap_pi(angle: float) -> float:
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+# ---------------------------------------------------------------------------------------------
+# Vectorised kernels (arrays broadcast; no checks beyond returning masks).
+
+
+def _link_angle(n_term: np.ndarray, length_m: np.ndarray, foot_x_n: np.ndarray) -> np.ndarray:
+    """Root of cos(t) * N = l * sin(t) * Fpx with sin(t) > 0 (upper joint above lower)."""
+    sign = np.where(n_term >= 0.0, 1.0, -1.0)
+    return np.arctan2(np.abs(n_term), sign * length_m * foot_x_n)
+
+
+def leg_terms(body: Body, foot_y_n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """N1 (calf) and N2 (thigh) of the moment balances; each link's angle hinges on its sign."""
+    n1 = body.calf_com_from_knee_m * body.calf_weight_n - body.calf_length_m * (
+        foot_y_n - body.foot_weight_n
+    )
+    n2 = (body.thigh_length_m - body.thigh_com_from_knee_m) * body.thigh_weight_n - (
+        body.thigh_length_m * (foot_y_n - body.foot_weight_n - body.calf_weight_n)
+    )
+    return n1, n2
+
+
+def holder_alpha_rad(chest_n, armpit_n, foot_x_n):  # type: ignore[no-untyped-def]
+    """Closed form of Fc sin(a) - Fa cos(a) = Fpx, physical root.
+
+    With R = hypot(Fc, Fa) and phi = atan2(Fa, Fc) the equation is R sin(a - phi) = Fpx. Of its
+    two roots, a = phi + asin(Fpx / R) is the one on which the chest force rises as the holder
+    angle falls (d a / d Fc = -sin a / (Fc cos a + Fa sin a) < 0), as measured in Section 2; the
+    other, pi + phi - asin(Fpx / R), is a torso leaning back past vertical.
+    """
+    r = np.hypot(chest_n, armpit_n)
+    ratio = np.clip(np.divide(foot_x_n, r, out=np.full_like(r, np.nan), where=r > 0), -1, 1)
+    return np.arctan2(armpit_n, chest_n) + np.arcsin(ratio)
+
+
+def holder_offset_m(body: Body, alpha_rad):  # type: ignore[no-untyped-def]
+    """Vector from the hip to the holder joint: along the torso, then b2 toward the chest."""
+    along = body.holder_along_torso_from_hip_m
+    b2 = body.holder_normal_offset_m
+    dx = -along * np.cos(alpha_rad) - b2 * np.sin(alpha_rad)
+    dy = along * np.sin(alpha_rad) - b2 * np.cos(alpha_rad)
+    return dx, dy
+
+
+def inverse_arrays(body: Body, robot: RobotConfig, chest_n, armpit_n, foot_x_n, foot_y_n):  # type: ignore[no-untyped-def]
+    """Forces to (x, y, alpha, calf, thigh), broadcasting; infeasible entries give NaN."""
+    chest_n, armpit_n, foot_x_n, foot_y_n = np.broadcast_arrays(
+        *(np.asarray(v, dtype=float) for v in (chest_n, armpit_n, foot_x_n, foot_y_n))
+    )
+    feasible = (chest_n > 0) & (armpit_n >= 0) & (foot_x_n > -armpit_n) & (foot_x_n < chest_n)
+    alpha = np.where(feasible, holder_alpha_rad(chest_n, armpit_n, foot_x_n), np.nan)
+    n1, n2 = leg_terms(body, foot_y_n)
+    calf = _link_angle(n1, body.calf_length_m, foot_x_n)
+    thigh = _link_angle(n2, body.thigh_length_m, foot_x_n)
+    hip_x = robot.ankle_x_m + body.calf_length_m * np.cos(calf) + body.thigh_length_m * np.cos(
+        thigh
+    )
+    hip_y = robot.ankle_y_m + body.calf_length_m * np.sin(calf) + body.thigh_length_m * np.sin(
+        thigh
+    )
+    off_x, off_y = holder_offset_m(body, alpha)
+    return hip_x + off_x, hip_y + off_y, alpha, calf, thigh
+
+
+# ---------------------------------------------------------------------------------------------
+# Public scalar API.
+
+
+def check_forces(body: Body, forces: ComfortForces) -> None:
+    """Refuse forces that no posture of the model can produce, saying why."""
+    fc, fa, fx, fy = forces.as_tuple()
+    for name, value in zip(FORCE_FIELDS, forces.as_tuple(), strict=True):
+        if not math.isfinite(value):
+            raise InfeasibleForcesError(f"{name} is not a finite number ({value})")
+    if fc <= 0:
+        raise InfeasibleForcesError(f"chest force {fc:g} N must be positive (the holder pushes)")
+    if fa < 0:
+        raise InfeasibleForcesError(f"armpit force {fa:g} N must not be negative")
+    if fy <= 0:
+        raise InfeasibleForcesError(f"vertical foot force {fy:g} N must be positive")
+    if fx >= fc:
+        raise InfeasibleForcesError(
+            f"horizontal foot force {fx:g} N is larger than the chest and armpit forces can "
+            f"balance (it must stay below the chest force {fc:g} N, else the holder stands "
+            "vertical)"
+        )
+    if fx <= -fa:
+        raise InfeasibleForcesError(
+            f"horizontal foot force {fx:g} N pushes away from the robot harder than the armpit "
+            f"force {fa:g} N can balance (the holder would tilt below horizontal)"
+        )
+    n1, n2 = leg_terms(body, np.float64(fy))
+    scale = body.weight_n * body.height_m * 1e-12
+    for link, n in (("calf", n1), ("thigh", n2)):
+        if abs(float(n)) <= scale and abs(fx) <= 1e-12 * body.weight_n:
+            raise InfeasibleForcesError(
+                f"the {link}'s angle is undetermined: with no horizontal foot force its weight "
+                "balances the vertical foot force exactly"
+            )
+
+
+def holder_pose_from_forces(
+    height_m: float,
+    weight_kg: float,
+    forces: ComfortForces,
+    robot: RobotConfig | None = None,
+    *,
+    body: Body | None = None,
+) -> HolderPose:
+    """The paper's inverse: comfort forces to the chest-holder pose and the person's joints."""
+    body = body or Body(height_m, weight_kg)
+    robot = robot or load_robot_config()
+    check_forces(body, forces)
+    x, y, alpha, calf, thigh = inverse_arrays(body, robot, *forces.as_tuple())
+    return HolderPose(float(x), float(y), float(alpha), float(calf), float(thigh))
+
+
+def leg_inverse_kinematics(
+    body: Body, robot: RobotConfig, x_m: float, y_m: float, alpha_rad: float
+) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Both (calf_rad, thigh_rad) solutions that put the hip where the holder pose says.
+
+    Returns (flexed, hyperextended): the first bends the knee toward the robot.
+    """
+    off_x, off_y = holder_offset_m(body, alpha_rad)
+    hip_x, hip_y = x_m - float(off_x), y_m - float(off_y)
+    dx, dy = hip_x - robot.ankle_x_m, hip_y - robot.ankle_y_m
+    dist = math.hypot(dx, dy)
+    l1, l2 = body.calf_length_m, body.thigh_length_m
+    if dist > l1 + l2 or dist < abs(l1 - l2) or dist == 0.0:
+        raise InfeasiblePoseError(
+            f"the hip would be {dist * 1000:.0f} mm from the ankle; the legs reach "
+            f"{abs(l1 - l2) * 1000:.0f}-{(l1 + l2) * 1000:.0f} mm"
+        )
+    psi = math.atan2(dy, dx)
+    beta = math.acos(max(-1.0, min(1.0, (l1 * l1 + dist * dist - l2 * l2) / (2 * l1 * dist))))
+    solutions = []
+    for calf in (psi + beta, psi - beta):
+        knee_x = robot.ankle_x_m + l1 * math.cos(calf)
+        knee_y = robot.ankle_y_m + l1 * math.sin(calf)
+        thigh = math.atan2(hip_y - knee_y, hip_x - knee_x)
+        solutions.append((calf, thigh))
+    return solutions[0], solutions[1]
+
+
+def forces_from_holder_pose(
+    height_m: float,
+    weight_kg: float,
+    pose: HolderPose,
+    robot: RobotConfig | None = None,
+    *,
+    hand_support_n: float = 0.0,
+    body: Body | None = None,
+) -> ComfortForces:
+    """Forward statics: the forces that hold the passive chain in equilibrium at ``pose``.
+
+    ``hand_support_n`` is the vertical load the hands carry on the handles (the force sensors
+    do not see it); with 0 the four forces carry the whole modelled weight (0.904 G).
+    The leg's configuration is the inverse-kinematics solution nearest the pose's joint angles
+    (the flexed knee when the pose has none).
+    """
+    body = body or Body(height_m, weight_kg)
+    robot = robot or load_robot_config()
+    flexed, hyper = leg_inverse_kinematics(body, robot, pose.x_m, pose.y_m, pose.alpha_rad)
+    calf, thigh = flexed
+    if pose.calf_rad is not None and abs(_wrap_pi(hyper[0] - pose.calf_rad)) < abs(
+        _wrap_pi(flexed[0] - pose.calf_rad)
+    ):
+        calf, thigh = hyper
+    s1, c1, s2, c2 = math.sin(calf), math.cos(calf), math.sin(thigh), math.cos(thigh)
+    if s1 <= 0 or s2 <= 0:
+        raise InfeasiblePoseError("the passive leg cannot hold a knee or hip below the joint under it")
+    l1, l2 = body.calf_length_m, body.thigh_length_m
+    det = l1 * l2 * (s1 * c2 - c1 * s2)  # l1 l2 sin(knee flexion): zero with a straight knee
+    if abs(det) < 1e-9 * l1 * l2:
+        raise InfeasiblePoseError(
+            "the knee is straight: the passive leg's equilibrium does not fix the foot forces"
+        )
+    # calf:  l1 s1 Fpx + l1 c1 Fpy = c1 (k1 G1 + l1 G0)
+    # thigh: l2 s2 Fpx + l2 c2 Fpy = c2 ((l2 - k2) G2 + l2 (G0 + G1))
+    a1 = body.calf_com_from_knee_m * body.calf_weight_n + l1 * body.foot_weight_n
+    a2 = (l2 - body.thigh_com_from_knee_m) * body.thigh_weight_n + l2 * (
+        body.foot_weight_n + body.calf_weight_n
+    )
+    foot_x = (c1 * a1 * l2 * c2 - l1 * c1 * c2 * a2) / det
+    foot_y = (l1 * s1 * c2 * a2 - l2 * s2 * c1 * a1) / det
+    carried = body.modelled_weight_n - hand_support_n - foot_y
+    sa, ca = math.sin(pose.alpha_rad), math.cos(pose.alpha_rad)
+    chest = foot_x * sa + carried * ca
+    armpit = -foot_x * ca + carried * sa
+    return ComfortForces(chest_n=chest, armpit_n=armpit, foot_x_n=foot_x, foot_y_n=foot_y)
+
+
+def posture_points_m(body: Body, robot: RobotConfig, pose: HolderPose) -> dict[str, tuple[float, float]]:
+    """Ankle, knee, hip, holder joint, shoulder (top of torso) in the robot frame."""
+    if pose.calf_rad is None or pose.thigh_rad is None:
+        (calf, thigh), _ = leg_inverse_kinematics(body, robot, pose.x_m, pose.y_m, pose.alpha_rad)
+    else:
+        calf, thigh = pose.calf_rad, pose.thigh_rad
+    ankle = (robot.ankle_x_m, robot.ankle_y_m)
+    knee = (ankle[0] + body.calf_length_m * math.cos(calf), ankle[1] + body.calf_length_m * math.sin(calf))
+    hip = (knee[0] + body.thigh_length_m * math.cos(thigh), knee[1] + body.thigh_length_m * math.sin(thigh))
+    top = (
+        hip[0] - body.torso_length_m * math.cos(pose.alpha_rad),
+        hip[1] + body.torso_length_m * math.sin(pose.alpha_rad),
+    )
+    return {"ankle": ankle, "knee": knee, "hip": hip, "holder": (pose.x_m, pose.y_m), "shoulder": top}
