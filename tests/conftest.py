@@ -25,4 +25,4 @@ def profiles_dir(tmp_path: Path) -> Path:
 
 @pytest.fixture
 def forces_file() -> Path:
-    return EXAMPLES / "forces" / "subject2.csv"
+    return EXAMPLES / "forces" / "subject3.csv"
