@@ -74,6 +74,8 @@ app = typer.Typer(
     help="Comfortable lift trajectories for a piggyback patient-transfer robot.",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
+    # Plain help: rich-formatted help imports ~130 ms of rich and markdown-it on every --help.
+    rich_markup_mode=None,
     add_completion=False,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
