@@ -51,7 +51,9 @@ class OutOfRangeError(InputError):
     def __init__(self, field: str, value: object, low: object, high: object, unit: str) -> None:
         self.field = field
         self.value = value
-        super().__init__(f"{field} {value} {unit} is outside the accepted range {low}-{high} {unit}")
+        super().__init__(
+            f"{field} {value} {unit} is outside the accepted range {low}-{high} {unit}"
+        )
 
 
 class ForcesFileError(InputError):

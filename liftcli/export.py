@@ -98,8 +98,13 @@ def trajectory_document(
         "rate_hz": rate_hz,
         "robot": robot.to_dict(),
         "forces": [
-            {"posture": i, "chest_n": f.chest_n, "armpit_n": f.armpit_n, "foot_x_n": f.foot_x_n,
-             "foot_y_n": f.foot_y_n}
+            {
+                "posture": i,
+                "chest_n": f.chest_n,
+                "armpit_n": f.armpit_n,
+                "foot_x_n": f.foot_x_n,
+                "foot_y_n": f.foot_y_n,
+            }
             for i, f in enumerate(traj.forces)
         ],
         "keyframes": keyframe_dicts(traj),

@@ -15,6 +15,7 @@ with mode 0600, since a profile holds health data.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import re
@@ -205,10 +206,8 @@ def atomic_write_private(path: Path, text: str) -> None:
             os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
-        try:
+        with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
-        except FileNotFoundError:
-            pass
         raise
 
 

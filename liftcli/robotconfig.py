@@ -178,4 +178,3 @@ def _lin(a: dict[str, float]) -> dict[str, float]:
         "max_speed": a["max_speed_m_s"],
         "max_accel": a["max_accel_m_s2"],
     }
-

@@ -34,8 +34,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from liftcli.body import Body
 from liftcli.errors import InfeasibleForcesError, InfeasiblePoseError
@@ -104,13 +106,14 @@ def _wrap_pi(angle: float) -> float:
 # Vectorised kernels (arrays broadcast; no checks beyond returning masks).
 
 
-def _link_angle(n_term: np.ndarray, length_m: np.ndarray, foot_x_n: np.ndarray) -> np.ndarray:
+def _link_angle(n_term: npt.ArrayLike, length_m: npt.ArrayLike, foot_x_n: npt.ArrayLike) -> Any:
     """Root of cos(t) * N = l * sin(t) * Fpx with sin(t) > 0 (upper joint above lower)."""
-    sign = np.where(n_term >= 0.0, 1.0, -1.0)
-    return np.arctan2(np.abs(n_term), sign * length_m * foot_x_n)
+    n = np.asarray(n_term)
+    sign = np.where(n >= 0.0, 1.0, -1.0)
+    return np.arctan2(np.abs(n), sign * np.asarray(length_m) * foot_x_n)
 
 
-def leg_terms(body: Body, foot_y_n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def leg_terms(body: Body, foot_y_n: Any) -> tuple[Any, Any]:
     """N1 (calf) and N2 (thigh) of the moment balances; each link's angle hinges on its sign."""
     n1 = body.calf_com_from_knee_m * body.calf_weight_n - body.calf_length_m * (
         foot_y_n - body.foot_weight_n
@@ -121,7 +124,7 @@ def leg_terms(body: Body, foot_y_n: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return n1, n2
 
 
-def holder_alpha_rad(chest_n, armpit_n, foot_x_n):  # type: ignore[no-untyped-def]
+def holder_alpha_rad(chest_n: Any, armpit_n: Any, foot_x_n: Any) -> Any:
     """Closed form of Fc sin(a) - Fa cos(a) = Fpx, physical root.
 
     With R = hypot(Fc, Fa) and phi = atan2(Fa, Fc) the equation is R sin(a - phi) = Fpx. Of its
@@ -134,7 +137,7 @@ def holder_alpha_rad(chest_n, armpit_n, foot_x_n):  # type: ignore[no-untyped-de
     return np.arctan2(armpit_n, chest_n) + np.arcsin(ratio)
 
 
-def holder_offset_m(body: Body, alpha_rad):  # type: ignore[no-untyped-def]
+def holder_offset_m(body: Body, alpha_rad: Any) -> tuple[Any, Any]:
     """Vector from the hip to the holder joint: along the torso, then b2 toward the chest."""
     along = body.holder_along_torso_from_hip_m
     b2 = body.holder_normal_offset_m
@@ -143,7 +146,9 @@ def holder_offset_m(body: Body, alpha_rad):  # type: ignore[no-untyped-def]
     return dx, dy
 
 
-def inverse_arrays(body: Body, robot: RobotConfig, chest_n, armpit_n, foot_x_n, foot_y_n):  # type: ignore[no-untyped-def]
+def inverse_arrays(
+    body: Body, robot: RobotConfig, chest_n: Any, armpit_n: Any, foot_x_n: Any, foot_y_n: Any
+) -> tuple[Any, Any, Any, Any, Any]:
     """Forces to (x, y, alpha, calf, thigh), broadcasting; infeasible entries give NaN."""
     chest_n, armpit_n, foot_x_n, foot_y_n = np.broadcast_arrays(
         *(np.asarray(v, dtype=float) for v in (chest_n, armpit_n, foot_x_n, foot_y_n))
@@ -153,11 +158,11 @@ def inverse_arrays(body: Body, robot: RobotConfig, chest_n, armpit_n, foot_x_n, 
     n1, n2 = leg_terms(body, foot_y_n)
     calf = _link_angle(n1, body.calf_length_m, foot_x_n)
     thigh = _link_angle(n2, body.thigh_length_m, foot_x_n)
-    hip_x = robot.ankle_x_m + body.calf_length_m * np.cos(calf) + body.thigh_length_m * np.cos(
-        thigh
+    hip_x = (
+        robot.ankle_x_m + body.calf_length_m * np.cos(calf) + body.thigh_length_m * np.cos(thigh)
     )
-    hip_y = robot.ankle_y_m + body.calf_length_m * np.sin(calf) + body.thigh_length_m * np.sin(
-        thigh
+    hip_y = (
+        robot.ankle_y_m + body.calf_length_m * np.sin(calf) + body.thigh_length_m * np.sin(thigh)
     )
     off_x, off_y = holder_offset_m(body, alpha)
     return hip_x + off_x, hip_y + off_y, alpha, calf, thigh
@@ -228,7 +233,10 @@ def leg_inverse_kinematics(
     dx, dy = hip_x - robot.ankle_x_m, hip_y - robot.ankle_y_m
     dist = math.hypot(dx, dy)
     l1, l2 = body.calf_length_m, body.thigh_length_m
-    if dist > l1 + l2 or dist < abs(l1 - l2) or dist == 0.0:
+    # A relative 1e-12 of slack: a straight leg computed back from its own pose lands a few ulp
+    # beyond l1 + l2 and must be refused as straight, not as out of reach.
+    reach_tol_m = 1e-12 * (l1 + l2)
+    if dist > l1 + l2 + reach_tol_m or dist < abs(l1 - l2) - reach_tol_m or dist == 0.0:
         raise InfeasiblePoseError(
             f"the hip would be {dist * 1000:.0f} mm from the ankle; the legs reach "
             f"{abs(l1 - l2) * 1000:.0f}-{(l1 + l2) * 1000:.0f} mm"
@@ -270,7 +278,9 @@ def forces_from_holder_pose(
         calf, thigh = hyper
     s1, c1, s2, c2 = math.sin(calf), math.cos(calf), math.sin(thigh), math.cos(thigh)
     if s1 <= 0 or s2 <= 0:
-        raise InfeasiblePoseError("the passive leg cannot hold a knee or hip below the joint under it")
+        raise InfeasiblePoseError(
+            "the passive leg cannot hold a knee or hip below the joint under it"
+        )
     l1, l2 = body.calf_length_m, body.thigh_length_m
     det = l1 * l2 * (s1 * c2 - c1 * s2)  # l1 l2 sin(knee flexion): zero with a straight knee
     if abs(det) < 1e-9 * l1 * l2:
@@ -292,17 +302,31 @@ def forces_from_holder_pose(
     return ComfortForces(chest_n=chest, armpit_n=armpit, foot_x_n=foot_x, foot_y_n=foot_y)
 
 
-def posture_points_m(body: Body, robot: RobotConfig, pose: HolderPose) -> dict[str, tuple[float, float]]:
+def posture_points_m(
+    body: Body, robot: RobotConfig, pose: HolderPose
+) -> dict[str, tuple[float, float]]:
     """Ankle, knee, hip, holder joint, shoulder (top of torso) in the robot frame."""
     if pose.calf_rad is None or pose.thigh_rad is None:
         (calf, thigh), _ = leg_inverse_kinematics(body, robot, pose.x_m, pose.y_m, pose.alpha_rad)
     else:
         calf, thigh = pose.calf_rad, pose.thigh_rad
     ankle = (robot.ankle_x_m, robot.ankle_y_m)
-    knee = (ankle[0] + body.calf_length_m * math.cos(calf), ankle[1] + body.calf_length_m * math.sin(calf))
-    hip = (knee[0] + body.thigh_length_m * math.cos(thigh), knee[1] + body.thigh_length_m * math.sin(thigh))
+    knee = (
+        ankle[0] + body.calf_length_m * math.cos(calf),
+        ankle[1] + body.calf_length_m * math.sin(calf),
+    )
+    hip = (
+        knee[0] + body.thigh_length_m * math.cos(thigh),
+        knee[1] + body.thigh_length_m * math.sin(thigh),
+    )
     top = (
         hip[0] - body.torso_length_m * math.cos(pose.alpha_rad),
         hip[1] + body.torso_length_m * math.sin(pose.alpha_rad),
     )
-    return {"ankle": ankle, "knee": knee, "hip": hip, "holder": (pose.x_m, pose.y_m), "shoulder": top}
+    return {
+        "ankle": ankle,
+        "knee": knee,
+        "hip": hip,
+        "holder": (pose.x_m, pose.y_m),
+        "shoulder": top,
+    }

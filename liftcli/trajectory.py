@@ -86,7 +86,7 @@ class Trajectory:
         return hermite_eval(self.knot_times_s, self.knot_values, self.knot_velocities, t_s)
 
     def sample(self, rate_hz: float = DEFAULT_RATE_HZ) -> Samples:
-        n = int(round(self.duration_s * rate_hz)) + 1
+        n = round(self.duration_s * rate_hz) + 1
         t = np.linspace(0.0, self.duration_s, n)
         pos, vel, _ = self.evaluate(t)
         return Samples(t, pos, vel)
@@ -125,9 +125,12 @@ def hermite_eval(
     s = ((t - t0)[..., None]) / h
     y0, y1, m0, m1 = y[idx], y[idx + 1], dy[idx], dy[idx + 1]
     s2, s3 = s * s, s * s * s
-    pos = (2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * h * m0 + (-2 * s3 + 3 * s2) * y1 + (
-        s3 - s2
-    ) * h * m1
+    pos = (
+        (2 * s3 - 3 * s2 + 1) * y0
+        + (s3 - 2 * s2 + s) * h * m0
+        + (-2 * s3 + 3 * s2) * y1
+        + (s3 - s2) * h * m1
+    )
     vel = ((6 * s2 - 6 * s) * (y0 - y1)) / h + (3 * s2 - 4 * s + 1) * m0 + (3 * s2 - 2 * s) * m1
     acc = ((12 * s - 6) * (y0 - y1)) / (h * h) + ((6 * s - 4) * m0 + (6 * s - 2) * m1) / h
     return pos, vel, acc
@@ -247,13 +250,17 @@ def limit_violations(traj: Trajectory, robot: RobotConfig) -> list[Violation]:
         _, vel, _ = hermite_eval(t, y, dy, ts)
         k = int(np.argmax(np.abs(vel[:, j])))
         if abs(vel[k, j]) > lim.max_speed * (1 + 1e-9):
-            found.append(Violation(name, "speed", float(ts[k]), float(abs(vel[k, j])), lim.max_speed))
+            found.append(
+                Violation(name, "speed", float(ts[k]), float(abs(vel[k, j])), lim.max_speed)
+            )
         ends = np.concatenate([t[:-1], np.nextafter(t[1:], t[:-1])])
         _, _, acc = hermite_eval(t, y, dy, ends)
         k = int(np.argmax(np.abs(acc[:, j])))
         if abs(acc[k, j]) > lim.max_accel * (1 + 1e-9):
             found.append(
-                Violation(name, "acceleration", float(ends[k]), float(abs(acc[k, j])), lim.max_accel)
+                Violation(
+                    name, "acceleration", float(ends[k]), float(abs(acc[k, j])), lim.max_accel
+                )
             )
     return found
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from enum import Enum
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
@@ -14,7 +14,7 @@ from liftcli.cli.common import ProfilesDirOption, out_console, warn
 app = typer.Typer(help="Care-receiver profiles (pseudonymous ids).", no_args_is_help=True)
 
 
-class Sex(str, Enum):
+class Sex(StrEnum):
     female = "female"
     male = "male"
 
@@ -84,8 +84,10 @@ def show(
         typer.echo(json.dumps({**profile.to_dict(), "derived": derived}, indent=1))
         return
     console = out_console()
-    console.print(f"[bold]{profile.id}[/bold]  {profile.height_mm:.0f} mm, {profile.weight_kg:g} kg"
-                  + (f", {profile.sex}" if profile.sex else ""))
+    console.print(
+        f"[bold]{profile.id}[/bold]  {profile.height_mm:.0f} mm, {profile.weight_kg:g} kg"
+        + (f", {profile.sex}" if profile.sex else "")
+    )
     if profile.note:
         console.print(f"note: {profile.note}")
     for key, value in derived.items():
@@ -100,5 +102,6 @@ def validate(
     from liftcli import profiles
 
     profile = profiles.load_profile_file(path)
-    typer.echo(f"{path}: valid profile {profile.id} ({profile.height_mm:.0f} mm, "
-               f"{profile.weight_kg:g} kg)")
+    typer.echo(
+        f"{path}: valid profile {profile.id} ({profile.height_mm:.0f} mm, {profile.weight_kg:g} kg)"
+    )

@@ -55,8 +55,9 @@ def generate(
     rate: RateOption = 100.0,
     out: Annotated[
         Path | None,
-        typer.Option("--out", help="Write .json or .csv here (default: print JSON).",
-                     show_default=False),
+        typer.Option(
+            "--out", help="Write .json or .csv here (default: print JSON).", show_default=False
+        ),
     ] = None,
     profiles_dir: ProfilesDirOption = None,
     robot_config: RobotConfigOption = None,
@@ -68,10 +69,14 @@ def generate(
         export.output_format(out)  # refuse a bad name before any work
     result = _plan(profile_id, profiles_dir, forces, robot_config, duration, rate)
     if out is None:
-        typer.echo(export.render_json(result.trajectory, result.samples, result.robot, rate), nl=False)
+        typer.echo(
+            export.render_json(result.trajectory, result.samples, result.robot, rate), nl=False
+        )
         return
     export.write_trajectory(out, result.trajectory, result.samples, result.robot, rate)
-    typer.echo(f"wrote {out} ({len(result.samples.t_s)} samples, {result.trajectory.duration_s:g} s)")
+    typer.echo(
+        f"wrote {out} ({len(result.samples.t_s)} samples, {result.trajectory.duration_s:g} s)"
+    )
 
 
 @app.command("preview")
@@ -95,17 +100,33 @@ def render_keyframes(result: Plan) -> None:
 
     p = result.profile
     table = Table(
-        "posture", "t (s)", "x (mm)", "y (mm)", "α (deg)", "x raw", "y raw", "α raw", "λ", "μ",
+        "posture",
+        "t (s)",
+        "x (mm)",
+        "y (mm)",
+        "α (deg)",
+        "x raw",
+        "y raw",
+        "α raw",
+        "λ",
+        "μ",
         "knee (deg)",
-        title=f"{p.id}: {p.height_mm:.0f} mm, {p.weight_kg:g} kg, {result.trajectory.duration_s:g} s"
-        f" lift ({result.source.origin})",
+        title=f"{p.id}: {p.height_mm:.0f} mm, {p.weight_kg:g} kg, "
+        f"{result.trajectory.duration_s:g} s lift ({result.source.origin})",
     )
     for k in result.trajectory.keyframes:
         assert k.raw.calf_rad is not None
         table.add_row(
-            f"C{k.posture}", f"{k.t_s:.1f}", f"{k.x_m * 1000:.0f}", f"{k.y_m * 1000:.0f}",
-            f"{k.alpha_deg:.1f}", f"{k.raw.x_m * 1000:.0f}", f"{k.raw.y_m * 1000:.0f}",
-            f"{k.raw.alpha_deg:.1f}", f"{k.compensation.lambda_:.3f}", f"{k.compensation.mu:.3f}",
+            f"C{k.posture}",
+            f"{k.t_s:.1f}",
+            f"{k.x_m * 1000:.0f}",
+            f"{k.y_m * 1000:.0f}",
+            f"{k.alpha_deg:.1f}",
+            f"{k.raw.x_m * 1000:.0f}",
+            f"{k.raw.y_m * 1000:.0f}",
+            f"{k.raw.alpha_deg:.1f}",
+            f"{k.compensation.lambda_:.3f}",
+            f"{k.compensation.mu:.3f}",
             f"{math.degrees(k.raw.knee_flexion_rad):.0f}",
         )
     out_console().print(table)

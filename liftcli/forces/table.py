@@ -1,7 +1,8 @@
-"""The comfort-forces file: CSV, header ``posture,chest_n,armpit_n,foot_x_n,foot_y_n``, five rows.
+"""The comfort-forces file: CSV with the header ``posture,chest_n,armpit_n,foot_x_n,foot_y_n``.
 
-Rows are postures 0-4 (C0..C4), each once, in any order. Values are newtons, none negative,
-with the directions of :class:`liftcli.statics.ComfortForces`. Every problem is refused with the row named.
+Five rows, postures 0-4 (C0..C4), each once, in any order. Values are newtons, none negative,
+with the directions of :class:`liftcli.statics.ComfortForces`. Every problem is refused with
+the row named.
 """
 
 from __future__ import annotations
@@ -25,7 +26,9 @@ def parse_forces_csv(text: str, source: str) -> tuple[ComfortForces, ...]:
         raise ForcesFileError(f"{source}: empty file")
     header = tuple(cell.strip() for cell in rows[0])
     if header != HEADER:
-        raise ForcesFileError(f"{source}: header must be {','.join(HEADER)}, got {','.join(header)}")
+        raise ForcesFileError(
+            f"{source}: header must be {','.join(HEADER)}, got {','.join(header)}"
+        )
     body = rows[1:]
     if len(body) != N_POSTURES:
         raise ForcesFileError(f"{source}: needs {N_POSTURES} rows (postures 0-4), got {len(body)}")
