@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from liftcli.errors import (
+    InputError,
     OutOfRangeError,
     ProfileError,
     ProfileExistsError,
@@ -135,7 +136,7 @@ def parse_profile(text: str, source: str) -> Profile:
         return make_profile(
             data["id"], data["height_mm"], data["weight_kg"], data.get("sex"), data.get("note", "")
         )
-    except ProfileError as exc:
+    except (ProfileError, OutOfRangeError) as exc:  # name the file; `profile list` skips it
         raise ProfileError(f"{source}: {exc}") from None
 
 
@@ -195,9 +196,16 @@ def render_profile(profile: Profile) -> str:
 
 
 def atomic_write_private(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically, mode 0600, never leaving a partial file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    """Write ``text`` to ``path`` atomically, mode 0600, never leaving a partial file.
+
+    A path that cannot be written (a missing permission, a file where a folder should be, a
+    full disk) is bad input: :class:`InputError`, not a crash.
+    """
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise InputError(f"cannot write {path}: {exc.strerror or exc}") from None
     try:
         os.fchmod(fd, 0o600)
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
@@ -205,9 +213,11 @@ def atomic_write_private(path: Path, text: str) -> None:
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise InputError(f"cannot write {path}: {exc.strerror or exc}") from None
         raise
 
 

@@ -86,8 +86,12 @@ class Trajectory:
         return hermite_eval(self.knot_times_s, self.knot_values, self.knot_velocities, t_s)
 
     def sample(self, rate_hz: float = DEFAULT_RATE_HZ) -> Samples:
-        n = round(self.duration_s * rate_hz) + 1
-        t = np.linspace(0.0, self.duration_s, n)
+        """Samples every 1/rate_hz from 0; where the duration is not a whole number of periods,
+        one last sample at the end of the lift (at rest) follows the shorter final step."""
+        n = int(np.floor(self.duration_s * rate_hz + 1e-9)) + 1
+        t = np.arange(n) / rate_hz
+        if self.duration_s - t[-1] > 1e-9:
+            t = np.append(t, self.duration_s)
         pos, vel, _ = self.evaluate(t)
         return Samples(t, pos, vel)
 
@@ -101,17 +105,21 @@ class Trajectory:
 
 
 def pchip_knot_velocities(t: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Knot velocities for a monotone, rest-to-rest cubic Hermite; ``y`` is (n, axes)."""
+    """Knot velocities for a monotone, rest-to-rest cubic Hermite; ``y`` is (..., n, axes).
+
+    Knots lie on the second-to-last axis, so one call serves a batch of people (the population
+    envelope, ``liftcli.forces.envelope``) as well as one trajectory.
+    """
     h = np.diff(t)[:, None]
-    secant = np.diff(y, axis=0) / h
+    secant = np.diff(y, axis=-2) / h
     d = np.zeros_like(y, dtype=float)
     w1 = 2 * h[1:] + h[:-1]
     w2 = h[1:] + 2 * h[:-1]
-    left, right = secant[:-1], secant[1:]
+    left, right = secant[..., :-1, :], secant[..., 1:, :]
     same_sign = (np.sign(left) * np.sign(right)) > 0
     with np.errstate(divide="ignore", invalid="ignore"):
         whmean = (w1 / left + w2 / right) / (w1 + w2)
-        d[1:-1] = np.where(same_sign, 1.0 / whmean, 0.0)
+        d[..., 1:-1, :] = np.where(same_sign, 1.0 / whmean, 0.0)
     return d  # ends stay 0: rest at the start and the end of the lift
 
 

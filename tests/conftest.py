@@ -6,6 +6,11 @@ import shutil
 from pathlib import Path
 
 import pytest
+from typer.testing import CliRunner, Result
+
+from liftcli.forces.table import read_forces_csv
+from liftcli.profiles import Profile, make_profile
+from liftcli.statics import ComfortForces
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLES = REPO / "examples"
@@ -26,3 +31,40 @@ def profiles_dir(tmp_path: Path) -> Path:
 @pytest.fixture
 def forces_file() -> Path:
     return EXAMPLES / "forces" / "subject3.csv"
+
+
+def subject_profile(subject: int) -> Profile:
+    """Table 4's subject as a validated profile (id ``subjectN``)."""
+    height_mm, weight_kg = SUBJECTS[subject]
+    return make_profile(f"subject{subject}", height_mm, weight_kg)
+
+
+def subject_forces(subject: int) -> tuple[ComfortForces, ...]:
+    """Table 5's comfort forces for one subject, read from the bundled example file."""
+    return read_forces_csv(EXAMPLES / "forces" / f"subject{subject}.csv")
+
+
+@pytest.fixture
+def runner(monkeypatch: pytest.MonkeyPatch) -> CliRunner:
+    """typer's CliRunner (stdout and stderr apart), with no profile folder from the environment."""
+    monkeypatch.delenv("LIFTCLI_PROFILES", raising=False)
+    return CliRunner()
+
+
+def snapshot(root: Path) -> dict[str, bytes | None]:
+    """Every file and folder under ``root`` with its content (None for a folder)."""
+    return {
+        str(p.relative_to(root)): (p.read_bytes() if p.is_file() else None)
+        for p in sorted(root.rglob("*"))
+    }
+
+
+def assert_bad_input(result: Result) -> str:
+    """Exit 2, exactly one stderr line ``liftcli: error: ...``, no traceback; returns the line."""
+    stderr_lines = result.stderr.splitlines()
+    assert result.exit_code == 2, (result.exit_code, result.stdout, result.stderr)
+    assert len(stderr_lines) == 1, result.stderr
+    assert stderr_lines[0].startswith("liftcli: error:"), result.stderr
+    assert "Traceback" not in result.stdout + result.stderr
+    assert result.stdout == ""
+    return stderr_lines[0]

@@ -67,7 +67,7 @@ def parse_forces_csv(text: str, source: str) -> tuple[ComfortForces, ...]:
 def read_forces_csv(path: str | Path) -> tuple[ComfortForces, ...]:
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        text = p.read_text(encoding="utf-8-sig")  # a spreadsheet's "CSV UTF-8" starts with a BOM
     except FileNotFoundError:
         raise ForcesFileError(f"{p}: no such file") from None
     except (OSError, UnicodeDecodeError) as exc:

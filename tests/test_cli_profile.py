@@ -1,0 +1,220 @@
+"""``liftcli profile``: every command's happy path, and every bad input in one table.
+
+A bad input exits 2 with exactly one stderr line starting ``liftcli: error:``, no traceback,
+and leaves every file as it was.
+"""
+
+from __future__ import annotations
+
+import json
+import stat
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+from conftest import assert_bad_input, snapshot
+from typer.testing import CliRunner
+
+from liftcli.cli.app import app
+from liftcli.profiles import load_profile
+
+# ---------------------------------------------------------------------------------------------
+# Happy paths.
+
+
+def test_create_writes_private_profile(runner: CliRunner, tmp_path: Path) -> None:
+    folder = tmp_path / "profiles"
+    result = runner.invoke(
+        app,
+        [
+            "profile", "create", "p-07", "--height-mm", "1736", "--weight-kg", "68.8",
+            "--sex", "female", "--note", 'no "names" here', "--profiles-dir", str(folder),
+        ],
+    )  # fmt: skip
+    assert result.exit_code == 0, result.stderr
+    assert result.stdout.strip() == f"wrote {folder / 'p-07.toml'}"
+    assert result.stderr == ""
+    path = folder / "p-07.toml"
+    assert stat.S_IMODE(path.stat().st_mode) == 0o600
+    p = load_profile("p-07", folder)
+    assert (p.height_mm, p.weight_kg, p.sex, p.note) == (1736, 68.8, "female", 'no "names" here')
+
+
+def test_create_force_overwrites(runner: CliRunner, profiles_dir: Path) -> None:
+    args = ["profile", "create", "demo", "--height-mm", "1800", "--weight-kg", "80"]
+    result = runner.invoke(app, [*args, "--force", "--profiles-dir", str(profiles_dir)])
+    assert result.exit_code == 0, result.stderr
+    assert load_profile("demo", profiles_dir).weight_kg == 80
+    assert stat.S_IMODE((profiles_dir / "demo.toml").stat().st_mode) == 0o600
+
+
+def test_profiles_dir_from_environment(runner: CliRunner, tmp_path: Path) -> None:
+    env_dir, flag_dir = tmp_path / "env", tmp_path / "flag"
+    args = ["profile", "create", "p1", "--height-mm", "1700", "--weight-kg", "70"]
+    result = runner.invoke(app, args, env={"LIFTCLI_PROFILES": str(env_dir)})
+    assert result.exit_code == 0, result.stderr
+    assert (env_dir / "p1.toml").is_file()
+    result = runner.invoke(
+        app, [*args, "--profiles-dir", str(flag_dir)], env={"LIFTCLI_PROFILES": str(env_dir)}
+    )
+    assert result.exit_code == 0, result.stderr
+    assert (flag_dir / "p1.toml").is_file()  # the flag wins over the variable
+    result = runner.invoke(app, ["profile", "show", "p1"], env={"LIFTCLI_PROFILES": str(env_dir)})
+    assert result.exit_code == 0 and "p1" in result.stdout
+
+
+def test_default_folder_is_cwd_profiles(
+    runner: CliRunner, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    result = runner.invoke(
+        app, ["profile", "create", "p1", "--height-mm", "1700", "--weight-kg", "70"]
+    )
+    assert result.exit_code == 0, result.stderr
+    assert (tmp_path / "profiles" / "p1.toml").is_file()
+
+
+def test_list(runner: CliRunner, profiles_dir: Path) -> None:
+    result = runner.invoke(app, ["profile", "list", "--profiles-dir", str(profiles_dir)])
+    assert result.exit_code == 0, result.stderr
+    for pid in ("demo", "subject1", "subject2", "subject3"):
+        assert pid in result.stdout
+    assert "1610" in result.stdout and "68.8" in result.stdout
+    result = runner.invoke(app, ["profile", "list", "--json", "--profiles-dir", str(profiles_dir)])
+    assert result.exit_code == 0, result.stderr
+    listed = {p["id"]: p for p in json.loads(result.stdout)}
+    assert listed["subject2"] == {
+        "id": "subject2",
+        "height_mm": 1736,
+        "weight_kg": 68.8,
+        "sex": "male",
+        "note": "paper Table 4, subject2",
+    }
+
+
+def test_list_warns_about_invalid_files(runner: CliRunner, profiles_dir: Path) -> None:
+    (profiles_dir / "broken.toml").write_text("id = [", encoding="utf-8")
+    result = runner.invoke(app, ["profile", "list", "--json", "--profiles-dir", str(profiles_dir)])
+    assert result.exit_code == 0
+    assert result.stderr.startswith("liftcli: warning: skipped broken.toml:")
+    assert len(result.stderr.splitlines()) == 1
+    assert "demo" in {p["id"] for p in json.loads(result.stdout)}
+
+
+def test_show(runner: CliRunner, profiles_dir: Path) -> None:
+    result = runner.invoke(
+        app, ["profile", "show", "subject1", "--profiles-dir", str(profiles_dir)]
+    )
+    assert result.exit_code == 0, result.stderr
+    assert "subject1" in result.stdout and "1727 mm" in result.stdout
+    assert "calf_length_mm: 411" in result.stdout  # 0.238 x 1727 mm
+    result = runner.invoke(
+        app, ["profile", "show", "subject1", "--json", "--profiles-dir", str(profiles_dir)]
+    )
+    doc = json.loads(result.stdout)
+    assert doc["height_mm"] == 1727 and doc["weight_kg"] == 64.3
+    assert doc["derived"]["calf_length_mm"] == round(0.238 * 1727)
+    assert doc["derived"]["modelled_weight_n"] == round(0.904 * 64.3 * 9.81, 1)
+    assert doc["derived"]["bmi_kg_m2"] == 21.6  # Table 4
+
+
+def test_validate(runner: CliRunner, profiles_dir: Path) -> None:
+    path = profiles_dir / "subject3.toml"
+    result = runner.invoke(app, ["profile", "validate", str(path)])
+    assert result.exit_code == 0, result.stderr
+    assert result.stdout.strip() == f"{path}: valid profile subject3 (1610 mm, 45.3 kg)"
+
+
+# ---------------------------------------------------------------------------------------------
+# Bad input, one table.
+
+Setup = Callable[[Path], None]
+
+
+def _write(name: str, text: str) -> Setup:
+    def setup(folder: Path) -> None:
+        (folder / name).write_text(text, encoding="utf-8")
+
+    return setup
+
+
+def _nothing(folder: Path) -> None:
+    pass
+
+
+CREATE = ["profile", "create"]
+BAD_INPUTS: dict[str, tuple[Setup, list[str], str]] = {
+    # (set-up in the profiles folder, arguments after which --profiles-dir DIR is appended
+    #  unless the arguments hold "{dir}", a phrase the error message must contain)
+    "height too low": (_nothing, [*CREATE, "p1", "--height-mm", "1199", "--weight-kg", "70"],
+                       "height_mm 1199.0 mm is outside the accepted range 1200-2100 mm"),
+    "height too high": (_nothing, [*CREATE, "p1", "--height-mm", "2101", "--weight-kg", "70"],
+                        "height_mm 2101.0 mm is outside the accepted range 1200-2100 mm"),
+    "height nan": (_nothing, [*CREATE, "p1", "--height-mm", "nan", "--weight-kg", "70"],
+                   "height_mm nan mm is outside"),
+    "height text": (_nothing, [*CREATE, "p1", "--height-mm", "tall", "--weight-kg", "70"],
+                    "--height-mm"),
+    "weight too low": (_nothing, [*CREATE, "p1", "--height-mm", "1700", "--weight-kg", "29.9"],
+                       "weight_kg 29.9 kg is outside the accepted range 30-150 kg"),
+    "weight too high": (_nothing, [*CREATE, "p1", "--height-mm", "1700", "--weight-kg", "151"],
+                        "weight_kg 151.0 kg is outside the accepted range 30-150 kg"),
+    "weight negative": (_nothing, [*CREATE, "p1", "--height-mm", "1700", "--weight-kg=-70"],
+                        "weight_kg -70.0 kg is outside"),
+    "missing height": (_nothing, [*CREATE, "p1", "--weight-kg", "70"], "--height-mm"),
+    "bad id space": (_nothing, [*CREATE, "a b", "--height-mm", "1700", "--weight-kg", "70"],
+                     "profile id 'a b' is not valid"),
+    "bad id path": (_nothing, [*CREATE, "../up", "--height-mm", "1700", "--weight-kg", "70"],
+                    "profile id '../up' is not valid"),
+    "bad id long": (_nothing, [*CREATE, "x" * 65, "--height-mm", "1700", "--weight-kg", "70"],
+                    "is not valid"),
+    "exists without force": (_nothing, [*CREATE, "demo", "--height-mm", "1700",
+                                        "--weight-kg", "70"], "already exists; pass --force"),
+    "unknown sex": (_nothing, [*CREATE, "p1", "--height-mm", "1700", "--weight-kg", "70",
+                               "--sex", "other"], "--sex"),
+    "unknown option create": (_nothing, [*CREATE, "p1", "--height-mm", "1700", "--weight-kg", "70",
+                                         "--age", "30"], "No such option: --age"),
+    "unwritable folder": (_write("file", "x"), [*CREATE, "p1", "--height-mm", "1700",
+                                                "--weight-kg", "70", "--profiles-dir",
+                                                "{dir}/file"], "cannot write"),
+    "show missing": (_nothing, ["profile", "show", "nobody"], "profile 'nobody' not found"),
+    "show bad id": (_nothing, ["profile", "show", "a/b"], "is not valid"),
+    "show malformed toml": (_write("broken.toml", "id = [\n"), ["profile", "show", "broken"],
+                            "not valid TOML"),
+    "show out of range": (_write("tall.toml", 'id = "tall"\nheight_mm = 2500\nweight_kg = 70\n'),
+                          ["profile", "show", "tall"], "height_mm 2500 mm is outside"),
+    "show unknown field": (_write("x.toml", 'id = "x"\nheight_mm = 1700\nweight_kg = 70\n'
+                                            'name = "Jane"\n'), ["profile", "show", "x"],
+                           "unknown field 'name'"),
+    "show other id": (_write("alias.toml", 'id = "demo"\nheight_mm = 1700\nweight_kg = 70\n'),
+                      ["profile", "show", "alias"], "holds id 'demo'"),
+    "show unknown option": (_nothing, ["profile", "show", "demo", "--yaml"], "No such option"),
+    "list missing folder": (_nothing, ["profile", "list", "--profiles-dir", "{dir}/none"],
+                            "does not exist"),
+    "validate missing": (_nothing, ["profile", "validate", "{dir}/none.toml"], "no such file"),
+    "validate malformed": (_write("broken.toml", "height_mm = = 3"),
+                           ["profile", "validate", "{dir}/broken.toml"], "not valid TOML"),
+    "validate out of range": (_write("light.toml", 'id = "l"\nheight_mm = 1700\nweight_kg = 20\n'),
+                              ["profile", "validate", "{dir}/light.toml"],
+                              "weight_kg 20 kg is outside the accepted range 30-150 kg"),
+    "validate missing field": (_write("half.toml", 'id = "h"\nheight_mm = 1700\n'),
+                               ["profile", "validate", "{dir}/half.toml"],
+                               "missing field 'weight_kg'"),
+    "validate bad schema": (_write("s.toml", 'schema = 9\nid = "s"\nheight_mm = 1700\n'
+                                             "weight_kg = 70\n"),
+                            ["profile", "validate", "{dir}/s.toml"], "schema 9"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", sorted(BAD_INPUTS))
+def test_bad_input(case: str, runner: CliRunner, profiles_dir: Path) -> None:
+    setup, args, phrase = BAD_INPUTS[case]
+    setup(profiles_dir)
+    if any("{dir}" in a for a in args):
+        args = [a.replace("{dir}", str(profiles_dir)) for a in args]
+    else:
+        args = [*args, "--profiles-dir", str(profiles_dir)]
+    root = profiles_dir.parent
+    before = snapshot(root)
+    line = assert_bad_input(runner.invoke(app, args))
+    assert phrase in line
+    assert snapshot(root) == before  # nothing written, nothing overwritten

@@ -1,0 +1,275 @@
+"""``liftcli trajectory generate`` and ``preview``: happy paths, and every bad input in one table.
+
+A bad input exits 2 with exactly one stderr line starting ``liftcli: error:``, no traceback,
+and neither writes the ``--out`` file nor touches one that exists.
+"""
+
+from __future__ import annotations
+
+import json
+import stat
+import subprocess
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import EXAMPLES, assert_bad_input, snapshot
+from typer.testing import CliRunner
+
+from liftcli import export
+from liftcli.cli.app import app
+
+GOLDEN_CSV = Path(__file__).resolve().parent / "golden" / "subject3_trajectory.csv"
+SUBJECT3_FORCES = EXAMPLES / "forces" / "subject3.csv"
+HEADER = "posture,chest_n,armpit_n,foot_x_n,foot_y_n"
+ROWS = SUBJECT3_FORCES.read_text(encoding="utf-8").splitlines()[1:]
+
+
+def _generate(profiles_dir: Path, *args: str) -> list[str]:
+    return [
+        "trajectory", "generate", "subject3", "--forces", str(SUBJECT3_FORCES),
+        "--profiles-dir", str(profiles_dir), *args,
+    ]  # fmt: skip
+
+
+# ---------------------------------------------------------------------------------------------
+# Happy paths.
+
+
+def test_generate_csv_is_the_golden_file(
+    runner: CliRunner, profiles_dir: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "lift.csv"
+    result = runner.invoke(app, _generate(profiles_dir, "--rate", "10", "--out", str(out)))
+    assert result.exit_code == 0, result.stderr
+    assert result.stdout.strip() == f"wrote {out} (261 samples, 26 s)"
+    assert stat.S_IMODE(out.stat().st_mode) == 0o600
+    got = export.read_trajectory_csv(out)
+    want = export.read_trajectory_csv(GOLDEN_CSV)
+    for name in export.CSV_COLUMNS:
+        np.testing.assert_allclose(got[name], want[name], rtol=1e-8, atol=1e-12)
+    # Subject 3's posture 3 is ill-conditioned: one warning line, and the file is still written.
+    warnings = result.stderr.splitlines()
+    assert warnings and all(w.startswith("liftcli: warning: posture ") for w in warnings)
+
+
+def test_generate_json_to_file_and_stdout(
+    runner: CliRunner, profiles_dir: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "lift.json"
+    result = runner.invoke(app, _generate(profiles_dir, "--out", str(out)))
+    assert result.exit_code == 0, result.stderr
+    doc = json.loads(out.read_text(encoding="utf-8"))
+    assert len(doc["samples"]["t_s"]) == 2601  # 100 Hz default
+    assert [k["t_s"] for k in doc["keyframes"]] == [0.0, 5.0, 10.0, 18.0, 26.0]
+    printed = runner.invoke(app, _generate(profiles_dir))
+    assert printed.exit_code == 0, printed.stderr
+    assert json.loads(printed.stdout) == doc  # stdout holds the JSON and nothing else
+    assert "liftcli: warning" not in printed.stdout
+    assert printed.stderr.startswith("liftcli: warning: posture 3:")
+
+
+def test_generate_duration_and_rate(runner: CliRunner, profiles_dir: Path, tmp_path: Path) -> None:
+    out = tmp_path / "slow.json"
+    result = runner.invoke(
+        app, _generate(profiles_dir, "--duration", "52", "--rate", "20", "--out", str(out))
+    )
+    assert result.exit_code == 0, result.stderr
+    doc = json.loads(out.read_text(encoding="utf-8"))
+    assert doc["duration_s"] == 52.0 and doc["rate_hz"] == 20.0
+    assert [k["t_s"] for k in doc["keyframes"]] == [0.0, 10.0, 20.0, 36.0, 52.0]
+    assert len(doc["samples"]["t_s"]) == 52 * 20 + 1
+
+
+def test_generate_with_robot_config(runner: CliRunner, profiles_dir: Path, tmp_path: Path) -> None:
+    config = tmp_path / "robot.toml"
+    config.write_text('name = "test rig"\n[ankle]\nx_m = 0.70\n', encoding="utf-8")
+    out = tmp_path / "lift.json"
+    result = runner.invoke(
+        app, _generate(profiles_dir, "--robot-config", str(config), "--out", str(out))
+    )
+    assert result.exit_code == 0, result.stderr
+    doc = json.loads(out.read_text(encoding="utf-8"))
+    assert doc["robot"]["name"] == "test rig"
+    assert doc["robot"]["ankle"]["x_m"] == 0.70
+
+
+def test_preview(runner: CliRunner, profiles_dir: Path) -> None:
+    result = runner.invoke(
+        app,
+        [
+            "trajectory", "preview", "subject3", "--forces", str(SUBJECT3_FORCES),
+            "--profiles-dir", str(profiles_dir), "--width", "80", "--height", "30",
+        ],
+    )  # fmt: skip
+    assert result.exit_code == 0, result.stderr
+    for posture in ("C0", "C1", "C2", "C3", "C4"):
+        assert posture in result.stdout
+    assert "subject3: 1610 mm, 45.3 kg, 26 s lift" in result.stdout
+    assert "x (mm)" in result.stdout and "alpha (deg)" in result.stdout
+    assert len(result.stdout.splitlines()) > 30  # the table and three plots
+
+
+def test_generate_imports_neither_torch_nor_scipy(tmp_path: Path, profiles_dir: Path) -> None:
+    driver = (
+        "import sys\n"
+        "from liftcli.cli import main\n"
+        f"rc = main({_generate(profiles_dir, '--out', str(tmp_path / 'x.csv'))!r})\n"
+        "heavy = sorted(m for m in sys.modules if m.split('.')[0] in ('torch', 'scipy'))\n"
+        "print(rc, heavy)\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", driver], capture_output=True, text=True, timeout=60, check=False
+    )
+    assert done.stdout.strip().splitlines()[-1] == "0 []", done.stdout + done.stderr
+    assert (tmp_path / "x.csv").is_file()
+
+
+# ---------------------------------------------------------------------------------------------
+# Bad input, one table.
+
+Setup = Callable[[Path], None]
+
+
+def _file(name: str, text: str) -> Setup:
+    def setup(folder: Path) -> None:
+        (folder / name).write_text(text, encoding="utf-8")
+
+    return setup
+
+
+def _forces(rows: list[str], header: str = HEADER) -> Setup:
+    return _file("forces.csv", "\n".join([header, *rows]) + "\n")
+
+
+def _profile(name: str, text: str) -> Setup:
+    def setup(folder: Path) -> None:
+        (folder / "profiles" / name).write_text(text, encoding="utf-8")
+
+    return setup
+
+
+def _none(folder: Path) -> None:
+    pass
+
+
+# Each case: (set-up in the work folder, the arguments, a phrase the message must contain).
+# {w} is the work folder (it holds profiles/, forces.csv, robot.toml); --profiles-dir {w}/profiles
+# is added to every command. {forces} is forces.csv if the set-up wrote one, else Subject 3's.
+GEN = ["trajectory", "generate"]
+PREVIEW = ["trajectory", "preview"]
+F = ["--forces", "{forces}"]
+R = ["--robot-config", "{w}/robot.toml"]
+BAD_INPUTS: dict[str, tuple[Setup, list[str], str]] = {
+    "missing profile": (_none, [*GEN, "nobody", *F], "profile 'nobody' not found"),
+    "bad profile id": (_none, [*GEN, "no/such", *F], "profile id 'no/such' is not valid"),
+    "malformed profile": (_profile("broken.toml", "id = [\n"), [*GEN, "broken", *F],
+                          "not valid TOML"),
+    "profile height out of range": (
+        _profile("tall.toml", 'id = "tall"\nheight_mm = 2500\nweight_kg = 70\n'),
+        [*GEN, "tall", *F], "height_mm 2500 mm is outside the accepted range 1200-2100 mm"),
+    "profile weight out of range": (
+        _profile("light.toml", 'id = "light"\nheight_mm = 1700\nweight_kg = 12\n'),
+        [*GEN, "light", *F], "weight_kg 12 kg is outside the accepted range 30-150 kg"),
+    "forces file missing": (_none, [*GEN, "demo", "--forces", "{w}/none.csv"], "no such file"),
+    "forces wrong header": (_forces(ROWS, "posture,chest,armpit,fx,fy"), [*GEN, "demo", *F],
+                            "header must be posture,chest_n,armpit_n,foot_x_n,foot_y_n"),
+    "forces four rows": (_forces(ROWS[:4]), [*GEN, "demo", *F], "needs 5 rows"),
+    "forces six rows": (_forces([*ROWS, ROWS[0]]), [*GEN, "demo", *F], "needs 5 rows"),
+    "forces duplicate posture": (_forces([*ROWS[:4], ROWS[0]]), [*GEN, "demo", *F],
+                                 "line 6: posture 0 appears twice"),
+    "forces non-numeric": (_forces([ROWS[0], "1,lots,15.06,2.05,78.87", *ROWS[2:]]),
+                           [*GEN, "demo", *F], "line 3: chest_n 'lots' is not a number"),
+    "forces nan": (_forces([*ROWS[:2], "2,269.50,nan,2.97,76.99", *ROWS[3:]]),
+                   [*GEN, "demo", *F], "line 4: armpit_n is nan"),
+    "forces negative": (_forces([*ROWS[:3], "3,252.63,14.25,-5.44,102.50", ROWS[4]]),
+                        [*GEN, "demo", *F], "line 5: foot_x_n -5.44 N is negative"),
+    "forces infeasible": (_forces([*ROWS[:4], "4,20.0,16.24,30.0,100.03"]), [*GEN, "demo", *F],
+                          "posture 4: horizontal foot force 30 N is larger than the chest"),
+    "forces zero chest": (_forces(["0,0,20.79,5.69,89.09", *ROWS[1:]]), [*GEN, "demo", *F],
+                          "posture 0: chest force 0 N must be positive"),
+    "out suffix": (_none, [*GEN, "demo", *F, "--out", "{w}/lift.txt"], "use a .json or .csv"),
+    "out no suffix": (_none, [*GEN, "demo", *F, "--out", "{w}/lift"], "use a .json or .csv"),
+    "duration too short": (_none, [*GEN, "demo", *F, "--duration", "1"],
+                           "duration 1.0 s is outside the accepted range 5-600 s"),
+    "duration too long": (_none, [*GEN, "demo", *F, "--duration", "601"], "duration 601.0 s"),
+    "duration nan": (_none, [*GEN, "demo", *F, "--duration", "nan"], "duration nan s"),
+    "duration negative": (_none, [*GEN, "demo", *F, "--duration=-26"], "duration -26.0 s"),
+    "duration text": (_none, [*GEN, "demo", *F, "--duration", "long"], "--duration"),
+    "rate zero": (_none, [*GEN, "demo", *F, "--rate", "0"],
+                  "rate 0.0 Hz is outside the accepted range 1-1000 Hz"),
+    "rate too high": (_none, [*GEN, "demo", *F, "--rate", "5000"], "rate 5000.0 Hz"),
+    "rate inf": (_none, [*GEN, "demo", *F, "--rate", "inf"], "rate inf Hz"),
+    "rate text": (_none, [*GEN, "demo", *F, "--rate", "fast"], "--rate"),
+    "unknown option": (_none, [*GEN, "demo", *F, "--speed", "2"], "No such option: --speed"),
+    "missing id": (_none, [*GEN, *F], "Missing argument 'ID'"),
+    "robot config missing": (_none, [*GEN, "demo", *F, "--robot-config", "{w}/none.toml"],
+                             "cannot read"),
+    "robot config malformed": (_file("robot.toml", "[axes.x\n"), [*GEN, "demo", *F, *R],
+                               "not valid TOML"),
+    "robot config unknown key": (_file("robot.toml", "[axes.x]\nmax_speed = 1\n"),
+                                 [*GEN, "demo", *F, *R], "unknown key 'axes.x.max_speed'"),
+    "robot config text value": (_file("robot.toml", '[ankle]\nx_m = "far"\n'),
+                                [*GEN, "demo", *F, *R], "'ankle.x_m' must be a number"),
+    "robot config min above max": (_file("robot.toml", "[axes.y]\nmin_m = 2.0\n"),
+                                   [*GEN, "demo", *F, *R], "axis y has min >= max"),
+    "robot config zero speed": (_file("robot.toml", "[axes.alpha]\nmax_speed_deg_s = 0\n"),
+                                [*GEN, "demo", *F, *R], "needs positive speed"),
+    "robot limit violated": (_file("robot.toml", "[axes.y]\nmax_speed_m_s = 0.001\n"),
+                             [*GEN, "demo", *F, *R], "axis y: speed "),
+    "robot range violated": (_file("robot.toml", "[axes.x]\nmax_m = 0.1\n"),
+                             [*GEN, "demo", *F, *R], "axis x: position "),
+    "preview missing profile": (_none, [*PREVIEW, "nobody", *F], "profile 'nobody' not found"),
+    "preview bad forces": (_forces(ROWS[:3]), [*PREVIEW, "demo", *F], "needs 5 rows"),
+    "preview infeasible": (_forces(["0,257.59,20.79,300,89.09", *ROWS[1:]]),
+                           [*PREVIEW, "demo", *F], "posture 0: horizontal foot force"),
+    "preview bad duration": (_none, [*PREVIEW, "demo", *F, "--duration", "0"], "duration 0.0 s"),
+    "preview unknown option": (_none, [*PREVIEW, "demo", *F, "--out", "x.csv"],
+                               "No such option: --out"),
+    "preview bad robot config": (_file("robot.toml", "nonsense = 1\n"),
+                                 [*PREVIEW, "demo", *F, *R], "unknown key 'nonsense'"),
+}  # fmt: skip
+
+
+def _args(case: str, work: Path) -> list[str]:
+    _, args, _ = BAD_INPUTS[case]
+    forces = work / "forces.csv" if (work / "forces.csv").exists() else SUBJECT3_FORCES
+    out = [a.replace("{w}", str(work)).replace("{forces}", str(forces)) for a in args]
+    return [*out, "--profiles-dir", str(work / "profiles")]
+
+
+@pytest.mark.parametrize("existing_out", [False, True], ids=["new-out", "existing-out"])
+@pytest.mark.parametrize("case", sorted(BAD_INPUTS))
+def test_bad_input(
+    case: str, existing_out: bool, runner: CliRunner, profiles_dir: Path, tmp_path: Path
+) -> None:
+    setup, _, phrase = BAD_INPUTS[case]
+    work = profiles_dir.parent
+    assert work == tmp_path
+    setup(work)
+    args = _args(case, work)
+    if "--out" not in args and args[:2] == GEN:
+        out = work / "lift.json"
+        if existing_out:
+            out.write_text("a lift the technician approved\n", encoding="utf-8")
+        args = [*args, "--out", str(out)]
+    elif existing_out and "--out" in args:
+        Path(args[args.index("--out") + 1]).write_text("kept\n", encoding="utf-8")
+    before = snapshot(work)
+    line = assert_bad_input(runner.invoke(app, args))
+    assert phrase in line, line
+    assert snapshot(work) == before  # nothing written, nothing overwritten
+
+
+def test_unwritable_out_is_bad_input(runner: CliRunner, profiles_dir: Path, tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("x", encoding="utf-8")
+    result = runner.invoke(app, _generate(profiles_dir, "--out", str(blocker / "lift.csv")))
+    assert result.exit_code == 2
+    lines = result.stderr.splitlines()
+    assert lines[-1].startswith("liftcli: error: cannot write ")
+    assert all(line.startswith("liftcli: warning:") for line in lines[:-1])
+    assert "Traceback" not in result.stdout + result.stderr
+    assert blocker.read_text(encoding="utf-8") == "x"
