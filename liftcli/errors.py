@@ -93,3 +93,30 @@ class ProtectiveStop(LiftError):
     """A session ended in a protective stop; the reason is recorded."""
 
     exit_code = EXIT_PROTECTIVE_STOP
+
+
+class ProtocolError(LiftError, ValueError):
+    """Bytes on the hardware link that are not a valid frame of the wire protocol."""
+
+    exit_code = EXIT_BAD_INPUT
+
+
+class LinkError(LiftError, ConnectionError):
+    """The hardware link cannot be used: no port, no answer, a refused handshake.
+
+    Raised before any motion; once a session moves, a failing link is a protective stop.
+    """
+
+    exit_code = EXIT_BAD_INPUT
+
+
+class PreflightError(InputError):
+    """A pre-flight check failed before any motion; the robot did not move."""
+
+
+class RecordingError(InputError, OSError):
+    """A recording cannot be created, read or recovered (nothing moved, or nothing to move)."""
+
+
+class RobotStateError(LiftError, RuntimeError):
+    """A robot was asked for what its state forbids, e.g. motion while not enabled (a bug)."""

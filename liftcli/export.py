@@ -2,7 +2,8 @@
 
 CSV columns: ``t_s,x_m,y_m,alpha_deg,vx_m_s,vy_m_s,valpha_deg_s``, one row per sample.
 JSON: ``profile``, ``forces``, ``keyframes``, ``samples`` (the CSV columns as arrays),
-``warnings``, and the parameters that made it.
+``warnings``, ``in_training_range`` (the force model's extrapolation guard; null when the forces
+came from a file), and the parameters that made it.
 """
 
 from __future__ import annotations
@@ -87,8 +88,13 @@ def _finite_or_none(v: float) -> float | None:
 
 
 def trajectory_document(
-    traj: Trajectory, samples: Samples, robot: RobotConfig, rate_hz: float
+    traj: Trajectory,
+    samples: Samples,
+    robot: RobotConfig,
+    rate_hz: float,
+    in_training_range: bool | None = None,
 ) -> dict[str, Any]:
+    """``in_training_range``: the force model's guard verdict; None for forces from a file."""
     return {
         "format": "liftcli-trajectory",
         "format_version": FORMAT_VERSION,
@@ -110,11 +116,19 @@ def trajectory_document(
         "keyframes": keyframe_dicts(traj),
         "samples": {name: col.tolist() for name, col in sample_columns(samples).items()},
         "warnings": [f.to_dict() for f in traj.findings],
+        "in_training_range": in_training_range,
     }
 
 
-def render_json(traj: Trajectory, samples: Samples, robot: RobotConfig, rate_hz: float) -> str:
-    return json.dumps(trajectory_document(traj, samples, robot, rate_hz), indent=1) + "\n"
+def render_json(
+    traj: Trajectory,
+    samples: Samples,
+    robot: RobotConfig,
+    rate_hz: float,
+    in_training_range: bool | None = None,
+) -> str:
+    doc = trajectory_document(traj, samples, robot, rate_hz, in_training_range)
+    return json.dumps(doc, indent=1) + "\n"
 
 
 def output_format(path: Path) -> str:
@@ -125,10 +139,18 @@ def output_format(path: Path) -> str:
 
 
 def write_trajectory(
-    path: Path, traj: Trajectory, samples: Samples, robot: RobotConfig, rate_hz: float
+    path: Path,
+    traj: Trajectory,
+    samples: Samples,
+    robot: RobotConfig,
+    rate_hz: float,
+    in_training_range: bool | None = None,
 ) -> None:
     fmt = output_format(path)
-    text = render_json(traj, samples, robot, rate_hz) if fmt == "json" else render_csv(samples)
+    if fmt == "json":
+        text = render_json(traj, samples, robot, rate_hz, in_training_range)
+    else:
+        text = render_csv(samples)
     atomic_write_private(path, text)
 
 

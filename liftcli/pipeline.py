@@ -1,6 +1,6 @@
 """The whole planning job behind ``trajectory generate`` and ``trajectory preview``.
 
-profile id -> profile -> comfort forces (a file, or later the force model) -> trajectory,
+profile id -> profile -> comfort forces (a file, else the force model) -> trajectory,
 checked against the robot's limits and sampled.
 """
 
@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from liftcli.compensation import PAPER_DURATION_S
-from liftcli.errors import InputError
+from liftcli.errors import LiftError
 from liftcli.profiles import Profile, load_profile, profiles_dir
 from liftcli.robotconfig import RobotConfig, load_robot_config
 from liftcli.statics import ComfortForces
@@ -37,12 +37,27 @@ class Plan:
     rate_hz: float
 
 
-def resolve_forces(profile: Profile, forces_path: Path | None) -> ForceSource:
-    if forces_path is None:
-        raise InputError("no comfort forces: pass --forces FILE")
-    from liftcli.forces.table import read_forces_csv
+def resolve_forces(
+    profile: Profile, forces_path: Path | None, model_path: Path | None = None
+) -> ForceSource:
+    """The forces file when one is given, else the force model's prediction for the profile.
 
-    return ForceSource(read_forces_csv(forces_path), f"file:{forces_path}")
+    The model (``model_path``, or the one shipped with liftcli) runs in numpy: no torch here.
+    Its extrapolation warnings and ``in_training_range`` travel with the forces.
+    """
+    if forces_path is not None:
+        from liftcli.forces.table import read_forces_csv
+
+        return ForceSource(read_forces_csv(forces_path), f"file:{forces_path}")
+    from liftcli.forces.model import load_model, predict
+
+    prediction = predict(load_model(model_path), profile.height_m, profile.weight_kg)
+    return ForceSource(
+        prediction.forces,
+        f"model:{prediction.model_id}",
+        prediction.warnings,
+        prediction.in_training_range,
+    )
 
 
 def plan(
@@ -53,9 +68,17 @@ def plan(
     robot_config: Path | None = None,
     duration_s: float = PAPER_DURATION_S,
     rate_hz: float = DEFAULT_RATE_HZ,
+    model_path: Path | None = None,
 ) -> Plan:
     profile = load_profile(profile_id, profiles_dir(profiles_folder))
     robot = load_robot_config(robot_config)
-    source = resolve_forces(profile, forces_path)
-    traj, samples = generate(profile, source.forces, robot, duration_s, rate_hz)
+    source = resolve_forces(profile, forces_path, model_path)
+    try:
+        traj, samples = generate(profile, source.forces, robot, duration_s, rate_hz)
+    except LiftError as exc:
+        if source.in_training_range is False:
+            # The failure is probably the extrapolation's; the CLI prints warnings only for a
+            # plan that succeeds, so the one line that reaches the user must say so.
+            exc.args = (f"{exc} (model forces: {'; '.join(source.warnings)})",)
+        raise
     return Plan(profile, robot, source, traj, samples, rate_hz)

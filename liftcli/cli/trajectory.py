@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from liftcli.cli.common import ProfilesDirOption, RobotConfigOption, out_console, warn
+from liftcli.cli.model import ModelOption
 
 if TYPE_CHECKING:
     from liftcli.pipeline import Plan
@@ -29,7 +30,7 @@ DurationOption = Annotated[
 RateOption = Annotated[float, typer.Option("--rate", help="Sample rate in Hz.")]
 
 
-def _plan(profile_id: str, profiles_dir, forces, robot_config, duration, rate) -> Plan:  # type: ignore[no-untyped-def]
+def _plan(profile_id: str, profiles_dir, forces, robot_config, duration, rate, model=None) -> Plan:  # type: ignore[no-untyped-def]
     from liftcli.pipeline import plan
 
     result = plan(
@@ -39,6 +40,7 @@ def _plan(profile_id: str, profiles_dir, forces, robot_config, duration, rate) -
         robot_config=robot_config,
         duration_s=duration,
         rate_hz=rate,
+        model_path=model,
     )
     for message in result.source.warnings:
         warn(message)
@@ -61,19 +63,26 @@ def generate(
     ] = None,
     profiles_dir: ProfilesDirOption = None,
     robot_config: RobotConfigOption = None,
+    model: ModelOption = None,
 ) -> None:
-    """Compute the lift trajectory for a profile; write it as JSON or CSV."""
+    """Compute the lift trajectory for a profile; write it as JSON or CSV.
+
+    The comfort forces come from --forces, else from the force model (--model, or the one
+    shipped with liftcli).
+    """
     from liftcli import export
 
     if out is not None:
         export.output_format(out)  # refuse a bad name before any work
-    result = _plan(profile_id, profiles_dir, forces, robot_config, duration, rate)
+    result = _plan(profile_id, profiles_dir, forces, robot_config, duration, rate, model)
+    in_range = result.source.in_training_range
     if out is None:
         typer.echo(
-            export.render_json(result.trajectory, result.samples, result.robot, rate), nl=False
+            export.render_json(result.trajectory, result.samples, result.robot, rate, in_range),
+            nl=False,
         )
         return
-    export.write_trajectory(out, result.trajectory, result.samples, result.robot, rate)
+    export.write_trajectory(out, result.trajectory, result.samples, result.robot, rate, in_range)
     typer.echo(
         f"wrote {out} ({len(result.samples.t_s)} samples, {result.trajectory.duration_s:g} s)"
     )

@@ -1,0 +1,95 @@
+"""Speed of the comfort-force model (issue 3's targets). Prints figures; asserts nothing.
+
+* training on the bundled cohort (default settings, in-process; torch's import timed apart):
+  target < 60 s on two cores;
+* the population envelope of 10,000 people (100 x 100 grid), in-process: target < 2 s;
+* ``liftcli model predict`` as a whole process (the shipped model, numpy only);
+* ``liftcli trajectory generate`` with the model (no --forces) as a whole process.
+
+Run: ``python benchmarks/bench_forces.py [--repeat N]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def wall(cmd: list[str], repeat: int, env: dict[str, str] | None = None) -> list[float]:
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        subprocess.run(cmd, check=True, capture_output=True, cwd=REPO, env=env)
+        times.append(time.perf_counter() - start)
+    return times
+
+
+def report(name: str, times: list[float], target: str) -> None:
+    print(
+        f"{name:<48} median {statistics.median(times) * 1000:8.1f} ms  "
+        f"min {min(times) * 1000:8.1f} ms  (n={len(times)}; target {target})"
+    )
+
+
+def training(repeat: int) -> None:
+    start = time.perf_counter()
+    import torch  # noqa: F401
+
+    from liftcli.forces import network
+
+    report("import torch and liftcli.forces.network", [time.perf_counter() - start], "-")
+    from liftcli.forces.cohort import bundled_cohort_path, read_cohort_csv
+
+    cohort = read_cohort_csv(bundled_cohort_path())
+    times, epochs = [], 0
+    for _ in range(repeat):
+        start = time.perf_counter()
+        model = network.train(cohort)
+        times.append(time.perf_counter() - start)
+        epochs = model.training["epochs_run"]
+    report(f"train on the bundled cohort ({epochs} epochs, 5 members)", times, "< 60 s")
+
+
+def envelope(repeat: int) -> None:
+    from liftcli.forces.envelope import compute_envelope, grid
+    from liftcli.forces.model import load_model
+    from liftcli.robotconfig import load_robot_config
+
+    model, robot = load_model(), load_robot_config()
+    h, w = grid((1500, 1900), (40, 100), 100)
+    compute_envelope(model, robot, h, w)  # warm up
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        compute_envelope(model, robot, h, w)
+        times.append(time.perf_counter() - start)
+    report(f"envelope of {h.size} people in-process", times, "< 2000 ms")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=5)
+    args = parser.parse_args()
+    liftcli = [sys.executable, "-m", "liftcli"]
+    env = dict(os.environ, LIFTCLI_PROFILES=str(REPO / "profiles"))
+
+    predict_t = wall([*liftcli, "model", "predict", "subject1"], args.repeat, env)
+    report("liftcli model predict subject1 (whole process)", predict_t, "-")
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [*liftcli, "trajectory", "generate", "subject1", "--out", str(Path(tmp) / "t.csv")]
+        gen_t = wall(cmd, args.repeat, env)
+    report("liftcli trajectory generate, model forces", gen_t, "< 1000 ms")
+    envelope(max(args.repeat, 5))
+    training(max(1, args.repeat // 2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,301 @@
+"""``liftcli model``: train, evaluate, inspect and run the comfort-force model."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any
+
+import typer
+
+from liftcli.cli.common import ProfilesDirOption, err_console, out_console, warn
+
+if TYPE_CHECKING:
+    from liftcli.forces.model import ForceModel, Prediction
+
+app = typer.Typer(
+    help="The comfort-force model: train, evaluate, inspect, predict.", no_args_is_help=True
+)
+
+ModelOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--model",
+        help="Model directory (default: the model shipped with liftcli, trained on its derived "
+        "cohort).",
+        show_default=False,
+    ),
+]
+JsonOption = Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")]
+CohortArgument = Annotated[
+    Path,
+    typer.Argument(
+        metavar="COHORT.csv",
+        help="Cohort CSV: subject,height_mm,weight_kg,posture,chest_n,armpit_n,foot_x_n,foot_y_n"
+        "[,split].",
+        show_default=False,
+    ),
+]
+
+
+def _network() -> Any:
+    """The torch training module, or a one-line 'install liftcli[model]' error."""
+    try:
+        from liftcli.forces import network
+    except ModuleNotFoundError as exc:
+        if exc.name == "torch":
+            from liftcli.errors import MissingDependencyError
+
+            raise MissingDependencyError("torch", "model") from None
+        raise
+    return network
+
+
+@app.command("train")
+def train(
+    cohort: CohortArgument,
+    out: Annotated[
+        Path, typer.Option("--out", help="Directory to write model.json into.", show_default=False)
+    ],
+    members: Annotated[int, typer.Option("--members", help="Networks in the ensemble.")] = 5,
+    hidden: Annotated[int, typer.Option("--hidden", help="Hidden units per network.")] = 16,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the first member.")] = 0,
+    max_epochs: Annotated[int, typer.Option("--max-epochs", help="Epochs at most.")] = 3000,
+    patience: Annotated[
+        int, typer.Option("--patience", help="Epochs without validation progress before stopping.")
+    ] = 300,
+    force: Annotated[
+        bool, typer.Option("--force", help="Overwrite an existing model.json.")
+    ] = False,
+) -> None:
+    """Train an ensemble on a cohort (early stopping on its validation split)."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    network = _network()
+    config = network.TrainConfig(
+        members=members, hidden=hidden, seed=seed, max_epochs=max_epochs, patience=patience
+    )
+    config.check()  # refuse bad settings before reading anything
+    bar = Progress(
+        TextColumn("training"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("epochs"),
+        TimeElapsedColumn(),
+        console=err_console(),
+        transient=True,
+    )
+    tasks: list[Any] = []
+
+    def on_epoch(done: int, total: int) -> None:
+        if not tasks:  # start at the first epoch: a refused cohort leaves stderr one line
+            bar.start()
+            tasks.append(bar.add_task("train", total=total))
+        bar.update(tasks[0], completed=done)
+
+    try:
+        model, path = network.train_file(cohort, out, config, on_epoch, overwrite=force)
+    finally:
+        if tasks:
+            bar.stop()
+    run = model.training
+    typer.echo(
+        f"trained {model.members} networks 2-{model.hidden}-20 on {model.cohort.source}: "
+        f"{run['epochs_run']} epochs (best {', '.join(map(str, run['best_epochs']))})"
+    )
+    _metrics_table(model)
+    typer.echo(f"wrote {path} (model {model.model_id})")
+
+
+def _metrics_table(model: ForceModel) -> None:
+    from rich.table import Table
+
+    table = Table("split", "subjects", "MAE (N)", title="mean absolute error over the 20 forces")
+    for name in ("train", "validation", "test"):
+        value = model.metrics.get(f"{name}_mae_n")
+        table.add_row(
+            name, str(model.cohort.splits.get(name, 0)), "-" if value is None else f"{value:.2f}"
+        )
+    out_console().print(table)
+
+
+@app.command("evaluate")
+def evaluate(
+    cohort: CohortArgument,
+    model: ModelOption = None,
+    as_json: JsonOption = False,
+) -> None:
+    """Errors of a model on every subject of a cohort (a clinic's own, or the bundled one)."""
+    from liftcli.forces.model import evaluate_file
+
+    result = evaluate_file(cohort, model)
+    outside = [s.subject for s in result.subjects if not s.in_training_range]
+    if outside:
+        warn(
+            f"{len(outside)} subject(s) lie outside the model's training cohort "
+            f"({', '.join(outside)}): their forces are extrapolated"
+        )
+    if as_json:
+        doc = {
+            "model_id": result.model_id,
+            "cohort": result.cohort_source,
+            "mae_n": result.by_split,
+            "subjects": [
+                {
+                    "subject": s.subject,
+                    "split": s.split,
+                    "height_mm": s.height_mm,
+                    "weight_kg": s.weight_kg,
+                    "mae_n": s.mae_n,
+                    "relative_mae": s.relative_mae,
+                    "in_training_range": s.in_training_range,
+                }
+                for s in result.subjects
+            ],
+        }
+        typer.echo(json.dumps(doc, indent=1))
+        return
+    from rich.table import Table
+
+    table = Table(
+        "subject",
+        "split",
+        "height (mm)",
+        "weight (kg)",
+        "MAE (N)",
+        "MAE (%)",
+        "in range",
+        title=f"model {result.model_id} on {result.cohort_source}",
+    )
+    for s in result.subjects:
+        table.add_row(
+            s.subject,
+            s.split or "-",
+            f"{s.height_mm:.0f}",
+            f"{s.weight_kg:g}",
+            f"{s.mae_n:.2f}",
+            f"{s.relative_mae * 100:.1f}",
+            "yes" if s.in_training_range else "NO",
+        )
+    out_console().print(table)
+    typer.echo(
+        "MAE (N): " + ", ".join(f"{name} {value:.2f}" for name, value in result.by_split.items())
+    )
+
+
+@app.command("info")
+def info(model: ModelOption = None, as_json: JsonOption = False) -> None:
+    """What a model is: id, versions, architecture, training cohort, metrics."""
+    from liftcli.forces.model import load_model
+
+    m = load_model(model)
+    doc = m.to_dict()
+    doc.pop("weights")
+    doc.pop("normalisation")
+    doc["cohort"].pop("subjects_mm_kg")
+    if as_json:
+        typer.echo(json.dumps(doc, indent=1))
+        return
+    c = m.cohort
+    lines = [
+        ("model id", m.model_id),
+        ("liftcli version", m.liftcli_version),
+        ("networks", f"{m.members} x 2-{m.hidden}-20 ({m.activation})"),
+        ("cohort", f"{c.source} (sha256 {c.sha256[:16]}...)"),
+        ("subjects", ", ".join(f"{n} {k}" for k, n in c.splits.items())),
+        ("height range", f"{c.height_range_mm[0]:.0f}-{c.height_range_mm[1]:.0f} mm"),
+        ("weight range", f"{c.weight_range_kg[0]:g}-{c.weight_range_kg[1]:g} kg"),
+        ("guard distance", f"{m.max_distance:g} (of the ranges)"),
+        ("torch", str(m.training.get("torch_version", "?"))),
+        ("epochs", f"{m.training.get('epochs_run', '?')} (seed {m.training.get('seed', '?')})"),
+    ]
+    for name in ("train", "validation", "test"):
+        value = m.metrics.get(f"{name}_mae_n")
+        lines.append((f"{name} MAE", "-" if value is None else f"{value:.2f} N"))
+    width = max(len(k) for k, _ in lines)
+    for key, value in lines:
+        typer.echo(f"{key:<{width}}  {value}")
+
+
+@app.command("predict")
+def predict(
+    profile_id: Annotated[
+        str | None,
+        typer.Argument(
+            metavar="[ID]",
+            help="Profile id (or give --height-mm and --weight-kg).",
+            show_default=False,
+        ),
+    ] = None,
+    height_mm: Annotated[
+        float | None, typer.Option("--height-mm", help="Height in mm.", show_default=False)
+    ] = None,
+    weight_kg: Annotated[
+        float | None, typer.Option("--weight-kg", help="Weight in kg.", show_default=False)
+    ] = None,
+    model: ModelOption = None,
+    as_json: JsonOption = False,
+    profiles_dir: ProfilesDirOption = None,
+) -> None:
+    """The five postures' comfort forces for a person, with the ensemble's spread."""
+    from liftcli.errors import InputError
+    from liftcli.forces.model import predict_person
+
+    if profile_id is not None and (height_mm is not None or weight_kg is not None):
+        raise InputError("give a profile ID or --height-mm and --weight-kg, not both")
+    if profile_id is None and (height_mm is None or weight_kg is None):
+        raise InputError("give a profile ID, or both --height-mm and --weight-kg")
+    result = predict_person(
+        profile_id=profile_id,
+        height_mm=height_mm,
+        weight_kg=weight_kg,
+        model_path=model,
+        profiles_folder=profiles_dir,
+    )
+    for message in result.warnings:
+        warn(message)
+    if as_json:
+        typer.echo(json.dumps(prediction_document(result), indent=1))
+        return
+    _prediction_table(result)
+
+
+def prediction_document(p: Prediction) -> dict[str, Any]:
+    from liftcli.statics import FORCE_FIELDS
+
+    forces = []
+    for k, (f, sd) in enumerate(zip(p.forces, p.spread, strict=True)):
+        row: dict[str, Any] = {"posture": k}
+        row.update(dict(zip(FORCE_FIELDS, f.as_tuple(), strict=True)))
+        row.update(
+            {f"{name[:-2]}_sd_n": v for name, v in zip(FORCE_FIELDS, sd.as_tuple(), strict=True)}
+        )
+        forces.append(row)
+    return {
+        "model_id": p.model_id,
+        "height_mm": round(p.height_m * 1000.0, 6),
+        "weight_kg": p.weight_kg,
+        "forces": forces,
+        "in_training_range": p.in_training_range,
+        "warnings": list(p.warnings),
+    }
+
+
+def _prediction_table(p: Prediction) -> None:
+    from rich.table import Table
+
+    table = Table(
+        "posture",
+        "chest (N)",
+        "armpit (N)",
+        "foot x (N)",
+        "foot y (N)",
+        title=f"{p.height_m * 1000:.0f} mm, {p.weight_kg:g} kg: model {p.model_id} "
+        f"(mean ± ensemble SD){'' if p.in_training_range else ' EXTRAPOLATED'}",
+    )
+    for k, (f, sd) in enumerate(zip(p.forces, p.spread, strict=True)):
+        table.add_row(
+            f"C{k}",
+            *(f"{v:.2f} ± {s:.2f}" for v, s in zip(f.as_tuple(), sd.as_tuple(), strict=True)),
+        )
+    out_console().print(table)

@@ -1,0 +1,335 @@
+"""Cohort files: the measured comfort forces a force model is trained on.
+
+Format (CSV, UTF-8), one row per subject and posture::
+
+    # comment lines start with '#'; blank lines are ignored
+    subject,height_mm,weight_kg,posture,chest_n,armpit_n,foot_x_n,foot_y_n,split
+    S01,1727,64.3,0,195.60,18.06,34.31,214.09,train
+    ...
+
+* ``subject``: a pseudonymous id (1-64 letters, digits, ``-`` or ``_``); never a name;
+* ``height_mm``, ``weight_kg``: the subject's body, within the profile ranges
+  (:data:`liftcli.profiles.HEIGHT_RANGE_MM`, :data:`liftcli.profiles.WEIGHT_RANGE_KG`), the
+  same on every row of the subject;
+* ``posture``: 0-4 (C0..C4); every subject has all five, each once;
+* the four forces in newtons, in the directions of :class:`liftcli.statics.ComfortForces`,
+  non-negative, at most :data:`MAX_FORCE_N`, and feasible for the statics
+  (:func:`liftcli.statics.check_forces`: a row the inverse cannot turn into a posture would
+  teach the network forces no trajectory can use);
+* ``split`` (optional column): ``train``, ``validation`` or ``test``, the same on every row of
+  the subject. Without the column, :func:`assign_splits` draws one, seeded.
+
+Every problem is refused with the line and the subject named. The file's SHA-256 identifies
+the cohort a model was trained on.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from liftcli.body import Body
+from liftcli.errors import InfeasibleForcesError, ModelError
+from liftcli.profiles import HEIGHT_RANGE_MM, ID_PATTERN, WEIGHT_RANGE_KG
+from liftcli.statics import FORCE_FIELDS, ComfortForces, check_forces
+
+N_POSTURES = 5
+N_OUTPUTS = N_POSTURES * len(FORCE_FIELDS)  # 20: posture-major, FORCE_FIELDS within a posture
+SPLITS = ("train", "validation", "test")
+HEADER = ("subject", "height_mm", "weight_kg", "posture", *FORCE_FIELDS)
+HEADER_WITH_SPLIT = (*HEADER, "split")
+MAX_FORCE_N = 2000.0  # about three times the heaviest accepted body weight (150 kg)
+DEFAULT_SPLIT_SEED = 0
+
+
+@dataclass(frozen=True)
+class CohortSubject:
+    """One subject: body and the comfort forces at the five postures."""
+
+    subject: str
+    height_m: float
+    weight_kg: float
+    forces: tuple[ComfortForces, ...]  # postures 0-4
+    split: str | None = None  # train, validation, test; None before assign_splits
+
+    @property
+    def height_mm(self) -> float:
+        return self.height_m * 1000.0
+
+    def targets_n(self) -> tuple[float, ...]:
+        """The 20 forces, posture-major: posture 0's chest, armpit, foot x, foot y, then 1's..."""
+        return tuple(v for f in self.forces for v in f.as_tuple())
+
+
+@dataclass(frozen=True)
+class Cohort:
+    subjects: tuple[CohortSubject, ...]
+    source: str  # the file's name (never its folder: a clinic's path says where it is)
+    sha256: str  # of the file's bytes
+
+    def split(self, name: str) -> tuple[CohortSubject, ...]:
+        return tuple(s for s in self.subjects if s.split == name)
+
+    @property
+    def height_range_mm(self) -> tuple[float, float]:
+        heights = [s.height_mm for s in self.subjects]
+        return (min(heights), max(heights))
+
+    @property
+    def weight_range_kg(self) -> tuple[float, float]:
+        weights = [s.weight_kg for s in self.subjects]
+        return (min(weights), max(weights))
+
+
+def inputs_array(subjects: Sequence[CohortSubject]) -> np.ndarray:
+    """(n, 2): height_m, weight_kg."""
+    return np.array([(s.height_m, s.weight_kg) for s in subjects], dtype=float).reshape(-1, 2)
+
+
+def targets_array(subjects: Sequence[CohortSubject]) -> np.ndarray:
+    """(n, 20) newtons, posture-major (see :meth:`CohortSubject.targets_n`)."""
+    return np.array([s.targets_n() for s in subjects], dtype=float).reshape(-1, N_OUTPUTS)
+
+
+# ---------------------------------------------------------------------------------------------
+# Reading.
+
+
+@dataclass
+class _Pending:
+    line_no: int
+    height_mm: float
+    weight_kg: float
+    split: str | None
+    forces: dict[int, tuple[ComfortForces, int]]  # posture -> (forces, line)
+
+
+def _number(source: str, line_no: int, subject: str, field: str, cell: str) -> float:
+    where = f"{source} line {line_no} (subject {subject})"
+    try:
+        value = float(cell)
+    except ValueError:
+        raise ModelError(f"{where}: {field} {cell!r} is not a number") from None
+    if not math.isfinite(value):
+        raise ModelError(f"{where}: {field} is {cell}, not a finite number")
+    return value
+
+
+def _in_range(
+    source: str, line_no: int, subject: str, field: str, value: float, low: float, high: float
+) -> float:
+    if not low <= value <= high:
+        raise ModelError(
+            f"{source} line {line_no} (subject {subject}): {field} {value:g} is outside the "
+            f"accepted range {low:g}-{high:g}"
+        )
+    return value
+
+
+def parse_cohort_csv(text: str, source: str, sha256: str | None = None) -> Cohort:
+    """Parse and validate a cohort; ``source`` names it in messages."""
+    if sha256 is None:
+        sha256 = hashlib.sha256(text.encode("utf-8")).hexdigest()
+    lines = [
+        (no, line)
+        for no, line in enumerate(text.splitlines(), start=1)
+        if line.strip() and not line.lstrip().startswith("#")
+    ]
+    if not lines:
+        raise ModelError(f"{source}: no header and no rows")
+    header_no, header_line = lines[0]
+    header = tuple(cell.strip() for cell in next(csv.reader([header_line])))
+    if header not in (HEADER, HEADER_WITH_SPLIT):
+        raise ModelError(
+            f"{source} line {header_no}: header must be {','.join(HEADER)}[,split], "
+            f"got {','.join(header)}"
+        )
+    has_split = header == HEADER_WITH_SPLIT
+    pending: dict[str, _Pending] = {}
+    for line_no, line in lines[1:]:
+        row = [cell.strip() for cell in next(csv.reader([line]))]
+        subject = row[0] if row else ""
+        if len(row) != len(header):
+            raise ModelError(
+                f"{source} line {line_no} (subject {subject or '?'}): expected {len(header)} "
+                f"values, got {len(row)}"
+            )
+        if not ID_PATTERN.fullmatch(subject):
+            raise ModelError(
+                f"{source} line {line_no}: subject {subject!r} is not a valid id (1-64 letters, "
+                "digits, '-' or '_')"
+            )
+        height_mm = _in_range(
+            source,
+            line_no,
+            subject,
+            "height_mm",
+            _number(source, line_no, subject, "height_mm", row[1]),
+            *HEIGHT_RANGE_MM,
+        )
+        weight_kg = _in_range(
+            source,
+            line_no,
+            subject,
+            "weight_kg",
+            _number(source, line_no, subject, "weight_kg", row[2]),
+            *WEIGHT_RANGE_KG,
+        )
+        try:
+            posture = int(row[3])
+        except ValueError:
+            raise ModelError(
+                f"{source} line {line_no} (subject {subject}): posture {row[3]!r} is not 0-4"
+            ) from None
+        if not 0 <= posture < N_POSTURES:
+            raise ModelError(
+                f"{source} line {line_no} (subject {subject}): posture {posture} is not 0-4"
+            )
+        values = [
+            _in_range(
+                source,
+                line_no,
+                subject,
+                name,
+                _number(source, line_no, subject, name, cell),
+                0.0,
+                MAX_FORCE_N,
+            )
+            for name, cell in zip(FORCE_FIELDS, row[4:8], strict=True)
+        ]
+        forces = ComfortForces(*values)
+        try:
+            check_forces(Body(height_mm / 1000.0, weight_kg), forces)
+        except InfeasibleForcesError as exc:
+            raise ModelError(
+                f"{source} line {line_no} (subject {subject}, posture {posture}): {exc}"
+            ) from None
+        split = None
+        if has_split:
+            split = row[8]
+            if split not in SPLITS:
+                raise ModelError(
+                    f"{source} line {line_no} (subject {subject}): split {split!r} is not one "
+                    f"of {', '.join(SPLITS)}"
+                )
+        entry = pending.get(subject)
+        if entry is None:
+            entry = pending[subject] = _Pending(line_no, height_mm, weight_kg, split, {})
+        else:
+            for field, value, first in (
+                ("height_mm", height_mm, entry.height_mm),
+                ("weight_kg", weight_kg, entry.weight_kg),
+                ("split", split, entry.split),
+            ):
+                if value != first:
+                    raise ModelError(
+                        f"{source} line {line_no} (subject {subject}): {field} {value} differs "
+                        f"from {first} on line {entry.line_no}"
+                    )
+        if posture in entry.forces:
+            raise ModelError(
+                f"{source} line {line_no} (subject {subject}): posture {posture} appears twice "
+                f"(first on line {entry.forces[posture][1]})"
+            )
+        entry.forces[posture] = (forces, line_no)
+    if not pending:
+        raise ModelError(f"{source}: no rows after the header")
+    subjects = []
+    for subject, entry in pending.items():
+        missing = [p for p in range(N_POSTURES) if p not in entry.forces]
+        if missing:
+            raise ModelError(
+                f"{source}: subject {subject} (from line {entry.line_no}) lacks posture"
+                f"{'s' if len(missing) > 1 else ''} {', '.join(map(str, missing))}"
+            )
+        subjects.append(
+            CohortSubject(
+                subject,
+                entry.height_mm / 1000.0,
+                entry.weight_kg,
+                tuple(entry.forces[p][0] for p in range(N_POSTURES)),
+                entry.split,
+            )
+        )
+    return Cohort(tuple(subjects), source, sha256)
+
+
+def read_cohort_csv(path: str | Path) -> Cohort:
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except FileNotFoundError:
+        raise ModelError(f"{p}: no such file") from None
+    except OSError as exc:
+        raise ModelError(f"{p}: cannot read ({exc.strerror})") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ModelError(f"{p}: not UTF-8 text") from None
+    return parse_cohort_csv(text, p.name, hashlib.sha256(data).hexdigest())
+
+
+def bundled_cohort_path() -> Path:
+    """The derived cohort shipped with liftcli (see its header and ``docs/force-model.md``)."""
+    return Path(__file__).resolve().parent.parent / "data" / "cohort.csv"
+
+
+# ---------------------------------------------------------------------------------------------
+# Splits.
+
+
+def assign_splits(cohort: Cohort, seed: int = DEFAULT_SPLIT_SEED) -> Cohort:
+    """The cohort with every subject in a split; a file's own split column is kept as it is.
+
+    Without one: 10 % validation and 10 % test (at least one validation subject, and one test
+    subject from five subjects up), drawn with ``seed`` from the subjects sorted by id, so the
+    same file always splits the same way.
+    """
+    if all(s.split is not None for s in cohort.subjects):
+        return cohort
+    if any(s.split is not None for s in cohort.subjects):  # pragma: no cover - parser refuses
+        raise ModelError(f"{cohort.source}: some subjects have a split and some do not")
+    n = len(cohort.subjects)
+    n_val = max(1, round(0.1 * n))
+    n_test = max(1, round(0.1 * n)) if n >= 5 else 0
+    ids = sorted(s.subject for s in cohort.subjects)
+    order = np.random.default_rng(seed).permutation(n)
+    split_of = {}
+    for rank, i in enumerate(order):
+        split_of[ids[i]] = (
+            "validation" if rank < n_val else "test" if rank < n_val + n_test else "train"
+        )
+    return replace(
+        cohort, subjects=tuple(replace(s, split=split_of[s.subject]) for s in cohort.subjects)
+    )
+
+
+def check_trainable(cohort: Cohort) -> None:
+    """A network needs at least two training subjects and one validation subject."""
+    n_train, n_val = len(cohort.split("train")), len(cohort.split("validation"))
+    if n_train < 2 or n_val < 1:
+        raise ModelError(
+            f"{cohort.source}: training needs at least 2 train and 1 validation subject, got "
+            f"{n_train} train and {n_val} validation ({len(cohort.subjects)} subjects in all)"
+        )
+
+
+def render_cohort_csv(subjects: Sequence[CohortSubject], comments: Sequence[str] = ()) -> str:
+    """The CSV text of ``subjects``; ``comments`` become ``#`` lines above the header."""
+    with_split = all(s.split is not None for s in subjects)
+    out = [f"# {c}".rstrip() for c in comments]
+    out.append(",".join(HEADER_WITH_SPLIT if with_split else HEADER))
+    for s in subjects:
+        for posture, f in enumerate(s.forces):
+            cells = [s.subject, f"{s.height_mm:.0f}", f"{s.weight_kg:g}", str(posture)]
+            cells += [f"{v:.2f}" for v in f.as_tuple()]
+            if with_split:
+                cells.append(str(s.split))
+            out.append(",".join(cells))
+    return "\n".join(out) + "\n"

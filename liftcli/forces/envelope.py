@@ -1,0 +1,313 @@
+"""The population envelope: for a grid of people, what the robot must do to lift each of them.
+
+For every (height, weight) cell: the model's forces at the five postures, the inverse statics,
+the compensation and the PCHIP knot velocities, all as numpy arrays over people (the same kernels
+as the single-person path: :func:`liftcli.statics.inverse_arrays`,
+:func:`liftcli.trajectory.pchip_knot_velocities`). Then, per axis, the range over the lift and
+the peak speed and acceleration, in closed form on each cubic segment, with the same rules as
+:func:`liftcli.trajectory.limit_violations`: position is monotone on a PCHIP segment (extremes at
+the knots), velocity is quadratic (extremes at the ends or where acceleration crosses zero),
+acceleration is linear (extremes at the ends).
+
+A cell is *infeasible* when the statics cannot use its predicted forces at some posture (the
+single-person path refuses such forces too); it *breaks the limits* when any axis leaves the
+robot's range or exceeds its speed or acceleration limit.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from liftcli.body import Body
+from liftcli.compensation import PAPER_DURATION_S, compensation_at
+from liftcli.errors import InputError
+from liftcli.forces.model import ForceModel, load_model
+from liftcli.profiles import HEIGHT_RANGE_MM, WEIGHT_RANGE_KG
+from liftcli.robotconfig import AXES, RobotConfig, load_robot_config
+from liftcli.statics import inverse_arrays, leg_terms
+from liftcli.trajectory import check_timing, knot_times_s, pchip_knot_velocities
+
+QUANTITIES = ("position", "speed", "acceleration")
+MAX_CELLS = 250_000
+_TOL = 1e-9  # the relative slack limit_violations allows on speed and acceleration
+
+
+@dataclass(frozen=True, eq=False)
+class Envelope:
+    """Per-cell results, arrays over P people; SI (m, rad); NaN where a cell is infeasible."""
+
+    height_m: np.ndarray  # (P,)
+    weight_kg: np.ndarray  # (P,)
+    in_training_range: np.ndarray  # (P,) bool
+    feasible: np.ndarray  # (P,) bool: the statics can use the forces at all five postures
+    infeasible_postures: np.ndarray  # (P, 5) bool
+    position_min: np.ndarray  # (P, 3): x_m, y_m, alpha_rad over the lift
+    position_max: np.ndarray  # (P, 3)
+    speed_max: np.ndarray  # (P, 3): m/s, m/s, rad/s
+    accel_max: np.ndarray  # (P, 3): m/s^2, m/s^2, rad/s^2
+    robot: RobotConfig
+    duration_s: float
+    model_id: str
+
+    @property
+    def size(self) -> int:
+        return int(self.height_m.shape[0])
+
+    def breaks(self) -> np.ndarray:
+        """(P, 3 axes, 3 quantities) bool: which limit each cell breaks."""
+        lims = [self.robot.axis(a) for a in AXES]
+        lo = np.array([lim.min for lim in lims])
+        hi = np.array([lim.max for lim in lims])
+        speed = np.array([lim.max_speed for lim in lims])
+        accel = np.array([lim.max_accel for lim in lims])
+        with np.errstate(invalid="ignore"):
+            return np.stack(
+                [
+                    (self.position_min < lo) | (self.position_max > hi),
+                    self.speed_max > speed * (1 + _TOL),
+                    self.accel_max > accel * (1 + _TOL),
+                ],
+                axis=-1,
+            )
+
+    @property
+    def ok(self) -> np.ndarray:
+        """(P,) bool: feasible and within every limit."""
+        return self.feasible & ~self.breaks().any(axis=(1, 2))
+
+    def problems(self, i: int) -> list[str]:
+        """What is wrong with cell ``i``, in edge units, one phrase per problem."""
+        if not self.feasible[i]:
+            postures = ", ".join(str(k) for k in np.flatnonzero(self.infeasible_postures[i]))
+            return [f"forces unusable by the statics at posture {postures}"]
+        out = []
+        broken = self.breaks()[i]
+        for j, axis in enumerate(AXES):
+            lim = self.robot.axis(axis)
+            if broken[j, 0]:
+                lo, hi = self.position_min[i, j], self.position_max[i, j]
+                if lo < lim.min:
+                    out.append(f"{axis} min {_fmt(axis, lo)} < {_fmt(axis, lim.min)}")
+                if hi > lim.max:
+                    out.append(f"{axis} max {_fmt(axis, hi)} > {_fmt(axis, lim.max)}")
+            if broken[j, 1]:
+                out.append(
+                    f"{axis} speed {_fmt(axis, self.speed_max[i, j])}/s > "
+                    f"{_fmt(axis, lim.max_speed)}/s"
+                )
+            if broken[j, 2]:
+                out.append(
+                    f"{axis} acceleration {_fmt(axis, self.accel_max[i, j])}/s^2 > "
+                    f"{_fmt(axis, lim.max_accel)}/s^2"
+                )
+        return out
+
+
+def _fmt(axis: str, value: float) -> str:
+    if axis == "alpha":
+        return f"{math.degrees(value):.1f} deg"
+    return f"{value * 1000:.0f} mm"
+
+
+# ---------------------------------------------------------------------------------------------
+# Computation.
+
+
+def segment_peaks(
+    t_knots: np.ndarray, y: np.ndarray, dy: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Peak |velocity| and |acceleration| over a cubic Hermite, knots on axis -2: (..., axes).
+
+    The rules of :func:`liftcli.trajectory.limit_violations`, vectorised: acceleration is linear
+    on a segment, so its extremes are at the ends; velocity is quadratic, so its extremes are at
+    the ends or where the acceleration crosses zero.
+    """
+    h = np.diff(t_knots)[:, None]  # (n-1, 1)
+    y0, y1 = y[..., :-1, :], y[..., 1:, :]
+    m0, m1 = dy[..., :-1, :], dy[..., 1:, :]
+    a0 = (-6 * (y0 - y1)) / (h * h) + (-4 * m0 - 2 * m1) / h
+    a1 = (6 * (y0 - y1)) / (h * h) + (2 * m0 + 4 * m1) / h
+    with np.errstate(divide="ignore", invalid="ignore"):
+        crosses = ((a0 > 0) != (a1 > 0)) & (a0 != a1)
+        s = np.where(crosses, a0 / (a0 - a1), 0.0)
+    s2 = s * s
+    v_mid = ((6 * s2 - 6 * s) * (y0 - y1)) / h + (3 * s2 - 4 * s + 1) * m0 + (3 * s2 - 2 * s) * m1
+    v_mid = np.where(crosses, np.abs(v_mid), 0.0)
+    speed = np.maximum(np.abs(dy).max(axis=-2), v_mid.max(axis=-2))
+    accel = np.maximum(np.abs(a0), np.abs(a1)).max(axis=-2)
+    return speed, accel
+
+
+def compute_envelope(
+    model: ForceModel,
+    robot: RobotConfig,
+    height_m: np.ndarray,
+    weight_kg: np.ndarray,
+    duration_s: float = PAPER_DURATION_S,
+) -> Envelope:
+    """The envelope of the people ``(height_m[i], weight_kg[i])`` (1-D arrays)."""
+    check_timing(duration_s, 100.0)
+    h = np.asarray(height_m, dtype=float).reshape(-1)
+    w = np.asarray(weight_kg, dtype=float).reshape(-1)
+    forces, _ = model.predict_arrays(h, w)  # (P, 5, 4)
+    fc, fa, fx, fy = (forces[..., j] for j in range(4))
+    body = Body(h[:, None], w[:, None])  # type: ignore[arg-type]  # properties broadcast
+    n1, n2 = leg_terms(body, fy)
+    degenerate = (
+        (np.abs(n1) <= body.weight_n * body.height_m * 1e-12)
+        | (np.abs(n2) <= body.weight_n * body.height_m * 1e-12)
+    ) & (np.abs(fx) <= 1e-12 * body.weight_n)
+    usable = (
+        np.isfinite(forces).all(axis=-1)
+        & (fc > 0)
+        & (fa >= 0)
+        & (fy > 0)
+        & (fx < fc)
+        & (fx > -fa)
+        & ~degenerate
+    )  # the conditions of statics.check_forces
+    x, y, alpha, _, _ = inverse_arrays(body, robot, fc, fa, fx, fy)
+    t = np.array(knot_times_s(duration_s))
+    comp = [compensation_at(float(tk), duration_s) for tk in t]
+    lam = np.array([c.lambda_ for c in comp])
+    mu = np.array([c.mu for c in comp])
+    delta = np.array([c.delta_rad for c in comp])
+    values = np.stack([lam * x, mu * y, alpha + delta], axis=-1)  # (P, 5, 3)
+    feasible = usable.all(axis=-1)
+    values = np.where(feasible[:, None, None], values, np.nan)
+    velocities = pchip_knot_velocities(t, values)
+    speed, accel = segment_peaks(t, values, velocities)
+    return Envelope(
+        height_m=h,
+        weight_kg=w,
+        in_training_range=np.asarray(model.in_training_range(h, w), dtype=bool).reshape(-1),
+        feasible=feasible,
+        infeasible_postures=~usable,
+        position_min=values.min(axis=1),
+        position_max=values.max(axis=1),
+        speed_max=np.where(feasible[:, None], speed, np.nan),
+        accel_max=np.where(feasible[:, None], accel, np.nan),
+        robot=robot,
+        duration_s=duration_s,
+        model_id=model.model_id,
+    )
+
+
+def grid(
+    height_range_mm: tuple[float, float], weight_range_kg: tuple[float, float], steps: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """``steps`` x ``steps`` people spanning the ranges (one value where min == max): SI."""
+    for name, (lo, hi), (alo, ahi), unit in (
+        ("height", height_range_mm, HEIGHT_RANGE_MM, "mm"),
+        ("weight", weight_range_kg, WEIGHT_RANGE_KG, "kg"),
+    ):
+        if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
+            raise InputError(f"{name} range {lo:g}:{hi:g} {unit}: need MIN <= MAX")
+        if lo < alo or hi > ahi:
+            raise InputError(
+                f"{name} range {lo:g}:{hi:g} {unit} is outside the accepted range "
+                f"{alo:g}-{ahi:g} {unit}"
+            )
+    if steps < 1:
+        raise InputError(f"steps must be at least 1, got {steps}")
+    n_h = 1 if height_range_mm[0] == height_range_mm[1] else steps
+    n_w = 1 if weight_range_kg[0] == weight_range_kg[1] else steps
+    if n_h * n_w > MAX_CELLS:
+        raise InputError(f"{n_h * n_w} cells is more than {MAX_CELLS}; use fewer --steps")
+    hh, ww = np.meshgrid(
+        np.linspace(*height_range_mm, n_h) / 1000.0,
+        np.linspace(*weight_range_kg, n_w),
+        indexing="ij",
+    )
+    return hh.reshape(-1), ww.reshape(-1)
+
+
+def population_envelope(
+    height_range_mm: tuple[float, float],
+    weight_range_kg: tuple[float, float],
+    steps: int,
+    *,
+    model_path: Path | None = None,
+    robot_config: Path | None = None,
+    duration_s: float = PAPER_DURATION_S,
+) -> Envelope:
+    """The whole ``trajectory envelope`` job: grid, model, robot, envelope."""
+    h, w = grid(height_range_mm, weight_range_kg, steps)
+    return compute_envelope(
+        load_model(model_path), load_robot_config(robot_config), h, w, duration_s
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Output.
+
+CSV_COLUMNS = (
+    "height_mm",
+    "weight_kg",
+    "in_training_range",
+    "feasible",
+    "ok",
+    "x_min_mm",
+    "x_max_mm",
+    "y_min_mm",
+    "y_max_mm",
+    "alpha_min_deg",
+    "alpha_max_deg",
+    "x_speed_max_mm_s",
+    "y_speed_max_mm_s",
+    "alpha_speed_max_deg_s",
+    "x_accel_max_mm_s2",
+    "y_accel_max_mm_s2",
+    "alpha_accel_max_deg_s2",
+    "problems",
+)
+
+
+def _edge(values: np.ndarray) -> np.ndarray:
+    """(P, 3) SI to edge units: mm, mm, deg."""
+    return values * np.array([1000.0, 1000.0, 180.0 / math.pi])
+
+
+def render_envelope_csv(env: Envelope) -> str:
+    """One row per cell; problems separated by '; ' (quoted)."""
+    import csv
+
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(CSV_COLUMNS)
+    lo, hi = _edge(env.position_min), _edge(env.position_max)
+    speed, accel = _edge(env.speed_max), _edge(env.accel_max)
+    ok = env.ok
+    for i in range(env.size):
+        ranges = [v for j in range(3) for v in (lo[i, j], hi[i, j])]
+        writer.writerow(
+            [
+                f"{env.height_m[i] * 1000:.1f}",
+                f"{env.weight_kg[i]:.2f}",
+                str(bool(env.in_training_range[i])).lower(),
+                str(bool(env.feasible[i])).lower(),
+                str(bool(ok[i])).lower(),
+                *(_num(v) for v in ranges),
+                *(_num(v) for v in speed[i]),
+                *(_num(v) for v in accel[i]),
+                "; ".join(env.problems(i)),
+            ]
+        )
+    return buf.getvalue()
+
+
+def _num(v: float) -> str:
+    return "" if not math.isfinite(v) else f"{v:.3f}"
+
+
+def write_envelope_csv(path: Path, env: Envelope) -> None:
+    from liftcli.profiles import atomic_write_private
+
+    if path.suffix.lower() != ".csv":
+        raise InputError(f"--out {path}: use a .csv file name")
+    atomic_write_private(path, render_envelope_csv(env))

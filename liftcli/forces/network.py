@@ -1,0 +1,235 @@
+"""Training the comfort-force ensemble with torch: the only module of liftcli that imports torch.
+
+Each member is a BP network as in the paper's Section 4.2: height and weight in (z-scored with
+the training split's mean and SD), one tanh hidden layer, the 20 forces out (z-scored the same
+way). Members differ only in their seed. The members are trained side by side as one batched
+model (their losses are summed, so each member's gradient is its own), full batch, with Adam and
+an L2 penalty on the weights; float64 throughout.
+
+Early stopping: after every epoch each member's loss on the validation split is measured; the
+member keeps its best weights, and training ends when no member has improved for ``patience``
+epochs (or at ``max_epochs``).
+
+Reproducibility: every member's initial weights come from its own seeded generator, torch runs
+with deterministic algorithms on one thread, so training twice on the same cohort with the same
+settings gives the same weights bit for bit (on the same torch build).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from liftcli import __version__
+from liftcli.errors import ModelError
+from liftcli.forces.cohort import (
+    N_OUTPUTS,
+    Cohort,
+    CohortSubject,
+    assign_splits,
+    check_trainable,
+    inputs_array,
+    read_cohort_csv,
+    targets_array,
+)
+from liftcli.forces.model import MODEL_FILE, CohortSummary, ForceModel, mae_n, save_model
+
+ProgressCallback = Callable[[int, int], None]  # (epochs done, max_epochs)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    members: int = 5
+    hidden: int = 16
+    seed: int = 0
+    max_epochs: int = 3000
+    patience: int = 300
+    learning_rate: float = 0.01
+    weight_decay: float = 1e-3  # L2 on the weights: keeps the fit smooth between subjects
+    min_delta: float = 1e-7  # a smaller fall in validation loss does not count as progress
+
+    def check(self) -> None:
+        for name, value, low in (
+            ("members", self.members, 1),
+            ("hidden", self.hidden, 1),
+            ("max_epochs", self.max_epochs, 1),
+            ("patience", self.patience, 1),
+        ):
+            if value < low:
+                raise ModelError(f"{name} must be at least {low}, got {value}")
+        if self.members > 50 or self.hidden > 256:
+            raise ModelError("at most 50 members of at most 256 hidden units")
+        if not (math.isfinite(self.learning_rate) and self.learning_rate > 0):
+            raise ModelError(f"learning rate must be positive, got {self.learning_rate}")
+        if not (math.isfinite(self.weight_decay) and self.weight_decay >= 0):
+            raise ModelError(f"weight decay must not be negative, got {self.weight_decay}")
+
+
+def forward(
+    w1: torch.Tensor, b1: torch.Tensor, w2: torch.Tensor, b2: torch.Tensor, z: torch.Tensor
+) -> torch.Tensor:
+    """Normalised inputs (N, 2) -> every member's normalised outputs (M, N, 20)."""
+    hidden = torch.tanh(torch.matmul(z, w1) + b1[:, None, :])
+    return torch.matmul(hidden, w2) + b2[:, None, :]
+
+
+def torch_forward_n(model: ForceModel, height_m: np.ndarray, weight_kg: np.ndarray) -> np.ndarray:
+    """``model``'s members run through :func:`forward` (the training pass): (M, N, 20) newtons.
+
+    For checking that numpy inference (:meth:`ForceModel.member_outputs_n`) equals it.
+    """
+    t = {k: torch.as_tensor(getattr(model, k), dtype=torch.float64) for k in _ARRAYS}
+    x = torch.as_tensor(np.stack([height_m, weight_kg], axis=-1), dtype=torch.float64)
+    with torch.no_grad():
+        z = (x - t["input_offset"]) / t["input_scale"]
+        y = forward(t["w1"], t["b1"], t["w2"], t["b2"], z)
+        return (y * t["output_scale"] + t["output_offset"]).numpy()
+
+
+_ARRAYS = (
+    "w1",
+    "b1",
+    "w2",
+    "b2",
+    "input_offset",
+    "input_scale",
+    "output_offset",
+    "output_scale",
+)
+
+
+def _init_member(seed: int, hidden: int) -> tuple[torch.Tensor, ...]:
+    """Glorot-uniform weights and zero biases, from the member's own generator."""
+    gen = torch.Generator().manual_seed(seed)
+
+    def glorot(fan_in: int, fan_out: int) -> torch.Tensor:
+        bound = math.sqrt(6.0 / (fan_in + fan_out))
+        return (torch.rand(fan_in, fan_out, generator=gen, dtype=torch.float64) * 2 - 1) * bound
+
+    return (
+        glorot(2, hidden),
+        torch.zeros(hidden, dtype=torch.float64),
+        glorot(hidden, N_OUTPUTS),
+        torch.zeros(N_OUTPUTS, dtype=torch.float64),
+    )
+
+
+def _scales(values: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
+    offset = values.mean(axis=0)
+    scale = values.std(axis=0)
+    if what == "inputs" and np.any(scale <= 0):
+        raise ModelError("the training subjects all have the same height or the same weight")
+    return offset, np.where(scale > 0, scale, 1.0)  # a constant force needs no scaling
+
+
+def train(
+    cohort: Cohort, config: TrainConfig | None = None, progress: ProgressCallback | None = None
+) -> ForceModel:
+    """Train an ensemble on ``cohort``'s train split, early-stopped on its validation split."""
+    config = config or TrainConfig()
+    config.check()
+    cohort = assign_splits(cohort)
+    check_trainable(cohort)
+    train_s, val_s = cohort.split("train"), cohort.split("validation")
+    x_train, y_train = inputs_array(train_s), targets_array(train_s)
+    in_offset, in_scale = _scales(x_train, "inputs")
+    out_offset, out_scale = _scales(y_train, "outputs")
+
+    def normalised(subjects: tuple[CohortSubject, ...]) -> tuple[torch.Tensor, torch.Tensor]:
+        x = (inputs_array(subjects) - in_offset) / in_scale
+        y = (targets_array(subjects) - out_offset) / out_scale
+        return torch.as_tensor(x), torch.as_tensor(y)
+
+    threads = torch.get_num_threads()
+    deterministic = torch.are_deterministic_algorithms_enabled()
+    torch.set_num_threads(1)
+    torch.use_deterministic_algorithms(True)
+    try:
+        torch.manual_seed(config.seed)
+        z_train, t_train = normalised(train_s)
+        z_val, t_val = normalised(val_s)
+        member_seeds = [config.seed * 1000 + m for m in range(config.members)]
+        inits = [_init_member(s, config.hidden) for s in member_seeds]
+        params = [torch.stack([p[i] for p in inits]).requires_grad_() for i in range(4)]
+        optimiser = torch.optim.Adam(params, lr=config.learning_rate)
+        best_loss = torch.full((config.members,), math.inf, dtype=torch.float64)
+        best = [p.detach().clone() for p in params]
+        best_epoch = [0] * config.members
+        waited = torch.zeros(config.members, dtype=torch.int64)
+        epoch = 0
+        for epoch in range(1, config.max_epochs + 1):
+            optimiser.zero_grad()
+            w1, b1, w2, b2 = params
+            fit = ((forward(w1, b1, w2, b2, z_train) - t_train) ** 2).mean(dim=(1, 2))
+            penalty = config.weight_decay * ((w1**2).sum(dim=(1, 2)) + (w2**2).sum(dim=(1, 2)))
+            (fit + penalty).sum().backward()
+            optimiser.step()
+            with torch.no_grad():
+                val = ((forward(w1, b1, w2, b2, z_val) - t_val) ** 2).mean(dim=(1, 2))
+                better = val < best_loss - config.min_delta
+                best_loss = torch.where(better, val, best_loss)
+                waited = torch.where(better, torch.zeros_like(waited), waited + 1)
+                for m in torch.nonzero(better).flatten().tolist():
+                    for b, p in zip(best, params, strict=True):
+                        b[m] = p[m]
+                    best_epoch[m] = epoch
+            if progress is not None:
+                progress(epoch, config.max_epochs)
+            if bool((waited >= config.patience).all()):
+                break
+    finally:
+        torch.use_deterministic_algorithms(deterministic)
+        torch.set_num_threads(threads)
+    arrays = [b.numpy().copy() for b in best]
+    model = ForceModel(
+        w1=arrays[0],
+        b1=arrays[1],
+        w2=arrays[2],
+        b2=arrays[3],
+        input_offset=in_offset,
+        input_scale=in_scale,
+        output_offset=out_offset,
+        output_scale=out_scale,
+        cohort=CohortSummary.of(cohort),
+        training={
+            "optimiser": "adam",
+            "seed": config.seed,
+            "member_seeds": member_seeds,
+            "max_epochs": config.max_epochs,
+            "patience": config.patience,
+            "learning_rate": config.learning_rate,
+            "weight_decay": config.weight_decay,
+            "epochs_run": epoch,
+            "best_epochs": best_epoch,
+            "torch_version": torch.__version__,
+        },
+        liftcli_version=__version__,
+    )
+    metrics = {}
+    for name in ("train", "validation", "test"):
+        value = mae_n(model, cohort.split(name))
+        metrics[f"{name}_mae_n"] = value
+    return replace(model, metrics=metrics).with_id()
+
+
+def train_file(
+    cohort_path: Path,
+    out_dir: Path,
+    config: TrainConfig | None = None,
+    progress: ProgressCallback | None = None,
+    *,
+    overwrite: bool = False,
+) -> tuple[ForceModel, Path]:
+    """The whole ``model train`` job: read the cohort, train, write ``DIR/model.json``."""
+    target = out_dir / MODEL_FILE
+    if target.exists() and not overwrite:
+        raise ModelError(f"{target} already exists; pass --force to overwrite it")
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ModelError(f"{out_dir}: exists and is not a directory")
+    model = train(read_cohort_csv(cohort_path), config, progress)
+    return model, save_model(model, out_dir)
