@@ -1,0 +1,308 @@
+"""``liftcli session``: run a lift against a robot, watch it live, record it."""
+
+from __future__ import annotations
+
+import enum
+import math
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any
+
+import typer
+
+from liftcli.cli.common import ProfilesDirOption, RobotConfigOption, out_console, warn
+from liftcli.cli.model import ModelOption
+from liftcli.cli.trajectory import DurationOption, ForcesOption
+
+if TYPE_CHECKING:
+    from liftcli.session.runner import SessionResult, Snapshot
+
+app = typer.Typer(help="Lift sessions: run a lift, watch it, record it.", no_args_is_help=True)
+
+STATUS_INTERVAL_S = 1.0  # plain-line status every second of session time
+RENDER_INTERVAL_S = 0.05  # live panel: at most 20 renders per second of wall time
+
+
+class Control(enum.StrEnum):
+    position = "position"
+    compliant = "compliant"
+
+
+class Speed(enum.StrEnum):
+    realtime = "realtime"
+    max = "max"
+
+
+@app.command("run")
+def run(
+    profile_id: Annotated[str, typer.Argument(metavar="ID", help="Profile id.")],
+    robot: Annotated[
+        str,
+        typer.Option(
+            "--robot", help="Robot to drive: mock (the simulated robot).", show_default=False
+        ),
+    ],
+    port: Annotated[
+        str | None,
+        typer.Option(
+            "--port",
+            help="A hardware robot's link: serial device, DEVICE@BAUD or socket://HOST:PORT "
+            "(the mock takes none).",
+            show_default=False,
+        ),
+    ] = None,
+    forces: ForcesOption = None,
+    model: ModelOption = None,
+    duration: DurationOption = 26.0,
+    rate: Annotated[float, typer.Option("--rate", help="Control loop rate in Hz.")] = 100.0,
+    control: Annotated[
+        Control,
+        typer.Option(
+            "--control",
+            help="Follow the reference, or comply with the chest "
+            "force (bounded holder-angle correction).",
+        ),
+    ] = Control.position,
+    speed: Annotated[
+        Speed,
+        typer.Option(
+            "--speed",
+            help="realtime: paced by the clock; max: unpaced on a simulated clock (mock only).",
+        ),
+    ] = Speed.realtime,
+    fault: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--fault",
+            metavar="KIND[:VALUE][@T_S]",
+            help="Inject a fault (mock; repeatable): chest-spike[:N], sensor-freeze, "
+            "axis-fault[:x|y|alpha], io-error; from T_S seconds.",
+            show_default=False,
+        ),
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            help="Recording path (.mcap; default "
+            "logs/ID/<UTC time>-<session id>.mcap). Never overwritten.",
+            show_default=False,
+        ),
+    ] = None,
+    quiet: Annotated[
+        bool, typer.Option("--quiet", help="Plain lines: events and the result only.")
+    ] = False,
+    allow_implausible: Annotated[
+        bool,
+        typer.Option(
+            "--allow-implausible",
+            help="Run even if a keyframe's statics "
+            "posture is outside human joint ranges (recorded as a warning).",
+        ),
+    ] = False,
+    allow_extrapolation: Annotated[
+        bool,
+        typer.Option(
+            "--allow-extrapolation",
+            help="Lift on a real robot (--robot link) even if the person is outside the force "
+            "model's training ranges (recorded as a warning).",
+        ),
+    ] = False,
+    chest_limit: Annotated[
+        float | None,
+        typer.Option(
+            "--chest-limit",
+            help="Chest force limit in N (default: 1.5 x the largest predicted chest force).",
+            show_default=False,
+        ),
+    ] = None,
+    armpit_limit: Annotated[
+        float | None,
+        typer.Option(
+            "--armpit-limit",
+            help="Armpit force limit in N (default: "
+            "the larger of 1.5 x and +30 N over the largest predicted).",
+            show_default=False,
+        ),
+    ] = None,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the mock's sensor noise.")] = 0,
+    profiles_dir: ProfilesDirOption = None,
+    robot_config: RobotConfigOption = None,
+) -> None:
+    """Run a lift for a profile against a robot and record it (exit 3 on a protective stop)."""
+    from liftcli.errors import ProtectiveStop
+    from liftcli.session.runner import SessionRequest, run_session
+
+    request = SessionRequest(
+        profile_id=profile_id,
+        robot_kind=robot,
+        link=port,
+        forces_path=forces,
+        model_path=model,
+        profiles_folder=profiles_dir,
+        robot_config=robot_config,
+        duration_s=duration,
+        rate_hz=rate,
+        control=control.value,
+        speed=speed.value,
+        faults=tuple(fault or ()),
+        out=out,
+        allow_implausible=allow_implausible,
+        allow_extrapolation=allow_extrapolation,
+        seed=seed,
+        chest_limit_n=chest_limit,
+        armpit_limit_n=armpit_limit,
+    )
+    console = out_console()
+    live = not quiet and console.is_terminal
+    display: _LiveDisplay | _PlainDisplay = _LiveDisplay() if live else _PlainDisplay(quiet)
+    with display:
+        result = run_session(request, display)
+    render_result(result)
+    if result.outcome != "completed":
+        raise ProtectiveStop(result.stop_message)
+
+
+def render_result(result: SessionResult) -> None:
+    s = result.stats
+    if result.outcome == "completed":
+        typer.echo(
+            f"completed: {result.profile_id}, {result.duration_s:g} s lift; "
+            f"recorded {result.messages} messages to {result.path}"
+        )
+    else:
+        typer.echo(f"protective stop at t = {result.stopped_at_s:.2f} s: {result.reason}")
+        if result.recording_ok:
+            typer.echo(
+                f"recorded {result.messages} messages to {result.path}"
+                + (" (rebuilt after the I/O error)" if result.recording_rebuilt else "")
+            )
+    typer.echo(
+        f"loop ({s.clock} clock): {s.cycles} cycles, period {s.period_mean_ms:.3f} ms mean, "
+        f"jitter p99 {s.jitter_p99_ms:.3f} ms, max {s.jitter_max_ms:.3f} ms, "
+        f"{s.overruns} overruns; work {s.work_mean_ms:.3f} ms mean"
+    )
+
+
+def _force_line(snap: Snapshot) -> str:
+    st = snap.state
+    return (
+        f"chest {st.chest_n:.0f}/{snap.limits.chest_n:.0f} N, "
+        f"armpit {st.armpit_n:.0f}/{snap.limits.armpit_n:.0f} N, "
+        f"foot {st.foot_x_n:.0f}/{st.foot_y_n:.0f} N"
+    )
+
+
+class _PlainDisplay:
+    """Without a terminal, or with --quiet: one line per event (and per second of lift)."""
+
+    def __init__(self, quiet: bool) -> None:
+        self.quiet = quiet
+        self._next_status = 0.0
+
+    def __enter__(self) -> _PlainDisplay:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        pass
+
+    def event(self, t_s: float, level: str, text: str) -> None:
+        if level == "warning":
+            warn(text)
+        else:
+            typer.echo(f"[{t_s:7.2f} s] {text}")
+
+    def tick(self, snap: Snapshot) -> None:
+        if self.quiet or snap.t_s < self._next_status:
+            return
+        self._next_status = math.floor(snap.t_s / STATUS_INTERVAL_S + 1) * STATUS_INTERVAL_S
+        progress = min(1.0, snap.t_s / snap.duration_s)
+        state = "stopping" if snap.stopping else snap.phase
+        typer.echo(f"[{snap.t_s:7.2f} s] {progress:4.0%} {state}: {_force_line(snap)}")
+
+
+class _LiveDisplay:
+    """A rich panel: phase, progress, the four forces against their limits, elapsed time.
+
+    Rendered from the control loop when there is time left in the cycle (never from a
+    second thread, whose hold on the GIL would cost the loop its timing)."""
+
+    def __init__(self) -> None:
+        from rich.live import Live
+
+        self._live = Live(console=out_console(), auto_refresh=False, transient=False)
+        self._last = -math.inf
+        self._events: list[tuple[str, str]] = []
+        self.render_cost_s = 0.002
+
+    def __enter__(self) -> _LiveDisplay:
+        from rich.text import Text
+
+        self._live.__enter__()
+        # The first render pays for rich's set-up: do it now, not inside a control cycle.
+        self._live.update(Text("preparing the lift ..."), refresh=True)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self._print_events()
+        self._live.__exit__(*exc)
+
+    def event(self, t_s: float, level: str, text: str) -> None:
+        # Printed at the next tick, which the loop schedules where the cycle has time left.
+        self._events.append((f"[{t_s:7.2f} s] {text}", level))
+
+    def _print_events(self) -> None:
+        for line, level in self._events:
+            style = {"warning": "yellow", "error": "bold red"}.get(level, "")
+            self._live.console.print(line, style=style, markup=False, highlight=False)
+        self._events.clear()
+
+    def tick(self, snap: Snapshot) -> None:
+        now = time.perf_counter()
+        if now - self._last < RENDER_INTERVAL_S and not snap.stopping and not self._events:
+            return  # at --speed max session time runs faster than a terminal can follow
+        self._last = now
+        self._print_events()
+        self._live.update(self._render(snap), refresh=True)
+        spent = time.perf_counter() - now
+        # The loop renders only when the cycle has room for this (see Observer.render_cost_s).
+        self.render_cost_s = max(spent, 0.8 * self.render_cost_s)
+
+    @staticmethod
+    def _render(snap: Snapshot) -> Any:
+        """Plain text with block bars: about a tenth of the cost of rich's tables and
+        progress bars, which matters inside a 10 ms cycle."""
+        from rich.text import Text
+
+        st = snap.state
+        progress = min(1.0, max(0.0, snap.t_s / snap.duration_s))
+        text = Text()
+        head = "STOPPING" if snap.stopping else snap.phase
+        text.append(
+            f"{head}   t = {snap.t_s:5.1f} / {snap.duration_s:g} s   {progress:4.0%}\n",
+            style="bold red" if snap.stopping else "bold",
+        )
+        text.append(_bar(progress, 60) + "\n", style="cyan")
+        text.append(f"{'force':<8}{'N':>6}{'limit':>7}\n", style="bold")
+        for name, value, limit in (
+            ("chest", st.chest_n, snap.limits.chest_n),
+            ("armpit", st.armpit_n, snap.limits.armpit_n),
+            ("foot x", st.foot_x_n, None),
+            ("foot y", st.foot_y_n, None),
+        ):
+            if limit is None:
+                text.append(f"{name:<8}{value:6.0f}{'-':>7}\n")
+                continue
+            share = max(0.0, min(1.0, value / limit))
+            text.append(f"{name:<8}{value:6.0f}{limit:7.0f}  ")
+            text.append(_bar(share, 30) + "\n", style="red" if share > 0.8 else "green")
+        text.append(
+            f"predicted chest {snap.predicted_chest_n:.0f} N   compliant offset "
+            f"{math.degrees(snap.alpha_offset_rad):+.1f} deg"
+        )
+        return text
+
+
+def _bar(share: float, width: int) -> str:
+    full = round(share * width)
+    return "█" * full + "·" * (width - full)

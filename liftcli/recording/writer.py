@@ -1,0 +1,300 @@
+"""The session recorder: Protobuf MCAP, flushed often enough that a crash loses little.
+
+Crash safety: MCAP's writer buffers messages in a chunk until the chunk is full. The recorder
+keeps the chunk size large and instead calls ``Writer.flush()`` (which closes the chunk,
+writes it with its message indexes and flushes the file to the OS) every
+:data:`FLUSH_INTERVAL_S` of session time, so a killed process loses at most that much: the
+file then lacks only its summary, and ``liftcli logs recover`` rebuilds it from its whole
+chunks. The OS holds the data even if the process dies; ``fsync`` happens once, at the end
+(a power cut can lose more than a flush interval; fsync-ing 20 times a second would cost
+the loop its timing).
+
+I/O errors: the first ``OSError`` (a full disk, or the injected ``io-error`` fault) puts the
+recorder in a failed state that the runner turns into a protective stop. Every message from
+then on, and those of the flush that failed, is kept in memory; at the end the recorder
+rebuilds the file from what reached the disk plus what it kept (:meth:`SessionRecorder.finish`).
+If that fails too, the message says how to recover the truncated file.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from liftcli import __version__
+from liftcli.errors import RecordingError
+from liftcli.recording import schemas
+from liftcli.recording.mcapio import ChannelInfo, RawMessage, SchemaInfo, scan, write_indexed
+
+FLUSH_INTERVAL_S = 0.05
+CHUNK_SIZE_BYTES = 4 * 1024 * 1024  # never reached between two flushes
+METADATA_START = "liftcli.session"
+METADATA_END = "liftcli.session.end"
+METADATA_RECOVERY = "liftcli.recovery"
+
+LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
+
+
+def library_id() -> str:
+    from mcap.writer import LIBRARY_IDENTIFIER
+
+    return f"liftcli/{__version__} {LIBRARY_IDENTIFIER}"
+
+
+class _GuardedStream:
+    """The file under MCAP's writer; ``fail()`` makes it behave like a full disk."""
+
+    def __init__(self, fh: Any) -> None:
+        self._fh = fh
+        self.failing = False
+
+    def _check(self) -> None:
+        if self.failing:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    def write(self, data: bytes) -> int:
+        self._check()
+        return int(self._fh.write(data))
+
+    def tell(self) -> int:
+        return int(self._fh.tell())
+
+    def flush(self) -> None:
+        self._check()
+        self._fh.flush()
+
+
+@dataclass(frozen=True)
+class FinishReport:
+    path: Path
+    ok: bool  # the file on disk is complete and indexed
+    rebuilt: bool  # it had to be rebuilt after an I/O error
+    messages: int
+    problem: str = ""
+
+
+class SessionRecorder:
+    """Writes one session to ``path`` (created exclusively: never overwrites)."""
+
+    def __init__(self, path: str | Path) -> None:
+        from mcap.well_known import MessageEncoding, SchemaEncoding
+        from mcap.writer import CompressionType, Writer
+
+        self.path = Path(path)
+        self.start_wall_ns = 0
+        self._classes = {t: schemas.message_class(t) for t in schemas.TOPICS}
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        except FileExistsError:
+            raise RecordingError(
+                f"{self.path} already exists; recordings are never overwritten"
+            ) from None
+        except OSError as exc:
+            raise RecordingError(f"cannot create {self.path}: {exc.strerror}") from None
+        self._fh = os.fdopen(fd, "wb")
+        self._stream = _GuardedStream(self._fh)
+        self._writer = Writer(
+            self._stream,  # type: ignore[arg-type]  # file-like: write, tell, flush
+            chunk_size=CHUNK_SIZE_BYTES,
+            compression=CompressionType.ZSTD,
+        )
+        self._writer.start(profile="", library=library_id())
+        self.channels: dict[str, ChannelInfo] = {}
+        self._channel_ids: dict[str, int] = {}
+        for topic, cls in self._classes.items():
+            info = SchemaInfo(
+                cls.DESCRIPTOR.full_name, SchemaEncoding.Protobuf, schemas.file_descriptor_set(cls)
+            )
+            sid = self._writer.register_schema(info.name, info.encoding, info.data)
+            self._channel_ids[topic] = self._writer.register_channel(
+                topic, MessageEncoding.Protobuf, sid
+            )
+            self.channels[topic] = ChannelInfo(topic, MessageEncoding.Protobuf, info)
+        self._metadata: list[tuple[str, dict[str, str]]] = []
+        self._seq = dict.fromkeys(schemas.TOPICS, 0)
+        self._pending: list[RawMessage] = []
+        self._kept: list[RawMessage] = []
+        self._last_flush_ns = 0
+        self.failure: str | None = None
+        self.failed_at_s: float | None = None
+        self.count = 0
+        self._Setpoint = self._classes[schemas.TOPIC_SETPOINT]
+        self._State = self._classes[schemas.TOPIC_STATE]
+        self._Tf = self._classes[schemas.TOPIC_TF]
+        self._Log = self._classes[schemas.TOPIC_EVENTS]
+
+    def begin(self, start_wall_ns: int, metadata: dict[str, str]) -> None:
+        """Session time zero is ``start_wall_ns`` (UTC ns): log time = it + session time.
+        Writes the session's metadata record and warms up the encoders, so the first cycle
+        does not pay for first-use costs."""
+        self.start_wall_ns = start_wall_ns
+        meta = {**metadata, "start_wall_ns": str(start_wall_ns)}
+        self._metadata.append((METADATA_START, meta))
+        try:
+            self._writer.add_metadata(METADATA_START, meta)
+            self._writer.flush()
+        except OSError as exc:
+            raise RecordingError(f"cannot write {self.path}: {exc.strerror}") from None
+        for cls in self._classes.values():
+            cls().SerializeToString()
+
+    # -- messages -----------------------------------------------------------------------
+
+    def _add(self, topic: str, t_ns: int, message: Any) -> None:
+        self._seq[topic] += 1
+        log_time = self.start_wall_ns + t_ns
+        raw = RawMessage(topic, self._seq[topic], log_time, log_time, message.SerializeToString())
+        self.count += 1
+        if self.failure is not None:
+            self._kept.append(raw)
+            return
+        self._pending.append(raw)
+        try:
+            self._writer.add_message(
+                self._channel_ids[topic], log_time, raw.data, log_time, raw.sequence
+            )
+        except OSError as exc:
+            self._fail(exc, t_ns)
+
+    def setpoint(
+        self, t_ns: int, sp: Any, alpha_offset_rad: float = 0.0, predicted_chest_n: float = 0.0
+    ) -> None:
+        self._add(
+            schemas.TOPIC_SETPOINT,
+            t_ns,
+            self._Setpoint(
+                t_s=sp.t_s,
+                x_m=sp.x_m,
+                y_m=sp.y_m,
+                alpha_deg=math.degrees(sp.alpha_rad),
+                vx_m_s=sp.vx_m_s,
+                vy_m_s=sp.vy_m_s,
+                valpha_deg_s=math.degrees(sp.valpha_rad_s),
+                alpha_offset_deg=math.degrees(alpha_offset_rad),
+                predicted_chest_n=predicted_chest_n,
+            ),
+        )
+
+    def state(self, t_ns: int, st: Any, fresh: bool) -> None:
+        self._add(
+            schemas.TOPIC_STATE,
+            t_ns,
+            self._State(
+                t_s=st.t_s,
+                seq=st.seq,
+                x_m=st.x_m,
+                y_m=st.y_m,
+                alpha_deg=math.degrees(st.alpha_rad),
+                vx_m_s=st.vx_m_s,
+                vy_m_s=st.vy_m_s,
+                valpha_deg_s=math.degrees(st.valpha_rad_s),
+                chest_n=st.chest_n,
+                armpit_n=st.armpit_n,
+                foot_x_n=st.foot_x_n,
+                foot_y_n=st.foot_y_n,
+                flags=st.flags,
+                fresh=fresh,
+            ),
+        )
+        self.transform(t_ns, st.x_m, st.y_m, st.alpha_rad)
+
+    def transform(self, t_ns: int, x_m: float, y_m: float, alpha_rad: float) -> None:
+        """The chest holder in the robot frame, in 3-D: x toward the person, z up (the
+        planar frame's y), the holder's z axis along its normal (rotation alpha about +y)."""
+        wall = self.start_wall_ns + t_ns
+        msg = self._Tf(parent_frame_id=schemas.ROBOT_FRAME, child_frame_id=schemas.HOLDER_FRAME)
+        msg.timestamp.seconds, msg.timestamp.nanos = divmod(wall, 1_000_000_000)
+        msg.translation.x, msg.translation.y, msg.translation.z = x_m, 0.0, y_m
+        half = 0.5 * alpha_rad
+        msg.rotation.x, msg.rotation.y, msg.rotation.z = 0.0, math.sin(half), 0.0
+        msg.rotation.w = math.cos(half)
+        self._add(schemas.TOPIC_TF, t_ns, msg)
+
+    def event(self, t_ns: int, level: str, text: str) -> None:
+        wall = self.start_wall_ns + t_ns
+        msg = self._Log(level=LEVELS[level], message=text, name="liftcli.session")
+        msg.timestamp.seconds, msg.timestamp.nanos = divmod(wall, 1_000_000_000)
+        self._add(schemas.TOPIC_EVENTS, t_ns, msg)
+
+    # -- flushing and failure -----------------------------------------------------------
+
+    def maybe_flush(self, t_ns: int) -> None:
+        if self.failure is None and t_ns - self._last_flush_ns >= FLUSH_INTERVAL_S * 1e9:
+            self.flush(t_ns)
+
+    def flush(self, t_ns: int) -> None:
+        if self.failure is not None:
+            return
+        try:
+            self._writer.flush()
+        except OSError as exc:
+            self._fail(exc, t_ns)
+            return
+        self._pending.clear()
+        self._last_flush_ns = t_ns
+
+    @property
+    def failure_injected(self) -> bool:
+        return self._stream.failing
+
+    def inject_failure(self) -> None:
+        """The ``io-error`` fault: from now on the file refuses writes like a full disk."""
+        self._stream.failing = True
+
+    def _fail(self, exc: OSError, t_ns: int) -> None:
+        self.failure = f"{exc.strerror or exc} ({self.path.name})"
+        self.failed_at_s = t_ns * 1e-9
+        self._kept = list(self._pending)
+        self._pending.clear()
+
+    # -- the end ------------------------------------------------------------------------
+
+    def finish(self, end_metadata: dict[str, str]) -> FinishReport:
+        end = (METADATA_END, dict(end_metadata))
+        self._metadata.append(end)
+        if self.failure is None:
+            try:
+                self._writer.add_metadata(*end)
+                self._writer.finish()
+                self._fh.flush()
+                os.fsync(self._fh.fileno())
+                self._fh.close()
+                return FinishReport(self.path, True, False, self.count)
+            except OSError as exc:
+                self._fail(exc, int((self.failed_at_s or 0.0) * 1e9))
+        with contextlib.suppress(OSError):  # what could not be written is in self._kept
+            self._fh.close()
+        return self._rebuild()
+
+    def _rebuild(self) -> FinishReport:
+        """What reached the disk, plus what was kept in memory, as one complete file."""
+        try:
+            on_disk = scan(self.path)
+            seen = {(m.topic, m.sequence) for m in on_disk.messages}
+            messages = on_disk.messages + [
+                m for m in self._kept if (m.topic, m.sequence) not in seen
+            ]
+            n = write_indexed(
+                self.path,
+                self.channels,
+                messages,
+                self._metadata,
+                library=library_id(),
+                replace=True,
+            )
+        except (OSError, RecordingError) as exc:
+            return FinishReport(
+                self.path,
+                False,
+                False,
+                self.count,
+                problem=f"could not rebuild the recording ({exc}); it is truncated at its last "
+                f"flush: run 'liftcli logs recover {self.path}'",
+            )
+        return FinishReport(self.path, True, True, n)

@@ -1,0 +1,66 @@
+"""``--robot KIND``: build the robot a session drives.
+
+Each kind is one builder in :data:`BUILDERS`; the hardware link adds its own line. A builder
+gets the session's plan (the mock needs the care-receiver and the lift to simulate; a real
+robot ignores them), the session clock, the injected faults and the link address.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from liftcli.errors import InputError
+from liftcli.pipeline import Plan
+from liftcli.robot.faults import ROBOT_FAULT_KINDS, Fault
+from liftcli.robot.interface import Robot
+
+
+@dataclass(frozen=True)
+class RobotRequest:
+    kind: str
+    plan: Plan
+    clock_s: Callable[[], float]
+    faults: tuple[Fault, ...] = ()
+    seed: int = 0
+    link: str | None = None  # --port: a serial device or socket://HOST:PORT, for hardware
+
+
+def _mock(req: RobotRequest) -> Robot:
+    from liftcli.robot.mock import MockConfig, MockRobot
+    from liftcli.robot.person import PersonModel
+
+    if req.link:
+        raise InputError("--robot mock takes no --port: it runs in-process")
+    person = PersonModel(req.plan.trajectory, req.plan.robot)
+    return MockRobot(
+        req.plan.robot, person, req.clock_s, faults=req.faults, config=MockConfig(seed=req.seed)
+    )
+
+
+def _link(req: RobotRequest) -> Robot:
+    from liftcli.link.client import LinkRobot
+
+    if not req.link:
+        raise InputError("--robot link needs --port URL: a serial device or socket://HOST:PORT")
+    return LinkRobot(req.link, req.clock_s, rate_hz=req.plan.rate_hz)
+
+
+BUILDERS: dict[str, Callable[[RobotRequest], Robot]] = {"mock": _mock, "link": _link}
+SIMULATED_KINDS = ("mock",)
+
+
+def robot_kinds() -> tuple[str, ...]:
+    return tuple(BUILDERS)
+
+
+def make_robot(req: RobotRequest) -> Robot:
+    if req.kind not in BUILDERS:
+        raise InputError(f"robot {req.kind!r} is not one of: {', '.join(BUILDERS)}")
+    injected = [f for f in req.faults if f.kind in ROBOT_FAULT_KINDS]
+    if injected and req.kind not in SIMULATED_KINDS:
+        raise InputError(
+            f"--fault {injected[0].kind} needs a simulated robot (--robot mock); faults are "
+            "never injected into a real lift"
+        )
+    return BUILDERS[req.kind](req)

@@ -1,0 +1,94 @@
+"""Injectable faults: ``--fault KIND[:VALUE][@T_S]`` (repeatable), for training and tests.
+
+=================  =====================================  ==========================
+kind               what happens from ``T_S`` on           VALUE (default)
+=================  =====================================  ==========================
+``chest-spike``    VALUE newtons are added to the         force in N (400)
+                   measured chest force
+``sensor-freeze``  the force and position sensors stop    none
+                   delivering fresh samples
+``axis-fault``     one axis stops following: it brakes    the axis: x, y or alpha (y)
+                   to rest and ignores its setpoints
+``io-error``       writing the recording fails, as on a   none
+                   full disk (ENOSPC)
+=================  =====================================  ==========================
+
+``T_S`` is session time in seconds (default 0: from the start).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+
+from liftcli.errors import InputError
+from liftcli.robotconfig import AXES
+
+FAULT_KINDS = ("chest-spike", "sensor-freeze", "axis-fault", "io-error")
+DEFAULT_CHEST_SPIKE_N = 400.0
+DEFAULT_FAULT_AXIS = "y"
+ROBOT_FAULT_KINDS = ("chest-spike", "sensor-freeze", "axis-fault")  # io-error is the recorder's
+
+_SYNTAX = re.compile(r"^(?P<kind>[a-z-]+)(?::(?P<value>[^@]+))?(?:@(?P<t>.+))?$")
+
+
+@dataclass(frozen=True)
+class Fault:
+    kind: str
+    t_s: float = 0.0
+    force_n: float | None = None  # chest-spike
+    axis: str | None = None  # axis-fault
+
+    def spec(self) -> str:
+        """Back to the ``KIND[:VALUE][@T_S]`` form (recorded in the metadata)."""
+        value = ""
+        if self.force_n is not None:
+            value = f":{self.force_n:g}"
+        elif self.axis is not None:
+            value = f":{self.axis}"
+        return f"{self.kind}{value}@{self.t_s:g}"
+
+    def active(self, t_s: float) -> bool:
+        return t_s >= self.t_s
+
+
+def parse_fault(text: str) -> Fault:
+    """``chest-spike:400@8`` -> Fault("chest-spike", 8.0, force_n=400.0)."""
+    m = _SYNTAX.match(text.strip())
+    usage = "use KIND[:VALUE][@T_S], KIND one of " + ", ".join(FAULT_KINDS)
+    if not m:
+        raise InputError(f"fault {text!r} is not valid: {usage}")
+    kind, value, t_text = m.group("kind"), m.group("value"), m.group("t")
+    if kind not in FAULT_KINDS:
+        raise InputError(f"fault kind {kind!r} is not one of: {', '.join(FAULT_KINDS)}")
+    t_s = 0.0
+    if t_text is not None:
+        t_s = _number(t_text, f"fault {text!r}: time")
+        if t_s < 0:
+            raise InputError(f"fault {text!r}: time {t_s:g} s must not be negative")
+    if kind == "chest-spike":
+        force = DEFAULT_CHEST_SPIKE_N if value is None else _number(value, f"fault {text!r}: force")
+        return Fault(kind, t_s, force_n=force)
+    if kind == "axis-fault":
+        axis = DEFAULT_FAULT_AXIS if value is None else value.strip()
+        if axis not in AXES:
+            raise InputError(f"fault {text!r}: axis {axis!r} is not one of: {', '.join(AXES)}")
+        return Fault(kind, t_s, axis=axis)
+    if value is not None:
+        raise InputError(f"fault {text!r}: {kind} takes no value")
+    return Fault(kind, t_s)
+
+
+def parse_faults(texts: list[str] | tuple[str, ...]) -> tuple[Fault, ...]:
+    return tuple(parse_fault(t) for t in texts)
+
+
+def _number(text: str, what: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise InputError(f"{what} {text.strip()!r} is not a number") from None
+    if not math.isfinite(value):
+        raise InputError(f"{what} {text.strip()!r} is not a finite number")
+    return value

@@ -1,0 +1,377 @@
+"""The simulated robot (``--robot mock``): what technicians train on and what CI runs.
+
+It behaves like the machine rather than echoing its commands:
+
+* **Axes.** Each axis (x, y, alpha) is a servo with a first-order lag of ``lag_s`` toward the
+  latest setpoint (no velocity feed-forward, so it trails a moving setpoint by about
+  ``speed * lag_s``), saturated at the axis's speed and acceleration limits from the handshake,
+  and clamped to its range. The physics runs in substeps of at most ``substep_s`` up to the
+  session clock each time the host talks to the robot, so it works on a real or a simulated
+  clock alike.
+* **Forces.** The forward statics of the same four-link model for the pose the axes actually
+  reached (:mod:`liftcli.robot.person`: compensation undone at the lift phase, the hands' share
+  of the weight carried outside the sensors), then a compliant chest cushion: the chest sensor
+  sits behind a foam cushion of stiffness ``cushion_stiffness_n_m`` whose force relaxes toward
+  the statics' chest force with time constant ``cushion_time_constant_s``, and whose
+  compression moves the person's chest along the holder's normal.
+* **Sensors.** A per-sensor bias drawn at power-up (removed by :meth:`tare`) and seeded
+  Gaussian noise on every fresh sample; the same seed gives the same session.
+* **Protective stop.** From the velocity it has, the holder decelerates along its current
+  direction of motion with one deceleration time for all axes (so the path keeps its tangent),
+  each axis within 90 % of its acceleration limit; position and velocity stay continuous. Then
+  it holds, with ``FAULT`` latched until :meth:`enable`.
+* **Faults** (:mod:`liftcli.robot.faults`) switch on at their session time.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from liftcli.errors import RobotStateError
+from liftcli.robot.faults import Fault
+from liftcli.robot.interface import Flag, Robot, RobotInfo, RobotState, Setpoint
+from liftcli.robot.person import PersonModel
+from liftcli.robotconfig import AXES, AxisLimits, RobotConfig
+
+MOCK_FIRMWARE = "liftcli-mock 1"
+STOP_ACCEL_FRACTION = 0.9  # of each axis's acceleration limit, during a protective stop
+
+# Plain ints: IntFlag arithmetic goes through enum machinery, too slow for every substep.
+_AT_LIMIT = int(Flag.AT_LIMIT)
+_CONNECTED = int(Flag.CONNECTED)
+_ENABLED = int(Flag.ENABLED)
+_FAULT = int(Flag.FAULT)
+_HELD = int(Flag.HELD)
+_POSE_INFEASIBLE = int(Flag.POSE_INFEASIBLE)
+_STOPPING = int(Flag.STOPPING)
+_TARED = int(Flag.TARED)
+
+
+@dataclass(frozen=True)
+class MockConfig:
+    """The simulated machine's own figures (not the paper's: plausible values, documented)."""
+
+    seed: int = 0
+    lag_s: float = 0.05  # servo time constant
+    substep_s: float = 0.005
+    force_noise_n: float = 0.8  # 1-sigma, chest and armpit
+    foot_noise_n: float = 0.5  # 1-sigma, both foot components
+    position_noise_m: float = 5e-5  # encoder noise
+    angle_noise_rad: float = math.radians(0.01)
+    sensor_bias_n: float = 6.0  # 1-sigma of the power-up bias; tare() removes it
+    cushion_stiffness_n_m: float = 40_000.0
+    cushion_time_constant_s: float = 0.05
+    hand_support_scale: float = 1.0  # 1: the hands carry what the prediction leaves over
+
+
+class _Axis:
+    __slots__ = ("braking", "limits", "p", "stop_a", "target", "target_v", "v")
+
+    def __init__(self, limits: AxisLimits, p: float) -> None:
+        self.limits = limits
+        self.p = p
+        self.v = 0.0
+        self.target = p
+        self.target_v = 0.0
+        self.stop_a = 0.0
+        self.braking = False  # axis fault: brakes to rest and ignores setpoints
+
+    def track(self, dt: float, lag_s: float) -> None:
+        # Written out with comparisons rather than min/max: this runs for every axis and
+        # substep of the session.
+        lim = self.limits
+        if self.braking:
+            v_want = 0.0
+        else:
+            err = self.target - self.p
+            v_want = err / lag_s
+            # Approach no faster than it can still match the setpoint's own velocity within
+            # the remaining distance (at 80 % of the acceleration limit): without this the
+            # accel limit makes a large step overshoot and ring.
+            v_close = math.sqrt(1.6 * lim.max_accel * abs(err))
+            if err > 0 and v_want > self.target_v + v_close:
+                v_want = self.target_v + v_close
+            elif err < 0 and v_want < self.target_v - v_close:
+                v_want = self.target_v - v_close
+            if v_want > lim.max_speed:
+                v_want = lim.max_speed
+            elif v_want < -lim.max_speed:
+                v_want = -lim.max_speed
+        dv = v_want - self.v
+        dv_max = lim.max_accel * dt
+        if dv > dv_max:
+            dv = dv_max
+        elif dv < -dv_max:
+            dv = -dv_max
+        v_new = self.v + dv
+        self.p += 0.5 * (self.v + v_new) * dt
+        self.v = v_new
+        if self.p < lim.min or self.p > lim.max:
+            self._clamp()
+
+    def stop_step(self, dt: float) -> None:
+        v_new = self.v + self.stop_a * dt
+        if self.v == 0.0 or (v_new > 0) != (self.v > 0):
+            # The stop ends inside this step: integrate only up to v = 0.
+            t_rest = abs(self.v / self.stop_a) if self.stop_a else 0.0
+            self.p += self.v * t_rest + 0.5 * self.stop_a * t_rest * t_rest
+            self.v = 0.0
+        else:
+            self.p += 0.5 * (self.v + v_new) * dt
+            self.v = v_new
+        self._clamp()
+
+    def _clamp(self) -> None:
+        lim = self.limits
+        if self.p < lim.min or self.p > lim.max:
+            self.p = min(max(self.p, lim.min), lim.max)
+            self.v = 0.0
+
+    @property
+    def at_limit(self) -> bool:
+        return self.p <= self.limits.min or self.p >= self.limits.max
+
+
+class MockRobot(Robot):
+    """A simulated piggyback robot with a simulated care-receiver on it."""
+
+    def __init__(
+        self,
+        robot: RobotConfig,
+        person: PersonModel,
+        clock_s: Callable[[], float],
+        *,
+        start: tuple[float, float, float] | None = None,
+        faults: tuple[Fault, ...] = (),
+        config: MockConfig | None = None,
+    ) -> None:
+        self.robot_config = robot
+        self.person = person
+        self.config = config or MockConfig()
+        self._clock_s = clock_s
+        self._faults = tuple(f for f in faults if f.kind != "io-error")
+        if start is None:
+            pos, _, _ = person.trajectory.evaluate(0.0)
+            start = (float(pos[0]), float(pos[1]), float(pos[2]))
+        self._axes = [_Axis(robot.axis(name), p) for name, p in zip(AXES, start, strict=True)]
+        # Per axis, when an axis-fault makes it stop following (inf: never).
+        self._axis_fault_t = [
+            min(
+                (f.t_s for f in self._faults if f.kind == "axis-fault" and f.axis == name),
+                default=math.inf,
+            )
+            for name in AXES
+        ]
+        # Python's generator, not numpy's: four numbers a sample cost less without arrays.
+        self._rng = random.Random(self.config.seed)
+        self._sigma = (
+            self.config.force_noise_n,
+            self.config.force_noise_n,
+            self.config.foot_noise_n,
+            self.config.foot_noise_n,
+        )
+        self._bias = [self._rng.gauss(0.0, self.config.sensor_bias_n) for _ in range(4)]
+        self._offset = [0.0] * 4
+        self._flags = 0
+        self._sim_t: float | None = None
+        self._seq = 0
+        self._last: RobotState | None = None
+        self._angles: tuple[float | None, float | None] = person.start_angles
+        self._cushion_n: float | None = None
+        self._cushion_ref_n = 0.0
+        self._feasible = True
+        self._stop_end_t: float | None = None
+        self._closed = False
+
+    # -- the interface --------------------------------------------------------------------
+
+    def connect(self) -> RobotInfo:
+        self._flags |= _CONNECTED
+        self._advance()
+        return RobotInfo(
+            kind="mock",
+            link="in-process",
+            firmware=MOCK_FIRMWARE,
+            axes=(self.robot_config.x, self.robot_config.y, self.robot_config.alpha),
+            simulated=True,
+        )
+
+    def tare(self) -> None:
+        self._require(_CONNECTED, "tare")
+        # The load-free reading is the bias plus noise; averaging 50 samples leaves a residue.
+        self._offset = [
+            b + self._rng.gauss(0.0, s / math.sqrt(50.0))
+            for b, s in zip(self._bias, self._sigma, strict=True)
+        ]
+        self._flags |= _TARED
+
+    def enable(self) -> None:
+        self._require(_CONNECTED, "enable")
+        self._advance()
+        if self._flags & _STOPPING:
+            raise RobotStateError("cannot enable during a protective stop; wait until held")
+        self._flags &= ~(_FAULT | _HELD)
+        self._flags |= _ENABLED
+        for axis in self._axes:
+            axis.target = axis.p
+            axis.target_v = 0.0
+
+    def command(self, setpoint: Setpoint) -> None:
+        self._advance()
+        if not self._flags & _ENABLED or self._flags & (_FAULT | _STOPPING):
+            raise RobotStateError("the robot is not enabled: enable() before streaming setpoints")
+        values = setpoint.position()
+        if not all(math.isfinite(v) for v in values):
+            raise RobotStateError(f"setpoint is not finite: {values}")
+        for axis, value, speed in zip(self._axes, values, setpoint.velocity(), strict=True):
+            axis.target = value
+            axis.target_v = speed if math.isfinite(speed) else 0.0
+
+    def read_state(self) -> RobotState:
+        self._advance()
+        t = self._now()
+        if self._last is not None and self._fault_active("sensor-freeze", t):
+            return self._last  # the sensors stopped: same seq, same values
+        self._last = self._sample(t)
+        return self._last
+
+    def protective_stop(self) -> None:
+        self._advance()
+        if self._flags & (_STOPPING | _HELD):
+            return
+        self._flags |= _STOPPING | _FAULT
+        self._flags &= ~_ENABLED
+        t_stop = 0.0
+        for axis in self._axes:
+            a = STOP_ACCEL_FRACTION * axis.limits.max_accel
+            t_stop = max(t_stop, abs(axis.v) / a)
+        for axis in self._axes:
+            axis.stop_a = -axis.v / t_stop if t_stop > 0 else 0.0
+            axis.target = axis.p
+            axis.target_v = 0.0
+        self._stop_end_t = self._now() + t_stop
+        if t_stop == 0.0:
+            self._hold()
+
+    def disable(self) -> None:
+        self._advance()
+        self._flags &= ~_ENABLED
+        for axis in self._axes:
+            axis.v = 0.0  # brakes
+            axis.target = axis.p
+            axis.target_v = 0.0
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._flags &= ~(_CONNECTED | _ENABLED)
+
+    # -- simulation -----------------------------------------------------------------------
+
+    def _now(self) -> float:
+        return self._clock_s()
+
+    def _require(self, flag: int, what: str) -> None:
+        if not self._flags & flag:
+            name = (Flag(flag).name or "ready").lower()
+            raise RobotStateError(f"cannot {what}: the robot is not {name}")
+
+    def _fault_active(self, kind: str, t_s: float) -> bool:
+        return any(f.kind == kind and f.active(t_s) for f in self._faults)
+
+    def _advance(self) -> None:
+        now = self._now()
+        if self._sim_t is None or now < self._sim_t:
+            # First contact, or the session clock was re-based at the start of the lift.
+            self._sim_t = now
+            return
+        lag = self.config.lag_s
+        while self._sim_t < now:
+            dt = min(self.config.substep_s, now - self._sim_t)
+            t_next = self._sim_t + dt
+            for i, t_fault in enumerate(self._axis_fault_t):
+                if t_next >= t_fault:
+                    self._axes[i].braking = True
+            if self._flags & _STOPPING:
+                for axis in self._axes:
+                    axis.stop_step(dt)
+                if self._stop_end_t is not None and t_next >= self._stop_end_t - 1e-12:
+                    self._hold()
+            elif self._flags & _ENABLED:
+                for axis in self._axes:
+                    axis.track(dt, lag)
+            self._sim_t = t_next
+
+    def _hold(self) -> None:
+        for axis in self._axes:
+            axis.v = 0.0
+            axis.stop_a = 0.0
+            axis.target = axis.p
+            axis.target_v = 0.0
+        self._flags &= ~_STOPPING
+        self._flags |= _HELD
+        self._stop_end_t = None
+
+    def _sample(self, t: float) -> RobotState:
+        self._seq += 1
+        c = self.config
+        x, y, a = (axis.p for axis in self._axes)
+        # The cushion's compression beyond its preload moves the chest along the holder
+        # normal n = (sin a, cos a), away from the holder when the cushion relaxes.
+        if self._cushion_n is None:
+            first = self.person.load(t, x, y, a, self._angles)
+            self._cushion_n = self._cushion_ref_n = first.forces.chest_n
+        shift_m = -(self._cushion_n - self._cushion_ref_n) / c.cushion_stiffness_n_m
+        load = self.person.load(
+            t, x + shift_m * math.sin(a), y + shift_m * math.cos(a), a, self._angles
+        )
+        self._feasible = load.feasible
+        if load.feasible:
+            self._angles = (load.calf_rad, load.thigh_rad)
+        dt = 0.0 if self._last is None else max(0.0, t - self._last.t_s)
+        relax = 1.0 - math.exp(-dt / c.cushion_time_constant_s) if dt > 0 else 0.0
+        self._cushion_n += (load.forces.chest_n - self._cushion_n) * relax
+        true = (self._cushion_n, load.forces.armpit_n, load.forces.foot_x_n, load.forces.foot_y_n)
+        gauss = self._rng.gauss
+        measured = [
+            v + b - o + gauss(0.0, s)
+            for v, b, o, s in zip(true, self._bias, self._offset, self._sigma, strict=True)
+        ]
+        spike = sum(
+            f.force_n or 0.0 for f in self._faults if f.kind == "chest-spike" and f.active(t)
+        )
+        measured[0] += spike
+        flags = self._flags
+        if not self._feasible:
+            flags |= _POSE_INFEASIBLE
+        if any(axis.at_limit for axis in self._axes):
+            flags |= _AT_LIMIT
+        return RobotState(
+            seq=self._seq,
+            t_s=t,
+            x_m=x + gauss(0.0, c.position_noise_m),
+            y_m=y + gauss(0.0, c.position_noise_m),
+            alpha_rad=a + gauss(0.0, c.angle_noise_rad),
+            vx_m_s=self._axes[0].v,
+            vy_m_s=self._axes[1].v,
+            valpha_rad_s=self._axes[2].v,
+            chest_n=measured[0],
+            armpit_n=measured[1],
+            foot_x_n=measured[2],
+            foot_y_n=measured[3],
+            flags=int(flags),
+        )
+
+    # -- for tests and the display: the simulation's truth, not what the sensors say ------
+
+    def true_position(self) -> tuple[float, float, float]:
+        self._advance()
+        return (self._axes[0].p, self._axes[1].p, self._axes[2].p)
+
+    def true_velocity(self) -> tuple[float, float, float]:
+        self._advance()
+        return (self._axes[0].v, self._axes[1].v, self._axes[2].v)

@@ -1,0 +1,268 @@
+"""The care-receiver the mock robot lifts: the four-link model, played forward along a lift.
+
+The mock must produce forces for the holder pose it actually reaches, not echo its command, so
+it solves the forward statics (``liftcli.statics.forces_from_holder_pose``) of the same human
+model the trajectory came from. Two things sit between the robot's pose and that model:
+
+* **Compensation.** The trajectory's keyframes are compensated poses (Eq. 12:
+  x_r = lambda x_c, y_r = mu y_c, alpha_r = alpha_c + delta); the compensation stands for what
+  the four-link model leaves out (the grip of the hands, joint torques). The person therefore
+  follows the model in *uncompensated* coordinates, and the mock undoes the compensation at the
+  current lift phase before the statics: x_c = x / lambda(t), y_c = y / mu(t),
+  alpha_c = alpha - delta(t). Between the knots lambda, mu and delta are taken as the ratio
+  (difference, for alpha) of the planned trajectory to the Hermite interpolation of the raw
+  statics postures through the same knots; at the knots that is exactly Table 2/3's value.
+  Evaluating Table 3's lambda(t) and the interpolated mu(t) directly between knots instead
+  makes y(t) / mu(t) bulge: for the demo profile the hip would then sit up to 6 mm beyond the
+  legs' reach between 6 and 12 s, on the planned lift itself (``docs/sessions.md``).
+* **The hands' share.** Table 5's forces carry only part of the modelled weight (0.904 G)
+  vertically; the rest is the hands on the handles, which the sensors do not see. At each knot
+  the hands carry ``0.904 G - (Fpy + Fc cos a + Fa sin a)`` of the predicted forces; between
+  knots it is interpolated linearly in time.
+
+Where the legs cannot reach the pose (the hip beyond the legs' length, a straight knee) the
+forward statics has no solution; the person then hangs from the holder with the feet unloaded
+(foot forces 0, chest and armpit carrying the rest) and :attr:`LoadSample.feasible` is False,
+which the robot reports as ``POSE_INFEASIBLE`` for the safety monitor.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from liftcli.body import Body
+from liftcli.errors import InfeasiblePoseError
+from liftcli.robotconfig import RobotConfig
+from liftcli.statics import (
+    ComfortForces,
+    HolderPose,
+    forces_from_holder_pose,
+    leg_inverse_kinematics,
+)
+from liftcli.trajectory import Trajectory, pchip_knot_velocities
+
+_MIN_RAW_M = 1e-3  # below this a raw coordinate cannot carry a ratio; fall back to Table 2/3
+
+
+class ScalarHermite:
+    """A piecewise cubic Hermite evaluated one time at a time, in plain Python.
+
+    ``liftcli.trajectory.hermite_eval`` broadcasts over arrays; on a scalar its numpy overhead
+    is about 150 us, which a 100 Hz loop that evaluates several curves per cycle cannot afford.
+    Same knots, values and velocities, same clamping to the knot range; the tests hold the two
+    to 1e-12.
+    """
+
+    def __init__(self, t_knots: ArrayLike, values: ArrayLike, velocities: ArrayLike) -> None:
+        self.t = [float(v) for v in np.asarray(t_knots, dtype=float)]
+        y = np.asarray(values, dtype=float)
+        dy = np.asarray(velocities, dtype=float)
+        self.dims = y.shape[1]
+        self._coeffs: list[list[tuple[float, float, float, float]]] = []
+        for i in range(len(self.t) - 1):
+            h = self.t[i + 1] - self.t[i]
+            seg = []
+            for j in range(self.dims):
+                y0, y1, m0, m1 = y[i, j], y[i + 1, j], dy[i, j] * h, dy[i + 1, j] * h
+                # p(s) = a + b s + c s^2 + d s^3 on s in [0, 1]
+                seg.append(
+                    (
+                        float(y0),
+                        float(m0),
+                        float(-3 * y0 - 2 * m0 + 3 * y1 - m1),
+                        float(2 * y0 + m0 - 2 * y1 + m1),
+                    )
+                )
+            self._coeffs.append(seg)
+
+    def __call__(self, t_s: float) -> tuple[list[float], list[float], list[float]]:
+        """Position, velocity, acceleration at ``t_s`` (clamped to the knots)."""
+        knots = self.t
+        t = min(max(t_s, knots[0]), knots[-1])
+        i = min(max(bisect.bisect_right(knots, t) - 1, 0), len(knots) - 2)
+        h = knots[i + 1] - knots[i]
+        s = (t - knots[i]) / h
+        pos, vel, acc = [], [], []
+        for a, b, c, d in self._coeffs[i]:
+            pos.append(a + s * (b + s * (c + s * d)))
+            vel.append((b + s * (2 * c + 3 * d * s)) / h)
+            acc.append((2 * c + 6 * d * s) / (h * h))
+        return pos, vel, acc
+
+    def position(self, t_s: float) -> list[float]:
+        """Position only: the mock's hot path."""
+        knots = self.t
+        t = min(max(t_s, knots[0]), knots[-1])
+        i = min(max(bisect.bisect_right(knots, t) - 1, 0), len(knots) - 2)
+        s = (t - knots[i]) / (knots[i + 1] - knots[i])
+        return [a + s * (b + s * (c + s * d)) for a, b, c, d in self._coeffs[i]]
+
+
+def interp(t: float, xs: list[float], ys: list[float]) -> float:
+    """``np.interp`` for one point, without numpy's per-call overhead."""
+    if t <= xs[0]:
+        return ys[0]
+    if t >= xs[-1]:
+        return ys[-1]
+    i = bisect.bisect_right(xs, t) - 1
+    w = (t - xs[i]) / (xs[i + 1] - xs[i])
+    return ys[i] + w * (ys[i + 1] - ys[i])
+
+
+@dataclass(frozen=True)
+class LoadSample:
+    """The person's forces for one holder pose, and the leg configuration that produced them."""
+
+    forces: ComfortForces
+    calf_rad: float | None
+    thigh_rad: float | None
+    feasible: bool
+
+
+class PersonModel:
+    """One care-receiver along one planned lift (the trajectory fixes the compensation)."""
+
+    def __init__(
+        self, trajectory: Trajectory, robot: RobotConfig, *, hand_support_scale: float = 1.0
+    ) -> None:
+        self.trajectory = trajectory
+        self.robot = robot
+        profile = trajectory.profile
+        self.body = Body(profile.height_m, profile.weight_kg)
+        t_knots = trajectory.knot_times_s
+        self._knots = [float(t) for t in t_knots]
+        raw = np.array([[k.raw.x_m, k.raw.y_m, k.raw.alpha_rad] for k in trajectory.keyframes])
+        self._raw = ScalarHermite(t_knots, raw, pchip_knot_velocities(t_knots, raw))
+        self.planned = ScalarHermite(t_knots, trajectory.knot_values, trajectory.knot_velocities)
+        self._comp_knots = [
+            [k.compensation.lambda_ for k in trajectory.keyframes],
+            [k.compensation.mu for k in trajectory.keyframes],
+        ]
+        self.hand_support_knots_n = [
+            hand_support_scale * hand_share_n(self.body, k.raw.alpha_rad, f)
+            for k, f in zip(trajectory.keyframes, trajectory.forces, strict=True)
+        ]
+        chest = np.array([[f.chest_n] for f in trajectory.forces])
+        self._chest = ScalarHermite(t_knots, chest, pchip_knot_velocities(t_knots, chest))
+        first = trajectory.keyframes[0].raw
+        self.start_angles = (first.calf_rad, first.thigh_rad)
+
+    @property
+    def duration_s(self) -> float:
+        return self.trajectory.duration_s
+
+    def phase_s(self, t_s: float) -> float:
+        return min(max(t_s, 0.0), self.duration_s)
+
+    def raw_pose(self, t_s: float) -> tuple[float, float, float]:
+        """The uncompensated (statics) pose the plan passes through at ``t_s``."""
+        pos = self._raw.position(self.phase_s(t_s))
+        return (pos[0], pos[1], pos[2])
+
+    def compensation(self, t_s: float) -> tuple[float, float, float]:
+        """(lambda, mu, delta_rad) at lift time ``t_s``: planned over raw, equal to Table 2/3
+        at the knots."""
+        t = self.phase_s(t_s)
+        planned = self.planned.position(t)
+        raw = self.raw_pose(t)
+        if abs(raw[0]) > _MIN_RAW_M:
+            lam = planned[0] / raw[0]
+        else:
+            lam = interp(t, self._knots, self._comp_knots[0])
+        if abs(raw[1]) > _MIN_RAW_M:
+            mu = planned[1] / raw[1]
+        else:
+            mu = interp(t, self._knots, self._comp_knots[1])
+        return (lam, mu, planned[2] - raw[2])
+
+    def uncompensate(
+        self, t_s: float, x_m: float, y_m: float, alpha_rad: float
+    ) -> tuple[float, float, float]:
+        lam, mu, delta = self.compensation(t_s)
+        return x_m / lam, y_m / mu, alpha_rad - delta
+
+    def hand_support_n(self, t_s: float) -> float:
+        return interp(self.phase_s(t_s), self._knots, self.hand_support_knots_n)
+
+    def predicted_chest_n(self, t_s: float) -> float:
+        """The comfort chest force of the plan at ``t_s`` (PCHIP through the five knots)."""
+        return self._chest.position(self.phase_s(t_s))[0]
+
+    def load(
+        self,
+        t_s: float,
+        x_m: float,
+        y_m: float,
+        alpha_rad: float,
+        angles: tuple[float | None, float | None] = (None, None),
+    ) -> LoadSample:
+        """Forces on the person with the holder joint at (x, y, alpha) in robot coordinates.
+
+        ``angles`` (calf, thigh) picks the knee branch: pass the previous sample's.
+        """
+        xc, yc, ac = self.uncompensate(t_s, x_m, y_m, alpha_rad)
+        hands = self.hand_support_n(t_s)
+        pose = HolderPose(xc, yc, ac, angles[0], angles[1])
+        try:
+            forces = forces_from_holder_pose(
+                self.body.height_m,
+                self.body.weight_kg,
+                pose,
+                self.robot,
+                hand_support_n=hands,
+                body=self.body,
+            )
+        except InfeasiblePoseError:
+            carried = self.body.modelled_weight_n - hands
+            forces = ComfortForces(carried * math.cos(ac), carried * math.sin(ac), 0.0, 0.0)
+            return LoadSample(forces, angles[0], angles[1], feasible=False)
+        calf, thigh = _leg_angles(self.body, self.robot, pose, angles)
+        return LoadSample(forces, calf, thigh, feasible=True)
+
+    def chest_gain_n_per_rad(self, t_s: float, step_rad: float = math.radians(0.5)) -> float:
+        """d(chest force)/d(alpha) at the planned pose: the sign and size a compliant
+        controller needs. NaN where the legs cannot follow either perturbed pose."""
+        planned, _, _ = self.planned(self.phase_s(t_s))
+        ref = self._nearest_knot_angles(t_s)
+        lo = self.load(t_s, planned[0], planned[1], planned[2] - step_rad, ref)
+        hi = self.load(t_s, planned[0], planned[1], planned[2] + step_rad, ref)
+        if not (lo.feasible and hi.feasible):
+            return math.nan
+        return (hi.forces.chest_n - lo.forces.chest_n) / (2 * step_rad)
+
+    def _nearest_knot_angles(self, t_s: float) -> tuple[float | None, float | None]:
+        t = self.phase_s(t_s)
+        i = min(range(len(self._knots)), key=lambda j: abs(self._knots[j] - t))
+        k = self.trajectory.keyframes[i].raw
+        return (k.calf_rad, k.thigh_rad)
+
+
+def hand_share_n(body: Body, alpha_rad: float, forces: ComfortForces) -> float:
+    """What the hands carry when the measured forces hold ``forces`` at raw angle ``alpha``."""
+    carried = (
+        forces.foot_y_n
+        + forces.chest_n * math.cos(alpha_rad)
+        + forces.armpit_n * math.sin(alpha_rad)
+    )
+    return body.modelled_weight_n - carried
+
+
+def _leg_angles(
+    body: Body, robot: RobotConfig, pose: HolderPose, hint: tuple[float | None, float | None]
+) -> tuple[float, float]:
+    """The leg solution the statics used (the branch nearest ``hint``), to seed the next call."""
+    flexed, hyper = leg_inverse_kinematics(body, robot, pose.x_m, pose.y_m, pose.alpha_rad)
+    if hint[0] is not None and abs(_wrap_pi(hyper[0] - hint[0])) < abs(
+        _wrap_pi(flexed[0] - hint[0])
+    ):
+        return hyper
+    return flexed
+
+
+def _wrap_pi(angle: float) -> float:
+    return (angle + math.pi) % (2 * math.pi) - math.pi

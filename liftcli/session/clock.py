@@ -1,0 +1,98 @@
+"""Session clocks: real time with sleep-then-spin pacing, or simulated time (``--speed max``).
+
+Both count session time from an origin (the start of the lift; negative before it) and pace
+the loop with :meth:`wait_until_ns`. The control loop is the same code on either clock.
+
+Real-time pacing sleeps until :data:`SPIN_MARGIN_NS` before the deadline (``time.sleep``
+wakes up to a millisecond or so late on a loaded machine) and spins on ``perf_counter_ns``
+for the rest, which puts the wake-up within microseconds of the deadline.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+SPIN_MARGIN_NS = 2_000_000
+RT_PRIORITY = 10  # low among real-time priorities: above every normal process, below the kernel's
+
+
+class RealtimeClock:
+    simulated = False
+
+    def __init__(self) -> None:
+        self._origin_ns = time.perf_counter_ns()
+
+    def start(self, lead_ns: int = 0) -> int:
+        """Session time zero is ``lead_ns`` from now (so the first deadline is not already
+        late); returns the origin (perf_counter ns)."""
+        self._origin_ns = time.perf_counter_ns() + lead_ns
+        return self._origin_ns
+
+    def now_ns(self) -> int:
+        return time.perf_counter_ns() - self._origin_ns
+
+    def now_s(self) -> float:
+        return self.now_ns() * 1e-9
+
+    def wait_until_ns(self, deadline_ns: int) -> None:
+        target = deadline_ns + self._origin_ns
+        remaining = target - time.perf_counter_ns()
+        if remaining > SPIN_MARGIN_NS:
+            time.sleep((remaining - SPIN_MARGIN_NS) * 1e-9)
+        while time.perf_counter_ns() < target:
+            pass
+
+
+class SimulatedClock:
+    """Time moves only when the loop waits: a 26 s lift runs as fast as the code allows."""
+
+    simulated = True
+
+    def __init__(self) -> None:
+        self._t_ns = 0
+
+    def start(self, lead_ns: int = 0) -> int:
+        self._t_ns = -lead_ns
+        return 0
+
+    def now_ns(self) -> int:
+        return self._t_ns
+
+    def now_s(self) -> float:
+        return self._t_ns * 1e-9
+
+    def wait_until_ns(self, deadline_ns: int) -> None:
+        self._t_ns = max(self._t_ns, deadline_ns)
+
+    def advance_s(self, seconds: float) -> None:
+        self._t_ns += round(seconds * 1e9)
+
+
+@contextmanager
+def realtime_priority() -> Iterator[str]:
+    """Run the block under SCHED_FIFO if the OS allows it; yields the policy in effect.
+
+    On a shared machine an ordinary process is preempted for milliseconds at a time, which
+    no pacing can hide; a real-time policy removes that. Where the process may not have it
+    (no privilege, not Linux) the loop runs as before and the recording says so. The spin
+    phase is bounded by SPIN_MARGIN_NS per cycle, and the kernel's real-time throttling
+    keeps a runaway loop from taking a whole core.
+    """
+    if not hasattr(os, "sched_setscheduler"):
+        yield "default (no sched_setscheduler on this platform)"
+        return
+    try:
+        previous = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(RT_PRIORITY))
+    except OSError as exc:
+        yield f"SCHED_OTHER (SCHED_FIFO refused: {exc.strerror})"
+        return
+    try:
+        yield f"SCHED_FIFO priority {RT_PRIORITY}"
+    finally:
+        with contextlib.suppress(OSError):  # restoring a policy we held does not fail
+            os.sched_setscheduler(0, previous[0], previous[1])

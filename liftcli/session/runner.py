@@ -1,0 +1,689 @@
+"""``liftcli session run``: plan, pre-flight, a fixed-rate control loop, the stop, the record.
+
+One cycle, at session time t_k = k / rate:
+
+1. read the robot's state; 2. the safety monitor checks it (and the operator's abort, and the
+recorder's health); 3. record it; 4. on a trip, protective stop; else the controller's setpoint
+for t_k goes to the robot and into the recording; 5. flush the recording when due; 6. let the
+observer (the CLI's display) see the cycle; 7. wait for the next deadline.
+
+The loop is the same on both clocks: in real time it is paced by sleep-then-spin on
+``perf_counter_ns``; at ``--speed max`` the simulated clock jumps to each deadline. Whatever
+ends the loop, the ``finally`` clauses stop the robot, wait for it to hold, disable it and close
+the recording: a session never leaves a moving robot behind.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import gc
+import json
+import math
+import secrets
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager, contextmanager, nullcontext, suppress
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol
+
+from liftcli import __version__
+from liftcli.compensation import PAPER_DURATION_S
+from liftcli.errors import InputError, LiftError, PreflightError, RecordingError
+from liftcli.robot.faults import Fault, parse_faults
+from liftcli.robot.interface import Flag, Robot, RobotInfo, RobotState
+from liftcli.session.clock import RealtimeClock, SimulatedClock, realtime_priority
+from liftcli.session.controller import CONTROL_MODES, Controller
+from liftcli.session.safety import SafetyLimits, SafetyMonitor, Trip, default_limits
+from liftcli.trajectory import DEFAULT_RATE_HZ
+
+if TYPE_CHECKING:
+    from liftcli.pipeline import Plan
+    from liftcli.recording.writer import SessionRecorder
+
+SPEEDS = ("realtime", "max")
+DEFAULT_LOGS_DIR = Path("logs")
+SETTLE_S = 0.3  # after the last setpoint, the axes' lag settles before the lift is done
+HOLD_S = 0.5  # after a protective stop: hold, still recording, before closing
+DISPLAY_INTERVAL_S = 0.1
+DISPLAY_BUDGET_S = 0.004  # only render when at least this much of the cycle is left
+STOP_MARGIN_S = 0.2
+PHASES = (
+    "beginning of lifting (C0-C1)",
+    "rising (C1-C2)",
+    "falling (C2-C3)",
+    "putting on the saddle (C3-C4)",
+)
+
+
+@dataclass(frozen=True)
+class SessionRequest:
+    profile_id: str
+    robot_kind: str = "mock"
+    link: str | None = None
+    forces_path: Path | None = None
+    model_path: Path | None = None
+    profiles_folder: Path | None = None
+    robot_config: Path | None = None
+    duration_s: float = PAPER_DURATION_S
+    rate_hz: float = DEFAULT_RATE_HZ
+    control: str = "position"
+    speed: str = "realtime"
+    faults: tuple[str, ...] = ()
+    out: Path | None = None
+    logs_dir: Path = DEFAULT_LOGS_DIR
+    allow_implausible: bool = False
+    allow_extrapolation: bool = False  # a real robot and a person outside the model's ranges
+    seed: int = 0
+    chest_limit_n: float | None = None
+    armpit_limit_n: float | None = None
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """One cycle, as the live display sees it."""
+
+    t_s: float
+    duration_s: float
+    phase: str
+    state: RobotState
+    limits: SafetyLimits
+    predicted_chest_n: float
+    alpha_offset_rad: float
+    stopping: bool
+
+
+@dataclass(frozen=True)
+class LoopStats:
+    cycles: int
+    period_mean_ms: float
+    jitter_p99_ms: float
+    jitter_max_ms: float
+    overruns: int
+    work_mean_ms: float
+    work_max_ms: float
+    clock: str  # "realtime" or "simulated"
+
+    def to_metadata(self) -> dict[str, str]:
+        return {
+            "cycles": str(self.cycles),
+            "period_mean_ms": f"{self.period_mean_ms:.6f}",
+            "jitter_p99_ms": f"{self.jitter_p99_ms:.6f}",
+            "jitter_max_ms": f"{self.jitter_max_ms:.6f}",
+            "overruns": str(self.overruns),
+            "work_mean_ms": f"{self.work_mean_ms:.6f}",
+            "work_max_ms": f"{self.work_max_ms:.6f}",
+            "clock": self.clock,
+        }
+
+
+@dataclass(frozen=True)
+class SessionResult:
+    outcome: str  # "completed" or "protective-stop"
+    reason_code: str
+    reason: str
+    stopped_at_s: float | None
+    path: Path
+    recording_ok: bool
+    recording_problem: str
+    recording_rebuilt: bool
+    messages: int
+    stats: LoopStats
+    profile_id: str
+    duration_s: float
+    warnings: tuple[str, ...]
+
+    @property
+    def stop_message(self) -> str:
+        where = "" if self.stopped_at_s is None else f" at t = {self.stopped_at_s:.2f} s"
+        rec = f"recorded to {self.path}"
+        if self.recording_rebuilt:
+            rec = f"recording rebuilt at {self.path}"
+        if not self.recording_ok:
+            rec = self.recording_problem
+        return f"protective stop{where}: {self.reason}; {rec}"
+
+
+class Observer(Protocol):
+    """What the CLI's display gets from the loop. An observer may also carry a float
+    ``render_cost_s`` (what a tick costs); the loop then ticks only when the cycle has twice
+    that left."""
+
+    def event(self, t_s: float, level: str, text: str) -> None: ...
+
+    def tick(self, snapshot: Snapshot) -> None: ...
+
+
+class _NullObserver:
+    def event(self, t_s: float, level: str, text: str) -> None:
+        pass
+
+    def tick(self, snapshot: Snapshot) -> None:
+        pass
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+class _Abort:
+    def __init__(self) -> None:
+        self.reason: str | None = None
+
+
+@contextmanager
+def operator_abort() -> Iterator[_Abort]:
+    """Ctrl-C and SIGTERM set a flag the loop checks each cycle (a protective stop, exit 3),
+    instead of unwinding the stack in the middle of a cycle. Later signals during the stop
+    are ignored: the stop always completes."""
+    flag = _Abort()
+    names = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}
+    if threading.current_thread() is not threading.main_thread():
+        yield flag
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        flag.reason = flag.reason or names.get(signal.Signals(signum), f"signal {signum}")
+
+    previous = {sig: signal.getsignal(sig) for sig in names}
+    for sig in names:
+        signal.signal(sig, handler)
+    try:
+        yield flag
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def session_path(req: SessionRequest, now: datetime, session_id: str) -> Path:
+    if req.out is not None:
+        return req.out
+    stamp = now.strftime("%Y%m%dT%H%M%SZ")
+    return req.logs_dir / req.profile_id / f"{stamp}-{session_id}.mcap"
+
+
+def _check_request(req: SessionRequest) -> tuple[Fault, ...]:
+    if req.control not in CONTROL_MODES:
+        raise InputError(f"control {req.control!r} is not one of: {', '.join(CONTROL_MODES)}")
+    if req.speed not in SPEEDS:
+        raise InputError(f"speed {req.speed!r} is not one of: {', '.join(SPEEDS)}")
+    if req.out is not None:
+        if req.out.suffix != ".mcap":
+            raise InputError(f"--out {req.out}: a recording's name must end in .mcap")
+        if req.out.exists():
+            raise RecordingError(f"{req.out} already exists; recordings are never overwritten")
+    return parse_faults(req.faults)
+
+
+def _preflight(robot: Robot, plan: Any, req: SessionRequest, limits: SafetyLimits) -> RobotInfo:
+    """Before any motion: handshake, limits, tare, start pose. Raises PreflightError."""
+    from liftcli.trajectory import limit_violations
+
+    info = robot.connect()
+    if req.speed == "max" and not info.simulated:
+        raise PreflightError(f"--speed max needs a simulated robot; {info.kind} runs in real time")
+    reported = dataclasses.replace(plan.robot, x=info.axes[0], y=info.axes[1], alpha=info.axes[2])
+    found = limit_violations(plan.trajectory, reported)
+    if found:
+        raise PreflightError(f"the robot reports tighter limits: {found[0].message()}")
+    robot.tare()
+    state = robot.read_state()
+    if not state.has(Flag.TARED):
+        raise PreflightError("the force sensors are not tared")
+    start, _, _ = plan.trajectory.evaluate(0.0)
+    for name, measured, wanted, tol, unit, scale in (
+        ("x", state.x_m, start[0], limits.tracking_m, "mm", 1000.0),
+        ("y", state.y_m, start[1], limits.tracking_m, "mm", 1000.0),
+        ("alpha", state.alpha_rad, start[2], limits.tracking_rad, "deg", 180 / math.pi),
+    ):
+        if abs(measured - wanted) > tol:
+            raise PreflightError(
+                f"the holder is {abs(measured - wanted) * scale:.1f} {unit} from the lift's start "
+                f"pose in {name} (tolerance {tol * scale:.1f} {unit}); move it there first"
+            )
+    return info
+
+
+def _start_metadata(
+    req: SessionRequest,
+    plan: Any,
+    info: RobotInfo,
+    limits: SafetyLimits,
+    faults: tuple[Fault, ...],
+    session_id: str,
+    started: datetime,
+) -> dict[str, str]:
+    from liftcli.export import keyframe_dicts
+
+    traj = plan.trajectory
+    origin = plan.source.origin
+    return {
+        "liftcli_version": __version__,
+        "session_id": session_id,
+        "started_utc": started.isoformat(),
+        "model_id": origin.split(":", 1)[1] if origin.startswith("model:") else "none",
+        "forces_origin": origin,
+        "in_training_range": json.dumps(plan.source.in_training_range),
+        "robot_kind": info.kind,
+        "robot_link": info.link,
+        "robot_firmware": info.firmware,
+        "robot_axes": json.dumps(
+            {
+                a.name: {
+                    "min": a.min,
+                    "max": a.max,
+                    "max_speed": a.max_speed,
+                    "max_accel": a.max_accel,
+                    "unit": a.unit,
+                }
+                for a in info.axes
+            }
+        ),
+        "profile_id": plan.profile.id,
+        "profile_height_mm": f"{plan.profile.height_mm:g}",
+        "profile_weight_kg": f"{plan.profile.weight_kg:g}",
+        "trajectory": json.dumps(
+            {
+                "duration_s": traj.duration_s,
+                "knot_times_s": [float(t) for t in traj.knot_times_s],
+                "knot_velocities": [[float(v) for v in row] for row in traj.knot_velocities],
+                "knot_velocities_units": ["m/s", "m/s", "rad/s"],
+                "forces": [
+                    dict(
+                        zip(
+                            ("chest_n", "armpit_n", "foot_x_n", "foot_y_n"),
+                            f.as_tuple(),
+                            strict=True,
+                        )
+                    )
+                    for f in traj.forces
+                ],
+            }
+        ),
+        "keyframes": json.dumps(keyframe_dicts(traj)),
+        "findings": json.dumps([f.to_dict() for f in traj.findings]),
+        "rate_hz": f"{req.rate_hz:g}",
+        "control_mode": req.control,
+        "speed": req.speed,
+        "faults": json.dumps([f.spec() for f in faults]),
+        "safety_limits": json.dumps(limits.to_dict()),
+        "seed": str(req.seed),
+    }
+
+
+def _phase(t_s: float, knots: list[float]) -> str:
+    if t_s >= knots[-1]:
+        return "settling at the end of the lift"
+    for i in range(len(knots) - 1):
+        if t_s < knots[i + 1]:
+            return PHASES[min(i, len(PHASES) - 1)]
+    return PHASES[-1]
+
+
+def _stats(
+    periods_ns: list[int], work_ns: list[int], nominal_ns: int, overruns: int, clock: str
+) -> LoopStats:
+    import numpy as np
+
+    per = np.asarray(periods_ns, dtype=float) if periods_ns else np.zeros(1)
+    jit = np.abs(per - nominal_ns)
+    work = np.asarray(work_ns, dtype=float) if work_ns else np.zeros(1)
+    return LoopStats(
+        cycles=len(work_ns),
+        period_mean_ms=float(per.mean()) * 1e-6,
+        jitter_p99_ms=float(np.percentile(jit, 99)) * 1e-6,
+        jitter_max_ms=float(jit.max()) * 1e-6,
+        overruns=overruns,
+        work_mean_ms=float(work.mean()) * 1e-6,
+        work_max_ms=float(work.max()) * 1e-6,
+        clock=clock,
+    )
+
+
+def run_session(
+    req: SessionRequest,
+    observer: Observer | None = None,
+    *,
+    on_robot: Callable[[Robot], None] | None = None,
+) -> SessionResult:
+    """The whole ``session run`` job. Bad input and failed pre-flight raise before any motion
+    (nothing recorded); once the robot may move, the outcome is returned, never raised."""
+    from liftcli.pipeline import plan as make_plan
+    from liftcli.recording.writer import SessionRecorder
+    from liftcli.robot.factory import SIMULATED_KINDS, RobotRequest, make_robot
+
+    obs = observer or _NullObserver()
+    faults = _check_request(req)
+    plan = make_plan(
+        req.profile_id,
+        profiles_folder=req.profiles_folder,
+        forces_path=req.forces_path,
+        robot_config=req.robot_config,
+        duration_s=req.duration_s,
+        rate_hz=req.rate_hz,
+        model_path=req.model_path,
+    )
+    warnings = list(plan.source.warnings)
+    warnings += [f.message for f in plan.trajectory.findings if f.kind != "implausible"]
+    implausible = plan.trajectory.implausible
+    if implausible:
+        if not req.allow_implausible:
+            more = f" (and {len(implausible) - 1} more)" if len(implausible) > 1 else ""
+            raise PreflightError(
+                f"{implausible[0].message}{more}: the lift would put the care-receiver in an "
+                "implausible posture; pass --allow-implausible to run it anyway"
+            )
+        warnings += [f"{f.message} (allowed with --allow-implausible)" for f in implausible]
+    if plan.source.in_training_range is False and req.robot_kind not in SIMULATED_KINDS:
+        if not req.allow_extrapolation:
+            raise PreflightError(
+                f"{plan.profile.id} is outside the force model's training ranges: its comfort "
+                f"forces are extrapolated; pass --allow-extrapolation to lift on the "
+                f"{req.robot_kind} robot anyway"
+            )
+        warnings.append("comfort forces extrapolated (allowed with --allow-extrapolation)")
+    limits = default_limits(
+        plan.trajectory.forces, chest_n=req.chest_limit_n, armpit_n=req.armpit_limit_n
+    )
+    clock: RealtimeClock | SimulatedClock = (
+        SimulatedClock() if req.speed == "max" else RealtimeClock()
+    )
+    robot = make_robot(RobotRequest(req.robot_kind, plan, clock.now_s, faults, req.seed, req.link))
+    if on_robot is not None:
+        on_robot(robot)
+    try:
+        info = _preflight(robot, plan, req, limits)
+        started = datetime.now(UTC)
+        session_id = secrets.token_hex(4)
+        recorder = SessionRecorder(session_path(req, started, session_id))
+    except BaseException:
+        robot.close()
+        raise
+    metadata = _start_metadata(req, plan, info, limits, faults, session_id, started)
+    loop = _Loop(req, plan, robot, recorder, clock, limits, faults, obs)
+    return loop.run(metadata, warnings)
+
+
+class _Loop:
+    """The cycles of one session, from enable to the end of the recording."""
+
+    def __init__(
+        self,
+        req: SessionRequest,
+        plan: Plan,
+        robot: Robot,
+        recorder: SessionRecorder,
+        clock: RealtimeClock | SimulatedClock,
+        limits: SafetyLimits,
+        faults: tuple[Fault, ...],
+        observer: Observer,
+    ) -> None:
+        from liftcli.robot.person import PersonModel
+
+        self.req = req
+        self.plan = plan
+        self.robot: Robot = robot
+        self.rec = recorder
+        self.clock = clock
+        self.limits: SafetyLimits = limits
+        self.obs: Observer = observer
+        self.person = PersonModel(plan.trajectory, plan.robot)
+        self.controller = Controller(self.person, req.control)
+        self.monitor = SafetyMonitor(limits)
+        self.period_ns = round(1e9 / req.rate_hz)
+        self.duration_s = plan.trajectory.duration_s
+        self.n_lift = round(self.duration_s * req.rate_hz) + 1
+        self.n_settle = math.ceil(SETTLE_S * req.rate_hz)
+        self.knots = [float(t) for t in plan.trajectory.knot_times_s]
+        self.io_faults = [f for f in faults if f.kind == "io-error"]
+        self.periods: list[int] = []
+        self.work: list[int] = []
+        self.overruns = 0
+        self.k = 0
+        self.last_seq: int | None = None
+        self.last_display = -math.inf
+        self.phase = ""
+        worst = max(
+            a.max_speed / (0.9 * a.max_accel)
+            for a in (plan.robot.x, plan.robot.y, plan.robot.alpha)
+        )
+        self.stop_bound_s = worst + STOP_MARGIN_S
+
+    # -- helpers ------------------------------------------------------------------------
+
+    def _priority(self) -> AbstractContextManager[str]:
+        if self.clock.simulated:
+            return nullcontext("simulated clock")
+        return realtime_priority()
+
+    def event(self, t_ns: int, level: str, text: str) -> None:
+        self.rec.event(t_ns, level, text)
+        self.obs.event(t_ns * 1e-9, level, text)
+
+    def _read(self, t_ns: int) -> RobotState:
+        state = self.robot.read_state()
+        fresh = state.seq != self.last_seq
+        self.last_seq = state.seq
+        self.rec.state(t_ns, state, fresh)
+        return state
+
+    def _show(
+        self, t_s: float, state: RobotState, step: Any, stopping: bool, deadline_ns: int
+    ) -> None:
+        if t_s - self.last_display < DISPLAY_INTERVAL_S - 1e-9:
+            return
+        budget_s = max(DISPLAY_BUDGET_S, 2.0 * getattr(self.obs, "render_cost_s", 0.0))
+        if not self.clock.simulated and deadline_ns - self.clock.now_ns() < budget_s * 1e9:
+            return
+        self.last_display = t_s
+        self.obs.tick(
+            Snapshot(
+                t_s=t_s,
+                duration_s=self.duration_s,
+                phase=self.phase,
+                state=state,
+                limits=self.limits,
+                predicted_chest_n=step.predicted_chest_n if step else math.nan,
+                alpha_offset_rad=step.alpha_offset_rad if step else 0.0,
+                stopping=stopping,
+            )
+        )
+
+    def _wait(self, deadline_ns: int, prev_start: int | None) -> int:
+        self.clock.wait_until_ns(deadline_ns)
+        start = self.clock.now_ns()
+        if prev_start is not None:
+            self.periods.append(start - prev_start)
+        return start
+
+    # -- the session ----------------------------------------------------------------------
+
+    def run(self, metadata: dict[str, str], warnings: list[str]) -> SessionResult:
+        trip: Trip | None = None
+        stopped_at: float | None = None
+        realtime = not self.clock.simulated
+        gc_was_enabled = gc.isenabled()
+        try:
+            with operator_abort() as abort, self._priority() as policy:
+                self.robot.enable()
+                self.controller.step(0.0, None)  # first-use costs before the clock starts
+                # Session time zero one period from now: the first deadline is not late.
+                self.clock.start(self.period_ns)
+                wall_ns = time.time_ns() + (self.period_ns if realtime else 0)
+                self.rec.begin(wall_ns, {**metadata, "scheduler": policy})
+                for w in warnings:
+                    self.event(0, "warning", w)
+                self.event(
+                    0,
+                    "info",
+                    f"start: profile {self.plan.profile.id}, "
+                    f"{self.duration_s:g} s lift at {self.req.rate_hz:g} Hz, "
+                    f"{self.req.control} control, {self.req.speed} speed",
+                )
+                if realtime:
+                    gc.disable()  # a collection in the loop costs milliseconds of jitter
+                try:
+                    trip = self._lift(abort)
+                finally:
+                    if gc_was_enabled:
+                        gc.enable()
+                if trip is not None:
+                    stopped_at = self.k * self.period_ns * 1e-9
+                    self._stop(trip)
+                else:
+                    self.event(self.k * self.period_ns, "info", "lift complete")
+        except BaseException as exc:
+            # A bug or an interrupt we could not turn into a flag: stop the robot anyway.
+            self._emergency(f"{type(exc).__name__}: {exc}")
+            raise
+        finally:
+            try:
+                self.robot.disable()
+            except LiftError:
+                pass  # a dead link cannot be disabled; the robot's own stop already ran
+            finally:
+                self.robot.close()
+        stats = _stats(
+            self.periods,
+            self.work,
+            self.period_ns,
+            self.overruns,
+            "simulated" if self.clock.simulated else "realtime",
+        )
+        outcome = "protective-stop" if trip else "completed"
+        end = {
+            "outcome": outcome,
+            "reason_code": trip.code if trip else "",
+            "reason": trip.message if trip else "lift complete",
+            "stopped_at_s": "" if stopped_at is None else f"{stopped_at:.3f}",
+            **stats.to_metadata(),
+            **self.robot.session_metadata(),
+        }
+        if self.rec.failure:
+            end["recording_failure"] = self.rec.failure
+        t_end = self.k * self.period_ns
+        self.event(
+            t_end,
+            "error" if trip else "info",
+            f"end: {outcome}" + (f" ({trip.message})" if trip else ""),
+        )
+        report = self.rec.finish(end)
+        return SessionResult(
+            outcome=outcome,
+            reason_code=trip.code if trip else "",
+            reason=trip.message if trip else "lift complete",
+            stopped_at_s=stopped_at,
+            path=report.path,
+            recording_ok=report.ok,
+            recording_problem=report.problem,
+            recording_rebuilt=report.rebuilt,
+            messages=report.messages,
+            stats=stats,
+            profile_id=self.plan.profile.id,
+            duration_s=self.duration_s,
+            warnings=tuple(warnings),
+        )
+
+    def _lift(self, abort: _Abort) -> Trip | None:
+        last_sp = None
+        prev_start: int | None = None
+        total = self.n_lift + self.n_settle
+        while self.k < total:
+            t_ns = self.k * self.period_ns
+            prev_start = self._wait(t_ns, prev_start)
+            work_start = time.perf_counter_ns()
+            t_s = t_ns * 1e-9
+            for f in self.io_faults:
+                if f.active(t_s) and not self.rec.failure_injected:
+                    self.rec.inject_failure()
+            try:
+                state = self._read(t_ns)
+            except LiftError as exc:  # a failing link, once moving, is a protective stop
+                return Trip("robot-error", f"the robot stopped answering: {exc}")
+            trip = self.monitor.check(state, last_sp, abort=abort.reason, io_error=self.rec.failure)
+            for w in self.monitor.warnings:
+                self.event(t_ns, "warning", w)
+            if trip is not None:
+                return trip
+            phase = _phase(t_s, self.knots)
+            if phase != self.phase:
+                self.phase = phase
+                self.event(t_ns, "info", f"phase: {phase}")
+            step = self.controller.step(min(t_s, self.duration_s), state)
+            try:
+                self.robot.command(step.setpoint)
+            except LiftError as exc:
+                return Trip("robot-error", f"the robot refused a setpoint: {exc}")
+            self.rec.setpoint(t_ns, step.setpoint, step.alpha_offset_rad, step.predicted_chest_n)
+            last_sp = step.setpoint
+            self.rec.maybe_flush(t_ns)
+            next_deadline = t_ns + self.period_ns
+            self._show(t_s, state, step, False, next_deadline)
+            self.work.append(time.perf_counter_ns() - work_start)
+            self._next_slot(next_deadline)
+        return None
+
+    def _next_slot(self, next_deadline: int) -> None:
+        """On to the next cycle; after an overrun, skip the slots already missed rather than
+        bursting through them (a burst would send setpoints faster than their times)."""
+        now = self.clock.now_ns()
+        if now > next_deadline:
+            self.overruns += 1
+            self.k = now // self.period_ns + 1
+        else:
+            self.k += 1
+
+    def _stop(self, trip: Trip) -> None:
+        """Protective stop: the robot decelerates along its path; record until it holds."""
+        t_ns = self.k * self.period_ns
+        try:
+            self.robot.protective_stop()
+        except LiftError as exc:
+            self.event(t_ns, "error", f"could not send the protective stop: {exc}")
+        self.event(t_ns, "error", f"protective stop: {trip.message}")
+        t_stop = t_ns
+        held_since: int | None = None
+        prev: int | None = None
+        while True:
+            self.k += 1
+            t_ns = self.k * self.period_ns
+            prev = self._wait(t_ns, prev)
+            try:
+                state = self._read(t_ns)
+            except LiftError as exc:
+                self.event(t_ns, "error", f"no state from the robot during the stop: {exc}")
+                return
+            self.rec.maybe_flush(t_ns)
+            self._show(t_ns * 1e-9, state, None, True, t_ns + self.period_ns)
+            elapsed_s = (t_ns - t_stop) * 1e-9
+            if state.has(Flag.HELD):
+                if held_since is None:
+                    held_since = t_ns
+                    self.event(t_ns, "info", f"held at rest {elapsed_s:.2f} s after the stop")
+                if (t_ns - held_since) * 1e-9 >= HOLD_S:
+                    return
+            elif elapsed_s >= self.stop_bound_s + HOLD_S:
+                self.event(
+                    t_ns,
+                    "warning",
+                    "the robot's state did not confirm the hold (stale sensors); waited the "
+                    f"worst-case stop time {self.stop_bound_s:.2f} s",
+                )
+                return
+
+    def _emergency(self, why: str) -> None:
+        try:
+            self.robot.protective_stop()
+            deadline = time.monotonic() + self.stop_bound_s + HOLD_S
+            while time.monotonic() < deadline:
+                if isinstance(self.clock, SimulatedClock):
+                    self.clock.advance_s(self.period_ns * 1e-9)
+                else:
+                    time.sleep(self.period_ns * 1e-9)
+                if self.robot.read_state().has(Flag.HELD):
+                    break
+        finally:
+            with suppress(Exception):
+                self.rec.finish({"outcome": "error", "reason": why})

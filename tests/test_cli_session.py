@@ -1,0 +1,237 @@
+"""``liftcli session`` and ``liftcli logs`` at the command line: exit codes, one-line errors,
+plain and live output, nothing written on bad input."""
+
+from __future__ import annotations
+
+import io
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+from conftest import BUNDLED_PROFILES, EXAMPLES
+from typer.testing import CliRunner
+
+from liftcli.cli.app import app
+from liftcli.recording.writer import SessionRecorder
+from liftcli.robot.interface import RobotState
+
+FORCES = EXAMPLES / "forces" / "subject3.csv"
+BASE = [
+    "session",
+    "run",
+    "demo",
+    "--robot",
+    "mock",
+    "--forces",
+    str(FORCES),
+    "--profiles-dir",
+    str(BUNDLED_PROFILES),
+    "--speed",
+    "max",
+]
+
+
+def invoke(args: list[str]) -> Any:
+    return CliRunner().invoke(app, args)
+
+
+def one_error_line(result: Any) -> str:
+    lines = result.stderr.strip().splitlines()
+    errors = [ln for ln in lines if ln.startswith("liftcli: error:")]
+    assert len(errors) == 1, result.stderr
+    assert all(ln.startswith("liftcli: ") for ln in lines), result.stderr
+    return errors[0]
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--fault", "chest-spike:lots@8"], "force 'lots' is not a number"),
+        (["--fault", "meltdown@3"], "fault kind 'meltdown' is not one of"),
+        (["--fault", "axis-fault:z"], "axis 'z' is not one of: x, y, alpha"),
+        (["--fault", "sensor-freeze:3@1"], "sensor-freeze takes no value"),
+        (["--fault", "io-error@-1"], "must not be negative"),
+        (["--rate", "0"], "rate 0.0 Hz is outside the accepted range"),
+        (["--duration", "2"], "duration 2.0 s is outside the accepted range"),
+        (["--duration", "6"], "breaks the robot's limit"),
+        (["--chest-limit", "100"], "chest limit 100 N is not above the largest predicted"),
+        (["--out", "lift.json"], "a recording's name must end in .mcap"),
+        (["--control", "gentle"], "'gentle' is not one of"),
+        (["--port", "/dev/ttyUSB0"], "--robot mock takes no --port"),
+    ],
+)
+def test_bad_input_is_one_line_exit_2_and_writes_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, extra: list[str], message: str
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    result = invoke([*BASE, *extra])
+    assert result.exit_code == 2
+    assert message in one_error_line(result)
+    assert not (tmp_path / "logs").exists()
+
+
+def test_unknown_robot_and_profile(tmp_path: Path) -> None:
+    result = invoke([*BASE[:3], "--robot", "forklift", *BASE[5:]])
+    assert result.exit_code == 2
+    assert "robot 'forklift' is not one of: mock" in one_error_line(result)
+    result = invoke(
+        [
+            "session",
+            "run",
+            "nobody",
+            "--robot",
+            "mock",
+            "--forces",
+            str(FORCES),
+            "--profiles-dir",
+            str(BUNDLED_PROFILES),
+        ]
+    )
+    assert result.exit_code == 2
+    assert "profile 'nobody' not found" in one_error_line(result)
+    result = invoke(["session", "run", "demo", "--forces", str(FORCES)])
+    assert result.exit_code == 2 and "--robot" in one_error_line(result)
+
+
+def test_an_existing_out_file_is_refused(tmp_path: Path) -> None:
+    out = tmp_path / "taken.mcap"
+    out.write_bytes(b"keep me")
+    result = invoke([*BASE, "--out", str(out)])
+    assert result.exit_code == 2
+    assert "already exists; recordings are never overwritten" in one_error_line(result)
+    assert out.read_bytes() == b"keep me"
+
+
+def test_plain_lines_without_a_terminal(tmp_path: Path) -> None:
+    result = invoke([*BASE, "--duration", "10", "--out", str(tmp_path / "a.mcap")])
+    assert result.exit_code == 0, result.stderr
+    out = result.stdout
+    assert "[   0.00 s] start: profile demo" in out
+    assert "phase: rising (C1-C2)" in out
+    status = [ln for ln in out.splitlines() if "% " in ln and "chest " in ln]
+    assert len(status) >= 10  # one per second of lift
+    assert "completed: demo, 10 s lift; recorded" in out
+    assert "loop (simulated clock)" in out
+    quiet = invoke([*BASE, "--duration", "10", "--quiet", "--out", str(tmp_path / "b.mcap")])
+    assert quiet.exit_code == 0
+    assert not [ln for ln in quiet.stdout.splitlines() if "% " in ln and "chest " in ln]
+    assert "phase: rising (C1-C2)" in quiet.stdout
+
+
+def test_the_live_display_on_a_terminal(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from rich.console import Console
+
+    import liftcli.cli.session as session_cli
+
+    buf = io.StringIO()
+    console = Console(file=buf, force_terminal=True, width=100, color_system=None)
+    monkeypatch.setattr(session_cli, "out_console", lambda: console)
+    result = invoke(
+        [
+            *BASE,
+            "--duration",
+            "10",
+            "--fault",
+            "chest-spike:300@5",
+            "--out",
+            str(tmp_path / "live.mcap"),
+        ]
+    )
+    assert result.exit_code == 3
+    text = buf.getvalue()
+    for expected in (
+        "force",
+        "limit",
+        "chest",
+        "armpit",
+        "foot y",
+        "predicted chest",
+        "t =",
+        "STOPPING",
+        "protective stop: chest force",
+    ):
+        assert expected in text, expected
+
+
+def test_protective_stop_message_names_reason_and_recording(tmp_path: Path) -> None:
+    out = tmp_path / "stop.mcap"
+    result = invoke(
+        [*BASE, "--duration", "10", "--quiet", "--fault", "chest-spike@5", "--out", str(out)]
+    )
+    assert result.exit_code == 3
+    line = one_error_line(result)
+    assert line.startswith("liftcli: error: protective stop at t = 5.00 s: chest force ")
+    assert line.endswith(f"recorded to {out}")
+    assert "protective stop at t = 5.00 s" in result.stdout
+
+
+def test_logs_info_and_recover(tmp_path: Path) -> None:
+    out = tmp_path / "s.mcap"
+    assert (
+        invoke(
+            [*BASE, "--duration", "10", "--quiet", "--fault", "axis-fault:x@4", "--out", str(out)]
+        ).exit_code
+        == 3
+    )
+    info = invoke(["logs", "info", str(out)])
+    assert info.exit_code == 0, info.stderr
+    text = info.stdout
+    assert f"{out}: complete, indexed" in text
+    assert "profile demo (1610 mm, 45.3 kg)" in text
+    assert "robot mock (in-process); position control at 100 Hz, max speed" in text
+    assert "faults: axis-fault:x@4" in text
+    assert "outcome: protective-stop at t = " in text and "axis x is" in text
+    assert "loop (simulated clock)" in text
+    assert "error: protective stop: axis x is" in text
+
+    # A file cut short, as a killed session leaves it.
+    cut = tmp_path / "cut.mcap"
+    data = out.read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    info = invoke(["logs", "info", str(cut)])
+    assert info.exit_code == 0
+    assert "TRUNCATED" in info.stdout and f"liftcli logs recover {cut}" in info.stdout
+    rec = invoke(["logs", "recover", str(cut), "--out", str(tmp_path / "fixed.mcap")])
+    assert rec.exit_code == 0, rec.stderr
+    assert "was truncated" in rec.stdout and "kept " in rec.stdout
+    assert "complete, indexed" in invoke(["logs", "info", str(tmp_path / "fixed.mcap")]).stdout
+    again = invoke(["logs", "recover", str(cut), "--out", str(tmp_path / "fixed.mcap")])
+    assert again.exit_code == 2
+    assert "already exists" in one_error_line(again)
+
+
+def test_logs_refuse_what_is_not_a_recording(tmp_path: Path) -> None:
+    bogus = tmp_path / "bogus.mcap"
+    bogus.write_text("not a recording")
+    for cmd in (
+        ["logs", "info", str(bogus)],
+        ["logs", "recover", str(bogus)],
+        ["logs", "info", str(tmp_path / "missing.mcap")],
+    ):
+        result = invoke(cmd)
+        assert result.exit_code == 2
+        one_error_line(result)
+
+
+def test_logs_info_on_a_recording_without_its_end(tmp_path: Path) -> None:
+    path = tmp_path / "open.mcap"
+    rec = SessionRecorder(path)
+    rec.begin(1_700_000_000_000_000_000, {"profile_id": "demo"})
+    rec.state(0, RobotState(1, 0.0, 0.5, 1.2, 0.4, 0, 0, 0, 260, 15, 5, 80, 7), True)
+    rec.flush(0)
+    result = invoke(["logs", "info", str(path)])
+    rec.finish({"outcome": "completed"})
+    assert result.exit_code == 0
+    assert "outcome: unknown" in result.stdout
+
+
+def test_the_command_modules_import_nothing_heavy() -> None:
+    code = (
+        "import sys; import liftcli.cli.session, liftcli.cli.logs; "
+        "heavy = [m for m in ('numpy', 'mcap', 'google.protobuf', 'scipy', 'torch') "
+        "if m in sys.modules]; print(heavy)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"

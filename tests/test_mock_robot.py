@@ -1,0 +1,349 @@
+"""The simulated robot behaves like the machine: axes, forces, hands' share, cushion, noise,
+faults. (The interface rules themselves are in test_robot_contract.py.)"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import BUNDLED_PROFILES, EXAMPLES
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from liftcli.body import Body
+from liftcli.compensation import compensation_at
+from liftcli.errors import InfeasiblePoseError
+from liftcli.pipeline import plan
+from liftcli.robot.faults import parse_fault
+from liftcli.robot.interface import Flag, RobotState, Setpoint
+from liftcli.robot.mock import STOP_ACCEL_FRACTION, MockConfig, MockRobot
+from liftcli.robot.person import PersonModel, ScalarHermite
+from liftcli.session.clock import SimulatedClock
+from liftcli.statics import HolderPose, forces_from_holder_pose
+from liftcli.trajectory import hermite_eval
+
+PLAN = plan(
+    "demo", profiles_folder=BUNDLED_PROFILES, forces_path=EXAMPLES / "forces" / "subject3.csv"
+)
+QUIET = MockConfig(
+    force_noise_n=0.0,
+    foot_noise_n=0.0,
+    position_noise_m=0.0,
+    angle_noise_rad=0.0,
+    sensor_bias_n=0.0,
+)
+DT = 0.01
+
+
+def make(
+    faults: tuple[str, ...] = (), config: MockConfig = QUIET, person: PersonModel | None = None
+):  # type: ignore[no-untyped-def]
+    clock = SimulatedClock()
+    person = person or PersonModel(PLAN.trajectory, PLAN.robot)
+    robot = MockRobot(
+        PLAN.robot,
+        person,
+        clock.now_s,
+        faults=tuple(parse_fault(f) for f in faults),
+        config=config,
+    )
+    robot.connect()
+    robot.tare()
+    return robot, clock
+
+
+def planned_lift(
+    robot: MockRobot, clock: SimulatedClock, until_s: float = 26.0
+) -> list[RobotState]:
+    robot.enable()
+    ref = ScalarHermite(
+        PLAN.trajectory.knot_times_s, PLAN.trajectory.knot_values, PLAN.trajectory.knot_velocities
+    )
+    states = []
+    for k in range(round(until_s / DT) + 1):
+        clock.wait_until_ns(round(k * DT * 1e9))
+        states.append(robot.read_state())
+        pos, vel, _ = ref(k * DT)
+        robot.command(Setpoint(k * DT, *pos, *vel))
+    return states
+
+
+@pytest.fixture(scope="module")
+def lift() -> list[RobotState]:
+    robot, clock = make()
+    return planned_lift(robot, clock)
+
+
+# -- forces ---------------------------------------------------------------------------------
+
+
+def test_the_planned_keyframes_give_exactly_the_predicted_forces() -> None:
+    """Compensation undone, hands' share added back: the model round-trips at every knot."""
+    person = PersonModel(PLAN.trajectory, PLAN.robot)
+    for k, predicted in zip(PLAN.trajectory.keyframes, PLAN.trajectory.forces, strict=True):
+        load = person.load(k.t_s, k.x_m, k.y_m, k.alpha_rad, (k.raw.calf_rad, k.raw.thigh_rad))
+        assert load.feasible
+        assert load.forces.as_tuple() == pytest.approx(predicted.as_tuple(), abs=1e-6)
+
+
+def test_chest_force_along_the_lift_is_close_to_the_prediction_at_the_knots(lift) -> None:  # type: ignore[no-untyped-def]
+    """The axes lag and the cushion relaxes, so the mock is near, not at, the prediction.
+    Demo, noise-free, mean over +-50 ms (chest N, predicted/mock): 257.6/257.6, 259.9/263.2,
+    269.5/270.0, 252.6/252.5, 239.4/239.4."""
+    t = np.array([s.t_s for s in lift])
+    for k, predicted in zip(PLAN.trajectory.keyframes, PLAN.trajectory.forces, strict=True):
+        near = [s for s, ti in zip(lift, t, strict=True) if abs(ti - k.t_s) <= 0.05]
+        chest = np.mean([s.chest_n for s in near])
+        assert chest == pytest.approx(predicted.chest_n, rel=0.03)
+        assert np.mean([s.armpit_n for s in near]) == pytest.approx(predicted.armpit_n, abs=3.0)
+        assert np.mean([s.foot_x_n for s in near]) == pytest.approx(predicted.foot_x_n, abs=2.0)
+        assert np.mean([s.foot_y_n for s in near]) == pytest.approx(predicted.foot_y_n, rel=0.08)
+    assert not any(s.has(Flag.POSE_INFEASIBLE) for s in lift)
+
+
+def test_compensation_between_knots_is_table_2_at_the_knots() -> None:
+    person = PersonModel(PLAN.trajectory, PLAN.robot)
+    for k in PLAN.trajectory.keyframes:
+        lam, mu, delta = person.compensation(k.t_s)
+        assert (lam, mu, delta) == pytest.approx(
+            (k.compensation.lambda_, k.compensation.mu, k.compensation.delta_rad), abs=1e-9
+        )
+
+
+def test_undoing_table_3_directly_between_knots_leaves_the_legs_short() -> None:
+    """Why the mock interpolates the compensation (docs/sessions.md): dividing the planned
+    pose by Table 3's lambda(t) and the interpolated mu(t) puts the demo's hip beyond the
+    legs' reach in the middle of the lift."""
+    body = Body(PLAN.profile.height_m, PLAN.profile.weight_kg)
+    pos, _, _ = PLAN.trajectory.evaluate(7.5)
+    c = compensation_at(7.5, PLAN.trajectory.duration_s)
+    pose = HolderPose(pos[0] / c.lambda_, pos[1] / c.mu, pos[2] - c.delta_rad)
+    with pytest.raises(InfeasiblePoseError):
+        forces_from_holder_pose(body.height_m, body.weight_kg, pose, PLAN.robot, body=body)
+    assert PersonModel(PLAN.trajectory, PLAN.robot).load(7.5, *pos).feasible
+
+
+def test_the_hands_carry_what_the_predicted_forces_leave() -> None:
+    person = PersonModel(PLAN.trajectory, PLAN.robot)
+    body = person.body
+    for k, f, hands in zip(
+        PLAN.trajectory.keyframes, PLAN.trajectory.forces, person.hand_support_knots_n, strict=True
+    ):
+        a = k.raw.alpha_rad
+        carried = f.foot_y_n + f.chest_n * math.cos(a) + f.armpit_n * math.sin(a)
+        assert carried + hands == pytest.approx(body.modelled_weight_n)
+        assert 0.05 < hands / body.modelled_weight_n < 0.25  # demo: 12-16 %
+    # Between knots, for whatever pose: sensors plus hands carry the modelled weight.
+    for t in np.linspace(0, 26, 14):
+        pos, _, _ = PLAN.trajectory.evaluate(t)
+        load = person.load(float(t), *pos)
+        _, _, ac = person.uncompensate(float(t), *pos)
+        f = load.forces
+        vertical = f.foot_y_n + f.chest_n * math.cos(ac) + f.armpit_n * math.sin(ac)
+        assert vertical + person.hand_support_n(float(t)) == pytest.approx(body.modelled_weight_n)
+
+
+def test_an_unreachable_pose_is_a_flag_not_a_crash() -> None:
+    robot, clock = make()
+    robot.enable()
+    start = robot.read_state()
+    target = (start.x_m, start.y_m + 0.2, start.alpha_rad)
+    for _ in range(300):
+        robot.command(Setpoint(0.0, *target))
+        clock.advance_s(DT)
+        state = robot.read_state()
+    assert state.has(Flag.POSE_INFEASIBLE)
+    assert state.foot_x_n == 0.0 and state.foot_y_n == 0.0  # the feet are unloaded
+    assert all(math.isfinite(v) for v in (state.chest_n, state.armpit_n))
+
+
+# -- axes -------------------------------------------------------------------------------------
+
+
+def test_a_ramp_is_followed_with_the_configured_lag() -> None:
+    robot, clock = make(config=MockConfig(**{**QUIET.__dict__, "lag_s": 0.1}))
+    robot.enable()
+    x0 = robot.read_state().x_m
+    speed = 0.02
+    errors = []
+    for k in range(300):
+        t = k * DT
+        robot.command(
+            Setpoint(
+                t,
+                x0 - speed * t,
+                robot.true_position()[1],
+                robot.true_position()[2],
+                -speed,
+                0.0,
+                0.0,
+            )
+        )
+        clock.advance_s(DT)
+        errors.append(robot.read_state().x_m - (x0 - speed * t))
+    # First-order lag: the steady error is speed * lag (plus the one-cycle hold).
+    assert np.mean(errors[-50:]) == pytest.approx(speed * 0.1, rel=0.15)
+
+
+def test_a_large_step_keeps_to_the_speed_and_acceleration_limits() -> None:
+    robot, clock = make()
+    robot.enable()
+    s0 = robot.read_state()
+    target = (s0.x_m - 0.3, s0.y_m - 0.3, s0.alpha_rad + math.radians(30))
+    trace = []
+    for _ in range(600):
+        robot.command(Setpoint(0.0, *target))
+        clock.advance_s(DT)
+        trace.append(robot.true_velocity())
+    v = np.array(trace)
+    for j, name in enumerate(("x", "y", "alpha")):
+        lim = PLAN.robot.axis(name)
+        assert np.abs(v[:, j]).max() <= lim.max_speed * (1 + 1e-9)
+        assert np.abs(np.diff(v[:, j])).max() / DT <= lim.max_accel * (1 + 1e-6)
+    assert robot.true_position() == pytest.approx(target, abs=1e-4)  # no overshoot left
+
+
+@settings(max_examples=12, deadline=None)
+@given(
+    st.tuples(*(st.floats(-0.1, 0.1) for _ in range(2)), st.floats(-0.3, 0.3)),
+    st.floats(0.05, 1.0),
+)
+def test_a_protective_stop_keeps_its_direction_and_ends_all_axes_together(delta, run_s) -> None:  # type: ignore[no-untyped-def]
+    robot, clock = make()
+    robot.enable()
+    s0 = robot.read_state()
+    target = (s0.x_m + delta[0], s0.y_m + delta[1], s0.alpha_rad + delta[2])
+    for _ in range(int(run_s / DT)):
+        robot.command(Setpoint(0.0, *target))
+        clock.advance_s(DT)
+    v0 = np.array(robot.true_velocity())
+    robot.protective_stop()
+    trace = [v0]
+    for _ in range(200):  # the longest stop, from full speed, takes about 0.6 s
+        clock.advance_s(0.005)
+        trace.append(np.array(robot.true_velocity()))
+        if robot.read_state().has(Flag.HELD):
+            break
+    v = np.array(trace)
+    assert np.allclose(v[-1], 0.0)
+    norm = np.linalg.norm(v0)
+    if norm > 1e-6:
+        for vi in v[1:]:
+            # Parallel to the velocity it had (same direction, shrinking).
+            assert np.linalg.norm(np.cross(vi, v0)) <= 1e-9 + 1e-6 * norm
+            assert float(vi @ v0) >= -1e-12
+    for j, name in enumerate(("x", "y", "alpha")):
+        lim = PLAN.robot.axis(name)
+        assert np.abs(np.diff(v[:, j])).max() / 0.005 <= STOP_ACCEL_FRACTION * lim.max_accel * 1.001
+
+
+# -- sensors ------------------------------------------------------------------------------------
+
+
+def _static_states(
+    config: MockConfig, n: int = 400, faults: tuple[str, ...] = ()
+) -> list[RobotState]:
+    robot, clock = make(faults, config)
+    out = []
+    for _ in range(n):
+        clock.advance_s(DT)
+        out.append(robot.read_state())
+    return out
+
+
+def test_noise_is_seeded_and_of_the_configured_size() -> None:
+    noisy = MockConfig(seed=7)
+    a, b = _static_states(noisy), _static_states(noisy)
+    assert [s.chest_n for s in a] == [s.chest_n for s in b]
+    c = _static_states(MockConfig(seed=8))
+    assert [s.chest_n for s in a] != [s.chest_n for s in c]
+
+    # The person's load drifts with the lift phase; sample-to-sample differences see the noise.
+    def sigma(values: list[float]) -> float:
+        return float(np.std(np.diff(values)) / math.sqrt(2))
+
+    assert sigma([s.chest_n for s in a]) == pytest.approx(noisy.force_noise_n, rel=0.2)
+    assert sigma([s.foot_y_n for s in a]) == pytest.approx(noisy.foot_noise_n, rel=0.2)
+
+
+def test_tare_removes_the_sensor_bias() -> None:
+    def two_samples(config: MockConfig) -> tuple[RobotState, RobotState]:
+        clock = SimulatedClock()
+        robot = MockRobot(
+            PLAN.robot, PersonModel(PLAN.trajectory, PLAN.robot), clock.now_s, config=config
+        )
+        robot.connect()
+        before = robot.read_state()
+        robot.tare()
+        clock.advance_s(DT)
+        return before, robot.read_state()
+
+    before, after = two_samples(MockConfig(**{**QUIET.__dict__, "sensor_bias_n": 20.0, "seed": 3}))
+    _, truth = two_samples(QUIET)
+    assert abs(before.chest_n - truth.chest_n) > 1.0  # a 20 N-sigma bias shows untared
+    assert after.chest_n == pytest.approx(truth.chest_n, abs=1e-6)
+    assert after.foot_y_n == pytest.approx(truth.foot_y_n, abs=1e-6)
+
+
+def test_chest_spike_adds_its_force_from_its_time() -> None:
+    plain = _static_states(MockConfig(seed=1), n=100)
+    spiked = _static_states(MockConfig(seed=1), n=100, faults=("chest-spike:250@0.5",))
+    for p, s in zip(plain, spiked, strict=True):
+        assert s.chest_n - p.chest_n == pytest.approx(250.0 if s.t_s >= 0.5 else 0.0, abs=1e-9)
+        assert s.armpit_n == p.armpit_n
+
+
+def test_sensor_freeze_stops_fresh_samples() -> None:
+    states = _static_states(MockConfig(seed=1), n=100, faults=("sensor-freeze@0.5",))
+    before, frozen = states[:49], states[49:]  # samples at 0.01 ... 0.49 s, then frozen
+    assert len({s.seq for s in before}) == len(before)
+    assert before[-1].t_s == pytest.approx(0.49)
+    assert {s.seq for s in frozen} == {before[-1].seq}
+    assert all(s == before[-1] for s in frozen)
+
+
+def test_axis_fault_brakes_the_axis_and_it_stops_following() -> None:
+    robot, clock = make(faults=("axis-fault:y@0.5",))
+    robot.enable()
+    s0 = robot.read_state()
+    trace = []
+    for k in range(150):
+        t = k * DT
+        robot.command(
+            Setpoint(t, s0.x_m - 0.02 * t, s0.y_m + 0.03 * t, s0.alpha_rad, -0.02, 0.03, 0.0)
+        )
+        clock.advance_s(DT)
+        trace.append((t, robot.true_position(), robot.true_velocity()))
+    vy = np.array([v[1] for _, _, v in trace])
+    assert np.abs(np.diff(vy)).max() / DT <= PLAN.robot.y.max_accel * 1.001
+    late = [p for t, p, _ in trace if t > 0.8]
+    assert max(p[1] for p in late) - min(p[1] for p in late) < 1e-9  # y stays put
+    assert late[-1][0] < late[0][0] - 0.005  # x still follows
+
+
+def test_a_stiffer_cushion_passes_force_changes_on_faster() -> None:
+    def chest_rate(tau_s: float) -> float:
+        cfg = MockConfig(**{**QUIET.__dict__, "cushion_time_constant_s": tau_s})
+        robot, clock = make(config=cfg)
+        states = planned_lift(robot, clock, until_s=6.0)
+        chest = np.array([s.chest_n for s in states])
+        return float(np.abs(np.diff(chest)).max())
+
+    assert chest_rate(0.4) < 0.7 * chest_rate(0.02)
+
+
+# -- helpers ------------------------------------------------------------------------------------
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-2.0, 28.0))
+def test_scalar_hermite_matches_the_vectorised_evaluation(t: float) -> None:
+    traj = PLAN.trajectory
+    fast = ScalarHermite(traj.knot_times_s, traj.knot_values, traj.knot_velocities)
+    pos, vel, acc = fast(t)
+    p2, v2, a2 = hermite_eval(traj.knot_times_s, traj.knot_values, traj.knot_velocities, t)
+    assert pos == pytest.approx(list(p2), abs=1e-12)
+    assert vel == pytest.approx(list(v2), abs=1e-12)
+    assert acc == pytest.approx(list(a2), abs=1e-10)
+    assert fast.position(t) == pytest.approx(list(p2), abs=1e-12)

@@ -1,0 +1,294 @@
+"""Session recordings: schema (golden), read-back with the mcap library, crash safety,
+recovery of truncated files, I/O failures, conversion with rerun."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from conftest import BUNDLED_PROFILES, EXAMPLES
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from liftcli.errors import RecordingError
+from liftcli.recording import schemas
+from liftcli.recording.mcapio import scan
+from liftcli.recording.reader import read_info
+from liftcli.recording.recovery import recover
+from liftcli.recording.writer import FLUSH_INTERVAL_S, METADATA_END, METADATA_START, SessionRecorder
+from liftcli.robot.interface import RobotState, Setpoint
+from liftcli.session.runner import SessionRequest, run_session
+
+GOLDEN = Path(__file__).resolve().parent / "golden" / "session_recording.json"
+PERIOD_NS = 10_000_000
+
+
+@pytest.fixture(scope="module")
+def session_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("rec") / "lift.mcap"
+    result = run_session(
+        SessionRequest(
+            "demo",
+            forces_path=EXAMPLES / "forces" / "subject3.csv",
+            profiles_folder=BUNDLED_PROFILES,
+            duration_s=10.0,
+            speed="max",
+            out=out,
+        )
+    )
+    assert result.outcome == "completed" and result.recording_ok
+    return out
+
+
+def _schema_summary(path: Path) -> dict[str, object]:
+    from google.protobuf import descriptor_pb2
+
+    found = scan(path)
+    topics: dict[str, object] = {}
+    for topic, ch in sorted(found.channels.items()):
+        assert ch.schema is not None
+        fds = descriptor_pb2.FileDescriptorSet.FromString(ch.schema.data)
+        name = ch.schema.name.rsplit(".", 1)[-1]
+        package = ch.schema.name.rsplit(".", 1)[0]
+        message = next(
+            m for f in fds.file if f.package == package for m in f.message_type if m.name == name
+        )
+        topics[topic] = {
+            "schema": ch.schema.name,
+            "schema_encoding": ch.schema.encoding,
+            "message_encoding": ch.message_encoding,
+            "fields": [
+                f"{descriptor_pb2.FieldDescriptorProto.Type.Name(f.type)[5:].lower()} "
+                f"{f.name} = {f.number}"
+                for f in message.field
+            ],
+        }
+    return {
+        "topics": topics,
+        "metadata": {name: sorted(data) for name, data in found.metadata},
+    }
+
+
+def test_topics_schemas_and_metadata_match_the_golden_file(session_file: Path) -> None:
+    got = _schema_summary(session_file)
+    if os.environ.get("LIFTCLI_UPDATE_GOLDEN"):
+        GOLDEN.write_text(json.dumps(got, indent=2) + "\n", encoding="utf-8")
+    assert got == json.loads(GOLDEN.read_text(encoding="utf-8"))
+
+
+def test_a_recording_reads_back_with_the_mcap_library(session_file: Path) -> None:
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    with session_file.open("rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        counts = {
+            summary.channels[c].topic: n
+            for c, n in summary.statistics.channel_message_counts.items()
+        }
+        setpoints = [m for *_, m in reader.iter_decoded_messages(topics=["/setpoint"])]
+        states = [m for *_, m in reader.iter_decoded_messages(topics=["/state"])]
+        tfs = [m for *_, m in reader.iter_decoded_messages(topics=["/tf"])]
+        events = [m for *_, m in reader.iter_decoded_messages(topics=["/events"])]
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+    n = 1001 + 30  # the 10 s lift at 100 Hz, then 0.3 s settling
+    assert counts["/setpoint"] == len(setpoints) == n
+    assert counts["/state"] == len(states) == len(tfs) == n
+    assert [round(s.t_s, 6) for s in setpoints[:3]] == [0.0, 0.01, 0.02]
+    assert all(b.seq > a.seq for a, b in itertools.pairwise(states))
+    assert tfs[0].parent_frame_id == "robot" and tfs[0].child_frame_id == "chest_holder"
+    assert [e.message.split(":")[0] for e in events][-2:] == ["lift complete", "end"]
+    start, end = metadata[METADATA_START], metadata[METADATA_END]
+    assert start["profile_id"] == "demo" and start["profile_height_mm"] == "1610"
+    assert start["robot_kind"] == "mock" and start["control_mode"] == "position"
+    assert start["model_id"] == "none" and start["forces_origin"].startswith("file:")
+    assert len(json.loads(start["keyframes"])) == 5
+    assert json.loads(start["trajectory"])["duration_s"] == 10.0
+    assert end["outcome"] == "completed"
+    assert float(end["period_mean_ms"]) == pytest.approx(10.0)
+    assert {"jitter_p99_ms", "jitter_max_ms", "overruns"} <= set(end)
+    assert oct(session_file.stat().st_mode & 0o777) == "0o600"  # health data
+
+
+def test_proto_source_documents_the_built_schema() -> None:
+    text = schemas.proto_source()
+    for name, kind, number, _ in schemas.STATE_FIELDS:
+        assert f"{kind} {name} = {number};" in text
+    cls = schemas.liftcli_messages()["State"]
+    assert [f.name for f in cls.DESCRIPTOR.fields] == [f[0] for f in schemas.STATE_FIELDS]
+
+
+# -- a recorder driven by hand ----------------------------------------------------------------
+
+
+def _state(k: int) -> RobotState:
+    return RobotState(k, k * 0.01, 0.5, 1.2, 0.4, 0.0, 0.0, 0.0, 260.0, 15.0, 5.0, 80.0, 7)
+
+
+def _record(
+    path: Path, cycles: int, *, fail_at: int | None = None, finish: bool = True
+) -> SessionRecorder:
+    rec = SessionRecorder(path)
+    rec.begin(1_700_000_000_000_000_000, {"profile_id": "demo"})
+    rec.event(0, "info", "start")
+    for k in range(cycles):
+        if fail_at is not None and k == fail_at:
+            rec.inject_failure()
+        t_ns = k * PERIOD_NS
+        rec.state(t_ns, _state(k), True)
+        rec.setpoint(t_ns, Setpoint(k * 0.01, 0.5, 1.2, 0.4))
+        rec.maybe_flush(t_ns)
+    if finish:
+        rec.finish({"outcome": "completed"})
+    return rec
+
+
+def _killed_copy(rec: SessionRecorder, dest: Path) -> Path:
+    """What SIGKILL would leave: the file as the OS has it now, none of the writer's buffers
+    (then the live recorder is closed normally)."""
+    dest.write_bytes(rec.path.read_bytes())
+    rec.finish({})
+    return dest
+
+
+def test_the_file_on_disk_is_never_more_than_one_flush_interval_behind(tmp_path: Path) -> None:
+    path = tmp_path / "live.mcap"
+    rec = _record(path, 0, finish=False)
+    for k in range(100):
+        t_ns = k * PERIOD_NS
+        rec.state(t_ns, _state(k), True)
+        rec.maybe_flush(t_ns)
+        on_disk = [m for m in scan(path).messages if m.topic == "/state"]
+        newest = (on_disk[-1].log_time_ns - rec.start_wall_ns) if on_disk else -PERIOD_NS
+        assert t_ns - newest <= FLUSH_INTERVAL_S * 1e9 + PERIOD_NS
+    rec.finish({})
+
+
+@settings(
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(st.floats(0.0, 1.0))
+def test_recovery_keeps_every_whole_chunk_of_a_cut_file(tmp_path: Path, cut: float) -> None:
+    full = tmp_path / "full.mcap"
+    if not full.exists():
+        _killed_copy(_record(tmp_path / "live.mcap", 150, finish=False), full)
+    data = full.read_bytes()
+    cut_at = int(cut * len(data))
+    part = tmp_path / f"cut-{cut_at}.mcap"
+    part.write_bytes(data[:cut_at])
+    out = tmp_path / f"cut-{cut_at}.recovered.mcap"
+    out.unlink(missing_ok=True)  # hypothesis may try the same cut twice
+    if cut_at < 8:
+        with pytest.raises(RecordingError, match="not an MCAP file"):
+            recover(part, out)
+        return
+    report = recover(part, out)
+    before = scan(full).messages
+    kept = scan(out)
+    assert kept.complete
+    # What survives is a prefix of what the whole file holds: nothing invented, no gaps.
+    assert [(m.topic, m.sequence) for m in kept.messages] == [
+        (m.topic, m.sequence) for m in before[: len(kept.messages)]
+    ]
+    assert report.kept_total == len(kept.messages)
+    assert kept.metadata_named("liftcli.recovery") is not None
+    assert kept.metadata_named(METADATA_END) == {
+        "outcome": "interrupted",
+        "reason": "the session did not finish writing its recording (recovered)",
+    }
+
+
+def test_a_killed_recording_recovers_all_but_the_last_flush_interval(tmp_path: Path) -> None:
+    path = _killed_copy(
+        _record(tmp_path / "live.mcap", 137, finish=False), tmp_path / "killed.mcap"
+    )
+    info = read_info(path)
+    assert not info.complete
+    report = recover(path)
+    assert report.out == tmp_path / "killed.recovered.mcap"
+    states = [m for m in scan(report.out).messages if m.topic == "/state"]
+    assert 136 - states[-1].sequence + 1 <= FLUSH_INTERVAL_S / 0.01 + 1
+    with pytest.raises(RecordingError, match="already exists"):
+        recover(path)
+
+
+def test_an_io_error_keeps_everything_and_rebuilds_the_file(tmp_path: Path) -> None:
+    path = tmp_path / "full-disk.mcap"
+    rec = _record(path, 120, fail_at=57, finish=False)
+    assert rec.failure is not None and "No space left" in rec.failure
+    report = rec.finish({"outcome": "protective-stop"})
+    assert report.ok and report.rebuilt
+    found = scan(path)
+    assert found.complete
+    for topic in ("/state", "/setpoint"):
+        seqs = [m.sequence for m in found.messages if m.topic == topic]
+        assert seqs == list(range(1, 121))  # no loss, no duplicates
+    assert found.metadata_named(METADATA_END) == {"outcome": "protective-stop"}
+
+
+def test_when_the_rebuild_fails_too_the_report_says_how_to_recover(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import liftcli.recording.writer as writer
+
+    def disk_still_full(*args: object, **kwargs: object) -> int:
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(writer, "write_indexed", disk_still_full)
+    path = tmp_path / "doomed.mcap"
+    rec = _record(path, 60, fail_at=30, finish=False)
+    report = rec.finish({"outcome": "protective-stop"})
+    assert not report.ok
+    assert f"liftcli logs recover {path}" in report.problem
+    assert recover(path).kept_total > 0  # what was flushed is still recoverable
+
+
+def test_recordings_are_never_overwritten(tmp_path: Path) -> None:
+    path = tmp_path / "taken.mcap"
+    path.write_bytes(b"precious")
+    with pytest.raises(RecordingError, match="never overwritten"):
+        SessionRecorder(path)
+    assert path.read_bytes() == b"precious"
+
+
+def test_a_file_that_is_not_mcap_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "notes.mcap"
+    path.write_text("hello")
+    with pytest.raises(RecordingError, match="not an MCAP file"):
+        read_info(path)
+    with pytest.raises(RecordingError, match="no such file"):
+        read_info(tmp_path / "missing.mcap")
+
+
+def _rerun() -> str | None:
+    exe = Path(sys.executable).with_name("rerun")
+    return str(exe) if exe.exists() else shutil.which("rerun")
+
+
+@pytest.mark.skipif(_rerun() is None, reason="the rerun CLI is not installed")
+def test_rerun_converts_a_recording_and_a_recovered_one(session_file: Path, tmp_path: Path) -> None:
+    exe = _rerun()
+    assert exe is not None
+    killed = _killed_copy(
+        _record(tmp_path / "live.mcap", 80, finish=False), tmp_path / "killed.mcap"
+    )
+    recovered = recover(killed).out
+    for source in (session_file, recovered):
+        rrd = tmp_path / f"{source.stem}.rrd"
+        proc = subprocess.run(
+            [exe, "mcap", "convert", str(source), "-o", str(rrd)],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            check=False,
+        )
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        assert rrd.stat().st_size > 0

@@ -1,0 +1,218 @@
+"""The safety monitor: every reason to stop trips, in order, and nothing else does; limits
+derived from the predicted comfort forces; the compliant controller stays in its bounds."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+
+import pytest
+from conftest import BUNDLED_PROFILES, EXAMPLES
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from liftcli.errors import InputError
+from liftcli.pipeline import plan
+from liftcli.robot.interface import Flag, RobotState, Setpoint
+from liftcli.robot.person import PersonModel
+from liftcli.session.controller import ALPHA_OFFSET_BOUND_RAD, OFFSET_RATE_RAD_S, Controller
+from liftcli.session.safety import (
+    ARMPIT_LIMIT_MARGIN_N,
+    STALE_CYCLES,
+    SafetyLimits,
+    SafetyMonitor,
+    default_limits,
+)
+from liftcli.statics import ComfortForces
+
+PLAN = plan(
+    "demo", profiles_folder=BUNDLED_PROFILES, forces_path=EXAMPLES / "forces" / "subject3.csv"
+)
+LIMITS = SafetyLimits(chest_n=400.0, armpit_n=50.0)
+SP = Setpoint(1.0, 0.5, 1.2, 0.45)
+OK_FLAGS = int(Flag.CONNECTED | Flag.TARED | Flag.ENABLED)
+COMPLIANT = Controller(PersonModel(PLAN.trajectory, PLAN.robot), "compliant")
+
+
+def state(seq: int = 1, **changes: float) -> RobotState:
+    base = RobotState(
+        seq=seq,
+        t_s=1.0,
+        x_m=0.5,
+        y_m=1.2,
+        alpha_rad=0.45,
+        vx_m_s=0.0,
+        vy_m_s=0.0,
+        valpha_rad_s=0.0,
+        chest_n=260.0,
+        armpit_n=15.0,
+        foot_x_n=5.0,
+        foot_y_n=80.0,
+        flags=OK_FLAGS,
+    )
+    return dataclasses.replace(base, **changes)  # type: ignore[arg-type]
+
+
+def test_a_healthy_sample_passes() -> None:
+    assert SafetyMonitor(LIMITS).check(state(), SP) is None
+
+
+@pytest.mark.parametrize(
+    ("changes", "code"),
+    [
+        ({"chest_n": 401.0}, "chest-force"),
+        ({"chest_n": math.nan}, "chest-force"),
+        ({"armpit_n": 50.5}, "armpit-force"),
+        ({"x_m": 0.5 + 0.016}, "tracking-error"),
+        ({"y_m": 1.2 - 0.016}, "tracking-error"),
+        ({"alpha_rad": 0.45 + math.radians(2.1)}, "tracking-error"),
+        ({"flags": OK_FLAGS | int(Flag.FAULT)}, "robot-fault"),
+        ({"flags": OK_FLAGS | int(Flag.POSE_INFEASIBLE)}, "pose-infeasible"),
+    ],
+)
+def test_each_limit_trips_with_its_reason(changes: dict[str, float], code: str) -> None:
+    trip = SafetyMonitor(LIMITS).check(state(**changes), SP)
+    assert trip is not None and trip.code == code
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {"chest_n": 399.0},
+        {"armpit_n": 49.0},
+        {"x_m": 0.514},
+        {"alpha_rad": 0.45 + math.radians(1.9)},
+    ],
+)
+def test_just_inside_the_limits_does_not_trip(changes: dict[str, float]) -> None:
+    assert SafetyMonitor(LIMITS).check(state(**changes), SP) is None
+
+
+def test_stale_data_trips_on_the_third_cycle_without_a_fresh_sample() -> None:
+    monitor = SafetyMonitor(LIMITS)
+    assert monitor.check(state(seq=5), SP) is None
+    for _ in range(STALE_CYCLES - 1):
+        assert monitor.check(state(seq=5), SP) is None
+    trip = monitor.check(state(seq=5), SP)
+    assert trip is not None and trip.code == "stale-sensors" and "3 cycles" in trip.message
+    # A fresh sample in between resets the count.
+    monitor = SafetyMonitor(LIMITS)
+    for seq in (1, 1, 1, 2, 2, 2):
+        assert monitor.check(state(seq=seq), SP) is None
+
+
+def test_abort_and_io_error_come_first() -> None:
+    bad = state(chest_n=900.0)
+    trip = SafetyMonitor(LIMITS).check(bad, SP, abort="SIGTERM", io_error="disk full")
+    assert trip is not None and trip.code == "operator-abort" and "SIGTERM" in trip.message
+    trip = SafetyMonitor(LIMITS).check(bad, SP, io_error="disk full")
+    assert trip is not None and trip.code == "io-error" and "disk full" in trip.message
+
+
+def test_a_force_near_its_limit_warns_once() -> None:
+    monitor = SafetyMonitor(LIMITS)
+    assert monitor.check(state(chest_n=330.0), SP) is None
+    assert len(monitor.warnings) == 1 and "chest" in monitor.warnings[0]
+    monitor.check(state(seq=2, chest_n=340.0), SP)
+    assert monitor.warnings == []
+
+
+def test_default_limits_come_from_the_predicted_comfort_forces() -> None:
+    forces = PLAN.trajectory.forces
+    limits = default_limits(forces)
+    assert limits.chest_n == pytest.approx(1.5 * max(f.chest_n for f in forces))  # 404 N
+    max_armpit = max(f.armpit_n for f in forces)
+    assert limits.armpit_n == pytest.approx(max_armpit + ARMPIT_LIMIT_MARGIN_N)  # 50.8 N
+    big = (ComfortForces(300.0, 100.0, 5.0, 80.0),) * 5
+    assert default_limits(big).armpit_n == pytest.approx(150.0)  # the factor wins
+
+
+def test_overridden_limits_must_clear_the_plan() -> None:
+    forces = PLAN.trajectory.forces
+    assert default_limits(forces, chest_n=500.0).chest_n == 500.0
+    with pytest.raises(InputError, match="not above the largest predicted"):
+        default_limits(forces, chest_n=200.0)
+    with pytest.raises(InputError, match="positive"):
+        default_limits(forces, armpit_n=-1.0)
+
+
+# -- the compliant controller --------------------------------------------------------------------
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.floats(-400.0, 400.0), min_size=5, max_size=60))
+def test_compliant_offset_stays_bounded_and_rate_limited(errors: list[float]) -> None:
+    person = PersonModel(PLAN.trajectory, PLAN.robot)
+    ctl = copy.copy(COMPLIANT)  # the tables are shared, the state is the copy's own
+    previous = 0.0
+    for k, err in enumerate(errors):
+        t = 3.0 + 0.01 * k
+        step = ctl.step(t, state(seq=k, chest_n=person.predicted_chest_n(t) + err))
+        assert abs(step.alpha_offset_rad) <= ALPHA_OFFSET_BOUND_RAD + 1e-12
+        lo, hi = ctl.offset_range_rad(t)
+        assert lo - 1e-12 <= step.alpha_offset_rad <= hi + 1e-12
+        assert abs(step.alpha_offset_rad - previous) <= OFFSET_RATE_RAD_S * 0.01 + 1e-12
+        ref, _, _ = PLAN.trajectory.evaluate(t)
+        assert step.setpoint.alpha_rad == pytest.approx(ref[2] + step.alpha_offset_rad)
+        previous = step.alpha_offset_rad
+
+
+def test_compliant_offset_pushes_the_chest_force_toward_the_prediction() -> None:
+    person = PersonModel(PLAN.trajectory, PLAN.robot)
+    for sign in (+1.0, -1.0):
+        ctl = Controller(person, "compliant")
+        for k in range(300):
+            t = 15.0 + 0.01 * k  # late in the lift both directions are open
+            step = ctl.step(t, state(seq=k, chest_n=person.predicted_chest_n(t) + sign * 30.0))
+        # The model's slope says which way the angle moves the force; the offset goes the
+        # way that reduces the error.
+        assert sign * step.alpha_offset_rad * ctl.slope_n_per_rad(t) < 0
+
+
+def test_position_control_follows_the_reference_exactly() -> None:
+    ctl = Controller(PersonModel(PLAN.trajectory, PLAN.robot), "position")
+    for t in (0.0, 4.2, 13.0, 26.0):
+        step = ctl.step(t, state(chest_n=999.0))
+        pos, _vel, _ = PLAN.trajectory.evaluate(t)
+        assert step.setpoint.position() == pytest.approx(tuple(pos))
+        assert step.alpha_offset_rad == 0.0
+    assert ctl.step(26.0, None).setpoint.velocity() == (0.0, 0.0, 0.0)
+
+
+def _lift_chest_error_rms(mode: str, hand_support_scale: float) -> float:
+    import numpy as np
+
+    from liftcli.robot.mock import MockRobot
+    from liftcli.session.clock import SimulatedClock
+
+    planner = PersonModel(PLAN.trajectory, PLAN.robot)
+    person = PersonModel(PLAN.trajectory, PLAN.robot, hand_support_scale=hand_support_scale)
+    clock = SimulatedClock()
+    robot = MockRobot(PLAN.robot, person, clock.now_s)
+    robot.connect()
+    robot.tare()
+    robot.enable()
+    ctl = Controller(planner, mode)
+    errors = []
+    for k in range(2601):
+        t = k * 0.01
+        clock.wait_until_ns(k * 10_000_000)
+        st = robot.read_state()
+        assert not st.has(Flag.POSE_INFEASIBLE)
+        errors.append(st.chest_n - planner.predicted_chest_n(t))
+        robot.command(ctl.step(t, st).setpoint)
+    return float(np.sqrt(np.mean(np.square(errors))))
+
+
+@pytest.mark.parametrize("hand_support_scale", [0.5, 1.5])
+def test_compliant_control_brings_the_chest_force_closer_to_the_prediction(
+    hand_support_scale: float,
+) -> None:
+    """A care-receiver whose hands carry half (or 1.5 x) the modelled share loads the chest
+    about 28 N more (less) than predicted. Measured RMS chest errors, position -> compliant:
+    0.5 x: 28.5 -> 24.4 N; 1.5 x: 26.5 -> 22.7 N (5 deg of correction against a slope of
+    about 1 N/deg late in the lift, and no lowering where the knee is nearly straight)."""
+    position = _lift_chest_error_rms("position", hand_support_scale)
+    compliant = _lift_chest_error_rms("compliant", hand_support_scale)
+    assert compliant < 0.92 * position
