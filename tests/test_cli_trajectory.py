@@ -256,7 +256,8 @@ def test_bad_input(
             out.write_text("a lift the technician approved\n", encoding="utf-8")
         args = [*args, "--out", str(out)]
     elif existing_out and "--out" in args:
-        Path(args[args.index("--out") + 1]).write_text("kept\n", encoding="utf-8")
+        target = Path(args[args.index("--out") + 1])
+        (target if target.is_absolute() else work / target).write_text("kept\n", encoding="utf-8")
     before = snapshot(work)
     line = assert_bad_input(runner.invoke(app, args))
     assert phrase in line, line
