@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from enum import StrEnum
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -88,6 +89,12 @@ def generate(
     )
 
 
+class PreviewViewer(StrEnum):
+    terminal = "terminal"
+    rerun = "rerun"
+    meshcat = "meshcat"
+
+
 @app.command("preview")
 def preview(
     profile_id: Annotated[str, typer.Argument(metavar="ID", help="Profile id.")],
@@ -97,11 +104,40 @@ def preview(
     robot_config: RobotConfigOption = None,
     width: Annotated[int, typer.Option("--width", help="Plot width in characters.")] = 100,
     height: Annotated[int, typer.Option("--height", help="Plot height in lines.")] = 24,
+    viewer: Annotated[
+        PreviewViewer,
+        typer.Option(
+            "--viewer",
+            help="terminal: keyframe table and plot; rerun or meshcat: the 3-D figure of the "
+            "person and the holder, animated, beside the curves.",
+            case_sensitive=False,
+        ),
+    ] = PreviewViewer.terminal,
+    save: Annotated[
+        Path | None,
+        typer.Option(
+            "--save",
+            help="With --viewer rerun or meshcat: write .rrd or a self-contained .html here "
+            "instead of opening a viewer.",
+            show_default=False,
+        ),
+    ] = None,
 ) -> None:
-    """A keyframe table and a terminal plot of x, y and alpha against time."""
+    """A keyframe table and a terminal plot of x, y and alpha against time, or the planned
+    lift in rerun or meshcat."""
+    if viewer is PreviewViewer.terminal:
+        if save is not None:
+            raise typer.BadParameter("needs --viewer rerun or meshcat", param_hint="--save")
+        result = _plan(profile_id, profiles_dir, forces, robot_config, duration, 100.0)
+        render_keyframes(result)
+        typer.echo(render_plot(result, width, height))
+        return
+    from liftcli.cli.replay import render_shown
+    from liftcli.replay.views import check_save_path, preview_trajectory
+
+    check_save_path(viewer.value, save)  # refuse a bad name before any work
     result = _plan(profile_id, profiles_dir, forces, robot_config, duration, 100.0)
-    render_keyframes(result)
-    typer.echo(render_plot(result, width, height))
+    render_shown(preview_trajectory(result, viewer.value, save))
 
 
 def render_keyframes(result: Plan) -> None:

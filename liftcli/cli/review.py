@@ -1,0 +1,124 @@
+"""``liftcli review``: the comfort review of a recorded session, or of one trajectory against
+another (the paper's Tables 6 and 7)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any
+
+import typer
+from typer.core import TyperGroup
+
+from liftcli.cli.common import out_console
+
+if TYPE_CHECKING:
+    from liftcli.replay.review import Review
+
+SESSION_COMMAND = "session"
+
+
+class ReviewGroup(TyperGroup):
+    """``review SESSION.mcap`` is ``review session SESSION.mcap``; ``review compare A B`` stays."""
+
+    def parse_args(self, ctx: Any, args: list[str]) -> Any:
+        help_flags = ctx.help_option_names or ("--help",)
+        if args and args[0] not in self.commands and args[0] not in help_flags:
+            args = [SESSION_COMMAND, *args]  # also 'review --json S.mcap'
+        return super().parse_args(ctx, args)
+
+
+app = typer.Typer(
+    cls=ReviewGroup,
+    help="Comfort review: 'liftcli review SESSION.mcap [--reference REF]' for a recorded "
+    "session; 'liftcli review compare A.csv B.csv' for two trajectories.",
+    no_args_is_help=True,
+)
+
+JsonOption = Annotated[
+    bool, typer.Option("--json", help="Print the review as JSON (mm, degrees, newtons).")
+]
+
+
+@app.command(SESSION_COMMAND, hidden=True)
+def session(
+    recording: Annotated[Path, typer.Argument(metavar="SESSION.mcap", help="A session recording.")],
+    reference: Annotated[
+        Path | None,
+        typer.Option(
+            "--reference",
+            help="Another session (.mcap) or a trajectory CSV to compute the paper's average "
+            "deviations against (same time span).",
+            show_default=False,
+        ),
+    ] = None,
+    as_json: JsonOption = False,
+) -> None:
+    """Per phase: peak and mean of each force and axis; tracking error; time above each
+    limit; with --reference, the average deviation per axis and of the chest force."""
+    from liftcli.replay.review import review_session
+
+    render(review_session(recording, reference), as_json)
+
+
+@app.command("compare")
+def compare(
+    a: Annotated[Path, typer.Argument(metavar="A.csv", help="The trajectory reviewed.")],
+    b: Annotated[Path, typer.Argument(metavar="B.csv", help="The reference trajectory.")],
+    as_json: JsonOption = False,
+) -> None:
+    """Two trajectory CSVs: per-phase peak and mean, A minus B per axis, and the paper's
+    average deviation 100 * mean|A - B| / mean|B| over the common time grid."""
+    from liftcli.replay.review import compare_trajectories
+
+    render(compare_trajectories(a, b), as_json)
+
+
+def _fmt(value: Any, digits: int = 1) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-"
+    return f"{value:.{digits}f}"
+
+
+def render(review: Review, as_json: bool) -> None:
+    from rich.table import Table
+
+    from liftcli.replay.review import review_document
+
+    doc = review_document(review)
+    if as_json:
+        typer.echo(json.dumps(doc, indent=1))
+        return
+    console = out_console()
+    console.print(f"{review.subject}: {review.kind}, {review.duration_s:g} s lift")
+    for note in review.notes:
+        console.print(f"  {note}")
+    phases: list[dict[str, Any]] = doc["phases"]  # type: ignore[assignment]
+    names = [k for k in phases[0] if k not in ("phase", "t_start_s", "t_end_s")] if phases else []
+    table = Table(
+        "peak / mean",
+        *(f"{p['phase']} ({p['t_start_s']:g}-{p['t_end_s']:g} s)" for p in phases),
+        title="per lift phase",
+    )
+    for n in names:
+        table.add_row(n, *(f"{_fmt(p[n]['peak'])} / {_fmt(p[n]['mean'])}" for p in phases))
+    console.print(table)
+    tracking: dict[str, dict[str, Any]] = doc["tracking_error"]  # type: ignore[assignment]
+    what = "measured - setpoint" if review.kind == "session" else "A - B"
+    t = Table("axis", "mean |e|", "max |e|", "RMS", title=f"tracking error ({what})")
+    for name, e in tracking.items():
+        t.add_row(name, _fmt(e["mean_abs"], 2), _fmt(e["max_abs"], 2), _fmt(e["rms"], 2))
+    console.print(t)
+    above: dict[str, dict[str, Any]] = doc["time_above_limit_s"]  # type: ignore[assignment]
+    if above:
+        t = Table("quantity", "limit", "time above (s)", title="time above each limit")
+        for name, a in above.items():
+            t.add_row(name, _fmt(a["limit"], 2), _fmt(a["seconds"], 2))
+        console.print(t)
+    ref: dict[str, Any] | None = doc["reference"]  # type: ignore[assignment]
+    if ref is not None:
+        devs: dict[str, float | None] = ref["deviation_percent"]
+        t = Table(*devs, title=f"average deviation (%) against {ref['subject']}")
+        t.add_row(*(_fmt(v, 2) for v in devs.values()))
+        console.print(t)

@@ -1,0 +1,418 @@
+"""Draw the figure of a :class:`~liftcli.replay.scene.Scene` in meshcat, animated.
+
+Two outputs from the same list of meshcat commands (``set_object``, ``set_transform``,
+``set_animation``, lowered by meshcat's own classes and packed with msgpack as meshcat does):
+
+* :func:`save_html`: one self-contained HTML file that plays offline. meshcat 0.3.2's
+  ``Visualizer.static_html()`` asks a running meshcat server for its scene and returns the
+  viewer's ``main.min.js`` inlined with each command as a ``fetch("data:...")``. liftcli builds
+  the same page without starting a server: it inlines the same ``main.min.js`` from the
+  installed meshcat package and replays the same msgpack commands, decoded synchronously (no
+  ``fetch``, so they apply in order). The page loads nothing from the network.
+* :func:`serve`: a live meshcat server (a subprocess, as meshcat starts it) holding the scene;
+  the caller prints its address and closes it.
+
+meshcat has no per-frame colour or visibility track that its Python API exposes, only
+position, quaternion and scale; so the chest-force arrow exists in three colours (below 80 %
+of the limit, near it, above it) and the frame's colour is the one not scaled to nothing, and
+the out-of-reach marker is shown the same way.
+"""
+
+from __future__ import annotations
+
+import base64
+import contextlib
+import io
+import math
+import os
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from liftcli.errors import InputError, LiftError, MissingDependencyError
+from liftcli.replay.figure import (
+    FORCE_NEAR_RGB,
+    FORCE_OK_RGB,
+    FORCE_OVER_RGB,
+    NEAR_LIMIT_FRACTION,
+    Ball,
+    Capsule,
+    Rgb,
+    Slab,
+    quaternion_xyzw_about_z,
+)
+from liftcli.replay.scene import Scene
+
+ROOT = ("meshcat", "liftcli")
+MAX_FRAMES = 6000  # longer recordings are decimated evenly (a 10-minute lift at 10 Hz)
+FLOAT32_EXT = 0x17  # meshcat's msgpack extension code for a Float32Array
+HIDDEN_SCALE = 1e-6  # three.js cannot scale by zero; this is invisible
+ARROW_SHAFT_FRACTION = 0.8
+ARROW_RADIUS_M = 0.012
+
+
+def _meshcat() -> Any:
+    try:
+        with warnings.catch_warnings():
+            # meshcat 0.3.2 imports pyzmq's deprecated zmq.eventloop.ioloop: not ours to fix
+            warnings.simplefilter("ignore", DeprecationWarning)
+            import meshcat
+            import meshcat.commands
+            import meshcat.geometry
+            import meshcat.path
+            import meshcat.transformations
+    except ImportError:
+        raise MissingDependencyError("meshcat", "viewer") from None
+    return meshcat
+
+
+@dataclass(frozen=True)
+class _Lowered:
+    """A command already lowered to meshcat's dict form (what ``Visualizer.window.send`` wants)."""
+
+    data: dict[str, Any]
+
+    def lower(self) -> dict[str, Any]:
+        return self.data
+
+
+def frame_indices(n: int, max_frames: int = MAX_FRAMES) -> np.ndarray:
+    """Indices of the frames animated: all of them, or evenly spread if there are too many."""
+    if n <= max_frames:
+        return np.arange(n)
+    return np.unique(np.round(np.linspace(0, n - 1, max_frames)).astype(np.int64))
+
+
+def _hex(rgb: Rgb) -> int:
+    return (rgb[0] << 16) | (rgb[1] << 8) | rgb[2]
+
+
+def _material(mc: Any, rgb: Rgb, opacity: float = 1.0) -> Any:
+    return mc.geometry.MeshLambertMaterial(color=_hex(rgb), opacity=opacity)
+
+
+def _y_onto(tf: Any, direction: np.ndarray) -> np.ndarray:
+    """A 4x4 rotation taking +y (the axis of a three.js cylinder) onto ``direction``."""
+    d = direction / np.linalg.norm(direction)
+    y = np.array([0.0, 1.0, 0.0])
+    axis = np.cross(y, d)
+    s, c = float(np.linalg.norm(axis)), float(y @ d)
+    if s < 1e-12:
+        return np.eye(4) if c > 0 else tf.rotation_matrix(math.pi, [1.0, 0.0, 0.0])
+    return tf.rotation_matrix(math.atan2(s, c), axis / s)
+
+
+def _shape_commands(mc: Any, path: tuple[str, ...], shapes: tuple[Any, ...], ghost: bool) -> list:
+    """set_object and set_transform commands for the static shapes of one part."""
+    tf = mc.transformations
+    geo = mc.geometry
+    out = []
+    opacity = 0.35 if ghost else 1.0
+    for i, s in enumerate(shapes):
+        p = mc.path.Path((*path, f"s{i}"))
+        if isinstance(s, Capsule):
+            a, b = np.array(s.start_m), np.array(s.end_m)
+            length = float(np.linalg.norm(b - a))
+            mat = _material(mc, s.rgb, opacity)
+            if length > 0:
+                out.append(mc.commands.SetObject(geo.Cylinder(length, s.radius_m), mat, p))
+                m = tf.translation_matrix(0.5 * (a + b)) @ _y_onto(tf, b - a)
+                out.append(mc.commands.SetTransform(m, p))
+            for j, end in enumerate((a, b)):
+                q = p.append(f"cap{j}")
+                out.append(mc.commands.SetObject(geo.Sphere(s.radius_m), mat, q))
+                out.append(mc.commands.SetTransform(tf.translation_matrix(end - 0.5 * (a + b)), q))
+        elif isinstance(s, Ball):
+            out.append(
+                mc.commands.SetObject(geo.Sphere(s.radius_m), _material(mc, s.rgb, opacity), p)
+            )
+            out.append(mc.commands.SetTransform(tf.translation_matrix(s.centre_m), p))
+        elif isinstance(s, Slab):
+            box = geo.Box([2 * h for h in s.half_size_m])
+            out.append(mc.commands.SetObject(box, _material(mc, s.rgb, opacity), p))
+            out.append(mc.commands.SetTransform(tf.translation_matrix(s.centre_m), p))
+    return out
+
+
+def _arrow_commands(mc: Any, path: tuple[str, ...], rgb: Rgb) -> list:
+    """A unit arrow along +x: shaft and cone; the animation scales it to the force."""
+    tf = mc.transformations
+    geo = mc.geometry
+    mat = _material(mc, rgb)
+    shaft, cone = mc.path.Path((*path, "shaft")), mc.path.Path((*path, "cone"))
+    to_x = _y_onto(tf, np.array([1.0, 0.0, 0.0]))
+    head = 1.0 - ARROW_SHAFT_FRACTION
+    return [
+        mc.commands.SetObject(geo.Cylinder(ARROW_SHAFT_FRACTION, ARROW_RADIUS_M), mat, shaft),
+        mc.commands.SetTransform(
+            tf.translation_matrix([0.5 * ARROW_SHAFT_FRACTION, 0, 0]) @ to_x, shaft
+        ),
+        mc.commands.SetObject(
+            geo.Cylinder(head, radiusTop=0.0, radiusBottom=2.5 * ARROW_RADIUS_M), mat, cone
+        ),
+        mc.commands.SetTransform(
+            tf.translation_matrix([ARROW_SHAFT_FRACTION + 0.5 * head, 0, 0]) @ to_x, cone
+        ),
+    ]
+
+
+def _track(name: str, jstype: str, frames: np.ndarray, values: np.ndarray) -> dict[str, Any]:
+    """A three.js keyframe track: ``times`` (frame numbers) and flat ``values``.
+
+    Both go as msgpack extension 0x17 (a little-endian Float32Array), the encoding meshcat uses
+    for its mesh arrays; three.js's ``AnimationClip.parse`` takes ``times``/``values`` as well as
+    meshcat's ``keys`` list, and this packs thousands of frames in milliseconds.
+    """
+    import umsgpack
+
+    return {
+        "name": f".{name}",
+        "type": jstype,
+        "times": umsgpack.Ext(FLOAT32_EXT, np.ascontiguousarray(frames, dtype="<f4").tobytes()),
+        "values": umsgpack.Ext(FLOAT32_EXT, np.ascontiguousarray(values, dtype="<f4").tobytes()),
+    }
+
+
+def _scale_for(mask: np.ndarray) -> np.ndarray:
+    s = np.where(mask, 1.0, HIDDEN_SCALE)
+    return np.column_stack([s, s, s])
+
+
+def scene_commands(scene: Scene, max_frames: int = MAX_FRAMES) -> tuple[list, float]:
+    """All meshcat commands for the figure, and the animation's frame rate (frames per s).
+
+    The animation's key ``time`` is the frame number; ``fps`` turns it into lift time.
+    """
+    mc = _meshcat()
+    tf = mc.transformations
+    fig = scene.figure
+    idx = frame_indices(fig.n_frames, max_frames)
+    t = fig.t_s[idx]
+    frames = np.arange(len(idx), dtype=np.int64)
+    span = float(t[-1] - t[0]) if len(t) > 1 else 0.0
+    fps = (len(t) - 1) / span if span > 0 else 1.0
+    root = mc.path.Path(ROOT)
+    commands: list = [
+        mc.commands.Delete(root),
+        # The robot frame is y-up; meshcat's world is z-up: turn y onto z.
+        mc.commands.SetTransform(tf.rotation_matrix(math.pi / 2, [1.0, 0.0, 0.0]), root),
+    ]
+    animations = []
+    for part in fig.parts:
+        path = (*ROOT, *part.path.split("/"))
+        commands += _shape_commands(mc, path, part.shapes, ghost=part.path == "holder/commanded")
+        m = part.motion
+        if m is None:
+            continue
+        pos = np.column_stack([m.origin_m[idx], np.zeros(len(idx))])
+        tracks = [
+            _track("position", "vector3", frames, pos),
+            _track("quaternion", "quaternion", frames, quaternion_xyzw_about_z(m.angle_rad[idx])),
+        ]
+        if m.stretch is not None or m.visible is not None:
+            scale = np.ones((len(idx), 3))
+            if m.stretch is not None:
+                s = m.stretch[idx]
+                scale[:, 0] = np.where(np.abs(s) > HIDDEN_SCALE, s, HIDDEN_SCALE)
+            if m.visible is not None:
+                scale *= _scale_for(m.visible[idx])
+            tracks.append(_track("scale", "vector3", frames, scale))
+        animations.append(_clip("/".join(("", *path)), tracks, fps))
+
+    arrow = fig.chest_force
+    path = (*ROOT, "chest_force")
+    vec = arrow.vector_m[idx]
+    length = np.hypot(vec[:, 0], vec[:, 1])
+    angle = np.arctan2(vec[:, 1], vec[:, 0])
+    ones = np.ones(len(idx))
+    animations.append(
+        _clip(
+            "/".join(("", *path)),
+            [
+                _track("position", "vector3", frames, arrow.origin_m[idx]),
+                _track("quaternion", "quaternion", frames, quaternion_xyzw_about_z(angle)),
+                _track(
+                    "scale",
+                    "vector3",
+                    frames,
+                    np.column_stack([np.maximum(length, HIDDEN_SCALE), ones, ones]),
+                ),
+            ],
+            fps,
+        )
+    )
+    chest = arrow.chest_n[idx]
+    if arrow.limit_n is None:
+        classes = {"ok": np.isfinite(chest)}
+    else:
+        ratio = chest / arrow.limit_n
+        classes = {
+            "ok": ratio < NEAR_LIMIT_FRACTION,
+            "near": (ratio >= NEAR_LIMIT_FRACTION) & (ratio <= 1.0),
+            "over": ratio > 1.0,
+        }
+    colours = {"ok": FORCE_OK_RGB, "near": FORCE_NEAR_RGB, "over": FORCE_OVER_RGB}
+    for name, mask in classes.items():
+        sub = (*path, name)
+        commands += _arrow_commands(mc, sub, colours[name])
+        animations.append(
+            _clip("/".join(("", *sub)), [_track("scale", "vector3", frames, _scale_for(mask))], fps)
+        )
+    commands.append(
+        _Lowered(
+            {
+                "type": "set_animation",
+                "animations": animations,
+                "options": {"play": True, "repetitions": 1},
+                "path": "",
+            }
+        )
+    )
+    return commands, fps
+
+
+def _clip(path: str, tracks: list[dict[str, Any]], fps: float) -> dict[str, Any]:
+    return {"path": path, "clip": {"fps": fps, "name": "default", "tracks": tracks}}
+
+
+def _packed(commands: list) -> list[bytes]:
+    import umsgpack
+
+    return [umsgpack.packb(c.lower()) for c in commands]
+
+
+def _main_min_js() -> str:
+    mc = _meshcat()
+    path = Path(mc.__file__).parent / "viewer" / "dist" / "main.min.js"
+    try:
+        return path.read_text(encoding="utf-8")
+    except OSError as exc:  # a broken meshcat install
+        raise MissingDependencyError(
+            f"meshcat's viewer ({path}: {exc.strerror})", "viewer"
+        ) from None
+
+
+_PAGE = """<!DOCTYPE html>
+<html>
+<head><meta charset="utf-8"><title>{title}</title>
+<style>body {{ margin: 0; }} #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
+#liftcli-title {{ position: absolute; left: 8px; top: 6px; font: 14px sans-serif;
+color: white; text-shadow: 0 0 3px black; }}</style>
+</head>
+<body>
+<div id="meshcat-pane"></div>
+<div id="liftcli-title">{title}</div>
+<script>
+{mainminjs}
+</script>
+<script>
+var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
+var liftcliCommands = [
+{commands}
+];
+for (const text of liftcliCommands) {{
+  const raw = atob(text);
+  const bytes = new Uint8Array(raw.length);
+  for (let i = 0; i < raw.length; i++) bytes[i] = raw.charCodeAt(i);
+  viewer.handle_command_bytearray(bytes);
+}}
+</script>
+</body>
+</html>
+"""
+
+COMMANDS_START = "var liftcliCommands = ["
+
+
+def render_html(scene: Scene, max_frames: int = MAX_FRAMES) -> str:
+    """One self-contained page: meshcat's viewer inlined, the scene's commands, no network."""
+    commands, _ = scene_commands(scene, max_frames)
+    encoded = ",\n".join(f'"{base64.b64encode(b).decode("ascii")}"' for b in _packed(commands))
+    title = scene.title.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+    # main.min.js holds no "</script>" (a test checks); keep it that way if meshcat changes.
+    return _PAGE.format(title=title, mainminjs=_main_min_js(), commands=encoded)
+
+
+def decode_html_commands(html: str) -> list[dict[str, Any]]:
+    """The commands a page written by :func:`render_html` replays, Float32Arrays as numpy."""
+    import umsgpack
+
+    start = html.index(COMMANDS_START) + len(COMMANDS_START)
+    end = html.index("];", start)
+    items = [s.strip().strip('"') for s in html[start:end].split(",") if s.strip()]
+    return [_unext(umsgpack.unpackb(base64.b64decode(s))) for s in items]
+
+
+def _unext(obj: Any) -> Any:
+    import umsgpack
+
+    if isinstance(obj, dict):
+        return {k: _unext(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_unext(v) for v in obj]
+    if isinstance(obj, umsgpack.Ext) and obj.type == FLOAT32_EXT:
+        return np.frombuffer(obj.data, dtype="<f4")
+    return obj
+
+
+def save_html(scene: Scene, path: Path, max_frames: int = MAX_FRAMES) -> Path:
+    """Write the page to ``path`` (.html); complete or not at all."""
+    if path.suffix.lower() not in (".html", ".htm"):
+        raise InputError(f"--save {path}: use a .html file name for the meshcat viewer")
+    if path.parent and not path.parent.is_dir():
+        raise InputError(f"--save {path}: folder {path.parent} does not exist")
+    text = render_html(scene, max_frames)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+@dataclass
+class LiveView:
+    """A running meshcat server holding a scene; ``close()`` stops it."""
+
+    url: str
+    _visualizer: Any
+
+    def static_html(self) -> str:
+        """meshcat's own static export of what the server holds."""
+        return str(self._visualizer.static_html())
+
+    def close(self) -> None:
+        window = self._visualizer.window
+        socket = getattr(window, "zmq_socket", None)
+        if socket is not None and not socket.closed:
+            socket.close(linger=0)
+        proc = getattr(window, "server_proc", None)
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        for stream in (getattr(proc, "stdout", None), getattr(proc, "stderr", None)):
+            if stream is not None:
+                stream.close()
+
+
+def serve(scene: Scene, max_frames: int = MAX_FRAMES) -> LiveView:
+    """Start a meshcat server with the scene loaded; the caller prints ``url`` and closes it."""
+    mc = _meshcat()
+    commands, _ = scene_commands(scene, max_frames)
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints its URL; the CLI will
+            vis = mc.Visualizer()
+    except (RuntimeError, OSError) as exc:  # the server subprocess failed to start
+        raise LiftError(f"could not start the meshcat server: {exc}") from None
+    live = LiveView(vis.url(), vis)
+    try:
+        for command in commands:
+            vis.window.send(command)
+    except BaseException:
+        live.close()
+        raise
+    return live

@@ -1,0 +1,423 @@
+"""The comfort review: per-phase statistics, tracking error, time above limits, deviations.
+
+Definitions (``docs/replay.md``):
+
+* **lift phases**: C0-C1, C1-C2, C2-C3, C3-C4, between the keyframe times of a lift of the
+  reviewed duration (0, 5, 10, 18, 26 s for the paper's 26 s lift, scaled with the duration);
+  a sample at a boundary belongs to the phase it starts, the last one to C3-C4;
+* **peak**: the sample of largest magnitude, with its sign; **mean**: the sample mean;
+* **tracking error** of an axis: measured minus setpoint on the recording's own samples
+  (for ``review compare A B``: A minus B on the common grid): mean |e|, max |e|, RMS;
+* **time above a limit**: the total length of the sample intervals [t_i, t_i+1) whose starting
+  sample is above the limit;
+* **deviation** (the paper's Tables 6 and 7): 100 * mean|a - r| / mean|r| over the common time
+  grid, the reviewed lift ``a`` against the reference ``r``, per axis and for the chest force.
+  Undefined (``None``) where mean|r| is 0. The common grid is the coarser of the two sample
+  grids (the other is interpolated linearly onto it); the two must span the same time, within
+  half a sample interval of the coarser grid, or the comparison is refused.
+
+Values are SI inside (m, rad, N, s); :func:`review_document` converts to mm and degrees.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from liftcli.errors import InputError
+from liftcli.trajectory import knot_times_s
+
+FloatArray = npt.NDArray[np.float64]
+
+PHASES = ("C0-C1", "C1-C2", "C2-C3", "C3-C4")
+AXES = ("x_m", "y_m", "alpha_rad")
+FORCES = ("chest_n", "armpit_n", "foot_x_n", "foot_y_n")
+DEVIATION_QUANTITIES = {"x": "x_m", "y": "y_m", "alpha": "alpha_rad", "chest": "chest_n"}
+
+# SI quantity -> (edge name, factor) for the JSON document and the tables.
+EDGE_UNITS = {
+    "x_m": ("x_mm", 1000.0),
+    "y_m": ("y_mm", 1000.0),
+    "alpha_rad": ("alpha_deg", 180.0 / math.pi),
+    "vx_m_s": ("vx_mm_s", 1000.0),
+    "vy_m_s": ("vy_mm_s", 1000.0),
+    "valpha_rad_s": ("valpha_deg_s", 180.0 / math.pi),
+    "chest_n": ("chest_n", 1.0),
+    "armpit_n": ("armpit_n", 1.0),
+    "foot_x_n": ("foot_x_n", 1.0),
+    "foot_y_n": ("foot_y_n", 1.0),
+}
+FORMAT = "liftcli-review"
+FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Series:
+    """Named quantities sampled at common times, SI; ``t_s`` strictly increasing."""
+
+    t_s: FloatArray
+    values: dict[str, FloatArray]
+
+    def __post_init__(self) -> None:
+        for name, v in self.values.items():
+            if v.shape != self.t_s.shape:
+                raise ValueError(f"{name}: {v.shape} values for {self.t_s.shape} times")
+
+    @property
+    def span_s(self) -> tuple[float, float]:
+        return float(self.t_s[0]), float(self.t_s[-1])
+
+    @property
+    def step_s(self) -> float:
+        """The median sample interval."""
+        return float(np.median(np.diff(self.t_s))) if len(self.t_s) > 1 else 0.0
+
+
+@dataclass(frozen=True)
+class Stats:
+    peak: float  # the value of largest magnitude, signed
+    mean: float
+
+
+@dataclass(frozen=True)
+class PhaseStats:
+    phase: str
+    t_start_s: float
+    t_end_s: float
+    stats: dict[str, Stats]
+
+
+@dataclass(frozen=True)
+class ErrorStats:
+    mean_abs: float
+    max_abs: float
+    rms: float
+
+
+@dataclass(frozen=True)
+class TimeAbove:
+    quantity: str
+    limit: float
+    seconds: float
+
+
+@dataclass(frozen=True)
+class Review:
+    subject: str  # what was reviewed (a file name)
+    kind: str  # "session" or "trajectory"
+    duration_s: float
+    phases: tuple[PhaseStats, ...]
+    tracking: dict[str, ErrorStats]  # by axis
+    time_above: tuple[TimeAbove, ...] = ()
+    reference: str | None = None
+    reference_phases: tuple[PhaseStats, ...] = ()
+    deviations: dict[str, float | None] = field(default_factory=dict)  # "x", "y", ... -> %
+    notes: tuple[str, ...] = ()
+
+
+# ---------------------------------------------------------------------------------------------
+# The metrics.
+
+
+def phase_bounds_s(t0_s: float, duration_s: float) -> tuple[float, ...]:
+    """The five keyframe times of a lift starting at ``t0_s`` and lasting ``duration_s``."""
+    return tuple(t0_s + t for t in knot_times_s(duration_s))
+
+
+def peak(values: FloatArray) -> float:
+    """The sample of largest magnitude, with its sign (NaN samples ignored)."""
+    finite = values[np.isfinite(values)]
+    if finite.size == 0:
+        return math.nan
+    return float(finite[int(np.argmax(np.abs(finite)))])
+
+
+def phase_stats(series: Series, bounds_s: tuple[float, ...]) -> tuple[PhaseStats, ...]:
+    out = []
+    t = series.t_s
+    for i, name in enumerate(PHASES):
+        a, b = bounds_s[i], bounds_s[i + 1]
+        last = i == len(PHASES) - 1
+        mask = (t >= a) & ((t <= b) if last else (t < b))
+        stats = {}
+        for q, v in series.values.items():
+            sel = v[mask]
+            sel = sel[np.isfinite(sel)]
+            stats[q] = Stats(peak(sel), float(sel.mean()) if sel.size else math.nan)
+        out.append(PhaseStats(name, a, b, stats))
+    return tuple(out)
+
+
+def error_stats(error: FloatArray) -> ErrorStats:
+    e = np.abs(error[np.isfinite(error)])
+    if e.size == 0:
+        return ErrorStats(math.nan, math.nan, math.nan)
+    return ErrorStats(float(e.mean()), float(e.max()), float(np.sqrt(np.mean(e * e))))
+
+
+def time_above_s(t_s: FloatArray, values: FloatArray, limit: float) -> float:
+    """Total length of the sample intervals whose starting sample is above ``limit``."""
+    if len(t_s) < 2:
+        return 0.0
+    above = values[:-1] > limit
+    return float(np.sum(np.diff(t_s)[above]))
+
+
+def deviation_percent(a: FloatArray, r: FloatArray) -> float | None:
+    """The paper's average deviation: 100 * mean|a - r| / mean|r|; None if mean|r| is 0."""
+    ok = np.isfinite(a) & np.isfinite(r)
+    if not ok.any():
+        return None
+    scale = float(np.mean(np.abs(r[ok])))
+    if scale == 0.0:
+        return None
+    return 100.0 * float(np.mean(np.abs(a[ok] - r[ok]))) / scale
+
+
+def common_grid(a: Series, r: Series, what: str = "reference") -> FloatArray:
+    """The coarser of the two sample grids; refuses two lifts of different time spans."""
+    coarse = a if len(a.t_s) <= len(r.t_s) else r
+    tol = max(0.5 * coarse.step_s, 1e-6)
+    (a0, a1), (r0, r1) = a.span_s, r.span_s
+    if abs(a0 - r0) > tol or abs(a1 - r1) > tol:
+        raise InputError(
+            f"the {what} spans {r0:g}-{r1:g} s and the reviewed lift {a0:g}-{a1:g} s: a "
+            "deviation needs both on the same time span"
+        )
+    lo, hi = max(a0, r0), min(a1, r1)
+    # the coarse grid's own ends may lie just outside the other's span: pull them in
+    return np.unique(np.clip(coarse.t_s, lo, hi))
+
+
+def resample(series: Series, grid: FloatArray, names: tuple[str, ...]) -> dict[str, FloatArray]:
+    return {n: np.interp(grid, series.t_s, series.values[n]) for n in names if n in series.values}
+
+
+def deviations(
+    a: Series, r: Series, what: str = "reference"
+) -> tuple[dict[str, float | None], FloatArray, dict[str, FloatArray], dict[str, FloatArray]]:
+    """Deviation per quantity both have, and the resampled values behind them."""
+    grid = common_grid(a, r, what)
+    names = tuple(q for q in DEVIATION_QUANTITIES.values() if q in a.values and q in r.values)
+    av, rv = resample(a, grid, names), resample(r, grid, names)
+    out = {
+        key: deviation_percent(av[q], rv[q])
+        for key, q in DEVIATION_QUANTITIES.items()
+        if q in names
+    }
+    return out, grid, av, rv
+
+
+# ---------------------------------------------------------------------------------------------
+# Trajectory CSVs.
+
+
+def read_trajectory_series(path: Path) -> Series:
+    """A trajectory CSV (``liftcli trajectory generate --out X.csv``) as SI series."""
+    from liftcli.export import read_trajectory_csv
+
+    if not path.is_file():
+        raise InputError(f"{path}: no such file")
+    cols = read_trajectory_csv(path)
+    t = cols["t_s"]
+    if len(t) < 2:
+        raise InputError(f"{path}: a trajectory needs at least two samples, found {len(t)}")
+    if not np.all(np.diff(t) > 0):
+        raise InputError(f"{path}: t_s must increase from row to row")
+    values = {
+        "x_m": cols["x_m"],
+        "y_m": cols["y_m"],
+        "alpha_rad": np.radians(cols["alpha_deg"]),
+        "vx_m_s": cols["vx_m_s"],
+        "vy_m_s": cols["vy_m_s"],
+        "valpha_rad_s": np.radians(cols["valpha_deg_s"]),
+    }
+    for name, v in values.items():
+        if not np.all(np.isfinite(v)):
+            raise InputError(f"{path}: column {name} holds a value that is not a number")
+    return Series(t, values)
+
+
+def compare_trajectories(path_a: Path, path_b: Path) -> Review:
+    """``review compare A B``: trajectory A reviewed against trajectory B, the reference."""
+    a = read_trajectory_series(path_a)
+    b = read_trajectory_series(path_b)
+    devs, grid, av, bv = deviations(a, b, what=f"reference {path_b.name}")
+    t0, t1 = a.span_s
+    bounds = phase_bounds_s(t0, t1 - t0)
+    return Review(
+        subject=str(path_a),
+        kind="trajectory",
+        duration_s=t1 - t0,
+        phases=phase_stats(a, bounds),
+        tracking={q: error_stats(av[q] - bv[q]) for q in AXES},
+        reference=str(path_b),
+        reference_phases=phase_stats(b, bounds),
+        deviations=devs,
+        notes=(
+            f"common grid: {len(grid)} samples, {grid[0]:g}-{grid[-1]:g} s; "
+            "tracking error is A minus B",
+        ),
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Edge form.
+
+
+def edge(quantity: str, value: float) -> tuple[str, float | None]:
+    name, factor = EDGE_UNITS.get(quantity, (quantity, 1.0))
+    return name, (None if not math.isfinite(value) else value * factor)
+
+
+def _phases_doc(phases: tuple[PhaseStats, ...]) -> list[dict[str, object]]:
+    out: list[dict[str, object]] = []
+    for p in phases:
+        d: dict[str, object] = {"phase": p.phase, "t_start_s": p.t_start_s, "t_end_s": p.t_end_s}
+        for q, s in p.stats.items():
+            name, pk = edge(q, s.peak)
+            _, mean = edge(q, s.mean)
+            d[name] = {"peak": pk, "mean": mean}
+        out.append(d)
+    return out
+
+
+def _limit_name(quantity: str) -> str:
+    """ "chest_n" stays; "tracking_x_m" becomes "tracking_x_mm" (the unit of its limit)."""
+    if quantity.startswith("tracking_"):
+        return "tracking_" + edge(quantity.removeprefix("tracking_"), 0.0)[0]
+    return edge(quantity, 0.0)[0]
+
+
+def _limit_edge(ta: TimeAbove) -> float | None:
+    return edge(ta.quantity.removeprefix("tracking_"), ta.limit)[1]
+
+
+def review_document(review: Review) -> dict[str, object]:
+    """The review as JSON-ready data, in mm, degrees and newtons (unit in every key)."""
+    tracking: dict[str, object] = {}
+    for q, e in review.tracking.items():
+        name, mean_abs = edge(q, e.mean_abs)
+        tracking[name] = {
+            "mean_abs": mean_abs,
+            "max_abs": edge(q, e.max_abs)[1],
+            "rms": edge(q, e.rms)[1],
+        }
+    doc: dict[str, object] = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "subject": review.subject,
+        "kind": review.kind,
+        "duration_s": review.duration_s,
+        "phases": _phases_doc(review.phases),
+        "tracking_error": tracking,
+        "time_above_limit_s": {
+            _limit_name(ta.quantity): {"limit": _limit_edge(ta), "seconds": ta.seconds}
+            for ta in review.time_above
+        },
+        "reference": None,
+        "notes": list(review.notes),
+    }
+    if review.reference is not None:
+        doc["reference"] = {
+            "subject": review.reference,
+            "phases": _phases_doc(review.reference_phases),
+            "deviation_percent": dict(review.deviations),
+        }
+    return doc
+
+
+# ---------------------------------------------------------------------------------------------
+# Recorded sessions.
+
+
+def _reference_series(path: Path) -> tuple[Series, str]:
+    """A reference lift: another session (its measured lift) or a trajectory CSV."""
+    if path.suffix.lower() == ".csv":
+        return read_trajectory_series(path), "trajectory"
+    from liftcli.replay.session import read_session
+
+    ref = read_session(path)
+    return ref.lift(ref.state), "session"
+
+
+def review_session(path: Path, reference: Path | None = None) -> Review:
+    """``liftcli review SESSION.mcap [--reference REF]``.
+
+    Per-phase statistics of the measured pose and forces over the lift [0, duration];
+    tracking error (measured minus setpoint, the setpoint interpolated onto the measured
+    samples); time above the chest and armpit limits over the whole recording (stopping
+    included) and above the tracking limits during the lift; with a reference, the paper's
+    deviations of the measured lift against the reference's (a session's measured lift, or a
+    trajectory CSV, which has no chest force).
+    """
+    from liftcli.replay.session import read_session
+
+    rec = read_session(path)
+    duration = rec.duration_s
+    state, sp = rec.state, rec.setpoint
+    lift = rec.lift(state)
+    if len(lift.t_s) == 0:
+        raise InputError(f"{path}: no state samples within the lift (0-{duration:g} s)")
+    measured = Series(lift.t_s, {q: lift.values[q] for q in AXES + FORCES})
+    phases = phase_stats(measured, phase_bounds_s(0.0, duration))
+
+    inside = (lift.t_s >= sp.t_s[0]) & (lift.t_s <= sp.t_s[-1])
+    t_track = lift.t_s[inside]
+    errors = {q: lift.values[q][inside] - np.interp(t_track, sp.t_s, sp.values[q]) for q in AXES}
+    tracking = {q: error_stats(e) for q, e in errors.items()}
+
+    limits = rec.limits
+    above = []
+    for q in ("chest_n", "armpit_n"):
+        if q in limits:
+            above.append(
+                TimeAbove(q, limits[q], time_above_s(state.t_s, state.values[q], limits[q]))
+            )
+    for q, key in (("x_m", "tracking_m"), ("y_m", "tracking_m"), ("alpha_rad", "tracking_rad")):
+        if key in limits and len(t_track):
+            seconds = time_above_s(t_track, np.abs(errors[q]), limits[key])
+            above.append(TimeAbove(f"tracking_{q}", limits[key], seconds))
+
+    notes = [
+        f"outcome: {rec.outcome}" + (f" ({rec.end['reason']})" if rec.end.get("reason") else "")
+    ]
+    if not rec.complete:
+        notes.append(f"the recording is truncated ({rec.problem or 'no summary'})")
+    review = Review(
+        subject=str(path),
+        kind="session",
+        duration_s=duration,
+        phases=phases,
+        tracking=tracking,
+        time_above=tuple(above),
+        notes=tuple(notes),
+    )
+    if reference is None:
+        return review
+    ref, kind = _reference_series(reference)
+    devs, grid, _, _ = deviations(measured, ref, what=f"reference {reference.name}")
+    if "chest_n" not in ref.values:
+        devs["chest"] = None
+        notes.append("a trajectory CSV has no chest force: no chest deviation")
+    notes.append(f"deviation grid: {len(grid)} samples, {grid[0]:g}-{grid[-1]:g} s")
+    ref_phases = phase_stats(
+        Series(ref.t_s, {q: v for q, v in ref.values.items() if q in AXES + FORCES}),
+        phase_bounds_s(0.0, duration),
+    )
+    return Review(
+        subject=review.subject,
+        kind=review.kind,
+        duration_s=duration,
+        phases=phases,
+        tracking=tracking,
+        time_above=review.time_above,
+        reference=f"{reference} ({kind})",
+        reference_phases=ref_phases,
+        deviations=devs,
+        notes=tuple(notes),
+    )

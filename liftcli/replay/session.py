@@ -1,0 +1,345 @@
+"""Recorded sessions for replay and review: reading, the session's scene, the catalogue.
+
+The recording format is ``liftcli.recording``'s (``docs/sessions.md``): Protobuf messages on
+``/setpoint`` and ``/state`` (plus ``/tf`` and ``/events``), the session's parameters in a
+``liftcli.session`` metadata record and its outcome in ``liftcli.session.end``. Reading goes
+through :mod:`liftcli.replay.mcapfast` (a 10-minute session in well under a second; the
+``mcap`` package's pure-Python readers take 3-4 s), with the schemas stored in the file.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from liftcli.body import Body
+from liftcli.errors import InputError
+from liftcli.recording import schemas
+from liftcli.recording.writer import LEVELS, METADATA_END, METADATA_START
+from liftcli.replay.figure import (
+    Compensator,
+    PlanCompensation,
+    TableCompensation,
+    build_figure,
+)
+from liftcli.replay.mcapfast import McapContents, decode_columns, decode_messages, read_mcap
+from liftcli.replay.review import FloatArray, Series
+from liftcli.replay.scene import Event, Plot, Scene, figure_events, limit_plot, pose_plots
+
+LEVEL_NAMES = {v: k for k, v in LEVELS.items()}
+RERUN_LEVELS = {"debug": "DEBUG", "info": "INFO", "warning": "WARN", "error": "ERROR"}
+WANTED = (schemas.TOPIC_SETPOINT, schemas.TOPIC_STATE, schemas.TOPIC_EVENTS)
+
+# Message fields -> SI series names (degrees become radians here, at the reader).
+_DEG = math.pi / 180.0
+STATE_FIELDS = {
+    "x_m": ("x_m", 1.0),
+    "y_m": ("y_m", 1.0),
+    "alpha_deg": ("alpha_rad", _DEG),
+    "vx_m_s": ("vx_m_s", 1.0),
+    "vy_m_s": ("vy_m_s", 1.0),
+    "valpha_deg_s": ("valpha_rad_s", _DEG),
+    "chest_n": ("chest_n", 1.0),
+    "armpit_n": ("armpit_n", 1.0),
+    "foot_x_n": ("foot_x_n", 1.0),
+    "foot_y_n": ("foot_y_n", 1.0),
+    "flags": ("flags", 1.0),
+}
+SETPOINT_FIELDS = {
+    "x_m": ("x_m", 1.0),
+    "y_m": ("y_m", 1.0),
+    "alpha_deg": ("alpha_rad", _DEG),
+    "vx_m_s": ("vx_m_s", 1.0),
+    "vy_m_s": ("vy_m_s", 1.0),
+    "valpha_deg_s": ("valpha_rad_s", _DEG),
+    "alpha_offset_deg": ("alpha_offset_rad", _DEG),
+    "predicted_chest_n": ("predicted_chest_n", 1.0),
+}
+
+
+@dataclass(frozen=True)
+class SessionEvent:
+    t_s: float
+    level: str  # "debug", "info", "warning", "error", "fatal"
+    text: str
+
+
+@dataclass(frozen=True)
+class SessionRecording:
+    """One recorded session, SI; times are session time (s from the session's start)."""
+
+    path: Path
+    complete: bool  # footer and closing magic present
+    problem: str  # why reading stopped early, if it did
+    session: dict[str, str]  # the liftcli.session metadata
+    end: dict[str, str]  # the liftcli.session.end metadata ({} if the session never ended)
+    state: Series
+    setpoint: Series
+    events: tuple[SessionEvent, ...]
+
+    def meta_json(self, key: str, default: Any = None) -> Any:
+        value = self.session.get(key)
+        if value is None:
+            return default
+        try:
+            return json.loads(value)
+        except json.JSONDecodeError:
+            raise InputError(f"{self.path}: session metadata {key!r} is not valid JSON") from None
+
+    @property
+    def duration_s(self) -> float:
+        """The planned lift's duration (not the recording's length)."""
+        traj = self.meta_json("trajectory", {})
+        try:
+            return float(traj["duration_s"])
+        except (KeyError, TypeError, ValueError):
+            raise InputError(
+                f"{self.path}: the session metadata has no trajectory duration"
+            ) from None
+
+    @property
+    def body(self) -> Body:
+        try:
+            height_m = float(self.session["profile_height_mm"]) / 1000.0
+            weight_kg = float(self.session["profile_weight_kg"])
+        except (KeyError, ValueError):
+            raise InputError(f"{self.path}: the session metadata has no profile body") from None
+        return Body(height_m, weight_kg)
+
+    @property
+    def limits(self) -> dict[str, float]:
+        """chest_n, armpit_n, tracking_m, tracking_rad, as far as the recording says."""
+        raw = self.meta_json("safety_limits", {}) or {}
+        out = {}
+        for key, (name, factor) in {
+            "chest_n": ("chest_n", 1.0),
+            "armpit_n": ("armpit_n", 1.0),
+            "tracking_mm": ("tracking_m", 1e-3),
+            "tracking_deg": ("tracking_rad", _DEG),
+        }.items():
+            if isinstance(raw.get(key), int | float):
+                out[name] = float(raw[key]) * factor
+        return out
+
+    def _keyframes(self) -> list[dict[str, Any]] | None:
+        knots = self.meta_json("keyframes", None)
+        if not isinstance(knots, list) or len(knots) != 5:
+            return None
+        return knots
+
+    def compensation(self) -> Compensator:
+        """The plan's compensation, rebuilt from the recorded keyframes and knot velocities
+        (what the mock robot's person used); Table 2/3 alone if the recording lacks them."""
+        knots = self._keyframes()
+        traj = self.meta_json("trajectory", {}) or {}
+        try:
+            assert knots is not None
+            t = [float(k["t_s"]) for k in knots]
+            planned = [[k["x_m"], k["y_m"], math.radians(k["alpha_deg"])] for k in knots]
+            raw = [[k["x_raw_m"], k["y_raw_m"], math.radians(k["alpha_raw_deg"])] for k in knots]
+            return PlanCompensation(t, planned, traj["knot_velocities"], raw)
+        except (AssertionError, KeyError, TypeError, ValueError):
+            return TableCompensation(self.duration_s)
+
+    def knee_reference(self, t_s: FloatArray) -> FloatArray | None:
+        """The statics postures' calf angles, interpolated in time (picks the knee solution)."""
+        knots = self._keyframes()
+        try:
+            assert knots is not None
+            kt = np.array([float(k["t_s"]) for k in knots])
+            kc = np.unwrap(np.radians([float(k["calf_deg"]) for k in knots]))
+        except (AssertionError, KeyError, TypeError, ValueError):
+            return None  # the flexed knee
+        return np.interp(np.clip(t_s, kt[0], kt[-1]), kt, kc)
+
+    @property
+    def outcome(self) -> str:
+        if self.end:
+            return self.end.get("outcome", "unknown")
+        return "unknown (no end record)" if self.complete else "interrupted (truncated file)"
+
+    def lift(self, series: Series) -> Series:
+        """The samples within the lift, [0, duration] (no settling, no stopping)."""
+        keep = (series.t_s >= -1e-9) & (series.t_s <= self.duration_s + 1e-9)
+        return Series(series.t_s[keep], {k: v[keep] for k, v in series.values.items()})
+
+
+# ---------------------------------------------------------------------------------------------
+# Reading.
+
+
+def _series(
+    path: Path,
+    contents: McapContents,
+    topic: str,
+    fields: dict[str, tuple[str, float]],
+    start_ns: int,
+) -> Series:
+    msgs = contents.topics.get(topic)
+    if msgs is None or len(msgs.starts) == 0:
+        raise InputError(
+            f"{path}: no {topic} messages: not a liftcli session recording, or the session "
+            "stopped before its first cycle"
+        )
+    try:
+        cols = decode_columns(contents, msgs, tuple(fields))
+    except InputError as exc:
+        raise InputError(f"{path}: {exc}") from None
+    t = ((msgs.log_ns - start_ns) * 1e-9).astype(np.float64)
+    values = {name: cols[src] * factor for src, (name, factor) in fields.items()}
+    return Series(t, values)
+
+
+def read_session(path: str | Path) -> SessionRecording:
+    """A session recording's setpoints, states, events and parameters."""
+    p = Path(path)
+    contents = read_mcap(p, WANTED)
+    session = contents.metadata_named(METADATA_START)
+    if not session:
+        raise InputError(f"{p}: not a liftcli session recording (no {METADATA_START} metadata)")
+    try:
+        start_ns = int(session.get("start_wall_ns", "0") or 0)
+    except ValueError:
+        raise InputError(f"{p}: session metadata start_wall_ns is not a number") from None
+    state = _series(p, contents, schemas.TOPIC_STATE, STATE_FIELDS, start_ns)
+    setpoint = _series(p, contents, schemas.TOPIC_SETPOINT, SETPOINT_FIELDS, start_ns)
+    events: list[SessionEvent] = []
+    msgs = contents.topics.get(schemas.TOPIC_EVENTS)
+    if msgs is not None and len(msgs.starts):
+        for t_ns, msg in zip(msgs.log_ns, decode_messages(contents, msgs), strict=True):
+            level = LEVEL_NAMES.get(msg.level, "info")
+            events.append(SessionEvent((int(t_ns) - start_ns) * 1e-9, level, msg.message))
+    return SessionRecording(
+        path=p,
+        complete=contents.complete,
+        problem=contents.problem,
+        session=session,
+        end=contents.metadata_named(METADATA_END),
+        state=state,
+        setpoint=setpoint,
+        events=tuple(events),
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# The scene of a recorded session.
+
+
+def session_scene(rec: SessionRecording) -> Scene:
+    """The figure at the measured holder pose, setpoint against measured for each axis, the
+    four measured forces with their limits and the planned chest force, and the events."""
+    st, sp = rec.state, rec.setpoint
+    pose = np.column_stack([st.values["x_m"], st.values["y_m"], st.values["alpha_rad"]])
+    limits = rec.limits
+    fig = build_figure(
+        rec.body,
+        _robot_for(rec),
+        st.t_s,
+        pose,
+        rec.compensation(),
+        chest_n=st.values["chest_n"],
+        chest_limit_n=limits.get("chest_n"),
+        prefer_calf_rad=rec.knee_reference(st.t_s),
+    )
+    sp_pose = np.column_stack([sp.values["x_m"], sp.values["y_m"], sp.values["alpha_rad"]])
+    plots: list[Plot] = [
+        *pose_plots("setpoint", sp.t_s, sp_pose),
+        *pose_plots("measured", st.t_s, pose),
+        Plot("chest", "planned", sp.t_s, sp.values["predicted_chest_n"]),
+    ]
+    for chart, name in (
+        ("chest", "chest_n"),
+        ("armpit", "armpit_n"),
+        ("foot_x", "foot_x_n"),
+        ("foot_y", "foot_y_n"),
+    ):
+        plots.append(Plot(chart, "measured", st.t_s, st.values[name]))
+    t0, t1 = float(st.t_s[0]), float(st.t_s[-1])
+    for chart, key in (("chest", "chest_n"), ("armpit", "armpit_n")):
+        if key in limits:
+            plots.append(limit_plot(chart, t0, t1, limits[key]))
+    events = [
+        Event(e.t_s, RERUN_LEVELS.get(e.level, "ERROR"), e.text) for e in rec.events
+    ] + figure_events(fig)
+    profile = rec.session.get("profile_id", "?")
+    title = f"session {profile} {rec.session.get('started_utc', '')[:19]} ({rec.outcome})"
+    return Scene(title, fig, tuple(plots), tuple(sorted(events, key=lambda e: e.t_s)))
+
+
+def _robot_for(rec: SessionRecording) -> Any:
+    """The robot geometry: the built-in configuration (the recording does not hold the
+    ankle and saddle positions; ``docs/replay.md``)."""
+    from liftcli.robotconfig import load_robot_config
+
+    return load_robot_config()
+
+
+def replay_session(path: Path, viewer: str, save: Path | None = None) -> Any:
+    """``liftcli replay``: a recorded session in rerun or meshcat."""
+    from liftcli.replay.views import check_save_path, show_scene
+
+    check_save_path(viewer, save)
+    return show_scene(session_scene(read_session(path)), viewer, save)
+
+
+# ---------------------------------------------------------------------------------------------
+# The catalogue: ``liftcli logs list``.
+
+
+@dataclass(frozen=True)
+class SessionEntry:
+    path: Path
+    profile_id: str
+    started_utc: str
+    duration_s: float | None  # the recording's length: first to last message
+    outcome: str
+    problem: str = ""  # why the file could not be read as a session
+
+
+def list_sessions(folder: Path) -> tuple[SessionEntry, ...]:
+    """Every ``*.mcap`` under ``folder``: profile, start, length, outcome; newest first.
+
+    Reads only the metadata and the chunks' time spans (no messages are decoded), so a folder
+    of long sessions lists quickly. A file that is not a session recording is listed with the
+    reason rather than stopping the listing.
+    """
+    if not folder.exists():
+        raise InputError(f"{folder}: no such folder")
+    if not folder.is_dir():
+        raise InputError(f"{folder}: not a folder")
+    out = []
+    for p in sorted(folder.rglob("*.mcap")):
+        if not p.is_file():
+            continue
+        try:
+            contents = read_mcap(p, (), messages=False)
+        except InputError as exc:
+            why = str(exc).removeprefix(f"{p}: ")
+            out.append(SessionEntry(p, "?", "", None, "unreadable", why))
+            continue
+        session = contents.metadata_named(METADATA_START)
+        end = contents.metadata_named(METADATA_END)
+        span = contents.span_ns
+        duration = None if span is None else (span[1] - span[0]) * 1e-9
+        if not session:
+            out.append(SessionEntry(p, "?", "", duration, "not a session", "no session metadata"))
+            continue
+        started = session.get("started_utc", "")
+        if not started and session.get("start_wall_ns", "").isdigit():
+            started = datetime.fromtimestamp(int(session["start_wall_ns"]) * 1e-9, UTC).isoformat()
+        if end:
+            outcome = end.get("outcome", "unknown")
+        else:
+            outcome = "no end record" if contents.complete else "interrupted (truncated)"
+        out.append(
+            SessionEntry(
+                p, session.get("profile_id", "?"), started, duration, outcome, contents.problem
+            )
+        )
+    return tuple(sorted(out, key=lambda e: (e.started_utc, str(e.path)), reverse=True))

@@ -1,0 +1,256 @@
+"""CLI: replay, trajectory preview --viewer, review, review compare, logs list; bad inputs."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import BUNDLED_PROFILES, EXAMPLES, assert_bad_input
+from typer.testing import CliRunner
+
+from liftcli.cli.app import app
+
+FORCES = EXAMPLES / "forces" / "subject3.csv"
+PLAN = ["demo", "--forces", str(FORCES), "--profiles-dir", str(BUNDLED_PROFILES)]
+
+
+def invoke(*args: str):  # type: ignore[no-untyped-def]
+    return CliRunner().invoke(app, list(args))
+
+
+@pytest.fixture(scope="module")
+def sessions(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Three recorded sessions: two complete 10 s lifts and one stopped early."""
+    root = tmp_path_factory.mktemp("logs")
+    out = {}
+    for name, extra in (("a", []), ("b", ["--control", "compliant"]),
+                        ("stop", ["--fault", "chest-spike@3"])):  # fmt: skip
+        path = root / "demo" / f"{name}.mcap"
+        invoke("session", "run", *PLAN, "--robot", "mock", "--speed", "max", "--duration", "10",
+               "--out", str(path), *extra)  # fmt: skip
+        assert path.is_file()
+        out[name] = path
+    return out
+
+
+@pytest.fixture(scope="module")
+def csvs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("csv")
+    out = {}
+    for name, duration, rate in (
+        ("ten", "10", "100"),
+        ("ten50", "10", "50"),
+        ("long", "26", "100"),
+    ):
+        path = root / f"{name}.csv"
+        result = invoke("trajectory", "generate", *PLAN, "--duration", duration, "--rate", rate,
+                        "--out", str(path))  # fmt: skip
+        assert result.exit_code == 0, result.stderr
+        out[name] = path
+    return out
+
+
+def test_replay_to_rrd_and_html(sessions: dict[str, Path], tmp_path: Path) -> None:
+    rrd = tmp_path / "a.rrd"
+    result = invoke("replay", str(sessions["a"]), "--viewer", "rerun", "--save", str(rrd))
+    assert result.exit_code == 0, result.stderr
+    assert result.stdout.startswith(f"wrote {rrd} (rerun, ")
+    assert rrd.stat().st_size > 10_000
+    html = tmp_path / "a.html"
+    result = invoke("replay", str(sessions["stop"]), "--viewer", "meshcat", "--save", str(html))
+    assert result.exit_code == 0, result.stderr
+    assert "meshcat" in result.stdout and html.read_text().startswith("<!DOCTYPE html>")
+
+
+def test_replay_bad_inputs(sessions: dict[str, Path], tmp_path: Path) -> None:
+    text = tmp_path / "notes.mcap"
+    text.write_text("not a recording")
+    line = assert_bad_input(invoke("replay", str(text), "--save", str(tmp_path / "x.rrd")))
+    assert "not an MCAP file" in line
+    line = assert_bad_input(invoke("replay", str(tmp_path / "missing.mcap")))
+    assert "no such file" in line
+    from mcap.writer import Writer
+
+    foreign = tmp_path / "foreign.mcap"
+    with foreign.open("wb") as fh:
+        w = Writer(fh)
+        w.start()
+        w.add_metadata("liftcli.session", {"profile_id": "demo", "start_wall_ns": "0"})
+        w.finish()
+    line = assert_bad_input(invoke("replay", str(foreign), "--save", str(tmp_path / "x.rrd")))
+    assert "no /state messages" in line
+    # a --save name the viewer cannot write: refused before reading anything
+    line = assert_bad_input(
+        invoke(
+            "replay", str(sessions["a"]), "--viewer", "meshcat", "--save", str(tmp_path / "x.rrd")
+        )
+    )
+    assert ".html" in line
+    line = assert_bad_input(invoke("replay", str(sessions["a"]), "--viewer", "vlc"))
+    assert "vlc" in line
+    assert not list(tmp_path.glob("*.rrd")) and not list(tmp_path.glob(".*tmp"))
+
+
+def test_preview_in_the_viewers(tmp_path: Path) -> None:
+    for viewer, name in (("rerun", "p.rrd"), ("meshcat", "p.html")):
+        out = tmp_path / name
+        result = invoke("trajectory", "preview", *PLAN, "--viewer", viewer, "--save", str(out))
+        assert result.exit_code == 0, result.stderr
+        assert result.stdout == f"wrote {out} ({viewer}, 2601 frames, 26 s)\n"
+        assert out.stat().st_size > 10_000
+    result = invoke("trajectory", "preview", *PLAN)  # the terminal view stays the default
+    assert result.exit_code == 0 and "C4" in result.stdout
+    line = assert_bad_input(
+        invoke("trajectory", "preview", *PLAN, "--save", str(tmp_path / "t.rrd"))
+    )
+    assert "--viewer rerun or meshcat" in line
+    line = assert_bad_input(
+        invoke(
+            "trajectory", "preview", *PLAN, "--viewer", "rerun", "--save", str(tmp_path / "p.png")
+        )
+    )
+    assert ".rrd" in line
+
+
+def test_review_session_json(sessions: dict[str, Path]) -> None:
+    result = invoke("review", str(sessions["a"]), "--json")
+    assert result.exit_code == 0, result.stderr
+    doc = json.loads(result.stdout)
+    assert doc["format"] == "liftcli-review" and doc["kind"] == "session"
+    assert [p["phase"] for p in doc["phases"]] == ["C0-C1", "C1-C2", "C2-C3", "C3-C4"]
+    assert set(doc["phases"][0]) >= {"x_mm", "alpha_deg", "chest_n", "foot_y_n"}
+    assert set(doc["tracking_error"]) == {"x_mm", "y_mm", "alpha_deg"}
+    assert doc["time_above_limit_s"]["chest_n"]["seconds"] == 0.0
+    assert doc["reference"] is None
+    assert json.loads(invoke("review", "--json", str(sessions["a"])).stdout) == doc
+    # against another session, and against itself
+    result = invoke("review", str(sessions["a"]), "--reference", str(sessions["b"]), "--json")
+    assert result.exit_code == 0, result.stderr
+    devs = json.loads(result.stdout)["reference"]["deviation_percent"]
+    assert set(devs) == {"x", "y", "alpha", "chest"} and all(v >= 0 for v in devs.values())
+    same = json.loads(invoke("review", str(sessions["a"]), "--reference", str(sessions["a"]),
+                             "--json").stdout)["reference"]["deviation_percent"]  # fmt: skip
+    assert same == {"x": 0.0, "y": 0.0, "alpha": 0.0, "chest": 0.0}
+
+
+def test_review_session_table(sessions: dict[str, Path], csvs: dict[str, Path]) -> None:
+    result = invoke("review", str(sessions["stop"]))
+    assert result.exit_code == 0, result.stderr
+    assert "protective-stop" in result.stdout and "time above each limit" in result.stdout
+    stop = json.loads(invoke("review", str(sessions["stop"]), "--json").stdout)
+    assert stop["time_above_limit_s"]["chest_n"]["seconds"] > 0
+    result = invoke("review", str(sessions["a"]), "--reference", str(csvs["ten"]))
+    assert result.exit_code == 0, result.stderr
+    assert "average deviation" in result.stdout
+
+
+def test_review_bad_inputs(
+    sessions: dict[str, Path], csvs: dict[str, Path], tmp_path: Path
+) -> None:
+    line = assert_bad_input(invoke("review", str(sessions["a"]), "--reference", str(csvs["long"])))
+    assert "same time span" in line
+    line = assert_bad_input(
+        invoke("review", str(sessions["a"]), "--reference", str(sessions["stop"]))
+    )
+    assert "same time span" in line
+    line = assert_bad_input(invoke("review", str(csvs["ten"])))
+    assert "not an MCAP file" in line
+    line = assert_bad_input(invoke("review", str(tmp_path / "none.mcap")))
+    assert "no such file" in line
+
+
+def test_review_compare(csvs: dict[str, Path]) -> None:
+    result = invoke("review", "compare", str(csvs["ten"]), str(csvs["ten50"]), "--json")
+    assert result.exit_code == 0, result.stderr
+    doc = json.loads(result.stdout)
+    assert doc["kind"] == "trajectory"
+    devs = doc["reference"]["deviation_percent"]
+    # the same lift sampled at 50 and 100 Hz: the same trajectory on the common grid
+    assert all(v == pytest.approx(0.0, abs=1e-6) for v in devs.values())
+    assert np.isclose(doc["phases"][3]["t_end_s"], 10.0)
+    result = invoke("review", "compare", str(csvs["ten"]), str(csvs["ten50"]))
+    assert result.exit_code == 0 and "average deviation" in result.stdout
+    line = assert_bad_input(invoke("review", "compare", str(csvs["ten"]), str(csvs["long"])))
+    assert "same time span" in line and "long.csv" in line
+
+
+def test_logs_list(sessions: dict[str, Path], tmp_path: Path) -> None:
+    root = sessions["a"].parent.parent
+    result = CliRunner().invoke(app, ["logs", "list", str(root)], env={"COLUMNS": "200"})
+    assert result.exit_code == 0, result.stderr
+    for name in ("a.mcap", "b.mcap", "stop.mcap"):
+        assert name in result.stdout
+    assert "completed" in result.stdout and "protective-stop" in result.stdout
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert "no recordings" in invoke("logs", "list", str(empty)).stdout
+    assert "no such folder" in assert_bad_input(invoke("logs", "list", str(tmp_path / "nope")))
+
+
+def test_viewer_commands_stay_light() -> None:
+    """Parsing the viewer commands imports neither a viewer nor numpy."""
+    code = (
+        "import sys\n"
+        "from liftcli.cli.app import app\n"
+        "for args in (['replay', '--help'], ['review', '--help'], ['review', 'compare', '-h']):\n"
+        "    try:\n"
+        "        app(args, prog_name='liftcli')\n"
+        "    except SystemExit:\n"
+        "        pass\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in "
+        "('rerun', 'meshcat', 'numpy', 'mcap')))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "[]"
+
+
+MISSING = [("rerun", "rerun", "x.rrd"), ("meshcat", "meshcat", "x.html")]
+
+
+@pytest.mark.parametrize(("module", "viewer", "name"), MISSING)
+def test_a_missing_viewer_says_how_to_install_it(
+    module: str,
+    viewer: str,
+    name: str,
+    sessions: dict[str, Path],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setitem(sys.modules, module, None)  # import now raises ImportError
+    line = assert_bad_input(
+        invoke("replay", str(sessions["a"]), "--viewer", viewer, "--save", str(tmp_path / name))
+    )
+    assert "pip install 'liftcli[viewer]'" in line
+    assert not (tmp_path / name).exists()
+
+
+def test_live_meshcat_viewer_prints_its_address_and_stops_on_ctrl_c(
+    sessions: dict[str, Path], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import liftcli.cli.replay as cli_replay
+    from liftcli.replay import meshcat_view
+
+    started: list[meshcat_view.LiveView] = []
+    real_serve = meshcat_view.serve
+
+    def serve(scene, max_frames=meshcat_view.MAX_FRAMES):  # type: ignore[no-untyped-def]
+        live = real_serve(scene, max_frames)
+        started.append(live)
+        return live
+
+    def interrupt(_: float) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(meshcat_view, "serve", serve)
+    monkeypatch.setattr(cli_replay.time, "sleep", interrupt)
+    result = invoke("replay", str(sessions["a"]), "--viewer", "meshcat")
+    assert result.exit_code == 0, result.stderr
+    assert result.stdout.startswith("meshcat viewer at http://127.0.0.1:")
+    assert "press Ctrl+C" in result.stdout and "stopped the meshcat viewer" in result.stderr
+    (live,) = started
+    proc = live._visualizer.window.server_proc
+    assert proc.poll() is not None  # the server is gone

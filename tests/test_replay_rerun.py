@@ -1,0 +1,177 @@
+"""The rerun adapter: the .rrd read back with rerun's own chunk reader, values asserted."""
+
+from __future__ import annotations
+
+import math
+import shutil
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from conftest import BUNDLED_PROFILES, EXAMPLES
+
+from liftcli.body import Body
+from liftcli.errors import InputError
+from liftcli.pipeline import plan
+from liftcli.replay.figure import TableCompensation, build_figure
+from liftcli.replay.rerun_view import TIMELINE, save_rrd
+from liftcli.replay.scene import Scene, figure_events, trajectory_scene
+
+rr = pytest.importorskip("rerun")
+import pyarrow as pa  # noqa: E402  (a rerun dependency)
+from rerun.chunk import RrdReader  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def demo_plan() -> Any:
+    return plan(
+        "demo",
+        profiles_folder=BUNDLED_PROFILES,
+        forces_path=EXAMPLES / "forces" / "subject3.csv",
+    )
+
+
+@pytest.fixture(scope="module")
+def written(demo_plan: Any, tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, Path]:
+    scene = trajectory_scene(demo_plan)
+    path = save_rrd(scene, tmp_path_factory.mktemp("rrd") / "demo.rrd")
+    return scene, path
+
+
+def columns(path: Path, entity: str) -> dict[str, Any]:
+    """Every temporal row of an entity: {column name: list of values} in time order."""
+    out: dict[str, list[Any]] = {}
+    for chunk in RrdReader(path).stream().to_chunks():
+        if chunk.entity_path != entity or chunk.is_static:
+            continue
+        rb = chunk.to_record_batch()
+        for name in rb.schema.names:
+            col = rb.column(name)
+            if name == TIMELINE:  # nanoseconds, as integers
+                col = col.cast(pa.int64())
+            out.setdefault(name, []).extend(col.to_pylist())
+    order = np.argsort(out[TIMELINE], kind="stable")
+    return {k: [v[i] for i in order] for k, v in out.items()}
+
+
+def static(path: Path, entity: str) -> dict[str, Any]:
+    for chunk in RrdReader(path).stream().to_chunks():
+        if chunk.entity_path == entity and chunk.is_static:
+            rb = chunk.to_record_batch()
+            return {n: rb.column(n).to_pylist() for n in rb.schema.names}
+    raise AssertionError(f"no static data at {entity}")
+
+
+def seconds(col: list[Any]) -> np.ndarray:
+    return np.array(col, dtype=np.int64) * 1e-9
+
+
+def test_charts_hold_the_samples(written: tuple[Any, Path], demo_plan: Any) -> None:
+    _, path = written
+    s = demo_plan.samples
+    x = columns(path, "/plots/x/setpoint")
+    np.testing.assert_allclose(seconds(x[TIMELINE]), s.t_s, atol=1e-9)
+    np.testing.assert_allclose([v[0] for v in x["Scalars:scalars"]], s.position[:, 0] * 1000)
+    alpha = columns(path, "/plots/alpha/setpoint")
+    np.testing.assert_allclose(
+        [v[0] for v in alpha["Scalars:scalars"]], np.degrees(s.position[:, 2])
+    )
+    chest = columns(path, "/plots/chest/planned")
+    knots = demo_plan.trajectory.keyframes
+    values = np.array([v[0] for v in chest["Scalars:scalars"]])
+    for k in knots:
+        i = round(k.t_s * 100)
+        assert values[i] == pytest.approx(demo_plan.trajectory.forces[k.posture].chest_n)
+
+
+def test_figure_transforms_and_arrow(written: tuple[Any, Path], demo_plan: Any) -> None:
+    scene, path = written
+    fig = scene.figure
+    calf = columns(path, "/figure/person/calf")
+    assert len(calf[TIMELINE]) == fig.n_frames
+    robot = demo_plan.robot
+    np.testing.assert_allclose(
+        calf["Transform3D:translation"], [[[robot.ankle_x_m, robot.ankle_y_m, 0.0]]] * fig.n_frames,
+        atol=1e-6,
+    )  # fmt: skip
+    q = np.array([v[0] for v in calf["Transform3D:quaternion"]])
+    np.testing.assert_allclose(2 * np.arctan2(q[:, 2], q[:, 3]), fig.legs.calf_rad, atol=1e-6)
+    torso = columns(path, "/figure/person/torso")
+    np.testing.assert_allclose(
+        np.array([v[0] for v in torso["Transform3D:translation"]])[:, :2], fig.legs.hip_m, atol=1e-6
+    )
+    arrow = columns(path, "/figure/chest_force")
+    np.testing.assert_allclose(
+        np.array([v[0] for v in arrow["Arrows3D:vectors"]]), fig.chest_force.vector_m, atol=1e-6
+    )
+    capsules = static(path, "/figure/person/calf/capsules")
+    body_calf = fig.part("person/calf").shapes[0]
+    assert capsules["Capsules3D:lengths"][0][0] == pytest.approx(
+        math.dist(body_calf.start_m, body_calf.end_m),
+        rel=1e-6,  # type: ignore[union-attr]
+    )
+    # the planned demo lift stays within the legs' reach: the marker's one row is empty
+    marker = columns(path, "/figure/person/out_of_reach/balls")
+    assert [len(v) for v in marker["Ellipsoids3D:centers"]] == [0]
+
+
+def test_out_of_reach_marker_rows(demo_plan: Any, tmp_path: Path) -> None:
+    """An empty batch while the legs reach, a ball while they cannot: one row per change."""
+    traj = demo_plan.trajectory
+    s = demo_plan.samples
+    body = Body(traj.profile.height_m, traj.profile.weight_kg)
+    fig = build_figure(body, demo_plan.robot, s.t_s, s.position, TableCompensation(26.0))
+    spans = fig.unreachable_spans_s
+    assert len(spans) >= 1
+    path = save_rrd(Scene("table", fig, (), tuple(figure_events(fig))), tmp_path / "t.rrd")
+    marker = columns(path, "/figure/person/out_of_reach/balls")
+    shown = [len(v) for v in marker["Ellipsoids3D:centers"]]
+    assert shown == [0] + [1, 0] * len(spans)
+    t = seconds(marker[TIMELINE])
+    np.testing.assert_allclose(t[1::2], [a for a, _ in spans], atol=1e-9)
+    events = columns(path, "/events")["TextLog:text"]
+    assert all(e[0].startswith("figure: the legs cannot reach") for e in events)
+    assert len(events) == len(spans)
+
+
+def test_events_and_layout(written: tuple[Any, Path]) -> None:
+    scene, path = written
+    events = columns(path, "/events")
+    assert events["TextLog:text"] == [[e.text] for e in scene.events]
+    assert any("posture C4" in t[0] for t in events["TextLog:text"])
+    reader = RrdReader(path)
+    assert [r.application_id for r in reader.recordings()] == ["liftcli"]
+    (bp,) = reader.blueprints()
+    views = {}
+    for chunk in reader.stream(store=bp).to_chunks():
+        rb = chunk.to_record_batch()
+        if "ViewBlueprint:display_name" in rb.schema.names:
+            views[rb.column("ViewBlueprint:display_name")[0][0].as_py()] = rb.column(
+                "ViewBlueprint:class_identifier"
+            )[0][0].as_py()
+    assert views["figure"] == "3D" and views["events"] == "TextLog"
+    for title in ("x (mm)", "y (mm)", "α (deg)", "chest force (N)", "foot force, vertical (N)"):
+        assert views[title] == "TimeSeries"
+
+
+@pytest.mark.skipif(shutil.which("rerun") is None, reason="the rerun CLI is not installed")
+def test_rerun_rrd_verify_passes(written: tuple[Any, Path]) -> None:
+    _, path = written
+    result = subprocess.run(
+        ["rerun", "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120
+    )
+    assert result.returncode == 0, result.stderr
+    assert "verified without error" in result.stdout + result.stderr
+
+
+def test_save_refuses_bad_names_and_leaves_nothing(
+    written: tuple[Any, Path], tmp_path: Path
+) -> None:
+    scene, _ = written
+    with pytest.raises(InputError, match=r"\.rrd"):
+        save_rrd(scene, tmp_path / "out.txt")
+    with pytest.raises(InputError, match="does not exist"):
+        save_rrd(scene, tmp_path / "missing" / "out.rrd")
+    assert list(tmp_path.iterdir()) == []
