@@ -143,6 +143,11 @@ def load_robot_config(path: str | Path | None = None) -> RobotConfig:
     return _build(data)
 
 
+def robot_config_from_dict(d: dict[str, Any]) -> RobotConfig:
+    """The inverse of :meth:`RobotConfig.to_dict` (keys missing from ``d`` keep defaults)."""
+    return _build(_merge(_merge({}, _default_dict(), _SCHEMA, ""), d, _SCHEMA, ""))
+
+
 def _build(d: dict[str, Any]) -> RobotConfig:
     ax = d["axes"]
     axes = {

@@ -1,4 +1,4 @@
-"""The bundled copies of the paper's Tables 4 and 5 are the published numbers, read as documented."""
+"""The bundled copies of the paper's Tables 4 and 5 hold the published numbers."""
 
 from __future__ import annotations
 

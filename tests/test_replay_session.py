@@ -221,3 +221,29 @@ def test_list_sessions(recording: Path, stopped: Path, tmp_path: Path) -> None:
     assert entries["junk.mcap"].outcome == "unreadable"
     with pytest.raises(InputError, match="no such folder"):
         list_sessions(tmp_path / "nope")
+
+
+def test_replay_draws_the_robot_configuration_the_session_ran_with(tmp_path: Path) -> None:
+    """A session run with --robot-config is drawn with that geometry, not the built-in one."""
+    from liftcli.replay.session import _robot_for
+    from liftcli.robotconfig import load_robot_config
+    from liftcli.session.runner import SessionRequest, run_session
+
+    cfg = tmp_path / "robot.toml"
+    cfg.write_text("[saddle]\nheight_m = 0.70\n", encoding="utf-8")
+    out = tmp_path / "s.mcap"
+    run_session(
+        SessionRequest(
+            profile_id="demo",
+            profiles_folder=BUNDLED_PROFILES,
+            forces_path=EXAMPLES / "forces" / "subject3.csv",
+            robot_config=cfg,
+            duration_s=10.0,
+            speed="max",
+            out=out,
+        )
+    )
+    rec = read_session(out)
+    assert json.loads(rec.session["robot_config"])["saddle"]["height_m"] == 0.70
+    assert _robot_for(rec).saddle_height_m == 0.70
+    assert load_robot_config().saddle_height_m != 0.70

@@ -104,8 +104,9 @@ def recover(
 def list_(
     folder: Annotated[
         Path | None,
-        typer.Argument(metavar="[DIR]", help="Folder of recordings (default: ./logs).",
-                       show_default=False),
+        typer.Argument(
+            metavar="[DIR]", help="Folder of recordings (default: ./logs).", show_default=False
+        ),
     ] = None,
 ) -> None:
     """A table of the recorded sessions under DIR: profile, start, duration, outcome."""

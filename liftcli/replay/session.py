@@ -273,10 +273,13 @@ def session_scene(rec: SessionRecording) -> Scene:
 
 
 def _robot_for(rec: SessionRecording) -> Any:
-    """The robot geometry: the built-in configuration (the recording does not hold the
-    ankle and saddle positions; ``docs/replay.md``)."""
-    from liftcli.robotconfig import load_robot_config
+    """The robot geometry the session ran with (its ``robot_config`` metadata); the built-in
+    configuration for recordings made before liftcli recorded it."""
+    from liftcli.robotconfig import load_robot_config, robot_config_from_dict
 
+    recorded = rec.session.get("robot_config")
+    if recorded:
+        return robot_config_from_dict(json.loads(recorded))
     return load_robot_config()
 
 

@@ -269,6 +269,7 @@ def _start_metadata(
         "robot_kind": info.kind,
         "robot_link": info.link,
         "robot_firmware": info.firmware,
+        "robot_config": json.dumps(plan.robot.to_dict()),
         "robot_axes": json.dumps(
             {
                 a.name: {
