@@ -71,7 +71,6 @@ def _version(value: bool) -> None:
 app = typer.Typer(
     cls=LiftGroup,
     name="liftcli",
-    help="Comfortable lift trajectories for a piggyback patient-transfer robot.",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     # Plain help: rich-formatted help imports ~130 ms of rich and markdown-it on every --help.
@@ -87,17 +86,35 @@ def _root(
         False, "--version", callback=_version, is_eager=True, help="Print the version and exit."
     ),
 ) -> None:
-    """liftcli turns a care-receiver's height and weight into a comfortable lift.
+    """Comfortable lift trajectories for a piggyback patient-transfer robot.
 
     Exit codes: 0 done, 1 internal error, 2 bad input, 3 protective stop.
     """
 
 
 def _register() -> None:
-    from liftcli.cli import profile, trajectory
+    # Each command module imports only typer at the top; the core loads inside its commands.
+    from liftcli.cli import (
+        envelope,
+        logs,
+        model,
+        profile,
+        replay,
+        review,
+        robot,
+        session,
+        trajectory,
+    )
 
     app.add_typer(profile.app, name="profile")
+    app.add_typer(model.app, name="model")
     app.add_typer(trajectory.app, name="trajectory")
+    trajectory.app.command("envelope")(envelope.envelope)
+    app.add_typer(session.app, name="session")
+    app.command("replay")(replay.replay)
+    app.add_typer(review.app, name="review")
+    app.add_typer(logs.app, name="logs")
+    app.add_typer(robot.app, name="robot")
 
 
 _register()

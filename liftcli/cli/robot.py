@@ -1,0 +1,200 @@
+"""``liftcli robot``: the hardware link: check a robot, or emulate one."""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Annotated
+
+import typer
+
+from liftcli.cli.common import ProfilesDirOption, RobotConfigOption, warn
+from liftcli.cli.model import ModelOption
+from liftcli.cli.trajectory import DurationOption, ForcesOption
+
+if TYPE_CHECKING:
+    from liftcli.link.check import CheckReport
+
+app = typer.Typer(
+    help="The hardware link (docs/hardware-link.md): check a robot, or emulate one.",
+    no_args_is_help=True,
+)
+
+PortOption = Annotated[
+    str,
+    typer.Option(
+        "--port",
+        metavar="URL",
+        help="The robot: a serial device (/dev/ttyUSB0, /dev/ttyUSB0@BAUD; 921600 baud by "
+        "default) or socket://HOST:PORT.",
+        show_default=False,
+    ),
+]
+
+
+@app.command("check")
+def check(
+    port: PortOption,
+    rate: Annotated[float, typer.Option("--rate", help="Read rate in Hz.")] = 100.0,
+    duration: Annotated[
+        float, typer.Option("--duration", help="How long to read the sensors, in seconds.")
+    ] = 1.0,
+) -> None:
+    """Handshake, read the sensors without moving, report limits, firmware and link quality.
+
+    Exit 0 when the link is within its budget of lost and corrupt frames, 2 when it is not or
+    the robot does not answer.
+    """
+    from liftcli.errors import LinkError
+    from liftcli.link.check import check_robot
+
+    report = check_robot(port, rate_hz=rate, duration_s=duration)
+    render_check(report)
+    if report.problem is not None:
+        raise LinkError(f"{report.info.link}: {report.problem}")
+
+
+def render_check(r: CheckReport) -> None:
+    from liftcli.link.client import fault_name
+    from liftcli.link.protocol import Mode, Sensor
+    from liftcli.robot.interface import Flag
+
+    h = r.hello
+    s = r.last
+    lines = [
+        ("robot", f"{h.name or '(unnamed)'}, firmware {h.firmware}, protocol {h.major}.{h.minor}"),
+        ("port", r.info.link),
+        ("watchdog", f"{h.watchdog_ms} ms; setpoints up to {h.max_rate_hz} Hz"),
+        (
+            "sensors",
+            ", ".join(n.name.lower().replace("_", " ") for n in Sensor if n in h.sensors) or "none",
+        ),
+        (
+            "mode",
+            Mode(r.wire.mode).name.lower()
+            + (f", fault latched: {fault_name(r.wire.fault)}" if r.wire.fault else ", no fault"),
+        ),
+    ]
+    for axis, pos in zip(r.info.axes, s.position(), strict=True):
+        if axis.unit == "rad":
+            lines.append(
+                (
+                    f"axis {axis.name}",
+                    f"{math.degrees(axis.min):.1f} to {math.degrees(axis.max):.1f} deg, "
+                    f"{math.degrees(axis.max_speed):.1f} deg/s, "
+                    f"{math.degrees(axis.max_accel):.1f} deg/s^2; now {math.degrees(pos):.2f} deg",
+                )
+            )
+        else:
+            lines.append(
+                (
+                    f"axis {axis.name}",
+                    f"{axis.min * 1000:.0f} to {axis.max * 1000:.0f} mm, "
+                    f"{axis.max_speed * 1000:.0f} mm/s, {axis.max_accel * 1000:.0f} mm/s^2; "
+                    f"now {pos * 1000:.1f} mm",
+                )
+            )
+    lines += [
+        (
+            "geometry",
+            f"ankle at ({h.ankle_x_m * 1000:.0f}, {h.ankle_y_m * 1000:.0f}) mm, saddle "
+            f"{h.saddle_height_m * 1000:.0f} mm",
+        ),
+        (
+            "forces",
+            f"chest {s.chest_n:.1f} N, armpit {s.armpit_n:.1f} N, foot x {s.foot_x_n:.1f} N, "
+            f"foot y {s.foot_y_n:.1f} N ({'tared' if s.has(Flag.TARED) else 'not tared'})",
+        ),
+        (
+            "samples",
+            f"{r.samples} read in {r.duration_s:.2f} s at {r.rate_hz:g} Hz, {r.fresh} fresh",
+        ),
+    ]
+    st = r.stats
+    rtt = (
+        "no round trips"
+        if st.answered == 0
+        else f"round trip p50 {st.rtt_p50_ms:.2f} ms, p99 {st.rtt_p99_ms:.2f} ms, max "
+        f"{st.rtt_max_ms:.2f} ms"
+    )
+    lines += [
+        (
+            "link",
+            f"{st.sent} frames sent, {st.received} received, {st.lost} lost, {st.corrupt} "
+            f"corrupt; {rtt}; the robot saw {st.robot_rx_lost} lost, {st.robot_rx_corrupt} "
+            "corrupt",
+        ),
+        ("verdict", "link OK" if r.problem is None else f"link NOT OK: {r.problem}"),
+    ]
+    width = max(len(k) for k, _ in lines)
+    for key, value in lines:
+        typer.echo(f"{key:<{width}}  {value}")
+
+
+@app.command("emulate")
+def emulate(
+    listen: Annotated[
+        str,
+        typer.Option(
+            "--listen",
+            metavar="tcp://HOST:PORT",
+            help="Where to listen (loopback only unless --allow-remote; port 0 picks one).",
+        ),
+    ] = "tcp://127.0.0.1:5757",
+    fault: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--fault",
+            metavar="KIND[:VALUE][@T_S]",
+            help="Inject a fault (repeatable; from T_S session seconds): drop[:FRACTION], "
+            "corrupt[:FRACTION], delay[:SECONDS], disconnect, silence, sensor-freeze, "
+            "axis-fault[:x|y|alpha], chest-spike[:N].",
+            show_default=False,
+        ),
+    ] = None,
+    profile_id: Annotated[
+        str, typer.Option("--profile", metavar="ID", help="Whom the simulated robot lifts.")
+    ] = "demo",
+    forces: ForcesOption = None,
+    model: ModelOption = None,
+    duration: DurationOption = 26.0,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of noise and link faults.")] = 0,
+    allow_remote: Annotated[
+        bool,
+        typer.Option("--allow-remote", help="Allow a --listen address other than loopback."),
+    ] = False,
+    profiles_dir: ProfilesDirOption = None,
+    robot_config: RobotConfigOption = None,
+) -> None:
+    """Serve the wire protocol on the mock robot's physics, one session per connection.
+
+    Give it the profile, forces and lift duration of the session you will run against it:
+    the simulated care-receiver follows that lift. Stops on Ctrl-C or SIGTERM.
+    """
+    import signal
+    import threading
+
+    from liftcli.link.emulator import EmulatorRequest, run_emulator
+
+    request = EmulatorRequest(
+        listen=listen,
+        faults=tuple(fault or ()),
+        profile_id=profile_id,
+        forces_path=forces,
+        model_path=model,
+        profiles_folder=profiles_dir,
+        robot_config=robot_config,
+        duration_s=duration,
+        seed=seed,
+        allow_remote=allow_remote,
+    )
+    stop = threading.Event()
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, lambda *_: stop.set())
+    try:
+        served = run_emulator(request, stop, typer.echo, warn)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    typer.echo(f"stopped after {served} session{'s' if served != 1 else ''}")

@@ -1,0 +1,569 @@
+"""``--robot link --port URL``: the robot interface over the wire protocol.
+
+The port is anything pyserial's ``serial_for_url`` opens: a serial device (``/dev/ttyUSB0``,
+optionally ``/dev/ttyUSB0@921600`` for another baud rate) or ``socket://HOST:PORT`` for a robot
+(or ``liftcli robot emulate``) on TCP.
+
+Every host frame after HELLO is answered by one STATE, in order (``docs/hardware-link.md``).
+:meth:`LinkRobot.read_state` sends a HEARTBEAT (a request for a sample now) and waits at
+most :data:`REPLY_WAIT_S` for its answer, so the client never blocks for long;
+:meth:`LinkRobot.command` sends a SETPOINT and does not wait. ``read_state`` returns the
+newest state that has arrived (the same ``seq`` again when the robot sent nothing new).
+
+The link's own judgement, :meth:`LinkRobot.health`, is ``None`` while the link is sound and a
+one-line reason once it is not: the connection is gone, no valid state for
+:data:`~liftcli.link.protocol.WATCHDOG_S` although frames are waiting for an answer (the
+host's watchdog), or more lost or corrupt frames than the budget in
+:mod:`liftcli.link.stats` allows. ``read_state`` raises :class:`~liftcli.errors.LinkError`
+with that reason, and the session runner makes a protective stop on it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import secrets
+import select
+import time
+from collections import OrderedDict
+from collections.abc import Callable
+from typing import Any
+
+from liftcli.errors import InputError, LinkError, MissingDependencyError, RobotStateError
+from liftcli.link import protocol as p
+from liftcli.link.stats import LinkCounter, LinkStats
+from liftcli.robot.interface import Flag, Robot, RobotInfo, RobotState, Setpoint
+from liftcli.robotconfig import AxisLimits
+
+DEFAULT_BAUD = 921_600
+CONNECT_TIMEOUT_S = 2.0
+HELLO_RETRY_S = 0.2
+REQUEST_RETRY_S = 0.025  # a command without an answer is sent again after this
+REPLY_WAIT_S = 0.004  # after a frame, wait this long at most for its answer
+SLOW_AFTER = 3  # answers in a row later than REPLY_WAIT_S: stop waiting for them ...
+PROBE_EVERY = 10  # ... but for every tenth frame
+READ_CHUNK = 4096
+MIN_RATE_HZ = 20.0  # frames at most 50 ms apart: half the robot's watchdog period
+
+
+def parse_port(url: str) -> tuple[str, int | None]:
+    """``socket://HOST:PORT`` or a device, optionally ``DEVICE@BAUD`` -> (url, baud or None)."""
+    url = url.strip()
+    if not url:
+        raise InputError("--port is empty: give a serial device or socket://HOST:PORT")
+    if url.startswith(("tcp://", "tcp:")):
+        raise InputError(f"--port {url}: for TCP write socket://HOST:PORT")
+    if "://" in url:
+        return url, None
+    device, sep, baud = url.rpartition("@")
+    if sep and device:
+        if not baud.isdigit() or int(baud) <= 0:
+            raise InputError(f"--port {url}: baud rate {baud!r} is not a positive integer")
+        return device, int(baud)
+    return url, DEFAULT_BAUD
+
+
+class _Port:
+    """A pyserial port used without blocking: select on its descriptor, read what is there."""
+
+    def __init__(self, url: str) -> None:
+        try:
+            import serial
+        except ImportError:  # pragma: no cover - a dependency of liftcli
+            raise MissingDependencyError("pyserial", "link") from None
+        target, baud = parse_port(url)
+        kwargs: dict[str, Any] = {"timeout": 0, "write_timeout": 0.5}
+        if baud is not None:
+            kwargs["baudrate"] = baud
+        self.description = target if baud is None else f"{target}@{baud}"
+        self._errors: tuple[type[BaseException], ...] = (serial.SerialException, OSError)
+        try:
+            self._ser = serial.serial_for_url(target, **kwargs)
+        except (serial.SerialException, ValueError, OSError) as exc:
+            why = str(exc).removeprefix(f"Could not open port {target}: ")
+            raise LinkError(f"cannot open {self.description}: {why}") from None
+        sock = getattr(self._ser, "_socket", None)
+        if sock is not None:
+            import socket
+
+            # pyserial's socket:// handler leaves Nagle's algorithm on: a small frame would
+            # wait for the previous one's ACK, up to 40 ms on Linux.
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        try:
+            self._fd: int | None = self._ser.fileno()
+        except Exception:  # a port without a descriptor: poll instead
+            self._fd = None
+
+    def write(self, data: bytes) -> None:
+        try:
+            self._ser.write(data)
+        except self._errors as exc:
+            raise LinkError(f"connection lost ({exc})") from None
+
+    def read(self, timeout_s: float) -> bytes:
+        """What has arrived, waiting up to ``timeout_s`` for the first byte."""
+        try:
+            if timeout_s > 0:
+                if self._fd is not None:
+                    select.select([self._fd], [], [], timeout_s)
+                else:  # pragma: no cover - ports without a descriptor
+                    time.sleep(min(timeout_s, 0.0005))
+            data = self._ser.read(READ_CHUNK)
+        except self._errors as exc:
+            raise LinkError(f"connection lost ({exc})") from None
+        return bytes(data)
+
+    def close(self) -> None:
+        sock = getattr(self._ser, "_socket", None)
+        if sock is not None:
+            # pyserial's close() sleeps 0.3 s after a socket "for quick reconnects"; a
+            # session ends often in tests and never needs it.
+            try:
+                sock.close()
+            finally:
+                self._ser._socket = None
+                self._ser.is_open = False
+            return
+        with contextlib.suppress(*self._errors):  # closing a vanished device
+            self._ser.close()
+
+
+def _flags(state: p.State) -> int:
+    flags = Flag.CONNECTED
+    if state.flags & p.StateFlag.TARED:
+        flags |= Flag.TARED
+    if state.flags & p.StateFlag.AT_LIMIT:
+        flags |= Flag.AT_LIMIT
+    if state.flags & p.StateFlag.POSE_INFEASIBLE:
+        flags |= Flag.POSE_INFEASIBLE
+    if state.mode == p.Mode.ENABLED:
+        flags |= Flag.ENABLED
+    elif state.mode == p.Mode.STOPPING:
+        flags |= Flag.STOPPING
+    elif state.mode == p.Mode.STOPPED:
+        flags |= Flag.HELD
+    if state.fault != p.Fault.NONE:
+        flags |= Flag.FAULT
+    return int(flags)
+
+
+def fault_name(code: int) -> str:
+    try:
+        return p.Fault(code).name.lower().replace("_", "-")
+    except ValueError:
+        return f"fault {code}"
+
+
+def _ack_name(code: int) -> str:
+    try:
+        return p.Ack(code).name.lower().replace("_", "-")
+    except ValueError:
+        return f"code {code}"
+
+
+def _t_us(t_s: float) -> int:
+    if not math.isfinite(t_s):
+        raise RobotStateError(f"session time {t_s} is not finite")
+    return max(p.T_US_MIN, min(p.T_US_MAX, round(t_s * 1e6)))
+
+
+class LinkRobot(Robot):
+    """A robot on the other end of a byte stream, speaking ``docs/hardware-link.md``."""
+
+    def __init__(
+        self,
+        url: str,
+        clock_s: Callable[[], float] | None = None,
+        *,
+        rate_hz: float = 100.0,
+        connect_timeout_s: float = CONNECT_TIMEOUT_S,
+    ) -> None:
+        parse_port(url)  # refuse a malformed address before anything else
+        if rate_hz < MIN_RATE_HZ:
+            raise InputError(
+                f"--rate {rate_hz:g} Hz is too slow for the link: the robot's watchdog stops it "
+                f"after {p.WATCHDOG_S * 1000:.0f} ms without a frame; use {MIN_RATE_HZ:g} Hz "
+                "or more"
+            )
+        self.url = url
+        self.rate_hz = rate_hz
+        self.connect_timeout_s = connect_timeout_s
+        if clock_s is None:
+            origin = time.monotonic()
+            clock_s = lambda: time.monotonic() - origin  # noqa: E731 - seconds since creation
+        self._clock_s = clock_s
+        self._port: _Port | None = None
+        self._decoder = p.FrameDecoder()
+        self._counter = LinkCounter()
+        self._tx_seq = 0
+        self._outstanding: OrderedDict[int, float] = OrderedDict()  # host seq -> sent at
+        self._watch_from: float | None = None  # the host's watchdog: silent since
+        self._last_state_at: float | None = None
+        self._hello_ack: p.HelloAck | None = None
+        self._info: RobotInfo | None = None
+        self._nonce = 0
+        self._wire_state: p.State | None = None
+        self._state: RobotState | None = None
+        self._failure: str | None = None
+        self._failure_raised = False
+        self._missed_in_a_row = 0  # answers that did not come within REPLY_WAIT_S
+        self._awaiting: int | None = None  # the frame whose answer we are waiting for
+        self._stop_requested = False
+        self._rx_prev: tuple[int, int] | None = None
+        self._closed = False
+
+    # -- the interface --------------------------------------------------------------------
+
+    def connect(self) -> RobotInfo:
+        if self._info is not None:
+            return self._info  # connected already: the handshake stands
+        if self._closed:
+            raise RobotStateError("the link was closed; make a new robot")
+        self._port = _Port(self.url)
+        try:
+            ack = self._handshake()
+            self._request(p.Heartbeat(), "HEARTBEAT")  # the first state
+        except BaseException:
+            self.close()
+            raise
+        axes = tuple(
+            AxisLimits(name, a.min, a.max, a.max_speed, a.max_accel, unit)
+            for name, a, unit in (("x", ack.x, "m"), ("y", ack.y, "m"), ("alpha", ack.alpha, "rad"))
+        )
+        self._info = RobotInfo(
+            kind="link",
+            link=self._port.description,
+            firmware=ack.firmware,
+            axes=(axes[0], axes[1], axes[2]),
+            simulated=False,
+        )
+        return self._info
+
+    def tare(self) -> None:
+        state = self._request(p.Tare(), "TARE")
+        if state.ack_result != p.Ack.OK:
+            raise RobotStateError(f"the robot refused to tare: {_ack_name(state.ack_result)}")
+
+    def enable(self) -> None:
+        state = self._request(p.Enable(), "ENABLE")
+        if state.ack_result == p.Ack.FAULT_LATCHED:
+            raise RobotStateError("cannot enable during a protective stop; wait until held")
+        if state.ack_result != p.Ack.OK:
+            raise RobotStateError(f"the robot refused to enable: {_ack_name(state.ack_result)}")
+        self._stop_requested = False
+
+    def command(self, setpoint: Setpoint) -> None:
+        self._require_port()
+        if self._lost_connection():
+            raise LinkError(self.health() or "link: connection lost")
+        state = self._wire_state
+        if (
+            self._stop_requested
+            or state is None
+            or state.mode != p.Mode.ENABLED
+            or state.fault != p.Fault.NONE
+        ):
+            raise RobotStateError("the robot is not enabled: enable() before streaming setpoints")
+        values = setpoint.position() + setpoint.velocity()
+        if not all(math.isfinite(v) for v in values):
+            raise RobotStateError(f"setpoint is not finite: {values}")
+        # No wait: the answer (a STATE sampled as the setpoint arrived) is taken in by the next
+        # read, whose own HEARTBEAT answer, newer, wins.
+        self._send(p.Setpoint(*values))
+        self._poll(0.0)
+
+    def read_state(self) -> RobotState:
+        """The newest state; raises LinkError when the link has failed (see :meth:`health`).
+
+        A lost connection raises on every call: nothing will come. A silent or lossy link
+        raises once, when its failure is found; after that the session is stopping, and the
+        states that still arrive (or the last one, again) are better than none.
+        """
+        self._require_port()
+        # A HEARTBEAT asks for a sample now: read_state returns the robot as it is, not as it
+        # was when the last setpoint arrived.
+        self._await_answer(self._send(p.Heartbeat()))
+        problem = self.health()
+        if problem is not None and (self._lost_connection() or not self._failure_raised):
+            self._failure_raised = True
+            raise LinkError(problem)
+        assert self._state is not None  # connect() waited for the first state
+        return self._state
+
+    def protective_stop(self) -> None:
+        self._stop_requested = True
+        if self._port is None:
+            return
+        # Returns at once (after at most REPLY_WAIT_S): the stop runs on the robot. When the
+        # link is gone, the robot's own watchdog stops it within 100 ms.
+        self._await_answer(self._send(p.Stop(p.StopCause.SAFETY_LIMIT)))
+
+    def disable(self) -> None:
+        if self._port is None:
+            return
+        # On a dead link the robot's watchdog has stopped it already; disabling is moot.
+        with contextlib.suppress(LinkError):
+            self._request(p.Disable(), "DISABLE")
+
+    def close(self) -> None:
+        self._closed = True
+        if self._port is not None:
+            self._port.close()
+            self._port = None
+
+    # -- the link's own view --------------------------------------------------------------
+
+    def health(self) -> str | None:
+        """None while the link is sound; else why it is not (a protective stop follows)."""
+        if self._port is not None and self._failure is None:
+            self._poll(0.0)
+        return None if self._failure is None else f"link: {self._failure}"
+
+    def link_stats(self) -> LinkStats:
+        return self._counter.snapshot()
+
+    def session_metadata(self) -> dict[str, str]:
+        """The link's statistics for the recording's metadata (``link_`` keys)."""
+        return self._counter.snapshot().to_metadata()
+
+    @property
+    def hello_ack(self) -> p.HelloAck | None:
+        """The robot's handshake answer (identity, geometry, sensors) once connected."""
+        return self._hello_ack
+
+    @property
+    def wire_state(self) -> p.State | None:
+        """The latest STATE as it came over the wire (mode and fault code included)."""
+        return self._wire_state
+
+    # -- frames ---------------------------------------------------------------------------
+
+    def _require_port(self) -> _Port:
+        if self._port is None:
+            raise RobotStateError("the robot is not connected: connect() first")
+        return self._port
+
+    def _send(self, message: p.Message) -> int:
+        """Write one frame, stamped with the session clock (best effort once the connection is
+        lost); returns its seq."""
+        port = self._require_port()
+        self._tx_seq += 1
+        seq = self._tx_seq
+        t_us = _t_us(self._clock_s())
+        if self._lost_connection():
+            return seq
+        wire = p.encode(seq, t_us, message)
+        now = time.monotonic()  # before the write: the robot may answer before it returns
+        try:
+            port.write(wire)
+        except LinkError as exc:
+            self._fail(str(exc))
+            return seq
+        self._counter.on_sent()
+        if not isinstance(message, p.Hello):  # HELLO is answered by HELLO_ACK, not a STATE
+            self._outstanding[seq] = now
+            if self._watch_from is None:
+                # Silence counts from the last valid state, unless the host itself was quiet
+                # for longer than the watchdog period: then from this frame.
+                last = self._last_state_at
+                recent = last is not None and now - last < p.WATCHDOG_S
+                self._watch_from = last if recent and last is not None else now
+        return seq
+
+    def _await_answer(self, seq: int) -> None:
+        """Wait up to REPLY_WAIT_S after sending for the answer, so that it is timed on arrival.
+
+        On a slow link (SLOW_AFTER answers in a row missed that window) waiting is pointless:
+        take what has arrived, and wait again only for every PROBE_EVERY-th frame, to notice
+        when the link is fast again. An answer read at a later call is timed then, so a slow
+        link's round trip is over-estimated by up to one cycle, never under-estimated.
+        """
+        sent_at = self._outstanding.get(seq)
+        if sent_at is None or (self._slow() and seq % PROBE_EVERY != 0):
+            self._poll(0.0)
+            return
+        deadline = sent_at + REPLY_WAIT_S
+        self._awaiting = seq
+        try:
+            while True:
+                self._poll(max(0.0, deadline - time.monotonic()))
+                if seq not in self._outstanding:
+                    self._missed_in_a_row = 0
+                    return
+                if self._failure is not None:
+                    return
+                if time.monotonic() >= deadline:
+                    self._missed_in_a_row += 1
+                    return
+        finally:
+            self._awaiting = None
+
+    def _slow(self) -> bool:
+        return self._missed_in_a_row >= SLOW_AFTER
+
+    def _poll(self, timeout_s: float) -> None:
+        """Take in what has arrived (waiting up to ``timeout_s``), then judge the link."""
+        port = self._port
+        if port is None:
+            return
+        if not self._lost_connection():
+            try:
+                data = port.read(timeout_s)
+            except LinkError as exc:
+                self._fail(str(exc))
+                data = b""
+            if data:
+                corrupt_before = self._decoder.corrupt
+                frames = self._decoder.feed(data)
+                now = time.monotonic()
+                if self._decoder.corrupt > corrupt_before:
+                    self._counter.on_corrupt(self._decoder.corrupt - corrupt_before)
+                for frame in frames:
+                    self._counter.on_received()
+                    self._on_frame(frame, now)
+        self._judge(time.monotonic())
+
+    def _on_frame(self, frame: p.Frame, now: float) -> None:
+        msg = frame.message
+        if isinstance(msg, p.HelloAck):
+            if msg.nonce == self._nonce:
+                self._hello_ack = msg
+            return
+        if not isinstance(msg, p.State):
+            return  # a frame type the host does not expect: counted, ignored
+        answered = self._tx_seq - ((self._tx_seq - msg.ack_seq) % p.SEQ_MODULO)
+        sent_at = self._outstanding.pop(answered, None)
+        if sent_at is not None:
+            # Timed only when we were reading as it came (the frame we wait for), or on a slow
+            # link, where any answer's time is an upper bound; else it sat unread a while.
+            timed = answered == self._awaiting or self._slow()
+            self._counter.on_answered(now - sent_at if timed else None)
+        lost = [s for s in self._outstanding if s < answered]
+        for s in lost:
+            del self._outstanding[s]
+        if lost:
+            self._counter.on_lost(len(lost))
+        self._last_state_at = now
+        self._watch_from = now if self._outstanding else None
+        self._track_robot_counters(msg)
+        self._wire_state = msg
+        self._state = RobotState(
+            seq=msg.sample_seq,
+            t_s=frame.t_us * 1e-6,
+            x_m=msg.x_m,
+            y_m=msg.y_m,
+            alpha_rad=msg.alpha_rad,
+            vx_m_s=msg.vx_m_s,
+            vy_m_s=msg.vy_m_s,
+            valpha_rad_s=msg.valpha_rad_s,
+            chest_n=msg.chest_n,
+            armpit_n=msg.armpit_n,
+            foot_x_n=msg.foot_x_n,
+            foot_y_n=msg.foot_y_n,
+            flags=_flags(msg),
+        )
+
+    def _track_robot_counters(self, msg: p.State) -> None:
+        now = (msg.rx_lost, msg.rx_corrupt)
+        if self._rx_prev is not None:
+            self._counter.robot_rx_lost += (now[0] - self._rx_prev[0]) % 0x10000
+            self._counter.robot_rx_corrupt += (now[1] - self._rx_prev[1]) % 0x10000
+        else:
+            self._counter.robot_rx_lost, self._counter.robot_rx_corrupt = now
+        self._rx_prev = now
+
+    def _judge(self, now: float) -> None:
+        stale = [s for s, t in self._outstanding.items() if now - t >= p.WATCHDOG_S]
+        for s in stale:
+            del self._outstanding[s]
+        if stale:
+            self._counter.on_lost(len(stale))
+        if self._failure is not None:
+            return
+        if self._watch_from is not None and now - self._watch_from >= p.WATCHDOG_S:
+            self._fail(f"no valid state from the robot for {(now - self._watch_from) * 1e3:.0f} ms")
+            return
+        problem = self._counter.budget_problem()
+        if problem is not None:
+            self._fail(problem)
+
+    def _fail(self, reason: str) -> None:
+        if self._failure is None:
+            self._failure = reason
+
+    # -- requests -------------------------------------------------------------------------
+
+    def _handshake(self) -> p.HelloAck:
+        self._nonce = secrets.randbits(32)
+        hello = p.Hello(rate_hz=max(1, min(0xFFFF, round(self.rate_hz))), nonce=self._nonce)
+        deadline = time.monotonic() + self.connect_timeout_s
+        while self._hello_ack is None:
+            self._send(hello)
+            retry = min(deadline, time.monotonic() + HELLO_RETRY_S)
+            while self._hello_ack is None and self._failure is None:
+                left = retry - time.monotonic()
+                if left <= 0:
+                    break
+                self._poll(left)
+            if self._failure is not None:
+                raise LinkError(f"{self.url}: {self._failure}")
+            if self._hello_ack is None and time.monotonic() >= deadline:
+                raise LinkError(
+                    f"{self.url}: no answer to the handshake within {self.connect_timeout_s:g} s "
+                    "(is a robot on this port, at this baud rate?)"
+                )
+        ack = self._hello_ack
+        if ack.major != p.PROTOCOL_MAJOR:
+            raise LinkError(
+                f"{self.url}: the robot speaks protocol {ack.major}.{ack.minor}, liftcli "
+                f"{p.PROTOCOL_MAJOR}.{p.PROTOCOL_MINOR}"
+            )
+        if ack.watchdog_ms > round(p.WATCHDOG_S * 1000):
+            raise LinkError(
+                f"{self.url}: the robot's watchdog is {ack.watchdog_ms} ms; liftcli needs "
+                f"{p.WATCHDOG_S * 1000:.0f} ms or less"
+            )
+        if ack.max_rate_hz < self.rate_hz:
+            raise LinkError(
+                f"{self.url}: the robot takes setpoints at up to {ack.max_rate_hz} Hz, not "
+                f"{self.rate_hz:g} Hz"
+            )
+        return ack
+
+    def _request(self, message: p.Message, name: str) -> p.State:
+        """Send a command and wait for its answer, sending it again (commands are idempotent)
+        every :data:`REQUEST_RETRY_S` until one attempt is answered or a watchdog period has
+        passed without any answer."""
+        self._require_port()
+        first = self._tx_seq + 1
+        give_up = time.monotonic() + p.WATCHDOG_S
+        while True:
+            self._send(message)
+            retry = min(give_up, time.monotonic() + REQUEST_RETRY_S)
+            while not self._answered(first) and not self._lost_connection():
+                left = retry - time.monotonic()
+                if left <= 0:
+                    break
+                self._poll(left)
+            if self._lost_connection():
+                raise LinkError(f"{self.url}: {self._failure}")
+            if self._answered(first):
+                assert self._wire_state is not None
+                if self._wire_state.ack_result == p.Ack.NO_SESSION:
+                    raise LinkError(f"{self.url}: the robot has no session (handshake lost)")
+                return self._wire_state
+            if time.monotonic() >= give_up:
+                raise LinkError(
+                    f"{self.url}: the robot did not answer {name} within "
+                    f"{p.WATCHDOG_S * 1000:.0f} ms"
+                )
+
+    def _answered(self, seq: int) -> bool:
+        """Has a STATE answered host frame ``seq`` or a later one?"""
+        state = self._wire_state
+        if state is None:
+            return False
+        return (self._tx_seq - ((self._tx_seq - state.ack_seq) % p.SEQ_MODULO)) >= seq
+
+    def _lost_connection(self) -> bool:
+        return self._failure is not None and self._failure.startswith("connection lost")

@@ -1,0 +1,667 @@
+"""``liftcli robot emulate``: the robot's side of the wire protocol, on the mock's physics.
+
+The emulator is what a session on the link is tested against when no robot is at hand. It
+serves ``docs/hardware-link.md`` byte for byte over a real socket, and behind the protocol
+runs the simulated robot (:class:`liftcli.robot.mock.MockRobot`: the same axes, person, forces
+and robot faults as ``--robot mock``). On top it injects the link's own faults:
+
+=================  ================================================  ======================
+kind               from ``T_S`` on                                   VALUE (default)
+=================  ================================================  ======================
+``drop``           each frame, either way, is lost with this chance  fraction 0-1 (0.1)
+``corrupt``        each frame, either way, arrives with a bad CRC    fraction 0-1 (0.1)
+``delay``          every frame to the host is sent this much later   seconds (0.02)
+``disconnect``     the emulator closes the connection                none
+``silence``        the emulator stops sending (the robot still runs  none
+                   and still hears the host)
+=================  ================================================  ======================
+
+plus the mock's ``chest-spike``, ``sensor-freeze`` and ``axis-fault``. ``T_S`` is session time:
+the host's clock, which every host frame carries in its header.
+
+One connection is one session; the emulator serves connections one after the other and keeps
+listening. Each connection gets a fresh simulated robot (at the lift's start pose).
+"""
+
+from __future__ import annotations
+
+import random
+import select
+import socket
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from ipaddress import ip_address
+from pathlib import Path
+from typing import TYPE_CHECKING
+from urllib.parse import urlsplit
+
+from liftcli.errors import InputError, LinkError, RobotStateError
+from liftcli.link import protocol as p
+from liftcli.robot import faults as robot_faults
+from liftcli.robot.interface import Flag, Robot
+from liftcli.robot.interface import Setpoint as RobotSetpoint
+from liftcli.robotconfig import RobotConfig
+
+if TYPE_CHECKING:
+    from liftcli.pipeline import Plan
+
+LINK_FAULT_KINDS = ("drop", "corrupt", "delay", "disconnect", "silence")
+EMULATOR_FAULT_KINDS = LINK_FAULT_KINDS + robot_faults.ROBOT_FAULT_KINDS
+DEFAULT_FRACTION = 0.1
+DEFAULT_DELAY_S = 0.02
+EMULATOR_FIRMWARE = "liftcli-emu 1"
+MAX_RATE_HZ = 1000
+TICK_S = 0.002  # the emulator's own cadence for its watchdog and the faults' start times
+DEFAULT_LISTEN = "tcp://127.0.0.1:5757"
+
+
+@dataclass(frozen=True)
+class LinkFault:
+    kind: str
+    t_s: float = 0.0
+    value: float | None = None  # drop/corrupt: fraction; delay: seconds
+
+    def spec(self) -> str:
+        value = "" if self.value is None else f":{self.value:g}"
+        return f"{self.kind}{value}@{self.t_s:g}"
+
+    def active(self, t_s: float | None) -> bool:
+        return t_s is not None and t_s >= self.t_s
+
+
+def parse_emulator_fault(text: str) -> LinkFault | robot_faults.Fault:
+    """``drop:0.05@2`` -> LinkFault; the mock's kinds -> its own Fault (its parser, its rules)."""
+    m = robot_faults._SYNTAX.match(text.strip())
+    kind = m.group("kind") if m else None
+    if kind == "io-error":
+        raise InputError(
+            "fault io-error belongs to the recording: give it to 'session run', not the emulator"
+        )
+    if kind not in EMULATOR_FAULT_KINDS:
+        usage = "use KIND[:VALUE][@T_S], KIND one of " + ", ".join(EMULATOR_FAULT_KINDS)
+        if kind is None:
+            raise InputError(f"fault {text!r} is not valid: {usage}")
+        raise InputError(f"fault kind {kind!r} is not one of: {', '.join(EMULATOR_FAULT_KINDS)}")
+    if kind not in LINK_FAULT_KINDS:
+        return robot_faults.parse_fault(text)
+    assert m is not None
+    value_text, t_text = m.group("value"), m.group("t")
+    t_s = 0.0
+    if t_text is not None:
+        t_s = robot_faults._number(t_text, f"fault {text!r}: time")
+        if t_s < 0:
+            raise InputError(f"fault {text!r}: time {t_s:g} s must not be negative")
+    if kind in ("disconnect", "silence"):
+        if value_text is not None:
+            raise InputError(f"fault {text!r}: {kind} takes no value")
+        return LinkFault(kind, t_s)
+    if kind == "delay":
+        delay = DEFAULT_DELAY_S
+        if value_text is not None:
+            delay = robot_faults._number(value_text, f"fault {text!r}: delay")
+        if not 0 <= delay <= 10:
+            raise InputError(f"fault {text!r}: delay {delay:g} s is outside 0-10 s")
+        return LinkFault(kind, t_s, delay)
+    fraction = DEFAULT_FRACTION
+    if value_text is not None:
+        fraction = robot_faults._number(value_text, f"fault {text!r}: fraction")
+    if not 0 <= fraction <= 1:
+        raise InputError(f"fault {text!r}: fraction {fraction:g} is outside 0-1")
+    return LinkFault(kind, t_s, fraction)
+
+
+def parse_emulator_faults(
+    texts: list[str] | tuple[str, ...],
+) -> tuple[tuple[LinkFault, ...], tuple[robot_faults.Fault, ...]]:
+    """(link faults, robot faults) from the ``--fault`` options."""
+    parsed = [parse_emulator_fault(t) for t in texts]
+    return (
+        tuple(f for f in parsed if isinstance(f, LinkFault)),
+        tuple(f for f in parsed if isinstance(f, robot_faults.Fault)),
+    )
+
+
+def parse_listen(url: str, *, allow_remote: bool = False) -> tuple[str, int]:
+    """``tcp://HOST:PORT`` -> (host, port); loopback only unless ``allow_remote``."""
+    parts = urlsplit(url.strip())
+    if parts.scheme != "tcp" or not parts.hostname:
+        raise InputError(f"--listen {url}: write tcp://HOST:PORT, e.g. {DEFAULT_LISTEN}")
+    try:
+        port = parts.port
+    except ValueError:
+        raise InputError(f"--listen {url}: the port is not a number in 0-65535") from None
+    if port is None:
+        raise InputError(f"--listen {url}: give a port (0 picks a free one)")
+    host = parts.hostname
+    try:
+        loopback = host == "localhost" or ip_address(host).is_loopback
+    except ValueError:
+        raise InputError(f"--listen {url}: {host!r} is not an IP address or localhost") from None
+    if not loopback and not allow_remote:
+        raise InputError(
+            f"--listen {url}: the emulator listens on loopback only (127.0.0.1); pass "
+            "--allow-remote to listen on another address"
+        )
+    return host, port
+
+
+# --- the robot's side of one session ---------------------------------------------------------
+
+
+class RobotEndpoint:
+    """The protocol's robot side for one session: host frames in, answers out, over a Robot.
+
+    The robot is built on the first valid frame (by then the host's session clock is known:
+    every frame carries it) and connected at once; the protocol's session starts at HELLO.
+    """
+
+    def __init__(
+        self,
+        make_robot: Callable[[Callable[[], float]], Robot],
+        robot_config: RobotConfig,
+        *,
+        firmware: str = EMULATOR_FIRMWARE,
+        max_rate_hz: int = MAX_RATE_HZ,
+        monotonic: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self._make_robot = make_robot
+        self.robot_config = robot_config
+        self.firmware = firmware[:16]
+        self.max_rate_hz = max_rate_hz
+        self._mono = monotonic
+        self.robot: Robot | None = None
+        self.in_session = False
+        self._t_ref: tuple[float, float] | None = None  # (host session time s, monotonic s)
+        self._frame_t_s: float | None = None  # the stamp of the frame being answered
+        self._last_rx_seq: int | None = None
+        self.rx_lost = 0
+        self.rx_corrupt = 0
+        self._armed = False  # enabled: the watchdog runs
+        self._last_feed = 0.0
+        self.fault = p.Fault.NONE
+        self._tared = False
+        self.tx_seq = 0
+
+    # -- time -----------------------------------------------------------------------------
+
+    def session_time_s(self) -> float | None:
+        """The host's session clock as the robot tracks it; None before the first frame.
+
+        While it answers a frame the emulated robot lives at that frame's time stamp exactly
+        (it answers in no simulated time), so the mock's samples sit on the host's time grid;
+        between frames the clock runs on from the last stamp.
+        """
+        if self._frame_t_s is not None:
+            return self._frame_t_s
+        if self._t_ref is None:
+            return None
+        host_s, at = self._t_ref
+        return host_s + (self._mono() - at)
+
+    def _clock_s(self) -> float:
+        t = self.session_time_s()
+        return 0.0 if t is None else t
+
+    # -- frames ---------------------------------------------------------------------------
+
+    def on_frame(self, frame: p.Frame) -> tuple[p.Message, int] | None:
+        """The answer (message, t_us) to one valid host frame, if any."""
+        now = self._mono()
+        self._t_ref = (frame.t_us * 1e-6, now)
+        self._frame_t_s = frame.t_us * 1e-6
+        try:
+            return self._answer(frame, now)
+        finally:
+            self._frame_t_s = None
+
+    def _answer(self, frame: p.Frame, now: float) -> tuple[p.Message, int] | None:
+        if self._last_rx_seq is not None:
+            gap = p.seq_gap(self._last_rx_seq, frame.seq)
+            if gap < p.SEQ_MODULO // 2:  # not a restarted host
+                self.rx_lost += gap
+        self._last_rx_seq = frame.seq
+        if self.robot is None:
+            self.robot = self._make_robot(self._clock_s)
+            self.robot.connect()
+        msg = frame.message
+        if isinstance(msg, p.Hello):
+            return self._hello(msg), self._t_us()
+        if not self.in_session:
+            return self._state(frame.seq, p.Ack.NO_SESSION)
+        ack = self._apply(msg, frame.t_us, now)
+        return self._state(frame.seq, ack)
+
+    def tick(self) -> None:
+        """The robot's watchdog: enabled, and no setpoint or heartbeat for 100 ms -> stop."""
+        if self._armed and self.robot is not None and self._mono() - self._last_feed > p.WATCHDOG_S:
+            self._stop(p.Fault.WATCHDOG)
+
+    def _hello(self, msg: p.Hello) -> p.HelloAck:
+        if msg.major == p.PROTOCOL_MAJOR:
+            if self._armed:  # a new host session never inherits motion
+                self._stop(p.Fault.HOST_STOP)
+            self.in_session = True
+            self.rx_lost = 0
+            self.rx_corrupt = 0
+        cfg = self.robot_config
+        return p.HelloAck(
+            nonce=msg.nonce,
+            firmware=self.firmware,
+            name=cfg.name.encode("ascii", "replace")[:24].decode("ascii"),
+            max_rate_hz=self.max_rate_hz,
+            watchdog_ms=round(p.WATCHDOG_S * 1000),
+            sensors=p.Sensor.CHEST | p.Sensor.ARMPIT | p.Sensor.FOOT_X | p.Sensor.FOOT_Y,
+            ankle_x_m=cfg.ankle_x_m,
+            ankle_y_m=cfg.ankle_y_m,
+            saddle_height_m=cfg.saddle_height_m,
+            x=p.AxisInfo(cfg.x.min, cfg.x.max, cfg.x.max_speed, cfg.x.max_accel),
+            y=p.AxisInfo(cfg.y.min, cfg.y.max, cfg.y.max_speed, cfg.y.max_accel),
+            alpha=p.AxisInfo(
+                cfg.alpha.min, cfg.alpha.max, cfg.alpha.max_speed, cfg.alpha.max_accel
+            ),
+        )
+
+    def _apply(self, msg: p.Message, t_us: int, now: float) -> p.Ack:
+        robot = self.robot
+        assert robot is not None
+        if isinstance(msg, p.Setpoint):
+            self._last_feed = now
+            try:
+                robot.command(
+                    RobotSetpoint(
+                        t_us * 1e-6,
+                        msg.x_m,
+                        msg.y_m,
+                        msg.alpha_rad,
+                        msg.vx_m_s,
+                        msg.vy_m_s,
+                        msg.valpha_rad_s,
+                    )
+                )
+            except RobotStateError:
+                return p.Ack.FAULT_LATCHED if self.fault else p.Ack.NOT_ENABLED
+            return p.Ack.OK
+        if isinstance(msg, p.Heartbeat):
+            self._last_feed = now
+            return p.Ack.OK
+        if isinstance(msg, p.Enable):
+            try:
+                robot.enable()
+            except RobotStateError:
+                return p.Ack.FAULT_LATCHED
+            self.fault = p.Fault.NONE
+            self._armed = True
+            self._last_feed = now
+            return p.Ack.OK
+        if isinstance(msg, p.Disable):
+            robot.disable()
+            self._armed = False
+            return p.Ack.OK
+        if isinstance(msg, p.Tare):
+            if self._armed:
+                return p.Ack.NOT_ALLOWED
+            robot.tare()
+            self._tared = True
+            return p.Ack.OK
+        if isinstance(msg, p.Stop):
+            self._stop(p.Fault.HOST_STOP)
+            return p.Ack.OK
+        return p.Ack.UNSUPPORTED  # an unknown type, or a robot-to-host message
+
+    def _stop(self, fault: p.Fault) -> None:
+        assert self.robot is not None
+        self.robot.protective_stop()
+        if self.fault == p.Fault.NONE:
+            self.fault = fault
+        self._armed = False
+
+    def _t_us(self) -> int:
+        return max(p.T_US_MIN, min(p.T_US_MAX, round(self._clock_s() * 1e6)))
+
+    def _state(self, ack_seq: int, ack: p.Ack) -> tuple[p.State, int]:
+        assert self.robot is not None
+        s = self.robot.read_state()
+        if s.flags & Flag.STOPPING:
+            mode = p.Mode.STOPPING
+        elif s.flags & Flag.HELD:
+            mode = p.Mode.STOPPED
+        elif s.flags & Flag.ENABLED:
+            mode = p.Mode.ENABLED
+        else:
+            mode = p.Mode.DISABLED
+        if not s.flags & Flag.FAULT:
+            self.fault = p.Fault.NONE
+        elif self.fault == p.Fault.NONE:
+            self.fault = p.Fault.INTERNAL  # a fault the robot latched on its own
+        flags = p.StateFlag(0)
+        for ours, theirs in (
+            (p.StateFlag.TARED, Flag.TARED),
+            (p.StateFlag.AT_LIMIT, Flag.AT_LIMIT),
+            (p.StateFlag.POSE_INFEASIBLE, Flag.POSE_INFEASIBLE),
+        ):
+            if s.flags & theirs:
+                flags |= ours
+        state = p.State(
+            ack_seq=ack_seq,
+            ack_result=int(ack),
+            mode=mode,
+            fault=int(self.fault),
+            sample_seq=s.seq % p.SEQ_MODULO,
+            flags=flags,
+            rx_corrupt=self.rx_corrupt % 0x10000,
+            rx_lost=self.rx_lost % 0x10000,
+            x_m=s.x_m,
+            y_m=s.y_m,
+            alpha_rad=s.alpha_rad,
+            vx_m_s=s.vx_m_s,
+            vy_m_s=s.vy_m_s,
+            valpha_rad_s=s.valpha_rad_s,
+            chest_n=s.chest_n,
+            armpit_n=s.armpit_n,
+            foot_x_n=s.foot_x_n,
+            foot_y_n=s.foot_y_n,
+        )
+        t_us = max(p.T_US_MIN, min(p.T_US_MAX, round(s.t_s * 1e6)))
+        return state, t_us
+
+    def encode(self, message: p.Message, t_us: int) -> bytes:
+        self.tx_seq += 1
+        return p.encode(self.tx_seq, t_us, message)
+
+    def close(self) -> None:
+        if self.robot is not None:
+            self.robot.close()
+
+
+# --- the TCP server --------------------------------------------------------------------------
+
+
+@dataclass
+class ConnectionReport:
+    peer: str
+    frames_in: int = 0
+    frames_out: int = 0
+    dropped_in: int = 0
+    dropped_out: int = 0
+    corrupted_in: int = 0
+    corrupted_out: int = 0
+    silenced_out: int = 0
+    ended: str = ""
+
+    def line(self) -> str:
+        return (
+            f"session from {self.peer} ended ({self.ended}): {self.frames_in} frames in, "
+            f"{self.frames_out} out; faults dropped {self.dropped_in} in / {self.dropped_out} "
+            f"out, corrupted {self.corrupted_in} in / {self.corrupted_out} out, silenced "
+            f"{self.silenced_out}"
+        )
+
+
+class _Faults:
+    """The link faults of one connection, with their own seeded random stream."""
+
+    def __init__(self, faults: tuple[LinkFault, ...], rng: random.Random) -> None:
+        self.faults = faults
+        self.rng = rng
+
+    def _value(self, kind: str, t_s: float | None) -> float | None:
+        values = [f.value or 0.0 for f in self.faults if f.kind == kind and f.active(t_s)]
+        return max(values) if values else None
+
+    def happens(self, kind: str, t_s: float | None) -> bool:
+        fraction = self._value(kind, t_s)
+        return fraction is not None and self.rng.random() < fraction
+
+    def delay_s(self, t_s: float | None) -> float:
+        return self._value("delay", t_s) or 0.0
+
+    def on(self, kind: str, t_s: float | None) -> bool:
+        return any(f.kind == kind and f.active(t_s) for f in self.faults)
+
+
+def _corrupt(wire: bytes, rng: random.Random) -> bytes:
+    """The same frame with one bit of its body flipped: a frame with a bad checksum."""
+    body = bytearray(p.cobs_decode(wire[1:-1]))
+    i = rng.randrange(len(body))
+    body[i] ^= 1 << rng.randrange(8)
+    return b"\x00" + p.cobs_encode(bytes(body)) + b"\x00"
+
+
+class EmulatorServer:
+    """Listens on TCP and serves one session per connection, one connection at a time."""
+
+    def __init__(
+        self,
+        make_endpoint: Callable[[], RobotEndpoint],
+        host: str = "127.0.0.1",
+        port: int = 0,
+        *,
+        faults: tuple[LinkFault, ...] = (),
+        seed: int = 0,
+        log: Callable[[str], None] | None = None,
+    ) -> None:
+        self._make_endpoint = make_endpoint
+        self.faults = faults
+        self.seed = seed
+        self._log = log or (lambda line: None)
+        try:
+            self._sock = socket.create_server((host, port), backlog=4)
+        except OSError as exc:
+            raise LinkError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
+        self.host, self.port = self._sock.getsockname()[:2]
+        self.connections = 0
+        self.reports: list[ConnectionReport] = []
+
+    @property
+    def url(self) -> str:
+        return f"tcp://{self.host}:{self.port}"
+
+    def serve_forever(self, stop: threading.Event | None = None) -> None:
+        stop = stop or threading.Event()
+        try:
+            while not stop.is_set():
+                ready, _, _ = select.select([self._sock], [], [], 0.05)
+                if not ready:
+                    continue
+                conn, peer = self._sock.accept()
+                self.connections += 1
+                report = ConnectionReport(f"{peer[0]}:{peer[1]}")
+                self._log(f"session {self.connections} from {report.peer}")
+                try:
+                    self._serve(conn, report, stop)
+                finally:
+                    conn.close()
+                self.reports.append(report)
+                self._log(report.line())
+        finally:
+            self._sock.close()
+
+    def close(self) -> None:
+        self._sock.close()
+
+    def _serve(self, conn: socket.socket, report: ConnectionReport, stop: threading.Event) -> None:
+        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        conn.settimeout(1.0)  # a host that stops reading must not hang the emulator in a send
+        endpoint = self._make_endpoint()
+        faults = _Faults(self.faults, random.Random(self.seed * 1_000_003 + self.connections))
+        decoder = p.FrameDecoder()
+        pending: list[tuple[float, bytes]] = []  # (due monotonic s, bytes): delayed frames
+        announced: set[str] = set()
+        try:
+            while not stop.is_set():
+                t_s = endpoint.session_time_s()
+                for kind in ("disconnect", "silence"):
+                    if faults.on(kind, t_s) and kind not in announced:
+                        announced.add(kind)
+                        self._log(f"fault {kind} at t = {t_s:.3f} s")
+                if faults.on("disconnect", t_s):
+                    report.ended = "disconnect fault"
+                    return
+                now = time.monotonic()
+                wait = TICK_S
+                if pending:
+                    wait = max(0.0, min(wait, pending[0][0] - now))
+                ready, _, _ = select.select([conn], [], [], wait)
+                if ready:
+                    data = conn.recv(65536)
+                    if not data:
+                        report.ended = "the host closed the connection"
+                        return
+                    corrupt_before = decoder.corrupt
+                    frames = decoder.feed(data)
+                    endpoint.rx_corrupt += decoder.corrupt - corrupt_before
+                    for frame in frames:
+                        report.frames_in += 1
+                        t_s = endpoint.session_time_s()
+                        if faults.happens("drop", t_s):
+                            report.dropped_in += 1
+                            continue
+                        if faults.happens("corrupt", t_s):
+                            report.corrupted_in += 1
+                            endpoint.rx_corrupt += 1
+                            continue
+                        answer = endpoint.on_frame(frame)
+                        if answer is None:
+                            continue
+                        wire = endpoint.encode(*answer)
+                        t_s = endpoint.session_time_s()
+                        if faults.on("silence", t_s):
+                            report.silenced_out += 1
+                            continue
+                        if faults.happens("drop", t_s):
+                            report.dropped_out += 1
+                            continue
+                        if faults.happens("corrupt", t_s):
+                            report.corrupted_out += 1
+                            wire = _corrupt(wire, faults.rng)
+                        delay = faults.delay_s(t_s)
+                        if delay > 0:
+                            pending.append((time.monotonic() + delay, wire))
+                        else:
+                            conn.sendall(wire)
+                            report.frames_out += 1
+                endpoint.tick()
+                now = time.monotonic()
+                while pending and pending[0][0] <= now:
+                    conn.sendall(pending.pop(0)[1])
+                    report.frames_out += 1
+            report.ended = "the emulator is stopping"
+        except OSError as exc:
+            report.ended = f"connection error: {exc.strerror or exc}"
+        finally:
+            endpoint.close()
+
+
+def mock_endpoint_factory(
+    plan: Plan, robot_faults_: tuple[robot_faults.Fault, ...] = (), seed: int = 0
+) -> Callable[[], RobotEndpoint]:
+    """Endpoints backed by the mock robot for one planned lift (a fresh robot per session)."""
+    from liftcli.robot.factory import RobotRequest, make_robot
+
+    def make_robot_for(clock_s: Callable[[], float]) -> Robot:
+        return make_robot(RobotRequest("mock", plan, clock_s, robot_faults_, seed))
+
+    return lambda: RobotEndpoint(make_robot_for, plan.robot)
+
+
+@dataclass(frozen=True)
+class EmulatorRequest:
+    """``liftcli robot emulate``: where to listen, whom the simulated robot lifts, which faults.
+
+    The simulated care-receiver follows the plan for this profile and lift duration, as
+    ``--robot mock`` would: give the emulator the profile, forces and duration of the session.
+    """
+
+    listen: str = DEFAULT_LISTEN
+    faults: tuple[str, ...] = ()
+    profile_id: str = "demo"
+    forces_path: Path | None = None
+    model_path: Path | None = None
+    profiles_folder: Path | None = None
+    robot_config: Path | None = None
+    duration_s: float = 26.0
+    seed: int = 0
+    allow_remote: bool = False
+
+
+def run_emulator(
+    req: EmulatorRequest,
+    stop: threading.Event,
+    log: Callable[[str], None],
+    warn: Callable[[str], None] = lambda text: None,
+) -> int:
+    """Serve sessions until ``stop`` is set; returns how many connections were served."""
+    from liftcli.pipeline import plan as make_plan
+
+    host, port = parse_listen(req.listen, allow_remote=req.allow_remote)
+    link_faults, mock_faults = parse_emulator_faults(req.faults)
+    plan = make_plan(
+        req.profile_id,
+        profiles_folder=req.profiles_folder,
+        forces_path=req.forces_path,
+        robot_config=req.robot_config,
+        duration_s=req.duration_s,
+        model_path=req.model_path,
+    )
+    for message in plan.source.warnings:
+        warn(message)
+    server = EmulatorServer(
+        mock_endpoint_factory(plan, mock_faults, req.seed),
+        host,
+        port,
+        faults=link_faults,
+        seed=req.seed,
+        log=log,
+    )
+    specs = [f.spec() for f in link_faults] + [f.spec() for f in mock_faults]
+    faults = ", ".join(specs) or "none"
+    log(
+        f"listening on {server.url}: the mock robot lifting {plan.profile.id} "
+        f"({plan.trajectory.duration_s:g} s lift); faults: {faults}"
+    )
+    server.serve_forever(stop)
+    return server.connections
+
+
+class BackgroundEmulator:
+    """An emulator serving on loopback from a daemon thread: for tests, benchmarks and demos.
+
+    ``with BackgroundEmulator(factory) as emu: LinkRobot(emu.socket_url)``.
+    """
+
+    def __init__(
+        self,
+        make_endpoint: Callable[[], RobotEndpoint],
+        *,
+        faults: tuple[LinkFault, ...] = (),
+        seed: int = 0,
+        log: Callable[[str], None] | None = None,
+    ) -> None:
+        self.server = EmulatorServer(
+            make_endpoint, "127.0.0.1", 0, faults=faults, seed=seed, log=log
+        )
+        self._stop = threading.Event()
+        self._thread = threading.Thread(
+            target=self.server.serve_forever,
+            args=(self._stop,),
+            name="liftcli-emulator",
+            daemon=True,
+        )
+        self._thread.start()
+
+    @property
+    def socket_url(self) -> str:
+        return f"socket://127.0.0.1:{self.server.port}"
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not threading.current_thread():
+            self._thread.join(timeout=5.0)
+
+    def __enter__(self) -> BackgroundEmulator:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,550 @@
+"""The hardware link's wire protocol: messages, frames and a resynchronising stream decoder.
+
+``docs/hardware-link.md`` is the specification (written for the firmware side); this module is
+its host-side implementation and must agree with it byte for byte. In short:
+
+* a frame's body is ``type u8 | seq u32 | t_us i32 | payload | crc32 u32`` (little-endian),
+  the CRC-32 (ISO-HDLC, as zlib) covering everything before it;
+* the body is COBS-encoded (no zero bytes left) and sent as ``0x00 | COBS(body) | 0x00``, so a
+  receiver resynchronises at the next zero byte whatever garbage came before;
+* every payload has a fixed layout per type; a later minor version may only append fields, so
+  a receiver ignores bytes beyond the layout it knows.
+
+Only :class:`~liftcli.errors.ProtocolError` leaves this module: :func:`decode` raises it for a
+bad frame; :class:`FrameDecoder` counts bad frames instead and keeps going.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import zlib
+from dataclasses import dataclass, field
+from enum import IntEnum, IntFlag
+from typing import Any, ClassVar
+
+from liftcli.errors import ProtocolError
+
+PROTOCOL_MAJOR = 1
+PROTOCOL_MINOR = 0
+
+DELIMITER = 0x00
+HEADER = struct.Struct("<BIi")  # type, seq, t_us
+CRC = struct.Struct("<I")
+MAX_BODY_LEN = 250  # type + seq + payload + crc; keeps COBS to one overhead byte
+MAX_ENCODED_LEN = MAX_BODY_LEN + 1
+SEQ_MODULO = 1 << 32
+T_US_MIN, T_US_MAX = -(1 << 31), (1 << 31) - 1  # about +-2147 s of session time
+
+WATCHDOG_S = 0.100  # both sides: no valid frame from the other for this long -> stop
+
+
+class MsgType(IntEnum):
+    HELLO = 0x01
+    SETPOINT = 0x02
+    HEARTBEAT = 0x03
+    ENABLE = 0x04
+    DISABLE = 0x05
+    STOP = 0x06
+    TARE = 0x07
+    HELLO_ACK = 0x81
+    STATE = 0x82
+
+
+class Mode(IntEnum):
+    """The robot's motion state, reported in every STATE."""
+
+    DISABLED = 0  # drives off or holding on brakes; setpoints are refused
+    ENABLED = 1  # following setpoints
+    STOPPING = 2  # protective stop: decelerating to rest within the axis limits
+    STOPPED = 3  # protective stop: at rest and holding; a fault is latched until ENABLE
+
+
+class Fault(IntEnum):
+    """Why the robot made a protective stop (STATE.fault); 0 when none is latched."""
+
+    NONE = 0
+    WATCHDOG = 1  # no valid setpoint or heartbeat for 100 ms while enabled
+    HOST_STOP = 2  # the host sent STOP (or a new HELLO arrived while moving)
+    AXIS_FAULT = 3  # an axis does not follow its setpoint
+    SENSOR_FAULT = 4  # a force sensor stopped updating or reads out of range
+    EMERGENCY_STOP = 5  # the robot's own emergency-stop button
+    FORCE_LIMIT = 6  # the robot's own force limit
+    INTERNAL = 7  # anything else inside the controller
+
+
+class Ack(IntEnum):
+    """What the robot did with the host frame a STATE answers (STATE.ack_result)."""
+
+    OK = 0
+    NOT_ENABLED = 1  # a SETPOINT while DISABLED: ignored
+    FAULT_LATCHED = 2  # a SETPOINT while a fault is latched, or ENABLE during STOPPING
+    NO_SESSION = 3  # anything but HELLO before a HELLO was accepted
+    NOT_ALLOWED = 4  # a command not allowed in this mode (TARE while enabled)
+    UNSUPPORTED = 5  # a message type this robot does not know
+
+
+class Sensor(IntFlag):
+    """HELLO_ACK.sensors: the force sensors the robot has."""
+
+    CHEST = 1 << 0
+    ARMPIT = 1 << 1
+    FOOT_X = 1 << 2
+    FOOT_Y = 1 << 3
+
+
+class StateFlag(IntFlag):
+    """STATE.flags."""
+
+    TARED = 1 << 0  # the force sensors were zeroed in this session
+    AT_LIMIT = 1 << 1  # an axis sits on its range limit
+    POSE_INFEASIBLE = 1 << 2  # simulated robots only: the simulated person's legs cannot follow
+
+
+def crc32(data: bytes) -> int:
+    """CRC-32/ISO-HDLC: poly 0x04C11DB7, init and xorout 0xFFFFFFFF, reflected in and out."""
+    return zlib.crc32(data) & 0xFFFFFFFF
+
+
+def cobs_encode(data: bytes) -> bytes:
+    """Consistent Overhead Byte Stuffing: the same bytes with no zero left, one code per group."""
+    out = bytearray()
+    blocks = data.split(b"\x00")
+    last = len(blocks) - 1
+    for i, block in enumerate(blocks):
+        while len(block) >= 0xFE:
+            out.append(0xFF)
+            out += block[:0xFE]
+            block = block[0xFE:]
+            if not block and i == last:  # the standard encoder ends on a full group
+                return bytes(out)
+        out.append(len(block) + 1)
+        out += block
+    return bytes(out)
+
+
+def cobs_decode(data: bytes) -> bytes:
+    if b"\x00" in data:
+        raise ProtocolError("COBS: zero byte inside a frame")
+    out = bytearray()
+    i, n = 0, len(data)
+    while i < n:
+        code = data[i]
+        end = i + code
+        if end > n:
+            raise ProtocolError("COBS: group runs past the end of the frame")
+        out += data[i + 1 : end]
+        if code != 0xFF and end < n:
+            out.append(0)
+        i = end
+    return bytes(out)
+
+
+def _finite(*values: float) -> None:
+    for v in values:
+        if not math.isfinite(v):
+            raise ProtocolError("payload holds a non-finite number")
+
+
+def _ascii(raw: bytes, what: str) -> str:
+    text = raw.rstrip(b"\x00")
+    if b"\x00" in text or any(b < 0x20 or b > 0x7E for b in text):
+        raise ProtocolError(f"{what} is not printable ASCII")
+    return text.decode("ascii")
+
+
+def _pad(text: str, size: int, what: str) -> bytes:
+    raw = text.encode("ascii", errors="replace")
+    if len(raw) > size:
+        raise ProtocolError(f"{what} {text!r} is longer than {size} bytes")
+    return raw.ljust(size, b"\x00")
+
+
+# --- messages -------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Hello:
+    """Host -> robot: open a session; the robot answers HELLO_ACK."""
+
+    TYPE: ClassVar[MsgType] = MsgType.HELLO
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<BBHI")
+
+    rate_hz: int  # the setpoint rate the host will use
+    nonce: int  # echoed in HELLO_ACK so that a stale answer is not taken for this one
+    major: int = PROTOCOL_MAJOR
+    minor: int = PROTOCOL_MINOR
+
+    def pack(self) -> bytes:
+        return self.FORMAT.pack(self.major, self.minor, self.rate_hz, self.nonce)
+
+    @classmethod
+    def unpack(cls, payload: bytes) -> Hello:
+        major, minor, rate_hz, nonce = cls.FORMAT.unpack_from(payload)
+        return cls(rate_hz=rate_hz, nonce=nonce, major=major, minor=minor)
+
+
+@dataclass(frozen=True)
+class AxisInfo:
+    """One axis as the robot reports it: range, speed and acceleration limits, SI."""
+
+    min: float
+    max: float
+    max_speed: float
+    max_accel: float
+
+
+@dataclass(frozen=True)
+class HelloAck:
+    """Robot -> host: the robot's protocol version, identity, geometry, limits and sensors."""
+
+    TYPE: ClassVar[MsgType] = MsgType.HELLO_ACK
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<BBHIHH16s24s3f12f")
+
+    nonce: int
+    firmware: str  # at most 16 ASCII characters
+    name: str  # at most 24 ASCII characters
+    max_rate_hz: int
+    watchdog_ms: int
+    sensors: Sensor
+    ankle_x_m: float
+    ankle_y_m: float
+    saddle_height_m: float
+    x: AxisInfo  # m, m/s, m/s^2
+    y: AxisInfo  # m, m/s, m/s^2
+    alpha: AxisInfo  # rad, rad/s, rad/s^2
+    major: int = PROTOCOL_MAJOR
+    minor: int = PROTOCOL_MINOR
+
+    def pack(self) -> bytes:
+        axes = [
+            v
+            for a in (self.x, self.y, self.alpha)
+            for v in (a.min, a.max, a.max_speed, a.max_accel)
+        ]
+        return self.FORMAT.pack(
+            self.major,
+            self.minor,
+            self.watchdog_ms,
+            self.nonce,
+            self.max_rate_hz,
+            int(self.sensors),
+            _pad(self.firmware, 16, "firmware"),
+            _pad(self.name, 24, "name"),
+            self.ankle_x_m,
+            self.ankle_y_m,
+            self.saddle_height_m,
+            *axes,
+        )
+
+    @classmethod
+    def unpack(cls, payload: bytes) -> HelloAck:
+        major, minor, watchdog_ms, nonce, max_rate, sensors, fw, name, *floats = (
+            cls.FORMAT.unpack_from(payload)
+        )
+        _finite(*floats)
+        axes = [AxisInfo(*floats[3 + 4 * i : 7 + 4 * i]) for i in range(3)]
+        return cls(
+            nonce=nonce,
+            firmware=_ascii(fw, "firmware"),
+            name=_ascii(name, "name"),
+            max_rate_hz=max_rate,
+            watchdog_ms=watchdog_ms,
+            sensors=Sensor(sensors),
+            ankle_x_m=floats[0],
+            ankle_y_m=floats[1],
+            saddle_height_m=floats[2],
+            x=axes[0],
+            y=axes[1],
+            alpha=axes[2],
+            major=major,
+            minor=minor,
+        )
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """Host -> robot, once per control cycle while enabled: where the chest holder should be."""
+
+    TYPE: ClassVar[MsgType] = MsgType.SETPOINT
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<6f")  # the frame's t_us is its session time
+
+    x_m: float
+    y_m: float
+    alpha_rad: float
+    vx_m_s: float
+    vy_m_s: float
+    valpha_rad_s: float
+
+    def pack(self) -> bytes:
+        return self.FORMAT.pack(
+            self.x_m, self.y_m, self.alpha_rad, self.vx_m_s, self.vy_m_s, self.valpha_rad_s
+        )
+
+    @classmethod
+    def unpack(cls, payload: bytes) -> Setpoint:
+        values = cls.FORMAT.unpack_from(payload)
+        _finite(*values)
+        return cls(*values)
+
+
+@dataclass(frozen=True)
+class _Empty:
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<")
+
+    def pack(self) -> bytes:
+        return b""
+
+
+@dataclass(frozen=True)
+class Heartbeat(_Empty):
+    """Host -> robot: keeps the robot's watchdog fed when no setpoint is due."""
+
+    TYPE: ClassVar[MsgType] = MsgType.HEARTBEAT
+
+    @classmethod
+    def unpack(cls, payload: bytes) -> Heartbeat:
+        return cls()
+
+
+@dataclass(frozen=True)
+class Enable(_Empty):
+    """Host -> robot: power the drives and follow setpoints; clears a latched fault."""
+
+    TYPE: ClassVar[MsgType] = MsgType.ENABLE
+
+    @classmethod
+    def unpack(cls, payload: bytes) -> Enable:
+        return cls()
+
+
+@dataclass(frozen=True)
+class Disable(_Empty):
+    """Host -> robot: come to rest (if moving) and switch the drives off, holding on brakes."""
+
+    TYPE: ClassVar[MsgType] = MsgType.DISABLE
+
+    @classmethod
+    def unpack(cls, payload: bytes) -> Disable:
+        return cls()
+
+
+@dataclass(frozen=True)
+class Tare(_Empty):
+    """Host -> robot, while disabled: zero the force sensors (nobody on the holder)."""
+
+    TYPE: ClassVar[MsgType] = MsgType.TARE
+
+    @classmethod
+    def unpack(cls, payload: bytes) -> Tare:
+        return cls()
+
+
+class StopCause(IntEnum):
+    """STOP.cause: why the host stops; the robot logs it, it changes nothing in the stop."""
+
+    OPERATOR = 1
+    SAFETY_LIMIT = 2
+    LINK = 3
+    RECORDING = 4
+    OTHER = 255
+
+
+@dataclass(frozen=True)
+class Stop:
+    """Host -> robot: make a protective stop now (decelerate to rest, hold, latch HOST_STOP)."""
+
+    TYPE: ClassVar[MsgType] = MsgType.STOP
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<B")
+
+    cause: int = StopCause.OTHER
+
+    def pack(self) -> bytes:
+        return self.FORMAT.pack(self.cause)
+
+    @classmethod
+    def unpack(cls, payload: bytes) -> Stop:
+        return cls(*cls.FORMAT.unpack_from(payload))
+
+
+@dataclass(frozen=True)
+class State:
+    """Robot -> host, one per host frame: what the robot measured and what it did with it."""
+
+    TYPE: ClassVar[MsgType] = MsgType.STATE
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<IBBBxIHHHxx10f")  # t_us: sample time
+
+    ack_seq: int  # seq of the host frame this answers
+    ack_result: int  # an Ack code
+    mode: Mode
+    fault: int  # a Fault code; 0 when none is latched
+    sample_seq: int  # +1 with every new force-sensor sample; stands still if the sensors freeze
+    flags: StateFlag
+    rx_corrupt: int  # host frames the robot discarded (bad CRC, COBS, length), mod 2^16
+    rx_lost: int  # host frames missing from the host's seq, mod 2^16
+    x_m: float
+    y_m: float
+    alpha_rad: float
+    vx_m_s: float
+    vy_m_s: float
+    valpha_rad_s: float
+    chest_n: float
+    armpit_n: float
+    foot_x_n: float
+    foot_y_n: float
+
+    def pack(self) -> bytes:
+        return self.FORMAT.pack(
+            self.ack_seq,
+            self.ack_result,
+            int(self.mode),
+            self.fault,
+            self.sample_seq,
+            int(self.flags),
+            self.rx_corrupt,
+            self.rx_lost,
+            self.x_m,
+            self.y_m,
+            self.alpha_rad,
+            self.vx_m_s,
+            self.vy_m_s,
+            self.valpha_rad_s,
+            self.chest_n,
+            self.armpit_n,
+            self.foot_x_n,
+            self.foot_y_n,
+        )
+
+    @classmethod
+    def unpack(cls, payload: bytes) -> State:
+        ack_seq, ack, mode, fault, sample, flags, rx_c, rx_l, *floats = cls.FORMAT.unpack_from(
+            payload
+        )
+        _finite(*floats)
+        try:
+            mode_ = Mode(mode)
+        except ValueError:
+            raise ProtocolError(f"STATE: unknown mode {mode}") from None
+        return cls(ack_seq, ack, mode_, fault, sample, StateFlag(flags), rx_c, rx_l, *floats)
+
+
+@dataclass(frozen=True)
+class Unknown:
+    """A frame with a valid checksum and a type this side does not know (a newer peer)."""
+
+    type_code: int
+    payload: bytes
+
+    def pack(self) -> bytes:
+        return self.payload
+
+
+Message = Hello | HelloAck | Setpoint | Heartbeat | Enable | Disable | Tare | Stop | State | Unknown
+_KNOWN: dict[int, type[Any]] = {
+    cls.TYPE: cls
+    for cls in (Hello, HelloAck, Setpoint, Heartbeat, Enable, Disable, Tare, Stop, State)
+}
+
+
+@dataclass(frozen=True)
+class Frame:
+    seq: int  # the sender's frame counter: +1 per frame sent, mod 2^32
+    t_us: int  # session time in microseconds: when the host sent it / the robot sampled it
+    message: Message
+
+
+def encode(seq: int, t_us: int, message: Message) -> bytes:
+    """The bytes to write for one frame, delimiters included."""
+    type_code = message.type_code if isinstance(message, Unknown) else int(message.TYPE)
+    if not T_US_MIN <= t_us <= T_US_MAX:
+        raise ProtocolError(f"session time {t_us} us is outside the i32 range of a frame")
+    body = HEADER.pack(type_code, seq % SEQ_MODULO, t_us) + message.pack()
+    body += CRC.pack(crc32(body))
+    if len(body) > MAX_BODY_LEN:
+        raise ProtocolError(f"frame body of {len(body)} bytes exceeds {MAX_BODY_LEN}")
+    return b"\x00" + cobs_encode(body) + b"\x00"
+
+
+def decode(encoded: bytes) -> Frame:
+    """One frame from its COBS bytes (delimiters stripped); ProtocolError if it is not valid."""
+    if len(encoded) > MAX_ENCODED_LEN:
+        raise ProtocolError(f"frame of {len(encoded)} bytes exceeds {MAX_ENCODED_LEN}")
+    body = cobs_decode(encoded)
+    if len(body) < HEADER.size + CRC.size:
+        raise ProtocolError(f"frame of {len(body)} bytes is shorter than header and CRC")
+    (crc,) = CRC.unpack_from(body, len(body) - CRC.size)
+    if crc != crc32(body[: -CRC.size]):
+        raise ProtocolError("checksum mismatch")
+    type_code, seq, t_us = HEADER.unpack_from(body)
+    payload = body[HEADER.size : -CRC.size]
+    cls = _KNOWN.get(type_code)
+    if cls is None:
+        return Frame(seq, t_us, Unknown(type_code, payload))
+    if len(payload) < cls.FORMAT.size:
+        raise ProtocolError(
+            f"{cls.TYPE.name} payload of {len(payload)} bytes, expected {cls.FORMAT.size}"
+        )
+    try:
+        message = cls.unpack(payload)
+    except struct.error as exc:  # pragma: no cover - lengths are checked above
+        raise ProtocolError(f"{cls.TYPE.name}: {exc}") from None
+    return Frame(seq, t_us, message)
+
+
+@dataclass
+class FrameDecoder:
+    """Bytes in, frames out, across arbitrary chunking; resynchronises at every zero byte.
+
+    A bad frame (bad COBS, checksum, length, or a run of more than MAX_ENCODED_LEN bytes with no
+    delimiter, i.e. line noise) is counted in ``corrupt`` and dropped; ``feed`` never raises.
+    """
+
+    frames: int = 0
+    corrupt: int = 0
+    last_error: ProtocolError | None = None
+    _buf: bytearray = field(default_factory=bytearray, repr=False)
+    _overflow: bool = field(default=False, repr=False)
+
+    def feed(self, data: bytes) -> list[Frame]:
+        out: list[Frame] = []
+        buf = self._buf
+        buf += data
+        start = 0
+        while True:
+            end = buf.find(b"\x00", start)
+            if end < 0:
+                break
+            chunk = bytes(buf[start:end])
+            start = end + 1
+            if self._overflow:  # the tail of an over-long run, already counted
+                self._overflow = False
+                continue
+            if not chunk:  # between two delimiters: idle fill
+                continue
+            try:
+                out.append(decode(chunk))
+            except ProtocolError as exc:
+                self.corrupt += 1
+                self.last_error = exc
+            else:
+                self.frames += 1
+        del buf[:start]
+        if len(buf) > MAX_ENCODED_LEN:
+            if not self._overflow:
+                self.corrupt += 1
+                self.last_error = ProtocolError(
+                    f"no delimiter in {len(buf)} bytes (line noise or a wrong baud rate)"
+                )
+                self._overflow = True
+            buf.clear()
+        return out
+
+    def reset(self) -> None:
+        """Forget a partial frame (after reconnecting)."""
+        self._buf.clear()
+        self._overflow = False
+
+
+def seq_gap(previous: int, current: int) -> int:
+    """Frames missing between two consecutive received seq values (mod 2^32)."""
+    return (current - previous - 1) % SEQ_MODULO

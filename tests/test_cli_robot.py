@@ -1,0 +1,252 @@
+"""``liftcli robot check`` and ``liftcli robot emulate``: reports, exit codes, bad input."""
+
+from __future__ import annotations
+
+import queue
+import re
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+from conftest import BUNDLED_PROFILES, EXAMPLES, REPO
+from typer.testing import CliRunner
+
+from liftcli.cli.app import app
+from liftcli.link import protocol as p
+from liftcli.link.emulator import (
+    BackgroundEmulator,
+    LinkFault,
+    RobotEndpoint,
+    mock_endpoint_factory,
+)
+from liftcli.pipeline import plan
+
+FORCES = EXAMPLES / "forces" / "subject3.csv"
+
+
+def invoke(args: list[str]) -> Any:
+    return CliRunner().invoke(app, args)
+
+
+def assert_one_error_line(result: Any, *fragments: str) -> str:
+    assert result.exit_code == 2, (result.stdout, result.stderr)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("liftcli: error: "), result.stderr
+    for fragment in fragments:
+        assert fragment in lines[0]
+    return str(lines[0])
+
+
+@pytest.fixture(scope="module")
+def demo_plan() -> Any:
+    return plan("demo", profiles_folder=BUNDLED_PROFILES, forces_path=FORCES, duration_s=10.0)
+
+
+@pytest.fixture
+def emulator(demo_plan: Any) -> Iterator[BackgroundEmulator]:
+    with BackgroundEmulator(mock_endpoint_factory(demo_plan)) as emu:
+        yield emu
+
+
+def _closed_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_robot_group_lists_its_commands() -> None:
+    result = invoke(["robot", "--help"])
+    assert result.exit_code == 0
+    assert "check" in result.stdout and "emulate" in result.stdout
+
+
+def test_check_reports_identity_limits_sensors_and_link(emulator: BackgroundEmulator) -> None:
+    result = invoke(["robot", "check", "--port", emulator.socket_url, "--duration", "0.3"])
+    assert result.exit_code == 0, result.stderr
+    out = "\n".join(" ".join(line.split()) for line in result.stdout.splitlines())
+    assert "robot default piggyback robot, firmware liftcli-emu 1, protocol 1.0" in out
+    assert f"port {emulator.socket_url}" in out
+    assert "watchdog 100 ms; setpoints up to 1000 Hz" in out
+    assert "sensors chest, armpit, foot x, foot y" in out
+    assert "mode disabled, no fault" in out
+    assert "axis x -200 to 800 mm, 150 mm/s, 300 mm/s^2; now 478." in out
+    assert "axis alpha 0.0 to 80.0 deg, 15.0 deg/s, 30.0 deg/s^2; now 27." in out
+    assert "geometry ankle at (750, 80) mm, saddle 620 mm" in out
+    assert "(not tared)" in out
+    samples = re.search(r"samples 30 read in 0\.\d\d s at 100 Hz, (\d+) fresh", out)
+    assert samples is not None, out
+    assert int(samples.group(1)) >= 28  # a reply later than the read's wait repeats a sample
+    assert "32 frames sent, 32 received, 0 lost, 0 corrupt; round trip p50 " in out
+    assert out.endswith("verdict link OK")
+    assert result.stderr == ""
+
+
+def test_check_never_moves_or_tares_the_robot(emulator: BackgroundEmulator) -> None:
+    invoke(["robot", "check", "--port", emulator.socket_url, "--duration", "0.2"])
+    deadline = time.monotonic() + 2.0
+    while not emulator.server.reports and time.monotonic() < deadline:
+        time.sleep(0.01)  # the emulator notices the closed connection
+    [report] = emulator.server.reports
+    # HELLO, the first HEARTBEAT, then only HEARTBEATs: nothing but reading.
+    assert report.frames_in == report.frames_out == 2 + 20
+
+
+def test_check_fails_a_lossy_link_with_exit_2() -> None:
+    p_ = plan("demo", profiles_folder=BUNDLED_PROFILES, forces_path=FORCES, duration_s=10.0)
+    faults = (LinkFault("drop", 0.0, 0.5),)
+    with BackgroundEmulator(mock_endpoint_factory(p_), faults=faults, seed=3) as emu:
+        result = invoke(["robot", "check", "--port", emu.socket_url, "--duration", "1"])
+    if "no answer to the handshake" in result.stderr or "did not answer" in result.stderr:
+        pytest.fail(f"the seed lost the handshake: {result.stderr}")
+    line = assert_one_error_line(result, "frames went unanswered (budget 10 in 100)")
+    assert line.startswith(f"liftcli: error: {emu.socket_url}: ")
+    assert "link NOT OK: " in result.stdout and "link: " not in result.stdout
+
+
+def test_check_without_a_robot_is_one_error_line() -> None:
+    port = _closed_port()
+    result = invoke(["robot", "check", "--port", f"socket://127.0.0.1:{port}"])
+    assert_one_error_line(result, f"cannot open socket://127.0.0.1:{port}", "refused")
+
+
+@pytest.mark.parametrize(
+    ("args", "fragment"),
+    [
+        (["--port", "tcp://127.0.0.1:5757"], "write socket://HOST:PORT"),
+        (["--port", "/dev/ttyUSB0@fast"], "baud rate 'fast'"),
+        (["--port", "socket://127.0.0.1:1", "--duration", "0"], "--duration 0 s is outside"),
+        (["--port", "socket://127.0.0.1:1", "--rate", "5000"], "--rate 5000 Hz is outside 20-1000"),
+        (["--port", "socket://127.0.0.1:1", "--rate", "5"], "--rate 5 Hz is outside 20-1000"),
+        ([], "Missing option '--port'"),
+    ],
+)
+def test_check_bad_input(args: list[str], fragment: str) -> None:
+    assert_one_error_line(invoke(["robot", "check", *args]), fragment)
+
+
+class _SilentServer:
+    """Accepts a connection and never says a word."""
+
+    def __init__(self) -> None:
+        self.sock = socket.create_server(("127.0.0.1", 0))
+        self.port = self.sock.getsockname()[1]
+        self.conns: list[socket.socket] = []
+        self._thread = threading.Thread(target=self._accept, daemon=True)
+        self._thread.start()
+
+    def _accept(self) -> None:
+        conn, _ = self.sock.accept()
+        self.conns.append(conn)
+
+    def close(self) -> None:
+        for c in self.conns:
+            c.close()
+        self.sock.close()
+
+
+def test_check_of_a_port_with_no_robot_on_it_times_out() -> None:
+    server = _SilentServer()
+    try:
+        result = invoke(["robot", "check", "--port", f"socket://127.0.0.1:{server.port}"])
+    finally:
+        server.close()
+    assert_one_error_line(result, "no answer to the handshake within 2 s")
+
+
+class _FutureEndpoint(RobotEndpoint):
+    """A robot of protocol 2.0."""
+
+    def on_frame(self, frame: p.Frame) -> tuple[p.Message, int] | None:
+        answer = super().on_frame(frame)
+        if answer is not None and isinstance(answer[0], p.HelloAck):
+            ack = answer[0]
+            return p.HelloAck(**{**ack.__dict__, "major": 2}), answer[1]
+        return answer
+
+
+def test_check_refuses_a_robot_of_another_major_version(demo_plan: Any) -> None:
+    make = mock_endpoint_factory(demo_plan)
+
+    def endpoint() -> RobotEndpoint:
+        e = make()
+        return _FutureEndpoint(e._make_robot, e.robot_config)
+
+    with BackgroundEmulator(endpoint) as emu:
+        result = invoke(["robot", "check", "--port", emu.socket_url])
+    assert_one_error_line(result, "the robot speaks protocol 2.0, liftcli 1.0")
+
+
+@pytest.mark.parametrize(
+    ("args", "fragment"),
+    [
+        (["--listen", "tcp://192.0.2.1:5757"], "loopback only"),
+        (["--listen", "127.0.0.1:5757"], "write tcp://HOST:PORT"),
+        (["--fault", "jam@1"], "fault kind 'jam' is not one of: drop, corrupt, delay"),
+        (["--fault", "io-error@1"], "belongs to the recording"),
+        (["--fault", "drop:2"], "fraction 2 is outside 0-1"),
+        (["--profile", "nobody", "--profiles-dir", str(BUNDLED_PROFILES)], "'nobody' not found"),
+    ],
+)
+def test_emulate_bad_input(args: list[str], fragment: str) -> None:
+    result = invoke(["robot", "emulate", "--listen", "tcp://127.0.0.1:0", *args])
+    assert_one_error_line(result, fragment)
+
+
+class _Lines:
+    """A process's stdout, line by line, read on a thread (select on a buffered pipe lies)."""
+
+    def __init__(self, stream: Any) -> None:
+        self._queue: queue.Queue[str] = queue.Queue()
+        self.seen: list[str] = []
+        threading.Thread(target=self._pump, args=(stream,), daemon=True).start()
+
+    def _pump(self, stream: Any) -> None:
+        for line in stream:
+            self._queue.put(line)
+
+    def wait_for(self, fragment: str, count: int = 1, timeout_s: float = 30.0) -> str:
+        deadline = time.monotonic() + timeout_s
+        while sum(fragment in line for line in self.seen) < count:
+            try:
+                self.seen.append(self._queue.get(timeout=max(0.0, deadline - time.monotonic())))
+            except queue.Empty:
+                raise AssertionError(f"no {fragment!r} in {self.seen}") from None
+        return [line for line in self.seen if fragment in line][count - 1]
+
+
+def test_emulate_serves_until_sigterm_and_keeps_listening() -> None:
+    """The emulator as users run it: a process that serves session after session."""
+    cmd = [
+        sys.executable, "-m", "liftcli", "robot", "emulate", "--listen", "tcp://127.0.0.1:0",
+        "--forces", str(FORCES), "--profiles-dir", str(BUNDLED_PROFILES), "--duration", "10",
+    ]  # fmt: skip
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)  # fmt: skip
+    try:
+        lines = _Lines(proc.stdout)
+        first = lines.wait_for("listening on tcp://127.0.0.1:")
+        port = int(first.split("tcp://127.0.0.1:")[1].split(":")[0])
+        for i in range(2):  # one session per connection, and the next
+            result = invoke(
+                ["robot", "check", "--port", f"socket://127.0.0.1:{port}", "--duration", "0.1"]
+            )
+            assert result.exit_code == 0, result.stderr
+            # The emulator logs the end of a session before it takes the next one.
+            lines.wait_for("ended (the host closed the connection)", count=i + 1)
+        proc.terminate()
+        assert proc.wait(timeout=10) == 0
+        lines.wait_for("stopped after 2 sessions")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        assert proc.stderr is not None
+        err = proc.stderr.read()
+        proc.stderr.close()
+        proc.stdout.close()  # type: ignore[union-attr]
+    assert err == ""

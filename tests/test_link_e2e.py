@@ -1,0 +1,522 @@
+"""The hardware link end to end: the robot's side of the protocol, the client's judgement of the
+link, and real sessions (``liftcli session run --robot link``) against the emulator running
+in a separate process, one per fault.
+
+Sessions run in real time on a fast robot configuration (faster axes, both for the emulator
+and the session), so that a complete lift takes 8 s with its tracking well inside the safety
+monitor's limit; faulted ones stop a second or two in.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import pytest
+from conftest import BUNDLED_PROFILES, EXAMPLES, REPO
+from typer.testing import CliRunner
+
+from liftcli.cli.app import app
+from liftcli.errors import LinkError
+from liftcli.link import protocol as p
+from liftcli.link.client import LinkRobot
+from liftcli.link.emulator import (
+    BackgroundEmulator,
+    LinkFault,
+    RobotEndpoint,
+    mock_endpoint_factory,
+)
+from liftcli.pipeline import plan
+from liftcli.recording import schemas
+from liftcli.recording.mcapio import scan
+from liftcli.recording.reader import decoded, read_info
+from liftcli.robot.interface import Flag, Setpoint
+
+FORCES = EXAMPLES / "forces" / "subject3.csv"
+LIFT_S = 8.0
+FAST_ROBOT = """\
+# Faster axes than the default robot: an 8 s demo lift, to keep real-time tests short.
+[axes.x]
+max_speed_m_s = 0.40
+max_accel_m_s2 = 1.0
+[axes.y]
+max_speed_m_s = 0.40
+max_accel_m_s2 = 1.0
+[axes.alpha]
+max_speed_deg_s = 40.0
+max_accel_deg_s2 = 120.0
+"""
+
+
+@pytest.fixture(scope="module")
+def fast_robot(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("robot") / "fast.toml"
+    path.write_text(FAST_ROBOT, encoding="utf-8")
+    return path
+
+
+@pytest.fixture(scope="module")
+def lift(fast_robot: Path) -> Any:
+    return plan(
+        "demo",
+        profiles_folder=BUNDLED_PROFILES,
+        forces_path=FORCES,
+        robot_config=fast_robot,
+        duration_s=LIFT_S,
+    )
+
+
+# -- the robot's side: one frame in, one answer out -----------------------------------------
+
+
+class _Host:
+    """Frames to a RobotEndpoint, as a host would send them (no sockets)."""
+
+    def __init__(self, endpoint: RobotEndpoint) -> None:
+        self.endpoint = endpoint
+        self.seq = 0
+        self.t_s = 0.0
+
+    def send(self, message: p.Message) -> p.Message:
+        self.seq += 1
+        answer = self.endpoint.on_frame(p.Frame(self.seq, round(self.t_s * 1e6), message))
+        assert answer is not None
+        return answer[0]
+
+    def state(self, message: p.Message) -> p.State:
+        answer = self.send(message)
+        assert isinstance(answer, p.State)
+        assert answer.ack_seq == self.seq
+        return answer
+
+
+def test_every_frame_before_hello_is_refused(lift: Any) -> None:
+    host = _Host(mock_endpoint_factory(lift)())
+    for message in (p.Heartbeat(), p.Enable(), p.Setpoint(0.4, 1.2, 0.5, 0, 0, 0)):
+        state = host.state(message)
+        assert state.ack_result == p.Ack.NO_SESSION and state.mode == p.Mode.DISABLED
+
+
+def test_hello_reports_the_robot_and_echoes_the_nonce(lift: Any) -> None:
+    host = _Host(mock_endpoint_factory(lift)())
+    ack = host.send(p.Hello(rate_hz=100, nonce=0xABCDEF01))
+    assert isinstance(ack, p.HelloAck)
+    assert ack.nonce == 0xABCDEF01 and (ack.major, ack.minor) == (1, 0)
+    assert ack.watchdog_ms == 100 and ack.max_rate_hz == 1000
+    assert ack.sensors == p.Sensor.CHEST | p.Sensor.ARMPIT | p.Sensor.FOOT_X | p.Sensor.FOOT_Y
+    assert ack.x.max_speed == pytest.approx(0.40) and ack.alpha.max == pytest.approx(
+        math.radians(80)
+    )
+    assert ack.ankle_x_m == lift.robot.ankle_x_m
+
+
+def test_the_robots_state_machine_answers_each_command(lift: Any) -> None:
+    host = _Host(mock_endpoint_factory(lift)())
+    host.send(p.Hello(rate_hz=100, nonce=1))
+    start = host.state(p.Heartbeat())
+    target = p.Setpoint(start.x_m + 0.01, start.y_m, start.alpha_rad, 0, 0, 0)
+    assert host.state(target).ack_result == p.Ack.NOT_ENABLED
+    tared = host.state(p.Tare())
+    assert tared.ack_result == p.Ack.OK and tared.flags & p.StateFlag.TARED
+    enabled = host.state(p.Enable())
+    assert enabled.ack_result == p.Ack.OK and enabled.mode == p.Mode.ENABLED
+    assert host.state(p.Tare()).ack_result == p.Ack.NOT_ALLOWED
+    host.t_s = 0.01
+    assert host.state(target).ack_result == p.Ack.OK
+    assert host.state(p.Unknown(0x42, b"")).ack_result == p.Ack.UNSUPPORTED
+    stopped = host.state(p.Stop(p.StopCause.OPERATOR))
+    assert stopped.fault == p.Fault.HOST_STOP
+    assert stopped.mode in (p.Mode.STOPPING, p.Mode.STOPPED)
+    assert host.state(target).ack_result == p.Ack.FAULT_LATCHED
+    host.t_s = 2.0  # long enough to come to rest
+    held = host.state(p.Heartbeat())
+    assert held.mode == p.Mode.STOPPED and held.fault == p.Fault.HOST_STOP
+    assert held.vx_m_s == held.vy_m_s == held.valpha_rad_s == 0.0
+    assert host.state(p.Disable()).mode == p.Mode.STOPPED  # the fault stays latched
+    again = host.state(p.Enable())  # the only way out
+    assert again.ack_result == p.Ack.OK and again.fault == p.Fault.NONE
+
+
+def test_a_new_hello_never_inherits_motion(lift: Any) -> None:
+    host = _Host(mock_endpoint_factory(lift)())
+    host.send(p.Hello(rate_hz=100, nonce=1))
+    host.state(p.Enable())
+    host.send(p.Hello(rate_hz=100, nonce=2))
+    state = host.state(p.Heartbeat())
+    assert state.fault == p.Fault.HOST_STOP and state.mode != p.Mode.ENABLED
+
+
+def test_the_robot_counts_gaps_in_the_hosts_seq(lift: Any) -> None:
+    host = _Host(mock_endpoint_factory(lift)())
+    host.send(p.Hello(rate_hz=100, nonce=1))
+    host.seq += 3  # three frames lost on the way
+    assert host.state(p.Heartbeat()).rx_lost == 3
+
+
+def test_the_robot_stops_when_the_host_falls_silent(lift: Any) -> None:
+    now = [100.0]
+    make = mock_endpoint_factory(lift)
+    proto = make()
+    endpoint = RobotEndpoint(proto._make_robot, proto.robot_config, monotonic=lambda: now[0])
+    host = _Host(endpoint)
+    host.send(p.Hello(rate_hz=100, nonce=1))
+    host.state(p.Enable())
+    now[0] += 0.099
+    endpoint.tick()
+    assert host.state(p.Heartbeat()).fault == p.Fault.NONE  # fed in time
+    now[0] += 0.101
+    endpoint.tick()
+    state = host.state(p.Heartbeat())
+    assert state.fault == p.Fault.WATCHDOG and state.mode in (p.Mode.STOPPING, p.Mode.STOPPED)
+
+
+# -- the client's judgement of the link (emulator in a thread) --------------------------------
+
+
+@contextmanager
+def linked(lift: Any, *faults: LinkFault, seed: int = 0) -> Iterator[LinkRobot]:
+    with BackgroundEmulator(mock_endpoint_factory(lift), faults=faults, seed=seed) as emu:
+        robot = LinkRobot(emu.socket_url)
+        try:
+            robot.connect()
+            yield robot
+        finally:
+            robot.close()
+
+
+def _cycles(robot: LinkRobot, seconds: float, rate_hz: float = 100.0) -> list[float]:
+    """Read the robot every cycle for ``seconds``; the times (s) of reads that raised."""
+    raised: list[float] = []
+    start = time.monotonic()
+    for k in range(round(seconds * rate_hz)):
+        delay = start + k / rate_hz - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        try:
+            robot.read_state()
+        except LinkError:
+            raised.append(time.monotonic() - start)
+    return raised
+
+
+def test_sporadic_loss_is_tolerated_and_counted(lift: Any) -> None:
+    with linked(lift, LinkFault("drop", 0.0, 0.02), seed=1) as robot:
+        assert _cycles(robot, 2.0) == []
+        assert robot.health() is None
+        stats = robot.link_stats()
+    assert stats.lost > 0
+    assert stats.answered + stats.lost == stats.sent - 1  # all but HELLO are answered or lost
+    assert stats.robot_rx_lost > 0  # the robot saw the host's losses in its seq too
+
+
+def test_corrupt_frames_are_tolerated_and_counted_on_both_sides(lift: Any) -> None:
+    with linked(lift, LinkFault("corrupt", 0.0, 0.03), seed=2) as robot:
+        assert _cycles(robot, 2.0) == []
+        stats = robot.link_stats()
+    assert stats.corrupt > 0 and stats.robot_rx_corrupt > 0
+    assert stats.lost >= stats.corrupt  # a corrupt answer leaves its frame unanswered
+
+
+def test_delay_within_the_watchdog_is_measured_not_fatal(lift: Any) -> None:
+    # 25 ms: answers arrive between two reads (at a multiple of the cycle they would arrive
+    # just as a read happens, and jitter would decide which read sees them).
+    with linked(lift, LinkFault("delay", 0.0, 0.025)) as robot:
+        seqs = []
+        start = time.monotonic()
+        for k in range(100):
+            time.sleep(max(0.0, start + k * 0.01 - time.monotonic()))
+            seqs.append(robot.read_state().seq)
+        stats = robot.link_stats()
+        assert robot.health() is None
+    assert stats.rtt_p50_ms >= 25.0
+    assert stats.lost == 0
+    assert len(set(seqs)) > 90  # late states still arrive every cycle
+
+
+def test_too_many_lost_frames_break_the_budget(lift: Any) -> None:
+    with linked(lift, LinkFault("drop", 1.0, 0.5), seed=3) as robot:
+        raised = _cycles(robot, 2.0)
+        problem = robot.health()
+    assert problem is not None and "frames went unanswered (budget 10 in 100)" in problem
+    assert len(raised) == 1  # once: the session is stopping after that
+    assert 1.0 < raised[0] < 1.5
+
+
+def test_a_silent_robot_is_found_within_the_watchdog_period(lift: Any) -> None:
+    with linked(lift, LinkFault("silence", 1.0)) as robot:
+        last_answer = [0.0]
+        start = time.monotonic()
+        raised_at = None
+        for k in range(200):
+            time.sleep(max(0.0, start + k * 0.01 - time.monotonic()))
+            before = robot.link_stats().received
+            try:
+                robot.read_state()
+            except LinkError as exc:
+                raised_at = time.monotonic()
+                message = str(exc)
+                break
+            if robot.link_stats().received > before:
+                last_answer[0] = time.monotonic()
+    assert raised_at is not None
+    assert message.startswith("link: no valid state from the robot for ")
+    assert 0.100 <= raised_at - last_answer[0] <= 0.100 + 0.010 + 0.005
+
+
+def test_a_lost_connection_is_found_at_once_and_for_good(lift: Any) -> None:
+    with linked(lift, LinkFault("disconnect", 1.0)) as robot:
+        raised = _cycles(robot, 1.5)
+        with pytest.raises(LinkError, match="connection lost"):
+            robot.command(Setpoint(0.0, 0.4, 1.2, 0.5))
+        robot.protective_stop()  # best effort, never raises
+        robot.disable()
+    assert raised and 1.0 <= raised[0] < 1.0 + 0.03
+    assert len(raised) == len(raised[:]) and len(raised) > 40  # every read after it raises
+
+
+# -- sessions against the emulator in its own process ------------------------------------------
+
+
+class _Lines:
+    """A process's stdout, line by line, read on a thread (select on a buffered pipe lies)."""
+
+    def __init__(self, stream: Any) -> None:
+        self._queue: queue.Queue[str] = queue.Queue()
+        self.seen: list[str] = []
+        threading.Thread(target=self._pump, args=(stream,), daemon=True).start()
+
+    def _pump(self, stream: Any) -> None:
+        for line in stream:
+            self._queue.put(line)
+
+    def wait_for(self, fragment: str, timeout_s: float = 30.0) -> str:
+        deadline = time.monotonic() + timeout_s
+        while not any(fragment in line for line in self.seen):
+            try:
+                self.seen.append(self._queue.get(timeout=max(0.0, deadline - time.monotonic())))
+            except queue.Empty:
+                raise AssertionError(f"no {fragment!r} in {self.seen}") from None
+        return next(line for line in self.seen if fragment in line)
+
+
+@contextmanager
+def emulator_process(fast_robot: Path, *faults: str) -> Iterator[str]:
+    """``liftcli robot emulate`` in its own process; yields the socket:// URL to use."""
+    cmd = [
+        sys.executable, "-m", "liftcli", "robot", "emulate",
+        "--listen", "tcp://127.0.0.1:0", "--forces", str(FORCES),
+        "--profiles-dir", str(BUNDLED_PROFILES), "--robot-config", str(fast_robot),
+        "--duration", f"{LIFT_S:g}", *(x for f in faults for x in ("--fault", f)),
+    ]  # fmt: skip
+    proc = subprocess.Popen(
+        cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
+    )
+    try:
+        first = _Lines(proc.stdout).wait_for("listening on tcp://127.0.0.1:")
+        port = int(first.split("tcp://127.0.0.1:")[1].split(":")[0])
+        yield f"socket://127.0.0.1:{port}"
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:  # pragma: no cover - a hung emulator
+            proc.kill()
+            proc.wait()
+        if proc.stdout is not None:
+            proc.stdout.close()
+
+
+def run_session(url: str, fast_robot: Path, out: Path, *extra: str) -> Any:
+    args = [
+        "session", "run", "demo", "--robot", "link", "--port", url,
+        "--forces", str(FORCES), "--profiles-dir", str(BUNDLED_PROFILES),
+        "--robot-config", str(fast_robot), "--duration", f"{LIFT_S:g}",
+        "--out", str(out), "--quiet", *extra,
+    ]  # fmt: skip
+    return CliRunner().invoke(app, args)
+
+
+def assert_complete(path: Path) -> Any:
+    found = scan(path)
+    assert found.complete, found.problem
+    info = read_info(path)
+    for topic in (schemas.TOPIC_SETPOINT, schemas.TOPIC_STATE, schemas.TOPIC_EVENTS, "/tf"):
+        assert info.counts.get(topic, 0) > 0, topic
+    assert info.session["robot_kind"] == "link"
+    assert info.session["robot_link"].startswith("socket://127.0.0.1:")
+    assert info.session["robot_firmware"] == "liftcli-emu 1"
+    assert info.events[-1].message.startswith("end: ")
+    for key in (
+        "link_frames_sent", "link_frames_received", "link_frames_lost", "link_frames_corrupt",
+        "link_rtt_p50_ms", "link_rtt_p99_ms", "link_rtt_max_ms",
+    ):  # fmt: skip
+        assert key in info.end, key
+    return info
+
+
+def stop_time_s(info: Any) -> float:
+    return float(info.end["stopped_at_s"])
+
+
+def test_a_lift_over_the_link_completes_and_records_the_links_figures(
+    fast_robot: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "lift.mcap"
+    with emulator_process(fast_robot) as url:
+        result = run_session(url, fast_robot, out)
+    assert result.exit_code == 0, result.stderr
+    info = assert_complete(out)
+    assert info.end["outcome"] == "completed"
+    end = info.end
+    assert int(end["link_frames_lost"]) == 0 and int(end["link_frames_corrupt"]) == 0
+    assert int(end["link_frames_sent"]) >= 2 * LIFT_S * 100
+    assert float(end["link_rtt_p99_ms"]) < 20.0
+    states = [m for _, m in decoded(scan(out), schemas.TOPIC_STATE)]
+    assert all(s.flags & int(Flag.CONNECTED) for s in states)
+
+
+@pytest.mark.parametrize(
+    ("fault", "figure"),
+    [("drop:0.01", "link_frames_lost"), ("corrupt:0.01", "link_frames_corrupt")],
+)
+def test_sporadic_faults_within_the_budget_are_counted_and_ride_out(
+    fast_robot: Path, tmp_path: Path, fault: str, figure: str
+) -> None:
+    out = tmp_path / "lift.mcap"
+    with emulator_process(fast_robot, fault) as url:
+        result = run_session(url, fast_robot, out)
+    assert result.exit_code == 0, result.stderr
+    info = assert_complete(out)
+    assert info.end["outcome"] == "completed"
+    assert int(info.end[figure]) + int(info.end["link_robot_rx_corrupt"]) > 0
+
+
+def test_latency_within_the_watchdog_is_ridden_out_and_measured(
+    fast_robot: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "lift.mcap"
+    # 15 ms: between two reads, and short enough that the state's age keeps the tracking
+    # error inside its limit.
+    with emulator_process(fast_robot, "delay:0.015") as url:
+        result = run_session(url, fast_robot, out)
+    assert result.exit_code == 0, result.stderr
+    info = assert_complete(out)
+    assert info.end["outcome"] == "completed"
+    assert float(info.end["link_rtt_p50_ms"]) >= 15.0
+
+
+@pytest.mark.parametrize(
+    ("fault", "rate", "code", "reason", "bound_s"),
+    [
+        # A closed connection is seen at the next read.
+        ("disconnect@1.5", 100, "robot-error", "connection lost", 0.010),
+        # At 100 Hz the stale-data check (3 cycles) catches a silent robot first ...
+        ("silence@1.5", 100, "stale-sensors", "no fresh sensor sample", 0.030 + 0.010),
+        # ... at 20 Hz the link's 100 ms watchdog does.
+        ("silence@1.5", 20, "robot-error", "no valid state from the robot", 0.100 + 0.050),
+        # Beyond the budget: 11 of the last 100 frames unanswered, some 40 frames in (15 %
+        # lost each way: too few for three stale cycles in a row to come first).
+        ("drop:0.15@1.5", 100, "robot-error", "frames went unanswered", 0.5),
+        ("sensor-freeze@1.5", 100, "stale-sensors", "no fresh sensor sample", 0.030 + 0.010),
+        ("axis-fault:y@1.5", 100, "tracking-error", "axis y is", 0.5),
+    ],
+)
+def test_each_link_fault_ends_in_a_protective_stop(
+    fast_robot: Path,
+    tmp_path: Path,
+    fault: str,
+    rate: int,
+    code: str,
+    reason: str,
+    bound_s: float,
+) -> None:
+    out = tmp_path / "stop.mcap"
+    with emulator_process(fast_robot, fault) as url:
+        result = run_session(url, fast_robot, out, "--rate", str(rate))
+    assert result.exit_code == 3, (result.stdout, result.stderr)
+    errors = [ln for ln in result.stderr.splitlines() if ln.startswith("liftcli: error:")]
+    assert len(errors) == 1 and errors[0].startswith("liftcli: error: protective stop at t = ")
+    info = assert_complete(out)
+    assert info.end["outcome"] == "protective-stop"
+    assert info.end["reason_code"] == code
+    assert reason in info.end["reason"]
+    assert any(e.message.startswith("protective stop: ") and reason in e.message
+               for e in info.events)  # fmt: skip
+    # The stop is decided within the bound after the fault (the emulator's clock is the
+    # host's session clock, so the fault's time is the session's).
+    t_fault = float(fault.rsplit("@", 1)[1])
+    assert t_fault <= stop_time_s(info) <= t_fault + bound_s + 1.0 / rate, info.end
+
+
+def test_robot_faults_go_to_the_emulator_not_the_session(fast_robot: Path, tmp_path: Path) -> None:
+    result = run_session(
+        "socket://127.0.0.1:1", fast_robot, tmp_path / "x.mcap", "--fault", "sensor-freeze@1"
+    )
+    assert result.exit_code == 2
+    assert "never injected into a real lift" in result.stderr
+    assert not (tmp_path / "x.mcap").exists()
+
+
+def test_a_link_session_runs_in_real_time_only(fast_robot: Path, tmp_path: Path) -> None:
+    with emulator_process(fast_robot) as url:
+        result = run_session(url, fast_robot, tmp_path / "x.mcap", "--speed", "max")
+    assert result.exit_code == 2
+    assert "--speed max needs a simulated robot" in result.stderr
+    assert not (tmp_path / "x.mcap").exists()
+
+
+def test_no_robot_on_the_port_is_bad_input_and_nothing_is_recorded(
+    fast_robot: Path, tmp_path: Path
+) -> None:
+    result = run_session(f"socket://127.0.0.1:{_closed_port()}", fast_robot, tmp_path / "x.mcap")
+    assert result.exit_code == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("liftcli: error: cannot open socket://")
+    assert not (tmp_path / "x.mcap").exists()
+
+
+def _closed_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_a_lift_on_the_link_refuses_extrapolated_forces_unless_allowed(tmp_path: Path) -> None:
+    from liftcli.profiles import make_profile, save_profile
+
+    # 1640 mm, 70 kg: a plannable lift, but shorter than the model's training cohort (and
+    # with postures the plausibility check flags, allowed here: that check comes first).
+    save_profile(make_profile("short70", 1640, 70), tmp_path)
+    args = [
+        "session", "run", "short70", "--robot", "link",
+        "--port", f"socket://127.0.0.1:{_closed_port()}", "--profiles-dir", str(tmp_path),
+        "--out", str(tmp_path / "x.mcap"), "--quiet", "--allow-implausible",
+    ]  # fmt: skip
+    refused = CliRunner().invoke(app, args)
+    assert refused.exit_code == 2
+    errors = [ln for ln in refused.stderr.splitlines() if ln.startswith("liftcli: error:")]
+    assert len(errors) == 1
+    assert "outside the force model's training ranges" in errors[0]
+    assert "pass --allow-extrapolation" in errors[0]
+    # Allowed, it goes on to the robot (none here: the next refusal is the port's).
+    allowed = CliRunner().invoke(app, [*args, "--allow-extrapolation"])
+    assert allowed.exit_code == 2
+    assert "liftcli: error: cannot open socket://127.0.0.1:" in allowed.stderr
+    assert not (tmp_path / "x.mcap").exists()
+
+
+def test_a_link_session_below_20_hz_is_refused(fast_robot: Path, tmp_path: Path) -> None:
+    result = run_session(f"socket://127.0.0.1:{_closed_port()}", fast_robot, tmp_path / "x.mcap",
+                         "--rate", "10")  # fmt: skip
+    assert result.exit_code == 2
+    assert "--rate 10 Hz is too slow for the link" in result.stderr
