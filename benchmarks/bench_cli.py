@@ -91,8 +91,14 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "traj.csv"
         cmd = [
-            *liftcli, "trajectory", "generate", "demo",
-            "--forces", "examples/forces/subject3.csv", "--out", str(out),
+            *liftcli,
+            "trajectory",
+            "generate",
+            "demo",
+            "--forces",
+            "examples/forces/subject3.csv",
+            "--out",
+            str(out),
         ]
         env = dict(os.environ, LIFTCLI_PROFILES=str(REPO / "profiles"))
         gen_t = wall(cmd, max(3, args.repeat // 2), env)
