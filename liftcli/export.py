@@ -155,13 +155,33 @@ def write_trajectory(
 
 
 def read_trajectory_csv(path: Path) -> dict[str, np.ndarray]:
-    """Read a trajectory CSV back (for review and tests); columns as named in the header."""
+    """Read a trajectory CSV back (for review and tests); columns as named in the header.
+
+    Every malformed file (empty, header only, short rows, text in a number column) is an
+    InputError; numpy's warnings become errors here so none reaches the user's terminal.
+    """
+    import warnings
+
     try:
-        with path.open(encoding="utf-8") as fh:
-            header = fh.readline().strip().split(",")
-            data = np.loadtxt(fh, delimiter=",", ndmin=2)
+        text = path.read_text(encoding="utf-8")
     except (OSError, ValueError) as exc:
         raise InputError(f"{path}: not a trajectory CSV ({exc})") from None
-    if tuple(header) != CSV_COLUMNS:
+    if not text.strip():
+        raise InputError(f"{path}: empty file, not a trajectory CSV")
+    first, _, rows = text.partition("\n")
+    if tuple(first.strip().split(",")) != CSV_COLUMNS:
         raise InputError(f"{path}: header must be {','.join(CSV_COLUMNS)}")
+    if not rows.strip():
+        raise InputError(f"{path}: no samples after the header")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            data = np.loadtxt(io.StringIO(rows), delimiter=",", ndmin=2)
+    except (ValueError, Warning) as exc:
+        raise InputError(f"{path}: not a trajectory CSV ({exc})") from None
+    if data.shape[1] != len(CSV_COLUMNS):
+        raise InputError(
+            f"{path}: rows must have {len(CSV_COLUMNS)} values ({','.join(CSV_COLUMNS)}),"
+            f" found {data.shape[1]}"
+        )
     return {name: data[:, i] for i, name in enumerate(CSV_COLUMNS)}

@@ -19,6 +19,7 @@ import contextlib
 import math
 import os
 import re
+import stat
 import tempfile
 import tomllib
 from dataclasses import dataclass
@@ -149,6 +150,26 @@ def load_profile_file(path: str | Path) -> Profile:
     except (OSError, UnicodeDecodeError) as exc:
         raise ProfileError(f"{p}: cannot read ({exc})") from None
     return parse_profile(text, str(p))
+
+
+def exposure_problem(path: str | Path) -> str | None:
+    """Why ``path`` is not private (owner-only), or None when it is.
+
+    A profile holds health data, so any read or write permission for the group or for others
+    is a problem worth a warning (not an error: the data is still valid). A file that cannot be
+    examined is left to the reader to report.
+    """
+    p = Path(path)
+    try:
+        mode = stat.S_IMODE(p.stat().st_mode)
+    except OSError:
+        return None
+    if os.name != "posix" or not mode & 0o066:
+        return None
+    access = " and ".join(
+        word for word, bits in (("readable", 0o044), ("writable", 0o022)) if mode & bits
+    )
+    return f"{access} by others (mode {mode:04o}): it holds health data; chmod 600 {p}"
 
 
 def load_profile(profile_id: str, folder: Path) -> Profile:

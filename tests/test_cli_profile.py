@@ -125,6 +125,47 @@ def test_validate(runner: CliRunner, profiles_dir: Path) -> None:
     assert result.stdout.strip() == f"{path}: valid profile subject3 (1610 mm, 45.3 kg)"
 
 
+@pytest.mark.parametrize(
+    ("mode", "access"),
+    [
+        (0o644, "readable"),
+        (0o640, "readable"),
+        (0o604, "readable"),
+        (0o620, "writable"),
+        (0o666, "readable and writable"),
+    ],
+)
+def test_validate_warns_about_a_profile_others_can_open(
+    runner: CliRunner, tmp_path: Path, mode: int, access: str
+) -> None:
+    """Health data open to the group or others: valid (exit 0), one warning line with the fix."""
+    path = tmp_path / "open.toml"
+    path.write_text('id = "open"\nheight_mm = 1700\nweight_kg = 70\n', encoding="utf-8")
+    path.chmod(mode)
+    result = runner.invoke(app, ["profile", "validate", str(path)])
+    assert result.exit_code == 0, result.stderr
+    assert result.stdout == f"{path}: valid profile open (1700 mm, 70 kg)\n"
+    assert result.stderr == (
+        f"liftcli: warning: {path}: {access} by others (mode {mode:04o}): it holds health data;"
+        f" chmod 600 {path}\n"
+    )
+
+
+@pytest.mark.parametrize("mode", [0o600, 0o400, 0o700])
+def test_validate_is_quiet_about_a_private_profile(
+    runner: CliRunner, tmp_path: Path, mode: int
+) -> None:
+    from liftcli.profiles import exposure_problem
+
+    path = tmp_path / "private.toml"
+    path.write_text('id = "private"\nheight_mm = 1700\nweight_kg = 70\n', encoding="utf-8")
+    path.chmod(mode)
+    result = runner.invoke(app, ["profile", "validate", str(path)])
+    assert result.exit_code == 0 and result.stderr == ""
+    assert exposure_problem(path) is None
+    assert exposure_problem(tmp_path / "missing.toml") is None  # the reader reports that one
+
+
 # ---------------------------------------------------------------------------------------------
 # Bad input, one table.
 

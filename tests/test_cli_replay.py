@@ -163,6 +163,33 @@ def test_review_bad_inputs(
     assert "no such file" in line
 
 
+HEADER = "t_s,x_m,y_m,alpha_deg,vx_m_s,vy_m_s,valpha_deg_s\n"
+BAD_CSVS = [
+    ("empty", "", "empty file"),
+    ("header-only", HEADER, "no samples after the header"),
+    ("blank-rows", HEADER + "\n\n", "no samples after the header"),
+    ("short-rows", HEADER + "0,1\n1,2\n", "rows must have 7 values"),
+    ("ragged", HEADER + "0,0,0,0,0,0,0\n1,2\n", "not a trajectory CSV"),
+    ("text", HEADER + "a,b,c,d,e,f,g\n", "not a trajectory CSV"),
+]
+
+
+@pytest.mark.parametrize(("name", "text", "message"), BAD_CSVS, ids=[c[0] for c in BAD_CSVS])
+def test_review_refuses_a_malformed_csv_in_one_line(
+    sessions: dict[str, Path], csvs: dict[str, Path], tmp_path: Path, name: str, text: str,
+    message: str,
+) -> None:  # fmt: skip
+    """A malformed CSV is one error line (no numpy warning), as reference and in compare."""
+    bad = tmp_path / f"{name}.csv"
+    bad.write_text(text, encoding="utf-8")
+    line = assert_bad_input(invoke("review", str(sessions["a"]), "--reference", str(bad)))
+    assert message in line and bad.name in line
+    line = assert_bad_input(invoke("review", "compare", str(csvs["ten"]), str(bad)))
+    assert message in line and bad.name in line
+    line = assert_bad_input(invoke("review", "compare", str(bad), str(csvs["ten"])))
+    assert message in line and bad.name in line
+
+
 def test_review_compare(csvs: dict[str, Path]) -> None:
     result = invoke("review", "compare", str(csvs["ten"]), str(csvs["ten50"]), "--json")
     assert result.exit_code == 0, result.stderr
@@ -189,6 +216,24 @@ def test_logs_list(sessions: dict[str, Path], tmp_path: Path) -> None:
     empty.mkdir()
     assert "no recordings" in invoke("logs", "list", str(empty)).stdout
     assert "no such folder" in assert_bad_input(invoke("logs", "list", str(tmp_path / "nope")))
+
+
+def test_logs_list_on_a_machine_with_no_recordings_yet(
+    sessions: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """No DIR and no ./logs (nothing recorded yet) is an answer, not an error."""
+    monkeypatch.chdir(tmp_path)
+    result = invoke("logs", "list")
+    assert result.exit_code == 0, result.stderr
+    assert result.stdout == "no recordings yet in logs\n" and result.stderr == ""
+    # the default folder, once a session has made it, is listed
+    (tmp_path / "logs" / "demo").mkdir(parents=True)
+    (tmp_path / "logs" / "demo" / "a.mcap").write_bytes(sessions["a"].read_bytes())
+    result = CliRunner().invoke(app, ["logs", "list"], env={"COLUMNS": "200"})
+    assert result.exit_code == 0, result.stderr
+    assert "demo/a.mcap" in result.stdout and "completed" in result.stdout
+    # a DIR the user named is still checked
+    assert "no such folder" in assert_bad_input(invoke("logs", "list", "logz"))
 
 
 def test_viewer_commands_stay_light() -> None:

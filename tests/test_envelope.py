@@ -5,7 +5,6 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
-import time
 from itertools import pairwise
 from pathlib import Path
 
@@ -150,14 +149,13 @@ def test_infeasible_forces_make_an_infeasible_cell() -> None:
         build_trajectory(make_profile("p", 1730, 66), predict(broken, 1.73, 66).forces, ROBOT)
 
 
-def test_ten_thousand_people_in_under_two_seconds() -> None:
+def test_ten_thousand_people_in_one_call() -> None:
+    # issue 3's 2 s target for this grid is measured by benchmarks/bench_forces.py, not here:
+    # a wall-clock bound in a unit test fails on a loaded machine and proves nothing on a fast one
     h, w = grid((1500, 1900), (40, 100), 100)
     assert h.size == 10_000
-    start = time.perf_counter()
     env = compute_envelope(MODEL, ROBOT, h, w)
-    elapsed = time.perf_counter() - start
     assert env.size == 10_000 and env.feasible.any()
-    assert elapsed < 2.0, elapsed
 
 
 def test_grid_spans_the_ranges() -> None:

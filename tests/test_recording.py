@@ -6,10 +6,10 @@ from __future__ import annotations
 import itertools
 import json
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 from conftest import BUNDLED_PROFILES, EXAMPLES
@@ -268,15 +268,37 @@ def test_a_file_that_is_not_mcap_is_refused(tmp_path: Path) -> None:
         read_info(tmp_path / "missing.mcap")
 
 
-def _rerun() -> str | None:
-    exe = Path(sys.executable).with_name("rerun")
-    return str(exe) if exe.exists() else shutil.which("rerun")
+# the rerun CLI ships with rerun-sdk (a dev dependency) next to this interpreter; CI does not put
+# the venv on PATH, and a missing CLI fails the test rather than skipping it
+RERUN_CLI = Path(sys.executable).with_name("rerun")
 
 
-@pytest.mark.skipif(_rerun() is None, reason="the rerun CLI is not installed")
+def _mcap_states(path: Path) -> dict[int, Any]:
+    """Every /state message of a recording, read with the mcap library: {seq: message}."""
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    with path.open("rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        return {m.seq: m for *_, m in reader.iter_decoded_messages(topics=["/state"])}
+
+
+def _rrd_states(path: Path) -> dict[int, dict[str, object]]:
+    """Every /state row rerun's converter wrote, read with rerun's chunk reader: {seq: fields}."""
+    from rerun.chunk import RrdReader
+
+    out: dict[int, dict[str, object]] = {}
+    for chunk in RrdReader(path).stream().to_chunks():
+        if chunk.entity_path != "/state" or chunk.is_static:
+            continue
+        for row in chunk.to_record_batch().column("liftcli.State:message").to_pylist():
+            (fields,) = row
+            out[fields["seq"]] = fields
+    return out
+
+
 def test_rerun_converts_a_recording_and_a_recovered_one(session_file: Path, tmp_path: Path) -> None:
-    exe = _rerun()
-    assert exe is not None
+    assert RERUN_CLI.is_file(), f"{RERUN_CLI} missing: install the dev extra (rerun-sdk)"
     killed = _killed_copy(
         _record(tmp_path / "live.mcap", 80, finish=False), tmp_path / "killed.mcap"
     )
@@ -284,11 +306,16 @@ def test_rerun_converts_a_recording_and_a_recovered_one(session_file: Path, tmp_
     for source in (session_file, recovered):
         rrd = tmp_path / f"{source.stem}.rrd"
         proc = subprocess.run(
-            [exe, "mcap", "convert", str(source), "-o", str(rrd)],
+            [str(RERUN_CLI), "mcap", "convert", str(source), "-o", str(rrd)],
             capture_output=True,
             text=True,
             timeout=120,
             check=False,
         )
         assert proc.returncode == 0, proc.stderr[-2000:]
-        assert rrd.stat().st_size > 0
+        # the values rerun decoded from the Protobuf schema are the ones recorded
+        recorded, converted = _mcap_states(source), _rrd_states(rrd)
+        assert sorted(converted) == sorted(recorded) and len(recorded) > 10
+        last = max(recorded)
+        for field in ("t_s", "x_m", "alpha_deg", "chest_n"):
+            assert converted[last][field] == getattr(recorded[last], field), field

@@ -19,6 +19,7 @@ from liftcli.pipeline import plan
 from liftcli.replay.meshcat_view import (
     FLOAT32_EXT,
     _main_min_js,
+    _meshcat,
     decode_html_commands,
     frame_indices,
     render_html,
@@ -27,7 +28,8 @@ from liftcli.replay.meshcat_view import (
 )
 from liftcli.replay.scene import trajectory_scene
 
-pytest.importorskip("meshcat")
+# meshcat is a dev dependency: without it these tests fail (MissingDependencyError), not skip
+meshcat = _meshcat()
 
 
 @pytest.fixture(scope="module")
@@ -146,11 +148,14 @@ console.log(JSON.stringify({ seen, out }));
 """
 
 
-@pytest.mark.skipif(shutil.which("node") is None, reason="node is not installed")
+@pytest.mark.skipif(
+    shutil.which("node") is None,
+    reason="node is not on PATH (Node.js is not a Python dependency; install it to play the page)",
+)
 def test_meshcats_own_bundle_plays_the_page(page: Path, scene: Any, tmp_path: Path) -> None:
     script = tmp_path / "check.js"
     script.write_text(NODE_CHECK)
-    bundle = Path(__import__("meshcat").__file__).parent / "viewer" / "dist" / "main.min.js"
+    bundle = Path(meshcat.__file__).parent / "viewer" / "dist" / "main.min.js"
     result = subprocess.run(
         ["node", str(script), str(page), str(bundle), "12.5"],
         capture_output=True, text=True, timeout=120,

@@ -3,14 +3,18 @@
 from __future__ import annotations
 
 import math
-import shutil
 import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyarrow as pa  # a rerun dependency
 import pytest
 from conftest import BUNDLED_PROFILES, EXAMPLES
+
+# rerun-sdk is a dev dependency: without it these tests fail rather than skip
+from rerun.chunk import RrdReader
 
 from liftcli.body import Body
 from liftcli.errors import InputError
@@ -19,9 +23,8 @@ from liftcli.replay.figure import TableCompensation, build_figure
 from liftcli.replay.rerun_view import TIMELINE, save_rrd
 from liftcli.replay.scene import Scene, figure_events, trajectory_scene
 
-rr = pytest.importorskip("rerun")
-import pyarrow as pa  # noqa: E402  (a rerun dependency)
-from rerun.chunk import RrdReader  # noqa: E402
+# the rerun CLI ships with rerun-sdk next to this interpreter; CI does not put the venv on PATH
+RERUN_CLI = Path(sys.executable).with_name("rerun")
 
 
 @pytest.fixture(scope="module")
@@ -156,11 +159,11 @@ def test_events_and_layout(written: tuple[Any, Path]) -> None:
         assert views[title] == "TimeSeries"
 
 
-@pytest.mark.skipif(shutil.which("rerun") is None, reason="the rerun CLI is not installed")
 def test_rerun_rrd_verify_passes(written: tuple[Any, Path]) -> None:
     _, path = written
+    assert RERUN_CLI.is_file(), f"{RERUN_CLI} missing: install the dev extra (rerun-sdk)"
     result = subprocess.run(
-        ["rerun", "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120
+        [str(RERUN_CLI), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120
     )
     assert result.returncode == 0, result.stderr
     assert "verified without error" in result.stdout + result.stderr

@@ -221,6 +221,9 @@ def test_list_sessions(recording: Path, stopped: Path, tmp_path: Path) -> None:
     assert entries["junk.mcap"].outcome == "unreadable"
     with pytest.raises(InputError, match="no such folder"):
         list_sessions(tmp_path / "nope")
+    assert list_sessions(tmp_path / "nope", missing_ok=True) == ()
+    with pytest.raises(InputError, match="not a folder"):
+        list_sessions(folder / "junk.mcap", missing_ok=True)
 
 
 def test_replay_draws_the_robot_configuration_the_session_ran_with(tmp_path: Path) -> None:

@@ -1,9 +1,11 @@
 """End-to-end sessions: real runs of ``liftcli session run`` against the mock robot.
 
-Each fault kind, Ctrl-C and SIGTERM end in a protective stop: exit 3, the reason recorded,
-a smooth deceleration, a complete recording. A SIGKILLed session's file is recovered with at
-most 100 ms of samples lost. Faulted runs use ``--speed max`` in-process; signals need a real
-process running in real time (kept short: a 10 s lift, signalled after about a second).
+Each fault kind, an armpit force above its limit, a pose the legs cannot follow, Ctrl-C and
+SIGTERM end in a protective stop: exit 3, the reason recorded, a smooth deceleration, a complete
+recording. A SIGKILLed session's file is recovered with at most 100 ms of samples lost,
+counted against the samples the process reported holding. Faulted runs use ``--speed max``
+in-process; signals need a real process running in real time (kept short: a 10 s lift,
+signalled once the session reports about a second of its own time).
 """
 
 from __future__ import annotations
@@ -11,12 +13,14 @@ from __future__ import annotations
 import itertools
 import math
 import os
+import re
 import select
 import shutil
 import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -82,6 +86,14 @@ def assert_stopped_recording(path: Path, code: str) -> dict[str, str]:
     return info.end
 
 
+def assert_held_after_a_smooth_stop(truth: list[Any], states: list[Any]) -> None:
+    """The simulation's true motion and the recorded one both decelerate within the axes'
+    limits and end held at rest."""
+    assert_smooth(truth)
+    assert states[-1].flags & int(Flag.HELD)
+    assert_smooth([(s.t_s, s.vx_m_s, s.vy_m_s, math.radians(s.valpha_deg_s)) for s in states])
+
+
 def assert_one_error_line(result: Any, start: str) -> None:
     lines = [ln for ln in result.stderr.splitlines() if ln.startswith("liftcli: error:")]
     assert len(lines) == 1 and lines[0].startswith(start), result.stderr
@@ -100,19 +112,9 @@ def test_the_readme_command_records_a_complete_lift(
     shutil.copytree(BUNDLED_PROFILES, tmp_path / "profiles")
     monkeypatch.chdir(tmp_path)
     monkeypatch.delenv("LIFTCLI_PROFILES", raising=False)
-    result = invoke(
-        [
-            "session",
-            "run",
-            "demo",
-            "--robot",
-            "mock",
-            "--forces",
-            "examples/forces/subject3.csv",
-            "--speed",
-            "max",
-        ]
-    )
+    readme = ["session", "run", "demo", "--robot", "mock", "--forces",
+              "examples/forces/subject3.csv", "--speed", "max"]  # fmt: skip
+    result = invoke(readme)
     assert result.exit_code == 0, result.stderr
     files = list((tmp_path / "logs" / "demo").glob("*.mcap"))
     assert len(files) == 1
@@ -125,23 +127,7 @@ def test_the_readme_command_records_a_complete_lift(
     assert not any(s.flags & int(Flag.POSE_INFEASIBLE) for s in states)
     assert max(s.chest_n for s in states) < float(info.session_json("safety_limits")["chest_n"])
     # A second run never overwrites the first.
-    assert (
-        invoke(
-            [
-                "session",
-                "run",
-                "demo",
-                "--robot",
-                "mock",
-                "--forces",
-                "examples/forces/subject3.csv",
-                "--speed",
-                "max",
-                "--quiet",
-            ]
-        ).exit_code
-        == 0
-    )
+    assert invoke([*readme, "--quiet"]).exit_code == 0
     assert len(list((tmp_path / "logs" / "demo").glob("*.mcap"))) == 2
 
 
@@ -171,6 +157,38 @@ def test_a_compliant_lift_records_its_bounded_corrections(tmp_path: Path) -> Non
 # -- faults -----------------------------------------------------------------------------------
 
 
+Velocities = list[tuple[float, float, float, float]]
+
+
+def run_watched(
+    monkeypatch: pytest.MonkeyPatch, args: list[str]
+) -> tuple[Any, Velocities, list[Any]]:
+    """``session run ARGS`` in-process on the mock, also collecting the simulation's own
+    (true, noise-free) velocities each cycle. Returns the result, those velocities, and the
+    recorded states of ``--out``."""
+    import liftcli.robot.factory as factory
+
+    truth: Velocities = []
+    original = factory.make_robot
+
+    def watched(req: Any) -> Any:
+        robot = original(req)
+        read = robot.read_state
+
+        def read_state() -> Any:
+            state = read()
+            truth.append((req.clock_s(), *robot.true_velocity()))
+            return state
+
+        robot.read_state = read_state
+        return robot
+
+    monkeypatch.setattr(factory, "make_robot", watched)
+    result = invoke([*BASE, "--speed", "max", "--duration", "10", "--quiet", *args])
+    out = Path(args[args.index("--out") + 1])
+    return result, truth, states_of(out) if out.exists() else []
+
+
 @pytest.mark.parametrize(
     ("fault", "code", "stop_near_s"),
     [
@@ -187,39 +205,8 @@ def test_each_fault_ends_in_a_smooth_protective_stop(
     code: str,
     stop_near_s: float | None,
 ) -> None:
-    import liftcli.robot.factory as factory
-
-    truth: list[tuple[float, float, float, float]] = []  # the simulation's own velocities
-    original = factory.make_robot
-
-    def watched(req: Any) -> Any:
-        robot = original(req)
-        read = robot.read_state
-
-        def read_state() -> Any:
-            state = read()
-            truth.append((req.clock_s(), *robot.true_velocity()))
-            return state
-
-        robot.read_state = read_state
-        return robot
-
-    monkeypatch.setattr(factory, "make_robot", watched)
     out = tmp_path / "fault.mcap"
-    result = invoke(
-        [
-            *BASE,
-            "--speed",
-            "max",
-            "--duration",
-            "10",
-            "--quiet",
-            "--fault",
-            fault,
-            "--out",
-            str(out),
-        ]
-    )
+    result, truth, states = run_watched(monkeypatch, ["--fault", fault, "--out", str(out)])
     assert result.exit_code == 3, result.stderr
     assert_one_error_line(result, "liftcli: error: protective stop at t = ")
     end = assert_stopped_recording(out, code)
@@ -229,7 +216,6 @@ def test_each_fault_ends_in_a_smooth_protective_stop(
     assert 2.5 < stopped < 5.0
     assert_smooth(truth)
     # The stop itself, as recorded: held at rest, and every recorded sample accounted for.
-    states = states_of(out)
     assert states[-1].flags & int(Flag.HELD) or code == "stale-sensors"
     assert all(b.t_s >= a.t_s for a, b in itertools.pairwise(states))
     if code != "stale-sensors":
@@ -237,6 +223,57 @@ def test_each_fault_ends_in_a_smooth_protective_stop(
     if code == "io-error":
         assert "rebuilt" in result.stdout
         assert read_info(out).end["recording_failure"].startswith("No space left on device")
+
+
+def test_an_armpit_force_above_its_limit_is_a_smooth_protective_stop(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The demo plan's largest armpit force is posture 0's 20.8 N (Table 5, Subject 3), and the
+    runner refuses a limit at or below it. So the one armpit limit a real lift can break is
+    just above it, where the lift starts: 21 N. Seed 7's sensor noise first crosses it at
+    0.15 s, with the holder already moving, so the stop is a real deceleration."""
+    out = tmp_path / "armpit.mcap"
+    result, truth, states = run_watched(
+        monkeypatch, ["--armpit-limit", "21", "--seed", "7", "--out", str(out)]
+    )
+    assert result.exit_code == 3, result.stderr
+    assert_one_error_line(result, "liftcli: error: protective stop at t = ")
+    assert "is above its limit 21 N" in result.stderr
+    end = assert_stopped_recording(out, "armpit-force")
+    assert read_info(out).session_json("safety_limits")["armpit_n"] == 21.0
+    stopped = float(end["stopped_at_s"])
+    k = round(stopped * 100)
+    assert 0.0 < stopped <= 0.3
+    assert states[k].armpit_n > 21.0 and all(s.armpit_n <= 21.0 for s in states[:k])
+    moving = math.hypot(states[k].vx_m_s, states[k].vy_m_s)
+    assert moving > 0.005, f"the holder was at rest ({moving:.4f} m/s) when it stopped"
+    assert_held_after_a_smooth_stop(truth, states)
+
+
+def test_a_pose_the_legs_cannot_follow_is_a_smooth_protective_stop(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """After the highest posture (C2, 3.85 s of a 10 s lift) the holder comes down. If the y
+    axis stops following there, the chest stays above the plan while x and alpha go on; a few
+    mm put the hip beyond the legs' reach (the feet unload) well before the 15 mm tracking
+    limit, so the robot's POSE_INFEASIBLE flag, not the tracking error, stops the lift.
+
+    (Moving the ankle with --robot-config does not do it: the plan and the mock's person share
+    the configuration, and the lift moves with the ankle.)"""
+    out = tmp_path / "pose.mcap"
+    result, truth, states = run_watched(
+        monkeypatch, ["--fault", "axis-fault:y@4", "--out", str(out)]
+    )
+    assert result.exit_code == 3, result.stderr
+    assert_one_error_line(result, "liftcli: error: protective stop at t = ")
+    assert "legs cannot follow the holder pose" in result.stderr
+    end = assert_stopped_recording(out, "pose-infeasible")
+    stopped = float(end["stopped_at_s"])
+    assert 4.0 < stopped < 5.0
+    k = round(stopped * 100)
+    flagged = [bool(s.flags & int(Flag.POSE_INFEASIBLE)) for s in states]
+    assert flagged[k] and not any(flagged[:k])  # stopped on the first infeasible sample
+    assert_held_after_a_smooth_stop(truth, states)
 
 
 def test_a_link_that_fails_mid_lift_is_a_protective_stop(
@@ -298,46 +335,82 @@ def test_a_plan_with_an_implausible_posture_is_refused_unless_allowed(tmp_path: 
 
 # -- signals: a real process in real time ---------------------------------------------------------
 
+# The CLI itself, with one addition: each /state sample, once the recorder holds it, is reported
+# on stdout ("recorded <session ns>"). That is what the process provably had when it was killed,
+# whatever the scheduler did to it; a wall-clock taken in the test process is not.
+REPORTING_CLI = """
+import os, sys
+from liftcli.recording import writer
+from liftcli.cli import main
 
-def _spawn(out: Path) -> subprocess.Popen[str]:
+held = writer.SessionRecorder.state
+
+def state(self, t_ns, st, fresh):
+    held(self, t_ns, st, fresh)
+    os.write(1, b"recorded %d\\n" % t_ns)
+
+writer.SessionRecorder.state = state
+raise SystemExit(main(sys.argv[1:]))
+"""
+
+
+def _spawn(out: Path, *, quiet: bool = True, report: bool = False) -> subprocess.Popen[str]:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    entry = ["-c", REPORTING_CLI] if report else ["-m", "liftcli"]
     return subprocess.Popen(
-        [sys.executable, "-m", "liftcli", *BASE, "--duration", "10", "--quiet", "--out", str(out)],
+        [sys.executable, *entry, *BASE, "--duration", "10", *(["--quiet"] if quiet else []),
+         "--out", str(out)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
         env=env,
         cwd=REPO,
-    )
+    )  # fmt: skip
 
 
-def _wait_for_start(proc: subprocess.Popen[str], timeout_s: float = 30.0) -> None:
+def _wait_for_line(
+    proc: subprocess.Popen[str], wanted: Callable[[str], bool], timeout_s: float = 30.0
+) -> list[str]:
+    """Read the process's stdout until a line satisfies ``wanted``; every line read so far.
+
+    The timeout only guards against a hung process; what the test waits for is the
+    session's own progress."""
     assert proc.stdout is not None
+    lines: list[str] = []
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         ready, _, _ = select.select([proc.stdout], [], [], 0.1)
         if ready:
             line = proc.stdout.readline()
-            if "start:" in line:
-                return
+            lines.append(line)
+            if wanted(line):
+                return lines
             if not line and proc.poll() is not None:
                 break
     proc.kill()
-    raise AssertionError(f"the session did not start: {proc.stderr.read() if proc.stderr else ''}")
+    stderr = proc.stderr.read() if proc.stderr else ""
+    raise AssertionError(f"the session never printed the line waited for: {lines[-5:]} {stderr}")
+
+
+def _session_time_s(line: str) -> float | None:
+    """The session time of a line the session printed (``[   1.00 s] ...``), if any."""
+    found = re.match(r"\[\s*([0-9.]+) s\]", line)
+    return float(found.group(1)) if found else None
 
 
 @pytest.mark.parametrize(("sig", "name"), [(signal.SIGINT, "Ctrl-C"), (signal.SIGTERM, "SIGTERM")])
 def test_an_operator_abort_is_a_protective_stop(tmp_path: Path, sig: int, name: str) -> None:
     out = tmp_path / "abort.mcap"
-    proc = _spawn(out)
-    _wait_for_start(proc)
-    time.sleep(0.8)
+    proc = _spawn(out, quiet=False)  # not a terminal: a status line per second of session time
+    lines = _wait_for_line(proc, lambda ln: (_session_time_s(ln) or 0.0) >= 0.6)
+    reached_s = _session_time_s(lines[-1])
+    assert reached_s is not None  # the lift is under way: the stop decelerates a moving robot
     proc.send_signal(sig)
     _, stderr = proc.communicate(timeout=30)
     assert proc.returncode == 3, stderr
     assert f"operator abort ({name})" in stderr
     end = assert_stopped_recording(out, "operator-abort")
-    assert float(end["stopped_at_s"]) > 0.5
+    assert float(end["stopped_at_s"]) >= reached_s
     assert end["clock"] == "realtime"
     states = states_of(out)
     assert states[-1].flags & int(Flag.HELD)
@@ -345,14 +418,21 @@ def test_an_operator_abort_is_a_protective_stop(tmp_path: Path, sig: int, name: 
 
 
 def test_a_killed_session_is_recovered_with_at_most_100_ms_lost(tmp_path: Path) -> None:
+    """Lost is counted in samples the process held, not in wall time: a process the scheduler
+    delayed made fewer samples, and those it never made were not lost."""
+    from liftcli.recording.writer import METADATA_START
+
     out = tmp_path / "killed.mcap"
-    proc = _spawn(out)
-    _wait_for_start(proc)
-    time.sleep(1.0)
-    killed_ns = time.time_ns()
-    proc.send_signal(signal.SIGKILL)
-    proc.communicate(timeout=30)
+    proc = _spawn(out, report=True)
+
+    def recorded_ns(line: str) -> int | None:
+        return int(line.split()[1]) if line.startswith("recorded ") else None
+
+    lines = _wait_for_line(proc, lambda ln: (recorded_ns(ln) or 0) >= 1_000_000_000)
+    proc.send_signal(signal.SIGKILL)  # wherever the loop is now, not at a chosen point
+    rest, _ = proc.communicate(timeout=30)  # what it printed before it died is still in the pipe
     assert proc.returncode == -signal.SIGKILL
+    held = [t for t in map(recorded_ns, [*lines, *rest.splitlines()]) if t is not None]
     assert not scan(out).complete
     result = invoke(["logs", "recover", str(out)])
     assert result.exit_code == 0, result.stderr
@@ -360,11 +440,14 @@ def test_a_killed_session_is_recovered_with_at_most_100_ms_lost(tmp_path: Path) 
     assert f"wrote {recovered}" in result.stdout
     found = scan(recovered)
     assert found.complete
-    state_times = [m.log_time_ns for m in found.messages if m.topic == "/state"]
-    lost_ms = (killed_ns - state_times[-1]) * 1e-6
-    assert 0.0 <= lost_ms <= 100.0, f"{lost_ms:.1f} ms of samples lost"
-    # Nothing missing before that: one /state per 10 ms cycle from the start.
-    span_ms = (state_times[-1] - state_times[0]) * 1e-6
-    assert len(state_times) == pytest.approx(span_ms / 10.0 + 1, abs=2)
+    start_ns = int(found.metadata_named(METADATA_START)["start_wall_ns"])  # type: ignore[index]
+    kept = [m.log_time_ns - start_ns for m in found.messages if m.topic == "/state"]
+    # Nothing invented, nothing missing before the cut: the file keeps a prefix of what the
+    # process held (from session time zero), and only the samples after its last flush are lost.
+    assert kept[0] == 0 and len(kept) > 50
+    assert kept == held[: len(kept)]
+    lost = held[len(kept) :]
+    lost_ms = len(lost) * 10.0  # one sample per 10 ms cycle
+    assert lost_ms <= 100.0, f"{len(lost)} samples ({lost_ms:.0f} ms) lost, from {kept[-1]} ns"
     info = read_info(recovered)
     assert info.end["outcome"] == "interrupted" and info.recovery["source_complete"] == "false"

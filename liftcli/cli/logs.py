@@ -117,9 +117,11 @@ def list_(
     from liftcli.session.runner import DEFAULT_LOGS_DIR
 
     root = folder if folder is not None else DEFAULT_LOGS_DIR
-    entries = list_sessions(root)
+    # the default folder is made by the first session, so its absence means "nothing yet";
+    # a folder the user named that does not exist is a typo and stays an error
+    entries = list_sessions(root, missing_ok=folder is None)
     if not entries:
-        typer.echo(f"no recordings (*.mcap) under {root}")
+        typer.echo(f"no recordings yet in {root}")
         return
     table = Table("recording", "profile", "started (UTC)", "duration (s)", "outcome")
     for e in entries:

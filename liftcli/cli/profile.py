@@ -102,6 +102,9 @@ def validate(
     from liftcli import profiles
 
     profile = profiles.load_profile_file(path)
+    problem = profiles.exposure_problem(path)
+    if problem:
+        warn(f"{path}: {problem}")
     typer.echo(
         f"{path}: valid profile {profile.id} ({profile.height_mm:.0f} mm, {profile.weight_kg:g} kg)"
     )

@@ -305,14 +305,17 @@ class SessionEntry:
     problem: str = ""  # why the file could not be read as a session
 
 
-def list_sessions(folder: Path) -> tuple[SessionEntry, ...]:
+def list_sessions(folder: Path, missing_ok: bool = False) -> tuple[SessionEntry, ...]:
     """Every ``*.mcap`` under ``folder``: profile, start, length, outcome; newest first.
 
     Reads only the metadata and the chunks' time spans (no messages are decoded), so a folder
     of long sessions lists quickly. A file that is not a session recording is listed with the
-    reason rather than stopping the listing.
+    reason rather than stopping the listing. ``missing_ok`` is for the default folder: on a
+    machine that has recorded nothing yet it does not exist, and that is not an error.
     """
     if not folder.exists():
+        if missing_ok:
+            return ()
         raise InputError(f"{folder}: no such folder")
     if not folder.is_dir():
         raise InputError(f"{folder}: not a folder")

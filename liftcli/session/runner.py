@@ -542,7 +542,7 @@ class _Loop:
         finally:
             try:
                 self.robot.disable()
-            except LiftError:
+            except (LiftError, OSError):
                 pass  # a dead link cannot be disabled; the robot's own stop already ran
             finally:
                 self.robot.close()
@@ -675,15 +675,27 @@ class _Loop:
                 return
 
     def _emergency(self, why: str) -> None:
+        """An exception escaped the loop: stop the robot, wait for it to hold, close the file.
+
+        Nothing here raises a robot or I/O error, so the caller re-raises the *first* error and
+        ``run`` still disables and closes the robot. A link that fails during the wait cannot
+        confirm the hold; the wait then runs its full bound, the worst-case stop time, measured
+        on the session clock (simulated time advances here as the loop's waits would)."""
         try:
-            self.robot.protective_stop()
-            deadline = time.monotonic() + self.stop_bound_s + HOLD_S
-            while time.monotonic() < deadline:
+            with suppress(LiftError, OSError):
+                self.robot.protective_stop()
+            period_s = self.period_ns * 1e-9
+            deadline_ns = self.clock.now_ns() + round((self.stop_bound_s + HOLD_S) * 1e9)
+            while self.clock.now_ns() < deadline_ns:
                 if isinstance(self.clock, SimulatedClock):
-                    self.clock.advance_s(self.period_ns * 1e-9)
+                    self.clock.advance_s(period_s)
                 else:
-                    time.sleep(self.period_ns * 1e-9)
-                if self.robot.read_state().has(Flag.HELD):
+                    time.sleep(period_s)
+                try:
+                    held = self.robot.read_state().has(Flag.HELD)
+                except (LiftError, OSError):
+                    continue
+                if held:
                     break
         finally:
             with suppress(Exception):
