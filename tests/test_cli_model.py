@@ -318,10 +318,11 @@ def test_generate_far_from_the_cohort_warns_and_marks_the_json(
 def test_generate_failure_for_an_extrapolated_person_says_it_was_extrapolated(
     runner: CliRunner, profiles_dir: Path
 ) -> None:
-    # Subject 3's extrapolated forces give a lift faster than the default robot allows.
-    line = assert_bad_input(
-        invoke(runner, "trajectory", "generate", "subject3", "--profiles-dir", str(profiles_dir))
-    )
+    # Subject 3's extrapolated forces give a lift faster than this slower robot allows.
+    slow = profiles_dir.parent / "slow-robot.toml"
+    slow.write_text("[axes.x]\nmax_speed_m_s = 0.15\n", encoding="utf-8")
+    args = ["--profiles-dir", str(profiles_dir), "--robot-config", str(slow)]
+    line = assert_bad_input(invoke(runner, "trajectory", "generate", "subject3", *args))
     assert "breaks the robot's limit" in line and "height 1610 mm is outside" in line
 
 

@@ -74,7 +74,7 @@ def test_check_reports_identity_limits_sensors_and_link(emulator: BackgroundEmul
     assert "watchdog 100 ms; setpoints up to 1000 Hz" in out
     assert "sensors chest, armpit, foot x, foot y" in out
     assert "mode disabled, no fault" in out
-    assert "axis x -200 to 800 mm, 150 mm/s, 300 mm/s^2; now 478." in out
+    assert "axis x -200 to 800 mm, 250 mm/s, 300 mm/s^2; now 478." in out
     assert "axis alpha 0.0 to 80.0 deg, 15.0 deg/s, 30.0 deg/s^2; now 27." in out
     assert "geometry ankle at (750, 80) mm, saddle 620 mm" in out
     assert "(not tared)" in out

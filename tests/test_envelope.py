@@ -29,7 +29,7 @@ from liftcli.forces.envelope import (
 )
 from liftcli.forces.model import load_model, predict
 from liftcli.profiles import make_profile
-from liftcli.robotconfig import AXES, load_robot_config
+from liftcli.robotconfig import AXES, load_robot_config, robot_config_from_dict
 from liftcli.trajectory import (
     build_trajectory,
     hermite_eval,
@@ -39,6 +39,10 @@ from liftcli.trajectory import (
 )
 
 ROBOT = load_robot_config()
+# A smaller machine than the default (slower x axis, lower y travel): over PEOPLE and the cohort
+# grid it serves some people and not others, so the checks below can tell the two apart.
+TIGHT_TOML = "[axes.x]\nmax_speed_m_s = 0.15\n[axes.y]\nmax_m = 1.50\n"
+TIGHT = robot_config_from_dict({"axes": {"x": {"max_speed_m_s": 0.15}, "y": {"max_m": 1.50}}})
 MODEL = load_model()
 
 
@@ -92,7 +96,7 @@ PEOPLE = [
 def people_envelope():  # type: ignore[no-untyped-def]
     h = np.array([p[0] for p in PEOPLE]) / 1000.0
     w = np.array([float(p[1]) for p in PEOPLE])
-    return compute_envelope(MODEL, ROBOT, h, w)
+    return compute_envelope(MODEL, TIGHT, h, w)
 
 
 def test_envelope_agrees_with_each_persons_trajectory(people_envelope) -> None:  # type: ignore[no-untyped-def]
@@ -102,11 +106,11 @@ def test_envelope_agrees_with_each_persons_trajectory(people_envelope) -> None: 
     n_ok = 0
     for i, (h_mm, w) in enumerate(PEOPLE):
         p = predict(MODEL, h_mm / 1000.0, w)
-        traj = build_trajectory(make_profile("p", h_mm, w), p.forces, ROBOT)
+        traj = build_trajectory(make_profile("p", h_mm, w), p.forces, TIGHT)
         values = traj.knot_values
         np.testing.assert_allclose(env.position_min[i], values.min(axis=0), rtol=1e-12)
         np.testing.assert_allclose(env.position_max[i], values.max(axis=0), rtol=1e-12)
-        found = {(v.axis, v.quantity) for v in limit_violations(traj, ROBOT)}
+        found = {(v.axis, v.quantity) for v in limit_violations(traj, TIGHT)}
         expected = {
             (axis, quantity)
             for j, axis in enumerate(AXES)
@@ -114,7 +118,7 @@ def test_envelope_agrees_with_each_persons_trajectory(people_envelope) -> None: 
             if broken[i, j, q]
         }
         assert found == expected, (h_mm, w)
-        for v in limit_violations(traj, ROBOT):
+        for v in limit_violations(traj, TIGHT):
             j, q = AXES.index(v.axis), QUANTITIES.index(v.quantity)
             if q:
                 peak = (env.speed_max if q == 1 else env.accel_max)[i, j]
@@ -201,6 +205,8 @@ def test_envelope_command_prints_ranges_and_breaking_cells(
     runner: CliRunner, tmp_path: Path
 ) -> None:
     out = tmp_path / "env.csv"
+    tight = tmp_path / "robot.toml"
+    tight.write_text(TIGHT_TOML, encoding="utf-8")
     result = runner.invoke(
         app,
         [
@@ -214,10 +220,13 @@ def test_envelope_command_prints_ranges_and_breaking_cells(
             "6",
             "--out",
             str(out),
+            "--robot-config",
+            str(tight),
         ],
     )
     assert result.exit_code == 0, result.stderr
-    env = population_envelope((1650, 1820), (58, 83), 6)
+    env = population_envelope((1650, 1820), (58, 83), 6, robot_config=tight)
+    assert 0 < int((~env.ok).sum()) < 36
     for axis in AXES:
         assert axis in result.stdout
     assert f"{int((~env.ok).sum())} of 36 cells break" in result.stdout
