@@ -21,24 +21,10 @@ import tempfile
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import REPO, report, wall
+
 HEAVY = ("torch", "rerun", "meshcat", "scipy", "numpy")
-
-
-def wall(cmd: list[str], repeat: int, env: dict[str, str] | None = None) -> list[float]:
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        subprocess.run(cmd, check=True, capture_output=True, cwd=REPO, env=env)
-        times.append(time.perf_counter() - start)
-    return times
-
-
-def report(name: str, times: list[float], target: str) -> None:
-    print(
-        f"{name:<44} median {statistics.median(times) * 1000:7.1f} ms  "
-        f"min {min(times) * 1000:7.1f} ms  (n={len(times)}; target {target})"
-    )
 
 
 def heavy_modules_after_help() -> list[str]:

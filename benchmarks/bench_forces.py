@@ -12,31 +12,18 @@ Run: ``python benchmarks/bench_forces.py [--repeat N]``
 from __future__ import annotations
 
 import argparse
+import functools
 import os
-import statistics
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _timing
+from _timing import REPO, wall
 
-
-def wall(cmd: list[str], repeat: int, env: dict[str, str] | None = None) -> list[float]:
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        subprocess.run(cmd, check=True, capture_output=True, cwd=REPO, env=env)
-        times.append(time.perf_counter() - start)
-    return times
-
-
-def report(name: str, times: list[float], target: str) -> None:
-    print(
-        f"{name:<48} median {statistics.median(times) * 1000:8.1f} ms  "
-        f"min {min(times) * 1000:8.1f} ms  (n={len(times)}; target {target})"
-    )
+report = functools.partial(_timing.report, name_width=48, ms_width=8)
 
 
 def training(repeat: int) -> None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 from liftcli.compensation import PAPER_DURATION_S
 from liftcli.errors import LiftError
@@ -82,3 +83,33 @@ def plan(
             exc.args = (f"{exc} (model forces: {'; '.join(source.warnings)})",)
         raise
     return Plan(profile, robot, source, traj, samples, rate_hz)
+
+
+class LiftRequest(Protocol):
+    """What a session or emulator request says about the lift: whom, with which forces."""
+
+    @property
+    def profile_id(self) -> str: ...
+    @property
+    def profiles_folder(self) -> Path | None: ...
+    @property
+    def forces_path(self) -> Path | None: ...
+    @property
+    def model_path(self) -> Path | None: ...
+    @property
+    def robot_config(self) -> Path | None: ...
+    @property
+    def duration_s(self) -> float: ...
+
+
+def plan_request(req: LiftRequest, rate_hz: float = DEFAULT_RATE_HZ) -> Plan:
+    """:func:`plan` for the lift a request describes."""
+    return plan(
+        req.profile_id,
+        profiles_folder=req.profiles_folder,
+        forces_path=req.forces_path,
+        robot_config=req.robot_config,
+        duration_s=req.duration_s,
+        rate_hz=rate_hz,
+        model_path=req.model_path,
+    )

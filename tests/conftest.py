@@ -16,6 +16,19 @@ REPO = Path(__file__).resolve().parents[1]
 EXAMPLES = REPO / "examples"
 BUNDLED_PROFILES = REPO / "profiles"
 
+# The README's lift: the demo profile on the mock robot with Subject 3's Table 5 forces.
+SESSION_RUN = [
+    "session",
+    "run",
+    "demo",
+    "--robot",
+    "mock",
+    "--forces",
+    str(EXAMPLES / "forces" / "subject3.csv"),
+    "--profiles-dir",
+    str(BUNDLED_PROFILES),
+]
+
 # Table 4: the paper's three verification subjects (height mm, weight kg).
 SUBJECTS = {1: (1727, 64.3), 2: (1736, 68.8), 3: (1610, 45.3)}
 

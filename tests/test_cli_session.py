@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import BUNDLED_PROFILES, EXAMPLES
+from conftest import EXAMPLES, SESSION_RUN
 from typer.testing import CliRunner
 
 from liftcli.cli.app import app
@@ -18,19 +18,7 @@ from liftcli.recording.writer import SessionRecorder
 from liftcli.robot.interface import RobotState
 
 FORCES = EXAMPLES / "forces" / "subject3.csv"
-BASE = [
-    "session",
-    "run",
-    "demo",
-    "--robot",
-    "mock",
-    "--forces",
-    str(FORCES),
-    "--profiles-dir",
-    str(BUNDLED_PROFILES),
-    "--speed",
-    "max",
-]
+BASE = [*SESSION_RUN, "--speed", "max"]
 
 
 def invoke(args: list[str]) -> Any:
@@ -76,19 +64,7 @@ def test_unknown_robot_and_profile(tmp_path: Path) -> None:
     result = invoke([*BASE[:3], "--robot", "forklift", *BASE[5:]])
     assert result.exit_code == 2
     assert "robot 'forklift' is not one of: mock" in one_error_line(result)
-    result = invoke(
-        [
-            "session",
-            "run",
-            "nobody",
-            "--robot",
-            "mock",
-            "--forces",
-            str(FORCES),
-            "--profiles-dir",
-            str(BUNDLED_PROFILES),
-        ]
-    )
+    result = invoke(["session", "run", "nobody", *SESSION_RUN[3:]])
     assert result.exit_code == 2
     assert "profile 'nobody' not found" in one_error_line(result)
     result = invoke(["session", "run", "demo", "--forces", str(FORCES)])

@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import BUNDLED_PROFILES, EXAMPLES, REPO
+from conftest import BUNDLED_PROFILES, EXAMPLES, REPO, SESSION_RUN
 from typer.testing import CliRunner
 
 from liftcli.cli.app import app
@@ -37,17 +37,6 @@ from liftcli.robotconfig import load_robot_config
 
 FORCES = EXAMPLES / "forces" / "subject3.csv"
 ROBOT = load_robot_config()
-BASE = [
-    "session",
-    "run",
-    "demo",
-    "--robot",
-    "mock",
-    "--forces",
-    str(FORCES),
-    "--profiles-dir",
-    str(BUNDLED_PROFILES),
-]
 
 
 def invoke(args: list[str]) -> Any:
@@ -135,7 +124,7 @@ def test_a_compliant_lift_records_its_bounded_corrections(tmp_path: Path) -> Non
     out = tmp_path / "compliant.mcap"
     result = invoke(
         [
-            *BASE,
+            *SESSION_RUN,
             "--speed",
             "max",
             "--control",
@@ -184,7 +173,7 @@ def run_watched(
         return robot
 
     monkeypatch.setattr(factory, "make_robot", watched)
-    result = invoke([*BASE, "--speed", "max", "--duration", "10", "--quiet", *args])
+    result = invoke([*SESSION_RUN, "--speed", "max", "--duration", "10", "--quiet", *args])
     out = Path(args[args.index("--out") + 1])
     return result, truth, states_of(out) if out.exists() else []
 
@@ -298,7 +287,9 @@ def test_a_link_that_fails_mid_lift_is_a_protective_stop(
 
     monkeypatch.setattr(factory, "make_robot", failing)
     out = tmp_path / "link.mcap"
-    result = invoke([*BASE, "--speed", "max", "--duration", "10", "--quiet", "--out", str(out)])
+    result = invoke(
+        [*SESSION_RUN, "--speed", "max", "--duration", "10", "--quiet", "--out", str(out)]
+    )
     assert result.exit_code == 3, result.stderr
     assert_one_error_line(result, "liftcli: error: protective stop at t = 3.00 s: the robot ")
     assert_stopped_recording(out, "robot-error")
@@ -358,7 +349,7 @@ def _spawn(out: Path, *, quiet: bool = True, report: bool = False) -> subprocess
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     entry = ["-c", REPORTING_CLI] if report else ["-m", "liftcli"]
     return subprocess.Popen(
-        [sys.executable, *entry, *BASE, "--duration", "10", *(["--quiet"] if quiet else []),
+        [sys.executable, *entry, *SESSION_RUN, "--duration", "10", *(["--quiet"] if quiet else []),
          "--out", str(out)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,

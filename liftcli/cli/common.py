@@ -3,13 +3,35 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 if TYPE_CHECKING:
     from rich.console import Console
 
+ProfileIdArgument = Annotated[str, typer.Argument(metavar="ID", help="Profile id.")]
+ForcesOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--forces",
+        help="Comfort forces CSV: posture,chest_n,armpit_n,foot_x_n,foot_y_n (postures 0-4).",
+        show_default=False,
+    ),
+]
+DurationOption = Annotated[
+    float, typer.Option("--duration", help="Lift duration in seconds (knots scale with it).")
+]
+ModelOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--model",
+        help="Model directory (default: the model shipped with liftcli, trained on its derived "
+        "cohort).",
+        show_default=False,
+    ),
+]
+JsonOption = Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")]
 ProfilesDirOption = Annotated[
     Path | None,
     typer.Option(
@@ -26,6 +48,12 @@ RobotConfigOption = Annotated[
         show_default=False,
     ),
 ]
+
+
+def fault_option(help_text: str) -> Any:
+    """``--fault KIND[:VALUE][@T_S]``, repeatable; each command lists the kinds it injects."""
+    return typer.Option("--fault", metavar="KIND[:VALUE][@T_S]", help=help_text, show_default=False)
+
 
 _stderr: Console | None = None
 _stdout: Console | None = None

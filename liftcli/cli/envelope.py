@@ -7,8 +7,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from liftcli.cli.common import RobotConfigOption, out_console, warn
-from liftcli.cli.model import ModelOption
+from liftcli.cli.common import ModelOption, RobotConfigOption, out_console, warn
 
 if TYPE_CHECKING:
     from liftcli.forces.envelope import Envelope

@@ -8,7 +8,14 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from liftcli.cli.common import ProfilesDirOption, err_console, out_console, warn
+from liftcli.cli.common import (
+    JsonOption,
+    ModelOption,
+    ProfilesDirOption,
+    err_console,
+    out_console,
+    warn,
+)
 
 if TYPE_CHECKING:
     from liftcli.forces.model import ForceModel, Prediction
@@ -17,16 +24,6 @@ app = typer.Typer(
     help="The comfort-force model: train, evaluate, inspect, predict.", no_args_is_help=True
 )
 
-ModelOption = Annotated[
-    Path | None,
-    typer.Option(
-        "--model",
-        help="Model directory (default: the model shipped with liftcli, trained on its derived "
-        "cohort).",
-        show_default=False,
-    ),
-]
-JsonOption = Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")]
 CohortArgument = Annotated[
     Path,
     typer.Argument(

@@ -7,9 +7,15 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from liftcli.cli.common import ProfilesDirOption, RobotConfigOption, warn
-from liftcli.cli.model import ModelOption
-from liftcli.cli.trajectory import DurationOption, ForcesOption
+from liftcli.cli.common import (
+    DurationOption,
+    ForcesOption,
+    ModelOption,
+    ProfilesDirOption,
+    RobotConfigOption,
+    fault_option,
+    warn,
+)
 
 if TYPE_CHECKING:
     from liftcli.link.check import CheckReport
@@ -142,13 +148,10 @@ def emulate(
     ] = "tcp://127.0.0.1:5757",
     fault: Annotated[
         list[str] | None,
-        typer.Option(
-            "--fault",
-            metavar="KIND[:VALUE][@T_S]",
-            help="Inject a fault (repeatable; from T_S session seconds): drop[:FRACTION], "
+        fault_option(
+            "Inject a fault (repeatable; from T_S session seconds): drop[:FRACTION], "
             "corrupt[:FRACTION], delay[:SECONDS], disconnect, silence, sensor-freeze, "
-            "axis-fault[:x|y|alpha], chest-spike[:N].",
-            show_default=False,
+            "axis-fault[:x|y|alpha], chest-spike[:N]."
         ),
     ] = None,
     profile_id: Annotated[

@@ -10,9 +10,17 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from liftcli.cli.common import ProfilesDirOption, RobotConfigOption, out_console, warn
-from liftcli.cli.model import ModelOption
-from liftcli.cli.trajectory import DurationOption, ForcesOption
+from liftcli.cli.common import (
+    DurationOption,
+    ForcesOption,
+    ModelOption,
+    ProfileIdArgument,
+    ProfilesDirOption,
+    RobotConfigOption,
+    fault_option,
+    out_console,
+    warn,
+)
 
 if TYPE_CHECKING:
     from liftcli.session.runner import SessionResult, Snapshot
@@ -35,7 +43,7 @@ class Speed(enum.StrEnum):
 
 @app.command("run")
 def run(
-    profile_id: Annotated[str, typer.Argument(metavar="ID", help="Profile id.")],
+    profile_id: ProfileIdArgument,
     robot: Annotated[
         str,
         typer.Option(
@@ -72,12 +80,9 @@ def run(
     ] = Speed.realtime,
     fault: Annotated[
         list[str] | None,
-        typer.Option(
-            "--fault",
-            metavar="KIND[:VALUE][@T_S]",
-            help="Inject a fault (mock; repeatable): chest-spike[:N], sensor-freeze, "
-            "axis-fault[:x|y|alpha], io-error; from T_S seconds.",
-            show_default=False,
+        fault_option(
+            "Inject a fault (mock; repeatable): chest-spike[:N], sensor-freeze, "
+            "axis-fault[:x|y|alpha], io-error; from T_S seconds."
         ),
     ] = None,
     out: Annotated[

@@ -9,25 +9,22 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from liftcli.cli.common import ProfilesDirOption, RobotConfigOption, out_console, warn
-from liftcli.cli.model import ModelOption
+from liftcli.cli.common import (
+    DurationOption,
+    ForcesOption,
+    ModelOption,
+    ProfileIdArgument,
+    ProfilesDirOption,
+    RobotConfigOption,
+    out_console,
+    warn,
+)
 
 if TYPE_CHECKING:
     from liftcli.pipeline import Plan
 
 app = typer.Typer(help="Lift trajectories: generate, preview, export.", no_args_is_help=True)
 
-ForcesOption = Annotated[
-    Path | None,
-    typer.Option(
-        "--forces",
-        help="Comfort forces CSV: posture,chest_n,armpit_n,foot_x_n,foot_y_n (postures 0-4).",
-        show_default=False,
-    ),
-]
-DurationOption = Annotated[
-    float, typer.Option("--duration", help="Lift duration in seconds (knots scale with it).")
-]
 RateOption = Annotated[float, typer.Option("--rate", help="Sample rate in Hz.")]
 
 
@@ -52,7 +49,7 @@ def _plan(profile_id: str, profiles_dir, forces, robot_config, duration, rate, m
 
 @app.command("generate")
 def generate(
-    profile_id: Annotated[str, typer.Argument(metavar="ID", help="Profile id.")],
+    profile_id: ProfileIdArgument,
     forces: ForcesOption = None,
     duration: DurationOption = 26.0,
     rate: RateOption = 100.0,
@@ -97,7 +94,7 @@ class PreviewViewer(StrEnum):
 
 @app.command("preview")
 def preview(
-    profile_id: Annotated[str, typer.Argument(metavar="ID", help="Profile id.")],
+    profile_id: ProfileIdArgument,
     forces: ForcesOption = None,
     duration: DurationOption = 26.0,
     profiles_dir: ProfilesDirOption = None,

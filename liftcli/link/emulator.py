@@ -593,18 +593,11 @@ def run_emulator(
     warn: Callable[[str], None] = lambda text: None,
 ) -> int:
     """Serve sessions until ``stop`` is set; returns how many connections were served."""
-    from liftcli.pipeline import plan as make_plan
+    from liftcli.pipeline import plan_request
 
     host, port = parse_listen(req.listen, allow_remote=req.allow_remote)
     link_faults, mock_faults = parse_emulator_faults(req.faults)
-    plan = make_plan(
-        req.profile_id,
-        profiles_folder=req.profiles_folder,
-        forces_path=req.forces_path,
-        robot_config=req.robot_config,
-        duration_s=req.duration_s,
-        model_path=req.model_path,
-    )
+    plan = plan_request(req)
     for message in plan.source.warnings:
         warn(message)
     server = EmulatorServer(

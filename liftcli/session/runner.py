@@ -351,21 +351,13 @@ def run_session(
 ) -> SessionResult:
     """The whole ``session run`` job. Bad input and failed pre-flight raise before any motion
     (nothing recorded); once the robot may move, the outcome is returned, never raised."""
-    from liftcli.pipeline import plan as make_plan
+    from liftcli.pipeline import plan_request
     from liftcli.recording.writer import SessionRecorder
     from liftcli.robot.factory import SIMULATED_KINDS, RobotRequest, make_robot
 
     obs = observer or _NullObserver()
     faults = _check_request(req)
-    plan = make_plan(
-        req.profile_id,
-        profiles_folder=req.profiles_folder,
-        forces_path=req.forces_path,
-        robot_config=req.robot_config,
-        duration_s=req.duration_s,
-        rate_hz=req.rate_hz,
-        model_path=req.model_path,
-    )
+    plan = plan_request(req, rate_hz=req.rate_hz)
     warnings = list(plan.source.warnings)
     warnings += [f.message for f in plan.trajectory.findings if f.kind != "implausible"]
     implausible = plan.trajectory.implausible
