@@ -21,7 +21,7 @@ import struct
 import zlib
 from dataclasses import dataclass, field
 from enum import IntEnum, IntFlag
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Self
 
 from liftcli.errors import ProtocolError
 
@@ -290,10 +290,16 @@ class Setpoint:
 
 @dataclass(frozen=True)
 class _Empty:
+    """A message with no payload."""
+
     FORMAT: ClassVar[struct.Struct] = struct.Struct("<")
 
     def pack(self) -> bytes:
         return b""
+
+    @classmethod
+    def unpack(cls, payload: bytes) -> Self:
+        return cls()
 
 
 @dataclass(frozen=True)
@@ -302,20 +308,12 @@ class Heartbeat(_Empty):
 
     TYPE: ClassVar[MsgType] = MsgType.HEARTBEAT
 
-    @classmethod
-    def unpack(cls, payload: bytes) -> Heartbeat:
-        return cls()
-
 
 @dataclass(frozen=True)
 class Enable(_Empty):
     """Host -> robot: power the drives and follow setpoints; clears a latched fault."""
 
     TYPE: ClassVar[MsgType] = MsgType.ENABLE
-
-    @classmethod
-    def unpack(cls, payload: bytes) -> Enable:
-        return cls()
 
 
 @dataclass(frozen=True)
@@ -324,20 +322,12 @@ class Disable(_Empty):
 
     TYPE: ClassVar[MsgType] = MsgType.DISABLE
 
-    @classmethod
-    def unpack(cls, payload: bytes) -> Disable:
-        return cls()
-
 
 @dataclass(frozen=True)
 class Tare(_Empty):
     """Host -> robot, while disabled: zero the force sensors (nobody on the holder)."""
 
     TYPE: ClassVar[MsgType] = MsgType.TARE
-
-    @classmethod
-    def unpack(cls, payload: bytes) -> Tare:
-        return cls()
 
 
 class StopCause(IntEnum):
