@@ -7,7 +7,11 @@ Decisions taken on Table 1 (``docs/model.md`` has the reasons and the tests that
 
 * the second column printed ``b1`` is ``b2`` = 43 mm, the holder joint's offset normal to
   the torso (Eq. 5 uses ``b2``);
-* ``l22`` = 0.21 l is the thigh-and-pelvis centre of mass measured from the knee;
+* ``l22`` = 0.21 l is the thigh-and-pelvis centre of mass measured from the hip, as Eq. 3
+  prints it (a moment balance about the hip whose weight lever is ``l22 cos theta2``). Reading it
+  from the knee, as segment tables would, bends the knees of Table 5's Subjects 1 and 2 backwards
+  at every posture; that reading is kept only as a stated sensitivity
+  (:data:`ANATOMICAL_THIGH_COM_FROM_HIP_RATIO`);
 * the printed ``l12`` = 0.228 l cannot be a centre of mass on a 0.238 l calf, measured
   from either end; liftcli puts the calf's centre of mass at Dempster's ratio, 0.433 of the
   calf from the knee (:data:`CALF_COM_FROM_KNEE_RATIO`). This is the only place that holds it.
@@ -24,7 +28,10 @@ TORSO_LENGTH_RATIO = 0.218  # l3
 THIGH_LENGTH_RATIO = 0.32  # l2, thigh and pelvis
 CALF_LENGTH_RATIO = 0.238  # l1
 TORSO_COM_FROM_HIP_RATIO = 0.132  # l31
-THIGH_COM_FROM_KNEE_RATIO = 0.21  # l22
+THIGH_COM_FROM_HIP_RATIO = 0.21  # l22, from the hip (Eq. 3's lever l22 cos theta2)
+# The anatomical reading (l22 from the knee, so 0.32 - 0.21 = 0.11 l from the hip): not used by
+# the model, only by the sensitivity test and docs/model.md section 2.
+ANATOMICAL_THIGH_COM_FROM_HIP_RATIO = THIGH_LENGTH_RATIO - 0.21
 PAPER_CALF_COM_RATIO = 0.228  # l12 as printed; not used, see module docstring
 FOOT_COM_RATIO = 0.113  # l02
 CHEST_CONTACT_FROM_HIP_RATIO = 0.212  # l_cs
@@ -51,6 +58,8 @@ class Body:
     height_m: float
     weight_kg: float
     calf_com_from_knee_ratio: float = CALF_COM_FROM_KNEE_RATIO
+    # Fields only so that the sensitivity tests can move a centre of mass; nothing else sets them.
+    thigh_com_from_hip_ratio: float = THIGH_COM_FROM_HIP_RATIO
 
     @property
     def weight_n(self) -> float:
@@ -74,8 +83,8 @@ class Body:
         return self.calf_com_from_knee_ratio * self.calf_length_m
 
     @property
-    def thigh_com_from_knee_m(self) -> float:
-        return THIGH_COM_FROM_KNEE_RATIO * self.height_m
+    def thigh_com_from_hip_m(self) -> float:
+        return self.thigh_com_from_hip_ratio * self.height_m
 
     @property
     def torso_com_from_hip_m(self) -> float:

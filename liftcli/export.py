@@ -2,8 +2,10 @@
 
 CSV columns: ``t_s,x_m,y_m,alpha_deg,vx_m_s,vy_m_s,valpha_deg_s``, one row per sample.
 JSON: ``profile``, ``forces``, ``keyframes``, ``samples`` (the CSV columns as arrays),
-``warnings``, ``in_training_range`` (the force model's extrapolation guard; null when the forces
-came from a file), and the parameters that made it.
+``warnings`` (the keyframes' findings: conditioning and plausibility), ``verdict`` (what a
+session would do with this plan, :mod:`liftcli.verdict`), ``in_training_range`` (the force
+model's extrapolation guard; null when the forces came from a file), and the parameters that
+made it.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from liftcli.errors import InputError
 from liftcli.profiles import atomic_write_private
 from liftcli.robotconfig import RobotConfig
 from liftcli.trajectory import Samples, Trajectory
+from liftcli.verdict import Verdict
 
 CSV_COLUMNS = ("t_s", "x_m", "y_m", "alpha_deg", "vx_m_s", "vy_m_s", "valpha_deg_s")
 FORMAT_VERSION = 1
@@ -93,6 +96,7 @@ def trajectory_document(
     robot: RobotConfig,
     rate_hz: float,
     in_training_range: bool | None = None,
+    verdict: Verdict | None = None,
 ) -> dict[str, Any]:
     """``in_training_range``: the force model's guard verdict; None for forces from a file."""
     return {
@@ -116,8 +120,14 @@ def trajectory_document(
         "keyframes": keyframe_dicts(traj),
         "samples": {name: col.tolist() for name, col in sample_columns(samples).items()},
         "warnings": [f.to_dict() for f in traj.findings],
+        "verdict": None if verdict is None else _finite_tree(verdict.to_dict()),
         "in_training_range": in_training_range,
     }
+
+
+def _finite_tree(d: dict[str, Any]) -> dict[str, Any]:
+    """JSON has no NaN: a forecast with no feasible sample says null."""
+    return {k: _finite_or_none(v) if isinstance(v, float) else v for k, v in d.items()}
 
 
 def render_json(
@@ -126,8 +136,9 @@ def render_json(
     robot: RobotConfig,
     rate_hz: float,
     in_training_range: bool | None = None,
+    verdict: Verdict | None = None,
 ) -> str:
-    doc = trajectory_document(traj, samples, robot, rate_hz, in_training_range)
+    doc = trajectory_document(traj, samples, robot, rate_hz, in_training_range, verdict)
     return json.dumps(doc, indent=1) + "\n"
 
 
@@ -145,10 +156,11 @@ def write_trajectory(
     robot: RobotConfig,
     rate_hz: float,
     in_training_range: bool | None = None,
+    verdict: Verdict | None = None,
 ) -> None:
     fmt = output_format(path)
     if fmt == "json":
-        text = render_json(traj, samples, robot, rate_hz, in_training_range)
+        text = render_json(traj, samples, robot, rate_hz, in_training_range, verdict)
     else:
         text = render_csv(samples)
     atomic_write_private(path, text)

@@ -1,7 +1,9 @@
-"""The whole planning job behind ``trajectory generate`` and ``trajectory preview``.
+"""The whole planning job behind ``trajectory generate``, ``preview`` and ``session run``.
 
-profile id -> profile -> comfort forces (a file, else the force model) -> trajectory,
-checked against the robot's limits and sampled.
+profile id -> profile -> comfort forces (a file, else the force model) -> trajectory -> the
+plan's verdict (:mod:`liftcli.verdict`: what a session would do with it) -> samples. A plan
+outside the robot's limits is refused here, wherever it is made; every other problem travels
+with the plan, for each command to show and for a session to refuse.
 """
 
 from __future__ import annotations
@@ -15,7 +17,14 @@ from liftcli.errors import LiftError
 from liftcli.profiles import Profile, load_profile, profiles_dir
 from liftcli.robotconfig import RobotConfig, load_robot_config
 from liftcli.statics import ComfortForces
-from liftcli.trajectory import DEFAULT_RATE_HZ, Samples, Trajectory, generate
+from liftcli.trajectory import (
+    DEFAULT_RATE_HZ,
+    Samples,
+    Trajectory,
+    build_trajectory,
+    check_timing,
+)
+from liftcli.verdict import Verdict, judge
 
 
 @dataclass(frozen=True)
@@ -36,6 +45,12 @@ class Plan:
     trajectory: Trajectory
     samples: Samples
     rate_hz: float
+    verdict: Verdict
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """What a technician should act on before a lift: the force model's extrapolation."""
+        return self.source.warnings
 
 
 def resolve_forces(
@@ -73,16 +88,19 @@ def plan(
 ) -> Plan:
     profile = load_profile(profile_id, profiles_dir(profiles_folder))
     robot = load_robot_config(robot_config)
+    check_timing(duration_s, rate_hz)
     source = resolve_forces(profile, forces_path, model_path)
     try:
-        traj, samples = generate(profile, source.forces, robot, duration_s, rate_hz)
+        traj = build_trajectory(profile, source.forces, robot, duration_s)
+        verdict = judge(traj, robot)
+        verdict.raise_for_limits()
     except LiftError as exc:
         if source.in_training_range is False:
             # The failure is probably the extrapolation's; the CLI prints warnings only for a
             # plan that succeeds, so the one line that reaches the user must say so.
             exc.args = (f"{exc} (model forces: {'; '.join(source.warnings)})",)
         raise
-    return Plan(profile, robot, source, traj, samples, rate_hz)
+    return Plan(profile, robot, source, traj, traj.sample(rate_hz), rate_hz, verdict)
 
 
 class LiftRequest(Protocol):

@@ -21,6 +21,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
 
 from liftcli.body import Body
 from liftcli.errors import InfeasibleForcesError
@@ -60,6 +63,22 @@ class Finding:
 
     def to_dict(self) -> dict[str, object]:
         return {"kind": self.kind, "posture": self.posture, "message": self.message}
+
+
+def joint_range_flags(
+    body: Body, robot: RobotConfig, calf_rad: Any, thigh_rad: Any, alpha_rad: Any
+) -> tuple[Any, Any, Any]:
+    """Which postures break a human range, broadcasting: (knee, trunk-thigh, hip below ankle).
+
+    The one rule for both a single plan (:func:`findings_for_keyframe`) and the population
+    envelope, so that the two cannot disagree about who is plausible.
+    """
+    calf, thigh, alpha = (np.asarray(v, dtype=float) for v in (calf_rad, thigh_rad, alpha_rad))
+    knee = (calf - thigh + math.pi) % (2 * math.pi) - math.pi
+    hip = math.pi - ((thigh + alpha) % (2 * math.pi))
+    hip_rise = body.calf_length_m * np.sin(calf) + body.thigh_length_m * np.sin(thigh)
+    (k_lo, k_hi), (h_lo, h_hi) = KNEE_FLEXION_RANGE_RAD, TRUNK_THIGH_FLEXION_RANGE_RAD
+    return (knee < k_lo) | (knee > k_hi), (hip < h_lo) | (hip > h_hi), hip_rise <= 0
 
 
 def sensitivities(
@@ -102,9 +121,14 @@ def findings_for_keyframe(
                     "the pose is poorly determined by the forces",
                 )
             )
-    knee = pose.knee_flexion_rad
-    lo, hi = KNEE_FLEXION_RANGE_RAD
-    if not lo <= knee <= hi:
+    assert pose.calf_rad is not None and pose.thigh_rad is not None
+    bad_knee, bad_hip, hip_low = (
+        bool(v)
+        for v in joint_range_flags(body, robot, pose.calf_rad, pose.thigh_rad, pose.alpha_rad)
+    )
+    if bad_knee:
+        knee = pose.knee_flexion_rad
+        lo, hi = KNEE_FLEXION_RANGE_RAD
         found.append(
             Finding(
                 "implausible",
@@ -114,9 +138,9 @@ def findings_for_keyframe(
                 + (" (hyperextended)" if knee < lo else ""),
             )
         )
-    hip = pose.hip_flexion_rad
-    lo, hi = TRUNK_THIGH_FLEXION_RANGE_RAD
-    if not lo <= hip <= hi:
+    if bad_hip:
+        hip = pose.hip_flexion_rad
+        lo, hi = TRUNK_THIGH_FLEXION_RANGE_RAD
         found.append(
             Finding(
                 "implausible",
@@ -126,19 +150,16 @@ def findings_for_keyframe(
                 f"{math.degrees(hi):.0f} deg",
             )
         )
-    assert pose.calf_rad is not None and pose.thigh_rad is not None
-    hip_y = (
-        robot.ankle_y_m
-        + body.calf_length_m * math.sin(pose.calf_rad)
-        + body.thigh_length_m * math.sin(pose.thigh_rad)
-    )
-    if hip_y <= robot.ankle_y_m:
+    if hip_low:
+        drop_m = -(
+            body.calf_length_m * math.sin(pose.calf_rad)
+            + body.thigh_length_m * math.sin(pose.thigh_rad)
+        )
         found.append(
             Finding(
                 "implausible",
                 posture,
-                f"posture {posture}: the hip is {(robot.ankle_y_m - hip_y) * 1000:.0f} mm below "
-                "the ankle",
+                f"posture {posture}: the hip is {drop_m * 1000:.0f} mm below the ankle",
             )
         )
     return found

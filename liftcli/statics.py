@@ -20,7 +20,7 @@ What follows from that (derived in ``docs/model.md``):
 * calf, moment about the knee:  cos(t1) * N1 = l1 * sin(t1) * Fpx,
   N1 = k1 * G1 - l1 * (Fpy - G0), k1 = calf centre of mass from the knee;
 * thigh, moment about the hip:  cos(t2) * N2 = l2 * sin(t2) * Fpx,
-  N2 = (l2 - k2) * G2 - l2 * (Fpy - G0 - G1), k2 = thigh centre of mass from the knee;
+  N2 = l22 * G2 - l2 * (Fpy - G0 - G1), l22 = thigh centre of mass from the hip;
 * torso, horizontal balance:    Fc * sin(a) - Fa * cos(a) = Fpx;
 * whole body, vertical balance: Fpy + Fc * cos(a) + Fa * sin(a) = 0.904 G - hand support.
 
@@ -118,7 +118,7 @@ def leg_terms(body: Body, foot_y_n: Any) -> tuple[Any, Any]:
     n1 = body.calf_com_from_knee_m * body.calf_weight_n - body.calf_length_m * (
         foot_y_n - body.foot_weight_n
     )
-    n2 = (body.thigh_length_m - body.thigh_com_from_knee_m) * body.thigh_weight_n - (
+    n2 = body.thigh_com_from_hip_m * body.thigh_weight_n - (
         body.thigh_length_m * (foot_y_n - body.foot_weight_n - body.calf_weight_n)
     )
     return n1, n2
@@ -288,9 +288,9 @@ def forces_from_holder_pose(
             "the knee is straight: the passive leg's equilibrium does not fix the foot forces"
         )
     # calf:  l1 s1 Fpx + l1 c1 Fpy = c1 (k1 G1 + l1 G0)
-    # thigh: l2 s2 Fpx + l2 c2 Fpy = c2 ((l2 - k2) G2 + l2 (G0 + G1))
+    # thigh: l2 s2 Fpx + l2 c2 Fpy = c2 (l22 G2 + l2 (G0 + G1))
     a1 = body.calf_com_from_knee_m * body.calf_weight_n + l1 * body.foot_weight_n
-    a2 = (l2 - body.thigh_com_from_knee_m) * body.thigh_weight_n + l2 * (
+    a2 = body.thigh_com_from_hip_m * body.thigh_weight_n + l2 * (
         body.foot_weight_n + body.calf_weight_n
     )
     foot_x = (c1 * a1 * l2 * c2 - l1 * c1 * c2 * a2) / det
@@ -330,3 +330,46 @@ def posture_points_m(
         "holder": (pose.x_m, pose.y_m),
         "shoulder": top,
     }
+
+
+def forward_arrays(
+    body: Body, robot: RobotConfig, x_m: Any, y_m: Any, alpha_rad: Any, hand_support_n: Any
+) -> tuple[Any, Any, Any, Any, Any]:
+    """:func:`forces_from_holder_pose` on the flexed-knee branch, broadcasting over arrays.
+
+    Returns (chest_n, armpit_n, foot_x_n, foot_y_n, feasible). ``feasible`` is False where the
+    legs cannot reach the hip, a joint would sit below the one under it, or the knee is straight
+    or bent backwards (the flexed branch ends there; a lift that crosses it loses the feet, as
+    the mock's person does). The forces are NaN there.
+    """
+    x, y, a, hands = np.broadcast_arrays(
+        *(np.asarray(v, dtype=float) for v in (x_m, y_m, alpha_rad, hand_support_n))
+    )
+    off_x, off_y = holder_offset_m(body, a)
+    dx = x - off_x - robot.ankle_x_m
+    dy = y - off_y - robot.ankle_y_m
+    dist = np.hypot(dx, dy)
+    l1, l2 = body.calf_length_m, body.thigh_length_m
+    reach = (dist <= l1 + l2) & (dist >= np.abs(l1 - l2)) & (dist > 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos_beta = np.clip((l1 * l1 + dist * dist - l2 * l2) / (2 * l1 * dist), -1.0, 1.0)
+        calf = np.arctan2(dy, dx) + np.arccos(cos_beta)
+        knee_x = l1 * np.cos(calf)
+        knee_y = l1 * np.sin(calf)
+        thigh = np.arctan2(dy - knee_y, dx - knee_x)
+        s1, c1, s2, c2 = np.sin(calf), np.cos(calf), np.sin(thigh), np.cos(thigh)
+        det = l1 * l2 * (s1 * c2 - c1 * s2)
+        a1 = body.calf_com_from_knee_m * body.calf_weight_n + l1 * body.foot_weight_n
+        a2 = body.thigh_com_from_hip_m * body.thigh_weight_n + l2 * (
+            body.foot_weight_n + body.calf_weight_n
+        )
+        foot_x = (c1 * a1 * l2 * c2 - l1 * c1 * c2 * a2) / det
+        foot_y = (l1 * s1 * c2 * a2 - l2 * s2 * c1 * a1) / det
+    feasible = reach & (s1 > 0) & (s2 > 0) & (det > 1e-9 * l1 * l2)
+    carried = body.modelled_weight_n - hands - foot_y
+    sa, ca = np.sin(a), np.cos(a)
+    chest = np.where(feasible, foot_x * sa + carried * ca, np.nan)
+    armpit = np.where(feasible, -foot_x * ca + carried * sa, np.nan)
+    foot_x = np.where(feasible, foot_x, np.nan)
+    foot_y = np.where(feasible, foot_y, np.nan)
+    return chest, armpit, foot_x, foot_y, feasible

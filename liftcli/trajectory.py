@@ -26,6 +26,7 @@ import numpy as np
 from liftcli.body import Body
 from liftcli.compensation import PAPER_DURATION_S, PAPER_KNOT_TIMES_S, Compensation, compensation_at
 from liftcli.errors import InfeasibleForcesError, InputError, LimitViolationError
+from liftcli.numbers import distinct
 from liftcli.plausibility import Finding, Sensitivity, findings_for_keyframe, sensitivities
 from liftcli.profiles import Profile
 from liftcli.robotconfig import AXES, RobotConfig
@@ -227,9 +228,10 @@ class Violation:
         else:
             val, lim, u = self.value * 1000.0, self.limit * 1000.0, "mm" + unit
         what = "position" if self.quantity == "position" else self.quantity
+        shown, limit = distinct(val, lim, 1)
         return (
-            f"axis {self.axis}: {what} {val:.1f} {u} at t = {self.t_s:.2f} s breaks the "
-            f"robot's limit {lim:.1f} {u}"
+            f"axis {self.axis}: {what} {shown} {u} at t = {self.t_s:.2f} s breaks the "
+            f"robot's limit {limit} {u}"
         )
 
 
@@ -292,3 +294,28 @@ def generate(
     traj = build_trajectory(profile, forces, robot, duration_s)
     check_limits(traj, robot)
     return traj, traj.sample(rate_hz)
+
+
+def segment_peaks(
+    t_knots: np.ndarray, y: np.ndarray, dy: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Peak |velocity| and |acceleration| over a cubic Hermite, knots on axis -2: (..., axes).
+
+    The rules of :func:`liftcli.trajectory.limit_violations`, vectorised: acceleration is linear
+    on a segment, so its extremes are at the ends; velocity is quadratic, so its extremes are at
+    the ends or where the acceleration crosses zero.
+    """
+    h = np.diff(t_knots)[:, None]  # (n-1, 1)
+    y0, y1 = y[..., :-1, :], y[..., 1:, :]
+    m0, m1 = dy[..., :-1, :], dy[..., 1:, :]
+    a0 = (-6 * (y0 - y1)) / (h * h) + (-4 * m0 - 2 * m1) / h
+    a1 = (6 * (y0 - y1)) / (h * h) + (2 * m0 + 4 * m1) / h
+    with np.errstate(divide="ignore", invalid="ignore"):
+        crosses = ((a0 > 0) != (a1 > 0)) & (a0 != a1)
+        s = np.where(crosses, a0 / (a0 - a1), 0.0)
+    s2 = s * s
+    v_mid = ((6 * s2 - 6 * s) * (y0 - y1)) / h + (3 * s2 - 4 * s + 1) * m0 + (3 * s2 - 2 * s) * m1
+    v_mid = np.where(crosses, np.abs(v_mid), 0.0)
+    speed = np.maximum(np.abs(dy).max(axis=-2), v_mid.max(axis=-2))
+    accel = np.maximum(np.abs(a0), np.abs(a1)).max(axis=-2)
+    return speed, accel

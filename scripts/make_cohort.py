@@ -10,21 +10,26 @@ measurements are not published. This script builds a stand-in from published fac
   (1727 mm, 64.3 kg) and 2 (1736 mm, 68.8 kg). Subject 3 (1610 mm, 45.3 kg) lies outside the
   cohort's ranges and is not used.
 
-The law (one per posture k and force j, 20 in all) passes exactly through both anchors:
+The law (one per posture k and force j, 20 in all) makes every force proportional to body weight:
 
-    F_kj(G) = F_kj(Subject 1) * (G / 64.3 kg) ** p_kj,
-    p_kj = ln(F_kj(Subject 2) / F_kj(Subject 1)) / ln(68.8 / 64.3)
+    F_kj(G) = r_kj * G,    r_kj = mean of F_kj / G over Subjects 1 and 2
 
-Why weight alone: two anchors fix two parameters per output, and they differ by 4.5 kg but only
-9 mm, so they say how the forces change with weight and nothing about height. A height term
-fitted to them (e.g. F = G (a + b h)) would need slopes that turn chest forces negative inside the
-cohort's height range. The statics agree with leaving height out: the link and holder angles
-depend on the forces divided by body weight, not on height, which only scales the segment lengths.
-A power law keeps every force positive over the whole range.
+Why this law: the statics postures depend on the forces divided by body weight, not on the
+forces themselves (every moment balance is homogeneous in G and in the height), so a law with
+constant ratios gives every pseudo-subject the postures of the anchors' mean, which the statics
+can lift (knees flexed, straightening through the lift). A law that lets the ratios drift with
+weight, such as a power law through the two anchors, amplifies their small difference (4.5 kg,
+9 mm) across the whole 58-83 kg range and invents heavy people whose vertical foot force a flexed
+knee cannot carry. The anchors are reproduced within a few percent, not exactly (the test asks
+for 10 % mean absolute error). Height does not enter: two anchors 9 mm apart cannot identify it.
 
-Twenty pseudo-subjects are spread over the ranges (seeded): heights stratified over 1650-1820 mm
-(the four shortest strata stand for the four women), weights from a body-mass index drawn in
-19.5-25.5 kg/m^2 and rescaled so the lightest is 58 kg and the heaviest 83 kg. Each force gets
+Twenty pseudo-subjects cover the published ranges as a jittered 4 x 5 grid (4 heights, 5 weights;
+seeded): the paper states the ranges, not how height and weight go together in its cohort, and
+a cohort that covers the whole rectangle lets the extrapolation guard treat the whole published
+range as seen (every point of it lies within 0.21 of the ranges from a subject; the guard's limit
+is 0.25). Points on an edge stay on it, so the ranges are exactly the published ones; the others
+move by up to 15 % of the grid's spacing. Sex is not a column (the paper found no effect of
+gender); the four lightest of the shortest stand for the four women. Each force gets
 seeded multiplicative noise (3 %, standing in for the inter-subject variation the law leaves out).
 Validation and test subjects are drawn from those not at an edge of either range, so the training
 split spans the ranges. The result is read back with liftcli's own loader, which refuses any row
@@ -38,10 +43,12 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
+from liftcli.body import GRAVITY_M_S2
 from liftcli.forces.cohort import (
     CohortSubject,
     bundled_cohort_path,
@@ -49,14 +56,18 @@ from liftcli.forces.cohort import (
     parse_cohort_csv,
     render_cohort_csv,
 )
+from liftcli.profiles import make_profile
+from liftcli.robotconfig import load_robot_config
 from liftcli.statics import ComfortForces
+from liftcli.trajectory import build_trajectory
 
 SEED = 441  # the paper's article number
 N_SUBJECTS = 20
 N_WOMEN = 4
 HEIGHT_RANGE_MM = (1650.0, 1820.0)
 WEIGHT_RANGE_KG = (58.0, 83.0)
-BMI_RANGE_KG_M2 = (19.5, 25.5)
+GRID = (4, 5)  # heights x weights
+JITTER = 0.15  # of the grid's spacing, for levels not on an edge
 NOISE_SD = 0.03
 N_VALIDATION = 2
 N_TEST = 2
@@ -88,25 +99,31 @@ ANCHORS = {
 }
 
 
+def force_ratios() -> np.ndarray:
+    """r_kj: the anchors' mean force per body weight (5, 4), dimensionless (N per N)."""
+    ratios = [np.array(f) / (w * GRAVITY_M_S2) for _, w, f in ANCHORS.values()]
+    return np.mean(ratios, axis=0)
+
+
 def law_forces_n(weight_kg: np.ndarray) -> np.ndarray:
-    """The anchor law at ``weight_kg`` (shape (n,)): forces (n, 5, 4) in newtons."""
-    _, w1, f1 = ANCHORS["Subject 1"]
-    _, w2, f2 = ANCHORS["Subject 2"]
-    a1, a2 = np.array(f1), np.array(f2)
-    exponent = np.log(a2 / a1) / np.log(w2 / w1)
-    return a1 * (np.asarray(weight_kg, dtype=float)[:, None, None] / w1) ** exponent
+    """The law at ``weight_kg`` (shape (n,)): forces (n, 5, 4) in newtons."""
+    weight_n = np.asarray(weight_kg, dtype=float)[:, None, None] * GRAVITY_M_S2
+    return force_ratios() * weight_n
+
+
+def _jittered(lo: float, hi: float, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` levels from ``lo`` to ``hi``; interior ones moved by up to JITTER of the spacing."""
+    levels = np.linspace(lo, hi, n)
+    spacing = (hi - lo) / (n - 1)
+    levels[1:-1] += rng.uniform(-JITTER, JITTER, size=n - 2) * spacing
+    return levels
 
 
 def pseudo_subjects(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    lo_h, hi_h = HEIGHT_RANGE_MM
-    strata = (np.arange(N_SUBJECTS) + rng.uniform(size=N_SUBJECTS)) / N_SUBJECTS
-    heights = np.round(lo_h + (hi_h - lo_h) * strata)
-    heights[0], heights[-1] = lo_h, hi_h  # the published range is the cohort's own
-    bmi = rng.uniform(*BMI_RANGE_KG_M2, size=N_SUBJECTS)
-    raw = bmi * (heights / 1000.0) ** 2
-    lo_w, hi_w = WEIGHT_RANGE_KG
-    weights = np.round(lo_w + (raw - raw.min()) * (hi_w - lo_w) / (raw.max() - raw.min()), 1)
-    return heights, weights
+    heights = _jittered(*HEIGHT_RANGE_MM, GRID[0], rng)
+    # Each height column gets its own jitter of the weight levels.
+    weights = np.concatenate([_jittered(*WEIGHT_RANGE_KG, GRID[1], rng) for _ in heights])
+    return np.round(np.repeat(heights, GRID[1])), np.round(weights, 1)
 
 
 def build_subjects() -> list[CohortSubject]:
@@ -144,13 +161,25 @@ def header_comments(subjects: list[CohortSubject]) -> list[str]:
         "10(6):441, 2022) are not published; these 20 pseudo-subjects are built from published",
         "facts only: the cohort's ranges (20 adults, 4 women, 1650-1820 mm, 58-83 kg), its",
         "16/2/2 split, and Table 5's predicted forces for Subjects 1 (1727 mm, 64.3 kg) and 2",
-        "(1736 mm, 68.8 kg), through which a power law in body weight passes exactly",
-        f"(F = F_S1 (G / 64.3 kg)^p, one p per posture and force), plus {NOISE_SD:.0%} seeded",
-        f"noise (seed {SEED}). Subject 3 lies outside the ranges and is not used. Height does",
-        "not enter the law (the anchors cannot identify it). Sex is not a column (the paper found",
-        f"no effect of gender); {women} stand for the four women. Not evidence about real",
+        "(1736 mm, 68.8 kg): each force is body weight times the two subjects' mean force per",
+        f"body weight (F = r G, one r per posture and force), plus {NOISE_SD:.0%} seeded",
+        f"noise (seed {SEED}). The subjects cover the published ranges as a jittered 4 x 5 grid.",
+        "Subject 3 lies outside the ranges and is not used. Height does not enter the law (the",
+        "anchors cannot identify it). Sex is not a column (the paper found no effect of",
+        f"gender); {women} stand for the four women. Not evidence about real",
         "people: train on your own measured cohort (docs/force-model.md).",
     ]
+
+
+def check_liftable(subjects: Sequence[CohortSubject]) -> None:
+    """Every pseudo-subject's statics postures are plausible: the cohort stands for people the
+    model can lift (a derivation that breaks this fails here, not in a user's session)."""
+    robot = load_robot_config()
+    for s in subjects:
+        profile = make_profile(s.subject.lower(), s.height_mm, s.weight_kg)
+        implausible = build_trajectory(profile, s.forces, robot).implausible
+        if implausible:
+            raise AssertionError(f"{s.subject}: {implausible[0].message}")
 
 
 def build_cohort_text() -> str:
@@ -158,6 +187,7 @@ def build_cohort_text() -> str:
     text = render_cohort_csv(subjects, header_comments(subjects))
     cohort = parse_cohort_csv(text, "generated cohort")  # the loader refuses what statics can't use
     check_trainable(cohort)
+    check_liftable(cohort.subjects)
     counts = {name: len(cohort.split(name)) for name in ("train", "validation", "test")}
     assert counts == {"train": 16, "validation": 2, "test": 2}, counts
     assert cohort.height_range_mm == HEIGHT_RANGE_MM, cohort.height_range_mm

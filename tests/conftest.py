@@ -16,15 +16,13 @@ REPO = Path(__file__).resolve().parents[1]
 EXAMPLES = REPO / "examples"
 BUNDLED_PROFILES = REPO / "profiles"
 
-# The README's lift: the demo profile on the mock robot with Subject 3's Table 5 forces.
+# The README's lift: the demo profile on the mock robot with the force model's own forces.
 SESSION_RUN = [
     "session",
     "run",
     "demo",
     "--robot",
     "mock",
-    "--forces",
-    str(EXAMPLES / "forces" / "subject3.csv"),
     "--profiles-dir",
     str(BUNDLED_PROFILES),
 ]

@@ -25,7 +25,6 @@ from liftcli.forces.envelope import (
     grid,
     population_envelope,
     render_envelope_csv,
-    segment_peaks,
 )
 from liftcli.forces.model import load_model, predict
 from liftcli.profiles import make_profile
@@ -36,6 +35,7 @@ from liftcli.trajectory import (
     knot_times_s,
     limit_violations,
     pchip_knot_velocities,
+    segment_peaks,
 )
 
 ROBOT = load_robot_config()

@@ -7,6 +7,7 @@ on the formulas it checks.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import replace
 
@@ -35,7 +36,7 @@ DEG = math.pi / 180
 # Table 1, written out again (not imported) so the checks below are independent of body.py.
 L1, L2, L3 = 0.238, 0.32, 0.218  # calf, thigh-and-pelvis, torso, fractions of height
 K1_FROM_KNEE = 0.433 * 0.238  # liftcli's decision: Dempster's calf centre of mass
-K2_FROM_KNEE = 0.21  # l22, from the knee
+L22_FROM_HIP = 0.21  # l22, from the hip: Eq. 3's lever about the hip is l22 cos theta2
 G0, G1, G2, G3 = 0.024, 0.094, 0.383, 0.403  # foot, calf, thigh, torso, fractions of G
 B1_M, B2_M = 0.120, 0.043  # holder joint: along the torso from its top, and normal to it
 
@@ -187,7 +188,7 @@ def test_equilibrium_of_every_link_by_vectors(
     knee = ankle + L1 * height_m * e1
     hip = knee + L2 * height_m * e2
     calf_com = knee - K1_FROM_KNEE * height_m * e1
-    thigh_com = knee + K2_FROM_KNEE * height_m * e2
+    thigh_com = hip - L22_FROM_HIP * height_m * e2
     w0, w1, w2, w3 = (np.array([0.0, -g * weight_n]) for g in (G0, G1, G2, G3))
 
     # Foot: pedal + weight + (force of the calf on the foot) = 0; its moment is the pedal's M_p.
@@ -377,43 +378,112 @@ def test_calf_com_sensitivity(subject: int) -> None:
 # Plausibility on Table 5.
 
 
-def test_table5_subject1_posture3_ill_conditioned() -> None:
+def test_table5_subject1_posture3_well_conditioned() -> None:
+    """With l22 from the hip, the thigh's balance at Subject 1's posture 3 is far from cancelling:
+    a 1 % change of any force moves the holder by millimetres, not the metre it did with l22
+    read from the knee."""
     profile = subject_profile(1)
     forces = subject_forces(1)
     traj = build_trajectory(profile, forces, ROBOT)
     body = Body(profile.height_m, profile.weight_kg)
     _, n2 = statics.leg_terms(body, np.float64(forces[3].foot_y_n))
-    assert abs(float(n2)) < 1e-3 * body.thigh_length_m * body.thigh_weight_n  # nearly cancels
-    foot_y = {s.force: s for s in traj.keyframes[3].sensitivity}["foot_y_n"]
-    assert max(foot_y.dx_m, foot_y.dy_m) > 0.100
-    # The same by hand: 1 % less vertical foot force tips N2 through zero and the thigh swings.
-    pose = traj.keyframes[3].raw
-    moved = holder_pose_from_forces(
-        body.height_m, body.weight_kg, forces[3].scaled("foot_y_n", 0.99), ROBOT
-    )
-    assert math.hypot(moved.x_m - pose.x_m, moved.y_m - pose.y_m) > 0.100
-    ill = [f for f in traj.findings if f.kind == "ill-conditioned" and f.posture == 3]
-    assert ill
+    assert float(n2) > 0.05 * body.thigh_length_m * body.thigh_weight_n
+    for s in traj.keyframes[3].sensitivity:
+        assert not s.ill_conditioned, s
+        assert max(s.dx_m, s.dy_m) < 0.010
+    assert not [f for f in traj.findings if f.posture == 3]
     for finding in traj.findings:
         d = finding.to_dict()
         assert set(d) == {"kind", "posture", "message"}
         assert d["kind"] in ("ill-conditioned", "implausible")
         assert str(d["message"]).startswith(f"posture {finding.posture}:")
-    assert any("foot_y_n" in f.message for f in ill)
 
 
-def test_knee_hyperextension_subjects_1_2() -> None:
-    for subject in (1, 2):
-        traj = build_trajectory(subject_profile(subject), subject_forces(subject), ROBOT)
-        implausible = {f.posture for f in traj.implausible}
-        for k in traj.keyframes:
-            assert k.raw.knee_flexion_rad < math.radians(-10)
-            assert k.posture in implausible
-        assert all("hyperextended" in f.message for f in traj.implausible if "knee" in f.message)
-    traj = build_trajectory(subject_profile(3), subject_forces(3), ROBOT)
+def test_ill_conditioned_keyframe_is_reported() -> None:
+    """Where the thigh's balance nearly cancels (N2 close to 0) the pose is poorly determined,
+    and the finding says so: vertical foot force at the threshold G0 + G1 + (l22 / l2) G2."""
+    profile = subject_profile(1)
+    body = Body(profile.height_m, profile.weight_kg)
+    threshold_n = (
+        body.foot_weight_n
+        + body.calf_weight_n
+        + body.thigh_com_from_hip_m / body.thigh_length_m * body.thigh_weight_n
+    )
+    forces = list(subject_forces(1))
+    forces[3] = replace(forces[3], foot_y_n=threshold_n * 1.001)
+    traj = build_trajectory(profile, tuple(forces), ROBOT)
+    ill = [f for f in traj.findings if f.kind == "ill-conditioned" and f.posture == 3]
+    assert ill and any("foot_y_n" in f.message for f in ill)
+    foot_y = {s.force: s for s in traj.keyframes[3].sensitivity}["foot_y_n"]
+    assert max(foot_y.dx_m, foot_y.dy_m) > 0.100
+
+
+def _knee_deg(traj: object) -> list[float]:
+    return [math.degrees(k.raw.knee_flexion_rad) for k in traj.keyframes]  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize("subject", [1, 2, 3])
+def test_table5_lift_is_plausible(subject: int) -> None:
+    """The paper's lift: with Table 5's forces no keyframe of Subjects 1-3 is implausible."""
+    traj = build_trajectory(subject_profile(subject), subject_forces(subject), ROBOT)
     assert traj.implausible == ()
-    for k in traj.keyframes:
-        assert math.radians(-10) <= k.raw.knee_flexion_rad <= math.radians(135)
+    for knee in _knee_deg(traj):
+        assert 0.0 < knee < 135.0
+
+
+@pytest.mark.parametrize("subject", [1, 2])
+def test_table5_knees_start_flexed_and_straighten(subject: int) -> None:
+    """Subjects 1 and 2 sit with their knees well flexed at C0 and straighten as they are lifted
+    (the knee flexes less at every posture than at C0, and least at the end)."""
+    knee = _knee_deg(build_trajectory(subject_profile(subject), subject_forces(subject), ROBOT))
+    assert knee[0] > 60.0
+    assert all(k < knee[0] - 30.0 for k in knee[1:])
+    assert knee[4] == min(knee)
+    # It never bends again by more than half a degree (Subject 2 holds 37.4 deg from C1 to C2).
+    assert all(b <= a + 0.5 for a, b in itertools.pairwise(knee))
+
+
+@pytest.mark.parametrize("subject", [1, 2])
+def test_table5_hip_rises_from_c0_to_c1(subject: int) -> None:
+    """The hip leaves the seat: it rises by about a quarter of a metre from C0 to C1."""
+    traj = build_trajectory(subject_profile(subject), subject_forces(subject), ROBOT)
+    body = Body(traj.profile.height_m, traj.profile.weight_kg)
+    hip_y = [statics.posture_points_m(body, ROBOT, k.raw)["hip"][1] for k in traj.keyframes]
+    assert 0.15 < hip_y[1] - hip_y[0] < 0.35
+
+
+@pytest.mark.parametrize("subject", [1, 2, 3])
+def test_table5_compensated_y_is_highest_at_c2(subject: int) -> None:
+    """The five moments the paper names: start, middle in rising, highest position, middle in
+    falling, end. The compensated y rises to its highest at C2 and comes down after it."""
+    traj = build_trajectory(subject_profile(subject), subject_forces(subject), ROBOT)
+    y = [k.y_m for k in traj.keyframes]
+    assert y.index(max(y)) == 2
+    assert y[0] < y[1] < y[2] > y[3]
+
+
+# Measured on Table 5 with the anatomical reading (l22 = 0.21 l from the knee, 0.11 l from the
+# hip): every keyframe of Subjects 1 and 2 bends the knee backwards, by 16 to 81 deg, and the
+# compensated y never rises to a peak at C2 for Subject 1. That reading is not a runtime switch;
+# this test states how far the model's answer depends on it (docs/model.md, section 2).
+@pytest.mark.parametrize("subject", [1, 2])
+def test_thigh_com_anatomical_reading_sensitivity(subject: int) -> None:
+    from liftcli.body import ANATOMICAL_THIGH_COM_FROM_HIP_RATIO
+
+    height_mm, weight_kg = SUBJECTS[subject]
+    anatomical = Body(
+        height_mm / 1000, weight_kg, thigh_com_from_hip_ratio=ANATOMICAL_THIGH_COM_FROM_HIP_RATIO
+    )
+    assert anatomical.thigh_com_from_hip_m == pytest.approx(0.11 * height_mm / 1000, rel=1e-12)
+    printed = Body(height_mm / 1000, weight_kg)
+    knees = []
+    for f in subject_forces(subject):
+        a = holder_pose_from_forces(anatomical.height_m, weight_kg, f, ROBOT, body=anatomical)
+        b = holder_pose_from_forces(printed.height_m, weight_kg, f, ROBOT, body=printed)
+        assert a.alpha_rad == b.alpha_rad  # the torso's balance does not involve the thigh
+        assert a.knee_flexion_rad < math.radians(-10) < b.knee_flexion_rad  # backwards vs flexed
+        knees.append(math.degrees(a.knee_flexion_rad))
+    assert min(knees) > -85.0 and max(knees) < -15.0
 
 
 # ---------------------------------------------------------------------------------------------

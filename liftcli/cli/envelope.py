@@ -121,16 +121,26 @@ def render(env: Envelope) -> None:
             f"{fmt(axis, lim.max_accel)}/s²",
         )
     out_console().print(table)
+    if feasible.any():
+        chest = env.peak_chest_n[feasible] / env.chest_limit_n[feasible]
+        armpit = env.peak_armpit_n[feasible] / env.armpit_limit_n[feasible]
+        knee = float(np.nanmin(env.min_knee_flexion_rad[feasible]))
+        typer.echo(
+            f"forces along the lift: chest up to {float(np.nanmax(chest)):.0%} of its limit, "
+            f"armpit up to {float(np.nanmax(armpit)):.0%}; knee at least "
+            f"{math.degrees(knee):.1f} deg from straight; shortest lift "
+            f"{float(np.nanmax(env.shortest_duration_s[feasible])):g} s"
+        )
     bad = np.flatnonzero(~env.ok)
     if bad.size == 0:
-        typer.echo(f"every cell stays within the robot's limits ({env.size} cells)")
+        typer.echo(f"a session would lift every one of the {env.size} people")
         return
     cells = Table(
         "height (mm)",
         "weight (kg)",
         "in range",
         "problem",
-        title=f"{bad.size} of {env.size} cells break the robot's limits or the statics",
+        title=f"{bad.size} of {env.size} people a session would refuse or stop",
     )
     for i in bad[:MAX_LISTED]:
         cells.add_row(

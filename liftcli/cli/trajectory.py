@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 from enum import StrEnum
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
@@ -40,10 +41,12 @@ def _plan(profile_id: str, profiles_dir, forces, robot_config, duration, rate, m
         rate_hz=rate,
         model_path=model,
     )
-    for message in result.source.warnings:
+    # Only what a technician should act on reaches stderr: the model's extrapolation and a
+    # plan a session would refuse. Conditioning figures stay in the JSON.
+    for message in result.warnings:
         warn(message)
-    for finding in result.trajectory.findings:
-        warn(finding.message)
+    if not result.verdict.ok:
+        warn(result.verdict.summary())
     return result
 
 
@@ -56,9 +59,15 @@ def generate(
     out: Annotated[
         Path | None,
         typer.Option(
-            "--out", help="Write .json or .csv here (default: print JSON).", show_default=False
+            "--out",
+            help="Write .json or .csv here. Without it: JSON on stdout when piped or with "
+            "--json, a short summary on a terminal.",
+            show_default=False,
         ),
     ] = None,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print the JSON document on stdout.")
+    ] = False,
     profiles_dir: ProfilesDirOption = None,
     robot_config: RobotConfigOption = None,
     model: ModelOption = None,
@@ -74,13 +83,14 @@ def generate(
         export.output_format(out)  # refuse a bad name before any work
     result = _plan(profile_id, profiles_dir, forces, robot_config, duration, rate, model)
     in_range = result.source.in_training_range
+    doc_args = (result.trajectory, result.samples, result.robot, rate, in_range, result.verdict)
     if out is None:
-        typer.echo(
-            export.render_json(result.trajectory, result.samples, result.robot, rate, in_range),
-            nl=False,
-        )
+        if as_json or not sys.stdout.isatty():
+            typer.echo(export.render_json(*doc_args), nl=False)
+        else:
+            render_summary(result)
         return
-    export.write_trajectory(out, result.trajectory, result.samples, result.robot, rate, in_range)
+    export.write_trajectory(out, *doc_args)
     typer.echo(
         f"wrote {out} ({len(result.samples.t_s)} samples, {result.trajectory.duration_s:g} s)"
     )
@@ -128,6 +138,7 @@ def preview(
         result = _plan(profile_id, profiles_dir, forces, robot_config, duration, 100.0)
         render_keyframes(result)
         typer.echo(render_plot(result, width, height))
+        out_console().print(f"verdict: {result.verdict.summary()}")
         return
     from liftcli.cli.replay import render_shown
     from liftcli.replay.views import check_save_path, preview_trajectory
@@ -135,6 +146,16 @@ def preview(
     check_save_path(viewer.value, save)  # refuse a bad name before any work
     result = _plan(profile_id, profiles_dir, forces, robot_config, duration, 100.0)
     render_shown(preview_trajectory(result, viewer.value, save))
+
+
+def render_summary(result: Plan) -> None:
+    """What a terminal gets from ``generate`` without --out: the plan in a few lines."""
+    traj, s = result.trajectory, result.samples
+    render_keyframes(result)
+    console = out_console()
+    console.print(f"{len(s.t_s)} samples at {result.rate_hz:g} Hz over {traj.duration_s:g} s")
+    console.print(f"verdict: {result.verdict.summary()}")
+    console.print("write it with --out FILE.json or --out FILE.csv, or print the JSON with --json")
 
 
 def render_keyframes(result: Plan) -> None:

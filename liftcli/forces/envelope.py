@@ -11,7 +11,10 @@ acceleration is linear (extremes at the ends).
 
 A cell is *infeasible* when the statics cannot use its predicted forces at some posture (the
 single-person path refuses such forces too); it *breaks the limits* when any axis leaves the
-robot's range or exceeds its speed or acceleration limit.
+robot's range or exceeds its speed or acceleration limit. Beyond that the envelope makes every
+other check of the plan's verdict (:mod:`liftcli.verdict`, with the same array kernels):
+plausible postures, legs that follow the lift, forces along the lift inside the monitor's
+margin. ``ok`` is "a session would run this lift to the end".
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from __future__ import annotations
 import io
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -27,10 +31,20 @@ from liftcli.body import Body
 from liftcli.compensation import PAPER_DURATION_S, compensation_at
 from liftcli.errors import InputError
 from liftcli.forces.model import ForceModel, load_model
+from liftcli.numbers import distinct
+from liftcli.plausibility import joint_range_flags
 from liftcli.profiles import HEIGHT_RANGE_MM, WEIGHT_RANGE_KG
 from liftcli.robotconfig import AXES, RobotConfig, load_robot_config
 from liftcli.statics import inverse_arrays, leg_terms
-from liftcli.trajectory import check_timing, knot_times_s, pchip_knot_velocities
+from liftcli.trajectory import check_timing, knot_times_s, pchip_knot_velocities, segment_peaks
+from liftcli.verdict import (
+    FORECAST_FORCE_FRACTION,
+    KNEE_MARGIN_RAD,
+    default_limit_arrays,
+    forecast_arrays,
+    hand_share_arrays,
+    shortest_duration_s,
+)
 
 QUANTITIES = ("position", "speed", "acceleration")
 MAX_CELLS = 250_000
@@ -50,6 +64,15 @@ class Envelope:
     position_max: np.ndarray  # (P, 3)
     speed_max: np.ndarray  # (P, 3): m/s, m/s, rad/s
     accel_max: np.ndarray  # (P, 3): m/s^2, m/s^2, rad/s^2
+    plausible: np.ndarray  # (P,) bool: every keyframe inside the human ranges of motion
+    legs_follow: np.ndarray  # (P,) bool: the legs reach every pose of the lift
+    legs_ok: np.ndarray  # (P,) bool: they follow it with the knee off straight
+    min_knee_flexion_rad: np.ndarray  # (P,) along the lift
+    peak_chest_n: np.ndarray  # (P,) the forecast along the lift
+    peak_armpit_n: np.ndarray  # (P,)
+    chest_limit_n: np.ndarray  # (P,) the session's default limits
+    armpit_limit_n: np.ndarray  # (P,)
+    shortest_duration_s: np.ndarray  # (P,) the shortest lift within the speed limits
     robot: RobotConfig
     duration_s: float
     model_id: str
@@ -60,6 +83,10 @@ class Envelope:
 
     def breaks(self) -> np.ndarray:
         """(P, 3 axes, 3 quantities) bool: which limit each cell breaks."""
+        return self._breaks
+
+    @cached_property
+    def _breaks(self) -> np.ndarray:
         lims = [self.robot.axis(a) for a in AXES]
         lo = np.array([lim.min for lim in lims])
         hi = np.array([lim.max for lim in lims])
@@ -76,9 +103,23 @@ class Envelope:
             )
 
     @property
+    def forces_ok(self) -> np.ndarray:
+        """(P,) bool: the forecast stays inside the monitor's margin below both limits."""
+        with np.errstate(invalid="ignore"):
+            return (self.peak_chest_n <= FORECAST_FORCE_FRACTION * self.chest_limit_n) & (
+                self.peak_armpit_n <= FORECAST_FORCE_FRACTION * self.armpit_limit_n
+            )
+
+    @cached_property
     def ok(self) -> np.ndarray:
-        """(P,) bool: feasible and within every limit."""
-        return self.feasible & ~self.breaks().any(axis=(1, 2))
+        """(P,) bool: a session would run this lift to the end (the plan's verdict)."""
+        return (
+            self.feasible
+            & ~self.breaks().any(axis=(1, 2))
+            & self.plausible
+            & self.legs_ok
+            & self.forces_ok
+        )
 
     def problems(self, i: int) -> list[str]:
         """What is wrong with cell ``i``, in edge units, one phrase per problem."""
@@ -92,55 +133,55 @@ class Envelope:
             if broken[j, 0]:
                 lo, hi = self.position_min[i, j], self.position_max[i, j]
                 if lo < lim.min:
-                    out.append(f"{axis} min {_fmt(axis, lo)} < {_fmt(axis, lim.min)}")
+                    out.append(f"{axis} min {_cmp(axis, lo, lim.min, '<')}")
                 if hi > lim.max:
-                    out.append(f"{axis} max {_fmt(axis, hi)} > {_fmt(axis, lim.max)}")
+                    out.append(f"{axis} max {_cmp(axis, hi, lim.max, '>')}")
             if broken[j, 1]:
                 out.append(
-                    f"{axis} speed {_fmt(axis, self.speed_max[i, j])}/s > "
-                    f"{_fmt(axis, lim.max_speed)}/s"
+                    f"{axis} speed {_cmp(axis, self.speed_max[i, j], lim.max_speed, '>', '/s')}"
                 )
             if broken[j, 2]:
                 out.append(
-                    f"{axis} acceleration {_fmt(axis, self.accel_max[i, j])}/s^2 > "
-                    f"{_fmt(axis, lim.max_accel)}/s^2"
+                    f"{axis} acceleration "
+                    f"{_cmp(axis, self.accel_max[i, j], lim.max_accel, '>', '/s^2')}"
+                )
+        if broken[:, 1:].any():
+            out.append(f"needs at least {self.shortest_duration_s[i]:g} s")
+        if not self.plausible[i]:
+            out.append("implausible posture")
+        if not self.legs_follow[i]:
+            out.append("legs cannot follow the holder")
+        elif not self.legs_ok[i]:
+            out.append(
+                f"knee within {math.degrees(KNEE_MARGIN_RAD):.0f} deg of straight "
+                f"({math.degrees(self.min_knee_flexion_rad[i]):.1f} deg)"
+            )
+        for name, peak, limit in (
+            ("chest", self.peak_chest_n[i], self.chest_limit_n[i]),
+            ("armpit", self.peak_armpit_n[i], self.armpit_limit_n[i]),
+        ):
+            if peak > FORECAST_FORCE_FRACTION * limit:
+                shown, share = distinct(peak, FORECAST_FORCE_FRACTION * limit, 1)
+                out.append(
+                    f"{name} force {shown} N > {share} N "
+                    f"({FORECAST_FORCE_FRACTION:.0%} of its limit {limit:.1f} N)"
                 )
         return out
 
 
-def _fmt(axis: str, value: float) -> str:
+def _cmp(axis: str, value: float, limit: float, op: str, rate: str = "") -> str:
+    """``value op limit`` in edge units, with as many places as it takes to tell them apart."""
     if axis == "alpha":
-        return f"{math.degrees(value):.1f} deg"
-    return f"{value * 1000:.0f} mm"
+        a, b = distinct(math.degrees(value), math.degrees(limit), 1)
+        unit = "deg"
+    else:
+        a, b = distinct(value * 1000, limit * 1000, 0)
+        unit = "mm"
+    return f"{a} {unit}{rate} {op} {b} {unit}{rate}"
 
 
 # ---------------------------------------------------------------------------------------------
 # Computation.
-
-
-def segment_peaks(
-    t_knots: np.ndarray, y: np.ndarray, dy: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Peak |velocity| and |acceleration| over a cubic Hermite, knots on axis -2: (..., axes).
-
-    The rules of :func:`liftcli.trajectory.limit_violations`, vectorised: acceleration is linear
-    on a segment, so its extremes are at the ends; velocity is quadratic, so its extremes are at
-    the ends or where the acceleration crosses zero.
-    """
-    h = np.diff(t_knots)[:, None]  # (n-1, 1)
-    y0, y1 = y[..., :-1, :], y[..., 1:, :]
-    m0, m1 = dy[..., :-1, :], dy[..., 1:, :]
-    a0 = (-6 * (y0 - y1)) / (h * h) + (-4 * m0 - 2 * m1) / h
-    a1 = (6 * (y0 - y1)) / (h * h) + (2 * m0 + 4 * m1) / h
-    with np.errstate(divide="ignore", invalid="ignore"):
-        crosses = ((a0 > 0) != (a1 > 0)) & (a0 != a1)
-        s = np.where(crosses, a0 / (a0 - a1), 0.0)
-    s2 = s * s
-    v_mid = ((6 * s2 - 6 * s) * (y0 - y1)) / h + (3 * s2 - 4 * s + 1) * m0 + (3 * s2 - 2 * s) * m1
-    v_mid = np.where(crosses, np.abs(v_mid), 0.0)
-    speed = np.maximum(np.abs(dy).max(axis=-2), v_mid.max(axis=-2))
-    accel = np.maximum(np.abs(a0), np.abs(a1)).max(axis=-2)
-    return speed, accel
 
 
 def compute_envelope(
@@ -171,7 +212,7 @@ def compute_envelope(
         & (fx > -fa)
         & ~degenerate
     )  # the conditions of statics.check_forces
-    x, y, alpha, _, _ = inverse_arrays(body, robot, fc, fa, fx, fy)
+    x, y, alpha, calf, thigh = inverse_arrays(body, robot, fc, fa, fx, fy)
     t = np.array(knot_times_s(duration_s))
     comp = [compensation_at(float(tk), duration_s) for tk in t]
     lam = np.array([c.lambda_ for c in comp])
@@ -182,6 +223,14 @@ def compute_envelope(
     values = np.where(feasible[:, None, None], values, np.nan)
     velocities = pchip_knot_velocities(t, values)
     speed, accel = segment_peaks(t, values, velocities)
+    bad_knee, bad_hip, hip_low = joint_range_flags(body, robot, calf, thigh, alpha)
+    plausible = feasible & ~(bad_knee | bad_hip | hip_low).any(axis=-1)
+    raw = np.where(feasible[:, None, None], np.stack([x, y, alpha], axis=-1), np.nan)
+    forecast = forecast_arrays(body, robot, t, raw, hand_share_arrays(body, alpha, forces))
+    chest_limit, armpit_limit = default_limit_arrays(forces)
+    min_knee = np.fmin.reduce(forecast.knee_flexion_rad, axis=-1)  # NaN-skipping, no warning
+    peak_chest = np.fmax.reduce(forecast.chest_n, axis=-1)
+    peak_armpit = np.fmax.reduce(forecast.armpit_n, axis=-1)
     return Envelope(
         height_m=h,
         weight_kg=w,
@@ -192,6 +241,15 @@ def compute_envelope(
         position_max=values.max(axis=1),
         speed_max=np.where(feasible[:, None], speed, np.nan),
         accel_max=np.where(feasible[:, None], accel, np.nan),
+        plausible=plausible,
+        legs_follow=feasible & forecast.feasible.all(axis=-1),
+        legs_ok=feasible & forecast.legs_ok(),
+        min_knee_flexion_rad=min_knee,
+        peak_chest_n=np.where(feasible, peak_chest, np.nan),
+        peak_armpit_n=np.where(feasible, peak_armpit, np.nan),
+        chest_limit_n=chest_limit,
+        armpit_limit_n=armpit_limit,
+        shortest_duration_s=shortest_duration_s(duration_s, speed, accel, robot),
         robot=robot,
         duration_s=duration_s,
         model_id=model.model_id,
@@ -264,6 +322,13 @@ CSV_COLUMNS = (
     "x_accel_max_mm_s2",
     "y_accel_max_mm_s2",
     "alpha_accel_max_deg_s2",
+    "plausible",
+    "min_knee_flexion_deg",
+    "peak_chest_n",
+    "chest_limit_n",
+    "peak_armpit_n",
+    "armpit_limit_n",
+    "shortest_duration_s",
     "problems",
 )
 
@@ -295,6 +360,13 @@ def render_envelope_csv(env: Envelope) -> str:
                 *(_num(v) for v in ranges),
                 *(_num(v) for v in speed[i]),
                 *(_num(v) for v in accel[i]),
+                str(bool(env.plausible[i])).lower(),
+                _num(math.degrees(env.min_knee_flexion_rad[i])),
+                _num(env.peak_chest_n[i]),
+                _num(env.chest_limit_n[i]),
+                _num(env.peak_armpit_n[i]),
+                _num(env.armpit_limit_n[i]),
+                _num(env.shortest_duration_s[i]),
                 "; ".join(env.problems(i)),
             ]
         )

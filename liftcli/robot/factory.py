@@ -9,11 +9,14 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from liftcli.errors import InputError
-from liftcli.pipeline import Plan
 from liftcli.robot.faults import ROBOT_FAULT_KINDS, Fault
 from liftcli.robot.interface import Robot
+
+if TYPE_CHECKING:
+    from liftcli.pipeline import Plan
 
 
 @dataclass(frozen=True)
@@ -30,8 +33,6 @@ def _mock(req: RobotRequest) -> Robot:
     from liftcli.robot.mock import MockConfig, MockRobot
     from liftcli.robot.person import PersonModel
 
-    if req.link:
-        raise InputError("--robot mock takes no --port: it runs in-process")
     person = PersonModel(req.plan.trajectory, req.plan.robot)
     return MockRobot(
         req.plan.robot, person, req.clock_s, faults=req.faults, config=MockConfig(seed=req.seed)
@@ -41,8 +42,7 @@ def _mock(req: RobotRequest) -> Robot:
 def _link(req: RobotRequest) -> Robot:
     from liftcli.link.client import LinkRobot
 
-    if not req.link:
-        raise InputError("--robot link needs --port URL: a serial device or socket://HOST:PORT")
+    assert req.link is not None  # check_robot_arguments
     return LinkRobot(req.link, req.clock_s, rate_hz=req.plan.rate_hz)
 
 
@@ -54,9 +54,18 @@ def robot_kinds() -> tuple[str, ...]:
     return tuple(BUILDERS)
 
 
+def check_robot_arguments(kind: str, link: str | None) -> None:
+    """The robot's kind and address, checked before any planning: bad input is said first."""
+    if kind not in BUILDERS:
+        raise InputError(f"robot {kind!r} is not one of: {', '.join(BUILDERS)}")
+    if kind in SIMULATED_KINDS and link:
+        raise InputError(f"--robot {kind} takes no --port: it runs in-process")
+    if kind == "link" and not link:
+        raise InputError("--robot link needs --port URL: a serial device or socket://HOST:PORT")
+
+
 def make_robot(req: RobotRequest) -> Robot:
-    if req.kind not in BUILDERS:
-        raise InputError(f"robot {req.kind!r} is not one of: {', '.join(BUILDERS)}")
+    check_robot_arguments(req.kind, req.link)
     injected = [f for f in req.faults if f.kind in ROBOT_FAULT_KINDS]
     if injected and req.kind not in SIMULATED_KINDS:
         raise InputError(

@@ -37,7 +37,7 @@ from liftcli.robot.faults import Fault, parse_faults
 from liftcli.robot.interface import Flag, Robot, RobotInfo, RobotState
 from liftcli.session.clock import RealtimeClock, SimulatedClock, realtime_priority
 from liftcli.session.controller import CONTROL_MODES, Controller
-from liftcli.session.safety import SafetyLimits, SafetyMonitor, Trip, default_limits
+from liftcli.session.safety import SafetyLimits, SafetyMonitor, Trip
 from liftcli.trajectory import DEFAULT_RATE_HZ
 
 if TYPE_CHECKING:
@@ -209,12 +209,47 @@ def _check_request(req: SessionRequest) -> tuple[Fault, ...]:
         raise InputError(f"control {req.control!r} is not one of: {', '.join(CONTROL_MODES)}")
     if req.speed not in SPEEDS:
         raise InputError(f"speed {req.speed!r} is not one of: {', '.join(SPEEDS)}")
+    from liftcli.robot.factory import check_robot_arguments
+
+    check_robot_arguments(req.robot_kind, req.link)
     if req.out is not None:
         if req.out.suffix != ".mcap":
             raise InputError(f"--out {req.out}: a recording's name must end in .mcap")
         if req.out.exists():
             raise RecordingError(f"{req.out} already exists; recordings are never overwritten")
     return parse_faults(req.faults)
+
+
+def _judge(req: SessionRequest, plan: Plan) -> tuple[SafetyLimits, list[str]]:
+    """The plan's verdict with this session's limits: refuse (exit 2) before anything moves,
+    or the limits to monitor and the warnings to record."""
+    from liftcli.robot.factory import SIMULATED_KINDS
+    from liftcli.verdict import MEASURE_ADVICE, ProblemKind, judge
+
+    verdict = judge(
+        plan.trajectory,
+        plan.robot,
+        chest_limit_n=req.chest_limit_n,
+        armpit_limit_n=req.armpit_limit_n,
+    )
+    warnings = list(plan.warnings)
+    for problem in verdict.problems:
+        if problem.kind is ProblemKind.IMPLAUSIBLE and req.allow_implausible:
+            warnings.append(f"{problem.message} (allowed with --allow-implausible)")
+            continue
+        advice = problem.advice
+        if problem.kind is ProblemKind.IMPLAUSIBLE:
+            advice += "; --allow-implausible runs it anyway"
+        raise PreflightError(f"{problem.message}; {advice}")
+    if plan.source.in_training_range is False and req.robot_kind not in SIMULATED_KINDS:
+        if not req.allow_extrapolation:
+            raise PreflightError(
+                f"{plan.profile.id} is outside the force model's training cohort, so its comfort "
+                f"forces are extrapolated ({'; '.join(plan.source.warnings)}); {MEASURE_ADVICE}; "
+                f"--allow-extrapolation lifts on the {req.robot_kind} robot anyway"
+            )
+        warnings.append("comfort forces extrapolated (allowed with --allow-extrapolation)")
+    return verdict.limits, warnings
 
 
 def _preflight(robot: Robot, plan: Any, req: SessionRequest, limits: SafetyLimits) -> RobotInfo:
@@ -353,33 +388,12 @@ def run_session(
     (nothing recorded); once the robot may move, the outcome is returned, never raised."""
     from liftcli.pipeline import plan_request
     from liftcli.recording.writer import SessionRecorder
-    from liftcli.robot.factory import SIMULATED_KINDS, RobotRequest, make_robot
+    from liftcli.robot.factory import RobotRequest, make_robot
 
     obs = observer or _NullObserver()
     faults = _check_request(req)
     plan = plan_request(req, rate_hz=req.rate_hz)
-    warnings = list(plan.source.warnings)
-    warnings += [f.message for f in plan.trajectory.findings if f.kind != "implausible"]
-    implausible = plan.trajectory.implausible
-    if implausible:
-        if not req.allow_implausible:
-            more = f" (and {len(implausible) - 1} more)" if len(implausible) > 1 else ""
-            raise PreflightError(
-                f"{implausible[0].message}{more}: the lift would put the care-receiver in an "
-                "implausible posture; pass --allow-implausible to run it anyway"
-            )
-        warnings += [f"{f.message} (allowed with --allow-implausible)" for f in implausible]
-    if plan.source.in_training_range is False and req.robot_kind not in SIMULATED_KINDS:
-        if not req.allow_extrapolation:
-            raise PreflightError(
-                f"{plan.profile.id} is outside the force model's training ranges: its comfort "
-                f"forces are extrapolated; pass --allow-extrapolation to lift on the "
-                f"{req.robot_kind} robot anyway"
-            )
-        warnings.append("comfort forces extrapolated (allowed with --allow-extrapolation)")
-    limits = default_limits(
-        plan.trajectory.forces, chest_n=req.chest_limit_n, armpit_n=req.armpit_limit_n
-    )
+    limits, warnings = _judge(req, plan)
     clock: RealtimeClock | SimulatedClock = (
         SimulatedClock() if req.speed == "max" else RealtimeClock()
     )

@@ -21,6 +21,7 @@ import math
 from dataclasses import dataclass
 
 from liftcli.errors import InputError
+from liftcli.numbers import distinct
 from liftcli.robot.interface import Flag, RobotState, Setpoint
 from liftcli.statics import ComfortForces
 
@@ -140,13 +141,17 @@ class SafetyMonitor:
             ("chest-force", "chest", state.chest_n, lim.chest_n),
             ("armpit-force", "armpit", state.armpit_n, lim.armpit_n),
         ):
-            if not math.isfinite(value) or value > limit:
-                return Trip(code, f"{name} force {value:.0f} N is above its limit {limit:.0f} N")
+            if not math.isfinite(value):
+                return Trip(code, f"{name} force reading is not a number ({value})")
+            if value > limit:
+                shown, lim = distinct(value, limit)
+                return Trip(code, f"{name} force {shown} N is above its limit {lim} N")
             if value > WARN_FRACTION * limit and code not in self._warned:
                 self._warned.add(code)
+                shown, share = distinct(value, WARN_FRACTION * limit)
                 self.warnings.append(
-                    f"{name} force {value:.0f} N passed {WARN_FRACTION:.0%} of its limit "
-                    f"{limit:.0f} N"
+                    f"{name} force {shown} N passed {WARN_FRACTION:.0%} of its limit "
+                    f"{limit:.0f} N ({share} N)"
                 )
         if setpoint is not None:
             for axis, err, limit, unit, scale in (

@@ -1,0 +1,349 @@
+"""One verdict on a planned lift: would a session run it, and run it to the end?
+
+Every check a session makes before the robot moves lives here, and ``trajectory generate``,
+``trajectory preview``, ``trajectory envelope`` and ``session run`` all report this verdict, so
+that a plan a session would refuse says so wherever it is shown. The checks, in the order a
+refusal reports them:
+
+1. **limits**: every axis stays inside the robot's workspace, speed and acceleration limits
+   (exact per cubic segment, :func:`liftcli.trajectory.limit_violations`; the envelope uses the
+   same closed forms vectorised). A speed or acceleration break names the shortest duration
+   that fits: keyframe positions do not depend on the duration (the compensation is evaluated
+   by lift phase), so speed scales with 1/T and acceleration with 1/T².
+2. **implausible**: a keyframe's statics posture breaks a human range of motion
+   (:func:`liftcli.plausibility.joint_range_flags`).
+3. **legs**: along the planned lift the care-receiver's legs must keep the feet on the pedal
+   with the knee at least :data:`KNEE_MARGIN_RAD` from straight. Where the knee straightens,
+   the passive leg's equilibrium ends and the mock's person (and a real one) lifts the feet:
+   a tracking error of a few millimetres there is a ``pose-infeasible`` stop.
+4. **forces**: the forces the model's person meets along the planned lift (the *forecast*:
+   the forward statics at the planned pose, which is what the mock computes with ideal
+   tracking) stay below :data:`FORECAST_FORCE_FRACTION` of the safety monitor's limits, the
+   fraction at which the monitor starts warning. The rest is the margin for tracking lag, the
+   cushion and sensor noise.
+
+The forecast is sampled at :data:`FORECAST_SAMPLES` points spread evenly over the lift (every
+0.25 s of the paper's 26 s lift; the five knots are among them). Everything here broadcasts over
+people: a single plan is a population of one, so the envelope and a session cannot disagree.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Any
+
+import numpy as np
+
+from liftcli.body import Body
+from liftcli.errors import LimitViolationError
+from liftcli.numbers import distinct
+from liftcli.robotconfig import AXES, RobotConfig
+from liftcli.session.safety import (
+    ARMPIT_LIMIT_FACTOR,
+    ARMPIT_LIMIT_MARGIN_N,
+    CHEST_LIMIT_FACTOR,
+    WARN_FRACTION,
+    SafetyLimits,
+    default_limits,
+)
+from liftcli.statics import forward_arrays
+from liftcli.trajectory import (
+    DURATION_RANGE_S,
+    Trajectory,
+    Violation,
+    limit_violations,
+    pchip_knot_velocities,
+    segment_peaks,
+)
+
+FORECAST_SAMPLES = 105  # every 1/104 of the lift: 0.25 s at 26 s, the knots included
+KNEE_MARGIN_RAD = math.radians(5.0)
+FORECAST_FORCE_FRACTION = WARN_FRACTION
+DURATION_STEP_S = 0.1  # the shortest duration is rounded up to this
+
+
+class ProblemKind(StrEnum):
+    LIMITS = "limits"
+    IMPLAUSIBLE = "implausible"
+    LEGS = "legs"
+    FORCES = "forces"
+
+
+MEASURE_ADVICE = (
+    "measure this person's comfort forces and pass them with --forces FILE, or train the force "
+    "model on a cohort that includes people like them (liftcli model train)"
+)
+
+
+@dataclass(frozen=True)
+class Problem:
+    kind: ProblemKind
+    message: str
+    advice: str
+
+    def line(self) -> str:
+        return f"{self.message}; {self.advice}"
+
+    def to_dict(self) -> dict[str, str]:
+        return {"kind": str(self.kind), "message": self.message, "advice": self.advice}
+
+
+@dataclass(frozen=True)
+class Forecast:
+    """The model's person along the planned lift (ideal tracking), arrays over people."""
+
+    t_s: np.ndarray  # (S,)
+    chest_n: np.ndarray  # (P, S), NaN where the legs cannot follow
+    armpit_n: np.ndarray  # (P, S)
+    knee_flexion_rad: np.ndarray  # (P, S)
+    feasible: np.ndarray  # (P, S) bool
+
+    def legs_ok(self) -> np.ndarray:
+        return self.feasible.all(axis=-1) & (
+            np.nan_to_num(self.knee_flexion_rad, nan=-math.inf).min(axis=-1) >= KNEE_MARGIN_RAD
+        )
+
+
+def forecast_arrays(
+    body: Body,
+    robot: RobotConfig,
+    t_knots_s: np.ndarray,
+    raw_knots: np.ndarray,
+    hand_knots_n: np.ndarray,
+) -> Forecast:
+    """The forward statics along the lift for P people: ``raw_knots`` (P, 5, 3) are the
+    uncompensated keyframes, ``hand_knots_n`` (P, 5) the hands' share at each knot.
+
+    With ideal tracking the mock's person sees exactly the raw (uncompensated) PCHIP through
+    the keyframes (``liftcli.robot.person``: the compensation between knots is the ratio of
+    the planned to that raw curve), and the hands' share interpolated linearly in time.
+    """
+    t = np.linspace(t_knots_s[0], t_knots_s[-1], FORECAST_SAMPLES)
+    pos = _hermite_positions(t_knots_s, raw_knots, pchip_knot_velocities(t_knots_s, raw_knots), t)
+    hands = np.stack([np.interp(t, t_knots_s, h) for h in hand_knots_n])  # (P, S)
+    chest, armpit, _, _, feasible = forward_arrays(
+        body, robot, pos[..., 0], pos[..., 1], pos[..., 2], hands
+    )
+    knee = _knee_flexion(body, robot, pos)
+    return Forecast(t, chest, armpit, knee, feasible)
+
+
+def _hermite_positions(
+    t_knots: np.ndarray, y: np.ndarray, dy: np.ndarray, t: np.ndarray
+) -> np.ndarray:
+    """:func:`liftcli.trajectory.hermite_eval`'s position for a batch: y, dy (P, n, 3) at t (S,)."""
+    idx = np.clip(np.searchsorted(t_knots, t, side="right") - 1, 0, len(t_knots) - 2)
+    h = (t_knots[idx + 1] - t_knots[idx])[:, None]  # (S, 1)
+    s = ((t - t_knots[idx]) / h[:, 0])[:, None]
+    s2, s3 = s * s, s * s * s
+    y0, y1, m0, m1 = y[:, idx], y[:, idx + 1], dy[:, idx], dy[:, idx + 1]
+    return np.asarray(
+        (2 * s3 - 3 * s2 + 1) * y0
+        + (s3 - 2 * s2 + s) * h * m0
+        + (-2 * s3 + 3 * s2) * y1
+        + (s3 - s2) * h * m1
+    )
+
+
+def _knee_flexion(body: Body, robot: RobotConfig, pos: np.ndarray) -> np.ndarray:
+    """The flexed branch's knee angle at holder poses ``pos`` (..., 3)."""
+    from liftcli.statics import holder_offset_m
+
+    off_x, off_y = holder_offset_m(body, pos[..., 2])
+    dx = pos[..., 0] - off_x - robot.ankle_x_m
+    dy = pos[..., 1] - off_y - robot.ankle_y_m
+    dist = np.hypot(dx, dy)
+    l1, l2 = body.calf_length_m, body.thigh_length_m
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos_knee = (l1 * l1 + l2 * l2 - dist * dist) / (2 * l1 * l2)
+        inner = np.arccos(np.where(np.abs(cos_knee) <= 1, cos_knee, np.nan))
+    return np.asarray(math.pi - inner)  # 0 straight, positive flexed
+
+
+def hand_share_arrays(body: Body, raw_alpha_rad: Any, forces: np.ndarray) -> np.ndarray:
+    """What the hands carry at each knot: 0.904 G minus the sensed forces' vertical share."""
+    fc, fa, fy = forces[..., 0], forces[..., 1], forces[..., 3]
+    carried = fy + fc * np.cos(raw_alpha_rad) + fa * np.sin(raw_alpha_rad)
+    return np.asarray(body.modelled_weight_n - carried)
+
+
+def default_limit_arrays(forces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`liftcli.session.safety.default_limits`, over people: forces (P, 5, 4)."""
+    max_chest = forces[..., 0].max(axis=-1)
+    max_armpit = forces[..., 1].max(axis=-1)
+    armpit = np.maximum(ARMPIT_LIMIT_FACTOR * max_armpit, max_armpit + ARMPIT_LIMIT_MARGIN_N)
+    return CHEST_LIMIT_FACTOR * max_chest, armpit
+
+
+def shortest_duration_s(
+    duration_s: float, speed_max: np.ndarray, accel_max: np.ndarray, robot: RobotConfig
+) -> np.ndarray:
+    """The shortest lift (s) whose peaks fit the robot, from the peaks at ``duration_s``:
+    peaks (..., 3) per axis; speed scales with 1/T and acceleration with 1/T²."""
+    lims = [robot.axis(a) for a in AXES]
+    speed = np.array([lim.max_speed for lim in lims])
+    accel = np.array([lim.max_accel for lim in lims])
+    with np.errstate(invalid="ignore"):
+        ratio = np.maximum(speed_max / speed, np.sqrt(accel_max / accel)).max(axis=-1)
+    raw = duration_s * ratio
+    return np.asarray(np.ceil(raw / DURATION_STEP_S - 1e-9) * DURATION_STEP_S)
+
+
+# ---------------------------------------------------------------------------------------------
+# One plan.
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """What a session would do with a plan, and why."""
+
+    problems: tuple[Problem, ...]
+    limits: SafetyLimits
+    peak_chest_n: float  # the forecast's peaks along the lift
+    peak_armpit_n: float
+    min_knee_flexion_rad: float
+    shortest_duration_s: float
+    notes: tuple[str, ...] = field(default=())  # conditioning and the like: for the JSON only
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+    def refusal(self) -> str:
+        """One line: the first problem and what to do, with a count of the others."""
+        if not self.problems:
+            return ""
+        more = f" (and {len(self.problems) - 1} more)" if len(self.problems) > 1 else ""
+        return self.problems[0].line() + more
+
+    @property
+    def chest_margin(self) -> float:
+        """How far below the chest limit the forecast stays, as a share of the limit."""
+        return 1.0 - self.peak_chest_n / self.limits.chest_n
+
+    @property
+    def armpit_margin(self) -> float:
+        return 1.0 - self.peak_armpit_n / self.limits.armpit_n
+
+    def summary(self) -> str:
+        if self.ok:
+            return "a session would run this lift"
+        return f"a session would refuse this lift: {self.refusal()}"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "ok": self.ok,
+            "summary": self.summary(),
+            "problems": [p.to_dict() for p in self.problems],
+            "chest_limit_n": self.limits.chest_n,
+            "armpit_limit_n": self.limits.armpit_n,
+            "forecast_peak_chest_n": self.peak_chest_n,
+            "forecast_peak_armpit_n": self.peak_armpit_n,
+            "forecast_min_knee_flexion_deg": math.degrees(self.min_knee_flexion_rad),
+            "shortest_duration_s": self.shortest_duration_s,
+        }
+
+    def raise_for_limits(self) -> None:
+        """A plan outside the robot's limits is bad input wherever it is made."""
+        for p in self.problems:
+            if p.kind is ProblemKind.LIMITS:
+                raise LimitViolationError(p.line())
+
+
+def judge(
+    traj: Trajectory,
+    robot: RobotConfig,
+    *,
+    chest_limit_n: float | None = None,
+    armpit_limit_n: float | None = None,
+) -> Verdict:
+    """The verdict on one trajectory (its forces give the default safety limits)."""
+    limits = default_limits(traj.forces, chest_n=chest_limit_n, armpit_n=armpit_limit_n)
+    body = Body(traj.profile.height_m, traj.profile.weight_kg)
+    forces = np.array([[f.as_tuple() for f in traj.forces]])  # (1, 5, 4)
+    raw = np.array([[[k.raw.x_m, k.raw.y_m, k.raw.alpha_rad] for k in traj.keyframes]])
+    hands = hand_share_arrays(body, raw[..., 2], forces)
+    fc = forecast_arrays(body, robot, traj.knot_times_s, raw, hands)
+    speed, accel = segment_peaks(traj.knot_times_s, traj.knot_values, traj.knot_velocities)
+    shortest = float(shortest_duration_s(traj.duration_s, speed, accel, robot))
+    problems: list[Problem] = []
+    violations = limit_violations(traj, robot)
+    if violations:
+        problems.append(_limits_problem(violations, shortest))
+    if traj.implausible:
+        more = f" (and {len(traj.implausible) - 1} more)" if len(traj.implausible) > 1 else ""
+        problems.append(
+            Problem(
+                ProblemKind.IMPLAUSIBLE,
+                f"{traj.implausible[0].message}{more}: the lift would put the care-receiver in "
+                "an implausible posture",
+                MEASURE_ADVICE,
+            )
+        )
+    if not bool(fc.legs_ok()[0]):
+        problems.append(_legs_problem(fc))
+    peak_chest = float(np.fmax.reduce(fc.chest_n[0]))  # NaN only where no sample is feasible
+    peak_armpit = float(np.fmax.reduce(fc.armpit_n[0]))
+    for name, peak, limit, flag in (
+        ("chest", peak_chest, limits.chest_n, "--chest-limit"),
+        ("armpit", peak_armpit, limits.armpit_n, "--armpit-limit"),
+    ):
+        if math.isfinite(peak) and peak > FORECAST_FORCE_FRACTION * limit:
+            i = int(np.nanargmax(fc.chest_n if name == "chest" else fc.armpit_n))
+            shown, share = distinct(peak, FORECAST_FORCE_FRACTION * limit, 1)
+            problems.append(
+                Problem(
+                    ProblemKind.FORCES,
+                    f"along the planned lift the {name} force would reach {shown} N at "
+                    f"t = {fc.t_s[i]:.2f} s, above {share} N, {FORECAST_FORCE_FRACTION:.0%} of "
+                    f"its limit {limit:.1f} N (the monitor's margin for tracking and noise)",
+                    f"{MEASURE_ADVICE}; a clinician may set a higher {flag}",
+                )
+            )
+    notes = tuple(f.message for f in traj.findings if f.kind != "implausible")
+    knee = fc.knee_flexion_rad[0]
+    return Verdict(
+        problems=tuple(problems),
+        limits=limits,
+        peak_chest_n=peak_chest,
+        peak_armpit_n=peak_armpit,
+        min_knee_flexion_rad=float(np.fmin.reduce(knee)),
+        shortest_duration_s=shortest,
+        notes=notes,
+    )
+
+
+def _limits_problem(violations: list[Violation], shortest_s: float) -> Problem:
+    first = violations[0]
+    more = f" (and {len(violations) - 1} more)" if len(violations) > 1 else ""
+    if all(v.quantity != "position" for v in violations):
+        _lo, hi = DURATION_RANGE_S
+        if shortest_s <= hi:
+            advice = f"lengthen the lift to at least {shortest_s:g} s (--duration {shortest_s:g})"
+        else:
+            advice = f"no lift up to {hi:g} s fits this robot's speed limits"
+        return Problem(ProblemKind.LIMITS, first.message() + more, advice)
+    return Problem(
+        ProblemKind.LIMITS,
+        first.message() + more,
+        "this robot's workspace cannot hold this person's lift: check the robot's "
+        f"configuration (--robot-config), or {MEASURE_ADVICE}",
+    )
+
+
+def _legs_problem(fc: Forecast) -> Problem:
+    feasible = fc.feasible[0]
+    knee = fc.knee_flexion_rad[0]
+    if not feasible.all():
+        i = int(np.flatnonzero(~feasible)[0])
+        what = f"at t = {fc.t_s[i]:.2f} s the care-receiver's legs cannot follow the holder"
+    else:
+        i = int(np.nanargmin(knee))
+        what = (
+            f"at t = {fc.t_s[i]:.2f} s the knee would straighten to {math.degrees(knee[i]):.1f} "
+            f"deg of flexion, within {math.degrees(KNEE_MARGIN_RAD):.0f} deg of straight, "
+            "where a few millimetres of tracking lift the feet off the pedal"
+        )
+    return Problem(ProblemKind.LEGS, what, MEASURE_ADVICE)
