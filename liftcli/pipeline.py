@@ -92,7 +92,7 @@ def plan(
     source = resolve_forces(profile, forces_path, model_path)
     try:
         traj = build_trajectory(profile, source.forces, robot, duration_s)
-        verdict = judge(traj, robot)
+        verdict = judge(traj, robot, measured=forces_path is not None)
         verdict.raise_for_limits()
     except LiftError as exc:
         if source.in_training_range is False:

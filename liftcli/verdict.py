@@ -18,9 +18,10 @@ refusal reports them:
    a tracking error of a few millimetres there is a ``pose-infeasible`` stop.
 4. **forces**: the forces the model's person meets along the planned lift (the *forecast*:
    the forward statics at the planned pose, which is what the mock computes with ideal
-   tracking) stay below :data:`FORECAST_FORCE_FRACTION` of the safety monitor's limits, the
-   fraction at which the monitor starts warning. The rest is the margin for tracking lag, the
-   cushion and sensor noise.
+   tracking) stay below :data:`FORECAST_FORCE_FRACTION` of the safety monitor's default limits,
+   the fraction at which the monitor starts warning. The rest is the margin for tracking lag,
+   the cushion and sensor noise. A limit a clinician sets (``--chest-limit``) only has to lie
+   above the forecast.
 
 The forecast is sampled at :data:`FORECAST_SAMPLES` points spread evenly over the lift (every
 0.25 s of the paper's 26 s lift; the five knots are among them). Everything here broadcasts over
@@ -74,6 +75,10 @@ class ProblemKind(StrEnum):
 MEASURE_ADVICE = (
     "measure this person's comfort forces and pass them with --forces FILE, or train the force "
     "model on a cohort that includes people like them (liftcli model train)"
+)
+REMEASURE_ADVICE = (
+    "these measured forces do not make a lift the robot can run for this person: measure them "
+    "again, or check the profile's height and weight"
 )
 
 
@@ -188,7 +193,7 @@ def shortest_duration_s(
     with np.errstate(invalid="ignore"):
         ratio = np.maximum(speed_max / speed, np.sqrt(accel_max / accel)).max(axis=-1)
     raw = duration_s * ratio
-    return np.asarray(np.ceil(raw / DURATION_STEP_S - 1e-9) * DURATION_STEP_S)
+    return np.asarray(np.round(np.ceil(raw / DURATION_STEP_S - 1e-9) * DURATION_STEP_S, 6))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -258,8 +263,11 @@ def judge(
     *,
     chest_limit_n: float | None = None,
     armpit_limit_n: float | None = None,
+    measured: bool = False,
 ) -> Verdict:
-    """The verdict on one trajectory (its forces give the default safety limits)."""
+    """The verdict on one trajectory (its forces give the default safety limits).
+    ``measured``: the forces came from a file, not from the force model (it changes the advice)."""
+    advice = REMEASURE_ADVICE if measured else MEASURE_ADVICE
     limits = default_limits(traj.forces, chest_n=chest_limit_n, armpit_n=armpit_limit_n)
     body = Body(traj.profile.height_m, traj.profile.weight_kg)
     forces = np.array([[f.as_tuple() for f in traj.forces]])  # (1, 5, 4)
@@ -271,7 +279,7 @@ def judge(
     problems: list[Problem] = []
     violations = limit_violations(traj, robot)
     if violations:
-        problems.append(_limits_problem(violations, shortest))
+        problems.append(_limits_problem(violations, shortest, advice))
     if traj.implausible:
         more = f" (and {len(traj.implausible) - 1} more)" if len(traj.implausible) > 1 else ""
         problems.append(
@@ -279,27 +287,35 @@ def judge(
                 ProblemKind.IMPLAUSIBLE,
                 f"{traj.implausible[0].message}{more}: the lift would put the care-receiver in "
                 "an implausible posture",
-                MEASURE_ADVICE,
+                advice,
             )
         )
     if not bool(fc.legs_ok()[0]):
-        problems.append(_legs_problem(fc))
+        problems.append(_legs_problem(fc, advice))
     peak_chest = float(np.fmax.reduce(fc.chest_n[0]))  # NaN only where no sample is feasible
     peak_armpit = float(np.fmax.reduce(fc.armpit_n[0]))
-    for name, peak, limit, flag in (
-        ("chest", peak_chest, limits.chest_n, "--chest-limit"),
-        ("armpit", peak_armpit, limits.armpit_n, "--armpit-limit"),
+    for name, peak, limit, flag, given in (
+        ("chest", peak_chest, limits.chest_n, "--chest-limit", chest_limit_n is not None),
+        ("armpit", peak_armpit, limits.armpit_n, "--armpit-limit", armpit_limit_n is not None),
     ):
-        if math.isfinite(peak) and peak > FORECAST_FORCE_FRACTION * limit:
+        # A default limit keeps the monitor's margin above the forecast; a limit a clinician
+        # set is theirs to place, and only a forecast beyond it is refused.
+        fraction = 1.0 if given else FORECAST_FORCE_FRACTION
+        if math.isfinite(peak) and peak > fraction * limit:
             i = int(np.nanargmax(fc.chest_n if name == "chest" else fc.armpit_n))
-            shown, share = distinct(peak, FORECAST_FORCE_FRACTION * limit, 1)
+            shown, share = distinct(peak, fraction * limit, 1)
+            where = (
+                f"its limit {share} N"
+                if given
+                else f"{share} N, {fraction:.0%} of its limit {limit:.1f} N (the monitor's "
+                "margin for tracking and noise)"
+            )
             problems.append(
                 Problem(
                     ProblemKind.FORCES,
                     f"along the planned lift the {name} force would reach {shown} N at "
-                    f"t = {fc.t_s[i]:.2f} s, above {share} N, {FORECAST_FORCE_FRACTION:.0%} of "
-                    f"its limit {limit:.1f} N (the monitor's margin for tracking and noise)",
-                    f"{MEASURE_ADVICE}; a clinician may set a higher {flag}",
+                    f"t = {fc.t_s[i]:.2f} s, above {where}",
+                    f"{advice}; a clinician may set a higher {flag}",
                 )
             )
     notes = tuple(f.message for f in traj.findings if f.kind != "implausible")
@@ -315,25 +331,25 @@ def judge(
     )
 
 
-def _limits_problem(violations: list[Violation], shortest_s: float) -> Problem:
+def _limits_problem(violations: list[Violation], shortest_s: float, advice: str) -> Problem:
     first = violations[0]
     more = f" (and {len(violations) - 1} more)" if len(violations) > 1 else ""
     if all(v.quantity != "position" for v in violations):
         _lo, hi = DURATION_RANGE_S
         if shortest_s <= hi:
-            advice = f"lengthen the lift to at least {shortest_s:g} s (--duration {shortest_s:g})"
+            longer = f"lengthen the lift to at least {shortest_s:g} s (--duration {shortest_s:g})"
         else:
-            advice = f"no lift up to {hi:g} s fits this robot's speed limits"
-        return Problem(ProblemKind.LIMITS, first.message() + more, advice)
+            longer = f"no lift up to {hi:g} s fits this robot's speed limits"
+        return Problem(ProblemKind.LIMITS, first.message() + more, longer)
     return Problem(
         ProblemKind.LIMITS,
         first.message() + more,
         "this robot's workspace cannot hold this person's lift: check the robot's "
-        f"configuration (--robot-config), or {MEASURE_ADVICE}",
+        f"configuration (--robot-config), or {advice}",
     )
 
 
-def _legs_problem(fc: Forecast) -> Problem:
+def _legs_problem(fc: Forecast, advice: str) -> Problem:
     feasible = fc.feasible[0]
     knee = fc.knee_flexion_rad[0]
     if not feasible.all():
@@ -346,4 +362,4 @@ def _legs_problem(fc: Forecast) -> Problem:
             f"deg of flexion, within {math.degrees(KNEE_MARGIN_RAD):.0f} deg of straight, "
             "where a few millimetres of tracking lift the feet off the pedal"
         )
-    return Problem(ProblemKind.LEGS, what, MEASURE_ADVICE)
+    return Problem(ProblemKind.LEGS, what, advice)

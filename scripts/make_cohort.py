@@ -26,7 +26,7 @@ for 10 % mean absolute error). Height does not enter: two anchors 9 mm apart can
 Twenty pseudo-subjects cover the published ranges as a jittered 4 x 5 grid (4 heights, 5 weights;
 seeded): the paper states the ranges, not how height and weight go together in its cohort, and
 a cohort that covers the whole rectangle lets the extrapolation guard treat the whole published
-range as seen (every point of it lies within 0.21 of the ranges from a subject; the guard's limit
+range as seen (every point of it lies within 0.23 of the ranges from a subject; the guard's limit
 is 0.25). Points on an edge stay on it, so the ranges are exactly the published ones; the others
 move by up to 15 % of the grid's spacing. Sex is not a column (the paper found no effect of
 gender); the four lightest of the shortest stand for the four women. Each force gets

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -15,8 +16,15 @@ from typer.testing import CliRunner
 
 import liftcli.forces
 from liftcli.cli.app import app
-from liftcli.forces.cohort import bundled_cohort_path
-from liftcli.forces.model import MODEL_FILE, load_model, predict
+from liftcli.forces.cohort import bundled_cohort_path, read_cohort_csv
+from liftcli.forces.model import (
+    DEFAULT_MAX_DISTANCE,
+    MODEL_FILE,
+    CohortSummary,
+    load_model,
+    predict,
+    save_model,
+)
 from liftcli.statics import FORCE_FIELDS
 
 COHORT = str(bundled_cohort_path())
@@ -31,6 +39,29 @@ def write_profile(folder: Path, pid: str, height_mm: float, weight_kg: float) ->
     (folder / f"{pid}.toml").write_text(
         f'schema = 1\nid = "{pid}"\nheight_mm = {height_mm}\nweight_kg = {weight_kg}\n'
     )
+
+
+# The bundled cohort covers its whole rectangle; a clinic's cohort without short heavy people
+# (these three pseudo-subjects left out) keeps the same ranges but leaves that corner empty.
+SHORT_HEAVY = ("D04", "D05", "D10")
+EMPTY_CORNER = ("1650", "83")  # height mm, weight kg
+
+
+@pytest.fixture(scope="module")
+def gappy_model_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The shipped network with the guard of the bundled cohort less SHORT_HEAVY."""
+    folder = tmp_path_factory.mktemp("gappy")
+    lines = bundled_cohort_path().read_text().splitlines()
+    clinic = folder / "clinic.csv"
+    clinic.write_text("\n".join(x for x in lines if x.split(",")[0] not in SHORT_HEAVY) + "\n")
+    cohort = read_cohort_csv(clinic)
+    assert len(cohort.subjects) == 17
+    assert (cohort.height_range_mm, cohort.weight_range_kg) == ((1650, 1820), (58, 83))
+    model = dataclasses.replace(load_model(), cohort=CohortSummary.of(cohort)).with_id()
+    save_model(model, folder / "m")
+    height_mm, weight_kg = map(float, EMPTY_CORNER)
+    assert float(model.nearest_distance(height_mm / 1000, weight_kg)) > DEFAULT_MAX_DISTANCE
+    return folder / "m"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -81,8 +112,10 @@ def test_a_cohort_without_split_column_trains_and_evaluates_on_the_drawn_split(
 def test_train_refuses_a_bad_cohort_naming_the_subject(runner: CliRunner, tmp_path: Path) -> None:
     pytest.importorskip("torch")
     lines = bundled_cohort_path().read_text().splitlines()
+    kept = [line for line in lines if line.split(",")[:4:3] != ["D07", "3"]]  # subject, posture
+    assert len(kept) == len(lines) - 1  # exactly D07's posture-3 row is gone
     bad = tmp_path / "clinic.csv"
-    bad.write_text("\n".join(line for line in lines if not line.startswith("D07,1707,63.6,3,")))
+    bad.write_text("\n".join(kept))
     line = assert_bad_input(invoke(runner, "model", "train", str(bad), "--out", str(tmp_path)))
     assert "subject D07" in line and "lacks posture 3" in line
     assert not (tmp_path / MODEL_FILE).exists()
@@ -220,21 +253,45 @@ def test_predict_json(runner: CliRunner) -> None:
 @pytest.mark.parametrize(
     "args",
     [
-        ["subject3"],
-        ["demo"],
-        ["--height-mm", "1610", "--weight-kg", "45.3"],
-        ["--height-mm", "1650", "--weight-kg", "83"],  # inside the ranges, far from everyone
+        ["demo"],  # an invented person inside the training range
+        ["--height-mm", "1650", "--weight-kg", "83"],  # corners: the grid cohort reaches them
+        ["--height-mm", "1820", "--weight-kg", "58"],
     ],
 )
-def test_predict_outside_the_cohort_warns_and_says_so_in_json(
+def test_predict_inside_the_cohort_does_not_warn(
     runner: CliRunner, profiles_dir: Path, args: list[str]
 ) -> None:
     result = invoke(
         runner, "model", "predict", *args, "--json", "--profiles-dir", str(profiles_dir)
     )
     assert result.exit_code == 0, result.stderr
+    assert result.stderr == ""
+    doc = json.loads(result.stdout)
+    assert doc["in_training_range"] is True and doc["warnings"] == []
+    table = invoke(runner, "model", "predict", *args, "--profiles-dir", str(profiles_dir))
+    assert table.exit_code == 0 and "EXTRAPOLATED" not in table.stdout
+
+
+@pytest.mark.parametrize(
+    ("args", "gappy"),
+    [
+        (["subject3"], False),
+        (["--height-mm", "1610", "--weight-kg", "45.3"], False),
+        (["--height-mm", EMPTY_CORNER[0], "--weight-kg", EMPTY_CORNER[1]], True),  # far
+    ],
+)
+def test_predict_outside_the_cohort_warns_and_says_so_in_json(
+    runner: CliRunner, profiles_dir: Path, gappy_model_dir: Path, args: list[str], gappy: bool
+) -> None:
+    if gappy:  # inside the ranges, far from every subject of the clinic's cohort
+        args = [*args, "--model", str(gappy_model_dir)]
+    result = invoke(
+        runner, "model", "predict", *args, "--json", "--profiles-dir", str(profiles_dir)
+    )
+    assert result.exit_code == 0, result.stderr
     assert result.stderr.startswith("liftcli: warning:")
     assert "extrapolated" in result.stderr
+    assert ("far from every subject" in result.stderr) is gappy
     doc = json.loads(result.stdout)
     assert doc["in_training_range"] is False and doc["warnings"]
     table = invoke(runner, "model", "predict", *args, "--profiles-dir", str(profiles_dir))
@@ -306,13 +363,19 @@ def test_generate_with_forces_file_keeps_in_training_range_null(
 
 
 def test_generate_far_from_the_cohort_warns_and_marks_the_json(
-    runner: CliRunner, profiles_dir: Path
+    runner: CliRunner, profiles_dir: Path, gappy_model_dir: Path
 ) -> None:
-    write_profile(profiles_dir, "corner", 1650, 83)
-    result = invoke(runner, "trajectory", "generate", "corner", "--profiles-dir", str(profiles_dir))
+    write_profile(profiles_dir, "corner", *map(float, EMPTY_CORNER))
+    args = ["trajectory", "generate", "corner", "--profiles-dir", str(profiles_dir)]
+    result = invoke(runner, *args, "--model", str(gappy_model_dir))
     assert result.exit_code == 0, result.stderr
     assert "far from every subject" in result.stderr
     assert json.loads(result.stdout)["in_training_range"] is False
+    # The bundled cohort reaches that corner: the shipped model does not warn there.
+    shipped = invoke(runner, *args)
+    assert shipped.exit_code == 0, shipped.stderr
+    assert "extrapolated" not in shipped.stderr
+    assert json.loads(shipped.stdout)["in_training_range"] is True
 
 
 def test_generate_failure_for_an_extrapolated_person_says_it_was_extrapolated(

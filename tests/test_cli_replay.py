@@ -9,13 +9,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import BUNDLED_PROFILES, EXAMPLES, assert_bad_input
+from conftest import BUNDLED_PROFILES, assert_bad_input
 from typer.testing import CliRunner
 
 from liftcli.cli.app import app
 
-FORCES = EXAMPLES / "forces" / "subject3.csv"
-PLAN = ["demo", "--forces", str(FORCES), "--profiles-dir", str(BUNDLED_PROFILES)]
+PLAN = ["demo", "--profiles-dir", str(BUNDLED_PROFILES)]
 
 
 def invoke(*args: str):  # type: ignore[no-untyped-def]
@@ -24,14 +23,16 @@ def invoke(*args: str):  # type: ignore[no-untyped-def]
 
 @pytest.fixture(scope="module")
 def sessions(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """Three recorded sessions: two complete 10 s lifts and one stopped early."""
+    """Three recorded sessions: two complete 15 s lifts and one stopped early (the demo's
+    shortest lift on the default robot is 14.7 s)."""
     root = tmp_path_factory.mktemp("logs")
     out = {}
     for name, extra in (("a", []), ("b", ["--control", "compliant"]),
                         ("stop", ["--fault", "chest-spike@3"])):  # fmt: skip
         path = root / "demo" / f"{name}.mcap"
-        invoke("session", "run", *PLAN, "--robot", "mock", "--speed", "max", "--duration", "10",
-               "--out", str(path), *extra)  # fmt: skip
+        result = invoke("session", "run", *PLAN, "--robot", "mock", "--speed", "max",
+                        "--duration", "15", "--out", str(path), *extra)  # fmt: skip
+        assert result.exit_code == (3 if name == "stop" else 0), result.stderr  # 3: stopped
         assert path.is_file()
         out[name] = path
     return out
@@ -42,8 +43,8 @@ def csvs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("csv")
     out = {}
     for name, duration, rate in (
-        ("ten", "10", "100"),
-        ("ten50", "10", "50"),
+        ("fifteen", "15", "100"),
+        ("fifteen50", "15", "50"),
         ("long", "26", "100"),
     ):
         path = root / f"{name}.csv"
@@ -143,7 +144,7 @@ def test_review_session_table(sessions: dict[str, Path], csvs: dict[str, Path]) 
     assert "protective-stop" in result.stdout and "time above each limit" in result.stdout
     stop = json.loads(invoke("review", str(sessions["stop"]), "--json").stdout)
     assert stop["time_above_limit_s"]["chest_n"]["seconds"] > 0
-    result = invoke("review", str(sessions["a"]), "--reference", str(csvs["ten"]))
+    result = invoke("review", str(sessions["a"]), "--reference", str(csvs["fifteen"]))
     assert result.exit_code == 0, result.stderr
     assert "average deviation" in result.stdout
 
@@ -157,7 +158,7 @@ def test_review_bad_inputs(
         invoke("review", str(sessions["a"]), "--reference", str(sessions["stop"]))
     )
     assert "same time span" in line
-    line = assert_bad_input(invoke("review", str(csvs["ten"])))
+    line = assert_bad_input(invoke("review", str(csvs["fifteen"])))
     assert "not an MCAP file" in line
     line = assert_bad_input(invoke("review", str(tmp_path / "none.mcap")))
     assert "no such file" in line
@@ -184,24 +185,24 @@ def test_review_refuses_a_malformed_csv_in_one_line(
     bad.write_text(text, encoding="utf-8")
     line = assert_bad_input(invoke("review", str(sessions["a"]), "--reference", str(bad)))
     assert message in line and bad.name in line
-    line = assert_bad_input(invoke("review", "compare", str(csvs["ten"]), str(bad)))
+    line = assert_bad_input(invoke("review", "compare", str(csvs["fifteen"]), str(bad)))
     assert message in line and bad.name in line
-    line = assert_bad_input(invoke("review", "compare", str(bad), str(csvs["ten"])))
+    line = assert_bad_input(invoke("review", "compare", str(bad), str(csvs["fifteen"])))
     assert message in line and bad.name in line
 
 
 def test_review_compare(csvs: dict[str, Path]) -> None:
-    result = invoke("review", "compare", str(csvs["ten"]), str(csvs["ten50"]), "--json")
+    result = invoke("review", "compare", str(csvs["fifteen"]), str(csvs["fifteen50"]), "--json")
     assert result.exit_code == 0, result.stderr
     doc = json.loads(result.stdout)
     assert doc["kind"] == "trajectory"
     devs = doc["reference"]["deviation_percent"]
     # the same lift sampled at 50 and 100 Hz: the same trajectory on the common grid
     assert all(v == pytest.approx(0.0, abs=1e-6) for v in devs.values())
-    assert np.isclose(doc["phases"][3]["t_end_s"], 10.0)
-    result = invoke("review", "compare", str(csvs["ten"]), str(csvs["ten50"]))
+    assert np.isclose(doc["phases"][3]["t_end_s"], 15.0)
+    result = invoke("review", "compare", str(csvs["fifteen"]), str(csvs["fifteen50"]))
     assert result.exit_code == 0 and "average deviation" in result.stdout
-    line = assert_bad_input(invoke("review", "compare", str(csvs["ten"]), str(csvs["long"])))
+    line = assert_bad_input(invoke("review", "compare", str(csvs["fifteen"]), str(csvs["long"])))
     assert "same time span" in line and "long.csv" in line
 
 

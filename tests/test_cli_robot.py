@@ -13,7 +13,7 @@ from collections.abc import Iterator
 from typing import Any
 
 import pytest
-from conftest import BUNDLED_PROFILES, EXAMPLES, REPO
+from conftest import BUNDLED_PROFILES, REPO
 from typer.testing import CliRunner
 
 from liftcli.cli.app import app
@@ -25,8 +25,6 @@ from liftcli.link.emulator import (
     mock_endpoint_factory,
 )
 from liftcli.pipeline import plan
-
-FORCES = EXAMPLES / "forces" / "subject3.csv"
 
 
 def invoke(args: list[str]) -> Any:
@@ -44,7 +42,7 @@ def assert_one_error_line(result: Any, *fragments: str) -> str:
 
 @pytest.fixture(scope="module")
 def demo_plan() -> Any:
-    return plan("demo", profiles_folder=BUNDLED_PROFILES, forces_path=FORCES, duration_s=10.0)
+    return plan("demo", profiles_folder=BUNDLED_PROFILES, duration_s=15.0)
 
 
 @pytest.fixture
@@ -65,7 +63,9 @@ def test_robot_group_lists_its_commands() -> None:
     assert "check" in result.stdout and "emulate" in result.stdout
 
 
-def test_check_reports_identity_limits_sensors_and_link(emulator: BackgroundEmulator) -> None:
+def test_check_reports_identity_limits_sensors_and_link(
+    emulator: BackgroundEmulator, demo_plan: Any
+) -> None:
     result = invoke(["robot", "check", "--port", emulator.socket_url, "--duration", "0.3"])
     assert result.exit_code == 0, result.stderr
     out = "\n".join(" ".join(line.split()) for line in result.stdout.splitlines())
@@ -74,8 +74,22 @@ def test_check_reports_identity_limits_sensors_and_link(emulator: BackgroundEmul
     assert "watchdog 100 ms; setpoints up to 1000 Hz" in out
     assert "sensors chest, armpit, foot x, foot y" in out
     assert "mode disabled, no fault" in out
-    assert "axis x -200 to 800 mm, 250 mm/s, 300 mm/s^2; now 478." in out
-    assert "axis alpha 0.0 to 80.0 deg, 15.0 deg/s, 30.0 deg/s^2; now 27." in out
+    # The emulated robot is the default one, holding the demo's start pose (C0); the readings
+    # carry the mock's encoder noise (0.05 mm, 0.01 deg).
+    x_axis, start = demo_plan.robot.x, demo_plan.trajectory.keyframes[0]
+    limits = {
+        "x": f"{x_axis.min * 1000:.0f} to {x_axis.max * 1000:.0f} mm, 250 mm/s, 300 mm/s^2",
+        "y": "300 to 1700 mm, 200 mm/s, 300 mm/s^2",
+        "alpha": "0.0 to 80.0 deg, 15.0 deg/s, 30.0 deg/s^2",
+    }
+    for axis, want, tol in (
+        ("x", start.x_m * 1000, 0.5),
+        ("y", start.y_m * 1000, 0.5),
+        ("alpha", start.alpha_deg, 0.1),
+    ):
+        found = re.search(rf"axis {axis} {re.escape(limits[axis])}; now (-?[\d.]+) (mm|deg)", out)
+        assert found is not None, (axis, out)
+        assert float(found.group(1)) == pytest.approx(want, abs=tol), axis
     assert "geometry ankle at (750, 80) mm, saddle 620 mm" in out
     assert "(not tared)" in out
     samples = re.search(r"samples 30 read in 0\.\d\d s at 100 Hz, (\d+) fresh", out)
@@ -97,7 +111,7 @@ def test_check_never_moves_or_tares_the_robot(emulator: BackgroundEmulator) -> N
 
 
 def test_check_fails_a_lossy_link_with_exit_2() -> None:
-    p_ = plan("demo", profiles_folder=BUNDLED_PROFILES, forces_path=FORCES, duration_s=10.0)
+    p_ = plan("demo", profiles_folder=BUNDLED_PROFILES, duration_s=15.0)
     faults = (LinkFault("drop", 0.0, 0.5),)
     with BackgroundEmulator(mock_endpoint_factory(p_), faults=faults, seed=3) as emu:
         result = invoke(["robot", "check", "--port", emu.socket_url, "--duration", "1"])
@@ -223,7 +237,7 @@ def test_emulate_serves_until_sigterm_and_keeps_listening() -> None:
     """The emulator as users run it: a process that serves session after session."""
     cmd = [
         sys.executable, "-m", "liftcli", "robot", "emulate", "--listen", "tcp://127.0.0.1:0",
-        "--forces", str(FORCES), "--profiles-dir", str(BUNDLED_PROFILES), "--duration", "10",
+        "--profiles-dir", str(BUNDLED_PROFILES), "--duration", "15",
     ]  # fmt: skip
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)  # fmt: skip

@@ -10,14 +10,13 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import EXAMPLES, SESSION_RUN
+from conftest import SESSION_RUN
 from typer.testing import CliRunner
 
 from liftcli.cli.app import app
 from liftcli.recording.writer import SessionRecorder
 from liftcli.robot.interface import RobotState
 
-FORCES = EXAMPLES / "forces" / "subject3.csv"
 BASE = [*SESSION_RUN, "--speed", "max"]
 
 
@@ -67,7 +66,13 @@ def test_unknown_robot_and_profile(tmp_path: Path) -> None:
     result = invoke(["session", "run", "nobody", *SESSION_RUN[3:]])
     assert result.exit_code == 2
     assert "profile 'nobody' not found" in one_error_line(result)
-    result = invoke(["session", "run", "demo", "--forces", str(FORCES)])
+    result = invoke(
+        [
+            "session",
+            "run",
+            "demo",
+        ]
+    )
     assert result.exit_code == 2 and "--robot" in one_error_line(result)
 
 
@@ -81,16 +86,16 @@ def test_an_existing_out_file_is_refused(tmp_path: Path) -> None:
 
 
 def test_plain_lines_without_a_terminal(tmp_path: Path) -> None:
-    result = invoke([*BASE, "--duration", "10", "--out", str(tmp_path / "a.mcap")])
+    result = invoke([*BASE, "--duration", "15", "--out", str(tmp_path / "a.mcap")])
     assert result.exit_code == 0, result.stderr
     out = result.stdout
     assert "[   0.00 s] start: profile demo" in out
     assert "phase: rising (C1-C2)" in out
     status = [ln for ln in out.splitlines() if "% " in ln and "chest " in ln]
     assert len(status) >= 10  # one per second of lift
-    assert "completed: demo, 10 s lift; recorded" in out
+    assert "completed: demo, 15 s lift; recorded" in out
     assert "loop (simulated clock)" in out
-    quiet = invoke([*BASE, "--duration", "10", "--quiet", "--out", str(tmp_path / "b.mcap")])
+    quiet = invoke([*BASE, "--duration", "15", "--quiet", "--out", str(tmp_path / "b.mcap")])
     assert quiet.exit_code == 0
     assert not [ln for ln in quiet.stdout.splitlines() if "% " in ln and "chest " in ln]
     assert "phase: rising (C1-C2)" in quiet.stdout
@@ -108,7 +113,7 @@ def test_the_live_display_on_a_terminal(tmp_path: Path, monkeypatch: pytest.Monk
         [
             *BASE,
             "--duration",
-            "10",
+            "15",
             "--fault",
             "chest-spike:300@5",
             "--out",
@@ -134,7 +139,7 @@ def test_the_live_display_on_a_terminal(tmp_path: Path, monkeypatch: pytest.Monk
 def test_protective_stop_message_names_reason_and_recording(tmp_path: Path) -> None:
     out = tmp_path / "stop.mcap"
     result = invoke(
-        [*BASE, "--duration", "10", "--quiet", "--fault", "chest-spike@5", "--out", str(out)]
+        [*BASE, "--duration", "15", "--quiet", "--fault", "chest-spike@5", "--out", str(out)]
     )
     assert result.exit_code == 3
     line = one_error_line(result)
@@ -147,7 +152,7 @@ def test_logs_info_and_recover(tmp_path: Path) -> None:
     out = tmp_path / "s.mcap"
     assert (
         invoke(
-            [*BASE, "--duration", "10", "--quiet", "--fault", "axis-fault:x@4", "--out", str(out)]
+            [*BASE, "--duration", "15", "--quiet", "--fault", "axis-fault:x@4", "--out", str(out)]
         ).exit_code
         == 3
     )
@@ -155,7 +160,7 @@ def test_logs_info_and_recover(tmp_path: Path) -> None:
     assert info.exit_code == 0, info.stderr
     text = info.stdout
     assert f"{out}: complete, indexed" in text
-    assert "profile demo (1610 mm, 45.3 kg)" in text
+    assert "profile demo (1740 mm, 70 kg)" in text
     assert "robot mock (in-process); position control at 100 Hz, max speed" in text
     assert "faults: axis-fault:x@4" in text
     assert "outcome: protective-stop at t = " in text and "axis x is" in text

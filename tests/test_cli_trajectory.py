@@ -15,16 +15,26 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import EXAMPLES, assert_bad_input, snapshot
+from conftest import EXAMPLES, REPO, assert_bad_input, snapshot
 from typer.testing import CliRunner
 
 from liftcli import export
+from liftcli.body import Body
 from liftcli.cli.app import app
 
 GOLDEN_CSV = Path(__file__).resolve().parent / "golden" / "subject3_trajectory.csv"
+GOLDEN_JSON = GOLDEN_CSV.with_suffix(".json")
 SUBJECT3_FORCES = EXAMPLES / "forces" / "subject3.csv"
 HEADER = "posture,chest_n,armpit_n,foot_x_n,foot_y_n"
 ROWS = SUBJECT3_FORCES.read_text(encoding="utf-8").splitlines()[1:]
+# Subject 3's lift on Table 5's forces: the knee straightens to 3.7 deg of flexion at C1, within
+# the verdict's 5 deg of straight, so a session would refuse it and generate says so on stderr.
+REFUSAL = (
+    "liftcli: warning: a session would refuse this lift: at t = 5.00 s the knee would "
+    "straighten to 3.7 deg of flexion, within 5 deg of straight, where a few millimetres of "
+    "tracking lift the feet off the pedal; these measured forces do not make a lift the robot "
+    "can run for this person: measure them again, or check the profile's height and weight"
+)
 
 
 def _generate(profiles_dir: Path, *args: str) -> list[str]:
@@ -50,9 +60,38 @@ def test_generate_csv_is_the_golden_file(
     want = export.read_trajectory_csv(GOLDEN_CSV)
     for name in export.CSV_COLUMNS:
         np.testing.assert_allclose(got[name], want[name], rtol=1e-8, atol=1e-12)
-    # Subject 3's posture 3 is ill-conditioned: one warning line, and the file is still written.
-    warnings = result.stderr.splitlines()
-    assert warnings and all(w.startswith("liftcli: warning: posture ") for w in warnings)
+    # Subject 3's knee comes within 5 deg of straight at C1: a session would refuse the lift.
+    # That verdict is the one warning line, and the file is still written.
+    assert result.stderr.splitlines() == [REFUSAL]
+
+
+def _assert_close(got: object, want: object, where: str = "$") -> None:
+    if isinstance(want, dict):
+        assert isinstance(got, dict) and list(got) == list(want), where
+        for key in want:
+            _assert_close(got[key], want[key], f"{where}.{key}")
+    elif isinstance(want, list):
+        assert isinstance(got, list) and len(got) == len(want), where
+        for i, (g, w) in enumerate(zip(got, want, strict=True)):
+            _assert_close(g, w, f"{where}[{i}]")
+    elif isinstance(want, float) and not isinstance(want, bool):
+        assert isinstance(got, int | float), where
+        assert got == pytest.approx(want, rel=1e-9, abs=1e-12), where
+    else:
+        assert got == want, where
+
+
+def test_generate_json_is_the_golden_document(
+    runner: CliRunner, profiles_dir: Path, tmp_path: Path
+) -> None:
+    """What generate writes is the document tests/test_export.py pins, verdict included."""
+    out = tmp_path / "lift.json"
+    result = runner.invoke(app, _generate(profiles_dir, "--rate", "10", "--out", str(out)))
+    assert result.exit_code == 0, result.stderr
+    got = json.loads(out.read_text(encoding="utf-8"))
+    want = json.loads(GOLDEN_JSON.read_text(encoding="utf-8"))
+    got["liftcli_version"] = want["liftcli_version"]
+    _assert_close(got, want)
 
 
 def test_generate_json_to_file_and_stdout(
@@ -64,11 +103,107 @@ def test_generate_json_to_file_and_stdout(
     doc = json.loads(out.read_text(encoding="utf-8"))
     assert len(doc["samples"]["t_s"]) == 2601  # 100 Hz default
     assert [k["t_s"] for k in doc["keyframes"]] == [0.0, 5.0, 10.0, 18.0, 26.0]
-    printed = runner.invoke(app, _generate(profiles_dir))
-    assert printed.exit_code == 0, printed.stderr
-    assert json.loads(printed.stdout) == doc  # stdout holds the JSON and nothing else
-    assert "liftcli: warning" not in printed.stdout
-    assert printed.stderr.startswith("liftcli: warning: posture 3:")
+    assert doc["verdict"]["ok"] is False
+    assert [p["kind"] for p in doc["verdict"]["problems"]] == ["legs"]
+    assert REFUSAL.endswith(doc["verdict"]["summary"])
+    # Not a terminal (the runner's stdout is a pipe): the JSON, with or without --json.
+    for extra in ([], ["--json"]):
+        printed = runner.invoke(app, _generate(profiles_dir, *extra))
+        assert printed.exit_code == 0, printed.stderr
+        assert json.loads(printed.stdout) == doc  # stdout holds the JSON and nothing else
+        assert "liftcli: warning" not in printed.stdout
+        assert printed.stderr.splitlines() == [REFUSAL]
+
+
+def test_generate_keeps_conditioning_off_stderr(
+    runner: CliRunner, profiles_dir: Path, tmp_path: Path
+) -> None:
+    """A poorly determined keyframe is a warning entry in the JSON, not a line on stderr."""
+    body = Body(1.610, 45.3)
+    threshold_n = (
+        body.foot_weight_n
+        + body.calf_weight_n
+        + body.thigh_com_from_hip_m / body.thigh_length_m * body.thigh_weight_n
+    )
+    posture3 = ROWS[3].split(",")
+    # Just below the threshold G0 + G1 + (l22 / l2) G2 the thigh's balance nearly cancels at C3:
+    # the knee still flexes, but a 1 % change of the force swings the thigh.
+    posture3[4] = f"{threshold_n * 0.99:.4f}"
+    forces = tmp_path / "ill.csv"
+    forces.write_text("\n".join([HEADER, *ROWS[:3], ",".join(posture3), ROWS[4]]) + "\n")
+    args = ["trajectory", "generate", "subject3", "--forces", str(forces)]
+    result = runner.invoke(app, [*args, "--profiles-dir", str(profiles_dir)])
+    assert result.exit_code == 0, result.stderr
+    doc = json.loads(result.stdout)
+    assert [(w["kind"], w["posture"]) for w in doc["warnings"]] == [("ill-conditioned", 3)]
+    assert "poorly determined" in doc["warnings"][0]["message"]
+    assert "poorly determined" not in result.stderr and "posture 3" not in result.stderr
+    assert result.stderr.splitlines() == [f"liftcli: warning: {doc['verdict']['summary']}"]
+
+
+def test_generate_a_lift_a_session_would_run_is_silent(
+    runner: CliRunner, profiles_dir: Path
+) -> None:
+    """The bundled demo on the model's own forces: inside the training range, a verdict a
+    session would run, and nothing on stderr."""
+    result = runner.invoke(
+        app, ["trajectory", "generate", "demo", "--json", "--profiles-dir", str(profiles_dir)]
+    )
+    assert result.exit_code == 0, result.stderr
+    assert result.stderr == ""
+    doc = json.loads(result.stdout)
+    assert doc["profile"]["height_mm"] == 1740 and doc["profile"]["weight_kg"] == 70.0
+    assert doc["in_training_range"] is True
+    assert doc["verdict"]["ok"] is True and doc["verdict"]["problems"] == []
+    assert doc["verdict"]["summary"] == "a session would run this lift"
+    assert doc["verdict"]["forecast_min_knee_flexion_deg"] > 5.0
+    assert doc["verdict"]["shortest_duration_s"] <= 26.0
+
+
+def _on_a_terminal(*args: str) -> tuple[int, str, str]:
+    """Run liftcli with stdout on a pseudo-terminal; (exit code, stdout, stderr)."""
+    import os
+    import pty
+
+    primary, secondary = pty.openpty()
+    env = {k: v for k, v in os.environ.items() if k != "LIFTCLI_PROFILES"}
+    env.update(NO_COLOR="1", TERM="dumb")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "liftcli", *args],
+        stdout=secondary, stderr=subprocess.PIPE, env=env, cwd=REPO,
+    )  # fmt: skip
+    os.close(secondary)
+    chunks = []
+    while True:
+        try:
+            chunk = os.read(primary, 65536)
+        except OSError:  # EIO: the child closed the terminal
+            break
+        if not chunk:
+            break
+        chunks.append(chunk)
+    os.close(primary)
+    assert proc.stderr is not None
+    err = proc.stderr.read().decode()
+    proc.stderr.close()
+    rc = proc.wait(timeout=60)
+    return rc, b"".join(chunks).decode().replace("\r\n", "\n"), err
+
+
+def test_generate_on_a_terminal_prints_a_summary_unless_json(profiles_dir: Path) -> None:
+    args = [*_generate(profiles_dir)[:5], "--profiles-dir", str(profiles_dir)]
+    rc, out, err = _on_a_terminal(*args)
+    assert rc == 0, err
+    assert not out.lstrip().startswith("{")
+    for text in ("C0", "C4", "2601 samples at 100 Hz over 26 s", "verdict: a session would",
+                 "--out FILE.json", "--json"):  # fmt: skip
+        assert text in out, out
+    assert err.splitlines() == [REFUSAL]
+    rc, out, err = _on_a_terminal(*args, "--json")
+    assert rc == 0, err
+    doc = json.loads(out)
+    assert doc["format"] == "liftcli-trajectory" and len(doc["samples"]["t_s"]) == 2601
+    assert err.splitlines() == [REFUSAL]
 
 
 def test_generate_duration_and_rate(runner: CliRunner, profiles_dir: Path, tmp_path: Path) -> None:
@@ -110,6 +245,8 @@ def test_preview(runner: CliRunner, profiles_dir: Path) -> None:
     assert "subject3: 1610 mm, 45.3 kg, 26 s lift" in result.stdout
     assert "x (mm)" in result.stdout and "alpha (deg)" in result.stdout
     assert len(result.stdout.splitlines()) > 30  # the table and three plots
+    assert "verdict: a session would refuse this lift: at t = 5.00 s" in result.stdout
+    assert result.stderr.splitlines() == [REFUSAL]
 
 
 def test_generate_imports_neither_torch_nor_scipy(tmp_path: Path, profiles_dir: Path) -> None:

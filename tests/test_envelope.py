@@ -37,6 +37,7 @@ from liftcli.trajectory import (
     pchip_knot_velocities,
     segment_peaks,
 )
+from liftcli.verdict import ProblemKind, judge
 
 ROBOT = load_robot_config()
 # A smaller machine than the default (slower x axis, lower y travel): over PEOPLE and the cohort
@@ -124,18 +125,77 @@ def test_envelope_agrees_with_each_persons_trajectory(people_envelope) -> None: 
                 peak = (env.speed_max if q == 1 else env.accel_max)[i, j]
                 assert peak == pytest.approx(v.value, rel=1e-9)
         assert bool(env.in_training_range[i]) == p.in_training_range
+        assert_matches_the_verdict(env, i, judge(traj, TIGHT))
         n_ok += bool(env.ok[i])
     assert 0 < n_ok < len(PEOPLE)  # the grid has both kinds of cell: the check can tell them apart
 
 
+def assert_matches_the_verdict(env, i: int, verdict) -> None:  # type: ignore[no-untyped-def]
+    """Cell ``i`` says what the one-plan verdict says: ``ok`` and every check behind it."""
+    assert bool(env.ok[i]) == verdict.ok, (env.problems(i), verdict.problems)
+    kinds = {problem.kind for problem in verdict.problems}
+    assert (ProblemKind.LIMITS in kinds) == bool(env.breaks()[i].any())
+    assert (ProblemKind.IMPLAUSIBLE in kinds) == (not env.plausible[i])
+    assert (ProblemKind.LEGS in kinds) == (not env.legs_ok[i])
+    assert (ProblemKind.FORCES in kinds) == (not env.forces_ok[i])
+    assert env.chest_limit_n[i] == pytest.approx(verdict.limits.chest_n, rel=1e-12)
+    assert env.armpit_limit_n[i] == pytest.approx(verdict.limits.armpit_n, rel=1e-12)
+    assert env.peak_chest_n[i] == pytest.approx(verdict.peak_chest_n, rel=1e-9, nan_ok=True)
+    assert env.peak_armpit_n[i] == pytest.approx(verdict.peak_armpit_n, rel=1e-9, nan_ok=True)
+    assert env.min_knee_flexion_rad[i] == pytest.approx(
+        verdict.min_knee_flexion_rad, rel=1e-9, nan_ok=True
+    )
+    assert env.shortest_duration_s[i] == pytest.approx(verdict.shortest_duration_s, rel=1e-12)
+
+
+def test_ok_means_a_session_would_complete_not_only_the_limits() -> None:
+    # Inside the training range the default robot lifts everyone; a light person far outside
+    # it stays inside every limit, yet their extrapolated forces make a lift a session refuses.
+    people = [(1740, 70.0), (1650, 58.0), (1820, 83.0), (1700, 40.0)]
+    h = np.array([p[0] for p in people]) / 1000.0
+    w = np.array([p[1] for p in people])
+    env = compute_envelope(MODEL, ROBOT, h, w)
+    assert env.feasible.all() and not env.breaks().any()
+    assert env.ok.tolist() == [True, True, True, False]
+    assert env.in_training_range.tolist() == [True, True, True, False]
+    assert "implausible posture" in env.problems(3)
+    assert not any(text.split()[0] in AXES for text in env.problems(3))
+    for i, (h_mm, w_kg) in enumerate(people):
+        traj = build_trajectory(
+            make_profile("p", h_mm, w_kg), predict(MODEL, h_mm / 1000, w_kg).forces, ROBOT
+        )
+        assert_matches_the_verdict(env, i, judge(traj, ROBOT))
+
+
 def test_problems_name_what_breaks(people_envelope) -> None:  # type: ignore[no-untyped-def]
     env = people_envelope
+    kinds_seen = set()
     for i in range(env.size):
         problems = env.problems(i)
         assert bool(problems) == (not env.ok[i])
-        for text in problems:
-            assert text.split()[0] in AXES
+        limits = [text for text in problems if text.split()[0] in AXES]
+        for text in limits:
             assert any(word in text for word in ("speed", "acceleration", "min", "max"))
+        assert bool(limits) == bool(env.breaks()[i].any())
+        rates = env.breaks()[i, :, 1:].any()
+        duration = [text for text in problems if text.startswith("needs at least")]
+        assert duration == ([f"needs at least {env.shortest_duration_s[i]:g} s"] if rates else [])
+        implausible = [text for text in problems if text == "implausible posture"]
+        assert bool(implausible) == (not env.plausible[i])
+        legs = [t for t in problems if t.startswith(("legs cannot follow", "knee within"))]
+        assert bool(legs) == (not env.legs_ok[i])
+        forces = [t for t in problems if t.startswith(("chest force", "armpit force"))]
+        assert bool(forces) == (not env.forces_ok[i])
+        kinds = {
+            "limits": limits,
+            "duration": duration,
+            "implausible": implausible,
+            "legs": legs,
+            "forces": forces,
+        }
+        assert sum(map(len, kinds.values())) == len(problems)  # no other phrase
+        kinds_seen |= {kind for kind, found in kinds.items() if found}
+    assert kinds_seen == {"limits", "duration", "implausible", "legs", "forces"}  # all shown
 
 
 def test_infeasible_forces_make_an_infeasible_cell() -> None:
@@ -195,6 +255,22 @@ def test_csv_has_one_row_per_cell(people_envelope) -> None:  # type: ignore[no-u
         people_envelope.position_max[0, 0] * 1000, abs=1e-3
     )
     assert first["ok"] == str(bool(people_envelope.ok[0])).lower()
+    env = people_envelope
+    for i, row in enumerate(rows[1:]):
+        cells = dict(zip(CSV_COLUMNS, row, strict=True))
+        assert cells["ok"] == str(bool(env.ok[i])).lower()
+        assert cells["plausible"] == str(bool(env.plausible[i])).lower()
+        for column, value in (
+            ("peak_chest_n", env.peak_chest_n[i]),
+            ("chest_limit_n", env.chest_limit_n[i]),
+            ("peak_armpit_n", env.peak_armpit_n[i]),
+            ("armpit_limit_n", env.armpit_limit_n[i]),
+            ("shortest_duration_s", env.shortest_duration_s[i]),
+            ("min_knee_flexion_deg", np.degrees(env.min_knee_flexion_rad[i])),
+        ):
+            if np.isfinite(value):
+                assert float(cells[column]) == pytest.approx(value, rel=1e-3, abs=1e-3), column
+        assert cells["problems"] == "; ".join(env.problems(i))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -229,9 +305,23 @@ def test_envelope_command_prints_ranges_and_breaking_cells(
     assert 0 < int((~env.ok).sum()) < 36
     for axis in AXES:
         assert axis in result.stdout
-    assert f"{int((~env.ok).sum())} of 36 cells break" in result.stdout
-    assert f"{int((~env.in_training_range).sum())} of 36 cells lie outside" in result.stderr
+    assert f"{int((~env.ok).sum())} of 36 people a session would refuse or stop" in result.stdout
+    # The bundled cohort covers its whole published rectangle: no cell is extrapolated.
+    assert env.in_training_range.all()
+    assert result.stderr == ""
     assert render_envelope_csv(env) == out.read_text()
+
+
+def test_envelope_command_warns_about_cells_outside_the_training_cohort(
+    runner: CliRunner,
+) -> None:
+    args = ["--height-mm", "1600:1820", "--weight-kg", "50:83", "--steps", "4"]
+    result = runner.invoke(app, ["trajectory", "envelope", *args])
+    assert result.exit_code == 0, result.stderr
+    env = population_envelope((1600, 1820), (50, 83), 4)
+    outside = int((~env.in_training_range).sum())
+    assert 0 < outside < 16
+    assert f"{outside} of 16 cells lie outside the model's training cohort" in result.stderr
 
 
 def test_envelope_command_when_every_cell_fits(runner: CliRunner) -> None:
@@ -251,7 +341,12 @@ def test_envelope_command_when_every_cell_fits(runner: CliRunner) -> None:
         ],
     )
     assert result.exit_code == 0, result.stderr
-    assert "every cell stays within the robot's limits (9 cells)" in result.stdout
+    assert "a session would lift every one of the 9 people" in result.stdout
+    assert "would refuse or stop" not in result.stdout
+    shortest = float(np.max(env.shortest_duration_s))
+    assert f"shortest lift {shortest:g} s" in result.stdout
+    knee = float(np.degrees(np.min(env.min_knee_flexion_rad)))
+    assert f"knee at least {knee:.1f} deg from straight" in result.stdout
 
 
 @pytest.mark.parametrize(

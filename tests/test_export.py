@@ -4,7 +4,8 @@ The golden files are Subject 3's lift (bundled profile ``subject3``, Table 5 for
 robot, 26 s) sampled at 10 Hz:
 
 * ``tests/golden/subject3_trajectory.csv``, the CSV exactly as ``trajectory generate`` writes it;
-* ``tests/golden/subject3_trajectory.json``, the JSON document.
+* ``tests/golden/subject3_trajectory.json``, the JSON document as ``trajectory generate`` writes
+  it, the plan's verdict included.
 
 After a deliberate change to the model or the format, regenerate them and review the diff::
 
@@ -22,16 +23,20 @@ import math
 import os
 import re
 import stat
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from conftest import BUNDLED_PROFILES, EXAMPLES
+from conftest import BUNDLED_PROFILES, EXAMPLES, subject_forces, subject_profile
 
 from liftcli import __version__, export
+from liftcli.body import Body
 from liftcli.errors import InputError
 from liftcli.pipeline import Plan, plan
+from liftcli.robotconfig import load_robot_config
+from liftcli.trajectory import build_trajectory
 
 GOLDEN = Path(__file__).resolve().parent / "golden"
 GOLDEN_CSV = GOLDEN / "subject3_trajectory.csv"
@@ -70,8 +75,11 @@ def subject3_plan() -> Plan:
 
 
 def _written(tmp_path: Path, p: Plan, name: str) -> Path:
+    """The file ``trajectory generate --out`` writes for this plan."""
     out = tmp_path / name
-    export.write_trajectory(out, p.trajectory, p.samples, p.robot, p.rate_hz)
+    export.write_trajectory(
+        out, p.trajectory, p.samples, p.robot, p.rate_hz, p.source.in_training_range, p.verdict
+    )
     return out
 
 
@@ -181,7 +189,9 @@ def test_json_structure(tmp_path: Path, subject3_plan: Plan) -> None:
     doc = _strict_json(_written(tmp_path, subject3_plan, "out.json").read_text(encoding="utf-8"))
     assert doc["format"] == "liftcli-trajectory"
     assert doc["format_version"] == 1
-    assert {"profile", "forces", "keyframes", "samples", "warnings"} <= set(doc)
+    assert {"profile", "forces", "keyframes", "samples", "warnings", "verdict"} <= set(doc)
+    assert list(doc)[-3:] == ["warnings", "verdict", "in_training_range"]
+    assert doc["in_training_range"] is None  # forces from a file: no model guard
     assert doc["profile"]["id"] == "subject3"
     assert doc["profile"]["height_mm"] == 1610
     assert doc["duration_s"] == 26.0 and doc["rate_hz"] == RATE_HZ
@@ -209,9 +219,92 @@ def test_json_structure(tmp_path: Path, subject3_plan: Plan) -> None:
         np.testing.assert_allclose(
             values, cols[name], rtol=1e-8, atol=5e-5 if name == "t_s" else 1e-12
         )
-    # Subject 3's posture 3 is ill-conditioned: a warning entry, not a failure.
-    assert doc["warnings"] == [f.to_dict() for f in subject3_plan.trajectory.findings]
-    assert {(w["kind"], w["posture"]) for w in doc["warnings"]} == {("ill-conditioned", 3)}
+    # With l22 from the hip every keyframe of Subject 3 is well-conditioned and plausible.
+    assert doc["warnings"] == [f.to_dict() for f in subject3_plan.trajectory.findings] == []
+    # Subject 3's knees flex at every keyframe, least at C1 (3.7 deg); the compensated holder
+    # is highest at C2.
+    knees = [k["knee_flexion_deg"] for k in doc["keyframes"]]
+    assert all(0.0 < knee < 135.0 for knee in knees)
+    assert knees.index(min(knees)) == 1
+    y = [k["y_m"] for k in doc["keyframes"]]
+    assert y.index(max(y)) == 2 and y[0] < y[1] < y[2] > y[3]
+
+
+def test_json_verdict(tmp_path: Path, subject3_plan: Plan) -> None:
+    """The plan's verdict, as :meth:`Verdict.to_dict` has it. Subject 3's knee comes within
+    5 deg of straight at C1 (t = 5 s), so a session would refuse the lift: a legs problem."""
+    doc = _strict_json(_written(tmp_path, subject3_plan, "out.json").read_text(encoding="utf-8"))
+    verdict = doc["verdict"]
+    assert verdict == subject3_plan.verdict.to_dict()
+    assert verdict["ok"] is False
+    assert [p["kind"] for p in verdict["problems"]] == ["legs"]
+    assert verdict["problems"][0]["message"].startswith("at t = 5.00 s the knee would straighten")
+    assert verdict["summary"].startswith("a session would refuse this lift: at t = 5.00 s")
+    # The forecast's straightest knee is C1's keyframe (a knot is among the forecast samples).
+    knees = [k["knee_flexion_deg"] for k in doc["keyframes"]]
+    assert verdict["forecast_min_knee_flexion_deg"] == pytest.approx(min(knees), rel=1e-9)
+    assert 0.0 < verdict["forecast_min_knee_flexion_deg"] < 5.0
+    # The default safety limits come from Table 5's forces: 1.5 x the largest chest force, and
+    # the largest armpit force + 30 N.
+    chest = [f["chest_n"] for f in doc["forces"]]
+    armpit = [f["armpit_n"] for f in doc["forces"]]
+    assert verdict["chest_limit_n"] == pytest.approx(1.5 * max(chest))
+    assert verdict["armpit_limit_n"] == pytest.approx(max(armpit) + 30.0)
+    assert max(chest) <= verdict["forecast_peak_chest_n"] < 0.8 * verdict["chest_limit_n"]
+    assert verdict["forecast_peak_armpit_n"] == pytest.approx(max(armpit))  # armpit at C0
+    # 26 s is far slower than the robot needs.
+    assert 5.0 <= verdict["shortest_duration_s"] < 26.0
+
+
+def test_json_verdict_null_without_one(subject3_plan: Plan) -> None:
+    """Export called without a verdict says null; the verdict changes nothing else."""
+    p = subject3_plan
+    doc = _strict_json(export.render_json(p.trajectory, p.samples, p.robot, p.rate_hz))
+    assert "verdict" in doc and doc["verdict"] is None
+    bare = export.trajectory_document(p.trajectory, p.samples, p.robot, p.rate_hz)
+    judged = export.trajectory_document(
+        p.trajectory, p.samples, p.robot, p.rate_hz, verdict=p.verdict
+    )
+    assert list(bare) == list(judged)
+    assert judged["verdict"] == p.verdict.to_dict()
+    assert {k: v for k, v in judged.items() if k != "verdict"} == {
+        k: v for k, v in bare.items() if k != "verdict"
+    }
+
+
+def test_json_verdict_without_a_feasible_forecast_is_null_not_nan(subject3_plan: Plan) -> None:
+    """JSON has no NaN: a forecast peak that does not exist is null."""
+    p = subject3_plan
+    nan_verdict = replace(p.verdict, peak_chest_n=math.nan, peak_armpit_n=math.nan)
+    doc = _strict_json(
+        export.render_json(p.trajectory, p.samples, p.robot, p.rate_hz, verdict=nan_verdict)
+    )
+    assert doc["verdict"]["forecast_peak_chest_n"] is None
+    assert doc["verdict"]["forecast_peak_armpit_n"] is None
+    assert doc["verdict"]["chest_limit_n"] == p.verdict.limits.chest_n
+
+
+def test_json_warnings_hold_an_ill_conditioned_keyframe() -> None:
+    """A keyframe whose thigh balance nearly cancels (vertical foot force 1 % below the
+    threshold G0 + G1 + (l22 / l2) G2, where the knee still flexes) is poorly determined: a
+    warning entry, not a failure. Subject 3's own keyframes are all well-conditioned; posture 3
+    is pushed to the threshold here."""
+    profile = subject_profile(3)
+    body = Body(profile.height_m, profile.weight_kg)
+    threshold_n = (
+        body.foot_weight_n
+        + body.calf_weight_n
+        + body.thigh_com_from_hip_m / body.thigh_length_m * body.thigh_weight_n
+    )
+    forces = list(subject_forces(3))
+    forces[3] = replace(forces[3], foot_y_n=threshold_n * 0.99)
+    robot = load_robot_config(None)
+    traj = build_trajectory(profile, tuple(forces), robot)
+    doc = _strict_json(export.render_json(traj, traj.sample(RATE_HZ), robot, RATE_HZ))
+    assert doc["warnings"] == [f.to_dict() for f in traj.findings]
+    assert [(w["kind"], w["posture"]) for w in doc["warnings"]] == [("ill-conditioned", 3)]
+    assert "foot_y_n" in doc["warnings"][0]["message"]
+    assert doc["keyframes"][3]["sensitivity_per_1pct"]["foot_y_n"]["dx_mm"] > 20.0
 
 
 # ---------------------------------------------------------------------------------------------

@@ -9,11 +9,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import EXAMPLES, REPO, SUBJECTS
+from conftest import EXAMPLES, REPO, SUBJECTS, subject_forces
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from liftcli.body import Body
+from liftcli.body import GRAVITY_M_S2, Body
 from liftcli.errors import InputError, ModelError
 from liftcli.forces.cohort import (
     CohortSubject,
@@ -322,15 +322,47 @@ def test_script_check_fails_on_a_stale_file(tmp_path: Path) -> None:
     assert load_make_cohort().main(["--check", "--out", str(stale)]) == 1
 
 
-def test_derivation_law_passes_through_both_table5_anchors() -> None:
+def test_derivation_law_is_within_10_percent_of_both_table5_anchors() -> None:
     make_cohort = load_make_cohort()
     law = make_cohort.law_forces_n(np.array([64.3, 68.8]))
+    assert law.shape == (2, 5, 4)
     for row, subject in zip(law, (1, 2), strict=True):
-        table5 = [
-            f.as_tuple() for f in read_forces_csv(EXAMPLES / "forces" / f"subject{subject}.csv")
-        ]
-        np.testing.assert_allclose(row, table5, rtol=1e-12)
+        table5 = np.array(
+            [f.as_tuple() for f in read_forces_csv(EXAMPLES / "forces" / f"subject{subject}.csv")]
+        )
         assert make_cohort.ANCHORS[f"Subject {subject}"][2] == tuple(map(tuple, table5))
+        assert make_cohort.ANCHORS[f"Subject {subject}"][:2] == SUBJECTS[subject]
+        mean_abs_error = float(np.mean(np.abs(row - table5) / table5))
+        assert mean_abs_error < 0.10, (subject, mean_abs_error)
+        # The law is a compromise between the two anchors, not a fit through either one.
+        assert not np.allclose(row, table5, rtol=1e-6)
+
+
+def test_derivation_law_is_the_anchors_mean_force_per_body_weight() -> None:
+    make_cohort = load_make_cohort()
+    per_weight = [
+        np.array([f.as_tuple() for f in subject_forces(subject)])
+        / (SUBJECTS[subject][1] * GRAVITY_M_S2)
+        for subject in (1, 2)
+    ]
+    ratios = make_cohort.force_ratios()
+    np.testing.assert_allclose(ratios, (per_weight[0] + per_weight[1]) / 2, rtol=1e-12)
+    # Every pseudo-subject's law forces are body weight times those same ratios.
+    cohort = read_cohort_csv(bundled_cohort_path())
+    weights = np.array([s.weight_kg for s in cohort.subjects])
+    law = make_cohort.law_forces_n(weights)
+    for w, forces in zip(weights, law, strict=True):
+        np.testing.assert_allclose(forces / (w * GRAVITY_M_S2), ratios, rtol=1e-12)
+
+
+def test_every_bundled_subjects_force_per_weight_is_the_laws_up_to_noise() -> None:
+    make_cohort = load_make_cohort()
+    cohort = read_cohort_csv(bundled_cohort_path())
+    ratios = make_cohort.force_ratios().reshape(20)
+    for s in cohort.subjects:
+        own = targets_array([s])[0] / (s.weight_kg * GRAVITY_M_S2)
+        deviation = np.abs(np.log(own / ratios))
+        assert float(deviation.max()) < 4 * make_cohort.NOISE_SD, (s.subject, deviation)
 
 
 def test_derivation_law_is_feasible_and_positive_over_the_weight_range() -> None:

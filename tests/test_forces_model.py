@@ -215,18 +215,47 @@ def test_subjects_1_and_2_are_inside_without_warnings(shipped, subject: int) -> 
     assert p.in_training_range is True and p.warnings == ()
 
 
+def test_the_bundled_cohort_covers_its_whole_rectangle(shipped) -> None:  # type: ignore[no-untyped-def]
+    # The pseudo-subjects are a grid over the published ranges, so every point of the
+    # rectangle (corners such as 1650 mm/83 kg and 1820 mm/58 kg included) is near one.
+    (h0, h1), (w0, w1) = shipped.cohort.height_range_mm, shipped.cohort.weight_range_kg
+    h, w = np.meshgrid(np.linspace(h0, h1, 171), np.linspace(w0, w1, 126))
+    assert float(shipped.nearest_distance(h / 1000, w).max()) <= DEFAULT_MAX_DISTANCE
+    assert shipped.in_training_range(h / 1000, w).all()
+    for height_mm, weight_kg in [(1650, 83), (1820, 58), (h0, w0), (h1, w1)]:
+        p = predict(shipped, height_mm / 1000, weight_kg)
+        assert p.in_training_range is True and p.warnings == (), (height_mm, weight_kg)
+
+
+def _diagonal_cohort_model(shipped):  # type: ignore[no-untyped-def]
+    """The shipped network with a guard that knows only subjects along the rectangle's diagonal
+    (tall people heavy, short people light), as a cohort that leaves two corners empty."""
+    diagonal = tuple((1650 + 170 * t, 58 + 25 * t) for t in np.linspace(0, 1, 6))
+    cohort = dataclasses.replace(
+        shipped.cohort,
+        height_range_mm=(1650.0, 1820.0),
+        weight_range_kg=(58.0, 83.0),
+        subjects_mm_kg=diagonal,
+    )
+    return dataclasses.replace(shipped, cohort=cohort)
+
+
 @pytest.mark.parametrize(("height_mm", "weight_kg"), [(1650, 83), (1820, 58)])
 def test_inside_the_ranges_but_far_from_every_subject_warns(
     shipped,
     height_mm: float,
     weight_kg: float,  # type: ignore[no-untyped-def]
 ) -> None:
-    (h0, h1), (w0, w1) = shipped.cohort.height_range_mm, shipped.cohort.weight_range_kg
+    model = _diagonal_cohort_model(shipped)
+    (h0, h1), (w0, w1) = model.cohort.height_range_mm, model.cohort.weight_range_kg
     assert h0 <= height_mm <= h1 and w0 <= weight_kg <= w1
-    assert float(shipped.nearest_distance(height_mm / 1000, weight_kg)) > DEFAULT_MAX_DISTANCE
-    p = predict(shipped, height_mm / 1000, weight_kg)
+    assert float(model.nearest_distance(height_mm / 1000, weight_kg)) > DEFAULT_MAX_DISTANCE
+    p = predict(model, height_mm / 1000, weight_kg)
     assert p.in_training_range is False
     assert len(p.warnings) == 1 and "far from every subject" in p.warnings[0]
+    assert not bool(model.in_training_range(height_mm / 1000, weight_kg))
+    # A point on the diagonal, between two of its subjects, is near enough.
+    assert predict(model, 1.735, 70.5).warnings == ()
 
 
 def test_every_cohort_subject_is_in_range(shipped) -> None:  # type: ignore[no-untyped-def]

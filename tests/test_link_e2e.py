@@ -3,7 +3,7 @@ link, and real sessions (``liftcli session run --robot link``) against the emula
 in a separate process, one per fault.
 
 Sessions run in real time on a fast robot configuration (faster axes, both for the emulator
-and the session), so that a complete lift takes 8 s with its tracking well inside the safety
+and the session), so that a complete lift takes 15 s with its tracking well inside the safety
 monitor's limit; faulted ones stop a second or two in.
 """
 
@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import BUNDLED_PROFILES, EXAMPLES, REPO
+from conftest import BUNDLED_PROFILES, REPO
 from typer.testing import CliRunner
 
 from liftcli.cli.app import app
@@ -40,16 +40,15 @@ from liftcli.recording.mcapio import scan
 from liftcli.recording.reader import decoded, read_info
 from liftcli.robot.interface import Flag, Setpoint
 
-FORCES = EXAMPLES / "forces" / "subject3.csv"
-LIFT_S = 8.0
+LIFT_S = 15.0
 FAST_ROBOT = """\
-# Faster axes than the default robot: an 8 s demo lift, to keep real-time tests short.
+# Faster axes than the default robot, so that the demo lift's 15 s has room to spare.
 [axes.x]
 max_speed_m_s = 0.40
 max_accel_m_s2 = 1.0
 [axes.y]
-max_speed_m_s = 0.40
-max_accel_m_s2 = 1.0
+max_speed_m_s = 0.60
+max_accel_m_s2 = 2.0
 [axes.alpha]
 max_speed_deg_s = 40.0
 max_accel_deg_s2 = 120.0
@@ -68,7 +67,6 @@ def lift(fast_robot: Path) -> Any:
     return plan(
         "demo",
         profiles_folder=BUNDLED_PROFILES,
-        forces_path=FORCES,
         robot_config=fast_robot,
         duration_s=LIFT_S,
     )
@@ -312,7 +310,7 @@ def emulator_process(fast_robot: Path, *faults: str) -> Iterator[str]:
     """``liftcli robot emulate`` in its own process; yields the socket:// URL to use."""
     cmd = [
         sys.executable, "-m", "liftcli", "robot", "emulate",
-        "--listen", "tcp://127.0.0.1:0", "--forces", str(FORCES),
+        "--listen", "tcp://127.0.0.1:0",
         "--profiles-dir", str(BUNDLED_PROFILES), "--robot-config", str(fast_robot),
         "--duration", f"{LIFT_S:g}", *(x for f in faults for x in ("--fault", f)),
     ]  # fmt: skip
@@ -337,7 +335,7 @@ def emulator_process(fast_robot: Path, *faults: str) -> Iterator[str]:
 def run_session(url: str, fast_robot: Path, out: Path, *extra: str) -> Any:
     args = [
         "session", "run", "demo", "--robot", "link", "--port", url,
-        "--forces", str(FORCES), "--profiles-dir", str(BUNDLED_PROFILES),
+        "--profiles-dir", str(BUNDLED_PROFILES),
         "--robot-config", str(fast_robot), "--duration", f"{LIFT_S:g}",
         "--out", str(out), "--quiet", *extra,
     ]  # fmt: skip
@@ -420,8 +418,9 @@ def test_latency_within_the_watchdog_is_ridden_out_and_measured(
         ("disconnect@1.5", 100, "robot-error", "connection lost", 0.010),
         # At 100 Hz the stale-data check (3 cycles) catches a silent robot first ...
         ("silence@1.5", 100, "stale-sensors", "no fresh sensor sample", 0.030 + 0.010),
-        # ... at 20 Hz the link's 100 ms watchdog does.
-        ("silence@1.5", 20, "robot-error", "no valid state from the robot", 0.100 + 0.050),
+        # ... at 20 Hz the link's 100 ms watchdog does (early in the lift, where the holder is
+        # slow enough that the stale pose is not 15 mm behind the setpoints first).
+        ("silence@0.5", 20, "robot-error", "no valid state from the robot", 0.100 + 0.050),
         # Beyond the budget: 11 of the last 100 frames unanswered, some 40 frames in (15 %
         # lost each way: too few for three stale cycles in a row to come first).
         ("drop:0.15@1.5", 100, "robot-error", "frames went unanswered", 0.5),
@@ -506,8 +505,9 @@ def test_a_lift_on_the_link_refuses_extrapolated_forces_unless_allowed(tmp_path:
     assert refused.exit_code == 2
     errors = [ln for ln in refused.stderr.splitlines() if ln.startswith("liftcli: error:")]
     assert len(errors) == 1
-    assert "outside the force model's training ranges" in errors[0]
-    assert "pass --allow-extrapolation" in errors[0]
+    assert "outside the force model's training cohort" in errors[0]
+    assert "--forces FILE" in errors[0]  # what to do, not only the override
+    assert "--allow-extrapolation lifts on the link robot anyway" in errors[0]
     # Allowed, it goes on to the robot (none here: the next refusal is the port's).
     allowed = CliRunner().invoke(app, [*args, "--allow-extrapolation"])
     assert allowed.exit_code == 2

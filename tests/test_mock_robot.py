@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import BUNDLED_PROFILES, EXAMPLES
+from conftest import BUNDLED_PROFILES, subject_forces, subject_profile
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -20,12 +20,10 @@ from liftcli.robot.interface import Flag, RobotState, Setpoint
 from liftcli.robot.mock import STOP_ACCEL_FRACTION, MockConfig, MockRobot
 from liftcli.robot.person import PersonModel, ScalarHermite
 from liftcli.session.clock import SimulatedClock
-from liftcli.statics import HolderPose, forces_from_holder_pose
-from liftcli.trajectory import hermite_eval
+from liftcli.statics import HolderPose, forces_from_holder_pose, holder_offset_m
+from liftcli.trajectory import build_trajectory, hermite_eval
 
-PLAN = plan(
-    "demo", profiles_folder=BUNDLED_PROFILES, forces_path=EXAMPLES / "forces" / "subject3.csv"
-)
+PLAN = plan("demo", profiles_folder=BUNDLED_PROFILES)
 QUIET = MockConfig(
     force_noise_n=0.0,
     foot_noise_n=0.0,
@@ -89,8 +87,8 @@ def test_the_planned_keyframes_give_exactly_the_predicted_forces() -> None:
 
 def test_chest_force_along_the_lift_is_close_to_the_prediction_at_the_knots(lift) -> None:  # type: ignore[no-untyped-def]
     """The axes lag and the cushion relaxes, so the mock is near, not at, the prediction.
-    Demo, noise-free, mean over +-50 ms (chest N, predicted/mock): 257.6/257.6, 259.9/263.2,
-    269.5/270.0, 252.6/252.5, 239.4/239.4."""
+    Demo, noise-free, mean over +-50 ms (chest N, predicted/mock): 197.7/197.7, 221.7/222.8,
+    215.1/215.3, 237.7/238.6, 229.2/231.2."""
     t = np.array([s.t_s for s in lift])
     for k, predicted in zip(PLAN.trajectory.keyframes, PLAN.trajectory.forces, strict=True):
         near = [s for s, ti in zip(lift, t, strict=True) if abs(ti - k.t_s) <= 0.05]
@@ -113,15 +111,17 @@ def test_compensation_between_knots_is_table_2_at_the_knots() -> None:
 
 def test_undoing_table_3_directly_between_knots_leaves_the_legs_short() -> None:
     """Why the mock interpolates the compensation (docs/sessions.md): dividing the planned
-    pose by Table 3's lambda(t) and the interpolated mu(t) puts the demo's hip beyond the
-    legs' reach in the middle of the lift."""
-    body = Body(PLAN.profile.height_m, PLAN.profile.weight_kg)
-    pos, _, _ = PLAN.trajectory.evaluate(7.5)
-    c = compensation_at(7.5, PLAN.trajectory.duration_s)
+    pose by Table 3's lambda(t) and the interpolated mu(t) puts Subject 3's hip (on Table 5's
+    forces the knee is within 4 deg of straight at C1) beyond the legs' reach in the middle of
+    the lift; the plan's own compensation keeps it within reach."""
+    traj = build_trajectory(subject_profile(3), subject_forces(3), PLAN.robot)
+    body = Body(traj.profile.height_m, traj.profile.weight_kg)
+    pos, _, _ = traj.evaluate(7.5)
+    c = compensation_at(7.5, traj.duration_s)
     pose = HolderPose(pos[0] / c.lambda_, pos[1] / c.mu, pos[2] - c.delta_rad)
     with pytest.raises(InfeasiblePoseError):
         forces_from_holder_pose(body.height_m, body.weight_kg, pose, PLAN.robot, body=body)
-    assert PersonModel(PLAN.trajectory, PLAN.robot).load(7.5, *pos).feasible
+    assert PersonModel(traj, PLAN.robot).load(7.5, *pos).feasible
 
 
 def test_the_hands_carry_what_the_predicted_forces_leave() -> None:
@@ -133,7 +133,8 @@ def test_the_hands_carry_what_the_predicted_forces_leave() -> None:
         a = k.raw.alpha_rad
         carried = f.foot_y_n + f.chest_n * math.cos(a) + f.armpit_n * math.sin(a)
         assert carried + hands == pytest.approx(body.modelled_weight_n)
-        assert 0.05 < hands / body.modelled_weight_n < 0.25  # demo: 12-16 %
+        # demo: 30-34 %, as for Subjects 1 and 2 on Table 5 (Subject 3: 11-16 %)
+        assert 0.25 < hands / body.modelled_weight_n < 0.40
     # Between knots, for whatever pose: sensors plus hands carry the modelled weight.
     for t in np.linspace(0, 26, 14):
         pos, _, _ = PLAN.trajectory.evaluate(t)
@@ -144,15 +145,42 @@ def test_the_hands_carry_what_the_predicted_forces_leave() -> None:
         assert vertical + person.hand_support_n(float(t)) == pytest.approx(body.modelled_weight_n)
 
 
+def _beyond_the_legs_reach(person: PersonModel, t_s: float, by_m: float) -> tuple[float, ...]:
+    """A commanded holder pose at lift time ``t_s`` whose uncompensated hip is ``by_m`` beyond
+    the legs' full length, straight away from the ankle from where the plan puts it."""
+    body, robot = person.body, PLAN.robot
+    pos, _, _ = PLAN.trajectory.evaluate(t_s)
+    x, y, a = person.uncompensate(t_s, *pos)
+    off_x, off_y = holder_offset_m(body, a)
+    hip = np.array([x - off_x - robot.ankle_x_m, y - off_y - robot.ankle_y_m])
+    far = hip * (body.calf_length_m + body.thigh_length_m + by_m) / np.linalg.norm(hip)
+    lam, mu, delta = person.compensation(t_s)
+    x_far = robot.ankle_x_m + far[0] + off_x
+    y_far = robot.ankle_y_m + far[1] + off_y
+    return (lam * x_far, mu * y_far, a + delta)
+
+
 def test_an_unreachable_pose_is_a_flag_not_a_crash() -> None:
     robot, clock = make()
+    person = robot.person
+    end_s = 300 * DT
+    target = _beyond_the_legs_reach(person, end_s, 0.05)
+    for axis, value in zip(("x", "y", "alpha"), target, strict=True):
+        assert PLAN.robot.axis(axis).contains(value)  # inside the workspace: only the legs fail
+    x, y, a = person.uncompensate(end_s, *target)
+    with pytest.raises(InfeasiblePoseError):  # the statics refuses the uncompensated pose
+        forces_from_holder_pose(
+            person.body.height_m, person.body.weight_kg, HolderPose(x, y, a), PLAN.robot,
+            body=person.body,
+        )  # fmt: skip
     robot.enable()
-    start = robot.read_state()
-    target = (start.x_m, start.y_m + 0.2, start.alpha_rad)
+    assert not robot.read_state().has(Flag.POSE_INFEASIBLE)
     for _ in range(300):
         robot.command(Setpoint(0.0, *target))
         clock.advance_s(DT)
         state = robot.read_state()
+    assert state.t_s == pytest.approx(end_s)
+    assert robot.true_position() == pytest.approx(target, abs=1e-3)  # it got there
     assert state.has(Flag.POSE_INFEASIBLE)
     assert state.foot_x_n == 0.0 and state.foot_y_n == 0.0  # the feet are unloaded
     assert all(math.isfinite(v) for v in (state.chest_n, state.armpit_n))
@@ -323,14 +351,28 @@ def test_axis_fault_brakes_the_axis_and_it_stops_following() -> None:
 
 
 def test_a_stiffer_cushion_passes_force_changes_on_faster() -> None:
-    def chest_rate(tau_s: float) -> float:
+    """A 20 mm step of the holder in x from the start pose raises the chest force by about
+    4 N; behind a slow cushion it rises at well under the fast cushion's rate."""
+
+    def chest(tau_s: float) -> np.ndarray:
         cfg = MockConfig(**{**QUIET.__dict__, "cushion_time_constant_s": tau_s})
         robot, clock = make(config=cfg)
-        states = planned_lift(robot, clock, until_s=6.0)
-        chest = np.array([s.chest_n for s in states])
-        return float(np.abs(np.diff(chest)).max())
+        robot.enable()
+        s0 = robot.read_state()
+        target = (s0.x_m - 0.02, s0.y_m, s0.alpha_rad)
+        out = [s0.chest_n]
+        for _ in range(200):
+            robot.command(Setpoint(0.0, *target))
+            clock.advance_s(DT)
+            state = robot.read_state()
+            assert not state.has(Flag.POSE_INFEASIBLE)
+            out.append(state.chest_n)
+        return np.array(out)
 
-    assert chest_rate(0.4) < 0.7 * chest_rate(0.02)
+    slow, fast = chest(0.4), chest(0.02)
+    for c in (slow, fast):
+        assert c[-1] - c[0] > 3.0  # a real change of the force, passed on by both
+    assert np.abs(np.diff(slow)).max() < 0.7 * np.abs(np.diff(fast)).max()
 
 
 # -- helpers ------------------------------------------------------------------------------------

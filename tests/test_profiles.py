@@ -20,6 +20,7 @@ from liftcli.errors import (
     ProfileExistsError,
     ProfileNotFoundError,
 )
+from liftcli.forces.cohort import bundled_cohort_path, read_cohort_csv
 from liftcli.profiles import (
     Profile,
     atomic_write_private,
@@ -257,7 +258,17 @@ def test_bundled_profiles() -> None:
     for subject, (height_mm, weight_kg) in SUBJECTS.items():
         p = by_id[f"subject{subject}"]
         assert (p.height_mm, p.weight_kg) == pytest.approx((height_mm, weight_kg))
-    assert (by_id["demo"].height_mm, by_id["demo"].weight_kg) == pytest.approx(SUBJECTS[3])
+    # The demo is an invented person (no sex, not one of the paper's subjects) inside the
+    # bundled cohort's ranges, so the force model's own forces apply to them.
+    demo = by_id["demo"]
+    assert (demo.height_mm, demo.weight_kg) == pytest.approx((1740, 70))
+    assert demo.sex is None
+    for body in SUBJECTS.values():
+        assert (demo.height_mm, demo.weight_kg) != pytest.approx(body)
+    cohort = read_cohort_csv(bundled_cohort_path())
+    low_h, high_h = cohort.height_range_mm
+    low_w, high_w = cohort.weight_range_kg
+    assert low_h < demo.height_mm < high_h and low_w < demo.weight_kg < high_w
 
 
 def test_list_skips_invalid_files_with_reason(profiles_dir: Path) -> None:

@@ -12,11 +12,12 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import BUNDLED_PROFILES, EXAMPLES
+from conftest import BUNDLED_PROFILES
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from liftcli.errors import RecordingError
+from liftcli.forces.model import load_model
 from liftcli.recording import schemas
 from liftcli.recording.mcapio import scan
 from liftcli.recording.reader import read_info
@@ -35,9 +36,8 @@ def session_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     result = run_session(
         SessionRequest(
             "demo",
-            forces_path=EXAMPLES / "forces" / "subject3.csv",
             profiles_folder=BUNDLED_PROFILES,
-            duration_s=10.0,
+            duration_s=15.0,
             speed="max",
             out=out,
         )
@@ -99,7 +99,7 @@ def test_a_recording_reads_back_with_the_mcap_library(session_file: Path) -> Non
         tfs = [m for *_, m in reader.iter_decoded_messages(topics=["/tf"])]
         events = [m for *_, m in reader.iter_decoded_messages(topics=["/events"])]
         metadata = {m.name: m.metadata for m in reader.iter_metadata()}
-    n = 1001 + 30  # the 10 s lift at 100 Hz, then 0.3 s settling
+    n = 1501 + 30  # the 15 s lift at 100 Hz, then 0.3 s settling
     assert counts["/setpoint"] == len(setpoints) == n
     assert counts["/state"] == len(states) == len(tfs) == n
     assert [round(s.t_s, 6) for s in setpoints[:3]] == [0.0, 0.01, 0.02]
@@ -107,11 +107,15 @@ def test_a_recording_reads_back_with_the_mcap_library(session_file: Path) -> Non
     assert tfs[0].parent_frame_id == "robot" and tfs[0].child_frame_id == "chest_holder"
     assert [e.message.split(":")[0] for e in events][-2:] == ["lift complete", "end"]
     start, end = metadata[METADATA_START], metadata[METADATA_END]
-    assert start["profile_id"] == "demo" and start["profile_height_mm"] == "1610"
+    assert start["profile_id"] == "demo" and start["profile_height_mm"] == "1740"
+    assert start["profile_weight_kg"] == "70"
     assert start["robot_kind"] == "mock" and start["control_mode"] == "position"
-    assert start["model_id"] == "none" and start["forces_origin"].startswith("file:")
+    # no --forces: the shipped force model's own forces, for a person inside its training range
+    assert start["model_id"] == load_model().model_id != "none"
+    assert start["forces_origin"] == f"model:{start['model_id']}"
+    assert start["in_training_range"] == "true"
     assert len(json.loads(start["keyframes"])) == 5
-    assert json.loads(start["trajectory"])["duration_s"] == 10.0
+    assert json.loads(start["trajectory"])["duration_s"] == 15.0
     assert end["outcome"] == "completed"
     assert float(end["period_mean_ms"]) == pytest.approx(10.0)
     assert {"jitter_p99_ms", "jitter_max_ms", "overruns"} <= set(end)

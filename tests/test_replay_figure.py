@@ -6,13 +6,14 @@ import math
 
 import numpy as np
 import pytest
-from conftest import SUBJECTS, subject_forces, subject_profile
+from conftest import BUNDLED_PROFILES, SUBJECTS, subject_forces, subject_profile
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from liftcli.body import Body
 from liftcli.compensation import compensation_at
 from liftcli.errors import InfeasiblePoseError
+from liftcli.pipeline import plan
 from liftcli.replay.figure import (
     ARROW_M_PER_N,
     FORCE_NEAR_RGB,
@@ -30,8 +31,8 @@ from liftcli.replay.figure import (
     uncompensate,
 )
 from liftcli.robot.person import PersonModel
-from liftcli.robotconfig import load_robot_config
-from liftcli.statics import HolderPose, leg_inverse_kinematics, posture_points_m
+from liftcli.robotconfig import RobotConfig, load_robot_config
+from liftcli.statics import HolderPose, holder_offset_m, leg_inverse_kinematics, posture_points_m
 from liftcli.trajectory import build_trajectory
 
 ROBOT = load_robot_config()
@@ -81,8 +82,6 @@ def test_vectorised_ik_agrees_with_statics(calf: float, knee: float, alpha: floa
     """Both knee solutions of the array form equal statics.leg_inverse_kinematics'."""
     pts = posture_points_m(BODY, ROBOT, HolderPose(0, 0, alpha, calf, calf - knee))
     hip = np.array(pts["hip"])
-    from liftcli.statics import holder_offset_m
-
     off = np.array(holder_offset_m(BODY, alpha), dtype=float)
     x, y = hip + off
     flexed, hyper = leg_inverse_kinematics(BODY, ROBOT, float(x), float(y), alpha)
@@ -115,16 +114,85 @@ def test_figure_at_the_keyframes_is_the_statics_posture(subject: int) -> None:
         assert fig.chest_force.chest_n[i] == pytest.approx(traj.forces[k.posture].chest_n)
 
 
-def test_the_planned_demo_lift_stays_within_the_legs_reach() -> None:
-    """With the plan's compensation the uncompensated demo lift is the raw postures' own
+@pytest.mark.parametrize("subject", sorted(SUBJECTS))
+def test_the_planned_lift_stays_within_the_legs_reach(subject: int) -> None:
+    """With the plan's compensation the uncompensated lift is the raw postures' own
     interpolation: the legs reach the hip in every frame."""
-    fig = trajectory_figure(_trajectory(3), ROBOT, 100.0)
+    fig = trajectory_figure(_trajectory(subject), ROBOT, 100.0)
     assert fig.legs.reachable.all() and fig.notes == () and fig.unreachable_spans_s == []
 
 
+def test_the_planned_demo_lift_stays_within_the_legs_reach() -> None:
+    """The bundled demo on the model's own forces, as ``session run demo`` plans it."""
+    p = plan("demo", profiles_folder=BUNDLED_PROFILES)
+    fig = trajectory_figure(p.trajectory, p.robot, 100.0)
+    assert fig.legs.reachable.all() and fig.notes == () and fig.unreachable_spans_s == []
+
+
+def out_of_reach(
+    body: Body, robot: RobotConfig, model_pose: np.ndarray, where: np.ndarray, by_m: float
+) -> np.ndarray:
+    """``model_pose`` (n, 3) with the hip moved straight away from the ankle, on the frames
+    ``where``, to ``by_m`` beyond the legs' full length (the torso's angle kept)."""
+    out = np.array(model_pose, dtype=float, copy=True)
+    off_x, off_y = holder_offset_m(body, out[:, 2])
+    hip = out[:, :2] - np.column_stack([off_x, off_y])
+    ankle = np.array([robot.ankle_x_m, robot.ankle_y_m])
+    reach = hip - ankle
+    dist = np.hypot(reach[:, 0], reach[:, 1])
+    far = ankle + reach * ((body.calf_length_m + body.thigh_length_m + by_m) / dist)[:, None]
+    out[where, :2] = far[where] + np.column_stack([off_x, off_y])[where]
+    return out
+
+
+def compensate(t_s: np.ndarray, model_pose: np.ndarray, comp: PlanCompensation) -> np.ndarray:
+    """Eq. 12 forward at the same lift phase: what the robot would be commanded."""
+    lam, mu, delta = comp.factors(t_s)
+    return np.column_stack(
+        [lam * model_pose[:, 0], mu * model_pose[:, 1], model_pose[:, 2] + delta]
+    )
+
+
 def test_unreachable_poses_draw_straight_legs_toward_the_hip_and_say_so() -> None:
-    """With Table 2/3 alone between the knots, the demo's hip leaves the legs' reach by a few
-    mm between C1 and C3: those frames are flagged, drawn with straight legs, never NaN."""
+    """Subject 3's planned lift with the hip put 30 mm beyond the legs' reach from 6 to 8 s and
+    from 15 to 16 s: those frames are flagged, drawn with straight legs, never NaN."""
+    traj = _trajectory(3)
+    samples = traj.sample(100.0)
+    body = Body(traj.profile.height_m, traj.profile.weight_kg)
+    comp = PlanCompensation.of(traj)
+    t = samples.t_s
+    where = ((t >= 6.0 - 1e-9) & (t <= 8.0 + 1e-9)) | ((t >= 15.0 - 1e-9) & (t <= 16.0 + 1e-9))
+    model = out_of_reach(body, ROBOT, uncompensate(t, samples.position, comp), where, 0.030)
+    fig = build_figure(body, ROBOT, t, compensate(t, model, comp), comp)
+    np.testing.assert_allclose(fig.model_pose, model, atol=1e-12)
+    bad = ~fig.legs.reachable
+    np.testing.assert_array_equal(bad, where)
+    np.testing.assert_allclose(fig.unreachable_spans_s, [(6.0, 8.0), (15.0, 16.0)], atol=1e-9)
+    assert fig.notes and "cannot reach" in fig.notes[0] and "t = 6.00 s" in fig.notes[0]
+    ankle = np.array([ROBOT.ankle_x_m, ROBOT.ankle_y_m])
+    aim = np.arctan2(*(fig.legs.hip_m[bad] - ankle).T[::-1])
+    np.testing.assert_allclose(fig.legs.calf_rad[bad], aim, atol=1e-12)
+    np.testing.assert_allclose(fig.legs.thigh_rad[bad], aim, atol=1e-12)
+    gap = np.hypot(*(fig.legs.hip_m[bad] - ankle).T) - body.calf_length_m - body.thigh_length_m
+    np.testing.assert_allclose(gap, 0.030, atol=1e-9)  # the hip where the pose puts it
+    for arr in (fig.legs.calf_rad, fig.legs.thigh_rad, fig.legs.hip_m):
+        assert np.isfinite(arr).all()
+    # the statics refuses the same poses, and accepts the reachable frames beside them
+    i = int(np.flatnonzero(bad)[0])
+    x, y, a = fig.model_pose[i]
+    with pytest.raises(InfeasiblePoseError):
+        leg_inverse_kinematics(body, ROBOT, x, y, a)
+    leg_inverse_kinematics(body, ROBOT, *fig.model_pose[i - 1])
+    # the marker is shown exactly on those frames
+    marker = fig.part("person/out_of_reach").motion
+    assert marker is not None and marker.visible is not None
+    np.testing.assert_array_equal(marker.visible, bad)
+
+
+def test_table_compensation_alone_puts_subject_3_out_of_reach_between_the_knots() -> None:
+    """Why a replay undoes the plan's own compensation: with Table 2/3 alone between the knots,
+    Subject 3's hip (knee within 4 deg of straight at C1) leaves the legs' reach by up to about
+    a centimetre between C1 and C3; at the knots both compensations agree."""
     traj = _trajectory(3)
     samples = traj.sample(100.0)
     body = Body(traj.profile.height_m, traj.profile.weight_kg)
@@ -132,23 +200,15 @@ def test_unreachable_poses_draw_straight_legs_toward_the_hip_and_say_so() -> Non
     bad = ~fig.legs.reachable
     assert 0 < bad.sum() < len(bad)
     spans = fig.unreachable_spans_s
-    assert spans and 5.0 < spans[0][0] < spans[-1][1] < 13.0
-    assert fig.notes and "cannot reach" in fig.notes[0]
+    knots = traj.knot_times_s
+    assert spans and knots[1] < spans[0][0] < spans[-1][1] < knots[3]
     ankle = np.array([ROBOT.ankle_x_m, ROBOT.ankle_y_m])
-    aim = np.arctan2(*(fig.legs.hip_m[bad] - ankle).T[::-1])
-    np.testing.assert_allclose(fig.legs.calf_rad[bad], aim, atol=1e-12)
-    np.testing.assert_allclose(fig.legs.thigh_rad[bad], aim, atol=1e-12)
-    for arr in (fig.legs.calf_rad, fig.legs.thigh_rad, fig.legs.hip_m):
-        assert np.isfinite(arr).all()
-    # the statics refuses the same poses
-    i = int(np.flatnonzero(bad)[0])
-    x, y, a = fig.model_pose[i]
-    with pytest.raises(InfeasiblePoseError):
-        leg_inverse_kinematics(body, ROBOT, x, y, a)
-    # the marker is shown exactly on those frames
-    marker = fig.part("person/out_of_reach").motion
-    assert marker is not None and marker.visible is not None
-    np.testing.assert_array_equal(marker.visible, bad)
+    gap = np.hypot(*(fig.legs.hip_m[bad] - ankle).T) - body.calf_length_m - body.thigh_length_m
+    assert 0.0 < gap.max() < 0.020
+    for k in traj.keyframes:
+        i = int(np.argmin(np.abs(fig.t_s - k.t_s)))
+        assert fig.legs.reachable[i]
+        np.testing.assert_allclose(fig.model_pose[i], [k.raw.x_m, k.raw.y_m, k.raw.alpha_rad])
 
 
 def test_links_keep_their_lengths_and_join_at_the_joints() -> None:

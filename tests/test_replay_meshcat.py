@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import BUNDLED_PROFILES, EXAMPLES
+from conftest import BUNDLED_PROFILES
 
 from liftcli.errors import InputError
 from liftcli.pipeline import plan
@@ -34,9 +34,7 @@ meshcat = _meshcat()
 
 @pytest.fixture(scope="module")
 def scene() -> Any:
-    p = plan(
-        "demo", profiles_folder=BUNDLED_PROFILES, forces_path=EXAMPLES / "forces" / "subject3.csv"
-    )
+    p = plan("demo", profiles_folder=BUNDLED_PROFILES)
     return trajectory_scene(p)
 
 

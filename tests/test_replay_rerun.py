@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pyarrow as pa  # a rerun dependency
 import pytest
-from conftest import BUNDLED_PROFILES, EXAMPLES
+from conftest import BUNDLED_PROFILES
 
 # rerun-sdk is a dev dependency: without it these tests fail rather than skip
 from rerun.chunk import RrdReader
@@ -19,9 +19,10 @@ from rerun.chunk import RrdReader
 from liftcli.body import Body
 from liftcli.errors import InputError
 from liftcli.pipeline import plan
-from liftcli.replay.figure import TableCompensation, build_figure
+from liftcli.replay.figure import PlanCompensation, build_figure, uncompensate
 from liftcli.replay.rerun_view import TIMELINE, save_rrd
 from liftcli.replay.scene import Scene, figure_events, trajectory_scene
+from liftcli.statics import holder_offset_m
 
 # the rerun CLI ships with rerun-sdk next to this interpreter; CI does not put the venv on PATH
 RERUN_CLI = Path(sys.executable).with_name("rerun")
@@ -32,7 +33,6 @@ def demo_plan() -> Any:
     return plan(
         "demo",
         profiles_folder=BUNDLED_PROFILES,
-        forces_path=EXAMPLES / "forces" / "subject3.csv",
     )
 
 
@@ -120,20 +120,43 @@ def test_figure_transforms_and_arrow(written: tuple[Any, Path], demo_plan: Any) 
     assert [len(v) for v in marker["Ellipsoids3D:centers"]] == [0]
 
 
+def _pushed_out_of_reach(p: Any, windows_s: list[tuple[float, float]]) -> Any:
+    """The figure of plan ``p`` with the hip put 30 mm beyond the legs' reach (straight away
+    from the ankle, the torso's angle kept) on the frames inside ``windows_s``."""
+    traj, s = p.trajectory, p.samples
+    body = Body(traj.profile.height_m, traj.profile.weight_kg)
+    comp = PlanCompensation.of(traj)
+    t = s.t_s
+    where = np.zeros(len(t), dtype=bool)
+    for a, b in windows_s:
+        where |= (t >= a - 1e-9) & (t <= b + 1e-9)
+    model = uncompensate(t, s.position, comp)
+    off = np.column_stack(holder_offset_m(body, model[:, 2]))
+    ankle = np.array([p.robot.ankle_x_m, p.robot.ankle_y_m])
+    reach = model[:, :2] - off - ankle
+    full = body.calf_length_m + body.thigh_length_m + 0.030
+    far = ankle + reach * (full / np.hypot(reach[:, 0], reach[:, 1]))[:, None] + off
+    model[where, :2] = far[where]
+    lam, mu, delta = comp.factors(t)
+    commanded = np.column_stack([lam * model[:, 0], mu * model[:, 1], model[:, 2] + delta])
+    return build_figure(body, p.robot, t, commanded, comp)
+
+
 def test_out_of_reach_marker_rows(demo_plan: Any, tmp_path: Path) -> None:
     """An empty batch while the legs reach, a ball while they cannot: one row per change."""
-    traj = demo_plan.trajectory
-    s = demo_plan.samples
-    body = Body(traj.profile.height_m, traj.profile.weight_kg)
-    fig = build_figure(body, demo_plan.robot, s.t_s, s.position, TableCompensation(26.0))
+    windows = [(4.0, 5.5), (9.0, 9.5)]
+    fig = _pushed_out_of_reach(demo_plan, windows)
     spans = fig.unreachable_spans_s
-    assert len(spans) >= 1
+    np.testing.assert_allclose(spans, windows, atol=1e-9)
     path = save_rrd(Scene("table", fig, (), tuple(figure_events(fig))), tmp_path / "t.rrd")
     marker = columns(path, "/figure/person/out_of_reach/balls")
     shown = [len(v) for v in marker["Ellipsoids3D:centers"]]
     assert shown == [0] + [1, 0] * len(spans)
     t = seconds(marker[TIMELINE])
     np.testing.assert_allclose(t[1::2], [a for a, _ in spans], atol=1e-9)
+    # the ball hides again on the first frame the legs reach after each span
+    step = 1.0 / demo_plan.rate_hz
+    np.testing.assert_allclose(t[2::2], [b + step for _, b in spans], atol=1e-9)
     events = columns(path, "/events")["TextLog:text"]
     assert all(e[0].startswith("figure: the legs cannot reach") for e in events)
     assert len(events) == len(spans)

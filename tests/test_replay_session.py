@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import BUNDLED_PROFILES, EXAMPLES
+from conftest import BUNDLED_PROFILES
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
@@ -23,11 +23,9 @@ from liftcli.recording.reader import decoded
 from liftcli.replay import mcapfast
 from liftcli.replay.session import list_sessions, read_session, session_scene
 
-FORCES = EXAMPLES / "forces" / "subject3.csv"
 
-
-def run_session(out: Path, *extra: str, duration: str = "10") -> Path:
-    args = ["session", "run", "demo", "--robot", "mock", "--forces", str(FORCES),
+def run_session(out: Path, *extra: str, duration: str = "15") -> Path:
+    args = ["session", "run", "demo", "--robot", "mock",
             "--profiles-dir", str(BUNDLED_PROFILES), "--speed", "max", "--duration", duration,
             "--out", str(out), *extra]  # fmt: skip
     result = CliRunner().invoke(app, args)
@@ -64,7 +62,7 @@ def test_reader_agrees_with_liftcli_recording(recording: Path) -> None:
     events = list(decoded(found, schemas.TOPIC_EVENTS))
     assert [e.text for e in rec.events] == [m.message for _, m in events]
     assert rec.complete and rec.outcome == "completed"
-    assert rec.duration_s == 10.0
+    assert rec.duration_s == 15.0
     assert rec.limits["chest_n"] == json.loads(rec.session["safety_limits"])["chest_n"]
 
 
@@ -239,9 +237,8 @@ def test_replay_draws_the_robot_configuration_the_session_ran_with(tmp_path: Pat
         SessionRequest(
             profile_id="demo",
             profiles_folder=BUNDLED_PROFILES,
-            forces_path=EXAMPLES / "forces" / "subject3.csv",
             robot_config=cfg,
-            duration_s=10.0,
+            duration_s=15.0,
             speed="max",
             out=out,
         )

@@ -13,7 +13,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import pytest
-from conftest import BUNDLED_PROFILES, EXAMPLES
+from conftest import BUNDLED_PROFILES
 
 from liftcli.errors import RobotStateError
 from liftcli.pipeline import plan
@@ -32,7 +32,6 @@ def _demo_plan():  # type: ignore[no-untyped-def]
     return plan(
         "demo",
         profiles_folder=BUNDLED_PROFILES,
-        forces_path=EXAMPLES / "forces" / "subject3.csv",
     )
 
 
@@ -159,7 +158,8 @@ def _stop_from_motion(rig: Rig) -> tuple[list[RobotState], list[RobotState]]:
     rig.robot.tare()
     rig.robot.enable()
     start = rig.robot.read_state()
-    moving = _stream(rig, _offset(start, 0.2, -0.2, math.radians(20)), 0.6)
+    # Toward the workspace's inside: the lift starts near the x range's far end.
+    moving = _stream(rig, _offset(start, -0.2, -0.2, math.radians(20)), 0.6)
     rig.robot.protective_stop()
     stopping = []
     for _ in range(200):

@@ -8,7 +8,7 @@ import dataclasses
 import math
 
 import pytest
-from conftest import BUNDLED_PROFILES, EXAMPLES
+from conftest import BUNDLED_PROFILES
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -26,9 +26,7 @@ from liftcli.session.safety import (
 )
 from liftcli.statics import ComfortForces
 
-PLAN = plan(
-    "demo", profiles_folder=BUNDLED_PROFILES, forces_path=EXAMPLES / "forces" / "subject3.csv"
-)
+PLAN = plan("demo", profiles_folder=BUNDLED_PROFILES)
 LIMITS = SafetyLimits(chest_n=400.0, armpit_n=50.0)
 SP = Setpoint(1.0, 0.5, 1.2, 0.45)
 OK_FLAGS = int(Flag.CONNECTED | Flag.TARED | Flag.ENABLED)

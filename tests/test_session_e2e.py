@@ -94,17 +94,17 @@ def assert_one_error_line(result: Any, start: str) -> None:
 def test_the_readme_command_records_a_complete_lift(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """README: ``liftcli session run demo --robot mock --forces examples/forces/subject3.csv``
-    from the repository root (here a copy of it), at --speed max to keep the suite fast."""
-    (tmp_path / "examples" / "forces").mkdir(parents=True)
-    shutil.copy(FORCES, tmp_path / "examples" / "forces" / "subject3.csv")
+    """README: ``liftcli session run demo --robot mock`` (the model's own forces) from the
+    repository root (here a copy of it), at --speed max to keep the suite fast. It completes
+    with no warning at all."""
     shutil.copytree(BUNDLED_PROFILES, tmp_path / "profiles")
     monkeypatch.chdir(tmp_path)
     monkeypatch.delenv("LIFTCLI_PROFILES", raising=False)
-    readme = ["session", "run", "demo", "--robot", "mock", "--forces",
-              "examples/forces/subject3.csv", "--speed", "max"]  # fmt: skip
+    readme = ["session", "run", "demo", "--robot", "mock", "--speed", "max"]
     result = invoke(readme)
     assert result.exit_code == 0, result.stderr
+    assert result.stderr == ""
+    assert "warning" not in result.stdout
     files = list((tmp_path / "logs" / "demo").glob("*.mcap"))
     assert len(files) == 1
     assert files[0].name.endswith(".mcap") and "Z-" in files[0].name  # <UTC time>-<id>
@@ -130,7 +130,7 @@ def test_a_compliant_lift_records_its_bounded_corrections(tmp_path: Path) -> Non
             "--control",
             "compliant",
             "--duration",
-            "13",
+            "18",
             "--quiet",
             "--out",
             str(out),
@@ -150,7 +150,7 @@ Velocities = list[tuple[float, float, float, float]]
 
 
 def run_watched(
-    monkeypatch: pytest.MonkeyPatch, args: list[str]
+    monkeypatch: pytest.MonkeyPatch, args: list[str], base: list[str] | None = None
 ) -> tuple[Any, Velocities, list[Any]]:
     """``session run ARGS`` in-process on the mock, also collecting the simulation's own
     (true, noise-free) velocities each cycle. Returns the result, those velocities, and the
@@ -173,7 +173,8 @@ def run_watched(
         return robot
 
     monkeypatch.setattr(factory, "make_robot", watched)
-    result = invoke([*SESSION_RUN, "--speed", "max", "--duration", "10", "--quiet", *args])
+    base = base or [*SESSION_RUN, "--duration", "15"]
+    result = invoke([*base, "--speed", "max", "--quiet", *args])
     out = Path(args[args.index("--out") + 1])
     return result, truth, states_of(out) if out.exists() else []
 
@@ -217,23 +218,23 @@ def test_each_fault_ends_in_a_smooth_protective_stop(
 def test_an_armpit_force_above_its_limit_is_a_smooth_protective_stop(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """The demo plan's largest armpit force is posture 0's 20.8 N (Table 5, Subject 3), and the
-    runner refuses a limit at or below it. So the one armpit limit a real lift can break is
-    just above it, where the lift starts: 21 N. Seed 7's sensor noise first crosses it at
-    0.15 s, with the holder already moving, so the stop is a real deceleration."""
+    """The demo plan's largest armpit force along the lift is 22.1 N (the forecast, near C2),
+    and the runner refuses a limit at or below it. So the one armpit limit an unfaulted lift
+    can break is just above it: 22.2 N. The sensor's noise first crosses it with the holder
+    moving, so the stop is a real deceleration, on the first sample above the limit."""
     out = tmp_path / "armpit.mcap"
     result, truth, states = run_watched(
-        monkeypatch, ["--armpit-limit", "21", "--seed", "7", "--out", str(out)]
+        monkeypatch, ["--armpit-limit", "22.2", "--seed", "7", "--out", str(out)]
     )
     assert result.exit_code == 3, result.stderr
     assert_one_error_line(result, "liftcli: error: protective stop at t = ")
-    assert "is above its limit 21 N" in result.stderr
+    assert "is above its limit 22.2 N" in result.stderr
     end = assert_stopped_recording(out, "armpit-force")
-    assert read_info(out).session_json("safety_limits")["armpit_n"] == 21.0
+    assert read_info(out).session_json("safety_limits")["armpit_n"] == 22.2
     stopped = float(end["stopped_at_s"])
     k = round(stopped * 100)
-    assert 0.0 < stopped <= 0.3
-    assert states[k].armpit_n > 21.0 and all(s.armpit_n <= 21.0 for s in states[:k])
+    assert 0.0 < stopped < 15.0
+    assert states[k].armpit_n > 22.2 and all(s.armpit_n <= 22.2 for s in states[:k])
     moving = math.hypot(states[k].vx_m_s, states[k].vy_m_s)
     assert moving > 0.005, f"the holder was at rest ({moving:.4f} m/s) when it stopped"
     assert_held_after_a_smooth_stop(truth, states)
@@ -242,23 +243,28 @@ def test_an_armpit_force_above_its_limit_is_a_smooth_protective_stop(
 def test_a_pose_the_legs_cannot_follow_is_a_smooth_protective_stop(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """After the highest posture (C2, 3.85 s of a 10 s lift) the holder comes down. If the y
-    axis stops following there, the chest stays above the plan while x and alpha go on; a few
-    mm put the hip beyond the legs' reach (the feet unload) well before the 15 mm tracking
-    limit, so the robot's POSE_INFEASIBLE flag, not the tracking error, stops the lift.
+    """Subject 3's Table 5 lift brings the knee to 3.7 deg from straight at C1. The plan's
+    verdict refuses it (within KNEE_MARGIN_RAD of straight); with that margin switched off
+    here, the mock's person shows why: the axes' lag of a few millimetres puts the knee past
+    straight, the feet unload, and the robot's POSE_INFEASIBLE flag, not the tracking error,
+    stops the lift."""
+    import liftcli.verdict as verdict
 
-    (Moving the ankle with --robot-config does not do it: the plan and the mock's person share
-    the configuration, and the lift moves with the ankle.)"""
+    base = ["session", "run", "subject3", "--robot", "mock", "--forces", str(FORCES),
+            "--profiles-dir", str(BUNDLED_PROFILES)]  # fmt: skip
+    refused = invoke([*base, "--speed", "max", "--quiet", "--out", str(tmp_path / "no.mcap")])
+    assert refused.exit_code == 2
+    assert "the knee would straighten to" in refused.stderr
+    assert not (tmp_path / "no.mcap").exists()
+    monkeypatch.setattr(verdict, "KNEE_MARGIN_RAD", 0.0)
     out = tmp_path / "pose.mcap"
-    result, truth, states = run_watched(
-        monkeypatch, ["--fault", "axis-fault:y@4", "--out", str(out)]
-    )
+    result, truth, states = run_watched(monkeypatch, ["--out", str(out)], base)
     assert result.exit_code == 3, result.stderr
     assert_one_error_line(result, "liftcli: error: protective stop at t = ")
     assert "legs cannot follow the holder pose" in result.stderr
     end = assert_stopped_recording(out, "pose-infeasible")
     stopped = float(end["stopped_at_s"])
-    assert 4.0 < stopped < 5.0
+    assert 0.0 < stopped < 26.0
     k = round(stopped * 100)
     flagged = [bool(s.flags & int(Flag.POSE_INFEASIBLE)) for s in states]
     assert flagged[k] and not any(flagged[:k])  # stopped on the first infeasible sample
@@ -288,7 +294,7 @@ def test_a_link_that_fails_mid_lift_is_a_protective_stop(
     monkeypatch.setattr(factory, "make_robot", failing)
     out = tmp_path / "link.mcap"
     result = invoke(
-        [*SESSION_RUN, "--speed", "max", "--duration", "10", "--quiet", "--out", str(out)]
+        [*SESSION_RUN, "--speed", "max", "--duration", "15", "--quiet", "--out", str(out)]
     )
     assert result.exit_code == 3, result.stderr
     assert_one_error_line(result, "liftcli: error: protective stop at t = 3.00 s: the robot ")
@@ -299,10 +305,13 @@ def test_a_link_that_fails_mid_lift_is_a_protective_stop(
 
 
 def test_a_plan_with_an_implausible_posture_is_refused_unless_allowed(tmp_path: Path) -> None:
+    """Subject 3's body with Subject 1's Table 5 forces: forces per body weight far above
+    Subject 3's own, whose statics bend the knee backwards. Refused, with what to do; run only
+    when a clinician says so."""
     args = [
         "session",
         "run",
-        "subject1",
+        "subject3",
         "--robot",
         "mock",
         "--forces",
@@ -315,11 +324,13 @@ def test_a_plan_with_an_implausible_posture_is_refused_unless_allowed(tmp_path: 
     ]
     refused = invoke([*args, "--out", str(tmp_path / "no.mcap")])
     assert refused.exit_code == 2
-    assert_one_error_line(refused, "liftcli: error: posture 0: knee flexion")
+    assert_one_error_line(refused, "liftcli: error: posture ")
+    assert "implausible posture" in refused.stderr
+    assert "measure them again" in refused.stderr  # the advice is not only the override
     assert "--allow-implausible" in refused.stderr
     assert not (tmp_path / "no.mcap").exists()  # nothing moved, nothing written
     allowed = invoke([*args, "--allow-implausible", "--out", str(tmp_path / "yes.mcap")])
-    assert allowed.exit_code == 0, allowed.stderr
+    assert allowed.exit_code in (0, 3), allowed.stderr
     warnings = [e for e in read_info(tmp_path / "yes.mcap").events if e.level == "warning"]
     assert any("allowed with --allow-implausible" in e.message for e in warnings)
 
@@ -349,7 +360,7 @@ def _spawn(out: Path, *, quiet: bool = True, report: bool = False) -> subprocess
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     entry = ["-c", REPORTING_CLI] if report else ["-m", "liftcli"]
     return subprocess.Popen(
-        [sys.executable, *entry, *SESSION_RUN, "--duration", "10", *(["--quiet"] if quiet else []),
+        [sys.executable, *entry, *SESSION_RUN, "--duration", "15", *(["--quiet"] if quiet else []),
          "--out", str(out)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,

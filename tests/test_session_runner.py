@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import BUNDLED_PROFILES, EXAMPLES
+from conftest import BUNDLED_PROFILES
 
 from liftcli.errors import LinkError
 from liftcli.recording.reader import read_info
@@ -34,9 +34,8 @@ class BugInTheLoop(RuntimeError):
 def _request(out: Path) -> SessionRequest:
     return SessionRequest(
         "demo",
-        forces_path=EXAMPLES / "forces" / "subject3.csv",
         profiles_folder=BUNDLED_PROFILES,
-        duration_s=10.0,
+        duration_s=15.0,
         speed="max",
         out=out,
     )

@@ -231,11 +231,20 @@ def _judge(req: SessionRequest, plan: Plan) -> tuple[SafetyLimits, list[str]]:
         plan.robot,
         chest_limit_n=req.chest_limit_n,
         armpit_limit_n=req.armpit_limit_n,
+        measured=plan.source.origin.startswith("file:"),
     )
     warnings = list(plan.warnings)
+    allowed = req.allow_implausible and any(
+        p.kind is ProblemKind.IMPLAUSIBLE for p in verdict.problems
+    )
     for problem in verdict.problems:
-        if problem.kind is ProblemKind.IMPLAUSIBLE and req.allow_implausible:
+        if problem.kind is ProblemKind.IMPLAUSIBLE and allowed:
             warnings.append(f"{problem.message} (allowed with --allow-implausible)")
+            continue
+        if problem.kind in (ProblemKind.LEGS, ProblemKind.FORCES) and allowed:
+            # The forecast follows a flexed knee; an implausible plan's statics do not, so
+            # its forecast says nothing: the monitor alone watches this lift.
+            warnings.append(f"{problem.message} (not checked ahead: implausible plan)")
             continue
         advice = problem.advice
         if problem.kind is ProblemKind.IMPLAUSIBLE:

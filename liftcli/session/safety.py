@@ -144,14 +144,13 @@ class SafetyMonitor:
             if not math.isfinite(value):
                 return Trip(code, f"{name} force reading is not a number ({value})")
             if value > limit:
-                shown, lim = distinct(value, limit)
-                return Trip(code, f"{name} force {shown} N is above its limit {lim} N")
+                shown, limit_shown = distinct(value, limit, 1)
+                return Trip(code, f"{name} force {shown} N is above its limit {limit_shown} N")
             if value > WARN_FRACTION * limit and code not in self._warned:
                 self._warned.add(code)
-                shown, share = distinct(value, WARN_FRACTION * limit)
                 self.warnings.append(
-                    f"{name} force {shown} N passed {WARN_FRACTION:.0%} of its limit "
-                    f"{limit:.0f} N ({share} N)"
+                    f"{name} force {value:.1f} N passed {WARN_FRACTION:.0%} of its limit "
+                    f"{limit:.1f} N"
                 )
         if setpoint is not None:
             for axis, err, limit, unit, scale in (
@@ -166,9 +165,10 @@ class SafetyMonitor:
                 ),
             ):
                 if abs(err) > limit:
+                    shown, lim_shown = distinct(abs(err) * scale, limit * scale, 1)
                     return Trip(
                         "tracking-error",
-                        f"axis {axis} is {abs(err) * scale:.1f} {unit} from its setpoint "
-                        f"(limit {limit * scale:.1f} {unit})",
+                        f"axis {axis} is {shown} {unit} from its setpoint "
+                        f"(limit {lim_shown} {unit})",
                     )
         return None
