@@ -8,8 +8,8 @@ What is drawn (``docs/replay.md`` has the reasons):
   y_c = y / mu(t), alpha_c = alpha - delta(t) (:func:`uncompensate`), and the legs are posed by
   the model's inverse kinematics (:func:`leg_inverse_kinematics_arrays`, the vectorised form of
   :func:`liftcli.statics.leg_inverse_kinematics`). The compensated pose is what the robot
-  drives; the model's person exists only at the uncompensated one (for the bundled demo every
-  commanded pose is 44-343 mm beyond the legs' reach);
+  drives; the model's person exists only at the uncompensated one (for the paper's
+  subjects every commanded pose is far beyond the legs' reach);
 * lambda, mu and delta between the knots as the mock robot's person takes them
   (:class:`PlanCompensation`: the plan over the interpolated raw postures), so a replay shows
   the person the mock lifted; Table 2/3 alone (:class:`TableCompensation`) only when the
@@ -94,9 +94,9 @@ class TableCompensation:
     (lambda from Table 3's line, mu interpolated in Table 2, delta = 21.4 deg), vectorised.
 
     The fallback for a lift whose keyframes are unknown. Between the knots it does not match
-    the planned trajectory's own interpolation (for the bundled demo the hip would sit up to
-    6 mm beyond the legs' reach between 5 and 12 s), so :class:`PlanCompensation` is used
-    whenever the plan is known.
+    the planned trajectory's own interpolation (for Subject 3's Table 5 lift the hip
+    would sit up to about 12 mm beyond the legs' reach between C1 and C3), so
+    :class:`PlanCompensation` is used whenever the plan is known.
     """
 
     def __init__(self, duration_s: float) -> None:

@@ -13,8 +13,8 @@ model the trajectory came from. Two things sit between the robot's pose and that
   (difference, for alpha) of the planned trajectory to the Hermite interpolation of the raw
   statics postures through the same knots; at the knots that is exactly Table 2/3's value.
   Evaluating Table 3's lambda(t) and the interpolated mu(t) directly between knots instead
-  makes y(t) / mu(t) bulge: for the demo profile the hip would then sit up to 6 mm beyond the
-  legs' reach between 6 and 12 s, on the planned lift itself (``docs/sessions.md``).
+  makes y(t) / mu(t) bulge: for Subject 3's Table 5 lift the hip would then sit up to about
+  12 mm beyond the legs' reach between C1 and C3, on the planned lift itself.
 * **The hands' share.** Table 5's forces carry only part of the modelled weight (0.904 G)
   vertically; the rest is the hands on the handles, which the sensors do not see. At each knot
   the hands carry ``0.904 G - (Fpy + Fc cos a + Fa sin a)`` of the predicted forces; between

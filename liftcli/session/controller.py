@@ -10,9 +10,9 @@ How much angle to give for a newton of error comes from the human model itself: 
 slope dFc/dalpha of the forward statics at the planned pose, tabulated once over the lift.
 Its sign is not the one Section 2 reports for a single-DOF sweep (chest force rising as the
 angle falls): along these lifts rotating the holder also swings the hip and unloads the legs,
-and in the four-link model that wins, so the slope is positive at the demo's knots
-(0.7-7.5 N/deg). Using the model's slope keeps the correction pointing the right way wherever
-that changes. The law, per cycle of length dt:
+and in the four-link model that can win, so the slope may be positive (it was, 0.7-7.5 N/deg, at
+the knots of the earlier demo lift). Using the model's slope keeps the correction pointing the
+right way wherever that changes. The law, per cycle of length dt:
 
 * filtered error e: first-order low-pass (:data:`FORCE_FILTER_S`) of measured - predicted;
 * target offset: -GAIN * e / slope, the slope floored at :data:`MIN_SLOPE_N_PER_RAD` in
@@ -21,9 +21,9 @@ that changes. The law, per cycle of length dt:
   angle stays smooth and far inside the axis's speed limit;
 * the offset stays where the care-receiver's legs still reach the pose, with a margin
   (:data:`FEASIBILITY_MARGIN_RAD`), tabulated with the slope and looking
-  :data:`LOOKAHEAD_S` ahead. Along the demo lift the knee is nearly straight from 4 to 11 s,
-  where lowering the holder angle by even half a degree would lift the feet off the pedal:
-  there the controller may only raise it.
+  :data:`LOOKAHEAD_S` ahead. Where a lift brings the knee nearly straight, lowering the holder
+  angle by even half a degree would lift the feet off the pedal: there the controller may only
+  raise it.
 """
 
 from __future__ import annotations
