@@ -236,6 +236,16 @@ class LinkRobot(Robot):
             firmware=ack.firmware,
             axes=(axes[0], axes[1], axes[2]),
             simulated=False,
+            sensors=frozenset(
+                name
+                for name, bit in (
+                    ("chest", p.Sensor.CHEST),
+                    ("armpit", p.Sensor.ARMPIT),
+                    ("foot_x", p.Sensor.FOOT_X),
+                    ("foot_y", p.Sensor.FOOT_Y),
+                )
+                if ack.sensors & bit
+            ),
         )
         return self._info
 

@@ -50,6 +50,10 @@ class Flag(enum.IntFlag):
         return [f.name.lower() for f in Flag if f and f in self and f.name]
 
 
+# The force sensors a lift is monitored with: the safety monitor needs every one of them.
+SENSORS = ("chest", "armpit", "foot_x", "foot_y")
+
+
 @dataclass(frozen=True)
 class RobotInfo:
     """What the robot reports in the handshake."""
@@ -59,6 +63,11 @@ class RobotInfo:
     firmware: str
     axes: tuple[AxisLimits, AxisLimits, AxisLimits]  # x, y, alpha, SI
     simulated: bool  # True: may run on a simulated clock (--speed max)
+    sensors: frozenset[str] = frozenset(SENSORS)  # the force sensors the robot reports
+
+    def missing_sensors(self) -> tuple[str, ...]:
+        """The sensors the monitor needs that this robot does not report, in SENSORS order."""
+        return tuple(s for s in SENSORS if s not in self.sensors)
 
     def axis(self, name: str) -> AxisLimits:
         return self.axes[AXES.index(name)]
