@@ -25,15 +25,14 @@ import threading
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-FORCES = REPO / "examples" / "forces" / "subject3.csv"
 PROFILES = REPO / "profiles"
-LIFT_S = 10.0
+LIFT_S = 15.0  # the demo's shortest lift on the default robot is 14.7 s
 
 
 def start_emulator() -> tuple[subprocess.Popen[str], int]:
     cmd = [
         sys.executable, "-m", "liftcli", "robot", "emulate", "--listen", "tcp://127.0.0.1:0",
-        "--forces", str(FORCES), "--profiles-dir", str(PROFILES), "--duration", str(LIFT_S),
+        "--profiles-dir", str(PROFILES), "--duration", str(LIFT_S),
     ]  # fmt: skip
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, text=True)
     lines: queue.Queue[str] = queue.Queue()
@@ -51,7 +50,7 @@ def drive(port: int, rate_hz: float, seconds: float) -> dict[str, float]:
     from liftcli.robot.interface import Setpoint
     from liftcli.session.clock import RealtimeClock
 
-    lift = plan("demo", profiles_folder=PROFILES, forces_path=FORCES, duration_s=LIFT_S)
+    lift = plan("demo", profiles_folder=PROFILES, duration_s=LIFT_S)
     clock = RealtimeClock()
     robot = LinkRobot(f"socket://127.0.0.1:{port}", clock.now_s, rate_hz=rate_hz)
     robot.connect()

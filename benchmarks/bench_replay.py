@@ -32,8 +32,6 @@ REPO = Path(__file__).resolve().parents[1]
 LIFTCLI = [sys.executable, "-m", "liftcli"]
 PLAN = [
     "demo",
-    "--forces",
-    str(REPO / "examples" / "forces" / "subject3.csv"),
     "--profiles-dir",
     str(REPO / "profiles"),
 ]

@@ -2,8 +2,8 @@
 
 Prints figures; it asserts nothing (speed is judged from these figures, not from unit tests).
 
-* ``liftcli session run demo --robot mock --forces ... --speed max`` as a whole process, a 26 s
-  lift at 100 Hz with its recording: target < 3 s.
+* ``liftcli session run demo --robot mock --speed max`` (the model's forces) as a whole
+  process, a 26 s lift at 100 Hz with its recording: target < 3 s.
 * the same lift in real time at 100 Hz, in-process: the loop's period (mean), its p99 and
   maximum jitter (|period - 10 ms|) and overruns, as recorded in the session's metadata:
   target p99 < 2 ms. Also the scheduling policy the loop got (SCHED_FIFO when permitted).
@@ -24,7 +24,6 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-FORCES = REPO / "examples" / "forces" / "subject3.csv"
 
 
 def max_speed_process(repeat: int) -> None:
@@ -40,8 +39,6 @@ def max_speed_process(repeat: int) -> None:
                 "demo",
                 "--robot",
                 "mock",
-                "--forces",
-                str(FORCES),
                 "--profiles-dir",
                 str(REPO / "profiles"),
                 "--speed",
@@ -73,7 +70,6 @@ def realtime_loop(duration_s: float) -> None:
         result = run_session(
             SessionRequest(
                 "demo",
-                forces_path=FORCES,
                 profiles_folder=REPO / "profiles",
                 duration_s=duration_s,
                 speed="realtime",

@@ -18,15 +18,17 @@ from typing import Any
 
 import numpy as np
 
-from liftcli import __version__
+from liftcli import __version__, fileio
 from liftcli.errors import InputError
-from liftcli.profiles import atomic_write_private
 from liftcli.robotconfig import RobotConfig
 from liftcli.trajectory import Samples, Trajectory
 from liftcli.verdict import Verdict
 
 CSV_COLUMNS = ("t_s", "x_m", "y_m", "alpha_deg", "vx_m_s", "vy_m_s", "valpha_deg_s")
 FORMAT_VERSION = 1
+# A 10-minute lift at 500 Hz is some 300 000 rows of about 80 bytes (24 MB); a bigger file is
+# refused before it is read.
+MAX_TRAJECTORY_CSV_BYTES = 64 * 1024 * 1024
 
 
 def sample_columns(samples: Samples) -> dict[str, np.ndarray]:
@@ -157,13 +159,17 @@ def write_trajectory(
     rate_hz: float,
     in_training_range: bool | None = None,
     verdict: Verdict | None = None,
+    *,
+    force: bool = False,
 ) -> None:
+    """Write the export (``.json`` or ``.csv`` by the name), mode 0600 (it names the profile's
+    body); an existing file is replaced only with ``force`` (:mod:`liftcli.fileio`)."""
     fmt = output_format(path)
     if fmt == "json":
         text = render_json(traj, samples, robot, rate_hz, in_training_range, verdict)
     else:
         text = render_csv(samples)
-    atomic_write_private(path, text)
+    fileio.create_file(path, text, force=force, make_folder=True)
 
 
 def read_trajectory_csv(path: Path) -> dict[str, np.ndarray]:
@@ -175,9 +181,9 @@ def read_trajectory_csv(path: Path) -> dict[str, np.ndarray]:
     import warnings
 
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, ValueError) as exc:
-        raise InputError(f"{path}: not a trajectory CSV ({exc})") from None
+        text = fileio.read_text_capped(path, MAX_TRAJECTORY_CSV_BYTES, "trajectory CSV")
+    except fileio.FileAccessError as exc:
+        raise InputError(f"{exc}; not a trajectory CSV") from None
     if not text.strip():
         raise InputError(f"{path}: empty file, not a trajectory CSV")
     first, _, rows = text.partition("\n")

@@ -9,24 +9,26 @@ A profile file (``profiles/ID.toml``)::
     sex = "male"          # optional: female or male
     note = "..."          # optional, free text; keep names and other identifiers out
 
-Writes are atomic (temporary file in the same folder, fsync, rename) and the file is created
-with mode 0600, since a profile holds health data.
+Writes go through :mod:`liftcli.fileio`: atomic, race-free (of two ``profile create`` of one id
+exactly one wins), never over an existing profile without ``force``, mode 0600, since a
+profile holds health data. A profile file larger than :data:`MAX_PROFILE_BYTES` is refused
+before it is read. A new profile's id does not start with ``-`` (the command line would read
+it as an option, so it could not be shown or used) and its note holds no control characters
+(they would act on the terminal that shows it); files made by hand with either still load.
 """
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
 import re
 import stat
-import tempfile
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from liftcli import fileio
 from liftcli.errors import (
-    InputError,
     OutOfRangeError,
     ProfileError,
     ProfileExistsError,
@@ -35,6 +37,7 @@ from liftcli.errors import (
 
 SCHEMA_VERSION = 1
 ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+MAX_PROFILE_BYTES = fileio.MIB  # a profile is a few hundred bytes; anything this big is not one
 HEIGHT_RANGE_MM = (1200, 2100)
 WEIGHT_RANGE_KG = (30, 150)
 SEXES = ("female", "male")
@@ -80,6 +83,28 @@ def validate_id(profile_id: str) -> str:
     return profile_id
 
 
+def check_new_profile(profile: Profile) -> None:
+    """What a profile being created must not hold, beyond :func:`make_profile`'s checks:
+
+    * an id starting with '-': every command would read it as an option, so the profile
+      could never be shown or lifted;
+    * a control character in the note (an escape sequence, a carriage return, a tab or new
+      line, a bidirectional override): it would act on the terminal that shows the note.
+
+    Files made by hand with either still load; the CLI escapes notes when it shows them.
+    """
+    if profile.id.startswith("-"):
+        raise ProfileError(
+            f"profile id {profile.id!r} is not valid: it starts with '-', which the command "
+            "line reads as an option; start it with a letter, a digit or '_'"
+        )
+    if fileio.has_control_characters(profile.note):
+        raise ProfileError(
+            f"note {fileio.printable(profile.note)!r} holds a control character (a tab, a new "
+            "line, an escape): write it as one line of plain text"
+        )
+
+
 def _number(field: str, value: object, low: float, high: float, unit: str) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ProfileError(f"{field} must be a number, got {value!r}")
@@ -95,7 +120,11 @@ def make_profile(
     sex: str | None = None,
     note: str = "",
 ) -> Profile:
-    """Validate and build a profile; the only way a Profile should be constructed from input."""
+    """Validate and build a profile; the only way a Profile should be constructed from input.
+
+    A note may hold anything here (a file edited by hand may); :func:`save_profile` refuses
+    what a new profile must not hold.
+    """
     validate_id(profile_id)
     h = _number("height_mm", height_mm, *HEIGHT_RANGE_MM, "mm")
     w = _number("weight_kg", weight_kg, *WEIGHT_RANGE_KG, "kg")
@@ -144,11 +173,9 @@ def parse_profile(text: str, source: str) -> Profile:
 def load_profile_file(path: str | Path) -> Profile:
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ProfileError(f"{p}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ProfileError(f"{p}: cannot read ({exc})") from None
+        text = fileio.read_text_capped(p, MAX_PROFILE_BYTES, "profile")
+    except fileio.FileAccessError as exc:
+        raise ProfileError(str(exc)) from None
     return parse_profile(text, str(p))
 
 
@@ -216,37 +243,23 @@ def render_profile(profile: Profile) -> str:
     return "\n".join(lines) + "\n"
 
 
-def atomic_write_private(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically, mode 0600, never leaving a partial file.
-
-    A path that cannot be written (a missing permission, a file where a folder should be, a
-    full disk) is bad input: :class:`InputError`, not a crash.
-    """
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    except OSError as exc:
-        raise InputError(f"cannot write {path}: {exc.strerror or exc}") from None
-    try:
-        os.fchmod(fd, 0o600)
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException as exc:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        if isinstance(exc, OSError):
-            raise InputError(f"cannot write {path}: {exc.strerror or exc}") from None
-        raise
+def atomic_write_private(path: Path, text: str, *, force: bool = False) -> None:
+    """Write ``text`` to ``path`` with :func:`liftcli.fileio.create_file`: atomic, mode 0600,
+    never leaving a partial file, never over an existing file unless ``force``; missing
+    folders are created. A path that cannot be written is :class:`InputError` (exit 2)."""
+    fileio.create_file(path, text, force=force, make_folder=True)
 
 
 def save_profile(profile: Profile, folder: Path, *, force: bool = False) -> Path:
+    """Write ``folder/ID.toml`` (refusing what :func:`check_new_profile` refuses); of two
+    processes creating one id at once, exactly one wins and the other gets
+    :class:`ProfileExistsError`."""
+    check_new_profile(profile)
     path = profile_path(folder, profile.id)
-    if path.exists() and not force:
-        raise ProfileExistsError(str(path))
-    atomic_write_private(path, render_profile(profile))
+    try:
+        atomic_write_private(path, render_profile(profile), force=force)
+    except fileio.OutputExistsError:
+        raise ProfileExistsError(str(path)) from None
     return path
 
 
@@ -257,11 +270,17 @@ class ProfileListing:
 
 
 def list_profiles(folder: Path) -> ProfileListing:
+    """Every ``*.toml`` profile in ``folder``; a file that is not a valid profile (a FIFO, a
+    folder, garbage) is listed in ``invalid`` with the reason, never read blocking."""
     if not folder.is_dir():
         raise ProfileError(f"profile folder {folder} does not exist")
     good: list[Profile] = []
     bad: list[tuple[str, str]] = []
-    for path in sorted(folder.glob("*.toml")):
+    try:
+        paths = sorted(folder.glob("*.toml"))
+    except OSError as exc:
+        raise ProfileError(f"cannot read profile folder {folder}: {fileio.reason(exc)}") from None
+    for path in paths:
         try:
             good.append(load_profile_file(path))
         except ProfileError as exc:

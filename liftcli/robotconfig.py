@@ -17,6 +17,10 @@ from typing import Any
 from liftcli.errors import ConfigError
 
 AXES = ("x", "y", "alpha")
+# No configuration may set a force ceiling above these: about the body weight of the heaviest
+# accepted care-receiver (150 kg) on the chest, a third of it under the armpits.
+HARD_CHEST_CEILING_N = 1500.0
+HARD_ARMPIT_CEILING_N = 500.0
 
 
 @dataclass(frozen=True)
@@ -35,6 +39,14 @@ class AxisLimits:
 
 
 @dataclass(frozen=True)
+class ForceCeilings:
+    """The most the holder may ever push: no comfort force, limit or flag goes above these."""
+
+    chest_n: float = 600.0
+    armpit_n: float = 200.0
+
+
+@dataclass(frozen=True)
 class RobotConfig:
     name: str
     ankle_x_m: float
@@ -43,6 +55,7 @@ class RobotConfig:
     x: AxisLimits
     y: AxisLimits
     alpha: AxisLimits
+    ceilings: ForceCeilings = ForceCeilings()
 
     def axis(self, name: str) -> AxisLimits:
         return {"x": self.x, "y": self.y, "alpha": self.alpha}[name]
@@ -53,6 +66,10 @@ class RobotConfig:
             "name": self.name,
             "ankle": {"x_m": self.ankle_x_m, "y_m": self.ankle_y_m},
             "saddle": {"height_m": self.saddle_height_m},
+            "safety": {
+                "chest_ceiling_n": self.ceilings.chest_n,
+                "armpit_ceiling_n": self.ceilings.armpit_n,
+            },
             "axes": {
                 "x": _linear_axis_dict(self.x),
                 "y": _linear_axis_dict(self.y),
@@ -79,6 +96,7 @@ _SCHEMA: dict[str, Any] = {
     "name": str,
     "ankle": {"x_m": float, "y_m": float},
     "saddle": {"height_m": float},
+    "safety": {"chest_ceiling_n": float, "armpit_ceiling_n": float},
     "axes": {
         "x": {"min_m": float, "max_m": float, "max_speed_m_s": float, "max_accel_m_s2": float},
         "y": {"min_m": float, "max_m": float, "max_speed_m_s": float, "max_accel_m_s2": float},
@@ -130,15 +148,20 @@ def _default_dict() -> dict[str, Any]:
     return _read_toml(text, "(built-in)")
 
 
+MAX_CONFIG_BYTES = 1 << 20  # a robot configuration is a few hundred bytes; refuse before reading
+
+
 def load_robot_config(path: str | Path | None = None) -> RobotConfig:
     """The built-in configuration, with the keys of ``path`` (if given) laid over it."""
     data = _merge({}, _default_dict(), _SCHEMA, "")
     if path is not None:
+        from liftcli.fileio import FileAccessError, read_text_capped
+
         p = Path(path)
         try:
-            text = p.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise ConfigError(f"robot config {p}: cannot read ({exc.strerror})") from None
+            text = read_text_capped(p, MAX_CONFIG_BYTES, "robot configuration")
+        except FileAccessError as exc:
+            raise ConfigError(f"robot config: {exc}") from None
         data = _merge(data, _read_toml(text, str(p)), _SCHEMA, "")
     return _build(data)
 
@@ -167,12 +190,23 @@ def _build(d: dict[str, Any]) -> RobotConfig:
             raise ConfigError(f"robot config: axis {axis.name} has min >= max")
         if axis.max_speed <= 0 or axis.max_accel <= 0:
             raise ConfigError(f"robot config: axis {axis.name} needs positive speed and accel")
+    safety = d["safety"]
+    ceilings = ForceCeilings(safety["chest_ceiling_n"], safety["armpit_ceiling_n"])
+    if not (
+        0 < ceilings.chest_n <= HARD_CHEST_CEILING_N
+        and 0 < ceilings.armpit_n <= HARD_ARMPIT_CEILING_N
+    ):
+        raise ConfigError(
+            "robot config: safety ceilings must be positive and at most "
+            f"{HARD_CHEST_CEILING_N:g} N (chest) and {HARD_ARMPIT_CEILING_N:g} N (armpit)"
+        )
     return RobotConfig(
         name=d["name"],
         ankle_x_m=d["ankle"]["x_m"],
         ankle_y_m=d["ankle"]["y_m"],
         saddle_height_m=d["saddle"]["height_m"],
         **axes,
+        ceilings=ceilings,
     )
 
 

@@ -63,6 +63,15 @@ class ComfortForces:
 
 
 FORCE_FIELDS = ("chest_n", "armpit_n", "foot_x_n", "foot_y_n")
+FORCE_NAMES = {"chest_n": "chest", "armpit_n": "armpit", "foot_x_n": "horizontal foot",
+               "foot_y_n": "vertical foot"}  # fmt: skip
+
+# No comfort force may exceed the person's own weight G. In the statics the four sensed forces
+# carry at most the modelled weight (0.904 G) between them vertically, and the horizontal ones
+# balance each other through the torso; a force above G is a typing error or a unit mistake
+# (a kilogram-force read as a newton is a factor of 9.81), never a comfortable lift. The paper's
+# forces per weight are 0.27-0.61 G on the chest, under 0.05 G at the armpits.
+MAX_FORCE_PER_WEIGHT = 1.0
 
 
 @dataclass(frozen=True)
@@ -178,6 +187,14 @@ def check_forces(body: Body, forces: ComfortForces) -> None:
     for name, value in zip(FORCE_FIELDS, forces.as_tuple(), strict=True):
         if not math.isfinite(value):
             raise InfeasibleForcesError(f"{name} is not a finite number ({value})")
+    bound_n = MAX_FORCE_PER_WEIGHT * body.weight_n
+    for name, value in zip(FORCE_FIELDS, forces.as_tuple(), strict=True):
+        if abs(value) > bound_n:
+            raise InfeasibleForcesError(
+                f"{FORCE_NAMES[name]} force {value:g} N is more than this person's body weight "
+                f"({bound_n:.0f} N for {body.weight_kg:g} kg): no comfortable lift pushes that "
+                "hard (check the units: newtons, not kilograms)"
+            )
     if fc <= 0:
         raise InfeasibleForcesError(f"chest force {fc:g} N must be positive (the holder pushes)")
     if fa < 0:

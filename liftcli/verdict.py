@@ -174,12 +174,16 @@ def hand_share_arrays(body: Body, raw_alpha_rad: Any, forces: np.ndarray) -> np.
     return np.asarray(body.modelled_weight_n - carried)
 
 
-def default_limit_arrays(forces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`liftcli.session.safety.default_limits`, over people: forces (P, 5, 4)."""
+def default_limit_arrays(forces: np.ndarray, robot: RobotConfig) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`liftcli.session.safety.default_limits`, over people: forces (P, 5, 4). A person
+    whose comfort force reaches a ceiling gets a NaN limit (a session refuses their forces)."""
     max_chest = forces[..., 0].max(axis=-1)
     max_armpit = forces[..., 1].max(axis=-1)
     armpit = np.maximum(ARMPIT_LIMIT_FACTOR * max_armpit, max_armpit + ARMPIT_LIMIT_MARGIN_N)
-    return CHEST_LIMIT_FACTOR * max_chest, armpit
+    chest = np.minimum(CHEST_LIMIT_FACTOR * max_chest, robot.ceilings.chest_n)
+    armpit = np.minimum(armpit, robot.ceilings.armpit_n)
+    refused = (max_chest >= robot.ceilings.chest_n) | (max_armpit >= robot.ceilings.armpit_n)
+    return np.where(refused, np.nan, chest), np.where(refused, np.nan, armpit)
 
 
 def shortest_duration_s(
@@ -268,7 +272,9 @@ def judge(
     """The verdict on one trajectory (its forces give the default safety limits).
     ``measured``: the forces came from a file, not from the force model (it changes the advice)."""
     advice = REMEASURE_ADVICE if measured else MEASURE_ADVICE
-    limits = default_limits(traj.forces, chest_n=chest_limit_n, armpit_n=armpit_limit_n)
+    limits = default_limits(
+        traj.forces, chest_n=chest_limit_n, armpit_n=armpit_limit_n, ceilings=robot.ceilings
+    )
     body = Body(traj.profile.height_m, traj.profile.weight_kg)
     forces = np.array([[f.as_tuple() for f in traj.forces]])  # (1, 5, 4)
     raw = np.array([[[k.raw.x_m, k.raw.y_m, k.raw.alpha_rad] for k in traj.keyframes]])

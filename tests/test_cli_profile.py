@@ -259,3 +259,106 @@ def test_bad_input(case: str, runner: CliRunner, profiles_dir: Path) -> None:
     line = assert_bad_input(runner.invoke(app, args))
     assert phrase in line
     assert snapshot(root) == before  # nothing written, nothing overwritten
+
+
+# ---------------------------------------------------------------------------------------------
+# Ids, notes and files that would trouble a terminal or a listing.
+
+CREATE_P1 = ["profile", "create", "--height-mm", "1700", "--weight-kg", "70"]
+
+
+@pytest.mark.parametrize("profile_id", ["-x", "--force", "-", "-rf"])
+def test_an_id_with_a_leading_dash_is_refused_at_creation(
+    profile_id: str, runner: CliRunner, tmp_path: Path
+) -> None:
+    """After '--' typer takes it as the id; no command could name it again."""
+    result = runner.invoke(app, [*CREATE_P1, "--profiles-dir", str(tmp_path), "--", profile_id])
+    line = assert_bad_input(result)
+    assert f"profile id {profile_id!r} is not valid: it starts with '-'" in line
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    "note",
+    ["\x1b[2J\x1b[Hcleared", "bell\x07", "two\nlines", "back\rwrite", "tab\there", "rtl\u202eevil"],
+)
+def test_a_note_with_a_control_character_is_refused_at_creation(
+    note: str, runner: CliRunner, tmp_path: Path
+) -> None:
+    result = runner.invoke(app, [*CREATE_P1, "p1", "--note", note, "--profiles-dir", str(tmp_path)])
+    line = assert_bad_input(result)
+    assert "holds a control character" in line
+    assert not any(ch in line for ch in "\x1b\x07\n\r\t\u202e")  # the message shows it escaped
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_hand_made_note_is_shown_escaped(runner: CliRunner, tmp_path: Path) -> None:
+    """A file edited by hand may hold anything: it loads, and what is shown cannot act on the
+    terminal (no escape sequence, no rich markup)."""
+    (tmp_path / "p1.toml").write_text(
+        'id = "p1"\nheight_mm = 1700\nweight_kg = 70\n'
+        'note = "a\\u001b[31mred\\u0007 [bold]x[/] [/]"\n',
+        encoding="utf-8",
+    )
+    for args in (["profile", "show", "p1"], ["profile", "list"]):
+        result = runner.invoke(
+            app, [*args, "--profiles-dir", str(tmp_path)], env={"COLUMNS": "200"}
+        )
+        assert result.exit_code == 0, result.stderr
+        assert "\x1b" not in result.stdout and "\x07" not in result.stdout
+        assert "a\\x1b[31mred\\x07 [bold]x[/] [/]" in result.stdout
+    shown = runner.invoke(app, ["profile", "show", "p1", "--json", "--profiles-dir", str(tmp_path)])
+    assert json.loads(shown.stdout)["note"] == "a\x1b[31mred\x07 [bold]x[/] [/]"  # data intact
+    assert "\x1b" not in shown.stdout  # JSON escapes it
+
+
+def test_a_fifo_or_folder_in_the_profile_folder_is_skipped_with_a_note(
+    profiles_dir: Path, tmp_path: Path
+) -> None:
+    """In a subprocess: a listing that opened the FIFO would wait for a writer for ever."""
+    import os
+    import subprocess
+    import sys
+
+    os.mkfifo(profiles_dir / "pipe.toml")
+    (profiles_dir / "dir.toml").mkdir()
+    (profiles_dir / "esc\x1b[2J.toml").write_text("x = 1\n", encoding="utf-8")
+    done = subprocess.run(
+        [sys.executable, "-m", "liftcli", "profile", "list", "--profiles-dir", str(profiles_dir)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "demo" in done.stdout
+    notes = done.stderr.splitlines()
+    assert any("skipped pipe.toml:" in n and "FIFO (named pipe), not a regular file" in n
+               for n in notes), notes  # fmt: skip
+    assert any("skipped dir.toml:" in n and "folder, not a regular file" in n for n in notes)
+    assert any("skipped esc\\x1b[2J.toml" in n for n in notes) and "\x1b" not in done.stderr
+    for args in (
+        ["profile", "show", "pipe"],
+        ["profile", "validate", str(profiles_dir / "pipe.toml")],
+    ):
+        done = subprocess.run(
+            [sys.executable, "-m", "liftcli", *args, "--profiles-dir", str(profiles_dir)]
+            if args[1] == "show"
+            else [sys.executable, "-m", "liftcli", *args],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=False,
+        )
+        assert done.returncode == 2 and "FIFO" in done.stderr, done.stderr
+        assert len(done.stderr.splitlines()) == 1
+
+
+def test_a_huge_profile_is_refused_before_it_is_read(runner: CliRunner, tmp_path: Path) -> None:
+    with (tmp_path / "big.toml").open("wb") as fh:
+        fh.truncate(1 << 30)  # sparse
+    line = assert_bad_input(runner.invoke(app, ["profile", "show", "big", "--profiles-dir",
+                                                str(tmp_path)]))  # fmt: skip
+    assert "1024 MiB is more than a profile may hold (1 MiB)" in line
+    result = runner.invoke(app, ["profile", "list", "--profiles-dir", str(tmp_path)])
+    assert result.exit_code == 0 and "skipped big.toml" in result.stderr

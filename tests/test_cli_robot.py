@@ -69,7 +69,7 @@ def test_check_reports_identity_limits_sensors_and_link(
     result = invoke(["robot", "check", "--port", emulator.socket_url, "--duration", "0.3"])
     assert result.exit_code == 0, result.stderr
     out = "\n".join(" ".join(line.split()) for line in result.stdout.splitlines())
-    assert "robot default piggyback robot, firmware liftcli-emu 1, protocol 1.0" in out
+    assert "robot default piggyback robot, firmware liftcli-emu 1, protocol 1.1" in out
     assert f"port {emulator.socket_url}" in out
     assert "watchdog 100 ms; setpoints up to 1000 Hz" in out
     assert "sensors chest, armpit, foot x, foot y" in out
@@ -96,7 +96,7 @@ def test_check_reports_identity_limits_sensors_and_link(
     assert samples is not None, out
     assert int(samples.group(1)) >= 28  # a reply later than the read's wait repeats a sample
     assert "32 frames sent, 32 received, 0 lost, 0 corrupt; round trip p50 " in out
-    assert out.endswith("verdict link OK")
+    assert out.endswith("verdict OK: robot and link fit for a lift")
     assert result.stderr == ""
 
 
@@ -119,7 +119,8 @@ def test_check_fails_a_lossy_link_with_exit_2() -> None:
         pytest.fail(f"the seed lost the handshake: {result.stderr}")
     line = assert_one_error_line(result, "frames went unanswered (budget 10 in 100)")
     assert line.startswith(f"liftcli: error: {emu.socket_url}: ")
-    assert "link NOT OK: " in result.stdout and "link: " not in result.stdout
+    assert re.search(r"^verdict +NOT OK: \d+ of the last", result.stdout, re.M)
+    assert "link: " not in result.stdout
 
 
 def test_check_without_a_robot_is_one_error_line() -> None:
@@ -192,7 +193,7 @@ def test_check_refuses_a_robot_of_another_major_version(demo_plan: Any) -> None:
 
     with BackgroundEmulator(endpoint) as emu:
         result = invoke(["robot", "check", "--port", emu.socket_url])
-    assert_one_error_line(result, "the robot speaks protocol 2.0, liftcli 1.0")
+    assert_one_error_line(result, "the robot speaks protocol 2.1, liftcli 1.1")
 
 
 @pytest.mark.parametrize(

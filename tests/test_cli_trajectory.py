@@ -343,7 +343,7 @@ BAD_INPUTS: dict[str, tuple[Setup, list[str], str]] = {
     "unknown option": (_none, [*GEN, "demo", *F, "--speed", "2"], "No such option: --speed"),
     "missing id": (_none, [*GEN, *F], "Missing argument 'ID'"),
     "robot config missing": (_none, [*GEN, "demo", *F, "--robot-config", "{w}/none.toml"],
-                             "cannot read"),
+                             "none.toml: no such file"),
     "robot config malformed": (_file("robot.toml", "[axes.x\n"), [*GEN, "demo", *F, *R],
                                "not valid TOML"),
     "robot config unknown key": (_file("robot.toml", "[axes.x]\nmax_speed = 1\n"),

@@ -74,11 +74,18 @@ def subject3_plan() -> Plan:
     )
 
 
-def _written(tmp_path: Path, p: Plan, name: str) -> Path:
+def _written(tmp_path: Path, p: Plan, name: str, *, force: bool = False) -> Path:
     """The file ``trajectory generate --out`` writes for this plan."""
     out = tmp_path / name
     export.write_trajectory(
-        out, p.trajectory, p.samples, p.robot, p.rate_hz, p.source.in_training_range, p.verdict
+        out,
+        p.trajectory,
+        p.samples,
+        p.robot,
+        p.rate_hz,
+        p.source.in_training_range,
+        p.verdict,
+        force=force,
     )
     return out
 
@@ -316,7 +323,10 @@ def test_written_private_and_atomic(tmp_path: Path, subject3_plan: Plan, name: s
     out = tmp_path / name
     out.write_text("old", encoding="utf-8")
     os.chmod(out, 0o644)
-    _written(tmp_path, subject3_plan, name)
+    with pytest.raises(InputError, match="already exists"):
+        _written(tmp_path, subject3_plan, name)  # never replaced without --force
+    assert out.read_text(encoding="utf-8") == "old"
+    _written(tmp_path, subject3_plan, name, force=True)
     assert stat.S_IMODE(out.stat().st_mode) == 0o600
     assert out.read_text(encoding="utf-8") != "old"
     assert [p.name for p in tmp_path.iterdir()] == [name]  # no temporary file left

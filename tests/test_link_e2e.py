@@ -107,7 +107,10 @@ def test_hello_reports_the_robot_and_echoes_the_nonce(lift: Any) -> None:
     host = _Host(mock_endpoint_factory(lift)())
     ack = host.send(p.Hello(rate_hz=100, nonce=0xABCDEF01))
     assert isinstance(ack, p.HelloAck)
-    assert ack.nonce == 0xABCDEF01 and (ack.major, ack.minor) == (1, 0)
+    assert ack.nonce == 0xABCDEF01 and (ack.major, ack.minor) == (
+        p.PROTOCOL_MAJOR,
+        p.PROTOCOL_MINOR,
+    )
     assert ack.watchdog_ms == 100 and ack.max_rate_hz == 1000
     assert ack.sensors == p.Sensor.CHEST | p.Sensor.ARMPIT | p.Sensor.FOOT_X | p.Sensor.FOOT_Y
     assert ack.x.max_speed == pytest.approx(0.40) and ack.alpha.max == pytest.approx(
@@ -411,21 +414,27 @@ def test_latency_within_the_watchdog_is_ridden_out_and_measured(
     assert float(info.end["link_rtt_p50_ms"]) >= 15.0
 
 
+# A robot whose samples freeze (or stop coming) is stopped as stale: a sample that is not fresh
+# is not judged for tracking (it says where the holder was, not where it is).
+FROZEN_STOPS = {"stale-sensors": "no fresh sensor sample"}
+
+
 @pytest.mark.parametrize(
-    ("fault", "rate", "code", "reason", "bound_s"),
+    ("fault", "rate", "stops", "bound_s"),
     [
         # A closed connection is seen at the next read.
-        ("disconnect@1.5", 100, "robot-error", "connection lost", 0.010),
-        # At 100 Hz the stale-data check (3 cycles) catches a silent robot first ...
-        ("silence@1.5", 100, "stale-sensors", "no fresh sensor sample", 0.030 + 0.010),
+        ("disconnect@1.5", 100, {"robot-error": "connection lost"}, 0.010),
+        # At 100 Hz the monitor catches a silent robot first: its stale-data check (50 ms
+        # without a fresh sample) ...
+        ("silence@1.5", 100, FROZEN_STOPS, 0.050 + 0.010),
         # ... at 20 Hz the link's 100 ms watchdog does (early in the lift, where the holder is
         # slow enough that the stale pose is not 15 mm behind the setpoints first).
-        ("silence@0.5", 20, "robot-error", "no valid state from the robot", 0.100 + 0.050),
+        ("silence@0.5", 20, {"robot-error": "no valid state from the robot"}, 0.100 + 0.050),
         # Beyond the budget: 11 of the last 100 frames unanswered, some 40 frames in (15 %
-        # lost each way: too few for three stale cycles in a row to come first).
-        ("drop:0.15@1.5", 100, "robot-error", "frames went unanswered", 0.5),
-        ("sensor-freeze@1.5", 100, "stale-sensors", "no fresh sensor sample", 0.030 + 0.010),
-        ("axis-fault:y@1.5", 100, "tracking-error", "axis y is", 0.5),
+        # lost each way: too few for 50 ms without a fresh sample to come first).
+        ("drop:0.15@1.5", 100, {"robot-error": "frames went unanswered"}, 0.5),
+        ("sensor-freeze@1.5", 100, FROZEN_STOPS, 0.050 + 0.010),
+        ("axis-fault:y@1.5", 100, {"tracking-error": "axis y is"}, 0.5),
     ],
 )
 def test_each_link_fault_ends_in_a_protective_stop(
@@ -433,8 +442,7 @@ def test_each_link_fault_ends_in_a_protective_stop(
     tmp_path: Path,
     fault: str,
     rate: int,
-    code: str,
-    reason: str,
+    stops: dict[str, str],
     bound_s: float,
 ) -> None:
     out = tmp_path / "stop.mcap"
@@ -445,7 +453,8 @@ def test_each_link_fault_ends_in_a_protective_stop(
     assert len(errors) == 1 and errors[0].startswith("liftcli: error: protective stop at t = ")
     info = assert_complete(out)
     assert info.end["outcome"] == "protective-stop"
-    assert info.end["reason_code"] == code
+    assert info.end["reason_code"] in stops, info.end
+    reason = stops[info.end["reason_code"]]
     assert reason in info.end["reason"]
     assert any(e.message.startswith("protective stop: ") and reason in e.message
                for e in info.events)  # fmt: skip

@@ -68,6 +68,7 @@ EXAMPLES = [
     ),
     (6, 20000, p.Heartbeat()),
     (7, 30000, p.Stop(p.StopCause.SAFETY_LIMIT)),
+    (1, 0, p.Busy(nonce=0x12345678)),
 ]
 
 
@@ -144,6 +145,7 @@ def test_payload_sizes_are_the_documented_ones() -> None:
         p.Stop: 1,
         p.Tare: 0,
         p.State: 60,
+        p.Busy: 4,
     }
     for cls, size in sizes.items():
         assert cls.FORMAT.size == size, cls
@@ -210,8 +212,12 @@ def test_an_unknown_type_is_passed_on_not_refused() -> None:
 def test_non_finite_numbers_and_bad_codes_are_malformed() -> None:
     nan = _body(1, 0, p.Setpoint(0.1, 0.2, 0.3, 0.0, 0.0, 0.0))
     nan[9:13] = struct.pack("<f", math.nan)
-    with pytest.raises(ProtocolError, match="non-finite"):
+    with pytest.raises(ProtocolError, match=r"SETPOINT: x_m is not a finite number \(nan\)"):
         p.decode(_reframe(bytes(nan), fix_crc=True))
+    inf = _body(1, 1500, EXAMPLES[1][2])
+    inf[9 + 68 : 9 + 72] = struct.pack("<f", math.inf)  # x_max_m
+    with pytest.raises(ProtocolError, match=r"HELLO_ACK: x_max_m is not a finite number \(inf\)"):
+        p.decode(_reframe(bytes(inf), fix_crc=True))
     state = _body(1, 0, EXAMPLES[4][2])
     state[9 + 5] = 9  # mode
     with pytest.raises(ProtocolError, match="unknown mode 9"):

@@ -323,3 +323,43 @@ def test_rerun_converts_a_recording_and_a_recovered_one(session_file: Path, tmp_
         last = max(recorded)
         for field in ("t_s", "x_m", "alpha_deg", "chest_n"):
             assert converted[last][field] == getattr(recorded[last], field), field
+
+
+# -- a recorder that cannot start ---------------------------------------------------------------
+
+
+def test_a_recorder_whose_metadata_cannot_be_written_leaves_no_file(tmp_path: Path) -> None:
+    path = tmp_path / "s.mcap"
+    rec = SessionRecorder(path)
+    assert scan(path).library.startswith("liftcli/")  # the header is on disk at once
+    rec.inject_failure()  # the disk fills now, before the session's metadata
+    with pytest.raises(RecordingError, match=r"No space left on device.*nothing was recorded"):
+        rec.begin(1_700_000_000_000_000_000, {"profile_id": "demo"})
+    assert not path.exists()
+    report = rec.finish({"outcome": "error"})  # what the runner's emergency path does
+    assert not report.ok and "nothing was recorded" in report.problem
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_recorder_whose_header_cannot_be_made_durable_leaves_no_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import liftcli.recording.writer as writer
+
+    def no_fsync(fd: int) -> None:
+        raise OSError(5, "Input/output error")
+
+    monkeypatch.setattr(writer.os, "fsync", no_fsync)
+    with pytest.raises(RecordingError, match=r"cannot create .*s\.mcap: Input/output error"):
+        SessionRecorder(tmp_path / "s.mcap")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_recover_command_is_quoted_for_a_shell() -> None:
+    import shlex
+
+    from liftcli.recording.writer import recover_command
+
+    assert recover_command(Path("logs/demo/a.mcap")) == "liftcli logs recover logs/demo/a.mcap"
+    tricky = Path("/data/it's a $HOME; rm -rf ~.mcap")
+    assert shlex.split(recover_command(tricky)) == ["liftcli", "logs", "recover", str(tricky)]

@@ -19,7 +19,7 @@ from liftcli.robot.person import PersonModel
 from liftcli.session.controller import ALPHA_OFFSET_BOUND_RAD, OFFSET_RATE_RAD_S, Controller
 from liftcli.session.safety import (
     ARMPIT_LIMIT_MARGIN_N,
-    STALE_CYCLES,
+    STALE_AFTER_S,
     SafetyLimits,
     SafetyMonitor,
     default_limits,
@@ -60,7 +60,7 @@ def test_a_healthy_sample_passes() -> None:
     ("changes", "code"),
     [
         ({"chest_n": 401.0}, "chest-force"),
-        ({"chest_n": math.nan}, "chest-force"),
+        ({"chest_n": math.nan}, "sensor-fault"),
         ({"armpit_n": 50.5}, "armpit-force"),
         ({"x_m": 0.5 + 0.016}, "tracking-error"),
         ({"y_m": 1.2 - 0.016}, "tracking-error"),
@@ -87,17 +87,27 @@ def test_just_inside_the_limits_does_not_trip(changes: dict[str, float]) -> None
     assert SafetyMonitor(LIMITS).check(state(**changes), SP) is None
 
 
-def test_stale_data_trips_on_the_third_cycle_without_a_fresh_sample() -> None:
+def test_stale_data_is_decided_by_time_not_by_cycles() -> None:
+    """No fresh sample for STALE_AFTER_S of the host's time trips; a late loop that reads the
+    same sample again a moment later does not (cycles are not time)."""
     monitor = SafetyMonitor(LIMITS)
-    assert monitor.check(state(seq=5), SP) is None
-    for _ in range(STALE_CYCLES - 1):
-        assert monitor.check(state(seq=5), SP) is None
-    trip = monitor.check(state(seq=5), SP)
-    assert trip is not None and trip.code == "stale-sensors" and "3 cycles" in trip.message
-    # A fresh sample in between resets the count.
+    assert monitor.check(state(seq=5), SP, now_s=0.0) is None
+    # Ten quick re-reads of the same sample, all within the bound: a late loop catching up.
+    for k in range(10):
+        assert monitor.check(state(seq=5), SP, now_s=0.001 * k) is None
+    assert monitor.check(state(seq=5), SP, now_s=STALE_AFTER_S - 0.001) is None
+    trip = monitor.check(state(seq=5), SP, now_s=STALE_AFTER_S)
+    assert trip is not None and trip.code == "stale-sensors"
+    assert "50 ms" in trip.message
+    # A fresh sample in between restarts the clock.
     monitor = SafetyMonitor(LIMITS)
-    for seq in (1, 1, 1, 2, 2, 2):
-        assert monitor.check(state(seq=seq), SP) is None
+    for seq, t in ((1, 0.0), (1, 0.04), (2, 0.045), (2, 0.09)):
+        assert monitor.check(state(seq=seq), SP, now_s=t) is None
+
+
+def test_stale_bound_is_at_least_two_and_a_half_periods_at_slow_rates() -> None:
+    assert LIMITS.for_rate(100.0).stale_after_s == pytest.approx(STALE_AFTER_S)
+    assert LIMITS.for_rate(20.0).stale_after_s == pytest.approx(0.125)
 
 
 def test_abort_and_io_error_come_first() -> None:
@@ -119,9 +129,10 @@ def test_a_force_near_its_limit_warns_once() -> None:
 def test_default_limits_come_from_the_predicted_comfort_forces() -> None:
     forces = PLAN.trajectory.forces
     limits = default_limits(forces)
-    assert limits.chest_n == pytest.approx(1.5 * max(f.chest_n for f in forces))  # 404 N
+    assert limits.chest_n == pytest.approx(1.5 * max(f.chest_n for f in forces))
     max_armpit = max(f.armpit_n for f in forces)
-    assert limits.armpit_n == pytest.approx(max_armpit + ARMPIT_LIMIT_MARGIN_N)  # 50.8 N
+    assert limits.armpit_n == pytest.approx(max_armpit + ARMPIT_LIMIT_MARGIN_N)
+    assert limits.chest_floor_n == pytest.approx(0.5 * min(f.chest_n for f in forces))
     big = (ComfortForces(300.0, 100.0, 5.0, 80.0),) * 5
     assert default_limits(big).armpit_n == pytest.approx(150.0)  # the factor wins
 

@@ -183,7 +183,7 @@ def run_watched(
     ("fault", "code", "stop_near_s"),
     [
         ("chest-spike:400@4", "chest-force", 4.00),
-        ("sensor-freeze@4", "stale-sensors", 4.02),  # the third cycle without a fresh sample
+        ("sensor-freeze@4", "stale-sensors", 4.04),  # 50 ms after the last fresh one (3.99 s)
         ("axis-fault:y@3", "tracking-error", None),
         ("io-error@4", "io-error", None),
     ],

@@ -127,6 +127,7 @@ def test_round_trip_forces_pose_forces(
     height_m: float, weight_kg: float, chest_n: float, armpit_n: float, foot_x_n: float
 ) -> None:
     """Forces that satisfy the vertical balance -> pose -> the same forces."""
+    assume(max(chest_n, 100.0) <= weight_kg * G_M_S2)  # no force above body weight is accepted
     alpha = holder_pose_from_forces(
         height_m, weight_kg, ComfortForces(chest_n, armpit_n, foot_x_n, 100.0), ROBOT
     ).alpha_rad  # alpha does not depend on the vertical foot force

@@ -44,6 +44,7 @@ def envelope(
         Path | None,
         typer.Option("--out", help="Write every cell to this CSV.", show_default=False),
     ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing --out file.")] = False,
     model: ModelOption = None,
     robot_config: RobotConfigOption = None,
 ) -> None:
@@ -51,8 +52,13 @@ def envelope(
     from liftcli.errors import InputError
     from liftcli.forces.envelope import population_envelope, write_envelope_csv
 
-    if out is not None and out.suffix.lower() != ".csv":
-        raise InputError(f"--out {out}: use a .csv file name")
+    if out is not None:  # refuse a bad or taken name before any work
+        from liftcli.fileio import OutputExistsError
+
+        if out.suffix.lower() != ".csv":
+            raise InputError(f"--out {out}: use a .csv file name")
+        if not force and out.exists():
+            raise OutputExistsError(out)
     env = population_envelope(
         parse_range(height_mm, "--height-mm"),
         parse_range(weight_kg, "--weight-kg"),
@@ -69,7 +75,7 @@ def envelope(
         )
     render(env)
     if out is not None:
-        write_envelope_csv(out, env)
+        write_envelope_csv(out, env, force=force)
         typer.echo(f"wrote {out} ({env.size} cells)")
 
 

@@ -15,61 +15,84 @@ FileArgument = Annotated[
 ]
 
 
+def _t(value: object) -> str:
+    """A value read from a recording, safe for the terminal (control characters escaped)."""
+    from liftcli.fileio import printable
+
+    return printable(str(value))
+
+
+def _num(value: object, fmt: str) -> str:
+    """A number the metadata check has passed (or None: not recorded) in ``fmt``."""
+    return "?" if value is None else format(float(value), fmt)  # type: ignore[arg-type]
+
+
 @app.command("info")
 def info(file: FileArgument) -> None:
     """Summarise a recording: profile, robot, outcome, loop timing, topics, events."""
     from liftcli.recording.reader import read_info
+    from liftcli.recording.writer import recover_command
 
-    r = read_info(file)
+    r = read_info(file)  # every field read below has been checked for its type
     s, e = r.session, r.end
     state = (
         "complete, indexed"
         if r.complete
-        else f"TRUNCATED ({r.problem or 'no summary'}); run 'liftcli logs recover {r.path}'"
+        else f"TRUNCATED ({_t(r.problem or 'no summary')}); recover it with "
+        f"{recover_command(r.path)}"
     )
-    typer.echo(f"{r.path}: {state}; {r.size_bytes / 1024:.0f} KiB, {r.library}")
+    typer.echo(f"{r.path}: {state}; {r.size_bytes / 1024:.0f} KiB, {_t(r.library)}")
     if s:
         typer.echo(
-            f"profile {s.get('profile_id')} ({s.get('profile_height_mm')} mm, "
-            f"{s.get('profile_weight_kg')} kg); forces {s.get('forces_origin')}; "
-            f"model {s.get('model_id')}"
+            _t(
+                f"profile {s.get('profile_id')} ({s.get('profile_height_mm')} mm, "
+                f"{s.get('profile_weight_kg')} kg); forces {s.get('forces_origin')}; "
+                f"model {s.get('model_id')}"
+            )
         )
         typer.echo(
-            f"robot {s.get('robot_kind')} ({s.get('robot_link')}); {s.get('control_mode')} "
-            f"control at {s.get('rate_hz')} Hz, {s.get('speed')} speed; started "
-            f"{s.get('started_utc')}; session {s.get('session_id')}"
+            _t(
+                f"robot {s.get('robot_kind')} ({s.get('robot_link')}); {s.get('control_mode')} "
+                f"control at {s.get('rate_hz')} Hz, {s.get('speed')} speed; started "
+                f"{s.get('started_utc')}; session {s.get('session_id')}"
+            )
         )
-        faults = json.loads(s.get("faults", "[]"))
+        faults = json.loads(s.get("faults") or "[]")
         if faults:
-            typer.echo(f"faults: {', '.join(faults)}")
-        limits = json.loads(s.get("safety_limits", "{}"))
+            typer.echo(_t(f"faults: {', '.join(faults)}"))
+        limits = json.loads(s.get("safety_limits") or "{}")
         if limits:
             typer.echo(
-                f"limits: chest {limits['chest_n']:.0f} N, armpit {limits['armpit_n']:.0f} N, "
-                f"tracking {limits['tracking_mm']:g} mm / {limits['tracking_deg']:g} deg"
+                f"limits: chest {_num(limits.get('chest_n'), '.0f')} N, armpit "
+                f"{_num(limits.get('armpit_n'), '.0f')} N, tracking "
+                f"{_num(limits.get('tracking_mm'), 'g')} mm / "
+                f"{_num(limits.get('tracking_deg'), 'g')} deg"
             )
     if e:
-        where = f" at t = {e['stopped_at_s']} s" if e.get("stopped_at_s") else ""
-        typer.echo(f"outcome: {e.get('outcome')}{where}: {e.get('reason')}")
-        if "period_mean_ms" in e:
+        where = f" at t = {_t(e['stopped_at_s'])} s" if e.get("stopped_at_s") else ""
+        typer.echo(_t(f"outcome: {e.get('outcome')}{where}: {e.get('reason')}"))
+        if e.get("period_mean_ms"):
             typer.echo(
-                f"loop ({e.get('clock')} clock): {e.get('cycles')} cycles, period "
-                f"{float(e['period_mean_ms']):.3f} ms mean, jitter p99 "
-                f"{float(e['jitter_p99_ms']):.3f} ms, max {float(e['jitter_max_ms']):.3f} ms, "
-                f"{e.get('overruns')} overruns"
+                f"loop ({_t(e.get('clock'))} clock): {_t(e.get('cycles'))} cycles, period "
+                f"{_num(e.get('period_mean_ms'), '.3f')} ms mean, jitter p99 "
+                f"{_num(e.get('jitter_p99_ms') or None, '.3f')} ms, max "
+                f"{_num(e.get('jitter_max_ms') or None, '.3f')} ms, "
+                f"{_t(e.get('overruns'))} overruns"
             )
     else:
         typer.echo("outcome: unknown (the session did not write its end)")
     if r.recovery:
         typer.echo(
-            f"recovered from {r.recovery.get('source')}: kept "
-            f"{r.recovery.get('kept_messages')} messages, dropped "
-            f"{r.recovery.get('dropped_bytes')} bytes"
+            _t(
+                f"recovered from {r.recovery.get('source')}: kept "
+                f"{r.recovery.get('kept_messages')} messages, dropped "
+                f"{r.recovery.get('dropped_bytes')} bytes"
+            )
         )
     counts = ", ".join(f"{t} {n}" for t, n in sorted(r.counts.items()))
-    typer.echo(f"messages: {counts or 'none'}; span {r.span_s:.2f} s")
+    typer.echo(f"messages: {_t(counts) or 'none'}; span {r.span_s:.2f} s")
     for ev in r.events:
-        typer.echo(f"  [{ev.t_s:7.2f} s] {ev.level}: {ev.message}")
+        typer.echo(f"  [{ev.t_s:7.2f} s] {_t(ev.level)}: {_t(ev.message)}")
 
 
 @app.command("recover")
@@ -79,16 +102,23 @@ def recover(
         Path | None,
         typer.Option(
             "--out",
-            help="Where to write the recovered file (default: "
-            "FILE.recovered.mcap). Never overwritten.",
+            help="Where to write the recovered file (default: FILE.recovered.mcap).",
             show_default=False,
         ),
     ] = None,
+    force: Annotated[
+        bool,
+        typer.Option(
+            "--force",
+            help="Replace an existing --out file, unless it is a recording (only an earlier "
+            "recovered file can be replaced; recordings never are).",
+        ),
+    ] = False,
 ) -> None:
     """Turn a truncated recording (a killed session) into a complete, indexed file."""
     from liftcli.recording.recovery import recover as do_recover
 
-    r = do_recover(file, out)
+    r = do_recover(file, out, force=force)
     kept = ", ".join(f"{t} {n}" for t, n in sorted(r.kept.items())) or "none"
     state = (
         "was already complete"
@@ -97,7 +127,7 @@ def recover(
     )
     span = f", {r.last_s:.2f} s" if r.last_s is not None else ""
     typer.echo(f"{r.source} {state}")
-    typer.echo(f"wrote {r.out}: kept {r.kept_total} messages ({kept}){span}")
+    typer.echo(f"wrote {r.out}: kept {r.kept_total} messages ({_t(kept)}){span}")
 
 
 @app.command("list")
@@ -119,14 +149,31 @@ def list_(
     root = folder if folder is not None else DEFAULT_LOGS_DIR
     # the default folder is made by the first session, so its absence means "nothing yet";
     # a folder the user named that does not exist is a typo and stays an error
-    entries = list_sessions(root, missing_ok=folder is None)
+    from liftcli.cli.common import warn
+
+    found = list_sessions(root, missing_ok=folder is None)
+    entries = [e for e in found if not e.damaged]
+    for e in found:
+        if e.damaged:  # a session that never began recording: say so, do not list it
+            warn(
+                f"skipped {_t(e.path)}: damaged, not a session ({_t(e.problem)}); nothing in it "
+                "can be replayed or recovered: delete it"
+            )
     if not entries:
         typer.echo(f"no recordings yet in {root}")
         return
+
+    def cell(text: object) -> str:  # text from a file: no control characters, no rich markup
+        from rich.markup import escape
+
+        return escape(_t(text))
+
     table = Table("recording", "profile", "started (UTC)", "duration (s)", "outcome")
     for e in entries:
         rel = e.path.relative_to(root) if e.path.is_relative_to(root) else e.path
         duration = "-" if e.duration_s is None else f"{e.duration_s:.1f}"
         outcome = f"{e.outcome}: {e.problem}" if e.outcome == "unreadable" else e.outcome
-        table.add_row(str(rel), e.profile_id, e.started_utc[:19], duration, outcome)
+        table.add_row(
+            cell(rel), cell(e.profile_id), cell(e.started_utc[:19]), duration, cell(outcome)
+        )
     out_console().print(table)

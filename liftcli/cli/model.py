@@ -61,9 +61,7 @@ def train(
     patience: Annotated[
         int, typer.Option("--patience", help="Epochs without validation progress before stopping.")
     ] = 300,
-    force: Annotated[
-        bool, typer.Option("--force", help="Overwrite an existing model.json.")
-    ] = False,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing model.json.")] = False,
 ) -> None:
     """Train an ensemble on a cohort (early stopping on its validation split)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn

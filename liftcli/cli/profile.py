@@ -26,10 +26,10 @@ def create(
     weight_kg: Annotated[float, typer.Option("--weight-kg", help="Weight, 30-150 kg.")],
     sex: Annotated[Sex | None, typer.Option("--sex", help="Optional.")] = None,
     note: Annotated[str, typer.Option("--note", help="Free text; no names.")] = "",
-    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing profile.")] = False,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing profile.")] = False,
     profiles_dir: ProfilesDirOption = None,
 ) -> None:
-    """Write profiles/ID.toml (mode 0600)."""
+    """Write profiles/ID.toml (mode 0600; an existing one only with --force)."""
     from liftcli import profiles
 
     profile = profiles.make_profile(
@@ -46,10 +46,11 @@ def list_(
 ) -> None:
     """A table of the profiles in the folder."""
     from liftcli import profiles
+    from liftcli.fileio import printable
 
     listing = profiles.list_profiles(profiles.profiles_dir(profiles_dir))
-    for name, reason in listing.invalid:
-        warn(f"skipped {name}: {reason}")
+    for name, reason in listing.invalid:  # a file's name may hold anything: escape it
+        warn(f"skipped {printable(name)}: {printable(reason)}")
     if as_json:
         typer.echo(json.dumps([p.to_dict() for p in listing.profiles], indent=1))
         return
@@ -57,8 +58,18 @@ def list_(
 
     table = Table("id", "height (mm)", "weight (kg)", "sex", "note")
     for p in listing.profiles:
-        table.add_row(p.id, f"{p.height_mm:.0f}", f"{p.weight_kg:g}", p.sex or "", p.note)
+        table.add_row(p.id, f"{p.height_mm:.0f}", f"{p.weight_kg:g}", p.sex or "", _shown(p.note))
     out_console().print(table)
+
+
+def _shown(text: str) -> str:
+    """Text from a profile file, safe for the terminal: control characters escaped, and
+    rich's markup (``[red]``) shown as typed rather than obeyed."""
+    from rich.markup import escape
+
+    from liftcli.fileio import printable
+
+    return escape(printable(text))
 
 
 @app.command("show")
@@ -89,7 +100,7 @@ def show(
         + (f", {profile.sex}" if profile.sex else "")
     )
     if profile.note:
-        console.print(f"note: {profile.note}")
+        console.print(f"note: {_shown(profile.note)}")
     for key, value in derived.items():
         console.print(f"  {key}: {value}")
 

@@ -29,6 +29,7 @@ SaveOption = Annotated[
         show_default=False,
     ),
 ]
+ForceOption = Annotated[bool, typer.Option("--force", help="Replace an existing --save file.")]
 
 
 def render_shown(shown: Shown) -> None:
@@ -58,9 +59,10 @@ def replay(
         Viewer, typer.Option("--viewer", help="Where to show it.", case_sensitive=False)
     ] = Viewer.rerun,
     save: SaveOption = None,
+    force: ForceOption = False,
 ) -> None:
     """Replay a session: the 3-D figure on the session's timeline, setpoint against measured
     for x, y and alpha, the four forces with their limits, and the events."""
     from liftcli.replay.session import replay_session
 
-    render_shown(replay_session(session, viewer.value, save))
+    render_shown(replay_session(session, viewer.value, save, force=force))

@@ -10,6 +10,7 @@ import typer
 from liftcli.cli.common import (
     DurationOption,
     ForcesOption,
+    JsonOption,
     ModelOption,
     ProfilesDirOption,
     RobotConfigOption,
@@ -44,25 +45,33 @@ def check(
     duration: Annotated[
         float, typer.Option("--duration", help="How long to read the sensors, in seconds.")
     ] = 1.0,
+    as_json: JsonOption = False,
 ) -> None:
-    """Handshake, read the sensors without moving, report limits, firmware and link quality.
+    """Handshake, read the sensors without moving, judge the robot and the link.
 
-    Exit 0 when the link is within its budget of lost and corrupt frames, 2 when it is not or
-    the robot does not answer.
+    Reports identity, limits, sensors, readings and link quality, and judges what a lift needs:
+    a watchdog of 1-100 ms, the rate within the robot's, all four force sensors, sane axis
+    limits, fresh sensor samples, lost and corrupt frames within the budget. Exit 0 when all
+    hold; 2 (one line naming the problems) when any does not, or the robot does not answer.
     """
+    import json
+
     from liftcli.errors import LinkError
     from liftcli.link.check import check_robot
 
     report = check_robot(port, rate_hz=rate, duration_s=duration)
-    render_check(report)
-    if report.problem is not None:
-        raise LinkError(f"{report.info.link}: {report.problem}")
+    if as_json:
+        typer.echo(json.dumps(report.to_dict(), indent=1))
+    else:
+        render_check(report)
+    if not report.ok:
+        problems = "; ".join(pr.message for pr in report.problems)
+        raise LinkError(f"{report.info.link}: robot check failed: {problems}")
 
 
 def render_check(r: CheckReport) -> None:
     from liftcli.link.client import fault_name
-    from liftcli.link.protocol import Mode, Sensor
-    from liftcli.robot.interface import Flag
+    from liftcli.robot.interface import SENSORS, Flag
 
     h = r.hello
     s = r.last
@@ -72,11 +81,16 @@ def render_check(r: CheckReport) -> None:
         ("watchdog", f"{h.watchdog_ms} ms; setpoints up to {h.max_rate_hz} Hz"),
         (
             "sensors",
-            ", ".join(n.name.lower().replace("_", " ") for n in Sensor if n in h.sensors) or "none",
+            (", ".join(n.replace("_", " ") for n in SENSORS if n in r.info.sensors) or "none")
+            + (
+                f" (missing: {', '.join(n.replace('_', ' ') for n in r.info.missing_sensors())})"
+                if r.info.missing_sensors()
+                else ""
+            ),
         ),
         (
             "mode",
-            Mode(r.wire.mode).name.lower()
+            r.wire.mode.name.lower()
             + (f", fault latched: {fault_name(r.wire.fault)}" if r.wire.fault else ", no fault"),
         ),
     ]
@@ -129,7 +143,7 @@ def render_check(r: CheckReport) -> None:
             f"corrupt; {rtt}; the robot saw {st.robot_rx_lost} lost, {st.robot_rx_corrupt} "
             "corrupt",
         ),
-        ("verdict", "link OK" if r.problem is None else f"link NOT OK: {r.problem}"),
+        ("verdict", r.verdict()),
     ]
     width = max(len(k) for k, _ in lines)
     for key, value in lines:
@@ -169,6 +183,10 @@ def emulate(
     robot_config: RobotConfigOption = None,
 ) -> None:
     """Serve the wire protocol on the mock robot's physics, one session per connection.
+
+    One session runs at a time: a second host's HELLO is answered BUSY (the host reports "the
+    robot is busy with another session"). A connection without a HELLO within 2 s, or a session
+    silent for 2 s (a host gone without closing), is closed; idle connections hold nobody up.
 
     Give it the profile, forces and lift duration of the session you will run against it:
     the simulated care-receiver follows that lift. Stops on Ctrl-C or SIGTERM.

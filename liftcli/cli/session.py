@@ -161,11 +161,40 @@ def run(
     console = out_console()
     live = not quiet and console.is_terminal
     display: _LiveDisplay | _PlainDisplay = _LiveDisplay() if live else _PlainDisplay(quiet)
-    with display:
+    # The display never decides a lift's outcome: a closed pipe or a full stdout switches it
+    # off (the runner guards it during the lift; here its set-up, tear-down and the result).
+    try:
+        display.__enter__()
+    except OSError:
+        silence_stdout()
+    try:
         result = run_session(request, display)
-    render_result(result)
+    finally:
+        try:
+            display.__exit__(None, None, None)
+        except OSError:
+            silence_stdout()
+    try:
+        render_result(result)
+    except OSError:
+        silence_stdout()
     if result.outcome != "completed":
         raise ProtectiveStop(result.stop_message)
+
+
+def silence_stdout() -> None:
+    """stdout is gone (a closed pipe, a full device): send the rest to /dev/null, so that
+    neither a later print nor the interpreter's flush at exit turns the outcome into an
+    error."""
+    import os
+    import sys
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
 
 
 def render_result(result: SessionResult) -> None:
@@ -200,6 +229,8 @@ def _force_line(snap: Snapshot) -> str:
 
 class _PlainDisplay:
     """Without a terminal, or with --quiet: one line per event (and per second of lift)."""
+
+    render_cost_s = 0.0  # a line of text: nothing to budget for
 
     def __init__(self, quiet: bool) -> None:
         self.quiet = quiet

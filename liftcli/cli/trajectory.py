@@ -68,6 +68,7 @@ def generate(
     as_json: Annotated[
         bool, typer.Option("--json", help="Print the JSON document on stdout.")
     ] = False,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing --out file.")] = False,
     profiles_dir: ProfilesDirOption = None,
     robot_config: RobotConfigOption = None,
     model: ModelOption = None,
@@ -75,12 +76,14 @@ def generate(
     """Compute the lift trajectory for a profile; write it as JSON or CSV.
 
     The comfort forces come from --forces, else from the force model (--model, or the one
-    shipped with liftcli).
+    shipped with liftcli). An existing --out file is replaced only with --force.
     """
     from liftcli import export
 
     if out is not None:
-        export.output_format(out)  # refuse a bad name before any work
+        # refuse a bad name before any work; a taken one is refused when written (atomically),
+        # after any other problem with the input has been reported
+        export.output_format(out)
     result = _plan(profile_id, profiles_dir, forces, robot_config, duration, rate, model)
     in_range = result.source.in_training_range
     doc_args = (result.trajectory, result.samples, result.robot, rate, in_range, result.verdict)
@@ -90,7 +93,7 @@ def generate(
         else:
             render_summary(result)
         return
-    export.write_trajectory(out, *doc_args)
+    export.write_trajectory(out, *doc_args, force=force)
     typer.echo(
         f"wrote {out} ({len(result.samples.t_s)} samples, {result.trajectory.duration_s:g} s)"
     )
@@ -129,6 +132,9 @@ def preview(
             show_default=False,
         ),
     ] = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="Replace an existing --save file.")
+    ] = False,
 ) -> None:
     """A keyframe table and a terminal plot of x, y and alpha against time, or the planned
     lift in rerun or meshcat."""
@@ -143,9 +149,9 @@ def preview(
     from liftcli.cli.replay import render_shown
     from liftcli.replay.views import check_save_path, preview_trajectory
 
-    check_save_path(viewer.value, save)  # refuse a bad name before any work
+    check_save_path(viewer.value, save, force=force)  # refuse a bad name before any work
     result = _plan(profile_id, profiles_dir, forces, robot_config, duration, 100.0)
-    render_shown(preview_trajectory(result, viewer.value, save))
+    render_shown(preview_trajectory(result, viewer.value, save, force=force))
 
 
 def render_summary(result: Plan) -> None:

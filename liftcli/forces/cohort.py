@@ -46,6 +46,9 @@ HEADER = ("subject", "height_mm", "weight_kg", "posture", *FORCE_FIELDS)
 HEADER_WITH_SPLIT = (*HEADER, "split")
 MAX_FORCE_N = 2000.0  # about three times the heaviest accepted body weight (150 kg)
 DEFAULT_SPLIT_SEED = 0
+# About 80 bytes a line, five lines a subject: 8 MiB holds some 20 000 subjects, far more than
+# a clinic measures; a bigger file is refused before it is read.
+MAX_COHORT_BYTES = 8 * 1024 * 1024
 
 
 @dataclass(frozen=True)
@@ -261,13 +264,15 @@ def parse_cohort_csv(text: str, source: str, sha256: str | None = None) -> Cohor
 
 
 def read_cohort_csv(path: str | Path) -> Cohort:
+    """Read and check a cohort file; one larger than :data:`MAX_COHORT_BYTES`, or not a
+    regular file, is refused before it is read."""
+    from liftcli import fileio
+
     p = Path(path)
     try:
-        data = p.read_bytes()
-    except FileNotFoundError:
-        raise ModelError(f"{p}: no such file") from None
-    except OSError as exc:
-        raise ModelError(f"{p}: cannot read ({exc.strerror})") from None
+        data = fileio.read_capped(p, MAX_COHORT_BYTES, "cohort file")
+    except fileio.FileAccessError as exc:
+        raise ModelError(str(exc)) from None
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError:

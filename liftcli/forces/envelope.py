@@ -35,7 +35,7 @@ from liftcli.numbers import distinct
 from liftcli.plausibility import joint_range_flags
 from liftcli.profiles import HEIGHT_RANGE_MM, WEIGHT_RANGE_KG
 from liftcli.robotconfig import AXES, RobotConfig, load_robot_config
-from liftcli.statics import inverse_arrays, leg_terms
+from liftcli.statics import MAX_FORCE_PER_WEIGHT, inverse_arrays, leg_terms
 from liftcli.trajectory import check_timing, knot_times_s, pchip_knot_velocities, segment_peaks
 from liftcli.verdict import (
     FORECAST_FORCE_FRACTION,
@@ -156,6 +156,8 @@ class Envelope:
                 f"knee within {math.degrees(KNEE_MARGIN_RAD):.0f} deg of straight "
                 f"({math.degrees(self.min_knee_flexion_rad[i]):.1f} deg)"
             )
+        if not math.isfinite(self.chest_limit_n[i]):
+            out.append("a comfort force at or above the robot's force ceiling")
         for name, peak, limit in (
             ("chest", self.peak_chest_n[i], self.chest_limit_n[i]),
             ("armpit", self.peak_armpit_n[i], self.armpit_limit_n[i]),
@@ -210,6 +212,9 @@ def compute_envelope(
         & (fy > 0)
         & (fx < fc)
         & (fx > -fa)
+        & (np.abs(forces) <= MAX_FORCE_PER_WEIGHT * np.asarray(body.weight_n)[..., None]).all(
+            axis=-1
+        )
         & ~degenerate
     )  # the conditions of statics.check_forces
     x, y, alpha, calf, thigh = inverse_arrays(body, robot, fc, fa, fx, fy)
@@ -227,7 +232,7 @@ def compute_envelope(
     plausible = feasible & ~(bad_knee | bad_hip | hip_low).any(axis=-1)
     raw = np.where(feasible[:, None, None], np.stack([x, y, alpha], axis=-1), np.nan)
     forecast = forecast_arrays(body, robot, t, raw, hand_share_arrays(body, alpha, forces))
-    chest_limit, armpit_limit = default_limit_arrays(forces)
+    chest_limit, armpit_limit = default_limit_arrays(forces, robot)
     min_knee = np.fmin.reduce(forecast.knee_flexion_rad, axis=-1)  # NaN-skipping, no warning
     peak_chest = np.fmax.reduce(forecast.chest_n, axis=-1)
     peak_armpit = np.fmax.reduce(forecast.armpit_n, axis=-1)
@@ -377,9 +382,11 @@ def _num(v: float) -> str:
     return "" if not math.isfinite(v) else f"{v:.3f}"
 
 
-def write_envelope_csv(path: Path, env: Envelope) -> None:
-    from liftcli.profiles import atomic_write_private
+def write_envelope_csv(path: Path, env: Envelope, *, force: bool = False) -> None:
+    """Write every cell (:mod:`liftcli.fileio`: atomic; an existing file only with ``force``).
+    No one's data is in it, so it is not made private."""
+    from liftcli import fileio
 
     if path.suffix.lower() != ".csv":
         raise InputError(f"--out {path}: use a .csv file name")
-    atomic_write_private(path, render_envelope_csv(env))
+    fileio.create_file(path, render_envelope_csv(env), force=force, private=False, make_folder=True)

@@ -43,6 +43,7 @@ from liftcli.statics import FORCE_FIELDS, ComfortForces, check_forces
 FORMAT = "liftcli-force-model"
 FORMAT_VERSION = 1
 MODEL_FILE = "model.json"
+MAX_MODEL_BYTES = 16 * 1024 * 1024
 DEFAULT_MAX_DISTANCE = 0.25  # a quarter of the cohort's range in the normalised plane
 ACTIVATIONS = ("tanh",)
 
@@ -431,13 +432,16 @@ def _pair(value: Any) -> tuple[float, float]:
 
 def load_model(path: str | Path | None = None) -> ForceModel:
     """A model directory (or its ``model.json``); None loads the default shipped model."""
+    from liftcli.fileio import FileAccessError, read_text_capped
+
     file = _model_file(Path(path) if path is not None else default_model_dir())
+    if not file.exists():
+        raise ModelError(f"{file}: no such model file")
     try:
-        text = file.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ModelError(f"{file}: no such model file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ModelError(f"{file}: cannot read ({exc})") from None
+        # The shipped model is 55 kB; a FIFO or a huge file is refused before it is read.
+        text = read_text_capped(file, MAX_MODEL_BYTES, "model file")
+    except FileAccessError as exc:
+        raise ModelError(str(exc)) from None
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
@@ -449,15 +453,27 @@ def render_model_json(model: ForceModel) -> str:
     return json.dumps(model.to_dict(), indent=1) + "\n"
 
 
-def save_model(model: ForceModel, directory: str | Path) -> Path:
-    """Write ``DIR/model.json`` atomically; returns the file's path."""
-    from liftcli.profiles import atomic_write_private
+def save_model(model: ForceModel, directory: str | Path, *, force: bool = False) -> Path:
+    """Write ``DIR/model.json`` with :mod:`liftcli.fileio` (atomic, mode 0600: a model is
+    derived from a cohort's health data); returns the file's path. Without ``force`` an
+    existing ``model.json`` is never replaced, even by a concurrent writer.
+
+    ``force`` defaults to True only because :func:`liftcli.forces.network.train_file` checks
+    for an existing file itself before training; it should pass its ``overwrite`` through.
+    """
+    from liftcli import fileio
 
     folder = Path(directory)
     if folder.exists() and not folder.is_dir():
         raise ModelError(f"{folder}: exists and is not a directory")
     file = folder / MODEL_FILE
-    atomic_write_private(file, render_model_json(model))
+    fileio.create_file(
+        file,
+        render_model_json(model),
+        force=force,
+        make_folder=True,
+        exists_message=f"{file} already exists; pass --force to replace it",
+    )
     return file
 
 

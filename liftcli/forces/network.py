@@ -232,4 +232,4 @@ def train_file(
     if out_dir.exists() and not out_dir.is_dir():
         raise ModelError(f"{out_dir}: exists and is not a directory")
     model = train(read_cohort_csv(cohort_path), config, progress)
-    return model, save_model(model, out_dir)
+    return model, save_model(model, out_dir, force=overwrite)

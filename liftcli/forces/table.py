@@ -17,6 +17,7 @@ from liftcli.statics import FORCE_FIELDS, ComfortForces
 
 N_POSTURES = 5
 HEADER = ("posture", *FORCE_FIELDS)
+MAX_FORCES_BYTES = 1024 * 1024  # six short lines; anything this big is not a forces file
 
 
 def parse_forces_csv(text: str, source: str) -> tuple[ComfortForces, ...]:
@@ -65,13 +66,16 @@ def parse_forces_csv(text: str, source: str) -> tuple[ComfortForces, ...]:
 
 
 def read_forces_csv(path: str | Path) -> tuple[ComfortForces, ...]:
+    """Read and check a forces file; one larger than :data:`MAX_FORCES_BYTES`, or not a
+    regular file, is refused before it is read."""
+    from liftcli import fileio
+
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8-sig")  # a spreadsheet's "CSV UTF-8" starts with a BOM
-    except FileNotFoundError:
-        raise ForcesFileError(f"{p}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ForcesFileError(f"{p}: cannot read ({exc})") from None
+        # a spreadsheet's "CSV UTF-8" starts with a byte-order mark: dropped here
+        text = fileio.read_text_capped(p, MAX_FORCES_BYTES, "comfort-forces file")
+    except fileio.FileAccessError as exc:
+        raise ForcesFileError(str(exc)) from None
     return parse_forces_csv(text, str(p))
 
 

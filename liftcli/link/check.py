@@ -1,24 +1,39 @@
-"""``liftcli robot check``: handshake, read the sensors without moving, judge the link.
+"""``liftcli robot check``: handshake, read the sensors without moving, judge robot and link.
 
 The check never enables the robot or tares its sensors: it only says HELLO and then asks for
 states (HEARTBEAT) at the control rate for a while, which is exactly the traffic of a session
 without the setpoints. A robot that was moving is stopped by the HELLO itself (a new session
 never inherits motion).
+
+It judges what a session needs of the robot, so that "OK" means a session would not refuse it
+for what the robot reports (``docs/hardware-link.md``, section 12):
+
+* the handshake (:func:`~liftcli.link.client.robot_problems`): a watchdog of 1-100 ms, the
+  control rate within ``max_rate_hz``, all four force sensors the safety monitor needs, axis
+  ranges with min < max, positive speed and acceleration limits, finite numbers;
+* the sensors: they delivered fresh samples while read (a ``sample_seq`` that stands still is
+  a frozen sensor, which the monitor stops a lift on);
+* the link: lost and corrupt frames within the budget of :mod:`liftcli.link.stats`.
+
+Every problem is named in the report; the check fails (exit 2) when there is any.
 """
 
 from __future__ import annotations
 
 import itertools
+import math
 import time
 from dataclasses import dataclass
+from typing import Any
 
 from liftcli.errors import InputError, LinkError
 from liftcli.link import protocol as p
-from liftcli.link.client import MIN_RATE_HZ, LinkRobot
+from liftcli.link.client import MIN_RATE_HZ, LinkRobot, RobotProblem, fault_name, robot_problems
 from liftcli.link.stats import LinkStats
-from liftcli.robot.interface import RobotInfo, RobotState
+from liftcli.robot.interface import SENSORS, Flag, RobotInfo, RobotState
 
 CHECK_DURATION_RANGE_S = (0.1, 60.0)
+FROZEN_AFTER_READS = 3  # reads without a new sample: what the monitor calls stale
 
 
 @dataclass(frozen=True)
@@ -33,7 +48,97 @@ class CheckReport:
     duration_s: float
     rate_hz: float
     stats: LinkStats
-    problem: str | None  # the link's verdict: None within the budget
+    problems: tuple[RobotProblem, ...]  # empty: fit for a lift
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+    def verdict(self) -> str:
+        if self.ok:
+            return "OK: robot and link fit for a lift"
+        return "NOT OK: " + "; ".join(pr.message for pr in self.problems)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The report as data (``robot check --json``): SI units, None for a missing figure."""
+        h, s, st = self.hello, self.last, self.stats
+        return {
+            "robot": {
+                "name": h.name,
+                "firmware": h.firmware,
+                "protocol": f"{h.major}.{h.minor}",
+                "port": self.info.link,
+                "watchdog_ms": h.watchdog_ms,
+                "max_rate_hz": h.max_rate_hz,
+            },
+            "sensors": {
+                "present": [n for n in SENSORS if n in self.info.sensors],
+                "missing": list(self.info.missing_sensors()),
+            },
+            "mode": self.wire.mode.name.lower(),
+            "fault": fault_name(self.wire.fault) if self.wire.fault else None,
+            "axes": {
+                a.name: {
+                    "unit": a.unit,
+                    "min": _num(a.min),
+                    "max": _num(a.max),
+                    "max_speed": _num(a.max_speed),
+                    "max_accel": _num(a.max_accel),
+                    "now": _num(pos),
+                }
+                for a, pos in zip(self.info.axes, s.position(), strict=True)
+            },
+            "geometry": {
+                "ankle_x_m": _num(h.ankle_x_m),
+                "ankle_y_m": _num(h.ankle_y_m),
+                "saddle_height_m": _num(h.saddle_height_m),
+            },
+            "forces_n": {
+                "chest": _num(s.chest_n),
+                "armpit": _num(s.armpit_n),
+                "foot_x": _num(s.foot_x_n),
+                "foot_y": _num(s.foot_y_n),
+                "tared": s.has(Flag.TARED),
+            },
+            "samples": {
+                "read": self.samples,
+                "fresh": self.fresh,
+                "duration_s": round(self.duration_s, 4),
+                "rate_hz": self.rate_hz,
+            },
+            "link": {
+                "frames_sent": st.sent,
+                "frames_received": st.received,
+                "frames_lost": st.lost,
+                "frames_corrupt": st.corrupt,
+                "frames_answered": st.answered,
+                "rtt_samples": st.timed,
+                "rtt_p50_ms": _num(st.rtt_p50_ms),
+                "rtt_p99_ms": _num(st.rtt_p99_ms),
+                "rtt_max_ms": _num(st.rtt_max_ms),
+                "robot_rx_lost": st.robot_rx_lost,
+                "robot_rx_corrupt": st.robot_rx_corrupt,
+            },
+            "ok": self.ok,
+            "verdict": self.verdict(),
+            "problems": [{"code": pr.code, "message": pr.message} for pr in self.problems],
+        }
+
+
+def _num(value: float) -> float | None:
+    return value if math.isfinite(value) else None  # JSON has no NaN
+
+
+def _sensor_problems(states: list[RobotState]) -> list[RobotProblem]:
+    if len(states) >= FROZEN_AFTER_READS and all(s.seq == states[0].seq for s in states):
+        return [
+            RobotProblem(
+                "frozen-sensors",
+                f"the force sensors delivered no new sample in {len(states)} reads (sample_seq "
+                f"stands at {states[0].seq}, so a lift would stop on stale sensors at once)",
+            )
+        ]
+    return []
 
 
 def check_robot(url: str, *, rate_hz: float = 100.0, duration_s: float = 1.0) -> CheckReport:
@@ -42,7 +147,8 @@ def check_robot(url: str, *, rate_hz: float = 100.0, duration_s: float = 1.0) ->
         raise InputError(f"--duration {duration_s:g} s is outside {low:g}-{high:g} s")
     if not MIN_RATE_HZ <= rate_hz <= 1000.0:
         raise InputError(f"--rate {rate_hz:g} Hz is outside {MIN_RATE_HZ:g}-1000 Hz")
-    robot = LinkRobot(url, rate_hz=rate_hz)
+    # The check reports an unfit robot's problems rather than refusing it at the handshake.
+    robot = LinkRobot(url, rate_hz=rate_hz, refuse_unfit=False)
     try:
         info = robot.connect()
         assert robot.hello_ack is not None
@@ -62,8 +168,12 @@ def check_robot(url: str, *, rate_hz: float = 100.0, duration_s: float = 1.0) ->
                 break  # the link failed: report what was read, and why
         elapsed = time.monotonic() - start
         fresh = sum(1 for a, b in itertools.pairwise(states) if b.seq != a.seq)
+        problems = list(robot_problems(robot.hello_ack, rate_hz))
         health = robot.health()
-        problem = None if health is None else health.removeprefix("link: ")
+        if health is None:
+            problems += _sensor_problems(states)
+        else:  # a silent link repeats its last sample too: the link is the problem named
+            problems.append(RobotProblem("link", health.removeprefix("link: ")))
         wire = robot.wire_state
         assert wire is not None
         return CheckReport(
@@ -77,7 +187,7 @@ def check_robot(url: str, *, rate_hz: float = 100.0, duration_s: float = 1.0) ->
             duration_s=elapsed,
             rate_hz=rate_hz,
             stats=robot.link_stats(),
-            problem=problem,
+            problems=tuple(problems),
         )
     finally:
         robot.close()

@@ -13,9 +13,18 @@ newest state that has arrived (the same ``seq`` again when the robot sent nothin
 The link's own judgement, :meth:`LinkRobot.health`, is ``None`` while the link is sound and a
 one-line reason once it is not: the connection is gone, no valid state for
 :data:`~liftcli.link.protocol.WATCHDOG_S` although frames are waiting for an answer (the
-host's watchdog), or more lost or corrupt frames than the budget in
-:mod:`liftcli.link.stats` allows. ``read_state`` raises :class:`~liftcli.errors.LinkError`
-with that reason, and the session runner makes a protective stop on it.
+host's watchdog), more lost or corrupt frames than the budget in :mod:`liftcli.link.stats`
+allows, or an answer no sound robot gives (an unknown answer code, NO_SESSION after the
+handshake, UNSUPPORTED for a message of the protocol). ``read_state`` raises
+:class:`~liftcli.errors.LinkError` with that reason, and the session runner makes a protective
+stop on it.
+
+The robot is trusted with nothing it reports. :func:`robot_problems` judges the handshake's
+answer (watchdog, rate, sensors, axis limits) and :meth:`LinkRobot.connect` refuses a robot
+it cannot drive safely, before anything moves; ``robot check`` reports the same judgement.
+Every refusal of the robot (a TARE or ENABLE it does not carry out, a robot that answers HELLO
+with BUSY because it serves another host, a handshake answered only with malformed frames) is a
+:class:`~liftcli.errors.LinkError`: one line, exit 2, never a traceback.
 """
 
 from __future__ import annotations
@@ -27,12 +36,13 @@ import select
 import time
 from collections import OrderedDict
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 from liftcli.errors import InputError, LinkError, MissingDependencyError, RobotStateError
 from liftcli.link import protocol as p
 from liftcli.link.stats import LinkCounter, LinkStats
-from liftcli.robot.interface import Flag, Robot, RobotInfo, RobotState, Setpoint
+from liftcli.robot.interface import SENSORS, Flag, Robot, RobotInfo, RobotState, Setpoint
 from liftcli.robotconfig import AxisLimits
 
 DEFAULT_BAUD = 921_600
@@ -161,6 +171,121 @@ def _ack_name(code: int) -> str:
         return f"code {code}"
 
 
+_SENSOR_BITS = dict(
+    zip(SENSORS, (p.Sensor.CHEST, p.Sensor.ARMPIT, p.Sensor.FOOT_X, p.Sensor.FOOT_Y), strict=True)
+)
+# Answers a sound robot of this major version never gives to a frame of the host's, once the
+# session runs: the host only sends 1.x messages, after HELLO.
+_NONSENSE_ACKS: dict[int, str] = {
+    p.Ack.NO_SESSION: "no-session",
+    p.Ack.UNSUPPORTED: "unsupported",
+}
+
+
+@dataclass(frozen=True)
+class RobotProblem:
+    """One reason a robot is not fit for a lift, as ``robot check`` names it."""
+
+    code: str  # watchdog, rate, sensors, axis-range, axis-speed, axis-accel, not-finite, ...
+    message: str  # one line, what is wrong with the value the robot reported
+
+
+def robot_problems(ack: p.HelloAck, rate_hz: float) -> tuple[RobotProblem, ...]:
+    """What in the robot's HELLO_ACK makes it unfit to be driven at ``rate_hz``.
+
+    The protocol's major version is not judged here: a robot of another major version is
+    refused at the handshake, since none of its fields can be read.
+    """
+    found: list[RobotProblem] = []
+    limit_ms = round(p.WATCHDOG_S * 1000)
+    if ack.watchdog_ms == 0:
+        found.append(
+            RobotProblem(
+                "watchdog",
+                f"the robot reports a watchdog of 0 ms, that is none: it would never stop on "
+                f"its own when the host falls silent (liftcli needs 1-{limit_ms} ms)",
+            )
+        )
+    elif ack.watchdog_ms > limit_ms:
+        found.append(
+            RobotProblem(
+                "watchdog",
+                f"the robot's watchdog is {ack.watchdog_ms} ms (liftcli needs {limit_ms} ms or "
+                "less)",
+            )
+        )
+    if ack.max_rate_hz < rate_hz:
+        found.append(
+            RobotProblem(
+                "rate",
+                f"the robot takes setpoints at up to {ack.max_rate_hz} Hz, not {rate_hz:g} Hz",
+            )
+        )
+    missing = [name for name, bit in _SENSOR_BITS.items() if not ack.sensors & bit]
+    if missing:
+        found.append(
+            RobotProblem(
+                "sensors",
+                f"the robot has no {', '.join(missing)} force sensor"
+                f"{'s' if len(missing) > 1 else ''} (the safety monitor needs "
+                f"{', '.join(SENSORS)})",
+            )
+        )
+    values = (ack.ankle_x_m, ack.ankle_y_m, ack.saddle_height_m)
+    for name, v in zip(p.HelloAck.FLOAT_FIELDS[:3], values, strict=True):
+        if not math.isfinite(v):
+            found.append(RobotProblem("not-finite", f"the robot reports {name} = {v}"))
+    for axis_name, a, unit in (("x", ack.x, "m"), ("y", ack.y, "m"), ("alpha", ack.alpha, "rad")):
+        numbers = {"min": a.min, "max": a.max, "max_speed": a.max_speed, "max_accel": a.max_accel}
+        bad = [k for k, v in numbers.items() if not math.isfinite(v)]
+        if bad:
+            found.append(
+                RobotProblem(
+                    "not-finite",
+                    f"axis {axis_name}: the robot reports "
+                    + ", ".join(f"{k} = {numbers[k]}" for k in bad),
+                )
+            )
+            continue
+        if a.min >= a.max:
+            found.append(
+                RobotProblem(
+                    "axis-range",
+                    f"axis {axis_name}: range {a.min:g} to {a.max:g} {unit} is empty or "
+                    "inverted (min >= max)",
+                )
+            )
+        if a.max_speed <= 0:
+            found.append(
+                RobotProblem(
+                    "axis-speed",
+                    f"axis {axis_name}: speed limit {a.max_speed:g} {unit}/s is not positive",
+                )
+            )
+        if a.max_accel <= 0:
+            found.append(
+                RobotProblem(
+                    "axis-accel",
+                    f"axis {axis_name}: acceleration limit {a.max_accel:g} {unit}/s^2 is not "
+                    "positive",
+                )
+            )
+    return tuple(found)
+
+
+# Judged by the session itself (it names what the monitor needs): not refused by connect().
+_LEFT_TO_THE_SESSION = frozenset({"sensors"})
+
+
+_ACK_CODES = frozenset(int(a) for a in p.Ack)
+
+
+def _message_name(message: p.Message) -> str:
+    return (
+        f"type 0x{message.type_code:02x}" if isinstance(message, p.Unknown) else message.TYPE.name
+    )
+
+
 def _t_us(t_s: float) -> int:
     if not math.isfinite(t_s):
         raise RobotStateError(f"session time {t_s} is not finite")
@@ -177,7 +302,10 @@ class LinkRobot(Robot):
         *,
         rate_hz: float = 100.0,
         connect_timeout_s: float = CONNECT_TIMEOUT_S,
+        refuse_unfit: bool = True,
     ) -> None:
+        """``refuse_unfit``: connect() refuses a robot :func:`robot_problems` finds unfit
+        (``robot check`` turns it off to report the problems instead)."""
         parse_port(url)  # refuse a malformed address before anything else
         if rate_hz < MIN_RATE_HZ:
             raise InputError(
@@ -188,6 +316,7 @@ class LinkRobot(Robot):
         self.url = url
         self.rate_hz = rate_hz
         self.connect_timeout_s = connect_timeout_s
+        self.refuse_unfit = refuse_unfit
         if clock_s is None:
             origin = time.monotonic()
             clock_s = lambda: time.monotonic() - origin  # noqa: E731 - seconds since creation
@@ -197,6 +326,9 @@ class LinkRobot(Robot):
         self._counter = LinkCounter()
         self._tx_seq = 0
         self._outstanding: OrderedDict[int, float] = OrderedDict()  # host seq -> sent at
+        self._names: dict[int, str] = {}  # host seq -> message name, while outstanding
+        self._busy = False  # the robot answered our HELLO with BUSY
+        self._stale_nonces = 0  # HELLO_ACKs echoing another nonce than ours
         self._watch_from: float | None = None  # the host's watchdog: silent since
         self._last_state_at: float | None = None
         self._hello_ack: p.HelloAck | None = None
@@ -222,6 +354,16 @@ class LinkRobot(Robot):
         self._port = _Port(self.url)
         try:
             ack = self._handshake()
+            if self.refuse_unfit:
+                unfit = [
+                    pr.message
+                    for pr in robot_problems(ack, self.rate_hz)
+                    if pr.code not in _LEFT_TO_THE_SESSION
+                ]
+                if unfit:
+                    raise LinkError(
+                        f"{self.url}: the robot is not fit for a lift: {'; '.join(unfit)}"
+                    )
             self._request(p.Heartbeat(), "HEARTBEAT")  # the first state
         except BaseException:
             self.close()
@@ -236,30 +378,36 @@ class LinkRobot(Robot):
             firmware=ack.firmware,
             axes=(axes[0], axes[1], axes[2]),
             simulated=False,
-            sensors=frozenset(
-                name
-                for name, bit in (
-                    ("chest", p.Sensor.CHEST),
-                    ("armpit", p.Sensor.ARMPIT),
-                    ("foot_x", p.Sensor.FOOT_X),
-                    ("foot_y", p.Sensor.FOOT_Y),
-                )
-                if ack.sensors & bit
-            ),
+            sensors=frozenset(name for name, bit in _SENSOR_BITS.items() if ack.sensors & bit),
         )
         return self._info
 
     def tare(self) -> None:
+        # A refusal is the robot's answer, not a bug of the host's: bad robot, bad input.
         state = self._request(p.Tare(), "TARE")
+        if state.ack_result == p.Ack.NOT_ALLOWED:
+            raise LinkError(
+                f"{self.url}: the robot refused TARE (not-allowed: it tares only at rest, "
+                f"disabled or stopped, and reports mode {state.mode.name.lower()})"
+            )
         if state.ack_result != p.Ack.OK:
-            raise RobotStateError(f"the robot refused to tare: {_ack_name(state.ack_result)}")
+            raise LinkError(f"{self.url}: the robot refused TARE ({_ack_name(state.ack_result)})")
 
     def enable(self) -> None:
         state = self._request(p.Enable(), "ENABLE")
         if state.ack_result == p.Ack.FAULT_LATCHED:
-            raise RobotStateError("cannot enable during a protective stop; wait until held")
+            raise LinkError(
+                f"{self.url}: the robot refused ENABLE (fault-latched: a protective stop is "
+                "still running; wait until the robot holds)"
+            )
         if state.ack_result != p.Ack.OK:
-            raise RobotStateError(f"the robot refused to enable: {_ack_name(state.ack_result)}")
+            raise LinkError(f"{self.url}: the robot refused ENABLE ({_ack_name(state.ack_result)})")
+        if state.mode != p.Mode.ENABLED or state.fault != p.Fault.NONE:
+            fault = f", fault {fault_name(state.fault)}" if state.fault else ""
+            raise LinkError(
+                f"{self.url}: the robot acknowledged ENABLE but reports mode "
+                f"{state.mode.name.lower()}{fault}"
+            )
         self._stop_requested = False
 
     def command(self, setpoint: Setpoint) -> None:
@@ -372,6 +520,7 @@ class LinkRobot(Robot):
         self._counter.on_sent()
         if not isinstance(message, p.Hello):  # HELLO is answered by HELLO_ACK, not a STATE
             self._outstanding[seq] = now
+            self._names[seq] = _message_name(message)
             if self._watch_from is None:
                 # Silence counts from the last valid state, unless the host itself was quiet
                 # for longer than the watchdog period: then from this frame.
@@ -438,19 +587,29 @@ class LinkRobot(Robot):
         if isinstance(msg, p.HelloAck):
             if msg.nonce == self._nonce:
                 self._hello_ack = msg
+            else:
+                self._stale_nonces += 1
+            return
+        if isinstance(msg, p.Busy):
+            if msg.nonce == self._nonce and self._hello_ack is None:
+                self._busy = True
             return
         if not isinstance(msg, p.State):
             return  # a frame type the host does not expect: counted, ignored
         answered = self._tx_seq - ((self._tx_seq - msg.ack_seq) % p.SEQ_MODULO)
+        if self._hello_ack is not None:
+            self._judge_ack(msg.ack_result, self._names.get(answered, "a frame"))
         sent_at = self._outstanding.pop(answered, None)
         if sent_at is not None:
             # Timed only when we were reading as it came (the frame we wait for), or on a slow
             # link, where any answer's time is an upper bound; else it sat unread a while.
             timed = answered == self._awaiting or self._slow()
             self._counter.on_answered(now - sent_at if timed else None)
+        self._names.pop(answered, None)
         lost = [s for s in self._outstanding if s < answered]
         for s in lost:
             del self._outstanding[s]
+            self._names.pop(s, None)
         if lost:
             self._counter.on_lost(len(lost))
         self._last_state_at = now
@@ -473,6 +632,16 @@ class LinkRobot(Robot):
             flags=_flags(msg),
         )
 
+    def _judge_ack(self, code: int, answered: str) -> None:
+        """An answer code no sound robot gives once the session runs fails the link."""
+        if code in _NONSENSE_ACKS:
+            why = (
+                " (the robot lost the session: did it restart?)" if code == p.Ack.NO_SESSION else ""
+            )
+            self._fail(f"the robot answered {answered} with {_NONSENSE_ACKS[code]}{why}")
+        elif code not in _ACK_CODES:
+            self._fail(f"the robot answered {answered} with an unknown code {code}")
+
     def _track_robot_counters(self, msg: p.State) -> None:
         now = (msg.rx_lost, msg.rx_corrupt)
         if self._rx_prev is not None:
@@ -486,6 +655,7 @@ class LinkRobot(Robot):
         stale = [s for s, t in self._outstanding.items() if now - t >= p.WATCHDOG_S]
         for s in stale:
             del self._outstanding[s]
+            self._names.pop(s, None)
         if stale:
             self._counter.on_lost(len(stale))
         if self._failure is not None:
@@ -510,17 +680,19 @@ class LinkRobot(Robot):
         while self._hello_ack is None:
             self._send(hello)
             retry = min(deadline, time.monotonic() + HELLO_RETRY_S)
-            while self._hello_ack is None and self._failure is None:
+            while self._hello_ack is None and self._failure is None and not self._busy:
                 left = retry - time.monotonic()
                 if left <= 0:
                     break
                 self._poll(left)
+            if self._busy:
+                raise LinkError(f"{self.url}: the robot is busy with another session")
             if self._failure is not None:
                 raise LinkError(f"{self.url}: {self._failure}")
             if self._hello_ack is None and time.monotonic() >= deadline:
                 raise LinkError(
-                    f"{self.url}: no answer to the handshake within {self.connect_timeout_s:g} s "
-                    "(is a robot on this port, at this baud rate?)"
+                    f"{self.url}: no answer to the handshake within {self.connect_timeout_s:g} s"
+                    + (self._garbled() or " (is a robot on this port, at this baud rate?)")
                 )
         ack = self._hello_ack
         if ack.major != p.PROTOCOL_MAJOR:
@@ -528,17 +700,22 @@ class LinkRobot(Robot):
                 f"{self.url}: the robot speaks protocol {ack.major}.{ack.minor}, liftcli "
                 f"{p.PROTOCOL_MAJOR}.{p.PROTOCOL_MINOR}"
             )
-        if ack.watchdog_ms > round(p.WATCHDOG_S * 1000):
-            raise LinkError(
-                f"{self.url}: the robot's watchdog is {ack.watchdog_ms} ms; liftcli needs "
-                f"{p.WATCHDOG_S * 1000:.0f} ms or less"
-            )
-        if ack.max_rate_hz < self.rate_hz:
-            raise LinkError(
-                f"{self.url}: the robot takes setpoints at up to {ack.max_rate_hz} Hz, not "
-                f"{self.rate_hz:g} Hz"
-            )
         return ack
+
+    def _garbled(self) -> str:
+        """What came instead of a valid answer, for an error message; empty when nothing did."""
+        parts = []
+        corrupt = self._decoder.corrupt
+        if corrupt:
+            last = self._decoder.last_error
+            parts.append(
+                f"{corrupt} malformed frame{'s' if corrupt > 1 else ''} received"
+                + (f", the last: {last}" if last is not None else "")
+            )
+        if self._stale_nonces:
+            n = self._stale_nonces
+            parts.append(f"{n} HELLO_ACK{'s' if n > 1 else ''} with another nonce than the HELLO's")
+        return f" ({'; '.join(parts)})" if parts else ""
 
     def _request(self, message: p.Message, name: str) -> p.State:
         """Send a command and wait for its answer, sending it again (commands are idempotent)
@@ -550,22 +727,21 @@ class LinkRobot(Robot):
         while True:
             self._send(message)
             retry = min(give_up, time.monotonic() + REQUEST_RETRY_S)
-            while not self._answered(first) and not self._lost_connection():
+            while not self._answered(first) and self._failure is None:
                 left = retry - time.monotonic()
                 if left <= 0:
                     break
                 self._poll(left)
-            if self._lost_connection():
-                raise LinkError(f"{self.url}: {self._failure}")
+            if self._failure is not None:
+                garbled = "" if self._lost_connection() else self._garbled()
+                raise LinkError(f"{self.url}: {self._failure}{garbled}")
             if self._answered(first):
                 assert self._wire_state is not None
-                if self._wire_state.ack_result == p.Ack.NO_SESSION:
-                    raise LinkError(f"{self.url}: the robot has no session (handshake lost)")
                 return self._wire_state
             if time.monotonic() >= give_up:
                 raise LinkError(
                     f"{self.url}: the robot did not answer {name} within "
-                    f"{p.WATCHDOG_S * 1000:.0f} ms"
+                    f"{p.WATCHDOG_S * 1000:.0f} ms{self._garbled()}"
                 )
 
     def _answered(self, seq: int) -> bool:

@@ -19,12 +19,16 @@ kind               from ``T_S`` on                                   VALUE (defa
 plus the mock's ``chest-spike``, ``sensor-freeze`` and ``axis-fault``. ``T_S`` is session time:
 the host's clock, which every host frame carries in its header.
 
-One connection is one session; the emulator serves connections one after the other and keeps
-listening. Each connection gets a fresh simulated robot (at the lift's start pose).
+One connection is one session, and one session runs at a time: a HELLO on a second connection
+while a session runs is answered BUSY and that connection closed. Connections are served on
+their own threads, so an idle or half-open one cannot hold the others up: a connection without
+a HELLO within :data:`HANDSHAKE_TIMEOUT_S`, or a session silent for :data:`IDLE_TIMEOUT_S`, is
+closed. Each session gets a fresh simulated robot (at the lift's start pose).
 """
 
 from __future__ import annotations
 
+import contextlib
 import random
 import select
 import socket
@@ -54,6 +58,11 @@ DEFAULT_DELAY_S = 0.02
 EMULATOR_FIRMWARE = "liftcli-emu 1"
 MAX_RATE_HZ = 1000
 TICK_S = 0.002  # the emulator's own cadence for its watchdog and the faults' start times
+HANDSHAKE_TIMEOUT_S = 2.0  # a connection without a HELLO by then is closed
+IDLE_TIMEOUT_S = 2.0  # a session whose host sent no valid frame for this long is closed
+BUSY_GRACE_S = 0.1  # how long a HELLO waits for the last session to end before BUSY
+BUSY_LINGER_S = 0.5  # after BUSY: how long to drain the refused host's frames before closing
+MAX_CONNECTIONS = 16  # open at once; one more closes the oldest that has no session
 DEFAULT_LISTEN = "tcp://127.0.0.1:5757"
 
 
@@ -381,6 +390,7 @@ class RobotEndpoint:
 @dataclass
 class ConnectionReport:
     peer: str
+    session: bool = False  # a HELLO was accepted on this connection
     frames_in: int = 0
     frames_out: int = 0
     dropped_in: int = 0
@@ -388,14 +398,17 @@ class ConnectionReport:
     corrupted_in: int = 0
     corrupted_out: int = 0
     silenced_out: int = 0
+    longest_silence_s: float = 0.0  # the longest wait for a valid frame from the host
     ended: str = ""
 
     def line(self) -> str:
+        if not self.session:
+            return f"connection from {self.peer} closed ({self.ended}): {self.frames_in} frames in"
         return (
             f"session from {self.peer} ended ({self.ended}): {self.frames_in} frames in, "
             f"{self.frames_out} out; faults dropped {self.dropped_in} in / {self.dropped_out} "
             f"out, corrupted {self.corrupted_in} in / {self.corrupted_out} out, silenced "
-            f"{self.silenced_out}"
+            f"{self.silenced_out}; longest host silence {self.longest_silence_s * 1000:.0f} ms"
         )
 
 
@@ -421,6 +434,20 @@ class _Faults:
         return any(f.kind == kind and f.active(t_s) for f in self.faults)
 
 
+def _ended(conn: socket.socket) -> bool:
+    """Has the peer closed this connection (end of stream waiting to be read)? Never blocks."""
+    try:
+        readable, _, _ = select.select([conn], [], [], 0)
+        if not readable:
+            return False  # nothing to read: open and quiet
+        # Readable, so this returns at once (a socket with a timeout polls before it reads).
+        return conn.recv(1, socket.MSG_PEEK) == b""
+    except TimeoutError:  # its own thread read the bytes in between
+        return False
+    except (OSError, ValueError):
+        return True  # reset, or closed already
+
+
 def _corrupt(wire: bytes, rng: random.Random) -> bytes:
     """The same frame with one bit of its body flipped: a frame with a bad checksum."""
     body = bytearray(p.cobs_decode(wire[1:-1]))
@@ -430,7 +457,17 @@ def _corrupt(wire: bytes, rng: random.Random) -> bytes:
 
 
 class EmulatorServer:
-    """Listens on TCP and serves one session per connection, one connection at a time."""
+    """Listens on TCP; serves one session at a time, and cannot be held by an idle peer.
+
+    Every connection gets its own thread, so a connection that says nothing holds nobody up.
+    The first connection whose HELLO is accepted owns the session (the simulated robot) until
+    it closes; a HELLO on another connection meanwhile is answered BUSY and that connection
+    closed. A connection without a HELLO after :data:`HANDSHAKE_TIMEOUT_S`, or a session whose
+    host sent no valid frame for :data:`IDLE_TIMEOUT_S` (a host gone without closing: a
+    half-open connection), is closed. At most :data:`MAX_CONNECTIONS` are open at once: a new
+    one beyond that closes the oldest that has no session yet, so that a flood of idle
+    connections cannot lock a host out either.
+    """
 
     def __init__(
         self,
@@ -441,18 +478,27 @@ class EmulatorServer:
         faults: tuple[LinkFault, ...] = (),
         seed: int = 0,
         log: Callable[[str], None] | None = None,
+        handshake_timeout_s: float = HANDSHAKE_TIMEOUT_S,
+        idle_timeout_s: float = IDLE_TIMEOUT_S,
     ) -> None:
         self._make_endpoint = make_endpoint
         self.faults = faults
         self.seed = seed
+        self.handshake_timeout_s = handshake_timeout_s
+        self.idle_timeout_s = idle_timeout_s
         self._log = log or (lambda line: None)
         try:
-            self._sock = socket.create_server((host, port), backlog=4)
+            self._sock = socket.create_server((host, port), backlog=MAX_CONNECTIONS)
         except OSError as exc:
             raise LinkError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
         self.host, self.port = self._sock.getsockname()[:2]
-        self.connections = 0
+        self.connections = 0  # accepted so far
+        self.sessions = 0  # of which had a HELLO accepted
         self.reports: list[ConnectionReport] = []
+        self._owner: int | None = None  # the connection whose session runs
+        self._cond = threading.Condition()
+        self._threads: list[threading.Thread] = []
+        self._open: dict[int, tuple[socket.socket, ConnectionReport]] = {}  # by number
 
     @property
     def url(self) -> str:
@@ -460,37 +506,127 @@ class EmulatorServer:
 
     def serve_forever(self, stop: threading.Event | None = None) -> None:
         stop = stop or threading.Event()
+        halt = threading.Event()  # tells the connections' threads to finish
         try:
             while not stop.is_set():
                 ready, _, _ = select.select([self._sock], [], [], 0.05)
+                self._threads = [t for t in self._threads if t.is_alive()]
                 if not ready:
                     continue
-                conn, peer = self._sock.accept()
-                self.connections += 1
-                report = ConnectionReport(f"{peer[0]}:{peer[1]}")
-                self._log(f"session {self.connections} from {report.peer}")
                 try:
-                    self._serve(conn, report, stop)
-                finally:
-                    conn.close()
-                self.reports.append(report)
-                self._log(report.line())
+                    conn, peer = self._sock.accept()
+                except OSError:  # the peer gave up between select and accept
+                    continue
+                self.connections += 1
+                number = self.connections
+                report = ConnectionReport(f"{peer[0]}:{peer[1]}")
+                with self._cond:
+                    if len(self._open) >= MAX_CONNECTIONS:
+                        self._evict_oldest_idle()
+                    self._open[number] = (conn, report)
+                thread = threading.Thread(
+                    target=self._connection,
+                    args=(conn, report, number, halt),
+                    name=f"liftcli-emulator-{number}",
+                    daemon=True,
+                )
+                self._threads.append(thread)
+                thread.start()
         finally:
+            halt.set()
+            for thread in self._threads:
+                thread.join(timeout=5.0)
             self._sock.close()
 
     def close(self) -> None:
         self._sock.close()
 
-    def _serve(self, conn: socket.socket, report: ConnectionReport, stop: threading.Event) -> None:
+    # -- one connection -----------------------------------------------------------------
+
+    def _connection(
+        self, conn: socket.socket, report: ConnectionReport, number: int, halt: threading.Event
+    ) -> None:
+        try:
+            self._serve(conn, report, number, halt)
+        finally:
+            self._release(number)
+            conn.close()
+        with self._cond:
+            self._open.pop(number, None)
+            self.reports.append(report)
+        self._log(report.line())
+
+    def _evict_oldest_idle(self) -> None:
+        """Make room (the caller holds the lock): shut the oldest connection without a session
+        down; its thread sees the end of the stream at once and closes it."""
+        for number, (conn, report) in sorted(self._open.items()):
+            if not report.session and not report.ended:
+                report.ended = f"closed to make room: {MAX_CONNECTIONS} connections were open"
+                with contextlib.suppress(OSError):
+                    conn.shutdown(socket.SHUT_RDWR)
+                del self._open[number]
+                return
+
+    def _claim(self, number: int) -> bool:
+        """Take the session for this connection; False while another one holds it.
+
+        A host that closed its connection and at once opens the next (a check, then a session)
+        must not be told BUSY by its own last session: when the owner's connection has ended
+        (or its thread is finishing), wait up to BUSY_GRACE_S for the owner's thread to let
+        go (it polls every TICK_S). An owner whose connection is open gets no such wait: BUSY
+        goes out at once."""
+        deadline = time.monotonic() + BUSY_GRACE_S
+        with self._cond:
+            while self._owner not in (None, number):
+                owner = self._open.get(self._owner)
+                left = deadline - time.monotonic()
+                if left <= 0 or (owner is not None and not _ended(owner[0])):
+                    return False
+                self._cond.wait(left)
+            self._owner = number
+            return True
+
+    def _release(self, number: int) -> None:
+        with self._cond:
+            if self._owner == number:
+                self._owner = None
+                self._cond.notify_all()
+
+    def _refuse_busy(self, conn: socket.socket, endpoint: RobotEndpoint, frame: p.Frame) -> None:
+        """Answer BUSY, then close gracefully: send FIN and read what the host still sends, so
+        that closing does not reset the connection (a reset can discard the answer)."""
+        assert isinstance(frame.message, p.Hello)
+        conn.sendall(endpoint.encode(p.Busy(frame.message.nonce), frame.t_us))
+        conn.shutdown(socket.SHUT_WR)
+        deadline = time.monotonic() + BUSY_LINGER_S
+        while (left := deadline - time.monotonic()) > 0:
+            ready, _, _ = select.select([conn], [], [], left)
+            if ready and not conn.recv(65536):
+                return
+
+    def _serve(
+        self, conn: socket.socket, report: ConnectionReport, number: int, halt: threading.Event
+    ) -> None:
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         conn.settimeout(1.0)  # a host that stops reading must not hang the emulator in a send
         endpoint = self._make_endpoint()
-        faults = _Faults(self.faults, random.Random(self.seed * 1_000_003 + self.connections))
+        faults = _Faults(self.faults, random.Random(self.seed * 1_000_003 + number))
         decoder = p.FrameDecoder()
         pending: list[tuple[float, bytes]] = []  # (due monotonic s, bytes): delayed frames
         announced: set[str] = set()
+        accepted_at = last_valid = time.monotonic()
         try:
-            while not stop.is_set():
+            while not halt.is_set():
+                now = time.monotonic()
+                if not report.session and now - accepted_at > self.handshake_timeout_s:
+                    report.ended = f"no HELLO within {self.handshake_timeout_s:g} s"
+                    return
+                if report.session and now - last_valid > self.idle_timeout_s:
+                    report.ended = (
+                        f"no valid frame from the host for {self.idle_timeout_s:g} s: "
+                        "closed as half-open"
+                    )
+                    return
                 t_s = endpoint.session_time_s()
                 for kind in ("disconnect", "silence"):
                     if faults.on(kind, t_s) and kind not in announced:
@@ -499,7 +635,6 @@ class EmulatorServer:
                 if faults.on("disconnect", t_s):
                     report.ended = "disconnect fault"
                     return
-                now = time.monotonic()
                 wait = TICK_S
                 if pending:
                     wait = max(0.0, min(wait, pending[0][0] - now))
@@ -507,13 +642,21 @@ class EmulatorServer:
                 if ready:
                     data = conn.recv(65536)
                     if not data:
-                        report.ended = "the host closed the connection"
+                        report.ended = report.ended or "the host closed the connection"
                         return
                     corrupt_before = decoder.corrupt
                     frames = decoder.feed(data)
                     endpoint.rx_corrupt += decoder.corrupt - corrupt_before
                     for frame in frames:
                         report.frames_in += 1
+                        # The host is alive: its frame arrived (a simulated loss is still
+                        # an arrival: the link's faults must not end the session).
+                        arrived = time.monotonic()
+                        if report.session:
+                            report.longest_silence_s = max(
+                                report.longest_silence_s, arrived - last_valid
+                            )
+                        last_valid = arrived
                         t_s = endpoint.session_time_s()
                         if faults.happens("drop", t_s):
                             report.dropped_in += 1
@@ -522,6 +665,21 @@ class EmulatorServer:
                             report.corrupted_in += 1
                             endpoint.rx_corrupt += 1
                             continue
+                        msg = frame.message
+                        if (
+                            isinstance(msg, p.Hello)
+                            and msg.major == p.PROTOCOL_MAJOR
+                            and not report.session
+                        ):
+                            if not self._claim(number):
+                                self._refuse_busy(conn, endpoint, frame)
+                                report.ended = "answered BUSY: another session is running"
+                                return
+                            report.session = True
+                            with self._cond:
+                                self.sessions += 1
+                                count = self.sessions
+                            self._log(f"session {count} from {report.peer}")
                         answer = endpoint.on_frame(frame)
                         if answer is None:
                             continue
@@ -592,7 +750,7 @@ def run_emulator(
     log: Callable[[str], None],
     warn: Callable[[str], None] = lambda text: None,
 ) -> int:
-    """Serve sessions until ``stop`` is set; returns how many connections were served."""
+    """Serve sessions until ``stop`` is set; returns how many sessions were served."""
     from liftcli.pipeline import plan_request
 
     host, port = parse_listen(req.listen, allow_remote=req.allow_remote)
@@ -615,7 +773,7 @@ def run_emulator(
         f"({plan.trajectory.duration_s:g} s lift); faults: {faults}"
     )
     server.serve_forever(stop)
-    return server.connections
+    return server.sessions
 
 
 class BackgroundEmulator:
@@ -631,9 +789,18 @@ class BackgroundEmulator:
         faults: tuple[LinkFault, ...] = (),
         seed: int = 0,
         log: Callable[[str], None] | None = None,
+        handshake_timeout_s: float = HANDSHAKE_TIMEOUT_S,
+        idle_timeout_s: float = IDLE_TIMEOUT_S,
     ) -> None:
         self.server = EmulatorServer(
-            make_endpoint, "127.0.0.1", 0, faults=faults, seed=seed, log=log
+            make_endpoint,
+            "127.0.0.1",
+            0,
+            faults=faults,
+            seed=seed,
+            log=log,
+            handshake_timeout_s=handshake_timeout_s,
+            idle_timeout_s=idle_timeout_s,
         )
         self._stop = threading.Event()
         self._thread = threading.Thread(

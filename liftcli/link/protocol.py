@@ -7,8 +7,9 @@ its host-side implementation and must agree with it byte for byte. In short:
   the CRC-32 (ISO-HDLC, as zlib) covering everything before it;
 * the body is COBS-encoded (no zero bytes left) and sent as ``0x00 | COBS(body) | 0x00``, so a
   receiver resynchronises at the next zero byte whatever garbage came before;
-* every payload has a fixed layout per type; a later minor version may only append fields, so
-  a receiver ignores bytes beyond the layout it knows.
+* every payload has a fixed layout per type; a later minor version may only append fields
+  (a receiver ignores bytes beyond the layout it knows) or add message types (1.1 added BUSY,
+  a robot's refusal of a second host).
 
 Only :class:`~liftcli.errors.ProtocolError` leaves this module: :func:`decode` raises it for a
 bad frame; :class:`FrameDecoder` counts bad frames instead and keeps going.
@@ -26,7 +27,7 @@ from typing import Any, ClassVar, Self
 from liftcli.errors import ProtocolError
 
 PROTOCOL_MAJOR = 1
-PROTOCOL_MINOR = 0
+PROTOCOL_MINOR = 1  # 1.1: BUSY (0x83)
 
 DELIMITER = 0x00
 HEADER = struct.Struct("<BIi")  # type, seq, t_us
@@ -49,6 +50,7 @@ class MsgType(IntEnum):
     TARE = 0x07
     HELLO_ACK = 0x81
     STATE = 0x82
+    BUSY = 0x83  # since 1.1
 
 
 class Mode(IntEnum):
@@ -140,10 +142,10 @@ def cobs_decode(data: bytes) -> bytes:
     return bytes(out)
 
 
-def _finite(*values: float) -> None:
-    for v in values:
+def _finite(what: str, names: tuple[str, ...], values: list[float] | tuple[float, ...]) -> None:
+    for name, v in zip(names, values, strict=True):
         if not math.isfinite(v):
-            raise ProtocolError("payload holds a non-finite number")
+            raise ProtocolError(f"{what}: {name} is not a finite number ({v})")
 
 
 def _ascii(raw: bytes, what: str) -> str:
@@ -200,6 +202,21 @@ class HelloAck:
 
     TYPE: ClassVar[MsgType] = MsgType.HELLO_ACK
     FORMAT: ClassVar[struct.Struct] = struct.Struct("<BBHIHH16s24s3f12f")
+    FLOAT_FIELDS: ClassVar[tuple[str, ...]] = (
+        "ankle_x_m",
+        "ankle_y_m",
+        "saddle_height_m",
+        *(
+            f"{axis}_{field}"
+            for axis, unit in (("x", "m"), ("y", "m"), ("alpha", "rad"))
+            for field in (
+                f"min_{unit}",
+                f"max_{unit}",
+                f"max_speed_{unit}_s",
+                f"max_accel_{unit}_s2",
+            )
+        ),
+    )
 
     nonce: int
     firmware: str  # at most 16 ASCII characters
@@ -242,12 +259,12 @@ class HelloAck:
         major, minor, watchdog_ms, nonce, max_rate, sensors, fw, name, *floats = (
             cls.FORMAT.unpack_from(payload)
         )
-        _finite(*floats)
+        _finite("HELLO_ACK", cls.FLOAT_FIELDS, floats)
         axes = [AxisInfo(*floats[3 + 4 * i : 7 + 4 * i]) for i in range(3)]
         return cls(
             nonce=nonce,
-            firmware=_ascii(fw, "firmware"),
-            name=_ascii(name, "name"),
+            firmware=_ascii(fw, "HELLO_ACK: firmware"),
+            name=_ascii(name, "HELLO_ACK: name"),
             max_rate_hz=max_rate,
             watchdog_ms=watchdog_ms,
             sensors=Sensor(sensors),
@@ -268,6 +285,14 @@ class Setpoint:
 
     TYPE: ClassVar[MsgType] = MsgType.SETPOINT
     FORMAT: ClassVar[struct.Struct] = struct.Struct("<6f")  # the frame's t_us is its session time
+    FIELDS: ClassVar[tuple[str, ...]] = (
+        "x_m",
+        "y_m",
+        "alpha_rad",
+        "vx_m_s",
+        "vy_m_s",
+        "valpha_rad_s",
+    )
 
     x_m: float
     y_m: float
@@ -284,7 +309,7 @@ class Setpoint:
     @classmethod
     def unpack(cls, payload: bytes) -> Setpoint:
         values = cls.FORMAT.unpack_from(payload)
-        _finite(*values)
+        _finite("SETPOINT", cls.FIELDS, values)
         return cls(*values)
 
 
@@ -363,6 +388,18 @@ class State:
 
     TYPE: ClassVar[MsgType] = MsgType.STATE
     FORMAT: ClassVar[struct.Struct] = struct.Struct("<IBBBxIHHHxx10f")  # t_us: sample time
+    FLOAT_FIELDS: ClassVar[tuple[str, ...]] = (
+        "x_m",
+        "y_m",
+        "alpha_rad",
+        "vx_m_s",
+        "vy_m_s",
+        "valpha_rad_s",
+        "chest_n",
+        "armpit_n",
+        "foot_x_n",
+        "foot_y_n",
+    )
 
     ack_seq: int  # seq of the host frame this answers
     ack_result: int  # an Ack code
@@ -410,12 +447,30 @@ class State:
         ack_seq, ack, mode, fault, sample, flags, rx_c, rx_l, *floats = cls.FORMAT.unpack_from(
             payload
         )
-        _finite(*floats)
+        _finite("STATE", cls.FLOAT_FIELDS, floats)
         try:
             mode_ = Mode(mode)
         except ValueError:
             raise ProtocolError(f"STATE: unknown mode {mode}") from None
         return cls(ack_seq, ack, mode_, fault, sample, StateFlag(flags), rx_c, rx_l, *floats)
+
+
+@dataclass(frozen=True)
+class Busy:
+    """Robot -> host, since 1.1: the answer to a HELLO while the robot serves another host's
+    session. No session starts for this host; on TCP the robot then closes the connection."""
+
+    TYPE: ClassVar[MsgType] = MsgType.BUSY
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<I")
+
+    nonce: int  # the refused HELLO's nonce, echoed
+
+    def pack(self) -> bytes:
+        return self.FORMAT.pack(self.nonce)
+
+    @classmethod
+    def unpack(cls, payload: bytes) -> Busy:
+        return cls(*cls.FORMAT.unpack_from(payload))
 
 
 @dataclass(frozen=True)
@@ -429,10 +484,22 @@ class Unknown:
         return self.payload
 
 
-Message = Hello | HelloAck | Setpoint | Heartbeat | Enable | Disable | Tare | Stop | State | Unknown
+Message = (
+    Hello
+    | HelloAck
+    | Setpoint
+    | Heartbeat
+    | Enable
+    | Disable
+    | Tare
+    | Stop
+    | State
+    | Busy
+    | Unknown
+)
 _KNOWN: dict[int, type[Any]] = {
     cls.TYPE: cls
-    for cls in (Hello, HelloAck, Setpoint, Heartbeat, Enable, Disable, Tare, Stop, State)
+    for cls in (Hello, HelloAck, Setpoint, Heartbeat, Enable, Disable, Tare, Stop, State, Busy)
 }
 
 

@@ -4,22 +4,22 @@ The ``mcap`` library reads complete files (summary, indexes) and streams records
 but a file cut off mid-record (a killed process, a full disk) ends its stream with an
 exception and no way to tell what was whole. :func:`scan` walks the top-level records
 itself: a record counts only if all of its bytes are in the file, and a chunk only if its
-CRC matches; each record is then parsed by the library's own record classes. Whatever the
-scan found can be written back as a complete, indexed file with :func:`write_indexed`.
+CRC matches; each record is then parsed by the library's own record classes. A file that ends
+without its footer always says why (:attr:`Scan.problem`), wherever the cut fell: inside a
+record, inside a record's header, or exactly between two records. Whatever the scan found can
+be written back as a complete, indexed file with :func:`write_indexed`.
 """
 
 from __future__ import annotations
 
-import contextlib
 import io
-import os
 import struct
-import tempfile
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from liftcli import fileio
 from liftcli.errors import RecordingError
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -85,14 +85,7 @@ def scan(path: str | Path) -> Scan:
     from mcap.stream_reader import StreamReader, breakup_chunk
 
     p = Path(path)
-    try:
-        data = p.read_bytes()
-    except FileNotFoundError:
-        raise RecordingError(f"{p}: no such file") from None
-    except OSError as exc:
-        raise RecordingError(f"{p}: cannot read ({exc.strerror})") from None
-    if not data.startswith(MAGIC):
-        raise RecordingError(f"{p}: not an MCAP file (no MCAP magic at the start)")
+    data = read_recording(p)
     out = Scan(path=p, size_bytes=len(data), used_bytes=len(MAGIC))
     schemas: dict[int, SchemaInfo] = {}
     channels: dict[int, ChannelInfo] = {}
@@ -150,8 +143,43 @@ def scan(path: str | Path) -> Scan:
             out.complete = data[end : end + len(MAGIC)] == MAGIC
             if out.complete:
                 out.used_bytes = end + len(MAGIC)
+            else:
+                out.problem = "the footer is there but the closing MCAP magic is not"
             break
+    else:
+        out.problem = out.problem or end_problem(len(data), offset)
     return out
+
+
+def end_problem(size_bytes: int, offset: int) -> str:
+    """Why a file whose records stop at ``offset`` without a footer is incomplete."""
+    if offset < size_bytes:
+        return (
+            f"the file ends inside a record's header ({size_bytes - offset} bytes at offset "
+            f"{offset})"
+        )
+    return (
+        f"the file ends after the record before offset {offset}, without its footer and "
+        "summary: the writer did not finish it"
+    )
+
+
+def read_recording(path: Path) -> bytes:
+    """The bytes of a recording; refused without reading it all if it is not a regular file or
+    does not start with the MCAP magic (a huge file of garbage is not read whole)."""
+    try:
+        with fileio.open_regular(path) as fh:
+            head = fh.read(len(MAGIC))
+            if head != MAGIC:
+                what = "an empty file" if not head else "no MCAP magic at the start"
+                raise RecordingError(f"{path}: not an MCAP file ({what})")
+            return head + fh.read()
+    except fileio.FileAccessError as exc:
+        raise RecordingError(str(exc)) from None
+    except OSError as exc:
+        if isinstance(exc, RecordingError):
+            raise
+        raise RecordingError(fileio.read_error(path, exc).args[0]) from None
 
 
 def write_indexed(
@@ -163,20 +191,24 @@ def write_indexed(
     library: str,
     profile: str = "",
     replace: bool = False,
+    exists_message: str | None = None,
 ) -> int:
-    """Write a complete, indexed MCAP file atomically (temporary file, fsync, rename).
+    """Write a complete, indexed MCAP file with :func:`liftcli.fileio.creating` (atomic, mode
+    0600, never over an existing ``dest`` unless ``replace``).
 
-    Returns the number of messages written. ``replace`` allows an existing ``dest``.
+    Returns the number of messages written. Raises :class:`RecordingError` if ``dest`` exists
+    (``exists_message`` then says what to do) or cannot be written.
     """
     from mcap.writer import CompressionType, Writer
 
     dest = Path(dest)
-    if dest.exists() and not replace:
-        raise RecordingError(f"{dest} already exists; choose another --out")
-    fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent)
     count = 0
     try:
-        with os.fdopen(fd, "wb") as fh:
+        with fileio.creating(
+            dest,
+            force=replace,
+            exists_message=exists_message or f"{dest} already exists; choose another --out",
+        ) as fh:
             writer = Writer(fh, compression=CompressionType.ZSTD)
             writer.start(profile=profile, library=library)
             schema_ids: dict[SchemaInfo, int] = {}
@@ -205,12 +237,6 @@ def write_indexed(
                 )
                 count += 1
             writer.finish()
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o600)
-        os.replace(tmp, dest)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
+    except (fileio.OutputExistsError, fileio.FileAccessError) as exc:
+        raise RecordingError(str(exc)) from None
     return count

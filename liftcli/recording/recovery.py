@@ -1,13 +1,22 @@
-"""``liftcli logs recover``: a truncated recording (killed process) to a complete, indexed file."""
+"""``liftcli logs recover``: a truncated recording (killed process) to a complete, indexed file.
+
+The recovered file is written with :mod:`liftcli.fileio`: it appears whole or not at all, and of
+two recoveries to the same ``--out`` exactly one wins. An existing ``--out`` is replaced only
+with ``force``, and never if it is a recording: ``force`` replaces a file that is not an MCAP
+file, or an earlier recovered one (it holds a ``liftcli.recovery`` record), never the source
+and never a session's own recording.
+"""
 
 from __future__ import annotations
 
 import json
+import os
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
-from liftcli.recording.mcapio import scan, write_indexed
+from liftcli.errors import RecordingError
+from liftcli.recording.mcapio import MAGIC, scan, write_indexed
 from liftcli.recording.writer import METADATA_END, METADATA_RECOVERY, library_id
 
 
@@ -27,15 +36,50 @@ class RecoveryReport:
         return sum(self.kept.values())
 
 
+def _exists(dest: Path) -> str:
+    return (
+        f"{dest} already exists; choose another --out, or pass --force to replace it (only a "
+        "recovered file can be replaced: recordings never are)"
+    )
+
+
 def default_out(path: Path) -> Path:
     return path.with_name(f"{path.stem}.recovered.mcap")
 
 
-def recover(path: str | Path, out: str | Path | None = None) -> RecoveryReport:
-    """Keep every whole chunk and record of ``path``; write them as ``out`` (never over an
-    existing file). A session that never wrote its end gets an end record saying so."""
+def _check_replaceable(src: Path, dest: Path) -> None:
+    """With ``force``: refuse to replace the source or any recording but a recovered one."""
+    never = "recordings are never overwritten, not even with --force: choose another --out"
+    try:
+        same = os.path.samefile(src, dest)
+        with dest.open("rb") as fh:
+            is_mcap = fh.read(len(MAGIC)) == MAGIC
+    except OSError:
+        return  # nothing there (yet), or not a readable file: the write decides, atomically
+    if same:
+        raise RecordingError(f"--out {dest} is the recording being recovered; {never}")
+    if is_mcap:
+        try:
+            recovered = scan(dest).metadata_named(METADATA_RECOVERY) is not None
+        except RecordingError:
+            recovered = False
+        if not recovered:
+            raise RecordingError(f"{dest} is a recording; {never}")
+
+
+def recover(
+    path: str | Path, out: str | Path | None = None, *, force: bool = False
+) -> RecoveryReport:
+    """Keep every whole chunk and record of ``path``; write them as ``out`` (default
+    ``FILE.recovered.mcap``). An existing ``out`` is replaced only with ``force``, and only if
+    it is not a recording (an earlier recovered file may be replaced). A session that never
+    wrote its end gets an end record saying so."""
     src = Path(path)
     dest = Path(out) if out is not None else default_out(src)
+    if force:
+        _check_replaceable(src, dest)
+    elif dest.exists() or dest.is_symlink():
+        raise RecordingError(_exists(dest))
     found = scan(src)
     metadata = list(found.metadata)
     messages = found.messages
@@ -61,7 +105,15 @@ def recover(path: str | Path, out: str | Path | None = None) -> RecoveryReport:
             },
         )
     )
-    write_indexed(dest, found.channels, messages, metadata, library=library_id())
+    write_indexed(
+        dest,
+        found.channels,
+        messages,
+        metadata,
+        library=library_id(),
+        replace=force,
+        exists_message=_exists(dest),
+    )
     t0 = min((m.log_time_ns for m in messages), default=None)
     t1 = max((m.log_time_ns for m in messages), default=None)
     return RecoveryReport(

@@ -13,7 +13,12 @@ I/O errors: the first ``OSError`` (a full disk, or the injected ``io-error`` fau
 recorder in a failed state that the runner turns into a protective stop. Every message from
 then on, and those of the flush that failed, is kept in memory; at the end the recorder
 rebuilds the file from what reached the disk plus what it kept (:meth:`SessionRecorder.finish`).
-If that fails too, the message says how to recover the truncated file.
+If that fails too, the message gives the exact command that recovers the truncated file.
+
+Creation: the file is created exclusively (a recording is never overwritten) and its header is
+fsync-ed before the session starts. If the header or the session's metadata cannot be written
+(a full disk at the start), the file is removed: a session that could not start recording
+leaves nothing behind, rather than a header-less leftover that looks like a session.
 """
 
 from __future__ import annotations
@@ -22,11 +27,12 @@ import contextlib
 import errno
 import math
 import os
+import shlex
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from liftcli import __version__
+from liftcli import __version__, fileio
 from liftcli.errors import RecordingError
 from liftcli.recording import schemas
 from liftcli.recording.mcapio import ChannelInfo, RawMessage, SchemaInfo, scan, write_indexed
@@ -38,6 +44,11 @@ METADATA_END = "liftcli.session.end"
 METADATA_RECOVERY = "liftcli.recovery"
 
 LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
+
+
+def recover_command(path: str | Path) -> str:
+    """The command that recovers ``path``, quoted so that it can be pasted into a shell."""
+    return f"liftcli logs recover {shlex.quote(str(path))}"
 
 
 def library_id() -> str:
@@ -88,6 +99,7 @@ class SessionRecorder:
         self.path = Path(path)
         self.start_wall_ns = 0
         self._classes = {t: schemas.message_class(t) for t in schemas.TOPICS}
+        self._discarded = False
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
@@ -96,15 +108,25 @@ class SessionRecorder:
                 f"{self.path} already exists; recordings are never overwritten"
             ) from None
         except OSError as exc:
-            raise RecordingError(f"cannot create {self.path}: {exc.strerror}") from None
+            raise RecordingError(f"cannot create {self.path}: {fileio.reason(exc)}") from None
         self._fh = os.fdopen(fd, "wb")
         self._stream = _GuardedStream(self._fh)
-        self._writer = Writer(
-            self._stream,  # type: ignore[arg-type]  # file-like: write, tell, flush
-            chunk_size=CHUNK_SIZE_BYTES,
-            compression=CompressionType.ZSTD,
-        )
-        self._writer.start(profile="", library=library_id())
+        try:
+            self._writer = Writer(
+                self._stream,  # type: ignore[arg-type]  # file-like: write, tell, flush
+                chunk_size=CHUNK_SIZE_BYTES,
+                compression=CompressionType.ZSTD,
+            )
+            self._writer.start(profile="", library=library_id())
+            # The header on disk before anything else: a file that exists is a recording.
+            self._stream.flush()
+            os.fsync(self._fh.fileno())
+            fileio.fsync_folder(self.path.parent)
+        except OSError as exc:
+            self._discard()
+            raise RecordingError(
+                f"cannot create {self.path}: {fileio.reason(exc)}; nothing was recorded"
+            ) from None
         self.channels: dict[str, ChannelInfo] = {}
         self._channel_ids: dict[str, int] = {}
         for topic, cls in self._classes.items():
@@ -140,7 +162,13 @@ class SessionRecorder:
             self._writer.add_metadata(METADATA_START, meta)
             self._writer.flush()
         except OSError as exc:
-            raise RecordingError(f"cannot write {self.path}: {exc.strerror}") from None
+            # Nothing of the session is in the file yet: remove it rather than leave a
+            # header-less or metadata-less leftover that `logs list` would show.
+            self._discard()
+            raise RecordingError(
+                f"cannot write {self.path}: {fileio.reason(exc)}; nothing was recorded (the "
+                "file was removed)"
+            ) from None
         for cls in self._classes.values():
             cls().SerializeToString()
 
@@ -247,6 +275,18 @@ class SessionRecorder:
         """The ``io-error`` fault: from now on the file refuses writes like a full disk."""
         self._stream.failing = True
 
+    def discard(self) -> None:
+        """Before :meth:`begin`: close and remove the file (the session never started)."""
+        self._discard()
+
+    def _discard(self) -> None:
+        """Close and remove the file: it holds nothing of a session."""
+        self._discarded = True
+        with contextlib.suppress(OSError):
+            self._fh.close()
+        with contextlib.suppress(OSError):
+            os.unlink(self.path)
+
     def _fail(self, exc: OSError, t_ns: int) -> None:
         self.failure = f"{exc.strerror or exc} ({self.path.name})"
         self.failed_at_s = t_ns * 1e-9
@@ -256,6 +296,10 @@ class SessionRecorder:
     # -- the end ------------------------------------------------------------------------
 
     def finish(self, end_metadata: dict[str, str]) -> FinishReport:
+        if self._discarded:
+            return FinishReport(
+                self.path, False, False, 0, problem="nothing was recorded (the file was removed)"
+            )
         end = (METADATA_END, dict(end_metadata))
         self._metadata.append(end)
         if self.failure is None:
@@ -295,6 +339,6 @@ class SessionRecorder:
                 False,
                 self.count,
                 problem=f"could not rebuild the recording ({exc}); it is truncated at its last "
-                f"flush: run 'liftcli logs recover {self.path}'",
+                f"flush: recover it with {recover_command(self.path)}",
             )
         return FinishReport(self.path, True, True, n)

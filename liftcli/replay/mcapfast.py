@@ -17,9 +17,9 @@ is drawn; the replay budget is 3 s). Here:
    looks wrong, message by message with ``protobuf`` itself.
 
 Like :func:`liftcli.recording.mcapio.scan`, a truncated file gives every whole record before
-the cut, and reading stops at the first damaged record. ``tests/test_replay_session.py``
-checks this reader against ``liftcli.recording`` and the vectorised decoder against
-``protobuf`` on random messages.
+the cut, reading stops at the first damaged record, and a file without its footer always says
+why (``problem``). ``tests/test_replay_session.py`` checks this reader against
+``liftcli.recording`` and the vectorised decoder against ``protobuf`` on random messages.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from liftcli.errors import InputError, RecordingError
+from liftcli.errors import InputError
 
 MAGIC = b"\x89MCAP0\r\n"
 _PREFIX = struct.Struct("<BQ")  # opcode, record length
@@ -138,16 +138,9 @@ def _index_entries(
 def read_mcap(path: Path, topics: tuple[str, ...], messages: bool = True) -> McapContents:
     """The metadata of ``path`` and the messages of ``topics``; ``messages`` False reads the
     metadata and the messages' time span only (no chunk is decompressed)."""
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise InputError(f"{path}: is a folder, not a recording") from None
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
-    if not data.startswith(MAGIC):
-        raise RecordingError(f"{path}: not an MCAP file (no MCAP magic at the start)")
+    from liftcli.recording.mcapio import end_problem, read_recording
+
+    data = read_recording(path)  # refuses a folder, a FIFO, a file without the magic
     out = McapContents()
     decompress = _Decompressor()
     parts: list[bytes] = []
@@ -218,6 +211,8 @@ def read_mcap(path: Path, topics: tuple[str, ...], messages: bool = True) -> Mca
                 current = -1
             elif op == OP_FOOTER:
                 out.complete = data[end : end + len(MAGIC)] == MAGIC
+                if not out.complete:
+                    out.problem = "the footer is there but the closing MCAP magic is not"
                 break
             if op not in (OP_CHUNK, OP_MESSAGE_INDEX):
                 current = -1
@@ -230,6 +225,8 @@ def read_mcap(path: Path, topics: tuple[str, ...], messages: bool = True) -> Mca
                 break
             raise
         off = end
+    else:
+        out.problem = out.problem or end_problem(n, off)
     out.span_ns = None if lo is None or hi is None else (int(lo), int(hi))
     if not messages:
         return out
@@ -472,16 +469,28 @@ def _decode_wire(
     return out
 
 
+def _decoder(msgs: TopicMessages) -> Any:
+    """The protobuf decoder for a topic's schema, or None; a schema that does not parse (a
+    garbage FileDescriptorSet, a missing message type) is refused as bad input."""
+    from mcap_protobuf.decoder import DecoderFactory
+
+    if msgs.schema is None:
+        return None
+    try:
+        return DecoderFactory().decoder_for(msgs.channel.message_encoding, msgs.schema)
+    except Exception as exc:  # protobuf and mcap raise their own types on a garbage schema
+        raise InputError(
+            f"topic {msgs.topic}: its schema {msgs.schema.name!r} does not parse "
+            f"({type(exc).__name__})"
+        ) from None
+
+
 def _decode_each(
     contents: McapContents, msgs: TopicMessages, names: tuple[str, ...]
 ) -> dict[str, npt.NDArray[np.float64]]:
     from operator import attrgetter
 
-    from mcap_protobuf.decoder import DecoderFactory
-
-    decode = None
-    if msgs.schema is not None:
-        decode = DecoderFactory().decoder_for(msgs.channel.message_encoding, msgs.schema)
+    decode = _decoder(msgs)
     if decode is None:
         raise InputError(
             f"topic {msgs.topic}: cannot decode {msgs.channel.message_encoding!r} messages"
@@ -493,17 +502,19 @@ def _decode_each(
         raise InputError(f"topic {msgs.topic}: a field liftcli needs is missing ({exc})") from None
     except Exception as exc:
         raise InputError(f"topic {msgs.topic}: a message does not decode ({exc})") from None
-    table = np.asarray(rows, dtype=np.float64).reshape(len(rows), len(names))
+    try:
+        table = np.asarray(rows, dtype=np.float64).reshape(len(rows), len(names))
+    except (TypeError, ValueError):  # a schema whose fields of these names are not numbers
+        raise InputError(
+            f"topic {msgs.topic}: the fields {', '.join(names)} are not all numbers in its "
+            f"schema {msgs.schema.name!r}"
+        ) from None
     return {name: table[:, i] for i, name in enumerate(names)}
 
 
 def decode_messages(contents: McapContents, msgs: TopicMessages) -> list[Any]:
     """Every message of a topic as a protobuf object (for the few events)."""
-    from mcap_protobuf.decoder import DecoderFactory
-
-    decode = None
-    if msgs.schema is not None:
-        decode = DecoderFactory().decoder_for(msgs.channel.message_encoding, msgs.schema)
+    decode = _decoder(msgs)
     if decode is None:
         raise InputError(
             f"topic {msgs.topic}: cannot decode {msgs.channel.message_encoding!r} messages"

@@ -24,7 +24,6 @@ import base64
 import contextlib
 import io
 import math
-import os
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -358,19 +357,18 @@ def _unext(obj: Any) -> Any:
     return obj
 
 
-def save_html(scene: Scene, path: Path, max_frames: int = MAX_FRAMES) -> Path:
-    """Write the page to ``path`` (.html); complete or not at all."""
+def save_html(
+    scene: Scene, path: Path, max_frames: int = MAX_FRAMES, *, force: bool = False
+) -> Path:
+    """Write the page to ``path`` (.html) with :mod:`liftcli.fileio`: complete or not at all,
+    mode 0600, over an existing file only with ``force``."""
+    from liftcli import fileio
+
     if path.suffix.lower() not in (".html", ".htm"):
         raise InputError(f"--save {path}: use a .html file name for the meshcat viewer")
     if path.parent and not path.parent.is_dir():
         raise InputError(f"--save {path}: folder {path.parent} does not exist")
-    text = render_html(scene, max_frames)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    fileio.create_file(path, render_html(scene, max_frames), force=force)
     return path
 
 

@@ -31,10 +31,20 @@ APPLICATION_ID = "liftcli"
 
 
 def _rerun() -> Any:
+    import sys
+
+    quiet = "rerun" not in sys.modules and "RUST_LOG" not in os.environ
+    if quiet:
+        # rerun's native logger reads RUST_LOG once, at import, and would print its own lines
+        # beside liftcli's one-line error (a full disk: three); set RUST_LOG to see them.
+        os.environ["RUST_LOG"] = "off"
     try:
         import rerun as rr
     except ImportError:
         raise MissingDependencyError("rerun-sdk", "viewer") from None
+    finally:
+        if quiet:
+            del os.environ["RUST_LOG"]  # the viewer rerun spawns logs as usual
     return rr
 
 
@@ -191,23 +201,35 @@ def log_scene(rec: Any, scene: Scene) -> None:
         )
 
 
-def save_rrd(scene: Scene, path: Path) -> Path:
-    """Write the scene to ``path`` (.rrd), headless; the file appears complete or not at all."""
+def save_rrd(scene: Scene, path: Path, *, force: bool = False) -> Path:
+    """Write the scene to ``path`` (.rrd), headless; the file appears complete or not at all,
+    and replaces an existing file only with ``force``.
+
+    rerun opens and writes its file itself, so it writes to a temporary path in a private
+    folder next to ``path``, which :func:`liftcli.fileio.reserved_path` then moves into place.
+    """
+    from liftcli import fileio
+
     rr = _rerun()
     if path.suffix.lower() != ".rrd":
         raise InputError(f"--save {path}: use a .rrd file name for the rerun viewer")
     if path.parent and not path.parent.is_dir():
         raise InputError(f"--save {path}: folder {path.parent} does not exist")
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4(), send_properties=False)
-    try:
-        rec.save(tmp, default_blueprint=blueprint(scene))
-        log_scene(rec, scene)
-        rec.flush()
-        rec.disconnect()
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    with fileio.reserved_path(path, force=force) as tmp:
+        try:
+            rec.save(tmp, default_blueprint=blueprint(scene))
+            log_scene(rec, scene)
+            rec.flush()
+        except RuntimeError as exc:  # rerun's file writer stopped: a full disk, an I/O error
+            raise fileio.FileAccessError(
+                f"cannot write {path}: rerun could not write it ({exc}); free some space or "
+                "choose another folder"
+            ) from None
+        finally:
+            rec.disconnect()
+        if not tmp.is_file():  # rerun reports a file it could not write only in its log
+            raise fileio.FileAccessError(f"cannot write {path}: rerun did not write the file")
     return path
 
 

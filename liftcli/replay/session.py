@@ -19,8 +19,9 @@ from typing import Any
 import numpy as np
 
 from liftcli.body import Body
-from liftcli.errors import InputError
+from liftcli.errors import InputError, RecordingError
 from liftcli.recording import schemas
+from liftcli.recording.metadata import check_metadata
 from liftcli.recording.writer import LEVELS, METADATA_END, METADATA_START
 from liftcli.replay.figure import (
     Compensator,
@@ -203,18 +204,31 @@ def read_session(path: str | Path) -> SessionRecording:
     session = contents.metadata_named(METADATA_START)
     if not session:
         raise InputError(f"{p}: not a liftcli session recording (no {METADATA_START} metadata)")
-    try:
-        start_ns = int(session.get("start_wall_ns", "0") or 0)
-    except ValueError:
-        raise InputError(f"{p}: session metadata start_wall_ns is not a number") from None
+    typed = check_metadata(METADATA_START, session, p)
+    check_metadata(METADATA_END, contents.metadata_named(METADATA_END), p)
+    start_ns = typed.get("start_wall_ns") or 0
+    if not start_ns:  # as logs info does: a recording without its start begins at its first message
+        firsts = [int(m.log_ns[0]) for m in contents.topics.values() if len(m.log_ns)]
+        start_ns = min(firsts, default=0)
     state = _series(p, contents, schemas.TOPIC_STATE, STATE_FIELDS, start_ns)
     setpoint = _series(p, contents, schemas.TOPIC_SETPOINT, SETPOINT_FIELDS, start_ns)
     events: list[SessionEvent] = []
     msgs = contents.topics.get(schemas.TOPIC_EVENTS)
     if msgs is not None and len(msgs.starts):
-        for t_ns, msg in zip(msgs.log_ns, decode_messages(contents, msgs), strict=True):
-            level = LEVEL_NAMES.get(msg.level, "info")
-            events.append(SessionEvent((int(t_ns) - start_ns) * 1e-9, level, msg.message))
+        try:
+            decoded = decode_messages(contents, msgs)
+        except InputError as exc:
+            raise InputError(f"{p}: {exc}") from None
+        for t_ns, msg in zip(msgs.log_ns, decoded, strict=True):
+            level, text = getattr(msg, "level", None), getattr(msg, "message", None)
+            if isinstance(level, bool) or not isinstance(level, int) or not isinstance(text, str):
+                raise RecordingError(
+                    f"{p}: topic {schemas.TOPIC_EVENTS}: an event is not a foxglove.Log "
+                    "(level and message)"
+                )
+            events.append(
+                SessionEvent((int(t_ns) - start_ns) * 1e-9, LEVEL_NAMES.get(level, "info"), text)
+            )
     return SessionRecording(
         path=p,
         complete=contents.complete,
@@ -275,20 +289,35 @@ def session_scene(rec: SessionRecording) -> Scene:
 def _robot_for(rec: SessionRecording) -> Any:
     """The robot geometry the session ran with (its ``robot_config`` metadata); the built-in
     configuration for recordings made before liftcli recorded it."""
+    from liftcli.errors import ConfigError
     from liftcli.robotconfig import load_robot_config, robot_config_from_dict
 
-    recorded = rec.session.get("robot_config")
-    if recorded:
-        return robot_config_from_dict(json.loads(recorded))
-    return load_robot_config()
+    recorded = rec.meta_json("robot_config", None)
+    if recorded is None:
+        return load_robot_config()
+    if not isinstance(recorded, dict):
+        raise RecordingError(f"{rec.path}: recording metadata robot_config is not an object")
+    try:
+        return robot_config_from_dict(recorded)
+    except ConfigError as exc:
+        raise RecordingError(f"{rec.path}: recording metadata robot_config: {exc}") from None
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        # a JSON object of the wrong shape, e.g. {"axes": 5}: the merge cannot even start
+        raise RecordingError(
+            f"{rec.path}: recording metadata robot_config is not a robot configuration "
+            f"({type(exc).__name__}: {exc})"
+        ) from None
 
 
-def replay_session(path: Path, viewer: str, save: Path | None = None) -> Any:
-    """``liftcli replay``: a recorded session in rerun or meshcat."""
+def replay_session(
+    path: Path, viewer: str, save: Path | None = None, *, force: bool = False
+) -> Any:
+    """``liftcli replay``: a recorded session in rerun or meshcat (``--save`` replaces an
+    existing file only with ``force``)."""
     from liftcli.replay.views import check_save_path, show_scene
 
-    check_save_path(viewer, save)
-    return show_scene(session_scene(read_session(path)), viewer, save)
+    check_save_path(viewer, save, force=force)
+    return show_scene(session_scene(read_session(path)), viewer, save, force=force)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -303,6 +332,7 @@ class SessionEntry:
     duration_s: float | None  # the recording's length: first to last message
     outcome: str
     problem: str = ""  # why the file could not be read as a session
+    damaged: bool = False  # a leftover of a session that never began recording: not a session
 
 
 def list_sessions(folder: Path, missing_ok: bool = False) -> tuple[SessionEntry, ...]:
@@ -310,8 +340,11 @@ def list_sessions(folder: Path, missing_ok: bool = False) -> tuple[SessionEntry,
 
     Reads only the metadata and the chunks' time spans (no messages are decoded), so a folder
     of long sessions lists quickly. A file that is not a session recording is listed with the
-    reason rather than stopping the listing. ``missing_ok`` is for the default folder: on a
-    machine that has recorded nothing yet it does not exist, and that is not an error.
+    reason rather than stopping the listing; one that is the leftover of a session that never
+    began recording (empty, cut inside the MCAP magic, or a header with no session metadata
+    and no end) is marked ``damaged``, for the caller to report apart from the sessions.
+    ``missing_ok`` is for the default folder: on a machine that has recorded nothing yet it
+    does not exist, and that is not an error.
     """
     if not folder.exists():
         if missing_ok:
@@ -321,24 +354,39 @@ def list_sessions(folder: Path, missing_ok: bool = False) -> tuple[SessionEntry,
         raise InputError(f"{folder}: not a folder")
     out = []
     for p in sorted(folder.rglob("*.mcap")):
-        if not p.is_file():
-            continue
+        if p.is_dir():
+            continue  # a FIFO or a device is listed as unreadable (and never read blocking)
         try:
             contents = read_mcap(p, (), messages=False)
         except InputError as exc:
-            why = str(exc).removeprefix(f"{p}: ")
-            out.append(SessionEntry(p, "?", "", None, "unreadable", why))
+            why = _without_path(str(exc), p)
+            if _cut_in_magic(p):
+                out.append(SessionEntry(p, "?", "", None, "damaged", why, damaged=True))
+            else:
+                out.append(SessionEntry(p, "?", "", None, "unreadable", why))
             continue
         session = contents.metadata_named(METADATA_START)
         end = contents.metadata_named(METADATA_END)
         span = contents.span_ns
         duration = None if span is None else (span[1] - span[0]) * 1e-9
         if not session:
-            out.append(SessionEntry(p, "?", "", duration, "not a session", "no session metadata"))
+            if not end and not contents.complete:
+                why = f"no session metadata ({contents.problem})"
+                out.append(SessionEntry(p, "?", "", duration, "damaged", why, damaged=True))
+            else:
+                why = "no session metadata"
+                out.append(SessionEntry(p, "?", "", duration, "not a session", why))
+            continue
+        try:
+            typed = check_metadata(METADATA_START, session, p)
+            check_metadata(METADATA_END, end, p)
+        except RecordingError as exc:
+            why = _without_path(str(exc), p)
+            out.append(SessionEntry(p, "?", "", duration, "unreadable", why))
             continue
         started = session.get("started_utc", "")
-        if not started and session.get("start_wall_ns", "").isdigit():
-            started = datetime.fromtimestamp(int(session["start_wall_ns"]) * 1e-9, UTC).isoformat()
+        if not started and typed.get("start_wall_ns"):
+            started = datetime.fromtimestamp(typed["start_wall_ns"] * 1e-9, UTC).isoformat()
         if end:
             outcome = end.get("outcome", "unknown")
         else:
@@ -349,3 +397,25 @@ def list_sessions(folder: Path, missing_ok: bool = False) -> tuple[SessionEntry,
             )
         )
     return tuple(sorted(out, key=lambda e: (e.started_utc, str(e.path)), reverse=True))
+
+
+def _without_path(message: str, path: Path) -> str:
+    """A reader's message without the path the listing shows anyway."""
+    for prefix in (f"cannot read {path}: ", f"{path}: "):
+        if message.startswith(prefix):
+            return message[len(prefix) :]
+    return message
+
+
+def _cut_in_magic(path: Path) -> bool:
+    """True for an empty file or one cut inside the MCAP magic: a recording that never got
+    its header on disk."""
+    from liftcli.fileio import open_regular
+    from liftcli.replay.mcapfast import MAGIC
+
+    try:
+        with open_regular(path) as fh:  # never a blocking open of a FIFO
+            head = fh.read(len(MAGIC) + 1)
+    except OSError:
+        return False
+    return len(head) < len(MAGIC) and MAGIC.startswith(head)

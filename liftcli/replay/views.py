@@ -27,8 +27,9 @@ class Shown:
     notes: tuple[str, ...] = ()
 
 
-def check_save_path(viewer: str, path: Path | None) -> None:
-    """Refuse a --save name the viewer cannot write, before any work is done."""
+def check_save_path(viewer: str, path: Path | None, *, force: bool = False) -> None:
+    """Refuse a --save name the viewer cannot write, or an existing file without --force,
+    before any work is done (the write itself checks again, atomically)."""
     if path is None:
         return
     if viewer not in VIEWERS:
@@ -39,18 +40,27 @@ def check_save_path(viewer: str, path: Path | None) -> None:
         )
     if not path.parent.is_dir():
         raise InputError(f"--save {path}: folder {path.parent} does not exist")
+    if path.is_dir():
+        raise InputError(f"--save {path}: is a folder; give a file name")
+    if not force and path.exists():
+        from liftcli.fileio import OutputExistsError
+
+        raise OutputExistsError(path)
 
 
-def show_scene(scene: Scene, viewer: str, save: Path | None = None) -> Shown:
-    """Write the scene to ``save`` headless, or open the viewer (rerun) / serve it (meshcat)."""
-    check_save_path(viewer, save)
+def show_scene(
+    scene: Scene, viewer: str, save: Path | None = None, *, force: bool = False
+) -> Shown:
+    """Write the scene to ``save`` headless (over an existing file only with ``force``), or
+    open the viewer (rerun) / serve it (meshcat)."""
+    check_save_path(viewer, save, force=force)
     fig = scene.figure
     n, duration = fig.n_frames, scene.duration_s
     if viewer == "rerun":
         from liftcli.replay import rerun_view
 
         if save is not None:
-            path = rerun_view.save_rrd(scene, save)
+            path = rerun_view.save_rrd(scene, save, force=force)
             return Shown(viewer, n, duration, path=path, notes=fig.notes)
         rerun_view.show(scene)
         return Shown(viewer, n, duration, notes=fig.notes)
@@ -58,16 +68,18 @@ def show_scene(scene: Scene, viewer: str, save: Path | None = None) -> Shown:
         from liftcli.replay import meshcat_view
 
         if save is not None:
-            path = meshcat_view.save_html(scene, save)
+            path = meshcat_view.save_html(scene, save, force=force)
             return Shown(viewer, n, duration, path=path, notes=fig.notes)
         live = meshcat_view.serve(scene)
         return Shown(viewer, n, duration, url=live.url, live=live, notes=fig.notes)
     raise InputError(f"unknown viewer {viewer!r}: use {', '.join(VIEWERS)}")
 
 
-def preview_trajectory(plan: Plan, viewer: str, save: Path | None = None) -> Shown:
+def preview_trajectory(
+    plan: Plan, viewer: str, save: Path | None = None, *, force: bool = False
+) -> Shown:
     """``trajectory preview --viewer``: the planned lift's scene in a viewer."""
     from liftcli.replay.scene import trajectory_scene
 
-    check_save_path(viewer, save)
-    return show_scene(trajectory_scene(plan, plan.rate_hz), viewer, save)
+    check_save_path(viewer, save, force=force)
+    return show_scene(trajectory_scene(plan, plan.rate_hz), viewer, save, force=force)

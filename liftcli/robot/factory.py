@@ -54,14 +54,20 @@ def robot_kinds() -> tuple[str, ...]:
     return tuple(BUILDERS)
 
 
-def check_robot_arguments(kind: str, link: str | None) -> None:
-    """The robot's kind and address, checked before any planning: bad input is said first."""
+def check_robot_arguments(kind: str, link: str | None, faults: tuple[str, ...] = ()) -> None:
+    """The robot's kind, address and faults, checked before any planning: bad input first."""
     if kind not in BUILDERS:
         raise InputError(f"robot {kind!r} is not one of: {', '.join(BUILDERS)}")
     if kind in SIMULATED_KINDS and link:
         raise InputError(f"--robot {kind} takes no --port: it runs in-process")
     if kind == "link" and not link:
         raise InputError("--robot link needs --port URL: a serial device or socket://HOST:PORT")
+    if faults and kind not in SIMULATED_KINDS:
+        first = faults[0].split(":")[0].split("@")[0]
+        raise InputError(
+            f"--fault {first} needs a simulated robot (--robot mock); faults are never "
+            "injected into a real lift (an emulator takes its own --fault)"
+        )
 
 
 def make_robot(req: RobotRequest) -> Robot:

@@ -96,3 +96,31 @@ def realtime_priority() -> Iterator[str]:
     finally:
         with contextlib.suppress(OSError):  # restoring a policy we held does not fail
             os.sched_setscheduler(0, previous[0], previous[1])
+
+
+@contextmanager
+def memory_locked() -> Iterator[str]:
+    """Lock the process's pages in RAM for the block (``mlockall(MCL_CURRENT)``), where the OS
+    grants it; yields what is in effect, for the recording.
+
+    A page fault on a swapped-out page costs milliseconds inside a control cycle. Only the
+    pages mapped now are locked (not MCL_FUTURE): a lock on every future allocation could make
+    an allocation fail mid-lift where the locked-memory limit is small.
+    """
+    import ctypes
+    import ctypes.util
+
+    name = ctypes.util.find_library("c")
+    if os.name != "posix" or not name:
+        yield "not locked (no mlockall on this platform)"
+        return
+    libc = ctypes.CDLL(name, use_errno=True)
+    mcl_current = 1
+    if libc.mlockall(mcl_current) != 0:
+        err = ctypes.get_errno()
+        yield f"not locked (mlockall refused: {os.strerror(err)})"
+        return
+    try:
+        yield "locked (mlockall MCL_CURRENT)"
+    finally:
+        libc.munlockall()

@@ -24,7 +24,7 @@ import signal
 import threading
 import time
 from collections.abc import Callable, Iterator
-from contextlib import AbstractContextManager, contextmanager, nullcontext, suppress
+from contextlib import AbstractContextManager, ExitStack, contextmanager, nullcontext, suppress
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -35,7 +35,12 @@ from liftcli.compensation import PAPER_DURATION_S
 from liftcli.errors import InputError, LiftError, PreflightError, RecordingError
 from liftcli.robot.faults import Fault, parse_faults
 from liftcli.robot.interface import Flag, Robot, RobotInfo, RobotState
-from liftcli.session.clock import RealtimeClock, SimulatedClock, realtime_priority
+from liftcli.session.clock import (
+    RealtimeClock,
+    SimulatedClock,
+    memory_locked,
+    realtime_priority,
+)
 from liftcli.session.controller import CONTROL_MODES, Controller
 from liftcli.session.safety import SafetyLimits, SafetyMonitor, Trip
 from liftcli.trajectory import DEFAULT_RATE_HZ
@@ -148,9 +153,11 @@ class SessionResult:
 
 
 class Observer(Protocol):
-    """What the CLI's display gets from the loop. An observer may also carry a float
-    ``render_cost_s`` (what a tick costs); the loop then ticks only when the cycle has twice
-    that left."""
+    """What the CLI's display gets from the loop. ``render_cost_s`` is what a tick costs; the
+    loop ticks only when the cycle has twice that left (at least DISPLAY_BUDGET_S)."""
+
+    @property
+    def render_cost_s(self) -> float: ...
 
     def event(self, t_s: float, level: str, text: str) -> None: ...
 
@@ -158,11 +165,47 @@ class Observer(Protocol):
 
 
 class _NullObserver:
+    render_cost_s = 0.0
+
     def event(self, t_s: float, level: str, text: str) -> None:
         pass
 
     def tick(self, snapshot: Snapshot) -> None:
         pass
+
+
+class _GuardedObserver:
+    """The display, kept from ending a lift: a closed pipe, a full stdout, a closed terminal or
+    any other failure of the observer switches the display off, and the lift goes on with its
+    monitor and recording (``docs/sessions.md``: a person in the air is safer carried on to
+    the end than stopped because a terminal went away; Ctrl-C and SIGHUP still stop it).
+    ``failure`` says what happened, for the recording."""
+
+    def __init__(self, inner: Observer) -> None:
+        self.inner: Observer | None = inner
+        self.failure: str | None = None
+
+    @property
+    def render_cost_s(self) -> float:
+        return self.inner.render_cost_s if self.inner else 0.0
+
+    def _failed(self, exc: BaseException) -> None:
+        self.inner = None
+        self.failure = f"the display failed ({type(exc).__name__}: {exc}); the lift went on"
+
+    def event(self, t_s: float, level: str, text: str) -> None:
+        if self.inner is not None:
+            try:
+                self.inner.event(t_s, level, text)
+            except Exception as exc:
+                self._failed(exc)
+
+    def tick(self, snapshot: Snapshot) -> None:
+        if self.inner is not None:
+            try:
+                self.inner.tick(snapshot)
+            except Exception as exc:
+                self._failed(exc)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -175,11 +218,13 @@ class _Abort:
 
 @contextmanager
 def operator_abort() -> Iterator[_Abort]:
-    """Ctrl-C and SIGTERM set a flag the loop checks each cycle (a protective stop, exit 3),
-    instead of unwinding the stack in the middle of a cycle. Later signals during the stop
-    are ignored: the stop always completes."""
+    """Ctrl-C, SIGTERM and SIGHUP (the terminal closed) set a flag the loop checks each cycle
+    (a protective stop, exit 3), instead of unwinding the stack in the middle of a cycle. Later
+    signals during the stop are ignored: the stop always completes."""
     flag = _Abort()
     names = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}
+    if hasattr(signal, "SIGHUP"):
+        names[signal.SIGHUP] = "SIGHUP: the terminal closed"
     if threading.current_thread() is not threading.main_thread():
         yield flag
         return
@@ -211,7 +256,7 @@ def _check_request(req: SessionRequest) -> tuple[Fault, ...]:
         raise InputError(f"speed {req.speed!r} is not one of: {', '.join(SPEEDS)}")
     from liftcli.robot.factory import check_robot_arguments
 
-    check_robot_arguments(req.robot_kind, req.link)
+    check_robot_arguments(req.robot_kind, req.link, req.faults)
     if req.out is not None:
         if req.out.suffix != ".mcap":
             raise InputError(f"--out {req.out}: a recording's name must end in .mcap")
@@ -258,7 +303,7 @@ def _judge(req: SessionRequest, plan: Plan) -> tuple[SafetyLimits, list[str]]:
                 f"--allow-extrapolation lifts on the {req.robot_kind} robot anyway"
             )
         warnings.append("comfort forces extrapolated (allowed with --allow-extrapolation)")
-    return verdict.limits, warnings
+    return verdict.limits.for_rate(req.rate_hz), warnings
 
 
 def _preflight(robot: Robot, plan: Any, req: SessionRequest, limits: SafetyLimits) -> RobotInfo:
@@ -266,6 +311,13 @@ def _preflight(robot: Robot, plan: Any, req: SessionRequest, limits: SafetyLimit
     from liftcli.trajectory import limit_violations
 
     info = robot.connect()
+    missing = info.missing_sensors()
+    if missing:
+        raise PreflightError(
+            f"the robot does not report the {', '.join(missing)} force sensor"
+            f"{'s' if len(missing) > 1 else ''} the safety monitor needs; a lift it cannot "
+            "monitor is refused (check the robot's sensors and firmware)"
+        )
     if req.speed == "max" and not info.simulated:
         raise PreflightError(f"--speed max needs a simulated robot; {info.kind} runs in real time")
     reported = dataclasses.replace(plan.robot, x=info.axes[0], y=info.axes[1], alpha=info.axes[2])
@@ -399,7 +451,7 @@ def run_session(
     from liftcli.recording.writer import SessionRecorder
     from liftcli.robot.factory import RobotRequest, make_robot
 
-    obs = observer or _NullObserver()
+    obs: Observer = _GuardedObserver(observer) if observer else _NullObserver()
     faults = _check_request(req)
     plan = plan_request(req, rate_hz=req.rate_hz)
     limits, warnings = _judge(req, plan)
@@ -460,6 +512,7 @@ class _Loop:
         self.k = 0
         self.last_seq: int | None = None
         self.last_display = -math.inf
+        self.display_failed = False
         self.phase = ""
         worst = max(
             a.max_speed / (0.9 * a.max_accel)
@@ -474,9 +527,21 @@ class _Loop:
             return nullcontext("simulated clock")
         return realtime_priority()
 
+    def _memory(self) -> AbstractContextManager[str]:
+        if self.clock.simulated:
+            return nullcontext("simulated clock")
+        return memory_locked()
+
     def event(self, t_ns: int, level: str, text: str) -> None:
         self.rec.event(t_ns, level, text)
         self.obs.event(t_ns * 1e-9, level, text)
+        self._note_display(t_ns)
+
+    def _note_display(self, t_ns: int) -> None:
+        failure = getattr(self.obs, "failure", None)
+        if failure and not self.display_failed:
+            self.display_failed = True
+            self.rec.event(t_ns, "warning", failure)
 
     def _read(self, t_ns: int) -> RobotState:
         state = self.robot.read_state()
@@ -490,11 +555,11 @@ class _Loop:
     ) -> None:
         if t_s - self.last_display < DISPLAY_INTERVAL_S - 1e-9:
             return
-        budget_s = max(DISPLAY_BUDGET_S, 2.0 * getattr(self.obs, "render_cost_s", 0.0))
+        budget_s = max(DISPLAY_BUDGET_S, 2.0 * self.obs.render_cost_s)
         if not self.clock.simulated and deadline_ns - self.clock.now_ns() < budget_s * 1e9:
             return
         self.last_display = t_s
-        self.obs.tick(
+        self._tick(
             Snapshot(
                 t_s=t_s,
                 duration_s=self.duration_s,
@@ -506,6 +571,10 @@ class _Loop:
                 stopping=stopping,
             )
         )
+
+    def _tick(self, snapshot: Snapshot) -> None:
+        self.obs.tick(snapshot)
+        self._note_display(round(snapshot.t_s * 1e9))
 
     def _wait(self, deadline_ns: int, prev_start: int | None) -> int:
         self.clock.wait_until_ns(deadline_ns)
@@ -521,14 +590,31 @@ class _Loop:
         stopped_at: float | None = None
         realtime = not self.clock.simulated
         gc_was_enabled = gc.isenabled()
+        # Scheduling and the memory lock first: locking the pages takes a moment, which must
+        # not fall between ENABLE and the first setpoint (the link's watchdog is 100 ms).
+        stack = ExitStack()
+        abort = stack.enter_context(operator_abort())
+        policy = stack.enter_context(self._priority())
+        memory = stack.enter_context(self._memory())
         try:
-            with operator_abort() as abort, self._priority() as policy:
-                self.robot.enable()
+            self.robot.enable()
+        except LiftError as exc:
+            # Nothing has moved and nothing is recorded yet: a refused ENABLE is a failed
+            # pre-flight (exit 2, no file), not a session that ended in an error.
+            stack.close()
+            self.rec.discard()
+            self.robot.close()
+            raise PreflightError(f"the robot would not enable: {exc}") from None
+        except BaseException:
+            stack.close()
+            raise
+        try:
+            with stack:
                 self.controller.step(0.0, None)  # first-use costs before the clock starts
                 # Session time zero one period from now: the first deadline is not late.
                 self.clock.start(self.period_ns)
                 wall_ns = time.time_ns() + (self.period_ns if realtime else 0)
-                self.rec.begin(wall_ns, {**metadata, "scheduler": policy})
+                self.rec.begin(wall_ns, {**metadata, "scheduler": policy, "memory_lock": memory})
                 for w in warnings:
                     self.event(0, "warning", w)
                 self.event(
@@ -618,7 +704,13 @@ class _Loop:
                 state = self._read(t_ns)
             except LiftError as exc:  # a failing link, once moving, is a protective stop
                 return Trip("robot-error", f"the robot stopped answering: {exc}")
-            trip = self.monitor.check(state, last_sp, abort=abort.reason, io_error=self.rec.failure)
+            trip = self.monitor.check(
+                state,
+                last_sp,
+                abort=abort.reason,
+                io_error=self.rec.failure,
+                now_s=self.clock.now_ns() * 1e-9,
+            )
             for w in self.monitor.warnings:
                 self.event(t_ns, "warning", w)
             if trip is not None:

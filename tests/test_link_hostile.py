@@ -1,0 +1,505 @@
+"""Robots that misbehave, and hosts that abuse the emulator (issue 10: the link trusts nothing).
+
+A hostile robot (``tests/hostile_robot.py``: the emulator's honest robot behind a rewrite of its
+answers) refuses TARE, answers codes it should not, reports no sensors, a watchdog of 0 ms,
+inverted limits, NaN, garbage or nothing. Whatever it does, ``robot check`` and ``session run
+--robot link`` end with one line on stderr: exit 2 before any motion, a protective stop
+(exit 3) once the lift runs; never exit 1, never a traceback, and "OK" only for a robot a
+lift can use.
+
+Then the emulator under abuse: an idle or half-open connection holds nobody up, a second host
+gets the documented BUSY answer at once, and nothing legitimate is refused.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import socket
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from conftest import BUNDLED_PROFILES
+from hostile_robot import (
+    garbage,
+    honest,
+    hostile_robot,
+    on_answer_to,
+    on_every_state,
+    on_hello_ack,
+    raw_hello_ack_with,
+    stop_answering_after,
+    wait_until,
+)
+from typer.testing import CliRunner, Result
+
+from liftcli.cli.app import app
+from liftcli.errors import LinkError
+from liftcli.link import protocol as p
+from liftcli.link.client import LinkRobot
+from liftcli.link.emulator import (
+    HANDSHAKE_TIMEOUT_S,
+    IDLE_TIMEOUT_S,
+    MAX_CONNECTIONS,
+    BackgroundEmulator,
+    mock_endpoint_factory,
+)
+from liftcli.pipeline import plan
+
+LIFT_S = 15.0
+A = p.AxisInfo
+T = p.MsgType
+
+
+@pytest.fixture(scope="module")
+def demo() -> Any:
+    return plan("demo", profiles_folder=BUNDLED_PROFILES, duration_s=LIFT_S)
+
+
+def check(url: str, *extra: str) -> Result:
+    return CliRunner().invoke(app, ["robot", "check", "--port", url, "--duration", "0.3", *extra])
+
+
+def session(url: str, out: Path) -> Result:
+    args = [
+        "session", "run", "demo", "--robot", "link", "--port", url,
+        "--profiles-dir", str(BUNDLED_PROFILES), "--duration", f"{LIFT_S:g}",
+        "--out", str(out), "--quiet",
+    ]  # fmt: skip
+    return CliRunner().invoke(app, args)
+
+
+def one_line(result: Result, code: int, *fragments: str) -> str:
+    """Exit ``code`` with exactly one ``liftcli: error:`` line on stderr holding ``fragments``."""
+    assert result.exit_code == code, (result.exit_code, result.stdout, result.stderr)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("liftcli: error: "), result.stderr
+    assert "Traceback" not in result.stdout + result.stderr
+    for fragment in fragments:
+        assert fragment in lines[0], (fragment, lines[0])
+    return lines[0]
+
+
+# --- robot check judges what a lift needs -------------------------------------------------
+
+
+def test_an_honest_robot_passes_the_check(demo: Any) -> None:
+    with hostile_robot(demo, honest) as robot:
+        result = check(robot.url)
+    assert result.exit_code == 0, result.stderr
+    assert result.stdout.rstrip().endswith("OK: robot and link fit for a lift")
+
+
+@pytest.mark.parametrize(
+    ("changes", "fragments"),
+    [
+        pytest.param(
+            {"sensors": p.Sensor(0)},
+            ["the robot has no chest, armpit, foot_x, foot_y force sensors"],
+            id="no-sensors",
+        ),
+        pytest.param(
+            {"sensors": p.Sensor.CHEST | p.Sensor.FOOT_X},
+            ["the robot has no armpit, foot_y force sensors"],
+            id="two-sensors-missing",
+        ),
+        pytest.param({"watchdog_ms": 0}, ["a watchdog of 0 ms"], id="watchdog-0"),
+        pytest.param({"watchdog_ms": 250}, ["watchdog is 250 ms"], id="watchdog-250"),
+        pytest.param({"max_rate_hz": 50}, ["up to 50 Hz, not 100 Hz"], id="rate"),
+        pytest.param(
+            {"x": A(0.8, -0.2, 0.25, 0.3)},
+            ["axis x: range 0.8 to -0.2 m is empty or inverted (min >= max)"],
+            id="inverted-x",
+        ),
+        pytest.param(
+            {"y": A(0.3, 1.7, 0.0, 0.3)}, ["axis y: speed limit 0 m/s is not positive"], id="v0"
+        ),
+        pytest.param(
+            {"alpha": A(0.0, 1.4, 0.26, -0.5)},
+            ["axis alpha: acceleration limit -0.5 rad/s^2 is not positive"],
+            id="negative-accel",
+        ),
+        pytest.param(
+            {"sensors": p.Sensor.CHEST, "watchdog_ms": 0, "x": A(0.5, 0.5, 0.25, 0.3)},
+            ["no armpit, foot_x, foot_y force sensors", "watchdog of 0 ms", "axis x: range"],
+            id="all-at-once",
+        ),
+    ],
+)
+def test_check_names_what_makes_the_robot_unfit(
+    demo: Any, changes: dict[str, Any], fragments: list[str]
+) -> None:
+    with hostile_robot(demo, on_hello_ack(**changes)) as robot:
+        result = check(robot.url)
+    line = one_line(result, 2, "robot check failed: ", *fragments)
+    assert line.startswith(f"liftcli: error: {robot.url}: ")
+    verdict = [ln for ln in result.stdout.splitlines() if ln.startswith("verdict")]
+    assert len(verdict) == 1 and "NOT OK: " in verdict[0], result.stdout
+    assert "OK: robot and link fit" not in result.stdout
+    for fragment in fragments:
+        assert fragment in verdict[0]
+    assert line.count("; ") == len(fragments) - 1  # one problem between two separators
+    assert robot.received and set(robot.received) <= {T.HELLO, T.HEARTBEAT}  # nothing moved
+
+
+def test_check_finds_frozen_sensors(demo: Any) -> None:
+    with hostile_robot(demo, on_every_state(sample_seq=7)) as robot:
+        result = check(robot.url)
+    one_line(
+        result,
+        2,
+        "the force sensors delivered no new sample in 30 reads (sample_seq stands at 7, so a lift",
+    )
+
+
+def test_check_json_is_the_report_as_data(demo: Any) -> None:
+    with hostile_robot(demo, on_hello_ack(sensors=p.Sensor.CHEST, watchdog_ms=0)) as robot:
+        result = check(robot.url, "--json")
+    one_line(result, 2, "robot check failed")
+    doc = json.loads(result.stdout)
+    assert doc["robot"]["watchdog_ms"] == 0 and doc["robot"]["protocol"] == "1.1"
+    assert doc["sensors"] == {"present": ["chest"], "missing": ["armpit", "foot_x", "foot_y"]}
+    assert doc["ok"] is False and doc["verdict"].startswith("NOT OK: ")
+    assert [pr["code"] for pr in doc["problems"]] == ["watchdog", "sensors"]
+    assert set(doc["axes"]) == {"x", "y", "alpha"} and doc["axes"]["alpha"]["unit"] == "rad"
+    assert doc["samples"]["read"] == 30 and doc["link"]["frames_lost"] == 0
+    assert doc["mode"] == "disabled" and doc["fault"] is None
+
+
+def test_check_json_of_a_sound_robot(demo: Any) -> None:
+    with hostile_robot(demo, honest) as robot:
+        result = check(robot.url, "--json")
+    assert result.exit_code == 0, result.stderr
+    doc = json.loads(result.stdout)  # strict JSON: no NaN anywhere
+    assert doc["ok"] is True and doc["problems"] == []
+    assert doc["sensors"]["missing"] == []
+    assert math.isfinite(doc["link"]["rtt_p50_ms"])
+
+
+# --- robots that never get as far as a report -----------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("rewrite", "fragment"),
+    [
+        pytest.param(garbage, "malformed frames received, the last: COBS", id="garbage"),
+        pytest.param(
+            on_hello_ack(nonce=1), "HELLO_ACKs with another nonce than the HELLO's", id="nonce"
+        ),
+    ],
+)
+def test_a_failed_handshake_says_what_came_instead(demo: Any, rewrite: Any, fragment: str) -> None:
+    # The client's own handshake, on a short timeout (robot check's 2 s is tested below and
+    # in test_cli_robot.py: this is the same LinkError, one line, exit 2).
+    with hostile_robot(demo, rewrite) as robot, pytest.raises(LinkError) as raised:
+        LinkRobot(robot.url, connect_timeout_s=0.5).connect()
+    assert raised.value.exit_code == 2
+    assert f"{robot.url}: no answer to the handshake within 0.5 s (" in str(raised.value)
+    assert fragment in str(raised.value)
+
+
+@pytest.mark.parametrize(
+    ("rewrite", "kwargs", "fragments"),
+    [
+        pytest.param(
+            raw_hello_ack_with("x_max_m", math.nan),
+            {},
+            ["no answer to the handshake within 2 s", "HELLO_ACK: x_max_m is not a finite number"],
+            id="nan-limit",
+        ),
+        pytest.param(
+            honest, {"close_after_answers": 1}, ["connection lost"], id="closes-after-hello"
+        ),
+        pytest.param(
+            stop_answering_after(T.HEARTBEAT), {}, ["no valid state from the robot"], id="silent"
+        ),
+        pytest.param(
+            on_answer_to(T.HEARTBEAT, ack_result=77),
+            {},
+            ["the robot answered HEARTBEAT with an unknown code 77"],
+            id="unknown-code",
+        ),
+        pytest.param(
+            on_answer_to(T.HEARTBEAT, ack_result=p.Ack.NO_SESSION),
+            {},
+            ["the robot answered HEARTBEAT with no-session"],
+            id="no-session",
+        ),
+        pytest.param(
+            on_answer_to(T.HEARTBEAT, ack_result=p.Ack.UNSUPPORTED),
+            {},
+            ["the robot answered HEARTBEAT with unsupported"],
+            id="unsupported",
+        ),
+        pytest.param(
+            on_answer_to(T.HEARTBEAT, mode=9),
+            {},
+            ["malformed frames received, the last: STATE: unknown mode 9"],
+            id="unknown-mode",
+        ),
+    ],
+)
+def test_a_robot_that_breaks_the_protocol_fails_the_check_in_one_line(
+    demo: Any, rewrite: Any, kwargs: dict[str, Any], fragments: list[str]
+) -> None:
+    with hostile_robot(demo, rewrite, **kwargs) as robot:
+        started = time.monotonic()
+        result = check(robot.url)
+        elapsed = time.monotonic() - started
+    one_line(result, 2, *fragments)
+    assert result.stdout == ""
+    assert elapsed < 3.0  # the handshake's 2 s at most, and then the request's 100 ms
+
+
+# --- sessions: refused before motion (exit 2), stopped during it (exit 3) --------------------
+
+
+@pytest.mark.parametrize(
+    ("rewrite", "fragments"),
+    [
+        pytest.param(
+            on_answer_to(T.TARE, ack_result=p.Ack.NOT_ALLOWED),
+            ["the robot refused TARE (not-allowed"],
+            id="tare-refused",
+        ),
+        pytest.param(
+            on_answer_to(T.TARE, ack_result=77),
+            ["the robot answered TARE with an unknown code 77"],
+            id="tare-unknown-code",
+        ),
+        pytest.param(
+            on_every_state(flags=p.StateFlag(0)), ["the force sensors are not tared"], id="untared"
+        ),
+        pytest.param(
+            on_answer_to(T.ENABLE, ack_result=p.Ack.FAULT_LATCHED),
+            ["the robot refused ENABLE (fault-latched"],
+            id="enable-refused",
+        ),
+        pytest.param(
+            on_answer_to(T.ENABLE, ack_result=200),
+            ["the robot answered ENABLE with an unknown code 200"],
+            id="enable-unknown-code",
+        ),
+        pytest.param(
+            on_answer_to(T.ENABLE, mode=p.Mode.DISABLED),
+            ["the robot acknowledged ENABLE but reports mode disabled"],
+            id="enable-not-enabled",
+        ),
+        pytest.param(
+            on_hello_ack(watchdog_ms=0),
+            ["the robot is not fit for a lift: the robot reports a watchdog of 0 ms"],
+            id="watchdog-0",
+        ),
+        pytest.param(
+            on_hello_ack(x=A(0.8, -0.2, 0.25, 0.3)),
+            ["the robot is not fit for a lift: axis x: range 0.8 to -0.2 m"],
+            id="inverted-limits",
+        ),
+        pytest.param(
+            on_hello_ack(y=A(0.3, 1.7, 0.0, 0.3)),
+            ["axis y: speed limit 0 m/s is not positive"],
+            id="zero-speed",
+        ),
+        pytest.param(
+            raw_hello_ack_with("alpha_max_rad", math.inf),
+            ["HELLO_ACK: alpha_max_rad is not a finite number (inf)"],
+            id="infinite-limit",
+        ),
+        pytest.param(
+            on_answer_to(T.HEARTBEAT, ack_result=p.Ack.NO_SESSION),
+            ["the robot answered HEARTBEAT with no-session"],
+            id="no-session",
+        ),
+    ],
+)
+def test_a_hostile_robot_is_refused_before_motion(
+    demo: Any, tmp_path: Path, rewrite: Any, fragments: list[str]
+) -> None:
+    with hostile_robot(demo, rewrite) as robot:
+        result = session(robot.url, tmp_path / "x.mcap")
+    one_line(result, 2, *fragments)
+    assert not robot.got(T.SETPOINT)  # nothing moved
+
+
+def test_a_robot_without_all_sensors_is_refused_before_motion(demo: Any, tmp_path: Path) -> None:
+    with hostile_robot(demo, on_hello_ack(sensors=p.Sensor.CHEST | p.Sensor.FOOT_X)) as robot:
+        result = session(robot.url, tmp_path / "x.mcap")
+    line = one_line(result, 2)
+    assert "armpit" in line and "foot_y" in line, line
+    assert not robot.got(T.ENABLE) and not robot.got(T.SETPOINT)
+    assert not (tmp_path / "x.mcap").exists()
+
+
+@pytest.mark.parametrize("chest_n", [0.0, -500.0], ids=["zero", "negative"])
+def test_an_impossible_chest_force_during_the_lift_is_a_protective_stop(
+    demo: Any, tmp_path: Path, chest_n: float
+) -> None:
+    with hostile_robot(demo, on_every_state(chest_n=chest_n)) as robot:
+        result = session(robot.url, tmp_path / "x.mcap")
+    one_line(result, 3, "protective stop at t = ", "chest force")
+    assert robot.got(T.STOP)
+
+
+@pytest.mark.parametrize(
+    ("rewrite", "fragment"),
+    [
+        pytest.param(
+            on_answer_to(T.SETPOINT, 0.5, ack_result=77),
+            "the robot answered SETPOINT with an unknown code 77",
+            id="unknown-code",
+        ),
+        pytest.param(
+            on_answer_to(T.HEARTBEAT, 0.5, ack_result=p.Ack.NO_SESSION),
+            "the robot answered HEARTBEAT with no-session",
+            id="no-session",
+        ),
+    ],
+)
+def test_a_nonsensical_answer_during_the_lift_is_a_protective_stop(
+    demo: Any, tmp_path: Path, rewrite: Any, fragment: str
+) -> None:
+    with hostile_robot(demo, rewrite) as robot:
+        result = session(robot.url, tmp_path / "x.mcap")
+    line = one_line(result, 3, "protective stop at t = 0.5", fragment)
+    assert robot.got(T.SETPOINT) and robot.got(T.STOP), line
+
+
+# --- the emulator under abuse --------------------------------------------------------------
+
+
+@pytest.fixture
+def emulator(demo: Any) -> Iterator[BackgroundEmulator]:
+    with BackgroundEmulator(mock_endpoint_factory(demo)) as emu:
+        yield emu
+
+
+def _raw(emu: BackgroundEmulator) -> socket.socket:
+    conn = socket.create_connection(("127.0.0.1", emu.server.port))
+    conn.settimeout(5.0)
+    return conn
+
+
+def _closed_by_peer(conn: socket.socket, timeout_s: float) -> float | None:
+    """Seconds until the peer closes ``conn`` (what it sends meanwhile is read and dropped);
+    None if it is still open after ``timeout_s``."""
+    start = time.monotonic()
+    conn.settimeout(0.05)
+    while time.monotonic() - start < timeout_s:
+        try:
+            if not conn.recv(65536):
+                return time.monotonic() - start
+        except TimeoutError:
+            continue
+        except ConnectionResetError:
+            return time.monotonic() - start
+    return None
+
+
+def _hello(conn: socket.socket) -> p.HelloAck:
+    conn.sendall(p.encode(1, 0, p.Hello(rate_hz=100, nonce=42)))
+    decoder = p.FrameDecoder()
+    while True:
+        for frame in decoder.feed(conn.recv(4096)):
+            assert isinstance(frame.message, p.HelloAck)
+            return frame.message
+
+
+def test_idle_noisy_and_half_sent_connections_do_not_hold_up_robot_check(
+    emulator: BackgroundEmulator,
+) -> None:
+    idle, noisy, half = _raw(emulator), _raw(emulator), _raw(emulator)
+    try:
+        noisy.sendall(b"\x00" + bytes(range(1, 200)) + b"\x00" * 3 + b"\xff" * 300)
+        half.sendall(p.encode(1, 0, p.Hello(rate_hz=100, nonce=7))[:10])  # no end delimiter
+        started = time.monotonic()
+        result = check(emulator.socket_url)
+        served_in = time.monotonic() - started
+        assert result.exit_code == 0, result.stderr
+        assert served_in < 1.0  # 0.3 s of reading, and no wait for the other connections
+        # Each is closed once the handshake timeout has passed.
+        for conn in (idle, noisy, half):
+            closed_after = _closed_by_peer(conn, HANDSHAKE_TIMEOUT_S + 1.0)
+            assert closed_after is not None
+            assert closed_after <= HANDSHAKE_TIMEOUT_S
+    finally:
+        for conn in (idle, noisy, half):
+            conn.close()
+    assert wait_until(lambda: len(emulator.server.reports) == 4)
+    ended = sorted(r.ended for r in emulator.server.reports)
+    assert ended == ["no HELLO within 2 s"] * 3 + ["the host closed the connection"]
+
+
+def test_a_flood_of_idle_connections_does_not_lock_a_host_out(
+    emulator: BackgroundEmulator,
+) -> None:
+    idle = [_raw(emulator) for _ in range(MAX_CONNECTIONS + 4)]
+    try:
+        assert wait_until(lambda: emulator.server.connections == len(idle))
+        result = check(emulator.socket_url)
+        assert result.exit_code == 0, result.stderr
+    finally:
+        for conn in idle:
+            conn.close()
+
+
+def test_a_second_host_gets_the_busy_answer_at_once(emulator: BackgroundEmulator) -> None:
+    first = LinkRobot(emulator.socket_url)
+    try:
+        first.connect()
+        started = time.monotonic()
+        result = check(emulator.socket_url)
+        busy_in = time.monotonic() - started
+        line = one_line(result, 2, "the robot is busy with another session")
+        assert (
+            line == f"liftcli: error: {emulator.socket_url}: the robot is busy with another session"
+        )
+        assert busy_in < 0.5
+        first.read_state()  # the first session is untouched
+        assert first.health() is None
+    finally:
+        first.close()
+    # Its host gone, the robot serves the next one at once.
+    assert check(emulator.socket_url).exit_code == 0
+
+
+def test_a_half_open_session_is_closed_after_the_idle_timeout(
+    emulator: BackgroundEmulator,
+) -> None:
+    gone = _raw(emulator)
+    try:
+        assert _hello(gone).nonce == 42  # a session, whose host then vanishes without a FIN
+        one_line(check(emulator.socket_url), 2, "busy with another session")
+        closed_after = _closed_by_peer(gone, IDLE_TIMEOUT_S + 1.0)
+        assert closed_after is not None and closed_after <= IDLE_TIMEOUT_S + 0.2
+        result = check(emulator.socket_url)
+        assert result.exit_code == 0, result.stderr
+    finally:
+        gone.close()
+    assert any("closed as half-open" in r.ended for r in emulator.server.reports)
+
+
+def test_the_emulator_refuses_nothing_legitimate(emulator: BackgroundEmulator) -> None:
+    # Hosts that close a session and open the next at once are never told BUSY.
+    for _ in range(3):
+        robot = LinkRobot(emulator.socket_url)
+        robot.connect()
+        robot.read_state()
+        robot.close()
+    # A host that pauses while disabled (well within the idle timeout) keeps its session.
+    robot = LinkRobot(emulator.socket_url)
+    try:
+        robot.connect()
+        time.sleep(1.0)
+        robot.tare()
+        robot.enable()
+        assert robot.read_state().seq >= 0 and robot.health() is None
+        robot.disable()
+    finally:
+        robot.close()
+    assert wait_until(lambda: len(emulator.server.reports) == 4)
+    assert all(r.session and r.ended == "the host closed the connection"
+               for r in emulator.server.reports)  # fmt: skip
+    assert emulator.server.sessions == 4
