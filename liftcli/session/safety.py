@@ -196,7 +196,7 @@ class SafetyMonitor:
             self._last_fresh_s = now
             return None
         age = now - self._last_fresh_s
-        if age >= self.limits.stale_after_s - 1e-9:
+        if age >= self.limits.stale_after_s - 1e-6:  # session times are whole nanoseconds
             return Trip(
                 "stale-sensors",
                 f"no fresh sensor sample for {age * 1000:.0f} ms (limit "
