@@ -205,6 +205,8 @@ def test_info_describes_the_model_without_its_weights(runner: CliRunner) -> None
     assert doc["model_id"] == model.model_id
     assert "weights" not in doc and "subjects_mm_kg" not in doc["cohort"]
     assert doc["cohort"]["sha256"] == model.cohort.sha256
+    # The range sweeping tools read (../shared/tools/lift-sweep): the cohort's own.
+    assert doc["training_ranges"] == {"height_mm": [1650.0, 1820.0], "weight_kg": [58.0, 83.0]}
 
 
 @pytest.mark.parametrize("command", ["info", "predict"])

@@ -188,6 +188,11 @@ def info(model: ModelOption = None, as_json: JsonOption = False) -> None:
     doc.pop("weights")
     doc.pop("normalisation")
     doc["cohort"].pop("subjects_mm_kg")
+    # The range the model serves, for tools that sweep it (the cohort's own, not a guess).
+    doc["training_ranges"] = {
+        "height_mm": list(m.cohort.height_range_mm),
+        "weight_kg": list(m.cohort.weight_range_kg),
+    }
     if as_json:
         typer.echo(json.dumps(doc, indent=1))
         return
