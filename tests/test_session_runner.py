@@ -8,6 +8,7 @@ the sequence short.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -127,3 +128,37 @@ def test_the_emergency_wait_ends_once_the_robot_holds(
     # the mock decelerates at 90 % of each axis's limit: held well inside the bound
     assert 0.0 < waited_s < STOP_BOUND_S
     assert seen["calls"][-2:] == ["disable", "close"]
+
+
+@pytest.mark.slow
+def test_one_slow_render_does_not_silence_the_display_for_good(tmp_path: Path) -> None:
+    """A live display whose first tick is slow (its cost estimate then exceeds the cycle) must
+    still be ticked again: the loop never asks for more than part of a period."""
+    import os
+    import signal
+    import threading
+
+    class SlowFirst:
+        render_cost_s = 0.002
+
+        def __init__(self) -> None:
+            self.ticks = 0
+
+        def event(self, t_s: float, level: str, text: str) -> None:
+            pass
+
+        def tick(self, snapshot: Any) -> None:
+            self.ticks += 1
+            if self.ticks == 1:
+                self.render_cost_s = 0.050  # five periods: a budget twice that never fits
+
+    observer = SlowFirst()
+    timer = threading.Timer(1.5, lambda: os.kill(os.getpid(), signal.SIGINT))
+    timer.start()
+    try:
+        request = dataclasses.replace(_request(tmp_path / "x.mcap"), speed="realtime")
+        result = run_session(request, observer)
+    finally:
+        timer.cancel()
+    assert result.reason_code == "operator-abort"
+    assert observer.ticks >= 10  # about one every 0.1 s for 1.5 s

@@ -55,6 +55,7 @@ SETTLE_S = 0.3  # after the last setpoint, the axes' lag settles before the lift
 HOLD_S = 0.5  # after a protective stop: hold, still recording, before closing
 DISPLAY_INTERVAL_S = 0.1
 DISPLAY_BUDGET_S = 0.004  # only render when at least this much of the cycle is left
+DISPLAY_MAX_SHARE = 0.6  # ... and never ask for more than this share of a period
 STOP_MARGIN_S = 0.2
 PHASES = (
     "beginning of lifting (C0-C1)",
@@ -555,7 +556,13 @@ class _Loop:
     ) -> None:
         if t_s - self.last_display < DISPLAY_INTERVAL_S - 1e-9:
             return
-        budget_s = max(DISPLAY_BUDGET_S, 2.0 * self.obs.render_cost_s)
+        # Twice what a tick costs, but never more than DISPLAY_MAX_SHARE of a period: a
+        # budget above the cycle's room would silence the display for good after one slow
+        # render (the cost estimate only updates when a tick runs).
+        budget_s = min(
+            max(DISPLAY_BUDGET_S, 2.0 * self.obs.render_cost_s),
+            DISPLAY_MAX_SHARE * self.period_ns * 1e-9,
+        )
         if not self.clock.simulated and deadline_ns - self.clock.now_ns() < budget_s * 1e9:
             return
         self.last_display = t_s
