@@ -162,3 +162,37 @@ def test_one_slow_render_does_not_silence_the_display_for_good(tmp_path: Path) -
         timer.cancel()
     assert result.reason_code == "operator-abort"
     assert observer.ticks >= 10  # about one every 0.1 s for 1.5 s
+
+
+# The recorder's own constructor leaves nothing when it fails (tests/test_recording.py); these
+# are the steps around it: before the file exists, and after it does.
+@pytest.mark.parametrize("step", ["_preflight", "_start_metadata", "_Loop"])
+@pytest.mark.parametrize("exc", [KeyboardInterrupt, RuntimeError])
+def test_an_interrupt_at_any_step_of_the_start_leaves_no_robot_and_no_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, step: str, exc: type[BaseException]
+) -> None:
+    """Between connecting the robot and the loop's own guard: an error or Ctrl-C at each step
+    closes the robot and leaves no recording."""
+    import liftcli.session.runner as runner
+
+    closed: list[bool] = []
+
+    def watch(robot: Any) -> None:
+        close = robot.close
+
+        def counted() -> None:
+            closed.append(True)
+            close()
+
+        robot.close = counted
+
+    def interrupted(*args: Any, **kwargs: Any) -> Any:
+        raise exc("interrupted at " + step)
+
+    monkeypatch.setattr(runner, step, interrupted)
+    out = tmp_path / "x.mcap"
+    with pytest.raises(exc):
+        run_session(_request(out), on_robot=watch)
+    assert closed  # the robot was closed
+    assert not out.exists()
+    assert list(tmp_path.iterdir()) == []  # no temporary left either

@@ -460,18 +460,23 @@ def run_session(
         SimulatedClock() if req.speed == "max" else RealtimeClock()
     )
     robot = make_robot(RobotRequest(req.robot_kind, plan, clock.now_s, faults, req.seed, req.link))
-    if on_robot is not None:
-        on_robot(robot)
+    # From here to the loop's own guard nothing may leave a connected robot or a header-only
+    # recording behind, whatever is raised (an error, Ctrl-C): close the robot, drop the file.
+    recorder: SessionRecorder | None = None
     try:
+        if on_robot is not None:
+            on_robot(robot)
         info = _preflight(robot, plan, req, limits)
         started = datetime.now(UTC)
         session_id = secrets.token_hex(4)
         recorder = SessionRecorder(session_path(req, started, session_id))
+        metadata = _start_metadata(req, plan, info, limits, faults, session_id, started)
+        loop = _Loop(req, plan, robot, recorder, clock, limits, faults, obs)
     except BaseException:
+        if recorder is not None:
+            recorder.discard()
         robot.close()
         raise
-    metadata = _start_metadata(req, plan, info, limits, faults, session_id, started)
-    loop = _Loop(req, plan, robot, recorder, clock, limits, faults, obs)
     return loop.run(metadata, warnings)
 
 
