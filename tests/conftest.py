@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import errno
+import os
 import shutil
 from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner, Result
 
+from liftcli.body import Body
 from liftcli.forces.table import read_forces_csv
 from liftcli.profiles import Profile, make_profile
 from liftcli.statics import ComfortForces
@@ -79,3 +82,36 @@ def assert_bad_input(result: Result) -> str:
     assert "Traceback" not in result.stdout + result.stderr
     assert result.stdout == ""
     return stderr_lines[0]
+
+
+class FullFile:
+    """A file object that takes ``room`` bytes, then fails like a full disk."""
+
+    def __init__(self, fh: object, room: int) -> None:
+        self._fh, self._room = fh, room
+
+    def write(self, data: bytes) -> int:
+        if len(data) > self._room:
+            self._room = 0
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        self._room -= len(data)
+        return self._fh.write(data)  # type: ignore[attr-defined,no-any-return]
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._fh, name)
+
+    def __enter__(self) -> FullFile:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._fh.close()  # type: ignore[attr-defined]
+
+
+def thigh_balance_threshold_n(body: Body) -> float:
+    """The vertical foot force at which the thigh's moment balance cancels (N2 = 0):
+    G0 + G1 + (l22 / l2) G2. Near it the thigh's angle is poorly determined."""
+    return (
+        body.foot_weight_n
+        + body.calf_weight_n
+        + body.thigh_com_from_hip_m / body.thigh_length_m * body.thigh_weight_n
+    )

@@ -29,7 +29,13 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import BUNDLED_PROFILES, EXAMPLES, subject_forces, subject_profile
+from conftest import (
+    BUNDLED_PROFILES,
+    EXAMPLES,
+    subject_forces,
+    subject_profile,
+    thigh_balance_threshold_n,
+)
 
 from liftcli import __version__, export
 from liftcli.body import Body
@@ -298,11 +304,7 @@ def test_json_warnings_hold_an_ill_conditioned_keyframe() -> None:
     is pushed to the threshold here."""
     profile = subject_profile(3)
     body = Body(profile.height_m, profile.weight_kg)
-    threshold_n = (
-        body.foot_weight_n
-        + body.calf_weight_n
-        + body.thigh_com_from_hip_m / body.thigh_length_m * body.thigh_weight_n
-    )
+    threshold_n = thigh_balance_threshold_n(body)
     forces = list(subject_forces(3))
     forces[3] = replace(forces[3], foot_y_n=threshold_n * 0.99)
     robot = load_robot_config(None)

@@ -14,6 +14,7 @@ import tracemalloc
 from pathlib import Path
 
 import pytest
+from conftest import FullFile
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -99,29 +100,6 @@ def test_missing_folders_are_made_only_when_asked(tmp_path: Path) -> None:
     assert (tmp_path / "a" / "b" / "c.txt").read_text() == "x"
 
 
-class _FullFile:
-    """A file object that takes ``room`` bytes and then fails like a full disk."""
-
-    def __init__(self, fh: object, room: int) -> None:
-        self._fh, self._room = fh, room
-
-    def write(self, data: bytes) -> int:
-        if len(data) > self._room:
-            self._room = 0
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-        self._room -= len(data)
-        return self._fh.write(data)  # type: ignore[attr-defined,no-any-return]
-
-    def __getattr__(self, name: str) -> object:
-        return getattr(self._fh, name)
-
-    def __enter__(self) -> _FullFile:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self._fh.close()  # type: ignore[attr-defined]
-
-
 FAILURES = {
     # where it fails: (os function, error) -> the phrase the message must hold
     "open ENOSPC": ("open", errno.ENOSPC, "No space left on device: free some space"),
@@ -156,7 +134,7 @@ def test_every_failure_leaves_the_old_file_and_no_temporary(
 
     def failing(*args: object, **kwargs: object) -> object:
         if name == "fdopen":
-            return _FullFile(real(*args, **kwargs), room=3)
+            return FullFile(real(*args, **kwargs), room=3)
         if name == "open" and not (int(args[1]) & os.O_CREAT):  # type: ignore[call-overload]
             return real(*args, **kwargs)
         raise OSError(code, os.strerror(code))

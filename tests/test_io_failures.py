@@ -20,11 +20,11 @@ import subprocess
 import sys
 import threading
 import tracemalloc
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import pytest
-from conftest import BUNDLED_PROFILES, EXAMPLES, REPO, snapshot
+from conftest import BUNDLED_PROFILES, EXAMPLES, REPO, FullFile, snapshot
 from typer.testing import CliRunner, Result
 
 from liftcli.cli.app import app
@@ -97,13 +97,7 @@ def test_an_existing_output_is_replaced_only_with_force(
     folder.mkdir()
     out = folder / filename
     out.write_text("a file the technician kept\n")
-    args = [
-        a.replace("{out}", str(out))
-        .replace("{dir}", str(folder))
-        .replace("{rec}", str(recording))
-        .replace("{cut}", str(cut))
-        for a in template
-    ]
+    args = _filled(template, out=out, dir=folder, rec=recording, cut=cut)
     line = failed(invoke(*args))
     assert str(out) in line and "already exists" in line and "--force" in line, line
     assert snapshot(folder) == {filename: b"a file the technician kept\n"}
@@ -254,27 +248,12 @@ def test_threads_racing_profile_create_have_exactly_one_winner(tmp_path: Path) -
 # -- writes that fail ---------------------------------------------------------------------------
 
 
-class FullFile:
-    """A file object that takes ``room`` bytes, then fails like a full disk."""
-
-    def __init__(self, fh: object, room: int) -> None:
-        self._fh, self._room = fh, room
-
-    def write(self, data: bytes) -> int:
-        if len(data) > self._room:
-            self._room = 0
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-        self._room -= len(data)
-        return self._fh.write(data)  # type: ignore[attr-defined,no-any-return]
-
-    def __getattr__(self, name: str) -> object:
-        return getattr(self._fh, name)
-
-    def __enter__(self) -> FullFile:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self._fh.close()  # type: ignore[attr-defined]
+def _filled(template: Sequence[str], **paths: Path) -> list[str]:
+    """A command line from its template: ``{out}``, ``{dir}``, ... replaced by the paths."""
+    args = list(template)
+    for name, path in paths.items():
+        args = [a.replace("{" + name + "}", str(path)) for a in args]
+    return args
 
 
 def _fd_path(fd: int) -> str:
@@ -365,13 +344,7 @@ def test_a_failed_write_is_one_line_and_leaves_nothing(
     folder = tmp_path / "out"
     folder.mkdir()
     out = folder / filename
-    args = [
-        a.replace("{out}", str(out))
-        .replace("{dir}", str(folder))
-        .replace("{rec}", str(recording))
-        .replace("{cut}", str(cut))
-        for a in template
-    ]
+    args = _filled(template, out=out, dir=folder, rec=recording, cut=cut)
     code, phrase = FAILING[how]
     break_disk(monkeypatch, folder, code, how)
     result = invoke(*args)
@@ -431,7 +404,7 @@ def test_an_unreadable_input_is_one_line_naming_it(
     name: str, code: int, inputs: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     template, target = READERS[name]
-    args = [a.replace("{dir}", str(inputs)) for a in template]
+    args = _filled(template, dir=inputs)
     path = target.replace("{dir}", str(inputs))
     before = snapshot(inputs)
     monkeypatch.chdir(inputs)

@@ -13,7 +13,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from conftest import SUBJECTS, subject_forces, subject_profile
+from conftest import SUBJECTS, subject_forces, subject_profile, thigh_balance_threshold_n
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
@@ -405,11 +405,7 @@ def test_ill_conditioned_keyframe_is_reported() -> None:
     and the finding says so: vertical foot force at the threshold G0 + G1 + (l22 / l2) G2."""
     profile = subject_profile(1)
     body = Body(profile.height_m, profile.weight_kg)
-    threshold_n = (
-        body.foot_weight_n
-        + body.calf_weight_n
-        + body.thigh_com_from_hip_m / body.thigh_length_m * body.thigh_weight_n
-    )
+    threshold_n = thigh_balance_threshold_n(body)
     forces = list(subject_forces(1))
     forces[3] = replace(forces[3], foot_y_n=threshold_n * 1.001)
     traj = build_trajectory(profile, tuple(forces), ROBOT)
