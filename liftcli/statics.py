@@ -351,10 +351,11 @@ def posture_points_m(
 
 def forward_arrays(
     body: Body, robot: RobotConfig, x_m: Any, y_m: Any, alpha_rad: Any, hand_support_n: Any
-) -> tuple[Any, Any, Any, Any, Any]:
+) -> tuple[Any, Any, Any, Any, Any, Any]:
     """:func:`forces_from_holder_pose` on the flexed-knee branch, broadcasting over arrays.
 
-    Returns (chest_n, armpit_n, foot_x_n, foot_y_n, feasible). ``feasible`` is False where the
+    Returns (chest_n, armpit_n, foot_x_n, foot_y_n, knee_flexion_rad, feasible); the knee's
+    flexion is NaN where the legs cannot reach the hip. ``feasible`` is False where the
     legs cannot reach the hip, a joint would sit below the one under it, or the knee is straight
     or bent backwards (the flexed branch ends there; a lift that crosses it loses the feet, as
     the mock's person does). The forces are NaN there.
@@ -389,4 +390,5 @@ def forward_arrays(
     armpit = np.where(feasible, -foot_x * ca + carried * sa, np.nan)
     foot_x = np.where(feasible, foot_x, np.nan)
     foot_y = np.where(feasible, foot_y, np.nan)
-    return chest, armpit, foot_x, foot_y, feasible
+    knee = np.where(reach, (calf - thigh + np.pi) % (2 * np.pi) - np.pi, np.nan)
+    return chest, armpit, foot_x, foot_y, knee, feasible

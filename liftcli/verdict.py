@@ -128,10 +128,9 @@ def forecast_arrays(
     t = np.linspace(t_knots_s[0], t_knots_s[-1], FORECAST_SAMPLES)
     pos = _hermite_positions(t_knots_s, raw_knots, pchip_knot_velocities(t_knots_s, raw_knots), t)
     hands = np.stack([np.interp(t, t_knots_s, h) for h in hand_knots_n])  # (P, S)
-    chest, armpit, _, _, feasible = forward_arrays(
+    chest, armpit, _, _, knee, feasible = forward_arrays(
         body, robot, pos[..., 0], pos[..., 1], pos[..., 2], hands
     )
-    knee = _knee_flexion(body, robot, pos)
     return Forecast(t, chest, armpit, knee, feasible)
 
 
@@ -150,21 +149,6 @@ def _hermite_positions(
         + (-2 * s3 + 3 * s2) * y1
         + (s3 - s2) * h * m1
     )
-
-
-def _knee_flexion(body: Body, robot: RobotConfig, pos: np.ndarray) -> np.ndarray:
-    """The flexed branch's knee angle at holder poses ``pos`` (..., 3)."""
-    from liftcli.statics import holder_offset_m
-
-    off_x, off_y = holder_offset_m(body, pos[..., 2])
-    dx = pos[..., 0] - off_x - robot.ankle_x_m
-    dy = pos[..., 1] - off_y - robot.ankle_y_m
-    dist = np.hypot(dx, dy)
-    l1, l2 = body.calf_length_m, body.thigh_length_m
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cos_knee = (l1 * l1 + l2 * l2 - dist * dist) / (2 * l1 * l2)
-        inner = np.arccos(np.where(np.abs(cos_knee) <= 1, cos_knee, np.nan))
-    return np.asarray(math.pi - inner)  # 0 straight, positive flexed
 
 
 def hand_share_arrays(body: Body, raw_alpha_rad: Any, forces: np.ndarray) -> np.ndarray:
