@@ -16,6 +16,7 @@ except ImportError:  # pragma: no cover - older typer depends on click
     from click import exceptions as click_exc  # type: ignore[no-redef]
 
 from liftcli import __version__
+from liftcli.cli import examples
 from liftcli.errors import EXIT_BAD_INPUT, EXIT_INTERNAL, LiftError
 
 
@@ -75,7 +76,9 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     # Plain help: rich-formatted help imports ~130 ms of rich and markdown-it on every --help.
     rich_markup_mode=None,
-    add_completion=False,
+    # --install-completion / --show-completion: typer imports its completion code for every
+    # run anyway, so offering it costs two parameters, not an import.
+    add_completion=True,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
 
@@ -88,7 +91,8 @@ def _root(
 ) -> None:
     """Comfortable lift trajectories for a piggyback patient-transfer robot.
 
-    Exit codes: 0 done, 1 internal error, 2 bad input, 3 protective stop.
+    Exit codes: 0 done, 1 internal error, 2 bad input, 3 protective stop. Tab completion for
+    bash, zsh, fish or PowerShell: liftcli --install-completion.
     """
 
 
@@ -117,4 +121,27 @@ def _register() -> None:
     app.add_typer(robot.app, name="robot")
 
 
+def _add_examples(typer_app: typer.Typer, path: tuple[str, ...] = ()) -> None:
+    """Give every command and group the "Examples" section of its help, from one table
+    (liftcli/cli/examples.py); a command the table lacks gets none (and fails its test)."""
+    from typer.main import get_command_name
+
+    def with_examples(own: Any, words: tuple[str, ...]) -> str | None:
+        text = examples.epilog(" ".join(words))
+        own = own if isinstance(own, str) else None  # typer's "not set" is a placeholder
+        return "\n\n".join(t for t in (own, text) if t) or None
+
+    for command in typer_app.registered_commands:
+        assert command.callback is not None
+        name = command.name or get_command_name(command.callback.__name__)
+        command.epilog = with_examples(command.epilog, (*path, name))
+    for group in typer_app.registered_groups:
+        assert group.name and group.typer_instance is not None
+        words = (*path, group.name)
+        group.epilog = with_examples(group.epilog, words)
+        _add_examples(group.typer_instance, words)
+
+
 _register()
+_add_examples(app)
+app.info.epilog = examples.epilog("")
