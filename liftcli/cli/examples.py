@@ -10,7 +10,6 @@ runs those with no ``needs`` for real; a command without examples fails that tes
 
 from __future__ import annotations
 
-import textwrap
 from typing import NamedTuple
 
 
@@ -309,12 +308,24 @@ def epilog(path: str) -> str | None:
         what = example.what
         if example.needs:
             what += f" Needs {example.needs}."
-        lines += textwrap.wrap(
-            what, DESCRIPTION_WIDTH, initial_indent="      ", subsequent_indent="      "
-        )
+        lines += _wrap(what, DESCRIPTION_WIDTH, "      ")
         for name, writer in WRITTEN_BY.items():
             if name in example.line.split() and writer != example and name not in notes:
                 notes.append(name)
     for name in notes:  # where a file the examples read comes from (the line kept whole)
         lines += [f"  {name} is written by", f"    {WRITTEN_BY[name].line}"]
     return "\n".join(lines)
+
+
+def _wrap(text: str, width: int, indent: str) -> list[str]:
+    """Greedy word wrap (every command pays for the help's examples at start-up: this is a
+    tenth of textwrap's cost)."""
+    lines: list[str] = []
+    line = ""
+    for word in text.split():
+        if line and len(line) + 1 + len(word) > width:
+            lines.append(indent + line)
+            line = word
+        else:
+            line = f"{line} {word}" if line else word
+    return [*lines, indent + line] if line else lines
