@@ -366,3 +366,29 @@ def test_help_imports_only_typer_beside_the_standard_library() -> None:
     assert done.returncode == 0, done.stderr
     outside = set(json.loads(done.stdout))
     assert outside <= {"liftcli", "typer", "shellingham", "annotated_doc"}, sorted(outside)
+
+
+def test_examples_are_shown_as_written(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Through the app's own help formatting (its markup mode, the way app.py applies the
+    table): line breaks kept, nothing rewrapped, and brackets shown, not read as markup."""
+    from liftcli.cli.app import _add_examples
+
+    tiny = typer.Typer(rich_markup_mode=app.rich_markup_mode, add_completion=False)
+
+    @tiny.command("x")
+    def _x() -> None:
+        """A command."""
+
+    @tiny.command("y")
+    def _y() -> None:
+        """Another."""
+
+    odd = Example("liftcli x [bold]--fault[/bold] KIND[:VALUE][@T_S]", "[red]red[/red] " * 30)
+    monkeypatch.setitem(table.EXAMPLES, "x", (odd,))
+    _add_examples(tiny)
+    result = CliRunner().invoke(tiny, ["x", "--help"])
+    lines = result.stdout.splitlines()
+    assert f"    {odd.line}" in lines, result.stdout
+    described = [ln.strip() for ln in lines[lines.index(f"    {odd.line}") + 1 :]]
+    assert " ".join(described) == odd.what.strip()
+    assert all(len(ln) <= 78 for ln in lines if "[red]" in ln)
