@@ -129,8 +129,12 @@ def _add_examples(typer_app: typer.Typer, path: tuple[str, ...] = ()) -> None:
     def with_examples(own: Any, words: tuple[str, ...]) -> str | None:
         text = examples.epilog(" ".join(words))
         own = own if isinstance(own, str) else None  # typer's "not set" is a placeholder
+        if own and text and own.endswith(text):  # applied already
+            return own
         return "\n\n".join(t for t in (own, text) if t) or None
 
+    if not path:
+        typer_app.info.epilog = with_examples(typer_app.info.epilog, ())
     for command in typer_app.registered_commands:
         assert command.callback is not None
         name = command.name or get_command_name(command.callback.__name__)
@@ -144,4 +148,3 @@ def _add_examples(typer_app: typer.Typer, path: tuple[str, ...] = ()) -> None:
 
 _register()
 _add_examples(app)
-app.info.epilog = examples.epilog("")
