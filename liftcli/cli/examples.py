@@ -60,6 +60,7 @@ COMPARE = Example(
     "and the paper's average deviation.",
 )
 EMULATOR = "socket://127.0.0.1:5757"
+SERVES = "a terminal of its own: it serves until Ctrl-C"
 NEEDS_ROBOT = f"a robot on the port; 'liftcli robot emulate' serves one at {EMULATOR}"
 
 # Each file an example reads that the bundled data does not hold, and the example that writes it.
@@ -176,8 +177,8 @@ EXAMPLES: dict[str, tuple[Example, ...]] = {
         Example(
             "liftcli trajectory envelope --height-mm 1550:1900 --weight-kg 45:100 --steps 3 "
             "--out envelope.csv",
-            "A wider grid of 3 x 3 people, every cell written to envelope.csv (the cells outside "
-            "the model's training range say that their forces are extrapolated).",
+            "A wider grid of 3 x 3 people, every cell written to envelope.csv (with a warning: "
+            "most of them lie outside the model's training range, their forces extrapolated).",
         ),
     ),
     "session": (
@@ -255,7 +256,7 @@ EXAMPLES: dict[str, tuple[Example, ...]] = {
         Example(
             "liftcli robot emulate --listen tcp://127.0.0.1:5757",
             "An emulated robot on loopback (the mock's physics behind the wire protocol).",
-            needs="a terminal to serve from until Ctrl-C",
+            needs=SERVES,
         ),
         Example(
             f"liftcli robot check --port {EMULATOR}",
@@ -280,12 +281,12 @@ EXAMPLES: dict[str, tuple[Example, ...]] = {
         Example(
             "liftcli robot emulate --listen tcp://127.0.0.1:5757",
             f"Serve the emulated robot until Ctrl-C; a session reaches it at --port {EMULATOR}.",
-            needs="a terminal to serve from until Ctrl-C",
+            needs=SERVES,
         ),
         Example(
             "liftcli robot emulate --fault drop:0.05 --fault disconnect@12",
             "The same with 5 % of frames lost and the link cut at t = 12 s.",
-            needs="a terminal to serve from until Ctrl-C",
+            needs=SERVES,
         ),
     ),
 }
