@@ -14,9 +14,9 @@ from typer.testing import CliRunner
 
 from liftcli.cli.app import app
 from liftcli.recording.mcapio import scan
+from liftcli.recording.reader import open_recording
 from liftcli.recording.recovery import recover
 from liftcli.recording.writer import SessionRecorder
-from liftcli.replay.mcapfast import read_mcap
 from liftcli.robot.interface import RobotState, Setpoint
 
 SESSION, END, RECOVERY = "liftcli.session", "liftcli.session.end", "liftcli.recovery"
@@ -292,7 +292,8 @@ def test_a_cut_at_every_boundary_and_inside_every_record_says_why(tmp_path: Path
     for cut in _cuts(full):
         part = tmp_path / f"cut-{cut}.mcap"
         part.write_bytes(data[:cut])
-        found, fast = scan(part), read_mcap(part, ("/state",), messages=True)
+        found, fast = scan(part), open_recording(part)
+        fast.columns("/state", ("x_m",))
         where = "at a boundary" if cut in boundaries else "inside a record"
         assert not found.complete and found.problem, (cut, where)
         assert not fast.complete and fast.problem, (cut, where)

@@ -17,10 +17,9 @@ from typer.testing import CliRunner
 
 from liftcli.cli.app import app
 from liftcli.errors import InputError, RecordingError
-from liftcli.recording import schemas
+from liftcli.recording import _columns, _wire, schemas
 from liftcli.recording.mcapio import scan
-from liftcli.recording.reader import decoded
-from liftcli.replay import mcapfast
+from liftcli.recording.reader import decoded, open_recording
 from liftcli.replay.session import list_sessions, read_session, session_scene
 
 
@@ -67,16 +66,16 @@ def test_reader_agrees_with_liftcli_recording(recording: Path) -> None:
 
 
 def test_fast_and_message_by_message_decoding_agree(recording: Path) -> None:
-    contents = mcapfast.read_mcap(recording, (schemas.TOPIC_STATE,))
+    contents = _columns.read_contents(recording.read_bytes())
     msgs = contents.topics[schemas.TOPIC_STATE]
     names = tuple(f[0] for f in schemas.STATE_FIELDS)
-    fields = mcapfast.message_fields(msgs.schema)
+    fields = _wire.message_fields(msgs.channel.schema)
     assert fields is not None
-    fast = mcapfast._decode_wire(contents.buffer, msgs.starts, msgs.lengths, fields, names)
+    fast = _wire.decode_wire(contents.buffer, msgs.starts, msgs.lengths, fields, names)
     assert fast is not None  # liftcli's own messages take the vectorised path
-    slow = mcapfast._decode_each(contents, msgs, names)
+    decode = [m for _, m in open_recording(recording).messages(schemas.TOPIC_STATE)]
     for n in names:
-        np.testing.assert_array_equal(fast[n], slow[n])
+        np.testing.assert_array_equal(fast[n], [float(getattr(m, n)) for m in decode])
 
 
 def _state_class() -> Any:
@@ -111,10 +110,10 @@ def test_vectorised_decoder_reads_what_protobuf_writes(rows: list[tuple]) -> Non
         name = cls.DESCRIPTOR.full_name
         data = schemas.file_descriptor_set(cls)
 
-    fields = mcapfast.message_fields(_Schema)
+    fields = _wire.message_fields(_Schema)
     assert fields is not None
     names = ("x_m", "chest_n", "seq", "flags", "fresh", "foot_y_n")
-    got = mcapfast._decode_wire(buf, starts, lengths, fields, names)
+    got = _wire.decode_wire(buf, starts, lengths, fields, names)
     assert got is not None
     for i, (x, c, seq, flags, fresh) in enumerate(rows):
         np.testing.assert_equal(got["x_m"][i], x)
@@ -123,7 +122,7 @@ def test_vectorised_decoder_reads_what_protobuf_writes(rows: list[tuple]) -> Non
         assert got["fresh"][i] == float(fresh) and got["foot_y_n"][i] == 0.0
     # a message cut short is refused rather than misread
     if lengths[0] > 0:
-        assert mcapfast._decode_wire(buf, starts[:1], lengths[:1] - 1, fields, names) is None
+        assert _wire.decode_wire(buf, starts[:1], lengths[:1] - 1, fields, names) is None
 
 
 def test_truncated_recording_keeps_what_was_whole(recording: Path, tmp_path: Path) -> None:

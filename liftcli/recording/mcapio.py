@@ -1,13 +1,21 @@
-"""Reading every complete record of an MCAP file, truncated or not, and writing one anew.
+"""The MCAP format as liftcli reads and writes it: constants, records, the damage policy, the
+recovery scan and the indexed writer.
 
-The ``mcap`` library reads complete files (summary, indexes) and streams records in order,
-but a file cut off mid-record (a killed process, a full disk) ends its stream with an
-exception and no way to tell what was whole. :func:`scan` walks the top-level records
-itself: a record counts only if all of its bytes are in the file, and a chunk only if its
-CRC matches; each record is then parsed by the library's own record classes. A file that ends
-without its footer always says why (:attr:`Scan.problem`), wherever the cut fell: inside a
-record, inside a record's header, or exactly between two records. Whatever the scan found can
-be written back as a complete, indexed file with :func:`write_indexed`.
+This is the lowest layer of :mod:`liftcli.recording`; readers go through
+:func:`liftcli.recording.reader.open_recording`. Here:
+
+* the format's constants (:data:`MAGIC`, the opcodes, the record prefix), defined once;
+* :func:`read_recording` and :func:`open_mcap`, which refuse anything but a regular file that
+  starts with the MCAP magic, and :func:`damage_errors`, the one list of exceptions that mean
+  "these bytes are damaged" (``mcap``, ``struct``, ``zstandard`` and ``lz4`` raise their own);
+* :func:`scan`, the recovery scan: the ``mcap`` library streams records in order but a file cut
+  off mid-record (a killed process, a full disk) ends its stream with an exception and no way to
+  tell what was whole. :func:`scan` walks the top-level records itself: a record counts only if
+  all of its bytes are in the file, and a chunk only if its CRC matches; each record is then
+  parsed by the library's own record classes. A file that ends without its footer always says
+  why (:attr:`Scan.problem`), wherever the cut fell: inside a record, inside a record's header,
+  or exactly between two records;
+* :func:`write_indexed`: whatever a scan found, written back as a complete, indexed file.
 """
 
 from __future__ import annotations
@@ -16,14 +24,60 @@ import io
 import struct
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+from functools import cache
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 from liftcli import fileio
 from liftcli.errors import RecordingError
 
 MAGIC = b"\x89MCAP0\r\n"
-_PREFIX = struct.Struct("<BQ")  # opcode, record length
+PREFIX = struct.Struct("<BQ")  # opcode, record length
+_PREFIX = PREFIX  # the name the writer's branch knew
+FOOTER = struct.Struct("<BQQQI")  # opcode, length, summary start, summary offsets start, CRC
+# the record opcodes of the MCAP specification
+(OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX,
+ OP_CHUNK_INDEX, OP_ATTACHMENT, OP_ATTACHMENT_INDEX, OP_STATISTICS, OP_METADATA,
+ OP_METADATA_INDEX, OP_SUMMARY_OFFSET, OP_DATA_END) = range(1, 16)  # fmt: skip
+
+
+@cache
+def damage_errors() -> tuple[type[BaseException], ...]:
+    """The exceptions that mean damaged bytes, whoever raises them: every reader of
+    :mod:`liftcli.recording` catches exactly these, and lets anything else (a bug) through."""
+    import zstandard
+    from mcap.exceptions import McapError
+
+    return (
+        McapError,
+        ValueError,  # also UnicodeDecodeError
+        struct.error,
+        EOFError,
+        StopIteration,
+        IndexError,
+        zstandard.ZstdError,
+        RuntimeError,  # lz4.frame's error on a corrupt frame
+    )
+
+
+def decompress(compression: str, data: bytes, size: int) -> bytes:
+    """A chunk's records, as ``mcap`` decompresses them (zstd, lz4 or none)."""
+    if compression == "":
+        return data
+    if compression == "zstd":
+        return bytes(_zstd().decompress(data, max_output_size=size))
+    if compression == "lz4":
+        import lz4.frame
+
+        return bytes(lz4.frame.decompress(data))
+    raise ValueError(f"unsupported chunk compression {compression!r}")
+
+
+@cache
+def _zstd() -> Any:
+    import zstandard
+
+    return zstandard.ZstdDecompressor()
 
 
 @dataclass(frozen=True)
@@ -50,6 +104,16 @@ class RawMessage:
     data: bytes
 
 
+def metadata_named(records: Iterable[tuple[str, dict[str, str]]], name: str) -> dict[str, str]:
+    """The last metadata record called ``name``; ``{}`` if there is none (the one policy for
+    absent metadata: an absent record reads as an empty one)."""
+    found: dict[str, str] = {}
+    for n, data in records:
+        if n == name:
+            found = data
+    return found
+
+
 @dataclass
 class Scan:
     """What a file holds, in file order."""
@@ -69,86 +133,105 @@ class Scan:
     def dropped_bytes(self) -> int:
         return self.size_bytes - self.used_bytes if not self.complete else 0
 
-    def metadata_named(self, name: str) -> dict[str, str] | None:
-        found = None
-        for n, data in self.metadata:
-            if n == name:
-                found = data
-        return found
+    def metadata_named(self, name: str) -> dict[str, str]:
+        """The record called ``name``; ``{}`` if absent (see :meth:`has_metadata`)."""
+        return metadata_named(self.metadata, name)
+
+    def has_metadata(self, name: str) -> bool:
+        return any(n == name for n, _ in self.metadata)
 
 
-def scan(path: str | Path) -> Scan:
-    """Every whole record of ``path``; raises RecordingError if it is not an MCAP file."""
-    from mcap.exceptions import McapError
-    from mcap.opcode import Opcode
-    from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader, breakup_chunk
+class _ScanState:
+    """The schemas and channels seen so far, and the scan being filled."""
 
-    p = Path(path)
-    data = read_recording(p)
-    out = Scan(path=p, size_bytes=len(data), used_bytes=len(MAGIC))
-    schemas: dict[int, SchemaInfo] = {}
-    channels: dict[int, ChannelInfo] = {}
+    def __init__(self, out: Scan) -> None:
+        self.out = out
+        self.schemas: dict[int, SchemaInfo] = {}
+        self.channels: dict[int, ChannelInfo] = {}
 
-    def take(record: Any) -> None:
+    def take(self, record: Any) -> None:
+        from mcap.records import Channel, Header, Message, Metadata, Schema
+
+        out = self.out
         if isinstance(record, Schema):
-            schemas[record.id] = SchemaInfo(record.name, record.encoding, bytes(record.data))
+            self.schemas[record.id] = SchemaInfo(record.name, record.encoding, bytes(record.data))
         elif isinstance(record, Channel):
             info = ChannelInfo(
                 record.topic,
                 record.message_encoding,
-                schemas.get(record.schema_id),
+                self.schemas.get(record.schema_id),
                 dict(record.metadata),
             )
-            channels[record.id] = info
+            self.channels[record.id] = info
             out.channels.setdefault(record.topic, info)
         elif isinstance(record, Message):
-            ch = channels.get(record.channel_id)
+            ch = self.channels.get(record.channel_id)
             if ch is not None:
                 out.messages.append(
-                    RawMessage(
-                        ch.topic,
-                        record.sequence,
-                        record.log_time,
-                        record.publish_time,
-                        bytes(record.data),
-                    )
-                )
+                    RawMessage(ch.topic, record.sequence, record.log_time, record.publish_time,
+                               bytes(record.data))
+                )  # fmt: skip
+        elif isinstance(record, Header):
+            out.library, out.profile = record.library, record.profile
+        elif isinstance(record, Metadata):
+            out.metadata.append((record.name, dict(record.metadata)))
 
+
+def _scan_record(state: _ScanState, blob: bytes) -> Any:
+    """Parse one whole top-level record (a chunk's records too, CRC checked)."""
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader, breakup_chunk
+
+    reader = StreamReader(io.BytesIO(blob), skip_magic=True, emit_chunks=True)
+    record = next(iter(reader.records))
+    if isinstance(record, Chunk):
+        for inner in breakup_chunk(record, validate_crc=True):
+            state.take(inner)
+    else:
+        state.take(record)
+    return record
+
+
+def scan(path: str | Path) -> Scan:
+    """Every whole record of ``path``; raises RecordingError if it is not an MCAP file."""
+    p = Path(path)
+    data = read_recording(p)
+    out = Scan(path=p, size_bytes=len(data), used_bytes=len(MAGIC))
+    state = _ScanState(out)
     offset = len(MAGIC)
-    while offset + _PREFIX.size <= len(data):
-        opcode, length = _PREFIX.unpack_from(data, offset)
-        end = offset + _PREFIX.size + length
+    while offset + PREFIX.size <= len(data):
+        opcode, length = PREFIX.unpack_from(data, offset)
+        end = offset + PREFIX.size + length
         if end > len(data):
-            out.problem = f"the last record ({length} bytes at offset {offset}) is cut off"
+            out.problem = cut_problem(length, offset)
             break
         try:
-            reader = StreamReader(io.BytesIO(data[offset:end]), skip_magic=True, emit_chunks=True)
-            record = next(iter(reader.records))
-            if isinstance(record, Chunk):
-                for inner in breakup_chunk(record, validate_crc=True):
-                    take(inner)
-            elif isinstance(record, Header):
-                out.library, out.profile = record.library, record.profile
-            elif isinstance(record, Metadata):
-                out.metadata.append((record.name, dict(record.metadata)))
-            else:
-                take(record)
-        except (McapError, ValueError, struct.error, EOFError, StopIteration) as exc:
-            out.problem = f"record at offset {offset} is damaged ({type(exc).__name__})"
+            _scan_record(state, data[offset:end])
+        except damage_errors() as exc:
+            out.problem = damaged_problem(offset, exc)
             break
-        out.used_bytes = end
-        offset = end
-        if opcode == Opcode.FOOTER or isinstance(record, Footer):
+        out.used_bytes = offset = end
+        if opcode == OP_FOOTER:
             out.complete = data[end : end + len(MAGIC)] == MAGIC
             if out.complete:
                 out.used_bytes = end + len(MAGIC)
             else:
-                out.problem = "the footer is there but the closing MCAP magic is not"
+                out.problem = NO_CLOSING_MAGIC
             break
     else:
         out.problem = out.problem or end_problem(len(data), offset)
     return out
+
+
+NO_CLOSING_MAGIC = "the footer is there but the closing MCAP magic is not"
+
+
+def cut_problem(length: int, offset: int) -> str:
+    return f"the last record ({length} bytes at offset {offset}) is cut off"
+
+
+def damaged_problem(offset: int, exc: BaseException) -> str:
+    return f"record at offset {offset} is damaged ({type(exc).__name__})"
 
 
 def end_problem(size_bytes: int, offset: int) -> str:
@@ -164,22 +247,33 @@ def end_problem(size_bytes: int, offset: int) -> str:
     )
 
 
-def read_recording(path: Path) -> bytes:
-    """The bytes of a recording; refused without reading it all if it is not a regular file or
-    does not start with the MCAP magic (a huge file of garbage is not read whole)."""
+def open_mcap(path: Path) -> BinaryIO:
+    """``path`` opened for reading, its MCAP magic checked; refused without reading further if
+    it is not a regular file or does not start with the magic (a huge file of garbage is not
+    read). The one place a missing, unreadable or foreign file becomes a RecordingError."""
     try:
-        with fileio.open_regular(path) as fh:
-            head = fh.read(len(MAGIC))
-            if head != MAGIC:
-                what = "an empty file" if not head else "no MCAP magic at the start"
-                raise RecordingError(f"{path}: not an MCAP file ({what})")
-            return head + fh.read()
+        fh = fileio.open_regular(path)
     except fileio.FileAccessError as exc:
         raise RecordingError(str(exc)) from None
+    try:
+        head = fh.read(len(MAGIC))
     except OSError as exc:
-        if isinstance(exc, RecordingError):
-            raise
+        fh.close()
         raise RecordingError(fileio.read_error(path, exc).args[0]) from None
+    if head != MAGIC:
+        fh.close()
+        what = "an empty file" if not head else "no MCAP magic at the start"
+        raise RecordingError(f"{path}: not an MCAP file ({what})")
+    return fh
+
+
+def read_recording(path: Path) -> bytes:
+    """The bytes of a recording (see :func:`open_mcap` for what is refused)."""
+    with open_mcap(path) as fh:
+        try:
+            return MAGIC + fh.read()
+        except OSError as exc:
+            raise RecordingError(fileio.read_error(path, exc).args[0]) from None
 
 
 def write_indexed(

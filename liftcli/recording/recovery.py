@@ -60,7 +60,7 @@ def _check_replaceable(src: Path, dest: Path) -> None:
         raise RecordingError(f"--out {dest} is the recording being recovered; {never}")
     if is_mcap:
         try:
-            recovered = scan(dest).metadata_named(METADATA_RECOVERY) is not None
+            recovered = scan(dest).has_metadata(METADATA_RECOVERY)
         except RecordingError:
             recovered = False
         if not recovered:
@@ -83,7 +83,7 @@ def recover(
     found = scan(src)
     metadata = list(found.metadata)
     messages = found.messages
-    if found.metadata_named(METADATA_END) is None:
+    if not found.has_metadata(METADATA_END):
         metadata.append(
             (
                 METADATA_END,

@@ -3,8 +3,9 @@
 The recording format is ``liftcli.recording``'s (``docs/sessions.md``): Protobuf messages on
 ``/setpoint`` and ``/state`` (plus ``/tf`` and ``/events``), the session's parameters in a
 ``liftcli.session`` metadata record and its outcome in ``liftcli.session.end``. Reading goes
-through :mod:`liftcli.replay.mcapfast` (a 10-minute session in well under a second; the
-``mcap`` package's pure-Python readers take 3-4 s), with the schemas stored in the file.
+through :func:`liftcli.recording.reader.open_recording` (its columnar read: a 10-minute session
+in well under a second; the ``mcap`` package's pure-Python readers take 3-4 s), with the
+schemas stored in the file.
 """
 
 from __future__ import annotations
@@ -22,20 +23,18 @@ from liftcli.body import Body
 from liftcli.errors import InputError, RecordingError
 from liftcli.recording import schemas
 from liftcli.recording.metadata import check_metadata
-from liftcli.recording.writer import LEVELS, METADATA_END, METADATA_START
+from liftcli.recording.reader import Recording, events, open_recording
+from liftcli.recording.writer import METADATA_END, METADATA_START
 from liftcli.replay.figure import (
     Compensator,
     PlanCompensation,
     TableCompensation,
     build_figure,
 )
-from liftcli.replay.mcapfast import McapContents, decode_columns, decode_messages, read_mcap
 from liftcli.replay.review import FloatArray, Series
 from liftcli.replay.scene import Event, Plot, Scene, figure_events, limit_plot, pose_plots
 
-LEVEL_NAMES = {v: k for k, v in LEVELS.items()}
 RERUN_LEVELS = {"debug": "DEBUG", "info": "INFO", "warning": "WARN", "error": "ERROR"}
-WANTED = (schemas.TOPIC_SETPOINT, schemas.TOPIC_STATE, schemas.TOPIC_EVENTS)
 
 # Message fields -> SI series names (degrees become radians here, at the reader).
 _DEG = math.pi / 180.0
@@ -176,68 +175,45 @@ class SessionRecording:
 
 
 def _series(
-    path: Path,
-    contents: McapContents,
-    topic: str,
-    fields: dict[str, tuple[str, float]],
-    start_ns: int,
+    rec: Recording, topic: str, fields: dict[str, tuple[str, float]], start_ns: int
 ) -> Series:
-    msgs = contents.topics.get(topic)
-    if msgs is None or len(msgs.starts) == 0:
+    cols = rec.columns(topic, tuple(fields))
+    if len(cols.log_ns) == 0:
         raise InputError(
-            f"{path}: no {topic} messages: not a liftcli session recording, or the session "
+            f"{rec.path}: no {topic} messages: not a liftcli session recording, or the session "
             "stopped before its first cycle"
         )
-    try:
-        cols = decode_columns(contents, msgs, tuple(fields))
-    except InputError as exc:
-        raise InputError(f"{path}: {exc}") from None
-    t = ((msgs.log_ns - start_ns) * 1e-9).astype(np.float64)
-    values = {name: cols[src] * factor for src, (name, factor) in fields.items()}
+    t = ((cols.log_ns - start_ns) * 1e-9).astype(np.float64)
+    values = {name: cols.values[src] * factor for src, (name, factor) in fields.items()}
     return Series(t, values)
 
 
 def read_session(path: str | Path) -> SessionRecording:
     """A session recording's setpoints, states, events and parameters."""
-    p = Path(path)
-    contents = read_mcap(p, WANTED)
-    session = contents.metadata_named(METADATA_START)
+    rec = open_recording(path)
+    p = rec.path
+    session = rec.metadata(METADATA_START)
     if not session:
         raise InputError(f"{p}: not a liftcli session recording (no {METADATA_START} metadata)")
     typed = check_metadata(METADATA_START, session, p)
-    check_metadata(METADATA_END, contents.metadata_named(METADATA_END), p)
+    end = rec.metadata(METADATA_END)
+    check_metadata(METADATA_END, end, p)
     start_ns = typed.get("start_wall_ns") or 0
     if not start_ns:  # as logs info does: a recording without its start begins at its first message
-        firsts = [int(m.log_ns[0]) for m in contents.topics.values() if len(m.log_ns)]
-        start_ns = min(firsts, default=0)
-    state = _series(p, contents, schemas.TOPIC_STATE, STATE_FIELDS, start_ns)
-    setpoint = _series(p, contents, schemas.TOPIC_SETPOINT, SETPOINT_FIELDS, start_ns)
-    events: list[SessionEvent] = []
-    msgs = contents.topics.get(schemas.TOPIC_EVENTS)
-    if msgs is not None and len(msgs.starts):
-        try:
-            decoded = decode_messages(contents, msgs)
-        except InputError as exc:
-            raise InputError(f"{p}: {exc}") from None
-        for t_ns, msg in zip(msgs.log_ns, decoded, strict=True):
-            level, text = getattr(msg, "level", None), getattr(msg, "message", None)
-            if isinstance(level, bool) or not isinstance(level, int) or not isinstance(text, str):
-                raise RecordingError(
-                    f"{p}: topic {schemas.TOPIC_EVENTS}: an event is not a foxglove.Log "
-                    "(level and message)"
-                )
-            events.append(
-                SessionEvent((int(t_ns) - start_ns) * 1e-9, LEVEL_NAMES.get(level, "info"), text)
-            )
+        span = rec.span_ns
+        start_ns = span[0] if span else 0
+    state = _series(rec, schemas.TOPIC_STATE, STATE_FIELDS, start_ns)
+    setpoint = _series(rec, schemas.TOPIC_SETPOINT, SETPOINT_FIELDS, start_ns)
+    found = events(rec, start_ns)
     return SessionRecording(
         path=p,
-        complete=contents.complete,
-        problem=contents.problem,
-        session=session,
-        end=contents.metadata_named(METADATA_END),
+        complete=rec.complete,
+        problem=rec.problem,
+        session=rec.metadata(METADATA_START),
+        end=rec.metadata(METADATA_END),
         state=state,
         setpoint=setpoint,
-        events=tuple(events),
+        events=tuple(SessionEvent(e.t_s, e.level, e.message) for e in found),
     )
 
 
@@ -357,7 +333,12 @@ def list_sessions(folder: Path, missing_ok: bool = False) -> tuple[SessionEntry,
         if p.is_dir():
             continue  # a FIFO or a device is listed as unreadable (and never read blocking)
         try:
-            contents = read_mcap(p, (), messages=False)
+            rec = open_recording(p)
+            session, end, span = (
+                rec.metadata(METADATA_START),
+                rec.metadata(METADATA_END),
+                rec.span_ns,
+            )
         except InputError as exc:
             why = _without_path(str(exc), p)
             if _cut_in_magic(p):
@@ -365,13 +346,10 @@ def list_sessions(folder: Path, missing_ok: bool = False) -> tuple[SessionEntry,
             else:
                 out.append(SessionEntry(p, "?", "", None, "unreadable", why))
             continue
-        session = contents.metadata_named(METADATA_START)
-        end = contents.metadata_named(METADATA_END)
-        span = contents.span_ns
         duration = None if span is None else (span[1] - span[0]) * 1e-9
         if not session:
-            if not end and not contents.complete:
-                why = f"no session metadata ({contents.problem})"
+            if not end and not rec.complete:
+                why = f"no session metadata ({rec.problem})"
                 out.append(SessionEntry(p, "?", "", duration, "damaged", why, damaged=True))
             else:
                 why = "no session metadata"
@@ -390,11 +368,9 @@ def list_sessions(folder: Path, missing_ok: bool = False) -> tuple[SessionEntry,
         if end:
             outcome = end.get("outcome", "unknown")
         else:
-            outcome = "no end record" if contents.complete else "interrupted (truncated)"
+            outcome = "no end record" if rec.complete else "interrupted (truncated)"
         out.append(
-            SessionEntry(
-                p, session.get("profile_id", "?"), started, duration, outcome, contents.problem
-            )
+            SessionEntry(p, session.get("profile_id", "?"), started, duration, outcome, rec.problem)
         )
     return tuple(sorted(out, key=lambda e: (e.started_utc, str(e.path)), reverse=True))
 
@@ -411,7 +387,7 @@ def _cut_in_magic(path: Path) -> bool:
     """True for an empty file or one cut inside the MCAP magic: a recording that never got
     its header on disk."""
     from liftcli.fileio import open_regular
-    from liftcli.replay.mcapfast import MAGIC
+    from liftcli.recording.mcapio import MAGIC
 
     try:
         with open_regular(path) as fh:  # never a blocking open of a FIFO

@@ -1,0 +1,172 @@
+"""Protobuf's wire format read across many messages at once, with numpy.
+
+For flat messages of scalar fields (liftcli's ``Setpoint`` and ``State``) :func:`decode_wire`
+reads one field of every message per step, instead of a ``protobuf`` parse per message (about
+20 us each; a 10-minute session holds 120 000 of them). It returns None if anything looks
+wrong, and the caller then decodes message by message with ``protobuf`` itself.
+``tests/test_replay_session.py`` checks it against ``protobuf`` on random messages.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+IntArray = npt.NDArray[np.int64]
+
+# protobuf FieldDescriptorProto types
+_DOUBLE, _FLOAT, _INT64, _UINT64, _INT32, _FIXED64, _FIXED32, _BOOL = 1, 2, 3, 4, 5, 6, 7, 8
+_UINT32, _ENUM, _SFIXED32, _SFIXED64, _SINT32, _SINT64 = 13, 14, 15, 16, 17, 18
+_SCALAR = {_DOUBLE, _FLOAT, _INT64, _UINT64, _INT32, _FIXED64, _FIXED32, _BOOL, _UINT32, _ENUM,
+           _SFIXED32, _SFIXED64, _SINT32, _SINT64}  # fmt: skip
+_REPEATED = 3
+
+
+def message_fields(schema: Any) -> dict[str, tuple[int, int, int]] | None:
+    """name -> (number, type, label) of the schema's message, or None if not Protobuf."""
+    if schema is None or schema.encoding != "protobuf":
+        return None
+    from google.protobuf import descriptor_pb2
+
+    try:
+        fds = descriptor_pb2.FileDescriptorSet.FromString(bytes(schema.data))
+    except Exception:
+        return None
+    for f in fds.file:
+        for m in f.message_type:
+            full = f"{f.package}.{m.name}" if f.package else m.name
+            if full == schema.name:
+                return {fd.name: (fd.number, fd.type, fd.label) for fd in m.field}
+    return None
+
+
+def scalar_fields(fields: dict[str, tuple[int, int, int]], names: tuple[str, ...]) -> bool:
+    """True if every one of ``names`` is a singular scalar field (what :func:`decode_wire`
+    reads)."""
+    return all(n in fields and fields[n][1] in _SCALAR and fields[n][2] != _REPEATED for n in names)
+
+
+def _varint(
+    buf: npt.NDArray[np.uint8], p: IntArray, e: IntArray
+) -> tuple[npt.NDArray[np.uint64], IntArray] | None:
+    res = np.zeros(len(p), np.uint64)
+    q = p.copy()
+    going = np.ones(len(p), bool)
+    for i in range(10):
+        idx = np.flatnonzero(going)
+        if idx.size == 0:
+            return res, q
+        if (q[idx] >= e[idx]).any():
+            return None
+        b = buf[q[idx]].astype(np.uint64)
+        res[idx] |= (b & np.uint64(0x7F)) << np.uint64(7 * i)
+        q[idx] += 1
+        going[idx] = (b & np.uint64(0x80)) != 0
+    return None if going.any() else (res, q)
+
+
+def _convert(kind: int, raw: Any, width: int) -> npt.NDArray[np.float64]:
+    if width == 8:
+        bytes8 = np.ascontiguousarray(raw)
+        if kind == _DOUBLE:
+            return bytes8.view("<f8").ravel().astype(np.float64)
+        if kind == _SFIXED64:
+            return bytes8.view("<i8").ravel().astype(np.float64)
+        return bytes8.view("<u8").ravel().astype(np.float64)
+    if width == 4:
+        bytes4 = np.ascontiguousarray(raw)
+        if kind == _FLOAT:
+            return bytes4.view("<f4").ravel().astype(np.float64)
+        if kind == _SFIXED32:
+            return bytes4.view("<i4").ravel().astype(np.float64)
+        return bytes4.view("<u4").ravel().astype(np.float64)
+    v: npt.NDArray[np.uint64] = raw  # a varint
+    if kind in (_SINT32, _SINT64):
+        signed = (v >> np.uint64(1)).astype(np.int64) ^ -(v & np.uint64(1)).astype(np.int64)
+        return signed.astype(np.float64)
+    if kind in (_INT32, _INT64, _ENUM):
+        return v.view(np.int64).astype(np.float64)
+    return v.astype(np.float64)
+
+
+_WIDTH_KINDS = {0: {_INT64, _UINT64, _INT32, _BOOL, _UINT32, _ENUM, _SINT32, _SINT64},
+                1: {_DOUBLE, _FIXED64, _SFIXED64}, 5: {_FLOAT, _FIXED32, _SFIXED32}}  # fmt: skip
+
+
+def decode_wire(
+    buf: npt.NDArray[np.uint8],
+    starts: IntArray,
+    lengths: IntArray,
+    fields: dict[str, tuple[int, int, int]],
+    names: tuple[str, ...],
+) -> dict[str, npt.NDArray[np.float64]] | None:
+    """Protobuf's wire format read across all messages at once, one field per message per
+    step (a step per field of the longest message); None if anything is off."""
+    n = len(starts)
+    want = {fields[name][0]: (name, fields[name][1]) for name in names}
+    out = {name: np.zeros(n, np.float64) for name in names}
+    pos = starts.astype(np.int64).copy()
+    end = pos + lengths
+    if (end > len(buf)).any() or (pos < 0).any():
+        return None
+    for _ in range(4096):  # a message has at most this many fields
+        act = np.flatnonzero(pos < end)
+        if act.size == 0:
+            break
+        p, e = pos[act], end[act]
+        first = buf[p]
+        if (first < 0x80).all():  # one-byte tags (field numbers below 16): the usual case
+            tag = first.astype(np.uint64)
+            p = p + 1
+        else:
+            got = _varint(buf, p, e)
+            if got is None:
+                return None
+            tag, p = got
+        wire = (tag & np.uint64(7)).astype(np.int64)
+        number = (tag >> np.uint64(3)).astype(np.int64)
+        newp = p.copy()
+        present = np.flatnonzero(np.bincount(wire, minlength=8))
+        for w in present:
+            m = np.flatnonzero(wire == w) if len(present) > 1 else np.arange(len(act))
+            if w == 0:
+                got = _varint(buf, p[m], e[m])
+                if got is None:
+                    return None
+                raw, q = got
+                newp[m] = q
+                width = 0
+            elif w in (1, 5):
+                width = 8 if w == 1 else 4
+                q0 = p[m]
+                if (q0 + width > e[m]).any():
+                    return None
+                raw = buf[q0[:, None] + np.arange(width)]
+                newp[m] = q0 + width
+            elif w == 2:
+                got = _varint(buf, p[m], e[m])
+                if got is None:
+                    return None
+                size, q = got
+                newp[m] = q + size.astype(np.int64)
+                continue
+            else:
+                return None  # groups: not in liftcli's messages
+            nums = number[m]
+            counts = np.bincount(nums)
+            for num in np.flatnonzero(counts):
+                if int(num) not in want:
+                    continue
+                name, kind = want[int(num)]
+                if kind not in _WIDTH_KINDS[int(w)]:
+                    return None
+                sel = np.flatnonzero(nums == num) if counts[num] != len(nums) else slice(None)
+                out[name][act[m[sel]]] = _convert(kind, raw[sel], width)
+        if (newp > e).any():
+            return None
+        pos[act] = newp
+    if not np.array_equal(pos, end):
+        return None
+    return out
