@@ -80,3 +80,14 @@ def out_console() -> Console:
 def warn(message: str) -> None:
     """A warning: one line on stderr, never a failure."""
     typer.echo(f"liftcli: warning: {' '.join(message.split())}", err=True)
+
+
+def table_console() -> Console:
+    """The console for tables: the terminal's width on a terminal; in a pipe or a file as wide
+    as the table needs, so that no name is cut or wrapped (rich would fold it to 80 columns)."""
+    console = out_console()
+    if console.is_terminal:
+        return console
+    from rich.console import Console
+
+    return Console(highlight=False, width=100_000)

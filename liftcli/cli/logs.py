@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
+
+if TYPE_CHECKING:
+    from liftcli.replay.session import SessionEntry
 
 app = typer.Typer(help="Session recordings: summarise, recover.", no_args_is_help=True)
 
@@ -27,13 +30,39 @@ def _num(value: object, fmt: str) -> str:
     return "?" if value is None else format(float(value), fmt)  # type: ignore[arg-type]
 
 
+InfoJsonOption = Annotated[
+    bool,
+    typer.Option(
+        "--json",
+        help="Print the summary as JSON: format, format_version, path, size_bytes, complete, "
+        "problem, read_from (summary or scan), library, messages (per topic), span_s, session, "
+        "end, recovery (the metadata records, or null), events (t_s, level, message).",
+    ),
+]
+ListJsonOption = Annotated[
+    bool,
+    typer.Option(
+        "--json",
+        help="Print the sessions as JSON: format, format_version, folder, sessions (path, "
+        "profile_id, started_utc, duration_s, outcome, problem), skipped (path, problem).",
+    ),
+]
+
+
 @app.command("info")
-def info(file: FileArgument) -> None:
-    """Summarise a recording: profile, robot, outcome, loop timing, topics, events."""
-    from liftcli.recording.reader import read_info
+def info(file: FileArgument, as_json: InfoJsonOption = False) -> None:
+    """Summarise a recording: profile, robot, outcome, loop timing, topics, events.
+
+    A complete recording is read from its summary (the index at its end); a truncated one is
+    read whole, and says why it is incomplete.
+    """
+    from liftcli.recording.reader import info_document, read_info
     from liftcli.recording.writer import recover_command
 
     r = read_info(file)  # every field read below has been checked for its type
+    if as_json:
+        typer.echo(json.dumps(info_document(r), indent=1))
+        return
     s, e = r.session, r.end
     state = (
         "complete, indexed"
@@ -138,20 +167,23 @@ def list_(
             metavar="[DIR]", help="Folder of recordings (default: ./logs).", show_default=False
         ),
     ] = None,
+    as_json: ListJsonOption = False,
 ) -> None:
-    """A table of the recorded sessions under DIR: profile, start, duration, outcome."""
-    from rich.table import Table
+    """A table of the recorded sessions under DIR: profile, start, duration, outcome.
 
-    from liftcli.cli.common import out_console
-    from liftcli.replay.session import list_sessions
+    In a pipe or a file the table is as wide as its longest name (nothing is cut).
+    """
+    from liftcli.cli.common import warn
+    from liftcli.replay.session import list_document, list_sessions
     from liftcli.session.runner import DEFAULT_LOGS_DIR
 
     root = folder if folder is not None else DEFAULT_LOGS_DIR
     # the default folder is made by the first session, so its absence means "nothing yet";
     # a folder the user named that does not exist is a typo and stays an error
-    from liftcli.cli.common import warn
-
     found = list_sessions(root, missing_ok=folder is None)
+    if as_json:
+        typer.echo(json.dumps(list_document(root, found), indent=1))
+        return
     entries = [e for e in found if not e.damaged]
     for e in found:
         if e.damaged:  # a session that never began recording: say so, do not list it
@@ -162,10 +194,16 @@ def list_(
     if not entries:
         typer.echo(f"no recordings yet in {root}")
         return
+    _print_sessions(root, entries)
+
+
+def _print_sessions(root: Path, entries: list[SessionEntry]) -> None:
+    from rich.markup import escape
+    from rich.table import Table
+
+    from liftcli.cli.common import table_console
 
     def cell(text: object) -> str:  # text from a file: no control characters, no rich markup
-        from rich.markup import escape
-
         return escape(_t(text))
 
     table = Table("recording", "profile", "started (UTC)", "duration (s)", "outcome")
@@ -176,4 +214,4 @@ def list_(
         table.add_row(
             cell(rel), cell(e.profile_id), cell(e.started_utc[:19]), duration, cell(outcome)
         )
-    out_console().print(table)
+    table_console().print(table)

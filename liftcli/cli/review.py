@@ -31,8 +31,12 @@ class ReviewGroup(TyperGroup):
 
 app = typer.Typer(
     cls=ReviewGroup,
-    help="Comfort review: 'liftcli review SESSION.mcap [--reference REF]' for a recorded "
-    "session; 'liftcli review compare A.csv B.csv' for two trajectories.",
+    help="Comfort review of a recorded session, or of one lift against another.\n\n"
+    "'liftcli review SESSION.mcap [--reference REF] [--json]': a recorded session, per phase, "
+    "with its tracking error and time above each limit (the session form: SESSION.mcap in "
+    "place of a command).\n\n"
+    "'liftcli review compare A B': lift A against lift B, each a session (.mcap) or a "
+    "trajectory file (trajectory generate --out X.csv or X.json), any pair.",
     no_args_is_help=True,
 )
 
@@ -64,12 +68,24 @@ def session(
 
 @app.command("compare")
 def compare(
-    a: Annotated[Path, typer.Argument(metavar="A.csv", help="The trajectory reviewed.")],
-    b: Annotated[Path, typer.Argument(metavar="B.csv", help="The reference trajectory.")],
+    a: Annotated[
+        Path,
+        typer.Argument(
+            metavar="A", help="The lift reviewed: a session (.mcap) or a trajectory (CSV, JSON)."
+        ),
+    ],
+    b: Annotated[
+        Path,
+        typer.Argument(
+            metavar="B", help="The reference: a session (.mcap) or a trajectory (CSV, JSON)."
+        ),
+    ],
     as_json: JsonOption = False,
 ) -> None:
-    """Two trajectory CSVs: per-phase peak and mean, A minus B per axis, and the paper's
-    average deviation 100 * mean|A - B| / mean|B| over the common time grid."""
+    """Lift A against lift B, each a session's measured lift or a trajectory file (told by
+    its content; the review says which it read): per-phase peak and mean, A minus B per axis,
+    and the paper's average deviation 100 * mean|A - B| / mean|B| over the common time grid
+    (of the chest force too when both are sessions)."""
     from liftcli.replay.review import compare_trajectories
 
     render(compare_trajectories(a, b), as_json)
@@ -105,8 +121,7 @@ def render(review: Review, as_json: bool) -> None:
         table.add_row(n, *(f"{_fmt(p[n]['peak'])} / {_fmt(p[n]['mean'])}" for p in phases))
     console.print(table)
     tracking: dict[str, dict[str, Any]] = doc["tracking_error"]  # type: ignore[assignment]
-    what = "measured - setpoint" if review.kind == "session" else "A - B"
-    t = Table("axis", "mean |e|", "max |e|", "RMS", title=f"tracking error ({what})")
+    t = Table("axis", "mean |e|", "max |e|", "RMS", title=f"tracking error ({review.tracking_of})")
     for name, e in tracking.items():
         t.add_row(name, _fmt(e["mean_abs"], 2), _fmt(e["max_abs"], 2), _fmt(e["rms"], 2))
     console.print(t)

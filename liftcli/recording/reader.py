@@ -342,12 +342,13 @@ INFO_FORMAT_VERSION = 1
 
 
 def info_document(info: RecordingInfo) -> dict[str, Any]:
-    """``logs info --json``: stable keys (docs/sessions.md); metadata values as recorded
-    (strings), the JSON-valued session fields parsed."""
-    session: dict[str, Any] = dict(info.session)
-    for key in ("faults", "safety_limits", "trajectory", "keyframes", "robot_config"):
-        if session.get(key):
-            session[key] = json.loads(session[key])
+    """``logs info --json``: stable keys (docs/sessions.md). A metadata record's fields are
+    its strings, those liftcli reads typed (numbers, JSON objects and lists) as it reads them;
+    an absent record is null."""
+
+    def typed(name: str, record: dict[str, str]) -> dict[str, Any] | None:
+        return {**record, **check_metadata(name, record, info.path)} if record else None
+
     return {
         "format": INFO_FORMAT,
         "format_version": INFO_FORMAT_VERSION,
@@ -359,8 +360,8 @@ def info_document(info: RecordingInfo) -> dict[str, Any]:
         "library": info.library,
         "messages": dict(sorted(info.counts.items())),
         "span_s": info.span_s,
-        "session": session or None,
-        "end": info.end or None,
-        "recovery": info.recovery or None,
+        "session": typed(METADATA_START, info.session),
+        "end": typed(METADATA_END, info.end),
+        "recovery": typed(METADATA_RECOVERY, info.recovery),
         "events": [{"t_s": e.t_s, "level": e.level, "message": e.message} for e in info.events],
     }

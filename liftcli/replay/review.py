@@ -117,6 +117,7 @@ class Review:
     reference_phases: tuple[PhaseStats, ...] = ()
     deviations: dict[str, float | None] = field(default_factory=dict)  # "x", "y", ... -> %
     notes: tuple[str, ...] = ()
+    tracking_of: str = "measured - setpoint"  # what the tracking error is the difference of
 
 
 # ---------------------------------------------------------------------------------------------
@@ -217,12 +218,65 @@ def deviations(
 
 
 def read_trajectory_series(path: Path) -> Series:
-    """A trajectory CSV (``liftcli trajectory generate --out X.csv``) as SI series."""
+    """A trajectory file (``liftcli trajectory generate --out X.csv`` or ``X.json``) as SI
+    series; the kind is told by the content (a JSON document starts with ``{``)."""
+    if _sniff(path) == "trajectory JSON":
+        return _trajectory_series(path, _read_trajectory_json(path))
     from liftcli.export import read_trajectory_csv
 
-    if not path.is_file():
-        raise InputError(f"{path}: no such file")
-    cols = read_trajectory_csv(path)
+    return _trajectory_series(path, read_trajectory_csv(path))
+
+
+def _sniff(path: Path) -> str:
+    """What ``path`` holds by its first bytes: "session" (MCAP), "trajectory JSON" or
+    "trajectory CSV"; a missing or special file is refused here, before it is read."""
+    from liftcli import fileio
+    from liftcli.recording.mcapio import MAGIC
+
+    try:
+        with fileio.open_regular(path) as fh:
+            head = fh.read(64)
+    except fileio.FileAccessError as exc:
+        raise InputError(str(exc)) from None
+    except OSError as exc:
+        raise InputError(fileio.read_error(path, exc).args[0]) from None
+    if head.startswith(MAGIC):
+        return "session"
+    if head.lstrip(b"\xef\xbb\xbf \t\r\n").startswith(b"{"):
+        return "trajectory JSON"
+    return "trajectory CSV"
+
+
+def _read_trajectory_json(path: Path) -> dict[str, npt.NDArray[np.float64]]:
+    import json
+
+    from liftcli import fileio
+    from liftcli.export import CSV_COLUMNS, MAX_TRAJECTORY_CSV_BYTES
+
+    try:
+        doc = json.loads(fileio.read_text_capped(path, MAX_TRAJECTORY_CSV_BYTES, "trajectory"))
+    except fileio.FileAccessError as exc:
+        raise InputError(f"{exc}; not a trajectory JSON") from None
+    except ValueError as exc:
+        raise InputError(f"{path}: not a trajectory JSON ({exc})") from None
+    samples = doc.get("samples") if isinstance(doc, dict) else None
+    if not isinstance(samples, dict) or not all(c in samples for c in CSV_COLUMNS):
+        raise InputError(
+            f"{path}: not a trajectory JSON (liftcli trajectory generate --out X.json): its "
+            f"samples must hold {', '.join(CSV_COLUMNS)}"
+        )
+    cols = {}
+    for name in CSV_COLUMNS:
+        try:
+            cols[name] = np.asarray(samples[name], dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError):
+            raise InputError(f"{path}: samples.{name} is not a list of numbers") from None
+    if len({len(c) for c in cols.values()}) != 1:
+        raise InputError(f"{path}: the sample lists are not all of the same length")
+    return cols
+
+
+def _trajectory_series(path: Path, cols: dict[str, npt.NDArray[np.float64]]) -> Series:
     t = cols["t_s"]
     if len(t) < 2:
         raise InputError(f"{path}: a trajectory needs at least two samples, found {len(t)}")
@@ -242,26 +296,61 @@ def read_trajectory_series(path: Path) -> Series:
     return Series(t, values)
 
 
+@dataclass(frozen=True)
+class Lift:
+    """One side of a comparison: a session's measured lift or a trajectory's samples."""
+
+    path: Path
+    kind: str  # "session", "trajectory CSV" or "trajectory JSON"
+    series: Series  # SI; a session's from its start, over [0, duration]
+    duration_s: float
+
+    @property
+    def bounds_s(self) -> tuple[float, ...]:
+        t0 = 0.0 if self.kind == "session" else float(self.series.t_s[0])
+        return phase_bounds_s(t0, self.duration_s)
+
+
+def read_lift(path: Path) -> Lift:
+    """A session recording (.mcap) or a trajectory file (CSV or JSON), told by its content."""
+    kind = _sniff(path)
+    if kind != "session":
+        series = read_trajectory_series(path)
+        t0, t1 = series.span_s
+        return Lift(path, kind, series, t1 - t0)
+    from liftcli.replay.session import read_session
+
+    rec = read_session(path)
+    lift = rec.lift(rec.state)
+    if len(lift.t_s) < 2:
+        raise InputError(f"{path}: fewer than two state samples within the lift")
+    measured = Series(lift.t_s, {q: lift.values[q] for q in AXES + FORCES})
+    return Lift(path, kind, measured, rec.duration_s)
+
+
 def compare_trajectories(path_a: Path, path_b: Path) -> Review:
-    """``review compare A B``: trajectory A reviewed against trajectory B, the reference."""
-    a = read_trajectory_series(path_a)
-    b = read_trajectory_series(path_b)
-    devs, grid, av, bv = deviations(a, b, what=f"reference {path_b.name}")
-    t0, t1 = a.span_s
-    bounds = phase_bounds_s(t0, t1 - t0)
+    """``review compare A B``: lift A reviewed against lift B, the reference; each a session
+    (its measured lift) or a trajectory file (CSV or JSON), any pair."""
+    a, b = read_lift(path_a), read_lift(path_b)
+    devs, grid, av, bv = deviations(a.series, b.series, what=f"reference {path_b.name}")
+    notes = [f"A: {path_a} ({a.kind}); B: {path_b} ({b.kind})"]
+    if "chest" not in devs:
+        devs["chest"] = None
+        notes.append("a trajectory has no chest force: no chest deviation")
+    notes.append(
+        f"common grid: {len(grid)} samples, {grid[0]:g}-{grid[-1]:g} s; tracking error is A minus B"
+    )
     return Review(
         subject=str(path_a),
-        kind="trajectory",
-        duration_s=t1 - t0,
-        phases=phase_stats(a, bounds),
+        kind="session" if a.kind == "session" else "trajectory",
+        duration_s=a.duration_s,
+        phases=phase_stats(a.series, a.bounds_s),
         tracking={q: error_stats(av[q] - bv[q]) for q in AXES},
-        reference=str(path_b),
-        reference_phases=phase_stats(b, bounds),
+        reference=f"{path_b} ({b.kind})",
+        reference_phases=phase_stats(b.series, a.bounds_s),
         deviations=devs,
-        notes=(
-            f"common grid: {len(grid)} samples, {grid[0]:g}-{grid[-1]:g} s; "
-            "tracking error is A minus B",
-        ),
+        notes=tuple(notes),
+        tracking_of="A - B",
     )
 
 
@@ -336,13 +425,9 @@ def review_document(review: Review) -> dict[str, object]:
 
 
 def _reference_series(path: Path) -> tuple[Series, str]:
-    """A reference lift: another session (its measured lift) or a trajectory CSV."""
-    if path.suffix.lower() == ".csv":
-        return read_trajectory_series(path), "trajectory"
-    from liftcli.replay.session import read_session
-
-    ref = read_session(path)
-    return ref.lift(ref.state), "session"
+    """A reference lift: another session (its measured lift) or a trajectory CSV or JSON."""
+    ref = read_lift(path)
+    return ref.series, ref.kind
 
 
 def review_session(path: Path, reference: Path | None = None) -> Review:

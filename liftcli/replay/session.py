@@ -375,6 +375,32 @@ def list_sessions(folder: Path, missing_ok: bool = False) -> tuple[SessionEntry,
     return tuple(sorted(out, key=lambda e: (e.started_utc, str(e.path)), reverse=True))
 
 
+LIST_FORMAT = "liftcli-sessions"
+LIST_FORMAT_VERSION = 1
+
+
+def list_document(folder: Path, entries: tuple[SessionEntry, ...]) -> dict[str, Any]:
+    """``logs list --json``: the sessions (newest first) and the leftovers skipped."""
+    return {
+        "format": LIST_FORMAT,
+        "format_version": LIST_FORMAT_VERSION,
+        "folder": str(folder),
+        "sessions": [
+            {
+                "path": str(e.path),
+                "profile_id": e.profile_id,
+                "started_utc": e.started_utc or None,
+                "duration_s": e.duration_s,
+                "outcome": e.outcome,
+                "problem": e.problem or None,
+            }
+            for e in entries
+            if not e.damaged
+        ],
+        "skipped": [{"path": str(e.path), "problem": e.problem} for e in entries if e.damaged],
+    }
+
+
 def _without_path(message: str, path: Path) -> str:
     """A reader's message without the path the listing shows anyway."""
     for prefix in (f"cannot read {path}: ", f"{path}: "):
