@@ -206,7 +206,8 @@ def scan(path: str | Path) -> Scan:
             out.problem = cut_problem(length, offset)
             break
         try:
-            _scan_record(state, data[offset:end])
+            if opcode in _KEPT:  # indexes and statistics are rebuilt, never needed: not parsed
+                _scan_record(state, data[offset:end])
         except damage_errors() as exc:
             out.problem = damaged_problem(offset, exc)
             break
@@ -223,6 +224,7 @@ def scan(path: str | Path) -> Scan:
     return out
 
 
+_KEPT = (OP_HEADER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_METADATA)
 NO_CLOSING_MAGIC = "the footer is there but the closing MCAP magic is not"
 
 
