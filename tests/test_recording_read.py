@@ -425,9 +425,9 @@ def test_review_compare_takes_any_pair(pair: tuple[str, str], lifts: dict[str, P
     assert doc["kind"] == ("session" if pair[0].endswith(".mcap") else "trajectory")
     assert doc["reference"]["subject"] == f"{b} ({KINDS[pair[1]]})"
     devs = doc["reference"]["deviation_percent"]
-    assert set(devs) == {"x", "y", "alpha", "chest"}
-    both_sessions = all(n.endswith(".mcap") for n in pair)
-    assert (devs["chest"] is not None) == both_sessions
+    sessions = sum(n.endswith(".mcap") for n in pair)
+    assert set(devs) == {"x", "y", "alpha"} | ({"chest"} if sessions else set())
+    assert (devs.get("chest") is not None) == (sessions == 2)
     if pair[0] == pair[1] or {"t.csv", "t.json"} == set(pair):  # the same lift: no deviation
         assert devs["x"] == pytest.approx(0.0, abs=1e-6)
     table = invoke("review", "compare", str(a), str(b))

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 if TYPE_CHECKING:
+    from liftcli.recording.reader import RecordingInfo
     from liftcli.replay.session import SessionEntry
 
 app = typer.Typer(help="Session recordings: summarise, recover.", no_args_is_help=True)
@@ -57,12 +58,17 @@ def info(file: FileArgument, as_json: InfoJsonOption = False) -> None:
     read whole, and says why it is incomplete.
     """
     from liftcli.recording.reader import info_document, read_info
-    from liftcli.recording.writer import recover_command
 
     r = read_info(file)  # every field read below has been checked for its type
     if as_json:
         typer.echo(json.dumps(info_document(r), indent=1))
-        return
+    else:
+        _print_info(r)
+
+
+def _print_info(r: RecordingInfo) -> None:
+    from liftcli.recording.writer import recover_command
+
     s, e = r.session, r.end
     state = (
         "complete, indexed"

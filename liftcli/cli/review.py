@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 from typer.core import TyperGroup
 
-from liftcli.cli.common import out_console
+from liftcli.cli.common import table_console
 
 if TYPE_CHECKING:
     from liftcli.replay.review import Review
@@ -106,7 +106,7 @@ def render(review: Review, as_json: bool) -> None:
     if as_json:
         typer.echo(json.dumps(doc, indent=1))
         return
-    console = out_console()
+    console = table_console()  # in a pipe: as wide as the tables, nothing cut
     console.print(f"{review.subject}: {review.kind}, {review.duration_s:g} s lift")
     for note in review.notes:
         console.print(f"  {note}")

@@ -6,7 +6,9 @@
 
 * a complete file is read from its summary (:mod:`liftcli.recording._summary`): metadata,
   message counts, time span, and the few chunks that hold a topic asked for by
-  :meth:`Recording.messages`; nothing else of the file is read;
+  :meth:`Recording.messages`; nothing else of the file is read (so, as with the ``mcap``
+  library's summary read, a damaged chunk of a complete file goes unseen until its messages
+  are read: by ``replay``, ``review`` or ``logs recover``, which then say so);
 * otherwise (a truncated file, one without a summary, or a summary that does not add up) the
   whole file is walked by the columnar reader (:mod:`liftcli.recording._columns`), which keeps
   every whole record before a cut or a damaged record and says why it stopped (``problem``);
@@ -88,7 +90,11 @@ class Recording:
     @property
     def from_summary(self) -> bool:
         """True while everything shown so far came from the summary of a complete file."""
-        return self._summary is not None and self._full is None
+        return self._usable_summary() is not None
+
+    def _usable_summary(self) -> Summary | None:
+        """The summary, unless the whole file has been read (it then says more)."""
+        return self._summary if self._full is None else None
 
     @property
     def complete(self) -> bool:
@@ -102,13 +108,13 @@ class Recording:
 
     @property
     def library(self) -> str:
-        return self._summary.library if self.from_summary else self._contents(False).library  # type: ignore[union-attr]
+        s = self._usable_summary()
+        return s.library if s is not None else self._contents(False).library
 
     @property
     def metadata_records(self) -> list[tuple[str, dict[str, str]]]:
-        if self.from_summary:
-            return self._summary.metadata  # type: ignore[union-attr]
-        return self._contents(False).metadata
+        s = self._usable_summary()
+        return s.metadata if s is not None else self._contents(False).metadata
 
     def metadata(self, name: str) -> dict[str, str]:
         """The metadata record called ``name`` (the last one); ``{}`` if there is none."""
@@ -117,22 +123,23 @@ class Recording:
     @property
     def span_ns(self) -> tuple[int, int] | None:
         """The first and the last message's log time."""
-        if self.from_summary:
-            return self._summary.span_ns  # type: ignore[union-attr]
-        return self._contents(False).span_ns
+        s = self._usable_summary()
+        return s.span_ns if s is not None else self._contents(False).span_ns
 
     @property
     def counts(self) -> dict[str, int]:
         """Messages per topic (a topic with no messages is not listed)."""
-        if self.from_summary:
-            counts = self._summary.topic_counts()  # type: ignore[union-attr]
+        s = self._usable_summary()
+        if s is not None:
+            counts = s.topic_counts()
         else:
             counts = {t: len(m.log_ns) for t, m in self._contents(True).topics.items()}
         return {t: n for t, n in counts.items() if n}
 
     def channel(self, topic: str) -> ChannelInfo | None:
-        if self.from_summary:
-            found = [c for c in self._summary.channels.values() if c.topic == topic]  # type: ignore[union-attr]
+        s = self._usable_summary()
+        if s is not None:
+            found = [c for c in s.channels.values() if c.topic == topic]
             return found[0] if found else None
         return self._contents(True).channels.get(topic)
 
@@ -146,10 +153,11 @@ class Recording:
         channel = self.channel(topic)
         if channel is None:
             return []
-        if self.from_summary:
+        s = self._usable_summary()
+        if s is not None:
             try:
                 with open_mcap(self.path) as fh:
-                    raw = self._summary.messages(topic, fh)  # type: ignore[union-attr]
+                    raw = s.messages(topic, fh)
             except SummaryUnusable:
                 self._summary = None  # the whole file is read, and says what is wrong
             else:

@@ -334,8 +334,8 @@ def compare_trajectories(path_a: Path, path_b: Path) -> Review:
     a, b = read_lift(path_a), read_lift(path_b)
     devs, grid, av, bv = deviations(a.series, b.series, what=f"reference {path_b.name}")
     notes = [f"A: {path_a} ({a.kind}); B: {path_b} ({b.kind})"]
-    if "chest" not in devs:
-        devs["chest"] = None
+    if "chest" not in devs and "session" in (a.kind, b.kind):
+        devs["chest"] = None  # as a session's review against a trajectory says
         notes.append("a trajectory has no chest force: no chest deviation")
     notes.append(
         f"common grid: {len(grid)} samples, {grid[0]:g}-{grid[-1]:g} s; tracking error is A minus B"
@@ -430,6 +430,24 @@ def _reference_series(path: Path) -> tuple[Series, str]:
     return ref.series, ref.kind
 
 
+def _time_above(
+    limits: dict[str, float], state: Series, t_track: FloatArray, errors: dict[str, FloatArray]
+) -> list[TimeAbove]:
+    """Time above the chest and armpit limits over the whole recording, above the tracking
+    limits during the lift."""
+    above = []
+    for q in ("chest_n", "armpit_n"):
+        if q in limits:
+            above.append(
+                TimeAbove(q, limits[q], time_above_s(state.t_s, state.values[q], limits[q]))
+            )
+    for q, key in (("x_m", "tracking_m"), ("y_m", "tracking_m"), ("alpha_rad", "tracking_rad")):
+        if key in limits and len(t_track):
+            seconds = time_above_s(t_track, np.abs(errors[q]), limits[key])
+            above.append(TimeAbove(f"tracking_{q}", limits[key], seconds))
+    return above
+
+
 def review_session(path: Path, reference: Path | None = None) -> Review:
     """``liftcli review SESSION.mcap [--reference REF]``.
 
@@ -456,17 +474,7 @@ def review_session(path: Path, reference: Path | None = None) -> Review:
     errors = {q: lift.values[q][inside] - np.interp(t_track, sp.t_s, sp.values[q]) for q in AXES}
     tracking = {q: error_stats(e) for q, e in errors.items()}
 
-    limits = rec.limits
-    above = []
-    for q in ("chest_n", "armpit_n"):
-        if q in limits:
-            above.append(
-                TimeAbove(q, limits[q], time_above_s(state.t_s, state.values[q], limits[q]))
-            )
-    for q, key in (("x_m", "tracking_m"), ("y_m", "tracking_m"), ("alpha_rad", "tracking_rad")):
-        if key in limits and len(t_track):
-            seconds = time_above_s(t_track, np.abs(errors[q]), limits[key])
-            above.append(TimeAbove(f"tracking_{q}", limits[key], seconds))
+    above = _time_above(rec.limits, state, t_track, errors)
 
     notes = [
         f"outcome: {rec.outcome}" + (f" ({rec.end['reason']})" if rec.end.get("reason") else "")
