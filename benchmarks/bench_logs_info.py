@@ -10,6 +10,11 @@ The recording is made first (not timed) by ``liftcli session run demo --robot mo
 * the same two in one process, after a first warm-up call: :func:`read_info` against
   ``get_summary()`` + ``iter_metadata()``, without the start-up and import cost.
 
+``logs info`` also shows the session's events: it decompresses the chunks that hold ``/events``
+(found through the chunk indexes), and nothing else. With small flushed chunks that is a few KB;
+in a file re-chunked into large chunks it is every large chunk an event fell in, unless the
+writer keeps the events in a chunk of their own.
+
 Each figure is the median of the runs; the ratios are ``logs info`` over ``mcap``. On a shared
 machine wall time also counts the other processes: compare the ratios, not the seconds.
 
