@@ -53,6 +53,10 @@ def check(
     a watchdog of 1-100 ms, the rate within the robot's, all four force sensors, sane axis
     limits, fresh sensor samples, lost and corrupt frames within the budget. Exit 0 when all
     hold; 2 (one line naming the problems) when any does not, or the robot does not answer.
+
+    --json prints the report as JSON (SI units, null for a missing figure), before the exit-2
+    line when the check fails: robot, sensors, mode, fault, axes, geometry, forces_n, samples,
+    link, ok, verdict, problems (code, message).
     """
     import json
 
