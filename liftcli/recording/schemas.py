@@ -3,7 +3,11 @@
 * ``/setpoint``: ``liftcli.Setpoint``; ``/state``: ``liftcli.State`` (defined here, built at
   run time from a ``FileDescriptorProto`` so no generated code or protoc is needed);
 * ``/tf``: ``foxglove.FrameTransform``; ``/events``: ``foxglove.Log`` (from the
-  ``foxglove-schemas-protobuf`` package, so Foxglove and rerun recognise them).
+  ``foxglove-schemas-protobuf`` package, so Foxglove and rerun recognise them);
+* ``/limits``: ``liftcli.Limits``, the session's force limits as message fields (at the start
+  and at the end of a finished session), so that a Plot panel can draw them beside the forces;
+* after a clean finish, the 3-D figure for Foxglove (``/figure/...``, see
+  :mod:`liftcli.recording.foxglove`).
 
 Each channel's schema record holds the message's whole ``FileDescriptorSet``, so a reader
 needs nothing from liftcli to decode a file. Field names carry their units; angles are in
@@ -49,11 +53,20 @@ STATE_FIELDS = (
     ("fresh", "bool", 14, "False when seq did not advance since the previous cycle"),
 )
 
+LIMITS_FIELDS = (
+    ("chest_n", "double", 1, "the chest force's limit (a protective stop above it)"),
+    ("armpit_n", "double", 2, "the armpit force's limit"),
+    ("chest_floor_n", "double", 3, "below it the chest has lost contact (a protective stop)"),
+    ("force_floor_n", "double", 4, "a chest, armpit or vertical foot reading below it is a fault"),
+)
+
 TOPIC_SETPOINT = "/setpoint"
 TOPIC_STATE = "/state"
 TOPIC_TF = "/tf"
 TOPIC_EVENTS = "/events"
-TOPICS = (TOPIC_SETPOINT, TOPIC_STATE, TOPIC_TF, TOPIC_EVENTS)
+TOPIC_LIMITS = "/limits"
+TOPICS = (TOPIC_SETPOINT, TOPIC_STATE, TOPIC_TF, TOPIC_EVENTS, TOPIC_LIMITS)
+MESSAGES = (("Setpoint", SETPOINT_FIELDS), ("State", STATE_FIELDS), ("Limits", LIMITS_FIELDS))
 
 ROBOT_FRAME = "robot"
 HOLDER_FRAME = "chest_holder"
@@ -68,7 +81,7 @@ def _require_protobuf() -> None:
 
 @cache
 def liftcli_messages() -> dict[str, Any]:
-    """``{"Setpoint": class, "State": class}``, built once per process."""
+    """``{"Setpoint": class, "State": class, "Limits": class}``, built once per process."""
     _require_protobuf()
     from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
@@ -79,7 +92,7 @@ def liftcli_messages() -> dict[str, Any]:
         "uint32": descriptor_pb2.FieldDescriptorProto.TYPE_UINT32,
         "bool": descriptor_pb2.FieldDescriptorProto.TYPE_BOOL,
     }
-    for name, fields in (("Setpoint", SETPOINT_FIELDS), ("State", STATE_FIELDS)):
+    for name, fields in MESSAGES:
         msg = fdp.message_type.add(name=name)
         for field, kind, number, _ in fields:
             msg.field.add(
@@ -93,7 +106,7 @@ def liftcli_messages() -> dict[str, Any]:
     pool.Add(fdp)
     return {
         name: message_factory.GetMessageClass(pool.FindMessageTypeByName(f"{PACKAGE}.{name}"))
-        for name in ("Setpoint", "State")
+        for name, _ in MESSAGES
     }
 
 
@@ -115,6 +128,7 @@ def message_class(topic: str) -> Any:
         TOPIC_STATE: lambda: liftcli_messages()["State"],
         TOPIC_TF: lambda: foxglove_messages()["FrameTransform"],
         TOPIC_EVENTS: lambda: foxglove_messages()["Log"],
+        TOPIC_LIMITS: lambda: liftcli_messages()["Limits"],
     }[topic]()
 
 
@@ -128,7 +142,7 @@ def file_descriptor_set(cls: Any) -> bytes:
 def proto_source() -> str:
     """``liftcli/session.proto`` as text, for the docs and the golden-file test."""
     lines = ['syntax = "proto3";', f"package {PACKAGE};", ""]
-    for name, fields in (("Setpoint", SETPOINT_FIELDS), ("State", STATE_FIELDS)):
+    for name, fields in MESSAGES:
         lines.append(f"message {name} {{")
         for field, kind, number, comment in fields:
             note = f"  // {comment}" if comment else ""

@@ -19,6 +19,10 @@ Creation: the file is created exclusively (a recording is never overwritten) and
 fsync-ed before the session starts. If the header or the session's metadata cannot be written
 (a full disk at the start), the file is removed: a session that could not start recording
 leaves nothing behind, rather than a header-less leftover that looks like a session.
+
+A clean finish compacts the file once (:mod:`liftcli.recording.compaction`): large chunks,
+tighter compression, and the Foxglove 3-D figure, written beside the crash-safe file and renamed
+over it only once it reads back whole. If that fails the crash-safe file stays, complete.
 """
 
 from __future__ import annotations
@@ -87,12 +91,14 @@ class FinishReport:
     rebuilt: bool  # it had to be rebuilt after an I/O error
     messages: int
     problem: str = ""
+    compaction: Any = None  # a liftcli.recording.compaction.Compaction after a clean finish
 
 
 class SessionRecorder:
-    """Writes one session to ``path`` (created exclusively: never overwrites)."""
+    """Writes one session to ``path`` (created exclusively: never overwrites); ``compact``
+    False keeps the crash-safe file as it is at a clean finish (for measuring)."""
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, *, compact: bool = True, scene: bool = True) -> None:
         from mcap.well_known import MessageEncoding, SchemaEncoding
         from mcap.writer import CompressionType, Writer
 
@@ -100,6 +106,9 @@ class SessionRecorder:
         self.start_wall_ns = 0
         self._classes = {t: schemas.message_class(t) for t in schemas.TOPICS}
         self._discarded = False
+        self._compact, self._scene = compact, scene
+        self._limits: dict[str, float] | None = None
+        self._last_t_ns = 0
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
@@ -150,6 +159,7 @@ class SessionRecorder:
         self._State = self._classes[schemas.TOPIC_STATE]
         self._Tf = self._classes[schemas.TOPIC_TF]
         self._Log = self._classes[schemas.TOPIC_EVENTS]
+        self._Limits = self._classes[schemas.TOPIC_LIMITS]
 
     def begin(self, start_wall_ns: int, metadata: dict[str, str]) -> None:
         """Session time zero is ``start_wall_ns`` (UTC ns): log time = it + session time.
@@ -171,11 +181,22 @@ class SessionRecorder:
             ) from None
         for cls in self._classes.values():
             cls().SerializeToString()
+        from liftcli.recording.foxglove import limits_fields
+
+        self._limits = limits_fields(metadata)
+        self.limits(0)
+
+    def limits(self, t_ns: int) -> None:
+        """The session's force limits at ``t_ns`` (at the start and at the end: a Plot panel
+        draws the line between them)."""
+        if self._limits is not None:
+            self._add(schemas.TOPIC_LIMITS, t_ns, self._Limits(**self._limits))
 
     # -- messages -----------------------------------------------------------------------
 
     def _add(self, topic: str, t_ns: int, message: Any) -> None:
         self._seq[topic] += 1
+        self._last_t_ns = max(self._last_t_ns, t_ns)
         log_time = self.start_wall_ns + t_ns
         raw = RawMessage(topic, self._seq[topic], log_time, log_time, message.SerializeToString())
         self.count += 1
@@ -303,18 +324,30 @@ class SessionRecorder:
         end = (METADATA_END, dict(end_metadata))
         self._metadata.append(end)
         if self.failure is None:
+            self.limits(self._last_t_ns)
+        if self.failure is None:
             try:
                 self._writer.add_metadata(*end)
                 self._writer.finish()
                 self._fh.flush()
                 os.fsync(self._fh.fileno())
                 self._fh.close()
-                return FinishReport(self.path, True, False, self.count)
             except OSError as exc:
                 self._fail(exc, int((self.failed_at_s or 0.0) * 1e9))
+            else:
+                return self._compacted()
         with contextlib.suppress(OSError):  # what could not be written is in self._kept
             self._fh.close()
         return self._rebuild()
+
+    def _compacted(self) -> FinishReport:
+        """The complete file, compacted if that succeeds (it is kept as written if not)."""
+        if not self._compact:
+            return FinishReport(self.path, True, False, self.count)
+        from liftcli.recording.compaction import compact
+
+        done = compact(self.path, self.count, scene=self._scene)
+        return FinishReport(self.path, True, False, self.count, compaction=done)
 
     def _rebuild(self) -> FinishReport:
         """What reached the disk, plus what was kept in memory, as one complete file."""

@@ -1,0 +1,244 @@
+"""Compacting a cleanly finished recording: large compressed chunks, plus the 3-D scene.
+
+While a session runs, the recorder closes a chunk every 50 ms so that a crash loses little
+(:mod:`liftcli.recording.writer`); those chunks hold 0.15-2.4 KB each and compress poorly. Once
+the session has finished cleanly, :func:`compact` rewrites the file once with chunks of
+:data:`CHUNK_SIZE_BYTES`, zstd tuned for its numbers (:data:`ZSTD_PARAMETERS`), and adds what
+only the whole session gives: the Foxglove 3-D figure (:mod:`liftcli.recording.foxglove`).
+
+Safety: the rewrite goes to a temporary file in the same folder (not named ``*.mcap``, so
+``logs list`` never shows it), is fsync-ed, then read back and checked: complete, every chunk's
+CRC, the same number of messages on every topic as the original plus the scene's, the same
+metadata records. Only then is it renamed over the original (one atomic step) and the folder
+fsync-ed. On any failure the temporary file is removed and the original, complete,
+crash-safe file stays as it was: a compaction never loses a recording.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import secrets
+import time
+import zlib
+from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from liftcli import fileio
+from liftcli.errors import LiftError, RecordingError
+from liftcli.recording.mcapio import ChannelInfo, RawMessage, SchemaInfo, scan
+
+CHUNK_SIZE_BYTES = 4 * 1024 * 1024
+# zstd's optimal parser (btopt) with a small search: the float-heavy payload packs about 20 %
+# tighter than at zstd's default level 3, at about a tenth of level 19's time
+ZSTD_PARAMETERS = {
+    "strategy": 7,  # ZSTD_btopt
+    "window_log": 18,
+    "chain_log": 14,
+    "hash_log": 14,
+    "search_log": 1,
+    "min_match": 3,
+    "target_length": 16,
+}
+
+
+@dataclass(frozen=True)
+class Compaction:
+    path: Path
+    ok: bool  # the file was replaced by its compacted form
+    size_before_bytes: int
+    size_after_bytes: int  # == size_before_bytes when not ok
+    messages: int  # in the file now
+    scene_messages: int  # the 3-D topics' share of them
+    seconds: float
+    problem: str = ""  # why the file was left as it was, or why it has no 3-D scene
+
+
+@contextlib.contextmanager
+def _zstd_tuned() -> Iterator[None]:
+    """mcap's writer compresses each chunk with ``zstandard.compress`` at zstd's default
+    level and takes no setting; for the one final rewrite its module's ``zstandard`` is
+    replaced by one that compresses with :data:`ZSTD_PARAMETERS`, and restored after. If a
+    future mcap calls zstd in another way, this changes nothing (the file is then larger,
+    never wrong)."""
+    import mcap.writer as mcap_writer
+    import zstandard
+
+    if getattr(mcap_writer, "zstandard", None) is not zstandard:
+        yield
+        return
+
+    class _Leveled:
+        def __getattr__(self, name: str) -> Any:
+            return getattr(zstandard, name)
+
+        @staticmethod
+        def compress(data: bytes) -> bytes:
+            params = zstandard.ZstdCompressionParameters(**ZSTD_PARAMETERS)
+            return bytes(zstandard.ZstdCompressor(compression_params=params).compress(data))
+
+    mcap_writer.zstandard = _Leveled()  # type: ignore[assignment]
+    try:
+        yield
+    finally:
+        mcap_writer.zstandard = zstandard
+
+
+def _write(
+    dest: Path,
+    library: str,
+    profile: str,
+    channels: dict[str, ChannelInfo],
+    messages: list[RawMessage],
+    metadata: list[tuple[str, dict[str, str]]],
+) -> None:
+    from mcap.writer import CompressionType, Writer
+
+    fd = os.open(dest, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0), 0o600)
+    with os.fdopen(fd, "wb") as fh, _zstd_tuned():
+        writer = Writer(fh, chunk_size=CHUNK_SIZE_BYTES, compression=CompressionType.ZSTD)
+        writer.start(profile=profile, library=library)
+        schema_ids: dict[SchemaInfo, int] = {}
+        channel_ids: dict[str, int] = {}
+        for topic, ch in channels.items():
+            sid = 0
+            if ch.schema is not None:
+                if ch.schema not in schema_ids:
+                    schema_ids[ch.schema] = writer.register_schema(
+                        ch.schema.name, ch.schema.encoding, ch.schema.data
+                    )
+                sid = schema_ids[ch.schema]
+            channel_ids[topic] = writer.register_channel(
+                topic, ch.message_encoding, sid, ch.metadata
+            )
+        for name, data in metadata:
+            writer.add_metadata(name, data)
+        add = writer.add_message
+        for m in messages:
+            add(channel_ids[m.topic], m.log_time_ns, m.data, m.publish_time_ns, m.sequence)
+        writer.finish()
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+def verify(
+    path: Path, counts: dict[str, int], metadata_names: list[str], library: str = ""
+) -> None:
+    """Read ``path`` back whole: raise :class:`RecordingError` unless it is complete, its
+    summary agrees with its chunks, every chunk's CRC holds, and it holds exactly ``counts``
+    messages per topic and the metadata records ``metadata_names``."""
+    import struct
+
+    import zstandard
+    from mcap.reader import make_reader
+    from mcap.records import Chunk, Metadata
+    from mcap.stream_reader import StreamReader
+
+    got: Counter[int] = Counter()
+    names: list[str] = []
+    with path.open("rb") as fh:
+        summary = make_reader(fh).get_summary()
+        if summary is None or summary.statistics is None:
+            raise RecordingError(f"{path}: no summary")
+        fh.seek(0)
+        for record in StreamReader(fh, emit_chunks=True).records:
+            if isinstance(record, Metadata):
+                names.append(record.name)
+            if not isinstance(record, Chunk):
+                continue
+            data = record.data
+            if record.compression == "zstd":
+                data = zstandard.ZstdDecompressor().decompress(
+                    data, max_output_size=record.uncompressed_size
+                )
+            elif record.compression:
+                raise RecordingError(f"{path}: unexpected chunk compression {record.compression}")
+            if len(data) != record.uncompressed_size or zlib.crc32(data) != record.uncompressed_crc:
+                raise RecordingError(f"{path}: a chunk does not match its CRC")
+            offset = 0
+            while offset < len(data):
+                opcode, length = struct.unpack_from("<BQ", data, offset)
+                if opcode == 0x05:  # a message: its channel id is its first field
+                    got[struct.unpack_from("<H", data, offset + 9)[0]] += 1
+                offset += 9 + length
+            if offset != len(data):
+                raise RecordingError(f"{path}: a chunk's last record is cut off")
+    topics = {cid: ch.topic for cid, ch in summary.channels.items()}
+    by_topic = {topics[c]: n for c, n in got.items()}
+    stats = {topics[c]: n for c, n in summary.statistics.channel_message_counts.items() if n}
+    if by_topic != counts or stats != counts:
+        raise RecordingError(
+            f"{path}: reads back {by_topic} (summary {stats}) messages, not {counts}"
+        )
+    if sorted(names) != sorted(metadata_names):
+        raise RecordingError(f"{path}: metadata {names} instead of {metadata_names}")
+
+
+def compact(
+    path: str | Path, expected_messages: int | None = None, *, scene: bool = True
+) -> Compaction:
+    """Rewrite the complete recording ``path`` with large chunks (and, with ``scene``, the
+    3-D topics); see the module's docstring. Never raises for what it finds in the file: a
+    file it cannot compact is left as it was and the reason returned."""
+    start = time.perf_counter()
+    p = Path(path)
+    try:
+        size_before = p.stat().st_size
+    except OSError as exc:
+        return Compaction(p, False, 0, 0, 0, 0, 0.0, f"cannot read it: {fileio.reason(exc)}")
+
+    def left(problem: str, n: int = 0) -> Compaction:
+        took = time.perf_counter() - start
+        return Compaction(p, False, size_before, size_before, n, 0, took, problem)
+
+    try:
+        found = scan(p)
+    except RecordingError as exc:
+        return left(str(exc))
+    if not found.complete:
+        return left(f"the file is not complete ({found.problem})", len(found.messages))
+    if expected_messages is not None and len(found.messages) != expected_messages:
+        return left(
+            f"it holds {len(found.messages)} messages where {expected_messages} were recorded",
+            len(found.messages),
+        )
+    channels = dict(found.channels)
+    messages = list(found.messages)
+    note = ""
+    added: list[RawMessage] = []
+    if scene:
+        from liftcli.recording.foxglove import scene_from_recording
+
+        try:
+            extra_channels, added = scene_from_recording(found)
+        except (LiftError, ValueError, KeyError, TypeError) as exc:
+            note = f"no 3-D scene: {exc}"
+        else:
+            channels.update(extra_channels)
+            messages.extend(added)
+    messages.sort(key=lambda m: m.log_time_ns)  # stable: equal times keep the file's order
+    counts = dict(Counter(m.topic for m in messages))
+    tmp = p.parent / f".{p.name}.{secrets.token_hex(6)}.compacting"
+    try:
+        _write(tmp, found.library, found.profile, channels, messages, found.metadata)
+        verify(tmp, counts, [name for name, _ in found.metadata])
+        size_after = tmp.stat().st_size
+        os.replace(tmp, p)
+        fileio.fsync_folder(p.parent)
+    except (OSError, RecordingError, ValueError) as exc:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        why = fileio.reason(exc) if isinstance(exc, OSError) else str(exc)
+        return left(
+            f"the compacted copy failed ({why}); the recording is kept as written",
+            len(found.messages),
+        )
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    took = time.perf_counter() - start
+    return Compaction(p, True, size_before, size_after, len(messages), len(added), took, note)

@@ -1,0 +1,283 @@
+"""Foxglove: the 3-D figure in a finished recording, the /limits topic, the shipped layout.
+
+Everything is read back from a real mock session with the ``mcap`` library and its Protobuf
+decoder (the schemas stored in the file, not liftcli's classes), as Foxglove reads it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from conftest import BUNDLED_PROFILES
+
+from liftcli.recording import foxglove, schemas
+from liftcli.replay.figure import ARROW_M_PER_N, Ball, Capsule, Slab, force_colors
+from liftcli.replay.session import read_session, session_scene
+from liftcli.session.runner import SessionRequest, run_session
+
+LAYOUT = Path(foxglove.__file__).resolve().parents[1] / "data" / "foxglove-layout.json"
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("fox") / "lift.mcap"
+    result = run_session(
+        SessionRequest(
+            "demo", profiles_folder=BUNDLED_PROFILES, duration_s=15.0, speed="max", out=out
+        )
+    )
+    assert result.outcome == "completed" and result.recording_ok
+    return out
+
+
+@pytest.fixture(scope="module")
+def decoded(recording: Path) -> dict[str, list[tuple[int, Any]]]:
+    """{topic: [(log time ns, message)]}, decoded with the schemas in the file."""
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    out: dict[str, list[tuple[int, Any]]] = defaultdict(list)
+    with recording.open("rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for _, channel, message, proto in reader.iter_decoded_messages(log_time_order=True):
+            out[channel.topic].append((message.log_time, proto))
+    return dict(out)
+
+
+@pytest.fixture(scope="module")
+def schema_names(recording: Path) -> dict[str, str]:
+    from mcap.reader import make_reader
+
+    with recording.open("rb") as fh:
+        summary = make_reader(fh).get_summary()
+    assert summary is not None
+    return {ch.topic: summary.schemas[ch.schema_id].name for ch in summary.channels.values()}
+
+
+def _transforms(decoded: dict[str, list[tuple[int, Any]]]) -> list[tuple[int, Any]]:
+    """Every FrameTransform in the file, from FrameTransform and FrameTransforms topics."""
+    out = []
+    for messages in decoded.values():
+        for t, msg in messages:
+            name = msg.DESCRIPTOR.full_name
+            if name == "foxglove.FrameTransform":
+                out.append((t, msg))
+            elif name == "foxglove.FrameTransforms":
+                out.extend((t, tf) for tf in msg.transforms)
+    return out
+
+
+# -- the layout ---------------------------------------------------------------------------------
+
+
+def _panel_ids(node: Any) -> list[str]:
+    if isinstance(node, str):
+        return [node]
+    return _panel_ids(node["first"]) + _panel_ids(node["second"])
+
+
+def _field(message: Any, path: str) -> Any:
+    """``message.a.b`` by field names, failing on a name the schema does not have."""
+    value = message
+    for name in path.split("."):
+        assert name in value.DESCRIPTOR.fields_by_name, f"{value.DESCRIPTOR.full_name}: no {name}"
+        value = getattr(value, name)
+    return value
+
+
+def test_the_layout_names_only_topics_and_fields_a_recording_has(
+    decoded: dict[str, list[tuple[int, Any]]], schema_names: dict[str, str]
+) -> None:
+    layout = json.loads(LAYOUT.read_text(encoding="utf-8"))
+    config = layout["configById"]
+    assert sorted(_panel_ids(layout["layout"])) == sorted(config)
+    kinds = defaultdict(list)
+    for panel_id, panel in config.items():
+        kinds[panel_id.split("!")[0]].append(panel)
+    assert {"3D", "Plot", "RosOut"} <= set(kinds)
+
+    plotted = set()
+    for panel in kinds["Plot"]:
+        for entry in panel["paths"]:
+            topic, _, field = entry["value"].partition(".")
+            assert topic in decoded, f"layout plots {topic}, which the recording lacks"
+            values = [_field(msg, field) for _, msg in decoded[topic]]
+            assert all(isinstance(v, float) and math.isfinite(v) for v in values), entry
+            plotted.add(entry["value"])
+    for axis in ("x_m", "y_m", "alpha_deg"):  # setpoint against measured
+        assert {f"/setpoint.{axis}", f"/state.{axis}"} <= plotted
+    forces = {f"/state.{f}" for f in ("chest_n", "armpit_n", "foot_x_n", "foot_y_n")}
+    limits = {f"/limits.{f[0]}" for f in schemas.LIMITS_FIELDS}
+    assert forces | limits <= plotted
+
+    (three_d,) = kinds["3D"]
+    frames = {tf.child_frame_id for _, tf in _transforms(decoded)}
+    frames |= {tf.parent_frame_id for _, tf in _transforms(decoded)}
+    assert three_d["followTf"] in frames
+    for topic in three_d["topics"]:
+        assert schema_names.get(topic) == "foxglove.SceneUpdate", topic
+    # every SceneUpdate topic of the recording is shown
+    assert {t for t, s in schema_names.items() if s == "foxglove.SceneUpdate"} == set(
+        three_d["topics"]
+    )
+    (log,) = kinds["RosOut"]
+    assert schema_names[log["topicToRender"]] == "foxglove.Log"
+    assert decoded[log["topicToRender"]]
+
+
+# -- the scene ----------------------------------------------------------------------------------
+
+
+def test_every_entity_hangs_on_a_frame_whose_chain_reaches_the_robot(
+    decoded: dict[str, list[tuple[int, Any]]],
+) -> None:
+    parent: dict[str, str] = {}
+    for _, tf in _transforms(decoded):
+        assert parent.setdefault(tf.child_frame_id, tf.parent_frame_id) == tf.parent_frame_id
+    assert schemas.ROBOT_FRAME not in parent  # the root
+    entities = [
+        e
+        for topic in (foxglove.TOPIC_FIGURE_SCENE, foxglove.TOPIC_FIGURE_MOVING)
+        for _, update in decoded[topic]
+        for e in update.entities
+    ]
+    assert entities
+    for entity in entities:
+        assert entity.frame_locked and entity.lifetime.seconds == entity.lifetime.nanos == 0
+        frame, hops = entity.frame_id, 0
+        assert frame in parent, f"entity {entity.id}: frame {frame} is not in the transforms"
+        while frame != schemas.ROBOT_FRAME:
+            frame, hops = parent[frame], hops + 1
+            assert hops < 10
+    assert len(decoded[foxglove.TOPIC_FIGURE_SCENE]) == 1  # the static geometry, once
+
+
+def test_the_scene_is_the_replay_figure_part_by_part(
+    recording: Path, decoded: dict[str, list[tuple[int, Any]]]
+) -> None:
+    figure = session_scene(read_session(recording)).figure
+    (static,) = [u for _, u in decoded[foxglove.TOPIC_FIGURE_SCENE]]
+    by_id = {e.id: e for e in static.entities}
+    moving_ids = {e.id for _, u in decoded[foxglove.TOPIC_FIGURE_MOVING] for e in u.entities}
+    for part in figure.parts:
+        assert part.path in by_id or part.path in moving_ids, part.path
+        if part.path not in by_id:
+            continue
+        entity = by_id[part.path]
+        caps = sum(isinstance(s, Capsule) for s in part.shapes)
+        balls = sum(isinstance(s, Ball) for s in part.shapes)
+        assert len(entity.cubes) == sum(isinstance(s, Slab) for s in part.shapes)
+        assert len(entity.spheres) == balls + 2 * caps
+        assert len(entity.cylinders) <= caps
+        expected_frame = part.path if part.motion is not None else foxglove.FIGURE_FRAME
+        assert entity.frame_id == expected_frame
+    assert foxglove.FORCE_ENTITY in moving_ids
+
+
+def test_frames_move_at_the_reduced_rate_and_follow_the_figure(
+    recording: Path, decoded: dict[str, list[tuple[int, Any]]]
+) -> None:
+    tfs = decoded[foxglove.TOPIC_FIGURE_TF]
+    states = decoded[schemas.TOPIC_STATE]
+    gaps_s = np.diff(np.array([t for t, _ in tfs], dtype=np.int64)) * 1e-9
+    # 25 Hz from the 100 Hz states (every 4th), and the last state besides
+    assert gaps_s[:-1] == pytest.approx(1.0 / foxglove.FIGURE_RATE_HZ, abs=1e-6)
+    assert 0 < gaps_s[-1] <= 1.0 / foxglove.FIGURE_RATE_HZ + 1e-6
+    assert len(tfs) <= len(states) / 3
+    assert tfs[-1][0] == states[-1][0]
+    # the calf's frame at its last message: the replay figure's calf at that time
+    rec = read_session(recording)
+    figure = session_scene(rec).figure
+    start_ns = int(rec.session["start_wall_ns"])
+    t_last = (tfs[-1][0] - start_ns) * 1e-9
+    i = int(np.argmin(np.abs(figure.t_s - t_last)))
+    calf = figure.part("person/calf").motion
+    assert calf is not None
+    (tf,) = [tf for tf in tfs[-1][1].transforms if tf.child_frame_id == "person/calf"]
+    assert tf.parent_frame_id == foxglove.FIGURE_FRAME
+    assert tf.translation.x == pytest.approx(calf.origin_m[i, 0], abs=2e-4)
+    assert tf.translation.y == pytest.approx(calf.origin_m[i, 1], abs=2e-4)
+    assert 2 * math.atan2(tf.rotation.z, tf.rotation.w) == pytest.approx(
+        calf.angle_rad[i], abs=1e-3
+    )
+
+
+def test_the_figure_frame_puts_the_sagittal_plane_upright() -> None:
+    qx, qy, qz, qw = foxglove.FIGURE_IN_ROBOT_XYZW
+    # rotate the figure's (x, y, 0) into the robot frame: (x, 0, y), as /tf puts the holder
+    v = np.array([0.3, 1.1, 0.0])
+    u = np.array([qx, qy, qz])
+    rotated = v + 2 * np.cross(u, np.cross(u, v) + qw * v)
+    assert rotated == pytest.approx([0.3, 0.0, 1.1])
+
+
+def test_the_chest_force_arrow_is_scaled_and_coloured_against_its_limit(
+    recording: Path, decoded: dict[str, list[tuple[int, Any]]]
+) -> None:
+    limit = json.loads(read_session(recording).session["safety_limits"])["chest_n"]
+    states = decoded[schemas.TOPIC_STATE]
+    chest_at = {t: s.chest_n for t, s in states}
+    checked = 0
+    for t, update in decoded[foxglove.TOPIC_FIGURE_MOVING]:
+        (entity,) = [e for e in update.entities if e.id == foxglove.FORCE_ENTITY]
+        chest = chest_at[t]
+        (kv,) = entity.metadata
+        assert kv.value == f"{chest:.0f} N (limit {limit:.0f} N)"
+        if chest <= 0:
+            continue
+        (arrow,) = entity.arrows
+        assert arrow.shaft_length + arrow.head_length == pytest.approx(
+            chest * ARROW_M_PER_N, abs=3e-4
+        )
+        rgb = force_colors(np.array([chest]), limit)[0]
+        got = [round(c * 255) for c in (arrow.color.r, arrow.color.g, arrow.color.b)]
+        assert got == rgb.tolist()
+        checked += 1
+    assert checked > 100
+
+
+def test_limits_are_plottable_from_the_start_to_the_end(
+    recording: Path, decoded: dict[str, list[tuple[int, Any]]]
+) -> None:
+    meta = read_session(recording).session
+    want = json.loads(meta["safety_limits"])
+    limits = decoded[schemas.TOPIC_LIMITS]
+    assert len(limits) == 2
+    (t0, first), (t1, last) = limits
+    assert t0 == int(meta["start_wall_ns"])
+    assert t1 == max(t for msgs in decoded.values() for t, _ in msgs)
+    for msg in (first, last):
+        assert msg.chest_n == want["chest_n"] and msg.armpit_n == want["armpit_n"]
+        assert msg.chest_floor_n == want["chest_floor_n"]
+        assert msg.force_floor_n == -5.0
+
+
+def test_shapes_become_primitives_of_the_right_size() -> None:
+    from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
+
+    entity = SceneEntity()
+    foxglove.add_shapes(
+        entity,
+        [
+            Capsule((0.0, 0.0, 0.0), (0.0, 0.5, 0.0), 0.05, (10, 20, 30)),
+            Ball((1.0, 2.0, 3.0), 0.1, (0, 0, 0)),
+            Slab((0.5, 0.0, 0.0), (0.5, 0.02, 0.04), (255, 255, 255)),
+        ],
+    )
+    (cyl,) = entity.cylinders
+    assert (cyl.size.x, cyl.size.y, cyl.size.z) == pytest.approx((0.1, 0.1, 0.5))
+    assert (cyl.pose.position.x, cyl.pose.position.y) == pytest.approx((0.0, 0.25))
+    # the cylinder's axis (+z) turned onto +y: a quarter turn about -x
+    q = cyl.pose.orientation
+    assert (q.x, q.y, q.z, q.w) == pytest.approx((-math.sqrt(0.5), 0, 0, math.sqrt(0.5)), abs=1e-4)
+    assert len(entity.spheres) == 3
+    assert entity.spheres[2].size.x == pytest.approx(0.2)
+    (cube,) = entity.cubes
+    assert (cube.size.x, cube.size.y, cube.size.z) == pytest.approx((1.0, 0.04, 0.08))
+    assert cube.color.a == 1.0 and cyl.color.r == pytest.approx(10 / 255)
