@@ -363,3 +363,166 @@ def test_the_recover_command_is_quoted_for_a_shell() -> None:
     assert recover_command(Path("logs/demo/a.mcap")) == "liftcli logs recover logs/demo/a.mcap"
     tricky = Path("/data/it's a $HOME; rm -rf ~.mcap")
     assert shlex.split(recover_command(tricky)) == ["liftcli", "logs", "recover", str(tricky)]
+
+
+# -- compaction on a clean finish ---------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def crash_safe_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The same 15 s session as ``session_file``, left as the crash-safe recorder wrote it."""
+    import functools
+
+    import liftcli.recording.writer as writer
+
+    out = tmp_path_factory.mktemp("raw") / "lift.mcap"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(writer, "SessionRecorder", functools.partial(SessionRecorder, compact=False))
+        result = run_session(
+            SessionRequest(
+                "demo", profiles_folder=BUNDLED_PROFILES, duration_s=15.0, speed="max", out=out
+            )
+        )
+    assert result.outcome == "completed" and result.recording_ok
+    return out
+
+
+def _chunk_count(path: Path) -> int:
+    from mcap.reader import make_reader
+
+    with path.open("rb") as fh:
+        summary = make_reader(fh).get_summary()
+    assert summary is not None
+    return len(summary.chunk_indexes)
+
+
+@pytest.mark.parametrize("scene", [False, True])
+def test_compaction_makes_the_file_smaller_and_keeps_every_message(
+    crash_safe_file: Path, tmp_path: Path, scene: bool
+) -> None:
+    from liftcli.recording.compaction import compact
+
+    path = tmp_path / "lift.mcap"
+    path.write_bytes(crash_safe_file.read_bytes())
+    before = scan(path)
+    assert _chunk_count(path) > 100  # flushed every 50 ms
+    done = compact(path, len(before.messages), scene=scene)
+    assert done.ok, done.problem
+    after = scan(path)
+    assert after.complete and _chunk_count(path) <= 2
+    assert done.size_after_bytes == path.stat().st_size
+    # the crash-safe file's every message, byte for byte, and its metadata
+    old = {(m.topic, m.sequence): m for m in before.messages}
+    new = {(m.topic, m.sequence): m for m in after.messages if m.topic in before.channels}
+    assert new == old
+    assert after.metadata == before.metadata
+    assert (len(after.messages) - len(before.messages) > 0) == scene == (done.scene_messages > 0)
+    shrink = 1 - done.size_after_bytes / done.size_before_bytes
+    # at least 20 % smaller; with the 3-D scene, still smaller than the crash-safe file
+    assert shrink >= (0.15 if scene else 0.25), shrink
+    assert oct(path.stat().st_mode & 0o777) == "0o600"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["lift.mcap"]  # no temporary left
+
+
+def test_a_finished_session_is_compacted_with_its_scene(session_file: Path) -> None:
+    found = scan(session_file)
+    assert found.complete and _chunk_count(session_file) <= 2
+    assert {"/figure/tf", "/figure/scene", "/figure/moving"} <= set(found.channels)
+
+
+@pytest.mark.parametrize("failure", ["write", "verify", "rename"])
+def test_a_failed_compaction_keeps_the_recording_as_written(
+    crash_safe_file: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, failure: str
+) -> None:
+    import liftcli.recording.compaction as compaction
+
+    path = tmp_path / "lift.mcap"
+    original = crash_safe_file.read_bytes()
+    path.write_bytes(original)
+    real_write = compaction._write
+
+    def full_disk(dest: Path, *args: Any) -> None:
+        real_write(dest, *args)
+        raise OSError(28, "No space left on device")
+
+    def bad_copy(*args: Any) -> None:
+        raise RecordingError("reads back 3 messages")
+
+    def no_rename(*args: Any) -> None:
+        raise OSError(5, "Input/output error")
+
+    if failure == "write":
+        monkeypatch.setattr(compaction, "_write", full_disk)
+    elif failure == "verify":
+        monkeypatch.setattr(compaction, "verify", bad_copy)
+    else:
+        monkeypatch.setattr(compaction.os, "replace", no_rename)
+    done = compaction.compact(path)
+    assert not done.ok and "kept as written" in done.problem
+    assert path.read_bytes() == original
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["lift.mcap"]
+
+
+def test_a_recorder_whose_compaction_fails_still_reports_a_complete_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import liftcli.recording.compaction as compaction
+
+    monkeypatch.setattr(compaction, "verify", lambda *a: (_ for _ in ()).throw(RecordingError("x")))
+    rec = _record(tmp_path / "s.mcap", 30)
+    path = rec.path
+    found = scan(path)
+    assert found.complete and _chunk_count(path) > 1  # the crash-safe file, complete
+    assert len([m for m in found.messages if m.topic == "/state"]) == 30
+
+
+def test_compaction_leaves_an_incomplete_file_alone(tmp_path: Path) -> None:
+    from liftcli.recording.compaction import compact
+
+    live = _record(tmp_path / "live.mcap", 40, finish=False)
+    cut = _killed_copy(live, tmp_path / "killed.mcap")
+    data = cut.read_bytes()
+    done = compact(cut)
+    assert not done.ok and "not complete" in done.problem
+    assert cut.read_bytes() == data
+
+
+def test_verification_catches_a_damaged_chunk(crash_safe_file: Path, tmp_path: Path) -> None:
+    from liftcli.recording.compaction import compact, verify
+
+    path = tmp_path / "lift.mcap"
+    path.write_bytes(crash_safe_file.read_bytes())
+    assert compact(path, scene=False).ok
+    found = scan(path)
+    counts: dict[str, int] = {}
+    for m in found.messages:
+        counts[m.topic] = counts.get(m.topic, 0) + 1
+    names = [n for n, _ in found.metadata]
+    verify(path, counts, names)
+    with pytest.raises(RecordingError, match="not"):
+        verify(path, {**counts, "/state": counts["/state"] + 1}, names)
+    data = path.read_bytes()
+    for at in (len(data) // 3, len(data) // 5):  # inside the one chunk
+        damaged = bytearray(data)
+        damaged[at] ^= 0xFF
+        path.write_bytes(bytes(damaged))
+        with pytest.raises(RecordingError, match=r"does not match its CRC|does not decompress"):
+            verify(path, counts, names)
+
+
+def test_rerun_does_not_flag_a_compacted_recording_for_chunk_excess(
+    session_file: Path, tmp_path: Path
+) -> None:
+    rrd = tmp_path / "lift.rrd"
+    convert = subprocess.run(
+        [str(RERUN_CLI), "mcap", "convert", str(session_file), "-o", str(rrd)],
+        capture_output=True, text=True, timeout=120, check=False,
+    )  # fmt: skip
+    assert convert.returncode == 0, convert.stderr[-2000:]
+    stats = subprocess.run(
+        [str(RERUN_CLI), "rrd", "stats", str(rrd)],
+        capture_output=True, text=True, timeout=120, check=False,
+    )  # fmt: skip
+    assert stats.returncode == 0, stats.stderr[-2000:]
+    text = stats.stdout + stats.stderr
+    assert "Optimization check" in text and "unoptimized" not in text, text[-1500:]

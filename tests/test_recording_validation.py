@@ -257,7 +257,7 @@ def test_text_from_a_recording_never_reaches_the_terminal_raw(
 
 def _small_recording(path: Path) -> Path:
     """A real recording of 20 cycles: a few chunks, their indexes, the summary, the footer."""
-    rec = SessionRecorder(path)
+    rec = SessionRecorder(path, compact=False)  # the crash-safe form, as a crash leaves it
     rec.begin(1_700_000_000_000_000_000, {"profile_id": "demo"})
     rec.event(0, "info", "start")
     for k in range(20):

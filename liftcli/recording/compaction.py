@@ -151,9 +151,12 @@ def verify(
                 continue
             data = record.data
             if record.compression == "zstd":
-                data = zstandard.ZstdDecompressor().decompress(
-                    data, max_output_size=record.uncompressed_size
-                )
+                try:
+                    data = zstandard.ZstdDecompressor().decompress(
+                        data, max_output_size=record.uncompressed_size
+                    )
+                except zstandard.ZstdError as exc:
+                    raise RecordingError(f"{path}: a chunk does not decompress ({exc})") from None
             elif record.compression:
                 raise RecordingError(f"{path}: unexpected chunk compression {record.compression}")
             if len(data) != record.uncompressed_size or zlib.crc32(data) != record.uncompressed_crc:
@@ -214,8 +217,8 @@ def compact(
 
         try:
             extra_channels, added = scene_from_recording(found)
-        except (LiftError, ValueError, KeyError, TypeError) as exc:
-            note = f"no 3-D scene: {exc}"
+        except Exception as exc:  # the scene is an extra: never lose the file to it
+            note = f"no 3-D scene: {exc if isinstance(exc, LiftError) else repr(exc)}"
         else:
             channels.update(extra_channels)
             messages.extend(added)
@@ -228,10 +231,13 @@ def compact(
         size_after = tmp.stat().st_size
         os.replace(tmp, p)
         fileio.fsync_folder(p.parent)
-    except (OSError, RecordingError, ValueError) as exc:
+    except Exception as exc:  # whatever went wrong, the original stays
         with contextlib.suppress(OSError):
             os.unlink(tmp)
-        why = fileio.reason(exc) if isinstance(exc, OSError) else str(exc)
+        if isinstance(exc, OSError):
+            why = fileio.reason(exc)
+        else:
+            why = str(exc) if isinstance(exc, LiftError) else repr(exc)
         return left(
             f"the compacted copy failed ({why}); the recording is kept as written",
             len(found.messages),
