@@ -175,8 +175,13 @@ def test_the_scene_is_the_replay_figure_part_by_part(
         assert len(entity.cubes) == sum(isinstance(s, Slab) for s in part.shapes)
         assert len(entity.spheres) == balls + 2 * caps
         assert len(entity.cylinders) <= caps
-        expected_frame = part.path if part.motion is not None else foxglove.FIGURE_FRAME
-        assert entity.frame_id == expected_frame
+        if part.motion is None:
+            assert entity.frame_id == foxglove.FIGURE_FRAME
+        else:  # its own frame, or that of a part that moves exactly as it does
+            host = figure.part(entity.frame_id).motion
+            assert host is not None
+            assert np.array_equal(host.origin_m, part.motion.origin_m)
+            assert np.array_equal(host.angle_rad, part.motion.angle_rad)
     assert foxglove.FORCE_ENTITY in moving_ids
 
 

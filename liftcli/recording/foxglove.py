@@ -49,8 +49,8 @@ FORCE_ENTITY = "chest_force"
 ARROW_SHAFT_DIAMETER_M = 0.02
 ARROW_HEAD_DIAMETER_M = 0.045
 ARROW_HEAD_LENGTH_M = 0.05
-LENGTH_STEP_M = 2.0**-13  # 0.12 mm: positions and lengths are written to this step
-UNIT_STEP = 2.0**-14  # quaternion components
+LENGTH_STEP_M = 2.0**-12  # 0.24 mm: positions and lengths are written to this step
+UNIT_STEP = 2.0**-13  # quaternion components
 # the figure's axes (x, y up, z lateral) onto the robot frame's (x, -y lateral, z up): +90 deg
 # about x, so that a figure point (x, y, 0) is (x, 0, y), as /tf puts the chest holder
 FIGURE_IN_ROBOT_XYZW = (math.sin(math.pi / 4), 0.0, 0.0, math.cos(math.pi / 4))
@@ -162,6 +162,22 @@ def add_shapes(entity: Any, shapes: Iterable[Any]) -> None:
             raise TypeError(f"unknown shape {type(shape).__name__}")
 
 
+def part_frames(parts: Iterable[Any]) -> dict[str, str]:
+    """The frame each part is drawn in: ``figure`` for a fixed part, its own path for a moving
+    one, or the path of the first part that moves exactly as it does (origin and angle in every
+    frame; the out-of-reach marker rides on the torso's frame), so no frame is written twice."""
+    out: dict[str, str] = {}
+    seen: dict[bytes, str] = {}
+    for part in parts:
+        m = part.motion
+        if m is None:
+            out[part.path] = FIGURE_FRAME
+            continue
+        key = np.asarray(m.origin_m, float).tobytes() + np.asarray(m.angle_rad, float).tobytes()
+        out[part.path] = seen.setdefault(key, part.path)
+    return out
+
+
 def figure_messages(
     figure: Any, log_ns: np.ndarray
 ) -> tuple[dict[str, ChannelInfo], list[RawMessage]]:
@@ -187,6 +203,7 @@ def figure_messages(
         return {}, out
     t0 = int(log_ns[0])
     moving = [p for p in figure.parts if p.motion is not None]
+    frame_of = part_frames(figure.parts)
     dynamic = [p for p in moving if p.motion.stretch is not None or p.motion.visible is not None]
     dynamic_paths = {p.path for p in dynamic}
 
@@ -196,7 +213,7 @@ def figure_messages(
         if part.path in dynamic_paths:
             continue
         entity = static.entities.add(
-            frame_id=part.path if part.motion is not None else FIGURE_FRAME,
+            frame_id=frame_of[part.path],
             id=part.path,
             frame_locked=True,
         )
@@ -214,6 +231,8 @@ def figure_messages(
     msg = FrameTransforms()
     tfs, columns = [], []
     for p in moving:
+        if frame_of[p.path] != p.path:
+            continue  # moves exactly as an earlier part: drawn in that part's frame
         tfs.append(msg.transforms.add(parent_frame_id=FIGURE_FRAME, child_frame_id=p.path))
         origin = quantized(np.asarray(p.motion.origin_m, float), LENGTH_STEP_M)
         half = 0.5 * np.asarray(p.motion.angle_rad, float)
@@ -251,7 +270,7 @@ def figure_messages(
         msg = SceneUpdate()
         for part in dynamic:
             m = part.motion
-            entity = msg.entities.add(frame_id=part.path, id=part.path, frame_locked=True)
+            entity = msg.entities.add(frame_id=frame_of[part.path], id=part.path, frame_locked=True)
             entity.timestamp.seconds, entity.timestamp.nanos = secs_l[i], nanos_l[i]
             if m.visible is None or bool(m.visible[i]):
                 stretch = 1.0 if m.stretch is None else float(m.stretch[i])
