@@ -286,3 +286,32 @@ def test_shapes_become_primitives_of_the_right_size() -> None:
     (cube,) = entity.cubes
     assert (cube.size.x, cube.size.y, cube.size.z) == pytest.approx((1.0, 0.04, 0.08))
     assert cube.color.a == 1.0 and cyl.color.r == pytest.approx(10 / 255)
+
+
+def test_a_recovered_recording_gets_the_figure_of_what_was_kept(tmp_path: Path) -> None:
+    import functools
+
+    import liftcli.recording.writer as writer
+    from liftcli.recording.mcapio import scan
+    from liftcli.recording.recovery import recover
+
+    out = tmp_path / "raw.mcap"
+    with pytest.MonkeyPatch.context() as mp:  # the crash-safe file, as a crash leaves it
+        mp.setattr(
+            writer, "SessionRecorder", functools.partial(writer.SessionRecorder, compact=False)
+        )
+        run_session(
+            SessionRequest(
+                "demo", profiles_folder=BUNDLED_PROFILES, duration_s=15.0, speed="max", out=out
+            )
+        )
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(out.read_bytes()[: out.stat().st_size // 2])
+    report = recover(cut)
+    found = scan(report.out)
+    states = [m for m in found.messages if m.topic == schemas.TOPIC_STATE]
+    assert report.kept_total == sum(report.kept.values())
+    assert foxglove.TOPIC_FIGURE_TF not in report.kept  # the figure is not "kept" data
+    tfs = [m for m in found.messages if m.topic == foxglove.TOPIC_FIGURE_TF]
+    assert len(tfs) >= len(states) // 4 and tfs[-1].log_time_ns == states[-1].log_time_ns
+    assert {foxglove.TOPIC_FIGURE_SCENE, foxglove.TOPIC_FIGURE_MOVING} <= set(found.channels)

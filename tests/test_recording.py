@@ -424,10 +424,17 @@ def test_compaction_makes_the_file_smaller_and_keeps_every_message(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["lift.mcap"]  # no temporary left
 
 
-def test_a_finished_session_is_compacted_with_its_scene(session_file: Path) -> None:
+def test_a_finished_session_is_compacted_with_its_scene(session_file: Path, tmp_path: Path) -> None:
     found = scan(session_file)
     assert found.complete and _chunk_count(session_file) <= 2
     assert {"/figure/tf", "/figure/scene", "/figure/moving"} <= set(found.channels)
+    # its end record comes after the messages, as the recorder wrote it: a copy cut short
+    # does not claim an end it lacks
+    data = session_file.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    assert scan(cut).metadata_named(METADATA_START) is not None
+    assert scan(cut).metadata_named(METADATA_END) is None
 
 
 @pytest.mark.parametrize("failure", ["write", "verify", "rename"])

@@ -39,6 +39,21 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="module")
+def crash_safe(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The session as the recorder writes it while it runs (a finished one is compacted):
+    what a crash cuts short."""
+    import functools
+
+    import liftcli.recording.writer as writer
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(
+            writer, "SessionRecorder", functools.partial(writer.SessionRecorder, compact=False)
+        )
+        return run_session(tmp_path_factory.mktemp("raw") / "demo.mcap")
+
+
+@pytest.fixture(scope="module")
 def stopped(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return run_session(tmp_path_factory.mktemp("rec") / "stop.mcap", "--fault", "chest-spike@3")
 
@@ -126,8 +141,10 @@ def test_vectorised_decoder_reads_what_protobuf_writes(rows: list[tuple]) -> Non
         assert mcapfast._decode_wire(buf, starts[:1], lengths[:1] - 1, fields, names) is None
 
 
-def test_truncated_recording_keeps_what_was_whole(recording: Path, tmp_path: Path) -> None:
-    data = recording.read_bytes()
+def test_truncated_recording_keeps_what_was_whole(
+    recording: Path, crash_safe: Path, tmp_path: Path
+) -> None:
+    data = crash_safe.read_bytes()
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[: len(data) // 2])
     rec = read_session(cut)
@@ -200,12 +217,12 @@ def test_session_scene(recording: Path, stopped: Path) -> None:
     assert (sfig.chest_force.rgb[over] == (220, 30, 30)).all()
 
 
-def test_list_sessions(recording: Path, stopped: Path, tmp_path: Path) -> None:
+def test_list_sessions(recording: Path, crash_safe: Path, stopped: Path, tmp_path: Path) -> None:
     folder = tmp_path / "logs"
     (folder / "demo").mkdir(parents=True)
     for p in (recording, stopped):
         (folder / "demo" / p.name).write_bytes(p.read_bytes())
-    data = recording.read_bytes()
+    data = crash_safe.read_bytes()
     (folder / "demo" / "cut.mcap").write_bytes(data[: len(data) // 2])
     (folder / "junk.mcap").write_text("not mcap")
     entries = {e.path.name: e for e in list_sessions(folder)}

@@ -114,11 +114,16 @@ def _write(
             channel_ids[topic] = writer.register_channel(
                 topic, ch.message_encoding, sid, ch.metadata
             )
-        for name, data in metadata:
+        # the session's start before the messages, its end (and any later record) after them,
+        # as the recorder wrote them: a copy cut short never claims an end it lacks
+        for name, data in metadata[:1]:
             writer.add_metadata(name, data)
         add = writer.add_message
         for m in messages:
             add(channel_ids[m.topic], m.log_time_ns, m.data, m.publish_time_ns, m.sequence)
+        writer.flush()  # the last chunk on disk before the end record (not after it)
+        for name, data in metadata[1:]:
+            writer.add_metadata(name, data)
         writer.finish()
         fh.flush()
         os.fsync(fh.fileno())

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from liftcli.errors import RecordingError
-from liftcli.recording.mcapio import MAGIC, scan, write_indexed
+from liftcli.recording.mcapio import MAGIC, ChannelInfo, RawMessage, Scan, scan, write_indexed
 from liftcli.recording.writer import METADATA_END, METADATA_RECOVERY, library_id
 
 
@@ -67,13 +67,25 @@ def _check_replaceable(src: Path, dest: Path) -> None:
             raise RecordingError(f"{dest} is a recording; {never}")
 
 
+def _scene(found: Scan) -> tuple[dict[str, ChannelInfo], list[RawMessage]]:
+    """The Foxglove 3-D figure of what was kept (:mod:`liftcli.recording.foxglove`), or
+    nothing if the recording does not say enough: the figure never stops a recovery."""
+    from liftcli.recording.foxglove import scene_from_recording
+
+    try:
+        return scene_from_recording(found)
+    except Exception:  # the scene is an extra
+        return {}, []
+
+
 def recover(
     path: str | Path, out: str | Path | None = None, *, force: bool = False
 ) -> RecoveryReport:
     """Keep every whole chunk and record of ``path``; write them as ``out`` (default
     ``FILE.recovered.mcap``). An existing ``out`` is replaced only with ``force``, and only if
     it is not a recording (an earlier recovered file may be replaced). A session that never
-    wrote its end gets an end record saying so."""
+    wrote its end gets an end record saying so. The file also gets the Foxglove 3-D figure of
+    what was kept, when the recording says enough to draw it (not counted in ``kept``)."""
     src = Path(path)
     dest = Path(out) if out is not None else default_out(src)
     if force:
@@ -105,10 +117,11 @@ def recover(
             },
         )
     )
+    scene_channels, scene = _scene(found)
     write_indexed(
         dest,
-        found.channels,
-        messages,
+        {**found.channels, **scene_channels},
+        sorted(messages + scene, key=lambda m: m.log_time_ns) if scene else messages,
         metadata,
         library=library_id(),
         replace=force,
