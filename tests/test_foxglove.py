@@ -315,3 +315,18 @@ def test_a_recovered_recording_gets_the_figure_of_what_was_kept(tmp_path: Path) 
     tfs = [m for m in found.messages if m.topic == foxglove.TOPIC_FIGURE_TF]
     assert len(tfs) >= len(states) // 4 and tfs[-1].log_time_ns == states[-1].log_time_ns
     assert {foxglove.TOPIC_FIGURE_SCENE, foxglove.TOPIC_FIGURE_MOVING} <= set(found.channels)
+
+
+def test_the_vectorised_arrow_turn_is_the_shortest_rotation() -> None:
+    rng = np.random.default_rng(3)
+    vectors = np.vstack([rng.normal(size=(50, 3)), [[-2.0, 0, 0], [0, 0, 0.5], [3.0, 0, 0]]])
+    for v, q in zip(vectors, foxglove._x_onto(vectors), strict=True):
+        assert q == pytest.approx(foxglove.quaternion_from_to((1, 0, 0), v), abs=1e-12) or (
+            v[1] == v[2] == 0 and v[0] < 0  # opposite: any half turn about an axis ⟂ x
+        )
+        x, y, z, w = q
+        u = np.array([x, y, z])
+        turned = np.array([1.0, 0, 0]) + 2 * np.cross(
+            u, np.cross(u, [1.0, 0, 0]) + w * np.array([1.0, 0, 0])
+        )
+        assert turned == pytest.approx(v / np.linalg.norm(v), abs=1e-9)

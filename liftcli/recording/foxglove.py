@@ -88,10 +88,11 @@ def quantized(values: Any, step: float) -> np.ndarray:
 
 
 def _pose(pose: Any, position: Iterable[float], xyzw: Iterable[float] = (0, 0, 0, 1)) -> None:
-    x, y, z = quantized(list(position), LENGTH_STEP_M).tolist()
+    step, unit = LENGTH_STEP_M, UNIT_STEP  # as quantized(), per number (round half to even)
+    x, y, z = (round(float(v) / step) * step for v in position)
     pose.position.x, pose.position.y, pose.position.z = x, y, z
     q = pose.orientation
-    q.x, q.y, q.z, q.w = quantized(list(xyzw), UNIT_STEP).tolist()
+    q.x, q.y, q.z, q.w = (round(float(v) / unit) * unit for v in xyzw)
 
 
 def quaternion_from_to(a: Any, b: Any) -> tuple[float, float, float, float]:
@@ -108,6 +109,18 @@ def quaternion_from_to(a: Any, b: Any) -> tuple[float, float, float, float]:
     q = np.array([*np.cross(u, v), w])
     q = q / np.linalg.norm(q)
     return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+
+
+def _x_onto(vectors: np.ndarray) -> np.ndarray:
+    """:func:`quaternion_from_to` from +x onto each of ``vectors`` (n, 3), vectorised (the
+    identity for a zero vector)."""
+    norm = np.linalg.norm(vectors, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        unit = np.where(norm[:, None] > 0, vectors / norm[:, None], [1.0, 0.0, 0.0])
+    q = np.column_stack([np.zeros(len(unit)), -unit[:, 2], unit[:, 1], 1.0 + unit[:, 0]])
+    opposite = q[:, 3] < 1e-9
+    q[opposite] = [0.0, 0.0, 1.0, 0.0]  # half a turn about z
+    return np.asarray(q / np.linalg.norm(q, axis=1)[:, None], dtype=float)
 
 
 def _stretched(shape: Any, s: float) -> Any:
@@ -262,6 +275,7 @@ def figure_messages(
     lengths = np.linalg.norm(vectors, axis=1)
     heads = np.minimum(ARROW_HEAD_LENGTH_M, 0.5 * lengths)
     origins_q = quantized(np.asarray(arrow.origin_m, float), LENGTH_STEP_M).tolist()
+    turns = quantized(_x_onto(vectors), UNIT_STEP).tolist()
     heads_l = quantized(heads, LENGTH_STEP_M).tolist()
     shafts_l = quantized(lengths - heads, LENGTH_STEP_M).tolist()
     chest_l = np.asarray(arrow.chest_n, float).tolist()
@@ -280,7 +294,7 @@ def figure_messages(
         length, chest = float(lengths[i]), chest_l[i]
         if length > 0.0 and math.isfinite(length):
             prim = entity.arrows.add()
-            _pose(prim.pose, origins_q[i], quaternion_from_to((1, 0, 0), vectors[i]))
+            _pose(prim.pose, origins_q[i], turns[i])
             prim.shaft_length, prim.head_length = shafts_l[i], heads_l[i]
             prim.shaft_diameter, prim.head_diameter = ARROW_SHAFT_DIAMETER_M, ARROW_HEAD_DIAMETER_M
             _rgba(prim.color, arrow.rgb[i].tolist())
