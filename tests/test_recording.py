@@ -203,7 +203,7 @@ def test_recovery_keeps_every_whole_chunk_of_a_cut_file(tmp_path: Path, cut: flo
         (m.topic, m.sequence) for m in before[: len(kept.messages)]
     ]
     assert report.kept_total == len(kept.messages)
-    assert kept.metadata_named("liftcli.recovery") is not None
+    assert kept.has_metadata("liftcli.recovery")
     assert kept.metadata_named(METADATA_END) == {
         "outcome": "interrupted",
         "reason": "the session did not finish writing its recording (recovered)",
@@ -433,8 +433,8 @@ def test_a_finished_session_is_compacted_with_its_scene(session_file: Path, tmp_
     data = session_file.read_bytes()
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[: len(data) // 2])
-    assert scan(cut).metadata_named(METADATA_START) is not None
-    assert scan(cut).metadata_named(METADATA_END) is None
+    assert scan(cut).has_metadata(METADATA_START)
+    assert not scan(cut).has_metadata(METADATA_END)
 
 
 @pytest.mark.parametrize("failure", ["write", "verify", "rename"])

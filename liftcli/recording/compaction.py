@@ -29,9 +29,15 @@ from typing import Any
 
 from liftcli import fileio
 from liftcli.errors import LiftError, RecordingError
+from liftcli.recording.foxglove import TOPIC_FIGURE_FRAME, TOPIC_FIGURE_SCENE
 from liftcli.recording.mcapio import ChannelInfo, RawMessage, SchemaInfo, scan
+from liftcli.recording.schemas import TOPIC_EVENTS, TOPIC_LIMITS
 
-CHUNK_SIZE_BYTES = 4 * 1024 * 1024
+# 1 MiB: large enough that compression works and `rerun mcap convert` sees no chunk excess,
+# small enough that a damaged chunk (a flipped byte on disk) costs under a minute of a lift.
+CHUNK_SIZE_BYTES = 1024 * 1024
+# Topics with a handful of messages per session, written in their own first chunk.
+SPARSE_TOPICS = frozenset({TOPIC_EVENTS, TOPIC_LIMITS, TOPIC_FIGURE_FRAME, TOPIC_FIGURE_SCENE})
 # zstd's optimal parser (btopt) with a small search: the float-heavy payload packs about 20 %
 # tighter than at zstd's default level 3, at about a tenth of level 19's time
 ZSTD_PARAMETERS = {
@@ -119,8 +125,17 @@ def _write(
         for name, data in metadata[:1]:
             writer.add_metadata(name, data)
         add = writer.add_message
-        for m in messages:
+        # The sparse topics (events, limits, the figure's fixed geometry) in a chunk of their
+        # own, first: `logs info` shows the events and then decompresses this small chunk only,
+        # not the whole lift (bench_logs_info.py).
+        sparse = [m for m in messages if m.topic in SPARSE_TOPICS]
+        for m in sparse:
             add(channel_ids[m.topic], m.log_time_ns, m.data, m.publish_time_ns, m.sequence)
+        if sparse:
+            writer.flush()
+        for m in messages:
+            if m.topic not in SPARSE_TOPICS:
+                add(channel_ids[m.topic], m.log_time_ns, m.data, m.publish_time_ns, m.sequence)
         writer.flush()  # the last chunk on disk before the end record (not after it)
         for name, data in metadata[1:]:
             writer.add_metadata(name, data)
