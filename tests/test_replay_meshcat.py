@@ -84,7 +84,7 @@ def test_every_frame_is_animated(page: Path, scene: Any) -> None:
     length = np.hypot(fig.chest_force.vector_m[:, 0], fig.chest_force.vector_m[:, 1])
     np.testing.assert_allclose(scale[:, 0], length, rtol=1e-6)
     # no limit in a plan: one arrow colour, always shown
-    assert "/meshcat/liftcli/chest_force/ok" in clips
+    assert "/meshcat/liftcli/chest_force/unknown" in clips
     assert "/meshcat/liftcli/chest_force/over" not in clips
     # the out-of-reach marker is shown (scale 1) exactly where the legs cannot reach
     _, marker = track(clips["/meshcat/liftcli/person/out_of_reach"], ".scale", 3)

@@ -53,30 +53,55 @@ from liftcli.trajectory import Trajectory, hermite_eval, pchip_knot_velocities
 FloatArray = npt.NDArray[np.float64]
 Rgb = tuple[int, int, int]
 
-# Drawing-only proportions: the statics does not use them.
-FOOT_LENGTH_RATIO = 0.152  # foot length / height (Drillis and Contini, 1966)
+# Drawing-only proportions (the statics does not use them). Where the model has a length it is
+# the model's: calf l1, thigh-and-pelvis l2, torso l3 (hip to shoulder: the model's hip sits at
+# 0.597 of the height when standing and its torso top at 0.815, Drillis and Contini's shoulder
+# height 0.818), the chest contact l_cs and the holder joint b1, b2. What the model leaves out
+# (head, arms, widths) follows Drillis and Contini (1966), as fractions of the height.
+HEAD_HEIGHT_RATIO = 0.130  # chin to crown: the head is a ball of this diameter
+NECK_LENGTH_RATIO = 0.052  # shoulder (0.818) to chin (0.870)
+UPPER_ARM_RATIO = 0.186  # shoulder to elbow
+FOREARM_RATIO = 0.146  # elbow to wrist
+HAND_RATIO = 0.108  # wrist to fingertip; the grip is at its middle
+SHOULDER_WIDTH_RATIO = 0.259
+HIP_WIDTH_RATIO = 0.191  # also the torso's drawn breadth
+FOOT_LENGTH_RATIO = 0.152
 HEEL_BEHIND_ANKLE_FRACTION = 0.2  # of the foot's length, behind the ankle (away from the toes)
-LEG_HALF_SPACING_RATIO = 0.05  # legs drawn at z = +-0.05 height
-HEAD_RADIUS_RATIO = 0.06
-LIMB_RADIUS_RATIO = 0.028
-TORSO_RADIUS_RATIO = 0.07
+LEG_HALF_SPACING_RATIO = 0.05  # hip joints about 0.1 height apart: legs at z = +-0.05 height
+# Not in Drillis and Contini: chest depth (sternum to back) about 0.13 height, inside the
+# adult survey ranges (23 cm at 1.74 m); limb radii for the eye.
+CHEST_DEPTH_RATIO = 0.13
+THIGH_RADIUS_RATIO = 0.04
+CALF_RADIUS_RATIO = 0.028
+UPPER_ARM_RADIUS_RATIO = 0.022
+FOREARM_RADIUS_RATIO = 0.017
+# The chest holder and the robot: liftcli's drawing (the paper gives no geometry).
 PAD_LENGTH_M = 0.24
 PAD_THICKNESS_M = 0.03
 PAD_WIDTH_M = 0.34
-PEDAL_THICKNESS_M = 0.03
+HANDLE_DROP_M = 0.30  # the handles hang this far below the pad's face, at its two sides
+HANDLE_LENGTH_M = 0.12
+HANDLE_RADIUS_M = 0.015
+PEDAL_THICKNESS_M = 0.03  # its bottom is the floor drawn under the seat
 SADDLE_LENGTH_M = 0.30
 SADDLE_THICKNESS_M = 0.05
+SEAT_DEPTH_M = 0.45  # the seat the lift starts from, behind the hip (away from the robot)
+SEAT_CUSHION_M = 0.08
 COLUMN_WIDTH_M = 0.10
 COLUMN_HEIGHT_M = 1.60
 ARROW_M_PER_N = 0.001  # 1 mm of arrow per newton of chest force
+LIMIT_PLATE_HALF_M = 0.06  # the plate across the arrow at the chest limit's length
 
 # Colours (RGB): skin and cloth for the person, greys for the robot, traffic lights for force.
 PERSON_RGB: Rgb = (222, 184, 150)
 CLOTH_RGB: Rgb = (70, 110, 170)
+SHIRT_RGB: Rgb = (225, 130, 100)
 HOLDER_RGB: Rgb = (120, 120, 130)
 GHOST_RGB: Rgb = (190, 190, 200)
 ROBOT_RGB: Rgb = (90, 90, 100)
 SADDLE_RGB: Rgb = (150, 100, 60)
+SEAT_RGB: Rgb = (235, 235, 225)
+SEAT_BASE_RGB: Rgb = (160, 150, 140)
 UNREACHABLE_RGB: Rgb = (230, 40, 40)
 FORCE_OK_RGB: Rgb = (40, 170, 70)
 FORCE_NEAR_RGB: Rgb = (240, 170, 20)
@@ -311,6 +336,53 @@ class Figure:
                 return p
         raise KeyError(path)
 
+    def bounds_m(self, max_frames: int = 500) -> tuple[float, float, float, float]:
+        """(x_min, x_max, y_min, y_max) of everything drawn over the lift, in the sagittal
+        plane (m): what a side view must show. Frames are sampled evenly (``max_frames``)."""
+        n = self.n_frames
+        idx = np.unique(np.linspace(0, n - 1, min(n, max_frames)).round().astype(int)) if n else []
+        xs: list[FloatArray] = []
+        ys: list[FloatArray] = []
+        for p in self.parts:
+            local = np.concatenate([_outline_m(s) for s in p.shapes]) if p.shapes else None
+            if local is None:
+                continue
+            m = p.motion
+            if m is None:
+                xs.append(local[:, 0])
+                ys.append(local[:, 1])
+                continue
+            ang = m.angle_rad[idx][:, None]
+            lx = local[None, :, 0] * (1.0 if m.stretch is None else m.stretch[idx][:, None])
+            ly = local[None, :, 1]
+            keep = np.ones(len(idx), bool) if m.visible is None else m.visible[idx]
+            x = m.origin_m[idx, 0][:, None] + lx * np.cos(ang) - ly * np.sin(ang)
+            y = m.origin_m[idx, 1][:, None] + lx * np.sin(ang) + ly * np.cos(ang)
+            xs.append(x[keep].ravel())
+            ys.append(y[keep].ravel())
+        a = self.chest_force
+        ends = np.concatenate([a.origin_m[idx], (a.origin_m + a.vector_m)[idx]])[:, :2]
+        xs.append(ends[:, 0])
+        ys.append(ends[:, 1])
+        x_all, y_all = np.concatenate(xs), np.concatenate(ys)
+        return float(x_all.min()), float(x_all.max()), float(y_all.min()), float(y_all.max())
+
+
+def _outline_m(shape: Shape) -> FloatArray:
+    """Points (k, 2) whose hull holds the shape's outline in its part's x-y plane."""
+    if isinstance(shape, Capsule):
+        pts = np.array([shape.start_m[:2], shape.end_m[:2]], dtype=float)
+        r = shape.radius_m
+    elif isinstance(shape, Ball):
+        pts, r = np.array([shape.centre_m[:2]], dtype=float), shape.radius_m
+    else:
+        c, hs = shape.centre_m, shape.half_size_m
+        return np.array(
+            [[c[0] + sx * hs[0], c[1] + sy * hs[1]] for sx in (-1, 1) for sy in (-1, 1)]
+        )
+    ring = np.array([[r, 0.0], [-r, 0.0], [0.0, r], [0.0, -r]])
+    return (pts[:, None, :] + ring[None, :, :]).reshape(-1, 2)
+
 
 def _runs(t_s: FloatArray, mask: npt.NDArray[np.bool_]) -> list[tuple[float, float]]:
     if not mask.any():
@@ -351,6 +423,40 @@ def build_figure(
 
     Frames whose pose is not finite are dropped (a gap in a recording).
     """
+    t, cmd, chest, prefer = _valid_frames(t_s, commanded_pose, chest_n, prefer_calf_rad)
+    model = uncompensate(t, cmd, compensation)
+    legs = leg_inverse_kinematics_arrays(body, robot, model, prefer)
+    torso_rad = math.pi - model[:, 2]
+    arrow = _chest_arrow(body, model, legs, chest, chest_limit_n)
+    parts = (
+        *_leg_parts(body, robot, legs),
+        Part("person/torso", torso_shapes(body), Motion(legs.hip_m, torso_rad)),
+        Part(
+            "person/out_of_reach",
+            (Ball((0, 0, 0), 1.5 * CALF_RADIUS_RATIO * body.height_m, UNREACHABLE_RGB),),
+            Motion(legs.hip_m, torso_rad, visible=~legs.reachable),
+        ),
+        Part("holder/pad", pad_shapes(body), Motion(model[:, :2], torso_rad)),
+        Part(
+            "holder/commanded",
+            (_ghost(pad_shapes(body)[0]),),
+            Motion(cmd[:, :2], math.pi - cmd[:, 2]),
+        ),
+        *_limit_parts(arrow),
+        *_robot_parts(body, robot, legs, cmd),
+        seat_part(body, t, legs),
+    )
+    return Figure(t, cmd, model, legs, parts, arrow, _notes(t, legs))
+
+
+def _valid_frames(
+    t_s: npt.ArrayLike,
+    commanded_pose: npt.ArrayLike,
+    chest_n: npt.ArrayLike | None,
+    prefer_calf_rad: npt.ArrayLike | None,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray | None]:
+    """Times, poses (n, 3), chest forces and knee references, without the frames whose time or
+    pose is not finite."""
     t = np.asarray(t_s, dtype=float)
     cmd = np.asarray(commanded_pose, dtype=float).reshape(-1, 3)
     if len(t) != len(cmd):
@@ -361,142 +467,313 @@ def build_figure(
     if not keep.all():
         t, cmd, chest = t[keep], cmd[keep], chest[keep]
         prefer = None if prefer is None else prefer[keep]
-    model = uncompensate(t, cmd, compensation)
-    legs = leg_inverse_kinematics_arrays(body, robot, model, prefer)
-    torso_rad = math.pi - model[:, 2]
-    n = len(t)
+    return t, cmd, chest, prefer
 
-    h = body.height_m
-    limb_r = LIMB_RADIUS_RATIO * h
-    half = LEG_HALF_SPACING_RATIO * h
-    l1, l2, l3 = body.calf_length_m, body.thigh_length_m, body.torso_length_m
-    b2 = body.holder_normal_offset_m
-    knee = np.column_stack(
+
+def _notes(t: FloatArray, legs: LegSolution) -> tuple[str, ...]:
+    spans = _runs(t, ~legs.reachable)
+    if not spans:
+        return ()
+    total = float((~legs.reachable).sum()) / len(t) * 100.0
+    return (
+        f"the legs cannot reach the model's hip in {total:.0f} % of the frames "
+        f"(first at t = {spans[0][0]:.2f} s); they are drawn straight toward it",
+    )
+
+
+def knee_points_m(body: Body, robot: RobotConfig, legs: LegSolution) -> FloatArray:
+    """(n, 2) knee of each frame: the calf's end."""
+    l1 = body.calf_length_m
+    return np.column_stack(
         [robot.ankle_x_m + l1 * np.cos(legs.calf_rad), robot.ankle_y_m + l1 * np.sin(legs.calf_rad)]
     )
-    ankle = np.tile([robot.ankle_x_m, robot.ankle_y_m], (n, 1))
-    foot_len = FOOT_LENGTH_RATIO * h
+
+
+def _foot_x_m(body: Body, robot: RobotConfig) -> tuple[float, float]:
+    """Heel and toe x: the foot points toward the robot, its heel a little behind the ankle."""
+    foot_len = FOOT_LENGTH_RATIO * body.height_m
     heel_x = robot.ankle_x_m + HEEL_BEHIND_ANKLE_FRACTION * foot_len
-    toe_x = heel_x - foot_len
-    foot_shapes: list[Shape] = []
+    return heel_x, heel_x - foot_len
+
+
+def _leg_parts(body: Body, robot: RobotConfig, legs: LegSolution) -> tuple[Part, ...]:
+    """Foot (fixed on the pedal), calf and thigh-and-pelvis of both legs."""
+    h = body.height_m
+    half = LEG_HALF_SPACING_RATIO * h
+    calf_r, thigh_r = CALF_RADIUS_RATIO * h, THIGH_RADIUS_RATIO * h
+    l1, l2 = body.calf_length_m, body.thigh_length_m
+    heel_x, toe_x = _foot_x_m(body, robot)
+    sole_y, foot_r = 0.5 * calf_r, 0.7 * calf_r
+    foot: list[Shape] = []
     for z in (-half, half):
         ankle3 = (robot.ankle_x_m, robot.ankle_y_m, z)
-        foot_shapes += [
-            Capsule(ankle3, (heel_x, 0.5 * limb_r, z), 0.7 * limb_r, PERSON_RGB),
-            Capsule((heel_x, 0.5 * limb_r, z), (toe_x, 0.5 * limb_r, z), 0.7 * limb_r, PERSON_RGB),
-            Capsule((toe_x, 0.5 * limb_r, z), ankle3, 0.7 * limb_r, PERSON_RGB),
+        heel3, toe3 = (heel_x, sole_y, z), (toe_x, sole_y, z)
+        foot += [
+            Capsule(ankle3, heel3, foot_r, PERSON_RGB),
+            Capsule(heel3, toe3, foot_r, PERSON_RGB),
+            Capsule(toe3, ankle3, foot_r, PERSON_RGB),
         ]
-
-    # Torso frame: x along the torso (hip to head), y = -n, toward the holder. The link line is
-    # taken as the chest's surface: the torso's body is drawn behind it (y < 0), the pad in
-    # front of it, between the chest (y = 0) and the holder joint (y = b2) it pivots on. The pad
-    # spans the chest from below the holder joint to beyond the chest contact.
-    joint_along = body.holder_along_torso_from_hip_m
-    contact_along = body.chest_contact_from_hip_m
-    pad_lo = min(joint_along, contact_along) - 0.5 * PAD_LENGTH_M
-    pad_hi = max(joint_along, contact_along) + 0.05
-    pad_thick = min(PAD_THICKNESS_M, b2)
-    pad = Slab(  # in the holder joint's frame: the joint sits b2 in front of the chest
-        (0.5 * (pad_lo + pad_hi) - joint_along, 0.5 * pad_thick - b2, 0.0),
-        (0.5 * (pad_hi - pad_lo), 0.5 * pad_thick, 0.5 * PAD_WIDTH_M),
-        HOLDER_RGB,
-    )
-    ghost = Slab(pad.centre_m, pad.half_size_m, GHOST_RGB)
-
-    # Chest force on the person, along n, ending on the pad's face at the chest contact.
-    sa, ca = np.sin(model[:, 2]), np.cos(model[:, 2])
-    u = np.column_stack([-ca, sa])
-    nrm = np.column_stack([sa, ca])
-    tip = legs.hip_m + contact_along * u - pad_thick * nrm
-    length = np.where(np.isfinite(chest), np.maximum(chest, 0.0) * ARROW_M_PER_N, 0.0)
-    vector = nrm * length[:, None]
-    arrow = ForceArrow(
-        origin_m=_lift3(tip - vector),
-        vector_m=_lift3(vector),
-        rgb=force_colors(chest, chest_limit_n),
-        chest_n=chest,
-        limit_n=chest_limit_n,
-    )
-
-    # under the buttocks at the end of the lift: from just before the hip, away from the robot
-    saddle_x = (legs.hip_m[-1, 0] if n else robot.ankle_x_m) + 0.5 * SADDLE_LENGTH_M - 0.05
-    head_r = HEAD_RADIUS_RATIO * h
-    torso_r = TORSO_RADIUS_RATIO * h
-    parts = (
-        Part("person/foot", tuple(foot_shapes)),
+    n = len(legs.calf_rad)
+    ankle = np.tile([robot.ankle_x_m, robot.ankle_y_m], (n, 1))
+    return (
+        Part("person/foot", tuple(foot)),
         Part(
             "person/calf",
-            tuple(Capsule((0, 0, z), (l1, 0, z), limb_r, CLOTH_RGB) for z in (-half, half)),
+            tuple(Capsule((0, 0, z), (l1, 0, z), calf_r, CLOTH_RGB) for z in (-half, half)),
             Motion(ankle, legs.calf_rad),
         ),
         Part(
             "person/thigh",
             (
-                *(Capsule((0, 0, z), (l2, 0, z), 1.2 * limb_r, CLOTH_RGB) for z in (-half, half)),
-                Capsule((l2, 0, -half), (l2, 0, half), 1.3 * limb_r, CLOTH_RGB),  # the pelvis
+                *(Capsule((0, 0, z), (l2, 0, z), thigh_r, CLOTH_RGB) for z in (-half, half)),
+                Capsule((l2, 0, -half), (l2, 0, half), thigh_r, CLOTH_RGB),  # across the pelvis
             ),
-            Motion(knee, legs.thigh_rad),
+            Motion(knee_points_m(body, robot, legs), legs.thigh_rad),
         ),
-        Part(
-            "person/torso",
-            (
-                Capsule((0, -torso_r, 0), (l3, -torso_r, 0), torso_r, PERSON_RGB),
-                Ball((l3 + head_r, -torso_r, 0), head_r, PERSON_RGB),
-            ),
-            Motion(legs.hip_m, torso_rad),
-        ),
-        Part(
-            "person/out_of_reach",
-            (Ball((0, 0, 0), 1.5 * limb_r, UNREACHABLE_RGB),),
-            Motion(legs.hip_m, torso_rad, visible=~legs.reachable),
-        ),
-        Part("holder/pad", (pad,), Motion(model[:, :2], torso_rad)),
-        Part("holder/commanded", (ghost,), Motion(cmd[:, :2], math.pi - cmd[:, 2])),
+    )
+
+
+# The torso's frame: x along the torso (hip to shoulder), y = -n, toward the holder, z lateral.
+# The link line is taken as the chest's surface: the trunk is drawn behind it (y < 0), the pad
+# in front of it, between the chest (y = 0) and the holder joint (y = b2) it pivots on.
+
+
+def shoulder_points_m(body: Body) -> tuple[tuple[float, float, float], ...]:
+    """The two shoulder joints in the torso's frame: at the torso's top, mid-depth."""
+    h = body.height_m
+    r = UPPER_ARM_RADIUS_RATIO * h
+    y = -0.5 * CHEST_DEPTH_RATIO * h
+    z = 0.5 * SHOULDER_WIDTH_RATIO * h - r
+    return tuple((body.torso_length_m - r, y, s * z) for s in (-1.0, 1.0))
+
+
+def torso_shapes(body: Body) -> tuple[Shape, ...]:
+    """Trunk (one box, hip to shoulder, chest depth by hip breadth, rounded at the buttocks
+    and the shoulders), neck, head, and the two arms reaching for the holder's handles."""
+    h = body.height_m
+    l3, depth = body.torso_length_m, CHEST_DEPTH_RATIO * h
+    breadth, r_arm = HIP_WIDTH_RATIO * h, UPPER_ARM_RADIUS_RATIO * h
+    head_r, neck = 0.5 * HEAD_HEIGHT_RATIO * h, NECK_LENGTH_RATIO * h
+    (_, mid_y, z_l), (top, _, z_r) = shoulder_points_m(body)
+    head_y = -0.45 * depth
+    shapes: list[Shape] = [
+        Slab((0.5 * l3, -0.5 * depth, 0.0), (0.5 * l3, 0.5 * depth, 0.5 * breadth), SHIRT_RGB),
+        Capsule((0, mid_y, -0.5 * breadth), (0, mid_y, 0.5 * breadth), 0.5 * depth, SHIRT_RGB),
+        Capsule((top, mid_y, z_l), (top, mid_y, z_r), 1.2 * r_arm, SHIRT_RGB),
+        Capsule((l3, head_y, 0), (l3 + neck, head_y, 0), 0.35 * head_r, PERSON_RGB),
+        Ball((l3 + neck + head_r, head_y, 0), head_r, PERSON_RGB),
+    ]
+    for shoulder, grip in zip(shoulder_points_m(body), grip_points_m(body), strict=True):
+        shapes += _arm_shapes(body, np.array(shoulder), np.array(grip))
+    return tuple(shapes)
+
+
+def _arm_shapes(body: Body, shoulder: FloatArray, grip: FloatArray) -> list[Shape]:
+    """Upper arm, forearm and hand from the shoulder to the hand's middle on the grip: two
+    links of Drillis and Contini's lengths, the elbow bent outward and a little toward the head
+    (a straight arm aimed at the grip where it is out of reach)."""
+    h = body.height_m
+    a = UPPER_ARM_RATIO * h
+    hand = HAND_RATIO * h
+    b = FOREARM_RATIO * h + 0.5 * hand
+    reach = grip - shoulder
+    d = float(np.linalg.norm(reach))
+    e1 = reach / d
+    hint = np.array([0.3, 0.0, math.copysign(1.0, shoulder[2])])
+    e2 = hint - (hint @ e1) * e1
+    e2 /= np.linalg.norm(e2)
+    cos_b = np.clip((a * a + d * d - b * b) / (2 * a * d), -1.0, 1.0) if d < a + b else 1.0
+    elbow = shoulder + a * (cos_b * e1 + math.sqrt(1.0 - cos_b * cos_b) * e2)
+    fore = grip - elbow
+    fore /= np.linalg.norm(fore)
+    wrist = elbow + FOREARM_RATIO * h * fore
+    r_up, r_fore = UPPER_ARM_RADIUS_RATIO * h, FOREARM_RADIUS_RATIO * h
+    return [
+        Ball(_t3(shoulder), 1.15 * r_up, SHIRT_RGB),
+        Capsule(_t3(shoulder), _t3(elbow), r_up, SHIRT_RGB),
+        Capsule(_t3(elbow), _t3(wrist), r_fore, PERSON_RGB),
+        Capsule(_t3(wrist), _t3(wrist + hand * fore), 0.8 * r_fore, PERSON_RGB),
+    ]
+
+
+def _t3(v: FloatArray) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def _pad_span_m(body: Body) -> tuple[float, float, float]:
+    """Along the torso from the hip: the pad's lower and upper ends, and its thickness. It spans
+    the chest from below the holder joint to beyond the chest contact."""
+    joint, contact = body.holder_along_torso_from_hip_m, body.chest_contact_from_hip_m
+    lo = min(joint, contact) - 0.5 * PAD_LENGTH_M
+    hi = max(joint, contact) + 0.05
+    return lo, hi, min(PAD_THICKNESS_M, body.holder_normal_offset_m)
+
+
+def grip_points_m(body: Body) -> tuple[tuple[float, float, float], ...]:
+    """Where each hand holds its handle, in the torso's frame: the middle of the grip bar that
+    hangs HANDLE_DROP_M below the pad's face at its side."""
+    lo, _, thick = _pad_span_m(body)
+    z = 0.5 * PAD_WIDTH_M + HANDLE_RADIUS_M
+    return tuple((lo + 0.5 * HANDLE_LENGTH_M, thick + HANDLE_DROP_M, s * z) for s in (-1.0, 1.0))
+
+
+def pad_shapes(body: Body) -> tuple[Shape, ...]:
+    """The pad (first), and the two handles (a grip bar on two posts at each side), in the
+    holder joint's frame: the joint sits b2 in front of the chest."""
+    lo, hi, thick = _pad_span_m(body)
+    ja, b2 = body.holder_along_torso_from_hip_m, body.holder_normal_offset_m
+    shapes: list[Shape] = [
+        Slab(
+            (0.5 * (lo + hi) - ja, 0.5 * thick - b2, 0.0),
+            (0.5 * (hi - lo), 0.5 * thick, 0.5 * PAD_WIDTH_M),
+            HOLDER_RGB,
+        )
+    ]
+    for gx, gy, gz in grip_points_m(body):
+        ends = [gx - ja - 0.5 * HANDLE_LENGTH_M, gx - ja + 0.5 * HANDLE_LENGTH_M]
+        bar_y, top_y = gy - b2, 0.5 * thick - b2
+        shapes.append(
+            Capsule((ends[0], bar_y, gz), (ends[1], bar_y, gz), HANDLE_RADIUS_M, ROBOT_RGB)
+        )
+        shapes += [
+            Capsule((x, top_y, gz), (x, bar_y, gz), 0.7 * HANDLE_RADIUS_M, ROBOT_RGB) for x in ends
+        ]
+    return tuple(shapes)
+
+
+def _ghost(pad: Shape) -> Shape:
+    assert isinstance(pad, Slab)
+    return Slab(pad.centre_m, pad.half_size_m, GHOST_RGB)
+
+
+def _chest_arrow(
+    body: Body,
+    model: FloatArray,
+    legs: LegSolution,
+    chest: FloatArray,
+    limit_n: float | None,
+) -> ForceArrow:
+    """The chest force on the person, along n, ending on the pad's face at the chest contact."""
+    _, _, thick = _pad_span_m(body)
+    sa, ca = np.sin(model[:, 2]), np.cos(model[:, 2])
+    u = np.column_stack([-ca, sa])
+    nrm = np.column_stack([sa, ca])
+    tip = legs.hip_m + body.chest_contact_from_hip_m * u - thick * nrm
+    length = np.where(np.isfinite(chest), np.maximum(chest, 0.0) * ARROW_M_PER_N, 0.0)
+    vector = nrm * length[:, None]
+    return ForceArrow(
+        origin_m=_lift3(tip - vector),
+        vector_m=_lift3(vector),
+        rgb=force_colors(chest, limit_n),
+        chest_n=chest,
+        limit_n=limit_n,
+    )
+
+
+def _limit_parts(arrow: ForceArrow) -> tuple[Part, ...]:
+    """A red plate across the arrow where its tail would be at the chest limit (the arrow's own
+    scale): the arrow's tail short of the plate is a force under the limit. None without a
+    limit."""
+    limit = arrow.limit_n
+    if limit is None or not math.isfinite(limit) or limit <= 0:
+        return ()
+    tip = (arrow.origin_m + arrow.vector_m)[:, :2]
+    n_angle = np.arctan2(arrow.vector_m[:, 1], arrow.vector_m[:, 0])
+    plate = Slab(
+        (-limit * ARROW_M_PER_N, 0.0, 0.0),
+        (0.004, LIMIT_PLATE_HALF_M, LIMIT_PLATE_HALF_M),
+        FORCE_OVER_RGB,
+    )
+    visible = np.isfinite(arrow.chest_n) & (arrow.chest_n > 0)
+    return (Part("holder/chest_limit", (plate,), Motion(tip, n_angle, visible=visible)),)
+
+
+def _robot_parts(
+    body: Body, robot: RobotConfig, legs: LegSolution, cmd: FloatArray
+) -> tuple[Part, ...]:
+    """The arm (column to the commanded holder), the column, the pedal and the saddle."""
+    n = len(cmd)
+    half = LEG_HALF_SPACING_RATIO * body.height_m
+    heel_x, toe_x = _foot_x_m(body, robot)
+    saddle_x = _saddle_front_x_m(body, robot, legs) + 0.5 * SADDLE_LENGTH_M
+    column = Slab(
+        (-0.5 * COLUMN_WIDTH_M, 0.5 * COLUMN_HEIGHT_M, 0.0),
+        (0.5 * COLUMN_WIDTH_M, 0.5 * COLUMN_HEIGHT_M, 0.5 * COLUMN_WIDTH_M),
+        ROBOT_RGB,
+    )
+    pedal = Slab(
+        (0.5 * (toe_x + heel_x), -0.5 * PEDAL_THICKNESS_M, 0.0),
+        (0.5 * (heel_x - toe_x) + 0.05, 0.5 * PEDAL_THICKNESS_M, half + 0.12),
+        ROBOT_RGB,
+    )
+    saddle = Slab(
+        (saddle_x, robot.saddle_height_m - 0.5 * SADDLE_THICKNESS_M, 0.0),
+        (0.5 * SADDLE_LENGTH_M, 0.5 * SADDLE_THICKNESS_M, half + 0.06),
+        SADDLE_RGB,
+    )
+    return (
         Part(
             "robot/arm",
             (Slab((0.5, 0.0, 0.0), (0.5, 0.02, 0.04), ROBOT_RGB),),
             Motion(np.column_stack([np.zeros(n), cmd[:, 1]]), np.zeros(n), stretch=cmd[:, 0]),
         ),
-        Part(
-            "robot/column",
-            (
-                Slab(
-                    (-0.5 * COLUMN_WIDTH_M, 0.5 * COLUMN_HEIGHT_M, 0.0),
-                    (0.5 * COLUMN_WIDTH_M, 0.5 * COLUMN_HEIGHT_M, 0.5 * COLUMN_WIDTH_M),
-                    ROBOT_RGB,
-                ),
+        Part("robot/column", (column,)),
+        Part("robot/pedal", (pedal,)),
+        Part("robot/saddle", (saddle,)),
+    )
+
+
+def _saddle_front_x_m(body: Body, robot: RobotConfig, legs: LegSolution) -> float:
+    """Under the buttocks at the end of the lift, behind the thighs: the saddle's front edge
+    where the last frame's thigh (its back surface) crosses the saddle's height, or just
+    before the hip where the thigh does not reach down to it. The configuration gives only
+    the saddle's height."""
+    if not len(legs.hip_m):
+        return robot.ankle_x_m
+    hip_x, hip_y = legs.hip_m[-1]
+    thigh = legs.thigh_rad[-1]
+    sin_t = math.sin(thigh)
+    knee_y = hip_y - body.thigh_length_m * sin_t
+    front = hip_x - 0.05
+    if sin_t > 0.05 and knee_y < robot.saddle_height_m < hip_y:
+        cross_x = hip_x - (hip_y - robot.saddle_height_m) * math.cos(thigh) / sin_t
+        front = max(front, cross_x + THIGH_RADIUS_RATIO * body.height_m / sin_t)
+    return float(front)
+
+
+def seat_top_m(body: Body, hip_m: tuple[float, float]) -> float:
+    """The seat's top under a hip at ``hip_m``: the drawn thigh's underside at the hip."""
+    return hip_m[1] - THIGH_RADIUS_RATIO * body.height_m
+
+
+def seat_part(body: Body, t: FloatArray, legs: LegSolution) -> Part:
+    """The seat the lift starts from (a bed's edge or a chair): fixed, its top under the hip
+    at the start of the lift (the frame nearest lift time 0, C0), from just before the hip to
+    SEAT_DEPTH_M behind it, on a base down to the floor (the pedal's underside)."""
+    if len(t):
+        i0 = int(np.argmin(np.abs(t)))
+        hip = (float(legs.hip_m[i0, 0]), float(legs.hip_m[i0, 1]))
+    else:  # no frame: a seat at a sitting hip's height
+        hip = (body.thigh_length_m, body.calf_length_m + THIGH_RADIUS_RATIO * body.height_m)
+    top = seat_top_m(body, hip)
+    front, back = hip[0] - 0.01, hip[0] + SEAT_DEPTH_M
+    floor = -PEDAL_THICKNESS_M
+    base_top = top - SEAT_CUSHION_M
+    return Part(
+        "room/seat",
+        (
+            Slab(
+                (0.5 * (front + back), top - 0.5 * SEAT_CUSHION_M, 0.0),
+                (0.5 * (back - front), 0.5 * SEAT_CUSHION_M, 0.35),
+                SEAT_RGB,
             ),
-        ),
-        Part(
-            "robot/pedal",
-            (
-                Slab(
-                    (0.5 * (toe_x - 0.05 + heel_x + 0.05), -0.5 * PEDAL_THICKNESS_M, 0.0),
-                    (0.5 * (heel_x - toe_x) + 0.05, 0.5 * PEDAL_THICKNESS_M, half + 0.12),
-                    ROBOT_RGB,
-                ),
-            ),
-        ),
-        Part(
-            "robot/saddle",
-            (
-                Slab(
-                    (saddle_x, robot.saddle_height_m - 0.5 * SADDLE_THICKNESS_M, 0.0),
-                    (0.5 * SADDLE_LENGTH_M, 0.5 * SADDLE_THICKNESS_M, half + 0.06),
-                    SADDLE_RGB,
-                ),
+            Slab(
+                (0.5 * (front + back) + 0.03, 0.5 * (base_top + floor), 0.0),
+                (0.5 * (back - front) - 0.03, 0.5 * max(base_top - floor, 0.0), 0.32),
+                SEAT_BASE_RGB,
             ),
         ),
     )
-    notes = []
-    spans = _runs(t, ~legs.reachable)
-    if spans:
-        total = float((~legs.reachable).sum()) / n * 100.0
-        notes.append(
-            f"the legs cannot reach the model's hip in {total:.0f} % of the frames "
-            f"(first at t = {spans[0][0]:.2f} s); they are drawn straight toward it"
-        )
-    return Figure(t, cmd, model, legs, parts, arrow, tuple(notes))
 
 
 def _lift3(xy: FloatArray) -> FloatArray:

@@ -23,6 +23,7 @@ from __future__ import annotations
 import base64
 import contextlib
 import io
+import json
 import math
 import warnings
 from dataclasses import dataclass
@@ -36,6 +37,7 @@ from liftcli.replay.figure import (
     FORCE_NEAR_RGB,
     FORCE_OK_RGB,
     FORCE_OVER_RGB,
+    FORCE_UNKNOWN_RGB,
     NEAR_LIMIT_FRACTION,
     Ball,
     Capsule,
@@ -50,7 +52,7 @@ MAX_FRAMES = 6000  # longer recordings are decimated evenly (a 10-minute lift at
 FLOAT32_EXT = 0x17  # meshcat's msgpack extension code for a Float32Array
 HIDDEN_SCALE = 1e-6  # three.js cannot scale by zero; this is invisible
 ARROW_SHAFT_FRACTION = 0.8
-ARROW_RADIUS_M = 0.012
+ARROW_RADIUS_M = 0.016
 
 
 def _meshcat() -> Any:
@@ -120,10 +122,11 @@ def _shape_commands(mc: Any, path: tuple[str, ...], shapes: tuple[Any, ...], gho
                 out.append(mc.commands.SetObject(geo.Cylinder(length, s.radius_m), mat, p))
                 m = tf.translation_matrix(0.5 * (a + b)) @ _y_onto(tf, b - a)
                 out.append(mc.commands.SetTransform(m, p))
-            for j, end in enumerate((a, b)):
+            # the caps are children of the cylinder's group, whose frame has its axis on +y
+            for j, along in enumerate((-0.5 * length, 0.5 * length)):
                 q = p.append(f"cap{j}")
                 out.append(mc.commands.SetObject(geo.Sphere(s.radius_m), mat, q))
-                out.append(mc.commands.SetTransform(tf.translation_matrix(end - 0.5 * (a + b)), q))
+                out.append(mc.commands.SetTransform(tf.translation_matrix([0, along, 0]), q))
         elif isinstance(s, Ball):
             out.append(
                 mc.commands.SetObject(geo.Sphere(s.radius_m), _material(mc, s.rgb, opacity), p)
@@ -245,7 +248,7 @@ def scene_commands(scene: Scene, max_frames: int = MAX_FRAMES) -> tuple[list, fl
     )
     chest = arrow.chest_n[idx]
     if arrow.limit_n is None:
-        classes = {"ok": np.isfinite(chest)}
+        classes = {"unknown": np.isfinite(chest)}  # no limit: one colour, as the figure's
     else:
         ratio = chest / arrow.limit_n
         classes = {
@@ -253,7 +256,12 @@ def scene_commands(scene: Scene, max_frames: int = MAX_FRAMES) -> tuple[list, fl
             "near": (ratio >= NEAR_LIMIT_FRACTION) & (ratio <= 1.0),
             "over": ratio > 1.0,
         }
-    colours = {"ok": FORCE_OK_RGB, "near": FORCE_NEAR_RGB, "over": FORCE_OVER_RGB}
+    colours = {
+        "ok": FORCE_OK_RGB,
+        "near": FORCE_NEAR_RGB,
+        "over": FORCE_OVER_RGB,
+        "unknown": FORCE_UNKNOWN_RGB,
+    }
     for name, mask in classes.items():
         sub = (*path, name)
         commands += _arrow_commands(mc, sub, colours[name])
@@ -294,30 +302,154 @@ def _main_min_js() -> str:
         ) from None
 
 
-_PAGE = """<!DOCTYPE html>
+_STYLE = """body { margin: 0; font: 14px sans-serif; }
+#meshcat-pane { width: 100vw; height: 100vh; overflow: hidden; }
+#liftcli-title { position: absolute; left: 8px; top: 6px; color: white;
+  text-shadow: 0 0 3px black; pointer-events: none; }
+#liftcli-bar { position: absolute; left: 0; right: 0; bottom: 0; display: flex; gap: 10px;
+  align-items: center; padding: 8px 12px; background: rgba(20, 20, 40, 0.75); color: white; }
+#liftcli-bar button { font: 14px sans-serif; min-width: 5.5em; padding: 4px 8px; }
+#liftcli-time { flex: 1; }
+#liftcli-clock { font-variant-numeric: tabular-nums; min-width: 8em; text-align: right; }
+#liftcli-nowebgl { display: none; max-width: 40em; margin: 12vh auto; padding: 0 16px;
+  line-height: 1.5; color: #222; }"""
+
+_BODY = """<div id="meshcat-pane"></div>
+<div id="liftcli-title">{title}</div>
+<div id="liftcli-bar">
+<button id="liftcli-play" type="button">play</button>
+<input id="liftcli-time" type="range" min="0" max="1" step="0.01" value="0"
+  aria-label="lift time">
+<span id="liftcli-clock">t = 0.00 s</span>
+</div>
+<div id="liftcli-nowebgl">
+<h1>This page needs WebGL</h1>
+<p>{title}</p>
+<p>This page draws the lift in 3-D with WebGL, which this browser does not offer here: WebGL
+or hardware acceleration is turned off, or the computer has no graphics support for it. Turn
+WebGL on in the browser's settings (or try another browser), or open the recording in rerun
+instead: <code>liftcli replay FILE.mcap --viewer rerun</code>.</p>
+</div>
+<noscript><p>This page needs JavaScript and WebGL to draw the lift.</p></noscript>"""
+
+# The page's own script: WebGL check, side view, time bar, #t=SECONDS. ``feed(viewer)`` gives
+# the viewer its commands (inlined, or meshcat's websocket on the live page).
+_SCRIPT = """var LIFTCLI_VIEW = {view};
+function liftcliStart(feed) {
+  var cfg = LIFTCLI_VIEW;
+  var pane = document.getElementById("meshcat-pane");
+  function webgl() {
+    try {
+      var c = document.createElement("canvas");
+      return !!(window.WebGLRenderingContext && (c.getContext("webgl2") || c.getContext("webgl")));
+    } catch (e) { return false; }
+  }
+  function refuse(why) {
+    if (why) console.warn("liftcli: no WebGL:", why);
+    pane.style.display = "none";
+    document.getElementById("liftcli-bar").style.display = "none";
+    document.getElementById("liftcli-title").style.display = "none";
+    document.getElementById("liftcli-nowebgl").style.display = "block";
+    return null;
+  }
+  if (!webgl()) return refuse();
+  var viewer;
+  try { viewer = new MeshCat.Viewer(pane); } catch (e) { return refuse(e); }
+  window.viewer = viewer;
+  feed(viewer);
+  liftcliSideView(viewer, cfg, pane);
+  viewer.set_property(["Axes"], "visible", false);
+  liftcliBar(viewer, cfg);
+  return viewer;
+}
+function liftcliSideView(viewer, cfg, pane) {
+  // meshcat turns three.js's y-up world to z-up and its camera back (the "rotated" node), and
+  // liftcli turns the robot frame's y-up onto meshcat's z: in the camera's own frame the robot
+  // frame is three.js's. A camera on +z, looking along -z, y up, sees the sagittal x-y plane
+  // flat, the robot on the left and the person on the right.
+  var cx = 0.5 * (cfg.x0 + cfg.x1), cy = 0.5 * (cfg.y0 + cfg.y1);
+  var hw = 0.55 * (cfg.x1 - cfg.x0) + 0.1, hh = 0.55 * (cfg.y1 - cfg.y0) + 0.15;
+  var cam = viewer.camera, fov = 30, tan = Math.tan(fov * Math.PI / 360);
+  var aspect = Math.max(pane.clientWidth, 1) / Math.max(pane.clientHeight, 1);
+  var dist = Math.max(hh / tan, hw / (tan * aspect));
+  var ty = cy - 0.06 * hh;  // a little room under the figure for the time bar
+  cam.fov = fov; cam.near = dist / 50; cam.far = dist * 20;
+  cam.position.set(cx, ty, dist);
+  viewer.controls.target.set(cx, ty, 0);
+  viewer.controls.update();
+  viewer.set_3d_pane_size();
+}
+function liftcliBar(viewer, cfg) {
+  var anim = viewer.animator;
+  var play = document.getElementById("liftcli-play");
+  var slider = document.getElementById("liftcli-time");
+  var clock = document.getElementById("liftcli-clock");
+  slider.max = String(cfg.duration_s);
+  var m = /[#&]t=([-+0-9.eE]+)/.exec(window.location.hash);
+  var pending = m ? Number(m[1]) - cfg.t0_s : null;
+  function seek(t) {
+    anim.pause();
+    anim.seek(t);
+    anim.display_progress(t);
+  }
+  play.onclick = function () {
+    if (anim.playing) { anim.pause(); return; }
+    if (anim.time >= anim.duration - 1e-6) anim.reset();
+    anim.play();
+  };
+  slider.oninput = function () { seek(Number(slider.value)); };
+  function show() {
+    if (pending !== null && anim.duration > 0) {
+      seek(Math.max(0, Math.min(anim.duration, pending)));
+      pending = null;
+    }
+    if (document.activeElement !== slider) slider.value = String(anim.time);
+    clock.textContent = "t = " + (anim.time + cfg.t0_s).toFixed(2) + " s";
+    play.textContent = anim.playing ? "pause" : "play";
+  }
+  show();
+  (function tick() { show(); requestAnimationFrame(tick); })();
+}"""
+
+_OFFLINE_PAGE = """<!DOCTYPE html>
 <html>
 <head><meta charset="utf-8"><title>{title}</title>
-<style>body {{ margin: 0; }} #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
-#liftcli-title {{ position: absolute; left: 8px; top: 6px; font: 14px sans-serif;
-color: white; text-shadow: 0 0 3px black; }}</style>
+<style>{style}</style>
 </head>
 <body>
-<div id="meshcat-pane"></div>
-<div id="liftcli-title">{title}</div>
+{body}
 <script>
 {mainminjs}
 </script>
 <script>
-var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
+{script}
 var liftcliCommands = [
 {commands}
 ];
-for (const text of liftcliCommands) {{
-  const raw = atob(text);
-  const bytes = new Uint8Array(raw.length);
-  for (let i = 0; i < raw.length; i++) bytes[i] = raw.charCodeAt(i);
-  viewer.handle_command_bytearray(bytes);
-}}
+liftcliStart(function (viewer) {{
+  for (const text of liftcliCommands) {{
+    const raw = atob(text);
+    const bytes = new Uint8Array(raw.length);
+    for (let i = 0; i < raw.length; i++) bytes[i] = raw.charCodeAt(i);
+    viewer.handle_command_bytearray(bytes);
+  }}
+}});
+</script>
+</body>
+</html>
+"""
+
+_LIVE_PAGE = """<!DOCTYPE html>
+<html>
+<head><meta charset="utf-8"><title>{title}</title>
+<style>{style}</style>
+</head>
+<body>
+{body}
+<script src="main.min.js"></script>
+<script>
+{script}
+liftcliStart(function (viewer) {{ viewer.connect(); }});
 </script>
 </body>
 </html>
@@ -326,13 +458,49 @@ for (const text of liftcliCommands) {{
 COMMANDS_START = "var liftcliCommands = ["
 
 
+def page_view(scene: Scene) -> dict[str, float]:
+    """What the page's script needs: the figure's extent in the sagittal plane (m, robot
+    frame) for the side view, and the lift's start and length (s) for the time bar."""
+    fig = scene.figure
+    x0, x1, y0, y1 = fig.bounds_m() if fig.n_frames else (0.0, 1.0, 0.0, 1.0)
+    t0 = float(fig.t_s[0]) if fig.n_frames else 0.0
+    return {
+        "x0": round(x0, 4),
+        "x1": round(x1, 4),
+        "y0": round(y0, 4),
+        "y1": round(y1, 4),
+        "t0_s": t0,
+        "duration_s": scene.duration_s,
+    }
+
+
+def _escape(text: str) -> str:
+    return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+
+
+def _page_parts(scene: Scene) -> dict[str, str]:
+    title = _escape(scene.title)
+    script = _SCRIPT.replace("{view}", json.dumps(page_view(scene)))
+    return {"title": title, "style": _STYLE, "body": _BODY.format(title=title), "script": script}
+
+
 def render_html(scene: Scene, max_frames: int = MAX_FRAMES) -> str:
-    """One self-contained page: meshcat's viewer inlined, the scene's commands, no network."""
+    """One self-contained page: meshcat's viewer inlined, the scene's commands, no network.
+
+    It opens on a side view of the sagittal plane with a play button and a time slider at the
+    bottom; ``#t=12.5`` in its address opens it paused at lift time 12.5 s. Where the browser
+    has no WebGL it says so in words instead of showing an empty page.
+    """
     commands, _ = scene_commands(scene, max_frames)
     encoded = ",\n".join(f'"{base64.b64encode(b).decode("ascii")}"' for b in _packed(commands))
-    title = scene.title.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
     # main.min.js holds no "</script>" (a test checks); keep it that way if meshcat changes.
-    return _PAGE.format(title=title, mainminjs=_main_min_js(), commands=encoded)
+    return _OFFLINE_PAGE.format(mainminjs=_main_min_js(), commands=encoded, **_page_parts(scene))
+
+
+def live_page_html(scene: Scene) -> str:
+    """The live server's page: the same view, bar and WebGL message as :func:`render_html`,
+    meshcat's viewer loaded from the server and the scene from its websocket."""
+    return _LIVE_PAGE.format(**_page_parts(scene))
 
 
 def decode_html_commands(html: str) -> list[dict[str, Any]]:
