@@ -340,7 +340,7 @@ class Figure:
         """(x_min, x_max, y_min, y_max) of everything drawn over the lift, in the sagittal
         plane (m): what a side view must show. Frames are sampled evenly (``max_frames``)."""
         n = self.n_frames
-        idx = np.unique(np.linspace(0, n - 1, min(n, max_frames)).round().astype(int)) if n else []
+        idx = np.unique(np.linspace(0, max(n - 1, 0), min(n, max_frames)).round().astype(np.int64))
         xs: list[FloatArray] = []
         ys: list[FloatArray] = []
         for p in self.parts:

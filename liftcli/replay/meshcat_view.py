@@ -22,9 +22,9 @@ from __future__ import annotations
 
 import base64
 import contextlib
-import io
 import json
 import math
+import os
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -540,44 +540,205 @@ def save_html(
     return path
 
 
-@dataclass
-class LiveView:
-    """A running meshcat server holding a scene; ``close()`` stops it."""
+# The live server: meshcat's own ZMQ-websocket bridge, run in a child process as meshcat runs
+# it, with three changes: its web server listens on 127.0.0.1 only (meshcat's listens on every
+# address; its zmq socket is already on 127.0.0.1), it serves liftcli's page (side view, time
+# bar, WebGL message) as the viewer's index, and it exits when its stdin closes, so it cannot
+# outlive the process that started it even if that one is killed outright. stdin first carries
+# the page: its length in bytes on one line, then the page.
+_SERVER_SCRIPT = r"""
+import os, sys
+import tornado.ioloop, tornado.web
+from meshcat.servers import zmqserver as z
 
-    url: str
-    _visualizer: Any
+size = int(sys.stdin.buffer.readline())
+page = sys.stdin.buffer.read(size)
+
+class LoopbackApp(tornado.web.Application):
+    def listen(self, port, address=None, **kwargs):
+        return super().listen(port, address="127.0.0.1", **kwargs)
+
+class Page(tornado.web.RequestHandler):
+    def get(self):
+        self.set_header("Content-Type", "text/html; charset=utf-8")
+        self.set_header("Cache-Control", "no-store")
+        self.write(page)
+
+class Bridge(z.ZMQWebSocketBridge):
+    def make_app(self):
+        return LoopbackApp([
+            (r"/static/(?:index\.html)?", Page),
+            (r"/static/(.*)", z.StaticFileHandlerNoCache, {"path": z.VIEWER_ROOT}),
+            (r"/", z.WebSocketHandler, {"bridge": self}),
+        ])
+
+bridge = Bridge(host="127.0.0.1")
+loop = tornado.ioloop.IOLoop.current()
+
+def parent_gone(fd, events):
+    if not os.read(fd, 4096):
+        loop.stop()
+
+loop.add_handler(sys.stdin.fileno(), parent_gone, loop.READ | loop.ERROR)
+print("zmq_url=" + bridge.zmq_url, flush=True)
+print("web_url=" + bridge.web_url, flush=True)
+sys.stdout = open(os.devnull, "w")
+loop.start()
+"""
+SERVER_START_S = 30.0  # meshcat's import and two port searches; a loaded machine is slow
+REPLY_TIMEOUT_MS = 20_000  # one command's round trip to the server
+
+
+class LiveView:
+    """A running meshcat server holding a scene, on 127.0.0.1 only; ``close()`` stops it.
+
+    ``close()`` may be called from a signal handler, more than once, and after the server died
+    on its own: it never blocks for long (a few seconds at worst) and never raises.
+    """
+
+    def __init__(self, proc: Any, url: str, zmq_url: str, stderr: Any) -> None:
+        import zmq
+
+        self.url = url
+        self.zmq_url = zmq_url
+        self._proc = proc
+        self._stderr = stderr
+        self._closed = False
+        self._context = zmq.Context()
+        self._socket = self._context.socket(zmq.REQ)
+        self._socket.setsockopt(zmq.LINGER, 0)
+        self._socket.setsockopt(zmq.RCVTIMEO, REPLY_TIMEOUT_MS)
+        self._socket.setsockopt(zmq.SNDTIMEO, REPLY_TIMEOUT_MS)
+        self._socket.connect(zmq_url)
+
+    @property
+    def pid(self) -> int:
+        """The server process's id (also its process group's: nothing else is in it)."""
+        return int(self._proc.pid)
+
+    def send(self, command: Any) -> None:
+        """One meshcat command, as meshcat's ``ViewerWindow.send`` sends it."""
+        import umsgpack
+
+        data = command.lower()
+        self._request([data["type"].encode(), data["path"].encode(), umsgpack.packb(data)])
 
     def static_html(self) -> str:
         """meshcat's own static export of what the server holds."""
-        return str(self._visualizer.static_html())
+        return self._request([b"get_scene"]).decode("utf-8")
+
+    def _request(self, frames: list[bytes]) -> bytes:
+        import zmq
+
+        try:
+            self._socket.send_multipart(frames)
+            return bytes(self._socket.recv())
+        except zmq.ZMQError as exc:
+            raise LiftError(f"the meshcat server at {self.url} did not answer: {exc}") from None
 
     def close(self) -> None:
-        window = self._visualizer.window
-        socket = getattr(window, "zmq_socket", None)
-        if socket is not None and not socket.closed:
-            socket.close(linger=0)
-        proc = getattr(window, "server_proc", None)
-        if proc is not None and proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        for stream in (getattr(proc, "stdout", None), getattr(proc, "stderr", None)):
-            if stream is not None:
+        if self._closed:
+            return
+        self._closed = True
+        with contextlib.suppress(Exception):
+            self._socket.close(linger=0)
+            self._context.term()
+        proc = self._proc
+        with contextlib.suppress(OSError, ValueError):
+            proc.stdin.close()  # the server's cue to stop
+        _end_group(proc)
+        for stream in (proc.stdout, self._stderr):
+            with contextlib.suppress(OSError, ValueError):
                 stream.close()
+
+    def __enter__(self) -> LiveView:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _end_group(proc: Any) -> None:
+    """Stop the server and anything it started (its process group): SIGTERM, then SIGKILL
+    after a second; reap it."""
+    import signal
+    import subprocess
+
+    for sig, wait_s in ((signal.SIGTERM, 1.0), (signal.SIGKILL, 2.0)):
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(proc.pid, sig)
+        try:
+            proc.wait(timeout=wait_s)
+            break
+        except subprocess.TimeoutExpired:
+            continue
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(proc.pid, signal.SIGKILL)  # a grandchild left in the group, if any
+
+
+def _start_server(page: str) -> LiveView:
+    import selectors
+    import subprocess
+    import sys
+    import tempfile
+    import time
+
+    stderr = tempfile.TemporaryFile()  # noqa: SIM115 (the LiveView owns it and closes it)
+    try:
+        proc = subprocess.Popen(
+            [sys.executable, "-u", "-c", _SERVER_SCRIPT],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=stderr,
+            start_new_session=True,  # its own process group: close() ends all of it
+        )
+    except OSError as exc:
+        stderr.close()
+        raise LiftError(f"could not start the meshcat server: {exc.strerror}") from None
+    stdin, stdout = proc.stdin, proc.stdout
+    assert stdin is not None and stdout is not None  # both are pipes
+    got = b""
+    try:
+        data = page.encode("utf-8")
+        stdin.write(b"%d\n" % len(data) + data)
+        stdin.flush()
+        deadline = time.monotonic() + SERVER_START_S
+        with selectors.DefaultSelector() as sel:
+            sel.register(stdout, selectors.EVENT_READ)
+            # raw reads: a buffered readline would take both lines and leave select waiting
+            while got.count(b"\n") < 2 and time.monotonic() < deadline:
+                if sel.select(timeout=max(0.0, deadline - time.monotonic())):
+                    chunk = os.read(stdout.fileno(), 4096)
+                    if not chunk:
+                        break
+                    got += chunk
+    except BaseException:
+        _end_group(proc)
+        stderr.close()
+        raise
+    lines = got.decode("utf-8", "replace").splitlines()
+    urls = dict(line.split("=", 1) for line in lines if "=" in line)
+    if "zmq_url" not in urls or "web_url" not in urls:
+        _end_group(proc)
+        stderr.seek(0)
+        why = stderr.read().decode("utf-8", "replace").strip().splitlines()
+        stderr.close()
+        raise LiftError(
+            "could not start the meshcat server: "
+            + (why[-1] if why else f"no address within {SERVER_START_S:g} s")
+        )
+    return LiveView(proc, urls["web_url"], urls["zmq_url"], stderr)
 
 
 def serve(scene: Scene, max_frames: int = MAX_FRAMES) -> LiveView:
-    """Start a meshcat server with the scene loaded; the caller prints ``url`` and closes it."""
-    mc = _meshcat()
+    """Start a meshcat server on 127.0.0.1 with the scene loaded; the caller prints ``url`` and
+    closes it (``close()``, or ``with serve(...) as live:``)."""
+    _meshcat()  # refuse early, with the install hint, without meshcat
     commands, _ = scene_commands(scene, max_frames)
-    try:
-        with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints its URL; the CLI will
-            vis = mc.Visualizer()
-    except (RuntimeError, OSError) as exc:  # the server subprocess failed to start
-        raise LiftError(f"could not start the meshcat server: {exc}") from None
-    live = LiveView(vis.url(), vis)
+    live = _start_server(live_page_html(scene))
     try:
         for command in commands:
-            vis.window.send(command)
+            live.send(command)
     except BaseException:
         live.close()
         raise
