@@ -16,17 +16,34 @@ from liftcli.errors import InfeasiblePoseError
 from liftcli.pipeline import plan
 from liftcli.replay.figure import (
     ARROW_M_PER_N,
+    CHEST_DEPTH_RATIO,
+    COLUMN_HEIGHT_M,
+    COLUMN_WIDTH_M,
     FORCE_NEAR_RGB,
     FORCE_OK_RGB,
     FORCE_OVER_RGB,
     FORCE_UNKNOWN_RGB,
+    HEAD_HEIGHT_RATIO,
+    NECK_LENGTH_RATIO,
+    PEDAL_THICKNESS_M,
+    PERSON_RGB,
+    SHIRT_RGB,
+    THIGH_RADIUS_RATIO,
+    UPPER_ARM_RATIO,
+    Ball,
     Capsule,
+    Figure,
+    Part,
     PlanCompensation,
+    Slab,
     TableCompensation,
     build_figure,
     force_colors,
+    grip_points_m,
     leg_inverse_kinematics_arrays,
     quaternion_xyzw_about_z,
+    seat_top_m,
+    shoulder_points_m,
     trajectory_figure,
     uncompensate,
 )
@@ -278,3 +295,178 @@ def test_quaternions_rotate_about_z() -> None:
     q = quaternion_xyzw_about_z(np.array([0.0, math.pi / 2, math.pi]))
     np.testing.assert_allclose(q[1], [0, 0, math.sqrt(0.5), math.sqrt(0.5)])
     np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# The figure reads as a person: proportions from the model, head, torso, arms, seat.
+
+
+def world_points(part: Part, local: np.ndarray) -> np.ndarray:
+    """Points (k, 3) of a part's frame in the robot frame at every frame: (n, k, 2)."""
+    assert part.motion is not None
+    m = part.motion
+    c, s = np.cos(m.angle_rad)[:, None], np.sin(m.angle_rad)[:, None]
+    x = m.origin_m[:, 0][:, None] + local[None, :, 0] * c - local[None, :, 1] * s
+    y = m.origin_m[:, 1][:, None] + local[None, :, 0] * s + local[None, :, 1] * c
+    return np.stack([x, y], axis=-1)
+
+
+@pytest.fixture(scope="module")
+def demo_figure() -> tuple[Figure, Body]:
+    p = plan("demo", profiles_folder=BUNDLED_PROFILES)
+    body = Body(p.profile.height_m, p.profile.weight_kg)
+    return trajectory_figure(p.trajectory, p.robot, 50.0), body
+
+
+def test_proportions_come_from_the_model(demo_figure: tuple[Figure, Body]) -> None:
+    """The drawn links are the model's l1, l2, l3 (the torso's box runs hip to shoulder, the
+    shoulder being statics' top of the torso), the head Drillis and Contini's 0.13 height."""
+    fig, body = demo_figure
+    torso = fig.part("person/torso")
+    slabs = [s for s in torso.shapes if isinstance(s, Slab)]
+    assert len(slabs) == 1  # the trunk is one solid
+    (trunk,) = slabs
+    assert 2 * trunk.half_size_m[0] == pytest.approx(body.torso_length_m)
+    assert trunk.centre_m[0] - trunk.half_size_m[0] == pytest.approx(0.0)  # from the hip
+    assert 2 * trunk.half_size_m[1] == pytest.approx(CHEST_DEPTH_RATIO * body.height_m)
+    assert 2 * trunk.half_size_m[1] > 0.1  # a body, not a rod
+    head = max((s for s in torso.shapes if isinstance(s, Ball)), key=lambda b: b.radius_m)
+    assert 2 * head.radius_m == pytest.approx(HEAD_HEIGHT_RATIO * body.height_m)
+    thighs = [s for s in fig.part("person/thigh").shapes if s.start_m[2] == s.end_m[2]]
+    assert all(s.end_m[0] - s.start_m[0] == pytest.approx(body.thigh_length_m) for s in thighs)
+    # the arm's links: Drillis and Contini's upper arm and forearm
+    arms = [s for s in torso.shapes if isinstance(s, Capsule) and s.rgb == SHIRT_RGB]
+    shoulders = shoulder_points_m(body)
+    uppers = [s for s in arms if s.start_m in shoulders and s.end_m not in shoulders]
+    assert len(uppers) == 2
+    for s in uppers:
+        length = np.linalg.norm(np.subtract(s.end_m, s.start_m))
+        assert length == pytest.approx(UPPER_ARM_RATIO * body.height_m)
+
+
+@pytest.mark.parametrize("subject", sorted(SUBJECTS))
+def test_head_is_beyond_the_shoulders_and_the_torso_ends_at_the_statics_shoulder(
+    subject: int,
+) -> None:
+    traj = _trajectory(subject)
+    fig = trajectory_figure(traj, ROBOT, 50.0)
+    body = Body(traj.profile.height_m, traj.profile.weight_kg)
+    torso = fig.part("person/torso")
+    head = max((s for s in torso.shapes if isinstance(s, Ball)), key=lambda b: b.radius_m)
+    head_w = world_points(torso, np.array([head.centre_m[:2]]))[:, 0]
+    top_w = world_points(torso, np.array([[body.torso_length_m, 0.0]]))[:, 0]
+    for k in traj.keyframes:
+        i = int(np.argmin(np.abs(fig.t_s - k.t_s)))
+        np.testing.assert_allclose(
+            top_w[i], posture_points_m(body, ROBOT, k.raw)["shoulder"], atol=1e-9
+        )
+    # the head beyond the shoulder along the torso, never below the hip
+    u = top_w - fig.legs.hip_m
+    assert (np.einsum("ij,ij->i", head_w - top_w, u) > 0).all()
+    assert (head_w[:, 1] > fig.legs.hip_m[:, 1]).all()
+    # and above the shoulder wherever the torso leans up from the hip
+    up = u[:, 1] > 0
+    assert up.any() and (head_w[up, 1] > top_w[up, 1]).all()
+
+
+def test_arms_end_on_the_handles_of_the_holder(demo_figure: tuple[Figure, Body]) -> None:
+    """Each hand's middle is on a handle of the pad, in every frame (the holder rides with the
+    torso), and the arm starts at the shoulder."""
+    fig, body = demo_figure
+    torso, pad = fig.part("person/torso"), fig.part("holder/pad")
+    hands = [
+        s
+        for s in torso.shapes
+        if isinstance(s, Capsule) and s.rgb == PERSON_RGB and s.start_m[2] != 0.0
+    ]
+    bars = [s for s in pad.shapes if isinstance(s, Capsule) and s.start_m[1] == s.end_m[1]]
+    assert len(bars) == 2 and len(hands) >= 2
+    for grip in grip_points_m(body):
+        # the hand's middle is the grip (the forearm and half the hand reach it exactly)
+        mids = [0.5 * (np.array(h.start_m) + np.array(h.end_m)) for h in hands]
+        assert min(np.linalg.norm(m - np.array(grip)) for m in mids) < 1e-9
+        bar = min(bars, key=lambda s: abs(s.start_m[2] - grip[2]))
+        mid_w = world_points(torso, np.array([grip[:2]]))[:, 0]
+        bar_w = world_points(pad, np.array([0.5 * np.add(bar.start_m, bar.end_m)[:2]]))[:, 0]
+        np.testing.assert_allclose(mid_w, bar_w, atol=1e-9)
+        assert abs(bar.start_m[2] - grip[2]) < 1e-12
+
+
+def test_the_seat_is_under_the_hip_at_the_start_of_the_lift(
+    demo_figure: tuple[Figure, Body],
+) -> None:
+    fig, body = demo_figure
+    seat = fig.part("room/seat")
+    assert seat.motion is None  # fixed
+    cushion = seat.shapes[0]
+    assert isinstance(cushion, Slab)
+    top = cushion.centre_m[1] + cushion.half_size_m[1]
+    i0 = int(np.argmin(np.abs(fig.t_s)))
+    hip_x, hip_y = fig.legs.hip_m[i0]
+    assert top == pytest.approx(seat_top_m(body, (hip_x, hip_y)))
+    assert top == pytest.approx(hip_y - THIGH_RADIUS_RATIO * body.height_m)
+    lo, hi = (
+        cushion.centre_m[0] - cushion.half_size_m[0],
+        cushion.centre_m[0] + cushion.half_size_m[0],
+    )
+    assert lo < hip_x < hi
+    # the person leaves it: by the end of the lift the hip is well above and in front of it
+    assert fig.legs.hip_m[-1, 1] > top + 0.15
+    assert fig.legs.hip_m[-1, 0] < lo
+
+
+def test_nothing_drawn_cuts_the_seat_or_the_saddle_at_the_end(
+    demo_figure: tuple[Figure, Body],
+) -> None:
+    """The saddle is behind the thighs at the end (its front edge past the thigh's back
+    surface at the saddle's height)."""
+    fig, body = demo_figure
+    (saddle,) = fig.part("robot/saddle").shapes
+    assert isinstance(saddle, Slab)
+    front = saddle.centre_m[0] - saddle.half_size_m[0]
+    knee = fig.part("person/thigh").motion
+    assert knee is not None
+    k, a = knee.origin_m[-1], knee.angle_rad[-1]
+    y = ROBOT.saddle_height_m
+    x_at = k[0] + (y - k[1]) / math.tan(a)
+    assert front >= x_at + THIGH_RADIUS_RATIO * body.height_m - 1e-9
+
+
+def test_chest_limit_plate_sits_at_the_limit_on_the_arrows_line() -> None:
+    t = np.array([0.0, 1.0, 2.0])
+    pose = np.array([[0.5, 1.2, math.radians(27.0)]] * 3)
+    chest = np.array([100.0, 300.0, np.nan])
+    fig = build_figure(
+        BODY, ROBOT, t, pose, TableCompensation(26.0), chest_n=chest, chest_limit_n=200.0
+    )
+    plate = fig.part("holder/chest_limit")
+    assert plate.motion is not None and plate.motion.visible is not None
+    np.testing.assert_array_equal(plate.motion.visible, [True, True, False])
+    (slab,) = plate.shapes
+    a = fig.chest_force
+    tip = (a.origin_m + a.vector_m)[:2, :2]
+    at = world_points(plate, np.array([slab.centre_m[:2]]))[:2, 0]
+    n = a.vector_m[:2, :2] / np.linalg.norm(a.vector_m[:2, :2], axis=1)[:, None]
+    np.testing.assert_allclose(at, tip - 200.0 * ARROW_M_PER_N * n, atol=1e-12)
+    # the 300 N arrow reaches past the plate, the 100 N one stops short of it
+    tails = a.origin_m[:2, :2]
+    along = np.einsum("ij,ij->i", tails - at, n)
+    assert along[0] > 0 > along[1]
+    # no limit, no plate
+    bare = build_figure(BODY, ROBOT, t, pose, TableCompensation(26.0), chest_n=chest)
+    with pytest.raises(KeyError):
+        bare.part("holder/chest_limit")
+
+
+def test_bounds_hold_everything_drawn(demo_figure: tuple[Figure, Body]) -> None:
+    fig, body = demo_figure
+    x0, x1, y0, y1 = fig.bounds_m()
+    assert x0 <= -COLUMN_WIDTH_M + 1e-9 and y1 >= COLUMN_HEIGHT_M - 1e-9
+    head_top = max(
+        float(fig.legs.hip_m[:, 1].max()) + body.torso_length_m, 0.0
+    )  # a loose bound: nothing of the person is above hip + torso + head
+    assert (
+        y1 < head_top + HEAD_HEIGHT_RATIO * body.height_m + NECK_LENGTH_RATIO * body.height_m + 0.3
+    )
+    assert y0 == pytest.approx(-PEDAL_THICKNESS_M)
+    assert x1 > fig.legs.hip_m[0, 0]

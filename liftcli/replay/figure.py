@@ -90,7 +90,8 @@ SEAT_CUSHION_M = 0.08
 COLUMN_WIDTH_M = 0.10
 COLUMN_HEIGHT_M = 1.60
 ARROW_M_PER_N = 0.001  # 1 mm of arrow per newton of chest force
-LIMIT_PLATE_HALF_M = 0.06  # the plate across the arrow at the chest limit's length
+LIMIT_PLATE_HALF_M = 0.06  # the plate across the arrow at the chest limit's length, in-plane
+LIMIT_PLATE_HALF_WIDTH_M = 0.25  # and laterally: past the legs, so a side view sees it
 
 # Colours (RGB): skin and cloth for the person, greys for the robot, traffic lights for force.
 PERSON_RGB: Rgb = (222, 184, 150)
@@ -681,7 +682,7 @@ def _limit_parts(arrow: ForceArrow) -> tuple[Part, ...]:
     n_angle = np.arctan2(arrow.vector_m[:, 1], arrow.vector_m[:, 0])
     plate = Slab(
         (-limit * ARROW_M_PER_N, 0.0, 0.0),
-        (0.004, LIMIT_PLATE_HALF_M, LIMIT_PLATE_HALF_M),
+        (0.004, LIMIT_PLATE_HALF_M, LIMIT_PLATE_HALF_WIDTH_M),
         FORCE_OVER_RGB,
     )
     visible = np.isfinite(arrow.chest_n) & (arrow.chest_n > 0)
