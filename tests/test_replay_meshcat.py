@@ -3,10 +3,18 @@
 from __future__ import annotations
 
 import base64
+import contextlib
+import importlib
 import json
+import math
+import os
 import re
 import shutil
+import socket
 import subprocess
+import sys
+import time
+import urllib.request
 from pathlib import Path
 from typing import Any
 
@@ -16,17 +24,21 @@ from conftest import BUNDLED_PROFILES
 
 from liftcli.errors import InputError
 from liftcli.pipeline import plan
+from liftcli.replay.figure import SHIRT_RGB
 from liftcli.replay.meshcat_view import (
     FLOAT32_EXT,
     _main_min_js,
     _meshcat,
     decode_html_commands,
     frame_indices,
+    page_view,
     render_html,
     save_html,
     serve,
 )
 from liftcli.replay.scene import trajectory_scene
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
 
 # meshcat is a dev dependency: without it these tests fail (MissingDependencyError), not skip
 meshcat = _meshcat()
@@ -194,3 +206,292 @@ def test_save_refuses_bad_names(scene: Any, tmp_path: Path) -> None:
         save_html(scene, tmp_path / "nope" / "out.html")
     assert list(tmp_path.iterdir()) == []
     assert render_html(scene).startswith("<!DOCTYPE html>")
+
+
+# ---------------------------------------------------------------------------------------------
+# The page: side view, controls on the page, a message without WebGL.
+
+PAGE_SCRIPT_CHECK = r"""
+// Run the page's own script in node against a stand-in viewer and DOM: where it puts the
+// camera, what the time bar does, and what it shows without WebGL.
+const fs = require('fs');
+const [scriptPath, hash, webgl] = process.argv.slice(2);
+const els = {};
+const el = (id) => (els[id] = els[id] || { id, style: {}, textContent: '', value: '0' });
+global.window = { location: { hash }, WebGLRenderingContext: webgl === '1' ? {} : undefined };
+global.document = { getElementById: el, activeElement: null,
+  createElement: () => ({ getContext: () => (webgl === '1' ? {} : null) }) };
+global.requestAnimationFrame = () => 0;
+const v3 = () => ({ x: 0, y: 0, z: 0, set(x, y, z) { this.x = x; this.y = y; this.z = z; } });
+const calls = [];
+let built = 0;
+global.MeshCat = { Viewer: function (pane) {
+  built += 1;
+  this.camera = { position: v3(), fov: 75 };
+  this.controls = { target: v3(), update() { calls.push('controls.update'); } };
+  this.set_3d_pane_size = () => calls.push('resize');
+  this.set_property = (path, k, v) => calls.push(['set_property', path, k, v]);
+  this.animator = { time: 0, duration: 26.0, playing: true, seeks: [],
+    pause() { this.playing = false; }, play() { this.playing = true; },
+    reset() { this.time = 0; }, seek(t) { this.seeks.push(t); },
+    display_progress(t) { this.time = t; } };
+} };
+el('meshcat-pane').clientWidth = 1280; el('meshcat-pane').clientHeight = 800;
+eval(fs.readFileSync(scriptPath, 'utf8'));
+let fed = 0;
+const viewer = liftcliStart(() => { fed += 1; });
+const styles = {};
+for (const [k, e] of Object.entries(els)) styles[k] = e.style.display || '';
+const out = { built, fed, styles };
+if (viewer) {
+  const cam = viewer.camera;
+  out.camera = { position: cam.position, target: viewer.controls.target, fov: cam.fov };
+  out.seeks = viewer.animator.seeks.slice();
+  out.playing = viewer.animator.playing;
+  out.clock = els['liftcli-clock'].textContent;
+  el('liftcli-time').value = '7.5'; els['liftcli-time'].oninput();
+  out.slider_seek = viewer.animator.seeks[viewer.animator.seeks.length - 1];
+  els['liftcli-play'].onclick();
+  out.played = viewer.animator.playing;
+  out.calls = calls.filter((c) => Array.isArray(c));
+}
+console.log(JSON.stringify(out));
+"""
+
+needs_node = pytest.mark.skipif(shutil.which("node") is None, reason="node is not on PATH")
+
+
+def run_page_script(scene: Any, tmp_path: Path, hash_: str, webgl: bool) -> dict[str, Any]:
+    html = render_html(scene)
+    view = json.loads(re.search(r"var LIFTCLI_VIEW = (\{.*?\});", html).group(1))  # type: ignore[union-attr]
+    assert view == page_view(scene)
+    script = html.split("<script>")[-1].split("var liftcliCommands")[0]
+    (tmp_path / "page.js").write_text(script)
+    (tmp_path / "check.js").write_text(PAGE_SCRIPT_CHECK)
+    result = subprocess.run(
+        ["node", str(tmp_path / "check.js"), str(tmp_path / "page.js"), hash_,
+         "1" if webgl else "0"],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr[-2000:]
+    return dict(json.loads(result.stdout.strip().splitlines()[-1]))
+
+
+def test_page_view_is_the_figures_extent(scene: Any) -> None:
+    view = page_view(scene)
+    x0, x1, y0, y1 = scene.figure.bounds_m()
+    assert (view["x0"], view["x1"], view["y0"], view["y1"]) == pytest.approx(
+        (x0, x1, y0, y1), abs=1e-4
+    )
+    assert view["t0_s"] == scene.figure.t_s[0] and view["duration_s"] == scene.duration_s
+
+
+@needs_node
+def test_page_opens_on_a_side_view_with_the_time_bar(scene: Any, tmp_path: Path) -> None:
+    """The camera looks along the robot's lateral z (in the camera's frame the robot frame is
+    three.js's own: meshcat's z-up turn and its camera's turn back cancel), at the middle of
+    the figure, from far enough to hold all of it; ``#t=`` opens the page paused there."""
+    got = run_page_script(scene, tmp_path, "#t=12.5", webgl=True)
+    assert got["built"] == 1 and got["fed"] == 1
+    pos, target = got["camera"]["position"], got["camera"]["target"]
+    view = page_view(scene)
+    cx, cy = 0.5 * (view["x0"] + view["x1"]), 0.5 * (view["y0"] + view["y1"])
+    assert (pos["x"], target["x"]) == pytest.approx((cx, cx))
+    assert pos["y"] == pytest.approx(target["y"]) and abs(pos["y"] - cy) < 0.2
+    assert target["z"] == 0 and pos["z"] > 0  # looking straight along -z: the sagittal plane
+    half_h = pos["z"] * math.tan(math.radians(got["camera"]["fov"]) / 2)
+    assert (
+        half_h * 2 > view["y1"] - view["y0"] and half_h * 2 * 1280 / 800 > view["x1"] - view["x0"]
+    )
+    # the time bar: visible, opened at 12.5 s and paused, the slider seeks, play plays
+    assert got["styles"].get("liftcli-bar", "") != "none"
+    assert got["styles"].get("liftcli-nowebgl", "") != "block"
+    assert got["seeks"] == [pytest.approx(12.5 - view["t0_s"])] and not got["playing"]
+    assert got["clock"] == "t = 12.50 s"
+    assert got["slider_seek"] == 7.5 and got["played"]
+    assert ["set_property", ["Axes"], "visible", False] in got["calls"]
+
+
+@needs_node
+def test_page_says_so_without_webgl(scene: Any, tmp_path: Path) -> None:
+    got = run_page_script(scene, tmp_path, "", webgl=False)
+    assert got["built"] == 0 and got["fed"] == 0 and "camera" not in got
+    assert got["styles"]["liftcli-nowebgl"] == "block"
+    assert got["styles"]["meshcat-pane"] == "none" and got["styles"]["liftcli-bar"] == "none"
+
+
+def test_page_holds_the_message_and_the_controls(page: Path) -> None:
+    html = page.read_text(encoding="utf-8")
+    body = html.split("<body>")[1]
+    assert '<div id="liftcli-nowebgl">' in body and "This page needs WebGL" in body
+    assert "liftcli replay FILE.mcap --viewer rerun" in body
+    assert '<button id="liftcli-play"' in body and '<input id="liftcli-time" type="range"' in body
+    assert "<noscript>" in body
+    # the bar is shown by default, the message hidden until the script finds no WebGL
+    style = html.split("<style>")[1].split("</style>")[0]
+    bar = style.split("#liftcli-bar {")[1].split("}")[0]
+    assert "display: flex" in bar
+    assert "display: none" in style.split("#liftcli-nowebgl {")[1].split("}")[0]
+
+
+# ---------------------------------------------------------------------------------------------
+# Screenshots with headless Chromium (skipped without it).
+
+screenshot_script = importlib.import_module("screenshot_meshcat")
+needs_chromium = pytest.mark.skipif(
+    screenshot_script.chromium() is None, reason="no chromium on PATH (Debian: chromium)"
+)
+
+
+def shirt_centroid(png: Path) -> tuple[float, float, int]:
+    """Pixel centroid (x, y) and count of the shirt's colour, shaded or lit."""
+    from PIL import Image
+
+    img = np.asarray(Image.open(png).convert("RGB"), dtype=float)
+    target = np.array(SHIRT_RGB, dtype=float)
+    # Lambert shading scales the colour: compare chromaticity, and ask for some brightness
+    norm = img / np.maximum(img.sum(axis=2, keepdims=True), 1.0)
+    chroma = target / target.sum()
+    mask = (np.abs(norm - chroma).sum(axis=2) < 0.03) & (img.sum(axis=2) > 200)
+    ys, xs = np.nonzero(mask)
+    return (
+        float(xs.mean()) if len(xs) else math.nan,
+        float(ys.mean()) if len(ys) else math.nan,
+        int(mask.sum()),
+    )
+
+
+@needs_chromium
+@pytest.mark.slow
+def test_screenshots_show_the_person_lifted_in_a_side_view(scene: Any, tmp_path: Path) -> None:
+    """The page in Chromium (SwiftShader's WebGL) at C0 and C4: the torso is on the screen,
+    and from C0 to C4 it rises (up the screen) and moves toward the robot (left), as the
+    side view shows it; without WebGL the page shows its message (dark text on white)."""
+    from PIL import Image
+
+    page = save_html(scene, tmp_path / "demo.html")
+    url = page.resolve().as_uri()
+    knots = [float(t) for t in (0.0, scene.duration_s)]
+    c0 = screenshot_script.screenshot(f"{url}#t={knots[0]}", tmp_path / "c0.png")
+    c4 = screenshot_script.screenshot(f"{url}#t={knots[1]}", tmp_path / "c4.png")
+    x0, y0, n0 = shirt_centroid(c0)
+    x4, y4, n4 = shirt_centroid(c4)
+    assert n0 > 5000 and n4 > 5000, (n0, n4)
+    assert y4 < y0 - 40  # lifted: at least 40 px higher on an 800 px screen
+    assert x4 < x0 - 40  # toward the robot, which is on the left
+    bar = np.asarray(Image.open(c0).convert("RGB"))[-20:, 300:900].mean(axis=(0, 1))
+    assert bar.max() < 80  # the time bar's dark strip along the bottom
+    bare = screenshot_script.screenshot(url, tmp_path / "no-webgl.png", webgl=False)
+    img = np.asarray(Image.open(bare).convert("L"), dtype=float)
+    assert (img > 240).mean() > 0.9 and (img < 80).sum() > 500  # a page of text, not a scene
+    _, _, n_bare = shirt_centroid(bare)
+    assert n_bare == 0
+
+
+# ---------------------------------------------------------------------------------------------
+# The live server: loopback only, and nothing left after close().
+
+
+def listening_sockets(pid: int) -> list[tuple[str, int]]:
+    """(address, port) of every TCP socket ``pid`` listens on, from /proc (Linux)."""
+    inodes = set()
+    for fd in Path(f"/proc/{pid}/fd").iterdir():
+        with contextlib.suppress(OSError):
+            link = os.readlink(fd)
+            if link.startswith("socket:["):
+                inodes.add(link[8:-1])
+    out = []
+    for table, width in (("tcp", 8), ("tcp6", 32)):
+        for line in Path(f"/proc/net/{table}").read_text().splitlines()[1:]:
+            cols = line.split()
+            if cols[3] == "0A" and cols[9] in inodes:  # LISTEN
+                addr, port = cols[1].split(":")
+                if width == 8:
+                    ip = socket.inet_ntop(socket.AF_INET, bytes.fromhex(addr)[::-1])
+                else:
+                    ip = socket.inet_ntop(
+                        socket.AF_INET6,
+                        b"".join(bytes.fromhex(addr[i : i + 8])[::-1] for i in range(0, 32, 8)),
+                    )
+                out.append((ip, int(port, 16)))
+    return out
+
+
+def port_open(port: int) -> bool:
+    with socket.socket() as s:
+        s.settimeout(1.0)
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+needs_proc = pytest.mark.skipif(not Path("/proc/net/tcp").exists(), reason="needs Linux /proc")
+
+
+@needs_proc
+def test_live_server_listens_on_loopback_only_and_close_leaves_nothing(scene: Any) -> None:
+    live = serve(scene)
+    try:
+        web_port = int(live.url.split(":")[2].split("/")[0])
+        zmq_port = int(live.zmq_url.rsplit(":", 1)[1])
+        listening = listening_sockets(live.pid)
+        assert sorted(listening) == sorted([("127.0.0.1", web_port), ("127.0.0.1", zmq_port)])
+        assert live.url.startswith("http://127.0.0.1:") and live.zmq_url.startswith(
+            "tcp://127.0.0.1:"
+        )
+        page = urllib.request.urlopen(live.url, timeout=10).read().decode("utf-8")
+        assert "liftcliStart" in page and "This page needs WebGL" in page
+        assert "viewer.connect()" in page
+        assert os.getpgid(live.pid) == live.pid  # its own group: close() ends all of it
+    finally:
+        live.close()
+    assert not Path(f"/proc/{live.pid}").exists()  # reaped, not a zombie
+    assert not port_open(web_port) and not port_open(zmq_port)
+    live.close()  # idempotent
+    with pytest.raises(ProcessLookupError):
+        os.killpg(live.pid, 0)  # no process of its group is left
+
+
+KILLED_PARENT = r"""
+import sys
+sys.path.insert(0, sys.argv[1])
+from conftest import BUNDLED_PROFILES
+from liftcli.pipeline import plan
+from liftcli.replay.meshcat_view import serve
+from liftcli.replay.scene import trajectory_scene
+live = serve(trajectory_scene(plan("demo", profiles_folder=BUNDLED_PROFILES)))
+print(live.pid, live.url, flush=True)
+sys.stdin.read()
+"""
+
+
+@needs_proc
+def test_live_server_does_not_outlive_a_killed_parent(tmp_path: Path) -> None:
+    """SIGKILL leaves no handler to run: the server sees its stdin close and stops."""
+    proc = subprocess.Popen(
+        [sys.executable, "-c", KILLED_PARENT, str(Path(__file__).parent)],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert proc.stdout is not None
+        pid_text, url = proc.stdout.readline().split()
+        server = int(pid_text)
+        assert Path(f"/proc/{server}").exists()
+    finally:
+        proc.kill()
+        proc.wait()
+        if proc.stdin:
+            proc.stdin.close()
+        if proc.stdout:
+            proc.stdout.close()
+    deadline = time.monotonic() + 10
+    while Path(f"/proc/{server}/status").exists() and time.monotonic() < deadline:
+        status = Path(f"/proc/{server}/status").read_text()
+        if "State:\tZ" in status:  # exited; its parent (init here) reaps it
+            break
+        time.sleep(0.05)
+    gone = (
+        not Path(f"/proc/{server}").exists()
+        or "State:\tZ" in Path(f"/proc/{server}/status").read_text()
+    )
+    assert gone, "the meshcat server outlived the killed replay"
+    port = int(url.split(":")[2].split("/")[0])
+    assert not port_open(port)
