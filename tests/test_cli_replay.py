@@ -298,5 +298,4 @@ def test_live_meshcat_viewer_prints_its_address_and_stops_on_ctrl_c(
     assert result.stdout.startswith("meshcat viewer at http://127.0.0.1:")
     assert "press Ctrl+C" in result.stdout and "stopped the meshcat viewer" in result.stderr
     (live,) = started
-    proc = live._visualizer.window.server_proc
-    assert proc.poll() is not None  # the server is gone
+    assert live._proc.poll() is not None  # the server is gone

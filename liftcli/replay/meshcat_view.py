@@ -660,20 +660,31 @@ class LiveView:
 
 def _end_group(proc: Any) -> None:
     """Stop the server and anything it started (its process group): SIGTERM, then SIGKILL
-    after a second; reap it."""
+    after a second; reap it. Waits by polling with ``select`` as the clock, not
+    ``Popen.wait(timeout)``: that sleeps through ``time.sleep``, which a signal handler's
+    caller (or a test) may have replaced, and blocks on a lock the interrupted code may hold."""
     import signal
-    import subprocess
 
     for sig, wait_s in ((signal.SIGTERM, 1.0), (signal.SIGKILL, 2.0)):
         with contextlib.suppress(ProcessLookupError, PermissionError):
             os.killpg(proc.pid, sig)
-        try:
-            proc.wait(timeout=wait_s)
+        if _reaped(proc, wait_s):
             break
-        except subprocess.TimeoutExpired:
-            continue
     with contextlib.suppress(ProcessLookupError, PermissionError):
         os.killpg(proc.pid, signal.SIGKILL)  # a grandchild left in the group, if any
+
+
+def _reaped(proc: Any, timeout_s: float) -> bool:
+    import select
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while proc.poll() is None:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return False
+        select.select([], [], [], min(0.01, left))
+    return True
 
 
 def _start_server(page: str) -> LiveView:
