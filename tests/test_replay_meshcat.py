@@ -495,3 +495,22 @@ def test_live_server_does_not_outlive_a_killed_parent(tmp_path: Path) -> None:
     assert gone, "the meshcat server outlived the killed replay"
     port = int(url.split(":")[2].split("/")[0])
     assert not port_open(port)
+
+
+@needs_proc
+def test_close_runs_from_a_signal_handler(scene: Any) -> None:
+    """What replay's SIGTERM/SIGINT/SIGHUP handler does: close() inside the handler, while the
+    main thread is busy elsewhere, leaves no server."""
+    import signal
+
+    live = serve(scene)
+    old = signal.signal(signal.SIGUSR1, lambda *_: live.close())
+    try:
+        os.kill(os.getpid(), signal.SIGUSR1)
+        deadline = time.monotonic() + 5
+        while Path(f"/proc/{live.pid}").exists() and time.monotonic() < deadline:
+            sum(range(1000))  # busy in Python: the handler runs between bytecodes
+    finally:
+        signal.signal(signal.SIGUSR1, old)
+        live.close()
+    assert not Path(f"/proc/{live.pid}").exists()
