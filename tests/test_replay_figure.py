@@ -16,6 +16,7 @@ from liftcli.errors import InfeasiblePoseError
 from liftcli.pipeline import plan
 from liftcli.replay.figure import (
     ARROW_M_PER_N,
+    CALF_RADIUS_RATIO,
     CHEST_DEPTH_RATIO,
     COLUMN_HEIGHT_M,
     COLUMN_WIDTH_M,
@@ -470,3 +471,22 @@ def test_bounds_hold_everything_drawn(demo_figure: tuple[Figure, Body]) -> None:
     )
     assert y0 == pytest.approx(-PEDAL_THICKNESS_M)
     assert x1 > fig.legs.hip_m[0, 0]
+
+
+@pytest.mark.parametrize("subject", sorted(SUBJECTS))
+def test_the_seat_stays_off_the_legs_at_the_start(subject: int) -> None:
+    """Whichever way the thigh runs from the hip at C0, the seat's top is under the hip and
+    the seat ends short of the shin (never behind the knee it would cut)."""
+    traj = _trajectory(subject)
+    fig = trajectory_figure(traj, ROBOT, 50.0)
+    body = Body(traj.profile.height_m, traj.profile.weight_kg)
+    cushion = fig.part("room/seat").shapes[0]
+    assert isinstance(cushion, Slab)
+    lo, hi = (cushion.centre_m[0] + sign * cushion.half_size_m[0] for sign in (-1, 1))
+    hip_x = fig.legs.hip_m[0, 0]
+    knee = fig.part("person/thigh").motion
+    assert knee is not None
+    knee_x = knee.origin_m[0, 0]
+    assert lo < hip_x < hi
+    if knee_x > hip_x:
+        assert hi < knee_x - CALF_RADIUS_RATIO * body.height_m

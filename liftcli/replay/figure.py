@@ -445,7 +445,7 @@ def build_figure(
         ),
         *_limit_parts(arrow),
         *_robot_parts(body, robot, legs, cmd),
-        seat_part(body, t, legs),
+        seat_part(body, robot, t, legs),
     )
     return Figure(t, cmd, model, legs, parts, arrow, _notes(t, legs))
 
@@ -747,17 +747,22 @@ def seat_top_m(body: Body, hip_m: tuple[float, float]) -> float:
     return hip_m[1] - THIGH_RADIUS_RATIO * body.height_m
 
 
-def seat_part(body: Body, t: FloatArray, legs: LegSolution) -> Part:
+def seat_part(body: Body, robot: RobotConfig, t: FloatArray, legs: LegSolution) -> Part:
     """The seat the lift starts from (a bed's edge or a chair): fixed, its top under the hip
     at the start of the lift (the frame nearest lift time 0, C0), from just before the hip to
-    SEAT_DEPTH_M behind it, on a base down to the floor (the pedal's underside)."""
+    SEAT_DEPTH_M behind it (short of the knee, where the knee is behind the hip), on a base
+    down to the floor (the pedal's underside)."""
+    back_limit = math.inf
     if len(t):
         i0 = int(np.argmin(np.abs(t)))
         hip = (float(legs.hip_m[i0, 0]), float(legs.hip_m[i0, 1]))
+        knee_x = float(knee_points_m(body, robot, legs)[i0, 0])
+        if knee_x > hip[0] + 0.1:  # the thigh runs back from the hip: keep off the shin
+            back_limit = knee_x - (CALF_RADIUS_RATIO + THIGH_RADIUS_RATIO) * body.height_m
     else:  # no frame: a seat at a sitting hip's height
         hip = (body.thigh_length_m, body.calf_length_m + THIGH_RADIUS_RATIO * body.height_m)
     top = seat_top_m(body, hip)
-    front, back = hip[0] - 0.01, hip[0] + SEAT_DEPTH_M
+    front, back = hip[0] - 0.01, min(hip[0] + SEAT_DEPTH_M, back_limit)
     floor = -PEDAL_THICKNESS_M
     base_top = top - SEAT_CUSHION_M
     return Part(
