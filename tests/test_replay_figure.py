@@ -18,6 +18,7 @@ from liftcli.replay.figure import (
     ARROW_M_PER_N,
     CALF_RADIUS_RATIO,
     CHEST_DEPTH_RATIO,
+    CLOTH_RGB,
     COLUMN_HEIGHT_M,
     COLUMN_WIDTH_M,
     FORCE_NEAR_RGB,
@@ -27,6 +28,7 @@ from liftcli.replay.figure import (
     HEAD_HEIGHT_RATIO,
     NECK_LENGTH_RATIO,
     PEDAL_THICKNESS_M,
+    PELVIS_BELOW_HIP_RATIO,
     PERSON_RGB,
     SHIRT_RGB,
     THIGH_RADIUS_RATIO,
@@ -39,6 +41,7 @@ from liftcli.replay.figure import (
     Slab,
     TableCompensation,
     build_figure,
+    chest_arrow_z_m,
     force_colors,
     grip_points_m,
     leg_inverse_kinematics_arrays,
@@ -48,6 +51,7 @@ from liftcli.replay.figure import (
     trajectory_figure,
     uncompensate,
 )
+from liftcli.replay.meshcat_view import ARROW_RADIUS_M
 from liftcli.robot.person import PersonModel
 from liftcli.robotconfig import RobotConfig, load_robot_config
 from liftcli.statics import HolderPose, holder_offset_m, leg_inverse_kinematics, posture_points_m
@@ -324,9 +328,9 @@ def test_proportions_come_from_the_model(demo_figure: tuple[Figure, Body]) -> No
     shoulder being statics' top of the torso), the head Drillis and Contini's 0.13 height."""
     fig, body = demo_figure
     torso = fig.part("person/torso")
-    slabs = [s for s in torso.shapes if isinstance(s, Slab)]
-    assert len(slabs) == 1  # the trunk is one solid
-    (trunk,) = slabs
+    trunk = torso.shapes[0]  # the trunk is one box, hip to shoulder
+    assert isinstance(trunk, Slab) and trunk.rgb == SHIRT_RGB
+    assert not [s for s in torso.shapes[1:] if isinstance(s, Slab) and s.rgb == SHIRT_RGB]
     assert 2 * trunk.half_size_m[0] == pytest.approx(body.torso_length_m)
     assert trunk.centre_m[0] - trunk.half_size_m[0] == pytest.approx(0.0)  # from the hip
     assert 2 * trunk.half_size_m[1] == pytest.approx(CHEST_DEPTH_RATIO * body.height_m)
@@ -422,7 +426,7 @@ def test_nothing_drawn_cuts_the_seat_or_the_saddle_at_the_end(
     """The saddle is behind the thighs at the end (its front edge past the thigh's back
     surface at the saddle's height)."""
     fig, body = demo_figure
-    (saddle,) = fig.part("robot/saddle").shapes
+    saddle = fig.part("robot/saddle").shapes[0]
     assert isinstance(saddle, Slab)
     front = saddle.centre_m[0] - saddle.half_size_m[0]
     knee = fig.part("person/thigh").motion
@@ -433,30 +437,181 @@ def test_nothing_drawn_cuts_the_seat_or_the_saddle_at_the_end(
     assert front >= x_at + THIGH_RADIUS_RATIO * body.height_m - 1e-9
 
 
-def test_chest_limit_plate_sits_at_the_limit_on_the_arrows_line() -> None:
+def test_chest_gauge_runs_from_the_arrows_point_to_the_limit_on_its_line() -> None:
+    """The gauge starts where the arrow meets the pad and runs back along the arrow's line to
+    the limit's length; the arrow's tail is on it at the force (short of the red tick under the
+    limit, past it over); it is at the arrow's depth, not a separate object."""
     t = np.array([0.0, 1.0, 2.0])
     pose = np.array([[0.5, 1.2, math.radians(27.0)]] * 3)
     chest = np.array([100.0, 300.0, np.nan])
     fig = build_figure(
         BODY, ROBOT, t, pose, TableCompensation(26.0), chest_n=chest, chest_limit_n=200.0
     )
-    plate = fig.part("holder/chest_limit")
-    assert plate.motion is not None and plate.motion.visible is not None
-    np.testing.assert_array_equal(plate.motion.visible, [True, True, False])
-    (slab,) = plate.shapes
+    gauge = fig.part("holder/chest_gauge")
+    assert gauge.motion is not None and gauge.motion.visible is not None
+    np.testing.assert_array_equal(gauge.motion.visible, [True, True, False])
+    rod = gauge.shapes[0]
+    assert isinstance(rod, Capsule)
     a = fig.chest_force
     tip = (a.origin_m + a.vector_m)[:2, :2]
-    at = world_points(plate, np.array([slab.centre_m[:2]]))[:2, 0]
+    start, end = world_points(gauge, np.array([rod.start_m[:2], rod.end_m[:2]]))[:2].transpose(
+        1, 0, 2
+    )
+    np.testing.assert_allclose(start, tip, atol=1e-12)  # at the arrow's point on the pad
     n = a.vector_m[:2, :2] / np.linalg.norm(a.vector_m[:2, :2], axis=1)[:, None]
-    np.testing.assert_allclose(at, tip - 200.0 * ARROW_M_PER_N * n, atol=1e-12)
-    # the 300 N arrow reaches past the plate, the 100 N one stops short of it
+    np.testing.assert_allclose(end, tip - 200.0 * ARROW_M_PER_N * n, atol=1e-12)
+    assert rod.start_m[2] == rod.end_m[2] == pytest.approx(a.origin_m[0, 2])
+    assert rod.radius_m < 0.5 * ARROW_RADIUS_M  # inside the arrow's shaft
+    # the tails lie on the rod's line, at the force along it
     tails = a.origin_m[:2, :2]
-    along = np.einsum("ij,ij->i", tails - at, n)
-    assert along[0] > 0 > along[1]
-    # no limit, no plate
+    along = np.einsum("ij,ij->i", tip - tails, n)
+    np.testing.assert_allclose(along, chest[:2] * ARROW_M_PER_N, atol=1e-12)
+    off = (tails - tip) - np.einsum("ij,ij->i", tails - tip, n)[:, None] * n
+    np.testing.assert_allclose(off, 0.0, atol=1e-12)
+    # the red tick at the limit, the amber one at 80 %, on the rod
+    ticks = {s.rgb: s for s in gauge.shapes[1:] if isinstance(s, Slab)}
+    assert ticks[FORCE_OVER_RGB].centre_m[:2] == pytest.approx((200.0 * ARROW_M_PER_N, 0.0))
+    assert ticks[FORCE_NEAR_RGB].centre_m[:2] == pytest.approx((160.0 * ARROW_M_PER_N, 0.0))
+    assert along[0] < ticks[FORCE_OVER_RGB].centre_m[0] < along[1]
+    # no limit, no gauge (and no floating plate either way)
     bare = build_figure(BODY, ROBOT, t, pose, TableCompensation(26.0), chest_n=chest)
+    for path in ("holder/chest_gauge", "holder/chest_limit"):
+        with pytest.raises(KeyError):
+            bare.part(path)
     with pytest.raises(KeyError):
-        bare.part("holder/chest_limit")
+        fig.part("holder/chest_limit")
+
+
+def _z_extent(shape: object) -> float:
+    if isinstance(shape, Capsule):
+        return max(abs(shape.start_m[2]), abs(shape.end_m[2])) + shape.radius_m
+    if isinstance(shape, Ball):
+        return abs(shape.centre_m[2]) + shape.radius_m
+    assert isinstance(shape, Slab)
+    return abs(shape.centre_m[2]) + shape.half_size_m[2]
+
+
+def test_the_chest_arrow_is_in_front_of_the_person_for_the_side_view(
+    demo_figure: tuple[Figure, Body],
+) -> None:
+    """The side view looks from +z: the arrow is nearer to it than any part of the person or
+    the holder (no arm hides it), at C0, C2 and C4 alike (it is at one depth)."""
+    fig, body = demo_figure
+    z = fig.chest_force.origin_m[:, 2]
+    assert np.ptp(z) == 0.0
+    nearest = max(
+        _z_extent(s)
+        for p in fig.parts
+        if p.path.startswith(("person/", "holder/pad", "holder/commanded"))
+        for s in p.shapes
+    )
+    assert z[0] > nearest + ARROW_RADIUS_M
+    assert z[0] == pytest.approx(chest_arrow_z_m(body))
+
+
+def test_chest_arrows_at_c0_and_c4_differ_visibly(demo_figure: tuple[Figure, Body]) -> None:
+    """The demo's planned chest force goes from 198 N (C0) to 229 N (C4): 1.5 mm/N makes that
+    47 mm of arrow, and the 200 N tick of a gauge falls between the two tails."""
+    fig, _ = demo_figure
+    length = np.linalg.norm(fig.chest_force.vector_m, axis=1)
+    c0, c4 = length[0], length[-1]
+    assert c4 - c0 > 0.04
+    assert c0 < 200.0 * ARROW_M_PER_N < c4
+
+
+def test_the_head_is_the_only_head(demo_figure: tuple[Figure, Body]) -> None:
+    """The head is by far the largest round shape of the figure (the pelvis is square-ended,
+    its corner rounded by much less), and it is at the torso's top end."""
+    fig, body = demo_figure
+    torso = fig.part("person/torso")
+    head = max((s for s in torso.shapes if isinstance(s, Ball)), key=lambda b: b.radius_m)
+    others = [
+        s.radius_m
+        for p in fig.parts
+        for s in p.shapes
+        if isinstance(s, Ball | Capsule) and s is not head
+    ]
+    assert head.radius_m > 1.5 * max(others)
+    # the pelvis ends PELVIS_BELOW_HIP_RATIO of the height below the hip, no rounder than the
+    # thigh
+    low = min(
+        (s.centre_m[0] - s.half_size_m[0])
+        if isinstance(s, Slab)
+        else min(s.start_m[0], s.end_m[0]) - s.radius_m
+        for s in torso.shapes
+        if isinstance(s, Slab | Capsule)
+    )
+    assert low == pytest.approx(-PELVIS_BELOW_HIP_RATIO * body.height_m)
+    pelvis = [s for s in torso.shapes if s.rgb == CLOTH_RGB]
+    assert pelvis and all(
+        s.radius_m <= THIGH_RADIUS_RATIO * body.height_m for s in pelvis if isinstance(s, Capsule)
+    )
+    trunk = torso.shapes[0]
+    assert isinstance(trunk, Slab)
+    boxes = [s for s in pelvis if isinstance(s, Slab)]
+    assert all(s.half_size_m[2] == trunk.half_size_m[2] for s in boxes)  # the trunk's breadth
+    assert max(s.centre_m[0] + s.half_size_m[0] for s in boxes) == pytest.approx(0.0)  # joined
+    assert head.centre_m[0] > body.torso_length_m
+
+
+def test_the_robot_arm_reaches_the_pad_on_the_chest(demo_figure: tuple[Figure, Body]) -> None:
+    """The arm runs from the column (x = 0) to the holder joint of the pad that sits on the
+    chest, in every frame; the commanded pose is only a thin outline, not joined to it."""
+    fig, _ = demo_figure
+    arm, pad = fig.part("robot/arm"), fig.part("holder/pad")
+    assert arm.motion is not None and arm.motion.stretch is not None and pad.motion is not None
+    (bar,) = arm.shapes
+    assert isinstance(bar, Slab)
+    np.testing.assert_array_equal(arm.motion.origin_m[:, 0], 0.0)
+    near_end = bar.centre_m[0] - bar.half_size_m[0]
+    far_end = (bar.centre_m[0] + bar.half_size_m[0]) * arm.motion.stretch
+    assert near_end == 0.0
+    np.testing.assert_allclose(far_end, pad.motion.origin_m[:, 0], atol=1e-12)
+    np.testing.assert_allclose(arm.motion.origin_m[:, 1], pad.motion.origin_m[:, 1], atol=1e-12)
+    np.testing.assert_array_equal(arm.motion.angle_rad, 0.0)
+    # the commanded pose: four thin rods outlining the pad, on its far side
+    ghost = fig.part("holder/commanded")
+    pad_slab = pad.shapes[0]
+    assert isinstance(pad_slab, Slab)
+    assert len(ghost.shapes) == 4
+    assert all(isinstance(s, Capsule) and s.radius_m <= 0.005 for s in ghost.shapes)
+    corners = {c for s in ghost.shapes if isinstance(s, Capsule) for c in (s.start_m, s.end_m)}
+    (cx, cy, cz), (hx, hy, hz) = pad_slab.centre_m, pad_slab.half_size_m
+    assert corners == {(cx + a * hx, cy + b * hy, cz - hz) for a in (-1, 1) for b in (-1, 1)}
+    # at C0 the commanded pose is far from the pad: the arm does not go there
+    assert ghost.motion is not None
+    gap = np.linalg.norm(ghost.motion.origin_m[0] - pad.motion.origin_m[0])
+    assert gap > 0.1
+
+
+def test_the_saddle_stands_on_its_post_on_the_robots_base(
+    demo_figure: tuple[Figure, Body],
+) -> None:
+    """The saddle at the configured height, on a post from the floor to its underside, the post
+    on the base that joins the column and the pedal: nothing of the robot floats."""
+    fig, _ = demo_figure
+    saddle, post = fig.part("robot/saddle").shapes
+    assert isinstance(saddle, Slab) and isinstance(post, Slab)
+    assert saddle.centre_m[1] + saddle.half_size_m[1] == pytest.approx(ROBOT.saddle_height_m)
+    bottom, top = (post.centre_m[1] + s * post.half_size_m[1] for s in (-1, 1))
+    assert bottom == pytest.approx(-PEDAL_THICKNESS_M)
+    assert top == pytest.approx(saddle.centre_m[1] - saddle.half_size_m[1])
+    assert post.centre_m[0] == pytest.approx(saddle.centre_m[0])
+    (base,) = fig.part("robot/base").shapes
+    (pedal,) = fig.part("robot/pedal").shapes
+    assert isinstance(base, Slab) and isinstance(pedal, Slab)
+    lo, hi = base.centre_m[0] - base.half_size_m[0], base.centre_m[0] + base.half_size_m[0]
+    assert lo <= -COLUMN_WIDTH_M + 1e-12
+    assert hi >= post.centre_m[0] + post.half_size_m[0] - 1e-12
+    assert lo < pedal.centre_m[0] - pedal.half_size_m[0]
+    assert pedal.centre_m[0] + pedal.half_size_m[0] < hi
+    assert base.centre_m[1] - base.half_size_m[1] == pytest.approx(-PEDAL_THICKNESS_M)
+    # under the buttocks at the end of the lift: the saddle's span holds the pelvis's x at C4
+    torso = fig.part("person/torso")
+    assert torso.motion is not None
+    buttock = world_points(torso, np.array([[0.0, -0.5 * CHEST_DEPTH_RATIO * 1.74]]))[-1, 0]
+    assert saddle.centre_m[0] - saddle.half_size_m[0] < buttock[0]
+    assert buttock[0] < saddle.centre_m[0] + saddle.half_size_m[0]
 
 
 def test_bounds_hold_everything_drawn(demo_figure: tuple[Figure, Body]) -> None:

@@ -19,11 +19,16 @@ What is drawn (``docs/replay.md`` has the reasons):
 * where the hip is out of the legs' reach the legs are drawn straight, from the ankle toward
   the hip, and the frame is flagged ``reachable = False`` (a red marker at the hip): the gap
   between the legs and the hip is visible, nothing is stretched;
-* the chest holder's pad on the chest at the model's holder joint, and a ghost of the holder at
-  the robot's commanded pose, joined to the lift column by the arm;
+* the chest holder's pad on the chest at the model's holder joint, held by the robot's arm
+  from the lift column; the robot's commanded (compensated) holder pose only as a faint
+  outline of the pad, joined to nothing (drawn to it, the arm would hold the person's head);
 * the chest force as an arrow along the holder's normal n = (sin a, cos a), onto the chest, its
-  length proportional to the force and its colour set by the force against its limit;
-* the pedal, the saddle and the lift column, which do not move.
+  length proportional to the force (ARROW_M_PER_N) and its colour set by the force against its
+  limit, over a gauge on its line that ends at the limit; beside the body toward the side
+  view's camera (+z), so no arm hides it;
+* the lift column on its base, the pedal, and the saddle on its post at its configured height
+  (the paper's saddle rises under the person after the lift; no recording has that motion),
+  which do not move.
 
 The figure is planar in the model (the sagittal x-y plane of the robot frame); z is lateral,
 used only to draw two legs and give the parts a width. Everything is SI; the adapters
@@ -71,10 +76,16 @@ LEG_HALF_SPACING_RATIO = 0.05  # hip joints about 0.1 height apart: legs at z = 
 # Not in Drillis and Contini: chest depth (sternum to back) about 0.13 height, inside the
 # adult survey ranges (23 cm at 1.74 m); limb radii for the eye.
 CHEST_DEPTH_RATIO = 0.13
+# The pelvis below the hip joint along the torso, to the buttocks' surface (about 9 cm at
+# 1.74 m; the seat drawn under the thigh at the hip is 0.04 height below it), and the rounding
+# of the buttocks' back corner: smaller than the head, which must read as the only head.
+PELVIS_BELOW_HIP_RATIO = 0.05
+BUTTOCK_CORNER_RADIUS_RATIO = 0.03
 THIGH_RADIUS_RATIO = 0.04
 CALF_RADIUS_RATIO = 0.028
 UPPER_ARM_RADIUS_RATIO = 0.022
 FOREARM_RADIUS_RATIO = 0.017
+ELBOW_TOWARD_HEAD = 0.3  # the elbow's bend: this much toward the head per unit outward
 # The chest holder and the robot: liftcli's drawing (the paper gives no geometry).
 PAD_LENGTH_M = 0.24
 PAD_THICKNESS_M = 0.03
@@ -89,9 +100,13 @@ SEAT_DEPTH_M = 0.45  # the seat the lift starts from, behind the hip (away from 
 SEAT_CUSHION_M = 0.08
 COLUMN_WIDTH_M = 0.10
 COLUMN_HEIGHT_M = 1.60
-ARROW_M_PER_N = 0.001  # 1 mm of arrow per newton of chest force
-LIMIT_PLATE_HALF_M = 0.06  # the plate across the arrow at the chest limit's length, in-plane
-LIMIT_PLATE_HALF_WIDTH_M = 0.25  # and laterally: past the legs, so a side view sees it
+ARROW_M_PER_N = 0.0015  # 1.5 mm of arrow per newton of chest force
+GAUGE_RADIUS_M = 0.005  # the chest gauge's rod, inside the arrow's shaft
+GAUGE_TICK_N = 100.0  # a tick on the gauge every 100 N
+GAUGE_TICK_HALF_M = 0.025  # a tick's half length across the rod, in-plane
+GHOST_LINE_RADIUS_M = 0.004  # the commanded pose's outline
+BASE_THICKNESS_M = PEDAL_THICKNESS_M  # the robot's base: column to pedal to saddle post
+SADDLE_POST_HALF_M = 0.025  # the saddle's square post
 
 # Colours (RGB): skin and cloth for the person, greys for the robot, traffic lights for force.
 PERSON_RGB: Rgb = (222, 184, 150)
@@ -99,6 +114,7 @@ CLOTH_RGB: Rgb = (70, 110, 170)
 SHIRT_RGB: Rgb = (225, 130, 100)
 HOLDER_RGB: Rgb = (120, 120, 130)
 GHOST_RGB: Rgb = (190, 190, 200)
+GAUGE_RGB: Rgb = (235, 235, 235)
 ROBOT_RGB: Rgb = (90, 90, 100)
 SADDLE_RGB: Rgb = (150, 100, 60)
 SEAT_RGB: Rgb = (235, 235, 225)
@@ -440,11 +456,11 @@ def build_figure(
         Part("holder/pad", pad_shapes(body), Motion(model[:, :2], torso_rad)),
         Part(
             "holder/commanded",
-            (_ghost(pad_shapes(body)[0]),),
+            ghost_shapes(pad_shapes(body)[0]),
             Motion(cmd[:, :2], math.pi - cmd[:, 2]),
         ),
-        *_limit_parts(arrow),
-        *_robot_parts(body, robot, legs, cmd),
+        *_gauge_parts(arrow),
+        *_robot_parts(body, robot, legs, model),
         seat_part(body, robot, t, legs),
     )
     return Figure(t, cmd, model, legs, parts, arrow, _notes(t, legs))
@@ -549,17 +565,37 @@ def shoulder_points_m(body: Body) -> tuple[tuple[float, float, float], ...]:
 
 
 def torso_shapes(body: Body) -> tuple[Shape, ...]:
-    """Trunk (one box, hip to shoulder, chest depth by hip breadth, rounded at the buttocks
-    and the shoulders), neck, head, and the two arms reaching for the holder's handles."""
+    """Trunk (one box, hip to shoulder, chest depth by hip breadth, first), the pelvis below it
+    (a short box to the buttocks, its back corner rounded), the shoulders' rounding, neck,
+    head, and the two arms reaching for the holder's handles. The head is the largest round
+    shape: the pelvis is square-ended, as a seated body reads from the side."""
     h = body.height_m
     l3, depth = body.torso_length_m, CHEST_DEPTH_RATIO * h
     breadth, r_arm = HIP_WIDTH_RATIO * h, UPPER_ARM_RADIUS_RATIO * h
     head_r, neck = 0.5 * HEAD_HEIGHT_RATIO * h, NECK_LENGTH_RATIO * h
     (_, mid_y, z_l), (top, _, z_r) = shoulder_points_m(body)
     head_y = -0.45 * depth
+    below, corner = PELVIS_BELOW_HIP_RATIO * h, BUTTOCK_CORNER_RADIUS_RATIO * h
+    half_b = 0.5 * breadth
     shapes: list[Shape] = [
-        Slab((0.5 * l3, -0.5 * depth, 0.0), (0.5 * l3, 0.5 * depth, 0.5 * breadth), SHIRT_RGB),
-        Capsule((0, mid_y, -0.5 * breadth), (0, mid_y, 0.5 * breadth), 0.5 * depth, SHIRT_RGB),
+        Slab((0.5 * l3, -0.5 * depth, 0.0), (0.5 * l3, 0.5 * depth, half_b), SHIRT_RGB),
+        # the pelvis: full depth up to the corner's centre, then the front part to the buttocks
+        Slab(
+            (-0.5 * (below - corner), -0.5 * depth, 0.0),
+            (0.5 * (below - corner), 0.5 * depth, half_b),
+            CLOTH_RGB,
+        ),
+        Slab(
+            (-below + 0.5 * corner, -0.5 * (depth - corner), 0.0),
+            (0.5 * corner, 0.5 * (depth - corner), half_b),
+            CLOTH_RGB,
+        ),
+        Capsule(
+            (corner - below, corner - depth, -half_b + corner),
+            (corner - below, corner - depth, half_b - corner),
+            corner,
+            CLOTH_RGB,
+        ),
         Capsule((top, mid_y, z_l), (top, mid_y, z_r), 1.2 * r_arm, SHIRT_RGB),
         Capsule((l3, head_y, 0), (l3 + neck, head_y, 0), 0.35 * head_r, PERSON_RGB),
         Ball((l3 + neck + head_r, head_y, 0), head_r, PERSON_RGB),
@@ -580,7 +616,7 @@ def _arm_shapes(body: Body, shoulder: FloatArray, grip: FloatArray) -> list[Shap
     reach = grip - shoulder
     d = float(np.linalg.norm(reach))
     e1 = reach / d
-    hint = np.array([0.3, 0.0, math.copysign(1.0, shoulder[2])])
+    hint = np.array([ELBOW_TOWARD_HEAD, 0.0, math.copysign(1.0, shoulder[2])])
     e2 = hint - (hint @ e1) * e1
     e2 /= np.linalg.norm(e2)
     cos_b = np.clip((a * a + d * d - b * b) / (2 * a * d), -1.0, 1.0) if d < a + b else 1.0
@@ -642,9 +678,30 @@ def pad_shapes(body: Body) -> tuple[Shape, ...]:
     return tuple(shapes)
 
 
-def _ghost(pad: Shape) -> Shape:
+def ghost_shapes(pad: Shape) -> tuple[Shape, ...]:
+    """The outline of the pad's side (its four edges in the x-y plane) as thin rods, on the
+    pad's far side (away from the side view's camera on +z): a faint mark of where the robot is
+    told to put the holder, not a part of the robot."""
     assert isinstance(pad, Slab)
-    return Slab(pad.centre_m, pad.half_size_m, GHOST_RGB)
+    (cx, cy, cz), (hx, hy, hz) = pad.centre_m, pad.half_size_m
+    z = cz - hz
+    corners = [(cx + sx * hx, cy + sy * hy, z) for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+    return tuple(
+        Capsule(corners[i], corners[(i + 1) % 4], GHOST_LINE_RADIUS_M, GHOST_RGB) for i in range(4)
+    )
+
+
+def chest_arrow_z_m(body: Body) -> float:
+    """The chest arrow's lateral place: beside the near arm's elbow (toward the side view's
+    camera on +z), so that no arm hides it; the figure is planar, so only its x-y matter."""
+    h = body.height_m
+    far = max(
+        abs(c) + s.radius_m
+        for shape in torso_shapes(body)
+        if isinstance(shape, Capsule)
+        for c, s in ((shape.start_m[2], shape), (shape.end_m[2], shape))
+    )
+    return max(far, 0.5 * PAD_WIDTH_M + HANDLE_RADIUS_M) + 0.02 * h
 
 
 def _chest_arrow(
@@ -662,8 +719,10 @@ def _chest_arrow(
     tip = legs.hip_m + body.chest_contact_from_hip_m * u - thick * nrm
     length = np.where(np.isfinite(chest), np.maximum(chest, 0.0) * ARROW_M_PER_N, 0.0)
     vector = nrm * length[:, None]
+    origin = _lift3(tip - vector)
+    origin[:, 2] = chest_arrow_z_m(body)
     return ForceArrow(
-        origin_m=_lift3(tip - vector),
+        origin_m=origin,
         vector_m=_lift3(vector),
         rgb=force_colors(chest, limit_n),
         chest_n=chest,
@@ -671,32 +730,44 @@ def _chest_arrow(
     )
 
 
-def _limit_parts(arrow: ForceArrow) -> tuple[Part, ...]:
-    """A red plate across the arrow where its tail would be at the chest limit (the arrow's own
-    scale): the arrow's tail short of the plate is a force under the limit. None without a
-    limit."""
+def _gauge_parts(arrow: ForceArrow) -> tuple[Part, ...]:
+    """The chest force's gauge (with a limit only): a thin rod on the arrow's line from the
+    arrow's point on the pad back to where an arrow of the limit would start, with a tick every
+    GAUGE_TICK_N, an amber tick at NEAR_LIMIT_FRACTION of the limit and a red one at the limit,
+    all on the rod. The arrow, drawn over it, covers the rod up to the force: the rod left
+    beyond its tail is the margin to the limit. The part's frame is at the arrow's point, its x
+    axis along the arrow backwards (away from the chest)."""
     limit = arrow.limit_n
     if limit is None or not math.isfinite(limit) or limit <= 0:
         return ()
+    z = float(arrow.origin_m[0, 2]) if len(arrow.origin_m) else 0.0
+    full = limit * ARROW_M_PER_N
+    shapes: list[Shape] = [Capsule((0.0, 0.0, z), (full, 0.0, z), GAUGE_RADIUS_M, GAUGE_RGB)]
+    for k in range(1, int(limit // GAUGE_TICK_N) + 1):
+        at = k * GAUGE_TICK_N * ARROW_M_PER_N
+        if at < full - 0.01:
+            shapes.append(Slab((at, 0.0, z), (0.002, GAUGE_TICK_HALF_M, 0.01), GAUGE_RGB))
+    for fraction, half, rgb in (
+        (NEAR_LIMIT_FRACTION, GAUGE_TICK_HALF_M, FORCE_NEAR_RGB),
+        (1.0, 1.6 * GAUGE_TICK_HALF_M, FORCE_OVER_RGB),
+    ):
+        shapes.append(Slab((fraction * full, 0.0, z), (0.004, half, 0.012), rgb))
     tip = (arrow.origin_m + arrow.vector_m)[:, :2]
-    n_angle = np.arctan2(arrow.vector_m[:, 1], arrow.vector_m[:, 0])
-    plate = Slab(
-        (-limit * ARROW_M_PER_N, 0.0, 0.0),
-        (0.004, LIMIT_PLATE_HALF_M, LIMIT_PLATE_HALF_WIDTH_M),
-        FORCE_OVER_RGB,
-    )
+    back = np.arctan2(-arrow.vector_m[:, 1], -arrow.vector_m[:, 0])
     visible = np.isfinite(arrow.chest_n) & (arrow.chest_n > 0)
-    return (Part("holder/chest_limit", (plate,), Motion(tip, n_angle, visible=visible)),)
+    return (Part("holder/chest_gauge", tuple(shapes), Motion(tip, back, visible=visible)),)
 
 
 def _robot_parts(
-    body: Body, robot: RobotConfig, legs: LegSolution, cmd: FloatArray
+    body: Body, robot: RobotConfig, legs: LegSolution, model: FloatArray
 ) -> tuple[Part, ...]:
-    """The arm (column to the commanded holder), the column, the pedal and the saddle."""
-    n = len(cmd)
+    """The arm (column to the holder joint of the pad on the chest), the column, the base on
+    the floor, the pedal on it, and the saddle on its post."""
+    n = len(model)
     half = LEG_HALF_SPACING_RATIO * body.height_m
     heel_x, toe_x = _foot_x_m(body, robot)
     saddle_x = _saddle_front_x_m(body, robot, legs) + 0.5 * SADDLE_LENGTH_M
+    floor = -PEDAL_THICKNESS_M
     column = Slab(
         (-0.5 * COLUMN_WIDTH_M, 0.5 * COLUMN_HEIGHT_M, 0.0),
         (0.5 * COLUMN_WIDTH_M, 0.5 * COLUMN_HEIGHT_M, 0.5 * COLUMN_WIDTH_M),
@@ -707,20 +778,33 @@ def _robot_parts(
         (0.5 * (heel_x - toe_x) + 0.05, 0.5 * PEDAL_THICKNESS_M, half + 0.12),
         ROBOT_RGB,
     )
+    base_x0, base_x1 = -COLUMN_WIDTH_M, max(saddle_x, heel_x + 0.05) + SADDLE_POST_HALF_M
+    base = Slab(
+        (0.5 * (base_x0 + base_x1), floor + 0.5 * BASE_THICKNESS_M, 0.0),
+        (0.5 * (base_x1 - base_x0), 0.5 * BASE_THICKNESS_M, 0.5 * COLUMN_WIDTH_M + 0.05),
+        ROBOT_RGB,
+    )
+    saddle_under = robot.saddle_height_m - SADDLE_THICKNESS_M
     saddle = Slab(
         (saddle_x, robot.saddle_height_m - 0.5 * SADDLE_THICKNESS_M, 0.0),
         (0.5 * SADDLE_LENGTH_M, 0.5 * SADDLE_THICKNESS_M, half + 0.06),
         SADDLE_RGB,
     )
+    post = Slab(
+        (saddle_x, 0.5 * (floor + saddle_under), 0.0),
+        (SADDLE_POST_HALF_M, 0.5 * (saddle_under - floor), SADDLE_POST_HALF_M),
+        ROBOT_RGB,
+    )
     return (
         Part(
             "robot/arm",
             (Slab((0.5, 0.0, 0.0), (0.5, 0.02, 0.04), ROBOT_RGB),),
-            Motion(np.column_stack([np.zeros(n), cmd[:, 1]]), np.zeros(n), stretch=cmd[:, 0]),
+            Motion(np.column_stack([np.zeros(n), model[:, 1]]), np.zeros(n), stretch=model[:, 0]),
         ),
         Part("robot/column", (column,)),
+        Part("robot/base", (base,)),
         Part("robot/pedal", (pedal,)),
-        Part("robot/saddle", (saddle,)),
+        Part("robot/saddle", (saddle, post)),
     )
 
 
