@@ -85,7 +85,7 @@ THIGH_RADIUS_RATIO = 0.04
 CALF_RADIUS_RATIO = 0.028
 UPPER_ARM_RADIUS_RATIO = 0.022
 FOREARM_RADIUS_RATIO = 0.017
-ELBOW_TOWARD_HEAD = 0.3  # the elbow's bend: this much toward the head per unit outward
+ELBOW_TOWARD_HEAD = 1.5  # the elbow's bend: this much toward the head for 1 outward
 # The chest holder and the robot: liftcli's drawing (the paper gives no geometry).
 PAD_LENGTH_M = 0.24
 PAD_THICKNESS_M = 0.03
@@ -607,8 +607,8 @@ def torso_shapes(body: Body) -> tuple[Shape, ...]:
 
 def _arm_shapes(body: Body, shoulder: FloatArray, grip: FloatArray) -> list[Shape]:
     """Upper arm, forearm and hand from the shoulder to the hand's middle on the grip: two
-    links of Drillis and Contini's lengths, the elbow bent outward and a little toward the head
-    (a straight arm aimed at the grip where it is out of reach)."""
+    links of Drillis and Contini's lengths, the elbow bent outward and toward the head
+    (ELBOW_TOWARD_HEAD), a straight arm aimed at the grip where it is out of reach."""
     h = body.height_m
     a = UPPER_ARM_RATIO * h
     hand = HAND_RATIO * h
