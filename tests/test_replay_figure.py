@@ -16,20 +16,42 @@ from liftcli.errors import InfeasiblePoseError
 from liftcli.pipeline import plan
 from liftcli.replay.figure import (
     ARROW_M_PER_N,
+    CALF_RADIUS_RATIO,
+    CHEST_DEPTH_RATIO,
+    CLOTH_RGB,
+    COLUMN_HEIGHT_M,
+    COLUMN_WIDTH_M,
     FORCE_NEAR_RGB,
     FORCE_OK_RGB,
     FORCE_OVER_RGB,
     FORCE_UNKNOWN_RGB,
+    HEAD_HEIGHT_RATIO,
+    NECK_LENGTH_RATIO,
+    PEDAL_THICKNESS_M,
+    PELVIS_BELOW_HIP_RATIO,
+    PERSON_RGB,
+    SHIRT_RGB,
+    THIGH_RADIUS_RATIO,
+    UPPER_ARM_RATIO,
+    Ball,
     Capsule,
+    Figure,
+    Part,
     PlanCompensation,
+    Slab,
     TableCompensation,
     build_figure,
+    chest_arrow_z_m,
     force_colors,
+    grip_points_m,
     leg_inverse_kinematics_arrays,
     quaternion_xyzw_about_z,
+    seat_top_m,
+    shoulder_points_m,
     trajectory_figure,
     uncompensate,
 )
+from liftcli.replay.meshcat_view import ARROW_RADIUS_M
 from liftcli.robot.person import PersonModel
 from liftcli.robotconfig import RobotConfig, load_robot_config
 from liftcli.statics import HolderPose, holder_offset_m, leg_inverse_kinematics, posture_points_m
@@ -278,3 +300,348 @@ def test_quaternions_rotate_about_z() -> None:
     q = quaternion_xyzw_about_z(np.array([0.0, math.pi / 2, math.pi]))
     np.testing.assert_allclose(q[1], [0, 0, math.sqrt(0.5), math.sqrt(0.5)])
     np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# The figure reads as a person: proportions from the model, head, torso, arms, seat.
+
+
+def world_points(part: Part, local: np.ndarray) -> np.ndarray:
+    """Points (k, 3) of a part's frame in the robot frame at every frame: (n, k, 2)."""
+    assert part.motion is not None
+    m = part.motion
+    c, s = np.cos(m.angle_rad)[:, None], np.sin(m.angle_rad)[:, None]
+    x = m.origin_m[:, 0][:, None] + local[None, :, 0] * c - local[None, :, 1] * s
+    y = m.origin_m[:, 1][:, None] + local[None, :, 0] * s + local[None, :, 1] * c
+    return np.stack([x, y], axis=-1)
+
+
+@pytest.fixture(scope="module")
+def demo_figure() -> tuple[Figure, Body]:
+    p = plan("demo", profiles_folder=BUNDLED_PROFILES)
+    body = Body(p.profile.height_m, p.profile.weight_kg)
+    return trajectory_figure(p.trajectory, p.robot, 50.0), body
+
+
+def test_proportions_come_from_the_model(demo_figure: tuple[Figure, Body]) -> None:
+    """The drawn links are the model's l1, l2, l3 (the torso's box runs hip to shoulder, the
+    shoulder being statics' top of the torso), the head Drillis and Contini's 0.13 height."""
+    fig, body = demo_figure
+    torso = fig.part("person/torso")
+    trunk = torso.shapes[0]  # the trunk is one box, hip to shoulder
+    assert isinstance(trunk, Slab) and trunk.rgb == SHIRT_RGB
+    assert not [s for s in torso.shapes[1:] if isinstance(s, Slab) and s.rgb == SHIRT_RGB]
+    assert 2 * trunk.half_size_m[0] == pytest.approx(body.torso_length_m)
+    assert trunk.centre_m[0] - trunk.half_size_m[0] == pytest.approx(0.0)  # from the hip
+    assert 2 * trunk.half_size_m[1] == pytest.approx(CHEST_DEPTH_RATIO * body.height_m)
+    assert 2 * trunk.half_size_m[1] > 0.1  # a body, not a rod
+    head = max((s for s in torso.shapes if isinstance(s, Ball)), key=lambda b: b.radius_m)
+    assert 2 * head.radius_m == pytest.approx(HEAD_HEIGHT_RATIO * body.height_m)
+    thighs = [s for s in fig.part("person/thigh").shapes if s.start_m[2] == s.end_m[2]]
+    assert all(s.end_m[0] - s.start_m[0] == pytest.approx(body.thigh_length_m) for s in thighs)
+    # the arm's links: Drillis and Contini's upper arm and forearm
+    arms = [s for s in torso.shapes if isinstance(s, Capsule) and s.rgb == SHIRT_RGB]
+    shoulders = shoulder_points_m(body)
+    uppers = [s for s in arms if s.start_m in shoulders and s.end_m not in shoulders]
+    assert len(uppers) == 2
+    for s in uppers:
+        length = np.linalg.norm(np.subtract(s.end_m, s.start_m))
+        assert length == pytest.approx(UPPER_ARM_RATIO * body.height_m)
+
+
+@pytest.mark.parametrize("subject", sorted(SUBJECTS))
+def test_head_is_beyond_the_shoulders_and_the_torso_ends_at_the_statics_shoulder(
+    subject: int,
+) -> None:
+    traj = _trajectory(subject)
+    fig = trajectory_figure(traj, ROBOT, 50.0)
+    body = Body(traj.profile.height_m, traj.profile.weight_kg)
+    torso = fig.part("person/torso")
+    head = max((s for s in torso.shapes if isinstance(s, Ball)), key=lambda b: b.radius_m)
+    head_w = world_points(torso, np.array([head.centre_m[:2]]))[:, 0]
+    top_w = world_points(torso, np.array([[body.torso_length_m, 0.0]]))[:, 0]
+    for k in traj.keyframes:
+        i = int(np.argmin(np.abs(fig.t_s - k.t_s)))
+        np.testing.assert_allclose(
+            top_w[i], posture_points_m(body, ROBOT, k.raw)["shoulder"], atol=1e-9
+        )
+    # the head beyond the shoulder along the torso, never below the hip
+    u = top_w - fig.legs.hip_m
+    assert (np.einsum("ij,ij->i", head_w - top_w, u) > 0).all()
+    assert (head_w[:, 1] > fig.legs.hip_m[:, 1]).all()
+    # and above the shoulder wherever the torso leans up from the hip
+    up = u[:, 1] > 0
+    assert up.any() and (head_w[up, 1] > top_w[up, 1]).all()
+
+
+def test_arms_end_on_the_handles_of_the_holder(demo_figure: tuple[Figure, Body]) -> None:
+    """Each hand's middle is on a handle of the pad, in every frame (the holder rides with the
+    torso), and the arm starts at the shoulder."""
+    fig, body = demo_figure
+    torso, pad = fig.part("person/torso"), fig.part("holder/pad")
+    hands = [
+        s
+        for s in torso.shapes
+        if isinstance(s, Capsule) and s.rgb == PERSON_RGB and s.start_m[2] != 0.0
+    ]
+    bars = [s for s in pad.shapes if isinstance(s, Capsule) and s.start_m[1] == s.end_m[1]]
+    assert len(bars) == 2 and len(hands) >= 2
+    for grip in grip_points_m(body):
+        # the hand's middle is the grip (the forearm and half the hand reach it exactly)
+        mids = [0.5 * (np.array(h.start_m) + np.array(h.end_m)) for h in hands]
+        assert min(np.linalg.norm(m - np.array(grip)) for m in mids) < 1e-9
+        bar = min(bars, key=lambda s: abs(s.start_m[2] - grip[2]))
+        mid_w = world_points(torso, np.array([grip[:2]]))[:, 0]
+        bar_w = world_points(pad, np.array([0.5 * np.add(bar.start_m, bar.end_m)[:2]]))[:, 0]
+        np.testing.assert_allclose(mid_w, bar_w, atol=1e-9)
+        assert abs(bar.start_m[2] - grip[2]) < 1e-12
+
+
+def test_the_seat_is_under_the_hip_at_the_start_of_the_lift(
+    demo_figure: tuple[Figure, Body],
+) -> None:
+    fig, body = demo_figure
+    seat = fig.part("room/seat")
+    assert seat.motion is None  # fixed
+    cushion = seat.shapes[0]
+    assert isinstance(cushion, Slab)
+    top = cushion.centre_m[1] + cushion.half_size_m[1]
+    i0 = int(np.argmin(np.abs(fig.t_s)))
+    hip_x, hip_y = fig.legs.hip_m[i0]
+    assert top == pytest.approx(seat_top_m(body, (hip_x, hip_y)))
+    assert top == pytest.approx(hip_y - THIGH_RADIUS_RATIO * body.height_m)
+    lo, hi = (
+        cushion.centre_m[0] - cushion.half_size_m[0],
+        cushion.centre_m[0] + cushion.half_size_m[0],
+    )
+    assert lo < hip_x < hi
+    # the person leaves it: by the end of the lift the hip is well above and in front of it
+    assert fig.legs.hip_m[-1, 1] > top + 0.15
+    assert fig.legs.hip_m[-1, 0] < lo
+
+
+def test_nothing_drawn_cuts_the_seat_or_the_saddle_at_the_end(
+    demo_figure: tuple[Figure, Body],
+) -> None:
+    """The saddle is behind the thighs at the end (its front edge past the thigh's back
+    surface at the saddle's height)."""
+    fig, body = demo_figure
+    saddle = fig.part("robot/saddle").shapes[0]
+    assert isinstance(saddle, Slab)
+    front = saddle.centre_m[0] - saddle.half_size_m[0]
+    knee = fig.part("person/thigh").motion
+    assert knee is not None
+    k, a = knee.origin_m[-1], knee.angle_rad[-1]
+    y = ROBOT.saddle_height_m
+    x_at = k[0] + (y - k[1]) / math.tan(a)
+    assert front >= x_at + THIGH_RADIUS_RATIO * body.height_m - 1e-9
+
+
+def test_chest_gauge_runs_from_the_arrows_point_to_the_limit_on_its_line() -> None:
+    """The gauge starts where the arrow meets the pad and runs back along the arrow's line to
+    the limit's length; the arrow's tail is on it at the force (short of the red tick under the
+    limit, past it over); it is at the arrow's depth, not a separate object."""
+    t = np.array([0.0, 1.0, 2.0])
+    pose = np.array([[0.5, 1.2, math.radians(27.0)]] * 3)
+    chest = np.array([100.0, 300.0, np.nan])
+    fig = build_figure(
+        BODY, ROBOT, t, pose, TableCompensation(26.0), chest_n=chest, chest_limit_n=200.0
+    )
+    gauge = fig.part("holder/chest_gauge")
+    assert gauge.motion is not None and gauge.motion.visible is not None
+    np.testing.assert_array_equal(gauge.motion.visible, [True, True, False])
+    rod = gauge.shapes[0]
+    assert isinstance(rod, Capsule)
+    a = fig.chest_force
+    tip = (a.origin_m + a.vector_m)[:2, :2]
+    start, end = world_points(gauge, np.array([rod.start_m[:2], rod.end_m[:2]]))[:2].transpose(
+        1, 0, 2
+    )
+    np.testing.assert_allclose(start, tip, atol=1e-12)  # at the arrow's point on the pad
+    n = a.vector_m[:2, :2] / np.linalg.norm(a.vector_m[:2, :2], axis=1)[:, None]
+    np.testing.assert_allclose(end, tip - 200.0 * ARROW_M_PER_N * n, atol=1e-12)
+    assert rod.start_m[2] == rod.end_m[2] == pytest.approx(a.origin_m[0, 2])
+    assert rod.radius_m < 0.5 * ARROW_RADIUS_M  # inside the arrow's shaft
+    # the tails lie on the rod's line, at the force along it
+    tails = a.origin_m[:2, :2]
+    along = np.einsum("ij,ij->i", tip - tails, n)
+    np.testing.assert_allclose(along, chest[:2] * ARROW_M_PER_N, atol=1e-12)
+    off = (tails - tip) - np.einsum("ij,ij->i", tails - tip, n)[:, None] * n
+    np.testing.assert_allclose(off, 0.0, atol=1e-12)
+    # the red tick at the limit, the amber one at 80 %, on the rod
+    ticks = {s.rgb: s for s in gauge.shapes[1:] if isinstance(s, Slab)}
+    assert ticks[FORCE_OVER_RGB].centre_m[:2] == pytest.approx((200.0 * ARROW_M_PER_N, 0.0))
+    assert ticks[FORCE_NEAR_RGB].centre_m[:2] == pytest.approx((160.0 * ARROW_M_PER_N, 0.0))
+    assert along[0] < ticks[FORCE_OVER_RGB].centre_m[0] < along[1]
+    # no limit, no gauge (and no floating plate either way)
+    bare = build_figure(BODY, ROBOT, t, pose, TableCompensation(26.0), chest_n=chest)
+    for path in ("holder/chest_gauge", "holder/chest_limit"):
+        with pytest.raises(KeyError):
+            bare.part(path)
+    with pytest.raises(KeyError):
+        fig.part("holder/chest_limit")
+
+
+def _z_extent(shape: object) -> float:
+    if isinstance(shape, Capsule):
+        return max(abs(shape.start_m[2]), abs(shape.end_m[2])) + shape.radius_m
+    if isinstance(shape, Ball):
+        return abs(shape.centre_m[2]) + shape.radius_m
+    assert isinstance(shape, Slab)
+    return abs(shape.centre_m[2]) + shape.half_size_m[2]
+
+
+def test_the_chest_arrow_is_in_front_of_the_person_for_the_side_view(
+    demo_figure: tuple[Figure, Body],
+) -> None:
+    """The side view looks from +z: the arrow is nearer to it than any part of the person or
+    the holder (no arm hides it), at C0, C2 and C4 alike (it is at one depth)."""
+    fig, body = demo_figure
+    z = fig.chest_force.origin_m[:, 2]
+    assert np.ptp(z) == 0.0
+    nearest = max(
+        _z_extent(s)
+        for p in fig.parts
+        if p.path.startswith(("person/", "holder/pad", "holder/commanded"))
+        for s in p.shapes
+    )
+    assert z[0] > nearest + ARROW_RADIUS_M
+    assert z[0] == pytest.approx(chest_arrow_z_m(body))
+
+
+def test_chest_arrows_at_c0_and_c4_differ_visibly(demo_figure: tuple[Figure, Body]) -> None:
+    """The demo's planned chest force goes from 198 N (C0) to 229 N (C4): 1.5 mm/N makes that
+    47 mm of arrow, and the 200 N tick of a gauge falls between the two tails."""
+    fig, _ = demo_figure
+    length = np.linalg.norm(fig.chest_force.vector_m, axis=1)
+    c0, c4 = length[0], length[-1]
+    assert c4 - c0 > 0.04
+    assert c0 < 200.0 * ARROW_M_PER_N < c4
+
+
+def test_the_head_is_the_only_head(demo_figure: tuple[Figure, Body]) -> None:
+    """The head is by far the largest round shape of the figure (the pelvis is square-ended,
+    its corner rounded by much less), and it is at the torso's top end."""
+    fig, body = demo_figure
+    torso = fig.part("person/torso")
+    head = max((s for s in torso.shapes if isinstance(s, Ball)), key=lambda b: b.radius_m)
+    others = [
+        s.radius_m
+        for p in fig.parts
+        for s in p.shapes
+        if isinstance(s, Ball | Capsule) and s is not head
+    ]
+    assert head.radius_m > 1.5 * max(others)
+    # the pelvis ends PELVIS_BELOW_HIP_RATIO of the height below the hip, no rounder than the
+    # thigh
+    low = min(
+        (s.centre_m[0] - s.half_size_m[0])
+        if isinstance(s, Slab)
+        else min(s.start_m[0], s.end_m[0]) - s.radius_m
+        for s in torso.shapes
+        if isinstance(s, Slab | Capsule)
+    )
+    assert low == pytest.approx(-PELVIS_BELOW_HIP_RATIO * body.height_m)
+    pelvis = [s for s in torso.shapes if s.rgb == CLOTH_RGB]
+    assert pelvis and all(
+        s.radius_m <= THIGH_RADIUS_RATIO * body.height_m for s in pelvis if isinstance(s, Capsule)
+    )
+    trunk = torso.shapes[0]
+    assert isinstance(trunk, Slab)
+    boxes = [s for s in pelvis if isinstance(s, Slab)]
+    assert all(s.half_size_m[2] == trunk.half_size_m[2] for s in boxes)  # the trunk's breadth
+    assert max(s.centre_m[0] + s.half_size_m[0] for s in boxes) == pytest.approx(0.0)  # joined
+    assert head.centre_m[0] > body.torso_length_m
+
+
+def test_the_robot_arm_reaches_the_pad_on_the_chest(demo_figure: tuple[Figure, Body]) -> None:
+    """The arm runs from the column (x = 0) to the holder joint of the pad that sits on the
+    chest, in every frame; the commanded pose is only a thin outline, not joined to it."""
+    fig, _ = demo_figure
+    arm, pad = fig.part("robot/arm"), fig.part("holder/pad")
+    assert arm.motion is not None and arm.motion.stretch is not None and pad.motion is not None
+    (bar,) = arm.shapes
+    assert isinstance(bar, Slab)
+    np.testing.assert_array_equal(arm.motion.origin_m[:, 0], 0.0)
+    near_end = bar.centre_m[0] - bar.half_size_m[0]
+    far_end = (bar.centre_m[0] + bar.half_size_m[0]) * arm.motion.stretch
+    assert near_end == 0.0
+    np.testing.assert_allclose(far_end, pad.motion.origin_m[:, 0], atol=1e-12)
+    np.testing.assert_allclose(arm.motion.origin_m[:, 1], pad.motion.origin_m[:, 1], atol=1e-12)
+    np.testing.assert_array_equal(arm.motion.angle_rad, 0.0)
+    # the commanded pose: four thin rods outlining the pad, on its far side
+    ghost = fig.part("holder/commanded")
+    pad_slab = pad.shapes[0]
+    assert isinstance(pad_slab, Slab)
+    assert len(ghost.shapes) == 4
+    assert all(isinstance(s, Capsule) and s.radius_m <= 0.005 for s in ghost.shapes)
+    corners = {c for s in ghost.shapes if isinstance(s, Capsule) for c in (s.start_m, s.end_m)}
+    (cx, cy, cz), (hx, hy, hz) = pad_slab.centre_m, pad_slab.half_size_m
+    assert corners == {(cx + a * hx, cy + b * hy, cz - hz) for a in (-1, 1) for b in (-1, 1)}
+    # at C0 the commanded pose is far from the pad: the arm does not go there
+    assert ghost.motion is not None
+    gap = np.linalg.norm(ghost.motion.origin_m[0] - pad.motion.origin_m[0])
+    assert gap > 0.1
+
+
+def test_the_saddle_stands_on_its_post_on_the_robots_base(
+    demo_figure: tuple[Figure, Body],
+) -> None:
+    """The saddle at the configured height, on a post from the floor to its underside, the post
+    on the base that joins the column and the pedal: nothing of the robot floats."""
+    fig, _ = demo_figure
+    saddle, post = fig.part("robot/saddle").shapes
+    assert isinstance(saddle, Slab) and isinstance(post, Slab)
+    assert saddle.centre_m[1] + saddle.half_size_m[1] == pytest.approx(ROBOT.saddle_height_m)
+    bottom, top = (post.centre_m[1] + s * post.half_size_m[1] for s in (-1, 1))
+    assert bottom == pytest.approx(-PEDAL_THICKNESS_M)
+    assert top == pytest.approx(saddle.centre_m[1] - saddle.half_size_m[1])
+    assert post.centre_m[0] == pytest.approx(saddle.centre_m[0])
+    (base,) = fig.part("robot/base").shapes
+    (pedal,) = fig.part("robot/pedal").shapes
+    assert isinstance(base, Slab) and isinstance(pedal, Slab)
+    lo, hi = base.centre_m[0] - base.half_size_m[0], base.centre_m[0] + base.half_size_m[0]
+    assert lo <= -COLUMN_WIDTH_M + 1e-12
+    assert hi >= post.centre_m[0] + post.half_size_m[0] - 1e-12
+    assert lo < pedal.centre_m[0] - pedal.half_size_m[0]
+    assert pedal.centre_m[0] + pedal.half_size_m[0] < hi
+    assert base.centre_m[1] - base.half_size_m[1] == pytest.approx(-PEDAL_THICKNESS_M)
+    # under the buttocks at the end of the lift: the saddle's span holds the pelvis's x at C4
+    torso = fig.part("person/torso")
+    assert torso.motion is not None
+    buttock = world_points(torso, np.array([[0.0, -0.5 * CHEST_DEPTH_RATIO * 1.74]]))[-1, 0]
+    assert saddle.centre_m[0] - saddle.half_size_m[0] < buttock[0]
+    assert buttock[0] < saddle.centre_m[0] + saddle.half_size_m[0]
+
+
+def test_bounds_hold_everything_drawn(demo_figure: tuple[Figure, Body]) -> None:
+    fig, body = demo_figure
+    x0, x1, y0, y1 = fig.bounds_m()
+    assert x0 <= -COLUMN_WIDTH_M + 1e-9 and y1 >= COLUMN_HEIGHT_M - 1e-9
+    head_top = max(
+        float(fig.legs.hip_m[:, 1].max()) + body.torso_length_m, 0.0
+    )  # a loose bound: nothing of the person is above hip + torso + head
+    assert (
+        y1 < head_top + HEAD_HEIGHT_RATIO * body.height_m + NECK_LENGTH_RATIO * body.height_m + 0.3
+    )
+    assert y0 == pytest.approx(-PEDAL_THICKNESS_M)
+    assert x1 > fig.legs.hip_m[0, 0]
+
+
+@pytest.mark.parametrize("subject", sorted(SUBJECTS))
+def test_the_seat_stays_off_the_legs_at_the_start(subject: int) -> None:
+    """Whichever way the thigh runs from the hip at C0, the seat's top is under the hip and
+    the seat ends short of the shin (never behind the knee it would cut)."""
+    traj = _trajectory(subject)
+    fig = trajectory_figure(traj, ROBOT, 50.0)
+    body = Body(traj.profile.height_m, traj.profile.weight_kg)
+    cushion = fig.part("room/seat").shapes[0]
+    assert isinstance(cushion, Slab)
+    lo, hi = (cushion.centre_m[0] + sign * cushion.half_size_m[0] for sign in (-1, 1))
+    hip_x = fig.legs.hip_m[0, 0]
+    knee = fig.part("person/thigh").motion
+    assert knee is not None
+    knee_x = knee.origin_m[0, 0]
+    assert lo < hip_x < hi
+    if knee_x > hip_x:
+        assert hi < knee_x - CALF_RADIUS_RATIO * body.height_m

@@ -22,8 +22,9 @@ from __future__ import annotations
 
 import base64
 import contextlib
-import io
+import json
 import math
+import os
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,6 +37,7 @@ from liftcli.replay.figure import (
     FORCE_NEAR_RGB,
     FORCE_OK_RGB,
     FORCE_OVER_RGB,
+    FORCE_UNKNOWN_RGB,
     NEAR_LIMIT_FRACTION,
     Ball,
     Capsule,
@@ -50,7 +52,7 @@ MAX_FRAMES = 6000  # longer recordings are decimated evenly (a 10-minute lift at
 FLOAT32_EXT = 0x17  # meshcat's msgpack extension code for a Float32Array
 HIDDEN_SCALE = 1e-6  # three.js cannot scale by zero; this is invisible
 ARROW_SHAFT_FRACTION = 0.8
-ARROW_RADIUS_M = 0.012
+ARROW_RADIUS_M = 0.016
 
 
 def _meshcat() -> Any:
@@ -120,10 +122,11 @@ def _shape_commands(mc: Any, path: tuple[str, ...], shapes: tuple[Any, ...], gho
                 out.append(mc.commands.SetObject(geo.Cylinder(length, s.radius_m), mat, p))
                 m = tf.translation_matrix(0.5 * (a + b)) @ _y_onto(tf, b - a)
                 out.append(mc.commands.SetTransform(m, p))
-            for j, end in enumerate((a, b)):
+            # the caps are children of the cylinder's group, whose frame has its axis on +y
+            for j, along in enumerate((-0.5 * length, 0.5 * length)):
                 q = p.append(f"cap{j}")
                 out.append(mc.commands.SetObject(geo.Sphere(s.radius_m), mat, q))
-                out.append(mc.commands.SetTransform(tf.translation_matrix(end - 0.5 * (a + b)), q))
+                out.append(mc.commands.SetTransform(tf.translation_matrix([0, along, 0]), q))
         elif isinstance(s, Ball):
             out.append(
                 mc.commands.SetObject(geo.Sphere(s.radius_m), _material(mc, s.rgb, opacity), p)
@@ -245,7 +248,7 @@ def scene_commands(scene: Scene, max_frames: int = MAX_FRAMES) -> tuple[list, fl
     )
     chest = arrow.chest_n[idx]
     if arrow.limit_n is None:
-        classes = {"ok": np.isfinite(chest)}
+        classes = {"unknown": np.isfinite(chest)}  # no limit: one colour, as the figure's
     else:
         ratio = chest / arrow.limit_n
         classes = {
@@ -253,7 +256,12 @@ def scene_commands(scene: Scene, max_frames: int = MAX_FRAMES) -> tuple[list, fl
             "near": (ratio >= NEAR_LIMIT_FRACTION) & (ratio <= 1.0),
             "over": ratio > 1.0,
         }
-    colours = {"ok": FORCE_OK_RGB, "near": FORCE_NEAR_RGB, "over": FORCE_OVER_RGB}
+    colours = {
+        "ok": FORCE_OK_RGB,
+        "near": FORCE_NEAR_RGB,
+        "over": FORCE_OVER_RGB,
+        "unknown": FORCE_UNKNOWN_RGB,
+    }
     for name, mask in classes.items():
         sub = (*path, name)
         commands += _arrow_commands(mc, sub, colours[name])
@@ -294,30 +302,154 @@ def _main_min_js() -> str:
         ) from None
 
 
-_PAGE = """<!DOCTYPE html>
+_STYLE = """body { margin: 0; font: 14px sans-serif; }
+#meshcat-pane { width: 100vw; height: 100vh; overflow: hidden; }
+#liftcli-title { position: absolute; left: 8px; top: 6px; color: white;
+  text-shadow: 0 0 3px black; pointer-events: none; }
+#liftcli-bar { position: absolute; left: 0; right: 0; bottom: 0; display: flex; gap: 10px;
+  align-items: center; padding: 8px 12px; background: rgba(20, 20, 40, 0.75); color: white; }
+#liftcli-bar button { font: 14px sans-serif; min-width: 5.5em; padding: 4px 8px; }
+#liftcli-time { flex: 1; }
+#liftcli-clock { font-variant-numeric: tabular-nums; min-width: 8em; text-align: right; }
+#liftcli-nowebgl { display: none; max-width: 40em; margin: 12vh auto; padding: 0 16px;
+  line-height: 1.5; color: #222; }"""
+
+_BODY = """<div id="meshcat-pane"></div>
+<div id="liftcli-title">{title}</div>
+<div id="liftcli-bar">
+<button id="liftcli-play" type="button">play</button>
+<input id="liftcli-time" type="range" min="0" max="1" step="0.01" value="0"
+  aria-label="lift time">
+<span id="liftcli-clock">t = 0.00 s</span>
+</div>
+<div id="liftcli-nowebgl">
+<h1>This page needs WebGL</h1>
+<p>{title}</p>
+<p>This page draws the lift in 3-D with WebGL, which this browser does not offer here: WebGL
+or hardware acceleration is turned off, or the computer has no graphics support for it. Turn
+WebGL on in the browser's settings (or try another browser), or open the recording in rerun
+instead: <code>liftcli replay FILE.mcap --viewer rerun</code>.</p>
+</div>
+<noscript><p>This page needs JavaScript and WebGL to draw the lift.</p></noscript>"""
+
+# The page's own script: WebGL check, side view, time bar, #t=SECONDS. ``feed(viewer)`` gives
+# the viewer its commands (inlined, or meshcat's websocket on the live page).
+_SCRIPT = """var LIFTCLI_VIEW = {view};
+function liftcliStart(feed) {
+  var cfg = LIFTCLI_VIEW;
+  var pane = document.getElementById("meshcat-pane");
+  function webgl() {
+    try {
+      var c = document.createElement("canvas");
+      return !!(window.WebGLRenderingContext && (c.getContext("webgl2") || c.getContext("webgl")));
+    } catch (e) { return false; }
+  }
+  function refuse(why) {
+    if (why) console.warn("liftcli: no WebGL:", why);
+    pane.style.display = "none";
+    document.getElementById("liftcli-bar").style.display = "none";
+    document.getElementById("liftcli-title").style.display = "none";
+    document.getElementById("liftcli-nowebgl").style.display = "block";
+    return null;
+  }
+  if (!webgl()) return refuse();
+  var viewer;
+  try { viewer = new MeshCat.Viewer(pane); } catch (e) { return refuse(e); }
+  window.viewer = viewer;
+  feed(viewer);
+  liftcliSideView(viewer, cfg, pane);
+  viewer.set_property(["Axes"], "visible", false);
+  liftcliBar(viewer, cfg);
+  return viewer;
+}
+function liftcliSideView(viewer, cfg, pane) {
+  // meshcat turns three.js's y-up world to z-up and its camera back (the "rotated" node), and
+  // liftcli turns the robot frame's y-up onto meshcat's z: in the camera's own frame the robot
+  // frame is three.js's. A camera on +z, looking along -z, y up, sees the sagittal x-y plane
+  // flat, the robot on the left and the person on the right.
+  var cx = 0.5 * (cfg.x0 + cfg.x1), cy = 0.5 * (cfg.y0 + cfg.y1);
+  var hw = 0.55 * (cfg.x1 - cfg.x0) + 0.1, hh = 0.55 * (cfg.y1 - cfg.y0) + 0.15;
+  var cam = viewer.camera, fov = 30, tan = Math.tan(fov * Math.PI / 360);
+  var aspect = Math.max(pane.clientWidth, 1) / Math.max(pane.clientHeight, 1);
+  var dist = Math.max(hh / tan, hw / (tan * aspect));
+  var ty = cy - 0.06 * hh;  // a little room under the figure for the time bar
+  cam.fov = fov; cam.near = dist / 50; cam.far = dist * 20;
+  cam.position.set(cx, ty, dist);
+  viewer.controls.target.set(cx, ty, 0);
+  viewer.controls.update();
+  viewer.set_3d_pane_size();
+}
+function liftcliBar(viewer, cfg) {
+  var anim = viewer.animator;
+  var play = document.getElementById("liftcli-play");
+  var slider = document.getElementById("liftcli-time");
+  var clock = document.getElementById("liftcli-clock");
+  slider.max = String(cfg.duration_s);
+  var m = /[#&]t=([-+0-9.eE]+)/.exec(window.location.hash);
+  var pending = m ? Number(m[1]) - cfg.t0_s : null;
+  function seek(t) {
+    anim.pause();
+    anim.seek(t);
+    anim.display_progress(t);
+  }
+  play.onclick = function () {
+    if (anim.playing) { anim.pause(); return; }
+    if (anim.time >= anim.duration - 1e-6) anim.reset();
+    anim.play();
+  };
+  slider.oninput = function () { seek(Number(slider.value)); };
+  function show() {
+    if (pending !== null && anim.duration > 0) {
+      seek(Math.max(0, Math.min(anim.duration, pending)));
+      pending = null;
+    }
+    if (document.activeElement !== slider) slider.value = String(anim.time);
+    clock.textContent = "t = " + (anim.time + cfg.t0_s).toFixed(2) + " s";
+    play.textContent = anim.playing ? "pause" : "play";
+  }
+  show();
+  (function tick() { show(); requestAnimationFrame(tick); })();
+}"""
+
+_OFFLINE_PAGE = """<!DOCTYPE html>
 <html>
 <head><meta charset="utf-8"><title>{title}</title>
-<style>body {{ margin: 0; }} #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
-#liftcli-title {{ position: absolute; left: 8px; top: 6px; font: 14px sans-serif;
-color: white; text-shadow: 0 0 3px black; }}</style>
+<style>{style}</style>
 </head>
 <body>
-<div id="meshcat-pane"></div>
-<div id="liftcli-title">{title}</div>
+{body}
 <script>
 {mainminjs}
 </script>
 <script>
-var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
+{script}
 var liftcliCommands = [
 {commands}
 ];
-for (const text of liftcliCommands) {{
-  const raw = atob(text);
-  const bytes = new Uint8Array(raw.length);
-  for (let i = 0; i < raw.length; i++) bytes[i] = raw.charCodeAt(i);
-  viewer.handle_command_bytearray(bytes);
-}}
+liftcliStart(function (viewer) {{
+  for (const text of liftcliCommands) {{
+    const raw = atob(text);
+    const bytes = new Uint8Array(raw.length);
+    for (let i = 0; i < raw.length; i++) bytes[i] = raw.charCodeAt(i);
+    viewer.handle_command_bytearray(bytes);
+  }}
+}});
+</script>
+</body>
+</html>
+"""
+
+_LIVE_PAGE = """<!DOCTYPE html>
+<html>
+<head><meta charset="utf-8"><title>{title}</title>
+<style>{style}</style>
+</head>
+<body>
+{body}
+<script src="main.min.js"></script>
+<script>
+{script}
+liftcliStart(function (viewer) {{ viewer.connect(); }});
 </script>
 </body>
 </html>
@@ -326,13 +458,49 @@ for (const text of liftcliCommands) {{
 COMMANDS_START = "var liftcliCommands = ["
 
 
+def page_view(scene: Scene) -> dict[str, float]:
+    """What the page's script needs: the figure's extent in the sagittal plane (m, robot
+    frame) for the side view, and the lift's start and length (s) for the time bar."""
+    fig = scene.figure
+    x0, x1, y0, y1 = fig.bounds_m() if fig.n_frames else (0.0, 1.0, 0.0, 1.0)
+    t0 = float(fig.t_s[0]) if fig.n_frames else 0.0
+    return {
+        "x0": round(x0, 4),
+        "x1": round(x1, 4),
+        "y0": round(y0, 4),
+        "y1": round(y1, 4),
+        "t0_s": t0,
+        "duration_s": scene.duration_s,
+    }
+
+
+def _escape(text: str) -> str:
+    return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+
+
+def _page_parts(scene: Scene) -> dict[str, str]:
+    title = _escape(scene.title)
+    script = _SCRIPT.replace("{view}", json.dumps(page_view(scene)))
+    return {"title": title, "style": _STYLE, "body": _BODY.format(title=title), "script": script}
+
+
 def render_html(scene: Scene, max_frames: int = MAX_FRAMES) -> str:
-    """One self-contained page: meshcat's viewer inlined, the scene's commands, no network."""
+    """One self-contained page: meshcat's viewer inlined, the scene's commands, no network.
+
+    It opens on a side view of the sagittal plane with a play button and a time slider at the
+    bottom; ``#t=12.5`` in its address opens it paused at lift time 12.5 s. Where the browser
+    has no WebGL it says so in words instead of showing an empty page.
+    """
     commands, _ = scene_commands(scene, max_frames)
     encoded = ",\n".join(f'"{base64.b64encode(b).decode("ascii")}"' for b in _packed(commands))
-    title = scene.title.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
     # main.min.js holds no "</script>" (a test checks); keep it that way if meshcat changes.
-    return _PAGE.format(title=title, mainminjs=_main_min_js(), commands=encoded)
+    return _OFFLINE_PAGE.format(mainminjs=_main_min_js(), commands=encoded, **_page_parts(scene))
+
+
+def live_page_html(scene: Scene) -> str:
+    """The live server's page: the same view, bar and WebGL message as :func:`render_html`,
+    meshcat's viewer loaded from the server and the scene from its websocket."""
+    return _LIVE_PAGE.format(**_page_parts(scene))
 
 
 def decode_html_commands(html: str) -> list[dict[str, Any]]:
@@ -372,44 +540,216 @@ def save_html(
     return path
 
 
-@dataclass
-class LiveView:
-    """A running meshcat server holding a scene; ``close()`` stops it."""
+# The live server: meshcat's own ZMQ-websocket bridge, run in a child process as meshcat runs
+# it, with three changes: its web server listens on 127.0.0.1 only (meshcat's listens on every
+# address; its zmq socket is already on 127.0.0.1), it serves liftcli's page (side view, time
+# bar, WebGL message) as the viewer's index, and it exits when its stdin closes, so it cannot
+# outlive the process that started it even if that one is killed outright. stdin first carries
+# the page: its length in bytes on one line, then the page.
+_SERVER_SCRIPT = r"""
+import os, sys
+import tornado.ioloop, tornado.web
+from meshcat.servers import zmqserver as z
 
-    url: str
-    _visualizer: Any
+size = int(sys.stdin.buffer.readline())
+page = sys.stdin.buffer.read(size)
+
+class LoopbackApp(tornado.web.Application):
+    def listen(self, port, address=None, **kwargs):
+        return super().listen(port, address="127.0.0.1", **kwargs)
+
+class Page(tornado.web.RequestHandler):
+    def get(self):
+        self.set_header("Content-Type", "text/html; charset=utf-8")
+        self.set_header("Cache-Control", "no-store")
+        self.write(page)
+
+class Bridge(z.ZMQWebSocketBridge):
+    def make_app(self):
+        return LoopbackApp([
+            (r"/static/(?:index\.html)?", Page),
+            (r"/static/(.*)", z.StaticFileHandlerNoCache, {"path": z.VIEWER_ROOT}),
+            (r"/", z.WebSocketHandler, {"bridge": self}),
+        ])
+
+bridge = Bridge(host="127.0.0.1")
+loop = tornado.ioloop.IOLoop.current()
+
+def parent_gone(fd, events):
+    if not os.read(fd, 4096):
+        loop.stop()
+
+loop.add_handler(sys.stdin.fileno(), parent_gone, loop.READ | loop.ERROR)
+print("zmq_url=" + bridge.zmq_url, flush=True)
+print("web_url=" + bridge.web_url, flush=True)
+sys.stdout = open(os.devnull, "w")
+loop.start()
+"""
+SERVER_START_S = 30.0  # meshcat's import and two port searches; a loaded machine is slow
+REPLY_TIMEOUT_MS = 20_000  # one command's round trip to the server
+
+
+class LiveView:
+    """A running meshcat server holding a scene, on 127.0.0.1 only; ``close()`` stops it.
+
+    ``close()`` may be called from a signal handler, more than once, and after the server died
+    on its own: it never blocks for long (a few seconds at worst) and never raises.
+    """
+
+    def __init__(self, proc: Any, url: str, zmq_url: str, stderr: Any) -> None:
+        import zmq
+
+        self.url = url
+        self.zmq_url = zmq_url
+        self._proc = proc
+        self._stderr = stderr
+        self._closed = False
+        self._context = zmq.Context()
+        self._socket = self._context.socket(zmq.REQ)
+        self._socket.setsockopt(zmq.LINGER, 0)
+        self._socket.setsockopt(zmq.RCVTIMEO, REPLY_TIMEOUT_MS)
+        self._socket.setsockopt(zmq.SNDTIMEO, REPLY_TIMEOUT_MS)
+        self._socket.connect(zmq_url)
+
+    @property
+    def pid(self) -> int:
+        """The server process's id (also its process group's: nothing else is in it)."""
+        return int(self._proc.pid)
+
+    def send(self, command: Any) -> None:
+        """One meshcat command, as meshcat's ``ViewerWindow.send`` sends it."""
+        import umsgpack
+
+        data = command.lower()
+        self._request([data["type"].encode(), data["path"].encode(), umsgpack.packb(data)])
 
     def static_html(self) -> str:
         """meshcat's own static export of what the server holds."""
-        return str(self._visualizer.static_html())
+        return self._request([b"get_scene"]).decode("utf-8")
+
+    def _request(self, frames: list[bytes]) -> bytes:
+        import zmq
+
+        try:
+            self._socket.send_multipart(frames)
+            return bytes(self._socket.recv())
+        except zmq.ZMQError as exc:
+            raise LiftError(f"the meshcat server at {self.url} did not answer: {exc}") from None
 
     def close(self) -> None:
-        window = self._visualizer.window
-        socket = getattr(window, "zmq_socket", None)
-        if socket is not None and not socket.closed:
-            socket.close(linger=0)
-        proc = getattr(window, "server_proc", None)
-        if proc is not None and proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        for stream in (getattr(proc, "stdout", None), getattr(proc, "stderr", None)):
-            if stream is not None:
+        if self._closed:
+            return
+        self._closed = True
+        with contextlib.suppress(Exception):
+            self._socket.close(linger=0)
+            self._context.term()
+        proc = self._proc
+        with contextlib.suppress(OSError, ValueError):
+            proc.stdin.close()  # the server's cue to stop
+        _end_group(proc)
+        for stream in (proc.stdout, self._stderr):
+            with contextlib.suppress(OSError, ValueError):
                 stream.close()
+
+    def __enter__(self) -> LiveView:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _end_group(proc: Any) -> None:
+    """Stop the server and anything it started (its process group): SIGTERM, then SIGKILL
+    after a second; reap it. Waits by polling with ``select`` as the clock, not
+    ``Popen.wait(timeout)``: that sleeps through ``time.sleep``, which a signal handler's
+    caller (or a test) may have replaced, and blocks on a lock the interrupted code may hold."""
+    import signal
+
+    for sig, wait_s in ((signal.SIGTERM, 1.0), (signal.SIGKILL, 2.0)):
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(proc.pid, sig)
+        if _reaped(proc, wait_s):
+            break
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(proc.pid, signal.SIGKILL)  # a grandchild left in the group, if any
+
+
+def _reaped(proc: Any, timeout_s: float) -> bool:
+    import select
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while proc.poll() is None:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return False
+        select.select([], [], [], min(0.01, left))
+    return True
+
+
+def _start_server(page: str) -> LiveView:
+    import selectors
+    import subprocess
+    import sys
+    import tempfile
+    import time
+
+    stderr = tempfile.TemporaryFile()  # noqa: SIM115 (the LiveView owns it and closes it)
+    try:
+        proc = subprocess.Popen(
+            [sys.executable, "-u", "-c", _SERVER_SCRIPT],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=stderr,
+            start_new_session=True,  # its own process group: close() ends all of it
+        )
+    except OSError as exc:
+        stderr.close()
+        raise LiftError(f"could not start the meshcat server: {exc.strerror}") from None
+    stdin, stdout = proc.stdin, proc.stdout
+    assert stdin is not None and stdout is not None  # both are pipes
+    got = b""
+    try:
+        data = page.encode("utf-8")
+        stdin.write(b"%d\n" % len(data) + data)
+        stdin.flush()
+        deadline = time.monotonic() + SERVER_START_S
+        with selectors.DefaultSelector() as sel:
+            sel.register(stdout, selectors.EVENT_READ)
+            # raw reads: a buffered readline would take both lines and leave select waiting
+            while got.count(b"\n") < 2 and time.monotonic() < deadline:
+                if sel.select(timeout=max(0.0, deadline - time.monotonic())):
+                    chunk = os.read(stdout.fileno(), 4096)
+                    if not chunk:
+                        break
+                    got += chunk
+    except BaseException:
+        _end_group(proc)
+        stderr.close()
+        raise
+    lines = got.decode("utf-8", "replace").splitlines()
+    urls = dict(line.split("=", 1) for line in lines if "=" in line)
+    if "zmq_url" not in urls or "web_url" not in urls:
+        _end_group(proc)
+        stderr.seek(0)
+        why = stderr.read().decode("utf-8", "replace").strip().splitlines()
+        stderr.close()
+        raise LiftError(
+            "could not start the meshcat server: "
+            + (why[-1] if why else f"no address within {SERVER_START_S:g} s")
+        )
+    return LiveView(proc, urls["web_url"], urls["zmq_url"], stderr)
 
 
 def serve(scene: Scene, max_frames: int = MAX_FRAMES) -> LiveView:
-    """Start a meshcat server with the scene loaded; the caller prints ``url`` and closes it."""
-    mc = _meshcat()
+    """Start a meshcat server on 127.0.0.1 with the scene loaded; the caller prints ``url`` and
+    closes it (``close()``, or ``with serve(...) as live:``)."""
+    _meshcat()  # refuse early, with the install hint, without meshcat
     commands, _ = scene_commands(scene, max_frames)
-    try:
-        with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints its URL; the CLI will
-            vis = mc.Visualizer()
-    except (RuntimeError, OSError) as exc:  # the server subprocess failed to start
-        raise LiftError(f"could not start the meshcat server: {exc}") from None
-    live = LiveView(vis.url(), vis)
+    live = _start_server(live_page_html(scene))
     try:
         for command in commands:
-            vis.window.send(command)
+            live.send(command)
     except BaseException:
         live.close()
         raise
