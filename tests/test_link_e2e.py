@@ -9,6 +9,7 @@ monitor's limit; faulted ones stop a second or two in.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import queue
 import subprocess
@@ -31,6 +32,7 @@ from liftcli.link.client import LinkRobot
 from liftcli.link.emulator import (
     BackgroundEmulator,
     LinkFault,
+    Machine,
     RobotEndpoint,
     mock_endpoint_factory,
 )
@@ -75,6 +77,15 @@ def lift(fast_robot: Path) -> Any:
 # -- the robot's side: one frame in, one answer out -----------------------------------------
 
 
+def stamped(message: p.Message, seq: int, t_s: float) -> p.Message:
+    """The message as a host sends it: its session clock, a fresh request id per command."""
+    if isinstance(message, p.Heartbeat | p.Setpoint):
+        return dataclasses.replace(message, session_t_us=round(t_s * 1e6))
+    if isinstance(message, p.Enable | p.Disable | p.Tare | p.PlanMsg) and message.request == 0:
+        return dataclasses.replace(message, request=seq)
+    return message
+
+
 class _Host:
     """Frames to a RobotEndpoint, as a host would send them (no sockets)."""
 
@@ -85,7 +96,9 @@ class _Host:
 
     def send(self, message: p.Message) -> p.Message:
         self.seq += 1
-        answer = self.endpoint.on_frame(p.Frame(self.seq, round(self.t_s * 1e6), message))
+        message = stamped(message, self.seq, self.t_s)
+        t_us = round((self.t_s + 10.0) * 1e6)  # the link clock: never the session's
+        answer = self.endpoint.on_frame(p.Frame(self.seq, t_us, message))
         assert answer is not None
         return answer[0]
 
@@ -120,7 +133,12 @@ def test_hello_reports_the_robot_and_echoes_the_nonce(lift: Any) -> None:
 
 
 def test_the_robots_state_machine_answers_each_command(lift: Any) -> None:
-    host = _Host(mock_endpoint_factory(lift)())
+    # Powered up at the lift's start pose, in contact: loaded, the robot refuses to tare.
+    loaded = _Host(mock_endpoint_factory(lift)())
+    loaded.send(p.Hello(rate_hz=100, nonce=1))
+    refused = loaded.state(p.Tare())
+    assert refused.ack_result == p.Ack.NOT_ALLOWED and not refused.flags & p.StateFlag.TARED
+    host = _Host(mock_endpoint_factory(lift, tare_max_load_n=math.inf)())
     host.send(p.Hello(rate_hz=100, nonce=1))
     start = host.state(p.Heartbeat())
     target = p.Setpoint(start.x_m + 0.01, start.y_m, start.alpha_rad, 0, 0, 0)
@@ -166,7 +184,9 @@ def test_the_robot_stops_when_the_host_falls_silent(lift: Any) -> None:
     now = [100.0]
     make = mock_endpoint_factory(lift)
     proto = make()
-    endpoint = RobotEndpoint(proto._make_robot, proto.robot_config, monotonic=lambda: now[0])
+    endpoint = RobotEndpoint(
+        proto._make_robot, proto.robot_config, machine=Machine(), monotonic=lambda: now[0]
+    )
     host = _Host(endpoint)
     host.send(p.Hello(rate_hz=100, nonce=1))
     host.state(p.Enable())
@@ -185,9 +205,13 @@ def test_the_robot_stops_when_the_host_falls_silent(lift: Any) -> None:
 @contextmanager
 def linked(lift: Any, *faults: LinkFault, seed: int = 0) -> Iterator[LinkRobot]:
     with BackgroundEmulator(mock_endpoint_factory(lift), faults=faults, seed=seed) as emu:
-        robot = LinkRobot(emu.socket_url)
+        origin = [time.monotonic()]
+        robot = LinkRobot(emu.socket_url, lambda: time.monotonic() - origin[0])
         try:
             robot.connect()
+            # The session clock starts after the handshake (as a session's does at the lift),
+            # so that faults at session time T come T after the test's own cycles start.
+            origin[0] = time.monotonic()
             yield robot
         finally:
             robot.close()

@@ -219,3 +219,33 @@ def emulate(
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     typer.echo(f"stopped after {served} session{'s' if served != 1 else ''}")
+
+
+@app.command("conformance")
+def conformance(
+    port: PortOption,
+    rate: Annotated[float, typer.Option("--rate", help="The rate announced in HELLO, Hz.")] = 100.0,
+    as_json: JsonOption = False,
+) -> None:
+    """Check a robot against docs/hardware-link.md, clause by clause (§13 lists them).
+
+    For firmware teams: framing and the document's vectors, the handshake, every answer code,
+    the watchdog's timing, a protective stop. Run it with nobody on the holder: it tares and
+    enables the drives, and commands only the pose the robot reports. Prints PASS or FAIL per
+    clause; exit 0 when every clause passes, 2 (one line naming the failed clauses) otherwise.
+    """
+    import json
+
+    from liftcli.link.conformance import conformance_error, run_conformance
+
+    report = run_conformance(port, rate_hz=rate)
+    if as_json:
+        typer.echo(json.dumps(report.to_dict(), indent=1))
+    else:
+        width = max((len(c.name) for c in report.clauses), default=0)
+        for c in report.clauses:
+            typer.echo(f"{'PASS' if c.ok else 'FAIL'}  {c.name:<{width}}  {c.detail}")
+        passed = sum(c.ok for c in report.clauses)
+        typer.echo(f"{passed} of {len(report.clauses)} clauses pass")
+    if not report.ok:
+        raise conformance_error(report)

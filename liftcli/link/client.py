@@ -37,13 +37,16 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from liftcli.errors import InputError, LinkError, MissingDependencyError, RobotStateError
 from liftcli.link import protocol as p
 from liftcli.link.stats import LinkCounter, LinkStats
 from liftcli.robot.interface import SENSORS, Flag, Robot, RobotInfo, RobotState, Setpoint
-from liftcli.robotconfig import AxisLimits
+from liftcli.robotconfig import AxisLimits, RobotConfig
+
+if TYPE_CHECKING:
+    from liftcli.pipeline import Plan
 
 DEFAULT_BAUD = 921_600
 CONNECT_TIMEOUT_S = 2.0
@@ -54,6 +57,16 @@ SLOW_AFTER = 3  # answers in a row later than REPLY_WAIT_S: stop waiting for the
 PROBE_EVERY = 10  # ... but for every tenth frame
 READ_CHUNK = 4096
 MIN_RATE_HZ = 20.0  # frames at most 50 ms apart: half the robot's watchdog period
+GEOMETRY_TOL_M = 0.001  # the robot's ankle and saddle may differ from the host's this much
+
+
+class SetpointRefused(LinkError):
+    """The robot answered a SETPOINT with a refusal (NOT_ENABLED, FAULT_LATCHED, ...): the
+    lift is not being carried out; a protective stop follows. ``code`` is the answer code."""
+
+    def __init__(self, message: str, code: int) -> None:
+        super().__init__(message)
+        self.code = code
 
 
 def parse_port(url: str) -> tuple[str, int | None]:
@@ -287,9 +300,36 @@ def _message_name(message: p.Message) -> str:
 
 
 def _t_us(t_s: float) -> int:
+    """A session time for ``session_t_us`` (i32, clamped)."""
     if not math.isfinite(t_s):
         raise RobotStateError(f"session time {t_s} is not finite")
     return max(p.T_US_MIN, min(p.T_US_MAX, round(t_s * 1e6)))
+
+
+_REFUSED_SETPOINT: dict[int, str] = {
+    p.Ack.NOT_ENABLED: "the robot is not enabled",
+    p.Ack.FAULT_LATCHED: "a fault is latched on the robot",
+    p.Ack.NOT_ALLOWED: "not allowed in the robot's state",
+    p.Ack.INVALID: "values the robot cannot carry out",
+}
+
+
+def geometry_mismatch(ack: p.HelloAck, robot: RobotConfig) -> str | None:
+    """One line when the robot's ankle or saddle differ from the host's configuration."""
+    pairs = (
+        ("ankle x", ack.ankle_x_m, robot.ankle_x_m),
+        ("ankle y", ack.ankle_y_m, robot.ankle_y_m),
+        ("saddle height", ack.saddle_height_m, robot.saddle_height_m),
+    )
+    if all(abs(r - h) <= GEOMETRY_TOL_M for _, r, h in pairs):
+        return None
+    robot_side = ", ".join(f"{n} {r * 1000:.0f} mm" for n, r, _ in pairs)
+    host_side = ", ".join(f"{n} {h * 1000:.0f} mm" for n, _, h in pairs)
+    return (
+        f"the robot reports {robot_side}; liftcli's robot configuration ({robot.name}) has "
+        f"{host_side}: the lift would be planned on another geometry (give --robot-config "
+        "the machine's figures)"
+    )
 
 
 class LinkRobot(Robot):
@@ -303,9 +343,12 @@ class LinkRobot(Robot):
         rate_hz: float = 100.0,
         connect_timeout_s: float = CONNECT_TIMEOUT_S,
         refuse_unfit: bool = True,
+        plan: Plan | None = None,
     ) -> None:
         """``refuse_unfit``: connect() refuses a robot :func:`robot_problems` finds unfit
-        (``robot check`` turns it off to report the problems instead)."""
+        (``robot check`` turns it off to report the problems instead). ``plan``: the session's
+        lift; connect() refuses a robot whose geometry is not the plan's and sends it the plan
+        (PLAN), from which a simulated robot simulates the person."""
         parse_port(url)  # refuse a malformed address before anything else
         if rate_hz < MIN_RATE_HZ:
             raise InputError(
@@ -321,6 +364,13 @@ class LinkRobot(Robot):
             origin = time.monotonic()
             clock_s = lambda: time.monotonic() - origin  # noqa: E731 - seconds since creation
         self._clock_s = clock_s
+        self.plan = plan
+        self._link_origin = time.monotonic()  # the link clock (t_us): reset when the port opens
+        self._request_id = secrets.randbits(32)  # resent copies of a command share theirs
+        self._setpoints_sent = 0
+        self._latched_at_connect: int = 0  # the fault the robot held when the session began
+        self._fault_acknowledged = False
+        self._stop_seq: int | None = None
         self._port: _Port | None = None
         self._decoder = p.FrameDecoder()
         self._counter = LinkCounter()
@@ -338,6 +388,8 @@ class LinkRobot(Robot):
         self._state: RobotState | None = None
         self._failure: str | None = None
         self._failure_raised = False
+        self._refusal: int | None = None  # the code of a refused SETPOINT
+        self._refusal_raised = False
         self._missed_in_a_row = 0  # answers that did not come within REPLY_WAIT_S
         self._awaiting: int | None = None  # the frame whose answer we are waiting for
         self._stop_requested = False
@@ -352,6 +404,7 @@ class LinkRobot(Robot):
         if self._closed:
             raise RobotStateError("the link was closed; make a new robot")
         self._port = _Port(self.url)
+        self._link_origin = time.monotonic()
         try:
             ack = self._handshake()
             if self.refuse_unfit:
@@ -364,7 +417,14 @@ class LinkRobot(Robot):
                     raise LinkError(
                         f"{self.url}: the robot is not fit for a lift: {'; '.join(unfit)}"
                     )
-            self._request(p.Heartbeat(), "HEARTBEAT")  # the first state
+            if self.plan is not None:
+                mismatch = geometry_mismatch(ack, self.plan.robot)
+                if mismatch is not None:
+                    raise LinkError(f"{self.url}: {mismatch}")
+            first = self._request(self._heartbeat(), "HEARTBEAT")  # the first state
+            self._latched_at_connect = first.fault
+            if self.plan is not None:
+                self._send_plan(self.plan)
         except BaseException:
             self.close()
             raise
@@ -379,22 +439,82 @@ class LinkRobot(Robot):
             axes=(axes[0], axes[1], axes[2]),
             simulated=False,
             sensors=frozenset(name for name, bit in _SENSOR_BITS.items() if ack.sensors & bit),
+            latched_fault=fault_name(self._latched_at_connect) if self._latched_at_connect else "",
         )
         return self._info
 
+    def _send_plan(self, plan: Plan) -> None:
+        from liftcli.link.emulator import plan_message
+
+        msg = plan_message(plan, self._next_request())
+        state = self._request(msg, "PLAN")
+        if state.ack_result != p.Ack.OK:
+            why: str = {
+                p.Ack.NOT_ALLOWED: "it takes a plan only disabled, with no fault latched",
+                p.Ack.INVALID: "it cannot carry out this plan",
+            }.get(p.Ack(state.ack_result) if state.ack_result in _ACK_CODES else p.Ack.OK, "")
+            raise LinkError(
+                f"{self.url}: the robot refused the plan for {plan.profile.id} "
+                f"({plan.trajectory.duration_s:g} s lift): {_ack_name(state.ack_result)}"
+                + (f": {why}" if why else "")
+                + f" (mode {state.mode.name.lower()}"
+                + (f", fault {fault_name(state.fault)})" if state.fault else ")")
+            )
+
+    def acknowledge_fault(self) -> None:
+        """The operator's go for clearing a fault the robot held when this session began (an
+        earlier lift's): without it :meth:`enable` refuses to clear it."""
+        self._fault_acknowledged = True
+
+    def _next_request(self) -> int:
+        self._request_id = (self._request_id + 1) % p.SEQ_MODULO
+        return self._request_id
+
+    def _heartbeat(self) -> p.Heartbeat:
+        return p.Heartbeat(_t_us(self._clock_s()))
+
     def tare(self) -> None:
-        # A refusal is the robot's answer, not a bug of the host's: bad robot, bad input.
-        state = self._request(p.Tare(), "TARE")
+        # The host tares only while the holder is known to be unloaded: disabled, no fault
+        # latched (an earlier lift's person may still be on the holder), and before any
+        # setpoint of this session (the approach brings the chest into contact).
+        self._require_port()
+        state = self._wire_state
+        if state is not None and (state.mode != p.Mode.DISABLED or state.fault):
+            fault = f", fault {fault_name(state.fault)} latched" if state.fault else ""
+            raise LinkError(
+                f"{self.url}: not taring: the robot reports mode {state.mode.name.lower()}"
+                f"{fault}; the holder may be loaded (a person from an earlier lift), and a tare "
+                "under load blinds the force monitor by that load"
+            )
+        if self._setpoints_sent:
+            raise LinkError(
+                f"{self.url}: not taring: this session has moved the holder (it may be in "
+                "contact with the person); tare only before the approach"
+            )
+        state = self._request(p.Tare(self._next_request()), "TARE")
         if state.ack_result == p.Ack.NOT_ALLOWED:
             raise LinkError(
-                f"{self.url}: the robot refused TARE (not-allowed: it tares only at rest, "
-                f"disabled or stopped, and reports mode {state.mode.name.lower()})"
+                f"{self.url}: the robot refused TARE (not-allowed: it tares only disabled, "
+                "with no fault latched and the holder unloaded; it reports mode "
+                f"{state.mode.name.lower()}"
+                + (f", fault {fault_name(state.fault)})" if state.fault else ")")
             )
         if state.ack_result != p.Ack.OK:
             raise LinkError(f"{self.url}: the robot refused TARE ({_ack_name(state.ack_result)})")
 
     def enable(self) -> None:
-        state = self._request(p.Enable(), "ENABLE")
+        state = self._wire_state
+        if (
+            self._latched_at_connect
+            and not self._fault_acknowledged
+            and state is not None
+            and state.fault
+        ):
+            raise LinkError(
+                f"{self.url}: the robot holds with fault {fault_name(state.fault)} latched "
+                "from an earlier session; ENABLE would clear it: it needs the operator's go"
+            )
+        state = self._request(p.Enable(self._next_request()), "ENABLE")
         if state.ack_result == p.Ack.FAULT_LATCHED:
             raise LinkError(
                 f"{self.url}: the robot refused ENABLE (fault-latched: a protective stop is "
@@ -427,8 +547,16 @@ class LinkRobot(Robot):
             raise RobotStateError(f"setpoint is not finite: {values}")
         # No wait: the answer (a STATE sampled as the setpoint arrived) is taken in by the next
         # read, whose own HEARTBEAT answer, newer, wins.
-        self._send(p.Setpoint(*values))
+        self._send(p.Setpoint(*values, session_t_us=_t_us(self._clock_s())))
+        self._setpoints_sent += 1
         self._poll(0.0)
+        self._raise_refusal()
+
+    def _raise_refusal(self) -> None:
+        if self._refusal is not None and not self._refusal_raised:
+            self._refusal_raised = True
+            self._failure_raised = True  # the stop that follows still reads the robot
+            raise SetpointRefused(f"link: {self._failure}", self._refusal)
 
     def read_state(self) -> RobotState:
         """The newest state; raises LinkError when the link has failed (see :meth:`health`).
@@ -438,9 +566,20 @@ class LinkRobot(Robot):
         states that still arrive (or the last one, again) are better than none.
         """
         self._require_port()
+        # A STOP is resent every cycle until the robot's state shows the stop: a lost STOP
+        # must not leave it holding the last setpoint, enabled.
+        state = self._wire_state
+        if (
+            self._stop_requested
+            and state is not None
+            and state.mode == p.Mode.ENABLED
+            and (self._stop_seq is None or self._stop_seq not in self._outstanding)
+        ):
+            self._stop_seq = self._send(p.Stop(p.StopCause.SAFETY_LIMIT))
         # A HEARTBEAT asks for a sample now: read_state returns the robot as it is, not as it
         # was when the last setpoint arrived.
-        self._await_answer(self._send(p.Heartbeat()))
+        self._await_answer(self._send(self._heartbeat()))
+        self._raise_refusal()
         problem = self.health()
         if problem is not None and (self._lost_connection() or not self._failure_raised):
             self._failure_raised = True
@@ -454,14 +593,15 @@ class LinkRobot(Robot):
             return
         # Returns at once (after at most REPLY_WAIT_S): the stop runs on the robot. When the
         # link is gone, the robot's own watchdog stops it within 100 ms.
-        self._await_answer(self._send(p.Stop(p.StopCause.SAFETY_LIMIT)))
+        self._stop_seq = self._send(p.Stop(p.StopCause.SAFETY_LIMIT))
+        self._await_answer(self._stop_seq)
 
     def disable(self) -> None:
         if self._port is None:
             return
         # On a dead link the robot's watchdog has stopped it already; disabling is moot.
         with contextlib.suppress(LinkError):
-            self._request(p.Disable(), "DISABLE")
+            self._request(p.Disable(self._next_request()), "DISABLE")
 
     def close(self) -> None:
         self._closed = True
@@ -507,7 +647,7 @@ class LinkRobot(Robot):
         port = self._require_port()
         self._tx_seq += 1
         seq = self._tx_seq
-        t_us = _t_us(self._clock_s())
+        t_us = self._link_us()
         if self._lost_connection():
             return seq
         wire = p.encode(seq, t_us, message)
@@ -528,6 +668,18 @@ class LinkRobot(Robot):
                 recent = last is not None and now - last < p.WATCHDOG_S
                 self._watch_from = last if recent and last is not None else now
         return seq
+
+    def _link_us(self) -> int:
+        """The link clock (every frame's ``t_us``): microseconds since the port was opened,
+        mod 2^32; it never restarts while the connection lasts."""
+        return round((time.monotonic() - self._link_origin) * 1e6) % p.T_US_MODULO
+
+    def _session_s(self, t_us: int) -> float:
+        """A robot's link-clock stamp on the session clock (which may be re-based)."""
+        age_s = p.t_us_elapsed(t_us, self._link_us()) * 1e-6
+        if age_s > p.T_US_MODULO * 0.5e-6:  # a stamp from the future: the robot's clock ran on
+            age_s = 0.0
+        return self._clock_s() - age_s
 
     def _await_answer(self, seq: int) -> None:
         """Wait up to REPLY_WAIT_S after sending for the answer, so that it is timed on arrival.
@@ -598,7 +750,7 @@ class LinkRobot(Robot):
             return  # a frame type the host does not expect: counted, ignored
         answered = self._tx_seq - ((self._tx_seq - msg.ack_seq) % p.SEQ_MODULO)
         if self._hello_ack is not None:
-            self._judge_ack(msg.ack_result, self._names.get(answered, "a frame"))
+            self._judge_ack(msg.ack_result, self._names.get(answered, "a frame"), answered)
         sent_at = self._outstanding.pop(answered, None)
         if sent_at is not None:
             # Timed only when we were reading as it came (the frame we wait for), or on a slow
@@ -618,7 +770,7 @@ class LinkRobot(Robot):
         self._wire_state = msg
         self._state = RobotState(
             seq=msg.sample_seq,
-            t_s=frame.t_us * 1e-6,
+            t_s=self._session_s(frame.t_us),
             x_m=msg.x_m,
             y_m=msg.y_m,
             alpha_rad=msg.alpha_rad,
@@ -632,8 +784,17 @@ class LinkRobot(Robot):
             flags=_flags(msg),
         )
 
-    def _judge_ack(self, code: int, answered: str) -> None:
-        """An answer code no sound robot gives once the session runs fails the link."""
+    def _judge_ack(self, code: int, answered: str, seq: int) -> None:
+        """An answer code no sound robot gives once the session runs fails the link; a refused
+        SETPOINT fails it too (the lift is not carried out: a protective stop follows)."""
+        if answered == "SETPOINT" and code in _REFUSED_SETPOINT:
+            if self._refusal is None and self._failure is None:
+                self._refusal = code
+                self._fail(
+                    f"the robot refused SETPOINT {seq} with {_ack_name(code)} "
+                    f"({_REFUSED_SETPOINT[code]})"
+                )
+            return
         if code in _NONSENSE_ACKS:
             why = (
                 " (the robot lost the session: did it restart?)" if code == p.Ack.NO_SESSION else ""

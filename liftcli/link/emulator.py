@@ -14,6 +14,7 @@ kind               from ``T_S`` on                                   VALUE (defa
 ``disconnect``     the emulator closes the connection                none
 ``silence``        the emulator stops sending (the robot still runs  none
                    and still hears the host)
+``slow-tare``      a TARE takes this long before it is answered      seconds (0.045)
 =================  ================================================  ======================
 
 plus the mock's ``chest-spike``, ``sensor-freeze`` and ``axis-fault``. ``T_S`` is session time:
@@ -23,7 +24,9 @@ One connection is one session, and one session runs at a time: a HELLO on a seco
 while a session runs is answered BUSY and that connection closed. Connections are served on
 their own threads, so an idle or half-open one cannot hold the others up: a connection without
 a HELLO within :data:`HANDSHAKE_TIMEOUT_S`, or a session silent for :data:`IDLE_TIMEOUT_S`, is
-closed. Each session gets a fresh simulated robot (at the lift's start pose).
+closed. The simulated robot outlives a connection as a real one does (its pose, a latched
+fault, its tare); it simulates the person and lift of the session's PLAN (docs/hardware-link.md
+§4.10), or the emulator's own plan for a host that sends none.
 """
 
 from __future__ import annotations
@@ -41,7 +44,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 from urllib.parse import urlsplit
 
-from liftcli.errors import InputError, LinkError, RobotStateError
+from liftcli.errors import InputError, LiftError, LinkError, RobotStateError
 from liftcli.link import protocol as p
 from liftcli.robot import faults as robot_faults
 from liftcli.robot.interface import Flag, Robot
@@ -51,7 +54,7 @@ from liftcli.robotconfig import RobotConfig
 if TYPE_CHECKING:
     from liftcli.pipeline import Plan
 
-LINK_FAULT_KINDS = ("drop", "corrupt", "delay", "disconnect", "silence")
+LINK_FAULT_KINDS = ("drop", "corrupt", "delay", "disconnect", "silence", "slow-tare")
 EMULATOR_FAULT_KINDS = LINK_FAULT_KINDS + robot_faults.ROBOT_FAULT_KINDS
 DEFAULT_FRACTION = 0.1
 DEFAULT_DELAY_S = 0.02
@@ -106,8 +109,8 @@ def parse_emulator_fault(text: str) -> LinkFault | robot_faults.Fault:
         if value_text is not None:
             raise InputError(f"fault {text!r}: {kind} takes no value")
         return LinkFault(kind, t_s)
-    if kind == "delay":
-        delay = DEFAULT_DELAY_S
+    if kind in ("delay", "slow-tare"):
+        delay = DEFAULT_DELAY_S if kind == "delay" else DEFAULT_TARE_DELAY_S
         if value_text is not None:
             delay = robot_faults._number(value_text, f"fault {text!r}: delay")
         if not 0 <= delay <= 10:
@@ -159,71 +162,151 @@ def parse_listen(url: str, *, allow_remote: bool = False) -> tuple[str, int]:
 # --- the robot's side of one session ---------------------------------------------------------
 
 
+TARE_MAX_LOAD_N = 20.0  # TARE is refused when the chest or armpit sensor carries more
+DEFAULT_TARE_DELAY_S = 0.045
+
+
+@dataclass
+class Machine:
+    """What of the simulated robot outlives one host's connection, as on a real robot: the
+    robot itself (pose, latched fault, tare) and whom it simulates.
+
+    A host that drops its connection mid-lift leaves the robot stopped with WATCHDOG latched;
+    the next host's first STATE reports it (and a TARE is refused until ENABLE clears it)."""
+
+    robot: Robot | None = None
+    fault: p.Fault = p.Fault.NONE
+    armed: bool = False  # enabled: the watchdog runs
+    plan: p.PlanMsg | None = None  # the plan last simulated (None: the emulator's own)
+    tares_done: int = 0  # tares carried out (the idempotence of a resent TARE is tested on it)
+    clock_s: Callable[[], float] = lambda: 0.0
+
+
+# make_robot(clock_s, plan or None, start pose or None) -> Robot; a LiftError for a plan the
+# robot cannot simulate
+MakeRobot = Callable[
+    [Callable[[], float], "p.PlanMsg | None", "tuple[float, float, float] | None"], Robot
+]
+
+
 class RobotEndpoint:
     """The protocol's robot side for one session: host frames in, answers out, over a Robot.
 
-    The robot is built on the first valid frame (by then the host's session clock is known:
-    every frame carries it) and connected at once; the protocol's session starts at HELLO.
+    Implements the state table of ``docs/hardware-link.md`` §4.9. The robot (shared through
+    :class:`Machine` with the sessions before and after this one) is built on the first valid
+    frame and connected at once; the protocol's session starts at HELLO.
     """
 
     def __init__(
         self,
-        make_robot: Callable[[Callable[[], float]], Robot],
+        make_robot: MakeRobot | Callable[[Callable[[], float]], Robot],
         robot_config: RobotConfig,
         *,
+        machine: Machine | None = None,
         firmware: str = EMULATOR_FIRMWARE,
         max_rate_hz: int = MAX_RATE_HZ,
         monotonic: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
+        tare_max_load_n: float = TARE_MAX_LOAD_N,
     ) -> None:
         self._make_robot = make_robot
+        self.tare_max_load_n = tare_max_load_n
         self.robot_config = robot_config
+        self.machine = machine or Machine()
         self.firmware = firmware[:16]
         self.max_rate_hz = max_rate_hz
         self._mono = monotonic
-        self.robot: Robot | None = None
+        self._sleep = sleep
         self.in_session = False
-        self._t_ref: tuple[float, float] | None = None  # (host session time s, monotonic s)
-        self._frame_t_s: float | None = None  # the stamp of the frame being answered
+        self._session_ref: tuple[float, int, float] | None = None  # (session s, t_us, mono s)
+        self._frame_t_s: float | None = None  # the session time of the frame being answered
+        self._frame_link_us = 0  # the link-clock stamp of the frame being answered
+        self._frame_at = 0.0  # and when it arrived (monotonic s)
         self._last_rx_seq: int | None = None
         self.rx_lost = 0
         self.rx_corrupt = 0
-        self._armed = False  # enabled: the watchdog runs
         self._last_feed = 0.0
-        self.fault = p.Fault.NONE
-        self._tared = False
+        self._done: dict[int, tuple[int, p.Ack]] = {}  # type -> (request, answer) carried out
+        self.tare_delay_s = 0.0  # the slow-tare fault: how long a TARE takes
         self.tx_seq = 0
+
+    @property
+    def robot(self) -> Robot | None:
+        return self.machine.robot
+
+    @property
+    def fault(self) -> p.Fault:
+        return self.machine.fault
 
     # -- time -----------------------------------------------------------------------------
 
     def session_time_s(self) -> float | None:
         """The host's session clock as the robot tracks it; None before the first frame.
 
-        While it answers a frame the emulated robot lives at that frame's time stamp exactly
-        (it answers in no simulated time), so the mock's samples sit on the host's time grid;
-        between frames the clock runs on from the last stamp.
+        HEARTBEAT and SETPOINT carry it (``session_t_us``); other frames are placed on it by
+        their link-clock stamp. While it answers a frame the emulated robot lives at that
+        frame's time exactly, so the mock's samples sit on the host's time grid; between
+        frames the clock runs on from the last one.
         """
         if self._frame_t_s is not None:
             return self._frame_t_s
-        if self._t_ref is None:
+        if self._session_ref is None:
             return None
-        host_s, at = self._t_ref
-        return host_s + (self._mono() - at)
+        session_s, _, at = self._session_ref
+        return session_s + (self._mono() - at)
 
     def _clock_s(self) -> float:
         t = self.session_time_s()
         return 0.0 if t is None else t
+
+    def _place(self, frame: p.Frame, now: float) -> float:
+        msg = frame.message
+        if isinstance(msg, p.Heartbeat | p.Setpoint):
+            t_s = msg.session_t_us * 1e-6
+        elif self._session_ref is not None:
+            session_s, t_us, _ = self._session_ref
+            elapsed_us = p.t_us_elapsed(t_us, frame.t_us)
+            if elapsed_us >= p.T_US_MODULO // 2:  # the link clock went back: a restarted host
+                elapsed_us = 0
+            t_s = session_s + elapsed_us * 1e-6
+        else:
+            t_s = 0.0
+        self._session_ref = (t_s, frame.t_us, now)
+        return t_s
 
     # -- frames ---------------------------------------------------------------------------
 
     def on_frame(self, frame: p.Frame) -> tuple[p.Message, int] | None:
         """The answer (message, t_us) to one valid host frame, if any."""
         now = self._mono()
-        self._t_ref = (frame.t_us * 1e-6, now)
-        self._frame_t_s = frame.t_us * 1e-6
+        self._frame_t_s = self._place(frame, now)
+        self._frame_link_us = frame.t_us
+        self._frame_at = now
         try:
             return self._answer(frame, now)
         finally:
             self._frame_t_s = None
+
+    def _ensure_robot(self) -> Robot:
+        m = self.machine
+        m.clock_s = self._clock_s
+        if m.robot is None:
+            m.robot = self._build(m.plan, None)
+            m.robot.connect()
+        return m.robot
+
+    def _build(self, plan: p.PlanMsg | None, start: tuple[float, float, float] | None) -> Robot:
+        machine = self.machine
+
+        def clock() -> float:
+            return machine.clock_s()
+
+        try:
+            return self._make_robot(clock, plan, start)  # type: ignore[call-arg]
+        except TypeError:
+            if plan is not None or start is not None:
+                raise
+            return self._make_robot(clock)  # type: ignore[call-arg]
 
     def _answer(self, frame: p.Frame, now: float) -> tuple[p.Message, int] | None:
         if self._last_rx_seq is not None:
@@ -231,29 +314,32 @@ class RobotEndpoint:
             if gap < p.SEQ_MODULO // 2:  # not a restarted host
                 self.rx_lost += gap
         self._last_rx_seq = frame.seq
-        if self.robot is None:
-            self.robot = self._make_robot(self._clock_s)
-            self.robot.connect()
+        self._ensure_robot()
         msg = frame.message
         if isinstance(msg, p.Hello):
             return self._hello(msg), self._t_us()
         if not self.in_session:
+            if isinstance(msg, p.Stop):  # a STOP is carried out in every state
+                self._stop(p.Fault.HOST_STOP)
             return self._state(frame.seq, p.Ack.NO_SESSION)
-        ack = self._apply(msg, frame.t_us, now)
+        self._last_feed = now  # every valid frame of the session's host feeds the watchdog
+        ack = self._apply(msg)
         return self._state(frame.seq, ack)
 
     def tick(self) -> None:
-        """The robot's watchdog: enabled, and no setpoint or heartbeat for 100 ms -> stop."""
-        if self._armed and self.robot is not None and self._mono() - self._last_feed > p.WATCHDOG_S:
+        """The robot's watchdog: enabled, and no valid frame for 100 ms -> stop."""
+        if self.machine.armed and self._mono() - self._last_feed > p.WATCHDOG_S:
             self._stop(p.Fault.WATCHDOG)
 
     def _hello(self, msg: p.Hello) -> p.HelloAck:
         if msg.major == p.PROTOCOL_MAJOR:
-            if self._armed:  # a new host session never inherits motion
+            if self._moving():  # a new host session never inherits motion
                 self._stop(p.Fault.HOST_STOP)
             self.in_session = True
             self.rx_lost = 0
             self.rx_corrupt = 0
+            self._done.clear()
+            self._last_feed = self._mono()
         cfg = self.robot_config
         return p.HelloAck(
             nonce=msg.nonce,
@@ -272,15 +358,34 @@ class RobotEndpoint:
             ),
         )
 
-    def _apply(self, msg: p.Message, t_us: int, now: float) -> p.Ack:
+    def _mode(self) -> p.Mode:
+        assert self.robot is not None
+        flags = self.robot.read_state().flags
+        if flags & Flag.STOPPING:
+            return p.Mode.STOPPING
+        if flags & Flag.HELD:
+            return p.Mode.STOPPED
+        if flags & Flag.ENABLED:
+            return p.Mode.ENABLED
+        return p.Mode.DISABLED
+
+    def _moving(self) -> bool:
+        return self.robot is not None and self._mode() in (p.Mode.ENABLED, p.Mode.STOPPING)
+
+    def _apply(self, msg: p.Message) -> p.Ack:
+        """One host frame of a running session, by the state table (§4.9)."""
         robot = self.robot
         assert robot is not None
+        if isinstance(msg, p.Heartbeat):
+            return p.Ack.OK
         if isinstance(msg, p.Setpoint):
-            self._last_feed = now
+            mode = self._mode()
+            if mode != p.Mode.ENABLED or self.machine.fault:
+                return p.Ack.FAULT_LATCHED if self.machine.fault else p.Ack.NOT_ENABLED
             try:
                 robot.command(
                     RobotSetpoint(
-                        t_us * 1e-6,
+                        msg.session_t_us * 1e-6,
                         msg.x_m,
                         msg.y_m,
                         msg.alpha_rad,
@@ -289,45 +394,99 @@ class RobotEndpoint:
                         msg.valpha_rad_s,
                     )
                 )
-            except RobotStateError:
-                return p.Ack.FAULT_LATCHED if self.fault else p.Ack.NOT_ENABLED
-            return p.Ack.OK
-        if isinstance(msg, p.Heartbeat):
-            self._last_feed = now
-            return p.Ack.OK
-        if isinstance(msg, p.Enable):
-            try:
-                robot.enable()
-            except RobotStateError:
+            except RobotStateError:  # the robot latched a fault of its own just now
                 return p.Ack.FAULT_LATCHED
-            self.fault = p.Fault.NONE
-            self._armed = True
-            self._last_feed = now
-            return p.Ack.OK
-        if isinstance(msg, p.Disable):
-            robot.disable()
-            self._armed = False
-            return p.Ack.OK
-        if isinstance(msg, p.Tare):
-            if self._armed:
-                return p.Ack.NOT_ALLOWED
-            robot.tare()
-            self._tared = True
             return p.Ack.OK
         if isinstance(msg, p.Stop):
             self._stop(p.Fault.HOST_STOP)
             return p.Ack.OK
+        if isinstance(msg, p.Enable | p.Disable | p.Tare | p.PlanMsg):
+            done = self._done.get(int(msg.TYPE))
+            if done is not None and done[0] == msg.request:
+                return done[1]  # a resent copy: answered, not carried out again
+            ack = self._command(msg)
+            self._done[int(msg.TYPE)] = (msg.request, ack)
+            return ack
         return p.Ack.UNSUPPORTED  # an unknown type, or a robot-to-host message
+
+    def _command(self, msg: p.Enable | p.Disable | p.Tare | p.PlanMsg) -> p.Ack:
+        robot = self.robot
+        assert robot is not None
+        m = self.machine
+        mode = self._mode()
+        if isinstance(msg, p.Enable):
+            if mode == p.Mode.STOPPING:
+                return p.Ack.FAULT_LATCHED
+            try:
+                robot.enable()
+            except RobotStateError:
+                return p.Ack.FAULT_LATCHED
+            m.fault = p.Fault.NONE
+            m.armed = True
+            return p.Ack.OK
+        if isinstance(msg, p.Disable):
+            if mode == p.Mode.ENABLED:
+                robot.disable()
+            m.armed = False  # a running stop goes on to rest (STOPPED); DISABLE never ends one
+            return p.Ack.OK
+        if mode != p.Mode.DISABLED or m.fault:
+            return p.Ack.NOT_ALLOWED
+        if isinstance(msg, p.Tare):
+            if self._load_n() > self.tare_max_load_n:
+                return p.Ack.NOT_ALLOWED
+            if self.tare_delay_s > 0:
+                self._sleep(self.tare_delay_s)  # the sensors settle: the robot is busy
+            robot.tare()
+            m.tares_done += 1
+            return p.Ack.OK
+        return self._replan(msg)
+
+    def _load_n(self) -> float:
+        """The larger of the chest and armpit load, from the sensors' factory zero (not the
+        session's tare): what a TARE would wrongly zero."""
+        robot = self.robot
+        assert robot is not None
+        s = robot.read_state()
+        measured = (s.chest_n, s.armpit_n)
+        offset = getattr(robot, "_offset", None)  # the mock's tare offset and power-up bias
+        bias = getattr(robot, "_bias", None)
+        if offset is not None and bias is not None:
+            measured = (
+                measured[0] + offset[0] - bias[0],
+                measured[1] + offset[1] - bias[1],
+            )
+        return max(abs(v) for v in measured)
+
+    def _replan(self, msg: p.PlanMsg) -> p.Ack:
+        """Simulate the session's person along its lift, from where the holder is."""
+        robot = self.robot
+        assert robot is not None
+        s = robot.read_state()
+        pose = (s.x_m, s.y_m, s.alpha_rad)
+        true = getattr(robot, "true_position", None)
+        if callable(true):
+            pose = true()
+        try:
+            new = self._build(msg, pose)
+        except (LiftError, TypeError, ValueError):
+            return p.Ack.INVALID
+        new.connect()
+        robot.close()
+        self.machine.robot = new
+        self.machine.plan = msg
+        return p.Ack.OK
 
     def _stop(self, fault: p.Fault) -> None:
         assert self.robot is not None
         self.robot.protective_stop()
-        if self.fault == p.Fault.NONE:
-            self.fault = fault
-        self._armed = False
+        if self.machine.fault == p.Fault.NONE:
+            self.machine.fault = fault
+        self.machine.armed = False
 
     def _t_us(self) -> int:
-        return max(p.T_US_MIN, min(p.T_US_MAX, round(self._clock_s() * 1e6)))
+        """This answer's link-clock stamp: the host frame's, plus the time since it arrived."""
+        elapsed_us = round((self._mono() - self._frame_at) * 1e6)
+        return (self._frame_link_us + elapsed_us) % p.T_US_MODULO
 
     def _state(self, ack_seq: int, ack: p.Ack) -> tuple[p.State, int]:
         assert self.robot is not None
@@ -340,10 +499,13 @@ class RobotEndpoint:
             mode = p.Mode.ENABLED
         else:
             mode = p.Mode.DISABLED
+        m = self.machine
         if not s.flags & Flag.FAULT:
-            self.fault = p.Fault.NONE
-        elif self.fault == p.Fault.NONE:
-            self.fault = p.Fault.INTERNAL  # a fault the robot latched on its own
+            m.fault = p.Fault.NONE
+        elif m.fault == p.Fault.NONE:
+            m.fault = p.Fault.INTERNAL  # a fault the robot latched on its own
+        if mode in (p.Mode.STOPPING, p.Mode.STOPPED):
+            m.armed = False
         flags = p.StateFlag(0)
         for ours, theirs in (
             (p.StateFlag.TARED, Flag.TARED),
@@ -356,7 +518,7 @@ class RobotEndpoint:
             ack_seq=ack_seq,
             ack_result=int(ack),
             mode=mode,
-            fault=int(self.fault),
+            fault=int(m.fault),
             sample_seq=s.seq % p.SEQ_MODULO,
             flags=flags,
             rx_corrupt=self.rx_corrupt % 0x10000,
@@ -372,16 +534,17 @@ class RobotEndpoint:
             foot_x_n=s.foot_x_n,
             foot_y_n=s.foot_y_n,
         )
-        t_us = max(p.T_US_MIN, min(p.T_US_MAX, round(s.t_s * 1e6)))
-        return state, t_us
+        return state, self._t_us()
 
     def encode(self, message: p.Message, t_us: int) -> bytes:
         self.tx_seq += 1
         return p.encode(self.tx_seq, t_us, message)
 
     def close(self) -> None:
-        if self.robot is not None:
-            self.robot.close()
+        """The connection ended. The robot outlives it: moving, it stops (WATCHDOG) as its
+        watchdog would within 100 ms of the host's last frame."""
+        if self.robot is not None and self.in_session and self._moving():
+            self._stop(p.Fault.WATCHDOG)
 
 
 # --- the TCP server --------------------------------------------------------------------------
@@ -427,8 +590,8 @@ class _Faults:
         fraction = self._value(kind, t_s)
         return fraction is not None and self.rng.random() < fraction
 
-    def delay_s(self, t_s: float | None) -> float:
-        return self._value("delay", t_s) or 0.0
+    def delay_s(self, t_s: float | None, kind: str = "delay") -> float:
+        return self._value(kind, t_s) or 0.0
 
     def on(self, kind: str, t_s: float | None) -> bool:
         return any(f.kind == kind and f.active(t_s) for f in self.faults)
@@ -666,6 +829,7 @@ class EmulatorServer:
                             endpoint.rx_corrupt += 1
                             continue
                         msg = frame.message
+                        endpoint.tare_delay_s = faults.delay_s(t_s, "slow-tare")
                         if (
                             isinstance(msg, p.Hello)
                             and msg.major == p.PROTOCOL_MAJOR
@@ -712,24 +876,88 @@ class EmulatorServer:
             endpoint.close()
 
 
+def plan_from_message(msg: p.PlanMsg, robot: RobotConfig) -> Plan:
+    """The lift a PLAN describes, planned on this robot's own configuration (as the host
+    planned it on the geometry the handshake confirmed). A LiftError if it cannot be planned."""
+    from liftcli.pipeline import ForceSource
+    from liftcli.pipeline import Plan as Plan_
+    from liftcli.profiles import Profile
+    from liftcli.statics import ComfortForces
+    from liftcli.trajectory import build_trajectory
+    from liftcli.verdict import judge
+
+    if msg.direction != p.Direction.LIFT:
+        raise InputError("this emulator simulates lifts only (PLAN direction 0)")
+    sexes = {v: k for k, v in p.SEX_CODES.items()}
+    if msg.sex not in sexes:
+        raise InputError(f"PLAN: sex code {msg.sex} is not 0, 1 or 2")
+    profile = Profile(msg.profile or "host", msg.height_m, msg.weight_kg, sexes[msg.sex])
+    forces = tuple(ComfortForces(*row) for row in msg.forces_n)
+    traj = build_trajectory(profile, forces, robot, msg.duration_s)
+    verdict = judge(traj, robot, measured=True)
+    source = ForceSource(forces, "plan:host")
+    return Plan_(profile, robot, source, traj, traj.sample(100.0), 100.0, verdict)
+
+
+def plan_message(plan: Plan, request: int = 0) -> p.PlanMsg:
+    """The PLAN a session sends: its person, comfort forces and duration."""
+    profile = plan.profile
+    return p.PlanMsg(
+        request=request,
+        direction=p.Direction.LIFT,
+        sex=p.SEX_CODES.get(profile.sex, 0),
+        height_m=profile.height_m,
+        weight_kg=profile.weight_kg,
+        duration_s=plan.trajectory.duration_s,
+        profile=profile.id.encode("ascii", "replace")[:24].decode("ascii"),
+        forces_n=tuple(f.as_tuple() for f in plan.source.forces),
+    )
+
+
 def mock_endpoint_factory(
-    plan: Plan, robot_faults_: tuple[robot_faults.Fault, ...] = (), seed: int = 0
+    plan: Plan,
+    robot_faults_: tuple[robot_faults.Fault, ...] = (),
+    seed: int = 0,
+    *,
+    tare_max_load_n: float = TARE_MAX_LOAD_N,
 ) -> Callable[[], RobotEndpoint]:
-    """Endpoints backed by the mock robot for one planned lift (a fresh robot per session)."""
-    from liftcli.robot.factory import RobotRequest, make_robot
+    """Endpoints backed by one mock robot, which outlives each connection as a real robot
+    does. It simulates ``plan`` until a session sends its own PLAN, and that one after.
 
-    def make_robot_for(clock_s: Callable[[], float]) -> Robot:
-        return make_robot(RobotRequest("mock", plan, clock_s, robot_faults_, seed))
+    ``tare_max_load_n``: the load above which a TARE is refused (tests of a robot powered up
+    in contact with the person raise it)."""
+    from liftcli.robot.mock import MockConfig, MockRobot
+    from liftcli.robot.person import PersonModel
 
-    return lambda: RobotEndpoint(make_robot_for, plan.robot)
+    def make_robot_for(
+        clock_s: Callable[[], float],
+        msg: p.PlanMsg | None = None,
+        start: tuple[float, float, float] | None = None,
+    ) -> Robot:
+        lift = plan if msg is None else plan_from_message(msg, plan.robot)
+        person = PersonModel(lift.trajectory, lift.robot)
+        return MockRobot(
+            lift.robot,
+            person,
+            clock_s,
+            start=start,
+            faults=robot_faults_,
+            config=MockConfig(seed=seed),
+        )
+
+    machine = Machine()
+    return lambda: RobotEndpoint(
+        make_robot_for, plan.robot, machine=machine, tare_max_load_n=tare_max_load_n
+    )
 
 
 @dataclass(frozen=True)
 class EmulatorRequest:
     """``liftcli robot emulate``: where to listen, whom the simulated robot lifts, which faults.
 
-    The simulated care-receiver follows the plan for this profile and lift duration, as
-    ``--robot mock`` would: give the emulator the profile, forces and duration of the session.
+    A session sends its plan (PLAN: person, comfort forces, duration) and the emulator simulates
+    that person along that lift: one source of truth. The profile, forces and duration given
+    here are whom it simulates for a host that sends no plan (``robot check``, conformance).
     """
 
     listen: str = DEFAULT_LISTEN
@@ -769,8 +997,9 @@ def run_emulator(
     specs = [f.spec() for f in link_faults] + [f.spec() for f in mock_faults]
     faults = ", ".join(specs) or "none"
     log(
-        f"listening on {server.url}: the mock robot lifting {plan.profile.id} "
-        f"({plan.trajectory.duration_s:g} s lift); faults: {faults}"
+        f"listening on {server.url}: the mock robot, simulating each session's own plan "
+        f"({plan.profile.id}, {plan.trajectory.duration_s:g} s lift until a session sends "
+        f"one); faults: {faults}"
     )
     server.serve_forever(stop)
     return server.sessions

@@ -3,13 +3,16 @@
 ``docs/hardware-link.md`` is the specification (written for the firmware side); this module is
 its host-side implementation and must agree with it byte for byte. In short:
 
-* a frame's body is ``type u8 | seq u32 | t_us i32 | payload | crc32 u32`` (little-endian),
+* a frame's body is ``type u8 | seq u32 | t_us u32 | payload | crc32 u32`` (little-endian),
   the CRC-32 (ISO-HDLC, as zlib) covering everything before it;
 * the body is COBS-encoded (no zero bytes left) and sent as ``0x00 | COBS(body) | 0x00``, so a
   receiver resynchronises at the next zero byte whatever garbage came before;
 * every payload has a fixed layout per type; a later minor version may only append fields
   (a receiver ignores bytes beyond the layout it knows) or add message types (1.1 added BUSY,
-  a robot's refusal of a second host).
+  a robot's refusal of a second host). 2.0 made ``t_us`` the host's link clock (monotonic for
+  the whole connection), added the session clock to HEARTBEAT and SETPOINT, a request id to
+  TARE, ENABLE and DISABLE (a resent command is carried out once), and PLAN (whom the lift is
+  for: a simulated robot simulates that person).
 
 Only :class:`~liftcli.errors.ProtocolError` leaves this module: :func:`decode` raises it for a
 bad frame; :class:`FrameDecoder` counts bad frames instead and keeps going.
@@ -26,16 +29,17 @@ from typing import Any, ClassVar, Self
 
 from liftcli.errors import ProtocolError
 
-PROTOCOL_MAJOR = 1
-PROTOCOL_MINOR = 1  # 1.1: BUSY (0x83)
+PROTOCOL_MAJOR = 2
+PROTOCOL_MINOR = 0  # 2.0: link clock, session clock, request ids, PLAN
 
 DELIMITER = 0x00
-HEADER = struct.Struct("<BIi")  # type, seq, t_us
+HEADER = struct.Struct("<BII")  # type, seq, t_us (the host's link clock, mod 2^32)
 CRC = struct.Struct("<I")
 MAX_BODY_LEN = 250  # type + seq + payload + crc; keeps COBS to one overhead byte
 MAX_ENCODED_LEN = MAX_BODY_LEN + 1
 SEQ_MODULO = 1 << 32
-T_US_MIN, T_US_MAX = -(1 << 31), (1 << 31) - 1  # about +-2147 s of session time
+T_US_MODULO = 1 << 32  # the link clock wraps after about 71.6 minutes
+T_US_MIN, T_US_MAX = -(1 << 31), (1 << 31) - 1  # session_t_us: about +-2147 s of session time
 
 WATCHDOG_S = 0.100  # both sides: no valid frame from the other for this long -> stop
 
@@ -48,6 +52,7 @@ class MsgType(IntEnum):
     DISABLE = 0x05
     STOP = 0x06
     TARE = 0x07
+    PLAN = 0x08  # since 2.0
     HELLO_ACK = 0x81
     STATE = 0x82
     BUSY = 0x83  # since 1.1
@@ -82,8 +87,9 @@ class Ack(IntEnum):
     NOT_ENABLED = 1  # a SETPOINT while DISABLED: ignored
     FAULT_LATCHED = 2  # a SETPOINT while a fault is latched, or ENABLE during STOPPING
     NO_SESSION = 3  # anything but HELLO before a HELLO was accepted
-    NOT_ALLOWED = 4  # a command not allowed in this mode (TARE while enabled)
+    NOT_ALLOWED = 4  # a command not allowed in this state (TARE while enabled, or loaded)
     UNSUPPORTED = 5  # a message type this robot does not know
+    INVALID = 6  # since 2.0: values the robot cannot carry out (a PLAN it cannot simulate)
 
 
 class Sensor(IntFlag):
@@ -108,8 +114,18 @@ def crc32(data: bytes) -> int:
     return zlib.crc32(data) & 0xFFFFFFFF
 
 
+def cobs_max_len(n: int) -> int:
+    """The most bytes COBS turns ``n`` bytes into: n + max(1, ceil(n / 254)).
+
+    One code byte per group of up to 254 data bytes, and at least one; ``n + 1`` for every body
+    of this protocol (at most 250 bytes). A 255-byte run of non-zero bytes takes 257."""
+    return n + max(1, -(-n // 254))
+
+
 def cobs_encode(data: bytes) -> bytes:
-    """Consistent Overhead Byte Stuffing: the same bytes with no zero left, one code per group."""
+    """Consistent Overhead Byte Stuffing: the same bytes with no zero left, one code per group.
+
+    At most :func:`cobs_max_len` bytes."""
     out = bytearray()
     blocks = data.split(b"\x00")
     last = len(blocks) - 1
@@ -132,6 +148,8 @@ def cobs_decode(data: bytes) -> bytes:
     i, n = 0, len(data)
     while i < n:
         code = data[i]
+        if code == 0:  # unreachable after the check above; a C decoder must test it
+            raise ProtocolError("COBS: code byte 0")
         end = i + code
         if end > n:
             raise ProtocolError("COBS: group runs past the end of the frame")
@@ -284,7 +302,7 @@ class Setpoint:
     """Host -> robot, once per control cycle while enabled: where the chest holder should be."""
 
     TYPE: ClassVar[MsgType] = MsgType.SETPOINT
-    FORMAT: ClassVar[struct.Struct] = struct.Struct("<6f")  # the frame's t_us is its session time
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<6fi")
     FIELDS: ClassVar[tuple[str, ...]] = (
         "x_m",
         "y_m",
@@ -300,16 +318,23 @@ class Setpoint:
     vx_m_s: float
     vy_m_s: float
     valpha_rad_s: float
+    session_t_us: int = 0  # the host's session clock (the lift's time line) when sent
 
     def pack(self) -> bytes:
         return self.FORMAT.pack(
-            self.x_m, self.y_m, self.alpha_rad, self.vx_m_s, self.vy_m_s, self.valpha_rad_s
+            self.x_m,
+            self.y_m,
+            self.alpha_rad,
+            self.vx_m_s,
+            self.vy_m_s,
+            self.valpha_rad_s,
+            self.session_t_us,
         )
 
     @classmethod
     def unpack(cls, payload: bytes) -> Setpoint:
         values = cls.FORMAT.unpack_from(payload)
-        _finite("SETPOINT", cls.FIELDS, values)
+        _finite("SETPOINT", cls.FIELDS, values[:6])
         return cls(*values)
 
 
@@ -328,31 +353,121 @@ class _Empty:
 
 
 @dataclass(frozen=True)
-class Heartbeat(_Empty):
-    """Host -> robot: keeps the robot's watchdog fed when no setpoint is due."""
+class Heartbeat:
+    """Host -> robot: asks for a STATE sampled now; carries the host's session clock."""
 
     TYPE: ClassVar[MsgType] = MsgType.HEARTBEAT
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<i")
+
+    session_t_us: int = 0
+
+    def pack(self) -> bytes:
+        return self.FORMAT.pack(self.session_t_us)
+
+    @classmethod
+    def unpack(cls, payload: bytes) -> Heartbeat:
+        return cls(*cls.FORMAT.unpack_from(payload))
 
 
 @dataclass(frozen=True)
-class Enable(_Empty):
+class _Command:
+    """A command the host resends until answered: ``request`` is the same in every copy, so the
+    robot carries it out once (a copy of the last request it carried out is only answered)."""
+
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<I")
+
+    request: int = 0
+
+    def pack(self) -> bytes:
+        return self.FORMAT.pack(self.request)
+
+    @classmethod
+    def unpack(cls, payload: bytes) -> Self:
+        return cls(*cls.FORMAT.unpack_from(payload))
+
+
+@dataclass(frozen=True)
+class Enable(_Command):
     """Host -> robot: power the drives and follow setpoints; clears a latched fault."""
 
     TYPE: ClassVar[MsgType] = MsgType.ENABLE
 
 
 @dataclass(frozen=True)
-class Disable(_Empty):
+class Disable(_Command):
     """Host -> robot: come to rest (if moving) and switch the drives off, holding on brakes."""
 
     TYPE: ClassVar[MsgType] = MsgType.DISABLE
 
 
 @dataclass(frozen=True)
-class Tare(_Empty):
-    """Host -> robot, while disabled: zero the force sensors (nobody on the holder)."""
+class Tare(_Command):
+    """Host -> robot, while disabled, unloaded, no fault latched: zero the force sensors."""
 
     TYPE: ClassVar[MsgType] = MsgType.TARE
+
+
+class Direction(IntEnum):
+    """PLAN.direction."""
+
+    LIFT = 0  # from the seat onto the saddle
+    LOWER = 1  # the reverse: from the saddle back to the seat or bed
+
+
+SEX_CODES = {None: 0, "female": 1, "male": 2}
+N_POSTURES = 5
+
+
+@dataclass(frozen=True)
+class PlanMsg:
+    """Host -> robot, since 2.0, after HELLO_ACK and before ENABLE: whom the session lifts.
+
+    A real robot logs it (and may ignore it); a simulated robot simulates this person along
+    this lift. ``forces_n`` is (chest, armpit, foot_x, foot_y) at each of the five postures."""
+
+    TYPE: ClassVar[MsgType] = MsgType.PLAN
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<IBBH3f24s20f")
+    FLOAT_FIELDS: ClassVar[tuple[str, ...]] = ("height_m", "weight_kg", "duration_s")
+
+    request: int
+    direction: int
+    sex: int  # 0 not given, 1 female, 2 male
+    height_m: float
+    weight_kg: float
+    duration_s: float
+    profile: str  # at most 24 ASCII characters
+    forces_n: tuple[tuple[float, float, float, float], ...]
+
+    def pack(self) -> bytes:
+        flat = [v for row in self.forces_n for v in row]
+        return self.FORMAT.pack(
+            self.request,
+            self.direction,
+            self.sex,
+            0,
+            self.height_m,
+            self.weight_kg,
+            self.duration_s,
+            _pad(self.profile, 24, "profile"),
+            *flat,
+        )
+
+    @classmethod
+    def unpack(cls, payload: bytes) -> PlanMsg:
+        request, direction, sex, _, h, w, d, profile, *flat = cls.FORMAT.unpack_from(payload)
+        _finite("PLAN", cls.FLOAT_FIELDS, (h, w, d))
+        _finite("PLAN", tuple(f"force {i}" for i in range(len(flat))), flat)
+        rows = tuple(tuple(flat[4 * i : 4 * i + 4]) for i in range(N_POSTURES))
+        return cls(
+            request,
+            direction,
+            sex,
+            h,
+            w,
+            d,
+            _ascii(profile, "PLAN: profile"),
+            rows,
+        )
 
 
 class StopCause(IntEnum):
@@ -492,6 +607,7 @@ Message = (
     | Enable
     | Disable
     | Tare
+    | PlanMsg
     | Stop
     | State
     | Busy
@@ -499,23 +615,33 @@ Message = (
 )
 _KNOWN: dict[int, type[Any]] = {
     cls.TYPE: cls
-    for cls in (Hello, HelloAck, Setpoint, Heartbeat, Enable, Disable, Tare, Stop, State, Busy)
+    for cls in (
+        Hello,
+        HelloAck,
+        Setpoint,
+        Heartbeat,
+        Enable,
+        Disable,
+        Tare,
+        PlanMsg,
+        Stop,
+        State,
+        Busy,
+    )
 }
 
 
 @dataclass(frozen=True)
 class Frame:
     seq: int  # the sender's frame counter: +1 per frame sent, mod 2^32
-    t_us: int  # session time in microseconds: when the host sent it / the robot sampled it
+    t_us: int  # the host's link clock, us mod 2^32: when the host sent it / the robot sampled it
     message: Message
 
 
 def encode(seq: int, t_us: int, message: Message) -> bytes:
     """The bytes to write for one frame, delimiters included."""
     type_code = message.type_code if isinstance(message, Unknown) else int(message.TYPE)
-    if not T_US_MIN <= t_us <= T_US_MAX:
-        raise ProtocolError(f"session time {t_us} us is outside the i32 range of a frame")
-    body = HEADER.pack(type_code, seq % SEQ_MODULO, t_us) + message.pack()
+    body = HEADER.pack(type_code, seq % SEQ_MODULO, t_us % T_US_MODULO) + message.pack()
     body += CRC.pack(crc32(body))
     if len(body) > MAX_BODY_LEN:
         raise ProtocolError(f"frame body of {len(body)} bytes exceeds {MAX_BODY_LEN}")
@@ -600,6 +726,11 @@ class FrameDecoder:
         """Forget a partial frame (after reconnecting)."""
         self._buf.clear()
         self._overflow = False
+
+
+def t_us_elapsed(earlier: int, later: int) -> int:
+    """Microseconds from one link-clock stamp to a later one, across the wrap (mod 2^32)."""
+    return (later - earlier) % T_US_MODULO
 
 
 def seq_gap(previous: int, current: int) -> int:

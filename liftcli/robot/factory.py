@@ -43,7 +43,9 @@ def _link(req: RobotRequest) -> Robot:
     from liftcli.link.client import LinkRobot
 
     assert req.link is not None  # check_robot_arguments
-    return LinkRobot(req.link, req.clock_s, rate_hz=req.plan.rate_hz)
+    # The plan goes to the robot (PLAN): a simulated robot simulates this person along this
+    # lift, and a robot whose geometry is not the plan's is refused at the handshake.
+    return LinkRobot(req.link, req.clock_s, rate_hz=req.plan.rate_hz, plan=req.plan)
 
 
 BUILDERS: dict[str, Callable[[RobotRequest], Robot]] = {"mock": _mock, "link": _link}

@@ -64,6 +64,9 @@ class RobotInfo:
     axes: tuple[AxisLimits, AxisLimits, AxisLimits]  # x, y, alpha, SI
     simulated: bool  # True: may run on a simulated clock (--speed max)
     sensors: frozenset[str] = frozenset(SENSORS)  # the force sensors the robot reports
+    # A fault the robot held latched when the session began (an earlier lift's, e.g.
+    # "watchdog"); "" when none. Clearing it (enable) needs the operator's go.
+    latched_fault: str = ""
 
     def missing_sensors(self) -> tuple[str, ...]:
         """The sensors the monitor needs that this robot does not report, in SENSORS order."""
