@@ -51,7 +51,10 @@ class HostileRobot:
         accept_only: bool = False,
         close_after_answers: int | None = None,
     ) -> None:
-        self._make_endpoint: Callable[[], RobotEndpoint] = mock_endpoint_factory(plan)
+        # Powered up at the lift's start pose, in contact: tares are let through here.
+        self._make_endpoint: Callable[[], RobotEndpoint] = mock_endpoint_factory(
+            plan, tare_max_load_n=1000.0
+        )
         self.rewrite = rewrite
         self.accept_only = accept_only
         self.close_after_answers = close_after_answers

@@ -181,6 +181,15 @@ def emulate(
     ] = False,
     profiles_dir: ProfilesDirOption = None,
     robot_config: RobotConfigOption = None,
+    tare_limit: Annotated[
+        float,
+        typer.Option(
+            "--tare-limit",
+            metavar="N",
+            help="Refuse a TARE with more than N newtons on the chest or armpit sensor (the "
+            "holder is loaded).",
+        ),
+    ] = 20.0,
 ) -> None:
     """Serve the wire protocol on the mock robot's physics, one session per connection.
 
@@ -188,8 +197,9 @@ def emulate(
     robot is busy with another session"). A connection without a HELLO within 2 s, or a session
     silent for 2 s (a host gone without closing), is closed; idle connections hold nobody up.
 
-    Give it the profile, forces and lift duration of the session you will run against it:
-    the simulated care-receiver follows that lift. Stops on Ctrl-C or SIGTERM.
+    A session sends its plan (person, forces, duration) and the emulator simulates that lift;
+    --profile, --forces and --duration say whom it simulates for a host that sends no plan
+    (robot check, robot conformance). Stops on Ctrl-C or SIGTERM.
     """
     import signal
     import threading
@@ -207,6 +217,7 @@ def emulate(
         duration_s=duration,
         seed=seed,
         allow_remote=allow_remote,
+        tare_max_load_n=tare_limit,
     )
     stop = threading.Event()
     previous = {}

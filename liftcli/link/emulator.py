@@ -38,7 +38,7 @@ import socket
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from ipaddress import ip_address
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -179,6 +179,7 @@ class Machine:
     armed: bool = False  # enabled: the watchdog runs
     plan: p.PlanMsg | None = None  # the plan last simulated (None: the emulator's own)
     tares_done: int = 0  # tares carried out (the idempotence of a resent TARE is tested on it)
+    received: dict[str, int] = field(default_factory=dict)  # valid host frames, by type name
     clock_s: Callable[[], float] = lambda: 0.0
 
 
@@ -316,6 +317,8 @@ class RobotEndpoint:
         self._last_rx_seq = frame.seq
         self._ensure_robot()
         msg = frame.message
+        name = f"0x{msg.type_code:02x}" if isinstance(msg, p.Unknown) else msg.TYPE.name
+        self.machine.received[name] = self.machine.received.get(name, 0) + 1
         if isinstance(msg, p.Hello):
             return self._hello(msg), self._t_us()
         if not self.in_session:
@@ -920,7 +923,7 @@ def mock_endpoint_factory(
     seed: int = 0,
     *,
     tare_max_load_n: float = TARE_MAX_LOAD_N,
-) -> Callable[[], RobotEndpoint]:
+) -> EndpointFactory:
     """Endpoints backed by one mock robot, which outlives each connection as a real robot
     does. It simulates ``plan`` until a session sends its own PLAN, and that one after.
 
@@ -945,10 +948,25 @@ def mock_endpoint_factory(
             config=MockConfig(seed=seed),
         )
 
-    machine = Machine()
-    return lambda: RobotEndpoint(
-        make_robot_for, plan.robot, machine=machine, tare_max_load_n=tare_max_load_n
-    )
+    return EndpointFactory(make_robot_for, plan.robot, tare_max_load_n)
+
+
+class EndpointFactory:
+    """One endpoint per connection, all on the same :class:`Machine` (``.machine``)."""
+
+    def __init__(self, make_robot: MakeRobot, robot: RobotConfig, tare_max_load_n: float) -> None:
+        self.machine = Machine()
+        self._make_robot = make_robot
+        self.robot_config = robot
+        self.tare_max_load_n = tare_max_load_n
+
+    def __call__(self) -> RobotEndpoint:
+        return RobotEndpoint(
+            self._make_robot,
+            self.robot_config,
+            machine=self.machine,
+            tare_max_load_n=self.tare_max_load_n,
+        )
 
 
 @dataclass(frozen=True)
@@ -970,6 +988,7 @@ class EmulatorRequest:
     duration_s: float = 26.0
     seed: int = 0
     allow_remote: bool = False
+    tare_max_load_n: float = TARE_MAX_LOAD_N
 
 
 def run_emulator(
@@ -987,7 +1006,7 @@ def run_emulator(
     for message in plan.source.warnings:
         warn(message)
     server = EmulatorServer(
-        mock_endpoint_factory(plan, mock_faults, req.seed),
+        mock_endpoint_factory(plan, mock_faults, req.seed, tare_max_load_n=req.tare_max_load_n),
         host,
         port,
         faults=link_faults,

@@ -1,0 +1,442 @@
+"""Protocol 2.0 (``docs/hardware-link.md``): the robot's state table, message by message and
+mode by mode, the host's reaction to every answer code, the TARE rules, resent commands carried
+out once, the robot's geometry checked, a fault latched by an earlier session, and the plan
+the emulator takes from the session.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+from conftest import BUNDLED_PROFILES
+from hostile_robot import hostile_robot
+
+from liftcli.errors import LinkError
+from liftcli.link import protocol as p
+from liftcli.link.client import LinkRobot, SetpointRefused
+from liftcli.link.emulator import (
+    BackgroundEmulator,
+    LinkFault,
+    RobotEndpoint,
+    mock_endpoint_factory,
+    plan_message,
+)
+from liftcli.pipeline import plan
+from liftcli.robot.interface import Setpoint
+
+FAST_ROBOT = """\
+[axes.x]
+max_speed_m_s = 0.40
+max_accel_m_s2 = 1.0
+[axes.y]
+max_speed_m_s = 0.60
+max_accel_m_s2 = 2.0
+[axes.alpha]
+max_speed_deg_s = 40.0
+max_accel_deg_s2 = 120.0
+"""
+# The mock powers up at the lift's start pose, in contact with the person: loaded. Tests that
+# need a tare there lift the emulator's tare limit; the tests of the refusal keep the default.
+UNLIMITED = math.inf
+
+
+@pytest.fixture(scope="module")
+def fast_robot(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("robot") / "fast.toml"
+    path.write_text(FAST_ROBOT, encoding="utf-8")
+    return path
+
+
+@pytest.fixture(scope="module")
+def lift(fast_robot: Path) -> Any:
+    return plan("demo", profiles_folder=BUNDLED_PROFILES, robot_config=fast_robot, duration_s=15)
+
+
+class Host:
+    """Frames to a RobotEndpoint as a host sends them (no sockets), on its own clocks."""
+
+    def __init__(self, endpoint: RobotEndpoint) -> None:
+        self.endpoint = endpoint
+        self.seq = 0
+        self.t_s = 0.0  # the session clock; the link clock runs 10 s ahead of it
+
+    def send(self, message: p.Message) -> p.Message:
+        self.seq += 1
+        if isinstance(message, p.Heartbeat | p.Setpoint):
+            message = dataclasses.replace(message, session_t_us=round(self.t_s * 1e6))
+        elif isinstance(message, p.Enable | p.Disable | p.Tare | p.PlanMsg) and not message.request:
+            message = dataclasses.replace(message, request=self.seq)
+        t_us = round((self.t_s + 10.0) * 1e6)
+        answer = self.endpoint.on_frame(p.Frame(self.seq, t_us, message))
+        assert answer is not None
+        return answer[0]
+
+    def state(self, message: p.Message) -> p.State:
+        answer = self.send(message)
+        assert isinstance(answer, p.State) and answer.ack_seq == self.seq
+        return answer
+
+    def hold(self) -> p.Setpoint:
+        s = self.state(p.Heartbeat())
+        return p.Setpoint(s.x_m, s.y_m, s.alpha_rad, 0.0, 0.0, 0.0)
+
+
+def host_in(lift: Any, mode: str) -> Host:
+    """A host whose robot is in ``mode``: none (no session), or a protocol mode."""
+    host = Host(mock_endpoint_factory(lift, tare_max_load_n=UNLIMITED)())
+    if mode == "none":
+        return host
+    host.send(p.Hello(rate_hz=100, nonce=1))
+    if mode == "DISABLED":
+        return host
+    if mode == "STOPPED":
+        assert host.state(p.Stop(p.StopCause.OPERATOR)).mode == p.Mode.STOPPED
+        return host
+    start = host.hold()
+    assert host.state(p.Enable()).mode == p.Mode.ENABLED
+    if mode == "ENABLED":
+        return host
+    # STOPPING: move, then stop while moving
+    for k in range(1, 31):
+        host.t_s = 0.01 * k
+        host.state(dataclasses.replace(start, x_m=start.x_m - 0.2))
+    stopping = host.state(p.Stop(p.StopCause.OPERATOR))
+    assert stopping.mode == p.Mode.STOPPING, stopping
+    return host
+
+
+OTHER = "same"  # the mode does not change
+# message -> mode -> (answer code, mode after). Section 4.9 of the document, row by row.
+TABLE: dict[str, dict[str, tuple[p.Ack, str]]] = {
+    "HEARTBEAT": {
+        "none": (p.Ack.NO_SESSION, OTHER),
+        "DISABLED": (p.Ack.OK, OTHER),
+        "ENABLED": (p.Ack.OK, OTHER),
+        "STOPPING": (p.Ack.OK, OTHER),
+        "STOPPED": (p.Ack.OK, OTHER),
+    },
+    "SETPOINT": {
+        "none": (p.Ack.NO_SESSION, OTHER),
+        "DISABLED": (p.Ack.NOT_ENABLED, OTHER),
+        "ENABLED": (p.Ack.OK, OTHER),
+        "STOPPING": (p.Ack.FAULT_LATCHED, OTHER),
+        "STOPPED": (p.Ack.FAULT_LATCHED, OTHER),
+    },
+    "ENABLE": {
+        "none": (p.Ack.NO_SESSION, OTHER),
+        "DISABLED": (p.Ack.OK, "ENABLED"),
+        "ENABLED": (p.Ack.OK, OTHER),
+        "STOPPING": (p.Ack.FAULT_LATCHED, OTHER),
+        "STOPPED": (p.Ack.OK, "ENABLED"),
+    },
+    "DISABLE": {
+        "none": (p.Ack.NO_SESSION, OTHER),
+        "DISABLED": (p.Ack.OK, OTHER),
+        "ENABLED": (p.Ack.OK, "DISABLED"),
+        "STOPPING": (p.Ack.OK, OTHER),
+        "STOPPED": (p.Ack.OK, OTHER),
+    },
+    "TARE": {
+        "none": (p.Ack.NO_SESSION, OTHER),
+        "DISABLED": (p.Ack.OK, OTHER),
+        "ENABLED": (p.Ack.NOT_ALLOWED, OTHER),
+        "STOPPING": (p.Ack.NOT_ALLOWED, OTHER),
+        "STOPPED": (p.Ack.NOT_ALLOWED, OTHER),
+    },
+    "PLAN": {
+        "none": (p.Ack.NO_SESSION, OTHER),
+        "DISABLED": (p.Ack.OK, OTHER),
+        "ENABLED": (p.Ack.NOT_ALLOWED, OTHER),
+        "STOPPING": (p.Ack.NOT_ALLOWED, OTHER),
+        "STOPPED": (p.Ack.NOT_ALLOWED, OTHER),
+    },
+    "STOP": {
+        "none": (p.Ack.NO_SESSION, "STOPPED"),  # answered NO_SESSION, and carried out
+        "DISABLED": (p.Ack.OK, "STOPPED"),
+        "ENABLED": (p.Ack.OK, "STOPPED"),  # from rest: STOPPED at once
+        "STOPPING": (p.Ack.OK, OTHER),
+        "STOPPED": (p.Ack.OK, OTHER),
+    },
+    "UNKNOWN": {
+        "none": (p.Ack.NO_SESSION, OTHER),
+        "DISABLED": (p.Ack.UNSUPPORTED, OTHER),
+        "ENABLED": (p.Ack.UNSUPPORTED, OTHER),
+        "STOPPING": (p.Ack.UNSUPPORTED, OTHER),
+        "STOPPED": (p.Ack.UNSUPPORTED, OTHER),
+    },
+}
+
+
+def _message(name: str, host: Host, lift: Any) -> p.Message:
+    if name == "SETPOINT":
+        return host.hold()
+    return {
+        "HEARTBEAT": p.Heartbeat(),
+        "ENABLE": p.Enable(),
+        "DISABLE": p.Disable(),
+        "TARE": p.Tare(),
+        "PLAN": plan_message(lift),
+        "STOP": p.Stop(p.StopCause.OPERATOR),
+        "UNKNOWN": p.Unknown(0x7E, b""),
+    }[name]
+
+
+@pytest.mark.parametrize("mode", ["none", "DISABLED", "ENABLED", "STOPPING", "STOPPED"])
+@pytest.mark.parametrize("name", list(TABLE))
+def test_every_message_in_every_mode_follows_the_state_table(
+    lift: Any, name: str, mode: str
+) -> None:
+    host = host_in(lift, mode)
+    before = host.state(p.Heartbeat()).mode if mode != "none" else p.Mode.DISABLED
+    ack, after = TABLE[name][mode]
+    state = host.state(_message(name, host, lift))
+    assert p.Ack(state.ack_result) == ack, (name, mode, state)
+    expected = before if after == OTHER else p.Mode[after]
+    assert state.mode == expected, (name, mode, state)
+
+
+def test_disable_during_a_stop_lets_it_come_to_rest(lift: Any) -> None:
+    host = host_in(lift, "STOPPING")
+    assert host.state(p.Disable()).mode == p.Mode.STOPPING
+    host.t_s += 3.0
+    held = host.state(p.Heartbeat())
+    assert held.mode == p.Mode.STOPPED and held.fault == p.Fault.HOST_STOP
+
+
+def test_a_tare_under_load_is_refused_by_the_robot(lift: Any) -> None:
+    # Powered up at the lift's start pose the person leans on the holder (about 200 N).
+    host = Host(mock_endpoint_factory(lift)())
+    host.send(p.Hello(rate_hz=100, nonce=1))
+    loaded = host.state(p.Heartbeat())
+    assert loaded.chest_n > 100
+    refused = host.state(p.Tare())
+    assert refused.ack_result == p.Ack.NOT_ALLOWED and not refused.flags & p.StateFlag.TARED
+    assert host.endpoint.machine.tares_done == 0
+
+
+def test_a_tare_under_load_is_refused_to_the_session_in_one_line(lift: Any) -> None:
+    with BackgroundEmulator(mock_endpoint_factory(lift)) as emu:
+        robot = LinkRobot(emu.socket_url, plan=lift)
+        try:
+            robot.connect()
+            with pytest.raises(
+                LinkError, match=r"refused TARE \(not-allowed: it tares only disabled"
+            ):
+                robot.tare()
+        finally:
+            robot.close()
+
+
+@pytest.mark.parametrize("delay_s", [0.045, 0.075])
+def test_a_slow_tare_resent_by_the_host_is_carried_out_once(lift: Any, delay_s: float) -> None:
+    make = mock_endpoint_factory(lift, tare_max_load_n=UNLIMITED)
+    with BackgroundEmulator(make, faults=(LinkFault("slow-tare", 0.0, delay_s),)) as emu:
+        robot = LinkRobot(emu.socket_url)
+        try:
+            robot.connect()
+            robot.tare()
+            assert robot.wire_state is not None and robot.wire_state.flags & p.StateFlag.TARED
+        finally:
+            robot.close()
+    # The host resent it every 25 ms while the robot was busy; it tared once.
+    assert make.machine.received["TARE"] >= 2
+    assert make.machine.tares_done == 1
+
+
+def test_the_doc_vectors_request_field_makes_a_copy(lift: Any) -> None:
+    host = host_in(lift, "DISABLED")
+    host.state(p.Tare(request=7))
+    host.state(p.Tare(request=7))
+    assert host.endpoint.machine.tares_done == 1
+    host.state(p.Tare(request=8))
+    assert host.endpoint.machine.tares_done == 2
+
+
+# -- the host's reaction to every answer code -------------------------------------------------
+
+
+def _answer_with(kind: p.MsgType, code: int) -> Any:
+    def rewrite(request: p.Frame, answer: p.Message) -> p.Message:
+        asked = request.message
+        if isinstance(answer, p.State) and not isinstance(asked, p.Unknown) and kind == asked.TYPE:
+            return dataclasses.replace(answer, ack_result=code)
+        return answer
+
+    return rewrite
+
+
+def _enabled_link(robot: LinkRobot) -> None:
+    robot.connect()
+    robot.tare()
+    robot.enable()
+
+
+@pytest.mark.parametrize(
+    ("code", "fragment"),
+    [
+        (p.Ack.NOT_ENABLED, "refused SETPOINT \\d+ with not-enabled"),
+        (p.Ack.FAULT_LATCHED, "refused SETPOINT \\d+ with fault-latched"),
+        (p.Ack.NOT_ALLOWED, "refused SETPOINT \\d+ with not-allowed"),
+        (p.Ack.INVALID, "refused SETPOINT \\d+ with invalid"),
+    ],
+)
+def test_a_refused_setpoint_fails_the_link_naming_the_code(
+    lift: Any, code: int, fragment: str
+) -> None:
+    with hostile_robot(lift, _answer_with(p.MsgType.SETPOINT, code)) as bad:
+        robot = LinkRobot(bad.url)
+        try:
+            _enabled_link(robot)
+            s = robot.read_state()
+            with pytest.raises(SetpointRefused, match=fragment) as raised:
+                robot.command(Setpoint(0.0, s.x_m, s.y_m, s.alpha_rad))
+                for _ in range(50):  # found on the answer: by the next read at the latest
+                    robot.read_state()
+                    time.sleep(0.002)
+            assert raised.value.code == code
+            assert robot.health() is not None
+            robot.read_state()  # raised once: the stop that follows still reads the robot
+        finally:
+            robot.close()
+
+
+@pytest.mark.parametrize(
+    ("code", "fragment"),
+    [
+        (p.Ack.NO_SESSION, "answered SETPOINT with no-session"),
+        (p.Ack.UNSUPPORTED, "answered SETPOINT with unsupported"),
+        (77, "answered SETPOINT with an unknown code 77"),
+    ],
+)
+def test_a_setpoint_answer_no_sound_robot_gives_fails_the_link(
+    lift: Any, code: int, fragment: str
+) -> None:
+    with hostile_robot(lift, _answer_with(p.MsgType.SETPOINT, code)) as bad:
+        robot = LinkRobot(bad.url)
+        try:
+            _enabled_link(robot)
+            s = robot.read_state()
+            with pytest.raises(LinkError, match=fragment):
+                robot.command(Setpoint(0.0, s.x_m, s.y_m, s.alpha_rad))
+                for _ in range(50):
+                    robot.read_state()
+                    time.sleep(0.002)
+        finally:
+            robot.close()
+
+
+@pytest.mark.parametrize("kind", [p.MsgType.TARE, p.MsgType.ENABLE, p.MsgType.PLAN])
+@pytest.mark.parametrize(
+    "code", [p.Ack.NOT_ENABLED, p.Ack.FAULT_LATCHED, p.Ack.NOT_ALLOWED, p.Ack.INVALID]
+)
+def test_a_refused_command_refuses_the_session_naming_command_and_code(
+    lift: Any, kind: p.MsgType, code: p.Ack
+) -> None:
+    with hostile_robot(lift, _answer_with(kind, code)) as bad:
+        robot = LinkRobot(bad.url, plan=lift)
+        try:
+            with pytest.raises(LinkError) as raised:
+                _enabled_link(robot)
+        finally:
+            robot.close()
+        assert not bad.got(p.MsgType.SETPOINT)
+    message = str(raised.value)
+    name = "the plan" if kind == p.MsgType.PLAN else kind.name
+    assert f"refused {name}" in message
+    assert code.name.lower().replace("_", "-") in message
+    assert "\n" not in message
+
+
+@pytest.mark.parametrize("kind", [p.MsgType.HEARTBEAT, p.MsgType.TARE, p.MsgType.PLAN])
+@pytest.mark.parametrize("code", [p.Ack.NO_SESSION, p.Ack.UNSUPPORTED, 99])
+def test_a_nonsense_answer_to_any_frame_fails_the_link_before_motion(
+    lift: Any, kind: p.MsgType, code: int
+) -> None:
+    with hostile_robot(lift, _answer_with(kind, code)) as bad:
+        robot = LinkRobot(bad.url, plan=lift)
+        try:
+            with pytest.raises(LinkError):
+                _enabled_link(robot)
+        finally:
+            robot.close()
+        assert not bad.got(p.MsgType.SETPOINT)
+
+
+# -- the robot's geometry, a latched fault, the plan from the session --------------------------
+
+
+def test_a_robot_of_another_geometry_is_refused_at_the_handshake(lift: Any, tmp_path: Path) -> None:
+    other = tmp_path / "other.toml"
+    other.write_text(FAST_ROBOT + "[ankle]\nx_m = 0.76\n", encoding="utf-8")
+    theirs = plan("demo", profiles_folder=BUNDLED_PROFILES, robot_config=other, duration_s=15)
+    with BackgroundEmulator(mock_endpoint_factory(theirs)) as emu:
+        robot = LinkRobot(emu.socket_url, plan=lift)
+        with pytest.raises(LinkError) as raised:
+            robot.connect()
+    line = str(raised.value)
+    assert "the robot reports ankle x 760 mm" in line
+    assert "has ankle x 750 mm" in line and "\n" not in line
+
+
+def test_a_fault_latched_by_an_earlier_session_is_shown_and_needs_the_go(lift: Any) -> None:
+    make = mock_endpoint_factory(lift, tare_max_load_n=UNLIMITED)
+    with BackgroundEmulator(make) as emu:
+        first = LinkRobot(emu.socket_url)
+        _enabled_link(first)
+        first.close()  # gone mid-lift, enabled: the robot stops on its own (WATCHDOG)
+        second = LinkRobot(emu.socket_url)
+        try:
+            deadline = time.monotonic() + 2.0
+            while make.machine.fault != p.Fault.WATCHDOG and time.monotonic() < deadline:
+                time.sleep(0.01)  # the emulator ends the first session on its own thread
+            info = second.connect()
+            assert info.latched_fault == "watchdog"
+            tares = make.machine.received.get("TARE", 0)
+            with pytest.raises(LinkError, match=r"not taring: .* fault watchdog latched"):
+                second.tare()
+            assert make.machine.received.get("TARE", 0) == tares  # never sent
+            with pytest.raises(LinkError, match="needs the operator's go"):
+                second.enable()
+            assert "ENABLE" not in make.machine.received or make.machine.fault
+            second.acknowledge_fault()
+            second.enable()
+            assert second.wire_state is not None and second.wire_state.fault == p.Fault.NONE
+        finally:
+            second.close()
+
+
+def test_the_host_never_tares_after_moving_the_holder(lift: Any) -> None:
+    with BackgroundEmulator(mock_endpoint_factory(lift, tare_max_load_n=UNLIMITED)) as emu:
+        robot = LinkRobot(emu.socket_url)
+        try:
+            _enabled_link(robot)
+            s = robot.read_state()
+            robot.command(Setpoint(0.0, s.x_m, s.y_m, s.alpha_rad))
+            robot.disable()
+            with pytest.raises(LinkError, match="not taring: this session has moved the holder"):
+                robot.tare()
+        finally:
+            robot.close()
+
+
+def test_the_emulator_simulates_the_plan_the_session_sends(lift: Any, fast_robot: Path) -> None:
+    own = plan("subject3", profiles_folder=BUNDLED_PROFILES, robot_config=fast_robot, duration_s=26)
+    make = mock_endpoint_factory(own, tare_max_load_n=UNLIMITED)
+    with BackgroundEmulator(make) as emu:
+        robot = LinkRobot(emu.socket_url, plan=lift)
+        try:
+            robot.connect()
+        finally:
+            robot.close()
+    sent = make.machine.plan
+    assert sent is not None and sent.profile == "demo"
+    assert sent.duration_s == pytest.approx(15.0)
+    assert sent.height_m == pytest.approx(lift.profile.height_m)
+    simulated = make.machine.robot
+    assert simulated is not None
+    assert simulated.person.duration_s == pytest.approx(15.0)  # type: ignore[attr-defined]
