@@ -162,12 +162,20 @@ def on_answer_to(kind: p.MsgType, after_s: float = -1e9, **changes: Any) -> Rewr
         if (
             isinstance(answer, p.State)
             and type_of(request.message) == kind
-            and request.t_us * 1e-6 >= after_s
+            and _session_s(request) >= after_s
         ):
             return dataclasses.replace(answer, **changes)
         return answer
 
     return rewrite
+
+
+def _session_s(request: p.Frame) -> float:
+    """A host frame's session time: HEARTBEAT and SETPOINT carry it (t_us is the link clock)."""
+    msg = request.message
+    if isinstance(msg, p.Heartbeat | p.Setpoint):
+        return msg.session_t_us * 1e-6
+    return -1e9
 
 
 def on_every_state(**changes: Any) -> Rewrite:

@@ -69,7 +69,7 @@ def test_check_reports_identity_limits_sensors_and_link(
     result = invoke(["robot", "check", "--port", emulator.socket_url, "--duration", "0.3"])
     assert result.exit_code == 0, result.stderr
     out = "\n".join(" ".join(line.split()) for line in result.stdout.splitlines())
-    assert "robot default piggyback robot, firmware liftcli-emu 1, protocol 1.1" in out
+    assert "robot default piggyback robot, firmware liftcli-emu 1, protocol 2.0" in out
     assert f"port {emulator.socket_url}" in out
     assert "watchdog 100 ms; setpoints up to 1000 Hz" in out
     assert "sensors chest, armpit, foot x, foot y" in out
@@ -180,7 +180,7 @@ class _FutureEndpoint(RobotEndpoint):
         answer = super().on_frame(frame)
         if answer is not None and isinstance(answer[0], p.HelloAck):
             ack = answer[0]
-            return p.HelloAck(**{**ack.__dict__, "major": 2}), answer[1]
+            return p.HelloAck(**{**ack.__dict__, "major": 3, "minor": 1}), answer[1]
         return answer
 
 
@@ -189,11 +189,11 @@ def test_check_refuses_a_robot_of_another_major_version(demo_plan: Any) -> None:
 
     def endpoint() -> RobotEndpoint:
         e = make()
-        return _FutureEndpoint(e._make_robot, e.robot_config)
+        return _FutureEndpoint(e._make_robot, e.robot_config, machine=make.machine)
 
     with BackgroundEmulator(endpoint) as emu:
         result = invoke(["robot", "check", "--port", emu.socket_url])
-    assert_one_error_line(result, "the robot speaks protocol 2.1, liftcli 1.1")
+    assert_one_error_line(result, "the robot speaks protocol 3.1, liftcli 2.0")
 
 
 @pytest.mark.parametrize(

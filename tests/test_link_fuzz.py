@@ -46,7 +46,7 @@ def _frame(cls: type, raw: bytes) -> p.Frame | None:
         payload = payload[:12] + bytes(0x20 + b % 95 for b in payload[12:52]) + payload[52:]
     if cls is p.State:  # a mode the receiver knows
         payload = payload[:5] + bytes([payload[5] % len(p.Mode)]) + payload[6:]
-    seq, t_us = struct.unpack_from("<Ii", raw, _RAW - 8)
+    seq, t_us = struct.unpack_from("<II", raw, _RAW - 8)
     try:
         return p.Frame(seq, t_us, cls.unpack(payload))  # type: ignore[attr-defined]
     except ProtocolError:  # a random NaN or infinity

@@ -160,7 +160,7 @@ def test_check_json_is_the_report_as_data(demo: Any) -> None:
         result = check(robot.url, "--json")
     one_line(result, 2, "robot check failed")
     doc = json.loads(result.stdout)
-    assert doc["robot"]["watchdog_ms"] == 0 and doc["robot"]["protocol"] == "1.1"
+    assert doc["robot"]["watchdog_ms"] == 0 and doc["robot"]["protocol"] == "2.0"
     assert doc["sensors"] == {"present": ["chest"], "missing": ["armpit", "foot_x", "foot_y"]}
     assert doc["ok"] is False and doc["verdict"].startswith("NOT OK: ")
     assert [pr["code"] for pr in doc["problems"]] == ["watchdog", "sensors"]
@@ -372,7 +372,8 @@ def test_a_nonsensical_answer_during_the_lift_is_a_protective_stop(
 
 @pytest.fixture
 def emulator(demo: Any) -> Iterator[BackgroundEmulator]:
-    with BackgroundEmulator(mock_endpoint_factory(demo)) as emu:
+    # Powered up at the lift's start pose, in contact: the tare limit is lifted for it.
+    with BackgroundEmulator(mock_endpoint_factory(demo, tare_max_load_n=1000.0)) as emu:
         yield emu
 
 

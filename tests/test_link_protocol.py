@@ -7,11 +7,14 @@ and the code cannot drift apart.
 from __future__ import annotations
 
 import math
+import random
 import re
 import struct
 from pathlib import Path
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from liftcli.errors import InputError, ProtocolError
 from liftcli.link import protocol as p
@@ -158,12 +161,13 @@ def test_payload_sizes_are_the_documented_ones() -> None:
     sizes = {
         p.Hello: 8,
         p.HelloAck: 112,
-        p.Setpoint: 24,
-        p.Heartbeat: 0,
-        p.Enable: 0,
-        p.Disable: 0,
+        p.Setpoint: 28,
+        p.Heartbeat: 4,
+        p.Enable: 4,
+        p.Disable: 4,
         p.Stop: 1,
-        p.Tare: 0,
+        p.Tare: 4,
+        p.PlanMsg: 124,
         p.State: 60,
         p.Busy: 4,
     }
@@ -213,15 +217,15 @@ def test_short_frames_and_short_payloads_are_refused() -> None:
         p.decode(p.cobs_encode(b"\x03\x00\x00"))
     body = _body(3, 0, p.Setpoint(0.1, 0.2, 0.3, 0.0, 0.0, 0.0))
     cut = body[:-8] + body[-4:]  # four payload bytes fewer
-    with pytest.raises(ProtocolError, match="SETPOINT payload of 20 bytes, expected 24"):
+    with pytest.raises(ProtocolError, match="SETPOINT payload of 24 bytes, expected 28"):
         p.decode(_reframe(bytes(cut), fix_crc=True))
 
 
 def test_a_longer_payload_from_a_newer_minor_version_is_read() -> None:
-    body = _body(9, -5, p.Setpoint(0.1, 0.2, 0.3, 0.0, 0.0, 0.0))
+    body = _body(9, 5, p.Setpoint(0.1, 0.2, 0.3, 0.0, 0.0, 0.0, -5))
     longer = body[:-4] + b"\x01\x02\x03\x04" + body[-4:]
     frame = p.decode(_reframe(bytes(longer), fix_crc=True))
-    assert frame == p.Frame(9, -5, p.Setpoint(_f32(0.1), _f32(0.2), _f32(0.3), 0.0, 0.0, 0.0))
+    assert frame == p.Frame(9, 5, p.Setpoint(_f32(0.1), _f32(0.2), _f32(0.3), 0.0, 0.0, 0.0, -5))
 
 
 def test_an_unknown_type_is_passed_on_not_refused() -> None:
@@ -238,7 +242,7 @@ def test_non_finite_numbers_and_bad_codes_are_malformed() -> None:
     inf[9 + 68 : 9 + 72] = struct.pack("<f", math.inf)  # x_max_m
     with pytest.raises(ProtocolError, match=r"HELLO_ACK: x_max_m is not a finite number \(inf\)"):
         p.decode(_reframe(bytes(inf), fix_crc=True))
-    state = _body(1, 0, EXAMPLES[4][2])
+    state = _body(1, 0, EXAMPLES[5][2])
     state[9 + 5] = 9  # mode
     with pytest.raises(ProtocolError, match="unknown mode 9"):
         p.decode(_reframe(bytes(state), fix_crc=True))
@@ -248,9 +252,14 @@ def test_non_finite_numbers_and_bad_codes_are_malformed() -> None:
         p.decode(_reframe(bytes(ack), fix_crc=True))
 
 
+def test_the_link_clock_wraps_modulo_two_to_the_32() -> None:
+    assert p.decode(p.encode(1, (1 << 32) + 7, p.Heartbeat())[1:-1]).t_us == 7
+    assert p.t_us_elapsed(0xFFFFFFF0, 0x10) == 0x20
+
+
 def test_encode_refuses_what_a_frame_cannot_hold() -> None:
-    with pytest.raises(ProtocolError, match="i32"):
-        p.encode(1, 1 << 31, p.Heartbeat())
+    with pytest.raises(struct.error):
+        p.encode(1, 0, p.Heartbeat(1 << 31))  # session_t_us is an i32
     with pytest.raises(ProtocolError, match="longer than 16"):
         p.encode(1, 0, p.HelloAck(**{**EXAMPLES[1][2].__dict__, "firmware": "x" * 17}))
     with pytest.raises(ProtocolError, match="exceeds 250"):
@@ -487,3 +496,115 @@ def test_bad_port_addresses(url: str, message: str) -> None:
 
     with pytest.raises(InputError, match=re.escape(message)):
         parse_port(url)
+
+
+# --- the document's C code, compiled with AddressSanitizer -----------------------------------
+
+
+def _c_function(doc: str, signature: str) -> str:
+    start = doc.index(signature)
+    end = doc.index("\n}\n", start) + 3
+    return doc[start:end]
+
+
+_C_HARNESS = r"""
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <stdbool.h>
+
+%(functions)s
+
+static size_t bound(size_t n) { size_t g = (n + 253) / 254; return n + (g > 1 ? g : 1); }
+
+/* One case per line on stdin: "hex-data hex-cobs"; prints one verdict per case. */
+int main(void) {
+    char a[2048], b[2048];
+    while (scanf("%%2047s %%2047s", a, b) == 2) {
+        size_t n = strcmp(a, "-") ? strlen(a) / 2 : 0, m = strlen(b) / 2;
+        uint8_t *src = malloc(n ? n : 1), *want = malloc(m);
+        for (size_t i = 0; i < n; i++) sscanf(a + 2 * i, "%%2hhx", &src[i]);
+        for (size_t i = 0; i < m; i++) sscanf(b + 2 * i, "%%2hhx", &want[i]);
+        uint8_t *dst = malloc(bound(n));            /* exactly the documented bound */
+        size_t out = cobs_encode(src, n, dst);
+        int enc_ok = out == m && out <= bound(n) && memcmp(dst, want, m) == 0;
+        uint8_t *buf = malloc(m);                   /* decode in place, exact size */
+        memcpy(buf, want, m);
+        int len = cobs_decode(buf, m);
+        int dec_ok = len == (int)n && memcmp(buf, src, n) == 0;
+        printf("%%d %%d\n", enc_ok, dec_ok);
+        free(src); free(want); free(dst); free(buf);
+    }
+    uint8_t zero_code[3] = {0x02, 0x11, 0x00};      /* a 0x00 code byte: rejected, no hang */
+    uint8_t bad[3] = {0x02, 0x11, 0x00};
+    memcpy(bad, zero_code, 3);
+    uint8_t *tail = malloc(2); tail[0] = 0x00; tail[1] = 0x05;
+    printf("zero %%d %%d\n", cobs_decode(tail, 2), cobs_decode(bad + 2, 1));
+    free(tail);
+    uint8_t check[9] = {'1','2','3','4','5','6','7','8','9'};
+    printf("crc %%08x\n", crc32(check, 9));
+    return 0;
+}
+"""
+
+
+def test_the_documents_c_code_is_memory_safe_and_matches_the_vectors(tmp_path: Path) -> None:
+    import shutil
+    import subprocess
+
+    gcc = shutil.which("gcc")
+    if gcc is None:
+        pytest.skip("gcc is not installed")
+    doc = DOC.read_text(encoding="utf-8")
+    functions = "\n".join(
+        _c_function(doc, sig)
+        for sig in (
+            "int cobs_decode(uint8_t *p, size_t n) {",
+            "uint32_t crc32(const uint8_t *p, size_t n) {",
+            "size_t cobs_encode(const uint8_t *src, size_t n, uint8_t *dst) {",
+        )
+    )
+    source = tmp_path / "cobs.c"
+    source.write_text(_C_HARNESS % {"functions": functions}, encoding="utf-8")
+    exe = tmp_path / "cobs"
+    subprocess.run(
+        [gcc, "-std=c99", "-Wall", "-Werror", "-g", "-fsanitize=address,undefined",
+         "-fno-sanitize-recover=all", str(source), "-o", str(exe)],
+        check=True, capture_output=True, text=True,
+    )  # fmt: skip
+    rng = random.Random(12)
+    cases = [(data, p.cobs_encode(data)) for data, _ in COBS_VECTORS]
+    cases += [(bytes(rng.choice((0, 1, 255)) for _ in range(n)), b"") for n in (1, 253, 254)]
+    cases += [(bytes(rng.randrange(1, 256) for _ in range(n)), b"") for n in (253, 254, 255, 508)]
+    cases += [(bytes(rng.randrange(256) for _ in range(n)), b"") for n in range(0, 600, 7)]
+    cases = [(d, e or p.cobs_encode(d)) for d, e in cases]
+    stdin = "".join(f"{d.hex() or '-'} {e.hex()}\n" for d, e in cases)
+    run = subprocess.run(
+        [str(exe)], input=stdin, capture_output=True, text=True, timeout=30,
+        env={"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=0"},
+    )  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    lines = run.stdout.splitlines()
+    assert lines[: len(cases)] == ["1 1"] * len(cases)
+    assert lines[len(cases)] == "zero -1 -1"
+    assert lines[len(cases) + 1] == "crc cbf43926"
+
+
+@given(st.binary(max_size=1200))
+def test_cobs_stays_within_the_documented_bound(data: bytes) -> None:
+    encoded = p.cobs_encode(data)
+    assert len(encoded) <= p.cobs_max_len(len(data))
+    assert len(encoded) <= len(data) + 1 + len(data) // 254
+    assert p.cobs_decode(encoded) == data
+
+
+def test_the_bound_is_reached_by_the_255_byte_vector() -> None:
+    data = bytes(range(1, 256))
+    assert len(p.cobs_encode(data)) == 257 == p.cobs_max_len(255)
+    assert len(p.cobs_encode(bytes(range(1, 255)))) == 255 == p.cobs_max_len(254)
+
+
+def test_a_zero_code_byte_is_rejected() -> None:
+    with pytest.raises(ProtocolError):
+        p.cobs_decode(b"\x00\x05")

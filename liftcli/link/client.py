@@ -377,6 +377,8 @@ class LinkRobot(Robot):
         self._tx_seq = 0
         self._outstanding: OrderedDict[int, float] = OrderedDict()  # host seq -> sent at
         self._names: dict[int, str] = {}  # host seq -> message name, while outstanding
+        # host seq -> (link clock us, session clock s) when it was sent
+        self._stamps: OrderedDict[int, tuple[int, float]] = OrderedDict()
         self._busy = False  # the robot answered our HELLO with BUSY
         self._stale_nonces = 0  # HELLO_ACKs echoing another nonce than ours
         self._watch_from: float | None = None  # the host's watchdog: silent since
@@ -648,6 +650,9 @@ class LinkRobot(Robot):
         self._tx_seq += 1
         seq = self._tx_seq
         t_us = self._link_us()
+        self._stamps[seq] = (t_us, self._clock_s())
+        while len(self._stamps) > 1024:  # answers lost for good: forget the oldest
+            del self._stamps[next(iter(self._stamps))]
         if self._lost_connection():
             return seq
         wire = p.encode(seq, t_us, message)
@@ -680,6 +685,19 @@ class LinkRobot(Robot):
         if age_s > p.T_US_MODULO * 0.5e-6:  # a stamp from the future: the robot's clock ran on
             age_s = 0.0
         return self._clock_s() - age_s
+
+    def _sample_time_s(self, answered: int, t_us: int) -> float:
+        """A STATE's sample time on the session clock: the answered frame's session time plus
+        what the robot's stamp adds to that frame's link-clock stamp."""
+        stamp = self._stamps.get(answered)
+        for s in [s for s in self._stamps if s <= answered]:
+            del self._stamps[s]
+        if stamp is None:
+            return self._session_s(t_us)
+        elapsed_us = p.t_us_elapsed(stamp[0], t_us)
+        if elapsed_us >= p.T_US_MODULO // 2:  # a stamp before the frame's: the robot's error
+            elapsed_us = 0
+        return stamp[1] + elapsed_us * 1e-6
 
     def _await_answer(self, seq: int) -> None:
         """Wait up to REPLY_WAIT_S after sending for the answer, so that it is timed on arrival.
@@ -770,7 +788,7 @@ class LinkRobot(Robot):
         self._wire_state = msg
         self._state = RobotState(
             seq=msg.sample_seq,
-            t_s=self._session_s(frame.t_us),
+            t_s=self._sample_time_s(answered, frame.t_us),
             x_m=msg.x_m,
             y_m=msg.y_m,
             alpha_rad=msg.alpha_rad,

@@ -487,9 +487,10 @@ class RobotEndpoint:
         self.machine.armed = False
 
     def _t_us(self) -> int:
-        """This answer's link-clock stamp: the host frame's, plus the time since it arrived."""
-        elapsed_us = round((self._mono() - self._frame_at) * 1e6)
-        return (self._frame_link_us + elapsed_us) % p.T_US_MODULO
+        """This answer's link-clock stamp: when its sample was taken, the host frame's stamp plus
+        the time since the frame arrived; the emulated robot samples at the frame's arrival (it
+        answers in no simulated time), so that is the frame's stamp exactly."""
+        return self._frame_link_us % p.T_US_MODULO
 
     def _state(self, ack_seq: int, ack: p.Ack) -> tuple[p.State, int]:
         assert self.robot is not None
