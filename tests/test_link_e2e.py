@@ -337,13 +337,19 @@ class _Lines:
 
 
 @contextmanager
-def emulator_process(fast_robot: Path, *faults: str) -> Iterator[str]:
-    """``liftcli robot emulate`` in its own process; yields the socket:// URL to use."""
+def emulator_process(
+    fast_robot: Path, *faults: str, duration_s: float = LIFT_S, profile: str = "demo"
+) -> Iterator[str]:
+    """``liftcli robot emulate`` in its own process; yields the socket:// URL to use.
+
+    ``profile`` and ``duration_s`` are whom the emulator simulates for a host that sends no
+    plan; a session sends its own (PLAN), and the emulator simulates that."""
     cmd = [
         sys.executable, "-m", "liftcli", "robot", "emulate",
         "--listen", "tcp://127.0.0.1:0",
         "--profiles-dir", str(BUNDLED_PROFILES), "--robot-config", str(fast_robot),
-        "--duration", f"{LIFT_S:g}", *(x for f in faults for x in ("--fault", f)),
+        "--duration", f"{duration_s:g}", "--profile", profile,
+        *(x for f in faults for x in ("--fault", f)),
         "--tare-limit", TARE_LIMIT,
     ]  # fmt: skip
     proc = subprocess.Popen(
@@ -411,6 +417,22 @@ def test_a_lift_over_the_link_completes_and_records_the_links_figures(
     assert float(end["link_rtt_p99_ms"]) < 20.0
     states = [m for _, m in decoded(scan(out), schemas.TOPIC_STATE)]
     assert all(s.flags & int(Flag.CONNECTED) for s in states)
+
+
+def test_the_emulator_lifts_whom_the_session_plans_not_its_own_flags(
+    fast_robot: Path, tmp_path: Path
+) -> None:
+    # The emulator is started for another person and another duration (in 1.x the session then
+    # stopped: "the care-receiver's legs cannot follow the holder pose"): the session's PLAN
+    # is the one source of truth, and the lift completes.
+    out = tmp_path / "lift.mcap"
+    with emulator_process(fast_robot, duration_s=26.0, profile="subject1") as url:
+        result = run_session(url, fast_robot, out)
+    assert result.exit_code == 0, result.stderr
+    info = assert_complete(out)
+    assert info.end["outcome"] == "completed"
+    states = [m for _, m in decoded(scan(out), schemas.TOPIC_STATE)]
+    assert not any(s.flags & int(Flag.POSE_INFEASIBLE) for s in states)
 
 
 @pytest.mark.parametrize(

@@ -19,6 +19,17 @@ handshake, UNSUPPORTED for a message of the protocol). ``read_state`` raises
 :class:`~liftcli.errors.LinkError` with that reason, and the session runner makes a protective
 stop on it.
 
+Protocol 2.0: every frame's ``t_us`` is the link clock (microseconds since the port opened,
+monotonic for the connection); the session clock, which the runner re-bases at the lift's
+start, travels in HEARTBEAT and SETPOINT (``session_t_us``), and a STATE's sample time is put
+back on it through the stamps of the frame it answers. A SETPOINT answered with anything but OK
+fails the link with the code named (:class:`SetpointRefused`, a protective stop). Commands are
+resent with the same request id, so the robot carries each out once. With the session's plan,
+:meth:`LinkRobot.connect` refuses a robot of another geometry and sends the plan (PLAN). The
+host tares only while the holder is known to be unloaded, and a fault the robot held when the
+session began (``RobotInfo.latched_fault``) is cleared by ENABLE only after
+:meth:`LinkRobot.acknowledge_fault`, the operator's go.
+
 The robot is trusted with nothing it reports. :func:`robot_problems` judges the handshake's
 answer (watchdog, rate, sensors, axis limits) and :meth:`LinkRobot.connect` refuses a robot
 it cannot drive safely, before anything moves; ``robot check`` reports the same judgement.
