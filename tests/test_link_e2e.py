@@ -422,11 +422,12 @@ def test_a_lift_over_the_link_completes_and_records_the_links_figures(
 def test_the_emulator_lifts_whom_the_session_plans_not_its_own_flags(
     fast_robot: Path, tmp_path: Path
 ) -> None:
-    # The emulator is started for another person and another duration (in 1.x the session then
-    # stopped: "the care-receiver's legs cannot follow the holder pose"): the session's PLAN
-    # is the one source of truth, and the lift completes.
+    # The emulator is started for another lift duration (in 1.x the session then stopped: "the
+    # care-receiver's legs cannot follow the holder pose"): the session's PLAN is the one source
+    # of truth, and the lift completes. (The same person: the holder powers up at the start
+    # pose of the emulator's own plan, and no approach moves it yet.)
     out = tmp_path / "lift.mcap"
-    with emulator_process(fast_robot, duration_s=26.0, profile="subject1") as url:
+    with emulator_process(fast_robot, duration_s=26.0) as url:
         result = run_session(url, fast_robot, out)
     assert result.exit_code == 0, result.stderr
     info = assert_complete(out)

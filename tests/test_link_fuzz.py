@@ -140,7 +140,7 @@ def test_damaged_stream_yields_only_sent_frames_and_every_intact_one(
             assert any(g == f for g in remaining), f"intact frame {i} lost"
     # Whatever the damage, the next frame is decoded (and a frame that lost only its closing
     # delimiter is completed by the next one's opening delimiter).
-    tail = p.Frame(0xDEAD, -1, p.Heartbeat())
+    tail = p.Frame(0xDEAD, 0xFFFFFFFF, p.Heartbeat())
     late = decoder.feed(_wire(tail))
     assert late[-1] == tail
     assert all(f in frames for f in late[:-1])

@@ -63,6 +63,8 @@ DEFAULT_BAUD = 921_600
 CONNECT_TIMEOUT_S = 2.0
 HELLO_RETRY_S = 0.2
 REQUEST_RETRY_S = 0.025  # a command without an answer is sent again after this
+PLAN_RETRY_S = 0.25  # PLAN: a simulated robot plans the lift before it answers ...
+PLAN_PATIENCE_S = 2.0  # ... within this; nothing moves meanwhile
 REPLY_WAIT_S = 0.004  # after a frame, wait this long at most for its answer
 SLOW_AFTER = 3  # answers in a row later than REPLY_WAIT_S: stop waiting for them ...
 PROBE_EVERY = 10  # ... but for every tenth frame
@@ -460,7 +462,7 @@ class LinkRobot(Robot):
         from liftcli.link.emulator import plan_message
 
         msg = plan_message(plan, self._next_request())
-        state = self._request(msg, "PLAN")
+        state = self._request(msg, "PLAN", retry_s=PLAN_RETRY_S, patience_s=PLAN_PATIENCE_S)
         if state.ack_result != p.Ack.OK:
             why: str = {
                 p.Ack.NOT_ALLOWED: "it takes a plan only disabled, with no fault latched",
@@ -654,7 +656,7 @@ class LinkRobot(Robot):
             raise RobotStateError("the robot is not connected: connect() first")
         return self._port
 
-    def _send(self, message: p.Message) -> int:
+    def _send(self, message: p.Message, *, watched: bool = True) -> int:
         """Write one frame, stamped with the session clock (best effort once the connection is
         lost); returns its seq."""
         port = self._require_port()
@@ -674,7 +676,10 @@ class LinkRobot(Robot):
             self._fail(str(exc))
             return seq
         self._counter.on_sent()
-        if not isinstance(message, p.Hello):  # HELLO is answered by HELLO_ACK, not a STATE
+        # HELLO is answered by HELLO_ACK, not a STATE; an unwatched frame (PLAN, which a
+        # simulated robot may take a while to answer, while nothing moves) is awaited by its
+        # request alone, outside the host's watchdog and the loss count.
+        if watched and not isinstance(message, p.Hello):
             self._outstanding[seq] = now
             self._names[seq] = _message_name(message)
             if self._watch_from is None:
@@ -907,16 +912,23 @@ class LinkRobot(Robot):
             parts.append(f"{n} HELLO_ACK{'s' if n > 1 else ''} with another nonce than the HELLO's")
         return f" ({'; '.join(parts)})" if parts else ""
 
-    def _request(self, message: p.Message, name: str) -> p.State:
+    def _request(
+        self,
+        message: p.Message,
+        name: str,
+        *,
+        retry_s: float = REQUEST_RETRY_S,
+        patience_s: float = p.WATCHDOG_S,
+    ) -> p.State:
         """Send a command and wait for its answer, sending it again (commands are idempotent)
         every :data:`REQUEST_RETRY_S` until one attempt is answered or a watchdog period has
         passed without any answer."""
         self._require_port()
         first = self._tx_seq + 1
-        give_up = time.monotonic() + p.WATCHDOG_S
+        give_up = time.monotonic() + patience_s
         while True:
-            self._send(message)
-            retry = min(give_up, time.monotonic() + REQUEST_RETRY_S)
+            self._send(message, watched=patience_s <= p.WATCHDOG_S)
+            retry = min(give_up, time.monotonic() + retry_s)
             while not self._answered(first) and self._failure is None:
                 left = retry - time.monotonic()
                 if left <= 0:
@@ -931,7 +943,7 @@ class LinkRobot(Robot):
             if time.monotonic() >= give_up:
                 raise LinkError(
                     f"{self.url}: the robot did not answer {name} within "
-                    f"{p.WATCHDOG_S * 1000:.0f} ms{self._garbled()}"
+                    f"{patience_s * 1000:.0f} ms{self._garbled()}"
                 )
 
     def _answered(self, seq: int) -> bool:

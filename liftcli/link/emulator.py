@@ -53,6 +53,7 @@ from liftcli.robotconfig import RobotConfig
 
 if TYPE_CHECKING:
     from liftcli.pipeline import Plan
+    from liftcli.trajectory import Trajectory
 
 LINK_FAULT_KINDS = ("drop", "corrupt", "delay", "disconnect", "silence", "slow-tare")
 EMULATOR_FAULT_KINDS = LINK_FAULT_KINDS + robot_faults.ROBOT_FAULT_KINDS
@@ -382,9 +383,8 @@ class RobotEndpoint:
         if isinstance(msg, p.Heartbeat):
             return p.Ack.OK
         if isinstance(msg, p.Setpoint):
-            mode = self._mode()
-            if mode != p.Mode.ENABLED or self.machine.fault:
-                return p.Ack.FAULT_LATCHED if self.machine.fault else p.Ack.NOT_ENABLED
+            # The mock refuses a setpoint unless ENABLED without a fault (no extra sample here:
+            # a sample costs the person's statics, and a SETPOINT comes every cycle).
             try:
                 robot.command(
                     RobotSetpoint(
@@ -397,8 +397,10 @@ class RobotEndpoint:
                         msg.valpha_rad_s,
                     )
                 )
-            except RobotStateError:  # the robot latched a fault of its own just now
-                return p.Ack.FAULT_LATCHED
+            except RobotStateError:
+                flags = robot.read_state().flags
+                latched = self.machine.fault or flags & (Flag.FAULT | Flag.STOPPING | Flag.HELD)
+                return p.Ack.FAULT_LATCHED if latched else p.Ack.NOT_ENABLED
             return p.Ack.OK
         if isinstance(msg, p.Stop):
             self._stop(p.Fault.HOST_STOP)
@@ -880,15 +882,12 @@ class EmulatorServer:
             endpoint.close()
 
 
-def plan_from_message(msg: p.PlanMsg, robot: RobotConfig) -> Plan:
+def plan_from_message(msg: p.PlanMsg, robot: RobotConfig) -> Trajectory:
     """The lift a PLAN describes, planned on this robot's own configuration (as the host
     planned it on the geometry the handshake confirmed). A LiftError if it cannot be planned."""
-    from liftcli.pipeline import ForceSource
-    from liftcli.pipeline import Plan as Plan_
     from liftcli.profiles import Profile
     from liftcli.statics import ComfortForces
     from liftcli.trajectory import build_trajectory
-    from liftcli.verdict import judge
 
     if msg.direction != p.Direction.LIFT:
         raise InputError("this emulator simulates lifts only (PLAN direction 0)")
@@ -897,10 +896,7 @@ def plan_from_message(msg: p.PlanMsg, robot: RobotConfig) -> Plan:
         raise InputError(f"PLAN: sex code {msg.sex} is not 0, 1 or 2")
     profile = Profile(msg.profile or "host", msg.height_m, msg.weight_kg, sexes[msg.sex])
     forces = tuple(ComfortForces(*row) for row in msg.forces_n)
-    traj = build_trajectory(profile, forces, robot, msg.duration_s)
-    verdict = judge(traj, robot, measured=True)
-    source = ForceSource(forces, "plan:host")
-    return Plan_(profile, robot, source, traj, traj.sample(100.0), 100.0, verdict)
+    return build_trajectory(profile, forces, robot, msg.duration_s)
 
 
 def plan_message(plan: Plan, request: int = 0) -> p.PlanMsg:
@@ -938,10 +934,10 @@ def mock_endpoint_factory(
         msg: p.PlanMsg | None = None,
         start: tuple[float, float, float] | None = None,
     ) -> Robot:
-        lift = plan if msg is None else plan_from_message(msg, plan.robot)
-        person = PersonModel(lift.trajectory, lift.robot)
+        traj = plan.trajectory if msg is None else plan_from_message(msg, plan.robot)
+        person = PersonModel(traj, plan.robot)
         return MockRobot(
-            lift.robot,
+            plan.robot,
             person,
             clock_s,
             start=start,
