@@ -51,7 +51,10 @@ class HostileRobot:
         accept_only: bool = False,
         close_after_answers: int | None = None,
     ) -> None:
-        self._make_endpoint: Callable[[], RobotEndpoint] = mock_endpoint_factory(plan)
+        # Powered up at the lift's start pose, in contact: tares are let through here.
+        self._make_endpoint: Callable[[], RobotEndpoint] = mock_endpoint_factory(
+            plan, tare_max_load_n=1000.0
+        )
         self.rewrite = rewrite
         self.accept_only = accept_only
         self.close_after_answers = close_after_answers
@@ -159,12 +162,20 @@ def on_answer_to(kind: p.MsgType, after_s: float = -1e9, **changes: Any) -> Rewr
         if (
             isinstance(answer, p.State)
             and type_of(request.message) == kind
-            and request.t_us * 1e-6 >= after_s
+            and _session_s(request) >= after_s
         ):
             return dataclasses.replace(answer, **changes)
         return answer
 
     return rewrite
+
+
+def _session_s(request: p.Frame) -> float:
+    """A host frame's session time: HEARTBEAT and SETPOINT carry it (t_us is the link clock)."""
+    msg = request.message
+    if isinstance(msg, p.Heartbeat | p.Setpoint):
+        return msg.session_t_us * 1e-6
+    return -1e9
 
 
 def on_every_state(**changes: Any) -> Rewrite:

@@ -9,6 +9,7 @@ monitor's limit; faulted ones stop a second or two in.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import queue
 import subprocess
@@ -31,6 +32,7 @@ from liftcli.link.client import LinkRobot
 from liftcli.link.emulator import (
     BackgroundEmulator,
     LinkFault,
+    Machine,
     RobotEndpoint,
     mock_endpoint_factory,
 )
@@ -41,6 +43,10 @@ from liftcli.recording.reader import decoded, read_info
 from liftcli.robot.interface import Flag, Setpoint
 
 LIFT_S = 15.0
+# The mock powers up at the lift's start pose, in contact with the person (until the approach
+# of issue 12 point 1 powers it up at home): the sessions here tare it there, so the emulator's
+# refusal of a TARE under load is lifted for them. Tests of that refusal use the default.
+TARE_LIMIT = "1000"
 FAST_ROBOT = """\
 # Faster axes than the default robot, so that the demo lift's 15 s has room to spare.
 [axes.x]
@@ -75,6 +81,15 @@ def lift(fast_robot: Path) -> Any:
 # -- the robot's side: one frame in, one answer out -----------------------------------------
 
 
+def stamped(message: p.Message, seq: int, t_s: float) -> p.Message:
+    """The message as a host sends it: its session clock, a fresh request id per command."""
+    if isinstance(message, p.Heartbeat | p.Setpoint):
+        return dataclasses.replace(message, session_t_us=round(t_s * 1e6))
+    if isinstance(message, p.Enable | p.Disable | p.Tare | p.PlanMsg) and message.request == 0:
+        return dataclasses.replace(message, request=seq)
+    return message
+
+
 class _Host:
     """Frames to a RobotEndpoint, as a host would send them (no sockets)."""
 
@@ -85,7 +100,9 @@ class _Host:
 
     def send(self, message: p.Message) -> p.Message:
         self.seq += 1
-        answer = self.endpoint.on_frame(p.Frame(self.seq, round(self.t_s * 1e6), message))
+        message = stamped(message, self.seq, self.t_s)
+        t_us = round((self.t_s + 10.0) * 1e6)  # the link clock: never the session's
+        answer = self.endpoint.on_frame(p.Frame(self.seq, t_us, message))
         assert answer is not None
         return answer[0]
 
@@ -120,7 +137,12 @@ def test_hello_reports_the_robot_and_echoes_the_nonce(lift: Any) -> None:
 
 
 def test_the_robots_state_machine_answers_each_command(lift: Any) -> None:
-    host = _Host(mock_endpoint_factory(lift)())
+    # Powered up at the lift's start pose, in contact: loaded, the robot refuses to tare.
+    loaded = _Host(mock_endpoint_factory(lift)())
+    loaded.send(p.Hello(rate_hz=100, nonce=1))
+    refused = loaded.state(p.Tare())
+    assert refused.ack_result == p.Ack.NOT_ALLOWED and not refused.flags & p.StateFlag.TARED
+    host = _Host(mock_endpoint_factory(lift, tare_max_load_n=math.inf)())
     host.send(p.Hello(rate_hz=100, nonce=1))
     start = host.state(p.Heartbeat())
     target = p.Setpoint(start.x_m + 0.01, start.y_m, start.alpha_rad, 0, 0, 0)
@@ -166,7 +188,9 @@ def test_the_robot_stops_when_the_host_falls_silent(lift: Any) -> None:
     now = [100.0]
     make = mock_endpoint_factory(lift)
     proto = make()
-    endpoint = RobotEndpoint(proto._make_robot, proto.robot_config, monotonic=lambda: now[0])
+    endpoint = RobotEndpoint(
+        proto._make_robot, proto.robot_config, machine=Machine(), monotonic=lambda: now[0]
+    )
     host = _Host(endpoint)
     host.send(p.Hello(rate_hz=100, nonce=1))
     host.state(p.Enable())
@@ -185,9 +209,13 @@ def test_the_robot_stops_when_the_host_falls_silent(lift: Any) -> None:
 @contextmanager
 def linked(lift: Any, *faults: LinkFault, seed: int = 0) -> Iterator[LinkRobot]:
     with BackgroundEmulator(mock_endpoint_factory(lift), faults=faults, seed=seed) as emu:
-        robot = LinkRobot(emu.socket_url)
+        origin = [time.monotonic()]
+        robot = LinkRobot(emu.socket_url, lambda: time.monotonic() - origin[0])
         try:
             robot.connect()
+            # The session clock starts after the handshake (as a session's does at the lift),
+            # so that faults at session time T come T after the test's own cycles start.
+            origin[0] = time.monotonic()
             yield robot
         finally:
             robot.close()
@@ -309,13 +337,20 @@ class _Lines:
 
 
 @contextmanager
-def emulator_process(fast_robot: Path, *faults: str) -> Iterator[str]:
-    """``liftcli robot emulate`` in its own process; yields the socket:// URL to use."""
+def emulator_process(
+    fast_robot: Path, *faults: str, duration_s: float = LIFT_S, profile: str = "demo"
+) -> Iterator[str]:
+    """``liftcli robot emulate`` in its own process; yields the socket:// URL to use.
+
+    ``profile`` and ``duration_s`` are whom the emulator simulates for a host that sends no
+    plan; a session sends its own (PLAN), and the emulator simulates that."""
     cmd = [
         sys.executable, "-m", "liftcli", "robot", "emulate",
         "--listen", "tcp://127.0.0.1:0",
         "--profiles-dir", str(BUNDLED_PROFILES), "--robot-config", str(fast_robot),
-        "--duration", f"{LIFT_S:g}", *(x for f in faults for x in ("--fault", f)),
+        "--duration", f"{duration_s:g}", "--profile", profile,
+        *(x for f in faults for x in ("--fault", f)),
+        "--tare-limit", TARE_LIMIT,
     ]  # fmt: skip
     proc = subprocess.Popen(
         cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
@@ -382,6 +417,23 @@ def test_a_lift_over_the_link_completes_and_records_the_links_figures(
     assert float(end["link_rtt_p99_ms"]) < 20.0
     states = [m for _, m in decoded(scan(out), schemas.TOPIC_STATE)]
     assert all(s.flags & int(Flag.CONNECTED) for s in states)
+
+
+def test_the_emulator_lifts_whom_the_session_plans_not_its_own_flags(
+    fast_robot: Path, tmp_path: Path
+) -> None:
+    # The emulator is started for another lift duration (in 1.x the session then stopped: "the
+    # care-receiver's legs cannot follow the holder pose"): the session's PLAN is the one source
+    # of truth, and the lift completes. (The same person: the holder powers up at the start
+    # pose of the emulator's own plan, and no approach moves it yet.)
+    out = tmp_path / "lift.mcap"
+    with emulator_process(fast_robot, duration_s=26.0) as url:
+        result = run_session(url, fast_robot, out)
+    assert result.exit_code == 0, result.stderr
+    info = assert_complete(out)
+    assert info.end["outcome"] == "completed"
+    states = [m for _, m in decoded(scan(out), schemas.TOPIC_STATE)]
+    assert not any(s.flags & int(Flag.POSE_INFEASIBLE) for s in states)
 
 
 @pytest.mark.parametrize(

@@ -46,7 +46,7 @@ def _frame(cls: type, raw: bytes) -> p.Frame | None:
         payload = payload[:12] + bytes(0x20 + b % 95 for b in payload[12:52]) + payload[52:]
     if cls is p.State:  # a mode the receiver knows
         payload = payload[:5] + bytes([payload[5] % len(p.Mode)]) + payload[6:]
-    seq, t_us = struct.unpack_from("<Ii", raw, _RAW - 8)
+    seq, t_us = struct.unpack_from("<II", raw, _RAW - 8)
     try:
         return p.Frame(seq, t_us, cls.unpack(payload))  # type: ignore[attr-defined]
     except ProtocolError:  # a random NaN or infinity
@@ -140,7 +140,7 @@ def test_damaged_stream_yields_only_sent_frames_and_every_intact_one(
             assert any(g == f for g in remaining), f"intact frame {i} lost"
     # Whatever the damage, the next frame is decoded (and a frame that lost only its closing
     # delimiter is completed by the next one's opening delimiter).
-    tail = p.Frame(0xDEAD, -1, p.Heartbeat())
+    tail = p.Frame(0xDEAD, 0xFFFFFFFF, p.Heartbeat())
     late = decoder.feed(_wire(tail))
     assert late[-1] == tail
     assert all(f in frames for f in late[:-1])

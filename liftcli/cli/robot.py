@@ -185,6 +185,15 @@ def emulate(
     ] = False,
     profiles_dir: ProfilesDirOption = None,
     robot_config: RobotConfigOption = None,
+    tare_limit: Annotated[
+        float,
+        typer.Option(
+            "--tare-limit",
+            metavar="N",
+            help="Refuse a TARE with more than N newtons on the chest or armpit sensor (the "
+            "holder is loaded).",
+        ),
+    ] = 20.0,
 ) -> None:
     """Serve the wire protocol on the mock robot's physics, one session per connection.
 
@@ -192,8 +201,9 @@ def emulate(
     robot is busy with another session"). A connection without a HELLO within 2 s, or a session
     silent for 2 s (a host gone without closing), is closed; idle connections hold nobody up.
 
-    Give it the profile, forces and lift duration of the session you will run against it:
-    the simulated care-receiver follows that lift. Stops on Ctrl-C or SIGTERM.
+    A session sends its plan (person, forces, duration) and the emulator simulates that lift;
+    --profile, --forces and --duration say whom it simulates for a host that sends no plan
+    (robot check, robot conformance). Stops on Ctrl-C or SIGTERM.
     """
     import signal
     import threading
@@ -211,6 +221,7 @@ def emulate(
         duration_s=duration,
         seed=seed,
         allow_remote=allow_remote,
+        tare_max_load_n=tare_limit,
     )
     stop = threading.Event()
     previous = {}
@@ -223,3 +234,33 @@ def emulate(
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     typer.echo(f"stopped after {served} session{'s' if served != 1 else ''}")
+
+
+@app.command("conformance")
+def conformance(
+    port: PortOption,
+    rate: Annotated[float, typer.Option("--rate", help="The rate announced in HELLO, Hz.")] = 100.0,
+    as_json: JsonOption = False,
+) -> None:
+    """Check a robot against docs/hardware-link.md, clause by clause (§13 lists them).
+
+    For firmware teams: framing and the document's vectors, the handshake, every answer code,
+    the watchdog's timing, a protective stop. Run it with nobody on the holder: it tares and
+    enables the drives, and commands only the pose the robot reports. Prints PASS or FAIL per
+    clause; exit 0 when every clause passes, 2 (one line naming the failed clauses) otherwise.
+    """
+    import json
+
+    from liftcli.link.conformance import conformance_error, run_conformance
+
+    report = run_conformance(port, rate_hz=rate)
+    if as_json:
+        typer.echo(json.dumps(report.to_dict(), indent=1))
+    else:
+        width = max((len(c.name) for c in report.clauses), default=0)
+        for c in report.clauses:
+            typer.echo(f"{'PASS' if c.ok else 'FAIL'}  {c.name:<{width}}  {c.detail}")
+        passed = sum(c.ok for c in report.clauses)
+        typer.echo(f"{passed} of {len(report.clauses)} clauses pass")
+    if not report.ok:
+        raise conformance_error(report)
