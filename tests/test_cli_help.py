@@ -209,7 +209,7 @@ def _check_values(path: list[str], params: dict[str, Any]) -> None:
     command = " ".join(path)
     if command == "session run":
         check_robot_arguments(str(params["robot"]), params["port"], tuple(params["fault"] or ()))
-    if command in ("session run", "robot check") and params.get("port"):
+    if command in ("session run", "robot check", "robot conformance") and params.get("port"):
         parse_port(params["port"])
     if command == "robot emulate":
         parse_emulator_faults(tuple(params["fault"] or ()))

@@ -277,6 +277,19 @@ EXAMPLES: dict[str, tuple[Example, ...]] = {
             needs="a robot on /dev/ttyUSB0",
         ),
     ),
+    "robot conformance": (
+        Example(
+            f"liftcli robot conformance --port {EMULATOR}",
+            "Run the firmware conformance sequence (vectors, handshake, answer codes, watchdog, "
+            "stop) against the emulated robot: pass or fail per clause, exit 2 on a failure.",
+            needs=NEEDS_ROBOT,
+        ),
+        Example(
+            "liftcli robot conformance --port /dev/ttyUSB0@921600 --json",
+            "The same against a robot on a serial port, the clauses as JSON.",
+            needs="a robot on /dev/ttyUSB0",
+        ),
+    ),
     "robot emulate": (
         Example(
             "liftcli robot emulate --listen tcp://127.0.0.1:5757",
