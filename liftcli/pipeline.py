@@ -23,6 +23,7 @@ from liftcli.trajectory import (
     Trajectory,
     build_trajectory,
     check_timing,
+    reversed_transfer,
 )
 from liftcli.verdict import Verdict, judge
 
@@ -85,13 +86,17 @@ def plan(
     duration_s: float = PAPER_DURATION_S,
     rate_hz: float = DEFAULT_RATE_HZ,
     model_path: Path | None = None,
+    lower: bool = False,
 ) -> Plan:
+    """``lower``: the reverse transfer (saddle back to the seat), the lift played backward."""
     profile = load_profile(profile_id, profiles_dir(profiles_folder))
     robot = load_robot_config(robot_config)
     check_timing(duration_s, rate_hz)
     source = resolve_forces(profile, forces_path, model_path)
     try:
         traj = build_trajectory(profile, source.forces, robot, duration_s)
+        if lower:
+            traj = reversed_transfer(traj)
         verdict = judge(traj, robot, measured=forces_path is not None)
         verdict.raise_for_limits()
     except LiftError as exc:
@@ -120,8 +125,10 @@ class LiftRequest(Protocol):
     def duration_s(self) -> float: ...
 
 
-def plan_request(req: LiftRequest, rate_hz: float = DEFAULT_RATE_HZ) -> Plan:
-    """:func:`plan` for the lift a request describes."""
+def plan_request(
+    req: LiftRequest, rate_hz: float = DEFAULT_RATE_HZ, *, lower: bool = False
+) -> Plan:
+    """:func:`plan` for the lift (``lower``: the lowering) a request describes."""
     return plan(
         req.profile_id,
         profiles_folder=req.profiles_folder,
@@ -130,4 +137,5 @@ def plan_request(req: LiftRequest, rate_hz: float = DEFAULT_RATE_HZ) -> Plan:
         duration_s=req.duration_s,
         rate_hz=rate_hz,
         model_path=req.model_path,
+        lower=lower,
     )

@@ -47,6 +47,37 @@ class ForceCeilings:
 
 
 @dataclass(frozen=True)
+class HomePose:
+    """Where the chest holder rests when the robot powers up: clear of the person."""
+
+    x_m: float = 0.30
+    y_m: float = 0.90
+    alpha_rad: float = math.radians(30.0)
+
+    def values(self) -> tuple[float, float, float]:
+        return (self.x_m, self.y_m, self.alpha_rad)
+
+
+@dataclass(frozen=True)
+class ApproachLimits:
+    """The approach: a slow, limited move from wherever the holder is to the lift's start pose,
+    ending with the chest in contact (``[approach]`` in ``liftcli/data/robot.toml``)."""
+
+    max_speed_m_s: float = 0.08
+    max_speed_rad_s: float = math.radians(8.0)
+    max_accel_m_s2: float = 0.15
+    max_accel_rad_s2: float = math.radians(15.0)
+    standoff_m: float = 0.04
+    contact_speed_m_s: float = 0.01
+    overtravel_m: float = 0.015
+    preload_n: float = 15.0
+    preload_tolerance_n: float = 10.0
+    max_chest_n: float = 60.0
+    max_armpit_n: float = 40.0
+    settle_s: float = 0.5
+
+
+@dataclass(frozen=True)
 class RobotConfig:
     name: str
     ankle_x_m: float
@@ -56,6 +87,8 @@ class RobotConfig:
     y: AxisLimits
     alpha: AxisLimits
     ceilings: ForceCeilings = ForceCeilings()
+    home: HomePose = HomePose()
+    approach: ApproachLimits = ApproachLimits()
 
     def axis(self, name: str) -> AxisLimits:
         return {"x": self.x, "y": self.y, "alpha": self.alpha}[name]
@@ -70,6 +103,12 @@ class RobotConfig:
                 "chest_ceiling_n": self.ceilings.chest_n,
                 "armpit_ceiling_n": self.ceilings.armpit_n,
             },
+            "home": {
+                "x_m": self.home.x_m,
+                "y_m": self.home.y_m,
+                "alpha_deg": math.degrees(self.home.alpha_rad),
+            },
+            "approach": _approach_dict(self.approach),
             "axes": {
                 "x": _linear_axis_dict(self.x),
                 "y": _linear_axis_dict(self.y),
@@ -92,11 +131,45 @@ def _linear_axis_dict(axis: AxisLimits) -> dict[str, float]:
     }
 
 
+def _approach_dict(a: ApproachLimits) -> dict[str, float]:
+    return {
+        "max_speed_m_s": a.max_speed_m_s,
+        "max_speed_deg_s": math.degrees(a.max_speed_rad_s),
+        "max_accel_m_s2": a.max_accel_m_s2,
+        "max_accel_deg_s2": math.degrees(a.max_accel_rad_s2),
+        "standoff_m": a.standoff_m,
+        "contact_speed_m_s": a.contact_speed_m_s,
+        "overtravel_m": a.overtravel_m,
+        "preload_n": a.preload_n,
+        "preload_tolerance_n": a.preload_tolerance_n,
+        "max_chest_n": a.max_chest_n,
+        "max_armpit_n": a.max_armpit_n,
+        "settle_s": a.settle_s,
+    }
+
+
+_APPROACH_KEYS = (
+    "max_speed_m_s",
+    "max_speed_deg_s",
+    "max_accel_m_s2",
+    "max_accel_deg_s2",
+    "standoff_m",
+    "contact_speed_m_s",
+    "overtravel_m",
+    "preload_n",
+    "preload_tolerance_n",
+    "max_chest_n",
+    "max_armpit_n",
+    "settle_s",
+)
+
 _SCHEMA: dict[str, Any] = {
     "name": str,
     "ankle": {"x_m": float, "y_m": float},
     "saddle": {"height_m": float},
     "safety": {"chest_ceiling_n": float, "armpit_ceiling_n": float},
+    "home": {"x_m": float, "y_m": float, "alpha_deg": float},
+    "approach": dict.fromkeys(_APPROACH_KEYS, float),
     "axes": {
         "x": {"min_m": float, "max_m": float, "max_speed_m_s": float, "max_accel_m_s2": float},
         "y": {"min_m": float, "max_m": float, "max_speed_m_s": float, "max_accel_m_s2": float},
@@ -200,6 +273,13 @@ def _build(d: dict[str, Any]) -> RobotConfig:
             "robot config: safety ceilings must be positive and at most "
             f"{HARD_CHEST_CEILING_N:g} N (chest) and {HARD_ARMPIT_CEILING_N:g} N (armpit)"
         )
+    home = HomePose(
+        d["home"]["x_m"], d["home"]["y_m"], math.radians(d["home"]["alpha_deg"])
+    )
+    for axis, value in zip(axes.values(), home.values(), strict=True):
+        if not axis.contains(value):
+            raise ConfigError(f"robot config: the home pose is outside axis {axis.name}'s range")
+    approach = _build_approach(d["approach"], ceilings)
     return RobotConfig(
         name=d["name"],
         ankle_x_m=d["ankle"]["x_m"],
@@ -207,7 +287,39 @@ def _build(d: dict[str, Any]) -> RobotConfig:
         saddle_height_m=d["saddle"]["height_m"],
         **axes,
         ceilings=ceilings,
+        home=home,
+        approach=approach,
     )
+
+
+def _build_approach(a: dict[str, float], ceilings: ForceCeilings) -> ApproachLimits:
+    limits = ApproachLimits(
+        max_speed_m_s=a["max_speed_m_s"],
+        max_speed_rad_s=math.radians(a["max_speed_deg_s"]),
+        max_accel_m_s2=a["max_accel_m_s2"],
+        max_accel_rad_s2=math.radians(a["max_accel_deg_s2"]),
+        standoff_m=a["standoff_m"],
+        contact_speed_m_s=a["contact_speed_m_s"],
+        overtravel_m=a["overtravel_m"],
+        preload_n=a["preload_n"],
+        preload_tolerance_n=a["preload_tolerance_n"],
+        max_chest_n=a["max_chest_n"],
+        max_armpit_n=a["max_armpit_n"],
+        settle_s=a["settle_s"],
+    )
+    for key in _APPROACH_KEYS:
+        if a[key] <= 0:
+            raise ConfigError(f"robot config: approach.{key} must be positive")
+    if limits.preload_tolerance_n >= limits.preload_n:
+        raise ConfigError("robot config: approach.preload_tolerance_n must be below preload_n")
+    if not limits.preload_n + limits.preload_tolerance_n < limits.max_chest_n <= ceilings.chest_n:
+        raise ConfigError(
+            "robot config: approach.max_chest_n must lie above preload_n + preload_tolerance_n "
+            "and at most the chest ceiling"
+        )
+    if limits.max_armpit_n > ceilings.armpit_n:
+        raise ConfigError("robot config: approach.max_armpit_n must be at most the armpit ceiling")
+    return limits
 
 
 def _lin(a: dict[str, float]) -> dict[str, float]:

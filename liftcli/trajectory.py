@@ -33,6 +33,9 @@ from liftcli.robotconfig import AXES, RobotConfig
 from liftcli.statics import ComfortForces, HolderPose, holder_pose_from_forces
 
 DEFAULT_RATE_HZ = 100.0
+# A transfer's direction: "lift" from the seat onto the saddle (C0 -> C4), "lower" the reverse
+# process, from the saddle back down to the seat or bed (C4 -> C0).
+DIRECTIONS = ("lift", "lower")
 DURATION_RANGE_S = (5.0, 600.0)
 RATE_RANGE_HZ = (1.0, 1000.0)
 
@@ -73,6 +76,7 @@ class Trajectory:
     duration_s: float
     knot_velocities: np.ndarray  # shape (5, 3)
     findings: tuple[Finding, ...]
+    direction: str = "lift"  # "lower": the keyframes run C4 -> C0 (see reversed_transfer)
 
     @property
     def knot_times_s(self) -> np.ndarray:
@@ -275,6 +279,40 @@ def limit_violations(traj: Trajectory, robot: RobotConfig) -> list[Violation]:
     return found
 
 
+def reversed_transfer(traj: Trajectory) -> Trajectory:
+    """The reverse process of a lift: the same keyframes, forces and compensations, played
+    backward in time (keyframe C_i at T - t_i), from the saddle back down to the seat.
+
+    The PCHIP knot rule is symmetric in time, so these knot velocities (the lift's, reversed
+    and negated) are also what the rule gives for the reversed knots: the lowering's path is
+    the lift's path exactly, travelled the other way, at rest at both ends. Its limits are
+    therefore the lift's: speed and acceleration magnitudes are mirrored."""
+    if traj.direction != "lift":
+        raise ValueError("only a lift is reversed")
+    keyframes = tuple(
+        Keyframe(
+            posture=k.posture,
+            t_s=traj.duration_s - k.t_s,
+            raw=k.raw,
+            compensation=k.compensation,
+            x_m=k.x_m,
+            y_m=k.y_m,
+            alpha_rad=k.alpha_rad,
+            sensitivity=k.sensitivity,
+        )
+        for k in reversed(traj.keyframes)
+    )
+    return Trajectory(
+        profile=traj.profile,
+        forces=tuple(reversed(traj.forces)),
+        keyframes=keyframes,
+        duration_s=traj.duration_s,
+        knot_velocities=-traj.knot_velocities[::-1].copy(),
+        findings=traj.findings,
+        direction="lower",
+    )
+
+
 def check_limits(traj: Trajectory, robot: RobotConfig) -> None:
     found = limit_violations(traj, robot)
     if found:
@@ -288,10 +326,14 @@ def generate(
     robot: RobotConfig,
     duration_s: float = PAPER_DURATION_S,
     rate_hz: float = DEFAULT_RATE_HZ,
+    *,
+    lower: bool = False,
 ) -> tuple[Trajectory, Samples]:
     """The whole ``trajectory generate`` job: build, check against the robot, sample."""
     check_timing(duration_s, rate_hz)
     traj = build_trajectory(profile, forces, robot, duration_s)
+    if lower:
+        traj = reversed_transfer(traj)
     check_limits(traj, robot)
     return traj, traj.sample(rate_hz)
 

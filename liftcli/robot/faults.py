@@ -11,9 +11,14 @@ kind               what happens from ``T_S`` on           VALUE (default)
                    to rest and ignores its setpoints
 ``io-error``       writing the recording fails, as on a   none
                    full disk (ENOSPC)
+``no-contact``     nobody in front of the holder: the     none
+                   approach's contact never comes
+``early-contact``  the person sits VALUE mm closer to     distance in mm (60)
+                   the robot than the plan expects
 =================  =====================================  ==========================
 
-``T_S`` is session time in seconds (default 0: from the start).
+``T_S`` is session time in seconds (default 0: from the start of the lift). The two approach
+faults are where the person sits, so they hold for the whole session and take no time.
 """
 
 from __future__ import annotations
@@ -25,10 +30,21 @@ from dataclasses import dataclass
 from liftcli.errors import InputError
 from liftcli.robotconfig import AXES
 
-FAULT_KINDS = ("chest-spike", "sensor-freeze", "axis-fault", "io-error")
+FAULT_KINDS = (
+    "chest-spike",
+    "sensor-freeze",
+    "axis-fault",
+    "io-error",
+    "no-contact",
+    "early-contact",
+)
 DEFAULT_CHEST_SPIKE_N = 400.0
+DEFAULT_EARLY_CONTACT_MM = 60.0
+NO_CONTACT_OFFSET_M = 1.0  # "nobody there": the chest a metre beyond any contact search
 DEFAULT_FAULT_AXIS = "y"
-ROBOT_FAULT_KINDS = ("chest-spike", "sensor-freeze", "axis-fault")  # io-error is the recorder's
+# io-error is the recorder's
+ROBOT_FAULT_KINDS = ("chest-spike", "sensor-freeze", "axis-fault", "no-contact", "early-contact")
+PLACE_FAULT_KINDS = ("no-contact", "early-contact")  # where the person sits: no time
 
 _SYNTAX = re.compile(r"^(?P<kind>[a-z-]+)(?::(?P<value>[^@]+))?(?:@(?P<t>.+))?$")
 
@@ -39,10 +55,13 @@ class Fault:
     t_s: float = 0.0
     force_n: float | None = None  # chest-spike
     axis: str | None = None  # axis-fault
+    offset_m: float | None = None  # early-contact: how much closer the person sits
 
     def spec(self) -> str:
         """Back to the ``KIND[:VALUE][@T_S]`` form (recorded in the metadata)."""
         value = ""
+        if self.kind in PLACE_FAULT_KINDS:
+            return self.kind + ("" if self.offset_m is None else f":{self.offset_m * 1000:g}")
         if self.force_n is not None:
             value = f":{self.force_n:g}"
         elif self.axis is not None:
@@ -70,6 +89,14 @@ def parse_fault(text: str) -> Fault:
     if kind == "chest-spike":
         force = DEFAULT_CHEST_SPIKE_N if value is None else _number(value, f"fault {text!r}: force")
         return Fault(kind, t_s, force_n=force)
+    if kind in PLACE_FAULT_KINDS:
+        if t_text is not None:
+            raise InputError(f"fault {text!r}: {kind} is where the person sits; it takes no @T_S")
+        if kind == "early-contact":
+            mm = DEFAULT_EARLY_CONTACT_MM if value is None else _number(value, f"fault {text!r}")
+            if not 0 < mm <= 500:
+                raise InputError(f"fault {text!r}: the distance must be 0-500 mm")
+            return Fault(kind, offset_m=mm / 1000.0)
     if kind == "axis-fault":
         axis = DEFAULT_FAULT_AXIS if value is None else value.strip()
         if axis not in AXES:
@@ -78,6 +105,16 @@ def parse_fault(text: str) -> Fault:
     if value is not None:
         raise InputError(f"fault {text!r}: {kind} takes no value")
     return Fault(kind, t_s)
+
+
+def chest_offset_m(faults: tuple[Fault, ...]) -> float:
+    """How much further than planned the person's chest sits, from the approach's faults."""
+    for f in faults:
+        if f.kind == "no-contact":
+            return NO_CONTACT_OFFSET_M
+        if f.kind == "early-contact" and f.offset_m is not None:
+            return -f.offset_m
+    return 0.0
 
 
 def parse_faults(texts: list[str] | tuple[str, ...]) -> tuple[Fault, ...]:

@@ -64,6 +64,11 @@ class RobotInfo:
     axes: tuple[AxisLimits, AxisLimits, AxisLimits]  # x, y, alpha, SI
     simulated: bool  # True: may run on a simulated clock (--speed max)
     sensors: frozenset[str] = frozenset(SENSORS)  # the force sensors the robot reports
+    # A fault the robot latched before this session (for example a watchdog stop that ended an
+    # earlier lift), in words; "" when none. The person may still be on the holder: the session
+    # neither tares nor moves until the operator's go clears it. A robot that reports FAULT in
+    # its first state sample is treated the same way.
+    latched_fault: str = ""
 
     def missing_sensors(self) -> tuple[str, ...]:
         """The sensors the monitor needs that this robot does not report, in SENSORS order."""

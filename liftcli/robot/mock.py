@@ -20,7 +20,12 @@ It behaves like the machine rather than echoing its commands:
   direction of motion with one deceleration time for all axes (so the path keeps its tangent),
   each axis within 90 % of its acceleration limit; position and velocity stay continuous. Then
   it holds, with ``FAULT`` latched until :meth:`enable`.
-* **Faults** (:mod:`liftcli.robot.faults`) switch on at their session time.
+* **Power-up** at the home pose of the robot configuration (``[home]``), not at the lift's
+  start: a session's approach brings the holder to the person. Before the lift (session time
+  below 0) the person is seated and the chest force is contact with the holder
+  (:meth:`liftcli.robot.person.PersonModel.seated_load`).
+* **Faults** (:mod:`liftcli.robot.faults`) switch on at their session time; ``no-contact`` and
+  ``early-contact`` move where the person sits.
 """
 
 from __future__ import annotations
@@ -31,7 +36,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from liftcli.errors import RobotStateError
-from liftcli.robot.faults import Fault
+from liftcli.robot.faults import Fault, chest_offset_m
 from liftcli.robot.interface import Flag, Robot, RobotInfo, RobotState, Setpoint
 from liftcli.robot.person import PersonModel
 from liftcli.robotconfig import AXES, AxisLimits, RobotConfig
@@ -148,14 +153,24 @@ class MockRobot(Robot):
         faults: tuple[Fault, ...] = (),
         config: MockConfig | None = None,
     ) -> None:
+        """``start``: where the holder is at power-up (default: the robot's home pose)."""
         self.robot_config = robot
-        self.person = person
         self.config = config or MockConfig()
         self._clock_s = clock_s
         self._faults = tuple(f for f in faults if f.kind != "io-error")
+        offset = chest_offset_m(self._faults)
+        if offset != person.chest_offset_m:
+            from liftcli.robot.person import PersonModel
+
+            person = PersonModel(
+                person.trajectory,
+                robot,
+                hand_support_scale=person.hand_support_scale,
+                chest_offset_m=offset,
+            )
+        self.person = person
         if start is None:
-            pos, _, _ = person.trajectory.evaluate(0.0)
-            start = (float(pos[0]), float(pos[1]), float(pos[2]))
+            start = robot.home.values()
         self._axes = [_Axis(robot.axis(name), p) for name, p in zip(AXES, start, strict=True)]
         # Per axis, when an axis-fault makes it stop following (inf: never).
         self._axis_fault_t = [
@@ -289,6 +304,13 @@ class MockRobot(Robot):
             # First contact, or the session clock was re-based at the start of the lift.
             self._sim_t = now
             return
+        if not self._flags & (_ENABLED | _STOPPING):
+            # Nothing moves while disabled (brakes): skip to now, however long it was.
+            for i, t_fault in enumerate(self._axis_fault_t):
+                if now >= t_fault:
+                    self._axes[i].braking = True
+            self._sim_t = now
+            return
         lag = self.config.lag_s
         while self._sim_t < now:
             dt = min(self.config.substep_s, now - self._sim_t)
@@ -322,10 +344,15 @@ class MockRobot(Robot):
         x, y, a = (axis.p for axis in self._axes)
         # The cushion's compression beyond its preload moves the chest along the holder
         # normal n = (sin a, cos a), away from the holder when the cushion relaxes.
+        # Its preload is the plan's start chest force (the person leaning on it at t = 0);
+        # before the lift the contact's own stiffness holds the cushion in (no shift).
         if self._cushion_n is None:
             first = self.person.load(t, x, y, a, self._angles)
-            self._cushion_n = self._cushion_ref_n = first.forces.chest_n
-        shift_m = -(self._cushion_n - self._cushion_ref_n) / c.cushion_stiffness_n_m
+            self._cushion_n = first.forces.chest_n
+            self._cushion_ref_n = self.person.start_forces.chest_n
+        shift_m = 0.0
+        if t >= 0.0:
+            shift_m = -(self._cushion_n - self._cushion_ref_n) / c.cushion_stiffness_n_m
         load = self.person.load(
             t, x + shift_m * math.sin(a), y + shift_m * math.cos(a), a, self._angles
         )

@@ -24,6 +24,17 @@ Where the legs cannot reach the pose (the hip beyond the legs' length, a straigh
 forward statics has no solution; the person then hangs from the holder with the feet unloaded
 (foot forces 0, chest and armpit carrying the rest) and :attr:`LoadSample.feasible` is False,
 which the robot reports as ``POSE_INFEASIBLE`` for the safety monitor.
+
+**Before the lift** (session time t < 0: the approach, ``docs/sessions.md``) the person sits on
+the seat, upright, and the holder is not yet carrying any of them: no force on any sensor while
+the holder is away from the chest (the feet's resting weight on the pedal is in the tare). The
+chest's surface lies in front of the lift's start pose along x by ``preload / stiffness``; a
+holder within :data:`CONTACT_WINDOW_M` (y) and :data:`CONTACT_WINDOW_RAD` (alpha) of the start
+pose that goes past it pushes with ``CONTACT_STIFFNESS_N_M`` times the penetration (chest and
+foam together), so the approach's preload is met at the start pose itself. The armpit and foot
+sensors see the same share of the start posture's forces as the chest force is of its own. At
+t = 0 the person leans onto the holder as the lift begins and the forces are the forward
+statics of the start pose: the plan's C0 forces (for a lowering, C4's).
 """
 
 from __future__ import annotations
@@ -47,6 +58,9 @@ from liftcli.statics import (
 from liftcli.trajectory import Trajectory, pchip_knot_velocities
 
 _MIN_RAW_M = 1e-3  # below this a raw coordinate cannot carry a ratio; fall back to Table 2/3
+CONTACT_STIFFNESS_N_M = 1500.0  # a seated chest and the holder's foam, pushed together
+CONTACT_WINDOW_M = 0.06  # the holder meets the chest only this close to the start pose in y
+CONTACT_WINDOW_RAD = math.radians(15.0)  # ... and in alpha
 
 
 class ScalarHermite:
@@ -128,10 +142,18 @@ class PersonModel:
     """One care-receiver along one planned lift (the trajectory fixes the compensation)."""
 
     def __init__(
-        self, trajectory: Trajectory, robot: RobotConfig, *, hand_support_scale: float = 1.0
+        self,
+        trajectory: Trajectory,
+        robot: RobotConfig,
+        *,
+        hand_support_scale: float = 1.0,
+        chest_offset_m: float = 0.0,
     ) -> None:
+        """``chest_offset_m``: how much further from the robot than the plan expects the
+        person sits (negative: closer), for the approach's faults."""
         self.trajectory = trajectory
         self.robot = robot
+        self.hand_support_scale = hand_support_scale
         profile = trajectory.profile
         self.body = Body(profile.height_m, profile.weight_kg)
         t_knots = trajectory.knot_times_s
@@ -151,6 +173,27 @@ class PersonModel:
         self._chest = ScalarHermite(t_knots, chest, pchip_knot_velocities(t_knots, chest))
         first = trajectory.keyframes[0].raw
         self.start_angles = (first.calf_rad, first.thigh_rad)
+        start = self.planned.position(0.0)
+        self.start_pose = (start[0], start[1], start[2])
+        self.start_forces = trajectory.forces[0]
+        preload = robot.approach.preload_n
+        self.chest_offset_m = chest_offset_m
+        self.chest_surface_x_m = start[0] - preload / CONTACT_STIFFNESS_N_M + chest_offset_m
+
+    def seated_load(self, x_m: float, y_m: float, alpha_rad: float) -> LoadSample:
+        """The forces before the lift: nothing until the holder reaches the chest, then a
+        contact force rising with the penetration (see the module's docstring)."""
+        x0, y0, a0 = self.start_pose
+        depth = x_m - self.chest_surface_x_m
+        if depth <= 0.0 or abs(y_m - y0) > CONTACT_WINDOW_M or abs(alpha_rad - a0) > (
+            CONTACT_WINDOW_RAD
+        ):
+            return LoadSample(ComfortForces(0.0, 0.0, 0.0, 0.0), *self.start_angles, True)
+        chest = CONTACT_STIFFNESS_N_M * depth
+        f0 = self.start_forces
+        share = chest / f0.chest_n if f0.chest_n > 0 else 0.0
+        forces = ComfortForces(chest, share * f0.armpit_n, share * f0.foot_x_n, share * f0.foot_y_n)
+        return LoadSample(forces, *self.start_angles, True)
 
     @property
     def duration_s(self) -> float:
@@ -203,8 +246,11 @@ class PersonModel:
     ) -> LoadSample:
         """Forces on the person with the holder joint at (x, y, alpha) in robot coordinates.
 
-        ``angles`` (calf, thigh) picks the knee branch: pass the previous sample's.
+        ``angles`` (calf, thigh) picks the knee branch: pass the previous sample's. Before the
+        lift (``t_s < 0``) the person is seated: :meth:`seated_load`.
         """
+        if t_s < 0.0:
+            return self.seated_load(x_m, y_m, alpha_rad)
         xc, yc, ac = self.uncompensate(t_s, x_m, y_m, alpha_rad)
         hands = self.hand_support_n(t_s)
         pose = HolderPose(xc, yc, ac, angles[0], angles[1])

@@ -17,6 +17,10 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 SPIN_MARGIN_NS = 2_000_000
+# Before start() session time runs from -PRESTART_NS: the pre-flight (handshake, tare) happens
+# at negative session time, before the approach and the lift, as every robot sees it. Within
+# the link's +-2147 s of t_us.
+PRESTART_NS = 600_000_000_000
 RT_PRIORITY = 10  # low among real-time priorities: above every normal process, below the kernel's
 
 
@@ -24,7 +28,7 @@ class RealtimeClock:
     simulated = False
 
     def __init__(self) -> None:
-        self._origin_ns = time.perf_counter_ns()
+        self._origin_ns = time.perf_counter_ns() + PRESTART_NS
 
     def start(self, lead_ns: int = 0) -> int:
         """Session time zero is ``lead_ns`` from now (so the first deadline is not already
@@ -53,7 +57,7 @@ class SimulatedClock:
     simulated = True
 
     def __init__(self) -> None:
-        self._t_ns = 0
+        self._t_ns = -PRESTART_NS
 
     def start(self, lead_ns: int = 0) -> int:
         self._t_ns = -lead_ns

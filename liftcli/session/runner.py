@@ -1,4 +1,11 @@
-"""``liftcli session run``: plan, pre-flight, a fixed-rate control loop, the stop, the record.
+"""``liftcli session run``: plan, pre-flight, the approach, the operator's go, a fixed-rate
+control loop, the stop, the record.
+
+A session has up to three phases on one session clock: the **approach** (negative session time:
+the holder from where the robot reports it to the lift's start pose and into contact with the
+chest, :mod:`liftcli.session.approach`), the **operator's go** (on a real robot), and the
+**lift** (or the lowering, ``--lower``) from session time zero. The approach and the lift run
+the same cycle, each with its own monitor limits.
 
 One cycle, at session time t_k = k / rate:
 
@@ -34,7 +41,8 @@ from liftcli import __version__
 from liftcli.compensation import PAPER_DURATION_S
 from liftcli.errors import InputError, LiftError, PreflightError, RecordingError
 from liftcli.robot.faults import Fault, parse_faults
-from liftcli.robot.interface import Flag, Robot, RobotInfo, RobotState
+from liftcli.robot.interface import Flag, Robot, RobotInfo, RobotState, Setpoint
+from liftcli.session.approach import ApproachPath, plan_approach, recentre_s
 from liftcli.session.clock import (
     RealtimeClock,
     SimulatedClock,
@@ -42,7 +50,7 @@ from liftcli.session.clock import (
     realtime_priority,
 )
 from liftcli.session.controller import CONTROL_MODES, Controller
-from liftcli.session.safety import SafetyLimits, SafetyMonitor, Trip
+from liftcli.session.safety import NEGATIVE_TOLERANCE_N, SafetyLimits, SafetyMonitor, Trip
 from liftcli.trajectory import DEFAULT_RATE_HZ
 
 if TYPE_CHECKING:
@@ -63,6 +71,21 @@ PHASES = (
     "falling (C2-C3)",
     "putting on the saddle (C3-C4)",
 )
+LOWER_PHASES = (  # the reverse process: the same moments, the other way
+    "lifting off the saddle (C4-C3)",
+    "rising (C3-C2)",
+    "lowering (C2-C1)",
+    "putting down on the seat (C1-C0)",
+)
+APPROACH_PHASES = {
+    "retract": "approach: backing off from the chest",
+    "move": "approach: to the chest",
+    "search": "approach: contact search",
+    "contact": "approach: in contact",
+}
+CONTACT_SAMPLES = 3  # fresh samples in a row at the preload: contact (one spike is not)
+LEAN_IN_S = 0.5  # the lift's chest floor is armed once reached, or this long after t = 0
+APPROACH_MARGIN_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -86,6 +109,63 @@ class SessionRequest:
     seed: int = 0
     chest_limit_n: float | None = None
     armpit_limit_n: float | None = None
+    lower: bool = False  # the reverse transfer: from the saddle back down to the seat
+    assume_go: bool = False  # --yes: the operator's go is given in advance (scripted runs)
+
+    @property
+    def direction(self) -> str:
+        return "lower" if self.lower else "lift"
+
+
+@dataclass(frozen=True)
+class GoQuestion:
+    """What the operator is asked, for the CLI to show. ``kind``: ``"lift"`` (the go before the
+    lift, after the approach) or ``"clear-fault"`` (the robot reports a fault latched by an
+    earlier lift: the person may still be on the holder)."""
+
+    kind: str
+    profile_id: str
+    height_mm: float
+    weight_kg: float
+    direction: str
+    duration_s: float
+    verdict: str
+    limits: SafetyLimits
+    contact_chest_n: float | None = None
+    fault: str = ""
+
+
+Confirm = Callable[[GoQuestion], bool]
+
+
+@dataclass(frozen=True)
+class ApproachReport:
+    """How the approach went: its time, and the contact it ended with (None: it did not)."""
+
+    from_pose: tuple[float, float, float]
+    duration_s: float  # from its start to the end of the contact's settling
+    contact_chest_n: float | None
+    contact_error_m: float | None  # where contact came, in x, from the lift's start pose
+    peak_chest_n: float
+    outcome: str  # "contact" or the trip code
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "outcome": self.outcome,
+            "from_mm_deg": [
+                round(self.from_pose[0] * 1000, 1),
+                round(self.from_pose[1] * 1000, 1),
+                round(math.degrees(self.from_pose[2]), 2),
+            ],
+            "duration_s": round(self.duration_s, 3),
+            "contact_chest_n": None
+            if self.contact_chest_n is None
+            else round(self.contact_chest_n, 2),
+            "contact_error_mm": None
+            if self.contact_error_m is None
+            else round(self.contact_error_m * 1000, 2),
+            "peak_chest_n": round(self.peak_chest_n, 2),
+        }
 
 
 @dataclass(frozen=True)
@@ -128,7 +208,7 @@ class LoopStats:
 
 @dataclass(frozen=True)
 class SessionResult:
-    outcome: str  # "completed" or "protective-stop"
+    outcome: str  # "completed", "protective-stop" or "go-refused"
     reason_code: str
     reason: str
     stopped_at_s: float | None
@@ -141,15 +221,46 @@ class SessionResult:
     profile_id: str
     duration_s: float
     warnings: tuple[str, ...]
+    direction: str = "lift"
+    phase: str = "lift"  # where it ended: "approach", "go" or "lift"
+    approach: ApproachReport | None = None
+    go: str = ""  # "given", "refused", "given in advance (--yes)", "not asked (simulated robot)"
+
+    def to_dict(self) -> dict[str, Any]:
+        """The result as data (``session run --json``): stable keys, SI units in the names."""
+        s = self.stats
+        return {
+            "outcome": self.outcome,
+            "reason_code": self.reason_code,
+            "reason": self.reason,
+            "phase": self.phase,
+            "stopped_at_s": self.stopped_at_s,
+            "profile_id": self.profile_id,
+            "direction": self.direction,
+            "duration_s": self.duration_s,
+            "path": str(self.path),
+            "recording_ok": self.recording_ok,
+            "recording_problem": self.recording_problem,
+            "recording_rebuilt": self.recording_rebuilt,
+            "messages": self.messages,
+            "approach": None if self.approach is None else self.approach.to_dict(),
+            "go": self.go,
+            "loop": dataclasses.asdict(s),
+            "warnings": list(self.warnings),
+        }
 
     @property
     def stop_message(self) -> str:
-        where = "" if self.stopped_at_s is None else f" at t = {self.stopped_at_s:.2f} s"
         rec = f"recorded to {self.path}"
         if self.recording_rebuilt:
             rec = f"recording rebuilt at {self.path}"
         if not self.recording_ok:
             rec = self.recording_problem
+        if self.outcome == "go-refused":
+            return f"{self.reason}; {rec}"
+        where = "" if self.stopped_at_s is None else f" at t = {self.stopped_at_s:.2f} s"
+        if self.phase == "approach":
+            where += " during the approach"
         return f"protective stop{where}: {self.reason}; {rec}"
 
 
@@ -307,8 +418,11 @@ def _judge(req: SessionRequest, plan: Plan) -> tuple[SafetyLimits, list[str]]:
     return verdict.limits.for_rate(req.rate_hz), warnings
 
 
-def _preflight(robot: Robot, plan: Any, req: SessionRequest, limits: SafetyLimits) -> RobotInfo:
-    """Before any motion: handshake, limits, tare, start pose. Raises PreflightError."""
+def _preflight(
+    robot: Robot, plan: Any, req: SessionRequest, limits: SafetyLimits, ask: Confirm
+) -> tuple[RobotInfo, RobotState]:
+    """Before any motion: handshake, limits, a fault latched by an earlier lift, tare.
+    Raises PreflightError. Returns the handshake and the state the approach starts from."""
     from liftcli.trajectory import limit_violations
 
     info = robot.connect()
@@ -325,22 +439,48 @@ def _preflight(robot: Robot, plan: Any, req: SessionRequest, limits: SafetyLimit
     found = limit_violations(plan.trajectory, reported)
     if found:
         raise PreflightError(f"the robot reports tighter limits: {found[0].message()}")
+    state = robot.read_state()
+    if info.latched_fault or state.has(Flag.FAULT):
+        _clear_latched_fault(robot, plan, req, limits, info, ask)
+    # Tare only here: at power-up or home, before the approach's contact, with no fault latched
+    # by an earlier lift (or the operator's word that no one is on the holder): a tare under
+    # load would blind the force monitor by that load.
     robot.tare()
     state = robot.read_state()
     if not state.has(Flag.TARED):
         raise PreflightError("the force sensors are not tared")
-    start, _, _ = plan.trajectory.evaluate(0.0)
-    for name, measured, wanted, tol, unit, scale in (
-        ("x", state.x_m, start[0], limits.tracking_m, "mm", 1000.0),
-        ("y", state.y_m, start[1], limits.tracking_m, "mm", 1000.0),
-        ("alpha", state.alpha_rad, start[2], limits.tracking_rad, "deg", 180 / math.pi),
-    ):
-        if abs(measured - wanted) > tol:
-            raise PreflightError(
-                f"the holder is {abs(measured - wanted) * scale:.1f} {unit} from the lift's start "
-                f"pose in {name} (tolerance {tol * scale:.1f} {unit}); move it there first"
-            )
-    return info
+    return info, state
+
+
+def _clear_latched_fault(
+    robot: Robot, plan: Any, req: SessionRequest, limits: SafetyLimits, info: RobotInfo, ask: Confirm
+) -> None:
+    """A fault latched before this session (an aborted lift): the person may still be on the
+    holder, so nothing is tared or moved until the operator says the holder is clear."""
+    what = info.latched_fault or "a latched fault"
+    question = GoQuestion(
+        "clear-fault",
+        plan.profile.id,
+        plan.profile.height_mm,
+        plan.profile.weight_kg,
+        req.direction,
+        plan.trajectory.duration_s,
+        plan.verdict.summary(),
+        limits,
+        fault=what,
+    )
+    if req.assume_go or not ask(question):
+        raise PreflightError(
+            f"the robot reports a fault latched by an earlier lift ({what}); the person may "
+            "still be on the holder: nothing was tared or moved. Check that no one is on the "
+            "holder and clear it with the operator's go (an interactive session; --yes never "
+            "clears a fault)"
+        )
+    try:
+        robot.enable()  # the only way out of a latched fault; no setpoint follows
+        robot.disable()
+    except LiftError as exc:
+        raise PreflightError(f"the robot would not clear its fault: {exc}") from None
 
 
 def _start_metadata(
@@ -408,16 +548,69 @@ def _start_metadata(
         "faults": json.dumps([f.spec() for f in faults]),
         "safety_limits": json.dumps(limits.to_dict()),
         "seed": str(req.seed),
+        "direction": req.direction,
+        "approach": json.dumps(
+            {
+                "start_pose_mm_deg": _mm_deg(traj.evaluate(0.0)[0]),
+                "home_mm_deg": _mm_deg(plan.robot.home.values()),
+                "limits": plan.robot.to_dict()["approach"],
+            }
+        ),
+        "go": _go_policy(req),
     }
 
 
-def _phase(t_s: float, knots: list[float]) -> str:
+def _mm_deg(pose: Any) -> list[float]:
+    return [
+        round(float(pose[0]) * 1000, 2),
+        round(float(pose[1]) * 1000, 2),
+        round(math.degrees(float(pose[2])), 3),
+    ]
+
+
+def _go_policy(req: SessionRequest) -> str:
+    from liftcli.robot.factory import SIMULATED_KINDS
+
+    if req.robot_kind in SIMULATED_KINDS:
+        return "not asked (simulated robot)"
+    return "given in advance (--yes)" if req.assume_go else "asked after the approach"
+
+
+def _phase(t_s: float, knots: list[float], direction: str = "lift") -> str:
+    names = LOWER_PHASES if direction == "lower" else PHASES
     if t_s >= knots[-1]:
-        return "settling at the end of the lift"
+        return "settling at the end of the " + ("lowering" if direction == "lower" else "lift")
     for i in range(len(knots) - 1):
         if t_s < knots[i + 1]:
-            return PHASES[min(i, len(PHASES) - 1)]
-    return PHASES[-1]
+            return names[min(i, len(names) - 1)]
+    return names[-1]
+
+
+def _contact_problem(
+    state: RobotState,
+    start: tuple[float, float, float],
+    ap: Any,
+    tracking_m: float,
+    tracking_rad: float,
+) -> str | None:
+    """Why the settled contact is not the one the lift needs, or None."""
+    if abs(state.chest_n - ap.preload_n) > ap.preload_tolerance_n:
+        return (
+            f"the contact settled at a chest force of {state.chest_n:.1f} N, outside the preload "
+            f"{ap.preload_n:g} ± {ap.preload_tolerance_n:g} N"
+        )
+    for name, measured, wanted, tol, unit, scale in (
+        ("x", state.x_m, start[0], tracking_m, "mm", 1000.0),
+        ("y", state.y_m, start[1], tracking_m, "mm", 1000.0),
+        ("alpha", state.alpha_rad, start[2], tracking_rad, "deg", 180 / math.pi),
+    ):
+        if abs(measured - wanted) > tol:
+            return (
+                f"contact came {abs(measured - wanted) * scale:.1f} {unit} from the lift's start "
+                f"pose in {name} (tolerance {tol * scale:.1f} {unit}): the person does not sit "
+                "where the plan expects"
+            )
+    return None
 
 
 def _stats(
@@ -445,16 +638,29 @@ def run_session(
     observer: Observer | None = None,
     *,
     on_robot: Callable[[Robot], None] | None = None,
+    confirm: Confirm | None = None,
 ) -> SessionResult:
     """The whole ``session run`` job. Bad input and failed pre-flight raise before any motion
-    (nothing recorded); once the robot may move, the outcome is returned, never raised."""
+    (nothing recorded); once the robot may move, the outcome is returned, never raised.
+
+    ``confirm`` asks the operator (:class:`GoQuestion`; True: go). A real robot's lift needs it
+    or ``req.assume_go`` (``--yes``); the simulated robot asks no one."""
     from liftcli.pipeline import plan_request
     from liftcli.recording.writer import SessionRecorder
     from liftcli.robot.factory import RobotRequest, make_robot
 
     obs: Observer = _GuardedObserver(observer) if observer else _NullObserver()
     faults = _check_request(req)
-    plan = plan_request(req, rate_hz=req.rate_hz)
+    from liftcli.robot.factory import SIMULATED_KINDS
+
+    needs_go = req.robot_kind not in SIMULATED_KINDS and not req.assume_go
+    if needs_go and confirm is None:
+        raise InputError(
+            f"a lift on the {req.robot_kind} robot needs the operator's go after the approach: "
+            "run it from a terminal, or give the go in advance with --yes"
+        )
+    ask: Confirm = confirm or (lambda question: False)
+    plan = plan_request(req, rate_hz=req.rate_hz, lower=req.lower)
     limits, warnings = _judge(req, plan)
     clock: RealtimeClock | SimulatedClock = (
         SimulatedClock() if req.speed == "max" else RealtimeClock()
@@ -466,12 +672,13 @@ def run_session(
     try:
         if on_robot is not None:
             on_robot(robot)
-        info = _preflight(robot, plan, req, limits)
+        info, state = _preflight(robot, plan, req, limits, ask)
         started = datetime.now(UTC)
         session_id = secrets.token_hex(4)
         recorder = SessionRecorder(session_path(req, started, session_id))
         metadata = _start_metadata(req, plan, info, limits, faults, session_id, started)
         loop = _Loop(req, plan, robot, recorder, clock, limits, faults, obs)
+        loop.prepare_approach(info, state, ask if needs_go else None)
     except BaseException:
         if recorder is not None:
             recorder.discard()
@@ -505,7 +712,6 @@ class _Loop:
         self.obs: Observer = observer
         self.person = PersonModel(plan.trajectory, plan.robot)
         self.controller = Controller(self.person, req.control)
-        self.monitor = SafetyMonitor(limits)
         self.period_ns = round(1e9 / req.rate_hz)
         self.duration_s = plan.trajectory.duration_s
         self.n_lift = round(self.duration_s * req.rate_hz) + 1
@@ -520,11 +726,44 @@ class _Loop:
         self.last_display = -math.inf
         self.display_failed = False
         self.phase = ""
+        self.direction = plan.trajectory.direction
+        # The lift's chest floor waits for the person to lean on (LEAN_IN_S): at t = 0 the
+        # chest force rises from the approach's small preload to the start posture's.
+        self.lift_limits = dataclasses.replace(limits, floor_arm_s=LEAN_IN_S)
+        self.monitor = SafetyMonitor(self.lift_limits)
+        ap = plan.robot.approach
+        self.approach_limits = dataclasses.replace(
+            limits,
+            chest_n=ap.max_chest_n,
+            armpit_n=ap.max_armpit_n,
+            chest_floor_n=-NEGATIVE_TOLERANCE_N,  # no contact yet: the readings check rules
+            floor_arm_s=0.0,
+        )
+        self.path: ApproachPath | None = None
+        self.from_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self.ask: Confirm | None = None
+        self.n_approach = 0
+        self.approach_report: ApproachReport | None = None
+        self.go = _go_policy(req)
+        self.ended_in = "approach"
+        self.last_sp: Setpoint | None = None
         worst = max(
             a.max_speed / (0.9 * a.max_accel)
             for a in (plan.robot.x, plan.robot.y, plan.robot.alpha)
         )
         self.stop_bound_s = worst + STOP_MARGIN_S
+
+    def prepare_approach(self, info: RobotInfo, state: RobotState, ask: Confirm | None) -> None:
+        """The approach's path from where the robot reports the holder, and its time budget:
+        the approach runs at negative session time and the lift starts at zero."""
+        self.from_pose = state.position()
+        start, _, _ = self.plan.trajectory.evaluate(0.0)
+        start_pose = (float(start[0]), float(start[1]), float(start[2]))
+        ap = self.plan.robot.approach
+        self.path = plan_approach(self.from_pose, start_pose, ap, info.axes)
+        budget_s = self.path.duration_s + ap.settle_s + recentre_s(ap) + APPROACH_MARGIN_S
+        self.n_approach = math.ceil(budget_s * self.req.rate_hz)
+        self.ask = ask
 
     # -- helpers ------------------------------------------------------------------------
 
@@ -600,6 +839,7 @@ class _Loop:
     def run(self, metadata: dict[str, str], warnings: list[str]) -> SessionResult:
         trip: Trip | None = None
         stopped_at: float | None = None
+        go_refused: str | None = None
         realtime = not self.clock.simulated
         gc_was_enabled = gc.isenabled()
         # Scheduling and the memory lock first: locking the pages takes a moment, which must
@@ -623,31 +863,44 @@ class _Loop:
         try:
             with stack:
                 self.controller.step(0.0, None)  # first-use costs before the clock starts
-                # Session time zero one period from now: the first deadline is not late.
-                self.clock.start(self.period_ns)
-                wall_ns = time.time_ns() + (self.period_ns if realtime else 0)
+                # The approach from one period from now, the lift at session time zero.
+                lead_ns = (self.n_approach + 1) * self.period_ns
+                self.clock.start(lead_ns)
+                self.k = -self.n_approach
+                wall_ns = time.time_ns() + (lead_ns if realtime else 0)
                 self.rec.begin(wall_ns, {**metadata, "scheduler": policy, "memory_lock": memory})
+                t0 = self.k * self.period_ns
                 for w in warnings:
-                    self.event(0, "warning", w)
+                    self.event(t0, "warning", w)
+                what = "lowering" if self.direction == "lower" else "lift"
                 self.event(
-                    0,
+                    t0,
                     "info",
                     f"start: profile {self.plan.profile.id}, "
-                    f"{self.duration_s:g} s lift at {self.req.rate_hz:g} Hz, "
+                    f"{self.duration_s:g} s {what} at {self.req.rate_hz:g} Hz, "
                     f"{self.req.control} control, {self.req.speed} speed",
                 )
                 if realtime:
                     gc.disable()  # a collection in the loop costs milliseconds of jitter
+                refused: str | None = None
                 try:
-                    trip = self._lift(abort)
+                    trip = self._approach(abort)
+                    if trip is None and self.ask is not None:
+                        self.ended_in = "go"
+                        refused, trip = self._go(abort)
+                    if trip is None and refused is None:
+                        self.ended_in = "lift"
+                        trip = self._lift(abort)
                 finally:
                     if gc_was_enabled:
                         gc.enable()
-                if trip is not None:
+                if refused is not None:
+                    go_refused = refused
+                elif trip is not None:
                     stopped_at = self.k * self.period_ns * 1e-9
                     self._stop(trip)
                 else:
-                    self.event(self.k * self.period_ns, "info", "lift complete")
+                    self.event(self.k * self.period_ns, "info", f"{what} complete")
         except BaseException as exc:
             # A bug or an interrupt we could not turn into a flag: stop the robot anyway.
             self._emergency(f"{type(exc).__name__}: {exc}")
@@ -666,12 +919,23 @@ class _Loop:
             self.overruns,
             "simulated" if self.clock.simulated else "realtime",
         )
-        outcome = "protective-stop" if trip else "completed"
+        done = "lowering complete" if self.direction == "lower" else "lift complete"
+        if go_refused is not None:
+            outcome, code, reason = "go-refused", "go-refused", go_refused
+        elif trip is not None:
+            outcome, code, reason = "protective-stop", trip.code, trip.message
+        else:
+            outcome, code, reason = "completed", "", done
         end = {
             "outcome": outcome,
-            "reason_code": trip.code if trip else "",
-            "reason": trip.message if trip else "lift complete",
+            "reason_code": code,
+            "reason": reason,
             "stopped_at_s": "" if stopped_at is None else f"{stopped_at:.3f}",
+            "ended_in": self.ended_in,
+            "go": self.go,
+            "approach": json.dumps(
+                self.approach_report.to_dict() if self.approach_report else None
+            ),
             **stats.to_metadata(),
             **self.robot.session_metadata(),
         }
@@ -680,14 +944,14 @@ class _Loop:
         t_end = self.k * self.period_ns
         self.event(
             t_end,
-            "error" if trip else "info",
-            f"end: {outcome}" + (f" ({trip.message})" if trip else ""),
+            "info" if outcome == "completed" else "error",
+            f"end: {outcome}" + ("" if outcome == "completed" else f" ({reason})"),
         )
         report = self.rec.finish(end)
         return SessionResult(
             outcome=outcome,
-            reason_code=trip.code if trip else "",
-            reason=trip.message if trip else "lift complete",
+            reason_code=code,
+            reason=reason,
             stopped_at_s=stopped_at,
             path=report.path,
             recording_ok=report.ok,
@@ -698,10 +962,220 @@ class _Loop:
             profile_id=self.plan.profile.id,
             duration_s=self.duration_s,
             warnings=tuple(warnings),
+            direction=self.direction,
+            phase=self.ended_in,
+            approach=self.approach_report,
+            go=self.go,
         )
 
+    def _approach(self, abort: _Abort) -> Trip | None:
+        """From where the holder is to the start pose, into contact: the path's legs, then a
+        hold at the contact while it settles, then back to the start pose at contact speed.
+        Monitored with the approach's own limits. On the simulated robot (or with the go given
+        in advance) it holds at the start pose until session time zero; with a go to ask, it
+        ends as soon as the contact is verified."""
+        path = self.path
+        assert path is not None  # prepare_approach
+        ap = self.plan.robot.approach
+        monitor = SafetyMonitor(self.approach_limits)
+        prev_start: int | None = None
+        t_begin_ns = self.k * self.period_ns
+        streak = 0
+        contact_ns: int | None = None
+        done_ns: int | None = None
+        hold: list[float] = []
+        peak = 0.0
+        contact_n: float | None = None
+        error_m: float | None = None
+        start = path.start_pose
+        last_sp: Setpoint | None = None
+        last_seq: int | None = None
+        tracking_m = self.limits.tracking_m
+        tracking_rad = self.limits.tracking_rad
+        self.limits = self.approach_limits  # for the display
+
+        def report(outcome: str, t_ns: int) -> None:
+            self.approach_report = ApproachReport(
+                self.from_pose, (t_ns - t_begin_ns) * 1e-9, contact_n, error_m, peak, outcome
+            )
+
+        def tripped(trip: Trip, t_ns: int) -> Trip:
+            if trip.code in ("chest-force", "armpit-force"):
+                trip = Trip("approach-force", f"excessive force during the approach: {trip.message}")
+            elif not trip.code.startswith("approach-"):
+                trip = Trip(trip.code, f"during the approach: {trip.message}")
+            report(trip.code, t_ns)
+            return trip
+
+        while self.k < 0:
+            t_ns = self.k * self.period_ns
+            prev_start = self._wait(t_ns, prev_start)
+            work_start = time.perf_counter_ns()
+            t_s = t_ns * 1e-9
+            rel_s = (t_ns - t_begin_ns) * 1e-9
+            try:
+                state = self._read(t_ns)
+            except LiftError as exc:
+                return tripped(Trip("robot-error", f"the robot stopped answering: {exc}"), t_ns)
+            fresh = state.seq != last_seq
+            last_seq = state.seq
+            trip = monitor.check(
+                state,
+                last_sp,
+                abort=abort.reason,
+                io_error=self.rec.failure,
+                now_s=self.clock.now_ns() * 1e-9,
+            )
+            for w in monitor.warnings:
+                self.event(t_ns, "warning", w)
+            if trip is not None:
+                return tripped(trip, t_ns)
+            peak = max(peak, state.chest_n)
+            if contact_ns is None:
+                pos, vel, leg = path.at(rel_s)
+                label = APPROACH_PHASES[leg.kind]
+                if leg.kind != "search" and state.chest_n > ap.preload_n + ap.preload_tolerance_n:
+                    return tripped(
+                        Trip(
+                            "approach-early-contact",
+                            f"the chest force reached {state.chest_n:.1f} N before the contact "
+                            f"search, {abs(state.x_m - start[0]) * 1000:.0f} mm before the "
+                            "lift's start pose: the person sits closer to the robot than the "
+                            "plan expects",
+                        ),
+                        t_ns,
+                    )
+                if fresh:
+                    at_preload = leg.kind == "search" and state.chest_n >= ap.preload_n
+                    streak = streak + 1 if at_preload else 0
+                if streak >= CONTACT_SAMPLES:
+                    contact_ns = t_ns
+                    hold = list(last_sp.position() if last_sp else pos)
+                    pos, vel = (hold[0], hold[1], hold[2]), (0.0, 0.0, 0.0)
+                    label = APPROACH_PHASES["contact"]
+                    self.event(
+                        t_ns,
+                        "info",
+                        f"contact: chest {state.chest_n:.1f} N, "
+                        f"{(state.x_m - start[0]) * 1000:+.1f} mm from the start pose in x, "
+                        f"{rel_s:.2f} s into the approach",
+                    )
+                elif rel_s >= path.duration_s:
+                    return tripped(
+                        Trip(
+                            "approach-no-contact",
+                            f"contact never came: the holder went "
+                            f"{ap.overtravel_m * 1000:.0f} mm past the lift's start pose and "
+                            f"the chest force stayed at {state.chest_n:.1f} N (preload "
+                            f"{ap.preload_n:g} N); is the person seated in front of the robot?",
+                        ),
+                        t_ns,
+                    )
+            else:
+                label = APPROACH_PHASES["contact"]
+                vel = (0.0, 0.0, 0.0)
+                if done_ns is None and (t_ns - contact_ns) * 1e-9 >= ap.settle_s - 1e-9:
+                    bad = _contact_problem(state, start, ap, tracking_m, tracking_rad)
+                    contact_n = state.chest_n
+                    error_m = state.x_m - start[0]
+                    if bad is not None:
+                        return tripped(Trip("approach-contact", bad), t_ns)
+                    done_ns = t_ns
+                    report("contact", t_ns)
+                    self.event(
+                        t_ns,
+                        "info",
+                        f"approach done in {(t_ns - t_begin_ns) * 1e-9:.2f} s: chest "
+                        f"{state.chest_n:.1f} N (preload {ap.preload_n:g} "
+                        f"± {ap.preload_tolerance_n:g} N)",
+                    )
+                if done_ns is not None:
+                    # Back to the start pose at contact speed: the lift's first setpoint.
+                    step = ap.contact_speed_m_s * self.period_ns * 1e-9
+                    gap = start[0] - hold[0]
+                    move = max(-step, min(step, gap))
+                    hold = [hold[0] + move, start[1], start[2]]
+                    vel = (move / (self.period_ns * 1e-9), 0.0, 0.0)
+                    if move == gap and self.ask is not None and vel[0] == 0.0:
+                        break  # at the start pose: the go is next
+                pos = (hold[0], hold[1], hold[2])
+            if label != self.phase:
+                self.phase = label
+                self.event(t_ns, "info", f"phase: {label}")
+            sp = Setpoint(t_s, *pos, *vel)
+            try:
+                self.robot.command(sp)
+            except LiftError as exc:
+                return tripped(Trip("robot-error", f"the robot refused a setpoint: {exc}"), t_ns)
+            self.rec.setpoint(t_ns, sp, 0.0, 0.0)
+            last_sp = sp
+            self.rec.maybe_flush(t_ns)
+            next_deadline = t_ns + self.period_ns
+            self._show(t_s, state, None, False, next_deadline)
+            self.work.append(time.perf_counter_ns() - work_start)
+            self._next_slot(next_deadline)
+        self.limits = self.lift_limits
+        self.last_sp = last_sp
+        if done_ns is None:  # the budget covers the whole path: only a late loop gets here
+            return tripped(
+                Trip("approach-no-contact", "the approach did not settle in contact in time"),
+                self.k * self.period_ns,
+            )
+        return None
+
+    def _go(self, abort: _Abort) -> tuple[str | None, Trip | None]:
+        """The operator's go, with the holder at the chest and the robot disabled (its brakes
+        hold; no watchdog runs while a person reads the question). Refused: the reason, and
+        nothing more moves. Given: the session clock restarts so the lift begins at zero."""
+        assert self.ask is not None
+        t_ns = self.k * self.period_ns
+        self.event(t_ns, "info", "waiting for the operator's go")
+        self.rec.flush(t_ns)
+        try:
+            self.robot.disable()
+        except LiftError as exc:
+            return None, Trip("robot-error", f"the robot would not hold for the go: {exc}")
+        report = self.approach_report
+        question = GoQuestion(
+            "lift",
+            self.plan.profile.id,
+            self.plan.profile.height_mm,
+            self.plan.profile.weight_kg,
+            self.direction,
+            self.duration_s,
+            self.plan.verdict.summary(),
+            self.lift_limits,
+            contact_chest_n=report.contact_chest_n if report else None,
+        )
+        waited = time.monotonic()
+        try:
+            given = bool(self.ask(question))
+        except KeyboardInterrupt:
+            given = False
+        waited = time.monotonic() - waited
+        if abort.reason:
+            given = False
+        if not given:
+            self.go = "refused"
+            why = abort.reason or "not confirmed"
+            reason = (
+                f"the operator's go was refused ({why}) after {waited:.1f} s: nothing was "
+                "lifted; the holder rests at the chest, disabled"
+            )
+            self.event(t_ns, "warning", reason)
+            return reason, None
+        self.go = "given"
+        self.clock.start(self.period_ns)  # the lift's session time zero: one period from now
+        self.k = 0
+        try:
+            self.robot.enable()
+        except LiftError as exc:
+            return None, Trip("robot-error", f"the robot would not enable after the go: {exc}")
+        self.event(0, "info", f"operator's go given after {waited:.1f} s; the lift starts")
+        return None, None
+
     def _lift(self, abort: _Abort) -> Trip | None:
-        last_sp = None
+        last_sp = self.last_sp
         prev_start: int | None = None
         total = self.n_lift + self.n_settle
         while self.k < total:
@@ -727,7 +1201,7 @@ class _Loop:
                 self.event(t_ns, "warning", w)
             if trip is not None:
                 return trip
-            phase = _phase(t_s, self.knots)
+            phase = _phase(t_s, self.knots, self.direction)
             if phase != self.phase:
                 self.phase = phase
                 self.event(t_ns, "info", f"phase: {phase}")

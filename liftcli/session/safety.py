@@ -63,6 +63,10 @@ class SafetyLimits:
     tracking_rad: float = TRACKING_LIMIT_RAD
     stale_after_s: float = STALE_AFTER_S
     period_s: float = DEFAULT_PERIOD_S  # the control period, for callers that give no time
+    # The chest floor is armed once the chest force first reaches it, or at this session time,
+    # whichever comes first (0: from the start). After the approach the lift starts at the
+    # contact's small preload and the person leans on within a fraction of a second.
+    floor_arm_s: float = 0.0
 
     def for_rate(self, rate_hz: float) -> SafetyLimits:
         """These limits for a loop at ``rate_hz``: staleness at least 2.5 periods."""
@@ -157,6 +161,7 @@ class SafetyMonitor:
         self._last_values: tuple[float, ...] | None = None
         self._last_seen_seq: int | None = None
         self._warned: set[str] = set()
+        self._floor_armed = False
         self.warnings: list[str] = []  # new warnings since the last check, for the recorder
 
     def check(
@@ -182,7 +187,7 @@ class SafetyMonitor:
             self._staleness(state, now)
             or self._readings(state)
             or self._status(state)
-            or self._forces(state)
+            or self._forces(state, now)
             # A sample that is not fresh says where the holder was, not where it is: tracking
             # is judged on fresh samples only, and a silent robot is a stale sensor, not a
             # tracking error.
@@ -243,7 +248,7 @@ class SafetyMonitor:
             )
         return None
 
-    def _forces(self, state: RobotState) -> Trip | None:
+    def _forces(self, state: RobotState, now: float) -> Trip | None:
         lim = self.limits
         for code, name, value, limit in (
             ("chest-force", "chest", state.chest_n, lim.chest_n),
@@ -258,7 +263,11 @@ class SafetyMonitor:
                     f"{name} force {value:.1f} N passed {WARN_FRACTION:.0%} of its limit "
                     f"{limit:.1f} N"
                 )
-        if state.chest_n < lim.chest_floor_n:
+        if not self._floor_armed:
+            self._floor_armed = state.chest_n >= lim.chest_floor_n or (
+                now >= lim.floor_arm_s - 1e-6
+            )
+        if self._floor_armed and state.chest_n < lim.chest_floor_n:
             shown, floor_shown = distinct(state.chest_n, lim.chest_floor_n, 1)
             return Trip(
                 "chest-contact-lost",
