@@ -62,7 +62,7 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(
 def test_unknown_robot_and_profile(tmp_path: Path) -> None:
     result = invoke([*BASE[:3], "--robot", "forklift", *BASE[5:]])
     assert result.exit_code == 2
-    assert "robot 'forklift' is not one of: mock" in one_error_line(result)
+    assert "'forklift' is not one of 'mock', 'link'" in one_error_line(result)
     result = invoke(["session", "run", "nobody", *SESSION_RUN[3:]])
     assert result.exit_code == 2
     assert "profile 'nobody' not found" in one_error_line(result)
@@ -89,7 +89,9 @@ def test_plain_lines_without_a_terminal(tmp_path: Path) -> None:
     result = invoke([*BASE, "--duration", "15", "--out", str(tmp_path / "a.mcap")])
     assert result.exit_code == 0, result.stderr
     out = result.stdout
-    assert "[   0.00 s] start: profile demo" in out
+    assert "s] start: profile demo" in out
+    assert "phase: approach: contact search" in out
+    assert "[   0.00 s] phase: beginning of lifting (C0-C1)" in out
     assert "phase: rising (C1-C2)" in out
     status = [ln for ln in out.splitlines() if "% " in ln and "chest " in ln]
     assert len(status) >= 10  # one per second of lift

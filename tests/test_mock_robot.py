@@ -34,10 +34,15 @@ QUIET = MockConfig(
 DT = 0.01
 
 
+LIFT_START = tuple(float(v) for v in PLAN.trajectory.evaluate(0.0)[0])
+
+
 def make(
     faults: tuple[str, ...] = (), config: MockConfig = QUIET, person: PersonModel | None = None
 ):  # type: ignore[no-untyped-def]
+    """A mock holding the lift's start pose at session time 0 (the approach is done)."""
     clock = SimulatedClock()
+    clock.start()
     person = person or PersonModel(PLAN.trajectory, PLAN.robot)
     robot = MockRobot(
         PLAN.robot,
@@ -45,6 +50,7 @@ def make(
         clock.now_s,
         faults=tuple(parse_fault(f) for f in faults),
         config=config,
+        start=LIFT_START,
     )
     robot.connect()
     robot.tare()
@@ -298,8 +304,13 @@ def test_noise_is_seeded_and_of_the_configured_size() -> None:
 def test_tare_removes_the_sensor_bias() -> None:
     def two_samples(config: MockConfig) -> tuple[RobotState, RobotState]:
         clock = SimulatedClock()
+        clock.start()
         robot = MockRobot(
-            PLAN.robot, PersonModel(PLAN.trajectory, PLAN.robot), clock.now_s, config=config
+            PLAN.robot,
+            PersonModel(PLAN.trajectory, PLAN.robot),
+            clock.now_s,
+            config=config,
+            start=LIFT_START,
         )
         robot.connect()
         before = robot.read_state()

@@ -110,7 +110,10 @@ def test_the_readme_command_records_a_complete_lift(
     assert files[0].name.endswith(".mcap") and "Z-" in files[0].name  # <UTC time>-<id>
     info = read_info(files[0])
     assert info.complete and info.end["outcome"] == "completed"
-    assert info.counts["/setpoint"] == 2601 + 30
+    setpoints = [m for _, m in decoded(scan(files[0]), schemas.TOPIC_SETPOINT)]
+    lift = [sp for sp in setpoints if sp.t_s >= 0.0]
+    assert len(lift) == 2601 + 30  # the lift and its settling; the approach came before
+    assert info.counts["/setpoint"] == len(setpoints) > len(lift)
     assert "completed: demo, 26 s lift" in result.stdout
     states = states_of(files[0])
     assert not any(s.flags & int(Flag.POSE_INFEASIBLE) for s in states)
@@ -232,6 +235,7 @@ def test_an_armpit_force_above_its_limit_is_a_smooth_protective_stop(
     end = assert_stopped_recording(out, "armpit-force")
     assert read_info(out).session_json("safety_limits")["armpit_n"] == 22.2
     stopped = float(end["stopped_at_s"])
+    states = [s for s in states if s.t_s >= 0.0]  # the lift's, after the approach's
     k = round(stopped * 100)
     assert 0.0 < stopped < 15.0
     assert states[k].armpit_n > 22.2 and all(s.armpit_n <= 22.2 for s in states[:k])
@@ -265,6 +269,7 @@ def test_a_pose_the_legs_cannot_follow_is_a_smooth_protective_stop(
     end = assert_stopped_recording(out, "pose-infeasible")
     stopped = float(end["stopped_at_s"])
     assert 0.0 < stopped < 26.0
+    states = [s for s in states if s.t_s >= 0.0]  # the lift's, after the approach's
     k = round(stopped * 100)
     flagged = [bool(s.flags & int(Flag.POSE_INFEASIBLE)) for s in states]
     assert flagged[k] and not any(flagged[:k])  # stopped on the first infeasible sample
@@ -445,8 +450,9 @@ def test_a_killed_session_is_recovered_with_at_most_100_ms_lost(tmp_path: Path) 
     start_ns = int(found.metadata_named(METADATA_START)["start_wall_ns"])  # type: ignore[index]
     kept = [m.log_time_ns - start_ns for m in found.messages if m.topic == "/state"]
     # Nothing invented, nothing missing before the cut: the file keeps a prefix of what the
-    # process held (from session time zero), and only the samples after its last flush are lost.
-    assert kept[0] == 0 and len(kept) > 50
+    # process held (from the approach's first cycle, before session time zero), and only the
+    # samples after its last flush are lost.
+    assert kept[0] == held[0] < 0 and len(kept) > 50
     assert kept == held[: len(kept)]
     lost = held[len(kept) :]
     lost_ms = len(lost) * 10.0  # one sample per 10 ms cycle

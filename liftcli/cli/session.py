@@ -23,7 +23,7 @@ from liftcli.cli.common import (
 )
 
 if TYPE_CHECKING:
-    from liftcli.session.runner import SessionResult, Snapshot
+    from liftcli.session.runner import GoQuestion, SessionResult, Snapshot
 
 app = typer.Typer(help="Lift sessions: run a lift, watch it, record it.", no_args_is_help=True)
 
@@ -41,14 +41,24 @@ class Speed(enum.StrEnum):
     max = "max"
 
 
+class RobotKind(enum.StrEnum):
+    mock = "mock"
+    link = "link"
+
+
+ROBOT_HELP = (
+    "Robot to drive: mock (the simulated robot, in-process: no --port, no operator's go) or "
+    "link (a robot over the hardware link at --port, a real one or `liftcli robot emulate`; "
+    "asks the operator's go before the lift)."
+)
+
+
 @app.command("run")
 def run(
     profile_id: ProfileIdArgument,
     robot: Annotated[
-        str,
-        typer.Option(
-            "--robot", help="Robot to drive: mock (the simulated robot).", show_default=False
-        ),
+        RobotKind,
+        typer.Option("--robot", help=ROBOT_HELP, show_default=False, case_sensitive=False),
     ],
     port: Annotated[
         str | None,
@@ -131,16 +141,53 @@ def run(
         ),
     ] = None,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the mock's sensor noise.")] = 0,
+    lower: Annotated[
+        bool,
+        typer.Option(
+            "--lower",
+            help="Put the person down: the reverse transfer, from the saddle back to the seat "
+            "or bed (same model, limits, monitor and recording).",
+        ),
+    ] = False,
+    yes: Annotated[
+        bool,
+        typer.Option(
+            "--yes",
+            help="Give the operator's go in advance (--robot link: scripted runs, CI). Never "
+            "clears a fault latched by an earlier lift.",
+        ),
+    ] = False,
+    json_out: Annotated[
+        bool,
+        typer.Option(
+            "--json",
+            help="Print the result as one JSON object on stdout (outcome, stop code and "
+            "reason, recording path, approach and loop figures); events are not printed.",
+        ),
+    ] = False,
     profiles_dir: ProfilesDirOption = None,
     robot_config: RobotConfigOption = None,
 ) -> None:
-    """Run a lift for a profile against a robot and record it (exit 3 on a protective stop)."""
-    from liftcli.errors import ProtectiveStop
+    """Run a lift for a profile against a robot and record it: the approach to the chest, on a
+    real robot the operator's go, then the lift (exit 3 on a protective stop or a refused go).
+
+    Examples:
+
+        liftcli session run demo --robot mock
+
+        liftcli session run demo --robot link --port socket://127.0.0.1:5555 --lower
+    """
+    from liftcli.errors import InputError, ProtectiveStop
     from liftcli.session.runner import SessionRequest, run_session
 
+    if robot is RobotKind.link and not yes and not stdin_is_terminal():
+        raise InputError(
+            "--robot link asks the operator's go before the lift, and stdin is not a "
+            "terminal: run it from a terminal, or give the go in advance with --yes"
+        )
     request = SessionRequest(
         profile_id=profile_id,
-        robot_kind=robot,
+        robot_kind=robot.value,
         link=port,
         forces_path=forces,
         model_path=model,
@@ -157,10 +204,14 @@ def run(
         seed=seed,
         chest_limit_n=chest_limit,
         armpit_limit_n=armpit_limit,
+        lower=lower,
+        assume_go=yes,
     )
     console = out_console()
-    live = not quiet and console.is_terminal
-    display: _LiveDisplay | _PlainDisplay = _LiveDisplay() if live else _PlainDisplay(quiet)
+    live = not quiet and not json_out and console.is_terminal
+    display: _LiveDisplay | _PlainDisplay = (
+        _LiveDisplay() if live else _PlainDisplay(quiet, silent=json_out)
+    )
     # The display never decides a lift's outcome: a closed pipe or a full stdout switches it
     # off (the runner guards it during the lift; here its set-up, tear-down and the result).
     try:
@@ -168,18 +219,78 @@ def run(
     except OSError:
         silence_stdout()
     try:
-        result = run_session(request, display)
+        result = run_session(request, display, confirm=_Confirm(display))
     finally:
         try:
             display.__exit__(None, None, None)
         except OSError:
             silence_stdout()
     try:
-        render_result(result)
+        if json_out:
+            import json
+
+            typer.echo(json.dumps(result.to_dict(), indent=2))
+        else:
+            render_result(result)
     except OSError:
         silence_stdout()
     if result.outcome != "completed":
         raise ProtectiveStop(result.stop_message)
+
+
+def stdin_is_terminal() -> bool:
+    """Whether a person can answer the operator's go here (tests replace this)."""
+    import sys
+
+    try:
+        return sys.stdin.isatty()
+    except (AttributeError, ValueError):
+        return False
+
+
+class _Confirm:
+    """The operator's go at the terminal: the question on stderr (stdout stays the session's
+    output), one key: Enter is the go, any other key or Ctrl-C refuses it."""
+
+    def __init__(self, display: Any) -> None:
+        self.display = display
+
+    def __call__(self, question: GoQuestion) -> bool:
+        pause = getattr(self.display, "pause", None)
+        if pause is not None:
+            pause()
+        for line in go_lines(question):
+            typer.echo(line, err=True)
+        try:
+            key = typer.getchar()
+        except (KeyboardInterrupt, EOFError):
+            typer.echo("", err=True)
+            return False
+        typer.echo("", err=True)
+        return key in ("\r", "\n")
+
+
+def go_lines(q: GoQuestion) -> list[str]:
+    """The question, as the technician reads it."""
+    what = "LOWERING" if q.direction == "lower" else "LIFT"
+    if q.kind == "clear-fault":
+        return [
+            f"The robot reports a fault latched by an earlier lift: {q.fault}.",
+            "The person may still be on the holder. Nothing is tared or moved until you check.",
+            "Make sure no one is on the holder, then press Enter to clear the fault "
+            "(any other key stops).",
+        ]
+    lim = q.limits
+    contact = "" if q.contact_chest_n is None else f"; contact {q.contact_chest_n:.1f} N"
+    return [
+        f"{what} of {q.profile_id} ({q.height_mm:g} mm, {q.weight_kg:g} kg), "
+        f"{q.duration_s:g} s{contact}",
+        f"plan: {q.verdict}",
+        f"limits: chest {lim.chest_n:.0f} N (floor {lim.chest_floor_n:.0f} N), armpit "
+        f"{lim.armpit_n:.0f} N, tracking {lim.tracking_m * 1000:.0f} mm / "
+        f"{math.degrees(lim.tracking_rad):.1f} deg",
+        "Press Enter to start; any other key or Ctrl-C stops without moving.",
+    ]
 
 
 def silence_stdout() -> None:
@@ -199,13 +310,23 @@ def silence_stdout() -> None:
 
 def render_result(result: SessionResult) -> None:
     s = result.stats
+    what = "lowering" if result.direction == "lower" else "lift"
+    a = result.approach
+    if a is not None and a.contact_chest_n is not None:
+        typer.echo(
+            f"approach: {a.duration_s:.2f} s to contact at {a.contact_chest_n:.1f} N "
+            f"({(a.contact_error_m or 0.0) * 1000:+.1f} mm from the start pose in x)"
+        )
     if result.outcome == "completed":
         typer.echo(
-            f"completed: {result.profile_id}, {result.duration_s:g} s lift; "
+            f"completed: {result.profile_id}, {result.duration_s:g} s {what}; "
             f"recorded {result.messages} messages to {result.path}"
         )
     else:
-        typer.echo(f"protective stop at t = {result.stopped_at_s:.2f} s: {result.reason}")
+        if result.outcome == "go-refused":
+            typer.echo(f"not started: {result.reason}")
+        else:
+            typer.echo(f"protective stop at t = {result.stopped_at_s:.2f} s: {result.reason}")
         if result.recording_ok:
             typer.echo(
                 f"recorded {result.messages} messages to {result.path}"
@@ -232,9 +353,10 @@ class _PlainDisplay:
 
     render_cost_s = 0.0  # a line of text: nothing to budget for
 
-    def __init__(self, quiet: bool) -> None:
-        self.quiet = quiet
-        self._next_status = 0.0
+    def __init__(self, quiet: bool, silent: bool = False) -> None:
+        self.quiet = quiet or silent
+        self.silent = silent  # --json: stdout is the result's; warnings still go to stderr
+        self._next_status = -math.inf
 
     def __enter__(self) -> _PlainDisplay:
         return self
@@ -245,14 +367,14 @@ class _PlainDisplay:
     def event(self, t_s: float, level: str, text: str) -> None:
         if level == "warning":
             warn(text)
-        else:
+        elif not self.silent:
             typer.echo(f"[{t_s:7.2f} s] {text}")
 
     def tick(self, snap: Snapshot) -> None:
         if self.quiet or snap.t_s < self._next_status:
             return
         self._next_status = math.floor(snap.t_s / STATUS_INTERVAL_S + 1) * STATUS_INTERVAL_S
-        progress = min(1.0, snap.t_s / snap.duration_s)
+        progress = min(1.0, max(0.0, snap.t_s / snap.duration_s))
         state = "stopping" if snap.stopping else snap.phase
         typer.echo(f"[{snap.t_s:7.2f} s] {progress:4.0%} {state}: {_force_line(snap)}")
 
@@ -282,6 +404,11 @@ class _LiveDisplay:
     def __exit__(self, *exc: Any) -> None:
         self._print_events()
         self._live.__exit__(*exc)
+
+    def pause(self) -> None:
+        """Before the operator's go: the events so far printed, the panel left as it is."""
+        self._print_events()
+        self._live.refresh()
 
     def event(self, t_s: float, level: str, text: str) -> None:
         # Printed at the next tick, which the loop schedules where the cycle has time left.

@@ -27,9 +27,16 @@ if TYPE_CHECKING:
 app = typer.Typer(help="Lift trajectories: generate, preview, export.", no_args_is_help=True)
 
 RateOption = Annotated[float, typer.Option("--rate", help="Sample rate in Hz.")]
+LowerOption = Annotated[
+    bool,
+    typer.Option(
+        "--lower",
+        help="The reverse transfer: from the saddle back down to the seat (C4 to C0).",
+    ),
+]
 
 
-def _plan(profile_id: str, profiles_dir, forces, robot_config, duration, rate, model=None) -> Plan:  # type: ignore[no-untyped-def]
+def _plan(profile_id: str, profiles_dir, forces, robot_config, duration, rate, model=None, lower=False) -> Plan:  # type: ignore[no-untyped-def]  # noqa: E501
     from liftcli.pipeline import plan
 
     result = plan(
@@ -40,6 +47,7 @@ def _plan(profile_id: str, profiles_dir, forces, robot_config, duration, rate, m
         duration_s=duration,
         rate_hz=rate,
         model_path=model,
+        lower=lower,
     )
     # Only what a technician should act on reaches stderr: the model's extrapolation and a
     # plan a session would refuse. Conditioning figures stay in the JSON.
@@ -72,6 +80,7 @@ def generate(
     profiles_dir: ProfilesDirOption = None,
     robot_config: RobotConfigOption = None,
     model: ModelOption = None,
+    lower: LowerOption = False,
 ) -> None:
     """Compute the lift trajectory for a profile; write it as JSON or CSV.
 
@@ -84,7 +93,7 @@ def generate(
         # refuse a bad name before any work; a taken one is refused when written (atomically),
         # after any other problem with the input has been reported
         export.output_format(out)
-    result = _plan(profile_id, profiles_dir, forces, robot_config, duration, rate, model)
+    result = _plan(profile_id, profiles_dir, forces, robot_config, duration, rate, model, lower)
     in_range = result.source.in_training_range
     doc_args = (result.trajectory, result.samples, result.robot, rate, in_range, result.verdict)
     if out is None:
@@ -135,13 +144,14 @@ def preview(
     force: Annotated[
         bool, typer.Option("--force", help="Replace an existing --save file.")
     ] = False,
+    lower: LowerOption = False,
 ) -> None:
     """A keyframe table and a terminal plot of x, y and alpha against time, or the planned
     lift in rerun or meshcat."""
     if viewer is PreviewViewer.terminal:
         if save is not None:
             raise typer.BadParameter("needs --viewer rerun or meshcat", param_hint="--save")
-        result = _plan(profile_id, profiles_dir, forces, robot_config, duration, 100.0)
+        result = _plan(profile_id, profiles_dir, forces, robot_config, duration, 100.0, None, lower)
         render_keyframes(result)
         typer.echo(render_plot(result, width, height))
         out_console().print(f"verdict: {result.verdict.summary()}")
@@ -150,7 +160,7 @@ def preview(
     from liftcli.replay.views import check_save_path, preview_trajectory
 
     check_save_path(viewer.value, save, force=force)  # refuse a bad name before any work
-    result = _plan(profile_id, profiles_dir, forces, robot_config, duration, 100.0)
+    result = _plan(profile_id, profiles_dir, forces, robot_config, duration, 100.0, None, lower)
     render_shown(preview_trajectory(result, viewer.value, save, force=force))
 
 

@@ -139,6 +139,41 @@ def _trajectory(text: str) -> dict[str, Any]:
     return value
 
 
+def _direction(text: str) -> str:
+    if text not in DIRECTIONS:
+        raise ValueError("not a direction")
+    return text
+
+
+def _object_or_null(text: str) -> dict[str, Any] | None:
+    value = _json(text)
+    if value is not None and not isinstance(value, dict):
+        raise ValueError("not an object or null")
+    return value
+
+
+# A transfer's direction (``liftcli.trajectory.DIRECTIONS``, spelled out here so that reading a
+# recording does not import the planner). A recording without the field is a lift: every
+# liftcli before the lowering recorded lifts only.
+DIRECTIONS = ("lift", "lower")
+DIRECTION_LABELS = {
+    "lift": "lift (seat to saddle)",
+    "lower": "lowering (saddle to seat)",
+}
+
+
+def direction_of(start: dict[str, Any] | None) -> str:
+    """The direction a recording's start metadata (raw or checked) says; "lift" if none."""
+    value = (start or {}).get("direction")
+    return value if value in DIRECTIONS else "lift"
+
+
+def direction_label(start: dict[str, Any] | None) -> str:
+    """What ``replay`` and ``review`` show for the direction: "lift (seat to saddle)" or
+    "lowering (saddle to seat)"."""
+    return DIRECTION_LABELS[direction_of(start)]
+
+
 TEXT = Kind("text", str)
 INT_NS = Kind("a whole number of nanoseconds", _int_ns)
 COUNT = Kind("a whole number", _count)
@@ -151,6 +186,8 @@ TEXTS = Kind("a JSON list of texts", _texts)
 OBJECTS = Kind("a JSON list of objects", _objects)
 LIMITS = Kind("a JSON object of finite numbers (chest_n, armpit_n, tracking_mm, ...)", _limits)
 TRAJECTORY = Kind("a JSON object (duration_s > 0, knot times and velocities)", _trajectory)
+DIRECTION = Kind("lift or lower", _direction)
+OBJECT_OR_NULL = Kind("a JSON object or null", _object_or_null)
 
 # Every field liftcli reads back, by record. Text fields are listed too: they are shown, so
 # they are escaped for the terminal (``liftcli.fileio.printable``) wherever they appear.
@@ -176,6 +213,9 @@ FIELDS: dict[str, dict[str, Kind]] = {
         "speed": TEXT,
         "faults": TEXTS,
         "safety_limits": LIMITS,
+        "direction": DIRECTION,
+        "approach": OBJECT,
+        "go": TEXT,
     },
     METADATA_END: {
         "outcome": TEXT,
@@ -191,6 +231,9 @@ FIELDS: dict[str, dict[str, Kind]] = {
         "work_max_ms": NUMBER,
         "clock": TEXT,
         "recording_failure": TEXT,
+        "ended_in": TEXT,
+        "go": TEXT,
+        "approach": OBJECT_OR_NULL,
     },
     METADATA_RECOVERY: {
         "source": TEXT,

@@ -197,6 +197,7 @@ class MockRobot(Robot):
         self._angles: tuple[float | None, float | None] = person.start_angles
         self._cushion_n: float | None = None
         self._cushion_ref_n = 0.0
+        self._leaned = False  # the person leans onto the holder at the lift's start
         self._feasible = True
         self._stop_end_t: float | None = None
         self._closed = False
@@ -247,7 +248,9 @@ class MockRobot(Robot):
 
     def read_state(self) -> RobotState:
         self._advance()
-        t = self._now()
+        # Stamped with the physics' own time (on a real-time clock a later reading of the
+        # clock would pair the velocities with a time they were not reached at).
+        t = self._sim_t if self._sim_t is not None else self._now()
         if self._last is not None and self._fault_active("sensor-freeze", t):
             return self._last  # the sensors stopped: same seq, same values
         self._last = self._sample(t)
@@ -352,6 +355,11 @@ class MockRobot(Robot):
             self._cushion_ref_n = self.person.start_forces.chest_n
         shift_m = 0.0
         if t >= 0.0:
+            if not self._leaned:
+                # The lift begins: the person leans onto the holder at once (the plan's start
+                # forces); the cushion starts compressed to its preload.
+                self._leaned = True
+                self._cushion_n = self._cushion_ref_n
             shift_m = -(self._cushion_n - self._cushion_ref_n) / c.cushion_stiffness_n_m
         load = self.person.load(
             t, x + shift_m * math.sin(a), y + shift_m * math.cos(a), a, self._angles

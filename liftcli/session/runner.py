@@ -259,8 +259,6 @@ class SessionResult:
         if self.outcome == "go-refused":
             return f"{self.reason}; {rec}"
         where = "" if self.stopped_at_s is None else f" at t = {self.stopped_at_s:.2f} s"
-        if self.phase == "approach":
-            where += " during the approach"
         return f"protective stop{where}: {self.reason}; {rec}"
 
 
@@ -848,6 +846,10 @@ class _Loop:
         abort = stack.enter_context(operator_abort())
         policy = stack.enter_context(self._priority())
         memory = stack.enter_context(self._memory())
+        lead_ns = (self.n_approach + 1) * self.period_ns
+        # Out of the pre-flight's time (negative, long before the approach) before ENABLE: an
+        # enabled robot must not see its clock jump across it.
+        self.clock.start(lead_ns)
         try:
             self.robot.enable()
         except LiftError as exc:
@@ -864,7 +866,6 @@ class _Loop:
             with stack:
                 self.controller.step(0.0, None)  # first-use costs before the clock starts
                 # The approach from one period from now, the lift at session time zero.
-                lead_ns = (self.n_approach + 1) * self.period_ns
                 self.clock.start(lead_ns)
                 self.k = -self.n_approach
                 wall_ns = time.time_ns() + (lead_ns if realtime else 0)
