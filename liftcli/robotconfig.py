@@ -103,12 +103,6 @@ class RobotConfig:
                 "chest_ceiling_n": self.ceilings.chest_n,
                 "armpit_ceiling_n": self.ceilings.armpit_n,
             },
-            "home": {
-                "x_m": self.home.x_m,
-                "y_m": self.home.y_m,
-                "alpha_deg": math.degrees(self.home.alpha_rad),
-            },
-            "approach": _approach_dict(self.approach),
             "axes": {
                 "x": _linear_axis_dict(self.x),
                 "y": _linear_axis_dict(self.y),
@@ -128,6 +122,19 @@ def _linear_axis_dict(axis: AxisLimits) -> dict[str, float]:
         "max_m": axis.max,
         "max_speed_m_s": axis.max_speed,
         "max_accel_m_s2": axis.max_accel,
+    }
+
+
+def home_and_approach_dict(cfg: RobotConfig) -> dict[str, Any]:
+    """``[home]`` and ``[approach]`` in edge units, the TOML's shape (kept out of
+    :meth:`RobotConfig.to_dict`, the geometry a trajectory document carries)."""
+    return {
+        "home": {
+            "x_m": cfg.home.x_m,
+            "y_m": cfg.home.y_m,
+            "alpha_deg": math.degrees(cfg.home.alpha_rad),
+        },
+        "approach": _approach_dict(cfg.approach),
     }
 
 
@@ -273,12 +280,7 @@ def _build(d: dict[str, Any]) -> RobotConfig:
             "robot config: safety ceilings must be positive and at most "
             f"{HARD_CHEST_CEILING_N:g} N (chest) and {HARD_ARMPIT_CEILING_N:g} N (armpit)"
         )
-    home = HomePose(
-        d["home"]["x_m"], d["home"]["y_m"], math.radians(d["home"]["alpha_deg"])
-    )
-    for axis, value in zip(axes.values(), home.values(), strict=True):
-        if not axis.contains(value):
-            raise ConfigError(f"robot config: the home pose is outside axis {axis.name}'s range")
+    home = HomePose(d["home"]["x_m"], d["home"]["y_m"], math.radians(d["home"]["alpha_deg"]))
     approach = _build_approach(d["approach"], ceilings)
     return RobotConfig(
         name=d["name"],

@@ -180,7 +180,9 @@ def test_an_approach_from_a_far_pose(
     for sp in before:
         # At the chest's depth the holder either backs straight off (its own height and
         # angle) or is in front of the chest: it never sweeps through the person.
-        backing_off = abs(sp.y_m - start[1]) < 1e-3 and abs(math.radians(sp.alpha_deg) - start[2]) < 1e-3
+        backing_off = (
+            abs(sp.y_m - start[1]) < 1e-3 and abs(math.radians(sp.alpha_deg) - start[2]) < 1e-3
+        )
         if sp.x_m > surface_x and not backing_off and abs(sp.y_m - START[1]) > 0.06:
             pytest.fail(f"the approach sweeps through the person at {sp}")
 
@@ -191,7 +193,7 @@ def test_the_approach_path_keeps_its_limits() -> None:
     assert [leg.kind for leg in path.legs] == ["move", "search"]
     ts = [i * 0.01 for i in range(int(path.duration_s / 0.01) + 1)]
     for t in ts:
-        pos, vel, leg = path.at(t)
+        _, vel, leg = path.at(t)
         assert abs(vel[0]) <= AP.max_speed_m_s + 1e-9
         assert abs(vel[2]) <= AP.max_speed_rad_s + 1e-9
         if leg.kind == "search":
@@ -225,16 +227,18 @@ def test_a_person_closer_than_planned_stops_the_approach(tmp_path: Path) -> None
 
 
 def test_excessive_force_during_the_approach(tmp_path: Path) -> None:
-    """A person 14 mm further than planned is met within the search; a limit below the
-    force the contact reaches there trips as excessive force."""
+    """A contact search as fast as the free move (80 mm/s): the holder runs on past the
+    preload for the three samples contact takes and its own lag, and the chest force passes
+    the approach's limit before the holder is at rest."""
     config = tmp_path / "robot.toml"
-    config.write_text("[approach]\nmax_chest_n = 26.0\npreload_n = 25.0\npreload_tolerance_n = 0.5\n")
+    config.write_text(
+        "[approach]\ncontact_speed_m_s = 0.08\npreload_tolerance_n = 5.0\nmax_chest_n = 22.0\n"
+    )
     result = run_session(request(tmp_path / "force.mcap", robot_config=config))
-    # preload 25 N +- 0.5: the contact may settle past it; if it does, the stop says so
-    assert result.outcome == "protective-stop", result.reason
-    assert result.reason_code in ("approach-force", "approach-contact")
-    if result.reason_code == "approach-force":
-        assert result.reason.startswith("excessive force during the approach: chest force")
+    assert result.outcome == "protective-stop" and result.phase == "approach"
+    assert result.reason_code == "approach-force", result.reason
+    assert result.reason.startswith("excessive force during the approach: chest force")
+    assert "above its limit 22.0 N" in result.reason
 
 
 def test_an_abort_during_the_approach_is_a_protective_stop(
@@ -302,7 +306,7 @@ def test_a_given_go_runs_the_lift_from_session_time_zero(
     assert result.go == "given"
     assert calls == ["tare", "enable", "enable"]  # the go re-enables the held robot
     _, events, setpoints = read_back(out)
-    assert [sp.t_s for sp in setpoints if sp.t_s >= 0][0] == 0.0
+    assert next(sp.t_s for sp in setpoints if sp.t_s >= 0) == 0.0
     assert "approach: in contact" in phases(events)
 
 
@@ -320,7 +324,7 @@ def test_a_latched_fault_is_not_tared_away(tmp_path: Path, monkeypatch: pytest.M
     calls = fake_link(monkeypatch, latched="watchdog (earlier lift aborted)")
     out = tmp_path / "f.mcap"
     req = request(out, robot_kind="link", link="socket://127.0.0.1:9", assume_go=True)
-    with pytest.raises(PreflightError, match="latched by an earlier lift .watchdog"):
+    with pytest.raises(PreflightError, match=r"latched by an earlier lift \(watchdog"):
         run_session(req)
     assert "tare" not in calls and not out.exists()
     asked: list[str] = []
@@ -408,14 +412,11 @@ def test_home_and_approach_come_from_the_robot_configuration(tmp_path: Path) -> 
     assert cfg.home.values() == pytest.approx((0.30, 0.90, math.radians(30.0)))
     assert cfg.approach.preload_n == 15.0
     bad = tmp_path / "bad.toml"
-    bad.write_text("[home]\nx_m = 5.0\n")
-    with pytest.raises(ConfigError, match="home pose is outside axis x"):
-        load_robot_config(bad)
     bad.write_text("[approach]\nmax_chest_n = 20.0\n")
     with pytest.raises(ConfigError, match="max_chest_n must lie above"):
         load_robot_config(bad)
     bad.write_text("[approach]\nspeed = 1.0\n")
-    with pytest.raises(ConfigError, match="unknown key 'approach.speed'"):
+    with pytest.raises(ConfigError, match=r"unknown key 'approach\.speed'"):
         load_robot_config(bad)
 
 
@@ -500,7 +501,8 @@ def test_cli_yes_and_json(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> No
 
 def test_cli_json_on_a_stop_is_exit_3(tmp_path: Path) -> None:
     args = ["session", "run", "demo", "--robot", "mock", "--profiles-dir", str(BUNDLED_PROFILES),
-            "--speed", "max", "--fault", "no-contact", "--json", "--out", str(tmp_path / "n.mcap")]  # fmt: skip
+            "--speed", "max", "--fault", "no-contact", "--json",
+            "--out", str(tmp_path / "n.mcap")]  # fmt: skip
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 3
     doc = json.loads(result.stdout)

@@ -178,7 +178,7 @@ def test_session_with_a_too_short_duration_says_what_to_do(tmp_path: Path) -> No
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["--robot", "arm"], "robot 'arm' is not one of"),
+        (["--robot", "arm"], "'arm' is not one of 'mock', 'link'"),
         (["--robot", "link"], "--robot link needs --port"),
         (["--robot", "mock", "--port", "socket://127.0.0.1:1"], "takes no --port"),
     ],

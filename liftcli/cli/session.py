@@ -178,8 +178,10 @@ def run(
         liftcli session run demo --robot link --port socket://127.0.0.1:5555 --lower
     """
     from liftcli.errors import InputError, ProtectiveStop
+    from liftcli.robot.factory import check_robot_arguments
     from liftcli.session.runner import SessionRequest, run_session
 
+    check_robot_arguments(robot.value, port, tuple(fault or ()))  # bad input first
     if robot is RobotKind.link and not yes and not stdin_is_terminal():
         raise InputError(
             "--robot link asks the operator's go before the lift, and stdin is not a "
@@ -459,10 +461,13 @@ class _LiveDisplay:
             share = max(0.0, min(1.0, value / limit))
             text.append(f"{name:<8}{value:6.0f}{limit:7.0f}  ")
             text.append(_bar(share, 30) + "\n", style="red" if share > 0.8 else "green")
-        text.append(
-            f"predicted chest {snap.predicted_chest_n:.0f} N   compliant offset "
-            f"{math.degrees(snap.alpha_offset_rad):+.1f} deg"
-        )
+        if math.isfinite(snap.predicted_chest_n):
+            text.append(
+                f"predicted chest {snap.predicted_chest_n:.0f} N   compliant offset "
+                f"{math.degrees(snap.alpha_offset_rad):+.1f} deg"
+            )
+        else:
+            text.append("approach: slow, limited, monitored; the lift starts at t = 0")
         return text
 
 

@@ -36,7 +36,9 @@ LowerOption = Annotated[
 ]
 
 
-def _plan(profile_id: str, profiles_dir, forces, robot_config, duration, rate, model=None, lower=False) -> Plan:  # type: ignore[no-untyped-def]  # noqa: E501
+def _plan(
+    profile_id: str, profiles_dir, forces, robot_config, duration, rate, model=None, lower=False
+) -> Plan:  # type: ignore[no-untyped-def]
     from liftcli.pipeline import plan
 
     result = plan(

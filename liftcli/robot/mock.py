@@ -170,7 +170,13 @@ class MockRobot(Robot):
             )
         self.person = person
         if start is None:
-            start = robot.home.values()
+            # At home; a configuration whose ranges exclude its home powers up at the nearest
+            # pose in range (the axes' own end stops).
+            hx, hy, ha = (
+                min(max(p, robot.axis(name).min), robot.axis(name).max)
+                for name, p in zip(AXES, robot.home.values(), strict=True)
+            )
+            start = (hx, hy, ha)
         self._axes = [_Axis(robot.axis(name), p) for name, p in zip(AXES, start, strict=True)]
         # Per axis, when an axis-fault makes it stop following (inf: never).
         self._axis_fault_t = [

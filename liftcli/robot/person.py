@@ -183,10 +183,12 @@ class PersonModel:
     def seated_load(self, x_m: float, y_m: float, alpha_rad: float) -> LoadSample:
         """The forces before the lift: nothing until the holder reaches the chest, then a
         contact force rising with the penetration (see the module's docstring)."""
-        x0, y0, a0 = self.start_pose
+        _, y0, a0 = self.start_pose
         depth = x_m - self.chest_surface_x_m
-        if depth <= 0.0 or abs(y_m - y0) > CONTACT_WINDOW_M or abs(alpha_rad - a0) > (
-            CONTACT_WINDOW_RAD
+        if (
+            depth <= 0.0
+            or abs(y_m - y0) > CONTACT_WINDOW_M
+            or abs(alpha_rad - a0) > (CONTACT_WINDOW_RAD)
         ):
             return LoadSample(ComfortForces(0.0, 0.0, 0.0, 0.0), *self.start_angles, True)
         chest = CONTACT_STIFFNESS_N_M * depth

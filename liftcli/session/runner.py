@@ -42,6 +42,7 @@ from liftcli.compensation import PAPER_DURATION_S
 from liftcli.errors import InputError, LiftError, PreflightError, RecordingError
 from liftcli.robot.faults import Fault, parse_faults
 from liftcli.robot.interface import Flag, Robot, RobotInfo, RobotState, Setpoint
+from liftcli.robotconfig import home_and_approach_dict
 from liftcli.session.approach import ApproachPath, plan_approach, recentre_s
 from liftcli.session.clock import (
     RealtimeClock,
@@ -451,7 +452,12 @@ def _preflight(
 
 
 def _clear_latched_fault(
-    robot: Robot, plan: Any, req: SessionRequest, limits: SafetyLimits, info: RobotInfo, ask: Confirm
+    robot: Robot,
+    plan: Any,
+    req: SessionRequest,
+    limits: SafetyLimits,
+    info: RobotInfo,
+    ask: Confirm,
 ) -> None:
     """A fault latched before this session (an aborted lift): the person may still be on the
     holder, so nothing is tared or moved until the operator says the holder is clear."""
@@ -551,7 +557,7 @@ def _start_metadata(
             {
                 "start_pose_mm_deg": _mm_deg(traj.evaluate(0.0)[0]),
                 "home_mm_deg": _mm_deg(plan.robot.home.values()),
-                "limits": plan.robot.to_dict()["approach"],
+                "limits": home_and_approach_dict(plan.robot)["approach"],
             }
         ),
         "go": _go_policy(req),
@@ -1002,7 +1008,9 @@ class _Loop:
 
         def tripped(trip: Trip, t_ns: int) -> Trip:
             if trip.code in ("chest-force", "armpit-force"):
-                trip = Trip("approach-force", f"excessive force during the approach: {trip.message}")
+                trip = Trip(
+                    "approach-force", f"excessive force during the approach: {trip.message}"
+                )
             elif not trip.code.startswith("approach-"):
                 trip = Trip(trip.code, f"during the approach: {trip.message}")
             report(trip.code, t_ns)
