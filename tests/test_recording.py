@@ -99,10 +99,13 @@ def test_a_recording_reads_back_with_the_mcap_library(session_file: Path) -> Non
         tfs = [m for *_, m in reader.iter_decoded_messages(topics=["/tf"])]
         events = [m for *_, m in reader.iter_decoded_messages(topics=["/events"])]
         metadata = {m.name: m.metadata for m in reader.iter_metadata()}
-    n = 1501 + 30  # the 15 s lift at 100 Hz, then 0.3 s settling
-    assert counts["/setpoint"] == len(setpoints) == n
-    assert counts["/state"] == len(states) == len(tfs) == n
-    assert [round(s.t_s, 6) for s in setpoints[:3]] == [0.0, 0.01, 0.02]
+    n = 1501 + 30  # the 15 s lift at 100 Hz, then 0.3 s settling, after the approach
+    approach = sum(1 for s in setpoints if s.t_s < 0)
+    assert approach > 0 and setpoints[approach].t_s == 0.0
+    assert counts["/setpoint"] == len(setpoints) == approach + n
+    assert counts["/state"] == len(states) == len(tfs) == approach + n
+    lift = setpoints[approach:]
+    assert [round(s.t_s, 6) for s in lift[:3]] == [0.0, 0.01, 0.02]
     assert all(b.seq > a.seq for a, b in itertools.pairwise(states))
     assert tfs[0].parent_frame_id == "robot" and tfs[0].child_frame_id == "chest_holder"
     assert [e.message.split(":")[0] for e in events][-2:] == ["lift complete", "end"]
