@@ -120,3 +120,7 @@ class RecordingError(InputError, OSError):
 
 class RobotStateError(LiftError, RuntimeError):
     """A robot was asked for what its state forbids, e.g. motion while not enabled (a bug)."""
+
+
+class ViewerUnavailableError(InputError):
+    """A live viewer cannot open here (no display, no viewer executable); ``--out`` still works."""

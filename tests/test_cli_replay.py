@@ -57,7 +57,7 @@ def csvs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 def test_replay_to_rrd_and_html(sessions: dict[str, Path], tmp_path: Path) -> None:
     rrd = tmp_path / "a.rrd"
-    result = invoke("replay", str(sessions["a"]), "--viewer", "rerun", "--save", str(rrd))
+    result = invoke("replay", str(sessions["a"]), "--viewer", "rerun", "--out", str(rrd))
     assert result.exit_code == 0, result.stderr
     assert result.stdout.startswith(f"wrote {rrd} (rerun, ")
     assert rrd.stat().st_size > 10_000
@@ -70,7 +70,7 @@ def test_replay_to_rrd_and_html(sessions: dict[str, Path], tmp_path: Path) -> No
 def test_replay_bad_inputs(sessions: dict[str, Path], tmp_path: Path) -> None:
     text = tmp_path / "notes.mcap"
     text.write_text("not a recording")
-    line = assert_bad_input(invoke("replay", str(text), "--save", str(tmp_path / "x.rrd")))
+    line = assert_bad_input(invoke("replay", str(text), "--out", str(tmp_path / "x.rrd")))
     assert "not an MCAP file" in line
     line = assert_bad_input(invoke("replay", str(tmp_path / "missing.mcap")))
     assert "no such file" in line
@@ -84,13 +84,13 @@ def test_replay_bad_inputs(sessions: dict[str, Path], tmp_path: Path) -> None:
         w.finish()
     line = assert_bad_input(invoke("replay", str(foreign), "--save", str(tmp_path / "x.rrd")))
     assert "no /state messages" in line
-    # a --save name the viewer cannot write: refused before reading anything
+    # an --out name the viewer cannot write: refused before reading anything
     line = assert_bad_input(
         invoke(
-            "replay", str(sessions["a"]), "--viewer", "meshcat", "--save", str(tmp_path / "x.rrd")
+            "replay", str(sessions["a"]), "--viewer", "meshcat", "--out", str(tmp_path / "x.rrd")
         )
     )
-    assert ".html" in line
+    assert ".html" in line and line.startswith("liftcli: error: --out ")
     line = assert_bad_input(invoke("replay", str(sessions["a"]), "--viewer", "vlc"))
     assert "vlc" in line
     assert not list(tmp_path.glob("*.rrd")) and not list(tmp_path.glob(".*tmp"))
@@ -99,16 +99,20 @@ def test_replay_bad_inputs(sessions: dict[str, Path], tmp_path: Path) -> None:
 def test_preview_in_the_viewers(tmp_path: Path) -> None:
     for viewer, name in (("rerun", "p.rrd"), ("meshcat", "p.html")):
         out = tmp_path / name
-        result = invoke("trajectory", "preview", *PLAN, "--viewer", viewer, "--save", str(out))
+        result = invoke("trajectory", "preview", *PLAN, "--viewer", viewer, "--out", str(out))
         assert result.exit_code == 0, result.stderr
         assert result.stdout == f"wrote {out} ({viewer}, 2601 frames, 26 s)\n"
         assert out.stat().st_size > 10_000
     result = invoke("trajectory", "preview", *PLAN)  # the terminal view stays the default
     assert result.exit_code == 0 and "C4" in result.stdout
     line = assert_bad_input(
-        invoke("trajectory", "preview", *PLAN, "--save", str(tmp_path / "t.rrd"))
+        invoke("trajectory", "preview", *PLAN, "--out", str(tmp_path / "t.rrd"))
     )
     assert "--viewer rerun or meshcat" in line
+    # --save is kept as an alias of --out
+    alias = tmp_path / "alias.rrd"
+    result = invoke("trajectory", "preview", *PLAN, "--viewer", "rerun", "--save", str(alias))
+    assert result.exit_code == 0 and alias.is_file(), result.stderr
     line = assert_bad_input(
         invoke(
             "trajectory", "preview", *PLAN, "--viewer", "rerun", "--save", str(tmp_path / "p.png")
@@ -277,8 +281,7 @@ def test_a_missing_viewer_says_how_to_install_it(
 def test_live_meshcat_viewer_prints_its_address_and_stops_on_ctrl_c(
     sessions: dict[str, Path], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import liftcli.cli.replay as cli_replay
-    from liftcli.replay import meshcat_view
+    from liftcli.replay import meshcat_view, views
 
     started: list[meshcat_view.LiveView] = []
     real_serve = meshcat_view.serve
@@ -292,11 +295,23 @@ def test_live_meshcat_viewer_prints_its_address_and_stops_on_ctrl_c(
         raise KeyboardInterrupt
 
     monkeypatch.setattr(meshcat_view, "serve", serve)
-    monkeypatch.setattr(cli_replay.time, "sleep", interrupt)
+    monkeypatch.setattr(views.time, "sleep", interrupt)
     result = invoke("replay", str(sessions["a"]), "--viewer", "meshcat")
     assert result.exit_code == 0, result.stderr
     assert result.stdout.startswith("meshcat viewer at http://127.0.0.1:")
-    assert "press Ctrl+C" in result.stdout and "stopped the meshcat viewer" in result.stderr
+    assert "press Ctrl+C" in result.stdout
+    assert "stopped the meshcat viewer (Ctrl-C)" in result.stderr
     (live,) = started
     proc = live._visualizer.window.server_proc
     assert proc.poll() is not None  # the server is gone
+
+
+@pytest.mark.parametrize("command", [["replay"], ["trajectory", "preview"]])
+def test_viewer_help_says_what_is_drawn_and_how_it_ends(command: list[str]) -> None:
+    """--help promises a limit only for the forces that have one (the chest and armpit, in
+    liftcli.session.safety), names --out with its alias, and says the viewer is private."""
+    text = " ".join(invoke(*command, "--help").stdout.split())
+    assert "--out" in text and "--save" in text
+    assert "four forces with their limits" not in text
+    assert "chest" in text and "floor" in text and "armpit" in text and "no limit" in text
+    assert "127.0.0.1" in text and "SIGTERM" in text

@@ -21,7 +21,7 @@ from liftcli.errors import InputError
 from liftcli.pipeline import plan
 from liftcli.replay.figure import PlanCompensation, build_figure, uncompensate
 from liftcli.replay.rerun_view import TIMELINE, save_rrd
-from liftcli.replay.scene import Scene, figure_events, trajectory_scene
+from liftcli.replay.scene import Plot, Scene, figure_events, trajectory_scene
 from liftcli.statics import holder_offset_m
 
 # the rerun CLI ships with rerun-sdk next to this interpreter; CI does not put the venv on PATH
@@ -170,16 +170,70 @@ def test_events_and_layout(written: tuple[Any, Path]) -> None:
     reader = RrdReader(path)
     assert [r.application_id for r in reader.recordings()] == ["liftcli"]
     (bp,) = reader.blueprints()
-    views = {}
+    views: dict[str, str] = {}  # title -> kind
+    path_of: dict[str, str] = {}  # title -> the view's entity path
+    props: dict[str, dict[str, Any]] = {}  # entity path -> component -> value
     for chunk in reader.stream(store=bp).to_chunks():
         rb = chunk.to_record_batch()
+        for name in rb.schema.names:
+            if ":" in name:
+                props.setdefault(chunk.entity_path, {})[name] = rb.column(name)[0].as_py()
         if "ViewBlueprint:display_name" in rb.schema.names:
-            views[rb.column("ViewBlueprint:display_name")[0][0].as_py()] = rb.column(
-                "ViewBlueprint:class_identifier"
-            )[0][0].as_py()
+            title = rb.column("ViewBlueprint:display_name")[0][0].as_py()
+            views[title] = rb.column("ViewBlueprint:class_identifier")[0][0].as_py()
+            path_of[title] = chunk.entity_path
     assert views["figure"] == "3D" and views["events"] == "TextLog"
-    for title in ("x (mm)", "y (mm)", "α (deg)", "chest force (N)", "foot force, vertical (N)"):
+    charts = (
+        "x (mm)",
+        "y (mm)",
+        "α (deg)",
+        "chest force (N), limit and floor",
+        "armpit force (N), limit",
+        "foot force, horizontal (N), no limit",
+        "foot force, vertical (N), no limit",
+    )
+    for title in charts:
         assert views[title] == "TimeSeries"
+        view = path_of[title]
+        # no legend over the curves; a y range with room, so every chart has tick labels
+        assert props[f"{view}/PlotLegend"]["PlotLegend:visible"] == [False]
+        ((lo, hi),) = props[f"{view}/ScalarAxis"]["ScalarAxis:range"]
+        assert hi - lo >= 4.0
+    # the events get room: the time panel is collapsed, the entity path column hidden
+    assert props["/time_panel"]["TimePanelBlueprint:state"] == [2]  # collapsed
+    columns_shown = props[f"{path_of['events']}/TextLogColumns"]["TextLogColumns:text_log_columns"]
+    assert {c["kind"]: c["visible"] for c in columns_shown} == {1: False, 2: True, 3: True}
+    # the colour key the charts rely on
+    assert views["colours"] == "TextDocument"
+    key = static(path, "/key")["TextDocument:text"][0][0]
+    # a plan: nothing measured yet
+    assert key == "blue: setpoint, planned · red: limit, floor"
+
+
+def test_every_force_limit_is_drawn(written: tuple[Any, Path], demo_plan: Any) -> None:
+    """Each limit of liftcli.session.safety a force has, as a line on its chart; the foot
+    forces have none (and no line)."""
+    from liftcli.session.safety import default_limits
+
+    _, path = written
+    limits = default_limits(demo_plan.trajectory.forces, ceilings=demo_plan.robot.ceilings)
+    for entity, value in (
+        ("/plots/chest/limit", limits.chest_n),
+        ("/plots/chest/floor", limits.chest_floor_n),
+        ("/plots/armpit/limit", limits.armpit_n),
+    ):
+        line = columns(path, entity)
+        np.testing.assert_allclose([v[0] for v in line["Scalars:scalars"]], [value, value])
+        np.testing.assert_allclose(
+            seconds(line[TIMELINE]), [0.0, demo_plan.samples.t_s[-1]], atol=1e-9
+        )
+    entities = {c.entity_path for c in RrdReader(path).stream().to_chunks()}
+    assert not {e for e in entities if e.startswith(("/plots/foot_x/", "/plots/foot_y/"))
+                and not e.endswith("/planned")}  # fmt: skip
+    # the measured line is drawn wide under the thin setpoint, so both stay visible
+    (setpoint_width,) = static(path, "/plots/x/setpoint")["SeriesLines:widths"][0]
+    t = np.zeros(1)
+    assert Plot("x", "measured", t, t).width >= 2 * setpoint_width
 
 
 def test_rerun_rrd_verify_passes(written: tuple[Any, Path]) -> None:

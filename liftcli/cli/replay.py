@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-import time
+import contextlib
+from collections.abc import Callable
 from enum import StrEnum
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
@@ -20,37 +21,63 @@ class Viewer(StrEnum):
     meshcat = "meshcat"
 
 
-SaveOption = Annotated[
+OutOption = Annotated[
     Path | None,
     typer.Option(
+        "--out",
         "--save",
         help="Write the view to this file instead of opening a viewer: .rrd for rerun, .html "
-        "for meshcat (one self-contained page that plays offline).",
+        "for meshcat (one self-contained page that plays offline). --save is an alias.",
         show_default=False,
     ),
 ]
-ForceOption = Annotated[bool, typer.Option("--force", help="Replace an existing --save file.")]
+ForceOption = Annotated[bool, typer.Option("--force", help="Replace an existing --out file.")]
+
+
+def _echo_err(message: str) -> None:
+    with contextlib.suppress(OSError):  # SIGHUP: the terminal may be gone
+        typer.echo(message, err=True)
 
 
 def render_shown(shown: Shown) -> None:
-    """Say what was written or where the viewer is; for meshcat, serve until Ctrl+C."""
+    """Say what was written, or where the live viewer is and hold it until it ends."""
+    from liftcli.replay.views import hold
+
     for note in shown.notes:
         warn(note)
     what = f"{shown.frames} frames, {shown.duration_s:g} s"
-    if shown.path is not None:
+    if shown.live is None:
         typer.echo(f"wrote {shown.path} ({shown.viewer}, {what})")
         return
-    if shown.url is None:
-        typer.echo(f"sent to the {shown.viewer} viewer ({what})")
-        return
-    typer.echo(f"meshcat viewer at {shown.url} ({what}); press Ctrl+C to stop it")
     try:
-        while True:
-            time.sleep(0.5)
-    except KeyboardInterrupt:
-        typer.echo("stopped the meshcat viewer", err=True)
-    finally:
-        shown.live.close()
+        if shown.viewer == "meshcat":
+            typer.echo(f"meshcat viewer at {shown.url} ({what}); press Ctrl+C to stop it")
+        else:
+            typer.echo(
+                f"rerun viewer open, listening on {shown.url} ({what}); close it or press "
+                "Ctrl+C to stop it"
+            )
+    finally:  # also if stdout is gone
+        reason = hold(shown.live)
+    _echo_err(f"stopped the {shown.viewer} viewer ({reason})")
+
+
+def show(start: Callable[[], Shown], live: bool) -> None:
+    """Run ``start`` (a file written, or a live viewer started) and render what it did; a live
+    viewer is held in the foreground, and Ctrl+C, SIGTERM and SIGHUP end it from the moment it
+    starts."""
+    if not live:
+        render_shown(start())
+        return
+    from liftcli.replay.views import Stopped, stop_signals
+
+    with stop_signals():
+        try:
+            shown = start()
+        except Stopped as exc:  # what was started is already closed
+            _echo_err(f"liftcli: stopped ({exc.reason}) before the viewer was up")
+            return
+        render_shown(shown)
 
 
 def replay(
@@ -58,11 +85,19 @@ def replay(
     viewer: Annotated[
         Viewer, typer.Option("--viewer", help="Where to show it.", case_sensitive=False)
     ] = Viewer.rerun,
-    save: SaveOption = None,
+    out: OutOption = None,
     force: ForceOption = False,
 ) -> None:
-    """Replay a session: the 3-D figure on the session's timeline, setpoint against measured
-    for x, y and alpha, the four forces with their limits, and the events."""
+    """Replay a session: the 3-D figure on the session's timeline; setpoint against measured
+    for x, y and alpha; the chest force (measured and planned) against its limit and its
+    floor, the armpit force against its limit, the horizontal and vertical foot forces (no
+    limit: the safety monitor sets them none); and the events.
+
+    Without --out, the viewer opens on this machine and listens on 127.0.0.1 only; replay
+    stays in the foreground until the viewer is closed or replay is stopped (Ctrl+C, SIGTERM,
+    SIGHUP), then ends the viewer and exits 0. rerun needs a display: on a machine without
+    one, write an .rrd with --out.
+    """
     from liftcli.replay.session import replay_session
 
-    render_shown(replay_session(session, viewer.value, save, force=force))
+    show(lambda: replay_session(session, viewer.value, out, force=force), live=out is None)

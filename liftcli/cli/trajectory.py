@@ -123,35 +123,42 @@ def preview(
             case_sensitive=False,
         ),
     ] = PreviewViewer.terminal,
-    save: Annotated[
+    out: Annotated[
         Path | None,
         typer.Option(
+            "--out",
             "--save",
             help="With --viewer rerun or meshcat: write .rrd or a self-contained .html here "
-            "instead of opening a viewer.",
+            "instead of opening a viewer. --save is an alias.",
             show_default=False,
         ),
     ] = None,
-    force: Annotated[
-        bool, typer.Option("--force", help="Replace an existing --save file.")
-    ] = False,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing --out file.")] = False,
 ) -> None:
     """A keyframe table and a terminal plot of x, y and alpha against time, or the planned
-    lift in rerun or meshcat."""
+    lift in rerun or meshcat: the figure, the setpoints, the planned forces and the limits a
+    session would get by default (chest: limit and floor; armpit: limit; foot forces: no
+    limit).
+
+    Without --out, the viewer opens on this machine and listens on 127.0.0.1 only; preview
+    stays in the foreground until the viewer is closed or preview is stopped (Ctrl+C,
+    SIGTERM, SIGHUP), then ends the viewer and exits 0. rerun needs a display: on a machine
+    without one, write an .rrd with --out.
+    """
     if viewer is PreviewViewer.terminal:
-        if save is not None:
-            raise typer.BadParameter("needs --viewer rerun or meshcat", param_hint="--save")
+        if out is not None:
+            raise typer.BadParameter("needs --viewer rerun or meshcat", param_hint="--out")
         result = _plan(profile_id, profiles_dir, forces, robot_config, duration, 100.0)
         render_keyframes(result)
         typer.echo(render_plot(result, width, height))
         out_console().print(f"verdict: {result.verdict.summary()}")
         return
-    from liftcli.cli.replay import render_shown
+    from liftcli.cli.replay import show
     from liftcli.replay.views import check_save_path, preview_trajectory
 
-    check_save_path(viewer.value, save, force=force)  # refuse a bad name before any work
+    check_save_path(viewer.value, out, force=force)  # refuse a bad name before any work
     result = _plan(profile_id, profiles_dir, forces, robot_config, duration, 100.0)
-    render_shown(preview_trajectory(result, viewer.value, save, force=force))
+    show(lambda: preview_trajectory(result, viewer.value, out, force=force), live=out is None)
 
 
 def render_summary(result: Plan) -> None:

@@ -15,24 +15,33 @@ Everything time-varying is sent in bulk with ``send_columns``, one call per enti
 
 from __future__ import annotations
 
+import contextlib
 import os
+import subprocess
+import sys
 import uuid
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from liftcli.errors import InputError, MissingDependencyError
+from liftcli.errors import InputError, MissingDependencyError, ViewerUnavailableError
 from liftcli.replay.figure import Ball, Capsule, Part, Slab, quaternion_xyzw_about_z
-from liftcli.replay.scene import FORCE_CHARTS, POSE_CHARTS, Scene
+from liftcli.replay.scene import (
+    FORCE_CHARTS,
+    POSE_CHARTS,
+    Scene,
+    chart_caption,
+    chart_range,
+    colour_key,
+)
 
 TIMELINE = "lift_time"
 APPLICATION_ID = "liftcli"
 
 
 def _rerun() -> Any:
-    import sys
-
     quiet = "rerun" not in sys.modules and "RUST_LOG" not in os.environ
     if quiet:
         # rerun's native logger reads RUST_LOG once, at import, and would print its own lines
@@ -48,32 +57,86 @@ def _rerun() -> Any:
     return rr
 
 
-def blueprint(scene: Scene) -> Any:
-    """The default layout: figure and events | pose charts | force charts."""
+def _chart(scene: Scene, chart: str) -> Any:
     import rerun.blueprint as rrb
 
-    charts = {p.chart for p in scene.plots}
-    pose = [
-        rrb.TimeSeriesView(origin=f"/plots/{c}", name=title)
-        for c, title in POSE_CHARTS.items()
-        if c in charts
-    ]
-    forces = [
-        rrb.TimeSeriesView(origin=f"/plots/{c}", name=title)
-        for c, title in FORCE_CHARTS.items()
-        if c in charts
-    ]
-    left = rrb.Vertical(
-        rrb.Spatial3DView(origin="/figure", name="figure"),
-        rrb.TextLogView(origin="/events", name="events"),
-        row_shares=[4, 1],
+    y = chart_range(chart, scene.plots)
+    return rrb.TimeSeriesView(
+        origin=f"/plots/{chart}",
+        name=chart_caption(chart),
+        # no legend: in a chart a few hundred pixels high it covers the curves; the colour key
+        # under the figure says which colour is which
+        plot_legend=rrb.PlotLegend(visible=False),
+        axis_y=rrb.ScalarAxis(range=y, zoom_lock=False) if y is not None else None,
     )
+
+
+def blueprint(scene: Scene) -> Any:
+    """The default layout: figure over events | pose charts | force charts, and the time panel
+    collapsed to its play control and slider."""
+    import rerun.blueprint as rrb
+    from rerun.blueprint.encodings import TextLogColumn
+
+    charts = {p.chart for p in scene.plots}
+    pose = [_chart(scene, c) for c in POSE_CHARTS if c in charts]
+    forces = [_chart(scene, c) for c in FORCE_CHARTS if c in charts]
+    events = rrb.TextLogView(
+        origin="/events",
+        name="events",
+        columns=rrb.TextLogColumns(
+            text_log_columns=[
+                TextLogColumn("LogLevel"),
+                TextLogColumn("Body"),
+                TextLogColumn("EntityPath", visible=False),  # always /events
+            ]
+        ),
+    )
+    position, target = side_view(scene)
+    figure = rrb.Spatial3DView(
+        origin="/figure",
+        name="figure",
+        # the sagittal plane from the person's side (+z), forward to the right, a little
+        # from the front and above so the two legs and the holder's depth still read
+        eye_controls=rrb.EyeControls3D(
+            kind="Orbital", position=position, look_target=target, eye_up=(0.0, 1.0, 0.0)
+        ),
+    )
+    key = rrb.TextDocumentView(origin="/key", name="colours", titlebar=False)
+    left = rrb.Vertical(figure, key, events, row_shares=[6, 0.45, 3])
     columns = [left] + [rrb.Vertical(*views) for views in (pose, forces) if views]
     return rrb.Blueprint(
         rrb.Horizontal(*columns, column_shares=[2] + [1] * (len(columns) - 1)),
-        rrb.TimePanel(state="expanded"),
+        rrb.TimePanel(state="collapsed", timeline=TIMELINE),
         collapse_panels=True,
     )
+
+
+def side_view(scene: Scene) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """Eye position and target for a side view that frames the whole figure over the lift."""
+    lo = np.full(2, np.inf)
+    hi = np.full(2, -np.inf)
+    for part in scene.figure.parts:
+        m = part.motion
+        offsets = [np.zeros(2)] if m is None else [m.origin_m.min(axis=0), m.origin_m.max(axis=0)]
+        for shape in part.shapes:
+            if isinstance(shape, Capsule):
+                local = [np.array(shape.start_m[:2]), np.array(shape.end_m[:2])]
+            elif isinstance(shape, Ball):
+                local = [np.array(shape.centre_m[:2])]
+            else:
+                c, h = np.array(shape.centre_m[:2]), np.array(shape.half_size_m[:2])
+                local = [c - h, c + h]
+            for off in offsets:
+                for p in local:
+                    lo, hi = np.minimum(lo, off + p), np.maximum(hi, off + p)
+    if not np.all(np.isfinite(lo)):
+        lo, hi = np.zeros(2), np.ones(2)
+    centre = (lo + hi) / 2.0
+    size = float(max(hi - lo))
+    target = (float(centre[0]), float(centre[1]), 0.0)
+    distance = 1.15 * size + 0.4
+    position = (target[0] + 0.25 * distance, target[1] + 0.15 * distance, distance)
+    return position, target
 
 
 def _capsule_from_to(start: np.ndarray, end: np.ndarray) -> tuple[float, np.ndarray]:
@@ -160,6 +223,7 @@ def log_scene(rec: Any, scene: Scene) -> None:
     times = [rr.TimeColumn(TIMELINE, duration=t)]
     rec.send_recording_name(scene.title)
     rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Y_UP, static=True)
+    rec.log("key", rr.TextDocument(colour_key(scene.plots)), static=True)
     for part in fig.parts:
         path = f"figure/{part.path}"
         _log_shapes(rec, rr, path, part, t)
@@ -185,7 +249,11 @@ def log_scene(rec: Any, scene: Scene) -> None:
     )
     for plot in scene.plots:
         path = f"plots/{plot.chart}/{plot.series}"
-        rec.log(path, rr.SeriesLines(colors=[plot.rgb], names=[plot.series]), static=True)
+        rec.log(
+            path,
+            rr.SeriesLines(colors=[plot.rgb], names=[plot.series], widths=[plot.width]),
+            static=True,
+        )
         rec.send_columns(
             path,
             indexes=[rr.TimeColumn(TIMELINE, duration=plot.t_s)],
@@ -212,9 +280,9 @@ def save_rrd(scene: Scene, path: Path, *, force: bool = False) -> Path:
 
     rr = _rerun()
     if path.suffix.lower() != ".rrd":
-        raise InputError(f"--save {path}: use a .rrd file name for the rerun viewer")
+        raise InputError(f"--out {path}: use a .rrd file name for the rerun viewer")
     if path.parent and not path.parent.is_dir():
-        raise InputError(f"--save {path}: folder {path.parent} does not exist")
+        raise InputError(f"--out {path}: folder {path.parent} does not exist")
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4(), send_properties=False)
     with fileio.reserved_path(path, force=force) as tmp:
         try:
@@ -233,10 +301,189 @@ def save_rrd(scene: Scene, path: Path, *, force: bool = False) -> Path:
     return path
 
 
-def show(scene: Scene) -> None:
-    """Open the rerun viewer (a separate process) and stream the scene to it."""
+def has_display() -> bool:
+    """Whether a native window can open: on Linux and the BSDs, an X11 or Wayland display."""
+    if sys.platform.startswith(("linux", "freebsd", "openbsd", "netbsd")):
+        return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    return True  # macOS and Windows always have a desktop session for a GUI process
+
+
+def viewer_executable() -> Path:
+    """The rerun viewer installed with rerun-sdk, found without PATH: the binary of the
+    ``rerun_cli`` package beside the ``rerun`` module this interpreter imports, else the
+    ``rerun`` launcher next to this interpreter, else ``rerun`` on PATH.
+
+    The binary is started directly rather than through the launcher script, which would run it
+    as a grandchild that a signal to the launcher does not reach.
+    """
+    import importlib.util
+    import shutil
+
+    exe = ".exe" if sys.platform.startswith("win") else ""
+    candidates: list[Path] = []
+    spec = importlib.util.find_spec("rerun_cli")
+    if spec is not None and spec.origin is not None:
+        package = Path(spec.origin).parent
+        candidates += [
+            package / "Rerun.app" / "Contents" / "MacOS" / "Rerun",
+            package / f"rerun{exe}",
+        ]
+    candidates.append(Path(sys.executable).parent / f"rerun{exe}")
+    for candidate in candidates:
+        if candidate.is_file() and os.access(candidate, os.X_OK):
+            return candidate
+    found = shutil.which("rerun")
+    if found is not None:
+        return Path(found)
+    raise ViewerUnavailableError(
+        f"the rerun viewer is not installed beside liftcli (no rerun in {candidates[-1].parent} "
+        "or on PATH): pip install 'liftcli[viewer]', or write the view with --out FILE.rrd"
+    )
+
+
+def check_live() -> Path:
+    """Refuse a live viewer that cannot open here, before any work; the viewer executable."""
+    if not has_display():
+        raise ViewerUnavailableError(
+            "no display for the rerun viewer (neither DISPLAY nor WAYLAND_DISPLAY is set): "
+            "write the view with --out FILE.rrd (alias --save) and open it where there is one "
+            "(rerun FILE.rrd)"
+        )
+    return viewer_executable()
+
+
+LOOPBACK = "127.0.0.1"
+START_TIMEOUT_S = 30.0
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((LOOPBACK, 0))
+        return int(s.getsockname()[1])
+
+
+def _accepts(port: int) -> bool:
+    import socket
+
+    try:
+        with socket.create_connection((LOOPBACK, port), timeout=0.2):
+            return True
+    except OSError:
+        return False
+
+
+@dataclass
+class LiveViewer:
+    """A rerun viewer process this liftcli started, listening on loopback; ``close()`` ends it."""
+
+    proc: subprocess.Popen[bytes]
+    port: int
+    log_path: Path
+    _rec: Any = None
+
+    @property
+    def url(self) -> str:
+        return f"rerun+http://{LOOPBACK}:{self.port}/proxy"
+
+    def running(self) -> bool:
+        return self.proc.poll() is None
+
+    def last_log_line(self) -> str:
+        try:
+            lines = self.log_path.read_text(errors="replace").splitlines()
+        except OSError:
+            return ""
+        lines = [line for line in lines if line.strip()]
+        return lines[-1].strip() if lines else ""
+
+    def close(self) -> None:
+        """Stop streaming and end the viewer (SIGTERM, then SIGKILL after 3 s); idempotent."""
+        if self._rec is not None:
+            rec, self._rec = self._rec, None
+            with contextlib.suppress(Exception):
+                rec.disconnect()
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(3.0)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        with contextlib.suppress(OSError):
+            self.log_path.unlink()
+
+
+def start_viewer(executable: Path, timeout_s: float = START_TIMEOUT_S) -> LiveViewer:
+    """Start the rerun viewer on a free loopback port and wait until it accepts connections.
+
+    rerun-sdk's own ``spawn`` neither binds to loopback (the viewer's default is 0.0.0.0, and the
+    data holds the person's height and weight) nor keeps the process for us to end, so liftcli
+    starts the viewer itself: ``--bind 127.0.0.1``, in liftcli's process group.
+    """
+    import tempfile
+    import time
+
+    port = _free_port()
+    fd, log_name = tempfile.mkstemp(prefix="liftcli-rerun-", suffix=".log")
+    cmd = [
+        str(executable),
+        "--bind",
+        LOOPBACK,
+        "--port",
+        str(port),
+        "--expect-data-soon",
+        "--hide-welcome-screen",
+    ]
+    env = {**os.environ, "RERUN_APP_ONLY": "true"}
+    try:
+        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=fd, stderr=fd, env=env)
+    except OSError as exc:
+        os.close(fd)
+        Path(log_name).unlink(missing_ok=True)
+        raise ViewerUnavailableError(f"cannot start the rerun viewer {executable}: {exc}") from None
+    os.close(fd)
+    live = LiveViewer(proc, port, Path(log_name))
+    try:
+        deadline = time.monotonic() + timeout_s
+        while not _accepts(port):
+            if proc.poll() is not None:
+                why = live.last_log_line() or f"exit status {proc.returncode}"
+                raise ViewerUnavailableError(
+                    f"the rerun viewer could not start ({why}); write the view with "
+                    "--out FILE.rrd instead"
+                )
+            if time.monotonic() > deadline:
+                raise ViewerUnavailableError(
+                    f"the rerun viewer did not open within {timeout_s:g} s; write the view with "
+                    "--out FILE.rrd instead"
+                )
+            time.sleep(0.05)
+    except BaseException:
+        live.close()
+        raise
+    return live
+
+
+def show(scene: Scene, executable: Path | None = None) -> LiveViewer:
+    """Start the rerun viewer (a process on loopback that the caller closes) and stream the
+    scene to it."""
     rr = _rerun()
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
-    rec.spawn(default_blueprint=blueprint(scene))
-    log_scene(rec, scene)
-    rec.flush()
+    live = start_viewer(executable if executable is not None else check_live())
+    try:
+        rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
+        live._rec = rec
+        rec.connect_grpc(live.url, default_blueprint=blueprint(scene))
+        log_scene(rec, scene)
+        try:
+            rec.flush(timeout_sec=START_TIMEOUT_S)
+        except Exception as exc:  # rerun raises its own types; the viewer closed, or hung
+            if live.running():
+                raise ViewerUnavailableError(
+                    f"could not send the view to the rerun viewer ({exc})"
+                ) from None
+    except BaseException:
+        live.close()
+        raise
+    return live

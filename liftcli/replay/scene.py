@@ -26,13 +26,37 @@ FORCE_CHARTS = {
     "foot_x": "foot force, horizontal (N)",
     "foot_y": "foot force, vertical (N)",
 }
-SERIES_RGB: dict[str, Rgb] = {
-    "setpoint": (60, 120, 220),
-    "measured": (230, 120, 30),
-    "planned": (60, 120, 220),
-    "reference": (140, 140, 140),
-    "limit": (220, 30, 30),
+# Which safety limit of liftcli.session.safety each force chart is drawn against (the keys of
+# SafetyLimits.to_dict(), as recorded in a session's ``safety_limits``), as (series, key). The
+# foot forces have none: the monitor only refuses a vertical foot force that pulls (a broken
+# sensor), which is no limit of the lift.
+FORCE_LIMITS: dict[str, tuple[tuple[str, str], ...]] = {
+    "chest": (("limit", "chest_n"), ("floor", "chest_floor_n")),
+    "armpit": (("limit", "armpit_n"),),
+    "foot_x": (),
+    "foot_y": (),
 }
+SERIES_RGB: dict[str, Rgb] = {
+    "setpoint": (70, 130, 240),
+    "measured": (250, 140, 30),
+    "planned": (70, 130, 240),
+    "reference": (150, 150, 150),
+    "limit": (230, 40, 40),
+    "floor": (230, 40, 40),
+}
+SERIES_COLOUR = {
+    "setpoint": "blue",
+    "measured": "orange",
+    "planned": "blue",
+    "reference": "grey",
+    "limit": "red",
+    "floor": "red",
+}
+# Line widths in points: the measured line is drawn wide under the thin setpoint, so where the
+# two coincide both stay visible (an orange band with a blue core).
+SERIES_WIDTH = {"measured": 3.5, "setpoint": 1.25, "planned": 1.25, "limit": 1.5, "floor": 1.5}
+# Drawing order, first at the bottom.
+SERIES_ORDER = ("limit", "floor", "reference", "measured", "setpoint", "planned")
 
 
 @dataclass(frozen=True)
@@ -47,6 +71,10 @@ class Plot:
     @property
     def rgb(self) -> Rgb:
         return SERIES_RGB.get(self.series, (100, 100, 100))
+
+    @property
+    def width(self) -> float:
+        return SERIES_WIDTH.get(self.series, 1.5)
 
 
 @dataclass(frozen=True)
@@ -78,9 +106,67 @@ def pose_plots(series: str, t_s: FloatArray, pose: FloatArray) -> tuple[Plot, ..
     )
 
 
-def limit_plot(chart: str, t0_s: float, t1_s: float, limit: float) -> Plot:
+def limit_plot(chart: str, t0_s: float, t1_s: float, limit: float, series: str = "limit") -> Plot:
     """A limit as a horizontal line over the lift."""
-    return Plot(chart, "limit", np.array([t0_s, t1_s]), np.array([limit, limit]))
+    return Plot(chart, series, np.array([t0_s, t1_s]), np.array([limit, limit]))
+
+
+def limit_plots(limits: dict[str, float], t0_s: float, t1_s: float) -> list[Plot]:
+    """Every force chart's limits (:data:`FORCE_LIMITS`) that ``limits`` holds, as lines."""
+    return [
+        limit_plot(chart, t0_s, t1_s, limits[key], series)
+        for chart, pairs in FORCE_LIMITS.items()
+        for series, key in pairs
+        if key in limits
+    ]
+
+
+def chart_caption(chart: str) -> str:
+    """A chart's title, saying which limits it draws ("chest force (N), limit and floor") or
+    that the force has none."""
+    title = {**POSE_CHARTS, **FORCE_CHARTS}[chart]
+    if chart not in FORCE_LIMITS:
+        return title
+    drawn = [series for series, _ in FORCE_LIMITS[chart]]
+    return f"{title}, {' and '.join(drawn)}" if drawn else f"{title}, no limit"
+
+
+def colour_key(plots: tuple[Plot, ...]) -> str:
+    """One line naming the colour of every kind of line drawn, for the charts, which carry no
+    legend (in a chart a few hundred pixels high it covers the curves)."""
+    present = {p.series for p in plots}
+    by_colour: dict[str, list[str]] = {}
+    for series in sorted(present, key=lambda s: SERIES_KEY_ORDER.index(s)
+                         if s in SERIES_KEY_ORDER else len(SERIES_KEY_ORDER)):  # fmt: skip
+        by_colour.setdefault(SERIES_COLOUR.get(series, "grey"), []).append(series)
+    return " · ".join(f"{colour}: {', '.join(names)}" for colour, names in by_colour.items())
+
+
+SERIES_KEY_ORDER = ("measured", "setpoint", "planned", "reference", "limit", "floor")
+
+
+def chart_range(chart: str, plots: tuple[Plot, ...]) -> tuple[float, float] | None:
+    """A y range showing every line of the chart with a margin, never narrower than
+    :data:`MIN_SPAN` (a near-constant line would otherwise get no tick labels); force charts
+    start at zero."""
+    values = [p.values[np.isfinite(p.values)] for p in plots if p.chart == chart]
+    values = [v for v in values if len(v)]
+    if not values:
+        return None
+    lo = float(min(v.min() for v in values))
+    hi = float(max(v.max() for v in values))
+    min_span = MIN_SPAN.get(chart, 10.0)
+    if chart in FORCE_CHARTS:
+        lo = min(lo, 0.0)
+        hi = max(hi, lo + min_span)
+    elif hi - lo < min_span:
+        mid = (hi + lo) / 2.0
+        lo, hi = mid - min_span / 2.0, mid + min_span / 2.0
+    margin = 0.06 * (hi - lo)
+    return (lo - margin, hi + margin)
+
+
+MIN_SPAN = {"x": 20.0, "y": 20.0, "alpha": 4.0}  # mm, mm, deg; forces: 10 N
 
 
 def trajectory_scene(plan: Plan, rate_hz: float = 100.0) -> Scene:
@@ -100,6 +186,7 @@ def trajectory_scene(plan: Plan, rate_hz: float = 100.0) -> Scene:
     ):
         knots = np.array([getattr(f, field) for f in traj.forces])
         plots.append(Plot(chart, "planned", samples.t_s, np.interp(samples.t_s, knot_t, knots)))
+    plots += limit_plots(planned_limits(plan), float(samples.t_s[0]), float(samples.t_s[-1]))
     events = [
         Event(
             k.t_s,
@@ -115,6 +202,14 @@ def trajectory_scene(plan: Plan, rate_hz: float = 100.0) -> Scene:
     p = plan.profile
     title = f"plan {p.id}: {p.height_mm:.0f} mm, {p.weight_kg:g} kg, {traj.duration_s:g} s lift"
     return Scene(title, fig, tuple(plots), tuple(sorted(events, key=lambda e: e.t_s)))
+
+
+def planned_limits(plan: Plan) -> dict[str, float]:
+    """The limits a session of this plan gets by default (no --chest-limit / --armpit-limit):
+    :func:`liftcli.session.safety.default_limits` of its forces, under the robot's ceilings."""
+    from liftcli.session.safety import default_limits
+
+    return default_limits(plan.trajectory.forces, ceilings=plan.robot.ceilings).to_dict()
 
 
 def figure_events(fig: Figure) -> list[Event]:

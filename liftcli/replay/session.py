@@ -31,7 +31,7 @@ from liftcli.replay.figure import (
 )
 from liftcli.replay.mcapfast import McapContents, decode_columns, decode_messages, read_mcap
 from liftcli.replay.review import FloatArray, Series
-from liftcli.replay.scene import Event, Plot, Scene, figure_events, limit_plot, pose_plots
+from liftcli.replay.scene import Event, Plot, Scene, figure_events, limit_plots, pose_plots
 
 LEVEL_NAMES = {v: k for k, v in LEVELS.items()}
 RERUN_LEVELS = {"debug": "DEBUG", "info": "INFO", "warning": "WARN", "error": "ERROR"}
@@ -115,12 +115,14 @@ class SessionRecording:
 
     @property
     def limits(self) -> dict[str, float]:
-        """chest_n, armpit_n, tracking_m, tracking_rad, as far as the recording says."""
+        """chest_n, armpit_n, chest_floor_n, tracking_m, tracking_rad, as far as the recording
+        says."""
         raw = self.meta_json("safety_limits", {}) or {}
         out = {}
         for key, (name, factor) in {
             "chest_n": ("chest_n", 1.0),
             "armpit_n": ("armpit_n", 1.0),
+            "chest_floor_n": ("chest_floor_n", 1.0),
             "tracking_mm": ("tracking_m", 1e-3),
             "tracking_deg": ("tracking_rad", _DEG),
         }.items():
@@ -247,7 +249,8 @@ def read_session(path: str | Path) -> SessionRecording:
 
 def session_scene(rec: SessionRecording) -> Scene:
     """The figure at the measured holder pose, setpoint against measured for each axis, the
-    four measured forces with their limits and the planned chest force, and the events."""
+    four measured forces (chest and armpit with their limits, the chest with its floor) and
+    the planned chest force, and the events."""
     st, sp = rec.state, rec.setpoint
     pose = np.column_stack([st.values["x_m"], st.values["y_m"], st.values["alpha_rad"]])
     limits = rec.limits
@@ -275,9 +278,7 @@ def session_scene(rec: SessionRecording) -> Scene:
     ):
         plots.append(Plot(chart, "measured", st.t_s, st.values[name]))
     t0, t1 = float(st.t_s[0]), float(st.t_s[-1])
-    for chart, key in (("chest", "chest_n"), ("armpit", "armpit_n")):
-        if key in limits:
-            plots.append(limit_plot(chart, t0, t1, limits[key]))
+    plots += limit_plots(limits, t0, t1)
     events = [
         Event(e.t_s, RERUN_LEVELS.get(e.level, "ERROR"), e.text) for e in rec.events
     ] + figure_events(fig)
