@@ -398,6 +398,17 @@ class LiveViewer:
         lines = [line for line in lines if line.strip()]
         return lines[-1].strip() if lines else ""
 
+    def failure(self) -> str | None:
+        """Why the viewer ended with an error (a positive exit status: no window could open,
+        no usable GPU), or None while it runs or when it was closed or stopped by a signal."""
+        code = self.proc.poll()
+        if code is None or code <= 0:
+            return None
+        why = self.last_log_line() or f"exit status {code}"
+        return (
+            f"the rerun viewer could not start ({why}); write the view with --out FILE.rrd instead"
+        )
+
     def close(self) -> None:
         """Stop streaming and end the viewer (SIGTERM, then SIGKILL after 3 s); idempotent."""
         if self._rec is not None:
@@ -449,9 +460,9 @@ def start_viewer(executable: Path, timeout_s: float = START_TIMEOUT_S) -> LiveVi
         deadline = time.monotonic() + timeout_s
         while not _accepts(port):
             if proc.poll() is not None:
-                why = live.last_log_line() or f"exit status {proc.returncode}"
                 raise ViewerUnavailableError(
-                    f"the rerun viewer could not start ({why}); write the view with "
+                    live.failure()
+                    or "the rerun viewer could not start; write the view with "
                     "--out FILE.rrd instead"
                 )
             if time.monotonic() > deadline:
@@ -483,6 +494,8 @@ def show(scene: Scene, executable: Path | None = None) -> LiveViewer:
                 raise ViewerUnavailableError(
                     f"could not send the view to the rerun viewer ({exc})"
                 ) from None
+        if (failure := live.failure()) is not None:  # the server opened, the window did not
+            raise ViewerUnavailableError(failure)
     except BaseException:
         live.close()
         raise

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
-from liftcli.errors import InputError
+from liftcli.errors import InputError, ViewerUnavailableError
 from liftcli.pipeline import Plan
 from liftcli.replay.scene import Scene
 
@@ -90,11 +90,15 @@ def stop_signals() -> Iterator[None]:
 
 def hold(live: Live, poll_s: float = 0.2) -> str:
     """Wait until the viewer exits by itself (its window closed) or :class:`Stopped` arrives;
-    close it either way. Returns why it ended."""
+    close it either way. Returns why it ended; a viewer that failed is a
+    :class:`~liftcli.errors.ViewerUnavailableError`."""
     running = getattr(live, "running", None)
+    failure = getattr(live, "failure", None)
     try:
         while running is None or running():
             time.sleep(poll_s)
+        if failure is not None and (message := failure()) is not None:
+            raise ViewerUnavailableError(message)
         return "the viewer was closed"
     except (Stopped, KeyboardInterrupt) as exc:
         return exc.reason if isinstance(exc, Stopped) else "Ctrl-C"
