@@ -9,6 +9,7 @@ group is left.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import shutil
@@ -153,9 +154,19 @@ class Replay:
         pytest.fail(f"no {pattern!r} within {timeout_s} s: {self.lines}")
 
     def kill(self) -> None:
+        """After a failed assertion: end replay and everything it started (meshcat starts its
+        server in a session of its own, out of replay's process group)."""
+        left = descendants(self.proc.pid) if self.proc.poll() is None else set()
         if self.proc.poll() is None:
             os.killpg(self.proc.pid, signal.SIGKILL)
             self.proc.wait()
+        for pid in left:
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
+        self._reader.join(5)
+        for stream in (self.proc.stdout, self.proc.stderr):
+            if stream is not None:
+                stream.close()
 
 
 def env_with(**extra: str) -> dict[str, str]:
