@@ -122,9 +122,9 @@ def listening(pids: set[int]) -> set[tuple[str, int]]:
 class Replay:
     """``python -m liftcli replay`` in its own session; its stdout lines are collected."""
 
-    def __init__(self, args: list[str], env: dict[str, str]) -> None:
+    def __init__(self, args: list[str], env: dict[str, str], command: str = "replay") -> None:
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "liftcli", "replay", *args],
+            [sys.executable, "-m", "liftcli", *command.split(), *args],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
@@ -207,6 +207,18 @@ def test_meshcat_viewer_ends_with_replay(recording: Path, sig: signal.Signals) -
         replay.kill()
     assert "stopped the meshcat viewer" in err
     assert "Traceback" not in err
+
+
+def test_preview_meshcat_viewer_ends_with_preview() -> None:
+    """``trajectory preview`` holds and ends its viewer the same way (SIGTERM)."""
+    args = ["demo", "--profiles-dir", str(BUNDLED_PROFILES), "--viewer", "meshcat"]
+    replay = Replay(args, env_with(), command="trajectory preview")
+    try:
+        m = replay.wait_for(r"meshcat viewer at http://127\.0\.0\.1:(\d+)/")
+        err = stop_and_check(replay, signal.SIGTERM, int(m.group(1)))
+    finally:
+        replay.kill()
+    assert "stopped the meshcat viewer (SIGTERM)" in err
 
 
 def test_meshcat_viewer_listens_on_loopback_only(recording: Path) -> None:
@@ -342,3 +354,24 @@ def test_rerun_viewer_ends_with_replay(recording: Path, xvfb: str, sig: signal.S
         replay.kill()
     assert "stopped the rerun viewer" in err
     assert "Traceback" not in err
+
+
+@pytest.mark.parametrize("sig", SIGNALS, ids=lambda s: s.name)
+def test_stop_signals_raise_once_then_are_ignored(sig: signal.Signals) -> None:
+    """A signal while the viewer starts unwinds the start (which closes what it began); a
+    second one, while closing, does not interrupt the close. The handlers are restored."""
+    from liftcli.replay.views import Stopped, stop_signals
+
+    before = signal.getsignal(sig)
+    closed = []
+    with pytest.raises(Stopped) as info, stop_signals():
+        try:
+            os.kill(os.getpid(), sig)
+            time.sleep(5)  # interrupted by the handler
+        finally:
+            os.kill(os.getpid(), sig)  # ignored: the close below completes
+            time.sleep(0.05)
+            closed.append(True)
+    assert info.value.reason == {"SIGINT": "Ctrl-C"}.get(sig.name, sig.name)
+    assert closed == [True]
+    assert signal.getsignal(sig) == before
