@@ -363,8 +363,8 @@ BAD_INPUTS: dict[str, tuple[Setup, list[str], str]] = {
     "preview infeasible": (_forces(["0,257.59,20.79,300,89.09", *ROWS[1:]]),
                            [*PREVIEW, "demo", *F], "posture 0: horizontal foot force"),
     "preview bad duration": (_none, [*PREVIEW, "demo", *F, "--duration", "0"], "duration 0.0 s"),
-    "preview unknown option": (_none, [*PREVIEW, "demo", *F, "--out", "x.csv"],
-                               "No such option: --out"),
+    "preview out without viewer": (_none, [*PREVIEW, "demo", *F, "--out", "x.csv"],
+                                   "needs --viewer rerun or meshcat"),
     "preview bad robot config": (_file("robot.toml", "nonsense = 1\n"),
                                  [*PREVIEW, "demo", *F, *R], "unknown key 'nonsense'"),
 }  # fmt: skip
