@@ -49,6 +49,8 @@ def render_shown(shown: Shown) -> None:
     if shown.live is None:
         typer.echo(f"wrote {shown.path} ({shown.viewer}, {what})")
         return
+    from liftcli.replay.views import Stopped
+
     try:
         if shown.viewer == "meshcat":
             typer.echo(f"meshcat viewer at {shown.url} ({what}); press Ctrl+C to stop it")
@@ -57,8 +59,13 @@ def render_shown(shown: Shown) -> None:
                 f"rerun viewer open, listening on {shown.url} ({what}); close it or press "
                 "Ctrl+C to stop it"
             )
-    finally:  # also if stdout is gone
-        reason = hold(shown.live)
+        reason = hold(shown.live)  # closes it, however it ends
+    except Stopped as exc:  # while saying where it is
+        shown.live.close()
+        reason = exc.reason
+    except BaseException:  # stdout gone, say
+        shown.live.close()
+        raise
     _echo_err(f"stopped the {shown.viewer} viewer ({reason})")
 
 
@@ -72,12 +79,14 @@ def show(start: Callable[[], Shown], live: bool) -> None:
     from liftcli.replay.views import Stopped, stop_signals
 
     with stop_signals():
+        shown: Shown | None = None
         try:
             shown = start()
-        except Stopped as exc:  # what was started is already closed
+            render_shown(shown)
+        except Stopped as exc:  # before render_shown held it; what start() began is closed
+            if shown is not None and shown.live is not None:
+                shown.live.close()
             _echo_err(f"liftcli: stopped ({exc.reason}) before the viewer was up")
-            return
-        render_shown(shown)
 
 
 def replay(

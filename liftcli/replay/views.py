@@ -38,7 +38,7 @@ class Shown:
     viewer: str
     frames: int
     duration_s: float
-    path: Path | None = None  # the file written, with --save
+    path: Path | None = None  # the file written, with --out
     url: str | None = None  # the live viewer's address
     live: Any = None  # the running viewer (rerun_view.LiveViewer, meshcat_view.LiveView)
     notes: tuple[str, ...] = ()
@@ -152,7 +152,13 @@ def show_scene(
             path = rerun_view.save_rrd(scene, save, force=force)
             return Shown(viewer, n, duration, path=path, notes=fig.notes)
         viewer_proc = rerun_view.show(scene)
-        return Shown(viewer, n, duration, url=viewer_proc.url, live=viewer_proc, notes=fig.notes)
+        try:
+            return Shown(
+                viewer, n, duration, url=viewer_proc.url, live=viewer_proc, notes=fig.notes
+            )
+        except BaseException:  # a signal in between: nothing is left running
+            viewer_proc.close()
+            raise
     if viewer == "meshcat":
         from liftcli.replay import meshcat_view
 
@@ -160,7 +166,11 @@ def show_scene(
             path = meshcat_view.save_html(scene, save, force=force)
             return Shown(viewer, n, duration, path=path, notes=fig.notes)
         live = meshcat_view.serve(scene)
-        return Shown(viewer, n, duration, url=live.url, live=live, notes=fig.notes)
+        try:
+            return Shown(viewer, n, duration, url=live.url, live=live, notes=fig.notes)
+        except BaseException:  # a signal in between: nothing is left running
+            live.close()
+            raise
     raise InputError(f"unknown viewer {viewer!r}: use {', '.join(VIEWERS)}")
 
 
