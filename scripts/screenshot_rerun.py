@@ -31,7 +31,6 @@ import urllib.request
 from pathlib import Path
 
 POSTURES = (0, 2, 4)
-SLIDER_INSET_PX = 12
 
 
 def free_port() -> int:
@@ -125,10 +124,9 @@ async def capture(
     t0, t1 = span
     for t_s, out in shots:
         # a click on the slider puts the time cursor there (and pauses)
-        # rerun 0.41's slider maps time onto its dark bar less an inset at each end (measured
-        # here: a click at the bar's very ends reads 0.3 s in from them on a 26 s lift)
-        a, b = x0 + SLIDER_INSET_PX, x1 - SLIDER_INSET_PX
-        x = a + (b - a) * (t_s - t0) / (t1 - t0)
+        # the slider's dark bar spans the timeline; the cursor lands within about 0.4 s of
+        # t_s on a 26 s lift (read in the time field at the bottom right of each picture)
+        x = x0 + (x1 - x0) * (t_s - t0) / (t1 - t0)
         for kind in ("mousePressed", "mouseReleased"):
             await call("Input.dispatchMouseEvent", type=kind, x=x, y=y, button="left", clickCount=1)
         await asyncio.sleep(max(5.0, settle_s / 5))
