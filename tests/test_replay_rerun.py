@@ -255,3 +255,20 @@ def test_save_refuses_bad_names_and_leaves_nothing(
     with pytest.raises(InputError, match="does not exist"):
         save_rrd(scene, tmp_path / "missing" / "out.rrd")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_flat_chart_still_gets_a_range_with_ticks() -> None:
+    """A nearly constant line (a planned foot force between equal knots, a still axis) gets
+    a y range of at least the chart's minimum span; force charts start at zero."""
+    from liftcli.replay.scene import MIN_SPAN, chart_caption, chart_range
+
+    t = np.linspace(0.0, 10.0, 11)
+    flat = (Plot("foot_x", "planned", t, np.full(11, 3.0)), Plot("x", "setpoint", t, t * 0 + 500))
+    lo, hi = chart_range("foot_x", flat) or (0.0, 0.0)
+    assert lo < 0.0 < 3.0 < hi and hi - lo >= 10.0
+    lo, hi = chart_range("x", flat) or (0.0, 0.0)
+    assert lo < 500.0 < hi and hi - lo >= MIN_SPAN["x"]
+    assert chart_range("alpha", flat) is None  # nothing drawn there
+    assert chart_caption("foot_x") == "foot force, horizontal (N), no limit"
+    assert chart_caption("chest") == "chest force (N), limit and floor"
+    assert chart_caption("x") == "x (mm)"

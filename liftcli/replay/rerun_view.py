@@ -134,7 +134,7 @@ def side_view(scene: Scene) -> tuple[tuple[float, float, float], tuple[float, fl
     centre = (lo + hi) / 2.0
     size = float(max(hi - lo))
     target = (float(centre[0]), float(centre[1]), 0.0)
-    distance = 1.15 * size + 0.4
+    distance = 0.9 * size + 0.3
     position = (target[0] + 0.25 * distance, target[1] + 0.15 * distance, distance)
     return position, target
 
