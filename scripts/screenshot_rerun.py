@@ -123,6 +123,9 @@ async def capture(
     y, x0, x1 = time_bar(await screenshot())
     t0, t1 = span
     for t_s, out in shots:
+        if not t0 <= t_s <= t1:  # a session stopped before this posture
+            print(f"skipped {out.name}: t = {t_s:g} s is past the recording's end ({t1:g} s)")
+            continue
         # a click on the slider puts the time cursor there (and pauses)
         # the slider's dark bar spans the timeline; the cursor lands within about 0.4 s of
         # t_s on a 26 s lift (read in the time field at the bottom right of each picture)
