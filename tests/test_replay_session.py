@@ -152,8 +152,14 @@ def test_truncated_recording_keeps_what_was_whole(
     assert len(rec.state.t_s) == sum(1 for m in found.messages if m.topic == schemas.TOPIC_STATE)
     assert rec.outcome.startswith("interrupted")
     # and a flipped byte inside a chunk stops reading at that chunk, not with a crash
+    from mcap.reader import make_reader
+
+    with crash_safe.open("rb") as fh:
+        summary = make_reader(fh).get_summary()
+    assert summary is not None
+    chunk = summary.chunk_indexes[len(summary.chunk_indexes) // 3]
     bad = bytearray(data)
-    bad[len(data) // 3] ^= 0xFF
+    bad[chunk.chunk_start_offset + chunk.chunk_length // 2] ^= 0xFF  # inside a chunk's data
     broken = tmp_path / "broken.mcap"
     broken.write_bytes(bytes(bad))
     rec2 = read_session(broken)
@@ -227,9 +233,8 @@ def test_list_sessions(recording: Path, crash_safe: Path, stopped: Path, tmp_pat
     entries = {e.path.name: e for e in list_sessions(folder)}
     assert entries["demo.mcap"].outcome == "completed"
     assert entries["demo.mcap"].profile_id == "demo"
-    assert entries["demo.mcap"].duration_s == pytest.approx(
-        read_session(recording).state.t_s[-1], abs=0.02
-    )
+    t_s = read_session(recording).state.t_s  # the approach (t < 0) included: first to last
+    assert entries["demo.mcap"].duration_s == pytest.approx(t_s[-1] - t_s[0], abs=0.02)
     assert entries["stop.mcap"].outcome == "protective-stop"
     assert entries["cut.mcap"].outcome.startswith("interrupted")
     assert entries["junk.mcap"].outcome == "unreadable"

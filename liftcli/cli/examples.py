@@ -163,9 +163,9 @@ EXAMPLES: dict[str, tuple[Example, ...]] = {
     "trajectory preview": (
         PREVIEW,
         Example(
-            "liftcli trajectory preview demo --viewer meshcat --save demo.html",
+            "liftcli trajectory preview demo --viewer meshcat --out demo.html",
             "The planned lift as a 3-D animation on one self-contained page that plays "
-            "offline (--viewer rerun --save demo.rrd for rerun).",
+            "offline (--viewer rerun --out demo.rrd for rerun).",
         ),
     ),
     "trajectory envelope": (
@@ -197,10 +197,10 @@ EXAMPLES: dict[str, tuple[Example, ...]] = {
     "session run": (
         RECORD,
         Example(
-            "liftcli session run subject1 --robot mock --speed max --fault chest-spike@10",
-            "A chest-force spike at t = 10 s: the safety monitor stops the lift (exit 3) and "
-            "the recording under logs/subject1/ says why.",
-            exit_code=3,
+            f"liftcli session run demo --robot link --port {EMULATOR} --lower",
+            "Put the demo person down on the emulated robot (`liftcli robot emulate` in a "
+            "second terminal): the approach, the operator's go (Enter), then the lowering.",
+            needs=NEEDS_ROBOT,
         ),
     ),
     "replay": (
@@ -211,7 +211,7 @@ EXAMPLES: dict[str, tuple[Example, ...]] = {
             needs="a display for the rerun viewer",
         ),
         Example(
-            f"liftcli replay {RECORDING} --viewer meshcat --save lift.html",
+            f"liftcli replay {RECORDING} --viewer meshcat --out lift.html",
             "The same as one self-contained page that plays offline.",
         ),
     ),

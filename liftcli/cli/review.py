@@ -107,7 +107,13 @@ def render(review: Review, as_json: bool) -> None:
         typer.echo(json.dumps(doc, indent=1))
         return
     console = table_console()  # in a pipe: as wide as the tables, nothing cut
-    console.print(f"{review.subject}: {review.kind}, {review.duration_s:g} s lift")
+    if review.direction is None:
+        console.print(f"{review.subject}: {review.kind}, {review.duration_s:g} s lift")
+    else:
+        from liftcli.recording.metadata import DIRECTION_LABELS
+
+        label = DIRECTION_LABELS[review.direction]
+        console.print(f"{review.subject}: {review.kind}, {label}, {review.duration_s:g} s")
     for note in review.notes:
         console.print(f"  {note}")
     phases: list[dict[str, Any]] = doc["phases"]  # type: ignore[assignment]

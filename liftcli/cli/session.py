@@ -170,12 +170,6 @@ def run(
 ) -> None:
     """Run a lift for a profile against a robot and record it: the approach to the chest, on a
     real robot the operator's go, then the lift (exit 3 on a protective stop or a refused go).
-
-    Examples:
-
-        liftcli session run demo --robot mock
-
-        liftcli session run demo --robot link --port socket://127.0.0.1:5555 --lower
     """
     from liftcli.errors import InputError, ProtectiveStop
     from liftcli.robot.factory import check_robot_arguments

@@ -118,6 +118,7 @@ class Review:
     deviations: dict[str, float | None] = field(default_factory=dict)  # "x", "y", ... -> %
     notes: tuple[str, ...] = ()
     tracking_of: str = "measured - setpoint"  # what the tracking error is the difference of
+    direction: str | None = None  # a session's: "lift" or "lower" (recording/metadata.py)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -401,6 +402,7 @@ def review_document(review: Review) -> dict[str, object]:
         "format_version": FORMAT_VERSION,
         "subject": review.subject,
         "kind": review.kind,
+        "direction": review.direction,
         "duration_s": review.duration_s,
         "phases": _phases_doc(review.phases),
         "tracking_error": tracking,
@@ -481,9 +483,12 @@ def review_session(path: Path, reference: Path | None = None) -> Review:
     ]
     if not rec.complete:
         notes.append(f"the recording is truncated ({rec.problem or 'no summary'})")
+    from liftcli.recording.metadata import direction_of
+
     review = Review(
         subject=str(path),
         kind="session",
+        direction=direction_of(rec.session),
         duration_s=duration,
         phases=phases,
         tracking=tracking,

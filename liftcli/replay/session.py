@@ -22,7 +22,7 @@ import numpy as np
 from liftcli.body import Body
 from liftcli.errors import InputError, RecordingError
 from liftcli.recording import schemas
-from liftcli.recording.metadata import check_metadata
+from liftcli.recording.metadata import check_metadata, direction_label
 from liftcli.recording.reader import Recording, events, open_recording
 from liftcli.recording.writer import METADATA_END, METADATA_START
 from liftcli.replay.figure import (
@@ -259,7 +259,8 @@ def session_scene(rec: SessionRecording) -> Scene:
         Event(e.t_s, RERUN_LEVELS.get(e.level, "ERROR"), e.text) for e in rec.events
     ] + figure_events(fig)
     profile = rec.session.get("profile_id", "?")
-    title = f"session {profile} {rec.session.get('started_utc', '')[:19]} ({rec.outcome})"
+    started = rec.session.get("started_utc", "")[:19]
+    title = f"session {profile} {started}: {direction_label(rec.session)} ({rec.outcome})"
     return Scene(title, fig, tuple(plots), tuple(sorted(events, key=lambda e: e.t_s)))
 
 
