@@ -420,6 +420,25 @@ def test_the_seat_is_under_the_hip_at_the_start_of_the_lift(
     assert fig.legs.hip_m[-1, 0] < lo
 
 
+def test_a_lowering_ends_on_the_seat() -> None:
+    """A lowering runs C4 -> C0: the seat is under the hip where it ends, not where it starts
+    (the lift's seat rule with the lift time reversed), and the person starts well above it."""
+    p = plan("demo", profiles_folder=BUNDLED_PROFILES, lower=True)
+    body = Body(p.profile.height_m, p.profile.weight_kg)
+    fig = trajectory_figure(p.trajectory, p.robot, 50.0)
+    cushion = fig.part("room/seat").shapes[0]
+    assert isinstance(cushion, Slab)
+    top = cushion.centre_m[1] + cushion.half_size_m[1]
+    hip_x, hip_y = fig.legs.hip_m[-1]
+    assert top == pytest.approx(seat_top_m(body, (hip_x, hip_y)))
+    assert fig.legs.hip_m[0, 1] > top + 0.15
+    # the same seat as the lift's: the lowering puts the person back where the lift took them
+    lift = trajectory_figure(plan("demo", profiles_folder=BUNDLED_PROFILES).trajectory, p.robot, 50)
+    lift_cushion = lift.part("room/seat").shapes[0]
+    assert isinstance(lift_cushion, Slab)
+    assert lift_cushion.centre_m == pytest.approx(cushion.centre_m, abs=1e-6)
+
+
 def test_nothing_drawn_cuts_the_seat_or_the_saddle_at_the_end(
     demo_figure: tuple[Figure, Body],
 ) -> None:

@@ -434,9 +434,12 @@ def build_figure(
     chest_n: npt.ArrayLike | None = None,
     chest_limit_n: float | None = None,
     prefer_calf_rad: npt.ArrayLike | None = None,
+    seated_t_s: float = 0.0,
 ) -> Figure:
     """The figure for holder poses (n, 3) at lift times ``t_s``, uncompensated by
-    ``compensation`` (:class:`PlanCompensation` when the plan is known).
+    ``compensation`` (:class:`PlanCompensation` when the plan is known). ``seated_t_s`` is the
+    lift time at which the person sits on the seat: 0 for a lift (C0 first), the duration for
+    a lowering (it ends at C0).
 
     Frames whose pose is not finite are dropped (a gap in a recording).
     """
@@ -461,7 +464,7 @@ def build_figure(
         ),
         *_gauge_parts(arrow),
         *_robot_parts(body, robot, legs, model),
-        seat_part(body, robot, t, legs),
+        seat_part(body, robot, t, legs, seated_t_s),
     )
     return Figure(t, cmd, model, legs, parts, arrow, _notes(t, legs))
 
@@ -831,14 +834,17 @@ def seat_top_m(body: Body, hip_m: tuple[float, float]) -> float:
     return hip_m[1] - THIGH_RADIUS_RATIO * body.height_m
 
 
-def seat_part(body: Body, robot: RobotConfig, t: FloatArray, legs: LegSolution) -> Part:
+def seat_part(
+    body: Body, robot: RobotConfig, t: FloatArray, legs: LegSolution, seated_t_s: float = 0.0
+) -> Part:
     """The seat the lift starts from (a bed's edge or a chair): fixed, its top under the hip
-    at the start of the lift (the frame nearest lift time 0, C0), from just before the hip to
+    at C0 (the frame nearest lift time ``seated_t_s``: 0 for a lift, where a lowering ends
+    for a lowering), from just before the hip to
     SEAT_DEPTH_M behind it (short of the knee, where the knee is behind the hip), on a base
     down to the floor (the pedal's underside)."""
     back_limit = math.inf
     if len(t):
-        i0 = int(np.argmin(np.abs(t)))
+        i0 = int(np.argmin(np.abs(t - seated_t_s)))
         hip = (float(legs.hip_m[i0, 0]), float(legs.hip_m[i0, 1]))
         knee_x = float(knee_points_m(body, robot, legs)[i0, 0])
         if knee_x > hip[0] + 0.1:  # the thigh runs back from the hip: keep off the shin
@@ -903,5 +909,6 @@ def trajectory_figure(
         PlanCompensation.of(traj),
         chest_n=np.interp(samples.t_s, knot_t, chest),
         chest_limit_n=chest_limit_n,
+        seated_t_s=traj.duration_s if traj.direction == "lower" else 0.0,
         prefer_calf_rad=np.interp(samples.t_s, knot_t, np.unwrap(calf)),
     )

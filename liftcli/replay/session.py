@@ -22,7 +22,7 @@ import numpy as np
 from liftcli.body import Body
 from liftcli.errors import InputError, RecordingError
 from liftcli.recording import schemas
-from liftcli.recording.metadata import check_metadata, direction_label
+from liftcli.recording.metadata import check_metadata, direction_label, direction_of
 from liftcli.recording.reader import Recording, events, open_recording
 from liftcli.recording.writer import METADATA_END, METADATA_START
 from liftcli.replay.figure import (
@@ -238,6 +238,7 @@ def session_scene(rec: SessionRecording) -> Scene:
         rec.compensation(),
         chest_n=st.values["chest_n"],
         chest_limit_n=limits.get("chest_n"),
+        seated_t_s=rec.duration_s if direction_of(rec.session) == "lower" else 0.0,
         prefer_calf_rad=rec.knee_reference(st.t_s),
     )
     sp_pose = np.column_stack([sp.values["x_m"], sp.values["y_m"], sp.values["alpha_rad"]])
