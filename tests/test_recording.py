@@ -399,6 +399,37 @@ def _chunk_count(path: Path) -> int:
     return len(summary.chunk_indexes)
 
 
+def _compacted(path: Path) -> bool:
+    """Large chunks only: every chunk holds at least CHUNK_SIZE_BYTES of messages but the
+    sparse topics' own chunk (the first) and the last one."""
+    from mcap.reader import make_reader
+
+    from liftcli.recording.compaction import CHUNK_SIZE_BYTES
+
+    with path.open("rb") as fh:
+        summary = make_reader(fh).get_summary()
+    assert summary is not None
+    small = [c for c in summary.chunk_indexes if c.uncompressed_size < CHUNK_SIZE_BYTES]
+    return len(small) <= 2
+
+
+def test_the_sparse_topics_have_a_chunk_of_their_own(session_file: Path) -> None:
+    """`logs info` reads the events: they sit in the small first chunk, so it decompresses
+    that one and not the lift."""
+    from mcap.reader import make_reader
+
+    from liftcli.recording.compaction import SPARSE_TOPICS
+
+    with session_file.open("rb") as fh:
+        summary = make_reader(fh).get_summary()
+    assert summary is not None
+    by_id = {c.id: c.topic for c in summary.channels.values()}
+    first, *rest = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+    assert {by_id[i] for i in first.message_index_offsets} <= SPARSE_TOPICS
+    assert "/events" in {by_id[i] for i in first.message_index_offsets}
+    assert all(not ({by_id[i] for i in c.message_index_offsets} & SPARSE_TOPICS) for c in rest)
+
+
 @pytest.mark.parametrize("scene", [False, True])
 def test_compaction_makes_the_file_smaller_and_keeps_every_message(
     crash_safe_file: Path, tmp_path: Path, scene: bool
@@ -412,7 +443,7 @@ def test_compaction_makes_the_file_smaller_and_keeps_every_message(
     done = compact(path, len(before.messages), scene=scene)
     assert done.ok, done.problem
     after = scan(path)
-    assert after.complete and _chunk_count(path) <= 2
+    assert after.complete and _compacted(path)
     assert done.size_after_bytes == path.stat().st_size
     # the crash-safe file's every message, byte for byte, and its metadata
     old = {(m.topic, m.sequence): m for m in before.messages}
@@ -429,7 +460,7 @@ def test_compaction_makes_the_file_smaller_and_keeps_every_message(
 
 def test_a_finished_session_is_compacted_with_its_scene(session_file: Path, tmp_path: Path) -> None:
     found = scan(session_file)
-    assert found.complete and _chunk_count(session_file) <= 2
+    assert found.complete and _compacted(session_file)
     assert {"/figure/tf", "/figure/scene", "/figure/moving"} <= set(found.channels)
     # its end record comes after the messages, as the recorder wrote it: a copy cut short
     # does not claim an end it lacks

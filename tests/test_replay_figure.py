@@ -175,6 +175,35 @@ def compensate(t_s: np.ndarray, model_pose: np.ndarray, comp: PlanCompensation) 
     )
 
 
+@pytest.mark.parametrize("given_start", [True, False])
+def test_during_the_approach_the_person_sits_still_and_the_holder_comes(given_start: bool) -> None:
+    """Before the lift (t < 0) the holder travels from far away to the chest: the person stays
+    at the lift's first posture (given, or else the lift's first frame), while the pad and the
+    arm follow the holder; from t = 0 the person is at the holder as before."""
+    traj = _trajectory(1)
+    samples = traj.sample(50.0)
+    body = Body(traj.profile.height_m, traj.profile.weight_kg)
+    comp = PlanCompensation.of(traj)
+    start = samples.position[0]
+    before = np.linspace(-3.0, -0.02, 150)
+    far = start + np.array([-0.30, -0.25, 0.2])  # the home pose, away from the chest
+    approach = far + (start - far) * ((before + 3.0) / 3.0)[:, None] ** 2
+    t = np.concatenate([before, samples.t_s])
+    pose = np.vstack([approach, samples.position])
+    seated = tuple(uncompensate(np.zeros(1), start[None, :], comp)[0])
+    fig = build_figure(body, ROBOT, t, pose, comp, start_model_pose=seated if given_start else None)
+    lift = fig.t_s >= 0
+    hip = fig.legs.hip_m
+    np.testing.assert_allclose(hip[~lift], np.broadcast_to(hip[lift][0], hip[~lift].shape))
+    np.testing.assert_allclose(fig.model_pose[~lift], np.broadcast_to(seated, (150, 3)), atol=1e-9)
+    pad = fig.part("holder/pad").motion
+    assert pad is not None
+    holder = uncompensate(fig.t_s, fig.commanded_pose, comp)
+    np.testing.assert_allclose(pad.origin_m, holder[:, :2])  # the pad goes with the holder
+    assert np.hypot(*(pad.origin_m[0] - pad.origin_m[149])) > 0.2  # ... from far away
+    np.testing.assert_allclose(fig.model_pose[lift], holder[lift])
+
+
 def test_unreachable_poses_draw_straight_legs_toward_the_hip_and_say_so() -> None:
     """Subject 3's planned lift with the hip put 30 mm beyond the legs' reach from 6 to 8 s and
     from 15 to 16 s: those frames are flagged, drawn with straight legs, never NaN."""

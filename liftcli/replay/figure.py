@@ -435,16 +435,22 @@ def build_figure(
     chest_limit_n: float | None = None,
     prefer_calf_rad: npt.ArrayLike | None = None,
     seated_t_s: float = 0.0,
+    start_model_pose: tuple[float, float, float] | None = None,
 ) -> Figure:
     """The figure for holder poses (n, 3) at lift times ``t_s``, uncompensated by
     ``compensation`` (:class:`PlanCompensation` when the plan is known). ``seated_t_s`` is the
     lift time at which the person sits on the seat: 0 for a lift (C0 first), the duration for
     a lowering (it ends at C0).
 
+    Before the lift (t < 0: the approach) the holder comes to the person, who stays still at
+    the lift's first posture: ``start_model_pose`` (the plan's first keyframe, uncompensated),
+    else the first frame of the lift. The pad and the arm follow the holder all along.
+
     Frames whose pose is not finite are dropped (a gap in a recording).
     """
     t, cmd, chest, prefer = _valid_frames(t_s, commanded_pose, chest_n, prefer_calf_rad)
-    model = uncompensate(t, cmd, compensation)
+    holder = uncompensate(t, cmd, compensation)  # the holder joint, in the model's terms
+    model = _person_pose(t, holder, start_model_pose)
     legs = leg_inverse_kinematics_arrays(body, robot, model, prefer)
     torso_rad = math.pi - model[:, 2]
     arrow = _chest_arrow(body, model, legs, chest, chest_limit_n)
@@ -456,17 +462,35 @@ def build_figure(
             (Ball((0, 0, 0), 1.5 * CALF_RADIUS_RATIO * body.height_m, UNREACHABLE_RGB),),
             Motion(legs.hip_m, torso_rad, visible=~legs.reachable),
         ),
-        Part("holder/pad", pad_shapes(body), Motion(model[:, :2], torso_rad)),
+        Part("holder/pad", pad_shapes(body), Motion(holder[:, :2], math.pi - holder[:, 2])),
         Part(
             "holder/commanded",
             ghost_shapes(pad_shapes(body)[0]),
             Motion(cmd[:, :2], math.pi - cmd[:, 2]),
         ),
         *_gauge_parts(arrow),
-        *_robot_parts(body, robot, legs, model),
+        *_robot_parts(body, robot, legs, holder),
         seat_part(body, robot, t, legs, seated_t_s),
     )
     return Figure(t, cmd, model, legs, parts, arrow, _notes(t, legs))
+
+
+def _person_pose(
+    t: FloatArray, holder: FloatArray, start: tuple[float, float, float] | None
+) -> FloatArray:
+    """Where the person is posed: at the holder during the lift; before it (the approach,
+    t < 0) still at the lift's first posture, however far the holder is."""
+    before = t < 0.0
+    if not before.any():
+        return holder
+    if start is None:
+        lift = np.flatnonzero(~before)
+        if not len(lift):
+            return holder  # nothing says where the person sits: draw them at the holder
+        start = (float(holder[lift[0], 0]), float(holder[lift[0], 1]), float(holder[lift[0], 2]))
+    pose = holder.copy()
+    pose[before] = start
+    return pose
 
 
 def _valid_frames(

@@ -149,6 +149,17 @@ class SessionRecording:
         except (AssertionError, KeyError, TypeError, ValueError):
             return TableCompensation(self.duration_s)
 
+    def start_model_pose(self) -> tuple[float, float, float] | None:
+        """The person's posture where the lift starts (the first keyframe, uncompensated):
+        where they sit while the holder approaches; None if the recording lacks keyframes."""
+        knots = self._keyframes()
+        try:
+            assert knots is not None
+            k = knots[0]
+            return (float(k["x_raw_m"]), float(k["y_raw_m"]), math.radians(k["alpha_raw_deg"]))
+        except (AssertionError, KeyError, TypeError, ValueError):
+            return None
+
     def knee_reference(self, t_s: FloatArray) -> FloatArray | None:
         """The statics postures' calf angles, interpolated in time (picks the knee solution)."""
         knots = self._keyframes()
@@ -239,6 +250,7 @@ def session_scene(rec: SessionRecording) -> Scene:
         chest_n=st.values["chest_n"],
         chest_limit_n=limits.get("chest_n"),
         seated_t_s=rec.duration_s if direction_of(rec.session) == "lower" else 0.0,
+        start_model_pose=rec.start_model_pose(),
         prefer_calf_rad=rec.knee_reference(st.t_s),
     )
     sp_pose = np.column_stack([sp.values["x_m"], sp.values["y_m"], sp.values["alpha_rad"]])
