@@ -324,6 +324,8 @@ class ForceArrow:
     rgb: npt.NDArray[np.uint8]  # (n, 3)
     chest_n: FloatArray  # (n,), NaN where unknown
     limit_n: float | None
+    tip_m: FloatArray | None = None  # (n, 2) where it meets the pad, whatever the force
+    onto_rad: FloatArray | None = None  # (n,) its direction (onto the chest), however short
 
 
 @dataclass(frozen=True)
@@ -754,6 +756,8 @@ def _chest_arrow(
         rgb=force_colors(chest, limit_n),
         chest_n=chest,
         limit_n=limit_n,
+        tip_m=tip,
+        onto_rad=np.arctan2(nrm[:, 1], nrm[:, 0]),
     )
 
 
@@ -779,9 +783,15 @@ def _gauge_parts(arrow: ForceArrow) -> tuple[Part, ...]:
         (1.0, 1.6 * GAUGE_TICK_HALF_M, FORCE_OVER_RGB),
     ):
         shapes.append(Slab((fraction * full, 0.0, z), (0.004, half, 0.012), rgb))
-    tip = (arrow.origin_m + arrow.vector_m)[:, :2]
-    back = np.arctan2(-arrow.vector_m[:, 1], -arrow.vector_m[:, 0])
-    visible = np.isfinite(arrow.chest_n) & (arrow.chest_n > 0)
+    if arrow.tip_m is not None and arrow.onto_rad is not None:
+        tip, back = arrow.tip_m, arrow.onto_rad + math.pi
+    else:
+        tip = (arrow.origin_m + arrow.vector_m)[:, :2]
+        back = np.arctan2(-arrow.vector_m[:, 1], -arrow.vector_m[:, 0])
+    # shown whenever the force is known (at zero, before contact, the whole margin shows);
+    # hidden only where the sensor gave no number
+    known = np.isfinite(arrow.chest_n)
+    visible = None if known.all() else known
     return (Part("holder/chest_gauge", tuple(shapes), Motion(tip, back, visible=visible)),)
 
 
