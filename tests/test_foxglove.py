@@ -126,6 +126,22 @@ def test_the_layout_names_only_topics_and_fields_a_recording_has(
     assert {t for t, s in schema_names.items() if s == "foxglove.SceneUpdate"} == set(
         three_d["topics"]
     )
+    # the figure's own frames are hidden: Foxglove would draw each one's axes and a line from
+    # it to its parent (eight lines fanning out of the robot's base, across the figure); the
+    # measured chest holder's frame (/tf) stays shown
+    hidden = {
+        key.removeprefix("frame:")
+        for key, value in three_d["transforms"].items()
+        if value.get("visible") is False
+    }
+    figure_frames = {
+        tf.child_frame_id
+        for topic in (foxglove.TOPIC_FIGURE_FRAME, foxglove.TOPIC_FIGURE_TF)
+        for _, msg in decoded[topic]
+        for tf in msg.transforms
+    }
+    assert hidden == figure_frames
+    assert schemas.HOLDER_FRAME not in hidden
     (log,) = kinds["RosOut"]
     assert schema_names[log["topicToRender"]] == "foxglove.Log"
     assert decoded[log["topicToRender"]]
@@ -190,10 +206,11 @@ def test_frames_move_at_the_reduced_rate_and_follow_the_figure(
 ) -> None:
     tfs = decoded[foxglove.TOPIC_FIGURE_TF]
     states = decoded[schemas.TOPIC_STATE]
-    gaps_s = np.diff(np.array([t for t, _ in tfs], dtype=np.int64)) * 1e-9
-    # 25 Hz from the 100 Hz states (every 4th), and the last state besides
-    assert gaps_s[:-1] == pytest.approx(1.0 / foxglove.FIGURE_RATE_HZ, abs=1e-6)
-    assert 0 < gaps_s[-1] <= 1.0 / foxglove.FIGURE_RATE_HZ + 1e-6
+    times = np.array([t for t, _ in tfs], dtype=np.int64)
+    gaps_s = np.diff(times) * 1e-9
+    # 25 Hz from the 100 Hz states (every 4th), the postures and the last state besides
+    assert (gaps_s > 0).all() and (gaps_s <= 1.0 / foxglove.FIGURE_RATE_HZ + 1e-6).all()
+    assert np.mean(np.isclose(gaps_s, 1.0 / foxglove.FIGURE_RATE_HZ, atol=1e-6)) > 0.9
     assert len(tfs) <= len(states) / 3
     assert tfs[-1][0] == states[-1][0]
     # the calf's frame at its last message: the replay figure's calf at that time
@@ -211,6 +228,52 @@ def test_frames_move_at_the_reduced_rate_and_follow_the_figure(
     assert 2 * math.atan2(tf.rotation.z, tf.rotation.w) == pytest.approx(
         calf.angle_rad[i], abs=1e-3
     )
+
+
+def test_a_seek_to_a_posture_shows_that_posture(
+    recording: Path, decoded: dict[str, list[tuple[int, Any]]]
+) -> None:
+    # Foxglove shows, at a seek, each topic's last message at or before that time: every
+    # posture (C0 ... C4) has its own figure frame, at the first state at or after it, and the
+    # arrow there is that state's chest force (at C0 the force steps up from the approach's
+    # preload: the frame before C0 would show the preload)
+    meta = read_session(recording).session
+    start_ns = int(meta["start_wall_ns"])
+    postures = [start_ns + round(k["t_s"] * 1e9) for k in json.loads(meta["keyframes"])]
+    assert len(postures) == 5
+    assert foxglove.keyframe_log_ns(meta, start_ns) == postures
+    state_ns = np.array([t for t, _ in decoded[schemas.TOPIC_STATE]], dtype=np.int64)
+    chest = {t: s.chest_n for t, s in decoded[schemas.TOPIC_STATE]}
+    for topic in (foxglove.TOPIC_FIGURE_TF, foxglove.TOPIC_FIGURE_MOVING):
+        times = {t for t, _ in decoded[topic]}
+        for posture in postures:
+            first = int(state_ns[np.searchsorted(state_ns, posture)])
+            assert first in times, (topic, (posture - start_ns) * 1e-9)
+    moving = dict(decoded[foxglove.TOPIC_FIGURE_MOVING])
+    for posture in postures:
+        first = int(state_ns[np.searchsorted(state_ns, posture)])
+        (entity,) = [e for e in moving[first].entities if e.id == foxglove.FORCE_ENTITY]
+        (arrow,) = entity.arrows
+        length = arrow.shaft_length + arrow.head_length
+        assert length == pytest.approx(max(chest[first], 0.0) * ARROW_M_PER_N, abs=3e-4)
+
+
+def test_keyframe_times_tolerate_missing_or_bad_metadata() -> None:
+    assert foxglove.keyframe_log_ns({}, 5) == []
+    assert foxglove.keyframe_log_ns({"keyframes": "not json"}, 5) == []
+    assert foxglove.keyframe_log_ns({"keyframes": '{"t_s": 1}'}, 5) == []
+    bad = '[{"t_s": 1.5}, {"t_s": "x"}, {"t_s": NaN}, 3, {"t_s": true}]'
+    assert foxglove.keyframe_log_ns({"keyframes": bad}, 5) == [1_500_000_005]
+
+
+def test_decimation_keeps_the_samples_at_the_postures() -> None:
+    times = np.arange(0, 1_000_000_000, 10_000_000, dtype=np.int64)  # 1 s at 100 Hz
+    plain = foxglove._decimated(times, 25.0)
+    assert plain.tolist() == [*range(0, 100, 4), 99]
+    kept = foxglove._decimated(times, 25.0, [15_000_000, 480_000_000, 500_000_000, 2_000_000_000])
+    # 15 ms: the sample at 20 ms (index 2); 480 ms: index 48, already kept; 500 ms: index 50;
+    # past the end: none
+    assert kept.tolist() == sorted({*plain.tolist(), 2, 50})
 
 
 def test_the_figure_frame_puts_the_sagittal_plane_upright() -> None:

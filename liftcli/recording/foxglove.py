@@ -11,7 +11,9 @@ from its :class:`~liftcli.replay.figure.Part` s, the way ``rerun_view`` and ``me
 * one frame per moving part, named by its path (``person/calf``, ``holder/pad``, ...), child
   of ``figure``: its origin and its rotation about the figure's z; all of them in one
   ``FrameTransforms`` message per frame on :data:`TOPIC_FIGURE_TF`, at
-  :data:`FIGURE_RATE_HZ` (not the control rate: the figure must not multiply the file size);
+  :data:`FIGURE_RATE_HZ` (not the control rate: the figure must not multiply the file size),
+  and at the first state at or after each of the lift's postures C0 ... C4 (a seek shows the
+  last message before it: at a posture's time, that posture, not the frame before it);
 * the geometry once, on :data:`TOPIC_FIGURE_SCENE`: one entity per part, frame-locked to its
   frame, lifetime 0 (forever). A capsule is a cylinder with a sphere at each end, a ball a
   sphere, a slab a cube;
@@ -308,8 +310,10 @@ def figure_messages(
 # From a recording.
 
 
-def _decimated(times_ns: np.ndarray, rate_hz: float) -> np.ndarray:
-    """Indexes of samples at most ``rate_hz`` apart in time, the first and last kept."""
+def _decimated(times_ns: np.ndarray, rate_hz: float, keep_ns: Iterable[int] = ()) -> np.ndarray:
+    """Indexes of samples at most ``rate_hz`` apart in time, the first and last kept, and the
+    first sample at or after each of ``keep_ns`` (the lift's postures: a seek to C2 then shows
+    the figure at C2, not up to one period before it)."""
     if len(times_ns) == 0:
         return np.zeros(0, dtype=int)
     step = 1e9 / rate_hz
@@ -317,16 +321,40 @@ def _decimated(times_ns: np.ndarray, rate_hz: float) -> np.ndarray:
     first = np.flatnonzero(np.concatenate([[True], bins[1:] != bins[:-1]]))
     if first[-1] != len(times_ns) - 1:
         first = np.append(first, len(times_ns) - 1)
-    return first
+    at = np.searchsorted(times_ns, np.asarray(list(keep_ns), dtype=np.int64), side="left")
+    return np.union1d(first, at[at < len(times_ns)]).astype(int)
 
 
-def _series(found: Scan, topic: str, fields: dict[str, tuple[str, float]], start_ns: int) -> Any:
+def keyframe_log_ns(metadata: dict[str, str], start_ns: int) -> list[int]:
+    """The log time of each of the lift's postures (C0 ... C4), from the session's
+    ``keyframes`` metadata (none if it has none)."""
+    import json
+
+    try:
+        raw = json.loads(metadata.get("keyframes", ""))
+    except (json.JSONDecodeError, TypeError):
+        return []
+    out = []
+    for key in raw if isinstance(raw, list) else ():
+        t_s = key.get("t_s") if isinstance(key, dict) else None
+        if isinstance(t_s, int | float) and not isinstance(t_s, bool) and math.isfinite(t_s):
+            out.append(start_ns + round(float(t_s) * 1e9))
+    return out
+
+
+def _series(
+    found: Scan,
+    topic: str,
+    fields: dict[str, tuple[str, float]],
+    start_ns: int,
+    keep_ns: list[int],
+) -> Any:
     from liftcli.replay.review import Series
 
     cls = schemas.message_class(topic)
     msgs = [m for m in found.messages if m.topic == topic]
     times = np.array([m.log_time_ns for m in msgs], dtype=np.int64)
-    keep = _decimated(times, FIGURE_RATE_HZ)
+    keep = _decimated(times, FIGURE_RATE_HZ, keep_ns)
     decoded = [cls.FromString(msgs[i].data) for i in keep]
     values = {
         name: np.array([getattr(d, src) for d in decoded], dtype=float) * factor
@@ -336,10 +364,10 @@ def _series(found: Scan, topic: str, fields: dict[str, tuple[str, float]], start
 
 
 def scene_from_recording(found: Scan) -> tuple[dict[str, ChannelInfo], list[RawMessage]]:
-    """The 3-D topics of a recording, from its ``/state`` at :data:`FIGURE_RATE_HZ` and its
-    session metadata: the figure ``liftcli replay`` draws. Raises
-    :class:`~liftcli.errors.LiftError` if the recording does not say enough (no profile, no
-    trajectory, no states)."""
+    """The 3-D topics of a recording, from its ``/state`` at :data:`FIGURE_RATE_HZ` (and at
+    each of the lift's postures) and its session metadata: the figure ``liftcli replay``
+    draws. Raises :class:`~liftcli.errors.LiftError` if the recording does not say enough (no
+    profile, no trajectory, no states)."""
     from liftcli.errors import RecordingError
     from liftcli.recording.writer import METADATA_END, METADATA_START
     from liftcli.replay import session as replay
@@ -350,8 +378,9 @@ def scene_from_recording(found: Scan) -> tuple[dict[str, ChannelInfo], list[RawM
     start_ns = int(meta.get("start_wall_ns") or 0)
     if not any(m.topic == schemas.TOPIC_STATE for m in found.messages):
         raise RecordingError(f"{found.path}: no {schemas.TOPIC_STATE} messages")
-    state, log_ns = _series(found, schemas.TOPIC_STATE, replay.STATE_FIELDS, start_ns)
-    setpoint, _ = _series(found, schemas.TOPIC_SETPOINT, replay.SETPOINT_FIELDS, start_ns)
+    postures = keyframe_log_ns(meta, start_ns)
+    state, log_ns = _series(found, schemas.TOPIC_STATE, replay.STATE_FIELDS, start_ns, postures)
+    setpoint, _ = _series(found, schemas.TOPIC_SETPOINT, replay.SETPOINT_FIELDS, start_ns, postures)
     rec = replay.SessionRecording(
         path=found.path,
         complete=found.complete,
