@@ -22,6 +22,7 @@ from liftcli.replay.session import read_session, session_scene
 from liftcli.session.runner import SessionRequest, run_session
 
 LAYOUT = Path(foxglove.__file__).resolve().parents[1] / "data" / "foxglove-layout.json"
+TITLE_KEYS = ("foxglovePanelTitle", "lichtblickPanelTitle")  # a panel's title in a layout
 
 
 @pytest.fixture(scope="module")
@@ -115,6 +116,13 @@ def test_the_layout_names_only_topics_and_fields_a_recording_has(
     forces = {f"/state.{f}" for f in ("chest_n", "armpit_n", "foot_x_n", "foot_y_n")}
     limits = {f"/limits.{f[0]}" for f in schemas.LIMITS_FIELDS}
     assert forces | limits <= plotted
+
+    # every panel's title, under the keys Foxglove and Lichtblick read (neither reads any other)
+    for panel_id, panel in config.items():
+        title = panel.get("foxglovePanelTitle")
+        assert isinstance(title, str) and title, panel_id
+        assert panel.get("lichtblickPanelTitle") == title, panel_id
+        assert not [k for k in panel if k.endswith("anelTitle") and k not in TITLE_KEYS], panel_id
 
     (three_d,) = kinds["3D"]
     frames = {tf.child_frame_id for _, tf in _transforms(decoded)}
