@@ -216,7 +216,7 @@ def test_frames_move_at_the_reduced_rate_and_follow_the_figure(
     states = decoded[schemas.TOPIC_STATE]
     times = np.array([t for t, _ in tfs], dtype=np.int64)
     gaps_s = np.diff(times) * 1e-9
-    # 25 Hz from the 100 Hz states (every 4th), the postures and the last state besides
+    # FIGURE_RATE_HZ from the 100 Hz states, the postures and the last state besides
     assert (gaps_s > 0).all() and (gaps_s <= 1.0 / foxglove.FIGURE_RATE_HZ + 1e-6).all()
     assert np.mean(np.isclose(gaps_s, 1.0 / foxglove.FIGURE_RATE_HZ, atol=1e-6)) > 0.9
     assert len(tfs) <= len(states) / 3
@@ -384,7 +384,8 @@ def test_a_recovered_recording_gets_the_figure_of_what_was_kept(tmp_path: Path) 
     assert report.kept_total == sum(report.kept.values())
     assert foxglove.TOPIC_FIGURE_TF not in report.kept  # the figure is not "kept" data
     tfs = [m for m in found.messages if m.topic == foxglove.TOPIC_FIGURE_TF]
-    assert len(tfs) >= len(states) // 4 and tfs[-1].log_time_ns == states[-1].log_time_ns
+    every = round(100.0 / foxglove.FIGURE_RATE_HZ)  # the states are at 100 Hz
+    assert len(tfs) >= len(states) // every and tfs[-1].log_time_ns == states[-1].log_time_ns
     assert {foxglove.TOPIC_FIGURE_SCENE, foxglove.TOPIC_FIGURE_MOVING} <= set(found.channels)
 
 

@@ -41,7 +41,11 @@ import numpy as np
 from liftcli.recording import schemas
 from liftcli.recording.mcapio import ChannelInfo, RawMessage, Scan, SchemaInfo
 
-FIGURE_RATE_HZ = 25.0
+# 12.5 Hz: Foxglove interpolates a frame's transform between two messages
+# (CoordinateFrame.interpolate in its 3-D panel), so the body moves smoothly at any playback
+# time; the chest arrow steps at this rate. At 25 Hz the figure took a sixth of a 26 s lift's
+# finished file; at 12.5 Hz a tenth (benchmarks/bench_recording_size.py).
+FIGURE_RATE_HZ = 12.5
 FIGURE_FRAME = "figure"
 TOPIC_FIGURE_FRAME = "/figure/frame"
 TOPIC_FIGURE_TF = "/figure/tf"
