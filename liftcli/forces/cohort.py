@@ -19,15 +19,14 @@ Format (CSV, UTF-8), one row per subject and posture::
 * ``split`` (optional column): ``train``, ``validation`` or ``test``, the same on every row of
   the subject. Without the column, :func:`assign_splits` draws one, seeded.
 
-Every problem is refused with the line and the subject named. The file's SHA-256 identifies
+Every problem is refused with the line (of the file, counting comments and blank lines) and
+the subject named. The file's SHA-256 identifies
 the cohort a model was trained on.
 """
 
 from __future__ import annotations
 
-import csv
 import hashlib
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -36,6 +35,7 @@ import numpy as np
 
 from liftcli.body import Body
 from liftcli.errors import InfeasibleForcesError, ModelError
+from liftcli.forces import csvrows
 from liftcli.profiles import HEIGHT_RANGE_MM, ID_PATTERN, WEIGHT_RANGE_KG
 from liftcli.statics import FORCE_FIELDS, ComfortForces, check_forces
 
@@ -104,6 +104,19 @@ def targets_array(subjects: Sequence[CohortSubject]) -> np.ndarray:
 # Reading.
 
 
+@dataclass(frozen=True)
+class _Row:
+    """One line of the file, checked on its own."""
+
+    line_no: int
+    subject: str
+    height_mm: float
+    weight_kg: float
+    posture: int
+    forces: ComfortForces
+    split: str | None
+
+
 @dataclass
 class _Pending:
     line_no: int
@@ -113,136 +126,104 @@ class _Pending:
     forces: dict[int, tuple[ComfortForces, int]]  # posture -> (forces, line)
 
 
-def _number(source: str, line_no: int, subject: str, field: str, cell: str) -> float:
-    where = f"{source} line {line_no} (subject {subject})"
-    try:
-        value = float(cell)
-    except ValueError:
-        raise ModelError(f"{where}: {field} {cell!r} is not a number") from None
-    if not math.isfinite(value):
-        raise ModelError(f"{where}: {field} is {cell}, not a finite number")
-    return value
-
-
-def _in_range(
-    source: str, line_no: int, subject: str, field: str, value: float, low: float, high: float
-) -> float:
-    if not low <= value <= high:
-        raise ModelError(
-            f"{source} line {line_no} (subject {subject}): {field} {value:g} is outside the "
-            f"accepted range {low:g}-{high:g}"
-        )
-    return value
-
-
 def parse_cohort_csv(text: str, source: str, sha256: str | None = None) -> Cohort:
-    """Parse and validate a cohort; ``source`` names it in messages."""
+    """Parse and validate a cohort; ``source`` names it in messages, every row by its line in
+    the file (see :mod:`liftcli.forces.csvrows` for the rules shared with forces files)."""
     if sha256 is None:
         sha256 = hashlib.sha256(text.encode("utf-8")).hexdigest()
-    lines = [
-        (no, line)
-        for no, line in enumerate(text.splitlines(), start=1)
-        if line.strip() and not line.lstrip().startswith("#")
-    ]
-    if not lines:
-        raise ModelError(f"{source}: no header and no rows")
-    header_no, header_line = lines[0]
-    header = tuple(cell.strip() for cell in next(csv.reader([header_line])))
-    if header not in (HEADER, HEADER_WITH_SPLIT):
-        raise ModelError(
-            f"{source} line {header_no}: header must be {','.join(HEADER)}[,split], "
-            f"got {','.join(header)}"
-        )
-    has_split = header == HEADER_WITH_SPLIT
+    table = csvrows.read_table(
+        text,
+        source,
+        (HEADER, HEADER_WITH_SPLIT),
+        f"{','.join(HEADER)}[,split]",
+        ModelError,
+        "no header and no rows",
+    )
+    has_split = table.header.cells == HEADER_WITH_SPLIT
     pending: dict[str, _Pending] = {}
-    for line_no, line in lines[1:]:
-        row = [cell.strip() for cell in next(csv.reader([line]))]
-        subject = row[0] if row else ""
-        if len(row) != len(header):
-            raise ModelError(
-                f"{source} line {line_no} (subject {subject or '?'}): expected {len(header)} "
-                f"values, got {len(row)}"
-            )
-        if not ID_PATTERN.fullmatch(subject):
-            raise ModelError(
-                f"{source} line {line_no}: subject {subject!r} is not a valid id (1-64 letters, "
-                "digits, '-' or '_')"
-            )
-        height_mm = _in_range(
-            source,
-            line_no,
-            subject,
-            "height_mm",
-            _number(source, line_no, subject, "height_mm", row[1]),
-            *HEIGHT_RANGE_MM,
-        )
-        weight_kg = _in_range(
-            source,
-            line_no,
-            subject,
-            "weight_kg",
-            _number(source, line_no, subject, "weight_kg", row[2]),
-            *WEIGHT_RANGE_KG,
-        )
-        try:
-            posture = int(row[3])
-        except ValueError:
-            raise ModelError(
-                f"{source} line {line_no} (subject {subject}): posture {row[3]!r} is not 0-4"
-            ) from None
-        if not 0 <= posture < N_POSTURES:
-            raise ModelError(
-                f"{source} line {line_no} (subject {subject}): posture {posture} is not 0-4"
-            )
-        values = [
-            _in_range(
-                source,
-                line_no,
-                subject,
-                name,
-                _number(source, line_no, subject, name, cell),
-                0.0,
-                MAX_FORCE_N,
-            )
-            for name, cell in zip(FORCE_FIELDS, row[4:8], strict=True)
-        ]
-        forces = ComfortForces(*values)
-        try:
-            check_forces(Body(height_mm / 1000.0, weight_kg), forces)
-        except InfeasibleForcesError as exc:
-            raise ModelError(
-                f"{source} line {line_no} (subject {subject}, posture {posture}): {exc}"
-            ) from None
-        split = None
-        if has_split:
-            split = row[8]
-            if split not in SPLITS:
-                raise ModelError(
-                    f"{source} line {line_no} (subject {subject}): split {split!r} is not one "
-                    f"of {', '.join(SPLITS)}"
-                )
-        entry = pending.get(subject)
-        if entry is None:
-            entry = pending[subject] = _Pending(line_no, height_mm, weight_kg, split, {})
-        else:
-            for field, value, first in (
-                ("height_mm", height_mm, entry.height_mm),
-                ("weight_kg", weight_kg, entry.weight_kg),
-                ("split", split, entry.split),
-            ):
-                if value != first:
-                    raise ModelError(
-                        f"{source} line {line_no} (subject {subject}): {field} {value} differs "
-                        f"from {first} on line {entry.line_no}"
-                    )
-        if posture in entry.forces:
-            raise ModelError(
-                f"{source} line {line_no} (subject {subject}): posture {posture} appears twice "
-                f"(first on line {entry.forces[posture][1]})"
-            )
-        entry.forces[posture] = (forces, line_no)
+    for csv_row in table.rows:
+        _add_row(pending, _parse_row(csv_row, source, len(table.header.cells), has_split), source)
     if not pending:
         raise ModelError(f"{source}: no rows after the header")
+    return Cohort(tuple(_complete_subjects(pending, source)), source, sha256)
+
+
+def _parse_row(csv_row: csvrows.CsvRow, source: str, width: int, has_split: bool) -> _Row:
+    """One row's cells, each in range, its forces feasible for its body: what a line can say
+    on its own, before it is compared with the subject's other lines."""
+    row, line_no = csv_row.cells, csv_row.line_no
+    subject = row[0]
+    if len(row) != width:
+        raise ModelError(
+            f"{source} line {line_no} (subject {subject or '?'}): expected {width} "
+            f"values, got {len(row)}"
+        )
+    if not ID_PATTERN.fullmatch(subject):
+        raise ModelError(
+            f"{source} line {line_no}: subject {subject!r} is not a valid id (1-64 letters, "
+            "digits, '-' or '_')"
+        )
+    where = f"{source} line {line_no} (subject {subject})"
+    height_mm = _bounded(row[1], "height_mm", where, *HEIGHT_RANGE_MM)
+    weight_kg = _bounded(row[2], "weight_kg", where, *WEIGHT_RANGE_KG)
+    posture = csvrows.posture(row[3], where, ModelError)
+    forces = ComfortForces(
+        *(
+            _bounded(cell, name, where, 0.0, MAX_FORCE_N)
+            for name, cell in zip(FORCE_FIELDS, row[4:8], strict=True)
+        )
+    )
+    try:
+        # a row the statics cannot turn into a posture would teach forces no lift can use
+        check_forces(Body(height_mm / 1000.0, weight_kg), forces)
+    except InfeasibleForcesError as exc:
+        raise ModelError(
+            f"{source} line {line_no} (subject {subject}, posture {posture}): {exc}"
+        ) from None
+    split = row[8] if has_split else None
+    if split is not None and split not in SPLITS:
+        raise ModelError(f"{where}: split {split!r} is not one of {', '.join(SPLITS)}")
+    return _Row(line_no, subject, height_mm, weight_kg, posture, forces, split)
+
+
+def _bounded(cell: str, field: str, where: str, low: float, high: float) -> float:
+    value = csvrows.number(cell, field, where, ModelError)
+    if not low <= value <= high:
+        raise ModelError(
+            f"{where}: {field} {value:g} is outside the accepted range {low:g}-{high:g}"
+        )
+    return value
+
+
+def _add_row(pending: dict[str, _Pending], row: _Row, source: str) -> None:
+    """File ``row`` under its subject; the body and split must match the subject's first
+    line, and a posture may appear once."""
+    where = f"{source} line {row.line_no} (subject {row.subject})"
+    entry = pending.get(row.subject)
+    if entry is None:
+        entry = pending[row.subject] = _Pending(
+            row.line_no, row.height_mm, row.weight_kg, row.split, {}
+        )
+    else:
+        for field, value, first in (
+            ("height_mm", row.height_mm, entry.height_mm),
+            ("weight_kg", row.weight_kg, entry.weight_kg),
+            ("split", row.split, entry.split),
+        ):
+            if value != first:
+                raise ModelError(
+                    f"{where}: {field} {value} differs from {first} on line {entry.line_no}"
+                )
+    if row.posture in entry.forces:
+        raise ModelError(
+            f"{where}: posture {row.posture} appears twice "
+            f"(first on line {entry.forces[row.posture][1]})"
+        )
+    entry.forces[row.posture] = (row.forces, row.line_no)
+
+
+def _complete_subjects(pending: dict[str, _Pending], source: str) -> list[CohortSubject]:
+    """The subjects in file order, each with all five postures."""
     subjects = []
     for subject, entry in pending.items():
         missing = [p for p in range(N_POSTURES) if p not in entry.forces]
@@ -260,23 +241,14 @@ def parse_cohort_csv(text: str, source: str, sha256: str | None = None) -> Cohor
                 entry.split,
             )
         )
-    return Cohort(tuple(subjects), source, sha256)
+    return subjects
 
 
 def read_cohort_csv(path: str | Path) -> Cohort:
     """Read and check a cohort file; one larger than :data:`MAX_COHORT_BYTES`, or not a
     regular file, is refused before it is read."""
-    from liftcli import fileio
-
     p = Path(path)
-    try:
-        data = fileio.read_capped(p, MAX_COHORT_BYTES, "cohort file")
-    except fileio.FileAccessError as exc:
-        raise ModelError(str(exc)) from None
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError:
-        raise ModelError(f"{p}: not UTF-8 text") from None
+    data, text = csvrows.read_capped_csv(p, MAX_COHORT_BYTES, "cohort file", ModelError)
     return parse_cohort_csv(text, p.name, hashlib.sha256(data).hexdigest())
 
 

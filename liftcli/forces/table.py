@@ -7,12 +7,10 @@ the row named.
 
 from __future__ import annotations
 
-import csv
-import io
-import math
 from pathlib import Path
 
 from liftcli.errors import ForcesFileError
+from liftcli.forces import csvrows
 from liftcli.statics import FORCE_FIELDS, ComfortForces
 
 N_POSTURES = 5
@@ -21,61 +19,43 @@ MAX_FORCES_BYTES = 1024 * 1024  # six short lines; anything this big is not a fo
 
 
 def parse_forces_csv(text: str, source: str) -> tuple[ComfortForces, ...]:
-    rows = list(csv.reader(io.StringIO(text)))
-    rows = [r for r in rows if r and any(cell.strip() for cell in r)]
-    if not rows:
-        raise ForcesFileError(f"{source}: empty file")
-    header = tuple(cell.strip() for cell in rows[0])
-    if header != HEADER:
+    """Parse and check a forces file's text; ``source`` names it in messages, every row by
+    its line in the file (see :mod:`liftcli.forces.csvrows` for the rules shared with cohorts)."""
+    table = csvrows.read_table(
+        text, source, (HEADER,), ",".join(HEADER), ForcesFileError, "empty file"
+    )
+    if len(table.rows) != N_POSTURES:
         raise ForcesFileError(
-            f"{source}: header must be {','.join(HEADER)}, got {','.join(header)}"
+            f"{source}: needs {N_POSTURES} rows (postures 0-4), got {len(table.rows)}"
         )
-    body = rows[1:]
-    if len(body) != N_POSTURES:
-        raise ForcesFileError(f"{source}: needs {N_POSTURES} rows (postures 0-4), got {len(body)}")
     by_posture: dict[int, ComfortForces] = {}
-    for line_no, row in enumerate(body, start=2):
-        if len(row) != len(HEADER):
-            raise ForcesFileError(f"{source} line {line_no}: expected {len(HEADER)} values")
-        try:
-            posture = int(row[0].strip())
-        except ValueError:
-            raise ForcesFileError(
-                f"{source} line {line_no}: posture {row[0].strip()!r} is not 0-4"
-            ) from None
-        if not 0 <= posture < N_POSTURES:
-            raise ForcesFileError(f"{source} line {line_no}: posture {posture} is not 0-4")
+    for row in table.rows:
+        where = f"{source} line {row.line_no}"
+        if len(row.cells) != len(HEADER):
+            raise ForcesFileError(f"{where}: expected {len(HEADER)} values")
+        posture = csvrows.posture(row.cells[0], where, ForcesFileError)
         if posture in by_posture:
-            raise ForcesFileError(f"{source} line {line_no}: posture {posture} appears twice")
-        values = []
-        for name, cell in zip(FORCE_FIELDS, row[1:], strict=True):
-            try:
-                value = float(cell.strip())
-            except ValueError:
-                raise ForcesFileError(
-                    f"{source} line {line_no}: {name} {cell.strip()!r} is not a number"
-                ) from None
-            if not math.isfinite(value):
-                raise ForcesFileError(f"{source} line {line_no}: {name} is {cell.strip()}")
-            if value < 0:
-                # The file holds each force in its stated direction (see the module docstring).
-                raise ForcesFileError(f"{source} line {line_no}: {name} {value:g} N is negative")
-            values.append(value)
-        by_posture[posture] = ComfortForces(*values)
+            raise ForcesFileError(f"{where}: posture {posture} appears twice")
+        by_posture[posture] = ComfortForces(*_forces(row.cells[1:], where))
     return tuple(by_posture[i] for i in range(N_POSTURES))
+
+
+def _forces(cells: tuple[str, ...], where: str) -> list[float]:
+    values = []
+    for name, cell in zip(FORCE_FIELDS, cells, strict=True):
+        value = csvrows.number(cell, name, where, ForcesFileError)
+        if value < 0:
+            # The file holds each force in its stated direction (see the module docstring).
+            raise ForcesFileError(f"{where}: {name} {value:g} N is negative")
+        values.append(value)
+    return values
 
 
 def read_forces_csv(path: str | Path) -> tuple[ComfortForces, ...]:
     """Read and check a forces file; one larger than :data:`MAX_FORCES_BYTES`, or not a
     regular file, is refused before it is read."""
-    from liftcli import fileio
-
     p = Path(path)
-    try:
-        # a spreadsheet's "CSV UTF-8" starts with a byte-order mark: dropped here
-        text = fileio.read_text_capped(p, MAX_FORCES_BYTES, "comfort-forces file")
-    except fileio.FileAccessError as exc:
-        raise ForcesFileError(str(exc)) from None
+    _, text = csvrows.read_capped_csv(p, MAX_FORCES_BYTES, "comfort-forces file", ForcesFileError)
     return parse_forces_csv(text, str(p))
 
 
