@@ -18,7 +18,8 @@ settings gives the same weights bit for bit (on the same torch build).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -29,6 +30,7 @@ from liftcli import __version__
 from liftcli.errors import ModelError
 from liftcli.forces.cohort import (
     N_OUTPUTS,
+    SPLITS,
     Cohort,
     CohortSubject,
     assign_splits,
@@ -127,6 +129,16 @@ def _scales(values: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
     return offset, np.where(scale > 0, scale, 1.0)  # a constant force needs no scaling
 
 
+@dataclass(frozen=True)
+class _Fitted:
+    """What the training loop hands back: each member's best weights and when it had them."""
+
+    arrays: list[np.ndarray]  # w1, b1, w2, b2, each stacked over the members
+    member_seeds: list[int]
+    epochs_run: int
+    best_epochs: list[int]
+
+
 def train(
     cohort: Cohort, config: TrainConfig | None = None, progress: ProgressCallback | None = None
 ) -> ForceModel:
@@ -145,76 +157,98 @@ def train(
         y = (targets_array(subjects) - out_offset) / out_scale
         return torch.as_tensor(x), torch.as_tensor(y)
 
-    threads = torch.get_num_threads()
-    deterministic = torch.are_deterministic_algorithms_enabled()
-    torch.set_num_threads(1)
-    torch.use_deterministic_algorithms(True)
-    try:
+    with _deterministic_torch():
         torch.manual_seed(config.seed)
-        z_train, t_train = normalised(train_s)
-        z_val, t_val = normalised(val_s)
-        member_seeds = [config.seed * 1000 + m for m in range(config.members)]
-        inits = [_init_member(s, config.hidden) for s in member_seeds]
-        params = [torch.stack([p[i] for p in inits]).requires_grad_() for i in range(4)]
-        optimiser = torch.optim.Adam(params, lr=config.learning_rate)
-        best_loss = torch.full((config.members,), math.inf, dtype=torch.float64)
-        best = [p.detach().clone() for p in params]
-        best_epoch = [0] * config.members
-        waited = torch.zeros(config.members, dtype=torch.int64)
-        epoch = 0
-        for epoch in range(1, config.max_epochs + 1):
-            optimiser.zero_grad()
-            w1, b1, w2, b2 = params
-            fit = ((forward(w1, b1, w2, b2, z_train) - t_train) ** 2).mean(dim=(1, 2))
-            penalty = config.weight_decay * ((w1**2).sum(dim=(1, 2)) + (w2**2).sum(dim=(1, 2)))
-            (fit + penalty).sum().backward()
-            optimiser.step()
-            with torch.no_grad():
-                val = ((forward(w1, b1, w2, b2, z_val) - t_val) ** 2).mean(dim=(1, 2))
-                better = val < best_loss - config.min_delta
-                best_loss = torch.where(better, val, best_loss)
-                waited = torch.where(better, torch.zeros_like(waited), waited + 1)
-                for m in torch.nonzero(better).flatten().tolist():
-                    for b, p in zip(best, params, strict=True):
-                        b[m] = p[m]
-                    best_epoch[m] = epoch
-            if progress is not None:
-                progress(epoch, config.max_epochs)
-            if bool((waited >= config.patience).all()):
-                break
-    finally:
-        torch.use_deterministic_algorithms(deterministic)
-        torch.set_num_threads(threads)
-    arrays = [b.numpy().copy() for b in best]
+        fitted = _fit_members(config, *normalised(train_s), *normalised(val_s), progress)
+    w1, b1, w2, b2 = fitted.arrays
     model = ForceModel(
-        w1=arrays[0],
-        b1=arrays[1],
-        w2=arrays[2],
-        b2=arrays[3],
+        w1=w1,
+        b1=b1,
+        w2=w2,
+        b2=b2,
         input_offset=in_offset,
         input_scale=in_scale,
         output_offset=out_offset,
         output_scale=out_scale,
         cohort=CohortSummary.of(cohort),
-        training={
-            "optimiser": "adam",
-            "seed": config.seed,
-            "member_seeds": member_seeds,
-            "max_epochs": config.max_epochs,
-            "patience": config.patience,
-            "learning_rate": config.learning_rate,
-            "weight_decay": config.weight_decay,
-            "epochs_run": epoch,
-            "best_epochs": best_epoch,
-            "torch_version": torch.__version__,
-        },
+        training=_training_record(config, fitted),
         liftcli_version=__version__,
     )
-    metrics = {}
-    for name in ("train", "validation", "test"):
-        value = mae_n(model, cohort.split(name))
-        metrics[f"{name}_mae_n"] = value
+    metrics = {f"{name}_mae_n": mae_n(model, cohort.split(name)) for name in SPLITS}
     return replace(model, metrics=metrics).with_id()
+
+
+@contextmanager
+def _deterministic_torch() -> Iterator[None]:
+    """One thread and deterministic algorithms while training (the same weights bit for bit
+    on every run), torch's own settings restored after."""
+    threads = torch.get_num_threads()
+    deterministic = torch.are_deterministic_algorithms_enabled()
+    torch.set_num_threads(1)
+    torch.use_deterministic_algorithms(True)
+    try:
+        yield
+    finally:
+        torch.use_deterministic_algorithms(deterministic)
+        torch.set_num_threads(threads)
+
+
+def _fit_members(
+    config: TrainConfig,
+    z_train: torch.Tensor,
+    t_train: torch.Tensor,
+    z_val: torch.Tensor,
+    t_val: torch.Tensor,
+    progress: ProgressCallback | None,
+) -> _Fitted:
+    """Adam on all members side by side, each keeping its best weights on the validation
+    split; stops when none has improved for ``patience`` epochs, or at ``max_epochs``."""
+    member_seeds = [config.seed * 1000 + m for m in range(config.members)]
+    inits = [_init_member(s, config.hidden) for s in member_seeds]
+    params = [torch.stack([p[i] for p in inits]).requires_grad_() for i in range(4)]
+    optimiser = torch.optim.Adam(params, lr=config.learning_rate)
+    best_loss = torch.full((config.members,), math.inf, dtype=torch.float64)
+    best = [p.detach().clone() for p in params]
+    best_epoch = [0] * config.members
+    waited = torch.zeros(config.members, dtype=torch.int64)
+    epoch = 0
+    for epoch in range(1, config.max_epochs + 1):
+        optimiser.zero_grad()
+        w1, b1, w2, b2 = params
+        fit = ((forward(w1, b1, w2, b2, z_train) - t_train) ** 2).mean(dim=(1, 2))
+        penalty = config.weight_decay * ((w1**2).sum(dim=(1, 2)) + (w2**2).sum(dim=(1, 2)))
+        (fit + penalty).sum().backward()
+        optimiser.step()
+        with torch.no_grad():
+            val = ((forward(w1, b1, w2, b2, z_val) - t_val) ** 2).mean(dim=(1, 2))
+            better = val < best_loss - config.min_delta
+            best_loss = torch.where(better, val, best_loss)
+            waited = torch.where(better, torch.zeros_like(waited), waited + 1)
+            for m in torch.nonzero(better).flatten().tolist():
+                for b, p in zip(best, params, strict=True):
+                    b[m] = p[m]
+                best_epoch[m] = epoch
+        if progress is not None:
+            progress(epoch, config.max_epochs)
+        if bool((waited >= config.patience).all()):
+            break
+    return _Fitted([b.numpy().copy() for b in best], member_seeds, epoch, best_epoch)
+
+
+def _training_record(config: TrainConfig, fitted: _Fitted) -> dict[str, object]:
+    """How the model was trained, as the model file records it (enough to train it again)."""
+    return {
+        "optimiser": "adam",
+        "seed": config.seed,
+        "member_seeds": fitted.member_seeds,
+        "max_epochs": config.max_epochs,
+        "patience": config.patience,
+        "learning_rate": config.learning_rate,
+        "weight_decay": config.weight_decay,
+        "epochs_run": fitted.epochs_run,
+        "best_epochs": fitted.best_epochs,
+        "torch_version": torch.__version__,
+    }
 
 
 def train_file(
