@@ -200,31 +200,11 @@ def compute_envelope(
     forces, _ = model.predict_arrays(h, w)  # (P, 5, 4)
     fc, fa, fx, fy = (forces[..., j] for j in range(4))
     body = Body(h[:, None], w[:, None])  # type: ignore[arg-type]  # properties broadcast
-    n1, n2 = leg_terms(body, fy)
-    degenerate = (
-        (np.abs(n1) <= body.weight_n * body.height_m * 1e-12)
-        | (np.abs(n2) <= body.weight_n * body.height_m * 1e-12)
-    ) & (np.abs(fx) <= 1e-12 * body.weight_n)
-    usable = (
-        np.isfinite(forces).all(axis=-1)
-        & (fc > 0)
-        & (fa >= 0)
-        & (fy > 0)
-        & (fx < fc)
-        & (fx > -fa)
-        & (np.abs(forces) <= MAX_FORCE_PER_WEIGHT * np.asarray(body.weight_n)[..., None]).all(
-            axis=-1
-        )
-        & ~degenerate
-    )  # the conditions of statics.check_forces
+    usable = _usable(body, forces)  # (P, 5)
     x, y, alpha, calf, thigh = inverse_arrays(body, robot, fc, fa, fx, fy)
     t = np.array(knot_times_s(duration_s))
-    comp = [compensation_at(float(tk), duration_s) for tk in t]
-    lam = np.array([c.lambda_ for c in comp])
-    mu = np.array([c.mu for c in comp])
-    delta = np.array([c.delta_rad for c in comp])
-    values = np.stack([lam * x, mu * y, alpha + delta], axis=-1)  # (P, 5, 3)
-    feasible = usable.all(axis=-1)
+    values = _compensated_knots(t, duration_s, x, y, alpha)  # (P, 5, 3)
+    feasible: np.ndarray = usable.all(axis=-1)
     values = np.where(feasible[:, None, None], values, np.nan)
     velocities = pchip_knot_velocities(t, values)
     speed, accel = segment_peaks(t, values, velocities)
@@ -259,6 +239,41 @@ def compute_envelope(
         duration_s=duration_s,
         model_id=model.model_id,
     )
+
+
+def _usable(body: Body, forces: np.ndarray) -> np.ndarray:
+    """(P, 5): the postures whose forces the statics can use, the conditions of
+    :func:`liftcli.statics.check_forces` on arrays (one person a row)."""
+    fc, fa, fx, fy = (forces[..., j] for j in range(4))
+    n1, n2 = leg_terms(body, fy)
+    degenerate = (
+        (np.abs(n1) <= body.weight_n * body.height_m * 1e-12)
+        | (np.abs(n2) <= body.weight_n * body.height_m * 1e-12)
+    ) & (np.abs(fx) <= 1e-12 * body.weight_n)
+    return (
+        np.isfinite(forces).all(axis=-1)
+        & (fc > 0)
+        & (fa >= 0)
+        & (fy > 0)
+        & (fx < fc)
+        & (fx > -fa)
+        & (np.abs(forces) <= MAX_FORCE_PER_WEIGHT * np.asarray(body.weight_n)[..., None]).all(
+            axis=-1
+        )
+        & ~degenerate
+    )
+
+
+def _compensated_knots(
+    t: np.ndarray, duration_s: float, x: np.ndarray, y: np.ndarray, alpha: np.ndarray
+) -> np.ndarray:
+    """(P, 5, 3): the knots the robot is sent, the inverse's postures with the compensation
+    of each knot's time (as the planner applies it)."""
+    comp = [compensation_at(float(tk), duration_s) for tk in t]
+    lam = np.array([c.lambda_ for c in comp])
+    mu = np.array([c.mu for c in comp])
+    delta = np.array([c.delta_rad for c in comp])
+    return np.stack([lam * x, mu * y, alpha + delta], axis=-1)
 
 
 def grid(

@@ -365,13 +365,7 @@ def _array(d: dict[str, Any], key: str, shape: tuple[int, ...], where: str) -> n
 
 
 def model_from_dict(d: Any, where: str) -> ForceModel:
-    if not isinstance(d, dict) or d.get("format") != FORMAT:
-        raise ModelError(f"{where}: not a liftcli force model (format must be {FORMAT!r})")
-    if d.get("format_version") != FORMAT_VERSION:
-        raise ModelError(
-            f"{where}: format version {d.get('format_version')!r} is not supported "
-            f"(expected {FORMAT_VERSION})"
-        )
+    _check_format(d, where)
     try:
         arch, norm, weights, cohort = (
             d["architecture"],
@@ -380,14 +374,7 @@ def model_from_dict(d: Any, where: str) -> ForceModel:
             d["cohort"],
         )
         members, hidden, activation = int(arch["members"]), int(arch["hidden"]), arch["activation"]
-        summary = CohortSummary(
-            str(cohort["source"]),
-            str(cohort["sha256"]),
-            _pair(cohort["height_range_mm"]),
-            _pair(cohort["weight_range_kg"]),
-            tuple(_pair(p) for p in cohort["subjects_mm_kg"]),
-            {str(k): int(v) for k, v in cohort.get("splits", {}).items()},
-        )
+        summary = _cohort_summary(cohort)
         max_distance = float(d["guard"]["max_distance"])
     except (KeyError, TypeError, ValueError) as exc:
         raise ModelError(f"{where}: malformed model file ({type(exc).__name__}: {exc})") from None
@@ -423,6 +410,30 @@ def model_from_dict(d: Any, where: str) -> ForceModel:
             "the file was edited or damaged"
         )
     return model
+
+
+def _check_format(d: Any, where: str) -> None:
+    """Refuse what is not a model file of this format version before reading any field."""
+    if not isinstance(d, dict) or d.get("format") != FORMAT:
+        raise ModelError(f"{where}: not a liftcli force model (format must be {FORMAT!r})")
+    if d.get("format_version") != FORMAT_VERSION:
+        raise ModelError(
+            f"{where}: format version {d.get('format_version')!r} is not supported "
+            f"(expected {FORMAT_VERSION})"
+        )
+
+
+def _cohort_summary(cohort: Any) -> CohortSummary:
+    """The file's ``cohort`` object; a missing or ill-typed field raises for the caller to
+    name as a malformed file."""
+    return CohortSummary(
+        str(cohort["source"]),
+        str(cohort["sha256"]),
+        _pair(cohort["height_range_mm"]),
+        _pair(cohort["weight_range_kg"]),
+        tuple(_pair(p) for p in cohort["subjects_mm_kg"]),
+        {str(k): int(v) for k, v in cohort.get("splits", {}).items()},
+    )
 
 
 def _pair(value: Any) -> tuple[float, float]:
