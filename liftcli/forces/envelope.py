@@ -204,7 +204,7 @@ def compute_envelope(
     x, y, alpha, calf, thigh = inverse_arrays(body, robot, fc, fa, fx, fy)
     t = np.array(knot_times_s(duration_s))
     values = _compensated_knots(t, duration_s, x, y, alpha)  # (P, 5, 3)
-    feasible: np.ndarray = usable.all(axis=-1)
+    feasible = np.asarray(usable.all(axis=-1))  # (P,): every posture usable
     values = np.where(feasible[:, None, None], values, np.nan)
     velocities = pchip_knot_velocities(t, values)
     speed, accel = segment_peaks(t, values, velocities)
