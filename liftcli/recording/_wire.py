@@ -67,21 +67,14 @@ def _varint(
     return None if going.any() else (res, q)
 
 
+# The little-endian view of a fixed-width kind; the others of its width are unsigned.
+_FIXED_VIEWS = {_DOUBLE: "<f8", _SFIXED64: "<i8", _FLOAT: "<f4", _SFIXED32: "<i4"}
+
+
 def _convert(kind: int, raw: Any, width: int) -> npt.NDArray[np.float64]:
-    if width == 8:
-        bytes8 = np.ascontiguousarray(raw)
-        if kind == _DOUBLE:
-            return bytes8.view("<f8").ravel().astype(np.float64)
-        if kind == _SFIXED64:
-            return bytes8.view("<i8").ravel().astype(np.float64)
-        return bytes8.view("<u8").ravel().astype(np.float64)
-    if width == 4:
-        bytes4 = np.ascontiguousarray(raw)
-        if kind == _FLOAT:
-            return bytes4.view("<f4").ravel().astype(np.float64)
-        if kind == _SFIXED32:
-            return bytes4.view("<i4").ravel().astype(np.float64)
-        return bytes4.view("<u4").ravel().astype(np.float64)
+    if width:  # 8 or 4 bytes a value, one row each
+        view = _FIXED_VIEWS.get(kind, f"<u{width}")
+        return np.ascontiguousarray(raw).view(view).ravel().astype(np.float64)
     v: npt.NDArray[np.uint64] = raw  # a varint
     if kind in (_SINT32, _SINT64):
         signed = (v >> np.uint64(1)).astype(np.int64) ^ -(v & np.uint64(1)).astype(np.int64)
@@ -115,58 +108,93 @@ def decode_wire(
         act = np.flatnonzero(pos < end)
         if act.size == 0:
             break
-        p, e = pos[act], end[act]
-        first = buf[p]
-        if (first < 0x80).all():  # one-byte tags (field numbers below 16): the usual case
-            tag = first.astype(np.uint64)
-            p = p + 1
-        else:
-            got = _varint(buf, p, e)
-            if got is None:
-                return None
-            tag, p = got
-        wire = (tag & np.uint64(7)).astype(np.int64)
-        number = (tag >> np.uint64(3)).astype(np.int64)
-        newp = p.copy()
-        present = np.flatnonzero(np.bincount(wire, minlength=8))
-        for w in present:
-            m = np.flatnonzero(wire == w) if len(present) > 1 else np.arange(len(act))
-            if w == 0:
-                got = _varint(buf, p[m], e[m])
-                if got is None:
-                    return None
-                raw, q = got
-                newp[m] = q
-                width = 0
-            elif w in (1, 5):
-                width = 8 if w == 1 else 4
-                q0 = p[m]
-                if (q0 + width > e[m]).any():
-                    return None
-                raw = buf[q0[:, None] + np.arange(width)]
-                newp[m] = q0 + width
-            elif w == 2:
-                got = _varint(buf, p[m], e[m])
-                if got is None:
-                    return None
-                size, q = got
-                newp[m] = q + size.astype(np.int64)
-                continue
-            else:
-                return None  # groups: not in liftcli's messages
-            nums = number[m]
-            counts = np.bincount(nums)
-            for num in np.flatnonzero(counts):
-                if int(num) not in want:
-                    continue
-                name, kind = want[int(num)]
-                if kind not in _WIDTH_KINDS[int(w)]:
-                    return None
-                sel = np.flatnonzero(nums == num) if counts[num] != len(nums) else slice(None)
-                out[name][act[m[sel]]] = _convert(kind, raw[sel], width)
-        if (newp > e).any():
+        newp = _decode_step(buf, act, pos[act], end[act], want, out)
+        if newp is None:
             return None
         pos[act] = newp
     if not np.array_equal(pos, end):
         return None
     return out
+
+
+def _decode_step(
+    buf: npt.NDArray[np.uint8],
+    act: IntArray,
+    p: IntArray,
+    e: IntArray,
+    want: dict[int, tuple[str, int]],
+    out: dict[str, npt.NDArray[np.float64]],
+) -> IntArray | None:
+    """One field of each message still going (rows ``act``, at ``p``, ending at ``e``): its
+    value stored in ``out`` if wanted; where each message's next field starts, or None."""
+    first = buf[p]
+    if (first < 0x80).all():  # one-byte tags (field numbers below 16): the usual case
+        tag = first.astype(np.uint64)
+        p = p + 1
+    else:
+        got = _varint(buf, p, e)
+        if got is None:
+            return None
+        tag, p = got
+    wire = (tag & np.uint64(7)).astype(np.int64)
+    number = (tag >> np.uint64(3)).astype(np.int64)
+    newp = p.copy()
+    present = np.flatnonzero(np.bincount(wire, minlength=8))
+    for w in present:
+        m = np.flatnonzero(wire == w) if len(present) > 1 else np.arange(len(act))
+        value = _field_value(buf, int(w), p[m], e[m])
+        if value is None:
+            return None
+        raw, width, newp[m] = value
+        if raw is not None and not _store(out, want, number[m], raw, width, int(w), act[m]):
+            return None
+    if (newp > e).any():
+        return None
+    return newp
+
+
+def _field_value(
+    buf: npt.NDArray[np.uint8], w: int, p: IntArray, e: IntArray
+) -> tuple[Any, int, IntArray] | None:
+    """The values of one wire type at ``p`` (raw varints, or rows of ``width`` bytes; None
+    for a length-delimited field, skipped), their width and where they end; None if cut."""
+    if w == 0:
+        got = _varint(buf, p, e)
+        if got is None:
+            return None
+        return got[0], 0, got[1]
+    if w in (1, 5):
+        width = 8 if w == 1 else 4
+        if (p + width > e).any():
+            return None
+        return buf[p[:, None] + np.arange(width)], width, p + width
+    if w == 2:
+        got = _varint(buf, p, e)
+        if got is None:
+            return None
+        size, q = got
+        return None, 0, q + size.astype(np.int64)
+    return None  # groups: not in liftcli's messages
+
+
+def _store(
+    out: dict[str, npt.NDArray[np.float64]],
+    want: dict[int, tuple[str, int]],
+    nums: IntArray,
+    raw: Any,
+    width: int,
+    w: int,
+    rows: IntArray,
+) -> bool:
+    """Each wanted field among ``nums`` converted into its column at ``rows``; False if a
+    field comes in a wire type its schema type cannot have."""
+    counts = np.bincount(nums)
+    for num in np.flatnonzero(counts):
+        if int(num) not in want:
+            continue
+        name, kind = want[int(num)]
+        if kind not in _WIDTH_KINDS[w]:
+            return False
+        sel = np.flatnonzero(nums == num) if counts[num] != len(nums) else slice(None)
+        out[name][rows[sel]] = _convert(kind, raw[sel], width)
+    return True
