@@ -30,7 +30,14 @@ from typing import Any
 from liftcli import fileio
 from liftcli.errors import LiftError, RecordingError
 from liftcli.recording.foxglove import TOPIC_FIGURE_FRAME, TOPIC_FIGURE_SCENE
-from liftcli.recording.mcapio import ChannelInfo, RawMessage, SchemaInfo, scan
+from liftcli.recording.mcapio import (
+    ChannelInfo,
+    RawMessage,
+    Scan,
+    SchemaInfo,
+    register_channel,
+    scan,
+)
 from liftcli.recording.schemas import TOPIC_EVENTS, TOPIC_LIMITS
 
 # 1 MiB: large enough that compression works and `rerun mcap convert` sees no chunk excess,
@@ -110,16 +117,7 @@ def _write(
         schema_ids: dict[SchemaInfo, int] = {}
         channel_ids: dict[str, int] = {}
         for topic, ch in channels.items():
-            sid = 0
-            if ch.schema is not None:
-                if ch.schema not in schema_ids:
-                    schema_ids[ch.schema] = writer.register_schema(
-                        ch.schema.name, ch.schema.encoding, ch.schema.data
-                    )
-                sid = schema_ids[ch.schema]
-            channel_ids[topic] = writer.register_channel(
-                topic, ch.message_encoding, sid, ch.metadata
-            )
+            channel_ids[topic] = register_channel(writer, ch, schema_ids)
         # the session's start before the messages, its end (and any later record) after them,
         # as the recorder wrote them: a copy cut short never claims an end it lacks
         for name, data in metadata[:1]:
@@ -221,13 +219,42 @@ def compact(
         found = scan(p)
     except RecordingError as exc:
         return left(str(exc))
-    if not found.complete:
-        return left(f"the file is not complete ({found.problem})", len(found.messages))
-    if expected_messages is not None and len(found.messages) != expected_messages:
+    refusal = _refusal(found, expected_messages)
+    if refusal:
+        return left(refusal, len(found.messages))
+    channels, messages, added, note = _with_scene(found, scene)
+    try:
+        size_after = _rewrite(p, found, channels, messages)
+    except Exception as exc:  # whatever went wrong, the original stays
+        why = fileio.reason(exc) if isinstance(exc, OSError) else _said(exc)
         return left(
-            f"it holds {len(found.messages)} messages where {expected_messages} were recorded",
+            f"the compacted copy failed ({why}); the recording is kept as written",
             len(found.messages),
         )
+    took = time.perf_counter() - start
+    return Compaction(p, True, size_before, size_after, len(messages), len(added), took, note)
+
+
+def _said(exc: BaseException) -> str:
+    """An error as a message shows it: ours by their words, anyone else's with its type."""
+    return str(exc) if isinstance(exc, LiftError) else repr(exc)
+
+
+def _refusal(found: Scan, expected_messages: int | None) -> str:
+    """Why a scanned file is not compacted ("" if it may be): only a complete file holding
+    every message the recorder counted is rewritten."""
+    if not found.complete:
+        return f"the file is not complete ({found.problem})"
+    if expected_messages is not None and len(found.messages) != expected_messages:
+        return f"it holds {len(found.messages)} messages where {expected_messages} were recorded"
+    return ""
+
+
+def _with_scene(
+    found: Scan, scene: bool
+) -> tuple[dict[str, ChannelInfo], list[RawMessage], list[RawMessage], str]:
+    """The channels and messages to write, in time order: the file's, plus (with ``scene``)
+    the 3-D topics; the scene's messages; and why there is no scene, if there is none."""
     channels = dict(found.channels)
     messages = list(found.messages)
     note = ""
@@ -238,11 +265,19 @@ def compact(
         try:
             extra_channels, added = scene_from_recording(found)
         except Exception as exc:  # the scene is an extra: never lose the file to it
-            note = f"no 3-D scene: {exc if isinstance(exc, LiftError) else repr(exc)}"
+            note = f"no 3-D scene: {_said(exc)}"
         else:
             channels.update(extra_channels)
             messages.extend(added)
     messages.sort(key=lambda m: m.log_time_ns)  # stable: equal times keep the file's order
+    return channels, messages, added, note
+
+
+def _rewrite(
+    p: Path, found: Scan, channels: dict[str, ChannelInfo], messages: list[RawMessage]
+) -> int:
+    """Write the compacted copy beside ``p``, check it, and rename it over ``p``; its size.
+    On any failure (or interruption) the copy is removed and ``p`` stays as it was."""
     counts = dict(Counter(m.topic for m in messages))
     tmp = p.parent / f".{p.name}.{secrets.token_hex(6)}.compacting"
     try:
@@ -251,20 +286,8 @@ def compact(
         size_after = tmp.stat().st_size
         os.replace(tmp, p)
         fileio.fsync_folder(p.parent)
-    except Exception as exc:  # whatever went wrong, the original stays
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        if isinstance(exc, OSError):
-            why = fileio.reason(exc)
-        else:
-            why = str(exc) if isinstance(exc, LiftError) else repr(exc)
-        return left(
-            f"the compacted copy failed ({why}); the recording is kept as written",
-            len(found.messages),
-        )
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
-    took = time.perf_counter() - start
-    return Compaction(p, True, size_before, size_after, len(messages), len(added), took, note)
+    return size_after

@@ -313,16 +313,8 @@ def write_indexed(
                 writer.add_metadata(name, data)
             for msg in messages:
                 if msg.topic not in channel_ids:
-                    ch = channels[msg.topic]
-                    sid = 0
-                    if ch.schema is not None:
-                        if ch.schema not in schema_ids:
-                            schema_ids[ch.schema] = writer.register_schema(
-                                ch.schema.name, ch.schema.encoding, ch.schema.data
-                            )
-                        sid = schema_ids[ch.schema]
-                    channel_ids[msg.topic] = writer.register_channel(
-                        ch.topic, ch.message_encoding, sid, ch.metadata
+                    channel_ids[msg.topic] = register_channel(
+                        writer, channels[msg.topic], schema_ids
                     )
                 writer.add_message(
                     channel_ids[msg.topic],
@@ -336,3 +328,18 @@ def write_indexed(
     except (fileio.OutputExistsError, fileio.FileAccessError) as exc:
         raise RecordingError(str(exc)) from None
     return count
+
+
+def register_channel(writer: Any, channel: ChannelInfo, schema_ids: dict[SchemaInfo, int]) -> int:
+    """Register ``channel`` with an mcap ``Writer`` and return its id; its schema is registered
+    once per writer (``schema_ids`` remembers the ones already written)."""
+    sid = 0
+    if channel.schema is not None:
+        if channel.schema not in schema_ids:
+            schema_ids[channel.schema] = writer.register_schema(
+                channel.schema.name, channel.schema.encoding, channel.schema.data
+            )
+        sid = schema_ids[channel.schema]
+    return int(
+        writer.register_channel(channel.topic, channel.message_encoding, sid, channel.metadata)
+    )
