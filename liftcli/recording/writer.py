@@ -34,12 +34,22 @@ import os
 import shlex
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, BinaryIO
 
 from liftcli import __version__, fileio
 from liftcli.errors import RecordingError
 from liftcli.recording import schemas
-from liftcli.recording.mcapio import ChannelInfo, RawMessage, SchemaInfo, scan, write_indexed
+from liftcli.recording.mcapio import (
+    ChannelInfo,
+    RawMessage,
+    SchemaInfo,
+    register_channel,
+    scan,
+    write_indexed,
+)
+
+if TYPE_CHECKING:
+    from mcap.writer import Writer
 
 FLUSH_INTERVAL_S = 0.05
 CHUNK_SIZE_BYTES = 4 * 1024 * 1024  # never reached between two flushes
@@ -94,14 +104,25 @@ class FinishReport:
     compaction: Any = None  # a liftcli.recording.compaction.Compaction after a clean finish
 
 
+def _motion_fields(motion: Any) -> dict[str, float]:
+    """The pose and velocity a setpoint and a state share, as their messages spell them
+    (angles in degrees, as Foxglove's plots show them)."""
+    return {
+        "t_s": motion.t_s,
+        "x_m": motion.x_m,
+        "y_m": motion.y_m,
+        "alpha_deg": math.degrees(motion.alpha_rad),
+        "vx_m_s": motion.vx_m_s,
+        "vy_m_s": motion.vy_m_s,
+        "valpha_deg_s": math.degrees(motion.valpha_rad_s),
+    }
+
+
 class SessionRecorder:
     """Writes one session to ``path`` (created exclusively: never overwrites); ``compact``
     False keeps the crash-safe file as it is at a clean finish (for measuring)."""
 
     def __init__(self, path: str | Path, *, compact: bool = True, scene: bool = True) -> None:
-        from mcap.well_known import MessageEncoding, SchemaEncoding
-        from mcap.writer import CompressionType, Writer
-
         self.path = Path(path)
         self.start_wall_ns = 0
         self._classes = {t: schemas.message_class(t) for t in schemas.TOPICS}
@@ -109,44 +130,10 @@ class SessionRecorder:
         self._compact, self._scene = compact, scene
         self._limits: dict[str, float] | None = None
         self._last_t_ns = 0
-        try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-        except FileExistsError:
-            raise RecordingError(
-                f"{self.path} already exists; recordings are never overwritten"
-            ) from None
-        except OSError as exc:
-            raise RecordingError(f"cannot create {self.path}: {fileio.reason(exc)}") from None
-        self._fh = os.fdopen(fd, "wb")
+        self._fh = self._create_file()
         self._stream = _GuardedStream(self._fh)
-        try:
-            self._writer = Writer(
-                self._stream,  # type: ignore[arg-type]  # file-like: write, tell, flush
-                chunk_size=CHUNK_SIZE_BYTES,
-                compression=CompressionType.ZSTD,
-            )
-            self._writer.start(profile="", library=library_id())
-            # The header on disk before anything else: a file that exists is a recording.
-            self._stream.flush()
-            os.fsync(self._fh.fileno())
-            fileio.fsync_folder(self.path.parent)
-        except OSError as exc:
-            self._discard()
-            raise RecordingError(
-                f"cannot create {self.path}: {fileio.reason(exc)}; nothing was recorded"
-            ) from None
-        self.channels: dict[str, ChannelInfo] = {}
-        self._channel_ids: dict[str, int] = {}
-        for topic, cls in self._classes.items():
-            info = SchemaInfo(
-                cls.DESCRIPTOR.full_name, SchemaEncoding.Protobuf, schemas.file_descriptor_set(cls)
-            )
-            sid = self._writer.register_schema(info.name, info.encoding, info.data)
-            self._channel_ids[topic] = self._writer.register_channel(
-                topic, MessageEncoding.Protobuf, sid
-            )
-            self.channels[topic] = ChannelInfo(topic, MessageEncoding.Protobuf, info)
+        self._writer = self._start_writer()
+        self.channels, self._channel_ids = self._register_channels()
         self._metadata: list[tuple[str, dict[str, str]]] = []
         self._seq = dict.fromkeys(schemas.TOPICS, 0)
         self._pending: list[RawMessage] = []
@@ -160,6 +147,58 @@ class SessionRecorder:
         self._Tf = self._classes[schemas.TOPIC_TF]
         self._Log = self._classes[schemas.TOPIC_EVENTS]
         self._Limits = self._classes[schemas.TOPIC_LIMITS]
+
+    def _create_file(self) -> BinaryIO:
+        """The file, created exclusively (mode 0600): a recording is never overwritten."""
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        except FileExistsError:
+            raise RecordingError(
+                f"{self.path} already exists; recordings are never overwritten"
+            ) from None
+        except OSError as exc:
+            raise RecordingError(f"cannot create {self.path}: {fileio.reason(exc)}") from None
+        return os.fdopen(fd, "wb")
+
+    def _start_writer(self) -> Writer:
+        """mcap's writer with the header on disk (and the folder's entry), or the file removed:
+        a file that exists is a recording."""
+        from mcap.writer import CompressionType, Writer
+
+        try:
+            writer = Writer(
+                self._stream,  # type: ignore[arg-type]  # file-like: write, tell, flush
+                chunk_size=CHUNK_SIZE_BYTES,
+                compression=CompressionType.ZSTD,
+            )
+            writer.start(profile="", library=library_id())
+            # The header on disk before anything else: a file that exists is a recording.
+            self._stream.flush()
+            os.fsync(self._fh.fileno())
+            fileio.fsync_folder(self.path.parent)
+        except OSError as exc:
+            self._discard()
+            raise RecordingError(
+                f"cannot create {self.path}: {fileio.reason(exc)}; nothing was recorded"
+            ) from None
+        return writer
+
+    def _register_channels(self) -> tuple[dict[str, ChannelInfo], dict[str, int]]:
+        """Every topic's channel and schema (as :func:`write_indexed` would copy them), and
+        the writer's id of each."""
+        from mcap.well_known import MessageEncoding, SchemaEncoding
+
+        channels: dict[str, ChannelInfo] = {}
+        channel_ids: dict[str, int] = {}
+        schema_ids: dict[SchemaInfo, int] = {}
+        for topic, cls in self._classes.items():
+            info = SchemaInfo(
+                cls.DESCRIPTOR.full_name, SchemaEncoding.Protobuf, schemas.file_descriptor_set(cls)
+            )
+            channels[topic] = ChannelInfo(topic, MessageEncoding.Protobuf, info)
+            channel_ids[topic] = register_channel(self._writer, channels[topic], schema_ids)
+        return channels, channel_ids
 
     def begin(self, start_wall_ns: int, metadata: dict[str, str]) -> None:
         """Session time zero is ``start_wall_ns`` (UTC ns): log time = it + session time.
@@ -218,13 +257,7 @@ class SessionRecorder:
             schemas.TOPIC_SETPOINT,
             t_ns,
             self._Setpoint(
-                t_s=sp.t_s,
-                x_m=sp.x_m,
-                y_m=sp.y_m,
-                alpha_deg=math.degrees(sp.alpha_rad),
-                vx_m_s=sp.vx_m_s,
-                vy_m_s=sp.vy_m_s,
-                valpha_deg_s=math.degrees(sp.valpha_rad_s),
+                **_motion_fields(sp),
                 alpha_offset_deg=math.degrees(alpha_offset_rad),
                 predicted_chest_n=predicted_chest_n,
             ),
@@ -235,14 +268,8 @@ class SessionRecorder:
             schemas.TOPIC_STATE,
             t_ns,
             self._State(
-                t_s=st.t_s,
+                **_motion_fields(st),
                 seq=st.seq,
-                x_m=st.x_m,
-                y_m=st.y_m,
-                alpha_deg=math.degrees(st.alpha_rad),
-                vx_m_s=st.vx_m_s,
-                vy_m_s=st.vy_m_s,
-                valpha_deg_s=math.degrees(st.valpha_rad_s),
                 chest_n=st.chest_n,
                 armpit_n=st.armpit_n,
                 foot_x_n=st.foot_x_n,
