@@ -41,6 +41,8 @@ from liftcli.replay.figure import (
     NEAR_LIMIT_FRACTION,
     Ball,
     Capsule,
+    ForceArrow,
+    Motion,
     Rgb,
     Slab,
     quaternion_xyzw_about_z,
@@ -193,9 +195,8 @@ def scene_commands(scene: Scene, max_frames: int = MAX_FRAMES) -> tuple[list, fl
     fig = scene.figure
     idx = frame_indices(fig.n_frames, max_frames)
     t = fig.t_s[idx]
-    frames = np.arange(len(idx), dtype=np.int64)
     span = float(t[-1] - t[0]) if len(t) > 1 else 0.0
-    fps = (len(t) - 1) / span if span > 0 else 1.0
+    keys = _Keys(idx, np.arange(len(idx), dtype=np.int64), (len(t) - 1) / span if span > 0 else 1.0)
     root = mc.path.Path(ROOT)
     commands: list = [
         mc.commands.Delete(root),
@@ -206,68 +207,13 @@ def scene_commands(scene: Scene, max_frames: int = MAX_FRAMES) -> tuple[list, fl
     for part in fig.parts:
         path = (*ROOT, *part.path.split("/"))
         commands += _shape_commands(mc, path, part.shapes, ghost=part.path == "holder/commanded")
-        m = part.motion
-        if m is None:
-            continue
-        pos = np.column_stack([m.origin_m[idx], np.zeros(len(idx))])
-        tracks = [
-            _track("position", "vector3", frames, pos),
-            _track("quaternion", "quaternion", frames, quaternion_xyzw_about_z(m.angle_rad[idx])),
-        ]
-        if m.stretch is not None or m.visible is not None:
-            scale = np.ones((len(idx), 3))
-            if m.stretch is not None:
-                s = m.stretch[idx]
-                scale[:, 0] = np.where(np.abs(s) > HIDDEN_SCALE, s, HIDDEN_SCALE)
-            if m.visible is not None:
-                scale *= _scale_for(m.visible[idx])
-            tracks.append(_track("scale", "vector3", frames, scale))
-        animations.append(_clip("/".join(("", *path)), tracks, fps))
-
-    arrow = fig.chest_force
-    path = (*ROOT, "chest_force")
-    vec = arrow.vector_m[idx]
-    length = np.hypot(vec[:, 0], vec[:, 1])
-    angle = np.arctan2(vec[:, 1], vec[:, 0])
-    ones = np.ones(len(idx))
-    animations.append(
-        _clip(
-            "/".join(("", *path)),
-            [
-                _track("position", "vector3", frames, arrow.origin_m[idx]),
-                _track("quaternion", "quaternion", frames, quaternion_xyzw_about_z(angle)),
-                _track(
-                    "scale",
-                    "vector3",
-                    frames,
-                    np.column_stack([np.maximum(length, HIDDEN_SCALE), ones, ones]),
-                ),
-            ],
-            fps,
-        )
-    )
-    chest = arrow.chest_n[idx]
-    if arrow.limit_n is None:
-        classes = {"unknown": np.isfinite(chest)}  # no limit: one colour, as the figure's
-    else:
-        ratio = chest / arrow.limit_n
-        classes = {
-            "ok": ratio < NEAR_LIMIT_FRACTION,
-            "near": (ratio >= NEAR_LIMIT_FRACTION) & (ratio <= 1.0),
-            "over": ratio > 1.0,
-        }
-    colours = {
-        "ok": FORCE_OK_RGB,
-        "near": FORCE_NEAR_RGB,
-        "over": FORCE_OVER_RGB,
-        "unknown": FORCE_UNKNOWN_RGB,
-    }
-    for name, mask in classes.items():
-        sub = (*path, name)
-        commands += _arrow_commands(mc, sub, colours[name])
-        animations.append(
-            _clip("/".join(("", *sub)), [_track("scale", "vector3", frames, _scale_for(mask))], fps)
-        )
+        if part.motion is not None:
+            animations.append(
+                _clip("/".join(("", *path)), _motion_tracks(part.motion, keys), keys.fps)
+            )
+    arrow_commands, arrow_animations = _chest_force_commands(mc, fig.chest_force, keys)
+    commands += arrow_commands
+    animations += arrow_animations
     commands.append(
         _Lowered(
             {
@@ -278,7 +224,84 @@ def scene_commands(scene: Scene, max_frames: int = MAX_FRAMES) -> tuple[list, fl
             }
         )
     )
-    return commands, fps
+    return commands, keys.fps
+
+
+@dataclass(frozen=True)
+class _Keys:
+    """The figure's frames the animation keeps: their indices, their key numbers, the rate."""
+
+    idx: np.ndarray
+    frames: np.ndarray
+    fps: float
+
+
+def _motion_tracks(m: Motion, keys: _Keys) -> list[dict[str, Any]]:
+    """A moving part's tracks: where it is, how it is turned, and (for a stretched or a
+    sometimes hidden part) its scale."""
+    idx, frames = keys.idx, keys.frames
+    pos = np.column_stack([m.origin_m[idx], np.zeros(len(idx))])
+    tracks = [
+        _track("position", "vector3", frames, pos),
+        _track("quaternion", "quaternion", frames, quaternion_xyzw_about_z(m.angle_rad[idx])),
+    ]
+    if m.stretch is not None or m.visible is not None:
+        scale = np.ones((len(idx), 3))
+        if m.stretch is not None:
+            s = m.stretch[idx]
+            scale[:, 0] = np.where(np.abs(s) > HIDDEN_SCALE, s, HIDDEN_SCALE)
+        if m.visible is not None:
+            scale *= _scale_for(m.visible[idx])
+        tracks.append(_track("scale", "vector3", frames, scale))
+    return tracks
+
+
+_FORCE_COLOURS = {
+    "ok": FORCE_OK_RGB,
+    "near": FORCE_NEAR_RGB,
+    "over": FORCE_OVER_RGB,
+    "unknown": FORCE_UNKNOWN_RGB,
+}
+
+
+def _chest_force_commands(
+    mc: Any, arrow: ForceArrow, keys: _Keys
+) -> tuple[list, list[dict[str, Any]]]:
+    """The chest-force arrow: one node moved, turned and stretched along the force, holding
+    one arrow per colour class, each shown (scale 1) only in its class's frames."""
+    idx, frames, fps = keys.idx, keys.frames, keys.fps
+    path = (*ROOT, "chest_force")
+    vec = arrow.vector_m[idx]
+    length = np.hypot(vec[:, 0], vec[:, 1])
+    angle = np.arctan2(vec[:, 1], vec[:, 0])
+    ones = np.ones(len(idx))
+    stretch = np.column_stack([np.maximum(length, HIDDEN_SCALE), ones, ones])
+    tracks = [
+        _track("position", "vector3", frames, arrow.origin_m[idx]),
+        _track("quaternion", "quaternion", frames, quaternion_xyzw_about_z(angle)),
+        _track("scale", "vector3", frames, stretch),
+    ]
+    commands: list = []
+    animations = [_clip("/".join(("", *path)), tracks, fps)]
+    for name, mask in _force_classes(arrow.chest_n[idx], arrow.limit_n).items():
+        sub = (*path, name)
+        commands += _arrow_commands(mc, sub, _FORCE_COLOURS[name])
+        animations.append(
+            _clip("/".join(("", *sub)), [_track("scale", "vector3", frames, _scale_for(mask))], fps)
+        )
+    return commands, animations
+
+
+def _force_classes(chest: np.ndarray, limit_n: float | None) -> dict[str, np.ndarray]:
+    """Each frame's colour class of the chest force against its limit."""
+    if limit_n is None:
+        return {"unknown": np.isfinite(chest)}  # no limit: one colour, as the figure's
+    ratio = chest / limit_n
+    return {
+        "ok": ratio < NEAR_LIMIT_FRACTION,
+        "near": (ratio >= NEAR_LIMIT_FRACTION) & (ratio <= 1.0),
+        "over": ratio > 1.0,
+    }
 
 
 def _clip(path: str, tracks: list[dict[str, Any]], fps: float) -> dict[str, Any]:
@@ -411,19 +434,25 @@ function liftcliBar(viewer, cfg) {
   (function tick() { show(); requestAnimationFrame(tick); })();
 }"""
 
-_OFFLINE_PAGE = """<!DOCTYPE html>
+# The page around the view, the time bar and the WebGL message: ``viewer`` loads meshcat's
+# viewer, ``start`` hands it the scene (replayed from the page, or from the live websocket).
+_PAGE = """<!DOCTYPE html>
 <html>
 <head><meta charset="utf-8"><title>{title}</title>
 <style>{style}</style>
 </head>
 <body>
 {body}
-<script>
-{mainminjs}
-</script>
+{viewer}
 <script>
 {script}
-var liftcliCommands = [
+{start}
+</script>
+</body>
+</html>
+"""
+
+_OFFLINE_START = """var liftcliCommands = [
 {commands}
 ];
 liftcliStart(function (viewer) {{
@@ -433,27 +462,9 @@ liftcliStart(function (viewer) {{
     for (let i = 0; i < raw.length; i++) bytes[i] = raw.charCodeAt(i);
     viewer.handle_command_bytearray(bytes);
   }}
-}});
-</script>
-</body>
-</html>
-"""
+}});"""
 
-_LIVE_PAGE = """<!DOCTYPE html>
-<html>
-<head><meta charset="utf-8"><title>{title}</title>
-<style>{style}</style>
-</head>
-<body>
-{body}
-<script src="main.min.js"></script>
-<script>
-{script}
-liftcliStart(function (viewer) {{ viewer.connect(); }});
-</script>
-</body>
-</html>
-"""
+_LIVE_START = "liftcliStart(function (viewer) { viewer.connect(); });"
 
 COMMANDS_START = "var liftcliCommands = ["
 
@@ -494,13 +505,19 @@ def render_html(scene: Scene, max_frames: int = MAX_FRAMES) -> str:
     commands, _ = scene_commands(scene, max_frames)
     encoded = ",\n".join(f'"{base64.b64encode(b).decode("ascii")}"' for b in _packed(commands))
     # main.min.js holds no "</script>" (a test checks); keep it that way if meshcat changes.
-    return _OFFLINE_PAGE.format(mainminjs=_main_min_js(), commands=encoded, **_page_parts(scene))
+    return _PAGE.format(
+        viewer=f"<script>\n{_main_min_js()}\n</script>",
+        start=_OFFLINE_START.format(commands=encoded),
+        **_page_parts(scene),
+    )
 
 
 def live_page_html(scene: Scene) -> str:
     """The live server's page: the same view, bar and WebGL message as :func:`render_html`,
     meshcat's viewer loaded from the server and the scene from its websocket."""
-    return _LIVE_PAGE.format(**_page_parts(scene))
+    return _PAGE.format(
+        viewer='<script src="main.min.js"></script>', start=_LIVE_START, **_page_parts(scene)
+    )
 
 
 def decode_html_commands(html: str) -> list[dict[str, Any]]:
