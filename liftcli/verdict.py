@@ -271,19 +271,48 @@ def judge(
     if violations:
         problems.append(_limits_problem(violations, shortest, advice))
     if traj.implausible:
-        more = f" (and {len(traj.implausible) - 1} more)" if len(traj.implausible) > 1 else ""
-        problems.append(
-            Problem(
-                ProblemKind.IMPLAUSIBLE,
-                f"{traj.implausible[0].message}{more}: the lift would put the care-receiver in "
-                "an implausible posture",
-                advice,
-            )
-        )
+        problems.append(_implausible_problem(traj, advice))
     if not bool(fc.legs_ok()[0]):
         problems.append(_legs_problem(fc, advice))
     peak_chest = float(np.fmax.reduce(fc.chest_n[0]))  # NaN only where no sample is feasible
     peak_armpit = float(np.fmax.reduce(fc.armpit_n[0]))
+    problems += _force_problems(
+        fc, limits, peak_chest, peak_armpit, chest_limit_n, armpit_limit_n, advice
+    )
+    notes = tuple(f.message for f in traj.findings if f.kind != "implausible")
+    knee = fc.knee_flexion_rad[0]
+    return Verdict(
+        problems=tuple(problems),
+        limits=limits,
+        peak_chest_n=peak_chest,
+        peak_armpit_n=peak_armpit,
+        min_knee_flexion_rad=float(np.fmin.reduce(knee)),
+        shortest_duration_s=shortest,
+        notes=notes,
+    )
+
+
+def _implausible_problem(traj: Trajectory, advice: str) -> Problem:
+    more = f" (and {len(traj.implausible) - 1} more)" if len(traj.implausible) > 1 else ""
+    return Problem(
+        ProblemKind.IMPLAUSIBLE,
+        f"{traj.implausible[0].message}{more}: the lift would put the care-receiver in "
+        "an implausible posture",
+        advice,
+    )
+
+
+def _force_problems(
+    fc: Forecast,
+    limits: SafetyLimits,
+    peak_chest: float,
+    peak_armpit: float,
+    chest_limit_n: float | None,
+    armpit_limit_n: float | None,
+    advice: str,
+) -> list[Problem]:
+    """A problem for each forecast force peak above what its limit allows."""
+    problems: list[Problem] = []
     for name, peak, limit, flag, given in (
         ("chest", peak_chest, limits.chest_n, "--chest-limit", chest_limit_n is not None),
         ("armpit", peak_armpit, limits.armpit_n, "--armpit-limit", armpit_limit_n is not None),
@@ -308,17 +337,7 @@ def judge(
                     f"{advice}; a clinician may set a higher {flag}",
                 )
             )
-    notes = tuple(f.message for f in traj.findings if f.kind != "implausible")
-    knee = fc.knee_flexion_rad[0]
-    return Verdict(
-        problems=tuple(problems),
-        limits=limits,
-        peak_chest_n=peak_chest,
-        peak_armpit_n=peak_armpit,
-        min_knee_flexion_rad=float(np.fmin.reduce(knee)),
-        shortest_duration_s=shortest,
-        notes=notes,
-    )
+    return problems
 
 
 def _limits_problem(violations: list[Violation], shortest_s: float, advice: str) -> Problem:
