@@ -262,6 +262,17 @@ def test_session_against_session_and_csv(tmp_path: Path) -> None:
     assert any("no chest force" in n for n in r2.notes)
 
 
+def test_a_review_against_a_reference_keeps_the_sessions_direction(tmp_path: Path) -> None:
+    """The reviewed session's direction survives a --reference (it was dropped: None)."""
+    a = record(tmp_path / "a.mcap", 26.0, lambda t: 275.0)
+    b = record(tmp_path / "b.mcap", 26.0, lambda t: 250.0)
+    alone, compared = review_session(a), review_session(a, b)
+    assert alone.direction == "lift"
+    assert compared.direction == alone.direction
+    assert review_document(compared)["direction"] == "lift"
+    assert compared.notes[: len(alone.notes)] == alone.notes
+
+
 def test_session_reference_on_another_span_is_refused(tmp_path: Path) -> None:
     a = record(tmp_path / "a.mcap", 26.0, lambda t: 250.0)
     short = record(tmp_path / "short.mcap", 26.0, lambda t: 250.0, stop_at_s=12.0)

@@ -22,14 +22,18 @@ Values are SI inside (m, rad, N, s); :func:`review_document` converts to mm and 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
 from liftcli.errors import InputError
 from liftcli.trajectory import knot_times_s
+
+if TYPE_CHECKING:
+    from liftcli.replay.session import SessionRecording
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -464,25 +468,11 @@ def review_session(path: Path, reference: Path | None = None) -> Review:
 
     rec = read_session(path)
     duration = rec.duration_s
-    state, sp = rec.state, rec.setpoint
-    lift = rec.lift(state)
+    lift = rec.lift(rec.state)
     if len(lift.t_s) == 0:
         raise InputError(f"{path}: no state samples within the lift (0-{duration:g} s)")
     measured = Series(lift.t_s, {q: lift.values[q] for q in AXES + FORCES})
-    phases = phase_stats(measured, phase_bounds_s(0.0, duration))
-
-    inside = (lift.t_s >= sp.t_s[0]) & (lift.t_s <= sp.t_s[-1])
-    t_track = lift.t_s[inside]
-    errors = {q: lift.values[q][inside] - np.interp(t_track, sp.t_s, sp.values[q]) for q in AXES}
-    tracking = {q: error_stats(e) for q, e in errors.items()}
-
-    above = _time_above(rec.limits, state, t_track, errors)
-
-    notes = [
-        f"outcome: {rec.outcome}" + (f" ({rec.end['reason']})" if rec.end.get("reason") else "")
-    ]
-    if not rec.complete:
-        notes.append(f"the recording is truncated ({rec.problem or 'no summary'})")
+    t_track, errors = _tracking_errors(lift, rec.setpoint)
     from liftcli.recording.metadata import direction_of
 
     review = Review(
@@ -490,30 +480,53 @@ def review_session(path: Path, reference: Path | None = None) -> Review:
         kind="session",
         direction=direction_of(rec.session),
         duration_s=duration,
-        phases=phases,
-        tracking=tracking,
-        time_above=tuple(above),
-        notes=tuple(notes),
+        phases=phase_stats(measured, phase_bounds_s(0.0, duration)),
+        tracking={q: error_stats(e) for q, e in errors.items()},
+        time_above=tuple(_time_above(rec.limits, rec.state, t_track, errors)),
+        notes=tuple(_session_notes(rec)),
     )
     if reference is None:
         return review
+    return _against_reference(review, measured, reference)
+
+
+def _tracking_errors(lift: Series, sp: Series) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Measured minus setpoint (interpolated onto the measured samples) where the setpoint
+    was sent: the samples' times and each axis's errors."""
+    inside = (lift.t_s >= sp.t_s[0]) & (lift.t_s <= sp.t_s[-1])
+    t_track = lift.t_s[inside]
+    errors = {q: lift.values[q][inside] - np.interp(t_track, sp.t_s, sp.values[q]) for q in AXES}
+    return t_track, errors
+
+
+def _session_notes(rec: SessionRecording) -> list[str]:
+    """How the session ended, and whether the file is whole."""
+    notes = [
+        f"outcome: {rec.outcome}" + (f" ({rec.end['reason']})" if rec.end.get("reason") else "")
+    ]
+    if not rec.complete:
+        notes.append(f"the recording is truncated ({rec.problem or 'no summary'})")
+    return notes
+
+
+def _against_reference(review: Review, measured: Series, reference: Path) -> Review:
+    """``review`` with the paper's deviations of the measured lift against ``reference``'s,
+    and the reference's own phase statistics."""
     ref, kind = _reference_series(reference)
     devs, grid, _, _ = deviations(measured, ref, what=f"reference {reference.name}")
+    notes = list(review.notes)
     if "chest_n" not in ref.values:
         devs["chest"] = None
         notes.append("a trajectory CSV has no chest force: no chest deviation")
     notes.append(f"deviation grid: {len(grid)} samples, {grid[0]:g}-{grid[-1]:g} s")
     ref_phases = phase_stats(
         Series(ref.t_s, {q: v for q, v in ref.values.items() if q in AXES + FORCES}),
-        phase_bounds_s(0.0, duration),
+        phase_bounds_s(0.0, review.duration_s),
     )
-    return Review(
-        subject=review.subject,
-        kind=review.kind,
-        duration_s=duration,
-        phases=phases,
-        tracking=tracking,
-        time_above=review.time_above,
+    # replace(): everything else of the session's review is kept (its direction was dropped
+    # here before)
+    return replace(
+        review,
         reference=f"{reference} ({kind})",
         reference_phases=ref_phases,
         deviations=devs,
