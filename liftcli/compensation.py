@@ -23,7 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-PAPER_DURATION_S = 26.0
+from liftcli.defaults import PAPER_DURATION_S
+
 PAPER_KNOT_TIMES_S = (0.0, 5.0, 10.0, 18.0, 26.0)
 
 # Table 2, as published.

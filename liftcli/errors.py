@@ -9,9 +9,18 @@ into a one-line message on stderr and the exit code carried by the class:
 
 Subclasses also inherit the builtin that fits, so callers may catch ``ValueError`` or
 ``FileNotFoundError`` without knowing about liftcli.
+
+The core knows no command-line flags. Where a message names a setting the user can change
+(what to pass, which value was wrong), that part is a :class:`Remedy`: a core parameter name,
+the value, and the words around it. ``str(exc)`` (what a recording stores) spells the setting in
+plain words (:data:`OPTION_WORDS`); the CLI renders the same parts with its flag names
+(``exc.render(spell)``, spelled by one table in ``liftcli/cli/flags.py``).
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
 
 EXIT_OK = 0
 EXIT_INTERNAL = 1
@@ -19,10 +28,87 @@ EXIT_BAD_INPUT = 2
 EXIT_PROTECTIVE_STOP = 3
 
 
+# A core parameter name -> how the core says it in plain words (the CLI has its own table).
+OPTION_WORDS: dict[str, str] = {
+    "armpit_limit_n": "armpit limit",
+    "chest_limit_n": "chest limit",
+    "duration_s": "the duration",
+    "force": "the force option",
+    "forces_path": "a comfort-forces file",
+    "out": "the output file",
+    "robot_config": "the robot configuration",
+    "save": "the output file",
+    "steps": "steps",
+    "viewer": "the viewer",
+}
+
+Spell = Callable[[str], str]
+"""How a renderer names a core parameter (``"duration_s"`` -> ``"--duration"``)."""
+
+
+def plain_words(option: str) -> str:
+    return OPTION_WORDS.get(option, option.replace("_", " "))
+
+
+@dataclass(frozen=True)
+class Remedy:
+    """A setting a message names: what to change, or which value was wrong.
+
+    ``option`` is a core parameter name (``"duration_s"``, ``"force"``, ``"out"``), ``value``
+    the value at fault or advised, ``text`` the words with ``{option}`` and ``{value}``
+    placeholders. ``plain`` is what the core says instead when no renderer spells the option
+    (None: ``text`` with :data:`OPTION_WORDS`; "" drops the part, e.g. a flag in brackets).
+    """
+
+    option: str
+    value: object | None = None
+    text: str = "{option}"
+    plain: str | None = None
+
+    def render(self, spell: Spell | None = None) -> str:
+        if spell is None and self.plain is not None:
+            return self.plain.format(value=self.value)
+        name = (spell or plain_words)(self.option)
+        return self.text.format(option=name, value=self.value)
+
+
+Part = str | Remedy
+
+
+def render_parts(parts: Iterable[object], spell: Spell | None = None) -> str:
+    """The parts of a message joined: a :class:`Remedy` spelled by ``spell`` (None: the core's
+    plain words), anything else as ``str``. Only a remedy's own ``text`` is formatted, so a
+    path with braces in it is never read as a placeholder."""
+    return "".join(p.render(spell) if isinstance(p, Remedy) else str(p) for p in parts)
+
+
 class LiftError(Exception):
-    """Root of every error liftcli raises on purpose."""
+    """Root of every error liftcli raises on purpose.
+
+    The message is given in parts: strings, and :class:`Remedy` where it names a setting.
+    """
 
     exit_code: int = EXIT_INTERNAL
+
+    def __init__(self, *parts: object) -> None:
+        self.parts: tuple[object, ...] = parts
+        if parts:
+            super().__init__(render_parts(parts))
+        else:
+            super().__init__()
+
+    def extend(self, *parts: object) -> None:
+        """Add words to the end of the message (its parts and ``str``)."""
+        self.parts = (*self.parts, *parts)
+        self.args = (render_parts(self.parts),)
+
+    @property
+    def remedies(self) -> tuple[Remedy, ...]:
+        return tuple(p for p in self.parts if isinstance(p, Remedy))
+
+    def render(self, spell: Spell | None = None) -> str:
+        """The one-line message with each remedy spelled by ``spell`` (the CLI's flags)."""
+        return render_parts(self.parts, spell) if self.parts else str(self)
 
 
 class InputError(LiftError, ValueError):
@@ -42,7 +128,11 @@ class ProfileNotFoundError(ProfileError, FileNotFoundError):
 
 class ProfileExistsError(ProfileError, FileExistsError):
     def __init__(self, path: str) -> None:
-        super().__init__(f"profile {path} already exists; pass --force to overwrite it")
+        self.path = path
+        super().__init__(
+            f"profile {path} already exists; ",
+            Remedy("force", text="pass {option} to overwrite it"),
+        )
 
 
 class OutOfRangeError(InputError):
@@ -123,4 +213,4 @@ class RobotStateError(LiftError, RuntimeError):
 
 
 class ViewerUnavailableError(InputError):
-    """A live viewer cannot open here (no display, no viewer executable); ``--out`` still works."""
+    """A live viewer cannot open here (no display, no viewer executable); a file still works."""

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from liftcli import __version__, fileio
-from liftcli.errors import InputError
+from liftcli.errors import InputError, Remedy, Spell
 from liftcli.robotconfig import RobotConfig
 from liftcli.trajectory import Samples, Trajectory
 from liftcli.verdict import Verdict
@@ -99,8 +99,10 @@ def trajectory_document(
     rate_hz: float,
     in_training_range: bool | None = None,
     verdict: Verdict | None = None,
+    spell: Spell | None = None,
 ) -> dict[str, Any]:
-    """``in_training_range``: the force model's guard verdict; None for forces from a file."""
+    """``in_training_range``: the force model's guard verdict; None for forces from a file.
+    ``spell`` names the options in the verdict's advice (None: the core's plain words)."""
     return {
         "format": "liftcli-trajectory",
         "format_version": FORMAT_VERSION,
@@ -122,7 +124,7 @@ def trajectory_document(
         "keyframes": keyframe_dicts(traj),
         "samples": {name: col.tolist() for name, col in sample_columns(samples).items()},
         "warnings": [f.to_dict() for f in traj.findings],
-        "verdict": None if verdict is None else _finite_tree(verdict.to_dict()),
+        "verdict": None if verdict is None else _finite_tree(verdict.to_dict(spell)),
         "in_training_range": in_training_range,
     }
 
@@ -139,15 +141,16 @@ def render_json(
     rate_hz: float,
     in_training_range: bool | None = None,
     verdict: Verdict | None = None,
+    spell: Spell | None = None,
 ) -> str:
-    doc = trajectory_document(traj, samples, robot, rate_hz, in_training_range, verdict)
+    doc = trajectory_document(traj, samples, robot, rate_hz, in_training_range, verdict, spell)
     return json.dumps(doc, indent=1) + "\n"
 
 
 def output_format(path: Path) -> str:
     suffix = path.suffix.lower()
     if suffix not in (".json", ".csv"):
-        raise InputError(f"--out {path}: use a .json or .csv file name")
+        raise InputError(Remedy("out", path, "{option} {value}"), ": use a .json or .csv file name")
     return suffix[1:]
 
 
@@ -161,12 +164,13 @@ def write_trajectory(
     verdict: Verdict | None = None,
     *,
     force: bool = False,
+    spell: Spell | None = None,
 ) -> None:
     """Write the export (``.json`` or ``.csv`` by the name), mode 0600 (it names the profile's
     body); an existing file is replaced only with ``force`` (:mod:`liftcli.fileio`)."""
     fmt = output_format(path)
     if fmt == "json":
-        text = render_json(traj, samples, robot, rate_hz, in_training_range, verdict)
+        text = render_json(traj, samples, robot, rate_hz, in_training_range, verdict, spell)
     else:
         text = render_csv(samples)
     fileio.create_file(path, text, force=force, make_folder=True)

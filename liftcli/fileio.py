@@ -45,7 +45,11 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import BinaryIO
 
-from liftcli.errors import InputError
+from liftcli.errors import InputError, Remedy
+
+# The message of an OutputExistsError: one string, or parts (strings and remedies); None: the
+# default ("... already exists; pass the force option to replace it").
+ExistsMessage = str | tuple[object, ...] | None
 
 PRIVATE_MODE = 0o600  # personal data: the owner only
 SHARED_MODE = 0o666  # anything else: what the umask allows
@@ -60,11 +64,16 @@ _NO_DIR_FSYNC = {errno.EINVAL, errno.EBADF, errno.EOPNOTSUPP, errno.ENOTSUP, err
 
 
 class OutputExistsError(InputError, FileExistsError):
-    """The destination exists and ``--force`` was not given (or cannot apply)."""
+    """The destination exists and ``force`` was not given (or cannot apply)."""
 
-    def __init__(self, path: str | Path, message: str | None = None) -> None:
+    def __init__(self, path: str | Path, message: ExistsMessage = None) -> None:
         self.path = Path(path)
-        super().__init__(message or f"{path} already exists; pass --force to replace it")
+        if message is None:
+            message = (
+                f"{path} already exists; ",
+                Remedy("force", text="pass {option} to replace it"),
+            )
+        super().__init__(*((message,) if isinstance(message, str) else message))
 
 
 class FileAccessError(InputError, OSError):
@@ -127,7 +136,7 @@ def _temporary(folder: Path, name: str, mode: int) -> tuple[int, Path]:
     raise FileExistsError(errno.EEXIST, "no free temporary name", str(folder))  # pragma: no cover
 
 
-def _publish(tmp: Path, dest: Path, force: bool, exists_message: str | None) -> None:
+def _publish(tmp: Path, dest: Path, force: bool, exists_message: ExistsMessage) -> None:
     """Move ``tmp`` to ``dest`` in one step; never over an existing ``dest`` without force."""
     if force:
         os.replace(tmp, dest)
@@ -174,7 +183,7 @@ def fsync_folder(folder: Path) -> None:
         os.close(fd)
 
 
-def _check_destination(path: Path, force: bool, exists_message: str | None) -> None:
+def _check_destination(path: Path, force: bool, exists_message: ExistsMessage) -> None:
     """Refuse early what the final move would refuse anyway (no work is wasted), and what
     ``force`` must never replace: a folder, a device, a FIFO, a socket."""
     if path.is_dir():
@@ -207,7 +216,7 @@ def reserved_path(
     path: str | Path,
     *,
     force: bool = False,
-    exists_message: str | None = None,
+    exists_message: ExistsMessage = None,
     make_folder: bool = False,
 ) -> Iterator[Path]:
     """A temporary path for a writer that opens the file itself (rerun), moved to ``path``.
@@ -263,7 +272,7 @@ def creating(
     *,
     force: bool = False,
     private: bool = True,
-    exists_message: str | None = None,
+    exists_message: ExistsMessage = None,
     make_folder: bool = False,
 ) -> Iterator[BinaryIO]:
     """A binary file to write ``path``'s content into; it appears whole at the end, or never.
@@ -303,7 +312,7 @@ def create_file(
     *,
     force: bool = False,
     private: bool = True,
-    exists_message: str | None = None,
+    exists_message: ExistsMessage = None,
     make_folder: bool = False,
 ) -> Path:
     """Write ``data`` (text is UTF-8) to ``path`` with :func:`creating`; returns the path."""

@@ -103,7 +103,7 @@ def plan(
         if source.in_training_range is False:
             # The failure is probably the extrapolation's; the CLI prints warnings only for a
             # plan that succeeds, so the one line that reaches the user must say so.
-            exc.args = (f"{exc} (model forces: {'; '.join(source.warnings)})",)
+            exc.extend(f" (model forces: {'; '.join(source.warnings)})")
         raise
     return Plan(profile, robot, source, traj, traj.sample(rate_hz), rate_hz, verdict)
 

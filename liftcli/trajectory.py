@@ -25,6 +25,7 @@ import numpy as np
 
 from liftcli.body import Body
 from liftcli.compensation import PAPER_DURATION_S, PAPER_KNOT_TIMES_S, Compensation, compensation_at
+from liftcli.defaults import DEFAULT_RATE_HZ
 from liftcli.errors import InfeasibleForcesError, InputError, LimitViolationError
 from liftcli.numbers import distinct
 from liftcli.plausibility import Finding, Sensitivity, findings_for_keyframe, sensitivities
@@ -32,7 +33,6 @@ from liftcli.profiles import Profile
 from liftcli.robotconfig import AXES, RobotConfig
 from liftcli.statics import ComfortForces, HolderPose, holder_pose_from_forces
 
-DEFAULT_RATE_HZ = 100.0
 # A transfer's direction: "lift" from the seat onto the saddle (C0 -> C4), "lower" the reverse
 # process, from the saddle back down to the seat or bed (C4 -> C0).
 DIRECTIONS = ("lift", "lower")

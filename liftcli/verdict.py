@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from liftcli.body import Body
-from liftcli.errors import LimitViolationError
+from liftcli.errors import LimitViolationError, Remedy, Spell, render_parts
 from liftcli.numbers import distinct
 from liftcli.robotconfig import AXES, RobotConfig
 from liftcli.session.safety import (
@@ -72,13 +72,21 @@ class ProblemKind(StrEnum):
     FORCES = "forces"
 
 
-MEASURE_ADVICE = (
-    "measure this person's comfort forces and pass them with --forces FILE, or train the force "
-    "model on a cohort that includes people like them (liftcli model train)"
+# Advice is given in parts (strings and remedies, liftcli.errors): the CLI spells the options
+# as its flags, the core in plain words.
+MEASURE_ADVICE: tuple[object, ...] = (
+    "measure this person's comfort forces and ",
+    Remedy(
+        "forces_path",
+        "FILE",
+        "pass them with {option} {value}",
+        "pass them in a comfort-forces file",
+    ),
+    ", or train the force model on a cohort that includes people like them (liftcli model train)",
 )
-REMEASURE_ADVICE = (
+REMEASURE_ADVICE: tuple[object, ...] = (
     "these measured forces do not make a lift the robot can run for this person: measure them "
-    "again, or check the profile's height and weight"
+    "again, or check the profile's height and weight",
 )
 
 
@@ -86,13 +94,19 @@ REMEASURE_ADVICE = (
 class Problem:
     kind: ProblemKind
     message: str
-    advice: str
+    advice_parts: tuple[object, ...]  # strings and remedies: what to do
 
-    def line(self) -> str:
-        return f"{self.message}; {self.advice}"
+    @property
+    def advice(self) -> str:
+        """What to do, in the core's words (no flags)."""
+        return render_parts(self.advice_parts)
 
-    def to_dict(self) -> dict[str, str]:
-        return {"kind": str(self.kind), "message": self.message, "advice": self.advice}
+    def line(self, spell: Spell | None = None) -> str:
+        return f"{self.message}; {render_parts(self.advice_parts, spell)}"
+
+    def to_dict(self, spell: Spell | None = None) -> dict[str, str]:
+        advice = render_parts(self.advice_parts, spell)
+        return {"kind": str(self.kind), "message": self.message, "advice": advice}
 
 
 @dataclass(frozen=True)
@@ -204,12 +218,13 @@ class Verdict:
     def ok(self) -> bool:
         return not self.problems
 
-    def refusal(self) -> str:
-        """One line: the first problem and what to do, with a count of the others."""
+    def refusal(self, spell: Spell | None = None) -> str:
+        """One line: the first problem and what to do, with a count of the others; ``spell``
+        names the options (None: the core's words)."""
         if not self.problems:
             return ""
         more = f" (and {len(self.problems) - 1} more)" if len(self.problems) > 1 else ""
-        return self.problems[0].line() + more
+        return self.problems[0].line(spell) + more
 
     @property
     def chest_margin(self) -> float:
@@ -220,16 +235,16 @@ class Verdict:
     def armpit_margin(self) -> float:
         return 1.0 - self.peak_armpit_n / self.limits.armpit_n
 
-    def summary(self) -> str:
+    def summary(self, spell: Spell | None = None) -> str:
         if self.ok:
             return "a session would run this lift"
-        return f"a session would refuse this lift: {self.refusal()}"
+        return f"a session would refuse this lift: {self.refusal(spell)}"
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self, spell: Spell | None = None) -> dict[str, Any]:
         return {
             "ok": self.ok,
-            "summary": self.summary(),
-            "problems": [p.to_dict() for p in self.problems],
+            "summary": self.summary(spell),
+            "problems": [p.to_dict(spell) for p in self.problems],
             "chest_limit_n": self.limits.chest_n,
             "armpit_limit_n": self.limits.armpit_n,
             "forecast_peak_chest_n": self.peak_chest_n,
@@ -242,7 +257,7 @@ class Verdict:
         """A plan outside the robot's limits is bad input wherever it is made."""
         for p in self.problems:
             if p.kind is ProblemKind.LIMITS:
-                raise LimitViolationError(p.line())
+                raise LimitViolationError(f"{p.message}; ", *p.advice_parts)
 
 
 def judge(
@@ -284,9 +299,9 @@ def judge(
         problems.append(_legs_problem(fc, advice))
     peak_chest = float(np.fmax.reduce(fc.chest_n[0]))  # NaN only where no sample is feasible
     peak_armpit = float(np.fmax.reduce(fc.armpit_n[0]))
-    for name, peak, limit, flag, given in (
-        ("chest", peak_chest, limits.chest_n, "--chest-limit", chest_limit_n is not None),
-        ("armpit", peak_armpit, limits.armpit_n, "--armpit-limit", armpit_limit_n is not None),
+    for name, peak, limit, option, given in (
+        ("chest", peak_chest, limits.chest_n, "chest_limit_n", chest_limit_n is not None),
+        ("armpit", peak_armpit, limits.armpit_n, "armpit_limit_n", armpit_limit_n is not None),
     ):
         # A default limit keeps the monitor's margin above the forecast; a limit a clinician
         # set is theirs to place, and only a forecast beyond it is refused.
@@ -305,7 +320,7 @@ def judge(
                     ProblemKind.FORCES,
                     f"along the planned lift the {name} force would reach {shown} N at "
                     f"t = {fc.t_s[i]:.2f} s, above {where}",
-                    f"{advice}; a clinician may set a higher {flag}",
+                    (*advice, "; ", Remedy(option, limit, "a clinician may set a higher {option}")),
                 )
             )
     notes = tuple(f.message for f in traj.findings if f.kind != "implausible")
@@ -321,25 +336,40 @@ def judge(
     )
 
 
-def _limits_problem(violations: list[Violation], shortest_s: float, advice: str) -> Problem:
+def _limits_problem(
+    violations: list[Violation], shortest_s: float, advice: tuple[object, ...]
+) -> Problem:
     first = violations[0]
     more = f" (and {len(violations) - 1} more)" if len(violations) > 1 else ""
     if all(v.quantity != "position" for v in violations):
         _lo, hi = DURATION_RANGE_S
+        longer: tuple[object, ...]
         if shortest_s <= hi:
-            longer = f"lengthen the lift to at least {shortest_s:g} s (--duration {shortest_s:g})"
+            longer = (
+                Remedy(
+                    "duration_s",
+                    shortest_s,
+                    "lengthen the lift to at least {value:g} s ({option} {value:g})",
+                    "lengthen the lift to at least {value:g} s",
+                ),
+            )
         else:
-            longer = f"no lift up to {hi:g} s fits this robot's speed limits"
+            longer = (f"no lift up to {hi:g} s fits this robot's speed limits",)
         return Problem(ProblemKind.LIMITS, first.message() + more, longer)
     return Problem(
         ProblemKind.LIMITS,
         first.message() + more,
-        "this robot's workspace cannot hold this person's lift: check the robot's "
-        f"configuration (--robot-config), or {advice}",
+        (
+            "this robot's workspace cannot hold this person's lift: check the robot's "
+            "configuration",
+            Remedy("robot_config", text=" ({option})", plain=""),
+            ", or ",
+            *advice,
+        ),
     )
 
 
-def _legs_problem(fc: Forecast, advice: str) -> Problem:
+def _legs_problem(fc: Forecast, advice: tuple[object, ...]) -> Problem:
     feasible = fc.feasible[0]
     knee = fc.knee_flexion_rad[0]
     if not feasible.all():

@@ -13,10 +13,11 @@ from typer.core import TyperGroup
 try:  # typer >= 0.22 vendors click
     from typer._click import exceptions as click_exc
 except ImportError:  # pragma: no cover - older typer depends on click
+    # the same module under its older name; mypy sees both branches
     from click import exceptions as click_exc  # type: ignore[no-redef]
 
 from liftcli import __version__
-from liftcli.cli import examples
+from liftcli.cli import examples, flags
 from liftcli.errors import EXIT_BAD_INPUT, EXIT_INTERNAL, LiftError
 
 
@@ -30,12 +31,12 @@ class LiftGroup(TyperGroup):
     0 done, 1 internal error, 2 bad input (usage errors included), 3 protective stop.
     """
 
-    def main(self, *args: Any, **kwargs: Any) -> Any:  # type: ignore[override]
+    def main(self, *args: Any, **kwargs: Any) -> Any:
         kwargs["standalone_mode"] = False
         try:
             rv = super().main(*args, **kwargs)
         except LiftError as exc:
-            _fail(f"error: {exc}", exc.exit_code)
+            _fail(f"error: {flags.message(exc)}", exc.exit_code)
         except click_exc.NoArgsIsHelpError as exc:
             typer.echo(exc.ctx.get_help() if exc.ctx else str(exc), err=True)
             sys.exit(EXIT_BAD_INPUT)

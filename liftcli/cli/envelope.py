@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from liftcli.cli.common import ModelOption, RobotConfigOption, out_console, warn
+from liftcli.defaults import PAPER_DURATION_S
 
 if TYPE_CHECKING:
     from liftcli.forces.envelope import Envelope
@@ -39,7 +40,9 @@ def envelope(
         typer.Option("--weight-kg", help="Weight range MIN:MAX in kg.", show_default=False),
     ],
     steps: Annotated[int, typer.Option("--steps", help="Grid steps per range.")] = 5,
-    duration: Annotated[float, typer.Option("--duration", help="Lift duration in seconds.")] = 26.0,
+    duration: Annotated[
+        float, typer.Option("--duration", help="Lift duration in seconds.")
+    ] = PAPER_DURATION_S,
     out: Annotated[
         Path | None,
         typer.Option("--out", help="Write every cell to this CSV.", show_default=False),

@@ -17,6 +17,7 @@ from liftcli.cli.common import (
     fault_option,
     warn,
 )
+from liftcli.defaults import DEFAULT_RATE_HZ, PAPER_DURATION_S
 
 if TYPE_CHECKING:
     from liftcli.link.check import CheckReport
@@ -41,7 +42,7 @@ PortOption = Annotated[
 @app.command("check")
 def check(
     port: PortOption,
-    rate: Annotated[float, typer.Option("--rate", help="Read rate in Hz.")] = 100.0,
+    rate: Annotated[float, typer.Option("--rate", help="Read rate in Hz.")] = DEFAULT_RATE_HZ,
     duration: Annotated[
         float, typer.Option("--duration", help="How long to read the sensors, in seconds.")
     ] = 1.0,
@@ -177,7 +178,7 @@ def emulate(
     ] = "demo",
     forces: ForcesOption = None,
     model: ModelOption = None,
-    duration: DurationOption = 26.0,
+    duration: DurationOption = PAPER_DURATION_S,
     seed: Annotated[int, typer.Option("--seed", help="Seed of noise and link faults.")] = 0,
     allow_remote: Annotated[
         bool,
@@ -239,7 +240,9 @@ def emulate(
 @app.command("conformance")
 def conformance(
     port: PortOption,
-    rate: Annotated[float, typer.Option("--rate", help="The rate announced in HELLO, Hz.")] = 100.0,
+    rate: Annotated[
+        float, typer.Option("--rate", help="The rate announced in HELLO, Hz.")
+    ] = DEFAULT_RATE_HZ,
     as_json: JsonOption = False,
 ) -> None:
     """Check a robot against docs/hardware-link.md, clause by clause (§13 lists them).

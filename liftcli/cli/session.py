@@ -21,6 +21,7 @@ from liftcli.cli.common import (
     out_console,
     warn,
 )
+from liftcli.defaults import DEFAULT_RATE_HZ, PAPER_DURATION_S
 
 if TYPE_CHECKING:
     from liftcli.session.runner import GoQuestion, SessionResult, Snapshot
@@ -71,8 +72,10 @@ def run(
     ] = None,
     forces: ForcesOption = None,
     model: ModelOption = None,
-    duration: DurationOption = 26.0,
-    rate: Annotated[float, typer.Option("--rate", help="Control loop rate in Hz.")] = 100.0,
+    duration: DurationOption = PAPER_DURATION_S,
+    rate: Annotated[
+        float, typer.Option("--rate", help="Control loop rate in Hz.")
+    ] = DEFAULT_RATE_HZ,
     control: Annotated[
         Control,
         typer.Option(

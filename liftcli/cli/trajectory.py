@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
+from liftcli.cli import flags
 from liftcli.cli.common import (
     DurationOption,
     ForcesOption,
@@ -20,6 +21,7 @@ from liftcli.cli.common import (
     out_console,
     warn,
 )
+from liftcli.defaults import DEFAULT_RATE_HZ, PAPER_DURATION_S
 
 if TYPE_CHECKING:
     from liftcli.pipeline import Plan
@@ -37,8 +39,15 @@ LowerOption = Annotated[
 
 
 def _plan(
-    profile_id: str, profiles_dir, forces, robot_config, duration, rate, model=None, lower=False
-) -> Plan:  # type: ignore[no-untyped-def]
+    profile_id: str,
+    profiles_dir: Path | None,
+    forces: Path | None,
+    robot_config: Path | None,
+    duration: float,
+    rate: float,
+    model: Path | None = None,
+    lower: bool = False,
+) -> Plan:
     from liftcli.pipeline import plan
 
     result = plan(
@@ -56,7 +65,7 @@ def _plan(
     for message in result.warnings:
         warn(message)
     if not result.verdict.ok:
-        warn(result.verdict.summary())
+        warn(result.verdict.summary(flags.flag))
     return result
 
 
@@ -64,8 +73,8 @@ def _plan(
 def generate(
     profile_id: ProfileIdArgument,
     forces: ForcesOption = None,
-    duration: DurationOption = 26.0,
-    rate: RateOption = 100.0,
+    duration: DurationOption = PAPER_DURATION_S,
+    rate: RateOption = DEFAULT_RATE_HZ,
     out: Annotated[
         Path | None,
         typer.Option(
@@ -100,11 +109,11 @@ def generate(
     doc_args = (result.trajectory, result.samples, result.robot, rate, in_range, result.verdict)
     if out is None:
         if as_json or not sys.stdout.isatty():
-            typer.echo(export.render_json(*doc_args), nl=False)
+            typer.echo(export.render_json(*doc_args, spell=flags.flag), nl=False)
         else:
             render_summary(result)
         return
-    export.write_trajectory(out, *doc_args, force=force)
+    export.write_trajectory(out, *doc_args, force=force, spell=flags.flag)
     typer.echo(
         f"wrote {out} ({len(result.samples.t_s)} samples, {result.trajectory.duration_s:g} s)"
     )
@@ -120,7 +129,7 @@ class PreviewViewer(StrEnum):
 def preview(
     profile_id: ProfileIdArgument,
     forces: ForcesOption = None,
-    duration: DurationOption = 26.0,
+    duration: DurationOption = PAPER_DURATION_S,
     profiles_dir: ProfilesDirOption = None,
     robot_config: RobotConfigOption = None,
     width: Annotated[int, typer.Option("--width", help="Plot width in characters.")] = 100,
@@ -160,16 +169,20 @@ def preview(
     if viewer is PreviewViewer.terminal:
         if out is not None:
             raise typer.BadParameter("needs --viewer rerun or meshcat", param_hint="--out")
-        result = _plan(profile_id, profiles_dir, forces, robot_config, duration, 100.0, None, lower)
+        result = _plan(
+            profile_id, profiles_dir, forces, robot_config, duration, DEFAULT_RATE_HZ, None, lower
+        )
         render_keyframes(result)
         typer.echo(render_plot(result, width, height))
-        out_console().print(f"verdict: {result.verdict.summary()}")
+        out_console().print(f"verdict: {result.verdict.summary(flags.flag)}")
         return
     from liftcli.cli.replay import show
     from liftcli.replay.views import check_save_path, preview_trajectory
 
     check_save_path(viewer.value, out, force=force)  # refuse a bad name before any work
-    result = _plan(profile_id, profiles_dir, forces, robot_config, duration, 100.0, None, lower)
+    result = _plan(
+        profile_id, profiles_dir, forces, robot_config, duration, DEFAULT_RATE_HZ, None, lower
+    )
     show(lambda: preview_trajectory(result, viewer.value, out, force=force), live=out is None)
 
 
@@ -179,7 +192,7 @@ def render_summary(result: Plan) -> None:
     render_keyframes(result)
     console = out_console()
     console.print(f"{len(s.t_s)} samples at {result.rate_hz:g} Hz over {traj.duration_s:g} s")
-    console.print(f"verdict: {result.verdict.summary()}")
+    console.print(f"verdict: {result.verdict.summary(flags.flag)}")
     console.print("write it with --out FILE.json or --out FILE.csv, or print the JSON with --json")
 
 
@@ -228,16 +241,14 @@ def render_plot(result: Plan, width: int, height: int) -> str:
     plt.plot_size(max(40, width), max(12, height))
     plt.theme("clear")
     plt.subplots(3, 1)
-    for row, (label, values) in enumerate(
-        (
-            ("x (mm)", s.position[:, 0] * 1000),
-            ("y (mm)", s.position[:, 1] * 1000),
-            ("alpha (deg)", [math.degrees(a) for a in s.position[:, 2]]),
-        ),
-        start=1,
-    ):
+    rows: tuple[tuple[str, list[float]], ...] = (
+        ("x (mm)", (s.position[:, 0] * 1000).tolist()),
+        ("y (mm)", (s.position[:, 1] * 1000).tolist()),
+        ("alpha (deg)", [math.degrees(a) for a in s.position[:, 2]]),
+    )
+    for row, (label, values) in enumerate(rows, start=1):
         plt.subplot(row, 1)
-        plt.plot(s.t_s.tolist(), list(values), marker="braille")
+        plt.plot(s.t_s.tolist(), values, marker="braille")
         kt = [k.t_s for k in result.trajectory.keyframes]
         kv = [
             (k.x_m * 1000, k.y_m * 1000, k.alpha_deg)[row - 1] for k in result.trajectory.keyframes

@@ -29,7 +29,7 @@ import numpy as np
 
 from liftcli.body import Body
 from liftcli.compensation import PAPER_DURATION_S, compensation_at
-from liftcli.errors import InputError
+from liftcli.errors import InputError, Remedy
 from liftcli.forces.model import ForceModel, load_model
 from liftcli.numbers import distinct
 from liftcli.plausibility import joint_range_flags
@@ -281,7 +281,10 @@ def grid(
     n_h = 1 if height_range_mm[0] == height_range_mm[1] else steps
     n_w = 1 if weight_range_kg[0] == weight_range_kg[1] else steps
     if n_h * n_w > MAX_CELLS:
-        raise InputError(f"{n_h * n_w} cells is more than {MAX_CELLS}; use fewer --steps")
+        raise InputError(
+            f"{n_h * n_w} cells is more than {MAX_CELLS}; ",
+            Remedy("steps", text="use fewer {option}"),
+        )
     hh, ww = np.meshgrid(
         np.linspace(*height_range_mm, n_h) / 1000.0,
         np.linspace(*weight_range_kg, n_w),
@@ -388,5 +391,5 @@ def write_envelope_csv(path: Path, env: Envelope, *, force: bool = False) -> Non
     from liftcli import fileio
 
     if path.suffix.lower() != ".csv":
-        raise InputError(f"--out {path}: use a .csv file name")
+        raise InputError(Remedy("out", path, "{option} {value}"), ": use a .csv file name")
     fileio.create_file(path, render_envelope_csv(env), force=force, private=False, make_folder=True)

@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from liftcli.body import Body
-from liftcli.errors import InfeasibleForcesError, ModelError
+from liftcli.errors import InfeasibleForcesError, ModelError, Remedy
 from liftcli.forces.cohort import N_OUTPUTS, N_POSTURES, Cohort, CohortSubject
 from liftcli.statics import FORCE_FIELDS, ComfortForces, check_forces
 
@@ -472,7 +472,10 @@ def save_model(model: ForceModel, directory: str | Path, *, force: bool = False)
         render_model_json(model),
         force=force,
         make_folder=True,
-        exists_message=f"{file} already exists; pass --force to replace it",
+        exists_message=(
+            f"{file} already exists; ",
+            Remedy("force", text="pass {option} to replace it"),
+        ),
     )
     return file
 

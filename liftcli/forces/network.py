@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from liftcli import __version__
-from liftcli.errors import ModelError
+from liftcli.errors import ModelError, Remedy
 from liftcli.forces.cohort import (
     N_OUTPUTS,
     Cohort,
@@ -228,7 +228,9 @@ def train_file(
     """The whole ``model train`` job: read the cohort, train, write ``DIR/model.json``."""
     target = out_dir / MODEL_FILE
     if target.exists() and not overwrite:
-        raise ModelError(f"{target} already exists; pass --force to overwrite it")
+        raise ModelError(
+            f"{target} already exists; ", Remedy("force", text="pass {option} to overwrite it")
+        )
     if out_dir.exists() and not out_dir.is_dir():
         raise ModelError(f"{out_dir}: exists and is not a directory")
     model = train(read_cohort_csv(cohort_path), config, progress)

@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any, BinaryIO
 
 from liftcli import fileio
-from liftcli.errors import RecordingError
+from liftcli.errors import RecordingError, Remedy
 
 MAGIC = b"\x89MCAP0\r\n"
 PREFIX = struct.Struct("<BQ")  # opcode, record length
@@ -287,7 +287,7 @@ def write_indexed(
     library: str,
     profile: str = "",
     replace: bool = False,
-    exists_message: str | None = None,
+    exists_message: fileio.ExistsMessage = None,
 ) -> int:
     """Write a complete, indexed MCAP file with :func:`liftcli.fileio.creating` (atomic, mode
     0600, never over an existing ``dest`` unless ``replace``).
@@ -303,7 +303,8 @@ def write_indexed(
         with fileio.creating(
             dest,
             force=replace,
-            exists_message=exists_message or f"{dest} already exists; choose another --out",
+            exists_message=exists_message
+            or (f"{dest} already exists; ", Remedy("out", text="choose another {option}")),
         ) as fh:
             writer = Writer(fh, compression=CompressionType.ZSTD)
             writer.start(profile=profile, library=library)

@@ -15,7 +15,7 @@ from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
-from liftcli.errors import RecordingError
+from liftcli.errors import RecordingError, Remedy
 from liftcli.recording.mcapio import MAGIC, ChannelInfo, RawMessage, Scan, scan, write_indexed
 from liftcli.recording.writer import METADATA_END, METADATA_RECOVERY, library_id
 
@@ -36,10 +36,13 @@ class RecoveryReport:
         return sum(self.kept.values())
 
 
-def _exists(dest: Path) -> str:
+def _exists(dest: Path) -> tuple[object, ...]:
     return (
-        f"{dest} already exists; choose another --out, or pass --force to replace it (only a "
-        "recovered file can be replaced: recordings never are)"
+        f"{dest} already exists; ",
+        Remedy("out", text="choose another {option}"),
+        ", or ",
+        Remedy("force", text="pass {option} to replace it"),
+        " (only a recovered file can be replaced: recordings never are)",
     )
 
 
@@ -49,7 +52,12 @@ def default_out(path: Path) -> Path:
 
 def _check_replaceable(src: Path, dest: Path) -> None:
     """With ``force``: refuse to replace the source or any recording but a recovered one."""
-    never = "recordings are never overwritten, not even with --force: choose another --out"
+    never = (
+        "recordings are never overwritten, not even with ",
+        Remedy("force"),
+        ": ",
+        Remedy("out", text="choose another {option}"),
+    )
     try:
         same = os.path.samefile(src, dest)
         with dest.open("rb") as fh:
@@ -57,14 +65,16 @@ def _check_replaceable(src: Path, dest: Path) -> None:
     except OSError:
         return  # nothing there (yet), or not a readable file: the write decides, atomically
     if same:
-        raise RecordingError(f"--out {dest} is the recording being recovered; {never}")
+        raise RecordingError(
+            Remedy("out", dest, "{option} {value}"), " is the recording being recovered; ", *never
+        )
     if is_mcap:
         try:
             recovered = scan(dest).has_metadata(METADATA_RECOVERY)
         except RecordingError:
             recovered = False
         if not recovered:
-            raise RecordingError(f"{dest} is a recording; {never}")
+            raise RecordingError(f"{dest} is a recording; ", *never)
 
 
 def _scene(found: Scan) -> tuple[dict[str, ChannelInfo], list[RawMessage]]:

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from liftcli.errors import InputError, LiftError, MissingDependencyError
+from liftcli.errors import InputError, LiftError, MissingDependencyError, Remedy
 from liftcli.replay.figure import (
     FORCE_NEAR_RGB,
     FORCE_OK_RGB,
@@ -533,9 +533,14 @@ def save_html(
     from liftcli import fileio
 
     if path.suffix.lower() not in (".html", ".htm"):
-        raise InputError(f"--save {path}: use a .html file name for the meshcat viewer")
+        raise InputError(
+            Remedy("save", path, "{option} {value}"),
+            ": use a .html file name for the meshcat viewer",
+        )
     if path.parent and not path.parent.is_dir():
-        raise InputError(f"--save {path}: folder {path.parent} does not exist")
+        raise InputError(
+            Remedy("save", path, "{option} {value}"), f": folder {path.parent} does not exist"
+        )
     fileio.create_file(path, render_html(scene, max_frames), force=force)
     return path
 

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from liftcli.errors import InputError, MissingDependencyError, ViewerUnavailableError
+from liftcli.errors import InputError, MissingDependencyError, Remedy, ViewerUnavailableError
 from liftcli.replay.figure import Ball, Capsule, Part, Slab, quaternion_xyzw_about_z
 from liftcli.replay.scene import (
     FORCE_CHARTS,
@@ -39,6 +39,10 @@ from liftcli.replay.scene import (
 
 TIMELINE = "lift_time"
 APPLICATION_ID = "liftcli"
+# What to do when no live viewer can open: write the view to a file instead.
+WRITE_RRD = Remedy(
+    "out", "FILE.rrd", "write the view with {option} {value}", "write the view to a .rrd file"
+)
 
 
 def _rerun() -> Any:
@@ -280,9 +284,13 @@ def save_rrd(scene: Scene, path: Path, *, force: bool = False) -> Path:
 
     rr = _rerun()
     if path.suffix.lower() != ".rrd":
-        raise InputError(f"--out {path}: use a .rrd file name for the rerun viewer")
+        raise InputError(
+            Remedy("out", path, "{option} {value}"), ": use a .rrd file name for the rerun viewer"
+        )
     if path.parent and not path.parent.is_dir():
-        raise InputError(f"--out {path}: folder {path.parent} does not exist")
+        raise InputError(
+            Remedy("out", path, "{option} {value}"), f": folder {path.parent} does not exist"
+        )
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4(), send_properties=False)
     with fileio.reserved_path(path, force=force) as tmp:
         try:
@@ -337,7 +345,8 @@ def viewer_executable() -> Path:
         return Path(found)
     raise ViewerUnavailableError(
         f"the rerun viewer is not installed beside liftcli (no rerun in {candidates[-1].parent} "
-        "or on PATH): pip install 'liftcli[viewer]', or write the view with --out FILE.rrd"
+        "or on PATH): pip install 'liftcli[viewer]', or ",
+        WRITE_RRD,
     )
 
 
@@ -345,9 +354,10 @@ def check_live() -> Path:
     """Refuse a live viewer that cannot open here, before any work; the viewer executable."""
     if not has_display():
         raise ViewerUnavailableError(
-            "no display for the rerun viewer (neither DISPLAY nor WAYLAND_DISPLAY is set): "
-            "write the view with --out FILE.rrd (alias --save) and open it where there is one "
-            "(rerun FILE.rrd)"
+            "no display for the rerun viewer (neither DISPLAY nor WAYLAND_DISPLAY is set): ",
+            WRITE_RRD,
+            Remedy("save", text=" (alias {option})", plain=""),
+            " and open it where there is one (rerun FILE.rrd)",
         )
     return viewer_executable()
 
@@ -398,16 +408,14 @@ class LiveViewer:
         lines = [line for line in lines if line.strip()]
         return lines[-1].strip() if lines else ""
 
-    def failure(self) -> str | None:
+    def failure(self) -> tuple[object, ...] | None:
         """Why the viewer ended with an error (a positive exit status: no window could open,
         no usable GPU), or None while it runs or when it was closed or stopped by a signal."""
         code = self.proc.poll()
         if code is None or code <= 0:
             return None
         why = self.last_log_line() or f"exit status {code}"
-        return (
-            f"the rerun viewer could not start ({why}); write the view with --out FILE.rrd instead"
-        )
+        return (f"the rerun viewer could not start ({why}); ", WRITE_RRD, " instead")
 
     def close(self) -> None:
         """Stop streaming and end the viewer (SIGTERM, then SIGKILL after 3 s); idempotent."""
@@ -461,14 +469,16 @@ def start_viewer(executable: Path, timeout_s: float = START_TIMEOUT_S) -> LiveVi
         while not _accepts(port):
             if proc.poll() is not None:
                 raise ViewerUnavailableError(
-                    live.failure()
-                    or "the rerun viewer could not start; write the view with "
-                    "--out FILE.rrd instead"
+                    *(
+                        live.failure()
+                        or ("the rerun viewer could not start; ", WRITE_RRD, " instead")
+                    )
                 )
             if time.monotonic() > deadline:
                 raise ViewerUnavailableError(
-                    f"the rerun viewer did not open within {timeout_s:g} s; write the view with "
-                    "--out FILE.rrd instead"
+                    f"the rerun viewer did not open within {timeout_s:g} s; ",
+                    WRITE_RRD,
+                    " instead",
                 )
             time.sleep(0.05)
     except BaseException:
@@ -495,7 +505,7 @@ def show(scene: Scene, executable: Path | None = None) -> LiveViewer:
                     f"could not send the view to the rerun viewer ({exc})"
                 ) from None
         if (failure := live.failure()) is not None:  # the server opened, the window did not
-            raise ViewerUnavailableError(failure)
+            raise ViewerUnavailableError(*failure)
     except BaseException:
         live.close()
         raise

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from liftcli.errors import InputError
+from liftcli.errors import InputError, Remedy
 from liftcli.trajectory import knot_times_s
 
 FloatArray = npt.NDArray[np.float64]
@@ -263,8 +263,11 @@ def _read_trajectory_json(path: Path) -> dict[str, npt.NDArray[np.float64]]:
     samples = doc.get("samples") if isinstance(doc, dict) else None
     if not isinstance(samples, dict) or not all(c in samples for c in CSV_COLUMNS):
         raise InputError(
-            f"{path}: not a trajectory JSON (liftcli trajectory generate --out X.json): its "
-            f"samples must hold {', '.join(CSV_COLUMNS)}"
+            f"{path}: not a trajectory JSON (",
+            Remedy(
+                "out", "X.json", "liftcli trajectory generate {option} {value}", "a plan's JSON"
+            ),
+            f"): its samples must hold {', '.join(CSV_COLUMNS)}",
         )
     cols = {}
     for name in CSV_COLUMNS:

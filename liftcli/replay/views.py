@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
-from liftcli.errors import InputError, ViewerUnavailableError
+from liftcli.errors import InputError, Remedy, ViewerUnavailableError
 from liftcli.pipeline import Plan
 from liftcli.replay.scene import Scene
 
@@ -98,7 +98,7 @@ def hold(live: Live, poll_s: float = 0.2) -> str:
         while running is None or running():
             time.sleep(poll_s)
         if failure is not None and (message := failure()) is not None:
-            raise ViewerUnavailableError(message)
+            raise ViewerUnavailableError(*message)
         return "the viewer was closed"
     except (Stopped, KeyboardInterrupt) as exc:
         return exc.reason if isinstance(exc, Stopped) else "Ctrl-C"
@@ -122,15 +122,20 @@ def check_save_path(viewer: str, path: Path | None, *, force: bool = False) -> N
     if path is None:
         return
     if viewer not in VIEWERS:
-        raise InputError(f"--out needs --viewer {' or '.join(VIEWERS)}")
+        raise InputError(
+            Remedy("out"), " needs ", Remedy("viewer", " or ".join(VIEWERS), "{option} {value}")
+        )
     if path.suffix.lower() not in SUFFIXES[viewer]:
         raise InputError(
-            f"--out {path}: the {viewer} viewer writes {' or '.join(SUFFIXES[viewer])} files"
+            Remedy("out", path, "{option} {value}"),
+            f": the {viewer} viewer writes {' or '.join(SUFFIXES[viewer])} files",
         )
     if not path.parent.is_dir():
-        raise InputError(f"--out {path}: folder {path.parent} does not exist")
+        raise InputError(
+            Remedy("out", path, "{option} {value}"), f": folder {path.parent} does not exist"
+        )
     if path.is_dir():
-        raise InputError(f"--out {path}: is a folder; give a file name")
+        raise InputError(Remedy("out", path, "{option} {value}"), ": is a folder; give a file name")
     if not force and path.exists():
         from liftcli.fileio import OutputExistsError
 

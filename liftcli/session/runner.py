@@ -402,16 +402,17 @@ def _judge(req: SessionRequest, plan: Plan) -> tuple[SafetyLimits, list[str]]:
             # its forecast says nothing: the monitor alone watches this lift.
             warnings.append(f"{problem.message} (not checked ahead: implausible plan)")
             continue
-        advice = problem.advice
+        advice = problem.advice_parts
         if problem.kind is ProblemKind.IMPLAUSIBLE:
-            advice += "; --allow-implausible runs it anyway"
-        raise PreflightError(f"{problem.message}; {advice}")
+            advice += ("; --allow-implausible runs it anyway",)
+        raise PreflightError(f"{problem.message}; ", *advice)
     if plan.source.in_training_range is False and req.robot_kind not in SIMULATED_KINDS:
         if not req.allow_extrapolation:
             raise PreflightError(
                 f"{plan.profile.id} is outside the force model's training cohort, so its comfort "
-                f"forces are extrapolated ({'; '.join(plan.source.warnings)}); {MEASURE_ADVICE}; "
-                f"--allow-extrapolation lifts on the {req.robot_kind} robot anyway"
+                f"forces are extrapolated ({'; '.join(plan.source.warnings)}); ",
+                *MEASURE_ADVICE,
+                f"; --allow-extrapolation lifts on the {req.robot_kind} robot anyway",
             )
         warnings.append("comfort forces extrapolated (allowed with --allow-extrapolation)")
     return verdict.limits.for_rate(req.rate_hz), warnings
