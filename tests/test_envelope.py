@@ -237,7 +237,7 @@ def test_grid_spans_the_ranges() -> None:
         ((1000, 1700), (60, 70), 3, "outside the accepted range"),
         ((1600, 1700), (60, 200), 3, "outside the accepted range"),
         ((1600, 1700), (60, 70), 0, "at least 1"),
-        ((1600, 1700), (60, 70), 1000, "use fewer --steps"),
+        ((1600, 1700), (60, 70), 1000, "use fewer steps"),
     ],
 )
 def test_grid_refuses_bad_ranges(height, weight, steps: int, message: str) -> None:  # type: ignore[no-untyped-def]

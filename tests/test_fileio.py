@@ -19,6 +19,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from liftcli import fileio
+from liftcli.cli.flags import flag
 from liftcli.errors import InputError
 from liftcli.fileio import FileAccessError, OutputExistsError
 
@@ -47,8 +48,11 @@ def test_create_is_private_whole_and_leaves_no_temporary(tmp_path: Path) -> None
 def test_an_existing_file_is_replaced_only_with_force(tmp_path: Path) -> None:
     path = tmp_path / "a.json"
     path.write_text("kept")
-    with pytest.raises(OutputExistsError, match=r"already exists; pass --force to replace it"):
+    # The core names the setting in words; the CLI spells it as its flag (liftcli/cli/flags.py).
+    with pytest.raises(OutputExistsError, match="already exists; pass the force option to") as info:
         fileio.create_file(path, "new")
+    assert info.value.render(flag).endswith("already exists; pass --force to replace it")
+    assert [r.option for r in info.value.remedies] == ["force"]
     assert path.read_text() == "kept"
     with pytest.raises(OutputExistsError, match="custom words"):
         fileio.create_file(path, "new", exists_message="custom words")

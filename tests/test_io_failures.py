@@ -140,8 +140,9 @@ def test_a_model_is_replaced_only_with_force(tmp_path: Path) -> None:
     model = load_model()
     path = save_model(model, tmp_path / "m", force=False)
     path.write_text("{}")
-    with pytest.raises(OutputExistsError, match="already exists; pass --force"):
+    with pytest.raises(OutputExistsError, match="already exists; pass the force option") as info:
         save_model(model, tmp_path / "m", force=False)
+    assert [r.option for r in info.value.remedies] == ["force"]
     assert path.read_text() == "{}"
     save_model(model, tmp_path / "m", force=True)
     assert load_model(tmp_path / "m").model_id == model.model_id

@@ -186,7 +186,7 @@ def test_unwritable_destination_is_bad_input(tmp_path: Path) -> None:
 def test_existing_profile_needs_force(tmp_path: Path) -> None:
     path = save_profile(make_profile("p1", 1700, 70), tmp_path)
     before = path.read_bytes()
-    with pytest.raises(ProfileExistsError, match="already exists; pass --force"):
+    with pytest.raises(ProfileExistsError, match="already exists; pass the force option"):
         save_profile(make_profile("p1", 1800, 80), tmp_path)
     assert path.read_bytes() == before
     save_profile(make_profile("p1", 1800, 80), tmp_path, force=True)

@@ -14,6 +14,8 @@ from conftest import BUNDLED_PROFILES, EXAMPLES, assert_bad_input, subject_force
 from typer.testing import CliRunner
 
 from liftcli.cli.app import app
+from liftcli.cli.flags import flag
+from liftcli.errors import Remedy
 from liftcli.forces.envelope import compute_envelope
 from liftcli.forces.model import load_model, predict
 from liftcli.numbers import distinct
@@ -161,7 +163,11 @@ def test_a_too_short_lift_names_the_shortest_duration_that_fits() -> None:
     assert limits and "lengthen the lift to at least" in limits[0].advice
     shortest = verdict.shortest_duration_s
     assert 8.0 < shortest < 26.0
-    assert f"--duration {shortest:g}" in limits[0].advice
+    # The core names the setting by its parameter (which value fits); the CLI spells the flag.
+    (remedy,) = [p for p in limits[0].advice_parts if isinstance(p, Remedy)]
+    assert remedy.option == "duration_s" and remedy.value == shortest
+    assert "--" not in limits[0].advice
+    assert f"(--duration {shortest:g})" in limits[0].line(flag)
     # The named duration fits, and a tenth of a second less does not.
     assert judge(build_trajectory(profile, forces, ROBOT, shortest), ROBOT).ok
     shorter = judge(build_trajectory(profile, forces, ROBOT, shortest - 0.1), ROBOT)

@@ -1,0 +1,245 @@
+"""The layering rules, read from the source: the core knows no CLI flags, the robot layer does
+not import the planner, and the CLI's defaults are the core's."""
+
+from __future__ import annotations
+
+import ast
+import inspect
+import re
+from pathlib import Path
+from typing import Any
+
+import pytest
+import typer.main
+
+from liftcli.cli.app import app
+from liftcli.cli.flags import FLAGS, flag
+from liftcli.errors import OPTION_WORDS, InputError, LiftError, Remedy, render_parts
+
+PACKAGE = Path(__file__).resolve().parents[1] / "liftcli"
+FLAG = re.compile(r"--[a-z]")
+
+# To do (issue 13, a later pass): these packages still spell CLI flags in their messages.
+TODO_PACKAGES = ("session", "link", "robot")
+
+# Literals that spell a flag and are not a message of liftcli's: (module, the literal's start).
+ALLOWED = {
+    # the rerun viewer's own command line (liftcli starts the executable itself)
+    ("replay/rerun_view.py", "--bind"): "argv of the rerun executable",
+    ("replay/rerun_view.py", "--port"): "argv of the rerun executable",
+    ("replay/rerun_view.py", "--expect-data-soon"): "argv of the rerun executable",
+    ("replay/rerun_view.py", "--hide-welcome-screen"): "argv of the rerun executable",
+    # the saved page's text for its reader, a command to type (not a message of the core)
+    ("replay/meshcat_view.py", '<div id="meshcat-pane">'): "the meshcat page's own text",
+}
+
+
+def core_modules() -> list[Path]:
+    return sorted(p for p in PACKAGE.rglob("*.py") if p.relative_to(PACKAGE).parts[0] != "cli")
+
+
+def _string_statements(tree: ast.AST) -> set[int]:
+    """Docstrings (a module's, a class's, a function's) and attribute docstrings: every string
+    that stands alone as a statement is documentation, never a message."""
+    return {
+        id(node.value)
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Expr)
+        and isinstance(node.value, ast.Constant)
+        and isinstance(node.value.value, str)
+    }
+
+
+def flag_literals(path: Path) -> list[tuple[int, str]]:
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    docs = _string_statements(tree)
+    return [
+        (node.lineno, node.value)
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Constant)
+        and isinstance(node.value, str)
+        and id(node) not in docs
+        and FLAG.search(node.value)
+    ]
+
+
+def _allowed(rel: str, literal: str) -> bool:
+    return any(rel == module and literal.startswith(start) for module, start in ALLOWED)
+
+
+def test_the_core_spells_no_cli_flag() -> None:
+    """A core message names a setting as a Remedy (liftcli.errors); cli/flags.py spells it."""
+    found = []
+    for path in core_modules():
+        rel = path.relative_to(PACKAGE).as_posix()
+        if rel.split("/")[0] in TODO_PACKAGES:
+            continue
+        found += [
+            f"liftcli/{rel}:{line}: {text[:80]!r}"
+            for line, text in flag_literals(path)
+            if not _allowed(rel, text)
+        ]
+    assert found == [], "\n".join(found)
+
+
+def test_every_allowed_literal_still_exists() -> None:
+    """An allowlist entry whose literal is gone is removed, not kept to hide a new one."""
+    for module, start in ALLOWED:
+        literals = [text for _line, text in flag_literals(PACKAGE / module)]
+        assert any(t.startswith(start) for t in literals), (module, start)
+
+
+def test_the_scan_finds_a_flag_in_a_message_and_skips_docstrings(tmp_path: Path) -> None:
+    source = tmp_path / "m.py"
+    source.write_text(
+        '"""Module doc: --force."""\n'
+        "def f():\n"
+        '    """Doc: --out."""\n'
+        '    x = 1\n    """Attribute doc: --json."""\n'
+        '    raise ValueError(f"{x}: pass --force")\n'
+    )
+    assert [text for _line, text in flag_literals(source)] == [": pass --force"]
+
+
+def _remedy_options() -> set[str]:
+    options = set()
+    for path in core_modules():
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if (
+                isinstance(node, ast.Call)
+                and isinstance(node.func, ast.Name)
+                and node.func.id == "Remedy"
+            ):
+                first = node.args[0] if node.args else None
+                if isinstance(first, ast.Constant):  # verdict.py names the limits in a loop
+                    options.add(first.value)
+    return options
+
+
+def _cli_flags() -> set[str]:
+    names: set[str] = set()
+
+    def walk(command: Any) -> None:
+        for param in command.params:
+            names.update(o for o in param.opts if o.startswith("--"))
+        for sub in getattr(command, "commands", {}).values():
+            walk(sub)
+
+    walk(typer.main.get_command(app))
+    return names
+
+
+def test_every_remedy_option_has_words_and_a_real_flag() -> None:
+    used = _remedy_options()
+    assert used, "the scan found no Remedy"
+    assert used <= set(OPTION_WORDS), sorted(used - set(OPTION_WORDS))
+    assert used <= set(FLAGS), sorted(used - set(FLAGS))
+    assert set(FLAGS) <= set(OPTION_WORDS)
+    unknown = set(FLAGS.values()) - _cli_flags()
+    assert unknown == set(), f"flags no command has: {sorted(unknown)}"
+
+
+def test_a_message_reads_in_words_in_the_core_and_with_flags_at_the_edge() -> None:
+    exc = InputError(
+        "cells too many; ",
+        Remedy("steps", text="use fewer {option}"),
+        " or ",
+        Remedy(
+            "duration_s", 14.7, "at least {value:g} s ({option} {value:g})", "at least {value:g} s"
+        ),
+    )
+    assert str(exc) == "cells too many; use fewer steps or at least 14.7 s"
+    assert (
+        exc.render(flag) == "cells too many; use fewer --steps or at least 14.7 s (--duration 14.7)"
+    )
+    assert [r.option for r in exc.remedies] == ["steps", "duration_s"]
+    exc.extend(" (model forces: extrapolated)")
+    assert str(exc).endswith("14.7 s (model forces: extrapolated)")
+    assert exc.render(flag).endswith("(--duration 14.7) (model forces: extrapolated)")
+
+
+def test_a_value_with_braces_is_never_read_as_a_placeholder() -> None:
+    odd = Path("/tmp/{option}{value}.csv")
+    exc = InputError(Remedy("out", odd, "{option} {value}"), f": {odd} is odd")
+    assert str(exc) == f"the output file {odd}: {odd} is odd"
+    assert exc.render(flag) == f"--out {odd}: {odd} is odd"
+    assert render_parts(["{x}"]) == "{x}"
+
+
+def test_an_error_of_one_string_is_as_before() -> None:
+    exc = LiftError("plain words")
+    assert str(exc) == exc.render(flag) == "plain words" and exc.args == ("plain words",)
+    assert LiftError().render(flag) == ""
+
+
+def _imports(path: Path) -> set[str]:
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            names.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names.add(node.module)
+    return names
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="to do (issue 13, later pass): robot/factory.py imports liftcli.pipeline.Plan "
+    "under TYPE_CHECKING",
+)
+def test_the_robot_layer_does_not_import_the_planner() -> None:
+    offenders = [
+        p.name
+        for p in sorted((PACKAGE / "robot").glob("*.py"))
+        if "liftcli.pipeline" in _imports(p)
+    ]
+    assert offenders == []
+
+
+def _defaults(path: str) -> dict[str, object]:
+    """The defaults of a command's options, by flag: ``path`` like ``"session run"``."""
+    command: Any = typer.main.get_command(app)
+    for word in path.split():
+        command = command.commands[word]
+    return {o: p.default for p in command.params for o in p.opts if o.startswith("--")}
+
+
+def test_the_cli_defaults_are_the_cores() -> None:
+    from liftcli.compensation import PAPER_DURATION_S
+    from liftcli.link.check import check_robot
+    from liftcli.link.conformance import run_conformance
+    from liftcli.link.emulator import TARE_MAX_LOAD_N
+    from liftcli.pipeline import plan
+    from liftcli.trajectory import DEFAULT_RATE_HZ
+
+    core = inspect.signature(plan).parameters
+    assert core["duration_s"].default == PAPER_DURATION_S
+    assert core["rate_hz"].default == DEFAULT_RATE_HZ
+    for command in ("trajectory generate", "trajectory preview", "trajectory envelope"):
+        assert _defaults(command)["--duration"] == PAPER_DURATION_S, command
+    assert _defaults("trajectory generate")["--rate"] == DEFAULT_RATE_HZ
+    run = _defaults("session run")
+    assert (run["--duration"], run["--rate"]) == (PAPER_DURATION_S, DEFAULT_RATE_HZ)
+    emulate = _defaults("robot emulate")
+    assert emulate["--duration"] == PAPER_DURATION_S
+    assert emulate["--tare-limit"] == TARE_MAX_LOAD_N
+    check = inspect.signature(check_robot).parameters
+    assert _defaults("robot check")["--rate"] == check["rate_hz"].default
+    assert _defaults("robot check")["--duration"] == check["duration_s"].default
+    conformance = inspect.signature(run_conformance).parameters
+    assert _defaults("robot conformance")["--rate"] == conformance["rate_hz"].default
+
+
+def test_model_train_defaults_are_the_training_configs() -> None:
+    """torch stays out of ``liftcli --help``, so the CLI writes these numbers; they must agree."""
+    pytest.importorskip("torch")
+    from liftcli.forces.network import TrainConfig
+
+    train = _defaults("model train")
+    config = TrainConfig()
+    assert (train["--members"], train["--hidden"], train["--seed"], train["--max-epochs"]) == (
+        config.members,
+        config.hidden,
+        config.seed,
+        config.max_epochs,
+    )
