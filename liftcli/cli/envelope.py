@@ -11,6 +11,8 @@ from liftcli.cli.common import ModelOption, RobotConfigOption, out_console, warn
 from liftcli.defaults import PAPER_DURATION_S
 
 if TYPE_CHECKING:
+    from rich.table import Table
+
     from liftcli.forces.envelope import Envelope
 
 MAX_LISTED = 20  # cells listed in the table; --out holds them all
@@ -83,19 +85,31 @@ def envelope(
 
 
 def render(env: Envelope) -> None:
+    out_console().print(_axes_table(env))
+    if env.feasible.any():
+        typer.echo(_forces_line(env))
+    _render_refused(env)
+
+
+def _fmt(axis: str, v: float) -> str:
+    """An axis value in mm (x, y) or deg (alpha); "-" for none."""
+    import math
+
+    if not math.isfinite(v):
+        return "-"
+    if axis == "alpha":
+        return f"{math.degrees(v):.1f}"
+    return f"{v * 1000:.0f}"
+
+
+def _axes_table(env: Envelope) -> Table:
+    """Each axis over the feasible people: range, peak speed and acceleration, the limits."""
     import math
 
     import numpy as np
     from rich.table import Table
 
     from liftcli.robotconfig import AXES
-
-    def fmt(axis: str, v: float, rate: str = "") -> str:
-        if not math.isfinite(v):
-            return "-"
-        if axis == "alpha":
-            return f"{math.degrees(v):.1f}"
-        return f"{v * 1000:.0f}"
 
     feasible = env.feasible
     table = Table(
@@ -121,25 +135,40 @@ def render(env: Envelope) -> None:
             lo = hi = speed = accel = math.nan
         table.add_row(
             axis,
-            fmt(axis, lo),
-            fmt(axis, hi),
-            f"{fmt(axis, lim.min)}..{fmt(axis, lim.max)}",
-            f"{fmt(axis, speed)}/s",
-            f"{fmt(axis, lim.max_speed)}/s",
-            f"{fmt(axis, accel)}/s²",
-            f"{fmt(axis, lim.max_accel)}/s²",
+            _fmt(axis, lo),
+            _fmt(axis, hi),
+            f"{_fmt(axis, lim.min)}..{_fmt(axis, lim.max)}",
+            f"{_fmt(axis, speed)}/s",
+            f"{_fmt(axis, lim.max_speed)}/s",
+            f"{_fmt(axis, accel)}/s²",
+            f"{_fmt(axis, lim.max_accel)}/s²",
         )
-    out_console().print(table)
-    if feasible.any():
-        chest = env.peak_chest_n[feasible] / env.chest_limit_n[feasible]
-        armpit = env.peak_armpit_n[feasible] / env.armpit_limit_n[feasible]
-        knee = float(np.nanmin(env.min_knee_flexion_rad[feasible]))
-        typer.echo(
-            f"forces along the lift: chest up to {float(np.nanmax(chest)):.0%} of its limit, "
-            f"armpit up to {float(np.nanmax(armpit)):.0%}; knee at least "
-            f"{math.degrees(knee):.1f} deg from straight; shortest lift "
-            f"{float(np.nanmax(env.shortest_duration_s[feasible])):g} s"
-        )
+    return table
+
+
+def _forces_line(env: Envelope) -> str:
+    """The feasible people's forces and knee as shares of their limits, the shortest lift."""
+    import math
+
+    import numpy as np
+
+    feasible = env.feasible
+    chest = env.peak_chest_n[feasible] / env.chest_limit_n[feasible]
+    armpit = env.peak_armpit_n[feasible] / env.armpit_limit_n[feasible]
+    knee = float(np.nanmin(env.min_knee_flexion_rad[feasible]))
+    return (
+        f"forces along the lift: chest up to {float(np.nanmax(chest)):.0%} of its limit, "
+        f"armpit up to {float(np.nanmax(armpit)):.0%}; knee at least "
+        f"{math.degrees(knee):.1f} deg from straight; shortest lift "
+        f"{float(np.nanmax(env.shortest_duration_s[feasible])):g} s"
+    )
+
+
+def _render_refused(env: Envelope) -> None:
+    """The people a session would refuse or stop (the first MAX_LISTED), or that there are none."""
+    import numpy as np
+    from rich.table import Table
+
     bad = np.flatnonzero(~env.ok)
     if bad.size == 0:
         typer.echo(f"a session would lift every one of the {env.size} people")

@@ -9,6 +9,8 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 if TYPE_CHECKING:
+    from collections.abc import Mapping
+
     from liftcli.recording.reader import RecordingInfo
     from liftcli.replay.session import SessionEntry
 
@@ -69,7 +71,6 @@ def info(file: FileArgument, as_json: InfoJsonOption = False) -> None:
 def _print_info(r: RecordingInfo) -> None:
     from liftcli.recording.writer import recover_command
 
-    s, e = r.session, r.end
     state = (
         "complete, indexed"
         if r.complete
@@ -77,45 +78,9 @@ def _print_info(r: RecordingInfo) -> None:
         f"{recover_command(r.path)}"
     )
     typer.echo(f"{r.path}: {state}; {r.size_bytes / 1024:.0f} KiB, {_t(r.library)}")
-    if s:
-        typer.echo(
-            _t(
-                f"profile {s.get('profile_id')} ({s.get('profile_height_mm')} mm, "
-                f"{s.get('profile_weight_kg')} kg); forces {s.get('forces_origin')}; "
-                f"model {s.get('model_id')}"
-            )
-        )
-        typer.echo(
-            _t(
-                f"robot {s.get('robot_kind')} ({s.get('robot_link')}); {s.get('control_mode')} "
-                f"control at {s.get('rate_hz')} Hz, {s.get('speed')} speed; started "
-                f"{s.get('started_utc')}; session {s.get('session_id')}"
-            )
-        )
-        faults = json.loads(s.get("faults") or "[]")
-        if faults:
-            typer.echo(_t(f"faults: {', '.join(faults)}"))
-        limits = json.loads(s.get("safety_limits") or "{}")
-        if limits:
-            typer.echo(
-                f"limits: chest {_num(limits.get('chest_n'), '.0f')} N, armpit "
-                f"{_num(limits.get('armpit_n'), '.0f')} N, tracking "
-                f"{_num(limits.get('tracking_mm'), 'g')} mm / "
-                f"{_num(limits.get('tracking_deg'), 'g')} deg"
-            )
-    if e:
-        where = f" at t = {_t(e['stopped_at_s'])} s" if e.get("stopped_at_s") else ""
-        typer.echo(_t(f"outcome: {e.get('outcome')}{where}: {e.get('reason')}"))
-        if e.get("period_mean_ms"):
-            typer.echo(
-                f"loop ({_t(e.get('clock'))} clock): {_t(e.get('cycles'))} cycles, period "
-                f"{_num(e.get('period_mean_ms'), '.3f')} ms mean, jitter p99 "
-                f"{_num(e.get('jitter_p99_ms') or None, '.3f')} ms, max "
-                f"{_num(e.get('jitter_max_ms') or None, '.3f')} ms, "
-                f"{_t(e.get('overruns'))} overruns"
-            )
-    else:
-        typer.echo("outcome: unknown (the session did not write its end)")
+    if r.session:
+        _print_start(r.session)
+    _print_end(r.end)
     if r.recovery:
         typer.echo(
             _t(
@@ -128,6 +93,52 @@ def _print_info(r: RecordingInfo) -> None:
     typer.echo(f"messages: {_t(counts) or 'none'}; span {r.span_s:.2f} s")
     for ev in r.events:
         typer.echo(f"  [{ev.t_s:7.2f} s] {_t(ev.level)}: {_t(ev.message)}")
+
+
+def _print_start(s: Mapping[str, str]) -> None:
+    """The session's start metadata: whom, with which forces and robot, under which limits."""
+    typer.echo(
+        _t(
+            f"profile {s.get('profile_id')} ({s.get('profile_height_mm')} mm, "
+            f"{s.get('profile_weight_kg')} kg); forces {s.get('forces_origin')}; "
+            f"model {s.get('model_id')}"
+        )
+    )
+    typer.echo(
+        _t(
+            f"robot {s.get('robot_kind')} ({s.get('robot_link')}); {s.get('control_mode')} "
+            f"control at {s.get('rate_hz')} Hz, {s.get('speed')} speed; started "
+            f"{s.get('started_utc')}; session {s.get('session_id')}"
+        )
+    )
+    faults = json.loads(s.get("faults") or "[]")
+    if faults:
+        typer.echo(_t(f"faults: {', '.join(faults)}"))
+    limits = json.loads(s.get("safety_limits") or "{}")
+    if limits:
+        typer.echo(
+            f"limits: chest {_num(limits.get('chest_n'), '.0f')} N, armpit "
+            f"{_num(limits.get('armpit_n'), '.0f')} N, tracking "
+            f"{_num(limits.get('tracking_mm'), 'g')} mm / "
+            f"{_num(limits.get('tracking_deg'), 'g')} deg"
+        )
+
+
+def _print_end(e: Mapping[str, str]) -> None:
+    """The session's end metadata: the outcome and the loop's timing, or that there is none."""
+    if not e:
+        typer.echo("outcome: unknown (the session did not write its end)")
+        return
+    where = f" at t = {_t(e['stopped_at_s'])} s" if e.get("stopped_at_s") else ""
+    typer.echo(_t(f"outcome: {e.get('outcome')}{where}: {e.get('reason')}"))
+    if e.get("period_mean_ms"):
+        typer.echo(
+            f"loop ({_t(e.get('clock'))} clock): {_t(e.get('cycles'))} cycles, period "
+            f"{_num(e.get('period_mean_ms'), '.3f')} ms mean, jitter p99 "
+            f"{_num(e.get('jitter_p99_ms') or None, '.3f')} ms, max "
+            f"{_num(e.get('jitter_max_ms') or None, '.3f')} ms, "
+            f"{_t(e.get('overruns'))} overruns"
+        )
 
 
 @app.command("recover")

@@ -75,23 +75,27 @@ def check(
 
 
 def render_check(r: CheckReport) -> None:
+    lines = [*_robot_lines(r), *_axis_lines(r), *_reading_lines(r)]
+    width = max(len(k) for k, _ in lines)
+    for key, value in lines:
+        typer.echo(f"{key:<{width}}  {value}")
+
+
+def _robot_lines(r: CheckReport) -> list[tuple[str, str]]:
+    """What the robot says it is: name, port, watchdog, sensors, mode."""
     from liftcli.link.client import fault_name
-    from liftcli.robot.interface import SENSORS, Flag
+    from liftcli.robot.interface import SENSORS
 
     h = r.hello
-    s = r.last
-    lines = [
+    missing = r.info.missing_sensors()
+    return [
         ("robot", f"{h.name or '(unnamed)'}, firmware {h.firmware}, protocol {h.major}.{h.minor}"),
         ("port", r.info.link),
         ("watchdog", f"{h.watchdog_ms} ms; setpoints up to {h.max_rate_hz} Hz"),
         (
             "sensors",
             (", ".join(n.replace("_", " ") for n in SENSORS if n in r.info.sensors) or "none")
-            + (
-                f" (missing: {', '.join(n.replace('_', ' ') for n in r.info.missing_sensors())})"
-                if r.info.missing_sensors()
-                else ""
-            ),
+            + (f" (missing: {', '.join(n.replace('_', ' ') for n in missing)})" if missing else ""),
         ),
         (
             "mode",
@@ -99,7 +103,12 @@ def render_check(r: CheckReport) -> None:
             + (f", fault latched: {fault_name(r.wire.fault)}" if r.wire.fault else ", no fault"),
         ),
     ]
-    for axis, pos in zip(r.info.axes, s.position(), strict=True):
+
+
+def _axis_lines(r: CheckReport) -> list[tuple[str, str]]:
+    """Each axis: range, speed and acceleration limits, where it is now (mm or deg)."""
+    lines = []
+    for axis, pos in zip(r.info.axes, r.last.position(), strict=True):
         if axis.unit == "rad":
             lines.append(
                 (
@@ -118,7 +127,21 @@ def render_check(r: CheckReport) -> None:
                     f"now {pos * 1000:.1f} mm",
                 )
             )
-    lines += [
+    return lines
+
+
+def _reading_lines(r: CheckReport) -> list[tuple[str, str]]:
+    """What the check read: geometry, forces, samples, the link's figures, the verdict."""
+    from liftcli.robot.interface import Flag
+
+    h, s, st = r.hello, r.last, r.stats
+    rtt = (
+        "no round trips"
+        if st.answered == 0
+        else f"round trip p50 {st.rtt_p50_ms:.2f} ms, p99 {st.rtt_p99_ms:.2f} ms, max "
+        f"{st.rtt_max_ms:.2f} ms"
+    )
+    return [
         (
             "geometry",
             f"ankle at ({h.ankle_x_m * 1000:.0f}, {h.ankle_y_m * 1000:.0f}) mm, saddle "
@@ -133,15 +156,6 @@ def render_check(r: CheckReport) -> None:
             "samples",
             f"{r.samples} read in {r.duration_s:.2f} s at {r.rate_hz:g} Hz, {r.fresh} fresh",
         ),
-    ]
-    st = r.stats
-    rtt = (
-        "no round trips"
-        if st.answered == 0
-        else f"round trip p50 {st.rtt_p50_ms:.2f} ms, p99 {st.rtt_p99_ms:.2f} ms, max "
-        f"{st.rtt_max_ms:.2f} ms"
-    )
-    lines += [
         (
             "link",
             f"{st.sent} frames sent, {st.received} received, {st.lost} lost, {st.corrupt} "
@@ -150,9 +164,6 @@ def render_check(r: CheckReport) -> None:
         ),
         ("verdict", r.verdict()),
     ]
-    width = max(len(k) for k, _ in lines)
-    for key, value in lines:
-        typer.echo(f"{key:<{width}}  {value}")
 
 
 @app.command("emulate")

@@ -24,7 +24,7 @@ from liftcli.cli.common import (
 from liftcli.defaults import DEFAULT_RATE_HZ, PAPER_DURATION_S
 
 if TYPE_CHECKING:
-    from liftcli.session.runner import GoQuestion, SessionResult, Snapshot
+    from liftcli.session.runner import GoQuestion, SessionRequest, SessionResult, Snapshot
 
 app = typer.Typer(help="Lift sessions: run a lift, watch it, record it.", no_args_is_help=True)
 
@@ -174,16 +174,10 @@ def run(
     """Run a lift for a profile against a robot and record it: the approach to the chest, on a
     real robot the operator's go, then the lift (exit 3 on a protective stop or a refused go).
     """
-    from liftcli.errors import InputError, ProtectiveStop
-    from liftcli.robot.factory import check_robot_arguments
-    from liftcli.session.runner import SessionRequest, run_session
+    from liftcli.errors import ProtectiveStop
+    from liftcli.session.runner import SessionRequest
 
-    check_robot_arguments(robot.value, port, tuple(fault or ()))  # bad input first
-    if robot is RobotKind.link and not yes and not stdin_is_terminal():
-        raise InputError(
-            "--robot link asks the operator's go before the lift, and stdin is not a "
-            "terminal: run it from a terminal, or give the go in advance with --yes"
-        )
+    _check_arguments(robot, port, tuple(fault or ()), yes)  # bad input first
     request = SessionRequest(
         profile_id=profile_id,
         robot_kind=robot.value,
@@ -206,25 +200,8 @@ def run(
         lower=lower,
         assume_go=yes,
     )
-    console = out_console()
-    live = not quiet and not json_out and console.is_terminal
-    display: _LiveDisplay | _PlainDisplay = (
-        _LiveDisplay() if live else _PlainDisplay(quiet, silent=json_out)
-    )
-    # The display never decides a lift's outcome: a closed pipe or a full stdout switches it
-    # off (the runner guards it during the lift; here its set-up, tear-down and the result).
-    try:
-        display.__enter__()
-    except OSError:
-        silence_stdout()
-    try:
-        result = run_session(request, display, confirm=_Confirm(display))
-    finally:
-        try:
-            display.__exit__(None, None, None)
-        except OSError:
-            silence_stdout()
-    try:
+    result = _run_displayed(request, quiet=quiet, json_out=json_out)
+    try:  # a closed pipe or a full stdout loses the result's lines, never its exit code
         if json_out:
             import json
 
@@ -235,6 +212,45 @@ def run(
         silence_stdout()
     if result.outcome != "completed":
         raise ProtectiveStop(result.stop_message)
+
+
+def _check_arguments(
+    robot: RobotKind, port: str | None, faults: tuple[str, ...], yes: bool
+) -> None:
+    """Refuse a bad combination of options before any work: a robot that cannot take them, a
+    go that cannot be asked."""
+    from liftcli.errors import InputError
+    from liftcli.robot.factory import check_robot_arguments
+
+    check_robot_arguments(robot.value, port, faults)
+    if robot is RobotKind.link and not yes and not stdin_is_terminal():
+        raise InputError(
+            "--robot link asks the operator's go before the lift, and stdin is not a "
+            "terminal: run it from a terminal, or give the go in advance with --yes"
+        )
+
+
+def _run_displayed(request: SessionRequest, *, quiet: bool, json_out: bool) -> SessionResult:
+    """The session, shown live on a terminal or as plain lines (none with ``--json``)."""
+    from liftcli.session.runner import run_session
+
+    live = not quiet and not json_out and out_console().is_terminal
+    display: _LiveDisplay | _PlainDisplay = (
+        _LiveDisplay() if live else _PlainDisplay(quiet, silent=json_out)
+    )
+    # The display never decides a lift's outcome: a closed pipe or a full stdout switches it
+    # off (the runner guards it during the lift; here its set-up, tear-down and the result).
+    try:
+        display.__enter__()
+    except OSError:
+        silence_stdout()
+    try:
+        return run_session(request, display, confirm=_Confirm(display))
+    finally:
+        try:
+            display.__exit__(None, None, None)
+        except OSError:
+            silence_stdout()
 
 
 def stdin_is_terminal() -> bool:
