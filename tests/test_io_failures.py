@@ -119,11 +119,13 @@ def test_recordings_are_never_replaced_not_even_with_force(
     )
     assert other.read_bytes() == before
     line = failed(invoke("logs", "recover", str(cut), "--out", str(cut), "--force"))
-    assert "is the recording being recovered" in line
+    assert f"--out {cut} is the recording being recovered" in line
+    assert line.endswith("not even with --force: choose another --out"), line
     # an earlier recovered file is not a recording: --force may replace it
     first = invoke("logs", "recover", str(cut))
     assert first.exit_code == 0, first.stderr
-    assert "already exists" in failed(invoke("logs", "recover", str(cut)))
+    line = failed(invoke("logs", "recover", str(cut)))
+    assert "already exists; choose another --out, or pass --force to replace it" in line
     again = invoke("logs", "recover", str(cut), "--force")
     assert again.exit_code == 0, again.stderr
     # a session's --out has no --force at all

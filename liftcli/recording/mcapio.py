@@ -335,5 +335,5 @@ def write_indexed(
                 count += 1
             writer.finish()
     except (fileio.OutputExistsError, fileio.FileAccessError) as exc:
-        raise RecordingError(str(exc)) from None
+        raise RecordingError(*exc.parts) from None  # the remedies stay for the CLI to spell
     return count
