@@ -72,10 +72,10 @@ class Remedy:
         return self.text.format(option=name, value=self.value)
 
 
-Part = str | Remedy
+MessagePart = str | Remedy
 
 
-def render_parts(parts: Iterable[object], spell: Spell | None = None) -> str:
+def render_parts(parts: Iterable[MessagePart], spell: Spell | None = None) -> str:
     """The parts of a message joined: a :class:`Remedy` spelled by ``spell`` (None: the core's
     plain words), anything else as ``str``. Only a remedy's own ``text`` is formatted, so a
     path with braces in it is never read as a placeholder."""
@@ -90,14 +90,14 @@ class LiftError(Exception):
 
     exit_code: int = EXIT_INTERNAL
 
-    def __init__(self, *parts: object) -> None:
-        self.parts: tuple[object, ...] = parts
+    def __init__(self, *parts: MessagePart) -> None:
+        self.parts: tuple[MessagePart, ...] = parts
         if parts:
             super().__init__(render_parts(parts))
         else:
             super().__init__()
 
-    def extend(self, *parts: object) -> None:
+    def extend(self, *parts: MessagePart) -> None:
         """Add words to the end of the message (its parts and ``str``)."""
         self.parts = (*self.parts, *parts)
         self.args = (render_parts(self.parts),)

@@ -45,11 +45,11 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import BinaryIO
 
-from liftcli.errors import InputError, Remedy
+from liftcli.errors import InputError, MessagePart, Remedy
 
 # The message of an OutputExistsError: one string, or parts (strings and remedies); None: the
 # default ("... already exists; pass the force option to replace it").
-ExistsMessage = str | tuple[object, ...] | None
+ExistsMessage = str | tuple[MessagePart, ...] | None
 
 PRIVATE_MODE = 0o600  # personal data: the owner only
 SHARED_MODE = 0o666  # anything else: what the umask allows

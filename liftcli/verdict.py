@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from liftcli.body import Body
-from liftcli.errors import LimitViolationError, Remedy, Spell, render_parts
+from liftcli.errors import LimitViolationError, MessagePart, Remedy, Spell, render_parts
 from liftcli.numbers import distinct
 from liftcli.robotconfig import AXES, RobotConfig
 from liftcli.session.safety import (
@@ -74,7 +74,7 @@ class ProblemKind(StrEnum):
 
 # Advice is given in parts (strings and remedies, liftcli.errors): the CLI spells the options
 # as its flags, the core in plain words.
-MEASURE_ADVICE: tuple[object, ...] = (
+MEASURE_ADVICE: tuple[MessagePart, ...] = (
     "measure this person's comfort forces and ",
     Remedy(
         "forces_path",
@@ -84,7 +84,7 @@ MEASURE_ADVICE: tuple[object, ...] = (
     ),
     ", or train the force model on a cohort that includes people like them (liftcli model train)",
 )
-REMEASURE_ADVICE: tuple[object, ...] = (
+REMEASURE_ADVICE: tuple[MessagePart, ...] = (
     "these measured forces do not make a lift the robot can run for this person: measure them "
     "again, or check the profile's height and weight",
 )
@@ -94,7 +94,7 @@ REMEASURE_ADVICE: tuple[object, ...] = (
 class Problem:
     kind: ProblemKind
     message: str
-    advice_parts: tuple[object, ...]  # strings and remedies: what to do
+    advice_parts: tuple[MessagePart, ...]  # strings and remedies: what to do
 
     @property
     def advice(self) -> str:
@@ -337,13 +337,13 @@ def judge(
 
 
 def _limits_problem(
-    violations: list[Violation], shortest_s: float, advice: tuple[object, ...]
+    violations: list[Violation], shortest_s: float, advice: tuple[MessagePart, ...]
 ) -> Problem:
     first = violations[0]
     more = f" (and {len(violations) - 1} more)" if len(violations) > 1 else ""
     if all(v.quantity != "position" for v in violations):
         _lo, hi = DURATION_RANGE_S
-        longer: tuple[object, ...]
+        longer: tuple[MessagePart, ...]
         if shortest_s <= hi:
             longer = (
                 Remedy(
@@ -369,7 +369,7 @@ def _limits_problem(
     )
 
 
-def _legs_problem(fc: Forecast, advice: tuple[object, ...]) -> Problem:
+def _legs_problem(fc: Forecast, advice: tuple[MessagePart, ...]) -> Problem:
     feasible = fc.feasible[0]
     knee = fc.knee_flexion_rad[0]
     if not feasible.all():

@@ -15,7 +15,7 @@ from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
-from liftcli.errors import RecordingError, Remedy
+from liftcli.errors import MessagePart, RecordingError, Remedy
 from liftcli.recording.mcapio import MAGIC, ChannelInfo, RawMessage, Scan, scan, write_indexed
 from liftcli.recording.writer import METADATA_END, METADATA_RECOVERY, library_id
 
@@ -36,7 +36,7 @@ class RecoveryReport:
         return sum(self.kept.values())
 
 
-def _exists(dest: Path) -> tuple[object, ...]:
+def _exists(dest: Path) -> tuple[MessagePart, ...]:
     return (
         f"{dest} already exists; ",
         Remedy("out", text="choose another {option}"),
@@ -101,7 +101,7 @@ def recover(
     if force:
         _check_replaceable(src, dest)
     elif dest.exists() or dest.is_symlink():
-        raise RecordingError(_exists(dest))
+        raise RecordingError(*_exists(dest))
     found = scan(src)
     metadata = list(found.metadata)
     messages = found.messages

@@ -26,7 +26,13 @@ from typing import Any
 
 import numpy as np
 
-from liftcli.errors import InputError, MissingDependencyError, Remedy, ViewerUnavailableError
+from liftcli.errors import (
+    InputError,
+    MessagePart,
+    MissingDependencyError,
+    Remedy,
+    ViewerUnavailableError,
+)
 from liftcli.replay.figure import Ball, Capsule, Part, Slab, quaternion_xyzw_about_z
 from liftcli.replay.scene import (
     FORCE_CHARTS,
@@ -408,7 +414,7 @@ class LiveViewer:
         lines = [line for line in lines if line.strip()]
         return lines[-1].strip() if lines else ""
 
-    def failure(self) -> tuple[object, ...] | None:
+    def failure(self) -> tuple[MessagePart, ...] | None:
         """Why the viewer ended with an error (a positive exit status: no window could open,
         no usable GPU), or None while it runs or when it was closed or stopped by a signal."""
         code = self.proc.poll()
