@@ -51,10 +51,7 @@ class HostileRobot:
         accept_only: bool = False,
         close_after_answers: int | None = None,
     ) -> None:
-        # Powered up at the lift's start pose, in contact: tares are let through here.
-        self._make_endpoint: Callable[[], RobotEndpoint] = mock_endpoint_factory(
-            plan, tare_max_load_n=1000.0
-        )
+        self._make_endpoint: Callable[[], RobotEndpoint] = mock_endpoint_factory(plan)
         self.rewrite = rewrite
         self.accept_only = accept_only
         self.close_after_answers = close_after_answers
@@ -178,11 +175,12 @@ def _session_s(request: p.Frame) -> float:
     return -1e9
 
 
-def on_every_state(**changes: Any) -> Rewrite:
-    """Every STATE with these fields changed (``chest_n=0.0`` throughout)."""
+def on_every_state(after_s: float = -1e9, **changes: Any) -> Rewrite:
+    """Every STATE (answering a frame from session time ``after_s`` on: ``after_s=0.5`` is
+    during the lift, after the approach) with these fields changed (``chest_n=0.0``)."""
 
     def rewrite(request: p.Frame, answer: p.Message) -> p.Message | bytes | None:
-        if isinstance(answer, p.State):
+        if isinstance(answer, p.State) and _session_s(request) >= after_s:
             return dataclasses.replace(answer, **changes)
         return answer
 

@@ -33,9 +33,8 @@ def demo() -> Any:
 
 @pytest.fixture
 def emulator(demo: Any) -> Iterator[BackgroundEmulator]:
-    # The mock powers up in contact with the person: the tare limit is lifted for a robot that
-    # conformance must find sound. (Conformance is run with nobody on the holder.)
-    with BackgroundEmulator(mock_endpoint_factory(demo, tare_max_load_n=math.inf)) as emu:
+    # Powered up at home, nobody on the holder: as conformance is run.
+    with BackgroundEmulator(mock_endpoint_factory(demo)) as emu:
         yield emu
 
 
@@ -68,9 +67,11 @@ def test_conformance_json(emulator: BackgroundEmulator) -> None:
 
 
 def test_a_robot_that_breaks_a_clause_fails_it_by_name_exit_2(demo: Any) -> None:
-    # The default emulator powered up in contact with the person refuses the tare, as it must:
-    # conformance reports the clauses that need one.
-    with BackgroundEmulator(mock_endpoint_factory(demo)) as emu:
+    # An emulator powered up pressed into the seated person's chest refuses the tare, as it
+    # must: conformance reports the clauses that need one.
+    x, y, a = (float(v) for v in demo.trajectory.evaluate(0.0)[0])
+    pressed = mock_endpoint_factory(demo, power_up=(x + 0.03, y, a))
+    with BackgroundEmulator(pressed) as emu:
         result = CliRunner().invoke(app, ["robot", "conformance", "--port", emu.socket_url])
     assert result.exit_code == 2
     assert "FAIL  tare " in result.stdout

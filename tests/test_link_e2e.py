@@ -43,10 +43,6 @@ from liftcli.recording.reader import decoded, read_info
 from liftcli.robot.interface import Flag, Setpoint
 
 LIFT_S = 15.0
-# The mock powers up at the lift's start pose, in contact with the person (until the approach
-# of issue 12 point 1 powers it up at home): the sessions here tare it there, so the emulator's
-# refusal of a TARE under load is lifted for them. Tests of that refusal use the default.
-TARE_LIMIT = "1000"
 FAST_ROBOT = """\
 # Faster axes than the default robot, so that the demo lift's 15 s has room to spare.
 [axes.x]
@@ -350,7 +346,6 @@ def emulator_process(
         "--profiles-dir", str(BUNDLED_PROFILES), "--robot-config", str(fast_robot),
         "--duration", f"{duration_s:g}", "--profile", profile,
         *(x for f in faults for x in ("--fault", f)),
-        "--tare-limit", TARE_LIMIT,
     ]  # fmt: skip
     proc = subprocess.Popen(
         cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
@@ -375,7 +370,7 @@ def run_session(url: str, fast_robot: Path, out: Path, *extra: str) -> Any:
         "session", "run", "demo", "--robot", "link", "--port", url,
         "--profiles-dir", str(BUNDLED_PROFILES),
         "--robot-config", str(fast_robot), "--duration", f"{LIFT_S:g}",
-        "--out", str(out), "--quiet", *extra,
+        "--out", str(out), "--quiet", "--yes", *extra,
     ]  # fmt: skip
     return CliRunner().invoke(app, args)
 

@@ -67,7 +67,7 @@ def session(url: str, out: Path) -> Result:
     args = [
         "session", "run", "demo", "--robot", "link", "--port", url,
         "--profiles-dir", str(BUNDLED_PROFILES), "--duration", f"{LIFT_S:g}",
-        "--out", str(out), "--quiet",
+        "--out", str(out), "--quiet", "--yes",
     ]  # fmt: skip
     return CliRunner().invoke(app, args)
 
@@ -337,10 +337,37 @@ def test_a_robot_without_all_sensors_is_refused_before_motion(demo: Any, tmp_pat
 def test_an_impossible_chest_force_during_the_lift_is_a_protective_stop(
     demo: Any, tmp_path: Path, chest_n: float
 ) -> None:
-    with hostile_robot(demo, on_every_state(chest_n=chest_n)) as robot:
+    # From t = 0.5 s of the lift, after an approach from home that ended in contact.
+    with hostile_robot(demo, on_every_state(0.5, chest_n=chest_n)) as robot:
         result = session(robot.url, tmp_path / "x.mcap")
-    one_line(result, 3, "protective stop at t = ", "chest force")
+    one_line(result, 3, "protective stop at t = 0.5", "chest force")
     assert robot.got(T.STOP)
+
+
+@pytest.mark.parametrize(
+    ("after_s", "code", "where"),
+    [
+        pytest.param(0.5, p.Ack.NOT_ENABLED, "protective stop at t = 0.5", id="lift-not-enabled"),
+        pytest.param(0.5, p.Ack.FAULT_LATCHED, "protective stop at t = 0.5", id="lift-latched"),
+        pytest.param(-1e9, p.Ack.NOT_ALLOWED, "during the approach", id="approach-not-allowed"),
+    ],
+)
+def test_a_robot_refusing_setpoints_is_a_protective_stop_naming_the_code(
+    demo: Any, tmp_path: Path, after_s: float, code: p.Ack, where: str
+) -> None:
+    """A SETPOINT answered with a refusal: the robot is not carrying out the lift; the session
+    stops at the answer (its own trip code, robot-refused), not 15 mm of drift later."""
+    out = tmp_path / "x.mcap"
+    with hostile_robot(demo, on_answer_to(T.SETPOINT, after_s, ack_result=code)) as robot:
+        result = session(robot.url, out)
+    name = code.name.lower().replace("_", "-")
+    line = one_line(result, 3, where, f"with {name}")
+    assert robot.got(T.STOP), line
+    from liftcli.recording.reader import read_info
+
+    end = read_info(out).end
+    assert end["reason_code"] == "robot-refused", end
+    assert f"refused SETPOINT" in end["reason"] and name in end["reason"]
 
 
 @pytest.mark.parametrize(
@@ -372,8 +399,7 @@ def test_a_nonsensical_answer_during_the_lift_is_a_protective_stop(
 
 @pytest.fixture
 def emulator(demo: Any) -> Iterator[BackgroundEmulator]:
-    # Powered up at the lift's start pose, in contact: the tare limit is lifted for it.
-    with BackgroundEmulator(mock_endpoint_factory(demo, tare_max_load_n=1000.0)) as emu:
+    with BackgroundEmulator(mock_endpoint_factory(demo)) as emu:
         yield emu
 
 

@@ -40,9 +40,9 @@ max_accel_m_s2 = 2.0
 max_speed_deg_s = 40.0
 max_accel_deg_s2 = 120.0
 """
-# The mock powers up at the lift's start pose, in contact with the person: loaded. Tests that
-# need a tare there lift the emulator's tare limit; the tests of the refusal keep the default.
-UNLIMITED = math.inf
+# The mock powers up at home, clear of the person: a TARE there is carried out. The tests of a
+# TARE under load power it up pressed into the seated person's chest (pressed_in).
+PRESSED_M = 0.03  # 30 mm past the chest's surface: about 60 N on the chest sensor
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +63,10 @@ class Host:
     def __init__(self, endpoint: RobotEndpoint) -> None:
         self.endpoint = endpoint
         self.seq = 0
-        self.t_s = 0.0  # the session clock; the link clock runs 10 s ahead of it
+        # The session clock, before the lift (the pre-flight and the approach run at negative
+        # session time: the person sits, the holder carries nothing until it reaches the
+        # chest); the link clock runs 10 s ahead of it.
+        self.t_s = -5.0
 
     def send(self, message: p.Message) -> p.Message:
         self.seq += 1
@@ -88,7 +91,7 @@ class Host:
 
 def host_in(lift: Any, mode: str) -> Host:
     """A host whose robot is in ``mode``: none (no session), or a protocol mode."""
-    host = Host(mock_endpoint_factory(lift, tare_max_load_n=UNLIMITED)())
+    host = Host(mock_endpoint_factory(lift)())
     if mode == "none":
         return host
     host.send(p.Hello(rate_hz=100, nonce=1))
@@ -208,20 +211,26 @@ def test_disable_during_a_stop_lets_it_come_to_rest(lift: Any) -> None:
     assert held.mode == p.Mode.STOPPED and held.fault == p.Fault.HOST_STOP
 
 
+def pressed_in(lift: Any) -> tuple[float, float, float]:
+    """The lift's start pose, PRESSED_M further into the seated person's chest."""
+    x, y, a = (float(v) for v in lift.trajectory.evaluate(0.0)[0])
+    return (x + PRESSED_M, y, a)
+
+
 def test_a_tare_under_load_is_refused_by_the_robot(lift: Any) -> None:
-    # Powered up at the lift's start pose the person leans on the holder (about 200 N).
-    host = Host(mock_endpoint_factory(lift)())
+    # Powered up pressed into the seated person's chest (before the lift: session time < 0).
+    host = Host(mock_endpoint_factory(lift, power_up=pressed_in(lift))())
     host.send(p.Hello(rate_hz=100, nonce=1))
     loaded = host.state(p.Heartbeat())
-    assert loaded.chest_n > 100
+    assert loaded.chest_n > 40
     refused = host.state(p.Tare())
     assert refused.ack_result == p.Ack.NOT_ALLOWED and not refused.flags & p.StateFlag.TARED
     assert host.endpoint.machine.tares_done == 0
 
 
 def test_a_tare_under_load_is_refused_to_the_session_in_one_line(lift: Any) -> None:
-    with BackgroundEmulator(mock_endpoint_factory(lift)) as emu:
-        robot = LinkRobot(emu.socket_url, plan=lift)
+    with BackgroundEmulator(mock_endpoint_factory(lift, power_up=pressed_in(lift))) as emu:
+        robot = LinkRobot(emu.socket_url, lambda: -5.0, plan=lift)
         try:
             robot.connect()
             with pytest.raises(
@@ -234,8 +243,8 @@ def test_a_tare_under_load_is_refused_to_the_session_in_one_line(lift: Any) -> N
 
 @pytest.mark.parametrize("delay_s", [0.045, 0.075])
 def test_a_slow_tare_resent_by_the_host_is_carried_out_once(lift: Any, delay_s: float) -> None:
-    make = mock_endpoint_factory(lift, tare_max_load_n=UNLIMITED)
-    with BackgroundEmulator(make, faults=(LinkFault("slow-tare", 0.0, delay_s),)) as emu:
+    make = mock_endpoint_factory(lift)
+    with BackgroundEmulator(make, faults=(LinkFault("slow-tare", -math.inf, delay_s),)) as emu:
         robot = LinkRobot(emu.socket_url)
         try:
             robot.connect()
@@ -384,7 +393,7 @@ def test_a_robot_of_another_geometry_is_refused_at_the_handshake(lift: Any, tmp_
 
 
 def test_a_fault_latched_by_an_earlier_session_is_shown_and_needs_the_go(lift: Any) -> None:
-    make = mock_endpoint_factory(lift, tare_max_load_n=UNLIMITED)
+    make = mock_endpoint_factory(lift)
     with BackgroundEmulator(make) as emu:
         first = LinkRobot(emu.socket_url)
         _enabled_link(first)
@@ -411,7 +420,7 @@ def test_a_fault_latched_by_an_earlier_session_is_shown_and_needs_the_go(lift: A
 
 
 def test_the_host_never_tares_after_moving_the_holder(lift: Any) -> None:
-    with BackgroundEmulator(mock_endpoint_factory(lift, tare_max_load_n=UNLIMITED)) as emu:
+    with BackgroundEmulator(mock_endpoint_factory(lift)) as emu:
         robot = LinkRobot(emu.socket_url)
         try:
             _enabled_link(robot)
@@ -426,7 +435,7 @@ def test_the_host_never_tares_after_moving_the_holder(lift: Any) -> None:
 
 def test_the_emulator_simulates_the_plan_the_session_sends(lift: Any, fast_robot: Path) -> None:
     own = plan("subject3", profiles_folder=BUNDLED_PROFILES, robot_config=fast_robot, duration_s=26)
-    make = mock_endpoint_factory(own, tare_max_load_n=UNLIMITED)
+    make = mock_endpoint_factory(own)
     with BackgroundEmulator(make) as emu:
         robot = LinkRobot(emu.socket_url, plan=lift)
         try:

@@ -55,8 +55,7 @@ def _link_rig() -> Rig:
     from liftcli.link.emulator import BackgroundEmulator, mock_endpoint_factory
     from liftcli.session.clock import SimulatedClock
 
-    # Powered up at the lift's start pose, in contact: the tare limit is lifted for it.
-    emulator = BackgroundEmulator(mock_endpoint_factory(_demo_plan(), (), 0, tare_max_load_n=1e3))
+    emulator = BackgroundEmulator(mock_endpoint_factory(_demo_plan(), (), 0))
     clock = SimulatedClock()  # the host's session clock, stepped with real time
 
     def wait(seconds: float) -> None:

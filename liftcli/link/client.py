@@ -70,6 +70,7 @@ SLOW_AFTER = 3  # answers in a row later than REPLY_WAIT_S: stop waiting for the
 PROBE_EVERY = 10  # ... but for every tenth frame
 READ_CHUNK = 4096
 MIN_RATE_HZ = 20.0  # frames at most 50 ms apart: half the robot's watchdog period
+PRE_LIFT_S = 600.0  # without a session clock: session time runs from -PRE_LIFT_S
 GEOMETRY_TOL_M = 0.001  # the robot's ankle and saddle may differ from the host's this much
 
 
@@ -80,6 +81,11 @@ class SetpointRefused(LinkError):
     def __init__(self, message: str, code: int) -> None:
         super().__init__(message)
         self.code = code
+
+    @property
+    def code_name(self) -> str:
+        """The answer code as the protocol names it (``not-enabled``, ``fault-latched``, ...)."""
+        return _ack_name(self.code)
 
 
 def parse_port(url: str) -> tuple[str, int | None]:
@@ -374,8 +380,10 @@ class LinkRobot(Robot):
         self.connect_timeout_s = connect_timeout_s
         self.refuse_unfit = refuse_unfit
         if clock_s is None:
-            origin = time.monotonic()
-            clock_s = lambda: time.monotonic() - origin  # noqa: E731 - seconds since creation
+            # No session clock given (``robot check``, tests): one that never reaches a lift's
+            # time zero, as a session's pre-flight (negative session time).
+            origin = time.monotonic() + PRE_LIFT_S
+            clock_s = lambda: time.monotonic() - origin  # noqa: E731
         self._clock_s = clock_s
         self.plan = plan
         self._link_origin = time.monotonic()  # the link clock (t_us): reset when the port opens
@@ -383,6 +391,7 @@ class LinkRobot(Robot):
         self._setpoints_sent = 0
         self._latched_at_connect: int = 0  # the fault the robot held when the session began
         self._fault_acknowledged = False
+        self._plan_pending = False  # the session's PLAN, held back while a fault is latched
         self._stop_seq: int | None = None
         self._port: _Port | None = None
         self._decoder = p.FrameDecoder()
@@ -438,8 +447,11 @@ class LinkRobot(Robot):
                     raise LinkError(f"{self.url}: {mismatch}")
             first = self._request(self._heartbeat(), "HEARTBEAT")  # the first state
             self._latched_at_connect = first.fault
-            if self.plan is not None:
+            if self.plan is not None and not first.fault:
                 self._send_plan(self.plan)
+            # With a fault latched the robot takes no plan (§4.10): it goes once the operator's
+            # go has cleared the fault, before the TARE (:meth:`_send_pending_plan`).
+            self._plan_pending = self.plan is not None and bool(first.fault)
         except BaseException:
             self.close()
             raise
@@ -476,6 +488,21 @@ class LinkRobot(Robot):
                 + (f", fault {fault_name(state.fault)})" if state.fault else ")")
             )
 
+    def _send_pending_plan(self) -> None:
+        """The PLAN held back at connect() by a latched fault, once the robot is disabled with
+        no fault (after the operator's go cleared it): the robot simulates (or logs) the
+        session's lift before the TARE and before anything moves."""
+        state = self._wire_state
+        if (
+            self._plan_pending
+            and self.plan is not None
+            and state is not None
+            and state.mode == p.Mode.DISABLED
+            and not state.fault
+        ):
+            self._plan_pending = False
+            self._send_plan(self.plan)
+
     def acknowledge_fault(self) -> None:
         """The operator's go for clearing a fault the robot held when this session began (an
         earlier lift's): without it :meth:`enable` refuses to clear it."""
@@ -506,6 +533,7 @@ class LinkRobot(Robot):
                 f"{self.url}: not taring: this session has moved the holder (it may be in "
                 "contact with the person); tare only before the approach"
             )
+        self._send_pending_plan()
         state = self._request(p.Tare(self._next_request()), "TARE")
         if state.ack_result == p.Ack.NOT_ALLOWED:
             raise LinkError(
@@ -518,6 +546,10 @@ class LinkRobot(Robot):
             raise LinkError(f"{self.url}: the robot refused TARE ({_ack_name(state.ack_result)})")
 
     def enable(self) -> None:
+        # A HEARTBEAT first: the robot places ENABLE (which carries no session time) on the
+        # session clock by the last one it heard, and the runner re-bases that clock just
+        # before it enables (from the pre-flight to the approach's start).
+        self._request(self._heartbeat(), "HEARTBEAT")
         state = self._wire_state
         if (
             self._latched_at_connect
@@ -529,6 +561,7 @@ class LinkRobot(Robot):
                 f"{self.url}: the robot holds with fault {fault_name(state.fault)} latched "
                 "from an earlier session; ENABLE would clear it: it needs the operator's go"
             )
+        self._send_pending_plan()
         state = self._request(p.Enable(self._next_request()), "ENABLE")
         if state.ack_result == p.Ack.FAULT_LATCHED:
             raise LinkError(

@@ -64,6 +64,9 @@ class ConformanceReport:
         }
 
 
+PRE_LIFT_S = 600.0  # conformance's session clock runs this far before a lift's time zero
+
+
 class _Wire:
     """Frames to and from the robot, one at a time, stamped on a link clock of its own."""
 
@@ -79,7 +82,9 @@ class _Wire:
         return round((time.monotonic() - self.origin) * 1e6) % p.T_US_MODULO
 
     def session_us(self) -> int:
-        return round((time.monotonic() - self.origin) * 1e6)
+        # Before any lift, as a session's pre-flight: negative session time (the robot's
+        # person, if it simulates one, is seated and not yet on the holder).
+        return round((time.monotonic() - self.origin - PRE_LIFT_S) * 1e6)
 
     def write(self, raw: bytes) -> None:
         self.port.write(raw)

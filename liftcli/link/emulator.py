@@ -32,6 +32,7 @@ fault, its tare); it simulates the person and lift of the session's PLAN (docs/h
 from __future__ import annotations
 
 import contextlib
+import math
 import random
 import select
 import socket
@@ -78,7 +79,8 @@ class LinkFault:
 
     def spec(self) -> str:
         value = "" if self.value is None else f":{self.value:g}"
-        return f"{self.kind}{value}@{self.t_s:g}"
+        at = "" if self.t_s == -math.inf else f"@{self.t_s:g}"
+        return f"{self.kind}{value}{at}"
 
     def active(self, t_s: float | None) -> bool:
         return t_s is not None and t_s >= self.t_s
@@ -111,6 +113,8 @@ def parse_emulator_fault(text: str) -> LinkFault | robot_faults.Fault:
             raise InputError(f"fault {text!r}: {kind} takes no value")
         return LinkFault(kind, t_s)
     if kind in ("delay", "slow-tare"):
+        if kind == "slow-tare" and t_text is None:
+            t_s = -math.inf  # a TARE comes before the lift (negative session time): always
         delay = DEFAULT_DELAY_S if kind == "delay" else DEFAULT_TARE_DELAY_S
         if value_text is not None:
             delay = robot_faults._number(value_text, f"fault {text!r}: delay")
@@ -259,7 +263,7 @@ class RobotEndpoint:
 
     def _clock_s(self) -> float:
         t = self.session_time_s()
-        return 0.0 if t is None else t
+        return p.T_US_MIN * 1e-6 if t is None else t
 
     def _place(self, frame: p.Frame, now: float) -> float:
         msg = frame.message
@@ -272,7 +276,10 @@ class RobotEndpoint:
                 elapsed_us = 0
             t_s = session_s + elapsed_us * 1e-6
         else:
-            t_s = 0.0
+            # Before the host's session clock is known (HELLO): the earliest session time a
+            # host can send, long before any lift's time zero. (At 0 the simulated person
+            # would lean onto the holder as at a lift's start, and a TARE find it loaded.)
+            t_s = p.T_US_MIN * 1e-6
         self._session_ref = (t_s, frame.t_us, now)
         return t_s
 
@@ -451,16 +458,13 @@ class RobotEndpoint:
         session's tare): what a TARE would wrongly zero."""
         robot = self.robot
         assert robot is not None
-        s = robot.read_state()
-        measured = (s.chest_n, s.armpit_n)
-        offset = getattr(robot, "_offset", None)  # the mock's tare offset and power-up bias
-        bias = getattr(robot, "_bias", None)
-        if offset is not None and bias is not None:
-            measured = (
-                measured[0] + offset[0] - bias[0],
-                measured[1] + offset[1] - bias[1],
-            )
-        return max(abs(v) for v in measured)
+        untared = getattr(robot, "untared_forces_n", None)  # the mock's, without its tare
+        if callable(untared):
+            chest, armpit, _, _ = untared()
+        else:  # another simulated robot: its readings as they are
+            s = robot.read_state()
+            chest, armpit = s.chest_n, s.armpit_n
+        return max(abs(chest), abs(armpit))
 
     def _replan(self, msg: p.PlanMsg) -> p.Ack:
         """Simulate the session's person along its lift, from where the holder is."""
@@ -887,24 +891,27 @@ def plan_from_message(msg: p.PlanMsg, robot: RobotConfig) -> Trajectory:
     planned it on the geometry the handshake confirmed). A LiftError if it cannot be planned."""
     from liftcli.profiles import Profile
     from liftcli.statics import ComfortForces
-    from liftcli.trajectory import build_trajectory
+    from liftcli.trajectory import build_trajectory, reversed_transfer
 
-    if msg.direction != p.Direction.LIFT:
-        raise InputError("this emulator simulates lifts only (PLAN direction 0)")
+    if msg.direction not in (p.Direction.LIFT, p.Direction.LOWER):
+        raise InputError(f"PLAN: direction {msg.direction} is not 0 (lift) or 1 (lower)")
     sexes = {v: k for k, v in p.SEX_CODES.items()}
     if msg.sex not in sexes:
         raise InputError(f"PLAN: sex code {msg.sex} is not 0, 1 or 2")
     profile = Profile(msg.profile or "host", msg.height_m, msg.weight_kg, sexes[msg.sex])
     forces = tuple(ComfortForces(*row) for row in msg.forces_n)
-    return build_trajectory(profile, forces, robot, msg.duration_s)
+    traj = build_trajectory(profile, forces, robot, msg.duration_s)
+    # A lowering is the lift played backward (``session run --lower``): the same person and
+    # forces, from the saddle back to the seat.
+    return reversed_transfer(traj) if msg.direction == p.Direction.LOWER else traj
 
 
 def plan_message(plan: Plan, request: int = 0) -> p.PlanMsg:
-    """The PLAN a session sends: its person, comfort forces and duration."""
+    """The PLAN a session sends: its person, comfort forces, duration and direction."""
     profile = plan.profile
     return p.PlanMsg(
         request=request,
-        direction=p.Direction.LIFT,
+        direction=p.Direction.LOWER if plan.trajectory.direction == "lower" else p.Direction.LIFT,
         sex=p.SEX_CODES.get(profile.sex, 0),
         height_m=profile.height_m,
         weight_kg=profile.weight_kg,
@@ -920,12 +927,14 @@ def mock_endpoint_factory(
     seed: int = 0,
     *,
     tare_max_load_n: float = TARE_MAX_LOAD_N,
+    power_up: tuple[float, float, float] | None = None,
 ) -> EndpointFactory:
     """Endpoints backed by one mock robot, which outlives each connection as a real robot
     does. It simulates ``plan`` until a session sends its own PLAN, and that one after.
 
-    ``tare_max_load_n``: the load above which a TARE is refused (tests of a robot powered up
-    in contact with the person raise it)."""
+    ``tare_max_load_n``: the load above which a TARE is refused. ``power_up``: where the
+    holder is when the robot powers up (default: the robot configuration's home pose; tests
+    power it up pressed into the chest to see a TARE refused under load)."""
     from liftcli.robot.mock import MockConfig, MockRobot
     from liftcli.robot.person import PersonModel
 
@@ -940,7 +949,7 @@ def mock_endpoint_factory(
             plan.robot,
             person,
             clock_s,
-            start=start,
+            start=start if start is not None else power_up,
             faults=robot_faults_,
             config=MockConfig(seed=seed),
         )

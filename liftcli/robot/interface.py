@@ -3,6 +3,7 @@
 A session drives a robot through this life cycle::
 
     info = robot.connect()      # open the link, handshake: the robot reports its limits
+    robot.acknowledge_fault()   # only if info.latched_fault: the operator's go to clear it
     robot.tare()                # zero the force sensors
     robot.enable()              # motion allowed from here
     loop: robot.command(setpoint); state = robot.read_state()
@@ -161,6 +162,11 @@ class Robot(ABC):
     @abstractmethod
     def enable(self) -> None:
         """Allow motion; also the only way out of a latched fault."""
+
+    def acknowledge_fault(self) -> None:
+        """The operator's go for clearing a fault latched before this session
+        (:attr:`RobotInfo.latched_fault`: the person may still be on the holder): the next
+        :meth:`enable` may clear it. A robot that needs no such word does nothing here."""
 
     @abstractmethod
     def command(self, setpoint: Setpoint) -> None:

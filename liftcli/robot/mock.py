@@ -407,6 +407,18 @@ class MockRobot(Robot):
             flags=int(flags),
         )
 
+    def untared_forces_n(self) -> tuple[float, float, float, float]:
+        """A fresh sample's four forces (chest, armpit, foot x, foot y) from the sensors'
+        factory zero, without this session's tare: what a TARE now would zero. The emulator
+        refuses a TARE when the holder carries more than its limit."""
+        s = self.read_state()
+        return (
+            s.chest_n + self._offset[0] - self._bias[0],
+            s.armpit_n + self._offset[1] - self._bias[1],
+            s.foot_x_n + self._offset[2] - self._bias[2],
+            s.foot_y_n + self._offset[3] - self._bias[3],
+        )
+
     # -- for tests and the display: the simulation's truth, not what the sensors say ------
 
     def true_position(self) -> tuple[float, float, float]:

@@ -40,6 +40,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 from liftcli import __version__
 from liftcli.compensation import PAPER_DURATION_S
 from liftcli.errors import InputError, LiftError, PreflightError, RecordingError
+from liftcli.link.client import SetpointRefused
 from liftcli.robot.faults import Fault, parse_faults
 from liftcli.robot.interface import Flag, Robot, RobotInfo, RobotState, Setpoint
 from liftcli.robotconfig import home_and_approach_dict
@@ -481,6 +482,7 @@ def _clear_latched_fault(
             "clears a fault)"
         )
     try:
+        robot.acknowledge_fault()  # the operator's word: ENABLE may clear it
         robot.enable()  # the only way out of a latched fault; no setpoint follows
         robot.disable()
     except LiftError as exc:
@@ -588,6 +590,13 @@ def _phase(t_s: float, knots: list[float], direction: str = "lift") -> str:
         if t_s < knots[i + 1]:
             return names[min(i, len(names) - 1)]
     return names[-1]
+
+
+def _refused(exc: SetpointRefused) -> Trip:
+    """A SETPOINT the robot answered with a refusal: it is not carrying out the lift (its own
+    state machine says why), so a protective stop, named by the answer code."""
+    why = str(exc).removeprefix("link: ")
+    return Trip("robot-refused", f"the robot is not carrying out the setpoints: {why}")
 
 
 def _contact_problem(
@@ -1024,6 +1033,8 @@ class _Loop:
             rel_s = (t_ns - t_begin_ns) * 1e-9
             try:
                 state = self._read(t_ns)
+            except SetpointRefused as exc:
+                return tripped(_refused(exc), t_ns)
             except LiftError as exc:
                 return tripped(Trip("robot-error", f"the robot stopped answering: {exc}"), t_ns)
             fresh = state.seq != last_seq
@@ -1114,6 +1125,8 @@ class _Loop:
             sp = Setpoint(t_s, *pos, *vel)
             try:
                 self.robot.command(sp)
+            except SetpointRefused as exc:
+                return tripped(_refused(exc), t_ns)
             except LiftError as exc:
                 return tripped(Trip("robot-error", f"the robot refused a setpoint: {exc}"), t_ns)
             self.rec.setpoint(t_ns, sp, 0.0, 0.0)
@@ -1197,6 +1210,8 @@ class _Loop:
                     self.rec.inject_failure()
             try:
                 state = self._read(t_ns)
+            except SetpointRefused as exc:  # the answer to an earlier cycle's setpoint
+                return _refused(exc)
             except LiftError as exc:  # a failing link, once moving, is a protective stop
                 return Trip("robot-error", f"the robot stopped answering: {exc}")
             trip = self.monitor.check(
@@ -1217,6 +1232,8 @@ class _Loop:
             step = self.controller.step(min(t_s, self.duration_s), state)
             try:
                 self.robot.command(step.setpoint)
+            except SetpointRefused as exc:
+                return _refused(exc)
             except LiftError as exc:
                 return Trip("robot-error", f"the robot refused a setpoint: {exc}")
             self.rec.setpoint(t_ns, step.setpoint, step.alpha_offset_rad, step.predicted_chest_n)

@@ -147,7 +147,8 @@ class Trip:
     """Why the monitor wants a protective stop."""
 
     code: str  # operator-abort, io-error, stale-sensors, robot-fault, pose-infeasible,
-    # chest-force, armpit-force, tracking-error; the runner adds robot-error (a failing link)
+    # chest-force, armpit-force, tracking-error; the runner adds robot-error (a failing
+    # link) and robot-refused (a SETPOINT the robot answered with a refusal code)
     message: str
 
 
