@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import queue
 import re
 import socket
@@ -74,18 +75,18 @@ def test_check_reports_identity_limits_sensors_and_link(
     assert "watchdog 100 ms; setpoints up to 1000 Hz" in out
     assert "sensors chest, armpit, foot x, foot y" in out
     assert "mode disabled, no fault" in out
-    # The emulated robot is the default one, holding the demo's start pose (C0); the readings
-    # carry the mock's encoder noise (0.05 mm, 0.01 deg).
-    x_axis, start = demo_plan.robot.x, demo_plan.trajectory.keyframes[0]
+    # The emulated robot is the default one, powered up at its home pose (robot.toml [home]);
+    # the readings carry the mock's encoder noise (0.05 mm, 0.01 deg).
+    x_axis, home = demo_plan.robot.x, demo_plan.robot.home
     limits = {
         "x": f"{x_axis.min * 1000:.0f} to {x_axis.max * 1000:.0f} mm, 250 mm/s, 300 mm/s^2",
         "y": "300 to 1700 mm, 200 mm/s, 300 mm/s^2",
         "alpha": "0.0 to 80.0 deg, 15.0 deg/s, 30.0 deg/s^2",
     }
     for axis, want, tol in (
-        ("x", start.x_m * 1000, 0.5),
-        ("y", start.y_m * 1000, 0.5),
-        ("alpha", start.alpha_deg, 0.1),
+        ("x", home.x_m * 1000, 0.5),
+        ("y", home.y_m * 1000, 0.5),
+        ("alpha", math.degrees(home.alpha_rad), 0.1),
     ):
         found = re.search(rf"axis {axis} {re.escape(limits[axis])}; now (-?[\d.]+) (mm|deg)", out)
         assert found is not None, (axis, out)

@@ -4,7 +4,6 @@ sound robot, and a robot that breaks a clause fails it by name, exit 2, one line
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Iterator
 from typing import Any
 

@@ -10,6 +10,7 @@ monitor's limit; faulted ones stop a second or two in.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import queue
 import subprocess
@@ -576,3 +577,164 @@ def test_a_link_session_below_20_hz_is_refused(fast_robot: Path, tmp_path: Path)
                          "--rate", "10")  # fmt: skip
     assert result.exit_code == 2
     assert "--rate 10 Hz is too slow for the link" in result.stderr
+
+
+# -- the whole transfer over the link (issue 12): approach, go, lift, lowering ----------------
+
+
+def approach_of(info: Any) -> dict[str, Any]:
+    report = json.loads(info.end["approach"])
+    assert isinstance(report, dict), info.end
+    return report
+
+
+def setpoint_times(path: Path) -> list[float]:
+    return [m.t_s for _, m in decoded(scan(path), schemas.TOPIC_SETPOINT)]
+
+
+def test_a_whole_transfer_over_the_link_approach_lift_and_lowering(
+    fast_robot: Path, tmp_path: Path
+) -> None:
+    """From the robot's home pose: the approach into contact, the lift; then, on the same
+    robot (it outlives the connection, the holder where the lift left it), the lowering."""
+    lifted, lowered = tmp_path / "lift.mcap", tmp_path / "lower.mcap"
+    with emulator_process(fast_robot) as url:
+        lift_run = run_session(url, fast_robot, lifted)
+        lower_run = run_session(url, fast_robot, lowered, "--lower")
+    assert lift_run.exit_code == 0, lift_run.stderr
+    assert lower_run.exit_code == 0, lower_run.stderr
+    home = plan("demo", profiles_folder=BUNDLED_PROFILES, robot_config=fast_robot).robot.home
+    for path, direction in ((lifted, "lift"), (lowered, "lower")):
+        info = assert_complete(path)
+        end = info.end
+        assert end["outcome"] == "completed" and end["ended_in"] == "lift", end
+        assert info.session["direction"] == direction
+        assert end["go"] == "given in advance (--yes)"
+        report = approach_of(info)
+        ap = plan("demo", profiles_folder=BUNDLED_PROFILES).robot.approach
+        assert report["outcome"] == "contact"
+        assert abs(report["contact_chest_n"] - ap.preload_n) <= ap.preload_tolerance_n
+        assert report["peak_chest_n"] <= ap.max_chest_n
+        times = setpoint_times(path)
+        assert times[0] < -1.0 and max(times) >= LIFT_S  # the approach, then the whole lift
+        print(f"{direction}: approach {report}")  # the figures, with -s
+    first = approach_of(read_info(lifted))["from_mm_deg"]
+    assert first == pytest.approx(
+        [home.x_m * 1000, home.y_m * 1000, math.degrees(home.alpha_rad)], abs=0.5
+    )
+    # The lowering's approach began where the lift ended (its C4), not at home.
+    lift_end = plan("demo", profiles_folder=BUNDLED_PROFILES, robot_config=fast_robot,
+                    duration_s=LIFT_S).trajectory.evaluate(LIFT_S)[0]  # fmt: skip
+    start = approach_of(read_info(lowered))["from_mm_deg"]
+    assert start[:2] == pytest.approx([lift_end[0] * 1000, lift_end[1] * 1000], abs=5.0)
+
+
+def test_a_robot_of_another_geometry_is_refused_before_anything_moves(
+    fast_robot: Path, tmp_path: Path
+) -> None:
+    other = tmp_path / "other.toml"
+    other.write_text(FAST_ROBOT + "[ankle]\nx_m = 0.76\n", encoding="utf-8")
+    out = tmp_path / "x.mcap"
+    with emulator_process(other) as url:
+        result = run_session(url, fast_robot, out)
+    assert result.exit_code == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "the robot reports ankle x 760 mm" in lines[0], lines
+    assert "has ankle x 750 mm" in lines[0]
+    assert not out.exists()
+
+
+def _pressed_in(lift: Any) -> tuple[float, float, float]:
+    x, y, a = (float(v) for v in lift.trajectory.evaluate(0.0)[0])
+    return (x + 0.03, y, a)  # 30 mm into the seated person's chest: about 60 N
+
+
+def test_a_tare_under_load_refuses_the_session(lift: Any, fast_robot: Path, tmp_path: Path) -> None:
+    """The robot powered up with the holder pressed into the person's chest: TARE refused
+    (it would blind the force monitor by that load), the session refused, nothing moved."""
+    make = mock_endpoint_factory(lift, power_up=_pressed_in(lift))
+    out = tmp_path / "x.mcap"
+    with BackgroundEmulator(make) as emu:
+        result = run_session(emu.socket_url, fast_robot, out)
+    assert result.exit_code == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "refused TARE (not-allowed" in lines[0], lines
+    assert make.machine.tares_done == 0 and "SETPOINT" not in make.machine.received
+    assert not out.exists()
+
+
+def _link_request(url: str, fast_robot: Path, out: Path, **kw: Any) -> Any:
+    from liftcli.session.runner import SessionRequest
+
+    return SessionRequest(
+        "demo", robot_kind="link", link=url, profiles_folder=BUNDLED_PROFILES,
+        robot_config=fast_robot, duration_s=LIFT_S, out=out, **kw,
+    )  # fmt: skip
+
+
+def test_a_refused_go_over_the_link_lifts_nothing(fast_robot: Path, tmp_path: Path) -> None:
+    from liftcli.session.runner import GoQuestion
+    from liftcli.session.runner import run_session as session
+
+    asked: list[GoQuestion] = []
+
+    def refuse(question: GoQuestion) -> bool:
+        asked.append(question)
+        return False
+
+    out = tmp_path / "refused.mcap"
+    with emulator_process(fast_robot) as url:
+        result = session(_link_request(url, fast_robot, out), confirm=refuse)
+    assert result.outcome == "go-refused" and result.phase == "go", result.reason
+    [question] = asked
+    assert question.kind == "lift" and question.contact_chest_n is not None
+    assert result.approach is not None and result.approach.outcome == "contact"
+    assert not [t for t in setpoint_times(out) if t >= 0.0]  # nothing of the lift was sent
+    info = assert_complete(out)
+    assert info.end["go"] == "refused" and info.end["outcome"] == "go-refused"
+    assert any("waiting for the operator's go" in e.message for e in info.events)
+
+
+def test_a_session_killed_mid_lift_leaves_watchdog_latched_cleared_only_by_the_go(
+    fast_robot: Path, tmp_path: Path
+) -> None:
+    from liftcli.errors import PreflightError
+    from liftcli.session.runner import GoQuestion
+    from liftcli.session.runner import run_session as session
+
+    with emulator_process(fast_robot) as url:
+        killed = subprocess.Popen(
+            [sys.executable, "-m", "liftcli", "session", "run", "demo", "--robot", "link",
+             "--port", url, "--profiles-dir", str(BUNDLED_PROFILES),
+             "--robot-config", str(fast_robot), "--duration", f"{LIFT_S:g}",
+             "--out", str(tmp_path / "killed.mcap"), "--quiet", "--yes"],
+            cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )  # fmt: skip
+        try:
+            time.sleep(6.0)  # into the transfer: enabled and moving (approach or lift)
+            assert killed.poll() is None
+        finally:
+            killed.kill()  # no STOP, no DISABLE: the robot's watchdog stops it
+            killed.wait()
+        time.sleep(0.5)
+        # --yes never clears it: refused (exit 2), nothing tared or moved.
+        yes = run_session(url, fast_robot, tmp_path / "yes.mcap")
+        assert yes.exit_code == 2
+        [line] = yes.stderr.strip().splitlines()
+        assert "latched by an earlier lift (watchdog)" in line and "--yes never clears" in line
+        assert not (tmp_path / "yes.mcap").exists()
+        with pytest.raises(PreflightError, match=r"latched by an earlier lift \(watchdog\)"):
+            session(_link_request(url, fast_robot, tmp_path / "y.mcap", assume_go=True))
+        # The operator's go clears it; the approach runs; the lift's go is refused here.
+        asked: list[GoQuestion] = []
+
+        def answer(question: GoQuestion) -> bool:
+            asked.append(question)
+            return question.kind == "clear-fault"
+
+        out = tmp_path / "cleared.mcap"
+        result = session(_link_request(url, fast_robot, out), confirm=answer)
+    assert [q.kind for q in asked] == ["clear-fault", "lift"]
+    assert asked[0].fault == "watchdog"
+    assert result.outcome == "go-refused", result.reason
+    assert result.approach is not None and result.approach.outcome == "contact"

@@ -367,7 +367,7 @@ def test_a_robot_refusing_setpoints_is_a_protective_stop_naming_the_code(
 
     end = read_info(out).end
     assert end["reason_code"] == "robot-refused", end
-    assert f"refused SETPOINT" in end["reason"] and name in end["reason"]
+    assert "refused SETPOINT" in end["reason"] and name in end["reason"]
 
 
 @pytest.mark.parametrize(

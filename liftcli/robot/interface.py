@@ -163,7 +163,7 @@ class Robot(ABC):
     def enable(self) -> None:
         """Allow motion; also the only way out of a latched fault."""
 
-    def acknowledge_fault(self) -> None:
+    def acknowledge_fault(self) -> None:  # noqa: B027 - a default that does nothing, on purpose
         """The operator's go for clearing a fault latched before this session
         (:attr:`RobotInfo.latched_fault`: the person may still be on the holder): the next
         :meth:`enable` may clear it. A robot that needs no such word does nothing here."""

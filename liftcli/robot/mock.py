@@ -43,6 +43,7 @@ from liftcli.robotconfig import AXES, AxisLimits, RobotConfig
 
 MOCK_FIRMWARE = "liftcli-mock 1"
 STOP_ACCEL_FRACTION = 0.9  # of each axis's acceleration limit, during a protective stop
+MAX_GAP_S = 5.0  # a clock jump longer than this, moving: at rest by then (not integrated)
 
 # Plain ints: IntFlag arithmetic goes through enum machinery, too slow for every substep.
 _AT_LIMIT = int(Flag.AT_LIMIT)
@@ -318,6 +319,21 @@ class MockRobot(Robot):
             for i, t_fault in enumerate(self._axis_fault_t):
                 if now >= t_fault:
                     self._axes[i].braking = True
+            self._sim_t = now
+            return
+        if now - self._sim_t > MAX_GAP_S:
+            # The clock jumped far ahead (the emulator's next host runs its own session clock):
+            # whatever was moving has long come to rest; integrating the gap would take
+            # seconds of substeps for nothing.
+            if self._flags & _STOPPING:
+                for axis in self._axes:
+                    axis.stop_step(now - self._sim_t)
+                self._hold()
+            else:
+                for axis in self._axes:
+                    if not axis.braking:
+                        axis.p = min(max(axis.target, axis.limits.min), axis.limits.max)
+                    axis.v = 0.0
             self._sim_t = now
             return
         lag = self.config.lag_s
