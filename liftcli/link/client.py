@@ -44,13 +44,20 @@ import contextlib
 import math
 import secrets
 import select
+import threading
 import time
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from liftcli.errors import InputError, LinkError, MissingDependencyError, RobotStateError
+from liftcli.errors import (
+    InputError,
+    LiftError,
+    LinkError,
+    MissingDependencyError,
+    RobotStateError,
+)
 from liftcli.link import protocol as p
 from liftcli.link.stats import LinkCounter, LinkStats
 from liftcli.robot.interface import SENSORS, Flag, Robot, RobotInfo, RobotState, Setpoint
@@ -70,6 +77,7 @@ SLOW_AFTER = 3  # answers in a row later than REPLY_WAIT_S: stop waiting for the
 PROBE_EVERY = 10  # ... but for every tenth frame
 READ_CHUNK = 4096
 MIN_RATE_HZ = 20.0  # frames at most 50 ms apart: half the robot's watchdog period
+KEEPALIVE_S = 0.5  # a HEARTBEAT this often while the session waits for the operator's go
 PRE_LIFT_S = 600.0  # without a session clock: session time runs from -PRE_LIFT_S
 GEOMETRY_TOL_M = 0.001  # the robot's ankle and saddle may differ from the host's this much
 
@@ -507,6 +515,33 @@ class LinkRobot(Robot):
         """The operator's go for clearing a fault the robot held when this session began (an
         earlier lift's): without it :meth:`enable` refuses to clear it."""
         self._fault_acknowledged = True
+
+    @contextlib.contextmanager
+    def waiting(self) -> Iterator[None]:
+        """While a person answers the operator's go (the robot disabled, nothing moving): a
+        HEARTBEAT every :data:`KEEPALIVE_S` from a thread, so the robot does not close the silent
+        session (the emulator does after 2 s). Their session time is held at the wait's start:
+        a simulated robot's person does not lean on as at a lift's start. The caller touches
+        the robot only after the block."""
+        held_us = _t_us(self._clock_s())
+        stop = threading.Event()
+        problems: list[str] = []
+
+        def beat() -> None:
+            while not stop.wait(KEEPALIVE_S):
+                try:
+                    self._request(p.Heartbeat(held_us), "HEARTBEAT")
+                except LiftError as exc:
+                    problems.append(str(exc))
+                    return
+
+        thread = threading.Thread(target=beat, name="liftcli-link-keepalive", daemon=True)
+        thread.start()
+        try:
+            yield
+        finally:
+            stop.set()
+            thread.join()
 
     def _next_request(self) -> int:
         self._request_id = (self._request_id + 1) % p.SEQ_MODULO

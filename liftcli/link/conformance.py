@@ -418,6 +418,15 @@ def run_conformance(url: str, rate_hz: float = 100.0) -> ConformanceReport:
             "STOP before HELLO (TCP: on a new connection)",
             mode=p.Mode.STOPPED,
         )
+        # Not a clause: clear the stop conformance made itself (a HOST_STOP latched on a robot
+        # nobody is on), so that a session after it finds no fault latched by "an earlier lift".
+        if _until_held(wire) is not None:
+            seq = wire.send(p.Hello(rate_hz=round(rate_hz), nonce=secrets.randbits(32)))
+            if isinstance(
+                getattr(wire.answer(seq, 4 * ANSWER_WAIT_S), "message", None), p.HelloAck
+            ):
+                wire.ask(p.Enable(request + 8))
+                wire.ask(p.Disable(request + 9))
     except _Abort:
         pass
     except LiftError as exc:

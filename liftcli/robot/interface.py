@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import enum
 from abc import ABC, abstractmethod
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, fields
 
 from liftcli.robotconfig import AXES, AxisLimits
@@ -191,6 +192,11 @@ class Robot(ABC):
     @abstractmethod
     def close(self) -> None:
         """Release the link. Safe to call twice."""
+
+    def waiting(self) -> AbstractContextManager[None]:
+        """While the session waits for a person (the operator's go), nothing moving: a link
+        keeps itself alive (a robot closes a silent session). Nothing to do by default."""
+        return nullcontext()
 
     def session_metadata(self) -> dict[str, str]:
         """Entries the robot adds to the recording's end metadata (the link's statistics)."""

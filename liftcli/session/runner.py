@@ -474,7 +474,12 @@ def _clear_latched_fault(
         limits,
         fault=what,
     )
-    if req.assume_go or not ask(question):
+    if req.assume_go:
+        given = False
+    else:
+        with robot.waiting():
+            given = ask(question)
+    if not given:
         raise PreflightError(
             f"the robot reports a fault latched by an earlier lift ({what}); the person may "
             "still be on the holder: nothing was tared or moved. Check that no one is on the "
@@ -1171,7 +1176,8 @@ class _Loop:
         )
         waited = time.monotonic()
         try:
-            given = bool(self.ask(question))
+            with self.robot.waiting():  # a link keeps itself alive while the operator reads
+                given = bool(self.ask(question))
         except KeyboardInterrupt:
             given = False
         waited = time.monotonic() - waited
