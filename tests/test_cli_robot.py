@@ -113,7 +113,7 @@ def test_check_never_moves_or_tares_the_robot(emulator: BackgroundEmulator) -> N
 
 def test_check_fails_a_lossy_link_with_exit_2() -> None:
     p_ = plan("demo", profiles_folder=BUNDLED_PROFILES, duration_s=15.0)
-    faults = (LinkFault("drop", 0.0, 0.5),)
+    faults = (LinkFault("drop", -math.inf, 0.5),)  # robot check runs before any lift
     with BackgroundEmulator(mock_endpoint_factory(p_), faults=faults, seed=3) as emu:
         result = invoke(["robot", "check", "--port", emu.socket_url, "--duration", "1"])
     if "no answer to the handshake" in result.stderr or "did not answer" in result.stderr:

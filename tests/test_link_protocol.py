@@ -395,16 +395,16 @@ def test_link_faults_parse_with_the_mocks_syntax() -> None:
     )
     assert link == (
         LinkFault("drop", 2.0, 0.05),
-        LinkFault("corrupt", 0.0, 0.1),
-        LinkFault("delay", 0.0, 0.03),
+        LinkFault("corrupt", -math.inf, 0.1),  # without @T_S: from the start, before the lift
+        LinkFault("delay", -math.inf, 0.03),
         LinkFault("disconnect", 4.5),
         LinkFault("silence", 3.0),
     )
     assert robot == (Fault("sensor-freeze", 1.0), Fault("axis-fault", 2.0, axis="x"))
     assert [f.spec() for f in link] == [
         "drop:0.05@2",
-        "corrupt:0.1@0",
-        "delay:0.03@0",
+        "corrupt:0.1",
+        "delay:0.03",
         "disconnect@4.5",
         "silence@3",
     ]

@@ -18,7 +18,9 @@ kind               from ``T_S`` on                                   VALUE (defa
 =================  ================================================  ======================
 
 plus the mock's ``chest-spike``, ``sensor-freeze`` and ``axis-fault``. ``T_S`` is session time:
-the host's clock, which every host frame carries in its header.
+the host's session clock (HEARTBEAT and SETPOINT carry it), negative before the lift; without
+``@T_S`` a ``drop``, ``corrupt``, ``delay`` or ``slow-tare`` is on from the start, a
+``disconnect`` or ``silence`` comes at the lift's start (0).
 
 One connection is one session, and one session runs at a time: a HELLO on a second connection
 while a session runs is answered BUSY and that connection closed. Connections are served on
@@ -112,9 +114,11 @@ def parse_emulator_fault(text: str) -> LinkFault | robot_faults.Fault:
         if value_text is not None:
             raise InputError(f"fault {text!r}: {kind} takes no value")
         return LinkFault(kind, t_s)
+    if t_text is None and kind not in ("disconnect", "silence"):
+        # From the start: also before the lift (the handshake, TARE, the approach and
+        # ``robot check`` run at negative session time).
+        t_s = -math.inf
     if kind in ("delay", "slow-tare"):
-        if kind == "slow-tare" and t_text is None:
-            t_s = -math.inf  # a TARE comes before the lift (negative session time): always
         delay = DEFAULT_DELAY_S if kind == "delay" else DEFAULT_TARE_DELAY_S
         if value_text is not None:
             delay = robot_faults._number(value_text, f"fault {text!r}: delay")
