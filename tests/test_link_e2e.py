@@ -134,12 +134,17 @@ def test_hello_reports_the_robot_and_echoes_the_nonce(lift: Any) -> None:
 
 
 def test_the_robots_state_machine_answers_each_command(lift: Any) -> None:
-    # Powered up at the lift's start pose, in contact: loaded, the robot refuses to tare.
-    loaded = _Host(mock_endpoint_factory(lift)())
+    # Powered up pressed into the seated person's chest (before the lift): loaded, the robot
+    # refuses to tare.
+    loaded = _Host(mock_endpoint_factory(lift, power_up=_pressed_in(lift))())
+    loaded.t_s = -5.0
     loaded.send(p.Hello(rate_hz=100, nonce=1))
+    assert loaded.state(p.Heartbeat()).chest_n > 40
     refused = loaded.state(p.Tare())
     assert refused.ack_result == p.Ack.NOT_ALLOWED and not refused.flags & p.StateFlag.TARED
-    host = _Host(mock_endpoint_factory(lift, tare_max_load_n=math.inf)())
+    # Powered up at home, clear of the person, before the lift: tared.
+    host = _Host(mock_endpoint_factory(lift)())
+    host.t_s = -5.0
     host.send(p.Hello(rate_hz=100, nonce=1))
     start = host.state(p.Heartbeat())
     target = p.Setpoint(start.x_m + 0.01, start.y_m, start.alpha_rad, 0, 0, 0)
@@ -556,7 +561,7 @@ def test_a_lift_on_the_link_refuses_extrapolated_forces_unless_allowed(tmp_path:
     args = [
         "session", "run", "short70", "--robot", "link",
         "--port", f"socket://127.0.0.1:{_closed_port()}", "--profiles-dir", str(tmp_path),
-        "--out", str(tmp_path / "x.mcap"), "--quiet", "--allow-implausible",
+        "--out", str(tmp_path / "x.mcap"), "--quiet", "--allow-implausible", "--yes",
     ]  # fmt: skip
     refused = CliRunner().invoke(app, args)
     assert refused.exit_code == 2
