@@ -735,6 +735,10 @@ def test_a_session_killed_mid_lift_leaves_watchdog_latched_cleared_only_by_the_g
 
         def answer(question: GoQuestion) -> bool:
             asked.append(question)
+            if question.kind == "clear-fault":
+                # The operator takes longer than the emulator's 2 s idle timeout: the link
+                # keeps itself alive meanwhile (HEARTBEATs), and the ENABLE after it is answered.
+                time.sleep(2.5)
             return question.kind == "clear-fault"
 
         out = tmp_path / "cleared.mcap"
