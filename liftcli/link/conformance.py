@@ -64,6 +64,9 @@ class ConformanceReport:
         }
 
 
+PRE_LIFT_S = 600.0  # conformance's session clock runs this far before a lift's time zero
+
+
 class _Wire:
     """Frames to and from the robot, one at a time, stamped on a link clock of its own."""
 
@@ -79,7 +82,9 @@ class _Wire:
         return round((time.monotonic() - self.origin) * 1e6) % p.T_US_MODULO
 
     def session_us(self) -> int:
-        return round((time.monotonic() - self.origin) * 1e6)
+        # Before any lift, as a session's pre-flight: negative session time (the robot's
+        # person, if it simulates one, is seated and not yet on the holder).
+        return round((time.monotonic() - self.origin - PRE_LIFT_S) * 1e6)
 
     def write(self, raw: bytes) -> None:
         self.port.write(raw)
@@ -413,6 +418,15 @@ def run_conformance(url: str, rate_hz: float = 100.0) -> ConformanceReport:
             "STOP before HELLO (TCP: on a new connection)",
             mode=p.Mode.STOPPED,
         )
+        # Not a clause: clear the stop conformance made itself (a HOST_STOP latched on a robot
+        # nobody is on), so that a session after it finds no fault latched by "an earlier lift".
+        if _until_held(wire) is not None:
+            seq = wire.send(p.Hello(rate_hz=round(rate_hz), nonce=secrets.randbits(32)))
+            if isinstance(
+                getattr(wire.answer(seq, 4 * ANSWER_WAIT_S), "message", None), p.HelloAck
+            ):
+                wire.ask(p.Enable(request + 8))
+                wire.ask(p.Disable(request + 9))
     except _Abort:
         pass
     except LiftError as exc:

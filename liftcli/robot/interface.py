@@ -3,6 +3,7 @@
 A session drives a robot through this life cycle::
 
     info = robot.connect()      # open the link, handshake: the robot reports its limits
+    robot.acknowledge_fault()   # only if info.latched_fault: the operator's go to clear it
     robot.tare()                # zero the force sensors
     robot.enable()              # motion allowed from here
     loop: robot.command(setpoint); state = robot.read_state()
@@ -28,6 +29,7 @@ from __future__ import annotations
 
 import enum
 from abc import ABC, abstractmethod
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, fields
 
 from liftcli.robotconfig import AXES, AxisLimits
@@ -162,6 +164,11 @@ class Robot(ABC):
     def enable(self) -> None:
         """Allow motion; also the only way out of a latched fault."""
 
+    def acknowledge_fault(self) -> None:  # noqa: B027 - a default that does nothing, on purpose
+        """The operator's go for clearing a fault latched before this session
+        (:attr:`RobotInfo.latched_fault`: the person may still be on the holder): the next
+        :meth:`enable` may clear it. A robot that needs no such word does nothing here."""
+
     @abstractmethod
     def command(self, setpoint: Setpoint) -> None:
         """Stream this cycle's setpoint. Raises RobotStateError unless enabled."""
@@ -185,6 +192,11 @@ class Robot(ABC):
     @abstractmethod
     def close(self) -> None:
         """Release the link. Safe to call twice."""
+
+    def waiting(self) -> AbstractContextManager[None]:
+        """While the session waits for a person (the operator's go), nothing moving: a link
+        keeps itself alive (a robot closes a silent session). Nothing to do by default."""
+        return nullcontext()
 
     def session_metadata(self) -> dict[str, str]:
         """Entries the robot adds to the recording's end metadata (the link's statistics)."""

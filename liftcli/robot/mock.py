@@ -43,6 +43,7 @@ from liftcli.robotconfig import AXES, AxisLimits, RobotConfig
 
 MOCK_FIRMWARE = "liftcli-mock 1"
 STOP_ACCEL_FRACTION = 0.9  # of each axis's acceleration limit, during a protective stop
+MAX_GAP_S = 5.0  # a clock jump longer than this, moving: at rest by then (not integrated)
 
 # Plain ints: IntFlag arithmetic goes through enum machinery, too slow for every substep.
 _AT_LIMIT = int(Flag.AT_LIMIT)
@@ -320,6 +321,21 @@ class MockRobot(Robot):
                     self._axes[i].braking = True
             self._sim_t = now
             return
+        if now - self._sim_t > MAX_GAP_S:
+            # The clock jumped far ahead (the emulator's next host runs its own session clock):
+            # whatever was moving has long come to rest; integrating the gap would take
+            # seconds of substeps for nothing.
+            if self._flags & _STOPPING:
+                for axis in self._axes:
+                    axis.stop_step(now - self._sim_t)
+                self._hold()
+            else:
+                for axis in self._axes:
+                    if not axis.braking:
+                        axis.p = min(max(axis.target, axis.limits.min), axis.limits.max)
+                    axis.v = 0.0
+            self._sim_t = now
+            return
         lag = self.config.lag_s
         while self._sim_t < now:
             dt = min(self.config.substep_s, now - self._sim_t)
@@ -405,6 +421,18 @@ class MockRobot(Robot):
             foot_x_n=measured[2],
             foot_y_n=measured[3],
             flags=int(flags),
+        )
+
+    def untared_forces_n(self) -> tuple[float, float, float, float]:
+        """A fresh sample's four forces (chest, armpit, foot x, foot y) from the sensors'
+        factory zero, without this session's tare: what a TARE now would zero. The emulator
+        refuses a TARE when the holder carries more than its limit."""
+        s = self.read_state()
+        return (
+            s.chest_n + self._offset[0] - self._bias[0],
+            s.armpit_n + self._offset[1] - self._bias[1],
+            s.foot_x_n + self._offset[2] - self._bias[2],
+            s.foot_y_n + self._offset[3] - self._bias[3],
         )
 
     # -- for tests and the display: the simulation's truth, not what the sensors say ------
