@@ -42,9 +42,9 @@ def heavy_modules_after_help() -> list[str]:
 
 def in_process(repeat: int) -> list[float]:
     from liftcli.forces.table import read_forces_csv
+    from liftcli.mechanics.trajectory import generate
     from liftcli.profiles import make_profile
     from liftcli.robotconfig import load_robot_config
-    from liftcli.trajectory import generate
 
     profile = make_profile("bench", 1610, 45.3)
     forces = read_forces_csv(REPO / "examples" / "forces" / "subject3.csv")

@@ -20,8 +20,8 @@ import numpy as np
 
 from liftcli import __version__, fileio
 from liftcli.errors import InputError, Remedy, Spell
+from liftcli.mechanics.trajectory import Samples, Trajectory
 from liftcli.robotconfig import RobotConfig
-from liftcli.trajectory import Samples, Trajectory
 from liftcli.verdict import Verdict
 
 CSV_COLUMNS = ("t_s", "x_m", "y_m", "alpha_deg", "vx_m_s", "vy_m_s", "valpha_deg_s")

@@ -12,12 +12,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
-from liftcli.compensation import PAPER_DURATION_S
 from liftcli.errors import LiftError
-from liftcli.profiles import Profile, load_profile, profiles_dir
-from liftcli.robotconfig import RobotConfig, load_robot_config
-from liftcli.statics import ComfortForces
-from liftcli.trajectory import (
+from liftcli.mechanics.compensation import PAPER_DURATION_S
+from liftcli.mechanics.statics import ComfortForces
+from liftcli.mechanics.trajectory import (
     DEFAULT_RATE_HZ,
     Samples,
     Trajectory,
@@ -25,6 +23,8 @@ from liftcli.trajectory import (
     check_timing,
     reversed_transfer,
 )
+from liftcli.profiles import Profile, load_profile, profiles_dir
+from liftcli.robotconfig import RobotConfig, load_robot_config
 from liftcli.verdict import Verdict, judge
 
 

@@ -6,12 +6,13 @@ that a plan a session would refuse says so wherever it is shown. The checks, in 
 refusal reports them:
 
 1. **limits**: every axis stays inside the robot's workspace, speed and acceleration limits
-   (exact per cubic segment, :func:`liftcli.trajectory.limit_violations`; the envelope uses the
+   (exact per cubic segment, :func:`liftcli.mechanics.trajectory.limit_violations`; the envelope
+   uses the
    same closed forms vectorised). A speed or acceleration break names the shortest duration
    that fits: keyframe positions do not depend on the duration (the compensation is evaluated
    by lift phase), so speed scales with 1/T and acceleration with 1/T².
 2. **implausible**: a keyframe's statics posture breaks a human range of motion
-   (:func:`liftcli.plausibility.joint_range_flags`).
+   (:func:`liftcli.mechanics.plausibility.joint_range_flags`).
 3. **legs**: along the planned lift the care-receiver's legs must keep the feet on the pedal
    with the knee at least :data:`KNEE_MARGIN_RAD` from straight. Where the knee straightens,
    the passive leg's equilibrium ends and the mock's person (and a real one) lifts the feet:
@@ -37,8 +38,17 @@ from typing import Any
 
 import numpy as np
 
-from liftcli.body import Body
 from liftcli.errors import LimitViolationError, MessagePart, Remedy, Spell, render_parts
+from liftcli.mechanics.body import Body
+from liftcli.mechanics.statics import forward_arrays
+from liftcli.mechanics.trajectory import (
+    DURATION_RANGE_S,
+    Trajectory,
+    Violation,
+    limit_violations,
+    pchip_knot_velocities,
+    segment_peaks,
+)
 from liftcli.numbers import distinct
 from liftcli.robotconfig import AXES, RobotConfig
 from liftcli.session.safety import (
@@ -48,15 +58,6 @@ from liftcli.session.safety import (
     WARN_FRACTION,
     SafetyLimits,
     default_limits,
-)
-from liftcli.statics import forward_arrays
-from liftcli.trajectory import (
-    DURATION_RANGE_S,
-    Trajectory,
-    Violation,
-    limit_violations,
-    pchip_knot_velocities,
-    segment_peaks,
 )
 
 FORECAST_SAMPLES = 105  # every 1/104 of the lift: 0.25 s at 26 s, the knots included
@@ -151,7 +152,8 @@ def forecast_arrays(
 def _hermite_positions(
     t_knots: np.ndarray, y: np.ndarray, dy: np.ndarray, t: np.ndarray
 ) -> np.ndarray:
-    """:func:`liftcli.trajectory.hermite_eval`'s position for a batch: y, dy (P, n, 3) at t (S,)."""
+    """:func:`liftcli.mechanics.trajectory.hermite_eval`'s position for a batch: y, dy (P, n, 3) at
+    t (S,)."""
     idx = np.clip(np.searchsorted(t_knots, t, side="right") - 1, 0, len(t_knots) - 2)
     h = (t_knots[idx + 1] - t_knots[idx])[:, None]  # (S, 1)
     s = ((t - t_knots[idx]) / h[:, 0])[:, None]

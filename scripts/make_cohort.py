@@ -48,7 +48,6 @@ from pathlib import Path
 
 import numpy as np
 
-from liftcli.body import GRAVITY_M_S2
 from liftcli.forces.cohort import (
     CohortSubject,
     bundled_cohort_path,
@@ -56,10 +55,11 @@ from liftcli.forces.cohort import (
     parse_cohort_csv,
     render_cohort_csv,
 )
+from liftcli.mechanics.body import GRAVITY_M_S2
+from liftcli.mechanics.statics import ComfortForces
+from liftcli.mechanics.trajectory import build_trajectory
 from liftcli.profiles import make_profile
 from liftcli.robotconfig import load_robot_config
-from liftcli.statics import ComfortForces
-from liftcli.trajectory import build_trajectory
 
 SEED = 441  # the paper's article number
 N_SUBJECTS = 20

@@ -86,7 +86,7 @@ def scene_and_postures(session: Path | None, plan_id: str | None) -> tuple[objec
 
         p = plan(plan_id, profiles_folder=REPO / "profiles")
         return trajectory_scene(p, p.rate_hz), [float(t) for t in p.trajectory.knot_times_s]
-    from liftcli.compensation import PAPER_DURATION_S, TABLE2_TIMES_S
+    from liftcli.mechanics.compensation import PAPER_DURATION_S, TABLE2_TIMES_S
     from liftcli.replay.session import read_session, session_scene
 
     assert session is not None

@@ -10,10 +10,10 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner, Result
 
-from liftcli.body import Body
 from liftcli.forces.table import read_forces_csv
+from liftcli.mechanics.body import Body
+from liftcli.mechanics.statics import ComfortForces
 from liftcli.profiles import Profile, make_profile
-from liftcli.statics import ComfortForces
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLES = REPO / "examples"

@@ -205,12 +205,12 @@ def _defaults(path: str) -> dict[str, object]:
 
 
 def test_the_cli_defaults_are_the_cores() -> None:
-    from liftcli.compensation import PAPER_DURATION_S
     from liftcli.link.check import check_robot
     from liftcli.link.conformance import run_conformance
     from liftcli.link.emulator import TARE_MAX_LOAD_N
+    from liftcli.mechanics.compensation import PAPER_DURATION_S
+    from liftcli.mechanics.trajectory import DEFAULT_RATE_HZ
     from liftcli.pipeline import plan
-    from liftcli.trajectory import DEFAULT_RATE_HZ
 
     core = inspect.signature(plan).parameters
     assert core["duration_s"].default == PAPER_DURATION_S
@@ -243,3 +243,76 @@ def test_model_train_defaults_are_the_training_configs() -> None:
         config.seed,
         config.max_epochs,
     )
+
+
+def _module_imports() -> dict[str, set[str]]:
+    """Each liftcli module -> the liftcli modules it imports when it is imported (module-level
+    imports, TYPE_CHECKING blocks left out: they never run)."""
+    names = {
+        ".".join(("liftcli", *p.relative_to(PACKAGE).with_suffix("").parts)).removesuffix(
+            ".__init__"
+        ): p
+        for p in PACKAGE.rglob("*.py")
+    }
+    graph: dict[str, set[str]] = {}
+    for name, path in names.items():
+        found: set[str] = set()
+        for node in ast.parse(path.read_text()).body:
+            body = [node]
+            if isinstance(node, ast.If):
+                if "TYPE_CHECKING" in ast.unparse(node.test):
+                    continue
+                body = node.body
+            for n in body:
+                if isinstance(n, ast.ImportFrom) and n.module and n.module.startswith("liftcli"):
+                    found |= {f"{n.module}.{a.name}" for a in n.names} & names.keys()
+                    found |= {n.module} & names.keys()
+                elif isinstance(n, ast.Import):
+                    found |= {a.name for a in n.names} & names.keys()
+        graph[name] = found - {name}
+    return graph
+
+
+def test_no_import_circles() -> None:
+    """No module imports, through any chain, a module that imports it back."""
+    graph = _module_imports()
+
+    def reaches(start: str) -> set[str]:
+        seen: set[str] = set()
+        todo = list(graph[start])
+        while todo:
+            m = todo.pop()
+            if m not in seen:
+                seen.add(m)
+                todo.extend(graph.get(m, ()))
+        return seen
+
+    circles = sorted(m for m in graph if m in reaches(m))
+    assert not circles, f"import circles through: {', '.join(circles)}"
+
+
+def test_the_papers_model_is_one_package_below_everything() -> None:
+    """liftcli.mechanics (body, statics, compensation, trajectory, plausibility) imports only
+    itself and the leaf modules (errors, defaults, numbers, the robot's configuration, the
+    profile): never the planner, the force model, the robot, sessions, recordings or the CLI."""
+    leaves = {
+        "liftcli.errors",
+        "liftcli.defaults",
+        "liftcli.numbers",
+        "liftcli.robotconfig",
+        "liftcli.profiles",
+    }
+    graph = _module_imports()
+    model = {m for m in graph if m.startswith("liftcli.mechanics")}
+    assert {m.rsplit(".", 1)[1] for m in model} >= {
+        "body",
+        "statics",
+        "compensation",
+        "trajectory",
+        "plausibility",
+    }
+    for m in sorted(model):
+        outside = graph[m] - model - leaves - {"liftcli"}
+        assert not outside, f"{m} imports {sorted(outside)}"
+    for leaf in leaves:  # and the leaves do not reach back into the model
+        assert not (graph[leaf] & model), leaf

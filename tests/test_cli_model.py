@@ -25,7 +25,7 @@ from liftcli.forces.model import (
     predict,
     save_model,
 )
-from liftcli.statics import FORCE_FIELDS
+from liftcli.mechanics.statics import FORCE_FIELDS
 
 COHORT = str(bundled_cohort_path())
 QUICK = ["--members", "2", "--hidden", "6", "--max-epochs", "120", "--patience", "40"]

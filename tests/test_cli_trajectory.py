@@ -19,8 +19,8 @@ from conftest import EXAMPLES, REPO, assert_bad_input, snapshot
 from typer.testing import CliRunner
 
 from liftcli import export
-from liftcli.body import Body
 from liftcli.cli.app import app
+from liftcli.mechanics.body import Body
 
 GOLDEN_CSV = Path(__file__).resolve().parent / "golden" / "subject3_trajectory.csv"
 GOLDEN_JSON = GOLDEN_CSV.with_suffix(".json")

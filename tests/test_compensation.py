@@ -11,10 +11,10 @@ import math
 import pytest
 from conftest import SUBJECTS, subject_forces, subject_profile
 
-from liftcli import compensation
-from liftcli.compensation import compensation_at, lambda_at, mu_at, mu_table3_as_printed
+from liftcli.mechanics import compensation
+from liftcli.mechanics.compensation import compensation_at, lambda_at, mu_at, mu_table3_as_printed
+from liftcli.mechanics.trajectory import build_trajectory
 from liftcli.robotconfig import load_robot_config
-from liftcli.trajectory import build_trajectory
 
 # Table 2, as published: time (s) -> (lambda, mu); delta = 21.4 for every posture.
 TABLE2 = {0.0: (0.789, 1.275), 5.0: (0.759, 1.375), 10.0: (0.719, 1.45), 18.0: (0.679, 1.25)}

@@ -27,9 +27,7 @@ from liftcli.forces.envelope import (
     render_envelope_csv,
 )
 from liftcli.forces.model import load_model, predict
-from liftcli.profiles import make_profile
-from liftcli.robotconfig import AXES, load_robot_config, robot_config_from_dict
-from liftcli.trajectory import (
+from liftcli.mechanics.trajectory import (
     build_trajectory,
     hermite_eval,
     knot_times_s,
@@ -37,6 +35,8 @@ from liftcli.trajectory import (
     pchip_knot_velocities,
     segment_peaks,
 )
+from liftcli.profiles import make_profile
+from liftcli.robotconfig import AXES, load_robot_config, robot_config_from_dict
 from liftcli.verdict import ProblemKind, judge
 
 ROBOT = load_robot_config()

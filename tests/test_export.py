@@ -38,11 +38,11 @@ from conftest import (
 )
 
 from liftcli import __version__, export
-from liftcli.body import Body
 from liftcli.errors import InputError
+from liftcli.mechanics.body import Body
+from liftcli.mechanics.trajectory import build_trajectory
 from liftcli.pipeline import Plan, plan
 from liftcli.robotconfig import load_robot_config
-from liftcli.trajectory import build_trajectory
 
 GOLDEN = Path(__file__).resolve().parent / "golden"
 GOLDEN_CSV = GOLDEN / "subject3_trajectory.csv"

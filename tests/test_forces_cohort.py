@@ -13,7 +13,6 @@ from conftest import EXAMPLES, REPO, SUBJECTS, subject_forces
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from liftcli.body import GRAVITY_M_S2, Body
 from liftcli.errors import InputError, ModelError
 from liftcli.forces.cohort import (
     CohortSubject,
@@ -27,7 +26,8 @@ from liftcli.forces.cohort import (
     targets_array,
 )
 from liftcli.forces.table import read_forces_csv
-from liftcli.statics import ComfortForces, check_forces
+from liftcli.mechanics.body import GRAVITY_M_S2, Body
+from liftcli.mechanics.statics import ComfortForces, check_forces
 
 HEADER = "subject,height_mm,weight_kg,posture,chest_n,armpit_n,foot_x_n,foot_y_n,split"
 ROWS = [  # a valid two-subject cohort, lines 2-11 of the text

@@ -15,7 +15,6 @@ from conftest import EXAMPLES, REPO, SUBJECTS
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from liftcli.body import Body
 from liftcli.errors import ModelError
 from liftcli.forces.cohort import bundled_cohort_path, read_cohort_csv
 from liftcli.forces.model import (
@@ -30,7 +29,8 @@ from liftcli.forces.model import (
     save_model,
 )
 from liftcli.forces.table import read_forces_csv
-from liftcli.statics import ComfortForces, check_forces
+from liftcli.mechanics.body import Body
+from liftcli.mechanics.statics import ComfortForces, check_forces
 
 network = pytest.importorskip("liftcli.forces.network")
 

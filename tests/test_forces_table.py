@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from liftcli.errors import ForcesFileError
 from liftcli.forces.table import HEADER, parse_forces_csv, read_forces_csv, render_forces_csv
-from liftcli.statics import ComfortForces
+from liftcli.mechanics.statics import ComfortForces
 
 HEADER_LINE = "posture,chest_n,armpit_n,foot_x_n,foot_y_n"
 ROWS = [

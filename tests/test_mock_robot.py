@@ -11,17 +11,17 @@ from conftest import BUNDLED_PROFILES, subject_forces, subject_profile
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from liftcli.body import Body
-from liftcli.compensation import compensation_at
 from liftcli.errors import InfeasiblePoseError
+from liftcli.mechanics.body import Body
+from liftcli.mechanics.compensation import compensation_at
+from liftcli.mechanics.statics import HolderPose, forces_from_holder_pose, holder_offset_m
+from liftcli.mechanics.trajectory import build_trajectory, hermite_eval
 from liftcli.pipeline import plan
 from liftcli.robot.faults import parse_fault
 from liftcli.robot.interface import Flag, RobotState, Setpoint
 from liftcli.robot.mock import STOP_ACCEL_FRACTION, MockConfig, MockRobot
 from liftcli.robot.person import PersonModel, ScalarHermite
 from liftcli.session.clock import SimulatedClock
-from liftcli.statics import HolderPose, forces_from_holder_pose, holder_offset_m
-from liftcli.trajectory import build_trajectory, hermite_eval
 
 PLAN = plan("demo", profiles_folder=BUNDLED_PROFILES)
 QUIET = MockConfig(

@@ -6,10 +6,10 @@ import math
 
 from conftest import BUNDLED_PROFILES, EXAMPLES, SUBJECTS
 
-from liftcli.body import Body
 from liftcli.forces.table import read_forces_csv
+from liftcli.mechanics.body import Body
+from liftcli.mechanics.statics import holder_pose_from_forces
 from liftcli.profiles import load_profile
-from liftcli.statics import holder_pose_from_forces
 
 
 def test_table5_vertical_column() -> None:

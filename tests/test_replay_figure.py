@@ -10,9 +10,16 @@ from conftest import BUNDLED_PROFILES, SUBJECTS, subject_forces, subject_profile
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from liftcli.body import Body
-from liftcli.compensation import compensation_at
 from liftcli.errors import InfeasiblePoseError
+from liftcli.mechanics.body import Body
+from liftcli.mechanics.compensation import compensation_at
+from liftcli.mechanics.statics import (
+    HolderPose,
+    holder_offset_m,
+    leg_inverse_kinematics,
+    posture_points_m,
+)
+from liftcli.mechanics.trajectory import build_trajectory
 from liftcli.pipeline import plan
 from liftcli.replay.figure import (
     ARROW_M_PER_N,
@@ -54,8 +61,6 @@ from liftcli.replay.figure import (
 from liftcli.replay.meshcat_view import ARROW_RADIUS_M
 from liftcli.robot.person import PersonModel
 from liftcli.robotconfig import RobotConfig, load_robot_config
-from liftcli.statics import HolderPose, holder_offset_m, leg_inverse_kinematics, posture_points_m
-from liftcli.trajectory import build_trajectory
 
 ROBOT = load_robot_config()
 BODY = Body(1.61, 45.3)

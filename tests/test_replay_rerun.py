@@ -16,13 +16,13 @@ from conftest import BUNDLED_PROFILES
 # rerun-sdk is a dev dependency: without it these tests fail rather than skip
 from rerun.chunk import RrdReader
 
-from liftcli.body import Body
 from liftcli.errors import InputError
+from liftcli.mechanics.body import Body
+from liftcli.mechanics.statics import holder_offset_m
 from liftcli.pipeline import plan
 from liftcli.replay.figure import PlanCompensation, build_figure, uncompensate
 from liftcli.replay.rerun_view import TIMELINE, save_rrd
 from liftcli.replay.scene import Plot, Scene, figure_events, trajectory_scene
-from liftcli.statics import holder_offset_m
 
 # the rerun CLI ships with rerun-sdk next to this interpreter; CI does not put the venv on PATH
 RERUN_CLI = Path(sys.executable).with_name("rerun")

@@ -13,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from liftcli.errors import InputError
+from liftcli.mechanics.statics import ComfortForces
 from liftcli.pipeline import plan
 from liftcli.robot.interface import Flag, RobotState, Setpoint
 from liftcli.robot.person import PersonModel
@@ -24,7 +25,6 @@ from liftcli.session.safety import (
     SafetyMonitor,
     default_limits,
 )
-from liftcli.statics import ComfortForces
 
 PLAN = plan("demo", profiles_folder=BUNDLED_PROFILES)
 LIMITS = SafetyLimits(chest_n=400.0, armpit_n=50.0)

@@ -86,8 +86,8 @@ def test_a_ceiling_at_the_ceiling_is_accepted(tmp_path: Path) -> None:
 def test_default_limits_never_exceed_the_ceiling(tmp_path: Path) -> None:
     """A heavy person whose comfort chest force is 450 N would get 675 N from the 1.5 factor;
     the ceiling (600 N) caps it."""
+    from liftcli.mechanics.statics import ComfortForces
     from liftcli.session.safety import default_limits
-    from liftcli.statics import ComfortForces
 
     forces = (ComfortForces(450.0, 20.0, 30.0, 300.0),) * 5
     assert default_limits(forces).chest_n == 600.0

@@ -1,4 +1,4 @@
-"""The four-link statics (liftcli.statics): round trips, balances, the paper's misprints.
+"""The four-link statics (liftcli.mechanics.statics): round trips, balances, the paper's misprints.
 
 ``docs/model.md`` cites these tests by name. The equilibrium test re-derives every link's
 balance with explicit vectors and Table 1's coefficients written out here, so it does not lean
@@ -17,17 +17,17 @@ from conftest import SUBJECTS, subject_forces, subject_profile, thigh_balance_th
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from liftcli import statics
-from liftcli.body import Body
 from liftcli.errors import InfeasibleForcesError, InfeasiblePoseError
-from liftcli.robotconfig import RobotConfig, load_robot_config
-from liftcli.statics import (
+from liftcli.mechanics import statics
+from liftcli.mechanics.body import Body
+from liftcli.mechanics.statics import (
     ComfortForces,
     HolderPose,
     forces_from_holder_pose,
     holder_pose_from_forces,
 )
-from liftcli.trajectory import build_trajectory
+from liftcli.mechanics.trajectory import build_trajectory
+from liftcli.robotconfig import RobotConfig, load_robot_config
 
 G_M_S2 = 9.81
 ROBOT = load_robot_config()
@@ -465,7 +465,7 @@ def test_table5_compensated_y_is_highest_at_c2(subject: int) -> None:
 # this test states how far the model's answer depends on it (docs/model.md, section 2).
 @pytest.mark.parametrize("subject", [1, 2])
 def test_thigh_com_anatomical_reading_sensitivity(subject: int) -> None:
-    from liftcli.body import ANATOMICAL_THIGH_COM_FROM_HIP_RATIO
+    from liftcli.mechanics.body import ANATOMICAL_THIGH_COM_FROM_HIP_RATIO
 
     height_mm, weight_kg = SUBJECTS[subject]
     anatomical = Body(

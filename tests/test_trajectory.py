@@ -1,4 +1,4 @@
-"""Keyframes, Hermite interpolation and robot limits (liftcli.trajectory).
+"""Keyframes, Hermite interpolation and robot limits (liftcli.mechanics.trajectory).
 
 trajectory.py evaluates the Hermite basis with numpy (scipy.interpolate is too slow to import
 for ``trajectory generate``); scipy is the reference here.
@@ -19,8 +19,7 @@ from hypothesis.extra import numpy as hnp
 from scipy.interpolate import CubicHermiteSpline, PchipInterpolator
 
 from liftcli.errors import LimitViolationError
-from liftcli.robotconfig import AXES, load_robot_config
-from liftcli.trajectory import (
+from liftcli.mechanics.trajectory import (
     Trajectory,
     build_trajectory,
     generate,
@@ -29,6 +28,7 @@ from liftcli.trajectory import (
     limit_violations,
     pchip_knot_velocities,
 )
+from liftcli.robotconfig import AXES, load_robot_config
 
 ROBOT = load_robot_config()
 PROPERTY = settings(max_examples=200, deadline=None)

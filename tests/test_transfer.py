@@ -21,6 +21,7 @@ from typer.testing import CliRunner
 import liftcli.robot.factory as factory
 from liftcli.cli.app import app
 from liftcli.errors import ConfigError, InputError, PreflightError, RecordingError
+from liftcli.mechanics.trajectory import reversed_transfer
 from liftcli.pipeline import plan
 from liftcli.recording.metadata import check_metadata, direction_label
 from liftcli.recording.writer import METADATA_END, METADATA_START
@@ -31,7 +32,6 @@ from liftcli.robotconfig import load_robot_config
 from liftcli.session.approach import plan_approach
 from liftcli.session.runner import GoQuestion, SessionRequest, run_session
 from liftcli.session.safety import SafetyLimits, SafetyMonitor
-from liftcli.trajectory import reversed_transfer
 
 PLAN = plan("demo", profiles_folder=BUNDLED_PROFILES)
 START = tuple(float(v) for v in PLAN.trajectory.evaluate(0.0)[0])

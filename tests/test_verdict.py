@@ -18,10 +18,10 @@ from liftcli.cli.flags import flag
 from liftcli.errors import Remedy
 from liftcli.forces.envelope import compute_envelope
 from liftcli.forces.model import load_model, predict
+from liftcli.mechanics.trajectory import build_trajectory
 from liftcli.numbers import distinct
 from liftcli.profiles import make_profile, save_profile
 from liftcli.robotconfig import load_robot_config
-from liftcli.trajectory import build_trajectory
 from liftcli.verdict import FORECAST_FORCE_FRACTION, ProblemKind, judge
 
 ROBOT = load_robot_config()

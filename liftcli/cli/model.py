@@ -261,7 +261,7 @@ def predict(
 
 
 def prediction_document(p: Prediction) -> dict[str, Any]:
-    from liftcli.statics import FORCE_FIELDS
+    from liftcli.mechanics.statics import FORCE_FIELDS
 
     forces = []
     for k, (f, sd) in enumerate(zip(p.forces, p.spread, strict=True)):

@@ -80,7 +80,7 @@ def show(
 ) -> None:
     """One profile, with the body model derived from it."""
     from liftcli import profiles
-    from liftcli.body import Body
+    from liftcli.mechanics.body import Body
 
     profile = profiles.load_profile(profile_id, profiles.profiles_dir(profiles_dir))
     body = Body(profile.height_m, profile.weight_kg)

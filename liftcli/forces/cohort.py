@@ -12,9 +12,10 @@ Format (CSV, UTF-8), one row per subject and posture::
   (:data:`liftcli.profiles.HEIGHT_RANGE_MM`, :data:`liftcli.profiles.WEIGHT_RANGE_KG`), the
   same on every row of the subject;
 * ``posture``: 0-4 (C0..C4); every subject has all five, each once;
-* the four forces in newtons, in the directions of :class:`liftcli.statics.ComfortForces`,
+* the four forces in newtons, in the directions of :class:`liftcli.mechanics.statics.ComfortForces`,
   non-negative, at most :data:`MAX_FORCE_N`, and feasible for the statics
-  (:func:`liftcli.statics.check_forces`: a row the inverse cannot turn into a posture would
+  (:func:`liftcli.mechanics.statics.check_forces`: a row the inverse cannot turn into a posture
+  would
   teach the network forces no trajectory can use);
 * ``split`` (optional column): ``train``, ``validation`` or ``test``, the same on every row of
   the subject. Without the column, :func:`assign_splits` draws one, seeded.
@@ -33,11 +34,11 @@ from pathlib import Path
 
 import numpy as np
 
-from liftcli.body import Body
 from liftcli.errors import InfeasibleForcesError, ModelError
 from liftcli.forces import csvrows
+from liftcli.mechanics.body import Body
+from liftcli.mechanics.statics import FORCE_FIELDS, ComfortForces, check_forces
 from liftcli.profiles import HEIGHT_RANGE_MM, ID_PATTERN, WEIGHT_RANGE_KG
-from liftcli.statics import FORCE_FIELDS, ComfortForces, check_forces
 
 N_POSTURES = 5
 N_OUTPUTS = N_POSTURES * len(FORCE_FIELDS)  # 20: posture-major, FORCE_FIELDS within a posture

@@ -2,10 +2,12 @@
 
 For every (height, weight) cell: the model's forces at the five postures, the inverse statics,
 the compensation and the PCHIP knot velocities, all as numpy arrays over people (the same kernels
-as the single-person path: :func:`liftcli.statics.inverse_arrays`,
-:func:`liftcli.trajectory.pchip_knot_velocities`). Then, per axis, the range over the lift and
+as the single-person path: :func:`liftcli.mechanics.statics.inverse_arrays`,
+:func:`liftcli.mechanics.trajectory.pchip_knot_velocities`). Then, per axis, the range over the
+lift and
 the peak speed and acceleration, in closed form on each cubic segment, with the same rules as
-:func:`liftcli.trajectory.limit_violations`: position is monotone on a PCHIP segment (extremes at
+:func:`liftcli.mechanics.trajectory.limit_violations`: position is monotone on a PCHIP segment
+(extremes at
 the knots), velocity is quadratic (extremes at the ends or where acceleration crosses zero),
 acceleration is linear (extremes at the ends).
 
@@ -27,16 +29,21 @@ from pathlib import Path
 
 import numpy as np
 
-from liftcli.body import Body
-from liftcli.compensation import PAPER_DURATION_S, compensation_at
 from liftcli.errors import InputError, Remedy
 from liftcli.forces.model import ForceModel, load_model
+from liftcli.mechanics.body import Body
+from liftcli.mechanics.compensation import PAPER_DURATION_S, compensation_at
+from liftcli.mechanics.plausibility import joint_range_flags
+from liftcli.mechanics.statics import MAX_FORCE_PER_WEIGHT, inverse_arrays, leg_terms
+from liftcli.mechanics.trajectory import (
+    check_timing,
+    knot_times_s,
+    pchip_knot_velocities,
+    segment_peaks,
+)
 from liftcli.numbers import distinct
-from liftcli.plausibility import joint_range_flags
 from liftcli.profiles import HEIGHT_RANGE_MM, WEIGHT_RANGE_KG
 from liftcli.robotconfig import AXES, RobotConfig, load_robot_config
-from liftcli.statics import MAX_FORCE_PER_WEIGHT, inverse_arrays, leg_terms
-from liftcli.trajectory import check_timing, knot_times_s, pchip_knot_velocities, segment_peaks
 from liftcli.verdict import (
     FORECAST_FORCE_FRACTION,
     KNEE_MARGIN_RAD,
@@ -243,7 +250,7 @@ def compute_envelope(
 
 def _usable(body: Body, forces: np.ndarray) -> np.ndarray:
     """(P, 5): the postures whose forces the statics can use, the conditions of
-    :func:`liftcli.statics.check_forces` on arrays (one person a row)."""
+    :func:`liftcli.mechanics.statics.check_forces` on arrays (one person a row)."""
     fc, fa, fx, fy = (forces[..., j] for j in range(4))
     n1, n2 = leg_terms(body, fy)
     degenerate = (

@@ -35,10 +35,10 @@ from typing import Any
 
 import numpy as np
 
-from liftcli.body import Body
 from liftcli.errors import InfeasibleForcesError, ModelError, Remedy
 from liftcli.forces.cohort import N_OUTPUTS, N_POSTURES, Cohort, CohortSubject
-from liftcli.statics import FORCE_FIELDS, ComfortForces, check_forces
+from liftcli.mechanics.body import Body
+from liftcli.mechanics.statics import FORCE_FIELDS, ComfortForces, check_forces
 
 FORMAT = "liftcli-force-model"
 FORMAT_VERSION = 1

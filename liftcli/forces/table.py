@@ -1,7 +1,8 @@
 """The comfort-forces file: CSV with the header ``posture,chest_n,armpit_n,foot_x_n,foot_y_n``.
 
 Five rows, postures 0-4 (C0..C4), each once, in any order. Values are newtons, none negative,
-with the directions of :class:`liftcli.statics.ComfortForces`. Every problem is refused with
+with the directions of :class:`liftcli.mechanics.statics.ComfortForces`. Every problem is refused
+with
 the row named.
 """
 
@@ -11,7 +12,7 @@ from pathlib import Path
 
 from liftcli.errors import ForcesFileError
 from liftcli.forces import csvrows
-from liftcli.statics import FORCE_FIELDS, ComfortForces
+from liftcli.mechanics.statics import FORCE_FIELDS, ComfortForces
 
 N_POSTURES = 5
 HEADER = ("posture", *FORCE_FIELDS)

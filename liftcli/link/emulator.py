@@ -55,8 +55,8 @@ from liftcli.robot.interface import Setpoint as RobotSetpoint
 from liftcli.robotconfig import RobotConfig
 
 if TYPE_CHECKING:
+    from liftcli.mechanics.trajectory import Trajectory
     from liftcli.pipeline import Plan
-    from liftcli.trajectory import Trajectory
 
 LINK_FAULT_KINDS = ("drop", "corrupt", "delay", "disconnect", "silence", "slow-tare")
 EMULATOR_FAULT_KINDS = LINK_FAULT_KINDS + robot_faults.ROBOT_FAULT_KINDS
@@ -893,9 +893,9 @@ class EmulatorServer:
 def plan_from_message(msg: p.PlanMsg, robot: RobotConfig) -> Trajectory:
     """The lift a PLAN describes, planned on this robot's own configuration (as the host
     planned it on the geometry the handshake confirmed). A LiftError if it cannot be planned."""
+    from liftcli.mechanics.statics import ComfortForces
+    from liftcli.mechanics.trajectory import build_trajectory, reversed_transfer
     from liftcli.profiles import Profile
-    from liftcli.statics import ComfortForces
-    from liftcli.trajectory import build_trajectory, reversed_transfer
 
     if msg.direction not in (p.Direction.LIFT, p.Direction.LOWER):
         raise InputError(f"PLAN: direction {msg.direction} is not 0 (lift) or 1 (lower)")

@@ -152,7 +152,8 @@ def _object_or_null(text: str) -> dict[str, Any] | None:
     return value
 
 
-# A transfer's direction (``liftcli.trajectory.DIRECTIONS``, spelled out here so that reading a
+# A transfer's direction (``liftcli.mechanics.trajectory.DIRECTIONS``, spelled out here so that
+# reading a
 # recording does not import the planner). A recording without the field is a lift: every
 # liftcli before the lowering recorded lifts only.
 DIRECTIONS = ("lift", "lower")

@@ -7,7 +7,7 @@ What is drawn (``docs/replay.md`` has the reasons):
   or measured at lift time t is mapped back through Eq. 12, x_c = x / lambda(t),
   y_c = y / mu(t), alpha_c = alpha - delta(t) (:func:`uncompensate`), and the legs are posed by
   the model's inverse kinematics (:func:`leg_inverse_kinematics_arrays`, the vectorised form of
-  :func:`liftcli.statics.leg_inverse_kinematics`). The compensated pose is what the robot
+  :func:`liftcli.mechanics.statics.leg_inverse_kinematics`). The compensated pose is what the robot
   drives; the model's person exists only at the uncompensated one (for the paper's
   subjects every commanded pose is far beyond the legs' reach);
 * lambda, mu and delta between the knots as the mock robot's person takes them
@@ -43,17 +43,17 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from liftcli.body import Body
-from liftcli.compensation import (
+from liftcli.mechanics.body import Body
+from liftcli.mechanics.compensation import (
     DELTA_DEG,
     PAPER_DURATION_S,
     TABLE2_MU,
     TABLE2_TIMES_S,
     lambda_at,
 )
+from liftcli.mechanics.statics import holder_offset_m
+from liftcli.mechanics.trajectory import Trajectory, hermite_eval, pchip_knot_velocities
 from liftcli.robotconfig import RobotConfig
-from liftcli.statics import holder_offset_m
-from liftcli.trajectory import Trajectory, hermite_eval, pchip_knot_velocities
 
 FloatArray = npt.NDArray[np.float64]
 Rgb = tuple[int, int, int]
@@ -132,7 +132,8 @@ NEAR_LIMIT_FRACTION = 0.8  # amber from 80 % of the limit
 
 
 class TableCompensation:
-    """Eq. 12's factors from the tables alone: :func:`liftcli.compensation.compensation_at`
+    """Eq. 12's factors from the tables alone:
+    :func:`liftcli.mechanics.compensation.compensation_at`
     (lambda from Table 3's line, mu interpolated in Table 2, delta = 21.4 deg), vectorised.
 
     The fallback for a lift whose keyframes are unknown. Between the knots it does not match
@@ -227,7 +228,7 @@ def leg_inverse_kinematics_arrays(
 ) -> LegSolution:
     """Both knee solutions for each pose, keeping the one nearest ``prefer_calf_rad``.
 
-    The same geometry as :func:`liftcli.statics.leg_inverse_kinematics` (tests check they
+    The same geometry as :func:`liftcli.mechanics.statics.leg_inverse_kinematics` (tests check they
     agree), over arrays and without raising: an unreachable hip gives a straight leg aimed at
     it and ``reachable`` False. Without a preference the flexed knee (toward the robot) is kept.
     """

@@ -30,7 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from liftcli.errors import InputError, Remedy
-from liftcli.trajectory import knot_times_s
+from liftcli.mechanics.trajectory import knot_times_s
 
 if TYPE_CHECKING:
     from liftcli.replay.session import SessionRecording

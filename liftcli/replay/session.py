@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from liftcli.body import Body
 from liftcli.errors import InputError, RecordingError
+from liftcli.mechanics.body import Body
 from liftcli.recording import schemas
 from liftcli.recording.metadata import check_metadata, direction_label, direction_of
 from liftcli.recording.reader import Recording, events, open_recording

@@ -1,7 +1,8 @@
 """The care-receiver the mock robot lifts: the four-link model, played forward along a lift.
 
 The mock must produce forces for the holder pose it actually reaches, not echo its command, so
-it solves the forward statics (``liftcli.statics.forces_from_holder_pose``) of the same human
+it solves the forward statics (``liftcli.mechanics.statics.forces_from_holder_pose``) of the same
+human
 model the trajectory came from. Two things sit between the robot's pose and that model:
 
 * **Compensation.** The trajectory's keyframes are compensated poses (Eq. 12:
@@ -46,16 +47,16 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from liftcli.body import Body
 from liftcli.errors import InfeasiblePoseError
-from liftcli.robotconfig import RobotConfig
-from liftcli.statics import (
+from liftcli.mechanics.body import Body
+from liftcli.mechanics.statics import (
     ComfortForces,
     HolderPose,
     forces_from_holder_pose,
     leg_inverse_kinematics,
 )
-from liftcli.trajectory import Trajectory, pchip_knot_velocities
+from liftcli.mechanics.trajectory import Trajectory, pchip_knot_velocities
+from liftcli.robotconfig import RobotConfig
 
 _MIN_RAW_M = 1e-3  # below this a raw coordinate cannot carry a ratio; fall back to Table 2/3
 CONTACT_STIFFNESS_N_M = 1500.0  # a seated chest and the holder's foam, pushed together
@@ -66,7 +67,8 @@ CONTACT_WINDOW_RAD = math.radians(15.0)  # ... and in alpha
 class ScalarHermite:
     """A piecewise cubic Hermite evaluated one time at a time, in plain Python.
 
-    ``liftcli.trajectory.hermite_eval`` broadcasts over arrays; on a scalar its numpy overhead
+    ``liftcli.mechanics.trajectory.hermite_eval`` broadcasts over arrays; on a scalar its numpy
+    overhead
     is about 150 us, which a 100 Hz loop that evaluates several curves per cycle cannot afford.
     Same knots, values and velocities, same clamping to the knot range; the tests hold the two
     to 1e-12.

@@ -38,9 +38,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
 from liftcli import __version__
-from liftcli.compensation import PAPER_DURATION_S
 from liftcli.errors import InputError, LiftError, PreflightError, RecordingError
 from liftcli.link.client import SetpointRefused
+from liftcli.mechanics.compensation import PAPER_DURATION_S
+from liftcli.mechanics.trajectory import DEFAULT_RATE_HZ
 from liftcli.robot.faults import Fault, parse_faults
 from liftcli.robot.interface import Flag, Robot, RobotInfo, RobotState, Setpoint
 from liftcli.robotconfig import home_and_approach_dict
@@ -53,7 +54,6 @@ from liftcli.session.clock import (
 )
 from liftcli.session.controller import CONTROL_MODES, Controller
 from liftcli.session.safety import NEGATIVE_TOLERANCE_N, SafetyLimits, SafetyMonitor, Trip
-from liftcli.trajectory import DEFAULT_RATE_HZ
 
 if TYPE_CHECKING:
     from liftcli.pipeline import Plan
@@ -424,7 +424,7 @@ def _preflight(
 ) -> tuple[RobotInfo, RobotState]:
     """Before any motion: handshake, limits, a fault latched by an earlier lift, tare.
     Raises PreflightError. Returns the handshake and the state the approach starts from."""
-    from liftcli.trajectory import limit_violations
+    from liftcli.mechanics.trajectory import limit_violations
 
     info = robot.connect()
     missing = info.missing_sensors()

@@ -32,10 +32,10 @@ import math
 from dataclasses import dataclass, replace
 
 from liftcli.errors import InputError
+from liftcli.mechanics.statics import ComfortForces
 from liftcli.numbers import distinct
 from liftcli.robot.interface import Flag, RobotState, Setpoint
 from liftcli.robotconfig import ForceCeilings
-from liftcli.statics import ComfortForces
 
 CHEST_LIMIT_FACTOR = 1.5
 ARMPIT_LIMIT_FACTOR = 1.5

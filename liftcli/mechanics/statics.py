@@ -39,8 +39,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from liftcli.body import Body
 from liftcli.errors import InfeasibleForcesError, InfeasiblePoseError
+from liftcli.mechanics.body import Body
 from liftcli.robotconfig import RobotConfig, load_robot_config
 
 

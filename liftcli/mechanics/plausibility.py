@@ -25,10 +25,15 @@ from typing import Any
 
 import numpy as np
 
-from liftcli.body import Body
 from liftcli.errors import InfeasibleForcesError
+from liftcli.mechanics.body import Body
+from liftcli.mechanics.statics import (
+    FORCE_FIELDS,
+    ComfortForces,
+    HolderPose,
+    holder_pose_from_forces,
+)
 from liftcli.robotconfig import RobotConfig
-from liftcli.statics import FORCE_FIELDS, ComfortForces, HolderPose, holder_pose_from_forces
 
 RELATIVE_STEP = 0.01
 POSITION_TOLERANCE_M = 0.020

@@ -23,15 +23,25 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from liftcli.body import Body
-from liftcli.compensation import PAPER_DURATION_S, PAPER_KNOT_TIMES_S, Compensation, compensation_at
 from liftcli.defaults import DEFAULT_RATE_HZ
 from liftcli.errors import InfeasibleForcesError, InputError, LimitViolationError
+from liftcli.mechanics.body import Body
+from liftcli.mechanics.compensation import (
+    PAPER_DURATION_S,
+    PAPER_KNOT_TIMES_S,
+    Compensation,
+    compensation_at,
+)
+from liftcli.mechanics.plausibility import (
+    Finding,
+    Sensitivity,
+    findings_for_keyframe,
+    sensitivities,
+)
+from liftcli.mechanics.statics import ComfortForces, HolderPose, holder_pose_from_forces
 from liftcli.numbers import distinct
-from liftcli.plausibility import Finding, Sensitivity, findings_for_keyframe, sensitivities
 from liftcli.profiles import Profile
 from liftcli.robotconfig import AXES, RobotConfig
-from liftcli.statics import ComfortForces, HolderPose, holder_pose_from_forces
 
 # A transfer's direction: "lift" from the seat onto the saddle (C0 -> C4), "lower" the reverse
 # process, from the saddle back down to the seat or bed (C4 -> C0).
@@ -343,7 +353,8 @@ def segment_peaks(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Peak |velocity| and |acceleration| over a cubic Hermite, knots on axis -2: (..., axes).
 
-    The rules of :func:`liftcli.trajectory.limit_violations`, vectorised: acceleration is linear
+    The rules of :func:`liftcli.mechanics.trajectory.limit_violations`, vectorised: acceleration is
+    linear
     on a segment, so its extremes are at the ends; velocity is quadratic, so its extremes are at
     the ends or where the acceleration crosses zero.
     """
