@@ -1,6 +1,7 @@
 """Size of a session recording before and after its compaction on a clean finish (issue 11).
 
-Prints figures; it asserts nothing. For a 15 s lift and a 10-minute lift against the mock robot
+Prints figures; it asserts nothing. For a 15 s lift, the default 26 s lift and a 10-minute lift
+against the mock robot
 (``--speed max``, 100 Hz): the crash-safe file the recorder writes while the session runs
 (flushed every 50 ms), then the same file compacted without the Foxglove 3-D topics and with
 them (what a clean finish leaves), with the compaction's time (wall and CPU), the number of
@@ -111,6 +112,7 @@ def main() -> None:
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         measure("short", 15.0, Path(tmp), not args.no_rerun)
+        measure("default", 26.0, Path(tmp), not args.no_rerun)  # the paper's (and README's) lift
         measure("long", args.long_s, Path(tmp), not args.no_rerun)
 
 
