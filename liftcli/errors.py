@@ -30,14 +30,24 @@ EXIT_PROTECTIVE_STOP = 3
 
 # A core parameter name -> how the core says it in plain words (the CLI has its own table).
 OPTION_WORDS: dict[str, str] = {
+    "allow_extrapolation": "the extrapolation override",
+    "allow_implausible": "the implausible-plan override",
+    "allow_remote": "the remote-listening override",
     "armpit_limit_n": "armpit limit",
+    "assume_go": "the go given in advance",
     "chest_limit_n": "chest limit",
     "duration_s": "the duration",
+    "faults": "fault",
     "force": "the force option",
     "forces_path": "a comfort-forces file",
+    "link": "the robot's link",
+    "listen": "the listening address",
     "out": "the output file",
+    "rate_hz": "rate",
     "robot_config": "the robot configuration",
+    "robot_kind": "robot",
     "save": "the output file",
+    "speed": "speed",
     "steps": "steps",
     "viewer": "the viewer",
 }

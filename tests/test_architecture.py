@@ -19,9 +19,6 @@ from liftcli.errors import OPTION_WORDS, InputError, LiftError, Remedy, render_p
 PACKAGE = Path(__file__).resolve().parents[1] / "liftcli"
 FLAG = re.compile(r"--[a-z]")
 
-# To do (issue 13, a later pass): these packages still spell CLI flags in their messages.
-TODO_PACKAGES = ("session", "link", "robot")
-
 # Literals that spell a flag and are not a message of liftcli's: (module, the literal's start).
 ALLOWED = {
     # the rerun viewer's own command line (liftcli starts the executable itself)
@@ -72,8 +69,6 @@ def test_the_core_spells_no_cli_flag() -> None:
     found = []
     for path in core_modules():
         rel = path.relative_to(PACKAGE).as_posix()
-        if rel.split("/")[0] in TODO_PACKAGES:
-            continue
         found += [
             f"liftcli/{rel}:{line}: {text[:80]!r}"
             for line, text in flag_literals(path)
@@ -182,11 +177,6 @@ def _imports(path: Path) -> set[str]:
     return names
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="to do (issue 13, later pass): robot/factory.py imports liftcli.pipeline.Plan "
-    "under TYPE_CHECKING",
-)
 def test_the_robot_layer_does_not_import_the_planner() -> None:
     offenders = [
         p.name

@@ -486,7 +486,7 @@ def test_port_addresses(url: str, expected: tuple[str, int | None]) -> None:
 @pytest.mark.parametrize(
     ("url", "message"),
     [
-        ("", "--port is empty"),
+        ("", "link is empty"),
         ("tcp://127.0.0.1:5757", "write socket://HOST:PORT"),
         ("/dev/ttyUSB0@fast", "baud rate 'fast' is not a positive integer"),
     ],

@@ -20,6 +20,7 @@ from typer.testing import CliRunner
 
 import liftcli.robot.factory as factory
 from liftcli.cli.app import app
+from liftcli.cli.flags import flag
 from liftcli.errors import ConfigError, InputError, PreflightError, RecordingError
 from liftcli.mechanics.trajectory import reversed_transfer
 from liftcli.pipeline import plan
@@ -97,8 +98,8 @@ def fake_link(monkeypatch: pytest.MonkeyPatch, latched: str = "") -> list[str]:
 
     def build(req: factory.RobotRequest) -> MockRobot:
         robot = _LinkLike(
-            req.plan.robot,
-            PersonModel(req.plan.trajectory, req.plan.robot),
+            req.robot,
+            PersonModel(req.trajectory, req.robot),
             req.clock_s,
             config=MockConfig(seed=req.seed),
         )
@@ -112,8 +113,8 @@ def fake_link(monkeypatch: pytest.MonkeyPatch, latched: str = "") -> list[str]:
 
 def far_mock(monkeypatch: pytest.MonkeyPatch, start: tuple[float, float, float]) -> None:
     def build(req: factory.RobotRequest) -> MockRobot:
-        person = PersonModel(req.plan.trajectory, req.plan.robot)
-        return MockRobot(req.plan.robot, person, req.clock_s, start=start, faults=req.faults)
+        person = PersonModel(req.trajectory, req.robot)
+        return MockRobot(req.robot, person, req.clock_s, start=start, faults=req.faults)
 
     monkeypatch.setitem(factory.BUILDERS, "mock", build)
 
@@ -285,7 +286,7 @@ def test_a_refused_go_ends_the_session_without_a_lift(
     assert "nothing was lifted" in result.stop_message
     [q] = asked
     assert q.kind == "lift" and q.profile_id == "demo" and q.height_mm == 1740
-    assert q.contact_chest_n is not None and q.verdict == "a session would run this lift"
+    assert q.contact_chest_n is not None and q.verdict.summary() == "a session would run this lift"
     assert calls == ["tare", "enable"]  # tared at home; never enabled again after the approach
     meta, events, setpoints = read_back(out)
     assert not [sp for sp in setpoints if sp.t_s >= 0]
@@ -314,7 +315,7 @@ def test_yes_gives_the_go_in_advance(tmp_path: Path, monkeypatch: pytest.MonkeyP
     fake_link(monkeypatch)
     req = request(tmp_path / "y.mcap", robot_kind="link", link="socket://127.0.0.1:9",
                   assume_go=True)  # fmt: skip
-    result = run_session(req, confirm=lambda q: pytest.fail("asked despite --yes"))
+    result = run_session(req, confirm=lambda q: pytest.fail("asked despite --yes"), spell=flag)
     assert result.outcome == "completed" and result.go == "given in advance (--yes)"
 
 

@@ -13,14 +13,24 @@ if TYPE_CHECKING:
     from liftcli.errors import LiftError
 
 FLAGS: dict[str, str] = {
+    "allow_extrapolation": "--allow-extrapolation",
+    "allow_implausible": "--allow-implausible",
+    "allow_remote": "--allow-remote",
     "armpit_limit_n": "--armpit-limit",
+    "assume_go": "--yes",
     "chest_limit_n": "--chest-limit",
     "duration_s": "--duration",
+    "faults": "--fault",
     "force": "--force",
     "forces_path": "--forces",
+    "link": "--port",
+    "listen": "--listen",
     "out": "--out",
+    "rate_hz": "--rate",
     "robot_config": "--robot-config",
+    "robot_kind": "--robot",
     "save": "--save",  # --out's alias, as the meshcat viewer's messages name it
+    "speed": "--speed",
     "steps": "--steps",
     "viewer": "--viewer",
 }

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
+from liftcli.cli import flags
 from liftcli.cli.common import (
     DurationOption,
     ForcesOption,
@@ -245,7 +246,7 @@ def _run_displayed(request: SessionRequest, *, quiet: bool, json_out: bool) -> S
     except OSError:
         silence_stdout()
     try:
-        return run_session(request, display, confirm=_Confirm(display))
+        return run_session(request, display, confirm=_Confirm(display), spell=flags.flag)
     finally:
         try:
             display.__exit__(None, None, None)
@@ -300,7 +301,7 @@ def go_lines(q: GoQuestion) -> list[str]:
     return [
         f"{what} of {q.profile_id} ({q.height_mm:g} mm, {q.weight_kg:g} kg), "
         f"{q.duration_s:g} s{contact}",
-        f"plan: {q.verdict}",
+        f"plan: {q.verdict.summary(flags.flag)}",
         f"limits: chest {lim.chest_n:.0f} N (floor {lim.chest_floor_n:.0f} N), armpit "
         f"{lim.armpit_n:.0f} N, tracking {lim.tracking_m * 1000:.0f} mm / "
         f"{math.degrees(lim.tracking_rad):.1f} deg",

@@ -26,7 +26,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from liftcli.errors import InputError, LinkError
+from liftcli.errors import InputError, LinkError, Remedy
 from liftcli.link import protocol as p
 from liftcli.link.client import MIN_RATE_HZ, LinkRobot, RobotProblem, fault_name, robot_problems
 from liftcli.link.stats import LinkStats
@@ -144,9 +144,15 @@ def _sensor_problems(states: list[RobotState]) -> list[RobotProblem]:
 def check_robot(url: str, *, rate_hz: float = 100.0, duration_s: float = 1.0) -> CheckReport:
     low, high = CHECK_DURATION_RANGE_S
     if not low <= duration_s <= high:
-        raise InputError(f"--duration {duration_s:g} s is outside {low:g}-{high:g} s")
+        raise InputError(
+            Remedy("duration_s", duration_s, "{option} {value:g} s"),
+            f" is outside {low:g}-{high:g} s",
+        )
     if not MIN_RATE_HZ <= rate_hz <= 1000.0:
-        raise InputError(f"--rate {rate_hz:g} Hz is outside {MIN_RATE_HZ:g}-1000 Hz")
+        raise InputError(
+            Remedy("rate_hz", rate_hz, "{option} {value:g} Hz"),
+            f" is outside {MIN_RATE_HZ:g}-1000 Hz",
+        )
     # The check reports an unfit robot's problems rather than refusing it at the handshake.
     robot = LinkRobot(url, rate_hz=rate_hz, refuse_unfit=False)
     try:

@@ -49,13 +49,15 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 from liftcli.errors import (
     InputError,
     LiftError,
     LinkError,
+    MessagePart,
     MissingDependencyError,
+    Remedy,
     RobotStateError,
 )
 from liftcli.link import protocol as p
@@ -64,7 +66,32 @@ from liftcli.robot.interface import SENSORS, Flag, Robot, RobotInfo, RobotState,
 from liftcli.robotconfig import AxisLimits, RobotConfig
 
 if TYPE_CHECKING:
-    from liftcli.pipeline import Plan
+    from liftcli.mechanics.statics import ComfortForces
+    from liftcli.mechanics.trajectory import Trajectory
+    from liftcli.profiles import Profile
+
+
+class LinkForces(Protocol):
+    @property
+    def forces(self) -> tuple[ComfortForces, ...]: ...
+
+
+class LinkPlan(Protocol):
+    """What the link sends the robot (PLAN) and checks its geometry against: a session's
+    plan (``liftcli.pipeline.Plan``), named here by what the link reads of it."""
+
+    @property
+    def profile(self) -> Profile: ...
+
+    @property
+    def robot(self) -> RobotConfig: ...
+
+    @property
+    def trajectory(self) -> Trajectory: ...
+
+    @property
+    def source(self) -> LinkForces: ...
+
 
 DEFAULT_BAUD = 921_600
 CONNECT_TIMEOUT_S = 2.0
@@ -100,15 +127,20 @@ def parse_port(url: str) -> tuple[str, int | None]:
     """``socket://HOST:PORT`` or a device, optionally ``DEVICE@BAUD`` -> (url, baud or None)."""
     url = url.strip()
     if not url:
-        raise InputError("--port is empty: give a serial device or socket://HOST:PORT")
+        raise InputError(Remedy("link"), " is empty: give a serial device or socket://HOST:PORT")
     if url.startswith(("tcp://", "tcp:")):
-        raise InputError(f"--port {url}: for TCP write socket://HOST:PORT")
+        raise InputError(
+            Remedy("link", url, "{option} {value}"), ": for TCP write socket://HOST:PORT"
+        )
     if "://" in url:
         return url, None
     device, sep, baud = url.rpartition("@")
     if sep and device:
         if not baud.isdigit() or int(baud) <= 0:
-            raise InputError(f"--port {url}: baud rate {baud!r} is not a positive integer")
+            raise InputError(
+                Remedy("link", url, "{option} {value}"),
+                f": baud rate {baud!r} is not a positive integer",
+            )
         return device, int(baud)
     return url, DEFAULT_BAUD
 
@@ -341,8 +373,9 @@ _REFUSED_SETPOINT: dict[int, str] = {
 }
 
 
-def geometry_mismatch(ack: p.HelloAck, robot: RobotConfig) -> str | None:
-    """One line when the robot's ankle or saddle differ from the host's configuration."""
+def geometry_mismatch(ack: p.HelloAck, robot: RobotConfig) -> tuple[MessagePart, ...] | None:
+    """One line (its parts) when the robot's ankle or saddle differ from the host's
+    configuration."""
     pairs = (
         ("ankle x", ack.ankle_x_m, robot.ankle_x_m),
         ("ankle y", ack.ankle_y_m, robot.ankle_y_m),
@@ -354,8 +387,9 @@ def geometry_mismatch(ack: p.HelloAck, robot: RobotConfig) -> str | None:
     host_side = ", ".join(f"{n} {h * 1000:.0f} mm" for n, _, h in pairs)
     return (
         f"the robot reports {robot_side}; liftcli's robot configuration ({robot.name}) has "
-        f"{host_side}: the lift would be planned on another geometry (give --robot-config "
-        "the machine's figures)"
+        f"{host_side}: the lift would be planned on another geometry (give ",
+        Remedy("robot_config"),
+        " the machine's figures)",
     )
 
 
@@ -370,7 +404,7 @@ class LinkRobot(Robot):
         rate_hz: float = 100.0,
         connect_timeout_s: float = CONNECT_TIMEOUT_S,
         refuse_unfit: bool = True,
-        plan: Plan | None = None,
+        plan: LinkPlan | None = None,
     ) -> None:
         """``refuse_unfit``: connect() refuses a robot :func:`robot_problems` finds unfit
         (``robot check`` turns it off to report the problems instead). ``plan``: the session's
@@ -379,9 +413,10 @@ class LinkRobot(Robot):
         parse_port(url)  # refuse a malformed address before anything else
         if rate_hz < MIN_RATE_HZ:
             raise InputError(
-                f"--rate {rate_hz:g} Hz is too slow for the link: the robot's watchdog stops it "
+                Remedy("rate_hz", rate_hz, "{option} {value:g} Hz"),
+                " is too slow for the link: the robot's watchdog stops it "
                 f"after {p.WATCHDOG_S * 1000:.0f} ms without a frame; use {MIN_RATE_HZ:g} Hz "
-                "or more"
+                "or more",
             )
         self.url = url
         self.rate_hz = rate_hz
@@ -452,7 +487,7 @@ class LinkRobot(Robot):
             if self.plan is not None:
                 mismatch = geometry_mismatch(ack, self.plan.robot)
                 if mismatch is not None:
-                    raise LinkError(f"{self.url}: {mismatch}")
+                    raise LinkError(f"{self.url}: ", *mismatch)
             first = self._request(self._heartbeat(), "HEARTBEAT")  # the first state
             self._latched_at_connect = first.fault
             if self.plan is not None and not first.fault:
@@ -478,7 +513,7 @@ class LinkRobot(Robot):
         )
         return self._info
 
-    def _send_plan(self, plan: Plan) -> None:
+    def _send_plan(self, plan: LinkPlan) -> None:
         from liftcli.link.emulator import plan_message
 
         msg = plan_message(plan, self._next_request())

@@ -47,7 +47,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 from urllib.parse import urlsplit
 
-from liftcli.errors import InputError, LiftError, LinkError, RobotStateError
+from liftcli.errors import InputError, LiftError, LinkError, Remedy, RobotStateError
 from liftcli.link import protocol as p
 from liftcli.robot import faults as robot_faults
 from liftcli.robot.interface import Flag, Robot
@@ -55,6 +55,7 @@ from liftcli.robot.interface import Setpoint as RobotSetpoint
 from liftcli.robotconfig import RobotConfig
 
 if TYPE_CHECKING:
+    from liftcli.link.client import LinkPlan
     from liftcli.mechanics.trajectory import Trajectory
     from liftcli.pipeline import Plan
 
@@ -146,24 +147,27 @@ def parse_emulator_faults(
 
 def parse_listen(url: str, *, allow_remote: bool = False) -> tuple[str, int]:
     """``tcp://HOST:PORT`` -> (host, port); loopback only unless ``allow_remote``."""
+    where = Remedy("listen", url, "{option} {value}")
     parts = urlsplit(url.strip())
     if parts.scheme != "tcp" or not parts.hostname:
-        raise InputError(f"--listen {url}: write tcp://HOST:PORT, e.g. {DEFAULT_LISTEN}")
+        raise InputError(where, f": write tcp://HOST:PORT, e.g. {DEFAULT_LISTEN}")
     try:
         port = parts.port
     except ValueError:
-        raise InputError(f"--listen {url}: the port is not a number in 0-65535") from None
+        raise InputError(where, ": the port is not a number in 0-65535") from None
     if port is None:
-        raise InputError(f"--listen {url}: give a port (0 picks a free one)")
+        raise InputError(where, ": give a port (0 picks a free one)")
     host = parts.hostname
     try:
         loopback = host == "localhost" or ip_address(host).is_loopback
     except ValueError:
-        raise InputError(f"--listen {url}: {host!r} is not an IP address or localhost") from None
+        raise InputError(where, f": {host!r} is not an IP address or localhost") from None
     if not loopback and not allow_remote:
         raise InputError(
-            f"--listen {url}: the emulator listens on loopback only (127.0.0.1); pass "
-            "--allow-remote to listen on another address"
+            where,
+            ": the emulator listens on loopback only (127.0.0.1); pass ",
+            Remedy("allow_remote"),
+            " to listen on another address",
         )
     return host, port
 
@@ -910,7 +914,7 @@ def plan_from_message(msg: p.PlanMsg, robot: RobotConfig) -> Trajectory:
     return reversed_transfer(traj) if msg.direction == p.Direction.LOWER else traj
 
 
-def plan_message(plan: Plan, request: int = 0) -> p.PlanMsg:
+def plan_message(plan: LinkPlan, request: int = 0) -> p.PlanMsg:
     """The PLAN a session sends: its person, comfort forces, duration and direction."""
     profile = plan.profile
     return p.PlanMsg(

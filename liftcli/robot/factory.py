@@ -1,8 +1,9 @@
-"""``--robot KIND``: build the robot a session drives.
+"""Build the robot a session drives, by its kind (``mock``, ``link``).
 
 Each kind is one builder in :data:`BUILDERS`; the hardware link adds its own line. A builder
-gets the session's plan (the mock needs the care-receiver and the lift to simulate; a real
-robot ignores them), the session clock, the injected faults and the link address.
+gets what it needs of the session's lift (the mock: the trajectory and the robot to simulate
+the care-receiver on; the link: the plan it sends the robot), the session clock, the injected
+faults and the link address. The robot layer does not know the planner.
 """
 
 from __future__ import annotations
@@ -11,31 +12,36 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from liftcli.errors import InputError
+from liftcli.errors import InputError, Remedy
 from liftcli.robot.faults import ROBOT_FAULT_KINDS, Fault
 from liftcli.robot.interface import Robot
 
 if TYPE_CHECKING:
-    from liftcli.pipeline import Plan
+    from liftcli.link.client import LinkPlan
+    from liftcli.mechanics.trajectory import Trajectory
+    from liftcli.robotconfig import RobotConfig
 
 
 @dataclass(frozen=True)
 class RobotRequest:
     kind: str
-    plan: Plan
+    trajectory: Trajectory  # the lift the mock simulates its care-receiver along
+    robot: RobotConfig
+    rate_hz: float
     clock_s: Callable[[], float]
     faults: tuple[Fault, ...] = ()
     seed: int = 0
-    link: str | None = None  # --port: a serial device or socket://HOST:PORT, for hardware
+    link: str | None = None  # a serial device or socket://HOST:PORT, for hardware
+    lift: LinkPlan | None = None  # what the link sends the robot (PLAN): the session's plan
 
 
 def _mock(req: RobotRequest) -> Robot:
     from liftcli.robot.mock import MockConfig, MockRobot
     from liftcli.robot.person import PersonModel
 
-    person = PersonModel(req.plan.trajectory, req.plan.robot)
+    person = PersonModel(req.trajectory, req.robot)
     return MockRobot(
-        req.plan.robot, person, req.clock_s, faults=req.faults, config=MockConfig(seed=req.seed)
+        req.robot, person, req.clock_s, faults=req.faults, config=MockConfig(seed=req.seed)
     )
 
 
@@ -45,11 +51,20 @@ def _link(req: RobotRequest) -> Robot:
     assert req.link is not None  # check_robot_arguments
     # The plan goes to the robot (PLAN): a simulated robot simulates this person along this
     # lift, and a robot whose geometry is not the plan's is refused at the handshake.
-    return LinkRobot(req.link, req.clock_s, rate_hz=req.plan.rate_hz, plan=req.plan)
+    return LinkRobot(req.link, req.clock_s, rate_hz=req.rate_hz, plan=req.lift)
 
 
 BUILDERS: dict[str, Callable[[RobotRequest], Robot]] = {"mock": _mock, "link": _link}
 SIMULATED_KINDS = ("mock",)
+
+
+def _needs_simulated(fault: str) -> tuple[str | Remedy, ...]:
+    return (
+        Remedy("faults", fault, "{option} {value}"),
+        " needs a simulated robot (",
+        Remedy("robot_kind", "mock", "{option} {value}"),
+        "); faults are never injected into a real lift",
+    )
 
 
 def robot_kinds() -> tuple[str, ...]:
@@ -61,14 +76,26 @@ def check_robot_arguments(kind: str, link: str | None, faults: tuple[str, ...] =
     if kind not in BUILDERS:
         raise InputError(f"robot {kind!r} is not one of: {', '.join(BUILDERS)}")
     if kind in SIMULATED_KINDS and link:
-        raise InputError(f"--robot {kind} takes no --port: it runs in-process")
+        raise InputError(
+            Remedy("robot_kind", kind, "{option} {value}"),
+            " takes no ",
+            Remedy("link"),
+            ": it runs in-process",
+        )
     if kind == "link" and not link:
-        raise InputError("--robot link needs --port URL: a serial device or socket://HOST:PORT")
+        raise InputError(
+            Remedy("robot_kind", kind, "{option} {value}"),
+            " needs ",
+            Remedy("link", "URL", "{option} {value}", "a link address"),
+            ": a serial device or socket://HOST:PORT",
+        )
     if faults and kind not in SIMULATED_KINDS:
         first = faults[0].split(":")[0].split("@")[0]
         raise InputError(
-            f"--fault {first} needs a simulated robot (--robot mock); faults are never "
-            "injected into a real lift (an emulator takes its own --fault)"
+            *_needs_simulated(first),
+            " (an emulator takes its own ",
+            Remedy("faults"),
+            ")",
         )
 
 
@@ -76,8 +103,5 @@ def make_robot(req: RobotRequest) -> Robot:
     check_robot_arguments(req.kind, req.link)
     injected = [f for f in req.faults if f.kind in ROBOT_FAULT_KINDS]
     if injected and req.kind not in SIMULATED_KINDS:
-        raise InputError(
-            f"--fault {injected[0].kind} needs a simulated robot (--robot mock); faults are "
-            "never injected into a real lift"
-        )
+        raise InputError(*_needs_simulated(injected[0].kind))
     return BUILDERS[req.kind](req)

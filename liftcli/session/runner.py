@@ -38,7 +38,16 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
 from liftcli import __version__
-from liftcli.errors import InputError, LiftError, PreflightError, RecordingError
+from liftcli.errors import (
+    InputError,
+    LiftError,
+    MessagePart,
+    PreflightError,
+    RecordingError,
+    Remedy,
+    Spell,
+    render_parts,
+)
 from liftcli.link.client import SetpointRefused
 from liftcli.mechanics.compensation import PAPER_DURATION_S
 from liftcli.mechanics.trajectory import DEFAULT_RATE_HZ
@@ -58,6 +67,7 @@ from liftcli.session.safety import NEGATIVE_TOLERANCE_N, SafetyLimits, SafetyMon
 if TYPE_CHECKING:
     from liftcli.pipeline import Plan
     from liftcli.recording.writer import SessionRecorder
+    from liftcli.verdict import Verdict
 
 SPEEDS = ("realtime", "max")
 DEFAULT_LOGS_DIR = Path("logs")
@@ -131,7 +141,7 @@ class GoQuestion:
     weight_kg: float
     direction: str
     duration_s: float
-    verdict: str
+    verdict: Verdict  # the CLI renders its summary with its flags
     limits: SafetyLimits
     contact_chest_n: float | None = None
     fault: str = ""
@@ -371,15 +381,20 @@ def _check_request(req: SessionRequest) -> tuple[Fault, ...]:
     check_robot_arguments(req.robot_kind, req.link, req.faults)
     if req.out is not None:
         if req.out.suffix != ".mcap":
-            raise InputError(f"--out {req.out}: a recording's name must end in .mcap")
+            raise InputError(
+                Remedy("out", req.out, "{option} {value}"), ": a recording's name must end in .mcap"
+            )
         if req.out.exists():
             raise RecordingError(f"{req.out} already exists; recordings are never overwritten")
     return parse_faults(req.faults)
 
 
-def _judge(req: SessionRequest, plan: Plan) -> tuple[SafetyLimits, list[str]]:
+def _judge(
+    req: SessionRequest, plan: Plan, spell: Spell | None = None
+) -> tuple[SafetyLimits, list[str]]:
     """The plan's verdict with this session's limits: refuse (exit 2) before anything moves,
-    or the limits to monitor and the warnings to record."""
+    or the limits to monitor and the warnings to record (their overrides spelled by ``spell``,
+    the CLI's flags: a recording says what the operator was shown)."""
     from liftcli.robot.factory import SIMULATED_KINDS
     from liftcli.verdict import MEASURE_ADVICE, ProblemKind, judge
 
@@ -396,7 +411,11 @@ def _judge(req: SessionRequest, plan: Plan) -> tuple[SafetyLimits, list[str]]:
     )
     for problem in verdict.problems:
         if problem.kind is ProblemKind.IMPLAUSIBLE and allowed:
-            warnings.append(f"{problem.message} (allowed with --allow-implausible)")
+            warnings.append(
+                render_parts(
+                    (f"{problem.message} (allowed with ", Remedy("allow_implausible"), ")"), spell
+                )
+            )
             continue
         if problem.kind in (ProblemKind.LEGS, ProblemKind.FORCES) and allowed:
             # The forecast follows a flexed knee; an implausible plan's statics do not, so
@@ -405,7 +424,7 @@ def _judge(req: SessionRequest, plan: Plan) -> tuple[SafetyLimits, list[str]]:
             continue
         advice = problem.advice_parts
         if problem.kind is ProblemKind.IMPLAUSIBLE:
-            advice += ("; --allow-implausible runs it anyway",)
+            advice += ("; ", Remedy("allow_implausible", text="{option} runs it anyway"))
         raise PreflightError(f"{problem.message}; ", *advice)
     if plan.source.in_training_range is False and req.robot_kind not in SIMULATED_KINDS:
         if not req.allow_extrapolation:
@@ -413,9 +432,19 @@ def _judge(req: SessionRequest, plan: Plan) -> tuple[SafetyLimits, list[str]]:
                 f"{plan.profile.id} is outside the force model's training cohort, so its comfort "
                 f"forces are extrapolated ({'; '.join(plan.source.warnings)}); ",
                 *MEASURE_ADVICE,
-                f"; --allow-extrapolation lifts on the {req.robot_kind} robot anyway",
+                "; ",
+                Remedy(
+                    "allow_extrapolation",
+                    req.robot_kind,
+                    "{option} lifts on the {value} robot anyway",
+                ),
             )
-        warnings.append("comfort forces extrapolated (allowed with --allow-extrapolation)")
+        allowed_with: tuple[MessagePart, ...] = (
+            "comfort forces extrapolated (allowed with ",
+            Remedy("allow_extrapolation"),
+            ")",
+        )
+        warnings.append(render_parts(allowed_with, spell))
     return verdict.limits.for_rate(req.rate_hz), warnings
 
 
@@ -435,7 +464,10 @@ def _preflight(
             "monitor is refused (check the robot's sensors and firmware)"
         )
     if req.speed == "max" and not info.simulated:
-        raise PreflightError(f"--speed max needs a simulated robot; {info.kind} runs in real time")
+        raise PreflightError(
+            Remedy("speed", "max", "{option} {value}"),
+            f" needs a simulated robot; {info.kind} runs in real time",
+        )
     reported = dataclasses.replace(plan.robot, x=info.axes[0], y=info.axes[1], alpha=info.axes[2])
     found = limit_violations(plan.trajectory, reported)
     if found:
@@ -471,7 +503,7 @@ def _clear_latched_fault(
         plan.profile.weight_kg,
         req.direction,
         plan.trajectory.duration_s,
-        plan.verdict.summary(),
+        plan.verdict,
         limits,
         fault=what,
     )
@@ -484,8 +516,13 @@ def _clear_latched_fault(
         raise PreflightError(
             f"the robot reports a fault latched by an earlier lift ({what}); the person may "
             "still be on the holder: nothing was tared or moved. Check that no one is on the "
-            "holder and clear it with the operator's go (an interactive session; --yes never "
-            "clears a fault)"
+            "holder and clear it with the operator's go (an interactive session; ",
+            Remedy(
+                "assume_go",
+                text="{option} never clears a fault",
+                plain="a go given in advance never clears a fault",
+            ),
+            ")",
         )
     try:
         robot.acknowledge_fault()  # the operator's word: ENABLE may clear it
@@ -503,6 +540,7 @@ def _start_metadata(
     faults: tuple[Fault, ...],
     session_id: str,
     started: datetime,
+    go: str,
 ) -> dict[str, str]:
     from liftcli.export import keyframe_dicts
 
@@ -568,7 +606,7 @@ def _start_metadata(
                 "limits": home_and_approach_dict(plan.robot)["approach"],
             }
         ),
-        "go": _go_policy(req),
+        "go": go,
     }
 
 
@@ -580,12 +618,16 @@ def _mm_deg(pose: Any) -> list[float]:
     ]
 
 
-def _go_policy(req: SessionRequest) -> str:
+def _go_policy(req: SessionRequest, spell: Spell | None = None) -> str:
     from liftcli.robot.factory import SIMULATED_KINDS
 
     if req.robot_kind in SIMULATED_KINDS:
         return "not asked (simulated robot)"
-    return "given in advance (--yes)" if req.assume_go else "asked after the approach"
+    if not req.assume_go:
+        return "asked after the approach"
+    return render_parts(
+        ("given in advance", Remedy("assume_go", text=" ({option})", plain="")), spell
+    )
 
 
 def _phase(t_s: float, knots: list[float], direction: str = "lift") -> str:
@@ -658,12 +700,14 @@ def run_session(
     *,
     on_robot: Callable[[Robot], None] | None = None,
     confirm: Confirm | None = None,
+    spell: Spell | None = None,
 ) -> SessionResult:
     """The whole ``session run`` job. Bad input and failed pre-flight raise before any motion
     (nothing recorded); once the robot may move, the outcome is returned, never raised.
 
     ``confirm`` asks the operator (:class:`GoQuestion`; True: go). A real robot's lift needs it
-    or ``req.assume_go`` (``--yes``); the simulated robot asks no one."""
+    or ``req.assume_go`` (``--yes``); the simulated robot asks no one. ``spell`` names the
+    overrides in what is recorded (the CLI's flags; None: the core's words)."""
     from liftcli.pipeline import plan_request
     from liftcli.recording.writer import SessionRecorder
     from liftcli.robot.factory import RobotRequest, make_robot
@@ -676,15 +720,29 @@ def run_session(
     if needs_go and confirm is None:
         raise InputError(
             f"a lift on the {req.robot_kind} robot needs the operator's go after the approach: "
-            "run it from a terminal, or give the go in advance with --yes"
+            "run it from a terminal, or give the go in advance",
+            Remedy("assume_go", text=" with {option}", plain=""),
         )
     ask: Confirm = confirm or (lambda question: False)
     plan = plan_request(req, rate_hz=req.rate_hz, lower=req.lower)
-    limits, warnings = _judge(req, plan)
+    limits, warnings = _judge(req, plan, spell)
+    go = _go_policy(req, spell)
     clock: RealtimeClock | SimulatedClock = (
         SimulatedClock() if req.speed == "max" else RealtimeClock()
     )
-    robot = make_robot(RobotRequest(req.robot_kind, plan, clock.now_s, faults, req.seed, req.link))
+    robot = make_robot(
+        RobotRequest(
+            req.robot_kind,
+            plan.trajectory,
+            plan.robot,
+            plan.rate_hz,
+            clock.now_s,
+            faults,
+            req.seed,
+            req.link,
+            lift=plan,
+        )
+    )
     # From here to the loop's own guard nothing may leave a connected robot or a header-only
     # recording behind, whatever is raised (an error, Ctrl-C): close the robot, drop the file.
     recorder: SessionRecorder | None = None
@@ -695,8 +753,8 @@ def run_session(
         started = datetime.now(UTC)
         session_id = secrets.token_hex(4)
         recorder = SessionRecorder(session_path(req, started, session_id))
-        metadata = _start_metadata(req, plan, info, limits, faults, session_id, started)
-        loop = _Loop(req, plan, robot, recorder, clock, limits, faults, obs)
+        metadata = _start_metadata(req, plan, info, limits, faults, session_id, started, go)
+        loop = _Loop(req, plan, robot, recorder, clock, limits, faults, obs, go)
         loop.prepare_approach(info, state, ask if needs_go else None)
     except BaseException:
         if recorder is not None:
@@ -719,6 +777,7 @@ class _Loop:
         limits: SafetyLimits,
         faults: tuple[Fault, ...],
         observer: Observer,
+        go: str,
     ) -> None:
         from liftcli.robot.person import PersonModel
 
@@ -763,7 +822,7 @@ class _Loop:
         self.ask: Confirm | None = None
         self.n_approach = 0
         self.approach_report: ApproachReport | None = None
-        self.go = _go_policy(req)
+        self.go = go
         self.ended_in = "approach"
         self.last_sp: Setpoint | None = None
         worst = max(
@@ -1171,7 +1230,7 @@ class _Loop:
             self.plan.profile.weight_kg,
             self.direction,
             self.duration_s,
-            self.plan.verdict.summary(),
+            self.plan.verdict,
             self.lift_limits,
             contact_chest_n=report.contact_chest_n if report else None,
         )
