@@ -25,6 +25,7 @@ from liftcli.session.safety import (
     SafetyMonitor,
     default_limits,
 )
+from liftcli.session.vocabulary import TripCode
 
 PLAN = plan("demo", profiles_folder=BUNDLED_PROFILES)
 LIMITS = SafetyLimits(chest_n=400.0, armpit_n=50.0)
@@ -72,6 +73,21 @@ def test_a_healthy_sample_passes() -> None:
 def test_each_limit_trips_with_its_reason(changes: dict[str, float], code: str) -> None:
     trip = SafetyMonitor(LIMITS).check(state(**changes), SP)
     assert trip is not None and trip.code == code
+
+
+@pytest.mark.parametrize("field", ["chest_n", "armpit_n", "foot_x_n", "foot_y_n"])
+@pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
+def test_a_force_that_is_not_a_number_is_a_sensor_fault_never_above_a_limit(
+    field: str, value: float
+) -> None:
+    trip = SafetyMonitor(LIMITS).check(state(**{field: value}), SP)
+    assert trip is not None and trip.code is TripCode.SENSOR_FAULT
+    assert "is not a number" in trip.message and "limit" not in trip.message
+    # The force check on its own says the same (never "chest force nan N is above its limit").
+    if field in ("chest_n", "armpit_n"):
+        alone = SafetyMonitor(LIMITS)._forces(state(**{field: value}), 1.0)
+        assert alone is not None and alone.code is TripCode.SENSOR_FAULT
+        assert "limit" not in alone.message
 
 
 @pytest.mark.parametrize(

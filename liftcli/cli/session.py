@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import enum
 import math
 import time
 from pathlib import Path
@@ -23,6 +22,8 @@ from liftcli.cli.common import (
     warn,
 )
 from liftcli.defaults import DEFAULT_RATE_HZ, PAPER_DURATION_S
+from liftcli.robot.kinds import RobotKind
+from liftcli.session.vocabulary import ControlMode, Outcome, Speed
 
 if TYPE_CHECKING:
     from liftcli.session.runner import GoQuestion, SessionRequest, SessionResult, Snapshot
@@ -31,21 +32,6 @@ app = typer.Typer(help="Lift sessions: run a lift, watch it, record it.", no_arg
 
 STATUS_INTERVAL_S = 1.0  # plain-line status every second of session time
 RENDER_INTERVAL_S = 0.05  # live panel: at most 20 renders per second of wall time
-
-
-class Control(enum.StrEnum):
-    position = "position"
-    compliant = "compliant"
-
-
-class Speed(enum.StrEnum):
-    realtime = "realtime"
-    max = "max"
-
-
-class RobotKind(enum.StrEnum):
-    mock = "mock"
-    link = "link"
 
 
 ROBOT_HELP = (
@@ -78,20 +64,20 @@ def run(
         float, typer.Option("--rate", help="Control loop rate in Hz.")
     ] = DEFAULT_RATE_HZ,
     control: Annotated[
-        Control,
+        ControlMode,
         typer.Option(
             "--control",
             help="Follow the reference, or comply with the chest "
             "force (bounded holder-angle correction).",
         ),
-    ] = Control.position,
+    ] = ControlMode.POSITION,
     speed: Annotated[
         Speed,
         typer.Option(
             "--speed",
             help="realtime: paced by the clock; max: unpaced on a simulated clock (mock only).",
         ),
-    ] = Speed.realtime,
+    ] = Speed.REALTIME,
     fault: Annotated[
         list[str] | None,
         fault_option(
@@ -181,7 +167,7 @@ def run(
     _check_arguments(robot, port, tuple(fault or ()), yes)  # bad input first
     request = SessionRequest(
         profile_id=profile_id,
-        robot_kind=robot.value,
+        robot_kind=robot,
         link=port,
         forces_path=forces,
         model_path=model,
@@ -189,8 +175,8 @@ def run(
         robot_config=robot_config,
         duration_s=duration,
         rate_hz=rate,
-        control=control.value,
-        speed=speed.value,
+        control=control,
+        speed=speed,
         faults=tuple(fault or ()),
         out=out,
         allow_implausible=allow_implausible,
@@ -211,7 +197,7 @@ def run(
             render_result(result)
     except OSError:
         silence_stdout()
-    if result.outcome != "completed":
+    if result.outcome != Outcome.COMPLETED:
         raise ProtectiveStop(result.stop_message)
 
 
@@ -223,8 +209,8 @@ def _check_arguments(
     from liftcli.errors import InputError
     from liftcli.robot.factory import check_robot_arguments
 
-    check_robot_arguments(robot.value, port, faults)
-    if robot is RobotKind.link and not yes and not stdin_is_terminal():
+    check_robot_arguments(robot, port, faults)
+    if robot is RobotKind.LINK and not yes and not stdin_is_terminal():
         raise InputError(
             "--robot link asks the operator's go before the lift, and stdin is not a "
             "terminal: run it from a terminal, or give the go in advance with --yes"
@@ -333,13 +319,13 @@ def render_result(result: SessionResult) -> None:
             f"approach: {a.duration_s:.2f} s to contact at {a.contact_chest_n:.1f} N "
             f"({(a.contact_error_m or 0.0) * 1000:+.1f} mm from the start pose in x)"
         )
-    if result.outcome == "completed":
+    if result.outcome == Outcome.COMPLETED:
         typer.echo(
             f"completed: {result.profile_id}, {result.duration_s:g} s {what}; "
             f"recorded {result.messages} messages to {result.path}"
         )
     else:
-        if result.outcome == "go-refused":
+        if result.outcome == Outcome.GO_REFUSED:
             typer.echo(f"not started: {result.reason}")
         else:
             typer.echo(f"protective stop at t = {result.stopped_at_s:.2f} s: {result.reason}")

@@ -49,6 +49,7 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from enum import StrEnum
 from typing import TYPE_CHECKING, Any, Protocol
 
 from liftcli.errors import (
@@ -352,6 +353,25 @@ _LEFT_TO_THE_SESSION = frozenset({"sensors"})
 _ACK_CODES = frozenset(int(a) for a in p.Ack)
 
 
+class FailureKind(StrEnum):
+    CONNECTION_LOST = "connection-lost"  # the port itself failed: nothing more is sent
+    REFUSED = "refused"  # a SETPOINT answered with a refusal code
+    NONSENSE = "nonsense"  # an answer code no sound robot gives once the session runs
+    SILENT = "silent"  # no valid state within the watchdog
+    BUDGET = "budget"  # more frames lost or corrupt than the link's budget
+
+
+@dataclass(frozen=True)
+class LinkFailure:
+    """Why the link failed, once: what it is (``kind``) and the words for it (``text``)."""
+
+    kind: FailureKind
+    text: str
+
+    def __str__(self) -> str:
+        return self.text
+
+
 def _message_name(message: p.Message) -> str:
     return (
         f"type 0x{message.type_code:02x}" if isinstance(message, p.Unknown) else message.TYPE.name
@@ -453,7 +473,7 @@ class LinkRobot(Robot):
         self._nonce = 0
         self._wire_state: p.State | None = None
         self._state: RobotState | None = None
-        self._failure: str | None = None
+        self._failure: LinkFailure | None = None
         self._failure_raised = False
         self._refusal: int | None = None  # the code of a refused SETPOINT
         self._refusal_raised = False
@@ -776,7 +796,7 @@ class LinkRobot(Robot):
         try:
             port.write(wire)
         except LinkError as exc:
-            self._fail(str(exc))
+            self._fail(FailureKind.CONNECTION_LOST, str(exc))
             return seq
         self._counter.on_sent()
         # HELLO is answered by HELLO_ACK, not a STATE; an unwatched frame (PLAN, which a
@@ -858,7 +878,7 @@ class LinkRobot(Robot):
             try:
                 data = port.read(timeout_s)
             except LinkError as exc:
-                self._fail(str(exc))
+                self._fail(FailureKind.CONNECTION_LOST, str(exc))
                 data = b""
             if data:
                 corrupt_before = self._decoder.corrupt
@@ -928,17 +948,23 @@ class LinkRobot(Robot):
             if self._refusal is None and self._failure is None:
                 self._refusal = code
                 self._fail(
+                    FailureKind.REFUSED,
                     f"the robot refused SETPOINT {seq} with {_ack_name(code)} "
-                    f"({_REFUSED_SETPOINT[code]})"
+                    f"({_REFUSED_SETPOINT[code]})",
                 )
             return
         if code in _NONSENSE_ACKS:
             why = (
                 " (the robot lost the session: did it restart?)" if code == p.Ack.NO_SESSION else ""
             )
-            self._fail(f"the robot answered {answered} with {_NONSENSE_ACKS[code]}{why}")
+            self._fail(
+                FailureKind.NONSENSE,
+                f"the robot answered {answered} with {_NONSENSE_ACKS[code]}{why}",
+            )
         elif code not in _ACK_CODES:
-            self._fail(f"the robot answered {answered} with an unknown code {code}")
+            self._fail(
+                FailureKind.NONSENSE, f"the robot answered {answered} with an unknown code {code}"
+            )
 
     def _track_robot_counters(self, msg: p.State) -> None:
         now = (msg.rx_lost, msg.rx_corrupt)
@@ -959,15 +985,16 @@ class LinkRobot(Robot):
         if self._failure is not None:
             return
         if self._watch_from is not None and now - self._watch_from >= p.WATCHDOG_S:
-            self._fail(f"no valid state from the robot for {(now - self._watch_from) * 1e3:.0f} ms")
+            silent_ms = (now - self._watch_from) * 1e3
+            self._fail(FailureKind.SILENT, f"no valid state from the robot for {silent_ms:.0f} ms")
             return
         problem = self._counter.budget_problem()
         if problem is not None:
-            self._fail(problem)
+            self._fail(FailureKind.BUDGET, problem)
 
-    def _fail(self, reason: str) -> None:
+    def _fail(self, kind: FailureKind, text: str) -> None:
         if self._failure is None:
-            self._failure = reason
+            self._failure = LinkFailure(kind, text)
 
     # -- requests -------------------------------------------------------------------------
 
@@ -1057,4 +1084,4 @@ class LinkRobot(Robot):
         return (self._tx_seq - ((self._tx_seq - state.ack_seq) % p.SEQ_MODULO)) >= seq
 
     def _lost_connection(self) -> bool:
-        return self._failure is not None and self._failure.startswith("connection lost")
+        return self._failure is not None and self._failure.kind is FailureKind.CONNECTION_LOST

@@ -34,7 +34,7 @@ import os
 import shlex
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, BinaryIO
+from typing import TYPE_CHECKING, Any, BinaryIO, Protocol
 
 from liftcli import __version__, fileio
 from liftcli.errors import RecordingError
@@ -56,6 +56,44 @@ CHUNK_SIZE_BYTES = 4 * 1024 * 1024  # never reached between two flushes
 METADATA_START = "liftcli.session"
 METADATA_END = "liftcli.session.end"
 METADATA_RECOVERY = "liftcli.recovery"
+
+
+class Motion(Protocol):
+    """What a setpoint and a state share (``liftcli.robot.interface``: Setpoint, RobotState),
+    named here by what the recording reads: the recorder knows no robot."""
+
+    @property
+    def t_s(self) -> float: ...
+    @property
+    def x_m(self) -> float: ...
+    @property
+    def y_m(self) -> float: ...
+    @property
+    def alpha_rad(self) -> float: ...
+    @property
+    def vx_m_s(self) -> float: ...
+    @property
+    def vy_m_s(self) -> float: ...
+    @property
+    def valpha_rad_s(self) -> float: ...
+
+
+class StateReading(Motion, Protocol):
+    """A robot's state as recorded (``liftcli.robot.interface.RobotState``)."""
+
+    @property
+    def seq(self) -> int: ...
+    @property
+    def chest_n(self) -> float: ...
+    @property
+    def armpit_n(self) -> float: ...
+    @property
+    def foot_x_n(self) -> float: ...
+    @property
+    def foot_y_n(self) -> float: ...
+    @property
+    def flags(self) -> int: ...
+
 
 LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
 
@@ -104,7 +142,7 @@ class FinishReport:
     compaction: Any = None  # a liftcli.recording.compaction.Compaction after a clean finish
 
 
-def _motion_fields(motion: Any) -> dict[str, float]:
+def _motion_fields(motion: Motion) -> dict[str, float]:
     """The pose and velocity a setpoint and a state share, as their messages spell them
     (angles in degrees, as Foxglove's plots show them)."""
     return {
@@ -251,7 +289,7 @@ class SessionRecorder:
             self._fail(exc, t_ns)
 
     def setpoint(
-        self, t_ns: int, sp: Any, alpha_offset_rad: float = 0.0, predicted_chest_n: float = 0.0
+        self, t_ns: int, sp: Motion, alpha_offset_rad: float = 0.0, predicted_chest_n: float = 0.0
     ) -> None:
         self._add(
             schemas.TOPIC_SETPOINT,
@@ -263,7 +301,7 @@ class SessionRecorder:
             ),
         )
 
-    def state(self, t_ns: int, st: Any, fresh: bool) -> None:
+    def state(self, t_ns: int, st: StateReading, fresh: bool) -> None:
         self._add(
             schemas.TOPIC_STATE,
             t_ns,

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 from liftcli.errors import InputError, Remedy
 from liftcli.robot.faults import ROBOT_FAULT_KINDS, Fault
 from liftcli.robot.interface import Robot
+from liftcli.robot.kinds import RobotKind
 
 if TYPE_CHECKING:
     from liftcli.link.client import LinkPlan
@@ -24,7 +25,7 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True)
 class RobotRequest:
-    kind: str
+    kind: RobotKind
     trajectory: Trajectory  # the lift the mock simulates its care-receiver along
     robot: RobotConfig
     rate_hz: float
@@ -54,15 +55,18 @@ def _link(req: RobotRequest) -> Robot:
     return LinkRobot(req.link, req.clock_s, rate_hz=req.rate_hz, plan=req.lift)
 
 
-BUILDERS: dict[str, Callable[[RobotRequest], Robot]] = {"mock": _mock, "link": _link}
-SIMULATED_KINDS = ("mock",)
+BUILDERS: dict[RobotKind, Callable[[RobotRequest], Robot]] = {
+    RobotKind.MOCK: _mock,
+    RobotKind.LINK: _link,
+}
+SIMULATED_KINDS = (RobotKind.MOCK,)
 
 
 def _needs_simulated(fault: str) -> tuple[str | Remedy, ...]:
     return (
         Remedy("faults", fault, "{option} {value}"),
         " needs a simulated robot (",
-        Remedy("robot_kind", "mock", "{option} {value}"),
+        Remedy("robot_kind", RobotKind.MOCK.value, "{option} {value}"),
         "); faults are never injected into a real lift",
     )
 
@@ -71,7 +75,9 @@ def robot_kinds() -> tuple[str, ...]:
     return tuple(BUILDERS)
 
 
-def check_robot_arguments(kind: str, link: str | None, faults: tuple[str, ...] = ()) -> None:
+def check_robot_arguments(
+    kind: RobotKind | str, link: str | None, faults: tuple[str, ...] = ()
+) -> None:
     """The robot's kind, address and faults, checked before any planning: bad input first."""
     if kind not in BUILDERS:
         raise InputError(f"robot {kind!r} is not one of: {', '.join(BUILDERS)}")
@@ -82,7 +88,7 @@ def check_robot_arguments(kind: str, link: str | None, faults: tuple[str, ...] =
             Remedy("link"),
             ": it runs in-process",
         )
-    if kind == "link" and not link:
+    if kind == RobotKind.LINK and not link:
         raise InputError(
             Remedy("robot_kind", kind, "{option} {value}"),
             " needs ",

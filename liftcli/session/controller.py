@@ -35,8 +35,9 @@ import numpy as np
 
 from liftcli.robot.interface import RobotState, Setpoint
 from liftcli.robot.person import PersonModel, interp
+from liftcli.session.vocabulary import ControlMode
 
-CONTROL_MODES = ("position", "compliant")
+CONTROL_MODES = tuple(ControlMode)
 ALPHA_OFFSET_BOUND_RAD = math.radians(5.0)
 OFFSET_RATE_RAD_S = math.radians(2.0)
 FORCE_FILTER_S = 0.2
@@ -56,10 +57,10 @@ class ControlStep:
 
 
 class Controller:
-    def __init__(self, person: PersonModel, mode: str) -> None:
+    def __init__(self, person: PersonModel, mode: ControlMode | str) -> None:
         if mode not in CONTROL_MODES:
             raise ValueError(f"control mode {mode!r}")
-        self.mode = mode
+        self.mode = ControlMode(mode)
         self.person = person
         self.reference = person.planned
         self._offset = 0.0
@@ -71,7 +72,7 @@ class Controller:
         self._grid: list[float] = [0.0, person.duration_s]
         self._low = [0.0, 0.0]
         self._high = [0.0, 0.0]
-        if mode == "compliant":
+        if self.mode is ControlMode.COMPLIANT:
             self._tabulate_slope()
 
     def _tabulate_slope(self) -> None:
@@ -147,7 +148,7 @@ class Controller:
         """The setpoint for session time ``t_s``, given the latest state (None: none yet)."""
         pos, vel, _ = self.reference(t_s)
         predicted = self.person.predicted_chest_n(t_s)
-        if self.mode == "compliant" and state is not None:
+        if self.mode is ControlMode.COMPLIANT and state is not None:
             self._comply(t_s, state.chest_n - predicted)
         if t_s >= self.person.duration_s:
             vel = [0.0, 0.0, 0.0]

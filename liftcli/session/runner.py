@@ -30,12 +30,12 @@ import secrets
 import signal
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import AbstractContextManager, ExitStack, contextmanager, nullcontext, suppress
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any, Literal, Protocol
 
 from liftcli import __version__
 from liftcli.errors import (
@@ -53,6 +53,7 @@ from liftcli.mechanics.compensation import PAPER_DURATION_S
 from liftcli.mechanics.trajectory import DEFAULT_RATE_HZ
 from liftcli.robot.faults import Fault, parse_faults
 from liftcli.robot.interface import Flag, Robot, RobotInfo, RobotState, Setpoint
+from liftcli.robot.kinds import RobotKind
 from liftcli.robotconfig import home_and_approach_dict
 from liftcli.session.approach import ApproachPath, plan_approach, recentre_s
 from liftcli.session.clock import (
@@ -63,13 +64,19 @@ from liftcli.session.clock import (
 )
 from liftcli.session.controller import CONTROL_MODES, Controller
 from liftcli.session.safety import NEGATIVE_TOLERANCE_N, SafetyLimits, SafetyMonitor, Trip
+from liftcli.session.vocabulary import ControlMode, Outcome, Speed, TripCode
 
 if TYPE_CHECKING:
+    import numpy as np
+    from numpy.typing import NDArray
+
     from liftcli.pipeline import Plan
     from liftcli.recording.writer import SessionRecorder
+    from liftcli.robotconfig import ApproachLimits
+    from liftcli.session.controller import ControlStep
     from liftcli.verdict import Verdict
 
-SPEEDS = ("realtime", "max")
+SPEEDS = tuple(Speed)
 DEFAULT_LOGS_DIR = Path("logs")
 SETTLE_S = 0.3  # after the last setpoint, the axes' lag settles before the lift is done
 HOLD_S = 0.5  # after a protective stop: hold, still recording, before closing
@@ -103,7 +110,7 @@ APPROACH_MARGIN_S = 0.5
 @dataclass(frozen=True)
 class SessionRequest:
     profile_id: str
-    robot_kind: str = "mock"
+    robot_kind: RobotKind = RobotKind.MOCK  # a string is taken too (run_session checks it)
     link: str | None = None
     forces_path: Path | None = None
     model_path: Path | None = None
@@ -111,8 +118,8 @@ class SessionRequest:
     robot_config: Path | None = None
     duration_s: float = PAPER_DURATION_S
     rate_hz: float = DEFAULT_RATE_HZ
-    control: str = "position"
-    speed: str = "realtime"
+    control: ControlMode = ControlMode.POSITION
+    speed: Speed = Speed.REALTIME
     faults: tuple[str, ...] = ()
     out: Path | None = None
     logs_dir: Path = DEFAULT_LOGS_DIR
@@ -159,7 +166,7 @@ class ApproachReport:
     contact_chest_n: float | None
     contact_error_m: float | None  # where contact came, in x, from the lift's start pose
     peak_chest_n: float
-    outcome: str  # "contact" or the trip code
+    outcome: TripCode | Literal["contact"]
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -220,8 +227,8 @@ class LoopStats:
 
 @dataclass(frozen=True)
 class SessionResult:
-    outcome: str  # "completed", "protective-stop" or "go-refused"
-    reason_code: str
+    outcome: Outcome  # completed, protective-stop or go-refused
+    reason_code: TripCode | Literal[""]  # "" when completed
     reason: str
     stopped_at_s: float | None
     path: Path
@@ -268,7 +275,7 @@ class SessionResult:
             rec = f"recording rebuilt at {self.path}"
         if not self.recording_ok:
             rec = self.recording_problem
-        if self.outcome == "go-refused":
+        if self.outcome is Outcome.GO_REFUSED:
             return f"{self.reason}; {rec}"
         where = "" if self.stopped_at_s is None else f" at t = {self.stopped_at_s:.2f} s"
         return f"protective stop{where}: {self.reason}; {rec}"
@@ -371,7 +378,8 @@ def session_path(req: SessionRequest, now: datetime, session_id: str) -> Path:
     return req.logs_dir / req.profile_id / f"{stamp}-{session_id}.mcap"
 
 
-def _check_request(req: SessionRequest) -> tuple[Fault, ...]:
+def _typed(req: SessionRequest) -> SessionRequest:
+    """The request with its words as their enums (a caller may give the plain strings)."""
     if req.control not in CONTROL_MODES:
         raise InputError(f"control {req.control!r} is not one of: {', '.join(CONTROL_MODES)}")
     if req.speed not in SPEEDS:
@@ -379,6 +387,15 @@ def _check_request(req: SessionRequest) -> tuple[Fault, ...]:
     from liftcli.robot.factory import check_robot_arguments
 
     check_robot_arguments(req.robot_kind, req.link, req.faults)
+    return dataclasses.replace(
+        req,
+        control=ControlMode(req.control),
+        speed=Speed(req.speed),
+        robot_kind=RobotKind(req.robot_kind),
+    )
+
+
+def _check_request(req: SessionRequest) -> tuple[Fault, ...]:
     if req.out is not None:
         if req.out.suffix != ".mcap":
             raise InputError(
@@ -449,7 +466,7 @@ def _judge(
 
 
 def _preflight(
-    robot: Robot, plan: Any, req: SessionRequest, limits: SafetyLimits, ask: Confirm
+    robot: Robot, plan: Plan, req: SessionRequest, limits: SafetyLimits, ask: Confirm
 ) -> tuple[RobotInfo, RobotState]:
     """Before any motion: handshake, limits, a fault latched by an earlier lift, tare.
     Raises PreflightError. Returns the handshake and the state the approach starts from."""
@@ -463,7 +480,7 @@ def _preflight(
             f"{'s' if len(missing) > 1 else ''} the safety monitor needs; a lift it cannot "
             "monitor is refused (check the robot's sensors and firmware)"
         )
-    if req.speed == "max" and not info.simulated:
+    if req.speed is Speed.MAX and not info.simulated:
         raise PreflightError(
             Remedy("speed", "max", "{option} {value}"),
             f" needs a simulated robot; {info.kind} runs in real time",
@@ -487,7 +504,7 @@ def _preflight(
 
 def _clear_latched_fault(
     robot: Robot,
-    plan: Any,
+    plan: Plan,
     req: SessionRequest,
     limits: SafetyLimits,
     info: RobotInfo,
@@ -534,7 +551,7 @@ def _clear_latched_fault(
 
 def _start_metadata(
     req: SessionRequest,
-    plan: Any,
+    plan: Plan,
     info: RobotInfo,
     limits: SafetyLimits,
     faults: tuple[Fault, ...],
@@ -593,8 +610,8 @@ def _start_metadata(
         "keyframes": json.dumps(keyframe_dicts(traj)),
         "findings": json.dumps([f.to_dict() for f in traj.findings]),
         "rate_hz": f"{req.rate_hz:g}",
-        "control_mode": req.control,
-        "speed": req.speed,
+        "control_mode": req.control.value,
+        "speed": req.speed.value,
         "faults": json.dumps([f.spec() for f in faults]),
         "safety_limits": json.dumps(limits.to_dict()),
         "seed": str(req.seed),
@@ -610,7 +627,7 @@ def _start_metadata(
     }
 
 
-def _mm_deg(pose: Any) -> list[float]:
+def _mm_deg(pose: Sequence[float] | NDArray[np.float64]) -> list[float]:
     return [
         round(float(pose[0]) * 1000, 2),
         round(float(pose[1]) * 1000, 2),
@@ -644,13 +661,13 @@ def _refused(exc: SetpointRefused) -> Trip:
     """A SETPOINT the robot answered with a refusal: it is not carrying out the lift (its own
     state machine says why), so a protective stop, named by the answer code."""
     why = str(exc).removeprefix("link: ")
-    return Trip("robot-refused", f"the robot is not carrying out the setpoints: {why}")
+    return Trip(TripCode.ROBOT_REFUSED, f"the robot is not carrying out the setpoints: {why}")
 
 
 def _contact_problem(
     state: RobotState,
     start: tuple[float, float, float],
-    ap: Any,
+    ap: ApproachLimits,
     tracking_m: float,
     tracking_rad: float,
 ) -> str | None:
@@ -713,6 +730,7 @@ def run_session(
     from liftcli.robot.factory import RobotRequest, make_robot
 
     obs: Observer = _GuardedObserver(observer) if observer else _NullObserver()
+    req = _typed(req)
     faults = _check_request(req)
     from liftcli.robot.factory import SIMULATED_KINDS
 
@@ -728,7 +746,7 @@ def run_session(
     limits, warnings = _judge(req, plan, spell)
     go = _go_policy(req, spell)
     clock: RealtimeClock | SimulatedClock = (
-        SimulatedClock() if req.speed == "max" else RealtimeClock()
+        SimulatedClock() if req.speed is Speed.MAX else RealtimeClock()
     )
     robot = make_robot(
         RobotRequest(
@@ -874,7 +892,12 @@ class _Loop:
         return state
 
     def _show(
-        self, t_s: float, state: RobotState, step: Any, stopping: bool, deadline_ns: int
+        self,
+        t_s: float,
+        state: RobotState,
+        step: ControlStep | None,
+        stopping: bool,
+        deadline_ns: int,
     ) -> None:
         if t_s - self.last_display < DISPLAY_INTERVAL_S - 1e-9:
             return
@@ -1002,14 +1025,15 @@ class _Loop:
         )
         done = "lowering complete" if self.direction == "lower" else "lift complete"
         if go_refused is not None:
-            outcome, code, reason = "go-refused", "go-refused", go_refused
+            code: TripCode | Literal[""]
+            outcome, code, reason = Outcome.GO_REFUSED, TripCode.GO_REFUSED, go_refused
         elif trip is not None:
-            outcome, code, reason = "protective-stop", trip.code, trip.message
+            outcome, code, reason = Outcome.PROTECTIVE_STOP, trip.code, trip.message
         else:
-            outcome, code, reason = "completed", "", done
+            outcome, code, reason = Outcome.COMPLETED, "", done
         end = {
-            "outcome": outcome,
-            "reason_code": code,
+            "outcome": outcome.value,
+            "reason_code": str(code),
             "reason": reason,
             "stopped_at_s": "" if stopped_at is None else f"{stopped_at:.3f}",
             "ended_in": self.ended_in,
@@ -1025,8 +1049,8 @@ class _Loop:
         t_end = self.k * self.period_ns
         self.event(
             t_end,
-            "info" if outcome == "completed" else "error",
-            f"end: {outcome}" + ("" if outcome == "completed" else f" ({reason})"),
+            "info" if outcome is Outcome.COMPLETED else "error",
+            f"end: {outcome}" + ("" if outcome is Outcome.COMPLETED else f" ({reason})"),
         )
         report = self.rec.finish(end)
         return SessionResult(
@@ -1075,7 +1099,7 @@ class _Loop:
         tracking_rad = self.limits.tracking_rad
         self.limits = self.approach_limits  # for the display
 
-        def report(outcome: str, t_ns: int) -> None:
+        def report(outcome: TripCode | Literal["contact"], t_ns: int) -> None:
             self.approach_report = ApproachReport(
                 self.from_pose, (t_ns - t_begin_ns) * 1e-9, contact_n, error_m, peak, outcome
             )
@@ -1083,7 +1107,7 @@ class _Loop:
         def tripped(trip: Trip, t_ns: int) -> Trip:
             if trip.code in ("chest-force", "armpit-force"):
                 trip = Trip(
-                    "approach-force", f"excessive force during the approach: {trip.message}"
+                    TripCode.APPROACH_FORCE, f"excessive force during the approach: {trip.message}"
                 )
             elif not trip.code.startswith("approach-"):
                 trip = Trip(trip.code, f"during the approach: {trip.message}")
@@ -1101,7 +1125,9 @@ class _Loop:
             except SetpointRefused as exc:
                 return tripped(_refused(exc), t_ns)
             except LiftError as exc:
-                return tripped(Trip("robot-error", f"the robot stopped answering: {exc}"), t_ns)
+                return tripped(
+                    Trip(TripCode.ROBOT_ERROR, f"the robot stopped answering: {exc}"), t_ns
+                )
             fresh = state.seq != last_seq
             last_seq = state.seq
             trip = monitor.check(
@@ -1122,7 +1148,7 @@ class _Loop:
                 if leg.kind != "search" and state.chest_n > ap.preload_n + ap.preload_tolerance_n:
                     return tripped(
                         Trip(
-                            "approach-early-contact",
+                            TripCode.APPROACH_EARLY_CONTACT,
                             f"the chest force reached {state.chest_n:.1f} N before the contact "
                             f"search, {abs(state.x_m - start[0]) * 1000:.0f} mm before the "
                             "lift's start pose: the person sits closer to the robot than the "
@@ -1148,7 +1174,7 @@ class _Loop:
                 elif rel_s >= path.duration_s:
                     return tripped(
                         Trip(
-                            "approach-no-contact",
+                            TripCode.APPROACH_NO_CONTACT,
                             f"contact never came: the holder went "
                             f"{ap.overtravel_m * 1000:.0f} mm past the lift's start pose and "
                             f"the chest force stayed at {state.chest_n:.1f} N (preload "
@@ -1164,7 +1190,7 @@ class _Loop:
                     contact_n = state.chest_n
                     error_m = state.x_m - start[0]
                     if bad is not None:
-                        return tripped(Trip("approach-contact", bad), t_ns)
+                        return tripped(Trip(TripCode.APPROACH_CONTACT, bad), t_ns)
                     done_ns = t_ns
                     report("contact", t_ns)
                     self.event(
@@ -1193,7 +1219,9 @@ class _Loop:
             except SetpointRefused as exc:
                 return tripped(_refused(exc), t_ns)
             except LiftError as exc:
-                return tripped(Trip("robot-error", f"the robot refused a setpoint: {exc}"), t_ns)
+                return tripped(
+                    Trip(TripCode.ROBOT_ERROR, f"the robot refused a setpoint: {exc}"), t_ns
+                )
             self.rec.setpoint(t_ns, sp, 0.0, 0.0)
             last_sp = sp
             self.rec.maybe_flush(t_ns)
@@ -1205,7 +1233,9 @@ class _Loop:
         self.last_sp = last_sp
         if done_ns is None:  # the budget covers the whole path: only a late loop gets here
             return tripped(
-                Trip("approach-no-contact", "the approach did not settle in contact in time"),
+                Trip(
+                    TripCode.APPROACH_NO_CONTACT, "the approach did not settle in contact in time"
+                ),
                 self.k * self.period_ns,
             )
         return None
@@ -1221,7 +1251,7 @@ class _Loop:
         try:
             self.robot.disable()
         except LiftError as exc:
-            return None, Trip("robot-error", f"the robot would not hold for the go: {exc}")
+            return None, Trip(TripCode.ROBOT_ERROR, f"the robot would not hold for the go: {exc}")
         report = self.approach_report
         question = GoQuestion(
             "lift",
@@ -1258,7 +1288,9 @@ class _Loop:
         try:
             self.robot.enable()
         except LiftError as exc:
-            return None, Trip("robot-error", f"the robot would not enable after the go: {exc}")
+            return None, Trip(
+                TripCode.ROBOT_ERROR, f"the robot would not enable after the go: {exc}"
+            )
         self.event(0, "info", f"operator's go given after {waited:.1f} s; the lift starts")
         return None, None
 
@@ -1279,7 +1311,7 @@ class _Loop:
             except SetpointRefused as exc:  # the answer to an earlier cycle's setpoint
                 return _refused(exc)
             except LiftError as exc:  # a failing link, once moving, is a protective stop
-                return Trip("robot-error", f"the robot stopped answering: {exc}")
+                return Trip(TripCode.ROBOT_ERROR, f"the robot stopped answering: {exc}")
             trip = self.monitor.check(
                 state,
                 last_sp,
@@ -1301,7 +1333,7 @@ class _Loop:
             except SetpointRefused as exc:
                 return _refused(exc)
             except LiftError as exc:
-                return Trip("robot-error", f"the robot refused a setpoint: {exc}")
+                return Trip(TripCode.ROBOT_ERROR, f"the robot refused a setpoint: {exc}")
             self.rec.setpoint(t_ns, step.setpoint, step.alpha_offset_rad, step.predicted_chest_n)
             last_sp = step.setpoint
             self.rec.maybe_flush(t_ns)
@@ -1384,4 +1416,4 @@ class _Loop:
                     break
         finally:
             with suppress(Exception):
-                self.rec.finish({"outcome": "error", "reason": why})
+                self.rec.finish({"outcome": Outcome.ERROR.value, "reason": why})

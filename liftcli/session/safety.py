@@ -36,6 +36,7 @@ from liftcli.mechanics.statics import ComfortForces
 from liftcli.numbers import distinct
 from liftcli.robot.interface import Flag, RobotState, Setpoint
 from liftcli.robotconfig import ForceCeilings
+from liftcli.session.vocabulary import TripCode
 
 CHEST_LIMIT_FACTOR = 1.5
 ARMPIT_LIMIT_FACTOR = 1.5
@@ -146,9 +147,8 @@ def default_limits(
 class Trip:
     """Why the monitor wants a protective stop."""
 
-    code: str  # operator-abort, io-error, stale-sensors, robot-fault, pose-infeasible,
-    # chest-force, armpit-force, tracking-error; the runner adds robot-error (a failing
-    # link) and robot-refused (a SETPOINT the robot answered with a refusal code)
+    code: TripCode  # the monitor's checks; the runner adds robot-error (a failing link),
+    # robot-refused (a SETPOINT the robot answered with a refusal code) and the approach's
     message: str
 
 
@@ -161,7 +161,7 @@ class SafetyMonitor:
         self._repeats = [0, 0, 0, 0]
         self._last_values: tuple[float, ...] | None = None
         self._last_seen_seq: int | None = None
-        self._warned: set[str] = set()
+        self._warned: set[TripCode] = set()
         self._floor_armed = False
         self.warnings: list[str] = []  # new warnings since the last check, for the recorder
 
@@ -180,9 +180,9 @@ class SafetyMonitor:
         now = self._calls * self.limits.period_s if now_s is None else now_s
         self._calls += 1
         if abort:
-            return Trip("operator-abort", f"operator abort ({abort})")
+            return Trip(TripCode.OPERATOR_ABORT, f"operator abort ({abort})")
         if io_error:
-            return Trip("io-error", f"recording failed: {io_error}")
+            return Trip(TripCode.IO_ERROR, f"recording failed: {io_error}")
         fresh = self._last_seq is None or state.seq != self._last_seq
         return (
             self._staleness(state, now)
@@ -204,7 +204,7 @@ class SafetyMonitor:
         age = now - self._last_fresh_s
         if age >= self.limits.stale_after_s - 1e-6:  # session times are whole nanoseconds
             return Trip(
-                "stale-sensors",
+                TripCode.STALE_SENSORS,
                 f"no fresh sensor sample for {age * 1000:.0f} ms (limit "
                 f"{self.limits.stale_after_s * 1000:.0f} ms; last at t = {state.t_s:.2f} s)",
             )
@@ -214,7 +214,7 @@ class SafetyMonitor:
         values = (state.chest_n, state.armpit_n, state.foot_x_n, state.foot_y_n)
         for name, value in zip(_FORCE_NAMES, values, strict=True):
             if not math.isfinite(value):
-                return Trip("sensor-fault", f"{name} force reading is not a number ({value})")
+                return _not_a_number(name, value)
         for name, value in (
             ("chest", state.chest_n),
             ("armpit", state.armpit_n),
@@ -222,7 +222,7 @@ class SafetyMonitor:
         ):
             if value < -NEGATIVE_TOLERANCE_N:
                 return Trip(
-                    "sensor-fault",
+                    TripCode.SENSOR_FAULT,
                     f"{name} force reads {value:.1f} N: a force sensor cannot pull (broken "
                     "sensor, or tared under load)",
                 )
@@ -231,7 +231,7 @@ class SafetyMonitor:
                 self._repeats[i] = self._repeats[i] + 1 if value == self._last_values[i] else 0
                 if self._repeats[i] >= FROZEN_SAMPLES - 1:
                     return Trip(
-                        "sensor-fault",
+                        TripCode.SENSOR_FAULT,
                         f"{name} force reads {value:.2f} N on {FROZEN_SAMPLES} fresh samples in "
                         "a row: a live sensor is never that still (frozen sensor)",
                     )
@@ -241,10 +241,10 @@ class SafetyMonitor:
 
     def _status(self, state: RobotState) -> Trip | None:
         if state.flags & _FAULT:
-            return Trip("robot-fault", "the robot reports a fault")
+            return Trip(TripCode.ROBOT_FAULT, "the robot reports a fault")
         if state.flags & _POSE_INFEASIBLE:
             return Trip(
-                "pose-infeasible",
+                TripCode.POSE_INFEASIBLE,
                 "the care-receiver's legs cannot follow the holder pose (feet unloaded)",
             )
         return None
@@ -252,9 +252,11 @@ class SafetyMonitor:
     def _forces(self, state: RobotState, now: float) -> Trip | None:
         lim = self.limits
         for code, name, value, limit in (
-            ("chest-force", "chest", state.chest_n, lim.chest_n),
-            ("armpit-force", "armpit", state.armpit_n, lim.armpit_n),
+            (TripCode.CHEST_FORCE, "chest", state.chest_n, lim.chest_n),
+            (TripCode.ARMPIT_FORCE, "armpit", state.armpit_n, lim.armpit_n),
         ):
+            if not math.isfinite(value):  # never "nan N is above its limit": a sensor fault
+                return _not_a_number(name, value)
             if value > limit:
                 shown, limit_shown = distinct(value, limit, 1)
                 return Trip(code, f"{name} force {shown} N is above its limit {limit_shown} N")
@@ -271,7 +273,7 @@ class SafetyMonitor:
         if self._floor_armed and state.chest_n < lim.chest_floor_n:
             shown, floor_shown = distinct(state.chest_n, lim.chest_floor_n, 1)
             return Trip(
-                "chest-contact-lost",
+                TripCode.CHEST_CONTACT_LOST,
                 f"chest force {shown} N is below its floor {floor_shown} N: the chest is no "
                 "longer on the holder as planned (lost contact or a failing sensor)",
             )
@@ -295,10 +297,14 @@ class SafetyMonitor:
             if abs(err) > limit:
                 shown, lim_shown = distinct(abs(err) * scale, limit * scale, 1)
                 return Trip(
-                    "tracking-error",
+                    TripCode.TRACKING_ERROR,
                     f"axis {axis} is {shown} {unit} from its setpoint (limit {lim_shown} {unit})",
                 )
         return None
 
 
 _FORCE_NAMES = ("chest", "armpit", "horizontal foot", "vertical foot")
+
+
+def _not_a_number(name: str, value: float) -> Trip:
+    return Trip(TripCode.SENSOR_FAULT, f"{name} force reading is not a number ({value})")
