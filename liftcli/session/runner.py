@@ -782,6 +782,31 @@ def run_session(
     return loop.run(metadata, warnings)
 
 
+_ApproachStep = tuple[tuple[float, float, float], tuple[float, float, float], str]
+"""One approach cycle's setpoint: pose, velocity, and the phase it belongs to."""
+
+
+@dataclass
+class _Approach:
+    """What the approach's cycles share: the path and its limits, and how far it got."""
+
+    path: ApproachPath
+    ap: ApproachLimits
+    monitor: SafetyMonitor
+    t_begin_ns: int
+    tracking_m: float  # the lift's tracking limits: the contact must be the lift's start
+    tracking_rad: float
+    streak: int = 0  # fresh samples at the preload in the contact search
+    contact_ns: int | None = None
+    done_ns: int | None = None  # when the contact was verified
+    hold: list[float] = dataclasses.field(default_factory=list)
+    peak: float = 0.0
+    contact_n: float | None = None
+    error_m: float | None = None
+    last_sp: Setpoint | None = None
+    last_seq: int | None = None
+
+
 class _Loop:
     """The cycles of one session, from enable to the end of the recording."""
 
@@ -1079,165 +1104,200 @@ class _Loop:
         Monitored with the approach's own limits. On the simulated robot (or with the go given
         in advance) it holds at the start pose until session time zero; with a go to ask, it
         ends as soon as the contact is verified."""
-        path = self.path
-        assert path is not None  # prepare_approach
-        ap = self.plan.robot.approach
-        monitor = SafetyMonitor(self.approach_limits)
-        prev_start: int | None = None
-        t_begin_ns = self.k * self.period_ns
-        streak = 0
-        contact_ns: int | None = None
-        done_ns: int | None = None
-        hold: list[float] = []
-        peak = 0.0
-        contact_n: float | None = None
-        error_m: float | None = None
-        start = path.start_pose
-        last_sp: Setpoint | None = None
-        last_seq: int | None = None
-        tracking_m = self.limits.tracking_m
-        tracking_rad = self.limits.tracking_rad
+        assert self.path is not None  # prepare_approach
+        a = _Approach(
+            path=self.path,
+            ap=self.plan.robot.approach,
+            monitor=SafetyMonitor(self.approach_limits),
+            t_begin_ns=self.k * self.period_ns,
+            tracking_m=self.limits.tracking_m,
+            tracking_rad=self.limits.tracking_rad,
+        )
         self.limits = self.approach_limits  # for the display
-
-        def report(outcome: TripCode | Literal["contact"], t_ns: int) -> None:
-            self.approach_report = ApproachReport(
-                self.from_pose, (t_ns - t_begin_ns) * 1e-9, contact_n, error_m, peak, outcome
-            )
-
-        def tripped(trip: Trip, t_ns: int) -> Trip:
-            if trip.code in ("chest-force", "armpit-force"):
-                trip = Trip(
-                    TripCode.APPROACH_FORCE, f"excessive force during the approach: {trip.message}"
-                )
-            elif not trip.code.startswith("approach-"):
-                trip = Trip(trip.code, f"during the approach: {trip.message}")
-            report(trip.code, t_ns)
-            return trip
-
+        prev_start: int | None = None
         while self.k < 0:
             t_ns = self.k * self.period_ns
             prev_start = self._wait(t_ns, prev_start)
             work_start = time.perf_counter_ns()
-            t_s = t_ns * 1e-9
-            rel_s = (t_ns - t_begin_ns) * 1e-9
-            try:
-                state = self._read(t_ns)
-            except SetpointRefused as exc:
-                return tripped(_refused(exc), t_ns)
-            except LiftError as exc:
-                return tripped(
-                    Trip(TripCode.ROBOT_ERROR, f"the robot stopped answering: {exc}"), t_ns
-                )
-            fresh = state.seq != last_seq
-            last_seq = state.seq
-            trip = monitor.check(
-                state,
-                last_sp,
-                abort=abort.reason,
-                io_error=self.rec.failure,
-                now_s=self.clock.now_ns() * 1e-9,
-            )
-            for w in monitor.warnings:
-                self.event(t_ns, "warning", w)
-            if trip is not None:
-                return tripped(trip, t_ns)
-            peak = max(peak, state.chest_n)
-            if contact_ns is None:
-                pos, vel, leg = path.at(rel_s)
-                label = APPROACH_PHASES[leg.kind]
-                if leg.kind != "search" and state.chest_n > ap.preload_n + ap.preload_tolerance_n:
-                    return tripped(
-                        Trip(
-                            TripCode.APPROACH_EARLY_CONTACT,
-                            f"the chest force reached {state.chest_n:.1f} N before the contact "
-                            f"search, {abs(state.x_m - start[0]) * 1000:.0f} mm before the "
-                            "lift's start pose: the person sits closer to the robot than the "
-                            "plan expects",
-                        ),
-                        t_ns,
-                    )
-                if fresh:
-                    at_preload = leg.kind == "search" and state.chest_n >= ap.preload_n
-                    streak = streak + 1 if at_preload else 0
-                if streak >= CONTACT_SAMPLES:
-                    contact_ns = t_ns
-                    hold = list(last_sp.position() if last_sp else pos)
-                    pos, vel = (hold[0], hold[1], hold[2]), (0.0, 0.0, 0.0)
-                    label = APPROACH_PHASES["contact"]
-                    self.event(
-                        t_ns,
-                        "info",
-                        f"contact: chest {state.chest_n:.1f} N, "
-                        f"{(state.x_m - start[0]) * 1000:+.1f} mm from the start pose in x, "
-                        f"{rel_s:.2f} s into the approach",
-                    )
-                elif rel_s >= path.duration_s:
-                    return tripped(
-                        Trip(
-                            TripCode.APPROACH_NO_CONTACT,
-                            f"contact never came: the holder went "
-                            f"{ap.overtravel_m * 1000:.0f} mm past the lift's start pose and "
-                            f"the chest force stayed at {state.chest_n:.1f} N (preload "
-                            f"{ap.preload_n:g} N); is the person seated in front of the robot?",
-                        ),
-                        t_ns,
-                    )
+            state, fresh, trip = self._approach_sense(a, abort, t_ns)
+            if trip is not None or state is None:
+                return self._approach_tripped(a, trip, t_ns)
+            a.peak = max(a.peak, state.chest_n)
+            step: _ApproachStep | Trip | None
+            if a.contact_ns is None:
+                step = self._approach_search(a, state, t_ns, fresh)
             else:
-                label = APPROACH_PHASES["contact"]
-                vel = (0.0, 0.0, 0.0)
-                if done_ns is None and (t_ns - contact_ns) * 1e-9 >= ap.settle_s - 1e-9:
-                    bad = _contact_problem(state, start, ap, tracking_m, tracking_rad)
-                    contact_n = state.chest_n
-                    error_m = state.x_m - start[0]
-                    if bad is not None:
-                        return tripped(Trip(TripCode.APPROACH_CONTACT, bad), t_ns)
-                    done_ns = t_ns
-                    report("contact", t_ns)
-                    self.event(
-                        t_ns,
-                        "info",
-                        f"approach done in {(t_ns - t_begin_ns) * 1e-9:.2f} s: chest "
-                        f"{state.chest_n:.1f} N (preload {ap.preload_n:g} "
-                        f"± {ap.preload_tolerance_n:g} N)",
-                    )
-                if done_ns is not None:
-                    # Back to the start pose at contact speed: the lift's first setpoint.
-                    step = ap.contact_speed_m_s * self.period_ns * 1e-9
-                    gap = start[0] - hold[0]
-                    move = max(-step, min(step, gap))
-                    hold = [hold[0] + move, start[1], start[2]]
-                    vel = (move / (self.period_ns * 1e-9), 0.0, 0.0)
-                    if move == gap and self.ask is not None and vel[0] == 0.0:
-                        break  # at the start pose: the go is next
-                pos = (hold[0], hold[1], hold[2])
-            if label != self.phase:
-                self.phase = label
-                self.event(t_ns, "info", f"phase: {label}")
-            sp = Setpoint(t_s, *pos, *vel)
-            try:
-                self.robot.command(sp)
-            except SetpointRefused as exc:
-                return tripped(_refused(exc), t_ns)
-            except LiftError as exc:
-                return tripped(
-                    Trip(TripCode.ROBOT_ERROR, f"the robot refused a setpoint: {exc}"), t_ns
-                )
-            self.rec.setpoint(t_ns, sp, 0.0, 0.0)
-            last_sp = sp
-            self.rec.maybe_flush(t_ns)
-            next_deadline = t_ns + self.period_ns
-            self._show(t_s, state, None, False, next_deadline)
+                step = self._approach_settle(a, state, t_ns)
+            if isinstance(step, Trip):
+                return self._approach_tripped(a, step, t_ns)
+            if step is None:
+                break  # at the start pose: the go is next
+            trip = self._approach_command(a, t_ns, state, *step)
+            if trip is not None:
+                return self._approach_tripped(a, trip, t_ns)
             self.work.append(time.perf_counter_ns() - work_start)
-            self._next_slot(next_deadline)
+            self._next_slot(t_ns + self.period_ns)
         self.limits = self.lift_limits
-        self.last_sp = last_sp
-        if done_ns is None:  # the budget covers the whole path: only a late loop gets here
-            return tripped(
+        self.last_sp = a.last_sp
+        if a.done_ns is None:  # the budget covers the whole path: only a late loop gets here
+            return self._approach_tripped(
+                a,
                 Trip(
                     TripCode.APPROACH_NO_CONTACT, "the approach did not settle in contact in time"
                 ),
                 self.k * self.period_ns,
             )
+        return None
+
+    def _approach_report(
+        self, a: _Approach, outcome: TripCode | Literal["contact"], t_ns: int
+    ) -> None:
+        self.approach_report = ApproachReport(
+            self.from_pose,
+            (t_ns - a.t_begin_ns) * 1e-9,
+            a.contact_n,
+            a.error_m,
+            a.peak,
+            outcome,
+        )
+
+    def _approach_tripped(self, a: _Approach, trip: Trip | None, t_ns: int) -> Trip:
+        """The approach's stop: a force over its limit is the approach's own code, anything
+        else says it happened during the approach."""
+        assert trip is not None
+        if trip.code in (TripCode.CHEST_FORCE, TripCode.ARMPIT_FORCE):
+            trip = Trip(
+                TripCode.APPROACH_FORCE, f"excessive force during the approach: {trip.message}"
+            )
+        elif not trip.code.startswith("approach-"):
+            trip = Trip(trip.code, f"during the approach: {trip.message}")
+        self._approach_report(a, trip.code, t_ns)
+        return trip
+
+    def _approach_sense(
+        self, a: _Approach, abort: _Abort, t_ns: int
+    ) -> tuple[RobotState | None, bool, Trip | None]:
+        """Read the robot and check it with the approach's monitor: the state, whether its
+        sample is fresh, and the trip if any."""
+        try:
+            state = self._read(t_ns)
+        except SetpointRefused as exc:
+            return None, False, _refused(exc)
+        except LiftError as exc:
+            return None, False, Trip(TripCode.ROBOT_ERROR, f"the robot stopped answering: {exc}")
+        fresh = state.seq != a.last_seq
+        a.last_seq = state.seq
+        trip = a.monitor.check(
+            state,
+            a.last_sp,
+            abort=abort.reason,
+            io_error=self.rec.failure,
+            now_s=self.clock.now_ns() * 1e-9,
+        )
+        for w in a.monitor.warnings:
+            self.event(t_ns, "warning", w)
+        return state, fresh, trip
+
+    def _approach_search(
+        self, a: _Approach, state: RobotState, t_ns: int, fresh: bool
+    ) -> _ApproachStep | Trip:
+        """Along the path until the chest force holds the preload for CONTACT_SAMPLES fresh
+        samples of the contact search; a contact before the search, or none by its end, trips."""
+        ap, start = a.ap, a.path.start_pose
+        rel_s = (t_ns - a.t_begin_ns) * 1e-9
+        pos, vel, leg = a.path.at(rel_s)
+        label = APPROACH_PHASES[leg.kind]
+        if leg.kind != "search" and state.chest_n > ap.preload_n + ap.preload_tolerance_n:
+            return Trip(
+                TripCode.APPROACH_EARLY_CONTACT,
+                f"the chest force reached {state.chest_n:.1f} N before the contact "
+                f"search, {abs(state.x_m - start[0]) * 1000:.0f} mm before the "
+                "lift's start pose: the person sits closer to the robot than the "
+                "plan expects",
+            )
+        if fresh:
+            at_preload = leg.kind == "search" and state.chest_n >= ap.preload_n
+            a.streak = a.streak + 1 if at_preload else 0
+        if a.streak >= CONTACT_SAMPLES:
+            a.contact_ns = t_ns
+            a.hold = list(a.last_sp.position() if a.last_sp else pos)
+            self.event(
+                t_ns,
+                "info",
+                f"contact: chest {state.chest_n:.1f} N, "
+                f"{(state.x_m - start[0]) * 1000:+.1f} mm from the start pose in x, "
+                f"{rel_s:.2f} s into the approach",
+            )
+            return (a.hold[0], a.hold[1], a.hold[2]), (0.0, 0.0, 0.0), APPROACH_PHASES["contact"]
+        if rel_s >= a.path.duration_s:
+            return Trip(
+                TripCode.APPROACH_NO_CONTACT,
+                f"contact never came: the holder went "
+                f"{ap.overtravel_m * 1000:.0f} mm past the lift's start pose and "
+                f"the chest force stayed at {state.chest_n:.1f} N (preload "
+                f"{ap.preload_n:g} N); is the person seated in front of the robot?",
+            )
+        return (pos[0], pos[1], pos[2]), (vel[0], vel[1], vel[2]), label
+
+    def _approach_settle(
+        self, a: _Approach, state: RobotState, t_ns: int
+    ) -> _ApproachStep | Trip | None:
+        """Hold at the contact while it settles, verify it, then back to the start pose at
+        contact speed (None: there, and the go is next)."""
+        ap, start = a.ap, a.path.start_pose
+        vel = (0.0, 0.0, 0.0)
+        assert a.contact_ns is not None
+        if a.done_ns is None and (t_ns - a.contact_ns) * 1e-9 >= ap.settle_s - 1e-9:
+            bad = _contact_problem(state, start, ap, a.tracking_m, a.tracking_rad)
+            a.contact_n = state.chest_n
+            a.error_m = state.x_m - start[0]
+            if bad is not None:
+                return Trip(TripCode.APPROACH_CONTACT, bad)
+            a.done_ns = t_ns
+            self._approach_report(a, "contact", t_ns)
+            self.event(
+                t_ns,
+                "info",
+                f"approach done in {(t_ns - a.t_begin_ns) * 1e-9:.2f} s: chest "
+                f"{state.chest_n:.1f} N (preload {ap.preload_n:g} "
+                f"± {ap.preload_tolerance_n:g} N)",
+            )
+        if a.done_ns is not None:
+            # Back to the start pose at contact speed: the lift's first setpoint.
+            step = ap.contact_speed_m_s * self.period_ns * 1e-9
+            gap = start[0] - a.hold[0]
+            move = max(-step, min(step, gap))
+            a.hold = [a.hold[0] + move, start[1], start[2]]
+            vel = (move / (self.period_ns * 1e-9), 0.0, 0.0)
+            if move == gap and self.ask is not None and vel[0] == 0.0:
+                return None
+        return (a.hold[0], a.hold[1], a.hold[2]), vel, APPROACH_PHASES["contact"]
+
+    def _approach_command(
+        self,
+        a: _Approach,
+        t_ns: int,
+        state: RobotState,
+        pos: tuple[float, float, float],
+        vel: tuple[float, float, float],
+        label: str,
+    ) -> Trip | None:
+        """The cycle's setpoint: sent, recorded, shown."""
+        if label != self.phase:
+            self.phase = label
+            self.event(t_ns, "info", f"phase: {label}")
+        t_s = t_ns * 1e-9
+        sp = Setpoint(t_s, *pos, *vel)
+        try:
+            self.robot.command(sp)
+        except SetpointRefused as exc:
+            return _refused(exc)
+        except LiftError as exc:
+            return Trip(TripCode.ROBOT_ERROR, f"the robot refused a setpoint: {exc}")
+        self.rec.setpoint(t_ns, sp, 0.0, 0.0)
+        a.last_sp = sp
+        self.rec.maybe_flush(t_ns)
+        self._show(t_s, state, None, False, t_ns + self.period_ns)
         return None
 
     def _go(self, abort: _Abort) -> tuple[str | None, Trip | None]:
