@@ -637,6 +637,22 @@ def _corrupt(wire: bytes, rng: random.Random) -> bytes:
     return b"\x00" + p.cobs_encode(bytes(body)) + b"\x00"
 
 
+@dataclass
+class _Connection:
+    """One host's connection to the emulator, as its loop goes."""
+
+    conn: socket.socket
+    report: ConnectionReport
+    number: int
+    endpoint: RobotEndpoint
+    faults: _Faults
+    accepted_at: float
+    last_valid: float  # when the host's last frame arrived
+    decoder: p.FrameDecoder = field(default_factory=p.FrameDecoder)
+    pending: list[tuple[float, bytes]] = field(default_factory=list)  # (due s, bytes): delayed
+    announced: set[str] = field(default_factory=set)  # the link faults logged as begun
+
+
 class EmulatorServer:
     """Listens on TCP; serves one session at a time, and cannot be held by an idle peer.
 
@@ -790,108 +806,126 @@ class EmulatorServer:
     ) -> None:
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         conn.settimeout(1.0)  # a host that stops reading must not hang the emulator in a send
-        endpoint = self._make_endpoint()
-        faults = _Faults(self.faults, random.Random(self.seed * 1_000_003 + number))
-        decoder = p.FrameDecoder()
-        pending: list[tuple[float, bytes]] = []  # (due monotonic s, bytes): delayed frames
-        announced: set[str] = set()
-        accepted_at = last_valid = time.monotonic()
+        now = time.monotonic()
+        c = _Connection(
+            conn,
+            report,
+            number,
+            self._make_endpoint(),
+            _Faults(self.faults, random.Random(self.seed * 1_000_003 + number)),
+            accepted_at=now,
+            last_valid=now,
+        )
         try:
             while not halt.is_set():
-                now = time.monotonic()
-                if not report.session and now - accepted_at > self.handshake_timeout_s:
-                    report.ended = f"no HELLO within {self.handshake_timeout_s:g} s"
-                    return
-                if report.session and now - last_valid > self.idle_timeout_s:
-                    report.ended = (
-                        f"no valid frame from the host for {self.idle_timeout_s:g} s: "
-                        "closed as half-open"
-                    )
-                    return
-                t_s = endpoint.session_time_s()
-                for kind in ("disconnect", "silence"):
-                    if faults.on(kind, t_s) and kind not in announced:
-                        announced.add(kind)
-                        self._log(f"fault {kind} at t = {t_s:.3f} s")
-                if faults.on("disconnect", t_s):
-                    report.ended = "disconnect fault"
+                ended = self._timed_out(c) or self._fault_ends(c)
+                if ended:
+                    report.ended = ended
                     return
                 wait = TICK_S
-                if pending:
-                    wait = max(0.0, min(wait, pending[0][0] - now))
+                if c.pending:
+                    wait = max(0.0, min(wait, c.pending[0][0] - time.monotonic()))
                 ready, _, _ = select.select([conn], [], [], wait)
-                if ready:
-                    data = conn.recv(65536)
-                    if not data:
-                        report.ended = report.ended or "the host closed the connection"
-                        return
-                    corrupt_before = decoder.corrupt
-                    frames = decoder.feed(data)
-                    endpoint.rx_corrupt += decoder.corrupt - corrupt_before
-                    for frame in frames:
-                        report.frames_in += 1
-                        # The host is alive: its frame arrived (a simulated loss is still
-                        # an arrival: the link's faults must not end the session).
-                        arrived = time.monotonic()
-                        if report.session:
-                            report.longest_silence_s = max(
-                                report.longest_silence_s, arrived - last_valid
-                            )
-                        last_valid = arrived
-                        t_s = endpoint.session_time_s()
-                        if faults.happens("drop", t_s):
-                            report.dropped_in += 1
-                            continue
-                        if faults.happens("corrupt", t_s):
-                            report.corrupted_in += 1
-                            endpoint.rx_corrupt += 1
-                            continue
-                        msg = frame.message
-                        endpoint.tare_delay_s = faults.delay_s(t_s, "slow-tare")
-                        if (
-                            isinstance(msg, p.Hello)
-                            and msg.major == p.PROTOCOL_MAJOR
-                            and not report.session
-                        ):
-                            if not self._claim(number):
-                                self._refuse_busy(conn, endpoint, frame)
-                                report.ended = "answered BUSY: another session is running"
-                                return
-                            report.session = True
-                            with self._cond:
-                                self.sessions += 1
-                                count = self.sessions
-                            self._log(f"session {count} from {report.peer}")
-                        answer = endpoint.on_frame(frame)
-                        if answer is None:
-                            continue
-                        wire = endpoint.encode(*answer)
-                        t_s = endpoint.session_time_s()
-                        if faults.on("silence", t_s):
-                            report.silenced_out += 1
-                            continue
-                        if faults.happens("drop", t_s):
-                            report.dropped_out += 1
-                            continue
-                        if faults.happens("corrupt", t_s):
-                            report.corrupted_out += 1
-                            wire = _corrupt(wire, faults.rng)
-                        delay = faults.delay_s(t_s)
-                        if delay > 0:
-                            pending.append((time.monotonic() + delay, wire))
-                        else:
-                            conn.sendall(wire)
-                            report.frames_out += 1
-                endpoint.tick()
+                if ready and not self._receive(c):
+                    return
+                c.endpoint.tick()
                 now = time.monotonic()
-                while pending and pending[0][0] <= now:
-                    conn.sendall(pending.pop(0)[1])
+                while c.pending and c.pending[0][0] <= now:
+                    conn.sendall(c.pending.pop(0)[1])
                     report.frames_out += 1
             report.ended = "the emulator is stopping"
         except OSError as exc:
             report.ended = f"connection error: {exc.strerror or exc}"
         finally:
-            endpoint.close()
+            c.endpoint.close()
+
+    def _timed_out(self, c: _Connection) -> str | None:
+        """Why the connection ends for its host's silence: no HELLO, or no frame for long."""
+        now = time.monotonic()
+        if not c.report.session and now - c.accepted_at > self.handshake_timeout_s:
+            return f"no HELLO within {self.handshake_timeout_s:g} s"
+        if c.report.session and now - c.last_valid > self.idle_timeout_s:
+            return (
+                f"no valid frame from the host for {self.idle_timeout_s:g} s: closed as half-open"
+            )
+        return None
+
+    def _fault_ends(self, c: _Connection) -> str | None:
+        """The link's faults that begin now are logged; a disconnect ends the connection."""
+        t_s = c.endpoint.session_time_s()
+        for kind in ("disconnect", "silence"):
+            if c.faults.on(kind, t_s) and kind not in c.announced:
+                c.announced.add(kind)
+                self._log(f"fault {kind} at t = {t_s:.3f} s")
+        return "disconnect fault" if c.faults.on("disconnect", t_s) else None
+
+    def _receive(self, c: _Connection) -> bool:
+        """What the host sent, frame by frame; False when the connection is over."""
+        data = c.conn.recv(65536)
+        if not data:
+            c.report.ended = c.report.ended or "the host closed the connection"
+            return False
+        corrupt_before = c.decoder.corrupt
+        frames = c.decoder.feed(data)
+        c.endpoint.rx_corrupt += c.decoder.corrupt - corrupt_before
+        return all(self._on_host_frame(c, frame) for frame in frames)
+
+    def _on_host_frame(self, c: _Connection, frame: p.Frame) -> bool:
+        """One frame from the host, through the link's faults, to the robot and its answer
+        back; False when the connection is over (BUSY: another session runs)."""
+        report, endpoint, faults = c.report, c.endpoint, c.faults
+        report.frames_in += 1
+        # The host is alive: its frame arrived (a simulated loss is still an arrival: the
+        # link's faults must not end the session).
+        arrived = time.monotonic()
+        if report.session:
+            report.longest_silence_s = max(report.longest_silence_s, arrived - c.last_valid)
+        c.last_valid = arrived
+        t_s = endpoint.session_time_s()
+        if faults.happens("drop", t_s):
+            report.dropped_in += 1
+            return True
+        if faults.happens("corrupt", t_s):
+            report.corrupted_in += 1
+            endpoint.rx_corrupt += 1
+            return True
+        msg = frame.message
+        endpoint.tare_delay_s = faults.delay_s(t_s, "slow-tare")
+        if isinstance(msg, p.Hello) and msg.major == p.PROTOCOL_MAJOR and not report.session:
+            if not self._claim(c.number):
+                self._refuse_busy(c.conn, endpoint, frame)
+                report.ended = "answered BUSY: another session is running"
+                return False
+            report.session = True
+            with self._cond:
+                self.sessions += 1
+                count = self.sessions
+            self._log(f"session {count} from {report.peer}")
+        answer = endpoint.on_frame(frame)
+        if answer is not None:
+            self._send_answer(c, endpoint.encode(*answer))
+        return True
+
+    def _send_answer(self, c: _Connection, wire: bytes) -> None:
+        """The robot's answer through the link's faults: silenced, dropped, corrupted or
+        delayed (queued in ``c.pending``)."""
+        report, faults = c.report, c.faults
+        t_s = c.endpoint.session_time_s()
+        if faults.on("silence", t_s):
+            report.silenced_out += 1
+            return
+        if faults.happens("drop", t_s):
+            report.dropped_out += 1
+            return
+        if faults.happens("corrupt", t_s):
+            report.corrupted_out += 1
+            wire = _corrupt(wire, faults.rng)
+        delay = faults.delay_s(t_s)
+        if delay > 0:
+            c.pending.append((time.monotonic() + delay, wire))
+        else:
+            c.conn.sendall(wire)
+            report.frames_out += 1
 
 
 def plan_from_message(msg: p.PlanMsg, robot: RobotConfig) -> Trajectory:

@@ -70,6 +70,7 @@ if TYPE_CHECKING:
     import numpy as np
     from numpy.typing import NDArray
 
+    from liftcli.mechanics.trajectory import Trajectory
     from liftcli.pipeline import Plan
     from liftcli.recording.writer import SessionRecorder
     from liftcli.robotconfig import ApproachLimits
@@ -574,39 +575,11 @@ def _start_metadata(
         "robot_link": info.link,
         "robot_firmware": info.firmware,
         "robot_config": json.dumps(plan.robot.to_dict()),
-        "robot_axes": json.dumps(
-            {
-                a.name: {
-                    "min": a.min,
-                    "max": a.max,
-                    "max_speed": a.max_speed,
-                    "max_accel": a.max_accel,
-                    "unit": a.unit,
-                }
-                for a in info.axes
-            }
-        ),
+        "robot_axes": _axes_json(info),
         "profile_id": plan.profile.id,
         "profile_height_mm": f"{plan.profile.height_mm:g}",
         "profile_weight_kg": f"{plan.profile.weight_kg:g}",
-        "trajectory": json.dumps(
-            {
-                "duration_s": traj.duration_s,
-                "knot_times_s": [float(t) for t in traj.knot_times_s],
-                "knot_velocities": [[float(v) for v in row] for row in traj.knot_velocities],
-                "knot_velocities_units": ["m/s", "m/s", "rad/s"],
-                "forces": [
-                    dict(
-                        zip(
-                            ("chest_n", "armpit_n", "foot_x_n", "foot_y_n"),
-                            f.as_tuple(),
-                            strict=True,
-                        )
-                    )
-                    for f in traj.forces
-                ],
-            }
-        ),
+        "trajectory": _trajectory_json(traj),
         "keyframes": json.dumps(keyframe_dicts(traj)),
         "findings": json.dumps([f.to_dict() for f in traj.findings]),
         "rate_hz": f"{req.rate_hz:g}",
@@ -625,6 +598,36 @@ def _start_metadata(
         ),
         "go": go,
     }
+
+
+def _axes_json(info: RobotInfo) -> str:
+    """The axis limits the robot reported at the handshake."""
+    return json.dumps(
+        {
+            a.name: {
+                "min": a.min,
+                "max": a.max,
+                "max_speed": a.max_speed,
+                "max_accel": a.max_accel,
+                "unit": a.unit,
+            }
+            for a in info.axes
+        }
+    )
+
+
+def _trajectory_json(traj: Trajectory) -> str:
+    """The lift's knots: times, velocities and the comfort forces at each."""
+    names = ("chest_n", "armpit_n", "foot_x_n", "foot_y_n")
+    return json.dumps(
+        {
+            "duration_s": traj.duration_s,
+            "knot_times_s": [float(t) for t in traj.knot_times_s],
+            "knot_velocities": [[float(v) for v in row] for row in traj.knot_velocities],
+            "knot_velocities_units": ["m/s", "m/s", "rad/s"],
+            "forces": [dict(zip(names, f.as_tuple(), strict=True)) for f in traj.forces],
+        }
+    )
 
 
 def _mm_deg(pose: Sequence[float] | NDArray[np.float64]) -> list[float]:
@@ -966,8 +969,6 @@ class _Loop:
         trip: Trip | None = None
         stopped_at: float | None = None
         go_refused: str | None = None
-        realtime = not self.clock.simulated
-        gc_was_enabled = gc.isenabled()
         # Scheduling and the memory lock first: locking the pages takes a moment, which must
         # not fall between ENABLE and the first setpoint (the link's watchdog is 100 ms).
         stack = ExitStack()
@@ -978,6 +979,36 @@ class _Loop:
         # Out of the pre-flight's time (negative, long before the approach) before ENABLE: an
         # enabled robot must not see its clock jump across it.
         self.clock.start(lead_ns)
+        self._enable(stack)
+        try:
+            with stack:
+                self._begin(lead_ns, {**metadata, "scheduler": policy, "memory_lock": memory})
+                for w in warnings:
+                    self.event(self.k * self.period_ns, "warning", w)
+                self._start_event()
+                go_refused, trip = self._phases(abort)
+                if go_refused is None and trip is not None:
+                    stopped_at = self.k * self.period_ns * 1e-9
+                    self._stop(trip)
+                elif go_refused is None:
+                    self.event(self.k * self.period_ns, "info", f"{self._what()} complete")
+        except BaseException as exc:
+            # A bug or an interrupt we could not turn into a flag: stop the robot anyway.
+            self._emergency(f"{type(exc).__name__}: {exc}")
+            raise
+        finally:
+            try:
+                self.robot.disable()
+            except (LiftError, OSError):
+                pass  # a dead link cannot be disabled; the robot's own stop already ran
+            finally:
+                self.robot.close()
+        return self._result(trip, stopped_at, go_refused, warnings)
+
+    def _what(self) -> str:
+        return "lowering" if self.direction == "lower" else "lift"
+
+    def _enable(self, stack: ExitStack) -> None:
         try:
             self.robot.enable()
         except LiftError as exc:
@@ -990,57 +1021,53 @@ class _Loop:
         except BaseException:
             stack.close()
             raise
+
+    def _begin(self, lead_ns: int, metadata: dict[str, str]) -> None:
+        """The clock at the approach's start, one period from now (the lift at session time
+        zero), and the recording's header."""
+        self.controller.step(0.0, None)  # first-use costs before the clock starts
+        self.clock.start(lead_ns)
+        self.k = -self.n_approach
+        wall_ns = time.time_ns() + (0 if self.clock.simulated else lead_ns)
+        self.rec.begin(wall_ns, metadata)
+
+    def _start_event(self) -> None:
+        self.event(
+            self.k * self.period_ns,
+            "info",
+            f"start: profile {self.plan.profile.id}, "
+            f"{self.duration_s:g} s {self._what()} at {self.req.rate_hz:g} Hz, "
+            f"{self.req.control} control, {self.req.speed} speed",
+        )
+
+    def _phases(self, abort: _Abort) -> tuple[str | None, Trip | None]:
+        """The approach, the operator's go if one is asked, the lift: (the go's refusal, the
+        trip), None each when it did not happen."""
+        gc_was_enabled = gc.isenabled()
+        if not self.clock.simulated:
+            gc.disable()  # a collection in the loop costs milliseconds of jitter
+        refused: str | None = None
         try:
-            with stack:
-                self.controller.step(0.0, None)  # first-use costs before the clock starts
-                # The approach from one period from now, the lift at session time zero.
-                self.clock.start(lead_ns)
-                self.k = -self.n_approach
-                wall_ns = time.time_ns() + (lead_ns if realtime else 0)
-                self.rec.begin(wall_ns, {**metadata, "scheduler": policy, "memory_lock": memory})
-                t0 = self.k * self.period_ns
-                for w in warnings:
-                    self.event(t0, "warning", w)
-                what = "lowering" if self.direction == "lower" else "lift"
-                self.event(
-                    t0,
-                    "info",
-                    f"start: profile {self.plan.profile.id}, "
-                    f"{self.duration_s:g} s {what} at {self.req.rate_hz:g} Hz, "
-                    f"{self.req.control} control, {self.req.speed} speed",
-                )
-                if realtime:
-                    gc.disable()  # a collection in the loop costs milliseconds of jitter
-                refused: str | None = None
-                try:
-                    trip = self._approach(abort)
-                    if trip is None and self.ask is not None:
-                        self.ended_in = "go"
-                        refused, trip = self._go(abort)
-                    if trip is None and refused is None:
-                        self.ended_in = "lift"
-                        trip = self._lift(abort)
-                finally:
-                    if gc_was_enabled:
-                        gc.enable()
-                if refused is not None:
-                    go_refused = refused
-                elif trip is not None:
-                    stopped_at = self.k * self.period_ns * 1e-9
-                    self._stop(trip)
-                else:
-                    self.event(self.k * self.period_ns, "info", f"{what} complete")
-        except BaseException as exc:
-            # A bug or an interrupt we could not turn into a flag: stop the robot anyway.
-            self._emergency(f"{type(exc).__name__}: {exc}")
-            raise
+            trip = self._approach(abort)
+            if trip is None and self.ask is not None:
+                self.ended_in = "go"
+                refused, trip = self._go(abort)
+            if trip is None and refused is None:
+                self.ended_in = "lift"
+                trip = self._lift(abort)
         finally:
-            try:
-                self.robot.disable()
-            except (LiftError, OSError):
-                pass  # a dead link cannot be disabled; the robot's own stop already ran
-            finally:
-                self.robot.close()
+            if gc_was_enabled:
+                gc.enable()
+        return refused, (None if refused is not None else trip)
+
+    def _result(
+        self,
+        trip: Trip | None,
+        stopped_at: float | None,
+        go_refused: str | None,
+        warnings: list[str],
+    ) -> SessionResult:
+        """The session's end record, the recording finished, and the result."""
         stats = _stats(
             self.periods,
             self.work,
@@ -1048,14 +1075,13 @@ class _Loop:
             self.overruns,
             "simulated" if self.clock.simulated else "realtime",
         )
-        done = "lowering complete" if self.direction == "lower" else "lift complete"
+        code: TripCode | Literal[""]
         if go_refused is not None:
-            code: TripCode | Literal[""]
             outcome, code, reason = Outcome.GO_REFUSED, TripCode.GO_REFUSED, go_refused
         elif trip is not None:
             outcome, code, reason = Outcome.PROTECTIVE_STOP, trip.code, trip.message
         else:
-            outcome, code, reason = Outcome.COMPLETED, "", done
+            outcome, code, reason = Outcome.COMPLETED, "", f"{self._what()} complete"
         end = {
             "outcome": outcome.value,
             "reason_code": str(code),
@@ -1071,9 +1097,8 @@ class _Loop:
         }
         if self.rec.failure:
             end["recording_failure"] = self.rec.failure
-        t_end = self.k * self.period_ns
         self.event(
-            t_end,
+            self.k * self.period_ns,
             "info" if outcome is Outcome.COMPLETED else "error",
             f"end: {outcome}" + ("" if outcome is Outcome.COMPLETED else f" ({reason})"),
         )
