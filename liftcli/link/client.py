@@ -269,24 +269,39 @@ def robot_problems(ack: p.HelloAck, rate_hz: float) -> tuple[RobotProblem, ...]:
     The protocol's major version is not judged here: a robot of another major version is
     refused at the handshake, since none of its fields can be read.
     """
-    found: list[RobotProblem] = []
+    found = [*_watchdog_problems(ack), *_rate_and_sensor_problems(ack, rate_hz)]
+    values = (ack.ankle_x_m, ack.ankle_y_m, ack.saddle_height_m)
+    for name, v in zip(p.HelloAck.FLOAT_FIELDS[:3], values, strict=True):
+        if not math.isfinite(v):
+            found.append(RobotProblem("not-finite", f"the robot reports {name} = {v}"))
+    for axis_name, a, unit in (("x", ack.x, "m"), ("y", ack.y, "m"), ("alpha", ack.alpha, "rad")):
+        found += _axis_problems(axis_name, a, unit)
+    return tuple(found)
+
+
+def _watchdog_problems(ack: p.HelloAck) -> list[RobotProblem]:
     limit_ms = round(p.WATCHDOG_S * 1000)
     if ack.watchdog_ms == 0:
-        found.append(
+        return [
             RobotProblem(
                 "watchdog",
                 f"the robot reports a watchdog of 0 ms, that is none: it would never stop on "
                 f"its own when the host falls silent (liftcli needs 1-{limit_ms} ms)",
             )
-        )
-    elif ack.watchdog_ms > limit_ms:
-        found.append(
+        ]
+    if ack.watchdog_ms > limit_ms:
+        return [
             RobotProblem(
                 "watchdog",
                 f"the robot's watchdog is {ack.watchdog_ms} ms (liftcli needs {limit_ms} ms or "
                 "less)",
             )
-        )
+        ]
+    return []
+
+
+def _rate_and_sensor_problems(ack: p.HelloAck, rate_hz: float) -> list[RobotProblem]:
+    found = []
     if ack.max_rate_hz < rate_hz:
         found.append(
             RobotProblem(
@@ -304,46 +319,44 @@ def robot_problems(ack: p.HelloAck, rate_hz: float) -> tuple[RobotProblem, ...]:
                 f"{', '.join(SENSORS)})",
             )
         )
-    values = (ack.ankle_x_m, ack.ankle_y_m, ack.saddle_height_m)
-    for name, v in zip(p.HelloAck.FLOAT_FIELDS[:3], values, strict=True):
-        if not math.isfinite(v):
-            found.append(RobotProblem("not-finite", f"the robot reports {name} = {v}"))
-    for axis_name, a, unit in (("x", ack.x, "m"), ("y", ack.y, "m"), ("alpha", ack.alpha, "rad")):
-        numbers = {"min": a.min, "max": a.max, "max_speed": a.max_speed, "max_accel": a.max_accel}
-        bad = [k for k, v in numbers.items() if not math.isfinite(v)]
-        if bad:
-            found.append(
-                RobotProblem(
-                    "not-finite",
-                    f"axis {axis_name}: the robot reports "
-                    + ", ".join(f"{k} = {numbers[k]}" for k in bad),
-                )
+    return found
+
+
+def _axis_problems(axis_name: str, a: p.AxisInfo, unit: str) -> list[RobotProblem]:
+    numbers = {"min": a.min, "max": a.max, "max_speed": a.max_speed, "max_accel": a.max_accel}
+    bad = [k for k, v in numbers.items() if not math.isfinite(v)]
+    if bad:
+        return [
+            RobotProblem(
+                "not-finite",
+                f"axis {axis_name}: the robot reports "
+                + ", ".join(f"{k} = {numbers[k]}" for k in bad),
             )
-            continue
-        if a.min >= a.max:
-            found.append(
-                RobotProblem(
-                    "axis-range",
-                    f"axis {axis_name}: range {a.min:g} to {a.max:g} {unit} is empty or "
-                    "inverted (min >= max)",
-                )
+        ]
+    found = []
+    if a.min >= a.max:
+        found.append(
+            RobotProblem(
+                "axis-range",
+                f"axis {axis_name}: range {a.min:g} to {a.max:g} {unit} is empty or "
+                "inverted (min >= max)",
             )
-        if a.max_speed <= 0:
-            found.append(
-                RobotProblem(
-                    "axis-speed",
-                    f"axis {axis_name}: speed limit {a.max_speed:g} {unit}/s is not positive",
-                )
+        )
+    if a.max_speed <= 0:
+        found.append(
+            RobotProblem(
+                "axis-speed",
+                f"axis {axis_name}: speed limit {a.max_speed:g} {unit}/s is not positive",
             )
-        if a.max_accel <= 0:
-            found.append(
-                RobotProblem(
-                    "axis-accel",
-                    f"axis {axis_name}: acceleration limit {a.max_accel:g} {unit}/s^2 is not "
-                    "positive",
-                )
+        )
+    if a.max_accel <= 0:
+        found.append(
+            RobotProblem(
+                "axis-accel",
+                f"axis {axis_name}: acceleration limit {a.max_accel:g} {unit}/s^2 is not positive",
             )
-    return tuple(found)
+        )
+    return found
 
 
 # Judged by the session itself (it names what the monitor needs): not refused by connect().
