@@ -254,13 +254,11 @@ class _Confirm:
     """The operator's go at the terminal: the question on stderr (stdout stays the session's
     output), one key: Enter is the go, any other key or Ctrl-C refuses it."""
 
-    def __init__(self, display: Any) -> None:
+    def __init__(self, display: _LiveDisplay | _PlainDisplay) -> None:
         self.display = display
 
     def __call__(self, question: GoQuestion) -> bool:
-        pause = getattr(self.display, "pause", None)
-        if pause is not None:
-            pause()
+        self.display.pause()
         for line in go_lines(question):
             typer.echo(line, err=True)
         try:
@@ -365,6 +363,9 @@ class _PlainDisplay:
 
     def __exit__(self, *exc: object) -> None:
         pass
+
+    def pause(self) -> None:
+        """Before the operator's go: each line is already out."""
 
     def event(self, t_s: float, level: str, text: str) -> None:
         if level == "warning":

@@ -51,6 +51,8 @@ from liftcli.recording.mcapio import (
 if TYPE_CHECKING:
     from mcap.writer import Writer
 
+    from liftcli.recording.compaction import Compaction
+
 FLUSH_INTERVAL_S = 0.05
 CHUNK_SIZE_BYTES = 4 * 1024 * 1024  # never reached between two flushes
 METADATA_START = "liftcli.session"
@@ -112,7 +114,7 @@ def library_id() -> str:
 class _GuardedStream:
     """The file under MCAP's writer; ``fail()`` makes it behave like a full disk."""
 
-    def __init__(self, fh: Any) -> None:
+    def __init__(self, fh: BinaryIO) -> None:
         self._fh = fh
         self.failing = False
 
@@ -139,7 +141,7 @@ class FinishReport:
     rebuilt: bool  # it had to be rebuilt after an I/O error
     messages: int
     problem: str = ""
-    compaction: Any = None  # a liftcli.recording.compaction.Compaction after a clean finish
+    compaction: Compaction | None = None  # after a clean finish
 
 
 def _motion_fields(motion: Motion) -> dict[str, float]:

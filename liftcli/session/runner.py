@@ -35,6 +35,7 @@ from contextlib import AbstractContextManager, ExitStack, contextmanager, nullco
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
+from types import FrameType
 from typing import TYPE_CHECKING, Any, Literal, Protocol
 
 from liftcli import __version__
@@ -359,7 +360,7 @@ def operator_abort() -> Iterator[_Abort]:
         yield flag
         return
 
-    def handler(signum: int, frame: Any) -> None:
+    def handler(signum: int, frame: FrameType | None) -> None:
         flag.reason = flag.reason or names.get(signal.Signals(signum), f"signal {signum}")
 
     previous = {sig: signal.getsignal(sig) for sig in names}
