@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import enum
 import math
 import time
 from pathlib import Path
@@ -10,6 +9,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
+from liftcli.cli import flags
 from liftcli.cli.common import (
     DurationOption,
     ForcesOption,
@@ -22,6 +22,8 @@ from liftcli.cli.common import (
     warn,
 )
 from liftcli.defaults import DEFAULT_RATE_HZ, PAPER_DURATION_S
+from liftcli.robot.kinds import RobotKind
+from liftcli.session.vocabulary import ControlMode, Outcome, Speed
 
 if TYPE_CHECKING:
     from liftcli.session.runner import GoQuestion, SessionRequest, SessionResult, Snapshot
@@ -30,21 +32,6 @@ app = typer.Typer(help="Lift sessions: run a lift, watch it, record it.", no_arg
 
 STATUS_INTERVAL_S = 1.0  # plain-line status every second of session time
 RENDER_INTERVAL_S = 0.05  # live panel: at most 20 renders per second of wall time
-
-
-class Control(enum.StrEnum):
-    position = "position"
-    compliant = "compliant"
-
-
-class Speed(enum.StrEnum):
-    realtime = "realtime"
-    max = "max"
-
-
-class RobotKind(enum.StrEnum):
-    mock = "mock"
-    link = "link"
 
 
 ROBOT_HELP = (
@@ -77,20 +64,20 @@ def run(
         float, typer.Option("--rate", help="Control loop rate in Hz.")
     ] = DEFAULT_RATE_HZ,
     control: Annotated[
-        Control,
+        ControlMode,
         typer.Option(
             "--control",
             help="Follow the reference, or comply with the chest "
             "force (bounded holder-angle correction).",
         ),
-    ] = Control.position,
+    ] = ControlMode.POSITION,
     speed: Annotated[
         Speed,
         typer.Option(
             "--speed",
             help="realtime: paced by the clock; max: unpaced on a simulated clock (mock only).",
         ),
-    ] = Speed.realtime,
+    ] = Speed.REALTIME,
     fault: Annotated[
         list[str] | None,
         fault_option(
@@ -180,7 +167,7 @@ def run(
     _check_arguments(robot, port, tuple(fault or ()), yes)  # bad input first
     request = SessionRequest(
         profile_id=profile_id,
-        robot_kind=robot.value,
+        robot_kind=robot,
         link=port,
         forces_path=forces,
         model_path=model,
@@ -188,8 +175,8 @@ def run(
         robot_config=robot_config,
         duration_s=duration,
         rate_hz=rate,
-        control=control.value,
-        speed=speed.value,
+        control=control,
+        speed=speed,
         faults=tuple(fault or ()),
         out=out,
         allow_implausible=allow_implausible,
@@ -210,7 +197,7 @@ def run(
             render_result(result)
     except OSError:
         silence_stdout()
-    if result.outcome != "completed":
+    if result.outcome != Outcome.COMPLETED:
         raise ProtectiveStop(result.stop_message)
 
 
@@ -222,8 +209,8 @@ def _check_arguments(
     from liftcli.errors import InputError
     from liftcli.robot.factory import check_robot_arguments
 
-    check_robot_arguments(robot.value, port, faults)
-    if robot is RobotKind.link and not yes and not stdin_is_terminal():
+    check_robot_arguments(robot, port, faults)
+    if robot is RobotKind.LINK and not yes and not stdin_is_terminal():
         raise InputError(
             "--robot link asks the operator's go before the lift, and stdin is not a "
             "terminal: run it from a terminal, or give the go in advance with --yes"
@@ -245,7 +232,7 @@ def _run_displayed(request: SessionRequest, *, quiet: bool, json_out: bool) -> S
     except OSError:
         silence_stdout()
     try:
-        return run_session(request, display, confirm=_Confirm(display))
+        return run_session(request, display, confirm=_Confirm(display), spell=flags.flag)
     finally:
         try:
             display.__exit__(None, None, None)
@@ -267,13 +254,11 @@ class _Confirm:
     """The operator's go at the terminal: the question on stderr (stdout stays the session's
     output), one key: Enter is the go, any other key or Ctrl-C refuses it."""
 
-    def __init__(self, display: Any) -> None:
+    def __init__(self, display: _LiveDisplay | _PlainDisplay) -> None:
         self.display = display
 
     def __call__(self, question: GoQuestion) -> bool:
-        pause = getattr(self.display, "pause", None)
-        if pause is not None:
-            pause()
+        self.display.pause()
         for line in go_lines(question):
             typer.echo(line, err=True)
         try:
@@ -300,7 +285,7 @@ def go_lines(q: GoQuestion) -> list[str]:
     return [
         f"{what} of {q.profile_id} ({q.height_mm:g} mm, {q.weight_kg:g} kg), "
         f"{q.duration_s:g} s{contact}",
-        f"plan: {q.verdict}",
+        f"plan: {q.verdict.summary(flags.flag)}",
         f"limits: chest {lim.chest_n:.0f} N (floor {lim.chest_floor_n:.0f} N), armpit "
         f"{lim.armpit_n:.0f} N, tracking {lim.tracking_m * 1000:.0f} mm / "
         f"{math.degrees(lim.tracking_rad):.1f} deg",
@@ -332,13 +317,13 @@ def render_result(result: SessionResult) -> None:
             f"approach: {a.duration_s:.2f} s to contact at {a.contact_chest_n:.1f} N "
             f"({(a.contact_error_m or 0.0) * 1000:+.1f} mm from the start pose in x)"
         )
-    if result.outcome == "completed":
+    if result.outcome == Outcome.COMPLETED:
         typer.echo(
             f"completed: {result.profile_id}, {result.duration_s:g} s {what}; "
             f"recorded {result.messages} messages to {result.path}"
         )
     else:
-        if result.outcome == "go-refused":
+        if result.outcome == Outcome.GO_REFUSED:
             typer.echo(f"not started: {result.reason}")
         else:
             typer.echo(f"protective stop at t = {result.stopped_at_s:.2f} s: {result.reason}")
@@ -378,6 +363,9 @@ class _PlainDisplay:
 
     def __exit__(self, *exc: object) -> None:
         pass
+
+    def pause(self) -> None:
+        """Before the operator's go: each line is already out."""
 
     def event(self, t_s: float, level: str, text: str) -> None:
         if level == "warning":

@@ -49,13 +49,16 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from enum import StrEnum
+from typing import TYPE_CHECKING, Any, Protocol
 
 from liftcli.errors import (
     InputError,
     LiftError,
     LinkError,
+    MessagePart,
     MissingDependencyError,
+    Remedy,
     RobotStateError,
 )
 from liftcli.link import protocol as p
@@ -64,7 +67,32 @@ from liftcli.robot.interface import SENSORS, Flag, Robot, RobotInfo, RobotState,
 from liftcli.robotconfig import AxisLimits, RobotConfig
 
 if TYPE_CHECKING:
-    from liftcli.pipeline import Plan
+    from liftcli.mechanics.statics import ComfortForces
+    from liftcli.mechanics.trajectory import Trajectory
+    from liftcli.profiles import Profile
+
+
+class LinkForces(Protocol):
+    @property
+    def forces(self) -> tuple[ComfortForces, ...]: ...
+
+
+class LinkPlan(Protocol):
+    """What the link sends the robot (PLAN) and checks its geometry against: a session's
+    plan (``liftcli.pipeline.Plan``), named here by what the link reads of it."""
+
+    @property
+    def profile(self) -> Profile: ...
+
+    @property
+    def robot(self) -> RobotConfig: ...
+
+    @property
+    def trajectory(self) -> Trajectory: ...
+
+    @property
+    def source(self) -> LinkForces: ...
+
 
 DEFAULT_BAUD = 921_600
 CONNECT_TIMEOUT_S = 2.0
@@ -100,15 +128,20 @@ def parse_port(url: str) -> tuple[str, int | None]:
     """``socket://HOST:PORT`` or a device, optionally ``DEVICE@BAUD`` -> (url, baud or None)."""
     url = url.strip()
     if not url:
-        raise InputError("--port is empty: give a serial device or socket://HOST:PORT")
+        raise InputError(Remedy("link"), " is empty: give a serial device or socket://HOST:PORT")
     if url.startswith(("tcp://", "tcp:")):
-        raise InputError(f"--port {url}: for TCP write socket://HOST:PORT")
+        raise InputError(
+            Remedy("link", url, "{option} {value}"), ": for TCP write socket://HOST:PORT"
+        )
     if "://" in url:
         return url, None
     device, sep, baud = url.rpartition("@")
     if sep and device:
         if not baud.isdigit() or int(baud) <= 0:
-            raise InputError(f"--port {url}: baud rate {baud!r} is not a positive integer")
+            raise InputError(
+                Remedy("link", url, "{option} {value}"),
+                f": baud rate {baud!r} is not a positive integer",
+            )
         return device, int(baud)
     return url, DEFAULT_BAUD
 
@@ -236,24 +269,39 @@ def robot_problems(ack: p.HelloAck, rate_hz: float) -> tuple[RobotProblem, ...]:
     The protocol's major version is not judged here: a robot of another major version is
     refused at the handshake, since none of its fields can be read.
     """
-    found: list[RobotProblem] = []
+    found = [*_watchdog_problems(ack), *_rate_and_sensor_problems(ack, rate_hz)]
+    values = (ack.ankle_x_m, ack.ankle_y_m, ack.saddle_height_m)
+    for name, v in zip(p.HelloAck.FLOAT_FIELDS[:3], values, strict=True):
+        if not math.isfinite(v):
+            found.append(RobotProblem("not-finite", f"the robot reports {name} = {v}"))
+    for axis_name, a, unit in (("x", ack.x, "m"), ("y", ack.y, "m"), ("alpha", ack.alpha, "rad")):
+        found += _axis_problems(axis_name, a, unit)
+    return tuple(found)
+
+
+def _watchdog_problems(ack: p.HelloAck) -> list[RobotProblem]:
     limit_ms = round(p.WATCHDOG_S * 1000)
     if ack.watchdog_ms == 0:
-        found.append(
+        return [
             RobotProblem(
                 "watchdog",
                 f"the robot reports a watchdog of 0 ms, that is none: it would never stop on "
                 f"its own when the host falls silent (liftcli needs 1-{limit_ms} ms)",
             )
-        )
-    elif ack.watchdog_ms > limit_ms:
-        found.append(
+        ]
+    if ack.watchdog_ms > limit_ms:
+        return [
             RobotProblem(
                 "watchdog",
                 f"the robot's watchdog is {ack.watchdog_ms} ms (liftcli needs {limit_ms} ms or "
                 "less)",
             )
-        )
+        ]
+    return []
+
+
+def _rate_and_sensor_problems(ack: p.HelloAck, rate_hz: float) -> list[RobotProblem]:
+    found = []
     if ack.max_rate_hz < rate_hz:
         found.append(
             RobotProblem(
@@ -271,46 +319,44 @@ def robot_problems(ack: p.HelloAck, rate_hz: float) -> tuple[RobotProblem, ...]:
                 f"{', '.join(SENSORS)})",
             )
         )
-    values = (ack.ankle_x_m, ack.ankle_y_m, ack.saddle_height_m)
-    for name, v in zip(p.HelloAck.FLOAT_FIELDS[:3], values, strict=True):
-        if not math.isfinite(v):
-            found.append(RobotProblem("not-finite", f"the robot reports {name} = {v}"))
-    for axis_name, a, unit in (("x", ack.x, "m"), ("y", ack.y, "m"), ("alpha", ack.alpha, "rad")):
-        numbers = {"min": a.min, "max": a.max, "max_speed": a.max_speed, "max_accel": a.max_accel}
-        bad = [k for k, v in numbers.items() if not math.isfinite(v)]
-        if bad:
-            found.append(
-                RobotProblem(
-                    "not-finite",
-                    f"axis {axis_name}: the robot reports "
-                    + ", ".join(f"{k} = {numbers[k]}" for k in bad),
-                )
+    return found
+
+
+def _axis_problems(axis_name: str, a: p.AxisInfo, unit: str) -> list[RobotProblem]:
+    numbers = {"min": a.min, "max": a.max, "max_speed": a.max_speed, "max_accel": a.max_accel}
+    bad = [k for k, v in numbers.items() if not math.isfinite(v)]
+    if bad:
+        return [
+            RobotProblem(
+                "not-finite",
+                f"axis {axis_name}: the robot reports "
+                + ", ".join(f"{k} = {numbers[k]}" for k in bad),
             )
-            continue
-        if a.min >= a.max:
-            found.append(
-                RobotProblem(
-                    "axis-range",
-                    f"axis {axis_name}: range {a.min:g} to {a.max:g} {unit} is empty or "
-                    "inverted (min >= max)",
-                )
+        ]
+    found = []
+    if a.min >= a.max:
+        found.append(
+            RobotProblem(
+                "axis-range",
+                f"axis {axis_name}: range {a.min:g} to {a.max:g} {unit} is empty or "
+                "inverted (min >= max)",
             )
-        if a.max_speed <= 0:
-            found.append(
-                RobotProblem(
-                    "axis-speed",
-                    f"axis {axis_name}: speed limit {a.max_speed:g} {unit}/s is not positive",
-                )
+        )
+    if a.max_speed <= 0:
+        found.append(
+            RobotProblem(
+                "axis-speed",
+                f"axis {axis_name}: speed limit {a.max_speed:g} {unit}/s is not positive",
             )
-        if a.max_accel <= 0:
-            found.append(
-                RobotProblem(
-                    "axis-accel",
-                    f"axis {axis_name}: acceleration limit {a.max_accel:g} {unit}/s^2 is not "
-                    "positive",
-                )
+        )
+    if a.max_accel <= 0:
+        found.append(
+            RobotProblem(
+                "axis-accel",
+                f"axis {axis_name}: acceleration limit {a.max_accel:g} {unit}/s^2 is not positive",
             )
-    return tuple(found)
+        )
+    return found
 
 
 # Judged by the session itself (it names what the monitor needs): not refused by connect().
@@ -318,6 +364,25 @@ _LEFT_TO_THE_SESSION = frozenset({"sensors"})
 
 
 _ACK_CODES = frozenset(int(a) for a in p.Ack)
+
+
+class FailureKind(StrEnum):
+    CONNECTION_LOST = "connection-lost"  # the port itself failed: nothing more is sent
+    REFUSED = "refused"  # a SETPOINT answered with a refusal code
+    NONSENSE = "nonsense"  # an answer code no sound robot gives once the session runs
+    SILENT = "silent"  # no valid state within the watchdog
+    BUDGET = "budget"  # more frames lost or corrupt than the link's budget
+
+
+@dataclass(frozen=True)
+class LinkFailure:
+    """Why the link failed, once: what it is (``kind``) and the words for it (``text``)."""
+
+    kind: FailureKind
+    text: str
+
+    def __str__(self) -> str:
+        return self.text
 
 
 def _message_name(message: p.Message) -> str:
@@ -341,8 +406,9 @@ _REFUSED_SETPOINT: dict[int, str] = {
 }
 
 
-def geometry_mismatch(ack: p.HelloAck, robot: RobotConfig) -> str | None:
-    """One line when the robot's ankle or saddle differ from the host's configuration."""
+def geometry_mismatch(ack: p.HelloAck, robot: RobotConfig) -> tuple[MessagePart, ...] | None:
+    """One line (its parts) when the robot's ankle or saddle differ from the host's
+    configuration."""
     pairs = (
         ("ankle x", ack.ankle_x_m, robot.ankle_x_m),
         ("ankle y", ack.ankle_y_m, robot.ankle_y_m),
@@ -354,8 +420,9 @@ def geometry_mismatch(ack: p.HelloAck, robot: RobotConfig) -> str | None:
     host_side = ", ".join(f"{n} {h * 1000:.0f} mm" for n, _, h in pairs)
     return (
         f"the robot reports {robot_side}; liftcli's robot configuration ({robot.name}) has "
-        f"{host_side}: the lift would be planned on another geometry (give --robot-config "
-        "the machine's figures)"
+        f"{host_side}: the lift would be planned on another geometry (give ",
+        Remedy("robot_config"),
+        " the machine's figures)",
     )
 
 
@@ -370,7 +437,7 @@ class LinkRobot(Robot):
         rate_hz: float = 100.0,
         connect_timeout_s: float = CONNECT_TIMEOUT_S,
         refuse_unfit: bool = True,
-        plan: Plan | None = None,
+        plan: LinkPlan | None = None,
     ) -> None:
         """``refuse_unfit``: connect() refuses a robot :func:`robot_problems` finds unfit
         (``robot check`` turns it off to report the problems instead). ``plan``: the session's
@@ -379,9 +446,10 @@ class LinkRobot(Robot):
         parse_port(url)  # refuse a malformed address before anything else
         if rate_hz < MIN_RATE_HZ:
             raise InputError(
-                f"--rate {rate_hz:g} Hz is too slow for the link: the robot's watchdog stops it "
+                Remedy("rate_hz", rate_hz, "{option} {value:g} Hz"),
+                " is too slow for the link: the robot's watchdog stops it "
                 f"after {p.WATCHDOG_S * 1000:.0f} ms without a frame; use {MIN_RATE_HZ:g} Hz "
-                "or more"
+                "or more",
             )
         self.url = url
         self.rate_hz = rate_hz
@@ -418,7 +486,7 @@ class LinkRobot(Robot):
         self._nonce = 0
         self._wire_state: p.State | None = None
         self._state: RobotState | None = None
-        self._failure: str | None = None
+        self._failure: LinkFailure | None = None
         self._failure_raised = False
         self._refusal: int | None = None  # the code of a refused SETPOINT
         self._refusal_raised = False
@@ -452,7 +520,7 @@ class LinkRobot(Robot):
             if self.plan is not None:
                 mismatch = geometry_mismatch(ack, self.plan.robot)
                 if mismatch is not None:
-                    raise LinkError(f"{self.url}: {mismatch}")
+                    raise LinkError(f"{self.url}: ", *mismatch)
             first = self._request(self._heartbeat(), "HEARTBEAT")  # the first state
             self._latched_at_connect = first.fault
             if self.plan is not None and not first.fault:
@@ -478,7 +546,7 @@ class LinkRobot(Robot):
         )
         return self._info
 
-    def _send_plan(self, plan: Plan) -> None:
+    def _send_plan(self, plan: LinkPlan) -> None:
         from liftcli.link.emulator import plan_message
 
         msg = plan_message(plan, self._next_request())
@@ -741,7 +809,7 @@ class LinkRobot(Robot):
         try:
             port.write(wire)
         except LinkError as exc:
-            self._fail(str(exc))
+            self._fail(FailureKind.CONNECTION_LOST, str(exc))
             return seq
         self._counter.on_sent()
         # HELLO is answered by HELLO_ACK, not a STATE; an unwatched frame (PLAN, which a
@@ -823,7 +891,7 @@ class LinkRobot(Robot):
             try:
                 data = port.read(timeout_s)
             except LinkError as exc:
-                self._fail(str(exc))
+                self._fail(FailureKind.CONNECTION_LOST, str(exc))
                 data = b""
             if data:
                 corrupt_before = self._decoder.corrupt
@@ -893,17 +961,23 @@ class LinkRobot(Robot):
             if self._refusal is None and self._failure is None:
                 self._refusal = code
                 self._fail(
+                    FailureKind.REFUSED,
                     f"the robot refused SETPOINT {seq} with {_ack_name(code)} "
-                    f"({_REFUSED_SETPOINT[code]})"
+                    f"({_REFUSED_SETPOINT[code]})",
                 )
             return
         if code in _NONSENSE_ACKS:
             why = (
                 " (the robot lost the session: did it restart?)" if code == p.Ack.NO_SESSION else ""
             )
-            self._fail(f"the robot answered {answered} with {_NONSENSE_ACKS[code]}{why}")
+            self._fail(
+                FailureKind.NONSENSE,
+                f"the robot answered {answered} with {_NONSENSE_ACKS[code]}{why}",
+            )
         elif code not in _ACK_CODES:
-            self._fail(f"the robot answered {answered} with an unknown code {code}")
+            self._fail(
+                FailureKind.NONSENSE, f"the robot answered {answered} with an unknown code {code}"
+            )
 
     def _track_robot_counters(self, msg: p.State) -> None:
         now = (msg.rx_lost, msg.rx_corrupt)
@@ -924,15 +998,16 @@ class LinkRobot(Robot):
         if self._failure is not None:
             return
         if self._watch_from is not None and now - self._watch_from >= p.WATCHDOG_S:
-            self._fail(f"no valid state from the robot for {(now - self._watch_from) * 1e3:.0f} ms")
+            silent_ms = (now - self._watch_from) * 1e3
+            self._fail(FailureKind.SILENT, f"no valid state from the robot for {silent_ms:.0f} ms")
             return
         problem = self._counter.budget_problem()
         if problem is not None:
-            self._fail(problem)
+            self._fail(FailureKind.BUDGET, problem)
 
-    def _fail(self, reason: str) -> None:
+    def _fail(self, kind: FailureKind, text: str) -> None:
         if self._failure is None:
-            self._failure = reason
+            self._failure = LinkFailure(kind, text)
 
     # -- requests -------------------------------------------------------------------------
 
@@ -1022,4 +1097,4 @@ class LinkRobot(Robot):
         return (self._tx_seq - ((self._tx_seq - state.ack_seq) % p.SEQ_MODULO)) >= seq
 
     def _lost_connection(self) -> bool:
-        return self._failure is not None and self._failure.startswith("connection lost")
+        return self._failure is not None and self._failure.kind is FailureKind.CONNECTION_LOST

@@ -30,20 +30,31 @@ import secrets
 import signal
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import AbstractContextManager, ExitStack, contextmanager, nullcontext, suppress
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol
+from types import FrameType
+from typing import TYPE_CHECKING, Any, Literal, Protocol
 
 from liftcli import __version__
-from liftcli.errors import InputError, LiftError, PreflightError, RecordingError
+from liftcli.errors import (
+    InputError,
+    LiftError,
+    MessagePart,
+    PreflightError,
+    RecordingError,
+    Remedy,
+    Spell,
+    render_parts,
+)
 from liftcli.link.client import SetpointRefused
 from liftcli.mechanics.compensation import PAPER_DURATION_S
 from liftcli.mechanics.trajectory import DEFAULT_RATE_HZ
 from liftcli.robot.faults import Fault, parse_faults
 from liftcli.robot.interface import Flag, Robot, RobotInfo, RobotState, Setpoint
+from liftcli.robot.kinds import RobotKind
 from liftcli.robotconfig import home_and_approach_dict
 from liftcli.session.approach import ApproachPath, plan_approach, recentre_s
 from liftcli.session.clock import (
@@ -54,12 +65,20 @@ from liftcli.session.clock import (
 )
 from liftcli.session.controller import CONTROL_MODES, Controller
 from liftcli.session.safety import NEGATIVE_TOLERANCE_N, SafetyLimits, SafetyMonitor, Trip
+from liftcli.session.vocabulary import ControlMode, Outcome, Speed, TripCode
 
 if TYPE_CHECKING:
+    import numpy as np
+    from numpy.typing import NDArray
+
+    from liftcli.mechanics.trajectory import Trajectory
     from liftcli.pipeline import Plan
     from liftcli.recording.writer import SessionRecorder
+    from liftcli.robotconfig import ApproachLimits
+    from liftcli.session.controller import ControlStep
+    from liftcli.verdict import Verdict
 
-SPEEDS = ("realtime", "max")
+SPEEDS = tuple(Speed)
 DEFAULT_LOGS_DIR = Path("logs")
 SETTLE_S = 0.3  # after the last setpoint, the axes' lag settles before the lift is done
 HOLD_S = 0.5  # after a protective stop: hold, still recording, before closing
@@ -93,7 +112,7 @@ APPROACH_MARGIN_S = 0.5
 @dataclass(frozen=True)
 class SessionRequest:
     profile_id: str
-    robot_kind: str = "mock"
+    robot_kind: RobotKind = RobotKind.MOCK  # a string is taken too (run_session checks it)
     link: str | None = None
     forces_path: Path | None = None
     model_path: Path | None = None
@@ -101,8 +120,8 @@ class SessionRequest:
     robot_config: Path | None = None
     duration_s: float = PAPER_DURATION_S
     rate_hz: float = DEFAULT_RATE_HZ
-    control: str = "position"
-    speed: str = "realtime"
+    control: ControlMode = ControlMode.POSITION
+    speed: Speed = Speed.REALTIME
     faults: tuple[str, ...] = ()
     out: Path | None = None
     logs_dir: Path = DEFAULT_LOGS_DIR
@@ -131,7 +150,7 @@ class GoQuestion:
     weight_kg: float
     direction: str
     duration_s: float
-    verdict: str
+    verdict: Verdict  # the CLI renders its summary with its flags
     limits: SafetyLimits
     contact_chest_n: float | None = None
     fault: str = ""
@@ -149,7 +168,7 @@ class ApproachReport:
     contact_chest_n: float | None
     contact_error_m: float | None  # where contact came, in x, from the lift's start pose
     peak_chest_n: float
-    outcome: str  # "contact" or the trip code
+    outcome: TripCode | Literal["contact"]
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -210,8 +229,8 @@ class LoopStats:
 
 @dataclass(frozen=True)
 class SessionResult:
-    outcome: str  # "completed", "protective-stop" or "go-refused"
-    reason_code: str
+    outcome: Outcome  # completed, protective-stop or go-refused
+    reason_code: TripCode | Literal[""]  # "" when completed
     reason: str
     stopped_at_s: float | None
     path: Path
@@ -258,7 +277,7 @@ class SessionResult:
             rec = f"recording rebuilt at {self.path}"
         if not self.recording_ok:
             rec = self.recording_problem
-        if self.outcome == "go-refused":
+        if self.outcome is Outcome.GO_REFUSED:
             return f"{self.reason}; {rec}"
         where = "" if self.stopped_at_s is None else f" at t = {self.stopped_at_s:.2f} s"
         return f"protective stop{where}: {self.reason}; {rec}"
@@ -341,7 +360,7 @@ def operator_abort() -> Iterator[_Abort]:
         yield flag
         return
 
-    def handler(signum: int, frame: Any) -> None:
+    def handler(signum: int, frame: FrameType | None) -> None:
         flag.reason = flag.reason or names.get(signal.Signals(signum), f"signal {signum}")
 
     previous = {sig: signal.getsignal(sig) for sig in names}
@@ -361,7 +380,8 @@ def session_path(req: SessionRequest, now: datetime, session_id: str) -> Path:
     return req.logs_dir / req.profile_id / f"{stamp}-{session_id}.mcap"
 
 
-def _check_request(req: SessionRequest) -> tuple[Fault, ...]:
+def _typed(req: SessionRequest) -> SessionRequest:
+    """The request with its words as their enums (a caller may give the plain strings)."""
     if req.control not in CONTROL_MODES:
         raise InputError(f"control {req.control!r} is not one of: {', '.join(CONTROL_MODES)}")
     if req.speed not in SPEEDS:
@@ -369,17 +389,31 @@ def _check_request(req: SessionRequest) -> tuple[Fault, ...]:
     from liftcli.robot.factory import check_robot_arguments
 
     check_robot_arguments(req.robot_kind, req.link, req.faults)
+    return dataclasses.replace(
+        req,
+        control=ControlMode(req.control),
+        speed=Speed(req.speed),
+        robot_kind=RobotKind(req.robot_kind),
+    )
+
+
+def _check_request(req: SessionRequest) -> tuple[Fault, ...]:
     if req.out is not None:
         if req.out.suffix != ".mcap":
-            raise InputError(f"--out {req.out}: a recording's name must end in .mcap")
+            raise InputError(
+                Remedy("out", req.out, "{option} {value}"), ": a recording's name must end in .mcap"
+            )
         if req.out.exists():
             raise RecordingError(f"{req.out} already exists; recordings are never overwritten")
     return parse_faults(req.faults)
 
 
-def _judge(req: SessionRequest, plan: Plan) -> tuple[SafetyLimits, list[str]]:
+def _judge(
+    req: SessionRequest, plan: Plan, spell: Spell | None = None
+) -> tuple[SafetyLimits, list[str]]:
     """The plan's verdict with this session's limits: refuse (exit 2) before anything moves,
-    or the limits to monitor and the warnings to record."""
+    or the limits to monitor and the warnings to record (their overrides spelled by ``spell``,
+    the CLI's flags: a recording says what the operator was shown)."""
     from liftcli.robot.factory import SIMULATED_KINDS
     from liftcli.verdict import MEASURE_ADVICE, ProblemKind, judge
 
@@ -396,7 +430,11 @@ def _judge(req: SessionRequest, plan: Plan) -> tuple[SafetyLimits, list[str]]:
     )
     for problem in verdict.problems:
         if problem.kind is ProblemKind.IMPLAUSIBLE and allowed:
-            warnings.append(f"{problem.message} (allowed with --allow-implausible)")
+            warnings.append(
+                render_parts(
+                    (f"{problem.message} (allowed with ", Remedy("allow_implausible"), ")"), spell
+                )
+            )
             continue
         if problem.kind in (ProblemKind.LEGS, ProblemKind.FORCES) and allowed:
             # The forecast follows a flexed knee; an implausible plan's statics do not, so
@@ -405,7 +443,7 @@ def _judge(req: SessionRequest, plan: Plan) -> tuple[SafetyLimits, list[str]]:
             continue
         advice = problem.advice_parts
         if problem.kind is ProblemKind.IMPLAUSIBLE:
-            advice += ("; --allow-implausible runs it anyway",)
+            advice += ("; ", Remedy("allow_implausible", text="{option} runs it anyway"))
         raise PreflightError(f"{problem.message}; ", *advice)
     if plan.source.in_training_range is False and req.robot_kind not in SIMULATED_KINDS:
         if not req.allow_extrapolation:
@@ -413,14 +451,24 @@ def _judge(req: SessionRequest, plan: Plan) -> tuple[SafetyLimits, list[str]]:
                 f"{plan.profile.id} is outside the force model's training cohort, so its comfort "
                 f"forces are extrapolated ({'; '.join(plan.source.warnings)}); ",
                 *MEASURE_ADVICE,
-                f"; --allow-extrapolation lifts on the {req.robot_kind} robot anyway",
+                "; ",
+                Remedy(
+                    "allow_extrapolation",
+                    req.robot_kind,
+                    "{option} lifts on the {value} robot anyway",
+                ),
             )
-        warnings.append("comfort forces extrapolated (allowed with --allow-extrapolation)")
+        allowed_with: tuple[MessagePart, ...] = (
+            "comfort forces extrapolated (allowed with ",
+            Remedy("allow_extrapolation"),
+            ")",
+        )
+        warnings.append(render_parts(allowed_with, spell))
     return verdict.limits.for_rate(req.rate_hz), warnings
 
 
 def _preflight(
-    robot: Robot, plan: Any, req: SessionRequest, limits: SafetyLimits, ask: Confirm
+    robot: Robot, plan: Plan, req: SessionRequest, limits: SafetyLimits, ask: Confirm
 ) -> tuple[RobotInfo, RobotState]:
     """Before any motion: handshake, limits, a fault latched by an earlier lift, tare.
     Raises PreflightError. Returns the handshake and the state the approach starts from."""
@@ -434,8 +482,11 @@ def _preflight(
             f"{'s' if len(missing) > 1 else ''} the safety monitor needs; a lift it cannot "
             "monitor is refused (check the robot's sensors and firmware)"
         )
-    if req.speed == "max" and not info.simulated:
-        raise PreflightError(f"--speed max needs a simulated robot; {info.kind} runs in real time")
+    if req.speed is Speed.MAX and not info.simulated:
+        raise PreflightError(
+            Remedy("speed", "max", "{option} {value}"),
+            f" needs a simulated robot; {info.kind} runs in real time",
+        )
     reported = dataclasses.replace(plan.robot, x=info.axes[0], y=info.axes[1], alpha=info.axes[2])
     found = limit_violations(plan.trajectory, reported)
     if found:
@@ -455,7 +506,7 @@ def _preflight(
 
 def _clear_latched_fault(
     robot: Robot,
-    plan: Any,
+    plan: Plan,
     req: SessionRequest,
     limits: SafetyLimits,
     info: RobotInfo,
@@ -471,7 +522,7 @@ def _clear_latched_fault(
         plan.profile.weight_kg,
         req.direction,
         plan.trajectory.duration_s,
-        plan.verdict.summary(),
+        plan.verdict,
         limits,
         fault=what,
     )
@@ -484,8 +535,13 @@ def _clear_latched_fault(
         raise PreflightError(
             f"the robot reports a fault latched by an earlier lift ({what}); the person may "
             "still be on the holder: nothing was tared or moved. Check that no one is on the "
-            "holder and clear it with the operator's go (an interactive session; --yes never "
-            "clears a fault)"
+            "holder and clear it with the operator's go (an interactive session; ",
+            Remedy(
+                "assume_go",
+                text="{option} never clears a fault",
+                plain="a go given in advance never clears a fault",
+            ),
+            ")",
         )
     try:
         robot.acknowledge_fault()  # the operator's word: ENABLE may clear it
@@ -497,12 +553,13 @@ def _clear_latched_fault(
 
 def _start_metadata(
     req: SessionRequest,
-    plan: Any,
+    plan: Plan,
     info: RobotInfo,
     limits: SafetyLimits,
     faults: tuple[Fault, ...],
     session_id: str,
     started: datetime,
+    go: str,
 ) -> dict[str, str]:
     from liftcli.export import keyframe_dicts
 
@@ -519,44 +576,16 @@ def _start_metadata(
         "robot_link": info.link,
         "robot_firmware": info.firmware,
         "robot_config": json.dumps(plan.robot.to_dict()),
-        "robot_axes": json.dumps(
-            {
-                a.name: {
-                    "min": a.min,
-                    "max": a.max,
-                    "max_speed": a.max_speed,
-                    "max_accel": a.max_accel,
-                    "unit": a.unit,
-                }
-                for a in info.axes
-            }
-        ),
+        "robot_axes": _axes_json(info),
         "profile_id": plan.profile.id,
         "profile_height_mm": f"{plan.profile.height_mm:g}",
         "profile_weight_kg": f"{plan.profile.weight_kg:g}",
-        "trajectory": json.dumps(
-            {
-                "duration_s": traj.duration_s,
-                "knot_times_s": [float(t) for t in traj.knot_times_s],
-                "knot_velocities": [[float(v) for v in row] for row in traj.knot_velocities],
-                "knot_velocities_units": ["m/s", "m/s", "rad/s"],
-                "forces": [
-                    dict(
-                        zip(
-                            ("chest_n", "armpit_n", "foot_x_n", "foot_y_n"),
-                            f.as_tuple(),
-                            strict=True,
-                        )
-                    )
-                    for f in traj.forces
-                ],
-            }
-        ),
+        "trajectory": _trajectory_json(traj),
         "keyframes": json.dumps(keyframe_dicts(traj)),
         "findings": json.dumps([f.to_dict() for f in traj.findings]),
         "rate_hz": f"{req.rate_hz:g}",
-        "control_mode": req.control,
-        "speed": req.speed,
+        "control_mode": req.control.value,
+        "speed": req.speed.value,
         "faults": json.dumps([f.spec() for f in faults]),
         "safety_limits": json.dumps(limits.to_dict()),
         "seed": str(req.seed),
@@ -568,11 +597,41 @@ def _start_metadata(
                 "limits": home_and_approach_dict(plan.robot)["approach"],
             }
         ),
-        "go": _go_policy(req),
+        "go": go,
     }
 
 
-def _mm_deg(pose: Any) -> list[float]:
+def _axes_json(info: RobotInfo) -> str:
+    """The axis limits the robot reported at the handshake."""
+    return json.dumps(
+        {
+            a.name: {
+                "min": a.min,
+                "max": a.max,
+                "max_speed": a.max_speed,
+                "max_accel": a.max_accel,
+                "unit": a.unit,
+            }
+            for a in info.axes
+        }
+    )
+
+
+def _trajectory_json(traj: Trajectory) -> str:
+    """The lift's knots: times, velocities and the comfort forces at each."""
+    names = ("chest_n", "armpit_n", "foot_x_n", "foot_y_n")
+    return json.dumps(
+        {
+            "duration_s": traj.duration_s,
+            "knot_times_s": [float(t) for t in traj.knot_times_s],
+            "knot_velocities": [[float(v) for v in row] for row in traj.knot_velocities],
+            "knot_velocities_units": ["m/s", "m/s", "rad/s"],
+            "forces": [dict(zip(names, f.as_tuple(), strict=True)) for f in traj.forces],
+        }
+    )
+
+
+def _mm_deg(pose: Sequence[float] | NDArray[np.float64]) -> list[float]:
     return [
         round(float(pose[0]) * 1000, 2),
         round(float(pose[1]) * 1000, 2),
@@ -580,12 +639,16 @@ def _mm_deg(pose: Any) -> list[float]:
     ]
 
 
-def _go_policy(req: SessionRequest) -> str:
+def _go_policy(req: SessionRequest, spell: Spell | None = None) -> str:
     from liftcli.robot.factory import SIMULATED_KINDS
 
     if req.robot_kind in SIMULATED_KINDS:
         return "not asked (simulated robot)"
-    return "given in advance (--yes)" if req.assume_go else "asked after the approach"
+    if not req.assume_go:
+        return "asked after the approach"
+    return render_parts(
+        ("given in advance", Remedy("assume_go", text=" ({option})", plain="")), spell
+    )
 
 
 def _phase(t_s: float, knots: list[float], direction: str = "lift") -> str:
@@ -602,13 +665,13 @@ def _refused(exc: SetpointRefused) -> Trip:
     """A SETPOINT the robot answered with a refusal: it is not carrying out the lift (its own
     state machine says why), so a protective stop, named by the answer code."""
     why = str(exc).removeprefix("link: ")
-    return Trip("robot-refused", f"the robot is not carrying out the setpoints: {why}")
+    return Trip(TripCode.ROBOT_REFUSED, f"the robot is not carrying out the setpoints: {why}")
 
 
 def _contact_problem(
     state: RobotState,
     start: tuple[float, float, float],
-    ap: Any,
+    ap: ApproachLimits,
     tracking_m: float,
     tracking_rad: float,
 ) -> str | None:
@@ -658,17 +721,20 @@ def run_session(
     *,
     on_robot: Callable[[Robot], None] | None = None,
     confirm: Confirm | None = None,
+    spell: Spell | None = None,
 ) -> SessionResult:
     """The whole ``session run`` job. Bad input and failed pre-flight raise before any motion
     (nothing recorded); once the robot may move, the outcome is returned, never raised.
 
     ``confirm`` asks the operator (:class:`GoQuestion`; True: go). A real robot's lift needs it
-    or ``req.assume_go`` (``--yes``); the simulated robot asks no one."""
+    or ``req.assume_go`` (``--yes``); the simulated robot asks no one. ``spell`` names the
+    overrides in what is recorded (the CLI's flags; None: the core's words)."""
     from liftcli.pipeline import plan_request
     from liftcli.recording.writer import SessionRecorder
     from liftcli.robot.factory import RobotRequest, make_robot
 
     obs: Observer = _GuardedObserver(observer) if observer else _NullObserver()
+    req = _typed(req)
     faults = _check_request(req)
     from liftcli.robot.factory import SIMULATED_KINDS
 
@@ -676,15 +742,29 @@ def run_session(
     if needs_go and confirm is None:
         raise InputError(
             f"a lift on the {req.robot_kind} robot needs the operator's go after the approach: "
-            "run it from a terminal, or give the go in advance with --yes"
+            "run it from a terminal, or give the go in advance",
+            Remedy("assume_go", text=" with {option}", plain=""),
         )
     ask: Confirm = confirm or (lambda question: False)
     plan = plan_request(req, rate_hz=req.rate_hz, lower=req.lower)
-    limits, warnings = _judge(req, plan)
+    limits, warnings = _judge(req, plan, spell)
+    go = _go_policy(req, spell)
     clock: RealtimeClock | SimulatedClock = (
-        SimulatedClock() if req.speed == "max" else RealtimeClock()
+        SimulatedClock() if req.speed is Speed.MAX else RealtimeClock()
     )
-    robot = make_robot(RobotRequest(req.robot_kind, plan, clock.now_s, faults, req.seed, req.link))
+    robot = make_robot(
+        RobotRequest(
+            req.robot_kind,
+            plan.trajectory,
+            plan.robot,
+            plan.rate_hz,
+            clock.now_s,
+            faults,
+            req.seed,
+            req.link,
+            lift=plan,
+        )
+    )
     # From here to the loop's own guard nothing may leave a connected robot or a header-only
     # recording behind, whatever is raised (an error, Ctrl-C): close the robot, drop the file.
     recorder: SessionRecorder | None = None
@@ -695,8 +775,8 @@ def run_session(
         started = datetime.now(UTC)
         session_id = secrets.token_hex(4)
         recorder = SessionRecorder(session_path(req, started, session_id))
-        metadata = _start_metadata(req, plan, info, limits, faults, session_id, started)
-        loop = _Loop(req, plan, robot, recorder, clock, limits, faults, obs)
+        metadata = _start_metadata(req, plan, info, limits, faults, session_id, started, go)
+        loop = _Loop(req, plan, robot, recorder, clock, limits, faults, obs, go)
         loop.prepare_approach(info, state, ask if needs_go else None)
     except BaseException:
         if recorder is not None:
@@ -704,6 +784,31 @@ def run_session(
         robot.close()
         raise
     return loop.run(metadata, warnings)
+
+
+_ApproachStep = tuple[tuple[float, float, float], tuple[float, float, float], str]
+"""One approach cycle's setpoint: pose, velocity, and the phase it belongs to."""
+
+
+@dataclass
+class _Approach:
+    """What the approach's cycles share: the path and its limits, and how far it got."""
+
+    path: ApproachPath
+    ap: ApproachLimits
+    monitor: SafetyMonitor
+    t_begin_ns: int
+    tracking_m: float  # the lift's tracking limits: the contact must be the lift's start
+    tracking_rad: float
+    streak: int = 0  # fresh samples at the preload in the contact search
+    contact_ns: int | None = None
+    done_ns: int | None = None  # when the contact was verified
+    hold: list[float] = dataclasses.field(default_factory=list)
+    peak: float = 0.0
+    contact_n: float | None = None
+    error_m: float | None = None
+    last_sp: Setpoint | None = None
+    last_seq: int | None = None
 
 
 class _Loop:
@@ -719,6 +824,7 @@ class _Loop:
         limits: SafetyLimits,
         faults: tuple[Fault, ...],
         observer: Observer,
+        go: str,
     ) -> None:
         from liftcli.robot.person import PersonModel
 
@@ -763,7 +869,7 @@ class _Loop:
         self.ask: Confirm | None = None
         self.n_approach = 0
         self.approach_report: ApproachReport | None = None
-        self.go = _go_policy(req)
+        self.go = go
         self.ended_in = "approach"
         self.last_sp: Setpoint | None = None
         worst = max(
@@ -815,7 +921,12 @@ class _Loop:
         return state
 
     def _show(
-        self, t_s: float, state: RobotState, step: Any, stopping: bool, deadline_ns: int
+        self,
+        t_s: float,
+        state: RobotState,
+        step: ControlStep | None,
+        stopping: bool,
+        deadline_ns: int,
     ) -> None:
         if t_s - self.last_display < DISPLAY_INTERVAL_S - 1e-9:
             return
@@ -859,8 +970,6 @@ class _Loop:
         trip: Trip | None = None
         stopped_at: float | None = None
         go_refused: str | None = None
-        realtime = not self.clock.simulated
-        gc_was_enabled = gc.isenabled()
         # Scheduling and the memory lock first: locking the pages takes a moment, which must
         # not fall between ENABLE and the first setpoint (the link's watchdog is 100 ms).
         stack = ExitStack()
@@ -871,6 +980,36 @@ class _Loop:
         # Out of the pre-flight's time (negative, long before the approach) before ENABLE: an
         # enabled robot must not see its clock jump across it.
         self.clock.start(lead_ns)
+        self._enable(stack)
+        try:
+            with stack:
+                self._begin(lead_ns, {**metadata, "scheduler": policy, "memory_lock": memory})
+                for w in warnings:
+                    self.event(self.k * self.period_ns, "warning", w)
+                self._start_event()
+                go_refused, trip = self._phases(abort)
+                if go_refused is None and trip is not None:
+                    stopped_at = self.k * self.period_ns * 1e-9
+                    self._stop(trip)
+                elif go_refused is None:
+                    self.event(self.k * self.period_ns, "info", f"{self._what()} complete")
+        except BaseException as exc:
+            # A bug or an interrupt we could not turn into a flag: stop the robot anyway.
+            self._emergency(f"{type(exc).__name__}: {exc}")
+            raise
+        finally:
+            try:
+                self.robot.disable()
+            except (LiftError, OSError):
+                pass  # a dead link cannot be disabled; the robot's own stop already ran
+            finally:
+                self.robot.close()
+        return self._result(trip, stopped_at, go_refused, warnings)
+
+    def _what(self) -> str:
+        return "lowering" if self.direction == "lower" else "lift"
+
+    def _enable(self, stack: ExitStack) -> None:
         try:
             self.robot.enable()
         except LiftError as exc:
@@ -883,57 +1022,53 @@ class _Loop:
         except BaseException:
             stack.close()
             raise
+
+    def _begin(self, lead_ns: int, metadata: dict[str, str]) -> None:
+        """The clock at the approach's start, one period from now (the lift at session time
+        zero), and the recording's header."""
+        self.controller.step(0.0, None)  # first-use costs before the clock starts
+        self.clock.start(lead_ns)
+        self.k = -self.n_approach
+        wall_ns = time.time_ns() + (0 if self.clock.simulated else lead_ns)
+        self.rec.begin(wall_ns, metadata)
+
+    def _start_event(self) -> None:
+        self.event(
+            self.k * self.period_ns,
+            "info",
+            f"start: profile {self.plan.profile.id}, "
+            f"{self.duration_s:g} s {self._what()} at {self.req.rate_hz:g} Hz, "
+            f"{self.req.control} control, {self.req.speed} speed",
+        )
+
+    def _phases(self, abort: _Abort) -> tuple[str | None, Trip | None]:
+        """The approach, the operator's go if one is asked, the lift: (the go's refusal, the
+        trip), None each when it did not happen."""
+        gc_was_enabled = gc.isenabled()
+        if not self.clock.simulated:
+            gc.disable()  # a collection in the loop costs milliseconds of jitter
+        refused: str | None = None
         try:
-            with stack:
-                self.controller.step(0.0, None)  # first-use costs before the clock starts
-                # The approach from one period from now, the lift at session time zero.
-                self.clock.start(lead_ns)
-                self.k = -self.n_approach
-                wall_ns = time.time_ns() + (lead_ns if realtime else 0)
-                self.rec.begin(wall_ns, {**metadata, "scheduler": policy, "memory_lock": memory})
-                t0 = self.k * self.period_ns
-                for w in warnings:
-                    self.event(t0, "warning", w)
-                what = "lowering" if self.direction == "lower" else "lift"
-                self.event(
-                    t0,
-                    "info",
-                    f"start: profile {self.plan.profile.id}, "
-                    f"{self.duration_s:g} s {what} at {self.req.rate_hz:g} Hz, "
-                    f"{self.req.control} control, {self.req.speed} speed",
-                )
-                if realtime:
-                    gc.disable()  # a collection in the loop costs milliseconds of jitter
-                refused: str | None = None
-                try:
-                    trip = self._approach(abort)
-                    if trip is None and self.ask is not None:
-                        self.ended_in = "go"
-                        refused, trip = self._go(abort)
-                    if trip is None and refused is None:
-                        self.ended_in = "lift"
-                        trip = self._lift(abort)
-                finally:
-                    if gc_was_enabled:
-                        gc.enable()
-                if refused is not None:
-                    go_refused = refused
-                elif trip is not None:
-                    stopped_at = self.k * self.period_ns * 1e-9
-                    self._stop(trip)
-                else:
-                    self.event(self.k * self.period_ns, "info", f"{what} complete")
-        except BaseException as exc:
-            # A bug or an interrupt we could not turn into a flag: stop the robot anyway.
-            self._emergency(f"{type(exc).__name__}: {exc}")
-            raise
+            trip = self._approach(abort)
+            if trip is None and self.ask is not None:
+                self.ended_in = "go"
+                refused, trip = self._go(abort)
+            if trip is None and refused is None:
+                self.ended_in = "lift"
+                trip = self._lift(abort)
         finally:
-            try:
-                self.robot.disable()
-            except (LiftError, OSError):
-                pass  # a dead link cannot be disabled; the robot's own stop already ran
-            finally:
-                self.robot.close()
+            if gc_was_enabled:
+                gc.enable()
+        return refused, (None if refused is not None else trip)
+
+    def _result(
+        self,
+        trip: Trip | None,
+        stopped_at: float | None,
+        go_refused: str | None,
+        warnings: list[str],
+    ) -> SessionResult:
+        """The session's end record, the recording finished, and the result."""
         stats = _stats(
             self.periods,
             self.work,
@@ -941,16 +1076,16 @@ class _Loop:
             self.overruns,
             "simulated" if self.clock.simulated else "realtime",
         )
-        done = "lowering complete" if self.direction == "lower" else "lift complete"
+        code: TripCode | Literal[""]
         if go_refused is not None:
-            outcome, code, reason = "go-refused", "go-refused", go_refused
+            outcome, code, reason = Outcome.GO_REFUSED, TripCode.GO_REFUSED, go_refused
         elif trip is not None:
-            outcome, code, reason = "protective-stop", trip.code, trip.message
+            outcome, code, reason = Outcome.PROTECTIVE_STOP, trip.code, trip.message
         else:
-            outcome, code, reason = "completed", "", done
+            outcome, code, reason = Outcome.COMPLETED, "", f"{self._what()} complete"
         end = {
-            "outcome": outcome,
-            "reason_code": code,
+            "outcome": outcome.value,
+            "reason_code": str(code),
             "reason": reason,
             "stopped_at_s": "" if stopped_at is None else f"{stopped_at:.3f}",
             "ended_in": self.ended_in,
@@ -963,11 +1098,10 @@ class _Loop:
         }
         if self.rec.failure:
             end["recording_failure"] = self.rec.failure
-        t_end = self.k * self.period_ns
         self.event(
-            t_end,
-            "info" if outcome == "completed" else "error",
-            f"end: {outcome}" + ("" if outcome == "completed" else f" ({reason})"),
+            self.k * self.period_ns,
+            "info" if outcome is Outcome.COMPLETED else "error",
+            f"end: {outcome}" + ("" if outcome is Outcome.COMPLETED else f" ({reason})"),
         )
         report = self.rec.finish(end)
         return SessionResult(
@@ -996,159 +1130,200 @@ class _Loop:
         Monitored with the approach's own limits. On the simulated robot (or with the go given
         in advance) it holds at the start pose until session time zero; with a go to ask, it
         ends as soon as the contact is verified."""
-        path = self.path
-        assert path is not None  # prepare_approach
-        ap = self.plan.robot.approach
-        monitor = SafetyMonitor(self.approach_limits)
-        prev_start: int | None = None
-        t_begin_ns = self.k * self.period_ns
-        streak = 0
-        contact_ns: int | None = None
-        done_ns: int | None = None
-        hold: list[float] = []
-        peak = 0.0
-        contact_n: float | None = None
-        error_m: float | None = None
-        start = path.start_pose
-        last_sp: Setpoint | None = None
-        last_seq: int | None = None
-        tracking_m = self.limits.tracking_m
-        tracking_rad = self.limits.tracking_rad
+        assert self.path is not None  # prepare_approach
+        a = _Approach(
+            path=self.path,
+            ap=self.plan.robot.approach,
+            monitor=SafetyMonitor(self.approach_limits),
+            t_begin_ns=self.k * self.period_ns,
+            tracking_m=self.limits.tracking_m,
+            tracking_rad=self.limits.tracking_rad,
+        )
         self.limits = self.approach_limits  # for the display
-
-        def report(outcome: str, t_ns: int) -> None:
-            self.approach_report = ApproachReport(
-                self.from_pose, (t_ns - t_begin_ns) * 1e-9, contact_n, error_m, peak, outcome
-            )
-
-        def tripped(trip: Trip, t_ns: int) -> Trip:
-            if trip.code in ("chest-force", "armpit-force"):
-                trip = Trip(
-                    "approach-force", f"excessive force during the approach: {trip.message}"
-                )
-            elif not trip.code.startswith("approach-"):
-                trip = Trip(trip.code, f"during the approach: {trip.message}")
-            report(trip.code, t_ns)
-            return trip
-
+        prev_start: int | None = None
         while self.k < 0:
             t_ns = self.k * self.period_ns
             prev_start = self._wait(t_ns, prev_start)
             work_start = time.perf_counter_ns()
-            t_s = t_ns * 1e-9
-            rel_s = (t_ns - t_begin_ns) * 1e-9
-            try:
-                state = self._read(t_ns)
-            except SetpointRefused as exc:
-                return tripped(_refused(exc), t_ns)
-            except LiftError as exc:
-                return tripped(Trip("robot-error", f"the robot stopped answering: {exc}"), t_ns)
-            fresh = state.seq != last_seq
-            last_seq = state.seq
-            trip = monitor.check(
-                state,
-                last_sp,
-                abort=abort.reason,
-                io_error=self.rec.failure,
-                now_s=self.clock.now_ns() * 1e-9,
-            )
-            for w in monitor.warnings:
-                self.event(t_ns, "warning", w)
-            if trip is not None:
-                return tripped(trip, t_ns)
-            peak = max(peak, state.chest_n)
-            if contact_ns is None:
-                pos, vel, leg = path.at(rel_s)
-                label = APPROACH_PHASES[leg.kind]
-                if leg.kind != "search" and state.chest_n > ap.preload_n + ap.preload_tolerance_n:
-                    return tripped(
-                        Trip(
-                            "approach-early-contact",
-                            f"the chest force reached {state.chest_n:.1f} N before the contact "
-                            f"search, {abs(state.x_m - start[0]) * 1000:.0f} mm before the "
-                            "lift's start pose: the person sits closer to the robot than the "
-                            "plan expects",
-                        ),
-                        t_ns,
-                    )
-                if fresh:
-                    at_preload = leg.kind == "search" and state.chest_n >= ap.preload_n
-                    streak = streak + 1 if at_preload else 0
-                if streak >= CONTACT_SAMPLES:
-                    contact_ns = t_ns
-                    hold = list(last_sp.position() if last_sp else pos)
-                    pos, vel = (hold[0], hold[1], hold[2]), (0.0, 0.0, 0.0)
-                    label = APPROACH_PHASES["contact"]
-                    self.event(
-                        t_ns,
-                        "info",
-                        f"contact: chest {state.chest_n:.1f} N, "
-                        f"{(state.x_m - start[0]) * 1000:+.1f} mm from the start pose in x, "
-                        f"{rel_s:.2f} s into the approach",
-                    )
-                elif rel_s >= path.duration_s:
-                    return tripped(
-                        Trip(
-                            "approach-no-contact",
-                            f"contact never came: the holder went "
-                            f"{ap.overtravel_m * 1000:.0f} mm past the lift's start pose and "
-                            f"the chest force stayed at {state.chest_n:.1f} N (preload "
-                            f"{ap.preload_n:g} N); is the person seated in front of the robot?",
-                        ),
-                        t_ns,
-                    )
+            state, fresh, trip = self._approach_sense(a, abort, t_ns)
+            if trip is not None or state is None:
+                return self._approach_tripped(a, trip, t_ns)
+            a.peak = max(a.peak, state.chest_n)
+            step: _ApproachStep | Trip | None
+            if a.contact_ns is None:
+                step = self._approach_search(a, state, t_ns, fresh)
             else:
-                label = APPROACH_PHASES["contact"]
-                vel = (0.0, 0.0, 0.0)
-                if done_ns is None and (t_ns - contact_ns) * 1e-9 >= ap.settle_s - 1e-9:
-                    bad = _contact_problem(state, start, ap, tracking_m, tracking_rad)
-                    contact_n = state.chest_n
-                    error_m = state.x_m - start[0]
-                    if bad is not None:
-                        return tripped(Trip("approach-contact", bad), t_ns)
-                    done_ns = t_ns
-                    report("contact", t_ns)
-                    self.event(
-                        t_ns,
-                        "info",
-                        f"approach done in {(t_ns - t_begin_ns) * 1e-9:.2f} s: chest "
-                        f"{state.chest_n:.1f} N (preload {ap.preload_n:g} "
-                        f"± {ap.preload_tolerance_n:g} N)",
-                    )
-                if done_ns is not None:
-                    # Back to the start pose at contact speed: the lift's first setpoint.
-                    step = ap.contact_speed_m_s * self.period_ns * 1e-9
-                    gap = start[0] - hold[0]
-                    move = max(-step, min(step, gap))
-                    hold = [hold[0] + move, start[1], start[2]]
-                    vel = (move / (self.period_ns * 1e-9), 0.0, 0.0)
-                    if move == gap and self.ask is not None and vel[0] == 0.0:
-                        break  # at the start pose: the go is next
-                pos = (hold[0], hold[1], hold[2])
-            if label != self.phase:
-                self.phase = label
-                self.event(t_ns, "info", f"phase: {label}")
-            sp = Setpoint(t_s, *pos, *vel)
-            try:
-                self.robot.command(sp)
-            except SetpointRefused as exc:
-                return tripped(_refused(exc), t_ns)
-            except LiftError as exc:
-                return tripped(Trip("robot-error", f"the robot refused a setpoint: {exc}"), t_ns)
-            self.rec.setpoint(t_ns, sp, 0.0, 0.0)
-            last_sp = sp
-            self.rec.maybe_flush(t_ns)
-            next_deadline = t_ns + self.period_ns
-            self._show(t_s, state, None, False, next_deadline)
+                step = self._approach_settle(a, state, t_ns)
+            if isinstance(step, Trip):
+                return self._approach_tripped(a, step, t_ns)
+            if step is None:
+                break  # at the start pose: the go is next
+            trip = self._approach_command(a, t_ns, state, *step)
+            if trip is not None:
+                return self._approach_tripped(a, trip, t_ns)
             self.work.append(time.perf_counter_ns() - work_start)
-            self._next_slot(next_deadline)
+            self._next_slot(t_ns + self.period_ns)
         self.limits = self.lift_limits
-        self.last_sp = last_sp
-        if done_ns is None:  # the budget covers the whole path: only a late loop gets here
-            return tripped(
-                Trip("approach-no-contact", "the approach did not settle in contact in time"),
+        self.last_sp = a.last_sp
+        if a.done_ns is None:  # the budget covers the whole path: only a late loop gets here
+            return self._approach_tripped(
+                a,
+                Trip(
+                    TripCode.APPROACH_NO_CONTACT, "the approach did not settle in contact in time"
+                ),
                 self.k * self.period_ns,
             )
+        return None
+
+    def _approach_report(
+        self, a: _Approach, outcome: TripCode | Literal["contact"], t_ns: int
+    ) -> None:
+        self.approach_report = ApproachReport(
+            self.from_pose,
+            (t_ns - a.t_begin_ns) * 1e-9,
+            a.contact_n,
+            a.error_m,
+            a.peak,
+            outcome,
+        )
+
+    def _approach_tripped(self, a: _Approach, trip: Trip | None, t_ns: int) -> Trip:
+        """The approach's stop: a force over its limit is the approach's own code, anything
+        else says it happened during the approach."""
+        assert trip is not None
+        if trip.code in (TripCode.CHEST_FORCE, TripCode.ARMPIT_FORCE):
+            trip = Trip(
+                TripCode.APPROACH_FORCE, f"excessive force during the approach: {trip.message}"
+            )
+        elif not trip.code.startswith("approach-"):
+            trip = Trip(trip.code, f"during the approach: {trip.message}")
+        self._approach_report(a, trip.code, t_ns)
+        return trip
+
+    def _approach_sense(
+        self, a: _Approach, abort: _Abort, t_ns: int
+    ) -> tuple[RobotState | None, bool, Trip | None]:
+        """Read the robot and check it with the approach's monitor: the state, whether its
+        sample is fresh, and the trip if any."""
+        try:
+            state = self._read(t_ns)
+        except SetpointRefused as exc:
+            return None, False, _refused(exc)
+        except LiftError as exc:
+            return None, False, Trip(TripCode.ROBOT_ERROR, f"the robot stopped answering: {exc}")
+        fresh = state.seq != a.last_seq
+        a.last_seq = state.seq
+        trip = a.monitor.check(
+            state,
+            a.last_sp,
+            abort=abort.reason,
+            io_error=self.rec.failure,
+            now_s=self.clock.now_ns() * 1e-9,
+        )
+        for w in a.monitor.warnings:
+            self.event(t_ns, "warning", w)
+        return state, fresh, trip
+
+    def _approach_search(
+        self, a: _Approach, state: RobotState, t_ns: int, fresh: bool
+    ) -> _ApproachStep | Trip:
+        """Along the path until the chest force holds the preload for CONTACT_SAMPLES fresh
+        samples of the contact search; a contact before the search, or none by its end, trips."""
+        ap, start = a.ap, a.path.start_pose
+        rel_s = (t_ns - a.t_begin_ns) * 1e-9
+        pos, vel, leg = a.path.at(rel_s)
+        label = APPROACH_PHASES[leg.kind]
+        if leg.kind != "search" and state.chest_n > ap.preload_n + ap.preload_tolerance_n:
+            return Trip(
+                TripCode.APPROACH_EARLY_CONTACT,
+                f"the chest force reached {state.chest_n:.1f} N before the contact "
+                f"search, {abs(state.x_m - start[0]) * 1000:.0f} mm before the "
+                "lift's start pose: the person sits closer to the robot than the "
+                "plan expects",
+            )
+        if fresh:
+            at_preload = leg.kind == "search" and state.chest_n >= ap.preload_n
+            a.streak = a.streak + 1 if at_preload else 0
+        if a.streak >= CONTACT_SAMPLES:
+            a.contact_ns = t_ns
+            a.hold = list(a.last_sp.position() if a.last_sp else pos)
+            self.event(
+                t_ns,
+                "info",
+                f"contact: chest {state.chest_n:.1f} N, "
+                f"{(state.x_m - start[0]) * 1000:+.1f} mm from the start pose in x, "
+                f"{rel_s:.2f} s into the approach",
+            )
+            return (a.hold[0], a.hold[1], a.hold[2]), (0.0, 0.0, 0.0), APPROACH_PHASES["contact"]
+        if rel_s >= a.path.duration_s:
+            return Trip(
+                TripCode.APPROACH_NO_CONTACT,
+                f"contact never came: the holder went "
+                f"{ap.overtravel_m * 1000:.0f} mm past the lift's start pose and "
+                f"the chest force stayed at {state.chest_n:.1f} N (preload "
+                f"{ap.preload_n:g} N); is the person seated in front of the robot?",
+            )
+        return (pos[0], pos[1], pos[2]), (vel[0], vel[1], vel[2]), label
+
+    def _approach_settle(
+        self, a: _Approach, state: RobotState, t_ns: int
+    ) -> _ApproachStep | Trip | None:
+        """Hold at the contact while it settles, verify it, then back to the start pose at
+        contact speed (None: there, and the go is next)."""
+        ap, start = a.ap, a.path.start_pose
+        vel = (0.0, 0.0, 0.0)
+        assert a.contact_ns is not None
+        if a.done_ns is None and (t_ns - a.contact_ns) * 1e-9 >= ap.settle_s - 1e-9:
+            bad = _contact_problem(state, start, ap, a.tracking_m, a.tracking_rad)
+            a.contact_n = state.chest_n
+            a.error_m = state.x_m - start[0]
+            if bad is not None:
+                return Trip(TripCode.APPROACH_CONTACT, bad)
+            a.done_ns = t_ns
+            self._approach_report(a, "contact", t_ns)
+            self.event(
+                t_ns,
+                "info",
+                f"approach done in {(t_ns - a.t_begin_ns) * 1e-9:.2f} s: chest "
+                f"{state.chest_n:.1f} N (preload {ap.preload_n:g} "
+                f"± {ap.preload_tolerance_n:g} N)",
+            )
+        if a.done_ns is not None:
+            # Back to the start pose at contact speed: the lift's first setpoint.
+            step = ap.contact_speed_m_s * self.period_ns * 1e-9
+            gap = start[0] - a.hold[0]
+            move = max(-step, min(step, gap))
+            a.hold = [a.hold[0] + move, start[1], start[2]]
+            vel = (move / (self.period_ns * 1e-9), 0.0, 0.0)
+            if move == gap and self.ask is not None and vel[0] == 0.0:
+                return None
+        return (a.hold[0], a.hold[1], a.hold[2]), vel, APPROACH_PHASES["contact"]
+
+    def _approach_command(
+        self,
+        a: _Approach,
+        t_ns: int,
+        state: RobotState,
+        pos: tuple[float, float, float],
+        vel: tuple[float, float, float],
+        label: str,
+    ) -> Trip | None:
+        """The cycle's setpoint: sent, recorded, shown."""
+        if label != self.phase:
+            self.phase = label
+            self.event(t_ns, "info", f"phase: {label}")
+        t_s = t_ns * 1e-9
+        sp = Setpoint(t_s, *pos, *vel)
+        try:
+            self.robot.command(sp)
+        except SetpointRefused as exc:
+            return _refused(exc)
+        except LiftError as exc:
+            return Trip(TripCode.ROBOT_ERROR, f"the robot refused a setpoint: {exc}")
+        self.rec.setpoint(t_ns, sp, 0.0, 0.0)
+        a.last_sp = sp
+        self.rec.maybe_flush(t_ns)
+        self._show(t_s, state, None, False, t_ns + self.period_ns)
         return None
 
     def _go(self, abort: _Abort) -> tuple[str | None, Trip | None]:
@@ -1162,7 +1337,7 @@ class _Loop:
         try:
             self.robot.disable()
         except LiftError as exc:
-            return None, Trip("robot-error", f"the robot would not hold for the go: {exc}")
+            return None, Trip(TripCode.ROBOT_ERROR, f"the robot would not hold for the go: {exc}")
         report = self.approach_report
         question = GoQuestion(
             "lift",
@@ -1171,7 +1346,7 @@ class _Loop:
             self.plan.profile.weight_kg,
             self.direction,
             self.duration_s,
-            self.plan.verdict.summary(),
+            self.plan.verdict,
             self.lift_limits,
             contact_chest_n=report.contact_chest_n if report else None,
         )
@@ -1199,7 +1374,9 @@ class _Loop:
         try:
             self.robot.enable()
         except LiftError as exc:
-            return None, Trip("robot-error", f"the robot would not enable after the go: {exc}")
+            return None, Trip(
+                TripCode.ROBOT_ERROR, f"the robot would not enable after the go: {exc}"
+            )
         self.event(0, "info", f"operator's go given after {waited:.1f} s; the lift starts")
         return None, None
 
@@ -1220,7 +1397,7 @@ class _Loop:
             except SetpointRefused as exc:  # the answer to an earlier cycle's setpoint
                 return _refused(exc)
             except LiftError as exc:  # a failing link, once moving, is a protective stop
-                return Trip("robot-error", f"the robot stopped answering: {exc}")
+                return Trip(TripCode.ROBOT_ERROR, f"the robot stopped answering: {exc}")
             trip = self.monitor.check(
                 state,
                 last_sp,
@@ -1242,7 +1419,7 @@ class _Loop:
             except SetpointRefused as exc:
                 return _refused(exc)
             except LiftError as exc:
-                return Trip("robot-error", f"the robot refused a setpoint: {exc}")
+                return Trip(TripCode.ROBOT_ERROR, f"the robot refused a setpoint: {exc}")
             self.rec.setpoint(t_ns, step.setpoint, step.alpha_offset_rad, step.predicted_chest_n)
             last_sp = step.setpoint
             self.rec.maybe_flush(t_ns)
@@ -1325,4 +1502,4 @@ class _Loop:
                     break
         finally:
             with suppress(Exception):
-                self.rec.finish({"outcome": "error", "reason": why})
+                self.rec.finish({"outcome": Outcome.ERROR.value, "reason": why})
