@@ -214,13 +214,48 @@ def test_disable_ends_motion(rig: Rig) -> None:
     assert rig.robot.read_state().position() == pytest.approx(start.position(), abs=1e-3)
 
 
-def test_close_twice_is_harmless(rig: Rig) -> None:
+def test_close_twice_is_harmless_and_leaves_it_closed(rig: Rig) -> None:
     rig.robot.connect()
     rig.robot.close()
-    rig.robot.close()
+    rig.robot.close()  # again: no error
+    _assert_refuses_everything(rig.robot)
 
 
-def test_state_round_trips_through_a_tuple(rig: Rig) -> None:
+def test_a_closed_robot_refuses_commands_and_reads(rig: Rig) -> None:
     rig.robot.connect()
-    state = rig.robot.read_state()
-    assert RobotState.from_tuple(state.as_tuple()) == state
+    rig.robot.tare()
+    rig.robot.enable()
+    setpoint = Setpoint(0.0, *rig.robot.read_state().position())
+    rig.robot.command(setpoint)  # enabled and streaming: accepted
+    rig.robot.close()
+    _assert_refuses_everything(rig.robot, setpoint)
+
+
+def _assert_refuses_everything(robot: Robot, setpoint: Setpoint | None = None) -> None:
+    with pytest.raises(RobotStateError):
+        robot.read_state()
+    with pytest.raises(RobotStateError):
+        robot.command(setpoint or Setpoint(0.0, 0.4, 1.2, 0.5))
+
+
+def test_every_sample_is_well_formed_on_the_robots_own_clock(rig: Rig) -> None:
+    """What the robot itself reports, while moving: finite numbers, only the documented
+    flag bits, a clock that never runs back, ``seq`` that grows only with fresh samples."""
+    rig.robot.connect()
+    rig.robot.tare()
+    rig.robot.enable()
+    start = rig.robot.read_state()
+    states = [start, *_stream(rig, _offset(start, 0.02, 0.02, 0.03), 0.5)]
+    known = 0
+    for flag in Flag:
+        known |= flag
+    for s in states:
+        assert all(math.isfinite(float(v)) for v in s.as_tuple()), s
+        assert s.flags & ~known == 0, f"undocumented flag bits in {s.flags:#x}"
+        assert s.has(Flag.CONNECTED) and s.has(Flag.TARED) and s.has(Flag.ENABLED)
+    for a, b in itertools.pairwise(states):
+        assert b.seq >= a.seq and b.t_s >= a.t_s
+        if b.seq == a.seq:  # not fresh: the same sample again
+            assert b == a
+    assert any(abs(v) > 0.0 for v in states[-1].velocity()), "the robot did not move"
+    assert RobotState.from_tuple(states[-1].as_tuple()) == states[-1]

@@ -720,6 +720,8 @@ class LinkRobot(Robot):
     # -- frames ---------------------------------------------------------------------------
 
     def _require_port(self) -> _Port:
+        if self._closed:
+            raise RobotStateError("the link was closed; make a new robot")
         if self._port is None:
             raise RobotStateError("the robot is not connected: connect() first")
         return self._port

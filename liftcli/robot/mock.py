@@ -212,6 +212,7 @@ class MockRobot(Robot):
     # -- the interface --------------------------------------------------------------------
 
     def connect(self) -> RobotInfo:
+        self._require_open()
         self._flags |= _CONNECTED
         self._advance()
         return RobotInfo(
@@ -243,6 +244,7 @@ class MockRobot(Robot):
             axis.target_v = 0.0
 
     def command(self, setpoint: Setpoint) -> None:
+        self._require_open()
         self._advance()
         if not self._flags & _ENABLED or self._flags & (_FAULT | _STOPPING):
             raise RobotStateError("the robot is not enabled: enable() before streaming setpoints")
@@ -254,6 +256,7 @@ class MockRobot(Robot):
             axis.target_v = speed if math.isfinite(speed) else 0.0
 
     def read_state(self) -> RobotState:
+        self._require_open()
         self._advance()
         # Stamped with the physics' own time (on a real-time clock a later reading of the
         # clock would pair the velocities with a time they were not reached at).
@@ -299,6 +302,10 @@ class MockRobot(Robot):
 
     def _now(self) -> float:
         return self._clock_s()
+
+    def _require_open(self) -> None:
+        if self._closed:
+            raise RobotStateError("the robot was closed; make a new one")
 
     def _require(self, flag: int, what: str) -> None:
         if not self._flags & flag:
