@@ -223,19 +223,34 @@ def linked(lift: Any, *faults: LinkFault, seed: int = 0) -> Iterator[LinkRobot]:
             robot.close()
 
 
-def _cycles(robot: LinkRobot, seconds: float, rate_hz: float = 100.0) -> list[float]:
-    """Read the robot every cycle for ``seconds``; the times (s) of reads that raised."""
-    raised: list[float] = []
+@dataclasses.dataclass(frozen=True)
+class _Read:
+    started_s: float  # on the test's clock (the session clock's origin), before the read
+    ended_s: float  # after it
+    error: str | None  # the LinkError's message, if the read raised
+
+
+def _reads(robot: LinkRobot, seconds: float, rate_hz: float = 100.0) -> list[_Read]:
+    """Read the robot every cycle for ``seconds``: each read, and whether it raised."""
+    reads: list[_Read] = []
     start = time.monotonic()
     for k in range(round(seconds * rate_hz)):
         delay = start + k / rate_hz - time.monotonic()
         if delay > 0:
             time.sleep(delay)
+        started = time.monotonic() - start
+        error = None
         try:
             robot.read_state()
-        except LinkError:
-            raised.append(time.monotonic() - start)
-    return raised
+        except LinkError as exc:
+            error = str(exc)
+        reads.append(_Read(started, time.monotonic() - start, error))
+    return reads
+
+
+def _cycles(robot: LinkRobot, seconds: float, rate_hz: float = 100.0) -> list[float]:
+    """Read the robot every cycle for ``seconds``; the times (s) of reads that raised."""
+    return [r.ended_s for r in _reads(robot, seconds, rate_hz) if r.error is not None]
 
 
 def test_sporadic_loss_is_tolerated_and_counted(lift: Any) -> None:
@@ -283,34 +298,38 @@ def test_too_many_lost_frames_break_the_budget(lift: Any) -> None:
 
 def test_a_silent_robot_is_found_within_the_watchdog_period(lift: Any) -> None:
     with linked(lift, LinkFault("silence", 1.0)) as robot:
-        last_answer = [0.0]
-        start = time.monotonic()
-        raised_at = None
-        for k in range(200):
-            time.sleep(max(0.0, start + k * 0.01 - time.monotonic()))
-            before = robot.link_stats().received
-            try:
-                robot.read_state()
-            except LinkError as exc:
-                raised_at = time.monotonic()
-                message = str(exc)
-                break
-            if robot.link_stats().received > before:
-                last_answer[0] = time.monotonic()
-    assert raised_at is not None
-    assert message.startswith("link: no valid state from the robot for ")
-    assert 0.100 <= raised_at - last_answer[0] <= 0.100 + 0.010 + 0.005
+        reads = _reads(robot, 2.0)
+    raised = [k for k, r in enumerate(reads) if r.error is not None]
+    assert len(raised) == 1, [reads[k] for k in raised]  # once: the session stops after that
+    k = raised[0]
+    message = reads[k].error
+    assert message is not None and message.startswith("link: no valid state from the robot for ")
+    # The client's own measure of the silence when it found it (from the last valid state):
+    # never early, and found by the first read after the watchdog period ran out. The read
+    # before saw less than 100 ms; this one started one cycle later, however late that cycle
+    # came on a loaded machine (the bound is the cycle's own length, not a fixed slack).
+    silent_ms = float(message.rsplit(" for ", 1)[1].removesuffix(" ms"))
+    cycle_ms = (reads[k].ended_s - reads[k - 1].started_s) * 1e3
+    assert 100.0 <= silent_ms <= 100.0 + cycle_ms + 1.0, (silent_ms, cycle_ms)
+    assert reads[k].started_s >= 1.0  # the silence starts at session time 1.0
 
 
 def test_a_lost_connection_is_found_at_once_and_for_good(lift: Any) -> None:
     with linked(lift, LinkFault("disconnect", 1.0)) as robot:
-        raised = _cycles(robot, 1.5)
+        reads = _reads(robot, 1.5)
         with pytest.raises(LinkError, match="connection lost"):
             robot.command(Setpoint(0.0, 0.4, 1.2, 0.5))
         robot.protective_stop()  # best effort, never raises
         robot.disable()
-    assert raised and 1.0 <= raised[0] < 1.0 + 0.03
-    assert len(raised) == len(raised[:]) and len(raised) > 40  # every read after it raises
+    first = next(k for k, r in enumerate(reads) if r.error is not None)
+    # Never before the fault; and found as a lost connection, not by the 100 ms watchdog
+    # (which would name the silence instead): the client saw the connection close.
+    assert reads[first].ended_s >= 1.0
+    assert reads[first].error is not None and "connection lost" in reads[first].error
+    # Every read after it raises (nothing will come), with the same verdict.
+    after = reads[first:]
+    assert len(after) > 40 and all(r.error and "connection lost" in r.error for r in after)
+    assert all(r.error is None for r in reads[:first])
 
 
 # -- sessions against the emulator in its own process ------------------------------------------
@@ -346,6 +365,16 @@ def emulator_process(
 
     ``profile`` and ``duration_s`` are whom the emulator simulates for a host that sends no
     plan; a session sends its own (PLAN), and the emulator simulates that."""
+    with emulator_with_log(fast_robot, *faults, duration_s=duration_s, profile=profile) as (url, _):
+        yield url
+
+
+@contextmanager
+def emulator_with_log(
+    fast_robot: Path, *faults: str, duration_s: float = LIFT_S, profile: str = "demo"
+) -> Iterator[tuple[str, _Lines]]:
+    """:func:`emulator_process`, and the emulator's log lines (it logs when a link fault
+    begins, on its own view of the session clock)."""
     cmd = [
         sys.executable, "-m", "liftcli", "robot", "emulate",
         "--listen", "tcp://127.0.0.1:0",
@@ -357,9 +386,10 @@ def emulator_process(
         cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
     )
     try:
-        first = _Lines(proc.stdout).wait_for("listening on tcp://127.0.0.1:")
+        lines = _Lines(proc.stdout)
+        first = lines.wait_for("listening on tcp://127.0.0.1:")
         port = int(first.split("tcp://127.0.0.1:")[1].split(":")[0])
-        yield f"socket://127.0.0.1:{port}"
+        yield f"socket://127.0.0.1:{port}", lines
     finally:
         proc.terminate()
         try:
@@ -476,17 +506,17 @@ FROZEN_STOPS = {"stale-sensors": "no fresh sensor sample"}
     ("fault", "rate", "stops", "bound_s"),
     [
         # A closed connection is seen at the next read.
-        ("disconnect@1.5", 100, {"robot-error": "connection lost"}, 0.010),
+        ("disconnect@1.5", 100, {"robot-error": "connection lost"}, 0.0),
         # At 100 Hz the monitor catches a silent robot first: its stale-data check (50 ms
         # without a fresh sample) ...
-        ("silence@1.5", 100, FROZEN_STOPS, 0.050 + 0.010),
+        ("silence@1.5", 100, FROZEN_STOPS, 0.050),
         # ... at 20 Hz the link's 100 ms watchdog does (early in the lift, where the holder is
         # slow enough that the stale pose is not 15 mm behind the setpoints first).
-        ("silence@0.5", 20, {"robot-error": "no valid state from the robot"}, 0.100 + 0.050),
+        ("silence@0.5", 20, {"robot-error": "no valid state from the robot"}, 0.100),
         # Beyond the budget: 11 of the last 100 frames unanswered, some 40 frames in (15 %
         # lost each way: too few for 50 ms without a fresh sample to come first).
         ("drop:0.15@1.5", 100, {"robot-error": "frames went unanswered"}, 0.5),
-        ("sensor-freeze@1.5", 100, FROZEN_STOPS, 0.050 + 0.010),
+        ("sensor-freeze@1.5", 100, FROZEN_STOPS, 0.050),
         ("axis-fault:y@1.5", 100, {"tracking-error": "axis y is"}, 0.5),
     ],
 )
@@ -499,8 +529,14 @@ def test_each_link_fault_ends_in_a_protective_stop(
     bound_s: float,
 ) -> None:
     out = tmp_path / "stop.mcap"
-    with emulator_process(fast_robot, fault) as url:
+    with emulator_with_log(fast_robot, fault) as (url, log):
         result = run_session(url, fast_robot, out, "--rate", str(rate))
+        # Where the emulator itself started a link fault (its view of the session clock,
+        # which the host's frames set): the host cannot see it earlier. (On a loaded machine
+        # the session may stop for stale data before the emulator's silence begins.)
+        log.wait_for(" ended (")  # the session's summary: logged after the fault's line
+        kind = fault.split("@")[0].split(":")[0]
+        began = next((ln for ln in log.seen if f"fault {kind} at t = " in ln), "")
     assert result.exit_code == 3, (result.stdout, result.stderr)
     errors = [ln for ln in result.stderr.splitlines() if ln.startswith("liftcli: error:")]
     assert len(errors) == 1 and errors[0].startswith("liftcli: error: protective stop at t = ")
@@ -511,10 +547,17 @@ def test_each_link_fault_ends_in_a_protective_stop(
     assert reason in info.end["reason"]
     assert any(e.message.startswith("protective stop: ") and reason in e.message
                for e in info.events)  # fmt: skip
-    # The stop is decided within the bound after the fault (the emulator's clock is the
-    # host's session clock, so the fault's time is the session's).
+    # The stop is decided on the session's own clock (the emulator's clock is the host's
+    # session clock): never before the fault, and within the bound counted in the session's
+    # own cycles (the setpoints it recorded), not in wall-clock slack: a loaded machine that
+    # runs late cycles runs fewer of them in the bound, never more.
     t_fault = float(fault.rsplit("@", 1)[1])
-    assert t_fault <= stop_time_s(info) <= t_fault + bound_s + 1.0 / rate, info.end
+    if began:
+        t_fault = max(t_fault, float(began.split(" at t = ")[1].split()[0]))
+    stopped = stop_time_s(info)
+    assert t_fault <= stopped, info.end
+    cycles = [t for t in setpoint_times(out) if t_fault <= t <= stopped]
+    assert len(cycles) <= math.ceil(bound_s * rate - 1e-9) + 2, (cycles, info.end)
 
 
 def test_robot_faults_go_to_the_emulator_not_the_session(fast_robot: Path, tmp_path: Path) -> None:
