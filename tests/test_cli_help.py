@@ -67,6 +67,7 @@ def test_the_walk_finds_the_commands() -> None:
         assert expected in names
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", COMMANDS, ids=lambda p: " ".join(p) or "liftcli")
 @pytest.mark.parametrize("flag", ["--help", "-h"])
 def test_every_command_has_help(path: list[str], flag: str) -> None:
@@ -260,6 +261,7 @@ def workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return root
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("example", RUNNABLE, ids=lambda e: e.line)
 def test_every_cheap_example_runs(
     example: Example, workspace: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch

@@ -68,6 +68,7 @@ def gappy_model_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 # model train
 
 
+@pytest.mark.slow
 def test_train_writes_a_model_and_prints_the_three_errors(
     runner: CliRunner, tmp_path: Path
 ) -> None:

@@ -55,6 +55,7 @@ def csvs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     return out
 
 
+@pytest.mark.slow
 def test_replay_to_rrd_and_html(sessions: dict[str, Path], tmp_path: Path) -> None:
     rrd = tmp_path / "a.rrd"
     result = invoke("replay", str(sessions["a"]), "--viewer", "rerun", "--out", str(rrd))

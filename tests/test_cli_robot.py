@@ -165,6 +165,7 @@ class _SilentServer:
         self.sock.close()
 
 
+@pytest.mark.slow
 def test_check_of_a_port_with_no_robot_on_it_times_out() -> None:
     server = _SilentServer()
     try:

@@ -85,6 +85,7 @@ def test_an_existing_out_file_is_refused(tmp_path: Path) -> None:
     assert out.read_bytes() == b"keep me"
 
 
+@pytest.mark.slow
 def test_plain_lines_without_a_terminal(tmp_path: Path) -> None:
     result = invoke([*BASE, "--duration", "15", "--out", str(tmp_path / "a.mcap")])
     assert result.exit_code == 0, result.stderr

@@ -239,6 +239,7 @@ except fileio.OutputExistsError:
 """
 
 
+@pytest.mark.slow
 def test_processes_racing_to_create_one_file_have_exactly_one_winner(tmp_path: Path) -> None:
     for attempt in range(2):
         path = tmp_path / f"race{attempt}.json"
@@ -340,6 +341,7 @@ def test_printable_escapes_what_a_terminal_would_obey() -> None:
     assert fileio.has_control_characters("bell\x07")
 
 
+@pytest.mark.slow
 @given(st.text())
 def test_printable_output_holds_no_control_character(text: str) -> None:
     shown = fileio.printable(text)

@@ -88,6 +88,7 @@ WRITERS = {
 }  # fmt: skip
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(WRITERS))
 def test_an_existing_output_is_replaced_only_with_force(
     name: str, recording: Path, cut: Path, tmp_path: Path
@@ -205,12 +206,14 @@ def _one_winner(results: list[tuple[int, str]], phrase: str) -> None:
             assert line.startswith("liftcli: error:") and phrase in line, line
 
 
+@pytest.mark.slow
 def test_processes_racing_profile_create_have_exactly_one_winner(tmp_path: Path) -> None:
     folder = tmp_path / "profiles"
     _one_winner(race([*CREATE, "--profiles-dir", str(folder)]), "already exists")
     assert sorted(p.name for p in folder.iterdir()) == ["p1.toml"]  # and no temporary
 
 
+@pytest.mark.slow
 def test_processes_racing_logs_recover_have_exactly_one_winner(cut: Path, tmp_path: Path) -> None:
     out = tmp_path / "same.mcap"
     _one_winner(race(["logs", "recover", str(cut), "--out", str(out)]), "already exists")
@@ -662,6 +665,7 @@ def test_profiles_made_in_a_checkout_are_ignored_by_git() -> None:
     assert ignored("logs/demo/20260101T120000Z-3f2a9c1e.mcap")
 
 
+@pytest.mark.slow
 def test_nothing_personal_is_written_outside_the_profile_and_log_folders(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

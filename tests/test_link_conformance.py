@@ -16,6 +16,10 @@ from liftcli.link.conformance import run_conformance
 from liftcli.link.emulator import BackgroundEmulator, mock_endpoint_factory
 from liftcli.pipeline import plan
 
+# Slow: the conformance run against the emulator on a socket, in real time.
+# `pytest -m "not slow"` leaves it out; CI runs everything.
+pytestmark = pytest.mark.slow
+
 CLAUSES = (
     "no-session", "vectors", "handshake", "one-answer-each", "corrupt-dropped",
     "setpoint-disabled", "unsupported", "tare", "tare-copy", "enable", "tare-enabled",

@@ -43,6 +43,10 @@ from liftcli.recording.mcapio import scan
 from liftcli.recording.reader import decoded, read_info
 from liftcli.robot.interface import Flag, Setpoint
 
+# Slow: the hardware link in real time: an emulator on a socket, sessions at 100 Hz.
+# `pytest -m "not slow"` leaves it out; CI runs everything.
+pytestmark = pytest.mark.slow
+
 LIFT_S = 15.0
 FAST_ROBOT = """\
 # Faster axes than the default robot, so that the demo lift's 15 s has room to spare.

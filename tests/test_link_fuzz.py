@@ -15,11 +15,16 @@ from __future__ import annotations
 
 import struct
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from liftcli.errors import ProtocolError
 from liftcli.link import protocol as p
+
+# Slow: hypothesis over damaged byte streams: many examples.
+# `pytest -m "not slow"` leaves it out; CI runs everything.
+pytestmark = pytest.mark.slow
 
 CASES = {"decode": 3000, "garbage": 3000, "damage": 4000}  # 10,000 in all
 

@@ -49,6 +49,10 @@ from liftcli.link.emulator import (
 )
 from liftcli.pipeline import plan
 
+# Slow: misbehaving robots on a real socket, with the link's real-time timeouts.
+# `pytest -m "not slow"` leaves it out; CI runs everything.
+pytestmark = pytest.mark.slow
+
 LIFT_S = 15.0
 A = p.AxisInfo
 T = p.MsgType

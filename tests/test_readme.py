@@ -92,6 +92,7 @@ def test_the_table_is_found() -> None:
     assert len(ROWS) >= 15, ROWS
 
 
+@pytest.mark.slow
 def test_every_command_is_in_the_table() -> None:
     listed = {" ".join(resolve(words_of(span))[0]) for span in ROWS}
     missing = sorted(leaf_commands() - listed)

@@ -75,6 +75,7 @@ def _schema_summary(path: Path) -> dict[str, object]:
     }
 
 
+@pytest.mark.slow
 def test_topics_schemas_and_metadata_match_the_golden_file(session_file: Path) -> None:
     got = _schema_summary(session_file)
     if os.environ.get("LIFTCLI_UPDATE_GOLDEN"):
@@ -179,6 +180,7 @@ def test_the_file_on_disk_is_never_more_than_one_flush_interval_behind(tmp_path:
     rec.finish({})
 
 
+@pytest.mark.slow
 @settings(
     max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
@@ -430,6 +432,7 @@ def test_the_sparse_topics_have_a_chunk_of_their_own(session_file: Path) -> None
     assert all(not ({by_id[i] for i in c.message_index_offsets} & SPARSE_TOPICS) for c in rest)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scene", [False, True])
 def test_compaction_makes_the_file_smaller_and_keeps_every_message(
     crash_safe_file: Path, tmp_path: Path, scene: bool
@@ -471,6 +474,7 @@ def test_a_finished_session_is_compacted_with_its_scene(session_file: Path, tmp_
     assert not scan(cut).has_metadata(METADATA_END)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("failure", ["write", "verify", "rename"])
 def test_a_failed_compaction_keeps_the_recording_as_written(
     crash_safe_file: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, failure: str

@@ -404,6 +404,7 @@ KINDS = {"a.mcap": "session", "b.mcap": "session", "t.csv": "trajectory CSV",
          "t.json": "trajectory JSON"}  # fmt: skip
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "pair",
     [

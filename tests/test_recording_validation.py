@@ -94,6 +94,7 @@ def _ids(case: tuple[str, str, str, str]) -> str:
     return f"{case[0].rsplit('.', 1)[-1]}.{case[1]}={case[2][:12]}"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", WRONG_METADATA, ids=_ids)
 def test_metadata_of_the_wrong_kind_is_exit_2_naming_the_field(
     case: tuple[str, str, str, str], recording: Path, tmp_path: Path
@@ -200,6 +201,7 @@ HOSTILE_CONTENT = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", sorted(HOSTILE_CONTENT))
 def test_corrupt_messages_and_schemas_are_exit_2_naming_the_topic(
     case: str, recording: Path, tmp_path: Path
@@ -281,6 +283,7 @@ def _cuts(path: Path) -> list[int]:
     return sorted(c for c in cuts if 8 <= c < size)
 
 
+@pytest.mark.slow
 def test_a_cut_at_every_boundary_and_inside_every_record_says_why(tmp_path: Path) -> None:
     full = _small_recording(tmp_path / "full.mcap")
     data = full.read_bytes()
@@ -346,6 +349,7 @@ def test_logs_list_skips_leftovers_with_a_note(recording: Path, tmp_path: Path) 
     json.dumps(result.stdout)  # plain text
 
 
+@pytest.mark.slow
 def test_logs_list_never_opens_a_fifo_blocking(recording: Path, tmp_path: Path) -> None:
     """In a subprocess: a listing that opened the FIFO would wait for a writer for ever."""
     import os

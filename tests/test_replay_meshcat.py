@@ -463,6 +463,7 @@ sys.stdin.read()
 """
 
 
+@pytest.mark.slow
 @needs_proc
 def test_live_server_does_not_outlive_a_killed_parent(tmp_path: Path) -> None:
     """SIGKILL leaves no handler to run: the server sees its stdin close and stops."""

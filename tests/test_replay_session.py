@@ -57,6 +57,7 @@ def stopped(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return run_session(tmp_path_factory.mktemp("rec") / "stop.mcap", "--fault", "chest-spike@3")
 
 
+@pytest.mark.slow
 def test_reader_agrees_with_liftcli_recording(recording: Path) -> None:
     rec = read_session(recording)
     found = scan(recording)
@@ -245,6 +246,7 @@ def test_list_sessions(recording: Path, crash_safe: Path, stopped: Path, tmp_pat
         list_sessions(folder / "junk.mcap", missing_ok=True)
 
 
+@pytest.mark.slow
 def test_replay_draws_the_robot_configuration_the_session_ran_with(tmp_path: Path) -> None:
     """A session run with --robot-config is drawn with that geometry, not the built-in one."""
     from liftcli.replay.session import _robot_for

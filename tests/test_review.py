@@ -248,6 +248,7 @@ def test_session_review_known_values(tmp_path: Path) -> None:
     assert doc["time_above_limit_s"]["tracking_x_mm"]["limit"] == pytest.approx(15.0)  # type: ignore[index]
 
 
+@pytest.mark.slow
 def test_session_against_session_and_csv(tmp_path: Path) -> None:
     a = record(tmp_path / "a.mcap", 26.0, lambda t: 275.0, 0.0)
     b = record(tmp_path / "b.mcap", 26.0, lambda t: 250.0, 0.0)
@@ -262,6 +263,7 @@ def test_session_against_session_and_csv(tmp_path: Path) -> None:
     assert any("no chest force" in n for n in r2.notes)
 
 
+@pytest.mark.slow
 def test_a_review_against_a_reference_keeps_the_sessions_direction(tmp_path: Path) -> None:
     """The reviewed session's direction survives a --reference (it was dropped: None)."""
     a = record(tmp_path / "a.mcap", 26.0, lambda t: 275.0)
@@ -273,6 +275,7 @@ def test_a_review_against_a_reference_keeps_the_sessions_direction(tmp_path: Pat
     assert compared.notes[: len(alone.notes)] == alone.notes
 
 
+@pytest.mark.slow
 def test_session_reference_on_another_span_is_refused(tmp_path: Path) -> None:
     a = record(tmp_path / "a.mcap", 26.0, lambda t: 250.0)
     short = record(tmp_path / "short.mcap", 26.0, lambda t: 250.0, stop_at_s=12.0)

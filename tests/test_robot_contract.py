@@ -70,7 +70,13 @@ def _link_rig() -> Rig:
 ROBOTS: dict[str, Callable[[], Rig]] = {"mock": _mock_rig, "link": _link_rig}
 
 
-@pytest.fixture(params=sorted(ROBOTS))
+@pytest.fixture(
+    params=[
+        # The link runs in real time against the emulator on a socket: slow.
+        pytest.param(name, marks=[pytest.mark.slow] if name == "link" else [])
+        for name in sorted(ROBOTS)
+    ]
+)
 def rig(request: pytest.FixtureRequest) -> Iterator[Rig]:
     r = ROBOTS[request.param]()
     yield r

@@ -214,6 +214,7 @@ def _lift_chest_error_rms(mode: str, hand_support_scale: float) -> float:
     return float(np.sqrt(np.mean(np.square(errors))))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("hand_support_scale", [0.5, 1.5])
 def test_compliant_control_brings_the_chest_force_closer_to_the_prediction(
     hand_support_scale: float,

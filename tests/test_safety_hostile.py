@@ -24,6 +24,10 @@ from liftcli.cli.app import app
 from liftcli.recording.reader import read_info
 from liftcli.robot.interface import RobotState
 
+# Slow: real-time sessions under hostile conditions, in processes.
+# `pytest -m "not slow"` leaves it out; CI runs everything.
+pytestmark = pytest.mark.slow
+
 DEMO = ["session", "run", "demo", "--robot", "mock", "--profiles-dir", str(BUNDLED_PROFILES)]
 FAST = ["--speed", "max", "--duration", "15", "--quiet"]
 

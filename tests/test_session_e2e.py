@@ -35,6 +35,10 @@ from liftcli.recording.reader import decoded, read_info
 from liftcli.robot.interface import Flag
 from liftcli.robotconfig import load_robot_config
 
+# Slow: whole real-time sessions and CLI processes.
+# `pytest -m "not slow"` leaves it out; CI runs everything.
+pytestmark = pytest.mark.slow
+
 FORCES = EXAMPLES / "forces" / "subject3.csv"
 ROBOT = load_robot_config()
 

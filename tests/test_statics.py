@@ -101,6 +101,7 @@ def _assert_same_pose(got: HolderPose, want: HolderPose, tol: float = 1e-9) -> N
 # Round trips and balances.
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("branch", ["flexed", "hyperextended"])
 @STATICS
 @given(data=st.data())
@@ -161,6 +162,7 @@ def test_forward_balances_modelled_weight(
         assert horizontal == pytest.approx(f.foot_x_n, abs=1e-9 * weight_n)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("branch", ["flexed", "hyperextended"])
 @STATICS
 @given(data=st.data(), hand_fraction=st.floats(0.0, 0.4))

@@ -85,6 +85,7 @@ def test_hermite_matches_scipy(demo_trajectory: Trajectory) -> None:
     _assert_matches_scipy(tr.knot_times_s, tr.knot_values, tr.knot_velocities)
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(data=knots(), velocities=st.data())
 def test_hermite_matches_scipy_random_knots(

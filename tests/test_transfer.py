@@ -121,6 +121,7 @@ def far_mock(monkeypatch: pytest.MonkeyPatch, start: tuple[float, float, float])
 # -- the approach ----------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_a_lift_starts_with_an_approach_from_home_that_ends_in_contact(tmp_path: Path) -> None:
     out = tmp_path / "lift.mcap"
     result = run_session(request(out))
@@ -158,6 +159,7 @@ def test_a_lift_starts_with_an_approach_from_home_that_ends_in_contact(tmp_path:
     assert before[-1].y_m == pytest.approx(lift[0].y_m, abs=1e-9)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "start",
     [(-0.15, 1.60, math.radians(70.0)), (0.85, 0.40, math.radians(5.0))],
@@ -295,6 +297,7 @@ def test_a_refused_go_ends_the_session_without_a_lift(
     assert any("the operator's go was refused" in text for _, text in events)
 
 
+@pytest.mark.slow
 def test_a_given_go_runs_the_lift_from_session_time_zero(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -310,6 +313,7 @@ def test_a_given_go_runs_the_lift_from_session_time_zero(
     assert "approach: in contact" in phases(events)
 
 
+@pytest.mark.slow
 def test_yes_gives_the_go_in_advance(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     fake_link(monkeypatch)
     req = request(tmp_path / "y.mcap", robot_kind="link", link="socket://127.0.0.1:9",
@@ -357,6 +361,7 @@ def test_the_lowering_is_the_lift_backward() -> None:
         reversed_transfer(low)
 
 
+@pytest.mark.slow
 def test_a_lowering_end_to_end(tmp_path: Path) -> None:
     out = tmp_path / "lower.mcap"
     result = run_session(request(out, lower=True))
@@ -451,6 +456,7 @@ def test_cli_link_without_a_terminal_is_refused(
     assert calls == [] and not (tmp_path / "a.mcap").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("key", "code", "outcome"),
     [("\n", 0, "completed"), ("n", 3, "go-refused"), ("\x03", 3, "go-refused")],

@@ -66,6 +66,7 @@ def test_everyone_on_a_coarse_grid_over_the_training_range_is_lifted(tmp_path: P
     assert not failed, failed
 
 
+@pytest.mark.slow
 def test_the_envelope_says_every_in_range_person_is_served_with_margin() -> None:
     """The 10,000-person envelope over the training range: every cell ok, and the forecast
     forces stay below the monitor's warning fraction of the default limits."""
@@ -109,6 +110,7 @@ def test_plan_verdict_equals_the_envelope_cell() -> None:
         assert judge(traj, ROBOT).ok == bool(env.ok[0]), (hh, ww)
 
 
+@pytest.mark.slow
 def test_generate_and_preview_report_a_refusing_verdict(tmp_path: Path) -> None:
     """Subject 3's Table 5 lift is plausible at every keyframe but brings the knee within the
     margin of straight: generate and preview exit 0 and say plainly that a session would
