@@ -138,6 +138,7 @@ def _page_id(path: list[str]) -> str:
     return " ".join(["liftcli", *path])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", ALL_COMMANDS, ids=_page_id)
 def test_every_help_ends_with_its_examples(path: list[str]) -> None:
     key = " ".join(path)
@@ -217,6 +218,7 @@ def _check_values(path: list[str], params: dict[str, Any]) -> None:
         parse_listen(params["listen"], allow_remote=params["allow_remote"])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("example", ALL_EXAMPLES, ids=lambda e: e.line)
 def test_every_example_parses_against_the_cli(example: Example) -> None:
     try:
@@ -320,6 +322,7 @@ def _liftcli(args: list[str], env: dict[str, str]) -> subprocess.CompletedProces
     )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("words", "expected"),
     [
@@ -338,6 +341,7 @@ def test_completion_completes_commands_and_choices(words: str, expected: set[str
     assert set(done.stdout.split()) >= expected, done.stdout
 
 
+@pytest.mark.slow
 def test_install_completion_writes_the_script(tmp_path: Path) -> None:
     env = {"HOME": str(tmp_path), "_TYPER_COMPLETE_TEST_DISABLE_SHELL_DETECTION": "1"}
     shown = _liftcli(["--show-completion", "bash"], env)

@@ -246,6 +246,7 @@ BAD_INPUTS: dict[str, tuple[Setup, list[str], str]] = {
 }  # fmt: skip
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", sorted(BAD_INPUTS))
 def test_bad_input(case: str, runner: CliRunner, profiles_dir: Path) -> None:
     setup, args, phrase = BAD_INPUTS[case]
@@ -312,6 +313,7 @@ def test_a_hand_made_note_is_shown_escaped(runner: CliRunner, tmp_path: Path) ->
     assert "\x1b" not in shown.stdout  # JSON escapes it
 
 
+@pytest.mark.slow
 def test_a_fifo_or_folder_in_the_profile_folder_is_skipped_with_a_note(
     profiles_dir: Path, tmp_path: Path
 ) -> None:

@@ -139,6 +139,7 @@ def test_the_live_display_on_a_terminal(tmp_path: Path, monkeypatch: pytest.Monk
         assert expected in text, expected
 
 
+@pytest.mark.slow
 def test_protective_stop_message_names_reason_and_recording(tmp_path: Path) -> None:
     out = tmp_path / "stop.mcap"
     result = invoke(
@@ -151,6 +152,7 @@ def test_protective_stop_message_names_reason_and_recording(tmp_path: Path) -> N
     assert "protective stop at t = 5.00 s" in result.stdout
 
 
+@pytest.mark.slow
 def test_logs_info_and_recover(tmp_path: Path) -> None:
     out = tmp_path / "s.mcap"
     assert (

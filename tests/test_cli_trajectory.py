@@ -190,6 +190,7 @@ def _on_a_terminal(*args: str) -> tuple[int, str, str]:
     return rc, b"".join(chunks).decode().replace("\r\n", "\n"), err
 
 
+@pytest.mark.slow
 def test_generate_on_a_terminal_prints_a_summary_unless_json(profiles_dir: Path) -> None:
     args = [*_generate(profiles_dir)[:5], "--profiles-dir", str(profiles_dir)]
     rc, out, err = _on_a_terminal(*args)

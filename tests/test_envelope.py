@@ -68,6 +68,7 @@ def test_batched_knot_velocities_equal_one_person_at_a_time(y: np.ndarray, durat
         np.testing.assert_array_equal(batched[person], pchip_knot_velocities(t, y[person]))
 
 
+@pytest.mark.slow
 @settings(max_examples=100, deadline=None)
 @given(
     hnp.arrays(float, (4, 5, 3), elements=st.floats(-2, 2).map(lambda v: round(v, 6))),

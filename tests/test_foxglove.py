@@ -92,6 +92,7 @@ def _field(message: Any, path: str) -> Any:
     return value
 
 
+@pytest.mark.slow
 def test_the_layout_names_only_topics_and_fields_a_recording_has(
     decoded: dict[str, list[tuple[int, Any]]], schema_names: dict[str, str]
 ) -> None:

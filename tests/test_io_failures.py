@@ -337,6 +337,7 @@ OUTPUT_CASES = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("name", "how"), OUTPUT_CASES)
 def test_a_failed_write_is_one_line_and_leaves_nothing(
     name: str,

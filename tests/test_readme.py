@@ -134,6 +134,7 @@ def check_span(span: str) -> None:
             assert not unknown, f"{where}: {word} has no choice {', '.join(unknown)}"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("span", ROWS)
 def test_every_flag_the_table_names_exists(span: str) -> None:
     check_span(span)

@@ -83,6 +83,7 @@ def test_topics_schemas_and_metadata_match_the_golden_file(session_file: Path) -
     assert got == json.loads(GOLDEN.read_text(encoding="utf-8"))
 
 
+@pytest.mark.slow
 def test_a_recording_reads_back_with_the_mcap_library(session_file: Path) -> None:
     from mcap.reader import make_reader
     from mcap_protobuf.decoder import DecoderFactory

@@ -165,6 +165,7 @@ class Reads:
         }  # fmt: skip
 
 
+@pytest.mark.slow
 def test_every_reader_reads_every_well_formed_file_alike(
     complete: Path, counts: dict[str, int], tmp_path: Path
 ) -> None:
@@ -206,6 +207,7 @@ def test_the_summary_and_the_whole_file_say_the_same(complete: Path, tmp_path: P
     assert fast.metadata("no such record") == {} == slow.metadata("no such record")
 
 
+@pytest.mark.slow
 def test_a_cut_at_every_chunk_keeps_the_same_prefix_in_every_reader(
     complete: Path, counts: dict[str, int], tmp_path: Path
 ) -> None:
@@ -257,6 +259,7 @@ def _flip_points(path: Path) -> dict[str, int]:
     }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("compression", ["zstd", "lz4"])
 def test_a_flipped_byte_anywhere_is_read_around_or_refused_in_one_line(
     complete: Path, counts: dict[str, int], tmp_path: Path, compression: str

@@ -134,6 +134,7 @@ def test_missing_and_empty_fields_are_allowed(recording: Path, tmp_path: Path) -
     assert listed.exit_code == 0 and "old.mcap" in listed.stdout and "completed" in listed.stdout
 
 
+@pytest.mark.slow
 def test_a_robot_config_that_is_not_one_is_exit_2_in_replay(
     recording: Path, tmp_path: Path
 ) -> None:

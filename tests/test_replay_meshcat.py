@@ -426,6 +426,7 @@ def port_open(port: int) -> bool:
 needs_proc = pytest.mark.skipif(not Path("/proc/net/tcp").exists(), reason="needs Linux /proc")
 
 
+@pytest.mark.slow
 @needs_proc
 def test_live_server_listens_on_loopback_only_and_close_leaves_nothing(scene: Any) -> None:
     live = serve(scene)
@@ -498,6 +499,7 @@ def test_live_server_does_not_outlive_a_killed_parent(tmp_path: Path) -> None:
     assert not port_open(port)
 
 
+@pytest.mark.slow
 @needs_proc
 def test_close_runs_from_a_signal_handler(scene: Any) -> None:
     """What replay's SIGTERM/SIGINT/SIGHUP handler does: close() inside the handler, while the

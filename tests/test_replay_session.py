@@ -101,6 +101,7 @@ def _state_class() -> Any:
 doubles = st.floats(allow_nan=True, allow_infinity=True, width=64)
 
 
+@pytest.mark.slow
 @given(
     st.lists(
         st.tuples(doubles, doubles, st.integers(0, 2**64 - 1), st.integers(0, 2**32 - 1),
@@ -141,6 +142,7 @@ def test_vectorised_decoder_reads_what_protobuf_writes(rows: list[tuple]) -> Non
         assert _wire.decode_wire(buf, starts[:1], lengths[:1] - 1, fields, names) is None
 
 
+@pytest.mark.slow
 def test_truncated_recording_keeps_what_was_whole(
     recording: Path, crash_safe: Path, tmp_path: Path
 ) -> None:
@@ -200,6 +202,7 @@ def test_mcap_without_the_session_parts(tmp_path: Path) -> None:
         read_session(topicless)
 
 
+@pytest.mark.slow
 def test_session_scene(recording: Path, stopped: Path) -> None:
     rec = read_session(recording)
     scene = session_scene(rec)

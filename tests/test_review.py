@@ -53,6 +53,7 @@ def test_deviation_is_the_papers_ratio() -> None:
     assert deviation_percent(r, np.zeros(4)) is None  # mean |r| = 0: undefined
 
 
+@pytest.mark.slow
 @given(
     st.lists(st.floats(-1e3, 1e3), min_size=2, max_size=50),
     st.floats(0.01, 10.0),
@@ -227,6 +228,7 @@ def record(
     return path
 
 
+@pytest.mark.slow
 def test_session_review_known_values(tmp_path: Path) -> None:
     # chest 320 N (above the 300 N limit) from 5 s to 7 s, 250 N otherwise; x off by 5 mm
     path = record(

@@ -93,6 +93,7 @@ def _sabotage(
     return seen
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("stop_raises", [False, True], ids=["stop sent", "stop fails too"])
 def test_a_link_that_dies_during_the_emergency_stop_keeps_the_first_error(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, stop_raises: bool
@@ -118,6 +119,7 @@ def test_a_link_that_dies_during_the_emergency_stop_keeps_the_first_error(
     assert info.end["reason"] == "BugInTheLoop: bug in the loop"
 
 
+@pytest.mark.slow
 def test_the_emergency_wait_ends_once_the_robot_holds(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

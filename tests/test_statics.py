@@ -116,6 +116,7 @@ def test_round_trip_pose_forces_pose(branch: str, data: st.DataObject) -> None:
     assert (back.knee_flexion_rad > 0) == (branch == "flexed")
 
 
+@pytest.mark.slow
 @STATICS
 @given(
     height_m=heights_m,
@@ -143,6 +144,7 @@ def test_round_trip_forces_pose_forces(
         assert abs(got - want) <= 1e-9 * scale
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("branch", ["flexed", "hyperextended"])
 @STATICS
 @given(data=st.data(), hand_fraction=st.floats(0.0, 0.4))
@@ -237,6 +239,7 @@ def _table5_rows() -> list[tuple[int, int, ComfortForces]]:
     return [(s, i, f) for s in SUBJECTS for i, f in enumerate(subject_forces(s))]
 
 
+@pytest.mark.slow
 @STATICS
 @given(
     chest_n=st.floats(50.0, 400.0),

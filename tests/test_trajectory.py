@@ -96,6 +96,7 @@ def test_hermite_matches_scipy_random_knots(
     _assert_matches_scipy(t, y, dy)
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(data=knots(min_size=3))
 def test_knot_velocities_match_scipy_pchip_interior(data: tuple[np.ndarray, np.ndarray]) -> None:
@@ -122,6 +123,7 @@ def test_knot_velocities_match_scipy_pchip_interior_table5(demo_trajectory: Traj
 # Properties of the interpolation (random keyframes, PCHIP knot velocities as liftcli uses).
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(data=knots())
 def test_passes_through_keyframes(data: tuple[np.ndarray, np.ndarray]) -> None:
@@ -130,6 +132,7 @@ def test_passes_through_keyframes(data: tuple[np.ndarray, np.ndarray]) -> None:
     np.testing.assert_allclose(pos, y, rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(data=knots())
 def test_rest_to_rest(data: tuple[np.ndarray, np.ndarray]) -> None:
@@ -138,6 +141,7 @@ def test_rest_to_rest(data: tuple[np.ndarray, np.ndarray]) -> None:
     assert np.all(np.abs(vel) <= 1e-12)
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(data=knots(min_size=3))
 def test_velocity_continuous_at_knots(data: tuple[np.ndarray, np.ndarray]) -> None:
@@ -151,6 +155,7 @@ def test_velocity_continuous_at_knots(data: tuple[np.ndarray, np.ndarray]) -> No
     np.testing.assert_allclose(v_right, d[1:-1], rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(data=knots())
 def test_no_overshoot_between_keyframes(data: tuple[np.ndarray, np.ndarray]) -> None:

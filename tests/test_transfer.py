@@ -488,6 +488,7 @@ def test_cli_operator_go(
     assert read_back(out)[0][METADATA_END]["outcome"] == outcome
 
 
+@pytest.mark.slow
 def test_cli_yes_and_json(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     fake_link(monkeypatch)
     out = tmp_path / "y.mcap"
@@ -505,6 +506,7 @@ def test_cli_yes_and_json(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> No
     assert doc["approach"]["outcome"] == "contact" and doc["loop"]["clock"] == "simulated"
 
 
+@pytest.mark.slow
 def test_cli_json_on_a_stop_is_exit_3(tmp_path: Path) -> None:
     args = ["session", "run", "demo", "--robot", "mock", "--profiles-dir", str(BUNDLED_PROFILES),
             "--speed", "max", "--fault", "no-contact", "--json",
@@ -516,6 +518,7 @@ def test_cli_json_on_a_stop_is_exit_3(tmp_path: Path) -> None:
     assert doc["phase"] == "approach" and doc["stopped_at_s"] < 0
 
 
+@pytest.mark.slow
 def test_cli_trajectory_lower(tmp_path: Path) -> None:
     args = ["trajectory", "generate", "demo", "--profiles-dir", str(BUNDLED_PROFILES), "--json"]
     lift = json.loads(CliRunner().invoke(app, args).stdout)
