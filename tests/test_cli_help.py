@@ -397,4 +397,5 @@ def test_examples_are_shown_as_written(monkeypatch: pytest.MonkeyPatch) -> None:
     assert f"    {odd.line}" in lines, result.stdout
     described = [ln.strip() for ln in lines[lines.index(f"    {odd.line}") + 1 :]]
     assert " ".join(described) == odd.what.strip()
-    assert all(len(ln) <= 78 for ln in lines if "[red]" in ln)
+    wrapped = [ln for ln in lines if "[red]" in ln]  # the markup is shown, not applied
+    assert len(wrapped) > 1 and all(len(ln) <= 78 for ln in wrapped)

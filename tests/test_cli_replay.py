@@ -203,7 +203,7 @@ def test_review_compare(csvs: dict[str, Path]) -> None:
     assert doc["kind"] == "trajectory"
     devs = doc["reference"]["deviation_percent"]
     # the same lift sampled at 50 and 100 Hz: the same trajectory on the common grid
-    assert all(v == pytest.approx(0.0, abs=1e-6) for v in devs.values())
+    assert devs and all(v == pytest.approx(0.0, abs=1e-6) for v in devs.values())
     assert np.isclose(doc["phases"][3]["t_end_s"], 15.0)
     result = invoke("review", "compare", str(csvs["fifteen"]), str(csvs["fifteen50"]))
     assert result.exit_code == 0 and "average deviation" in result.stdout

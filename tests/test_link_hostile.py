@@ -48,6 +48,7 @@ from liftcli.link.emulator import (
     mock_endpoint_factory,
 )
 from liftcli.pipeline import plan
+from liftcli.robot.interface import Flag
 
 # Slow: misbehaving robots on a real socket, with the link's real-time timeouts.
 # `pytest -m "not slow"` leaves it out; CI runs everything.
@@ -526,7 +527,7 @@ def test_the_emulator_refuses_nothing_legitimate(emulator: BackgroundEmulator) -
         time.sleep(1.0)
         robot.tare()
         robot.enable()
-        assert robot.read_state().seq >= 0 and robot.health() is None
+        assert robot.read_state().has(Flag.ENABLED) and robot.health() is None
         robot.disable()
     finally:
         robot.close()

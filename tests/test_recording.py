@@ -430,6 +430,7 @@ def test_the_sparse_topics_have_a_chunk_of_their_own(session_file: Path) -> None
     first, *rest = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
     assert {by_id[i] for i in first.message_index_offsets} <= SPARSE_TOPICS
     assert "/events" in {by_id[i] for i in first.message_index_offsets}
+    assert rest  # a session long enough for more than one chunk
     assert all(not ({by_id[i] for i in c.message_index_offsets} & SPARSE_TOPICS) for c in rest)
 
 

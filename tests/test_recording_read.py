@@ -271,7 +271,9 @@ def test_a_flipped_byte_anywhere_is_read_around_or_refused_in_one_line(
         source = rewrite(complete, tmp_path / "lz4.mcap", compression=CompressionType.LZ4,
                          chunk_size=16 * 1024)  # fmt: skip
     data = source.read_bytes()
-    for where, at in _flip_points(source).items():
+    points = _flip_points(source)
+    assert {"magic", "chunk data", "chunk length"} <= set(points), points  # not vacuous
+    for where, at in points.items():
         bad = bytearray(data)
         bad[at] ^= 0xFF
         path = tmp_path / f"flip-{where.replace(' ', '-')}.mcap"

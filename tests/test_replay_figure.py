@@ -372,6 +372,7 @@ def test_proportions_come_from_the_model(demo_figure: tuple[Figure, Body]) -> No
     head = max((s for s in torso.shapes if isinstance(s, Ball)), key=lambda b: b.radius_m)
     assert 2 * head.radius_m == pytest.approx(HEAD_HEIGHT_RATIO * body.height_m)
     thighs = [s for s in fig.part("person/thigh").shapes if s.start_m[2] == s.end_m[2]]
+    assert thighs
     assert all(s.end_m[0] - s.start_m[0] == pytest.approx(body.thigh_length_m) for s in thighs)
     # the arm's links: Drillis and Contini's upper arm and forearm
     arms = [s for s in torso.shapes if isinstance(s, Capsule) and s.rgb == SHIRT_RGB]
