@@ -293,11 +293,15 @@ def test_delay_within_the_watchdog_is_measured_not_fatal(lift: Any) -> None:
 
 def test_too_many_lost_frames_break_the_budget(lift: Any) -> None:
     with linked(lift, LinkFault("drop", 1.0, 0.5), seed=3) as robot:
-        raised = _cycles(robot, 2.0)
+        reads = _reads(robot, 2.0)
         problem = robot.health()
     assert problem is not None and "frames went unanswered (budget 10 in 100)" in problem
+    raised = [k for k, r in enumerate(reads) if r.error is not None]
     assert len(raised) == 1  # once: the session is stopping after that
-    assert 1.0 < raised[0] < 1.5
+    # After the losses begin, and within 50 of the client's own frames (half a second at
+    # 100 Hz, fewer if a loaded machine runs the cycles late): counted, not timed.
+    first_lossy = next(k for k, r in enumerate(reads) if r.started_s >= 1.0)
+    assert first_lossy < raised[0] <= first_lossy + 50, (first_lossy, raised)
 
 
 def test_a_silent_robot_is_found_within_the_watchdog_period(lift: Any) -> None:
