@@ -67,6 +67,7 @@ def test_the_walk_finds_the_commands() -> None:
         assert expected in names
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", COMMANDS, ids=lambda p: " ".join(p) or "liftcli")
 @pytest.mark.parametrize("flag", ["--help", "-h"])
 def test_every_command_has_help(path: list[str], flag: str) -> None:
@@ -137,6 +138,7 @@ def _page_id(path: list[str]) -> str:
     return " ".join(["liftcli", *path])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", ALL_COMMANDS, ids=_page_id)
 def test_every_help_ends_with_its_examples(path: list[str]) -> None:
     key = " ".join(path)
@@ -216,6 +218,7 @@ def _check_values(path: list[str], params: dict[str, Any]) -> None:
         parse_listen(params["listen"], allow_remote=params["allow_remote"])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("example", ALL_EXAMPLES, ids=lambda e: e.line)
 def test_every_example_parses_against_the_cli(example: Example) -> None:
     try:
@@ -260,6 +263,7 @@ def workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return root
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("example", RUNNABLE, ids=lambda e: e.line)
 def test_every_cheap_example_runs(
     example: Example, workspace: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
@@ -318,6 +322,7 @@ def _liftcli(args: list[str], env: dict[str, str]) -> subprocess.CompletedProces
     )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("words", "expected"),
     [
@@ -336,6 +341,7 @@ def test_completion_completes_commands_and_choices(words: str, expected: set[str
     assert set(done.stdout.split()) >= expected, done.stdout
 
 
+@pytest.mark.slow
 def test_install_completion_writes_the_script(tmp_path: Path) -> None:
     env = {"HOME": str(tmp_path), "_TYPER_COMPLETE_TEST_DISABLE_SHELL_DETECTION": "1"}
     shown = _liftcli(["--show-completion", "bash"], env)
@@ -391,4 +397,5 @@ def test_examples_are_shown_as_written(monkeypatch: pytest.MonkeyPatch) -> None:
     assert f"    {odd.line}" in lines, result.stdout
     described = [ln.strip() for ln in lines[lines.index(f"    {odd.line}") + 1 :]]
     assert " ".join(described) == odd.what.strip()
-    assert all(len(ln) <= 78 for ln in lines if "[red]" in ln)
+    wrapped = [ln for ln in lines if "[red]" in ln]  # the markup is shown, not applied
+    assert len(wrapped) > 1 and all(len(ln) <= 78 for ln in wrapped)

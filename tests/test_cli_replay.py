@@ -55,6 +55,7 @@ def csvs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     return out
 
 
+@pytest.mark.slow
 def test_replay_to_rrd_and_html(sessions: dict[str, Path], tmp_path: Path) -> None:
     rrd = tmp_path / "a.rrd"
     result = invoke("replay", str(sessions["a"]), "--viewer", "rerun", "--out", str(rrd))
@@ -202,7 +203,7 @@ def test_review_compare(csvs: dict[str, Path]) -> None:
     assert doc["kind"] == "trajectory"
     devs = doc["reference"]["deviation_percent"]
     # the same lift sampled at 50 and 100 Hz: the same trajectory on the common grid
-    assert all(v == pytest.approx(0.0, abs=1e-6) for v in devs.values())
+    assert devs and all(v == pytest.approx(0.0, abs=1e-6) for v in devs.values())
     assert np.isclose(doc["phases"][3]["t_end_s"], 15.0)
     result = invoke("review", "compare", str(csvs["fifteen"]), str(csvs["fifteen50"]))
     assert result.exit_code == 0 and "average deviation" in result.stdout

@@ -190,6 +190,7 @@ def _on_a_terminal(*args: str) -> tuple[int, str, str]:
     return rc, b"".join(chunks).decode().replace("\r\n", "\n"), err
 
 
+@pytest.mark.slow
 def test_generate_on_a_terminal_prints_a_summary_unless_json(profiles_dir: Path) -> None:
     args = [*_generate(profiles_dir)[:5], "--profiles-dir", str(profiles_dir)]
     rc, out, err = _on_a_terminal(*args)
@@ -377,6 +378,7 @@ def _args(case: str, work: Path) -> list[str]:
     return [*out, "--profiles-dir", str(work / "profiles")]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("existing_out", [False, True], ids=["new-out", "existing-out"])
 @pytest.mark.parametrize("case", sorted(BAD_INPUTS))
 def test_bad_input(

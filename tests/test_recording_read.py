@@ -165,6 +165,7 @@ class Reads:
         }  # fmt: skip
 
 
+@pytest.mark.slow
 def test_every_reader_reads_every_well_formed_file_alike(
     complete: Path, counts: dict[str, int], tmp_path: Path
 ) -> None:
@@ -206,6 +207,7 @@ def test_the_summary_and_the_whole_file_say_the_same(complete: Path, tmp_path: P
     assert fast.metadata("no such record") == {} == slow.metadata("no such record")
 
 
+@pytest.mark.slow
 def test_a_cut_at_every_chunk_keeps_the_same_prefix_in_every_reader(
     complete: Path, counts: dict[str, int], tmp_path: Path
 ) -> None:
@@ -257,6 +259,7 @@ def _flip_points(path: Path) -> dict[str, int]:
     }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("compression", ["zstd", "lz4"])
 def test_a_flipped_byte_anywhere_is_read_around_or_refused_in_one_line(
     complete: Path, counts: dict[str, int], tmp_path: Path, compression: str
@@ -268,7 +271,9 @@ def test_a_flipped_byte_anywhere_is_read_around_or_refused_in_one_line(
         source = rewrite(complete, tmp_path / "lz4.mcap", compression=CompressionType.LZ4,
                          chunk_size=16 * 1024)  # fmt: skip
     data = source.read_bytes()
-    for where, at in _flip_points(source).items():
+    points = _flip_points(source)
+    assert {"magic", "chunk data", "chunk length"} <= set(points), points  # not vacuous
+    for where, at in points.items():
         bad = bytearray(data)
         bad[at] ^= 0xFF
         path = tmp_path / f"flip-{where.replace(' ', '-')}.mcap"
@@ -404,6 +409,7 @@ KINDS = {"a.mcap": "session", "b.mcap": "session", "t.csv": "trajectory CSV",
          "t.json": "trajectory JSON"}  # fmt: skip
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "pair",
     [

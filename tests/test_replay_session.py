@@ -57,6 +57,7 @@ def stopped(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return run_session(tmp_path_factory.mktemp("rec") / "stop.mcap", "--fault", "chest-spike@3")
 
 
+@pytest.mark.slow
 def test_reader_agrees_with_liftcli_recording(recording: Path) -> None:
     rec = read_session(recording)
     found = scan(recording)
@@ -100,6 +101,7 @@ def _state_class() -> Any:
 doubles = st.floats(allow_nan=True, allow_infinity=True, width=64)
 
 
+@pytest.mark.slow
 @given(
     st.lists(
         st.tuples(doubles, doubles, st.integers(0, 2**64 - 1), st.integers(0, 2**32 - 1),
@@ -140,6 +142,7 @@ def test_vectorised_decoder_reads_what_protobuf_writes(rows: list[tuple]) -> Non
         assert _wire.decode_wire(buf, starts[:1], lengths[:1] - 1, fields, names) is None
 
 
+@pytest.mark.slow
 def test_truncated_recording_keeps_what_was_whole(
     recording: Path, crash_safe: Path, tmp_path: Path
 ) -> None:
@@ -199,6 +202,7 @@ def test_mcap_without_the_session_parts(tmp_path: Path) -> None:
         read_session(topicless)
 
 
+@pytest.mark.slow
 def test_session_scene(recording: Path, stopped: Path) -> None:
     rec = read_session(recording)
     scene = session_scene(rec)
@@ -245,6 +249,7 @@ def test_list_sessions(recording: Path, crash_safe: Path, stopped: Path, tmp_pat
         list_sessions(folder / "junk.mcap", missing_ok=True)
 
 
+@pytest.mark.slow
 def test_replay_draws_the_robot_configuration_the_session_ran_with(tmp_path: Path) -> None:
     """A session run with --robot-config is drawn with that geometry, not the built-in one."""
     from liftcli.replay.session import _robot_for

@@ -53,6 +53,7 @@ def test_deviation_is_the_papers_ratio() -> None:
     assert deviation_percent(r, np.zeros(4)) is None  # mean |r| = 0: undefined
 
 
+@pytest.mark.slow
 @given(
     st.lists(st.floats(-1e3, 1e3), min_size=2, max_size=50),
     st.floats(0.01, 10.0),
@@ -227,6 +228,7 @@ def record(
     return path
 
 
+@pytest.mark.slow
 def test_session_review_known_values(tmp_path: Path) -> None:
     # chest 320 N (above the 300 N limit) from 5 s to 7 s, 250 N otherwise; x off by 5 mm
     path = record(
@@ -248,6 +250,7 @@ def test_session_review_known_values(tmp_path: Path) -> None:
     assert doc["time_above_limit_s"]["tracking_x_mm"]["limit"] == pytest.approx(15.0)  # type: ignore[index]
 
 
+@pytest.mark.slow
 def test_session_against_session_and_csv(tmp_path: Path) -> None:
     a = record(tmp_path / "a.mcap", 26.0, lambda t: 275.0, 0.0)
     b = record(tmp_path / "b.mcap", 26.0, lambda t: 250.0, 0.0)
@@ -262,6 +265,7 @@ def test_session_against_session_and_csv(tmp_path: Path) -> None:
     assert any("no chest force" in n for n in r2.notes)
 
 
+@pytest.mark.slow
 def test_a_review_against_a_reference_keeps_the_sessions_direction(tmp_path: Path) -> None:
     """The reviewed session's direction survives a --reference (it was dropped: None)."""
     a = record(tmp_path / "a.mcap", 26.0, lambda t: 275.0)
@@ -273,6 +277,7 @@ def test_a_review_against_a_reference_keeps_the_sessions_direction(tmp_path: Pat
     assert compared.notes[: len(alone.notes)] == alone.notes
 
 
+@pytest.mark.slow
 def test_session_reference_on_another_span_is_refused(tmp_path: Path) -> None:
     a = record(tmp_path / "a.mcap", 26.0, lambda t: 250.0)
     short = record(tmp_path / "short.mcap", 26.0, lambda t: 250.0, stop_at_s=12.0)
