@@ -259,15 +259,18 @@ class _Confirm:
 
     def __call__(self, question: GoQuestion) -> bool:
         self.display.pause()
-        for line in go_lines(question):
-            typer.echo(line, err=True)
         try:
-            key = typer.getchar()
-        except (KeyboardInterrupt, EOFError):
+            for line in go_lines(question):
+                typer.echo(line, err=True)
+            try:
+                key = typer.getchar()
+            except (KeyboardInterrupt, EOFError):
+                typer.echo("", err=True)
+                return False
             typer.echo("", err=True)
-            return False
-        typer.echo("", err=True)
-        return key in ("\r", "\n")
+            return key in ("\r", "\n")
+        finally:
+            self.display.resume()
 
 
 def go_lines(q: GoQuestion) -> list[str]:
@@ -367,6 +370,9 @@ class _PlainDisplay:
     def pause(self) -> None:
         """Before the operator's go: each line is already out."""
 
+    def resume(self) -> None:
+        """After the go: nothing to redraw."""
+
     def event(self, t_s: float, level: str, text: str) -> None:
         if level == "warning":
             warn(text)
@@ -409,9 +415,18 @@ class _LiveDisplay:
         self._live.__exit__(*exc)
 
     def pause(self) -> None:
-        """Before the operator's go: the events so far printed, the panel left as it is."""
+        """Before the operator's go: the events so far printed and the panel drawn for the last
+        time and left above the question (a live panel would redraw over it)."""
         self._print_events()
-        self._live.refresh()
+        self._live.stop()
+
+    def resume(self) -> None:
+        """After the go: a new live panel below the question and the answer (the stopped one
+        would move back up over them to redraw)."""
+        from rich.live import Live
+
+        self._live = Live(console=out_console(), auto_refresh=False, transient=False)
+        self._live.start()
 
     def event(self, t_s: float, level: str, text: str) -> None:
         # Printed at the next tick, which the loop schedules where the cycle has time left.

@@ -1068,7 +1068,15 @@ def run_emulator(
         f"({plan.profile.id}, {plan.trajectory.duration_s:g} s lift until a session sends "
         f"one); faults: {faults}"
     )
-    server.serve_forever(stop)
+    # The emulator stands for a robot's controller, which runs on its own real-time core: on
+    # a shared machine an ordinary process is preempted long enough for the host to see its
+    # sensors as stale (a protective stop). Under SCHED_FIFO where the OS allows it; the
+    # connection threads inherit the policy.
+    from liftcli.session.clock import realtime_priority
+
+    with realtime_priority() as policy:
+        log(f"scheduling: {policy}")
+        server.serve_forever(stop)
     return server.sessions
 
 
