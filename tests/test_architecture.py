@@ -129,6 +129,7 @@ def _cli_flags() -> set[str]:
     return names
 
 
+@pytest.mark.slow
 def test_every_remedy_option_has_words_and_a_real_flag() -> None:
     used = _remedy_options()
     assert used, "the scan found no Remedy"
@@ -273,6 +274,7 @@ def _module_imports() -> dict[str, set[str]]:
     return graph
 
 
+@pytest.mark.slow
 def test_no_import_circles() -> None:
     """No module imports, through any chain, a module that imports it back."""
     graph = _module_imports()
@@ -291,6 +293,7 @@ def test_no_import_circles() -> None:
     assert not circles, f"import circles through: {', '.join(circles)}"
 
 
+@pytest.mark.slow
 def test_the_papers_model_is_one_package_below_everything() -> None:
     """liftcli.mechanics (body, statics, compensation, trajectory, plausibility) imports only
     itself and the leaf modules (errors, defaults, numbers, the robot's configuration, the

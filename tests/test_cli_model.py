@@ -91,6 +91,7 @@ def test_train_writes_a_model_and_prints_the_three_errors(
     assert load_model(out).model_id == model.model_id  # same cohort and settings: same model
 
 
+@pytest.mark.slow
 def test_a_cohort_without_split_column_trains_and_evaluates_on_the_drawn_split(
     runner: CliRunner, tmp_path: Path
 ) -> None:
@@ -253,6 +254,7 @@ def test_predict_json(runner: CliRunner) -> None:
         assert row["chest_n"] == f.chest_n and row["foot_y_sd_n"] == sd.foot_y_n
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "args",
     [
@@ -301,6 +303,7 @@ def test_predict_outside_the_cohort_warns_and_says_so_in_json(
     assert "EXTRAPOLATED" in table.stdout
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("args", "message"),
     [
@@ -405,6 +408,7 @@ def test_generate_with_a_model_directory(
     assert "no such model file" in line
 
 
+@pytest.mark.slow
 def test_generate_with_the_model_imports_neither_torch_nor_scipy(
     profiles_dir: Path, tmp_path: Path
 ) -> None:
@@ -423,6 +427,7 @@ def test_generate_with_the_model_imports_neither_torch_nor_scipy(
     assert (tmp_path / "t.csv").exists()
 
 
+@pytest.mark.slow
 def test_help_lists_the_model_group_and_imports_nothing_heavy() -> None:
     probe = (
         "import contextlib, io, sys\n"

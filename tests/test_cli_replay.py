@@ -68,6 +68,7 @@ def test_replay_to_rrd_and_html(sessions: dict[str, Path], tmp_path: Path) -> No
     assert "meshcat" in result.stdout and html.read_text().startswith("<!DOCTYPE html>")
 
 
+@pytest.mark.slow
 def test_replay_bad_inputs(sessions: dict[str, Path], tmp_path: Path) -> None:
     text = tmp_path / "notes.mcap"
     text.write_text("not a recording")
@@ -97,6 +98,7 @@ def test_replay_bad_inputs(sessions: dict[str, Path], tmp_path: Path) -> None:
     assert not list(tmp_path.glob("*.rrd")) and not list(tmp_path.glob(".*tmp"))
 
 
+@pytest.mark.slow
 def test_preview_in_the_viewers(tmp_path: Path) -> None:
     for viewer, name in (("rerun", "p.rrd"), ("meshcat", "p.html")):
         out = tmp_path / name
@@ -143,6 +145,7 @@ def test_review_session_json(sessions: dict[str, Path]) -> None:
     assert same == {"x": 0.0, "y": 0.0, "alpha": 0.0, "chest": 0.0}
 
 
+@pytest.mark.slow
 def test_review_session_table(sessions: dict[str, Path], csvs: dict[str, Path]) -> None:
     result = invoke("review", str(sessions["stop"]))
     assert result.exit_code == 0, result.stderr
@@ -180,6 +183,7 @@ BAD_CSVS = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("name", "text", "message"), BAD_CSVS, ids=[c[0] for c in BAD_CSVS])
 def test_review_refuses_a_malformed_csv_in_one_line(
     sessions: dict[str, Path], csvs: dict[str, Path], tmp_path: Path, name: str, text: str,
@@ -224,6 +228,7 @@ def test_logs_list(sessions: dict[str, Path], tmp_path: Path) -> None:
     assert "no such folder" in assert_bad_input(invoke("logs", "list", str(tmp_path / "nope")))
 
 
+@pytest.mark.slow
 def test_logs_list_on_a_machine_with_no_recordings_yet(
     sessions: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -242,6 +247,7 @@ def test_logs_list_on_a_machine_with_no_recordings_yet(
     assert "no such folder" in assert_bad_input(invoke("logs", "list", "logz"))
 
 
+@pytest.mark.slow
 def test_viewer_commands_stay_light() -> None:
     """Parsing the viewer commands imports neither a viewer nor numpy."""
     code = (
@@ -279,6 +285,7 @@ def test_a_missing_viewer_says_how_to_install_it(
     assert not (tmp_path / name).exists()
 
 
+@pytest.mark.slow
 def test_live_meshcat_viewer_prints_its_address_and_stops_on_ctrl_c(
     sessions: dict[str, Path], monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -64,6 +64,7 @@ def test_robot_group_lists_its_commands() -> None:
     assert "check" in result.stdout and "emulate" in result.stdout
 
 
+@pytest.mark.slow
 def test_check_reports_identity_limits_sensors_and_link(
     emulator: BackgroundEmulator, demo_plan: Any
 ) -> None:
@@ -101,6 +102,7 @@ def test_check_reports_identity_limits_sensors_and_link(
     assert result.stderr == ""
 
 
+@pytest.mark.slow
 def test_check_never_moves_or_tares_the_robot(emulator: BackgroundEmulator) -> None:
     invoke(["robot", "check", "--port", emulator.socket_url, "--duration", "0.2"])
     deadline = time.monotonic() + 2.0

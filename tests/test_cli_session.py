@@ -32,6 +32,7 @@ def one_error_line(result: Any) -> str:
     return errors[0]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
@@ -104,6 +105,7 @@ def test_plain_lines_without_a_terminal(tmp_path: Path) -> None:
     assert "phase: rising (C1-C2)" in quiet.stdout
 
 
+@pytest.mark.slow
 def test_the_live_display_on_a_terminal(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from rich.console import Console
 

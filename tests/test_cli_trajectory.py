@@ -250,6 +250,7 @@ def test_preview(runner: CliRunner, profiles_dir: Path) -> None:
     assert result.stderr.splitlines() == [REFUSAL]
 
 
+@pytest.mark.slow
 def test_generate_imports_neither_torch_nor_scipy(tmp_path: Path, profiles_dir: Path) -> None:
     driver = (
         "import sys\n"

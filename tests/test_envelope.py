@@ -51,6 +51,7 @@ MODEL = load_model()
 # The batched kernels against the one-person path.
 
 
+@pytest.mark.slow
 @settings(max_examples=100, deadline=None)
 @given(
     hnp.arrays(
@@ -101,6 +102,7 @@ def people_envelope():  # type: ignore[no-untyped-def]
     return compute_envelope(MODEL, TIGHT, h, w)
 
 
+@pytest.mark.slow
 def test_envelope_agrees_with_each_persons_trajectory(people_envelope) -> None:  # type: ignore[no-untyped-def]
     env = people_envelope
     broken = env.breaks()
@@ -214,6 +216,7 @@ def test_infeasible_forces_make_an_infeasible_cell() -> None:
         build_trajectory(make_profile("p", 1730, 66), predict(broken, 1.73, 66).forces, ROBOT)
 
 
+@pytest.mark.slow
 def test_ten_thousand_people_in_one_call() -> None:
     # issue 3's 2 s target for this grid is measured by benchmarks/bench_forces.py, not here:
     # a wall-clock bound in a unit test fails on a loaded machine and proves nothing on a fast one

@@ -71,6 +71,7 @@ def table5(subject: int) -> np.ndarray:
 # Training and the shipped artefact.
 
 
+@pytest.mark.slow
 def test_numpy_inference_equals_the_torch_forward_pass(shipped, retrained) -> None:  # type: ignore[no-untyped-def]
     rng = np.random.default_rng(3)
     h = rng.uniform(1.4, 2.0, 200)
@@ -93,6 +94,7 @@ def test_retraining_from_the_bundled_cohort_reproduces_the_shipped_model(
     assert retrained.training["best_epochs"] == shipped.training["best_epochs"]
 
 
+@pytest.mark.slow
 def test_training_twice_gives_identical_weights() -> None:
     cohort = read_cohort_csv(bundled_cohort_path())
     config = network.TrainConfig(members=2, hidden=6, max_epochs=150, patience=50, seed=7)

@@ -159,6 +159,7 @@ def test_the_layout_names_only_topics_and_fields_a_recording_has(
 # -- the scene ----------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_every_entity_hangs_on_a_frame_whose_chain_reaches_the_robot(
     decoded: dict[str, list[tuple[int, Any]]],
 ) -> None:
@@ -360,6 +361,7 @@ def test_shapes_become_primitives_of_the_right_size() -> None:
     assert cube.color.a == 1.0 and cyl.color.r == pytest.approx(10 / 255)
 
 
+@pytest.mark.slow
 def test_a_recovered_recording_gets_the_figure_of_what_was_kept(tmp_path: Path) -> None:
     import functools
 

@@ -108,6 +108,7 @@ def test_an_existing_output_is_replaced_only_with_force(
     assert sorted(p.name for p in folder.iterdir()) == [filename]  # no temporary left
 
 
+@pytest.mark.slow
 def test_recordings_are_never_replaced_not_even_with_force(
     recording: Path, cut: Path, tmp_path: Path
 ) -> None:
@@ -405,6 +406,7 @@ def inputs(recording: Path, tmp_path: Path) -> Path:
     return folder
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("code", [errno.EACCES, errno.EIO], ids=["EACCES", "EIO"])
 @pytest.mark.parametrize("name", sorted(READERS))
 def test_an_unreadable_input_is_one_line_naming_it(
@@ -518,6 +520,7 @@ def _fill(folder: Path) -> Path:
     return filler
 
 
+@pytest.mark.slow
 def test_a_really_full_disk(recording: Path, cut: Path, tmp_path: Path) -> None:
     with tmpfs(tmp_path / "mnt", "256k") as mnt:
         profiles, logs = mnt / "profiles", mnt / "logs"
@@ -577,6 +580,7 @@ def _recover_command(stderr: str) -> list[str]:
     return ["logs", "recover", shlex.split(found.group(1))[0]]  # as a shell would read it
 
 
+@pytest.mark.slow
 def test_the_recover_command_of_a_disk_full_stop_works_as_printed(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -599,6 +603,7 @@ def test_the_recover_command_of_a_disk_full_stop_works_as_printed(
     assert f"wrote {recovered}" in done.stdout and scan(recovered).complete
 
 
+@pytest.mark.slow
 def test_the_recover_command_after_a_really_full_disk(tmp_path: Path) -> None:
     with tmpfs(tmp_path / "mnt", "1m") as mnt:
         logs = mnt / "logs dir"

@@ -307,6 +307,7 @@ def _rrd_states(path: Path) -> dict[int, dict[str, object]]:
     return out
 
 
+@pytest.mark.slow
 def test_rerun_converts_a_recording_and_a_recovered_one(session_file: Path, tmp_path: Path) -> None:
     assert RERUN_CLI.is_file(), f"{RERUN_CLI} missing: install the dev extra (rerun-sdk)"
     killed = _killed_copy(
@@ -534,6 +535,7 @@ def test_compaction_leaves_an_incomplete_file_alone(tmp_path: Path) -> None:
     assert cut.read_bytes() == data
 
 
+@pytest.mark.slow
 def test_verification_catches_a_damaged_chunk(crash_safe_file: Path, tmp_path: Path) -> None:
     from liftcli.recording.compaction import compact, verify
 

@@ -441,6 +441,7 @@ def test_review_compare_takes_any_pair(pair: tuple[str, str], lifts: dict[str, P
     assert table.exit_code == 0 and "tracking error (A - B)" in " ".join(table.stdout.split())
 
 
+@pytest.mark.slow
 def test_review_compare_refuses_what_is_neither(lifts: dict[str, Path], tmp_path: Path) -> None:
     junk = tmp_path / "junk.json"
     junk.write_text('{"samples": {"t_s": [0, 1]}}')

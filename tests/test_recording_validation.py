@@ -108,6 +108,7 @@ def test_metadata_of_the_wrong_kind_is_exit_2_naming_the_field(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["hostile.mcap"]  # no view written
 
 
+@pytest.mark.slow
 def test_a_recovery_record_of_the_wrong_kind_is_exit_2(recovered: Path, tmp_path: Path) -> None:
     assert invoke("logs", "info", str(recovered)).exit_code == 0
     path = hostile_copy(recovered, tmp_path / "r.mcap", metadata={RECOVERY: {"kept_messages": "x"}})
@@ -150,6 +151,7 @@ def test_a_robot_config_that_is_not_one_is_exit_2_in_replay(
         assert not save.exists()
 
 
+@pytest.mark.slow
 def test_logs_list_names_the_bad_field_and_goes_on(recording: Path, tmp_path: Path) -> None:
     folder = tmp_path / "logs"
     folder.mkdir()

@@ -258,6 +258,7 @@ def test_rerun_viewer_missing_everywhere_is_bad_input(
         rerun_view.viewer_executable()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", ["replay", "preview"])
 def test_no_display_is_one_line_and_suggests_a_file(
     command: str, recording: Path, monkeypatch: pytest.MonkeyPatch

@@ -180,6 +180,7 @@ def test_meshcats_own_bundle_plays_the_page(page: Path, scene: Any, tmp_path: Pa
     np.testing.assert_allclose(torso["position"][:2], fig.legs.hip_m[i], atol=1e-5)
 
 
+@pytest.mark.slow
 def test_live_server_holds_the_same_animation(scene: Any) -> None:
     """The live viewer: meshcat's own server, and its own static export of what it holds."""
     live = serve(scene)

@@ -81,6 +81,7 @@ def test_reader_agrees_with_liftcli_recording(recording: Path) -> None:
     assert rec.limits["chest_n"] == json.loads(rec.session["safety_limits"])["chest_n"]
 
 
+@pytest.mark.slow
 def test_fast_and_message_by_message_decoding_agree(recording: Path) -> None:
     contents = _columns.read_contents(recording.read_bytes())
     msgs = contents.topics[schemas.TOPIC_STATE]
@@ -226,6 +227,7 @@ def test_session_scene(recording: Path, stopped: Path) -> None:
     assert (sfig.chest_force.rgb[over] == (220, 30, 30)).all()
 
 
+@pytest.mark.slow
 def test_list_sessions(recording: Path, crash_safe: Path, stopped: Path, tmp_path: Path) -> None:
     folder = tmp_path / "logs"
     (folder / "demo").mkdir(parents=True)
