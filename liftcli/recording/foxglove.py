@@ -33,7 +33,7 @@ the forces (metadata cannot be plotted).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from typing import Any
 
 import numpy as np
@@ -217,37 +217,50 @@ def figure_messages(
         seq[topic] = seq.get(topic, 0) + 1
         out.append(RawMessage(topic, seq[topic], int(ns), int(ns), msg.SerializeToString()))
 
-    n = figure.n_frames
-    if n == 0:
+    if figure.n_frames == 0:
         return {}, out
     t0 = int(log_ns[0])
-    moving = [p for p in figure.parts if p.motion is not None]
     frame_of = part_frames(figure.parts)
+    moving = [p for p in figure.parts if p.motion is not None]
     dynamic = [p for p in moving if p.motion.stretch is not None or p.motion.visible is not None]
-    dynamic_paths = {p.path for p in dynamic}
+    emit(TOPIC_FIGURE_SCENE, t0, _static_scene(figure, frame_of, {p.path for p in dynamic}, t0))
+    emit(TOPIC_FIGURE_FRAME, t0, _figure_frame(t0))
+    stamps = np.divmod(np.asarray(log_ns, dtype=np.int64), 1_000_000_000)
+    secs, nanos = stamps[0].tolist(), stamps[1].tolist()
+    for i, msg in enumerate(_part_frames(moving, frame_of, secs, nanos)):
+        emit(TOPIC_FIGURE_TF, int(log_ns[i]), msg)
+    for i, msg in enumerate(_moving_scenes(figure, dynamic, frame_of, secs, nanos)):
+        emit(TOPIC_FIGURE_MOVING, int(log_ns[i]), msg)
+    return channels, out
 
-    # The geometry, once: every part whose shapes do not change, locked to its frame.
-    static = SceneUpdate()
+
+def _static_scene(figure: Any, frame_of: dict[str, str], dynamic: set[str], t0: int) -> Any:
+    """The geometry, once: every part whose shapes do not change, locked to its frame."""
+    static = _fox("SceneUpdate")()
     for part in figure.parts:
-        if part.path in dynamic_paths:
+        if part.path in dynamic:
             continue
-        entity = static.entities.add(
-            frame_id=frame_of[part.path],
-            id=part.path,
-            frame_locked=True,
-        )
+        entity = static.entities.add(frame_id=frame_of[part.path], id=part.path, frame_locked=True)
         _stamp(entity.timestamp, t0)
         add_shapes(entity, part.shapes)
-    emit(TOPIC_FIGURE_SCENE, t0, static)
+    return static
 
-    # The frames: the figure's, then every moving part's, in one message per frame (one
-    # message reused: only its numbers change).
-    fixed = FrameTransforms()
+
+def _figure_frame(t0: int) -> Any:
+    """The figure's own frame under the robot's (the planar figure turned upright)."""
+    fixed = _fox("FrameTransforms")()
     tf = fixed.transforms.add(parent_frame_id=schemas.ROBOT_FRAME, child_frame_id=FIGURE_FRAME)
     _stamp(tf.timestamp, t0)
     tf.rotation.x, tf.rotation.y, tf.rotation.z, tf.rotation.w = FIGURE_IN_ROBOT_XYZW
-    emit(TOPIC_FIGURE_FRAME, t0, fixed)
-    msg = FrameTransforms()
+    return fixed
+
+
+def _part_frames(
+    moving: list[Any], frame_of: dict[str, str], secs: list[int], nanos: list[int]
+) -> Iterator[Any]:
+    """Every moving part's frame, in one message per figure frame (one message reused: only
+    its numbers change; it is serialized before the next)."""
+    msg = _fox("FrameTransforms")()
     tfs, columns = [], []
     for p in moving:
         if frame_of[p.path] != p.path:
@@ -263,19 +276,21 @@ def figure_messages(
                 quantized(np.cos(half), UNIT_STEP).tolist(),
             )
         )
-    secs, nanos = np.divmod(np.asarray(log_ns, dtype=np.int64), 1_000_000_000)
-    secs_l, nanos_l = secs.tolist(), nanos.tolist()
-    for i in range(n):
-        for tf in tfs:
-            tf.timestamp.seconds, tf.timestamp.nanos = secs_l[i], nanos_l[i]
+    for i in range(len(secs)):
         for tf, (x, y, qz, qw) in zip(tfs, columns, strict=True):
+            tf.timestamp.seconds, tf.timestamp.nanos = secs[i], nanos[i]
             tf.translation.x, tf.translation.y = x[i], y[i]
             tf.rotation.z, tf.rotation.w = qz[i], qw[i]
-        emit(TOPIC_FIGURE_TF, int(log_ns[i]), msg)
+        yield msg
 
-    # Every frame, on one topic: the parts that stretch or hide (the robot's arm, the
-    # out-of-reach marker: an entity with no primitives while hidden), and the chest force,
-    # an arrow onto the chest in the figure's frame, its length and colour the figure's.
+
+def _moving_scenes(
+    figure: Any, dynamic: list[Any], frame_of: dict[str, str], secs: list[int], nanos: list[int]
+) -> Iterator[Any]:
+    """Every frame, on one topic: the parts that stretch or hide (the robot's arm, the
+    out-of-reach marker: an entity with no primitives while hidden), and the chest force, an
+    arrow onto the chest in the figure's frame, its length and colour the figure's."""
+    SceneUpdate = _fox("SceneUpdate")
     arrow = figure.chest_force
     vectors = np.asarray(arrow.vector_m, float)
     lengths = np.linalg.norm(vectors, axis=1)
@@ -286,17 +301,17 @@ def figure_messages(
     shafts_l = quantized(lengths - heads, LENGTH_STEP_M).tolist()
     chest_l = np.asarray(arrow.chest_n, float).tolist()
     limit = "" if arrow.limit_n is None else f" (limit {arrow.limit_n:.0f} N)"
-    for i in range(n):
+    for i in range(len(secs)):
         msg = SceneUpdate()
         for part in dynamic:
             m = part.motion
             entity = msg.entities.add(frame_id=frame_of[part.path], id=part.path, frame_locked=True)
-            entity.timestamp.seconds, entity.timestamp.nanos = secs_l[i], nanos_l[i]
+            entity.timestamp.seconds, entity.timestamp.nanos = secs[i], nanos[i]
             if m.visible is None or bool(m.visible[i]):
                 stretch = 1.0 if m.stretch is None else float(m.stretch[i])
                 add_shapes(entity, [_stretched(shape, stretch) for shape in part.shapes])
         entity = msg.entities.add(frame_id=FIGURE_FRAME, id=FORCE_ENTITY, frame_locked=True)
-        entity.timestamp.seconds, entity.timestamp.nanos = secs_l[i], nanos_l[i]
+        entity.timestamp.seconds, entity.timestamp.nanos = secs[i], nanos[i]
         length, chest = float(lengths[i]), chest_l[i]
         if length > 0.0 and math.isfinite(length):
             prim = entity.arrows.add()
@@ -306,8 +321,7 @@ def figure_messages(
             _rgba(prim.color, arrow.rgb[i].tolist())
         if math.isfinite(chest):
             entity.metadata.add(key="chest_force", value=f"{chest:.0f} N{limit}")
-        emit(TOPIC_FIGURE_MOVING, int(log_ns[i]), msg)
-    return channels, out
+        yield msg
 
 
 # ---------------------------------------------------------------------------------------------
