@@ -101,10 +101,13 @@ def test_every_command_is_in_the_table() -> None:
 
 def choices_of(param: object) -> set[str]:
     """The values a choice option takes (none for another option)."""
-    desc = getattr(param, "type_descriptor", None)
-    if desc is None or not desc.is_choice or desc.choices is None:
-        return set()
-    return {str(getattr(c, "value", c)) for c in desc.choices}
+    choices = getattr(getattr(param, "type", None), "choices", None)  # click's Choice
+    if choices is None:  # typer's own descriptor (typer 0.29)
+        desc = getattr(param, "type_descriptor", None)
+        if desc is None or not desc.is_choice or desc.choices is None:
+            return set()
+        choices = desc.choices
+    return {str(getattr(c, "value", c)) for c in choices}
 
 
 def check_span(span: str) -> None:
