@@ -59,12 +59,12 @@ max_accel_m_s2 = 2.0
 [axes.alpha]
 max_speed_deg_s = 40.0
 max_accel_deg_s2 = 120.0
-# A quicker approach (about 3 s instead of 10 s from home), so that the real-time sessions of
+# A quicker approach (about 5 s instead of 10 s from home), so that the real-time sessions of
 # this file fit the suite's time; its rules (standoff, contact search, preload) are the same.
 [approach]
-max_speed_m_s = 0.30
+max_speed_m_s = 0.15
 max_speed_deg_s = 30.0
-max_accel_m_s2 = 0.8
+max_accel_m_s2 = 0.4
 max_accel_deg_s2 = 60.0
 contact_speed_m_s = 0.03
 settle_s = 0.3
