@@ -31,6 +31,20 @@ SESSION_RUN = [
 ]
 
 # Table 4: the paper's three verification subjects (height mm, weight kg).
+# Faster axes than the default robot, so that the demo lift's 15 s (the link tests' real-time
+# lifts) has room to spare.
+FAST_AXES_TOML = """\
+[axes.x]
+max_speed_m_s = 0.40
+max_accel_m_s2 = 1.0
+[axes.y]
+max_speed_m_s = 0.60
+max_accel_m_s2 = 2.0
+[axes.alpha]
+max_speed_deg_s = 40.0
+max_accel_deg_s2 = 120.0
+"""
+
 SUBJECTS = {1: (1727, 64.3), 2: (1736, 68.8), 3: (1610, 45.3)}
 
 

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import BUNDLED_PROFILES, REPO
+from conftest import BUNDLED_PROFILES, FAST_AXES_TOML, REPO
 from typer.testing import CliRunner
 
 from liftcli.cli.app import app
@@ -48,17 +48,9 @@ from liftcli.robot.interface import Flag, Setpoint
 pytestmark = pytest.mark.slow
 
 LIFT_S = 15.0
-FAST_ROBOT = """\
-# Faster axes than the default robot, so that the demo lift's 15 s has room to spare.
-[axes.x]
-max_speed_m_s = 0.40
-max_accel_m_s2 = 1.0
-[axes.y]
-max_speed_m_s = 0.60
-max_accel_m_s2 = 2.0
-[axes.alpha]
-max_speed_deg_s = 40.0
-max_accel_deg_s2 = 120.0
+FAST_ROBOT = (
+    FAST_AXES_TOML
+    + """\
 # A quicker approach (about 5 s instead of 10 s from home), so that the real-time sessions of
 # this file fit the suite's time; its rules (standoff, contact search, preload) are the same.
 [approach]
@@ -69,6 +61,7 @@ max_accel_deg_s2 = 60.0
 contact_speed_m_s = 0.03
 settle_s = 0.3
 """
+)
 
 
 @pytest.fixture(scope="module")

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import BUNDLED_PROFILES
+from conftest import BUNDLED_PROFILES, FAST_AXES_TOML
 from hostile_robot import hostile_robot
 
 from liftcli.errors import LinkError
@@ -29,17 +29,7 @@ from liftcli.link.emulator import (
 from liftcli.pipeline import plan
 from liftcli.robot.interface import Setpoint
 
-FAST_ROBOT = """\
-[axes.x]
-max_speed_m_s = 0.40
-max_accel_m_s2 = 1.0
-[axes.y]
-max_speed_m_s = 0.60
-max_accel_m_s2 = 2.0
-[axes.alpha]
-max_speed_deg_s = 40.0
-max_accel_deg_s2 = 120.0
-"""
+FAST_ROBOT = FAST_AXES_TOML
 # The mock powers up at home, clear of the person: a TARE there is carried out. The tests of a
 # TARE under load power it up pressed into the seated person's chest (pressed_in).
 PRESSED_M = 0.03  # 30 mm past the chest's surface: about 60 N on the chest sensor

@@ -277,11 +277,8 @@ def test_no_display_is_one_line_and_suggests_a_file(
     assert result.stdout == ""
 
 
-@pytest.mark.slow
-def test_no_display_subprocess_without_path(recording: Path) -> None:
-    """As README runs it: the venv not activated (PATH without it), no display."""
-    env = env_with(PATH="")
-    env.pop("DISPLAY", None)
+def _replay_refused(recording: Path, env: dict[str, str]) -> str:
+    """``liftcli replay`` in a subprocess with ``env`` (no Wayland): exit 2 and its one line."""
     env.pop("WAYLAND_DISPLAY", None)
     out = subprocess.run(
         [sys.executable, "-m", "liftcli", "replay", str(recording)],
@@ -292,6 +289,15 @@ def test_no_display_subprocess_without_path(recording: Path) -> None:
     )
     assert out.returncode == 2, out.stderr
     (line,) = out.stderr.splitlines()
+    return line
+
+
+@pytest.mark.slow
+def test_no_display_subprocess_without_path(recording: Path) -> None:
+    """As README runs it: the venv not activated (PATH without it), no display."""
+    env = env_with(PATH="")
+    env.pop("DISPLAY", None)
+    line = _replay_refused(recording, env)
     assert line.startswith("liftcli: error: no display for the rerun viewer")
     assert "--save" in line
 
@@ -300,17 +306,7 @@ def test_no_display_subprocess_without_path(recording: Path) -> None:
 def test_a_viewer_that_cannot_open_is_bad_input(recording: Path) -> None:
     """A display that is not there: the viewer found without PATH, started, and its failure
     reported in one line (exit 2), nothing left running."""
-    env = env_with(PATH="", DISPLAY=":1999")  # no X server on display 1999
-    env.pop("WAYLAND_DISPLAY", None)
-    out = subprocess.run(
-        [sys.executable, "-m", "liftcli", "replay", str(recording)],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=120,
-    )
-    assert out.returncode == 2, out.stderr
-    (line,) = out.stderr.splitlines()
+    line = _replay_refused(recording, env_with(PATH="", DISPLAY=":1999"))  # no X server there
     assert "the rerun viewer could not start" in line and "--out FILE.rrd" in line
     assert "Failed to find Rerun Viewer executable" not in line
 
