@@ -15,8 +15,14 @@ The recording is made first (not timed) by ``liftcli session run demo --robot mo
 in a file re-chunked into large chunks it is every large chunk an event fell in, unless the
 writer keeps the events in a chunk of their own.
 
-Each figure is the median of the runs; the ratios are ``logs info`` over ``mcap``. On a shared
-machine wall time also counts the other processes: compare the ratios, not the seconds.
+Each figure is the median of the runs; the ratios are ``logs info`` over ``mcap``. The two
+processes take turns, so that a busy moment of a shared machine falls on both; compare the
+ratios, not the seconds.
+
+Both run with Python's bytecode cache on (in a temporary ``PYTHONPYCACHEPREFIX``), after one
+untimed run each: an installed liftcli has its modules compiled, as ``mcap`` has. Without it
+(``PYTHONDONTWRITEBYTECODE=1``, as on some CI machines) every run of liftcli compiles its own
+modules again, about 60 ms that a user never pays.
 
 Run: ``python benchmarks/bench_logs_info.py [--repeat N] [--keep DIR]``
 """
@@ -24,7 +30,9 @@ Run: ``python benchmarks/bench_logs_info.py [--repeat N] [--keep DIR]``
 from __future__ import annotations
 
 import argparse
+import atexit
 import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -33,7 +41,9 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-LIFTCLI = [sys.executable, "-m", "liftcli"]
+# the console script a user runs (``.venv/bin/liftcli``), or the module where it is not installed
+SCRIPT = Path(sys.executable).with_name("liftcli")
+LIFTCLI = [str(SCRIPT)] if SCRIPT.exists() else [sys.executable, "-m", "liftcli"]
 MCAP_SUMMARY = (
     "import sys\n"
     "from mcap.reader import make_reader\n"
@@ -45,8 +55,14 @@ MCAP_SUMMARY = (
 )
 
 
+PYCACHE = tempfile.mkdtemp(prefix="bench-logs-info-pyc-")
+atexit.register(shutil.rmtree, PYCACHE, True)
+
+
 def env() -> dict[str, str]:
-    return {**os.environ, "PYTHONPATH": str(REPO)}
+    out = {**os.environ, "PYTHONPATH": str(REPO), "PYTHONPYCACHEPREFIX": PYCACHE}
+    out.pop("PYTHONDONTWRITEBYTECODE", None)
+    return out
 
 
 def record(logs: Path) -> Path:
@@ -67,13 +83,16 @@ def record(logs: Path) -> Path:
     return found[0]
 
 
-def process(cmd: list[str], repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        subprocess.run(cmd, check=True, capture_output=True, cwd=REPO, env=env())
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+def processes(cmds: list[list[str]], repeat: int) -> list[float]:
+    """The median wall time of each command as a whole process, the commands taking turns."""
+    times: list[list[float]] = [[] for _ in cmds]
+    for n in range(repeat + 1):
+        for cmd, got in zip(cmds, times, strict=True):
+            start = time.perf_counter()
+            subprocess.run(cmd, check=True, capture_output=True, cwd=REPO, env=env())
+            if n:  # the first round compiles and caches: not timed
+                got.append(time.perf_counter() - start)
+    return [statistics.median(t) for t in times]
 
 
 def in_process(path: Path, repeat: int) -> tuple[float, float]:
@@ -101,7 +120,7 @@ def in_process(path: Path, repeat: int) -> tuple[float, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--repeat", type=int, default=15)
     parser.add_argument("--keep", type=Path, help="record into this folder and keep it")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
@@ -112,8 +131,13 @@ def main() -> None:
         info = read_info(path)
         print(f"logs info reads it from the {'summary' if info.from_summary else 'scan'}; "
               f"{sum(info.counts.values())} messages")  # fmt: skip
-        ours = process([*LIFTCLI, "logs", "info", str(path)], args.repeat)
-        theirs = process([sys.executable, "-c", MCAP_SUMMARY, str(path)], args.repeat)
+        ours, theirs = processes(
+            [
+                [*LIFTCLI, "logs", "info", str(path)],
+                [sys.executable, "-c", MCAP_SUMMARY, str(path)],
+            ],
+            args.repeat,
+        )
         print(f"{'liftcli logs info (process)':<40} median {ours * 1000:7.1f} ms")
         print(f"{'mcap summary read (process)':<40} median {theirs * 1000:7.1f} ms")
         print(f"{'ratio (process)':<40} {ours / theirs:.2f}x (target <= 3x)")

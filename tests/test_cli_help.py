@@ -20,7 +20,7 @@ from typer.testing import CliRunner
 
 from liftcli import __version__
 from liftcli.cli import examples as table
-from liftcli.cli.app import app
+from liftcli.cli.app import app, app_for
 from liftcli.cli.examples import Example
 
 try:  # typer >= 0.22 vendors click
@@ -77,6 +77,27 @@ def test_every_command_has_help(path: list[str], flag: str) -> None:
     assert " ".join(["liftcli", *path]) in result.stdout
     assert result.stderr == ""
     assert "Traceback" not in result.stdout
+
+
+@pytest.mark.parametrize("path", ALL_COMMANDS[1:], ids=lambda p: " ".join(p))
+def test_the_root_with_one_command_says_what_the_whole_says(path: list[str]) -> None:
+    """``liftcli.cli.main`` runs a command through ``app_for``: the root with that command
+    alone. Its help, and its error for a bad option, are the whole app's."""
+    one = app_for(path)
+    assert len(one.registered_groups) + len(one.registered_commands) == 1
+    for args in ([*path, "--help"], [*path, "--no-such-option"]):
+        whole, alone = CliRunner().invoke(app, args), CliRunner().invoke(one, args)
+        assert (alone.exit_code, alone.stdout, alone.stderr) == (
+            whole.exit_code,
+            whole.stdout,
+            whole.stderr,
+        )
+
+
+def test_a_word_that_is_no_command_gets_the_whole_app() -> None:
+    for args in ([], ["--version"], ["nope"], ["--install-completion"]):
+        assert app_for(args) is app
+    assert len(app_for(["logs", "info"]).registered_groups) == 1
 
 
 def test_version() -> None:

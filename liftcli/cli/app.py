@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import copy
 import os
 import sys
 import traceback
+from collections.abc import Sequence
 from typing import Any
 
 import typer
@@ -145,6 +147,30 @@ def _add_examples(typer_app: typer.Typer, path: tuple[str, ...] = ()) -> None:
         words = (*path, group.name)
         group.epilog = with_examples(group.epilog, words)
         _add_examples(group.typer_instance, words)
+
+
+def app_for(args: Sequence[str]) -> typer.Typer:
+    """The application to run ``args`` with: when the first word names a command or a group,
+    the root with that one alone; otherwise (an option, a typo, no word) the whole of it.
+
+    typer turns every registered command into click's objects before it runs one, about 20 ms
+    for all of liftcli's 28; ``logs info`` has a budget (issue 11 point 6). What runs, its help
+    and its errors are the same either way (``tests/test_cli_help.py`` compares them)."""
+    from typer.main import get_command_name
+
+    if not args:
+        return app
+    groups = [g for g in app.registered_groups if g.name == args[0]]
+    commands = [
+        c
+        for c in app.registered_commands
+        if c.callback is not None and (c.name or get_command_name(c.callback.__name__)) == args[0]
+    ]
+    if not groups and not commands:
+        return app
+    one = copy.copy(app)
+    one.registered_groups, one.registered_commands = groups, commands
+    return one
 
 
 _register()

@@ -14,38 +14,34 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from liftcli.recording._proto import (
+    BOOL,
+    DOUBLE,
+    ENUM,
+    FIXED32,
+    FIXED64,
+    FLOAT,
+    INT32,
+    INT64,
+    REPEATED,
+    SCALAR,
+    SFIXED32,
+    SFIXED64,
+    SINT32,
+    SINT64,
+    UINT32,
+    UINT64,
+    Fields,
+)
+from liftcli.recording._proto import message_fields as message_fields
+
 IntArray = npt.NDArray[np.int64]
 
-# protobuf FieldDescriptorProto types
-_DOUBLE, _FLOAT, _INT64, _UINT64, _INT32, _FIXED64, _FIXED32, _BOOL = 1, 2, 3, 4, 5, 6, 7, 8
-_UINT32, _ENUM, _SFIXED32, _SFIXED64, _SINT32, _SINT64 = 13, 14, 15, 16, 17, 18
-_SCALAR = {_DOUBLE, _FLOAT, _INT64, _UINT64, _INT32, _FIXED64, _FIXED32, _BOOL, _UINT32, _ENUM,
-           _SFIXED32, _SFIXED64, _SINT32, _SINT64}  # fmt: skip
-_REPEATED = 3
 
-
-def message_fields(schema: Any) -> dict[str, tuple[int, int, int]] | None:
-    """name -> (number, type, label) of the schema's message, or None if not Protobuf."""
-    if schema is None or schema.encoding != "protobuf":
-        return None
-    from google.protobuf import descriptor_pb2
-
-    try:
-        fds = descriptor_pb2.FileDescriptorSet.FromString(bytes(schema.data))
-    except Exception:
-        return None
-    for f in fds.file:
-        for m in f.message_type:
-            full = f"{f.package}.{m.name}" if f.package else m.name
-            if full == schema.name:
-                return {fd.name: (fd.number, fd.type, fd.label) for fd in m.field}
-    return None
-
-
-def scalar_fields(fields: dict[str, tuple[int, int, int]], names: tuple[str, ...]) -> bool:
+def scalar_fields(fields: Fields, names: tuple[str, ...]) -> bool:
     """True if every one of ``names`` is a singular scalar field (what :func:`decode_wire`
     reads)."""
-    return all(n in fields and fields[n][1] in _SCALAR and fields[n][2] != _REPEATED for n in names)
+    return all(n in fields and fields[n][1] in SCALAR and fields[n][2] != REPEATED for n in names)
 
 
 def _varint(
@@ -68,7 +64,7 @@ def _varint(
 
 
 # The little-endian view of a fixed-width kind; the others of its width are unsigned.
-_FIXED_VIEWS = {_DOUBLE: "<f8", _SFIXED64: "<i8", _FLOAT: "<f4", _SFIXED32: "<i4"}
+_FIXED_VIEWS = {DOUBLE: "<f8", SFIXED64: "<i8", FLOAT: "<f4", SFIXED32: "<i4"}
 
 
 def _convert(kind: int, raw: Any, width: int) -> npt.NDArray[np.float64]:
@@ -76,23 +72,23 @@ def _convert(kind: int, raw: Any, width: int) -> npt.NDArray[np.float64]:
         view = _FIXED_VIEWS.get(kind, f"<u{width}")
         return np.ascontiguousarray(raw).view(view).ravel().astype(np.float64)
     v: npt.NDArray[np.uint64] = raw  # a varint
-    if kind in (_SINT32, _SINT64):
+    if kind in (SINT32, SINT64):
         signed = (v >> np.uint64(1)).astype(np.int64) ^ -(v & np.uint64(1)).astype(np.int64)
         return signed.astype(np.float64)
-    if kind in (_INT32, _INT64, _ENUM):
+    if kind in (INT32, INT64, ENUM):
         return v.view(np.int64).astype(np.float64)
     return v.astype(np.float64)
 
 
-_WIDTH_KINDS = {0: {_INT64, _UINT64, _INT32, _BOOL, _UINT32, _ENUM, _SINT32, _SINT64},
-                1: {_DOUBLE, _FIXED64, _SFIXED64}, 5: {_FLOAT, _FIXED32, _SFIXED32}}  # fmt: skip
+_WIDTH_KINDS = {0: {INT64, UINT64, INT32, BOOL, UINT32, ENUM, SINT32, SINT64},
+                1: {DOUBLE, FIXED64, SFIXED64}, 5: {FLOAT, FIXED32, SFIXED32}}  # fmt: skip
 
 
 def decode_wire(
     buf: npt.NDArray[np.uint8],
     starts: IntArray,
     lengths: IntArray,
-    fields: dict[str, tuple[int, int, int]],
+    fields: Fields,
     names: tuple[str, ...],
 ) -> dict[str, npt.NDArray[np.float64]] | None:
     """Protobuf's wire format read across all messages at once, one field per message per

@@ -148,27 +148,70 @@ class Recording:
     def messages(self, topic: str) -> list[tuple[int, Any]]:
         """(log time ns, protobuf message) for every message of ``topic``, in log-time order,
         decoded with the schema stored in the file (not liftcli's classes)."""
+        found = self._raw(topic)
+        if found is None:
+            return []
+        channel, raw = found
+        decode = self._decoder(topic, channel)
+        return [(t, decode(i, data)) for i, (t, data) in enumerate(raw)]
+
+    def fields(self, topic: str, names: tuple[str, ...]) -> list[tuple[int, dict[str, Any]]]:
+        """(log time ns, {name: value}) of the fields ``names`` of every message of ``topic``,
+        as :meth:`messages` would give them. Read without ``protobuf`` where the file's schema
+        makes them flat fields and the message is clean (:mod:`liftcli.recording._proto`);
+        otherwise decoded by ``protobuf``, and a message lacking one of them is a
+        :class:`RecordingError`."""
+        from liftcli.recording._proto import WireError, decode_flat, flat_fields, message_fields
+
+        found = self._raw(topic)
+        if found is None:
+            return []
+        channel, raw = found
+        table = message_fields(channel.schema)
+        flat = table is not None and flat_fields(table, names)
+        decode = None
+        out = []
+        for i, (t, data) in enumerate(raw):
+            if flat:
+                assert table is not None
+                try:
+                    out.append((t, decode_flat(data, table, names)))
+                    continue
+                except WireError:
+                    pass  # protobuf's own answer for this message
+            decode = decode or self._decoder(topic, channel)
+            values = self._named(topic, decode(i, data), names)
+            out.append((t, dict(zip(names, values, strict=True))))
+        return out
+
+    def _named(self, topic: str, msg: Any, names: tuple[str, ...]) -> list[Any]:
+        try:
+            return [getattr(msg, n) for n in names]
+        except AttributeError as exc:
+            raise RecordingError(
+                f"{self.path}: topic {topic}: a field liftcli needs is missing ({exc})"
+            ) from None
+
+    def _raw(self, topic: str) -> tuple[ChannelInfo, list[tuple[int, bytes]]] | None:
+        """``topic``'s channel and its messages' (log time ns, bytes); None without it."""
         from liftcli.recording._summary import SummaryUnusable
 
         channel = self.channel(topic)
         if channel is None:
-            return []
+            return None
         s = self._usable_summary()
         if s is not None:
             try:
                 with open_mcap(self.path) as fh:
-                    raw = s.messages(topic, fh)
+                    return channel, s.messages(topic, fh)
             except SummaryUnusable:
                 self._summary = None  # the whole file is read, and says what is wrong
-            else:
-                decode = self._decoder(topic, channel)
-                return [(t, decode(i, data)) for i, (t, data) in enumerate(raw)]
         contents = self._contents(True)
         msgs = contents.topics.get(topic)
         if msgs is None:
-            return []
-        decode = self._decoder(topic, msgs.channel)
-        return [(int(t), decode(i, contents.payload(msgs, i))) for i, t in enumerate(msgs.log_ns)]
+            return None
+        raw = [(int(t), contents.payload(msgs, i)) for i, t in enumerate(msgs.log_ns)]
+        return msgs.channel, raw
 
     def columns(self, topic: str, names: tuple[str, ...]) -> Columns:
         """The fields ``names`` of every message of ``topic`` as float64 columns (0 where a
@@ -196,13 +239,7 @@ class Recording:
         decode = self._decoder(msgs.topic, msgs.channel)
         rows = []
         for i in range(len(msgs.starts)):
-            msg = decode(i, contents.payload(msgs, i))
-            try:
-                rows.append([getattr(msg, n) for n in names])
-            except AttributeError as exc:
-                raise RecordingError(
-                    f"{self.path}: topic {msgs.topic}: a field liftcli needs is missing ({exc})"
-                ) from None
+            rows.append(self._named(msgs.topic, decode(i, contents.payload(msgs, i)), names))
         try:
             table = np.asarray(rows, dtype=np.float64).reshape(len(rows), len(names))
         except (TypeError, ValueError):  # a schema whose fields of these names are not numbers
@@ -284,8 +321,8 @@ class Event:
 def events(rec: Recording, start_ns: int) -> tuple[Event, ...]:
     """The session's events (``/events``, foxglove.Log), times from ``start_ns``."""
     out = []
-    for t_ns, msg in rec.messages(schemas.TOPIC_EVENTS):
-        level, text = getattr(msg, "level", None), getattr(msg, "message", None)
+    for t_ns, f in rec.fields(schemas.TOPIC_EVENTS, ("level", "message")):
+        level, text = f["level"], f["message"]
         if isinstance(level, bool) or not isinstance(level, int) or not isinstance(text, str):
             raise RecordingError(
                 f"{rec.path}: topic {schemas.TOPIC_EVENTS}: an event is not a foxglove.Log "

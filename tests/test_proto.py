@@ -1,0 +1,196 @@
+"""The hand-written protobuf reader (liftcli/recording/_proto.py) against protobuf itself: the
+field table of every schema liftcli writes, random flat messages, and what it leaves to
+protobuf (a message that is not clean) through ``logs info`` on hostile files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+from google.protobuf import descriptor_pb2
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from mcap.writer import Writer
+from typer.testing import CliRunner
+
+from liftcli.cli.app import app
+from liftcli.errors import RecordingError
+from liftcli.recording import _proto, schemas
+from liftcli.recording.reader import events, open_recording, read_info
+from liftcli.recording.writer import METADATA_START
+
+
+def _log_class() -> Any:
+    return schemas.foxglove_messages()["Log"]
+
+
+def _every_class() -> list[Any]:
+    """Every message class liftcli writes: its own, /tf and /events', the figure's."""
+    from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+
+    fox = schemas.foxglove_messages()
+    return [*schemas.liftcli_messages().values(), fox["FrameTransform"], fox["Log"],
+            FrameTransforms, SceneUpdate]  # fmt: skip
+
+
+def test_the_field_table_is_protobufs_for_every_message_of_every_schema_liftcli_writes() -> None:
+    checked = 0
+    for cls in _every_class():
+        data = schemas.file_descriptor_set(cls)
+        for file in descriptor_pb2.FileDescriptorSet.FromString(data).file:
+            for m in file.message_type:
+                full = f"{file.package}.{m.name}" if file.package else m.name
+                want = {f.name: (f.number, f.type, f.label) for f in m.field}
+                assert _proto.fields_of(data, full) == want, full
+                checked += 1
+    assert checked > 20  # the figure's schemas bring their dependencies
+    assert _proto.fields_of(schemas.file_descriptor_set(_log_class()), "foxglove.Nope") is None
+
+
+def test_a_schema_that_is_not_a_descriptor_set_has_no_field_table() -> None:
+    class Schema:
+        encoding, name, data = "protobuf", "foxglove.Log", b"\x0a\xff\xff"
+
+    assert _proto.message_fields(Schema) is None
+    Schema.encoding = "jsonschema"
+    assert _proto.message_fields(Schema) is None
+
+
+LOG_NAMES = ("level", "message", "name", "file", "line")
+
+
+def _table(cls: Any) -> _proto.Fields:
+    table = _proto.fields_of(schemas.file_descriptor_set(cls), cls.DESCRIPTOR.full_name)
+    assert table is not None
+    return table
+
+
+@given(
+    level=st.integers(-(2**31), 2**31 - 1),
+    message=st.text(),
+    name=st.text(max_size=20),
+    line=st.integers(0, 2**32 - 1),
+    seconds=st.integers(0, 2**32 - 1),
+    twice=st.booleans(),
+    unknown=st.binary(max_size=8),
+)
+@settings(max_examples=200, deadline=None)
+def test_a_log_message_reads_as_protobuf_reads_it(
+    level: int, message: str, name: str, line: int, seconds: int, twice: bool, unknown: bytes
+) -> None:
+    """Negative enums (ten-byte varints), any text, zeros omitted, a message sent twice (the
+    last value wins) and an unknown field (skipped) read alike."""
+    cls = _log_class()
+    msg = cls(level=level, message=message, name=name, line=line)
+    msg.timestamp.seconds = seconds
+    data = msg.SerializeToString()
+    if twice:
+        data += cls(message=message[::-1]).SerializeToString()
+    data += b"\xfa\x3e" + bytes([len(unknown)]) + unknown  # field 999, length-delimited
+    theirs = cls.FromString(data)
+    ours = _proto.decode_flat(data, _table(cls), LOG_NAMES)
+    assert ours == {n: getattr(theirs, n) for n in LOG_NAMES}
+
+
+@given(
+    st.floats(width=64, allow_nan=False),
+    st.integers(0, 2**64 - 1),
+    st.integers(0, 2**32 - 1),
+    st.booleans(),
+)
+@settings(max_examples=100, deadline=None)
+def test_a_state_message_reads_as_protobuf_reads_it(
+    x: float, seq: int, flags: int, fresh: bool
+) -> None:
+    cls = schemas.liftcli_messages()["State"]
+    data = cls(x_m=x, seq=seq, flags=flags, fresh=fresh).SerializeToString()
+    names = ("x_m", "seq", "flags", "fresh", "chest_n")
+    theirs = cls.FromString(data)
+    assert _proto.decode_flat(data, _table(cls), names) == {n: getattr(theirs, n) for n in names}
+
+
+@pytest.mark.parametrize(
+    "data",
+    [
+        b"\x1a\x05ab",  # message: a length past the end
+        b"\x10\xff\xff",  # level: a cut varint
+        b"\x1a\x02\xc3\x28",  # message: not UTF-8
+        b"\x13\x14",  # a group
+        b"\x15\x00\x00\x00\x00",  # level in the 32-bit wire type
+        b"\x00\x01",  # field number 0
+    ],
+)
+def test_what_is_not_clean_is_left_to_protobuf(data: bytes) -> None:
+    with pytest.raises(_proto.WireError):
+        _proto.decode_flat(data, _table(_log_class()), ("level", "message"))
+
+
+def write_events(path: Path, blobs: list[bytes], cls: Any = None) -> Path:
+    """An MCAP file with the session's start metadata and ``blobs`` as its /events."""
+    cls = cls or _log_class()
+    with path.open("wb") as fh:
+        w = Writer(fh)
+        w.start(profile="", library="test")
+        w.add_metadata(
+            METADATA_START, {"profile_id": "demo", "started_utc": "2023-11-14T22:13:20+00:00"}
+        )
+        sid = w.register_schema(cls.DESCRIPTOR.full_name, "protobuf",
+                                schemas.file_descriptor_set(cls))  # fmt: skip
+        cid = w.register_channel(schemas.TOPIC_EVENTS, "protobuf", sid)
+        for i, blob in enumerate(blobs):
+            w.add_message(cid, 1_000_000_000 * (i + 1), blob, 1_000_000_000 * (i + 1))
+        w.finish()
+    return path
+
+
+def test_events_read_without_protobuf_match_protobufs(tmp_path: Path) -> None:
+    cls = _log_class()
+    blobs = [cls(level=2, message="start").SerializeToString(),
+             cls(level=4, message="über, ½ N").SerializeToString(),
+             b"\x1a\x02\xc3\x28",  # not UTF-8: protobuf decides, and refuses it
+             ]  # fmt: skip
+    rec = open_recording(write_events(tmp_path / "x.mcap", blobs[:2]))
+    got = events(rec, 0)
+    assert [(e.t_s, e.level, e.message) for e in got] == [
+        (1.0, "info", "start"),
+        (2.0, "error", "über, ½ N"),
+    ]
+    bad = write_events(tmp_path / "bad.mcap", blobs)
+    with pytest.raises(RecordingError, match=r"topic /events: message 2 does not decode"):
+        read_info(bad)
+    out = CliRunner().invoke(app, ["logs", "info", str(bad)])
+    assert out.exit_code == 2 and out.stderr.count("\n") == 1, out.stderr
+
+
+def test_events_of_another_schema_are_refused_in_one_line(tmp_path: Path) -> None:
+    """A file whose /events are not foxglove.Log (here liftcli's Limits: no level, no
+    message) is bad input: exit 2, one line, naming the topic."""
+    limits = schemas.liftcli_messages()["Limits"]
+    bad = write_events(tmp_path / "limits.mcap", [limits(chest_n=1).SerializeToString()], limits)
+    out = CliRunner().invoke(app, ["logs", "info", str(bad), "--json"])
+    assert out.exit_code == 2, out.output
+    assert "topic /events" in out.stderr and out.stderr.count("\n") == 1, out.stderr
+    assert out.stdout == ""
+
+
+def test_logs_info_of_a_session_imports_no_protobuf(tmp_path: Path) -> None:
+    """What the budget of ``logs info`` is spent on (benchmarks/bench_logs_info.py): a
+    complete file's events are read without protobuf, in a fresh interpreter."""
+    import subprocess
+    import sys
+
+    cls = _log_class()
+    path = write_events(tmp_path / "x.mcap", [cls(level=2, message="go").SerializeToString()])
+    code = (
+        "import sys\n"
+        "from liftcli.cli import main\n"
+        "rc = main(['logs', 'info', sys.argv[1]])\n"
+        "heavy = sorted(m for m in sys.modules if m.split('.')[0] in "
+        "('google', 'mcap_protobuf', 'numpy', 'rich', 'torch'))\n"
+        "print(rc, heavy)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True,
+                          text=True, check=True)  # fmt: skip
+    assert done.stdout.strip().splitlines()[-1] == "0 []", done.stdout + done.stderr
