@@ -1,6 +1,7 @@
 """Size of a session recording before and after its compaction on a clean finish (issue 11).
 
-Prints figures; it asserts nothing. For a 15 s lift, the default 26 s lift and a 10-minute lift
+Prints figures; it asserts nothing. For a 15 s lift (about the shortest that the robot's
+speed limits allow for the demo profile), the default 26 s lift and a 10-minute lift
 against the mock robot
 (``--speed max``, 100 Hz): the crash-safe file the recorder writes while the session runs
 (flushed every 50 ms), then the same file compacted without the Foxglove 3-D topics and with
@@ -111,6 +112,7 @@ def main() -> None:
     parser.add_argument("--no-rerun", action="store_true", help="skip the rerun chunk check")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
+        # about the shortest lift the robot's speed limits allow for demo (14.7 s)
         measure("short", 15.0, Path(tmp), not args.no_rerun)
         measure("default", 26.0, Path(tmp), not args.no_rerun)  # the paper's (and README's) lift
         measure("long", args.long_s, Path(tmp), not args.no_rerun)

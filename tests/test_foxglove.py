@@ -151,6 +151,9 @@ def test_the_layout_names_only_topics_and_fields_a_recording_has(
     }
     assert hidden == figure_frames
     assert schemas.HOLDER_FRAME not in hidden
+    # ... as its axes only: the line from a frame to its parent (the robot's origin on the
+    # floor, a yellow line up across the person to the holder) is not drawn
+    assert three_d["scene"]["transforms"]["lineWidth"] == 0
     (log,) = kinds["RosOut"]
     assert schema_names[log["topicToRender"]] == "foxglove.Log"
     assert decoded[log["topicToRender"]]
@@ -238,6 +241,38 @@ def test_frames_move_at_the_reduced_rate_and_follow_the_figure(
     assert 2 * math.atan2(tf.rotation.z, tf.rotation.w) == pytest.approx(
         calf.angle_rad[i], abs=1e-3
     )
+
+
+def test_tf_is_kept_at_the_figures_instants_and_state_at_every_cycle(
+    recording: Path, decoded: dict[str, list[tuple[int, Any]]]
+) -> None:
+    """A clean finish thins /tf (a copy of /state's pose) to the figure's instants and the
+    first and last state; every /state stays, and each /tf kept is its state's pose."""
+    states = dict(decoded[schemas.TOPIC_STATE])
+    tf = decoded[schemas.TOPIC_TF]
+    figure = [t for t, _ in decoded[foxglove.TOPIC_FIGURE_TF]]
+    state_ns = sorted(states)
+    assert [t for t, _ in tf] == sorted({*figure, state_ns[0], state_ns[-1]})
+    assert len(tf) < len(states) / 5 and len(states) > 2000  # 100 Hz for the whole session
+    for t, msg in tf:
+        st = states[t]
+        assert msg.parent_frame_id == schemas.ROBOT_FRAME
+        assert msg.child_frame_id == schemas.HOLDER_FRAME
+        assert (msg.translation.x, msg.translation.z) == (st.x_m, st.y_m)
+        assert 2 * math.degrees(math.atan2(msg.rotation.y, msg.rotation.w)) == pytest.approx(
+            st.alpha_deg, abs=1e-9
+        )
+
+
+def test_without_the_figure_every_tf_is_kept() -> None:
+    from liftcli.recording.compaction import thinned_tf
+    from liftcli.recording.mcapio import RawMessage
+
+    msgs = [RawMessage(topic, t, t, 0, b"") for t in range(5) for topic in ("/state", "/tf")]
+    assert thinned_tf(msgs, []) == msgs
+    scene = [RawMessage(foxglove.TOPIC_FIGURE_TF, 2, 2, 0, b"")]
+    assert [m.log_time_ns for m in thinned_tf(msgs, scene) if m.topic == "/tf"] == [0, 2, 4]
+    assert [m for m in thinned_tf(msgs, scene) if m.topic == "/state"] == msgs[::2]
 
 
 def test_a_seek_to_a_posture_shows_that_posture(

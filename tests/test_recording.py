@@ -105,7 +105,9 @@ def test_a_recording_reads_back_with_the_mcap_library(session_file: Path) -> Non
     approach = sum(1 for s in setpoints if s.t_s < 0)
     assert approach > 0 and setpoints[approach].t_s == 0.0
     assert counts["/setpoint"] == len(setpoints) == approach + n
-    assert counts["/state"] == len(states) == len(tfs) == approach + n
+    assert counts["/state"] == len(states) == approach + n
+    # /tf, thinned on the clean finish to the figure's instants (tests/test_foxglove.py)
+    assert counts["/tf"] == len(tfs) == counts["/figure/tf"]  # the first and last are among them
     lift = setpoints[approach:]
     assert [round(s.t_s, 6) for s in lift[:3]] == [0.0, 0.01, 0.02]
     assert all(b.seq > a.seq for a, b in itertools.pairwise(states))
@@ -451,15 +453,19 @@ def test_compaction_makes_the_file_smaller_and_keeps_every_message(
     after = scan(path)
     assert after.complete and _compacted(path)
     assert done.size_after_bytes == path.stat().st_size
-    # the crash-safe file's every message, byte for byte, and its metadata
-    old = {(m.topic, m.sequence): m for m in before.messages}
+    # the crash-safe file's every message, byte for byte (with the scene, /tf only at the
+    # figure's instants and at its ends), and its metadata
+    figure = {m.log_time_ns for m in after.messages if m.topic == "/figure/tf"}
+    tf = [m.log_time_ns for m in before.messages if m.topic == "/tf"]
+    kept = {*figure, tf[0], tf[-1]} if scene else set(tf)
+    old = {(m.topic, m.sequence): m for m in before.messages
+           if m.topic != "/tf" or m.log_time_ns in kept}  # fmt: skip
     new = {(m.topic, m.sequence): m for m in after.messages if m.topic in before.channels}
     assert new == old
     assert after.metadata == before.metadata
-    assert (len(after.messages) - len(before.messages) > 0) == scene == (done.scene_messages > 0)
+    assert (len(figure) > 0) == scene == (done.scene_messages > 0)
     shrink = 1 - done.size_after_bytes / done.size_before_bytes
-    # at least 20 % smaller; with the 3-D scene, still smaller than the crash-safe file
-    assert shrink >= (0.15 if scene else 0.25), shrink
+    assert shrink >= 0.25, shrink  # issue 11: at least 20 % smaller, the 3-D figure included
     assert oct(path.stat().st_mode & 0o777) == "0o600"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["lift.mcap"]  # no temporary left
 

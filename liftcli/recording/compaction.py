@@ -4,12 +4,14 @@ While a session runs, the recorder closes a chunk every 50 ms so that a crash lo
 (:mod:`liftcli.recording.writer`); those chunks hold 0.15-2.4 KB each and compress poorly. Once
 the session has finished cleanly, :func:`compact` rewrites the file once with chunks of
 :data:`CHUNK_SIZE_BYTES`, zstd tuned for its numbers (:data:`ZSTD_PARAMETERS`), and adds what
-only the whole session gives: the Foxglove 3-D figure (:mod:`liftcli.recording.foxglove`).
+only the whole session gives: the Foxglove 3-D figure (:mod:`liftcli.recording.foxglove`). With
+the figure, ``/tf`` is kept at the figure's instants only (:func:`thinned_tf`); every other
+message is kept byte for byte.
 
 Safety: the rewrite goes to a temporary file in the same folder (not named ``*.mcap``, so
 ``logs list`` never shows it), is fsync-ed, then read back and checked: complete, every chunk's
-CRC, the same number of messages on every topic as the original plus the scene's, the same
-metadata records. Only then is it renamed over the original (one atomic step) and the folder
+CRC, the same number of messages on every topic as the original (``/tf`` as thinned) plus the
+scene's, the same metadata records. Only then is it renamed over the original (one atomic step) and the folder
 fsync-ed. On any failure the temporary file is removed and the original, complete,
 crash-safe file stays as it was: a compaction never loses a recording.
 """
@@ -29,7 +31,7 @@ from typing import Any
 
 from liftcli import fileio
 from liftcli.errors import LiftError, RecordingError
-from liftcli.recording.foxglove import TOPIC_FIGURE_FRAME, TOPIC_FIGURE_SCENE
+from liftcli.recording.foxglove import TOPIC_FIGURE_FRAME, TOPIC_FIGURE_SCENE, TOPIC_FIGURE_TF
 from liftcli.recording.mcapio import (
     ChannelInfo,
     RawMessage,
@@ -38,7 +40,7 @@ from liftcli.recording.mcapio import (
     register_channel,
     scan,
 )
-from liftcli.recording.schemas import TOPIC_EVENTS, TOPIC_LIMITS
+from liftcli.recording.schemas import TOPIC_EVENTS, TOPIC_LIMITS, TOPIC_TF
 
 # 1 MiB: large enough that compression works and `rerun mcap convert` sees no chunk excess,
 # small enough that a damaged chunk (a flipped byte on disk) costs under a minute of a lift.
@@ -268,9 +270,30 @@ def _with_scene(
             note = f"no 3-D scene: {_said(exc)}"
         else:
             channels.update(extra_channels)
-            messages.extend(added)
+            messages = thinned_tf(messages, added) + added
     messages.sort(key=lambda m: m.log_time_ns)  # stable: equal times keep the file's order
     return channels, messages, added, note
+
+
+def thinned_tf(messages: list[RawMessage], scene: list[RawMessage]) -> list[RawMessage]:
+    """``messages`` with ``/tf`` kept only at the figure's instants (the times of its
+    ``/figure/tf`` messages: 12.5 Hz and each posture) and at its first and last message.
+
+    ``/tf`` is the chest holder's frame for Foxglove's 3-D panel, written with every state
+    while recording: a copy of ``/state``'s x, y and alpha, which keeps every sample. At the
+    control rate it was a quarter of a finished file (its MCAP index alone 16 bytes a message);
+    at the figure's instants the holder's axes move with the figure's holder, interpolated
+    between messages as the figure's frames are. The messages kept are the file's own."""
+    instants = {m.log_time_ns for m in scene if m.topic == TOPIC_FIGURE_TF}
+    tf = [i for i, m in enumerate(messages) if m.topic == TOPIC_TF]
+    if not instants or not tf:
+        return messages
+    ends = {tf[0], tf[-1]}
+    return [
+        m
+        for i, m in enumerate(messages)
+        if m.topic != TOPIC_TF or m.log_time_ns in instants or i in ends
+    ]
 
 
 def _rewrite(
