@@ -26,6 +26,9 @@ EXIT_OK = 0
 EXIT_INTERNAL = 1
 EXIT_BAD_INPUT = 2
 EXIT_PROTECTIVE_STOP = 3
+# stdout was closed before the command finished writing (``liftcli logs list | head -1``): the
+# status a shell gives any tool killed by SIGPIPE, 128 + 13, without being killed by it
+EXIT_OUTPUT_CLOSED = 141
 
 
 # A core parameter name -> how the core says it in plain words (the CLI has its own table).

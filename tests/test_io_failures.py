@@ -700,3 +700,47 @@ def test_nothing_personal_is_written_outside_the_profile_and_log_folders(
     ]
     for name in files:
         assert stat.S_IMODE((work / name).stat().st_mode) == 0o600
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["logs", "info", "RECORDING"],
+        ["logs", "info", "RECORDING", "--json"],
+        ["profile", "list", "--profiles-dir", str(BUNDLED_PROFILES)],
+        ["trajectory", "generate", *PLAN],
+        ["--help"],
+    ],
+    ids=lambda a: " ".join(a[:2]),
+)
+def test_a_closed_stdout_is_exit_141_and_silent(args: list[str], recording: Path) -> None:
+    """A reader that went away (``liftcli ... | head -1``): the status a shell gives a tool
+    killed by SIGPIPE, not click's or rich's exit 1 (an internal error here), and nothing on
+    stderr."""
+    argv = [str(recording) if a == "RECORDING" else a for a in args]
+    done = _with_stdout_closed(argv, REPO)
+    assert (done.returncode, done.stderr) == (141, "")
+
+
+def _with_stdout_closed(argv: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
+    read, write = os.pipe()
+    os.close(read)  # every write to ``write`` now fails with EPIPE
+    try:
+        return subprocess.run(
+            [sys.executable, "-m", "liftcli", *argv], stdout=write, stderr=subprocess.PIPE,
+            text=True, cwd=cwd, timeout=300, env={**os.environ, "PYTHONPATH": str(REPO)},
+        )  # fmt: skip
+    finally:
+        os.close(write)
+
+
+@pytest.mark.slow
+def test_a_closed_stdout_never_stops_a_lift(tmp_path: Path) -> None:
+    """The session goes on to its end, with its own exit code and a complete recording."""
+    assert SESSION[-1] == "--quiet"  # without it: the session's progress lines on stdout
+    done = _with_stdout_closed([*SESSION[:-1], "--yes"], tmp_path)
+    assert done.returncode == 0, done.stderr
+    (path,) = (tmp_path / "logs").rglob("*.mcap")
+    found = scan(path)
+    assert found.complete and found.metadata_named("liftcli.session.end")["outcome"] == "completed"

@@ -20,7 +20,7 @@ except ImportError:  # pragma: no cover - older typer depends on click
 
 from liftcli import __version__
 from liftcli.cli import examples, flags
-from liftcli.errors import EXIT_BAD_INPUT, EXIT_INTERNAL, LiftError
+from liftcli.errors import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_OUTPUT_CLOSED, LiftError
 
 
 def _one_line(text: str) -> str:
@@ -33,10 +33,28 @@ class LiftGroup(TyperGroup):
     0 done, 1 internal error, 2 bad input (usage errors included), 3 protective stop.
     """
 
+    # A BrokenPipeError becomes _OutputClosed before click's main sees it (it would exit 1):
+    # while parsing (``--help``) and while running.
+
+    def make_context(self, *args: Any, **kwargs: Any) -> Any:
+        try:
+            return super().make_context(*args, **kwargs)
+        except BrokenPipeError:
+            raise _OutputClosed from None
+
+    def invoke(self, ctx: Any) -> Any:
+        try:
+            return super().invoke(ctx)
+        except BrokenPipeError:
+            raise _OutputClosed from None
+
     def main(self, *args: Any, **kwargs: Any) -> Any:
         kwargs["standalone_mode"] = False
         try:
             rv = super().main(*args, **kwargs)
+        except _OutputClosed:
+            _silence_stdout()
+            sys.exit(EXIT_OUTPUT_CLOSED)
         except LiftError as exc:
             _fail(f"error: {flags.message(exc)}", exc.exit_code)
         except click_exc.NoArgsIsHelpError as exc:
@@ -59,6 +77,19 @@ class LiftGroup(TyperGroup):
                 EXIT_INTERNAL,
             )
         sys.exit(rv if isinstance(rv, int) else 0)
+
+
+class _OutputClosed(Exception):
+    """stdout's reader went away (a ``BrokenPipeError`` while writing)."""
+
+
+def _silence_stdout() -> None:
+    """stdout onto /dev/null, so that Python's last flush at exit has nowhere to fail."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # no stdout to speak of
+        pass
 
 
 def _fail(message: str, code: int) -> None:
@@ -94,7 +125,8 @@ def _root(
 ) -> None:
     """Comfortable lift trajectories for a piggyback patient-transfer robot.
 
-    Exit codes: 0 done, 1 internal error, 2 bad input, 3 protective stop. Tab completion for
+    Exit codes: 0 done, 1 internal error, 2 bad input, 3 protective stop, 141 output closed
+    before it was all written. Tab completion for
     bash, zsh, fish or PowerShell: liftcli --install-completion.
     """
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -59,21 +60,30 @@ _stderr: Console | None = None
 _stdout: Console | None = None
 
 
+def console(**options: Any) -> Console:
+    """A rich Console whose closed output raises ``BrokenPipeError``, as any other write does
+    (rich's own answer is exit 1, an internal error here); the CLI edge turns it into exit
+    141 (liftcli/cli/app.py)."""
+    from rich.console import Console
+
+    class _Console(Console):
+        def on_broken_pipe(self) -> None:
+            raise BrokenPipeError(errno.EPIPE, "the output was closed")
+
+    return _Console(**options)
+
+
 def err_console() -> Console:
     global _stderr
     if _stderr is None:
-        from rich.console import Console
-
-        _stderr = Console(stderr=True, highlight=False)
+        _stderr = console(stderr=True, highlight=False)
     return _stderr
 
 
 def out_console() -> Console:
     global _stdout
     if _stdout is None:
-        from rich.console import Console
-
-        _stdout = Console(highlight=False)
+        _stdout = console(highlight=False)
     return _stdout
 
 
@@ -85,9 +95,7 @@ def warn(message: str) -> None:
 def table_console() -> Console:
     """The console for tables: the terminal's width on a terminal; in a pipe or a file as wide
     as the table needs, so that no name is cut or wrapped (rich would fold it to 80 columns)."""
-    console = out_console()
-    if console.is_terminal:
-        return console
-    from rich.console import Console
-
-    return Console(highlight=False, width=100_000)
+    out = out_console()
+    if out.is_terminal:
+        return out
+    return console(highlight=False, width=100_000)

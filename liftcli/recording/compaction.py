@@ -11,9 +11,9 @@ message is kept byte for byte.
 Safety: the rewrite goes to a temporary file in the same folder (not named ``*.mcap``, so
 ``logs list`` never shows it), is fsync-ed, then read back and checked: complete, every chunk's
 CRC, the same number of messages on every topic as the original (``/tf`` as thinned) plus the
-scene's, the same metadata records. Only then is it renamed over the original (one atomic step) and the folder
-fsync-ed. On any failure the temporary file is removed and the original, complete,
-crash-safe file stays as it was: a compaction never loses a recording.
+scene's, the same metadata records. Only then is it renamed over the original (one atomic step)
+and the folder fsync-ed. On any failure the temporary file is removed and the original,
+complete, crash-safe file stays as it was: a compaction never loses a recording.
 """
 
 from __future__ import annotations
