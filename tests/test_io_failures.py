@@ -723,16 +723,36 @@ def test_a_closed_stdout_is_exit_141_and_silent(args: list[str], recording: Path
     assert (done.returncode, done.stderr) == (141, "")
 
 
-def _with_stdout_closed(argv: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
+def _with_stdout_closed(
+    argv: list[str], cwd: Path, *, stream: str = "stdout"
+) -> subprocess.CompletedProcess[str]:
+    """``liftcli argv`` with ``stream`` a pipe whose reader is gone (the other one piped)."""
     read, write = os.pipe()
     os.close(read)  # every write to ``write`` now fails with EPIPE
+    streams = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, stream: write}
     try:
         return subprocess.run(
-            [sys.executable, "-m", "liftcli", *argv], stdout=write, stderr=subprocess.PIPE,
-            text=True, cwd=cwd, timeout=300, env={**os.environ, "PYTHONPATH": str(REPO)},
+            [sys.executable, "-m", "liftcli", *argv], **streams, text=True, cwd=cwd,
+            timeout=300, env={**os.environ, "PYTHONPATH": str(REPO)},
         )  # fmt: skip
     finally:
         os.close(write)
+
+
+@pytest.mark.slow
+def test_a_closed_stderr_keeps_the_exit_code(tmp_path: Path) -> None:
+    """Bad input with nowhere to say it is still exit 2; a warning that cannot be shown
+    (a person outside the cohort) fails nothing."""
+    done = _with_stdout_closed(["logs", "info", str(tmp_path / "none.mcap")], REPO, stream="stderr")
+    assert done.returncode == 2
+    create = ["profile", "create", "far", "--height-mm", "1830", "--weight-kg", "84",
+              "--profiles-dir", str(tmp_path)]  # fmt: skip
+    assert _with_stdout_closed(create, REPO, stream="stderr").returncode == 0
+    out = tmp_path / "t.csv"
+    args = ["trajectory", "generate", "far", "--profiles-dir", str(tmp_path), "--out", str(out)]
+    done = _with_stdout_closed(args, REPO, stream="stderr")
+    assert done.returncode == 0 and out.exists()
+    assert "wrote" in done.stdout  # the warnings went nowhere; the rest is said
 
 
 @pytest.mark.slow

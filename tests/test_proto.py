@@ -42,10 +42,15 @@ def test_the_field_table_is_protobufs_for_every_message_of_every_schema_liftcli_
         for file in descriptor_pb2.FileDescriptorSet.FromString(data).file:
             for m in file.message_type:
                 full = f"{file.package}.{m.name}" if file.package else m.name
-                want = {f.name: (f.number, f.type, f.label) for f in m.field}
-                assert _proto.fields_of(data, full) == want, full
-                checked += 1
-    assert checked > 20  # the figure's schemas bring their dependencies
+                want = {f.name: (f.number, f.type, f.label, f.type_name) for f in m.field}
+                usable = not any(f.label == 3 or f.HasField("oneof_index") for f in m.field)
+                got = _proto.fields_of(data, full)
+                assert got == (want if usable and got is not None else None), full
+                checked += got is not None
+    assert checked > 10  # the figure's schemas bring their dependencies
+    # liftcli's own messages and the events: read without protobuf
+    for cls in [*schemas.liftcli_messages().values(), _log_class()]:
+        assert _proto.fields_of(schemas.file_descriptor_set(cls), cls.DESCRIPTOR.full_name)
     assert _proto.fields_of(schemas.file_descriptor_set(_log_class()), "foxglove.Nope") is None
 
 
@@ -61,10 +66,10 @@ def test_a_schema_that_is_not_a_descriptor_set_has_no_field_table() -> None:
 LOG_NAMES = ("level", "message", "name", "file", "line")
 
 
-def _table(cls: Any) -> _proto.Fields:
-    table = _proto.fields_of(schemas.file_descriptor_set(cls), cls.DESCRIPTOR.full_name)
-    assert table is not None
-    return table
+def _table(cls: Any) -> _proto.Layout:
+    layout = _proto.layout_of(schemas.file_descriptor_set(cls), cls.DESCRIPTOR.full_name)
+    assert layout is not None
+    return layout
 
 
 @given(
@@ -117,6 +122,9 @@ def test_a_state_message_reads_as_protobuf_reads_it(
         b"\x1a\x05ab",  # message: a length past the end
         b"\x10\xff\xff",  # level: a cut varint
         b"\x1a\x02\xc3\x28",  # message: not UTF-8
+        b"\x10\x03\x1a\x02hi\x22\x01\xff",  # name, a field not asked for: not UTF-8
+        b"\x0a\x02\x08\xff\x10\x03\x1a\x02hi",  # the timestamp: a cut varint inside
+        b"\x10\x03\x80\x80\x80\x80\x80\x01\x00",  # a tag of more than 32 bits
         b"\x13\x14",  # a group
         b"\x15\x00\x00\x00\x00",  # level in the 32-bit wire type
         b"\x00\x01",  # field number 0
@@ -125,6 +133,76 @@ def test_a_state_message_reads_as_protobuf_reads_it(
 def test_what_is_not_clean_is_left_to_protobuf(data: bytes) -> None:
     with pytest.raises(_proto.WireError):
         _proto.decode_flat(data, _table(_log_class()), ("level", "message"))
+
+
+@pytest.mark.parametrize(
+    "blob",
+    [
+        b"\x10\x03\x1a\x02hi\x22\x01\xff",
+        b"\x0a\x02\x08\xff\x10\x03\x1a\x02hi",
+        b"\x10\x03\x80\x80\x80\x80\x80\x01\x00",
+    ],
+)
+def test_an_event_protobuf_refuses_is_refused(blob: bytes, tmp_path: Path) -> None:
+    """Messages whose asked-for fields are fine but which protobuf does not parse."""
+    from google.protobuf.message import DecodeError
+
+    with pytest.raises(DecodeError):
+        _log_class().FromString(blob)
+    bad = write_events(tmp_path / "x.mcap", [blob])
+    with pytest.raises(RecordingError, match=r"topic /events: message 0 does not decode"):
+        read_info(bad)
+
+
+def _descriptor_set(proto: str, *, syntax: str = "proto3", deps: tuple[str, ...] = ()) -> bytes:
+    """A one-file FileDescriptorSet of message ``t.M`` from a compact text: ``name:number:type``
+    fields (types by FieldDescriptorProto number), ``|oneof`` to put them in a oneof."""
+    f = descriptor_pb2.FileDescriptorProto(name="t.proto", package="t", syntax=syntax)
+    f.dependency.extend(deps)
+    m = f.message_type.add(name="M")
+    oneof = proto.endswith("|oneof")
+    if oneof:
+        m.oneof_decl.add(name="o")
+    for spec in proto.removesuffix("|oneof").split():
+        name, number, kind = spec.split(":")
+        fd = m.field.add(name=name, number=int(number), type=int(kind), label=1)
+        if oneof:
+            fd.oneof_index = 0
+    return descriptor_pb2.FileDescriptorSet(file=[f]).SerializeToString()
+
+
+def test_only_schemas_read_exactly_as_protobuf_reads_them_get_a_layout() -> None:
+    assert _proto.layout_of(_descriptor_set("a:1:5 b:2:9"), "t.M") is not None
+    # proto2: default values and closed enums; a oneof: a later member clears the others; a
+    # file it depends on that the set lacks: protobuf cannot build it
+    assert _proto.layout_of(_descriptor_set("a:1:5 b:2:9", syntax="proto2"), "t.M") is None
+    assert _proto.layout_of(_descriptor_set("a:1:5 b:2:9|oneof"), "t.M") is None
+    assert _proto.layout_of(_descriptor_set("a:1:5", deps=("missing.proto",)), "t.M") is None
+    # a message field whose type the set does not define
+    f = descriptor_pb2.FileDescriptorSet.FromString(_descriptor_set("a:1:5"))
+    f.file[0].message_type[0].field.add(name="x", number=2, type=11, type_name=".t.Nope")
+    assert _proto.layout_of(f.SerializeToString(), "t.M") is None
+    # a field typed by name only (protobuf resolves it; the layout does not guess)
+    f.file[0].message_type[0].field[1].ClearField("type")
+    assert _proto.layout_of(f.SerializeToString(), "t.M") is None
+
+
+def test_events_of_a_schema_protobuf_cannot_build_are_refused(tmp_path: Path) -> None:
+    """foxglove.Log without the timestamp.proto it imports: exit 2, as before."""
+    cls = _log_class()
+    full = descriptor_pb2.FileDescriptorSet.FromString(schemas.file_descriptor_set(cls))
+    only = descriptor_pb2.FileDescriptorSet(file=[f for f in full.file if "Log" in f.name])
+    assert len(only.file) == 1
+    path = tmp_path / "x.mcap"
+    with path.open("wb") as fh:
+        w = Writer(fh)
+        w.start(profile="", library="test")
+        sid = w.register_schema("foxglove.Log", "protobuf", only.SerializeToString())
+        cid = w.register_channel(schemas.TOPIC_EVENTS, "protobuf", sid)
+        w.add_message(cid, 1, cls(level=2, message="go").SerializeToString(), 1)
+        w.finish()
+    with pytest.raises(RecordingError, match="does not parse"):
+        events(open_recording(path), 0)
 
 
 def write_events(path: Path, blobs: list[bytes], cls: Any = None) -> Path:
@@ -194,3 +272,17 @@ def test_logs_info_of_a_session_imports_no_protobuf(tmp_path: Path) -> None:
     done = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True,
                           text=True, check=True)  # fmt: skip
     assert done.stdout.strip().splitlines()[-1] == "0 []", done.stdout + done.stderr
+
+
+def test_events_in_another_encoding_are_refused(tmp_path: Path) -> None:
+    cls = _log_class()
+    path = tmp_path / "x.mcap"
+    with path.open("wb") as fh:
+        w = Writer(fh)
+        w.start(profile="", library="test")
+        sid = w.register_schema("foxglove.Log", "protobuf", schemas.file_descriptor_set(cls))
+        cid = w.register_channel(schemas.TOPIC_EVENTS, "json", sid)
+        w.add_message(cid, 1, cls(level=2, message="go").SerializeToString(), 1)
+        w.finish()
+    with pytest.raises(RecordingError, match="cannot decode 'json' messages"):
+        events(open_recording(path), 0)

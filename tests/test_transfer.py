@@ -490,6 +490,32 @@ def test_cli_operator_go(
 
 
 @pytest.mark.slow
+def test_cli_a_go_question_that_cannot_be_shown_is_refused(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """stderr closed (its reader gone) when the go is asked: nothing is lifted."""
+    import typer
+
+    import liftcli.cli.session as cli_session
+
+    fake_link(monkeypatch)
+    monkeypatch.setattr(cli_session, "stdin_is_terminal", lambda: True)
+    real_echo = typer.echo
+
+    def echo(message: object = None, *args: object, err: bool = False, **kw: object) -> None:
+        if err and "Press Enter" in str(message):
+            raise BrokenPipeError(32, "Broken pipe")
+        real_echo(message, *args, err=err, **kw)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(typer, "echo", echo)
+    monkeypatch.setattr(cli_session, "silence", lambda stream: None)  # CliRunner's streams
+    out = tmp_path / "go.mcap"
+    result = CliRunner().invoke(app, [*LINK, "--quiet", "--out", str(out)], input="\n")
+    assert result.exit_code == 3, result.stderr
+    assert read_back(out)[0][METADATA_END]["outcome"] == "go-refused"
+
+
+@pytest.mark.slow
 def test_cli_yes_and_json(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     fake_link(monkeypatch)
     out = tmp_path / "y.mcap"

@@ -13,9 +13,9 @@ from collections.abc import Sequence
 def main(argv: Sequence[str] | None = None) -> int:
     from liftcli.cli.app import app_for
 
-    args = list(argv) if argv is not None else sys.argv[1:]
-    try:
-        app_for(args)(args=args, prog_name="liftcli")
+    words = list(argv) if argv is not None else sys.argv[1:]
+    try:  # typer reads sys.argv itself when given none (and expands wildcards on Windows)
+        app_for(words)(args=list(argv) if argv is not None else None, prog_name="liftcli")
     except SystemExit as exc:
         code = exc.code
         return code if isinstance(code, int) else (0 if code is None else 1)

@@ -20,6 +20,7 @@ except ImportError:  # pragma: no cover - older typer depends on click
 
 from liftcli import __version__
 from liftcli.cli import examples, flags
+from liftcli.cli.common import silence
 from liftcli.errors import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_OUTPUT_CLOSED, LiftError
 
 
@@ -53,7 +54,8 @@ class LiftGroup(TyperGroup):
         try:
             rv = super().main(*args, **kwargs)
         except _OutputClosed:
-            _silence_stdout()
+            silence(sys.stdout)
+            silence(sys.stderr)
             sys.exit(EXIT_OUTPUT_CLOSED)
         except LiftError as exc:
             _fail(f"error: {flags.message(exc)}", exc.exit_code)
@@ -80,20 +82,14 @@ class LiftGroup(TyperGroup):
 
 
 class _OutputClosed(Exception):
-    """stdout's reader went away (a ``BrokenPipeError`` while writing)."""
-
-
-def _silence_stdout() -> None:
-    """stdout onto /dev/null, so that Python's last flush at exit has nowhere to fail."""
-    try:
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())
-    except (OSError, ValueError):  # no stdout to speak of
-        pass
+    """stdout's (or stderr's) reader went away: a ``BrokenPipeError`` while writing."""
 
 
 def _fail(message: str, code: int) -> None:
-    typer.echo(f"liftcli: {_one_line(message)}", err=True)
+    try:
+        typer.echo(f"liftcli: {_one_line(message)}", err=True)
+    except OSError:  # stderr closed: the code still says it
+        silence(sys.stderr)
     sys.exit(code)
 
 

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import errno
+import os
+import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any, TextIO
 
 import typer
 
@@ -61,16 +63,30 @@ _stdout: Console | None = None
 
 
 def console(**options: Any) -> Console:
-    """A rich Console whose closed output raises ``BrokenPipeError``, as any other write does
-    (rich's own answer is exit 1, an internal error here); the CLI edge turns it into exit
-    141 (liftcli/cli/app.py)."""
+    """A rich Console whose closed stdout raises ``BrokenPipeError``, as any other write does
+    (rich's own answer is exit 1, an internal error here; the CLI edge makes it exit 141,
+    liftcli/cli/app.py), and whose closed stderr drops what is left to say."""
     from rich.console import Console
 
     class _Console(Console):
         def on_broken_pipe(self) -> None:
+            if self.stderr:
+                silence(sys.stderr)
+                return
             raise BrokenPipeError(errno.EPIPE, "the output was closed")
 
     return _Console(**options)
+
+
+def silence(stream: TextIO) -> None:
+    """``stream`` (stdout or stderr) is gone, a closed pipe or a full device: the rest goes to
+    /dev/null, so that neither a later write nor the interpreter's flush at exit fails."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, stream.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):  # no such stream to speak of
+        pass
 
 
 def err_console() -> Console:
@@ -88,8 +104,11 @@ def out_console() -> Console:
 
 
 def warn(message: str) -> None:
-    """A warning: one line on stderr, never a failure."""
-    typer.echo(f"liftcli: warning: {' '.join(message.split())}", err=True)
+    """A warning: one line on stderr, never a failure (not even with stderr closed)."""
+    try:
+        typer.echo(f"liftcli: warning: {' '.join(message.split())}", err=True)
+    except OSError:
+        silence(sys.stderr)
 
 
 def table_console() -> Console:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
@@ -19,6 +20,7 @@ from liftcli.cli.common import (
     RobotConfigOption,
     fault_option,
     out_console,
+    silence,
     warn,
 )
 from liftcli.defaults import DEFAULT_RATE_HZ, PAPER_DURATION_S
@@ -196,7 +198,7 @@ def run(
         else:
             render_result(result)
     except OSError:
-        silence_stdout()
+        silence(sys.stdout)
     if result.outcome != Outcome.COMPLETED:
         raise ProtectiveStop(result.stop_message)
 
@@ -227,17 +229,11 @@ def _run_displayed(request: SessionRequest, *, quiet: bool, json_out: bool) -> S
     )
     # The display never decides a lift's outcome: a closed pipe or a full stdout switches it
     # off (the runner guards it during the lift; here its set-up, tear-down and the result).
-    try:
-        display.__enter__()
-    except OSError:
-        silence_stdout()
+    _shown(display.__enter__)
     try:
         return run_session(request, display, confirm=_Confirm(display), spell=flags.flag)
     finally:
-        try:
-            display.__exit__(None, None, None)
-        except OSError:
-            silence_stdout()
+        _shown(lambda: display.__exit__(None, None, None))
 
 
 def stdin_is_terminal() -> bool:
@@ -252,25 +248,42 @@ def stdin_is_terminal() -> bool:
 
 class _Confirm:
     """The operator's go at the terminal: the question on stderr (stdout stays the session's
-    output), one key: Enter is the go, any other key or Ctrl-C refuses it."""
+    output), one key: Enter is the go, any other key or Ctrl-C refuses it; a question that
+    cannot be shown (stderr closed) is a refused go."""
 
     def __init__(self, display: _LiveDisplay | _PlainDisplay) -> None:
         self.display = display
 
     def __call__(self, question: GoQuestion) -> bool:
-        self.display.pause()
+        _shown(self.display.pause)
         try:
-            for line in go_lines(question):
-                typer.echo(line, err=True)
-            try:
-                key = typer.getchar()
-            except (KeyboardInterrupt, EOFError):
-                typer.echo("", err=True)
-                return False
-            typer.echo("", err=True)
-            return key in ("\r", "\n")
+            return self._ask(question)
+        except OSError:
+            silence(sys.stderr)
+            return False
         finally:
-            self.display.resume()
+            _shown(self.display.resume)
+
+    @staticmethod
+    def _ask(question: GoQuestion) -> bool:
+        for line in go_lines(question):
+            typer.echo(line, err=True)
+        try:
+            key = typer.getchar()
+        except (KeyboardInterrupt, EOFError):
+            typer.echo("", err=True)
+            return False
+        typer.echo("", err=True)
+        return key in ("\r", "\n")
+
+
+def _shown(step: Any) -> None:
+    """A step of the display; a closed pipe or a full stdout switches the display off, never
+    the session."""
+    try:
+        step()
+    except OSError:
+        silence(sys.stdout)
 
 
 def go_lines(q: GoQuestion) -> list[str]:
@@ -294,21 +307,6 @@ def go_lines(q: GoQuestion) -> list[str]:
         f"{math.degrees(lim.tracking_rad):.1f} deg",
         "Press Enter to start; any other key or Ctrl-C stops without moving.",
     ]
-
-
-def silence_stdout() -> None:
-    """stdout is gone (a closed pipe, a full device): send the rest to /dev/null, so that
-    neither a later print nor the interpreter's flush at exit turns the outcome into an
-    error."""
-    import os
-    import sys
-
-    try:
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())
-        os.close(devnull)
-    except (OSError, ValueError):
-        pass
 
 
 def render_result(result: SessionResult) -> None:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Iterator
+from dataclasses import dataclass
 from typing import Any
 
 # FieldDescriptorProto.Type and .Label values
@@ -37,7 +38,9 @@ WIRE_OF = {
 _FIXED = {DOUBLE: "<d", FIXED64: "<Q", SFIXED64: "<q", FLOAT: "<f", FIXED32: "<I", SFIXED32: "<i"}
 _DEFAULTS = {STRING: "", BYTES: b"", BOOL: False, DOUBLE: 0.0, FLOAT: 0.0}
 
-Fields = dict[str, tuple[int, int, int]]  # name -> (number, type, label)
+Fields = dict[str, tuple[int, int, int, str]]  # name -> (number, type, label, type name)
+MAX_DEPTH = 100  # protobuf's own limit on nested messages
+_MAX_FIELD_NUMBER = 2**29 - 1
 
 
 class WireError(ValueError):
@@ -62,8 +65,8 @@ def scan(buf: bytes) -> Iterator[tuple[int, int, Any]]:
     while p < end:
         tag, p = _varint(buf, p)
         number, wire = tag >> 3, tag & 7
-        if number == 0:
-            raise WireError("field number 0")
+        if not 0 < number <= _MAX_FIELD_NUMBER:
+            raise WireError(f"field number {number}")
         if wire == 0:
             value, p = _varint(buf, p)
             yield number, wire, value
@@ -99,60 +102,144 @@ def _text(raw: bytes) -> str:
 
 
 # ---------------------------------------------------------------------------------------------
-# Schemas: descriptor.proto's numbers (FileDescriptorSet.file 1; FileDescriptorProto.package 2,
-# .message_type 4; DescriptorProto.name 1, .field 2; FieldDescriptorProto.name 1, .number 3,
-# .label 4, .type 5). An unset label or type reads as its enum's first value, as in protobuf.
+# Schemas. descriptor.proto's numbers: FileDescriptorSet.file 1; FileDescriptorProto.name 1,
+# .package 2, .dependency 3, .message_type 4, .enum_type 5, .syntax 12; DescriptorProto.name 1,
+# .field 2, .nested_type 3, .enum_type 4, .oneof_decl 8; EnumDescriptorProto.name 1;
+# FieldDescriptorProto.name 1, .number 3, .label 4, .type 5, .type_name 6, .oneof_index 9.
+#
+# Only a schema whose reading cannot differ from protobuf's gets a layout: every message
+# reached is proto3 (no default values, no closed enums), has no oneof and no repeated field,
+# names the type of every field, and every type and file it names is in the set. Anything else
+# is left to protobuf.
 
 
-def _field_row(buf: bytes) -> tuple[str, tuple[int, int, int]]:
-    f = _last(buf, {1: 2, 3: 0, 4: 0, 5: 0})
-    return _text(f.get(1, b"")), (f.get(3, 0), f.get(5, DOUBLE), f.get(4, 1))
+class _Unsupported(Exception):
+    pass
 
 
-def _message_table(buf: bytes) -> tuple[str, Fields]:
-    name, table = "", {}
-    for number, wire, value in scan(buf):
-        if number == 1 and wire == 2:
-            name = _text(value)
-        elif number == 2 and wire == 2:
-            field_name, row = _field_row(value)
-            table[field_name] = row
-        elif number in (1, 2):
-            raise WireError(f"DescriptorProto field {number} in wire type {wire}")
-    return name, table
+@dataclass(frozen=True)
+class Layout:
+    """The field tables of a message (:attr:`root`) and of every message its fields hold."""
+
+    root: str
+    tables: dict[str, Fields]
+    numbers: dict[str, dict[int, tuple[int, str]]]  # message -> number -> (type, type name)
+
+    @property
+    def fields(self) -> Fields:
+        return self.tables[self.root]
+
+
+def _all(buf: bytes, number: int) -> list[bytes]:
+    """Every length-delimited value of field ``number`` (a repeated message or string)."""
+    out = []
+    for num, wire, value in scan(buf):
+        if num == number:
+            if wire != 2:
+                raise WireError(f"field {number} in wire type {wire}")
+            out.append(value)
+    return out
+
+
+def _field_row(buf: bytes) -> tuple[str, tuple[int, int, int, str]]:
+    f = _last(buf, {1: 2, 3: 0, 4: 0, 5: 0, 6: 2, 9: 0})
+    if 5 not in f or 9 in f:  # a type by name only, or a oneof member
+        raise _Unsupported
+    return _text(f.get(1, b"")), (f.get(3, 0), f[5], f.get(4, 1), _text(f.get(6, b"")))
+
+
+def _collect(
+    buf: bytes, prefix: str, proto3: bool, messages: dict[str, tuple[Fields, bool]], enums: set[str]
+) -> None:
+    """The messages (full name -> table, usable) and enums that ``buf`` (a DescriptorProto)
+    defines, its nested ones too."""
+    name = prefix + _text(_last(buf, {1: 2}).get(1, b""))
+    usable = proto3 and not _all(buf, 8)
+    table: Fields = {}
+    for raw in _all(buf, 2):
+        try:
+            field_name, row = _field_row(raw)
+        except _Unsupported:
+            usable = False
+            continue
+        table[field_name] = row
+    if name in messages:
+        raise WireError(f"{name} defined twice")
+    messages[name] = (table, usable)
+    for raw in _all(buf, 3):
+        _collect(raw, name + ".", proto3, messages, enums)
+    enums.update(name + "." + _text(_last(e, {1: 2}).get(1, b"")) for e in _all(buf, 4))
+
+
+def layout_of(descriptor_set: bytes, full_name: str) -> Layout | None:
+    """The :class:`Layout` of message ``full_name`` in a serialized ``FileDescriptorSet``;
+    None if it has no such message or one this module does not read exactly as protobuf
+    does. :class:`WireError` if it is not a ``FileDescriptorSet``."""
+    messages: dict[str, tuple[Fields, bool]] = {}
+    enums: set[str] = set()
+    names: set[str] = set()
+    needed: set[str] = set()
+    for file in _all(descriptor_set, 1):
+        top = _last(file, {1: 2, 2: 2, 12: 2})
+        names.add(_text(top.get(1, b"")))
+        needed.update(_text(d) for d in _all(file, 3))
+        package = _text(top.get(2, b""))
+        prefix = f"{package}." if package else ""
+        proto3 = top.get(12) == b"proto3"
+        for raw in _all(file, 4):
+            _collect(raw, prefix, proto3, messages, enums)
+        enums.update(prefix + _text(_last(e, {1: 2}).get(1, b"")) for e in _all(file, 5))
+    if full_name not in messages or not needed <= names:
+        return None
+    tables: dict[str, Fields] = {}
+    todo = [full_name]
+    while todo:
+        name = todo.pop()
+        table, usable = messages.get(name, ({}, False))
+        if name in tables:
+            continue
+        if not usable:
+            return None
+        for number, kind, label, type_name in table.values():
+            if label == REPEATED or kind not in WIRE_OF or not 0 < number <= _MAX_FIELD_NUMBER:
+                return None
+            if kind in (MESSAGE, ENUM):
+                known = type_name.startswith(".") and (
+                    type_name[1:] in messages if kind == MESSAGE else type_name[1:] in enums
+                )
+                if not known:
+                    return None
+                if kind == MESSAGE:
+                    todo.append(type_name[1:])
+        tables[name] = table
+    numbers = {
+        name: {row[0]: (row[1], row[3].removeprefix(".")) for row in table.values()}
+        for name, table in tables.items()
+    }
+    return Layout(full_name, tables, numbers)
 
 
 def fields_of(descriptor_set: bytes, full_name: str) -> Fields | None:
-    """name -> (number, type, label) of the top-level message ``full_name`` in a serialized
-    ``FileDescriptorSet``; None if it has no such message. :class:`WireError` if it is not
-    one."""
-    for number, wire, file in scan(descriptor_set):
-        if number != 1:
-            continue
-        if wire != 2:
-            raise WireError("FileDescriptorSet.file in the wrong wire type")
-        package, messages = "", []
-        for num, w, value in scan(file):
-            if num == 2 and w == 2:
-                package = _text(value)
-            elif num == 4 and w == 2:
-                messages.append(value)
-        for raw in messages:
-            name, table = _message_table(raw)
-            if (f"{package}.{name}" if package else name) == full_name:
-                return table
-    return None
+    """The field table of :func:`layout_of`'s message (None where it gives None)."""
+    layout = layout_of(descriptor_set, full_name)
+    return layout.fields if layout is not None else None
 
 
-def message_fields(schema: Any) -> Fields | None:
-    """name -> (number, type, label) of an MCAP schema's message, or None if it is not a
-    Protobuf schema that describes its message."""
+def message_layout(schema: Any) -> Layout | None:
+    """The :class:`Layout` of an MCAP schema's message, or None if it is not a Protobuf schema
+    that this module reads exactly as protobuf does."""
     if schema is None or schema.encoding != "protobuf":
         return None
     try:
-        return fields_of(bytes(schema.data), schema.name)
+        return layout_of(bytes(schema.data), schema.name)
     except WireError:
         return None
+
+
+def message_fields(schema: Any) -> Fields | None:
+    """The field table of :func:`message_layout` (None where it gives None)."""
+    layout = message_layout(schema)
+    return layout.fields if layout is not None else None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -192,14 +279,36 @@ def _convert(kind: int, value: Any) -> Any:
     return value  # UINT64
 
 
-def decode_flat(buf: bytes, fields: Fields, names: tuple[str, ...]) -> dict[str, Any]:
+def _walk(buf: bytes, layout: Layout, name: str, depth: int) -> dict[int, Any]:
+    """The last value of every known field of message ``name`` in ``buf``, every one of them
+    checked as protobuf checks it (its wire type, a string's UTF-8, a message's own fields);
+    :class:`WireError` if one is not clean."""
+    if depth > MAX_DEPTH:
+        raise WireError("messages nested too deep")
+    numbers = layout.numbers[name]
+    got: dict[int, Any] = {}
+    for number, wire, value in scan(buf):
+        known = numbers.get(number)
+        if known is None:
+            continue  # an unknown field: kept by protobuf, read past here
+        kind, type_name = known
+        if wire != WIRE_OF[kind]:
+            raise WireError(f"field {number} in wire type {wire}")
+        if kind == STRING:
+            _text(value)
+        elif kind == MESSAGE:
+            _walk(value, layout, type_name, depth + 1)
+        got[number] = value
+    return got
+
+
+def decode_flat(buf: bytes, layout: Layout, names: tuple[str, ...]) -> dict[str, Any]:
     """The fields ``names`` of the message ``buf`` (their defaults where absent), all of them
-    singular scalar, string or bytes fields (:func:`flat_fields`); :class:`WireError` if the
-    message is not clean."""
-    wanted = {fields[n][0]: WIRE_OF[fields[n][1]] for n in names}
-    got = _last(buf, wanted)
+    singular scalar, string or bytes fields (:func:`flat_fields`) of ``layout``'s message;
+    :class:`WireError` if the message is not clean (its other fields too)."""
+    got = _walk(buf, layout, layout.root, 0)
     out = {}
     for n in names:
-        number, kind, _ = fields[n]
+        number, kind, _, _ = layout.fields[n]
         out[n] = _convert(kind, got[number]) if number in got else _DEFAULTS.get(kind, 0)
     return out

@@ -161,21 +161,20 @@ class Recording:
         makes them flat fields and the message is clean (:mod:`liftcli.recording._proto`);
         otherwise decoded by ``protobuf``, and a message lacking one of them is a
         :class:`RecordingError`."""
-        from liftcli.recording._proto import WireError, decode_flat, flat_fields, message_fields
+        from liftcli.recording._proto import WireError, decode_flat, flat_fields, message_layout
 
         found = self._raw(topic)
         if found is None:
             return []
         channel, raw = found
-        table = message_fields(channel.schema)
-        flat = table is not None and flat_fields(table, names)
+        layout = message_layout(channel.schema) if channel.message_encoding == "protobuf" else None
+        flat = layout if layout is not None and flat_fields(layout.fields, names) else None
         decode = None
         out = []
         for i, (t, data) in enumerate(raw):
-            if flat:
-                assert table is not None
+            if flat is not None:
                 try:
-                    out.append((t, decode_flat(data, table, names)))
+                    out.append((t, decode_flat(data, flat, names)))
                     continue
                 except WireError:
                     pass  # protobuf's own answer for this message
