@@ -470,6 +470,21 @@ def test_compaction_makes_the_file_smaller_and_keeps_every_message(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["lift.mcap"]  # no temporary left
 
 
+def test_the_session_says_how_many_messages_its_finished_file_holds(tmp_path: Path) -> None:
+    """What ``session run`` reports is what ``logs info`` then counts in the file."""
+    from typer.testing import CliRunner
+
+    from liftcli.cli.app import app
+
+    out = tmp_path / "lift.mcap"
+    args = ["session", "run", "demo", "--profiles-dir", str(BUNDLED_PROFILES), "--robot", "mock",
+            "--speed", "max", "--duration", "15", "--json", "--out", str(out)]  # fmt: skip
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.stderr
+    doc = json.loads(result.stdout)
+    assert doc["messages"] == sum(read_info(out).counts.values()) == len(scan(out).messages)
+
+
 def test_a_finished_session_is_compacted_with_its_scene(session_file: Path, tmp_path: Path) -> None:
     found = scan(session_file)
     assert found.complete and _compacted(session_file)

@@ -139,7 +139,7 @@ class FinishReport:
     path: Path
     ok: bool  # the file on disk is complete and indexed
     rebuilt: bool  # it had to be rebuilt after an I/O error
-    messages: int
+    messages: int  # in the file (after a compaction: the 3-D figure's too, /tf thinned)
     problem: str = ""
     compaction: Compaction | None = None  # after a clean finish
 
@@ -414,7 +414,8 @@ class SessionRecorder:
         from liftcli.recording.compaction import compact
 
         done = compact(self.path, self.count, scene=self._scene)
-        return FinishReport(self.path, True, False, self.count, compaction=done)
+        held = done.messages if done.ok else self.count
+        return FinishReport(self.path, True, False, held, compaction=done)
 
     def _rebuild(self) -> FinishReport:
         """What reached the disk, plus what was kept in memory, as one complete file."""
