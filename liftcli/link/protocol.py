@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 import struct
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from enum import IntEnum, IntFlag
 from typing import Any, ClassVar, Self
 
@@ -339,21 +339,22 @@ class Setpoint:
 
 
 @dataclass(frozen=True)
-class _Empty:
-    """A message with no payload."""
+class _Struct:
+    """A message whose payload is its fields, in their order, in ``FORMAT`` (nothing to
+    check beyond what ``struct`` does)."""
 
-    FORMAT: ClassVar[struct.Struct] = struct.Struct("<")
+    FORMAT: ClassVar[struct.Struct]
 
     def pack(self) -> bytes:
-        return b""
+        return self.FORMAT.pack(*(getattr(self, f.name) for f in fields(self)))
 
     @classmethod
     def unpack(cls, payload: bytes) -> Self:
-        return cls()
+        return cls(*cls.FORMAT.unpack_from(payload))
 
 
 @dataclass(frozen=True)
-class Heartbeat:
+class Heartbeat(_Struct):
     """Host -> robot: asks for a STATE sampled now; carries the host's session clock."""
 
     TYPE: ClassVar[MsgType] = MsgType.HEARTBEAT
@@ -361,29 +362,15 @@ class Heartbeat:
 
     session_t_us: int = 0
 
-    def pack(self) -> bytes:
-        return self.FORMAT.pack(self.session_t_us)
-
-    @classmethod
-    def unpack(cls, payload: bytes) -> Heartbeat:
-        return cls(*cls.FORMAT.unpack_from(payload))
-
 
 @dataclass(frozen=True)
-class _Command:
+class _Command(_Struct):
     """A command the host resends until answered: ``request`` is the same in every copy, so the
     robot carries it out once (a copy of the last request it carried out is only answered)."""
 
     FORMAT: ClassVar[struct.Struct] = struct.Struct("<I")
 
     request: int = 0
-
-    def pack(self) -> bytes:
-        return self.FORMAT.pack(self.request)
-
-    @classmethod
-    def unpack(cls, payload: bytes) -> Self:
-        return cls(*cls.FORMAT.unpack_from(payload))
 
 
 @dataclass(frozen=True)
@@ -481,20 +468,13 @@ class StopCause(IntEnum):
 
 
 @dataclass(frozen=True)
-class Stop:
+class Stop(_Struct):
     """Host -> robot: make a protective stop now (decelerate to rest, hold, latch HOST_STOP)."""
 
     TYPE: ClassVar[MsgType] = MsgType.STOP
     FORMAT: ClassVar[struct.Struct] = struct.Struct("<B")
 
     cause: int = StopCause.OTHER
-
-    def pack(self) -> bytes:
-        return self.FORMAT.pack(self.cause)
-
-    @classmethod
-    def unpack(cls, payload: bytes) -> Stop:
-        return cls(*cls.FORMAT.unpack_from(payload))
 
 
 @dataclass(frozen=True)
@@ -571,7 +551,7 @@ class State:
 
 
 @dataclass(frozen=True)
-class Busy:
+class Busy(_Struct):
     """Robot -> host, since 1.1: the answer to a HELLO while the robot serves another host's
     session. No session starts for this host; on TCP the robot then closes the connection."""
 
@@ -579,13 +559,6 @@ class Busy:
     FORMAT: ClassVar[struct.Struct] = struct.Struct("<I")
 
     nonce: int  # the refused HELLO's nonce, echoed
-
-    def pack(self) -> bytes:
-        return self.FORMAT.pack(self.nonce)
-
-    @classmethod
-    def unpack(cls, payload: bytes) -> Busy:
-        return cls(*cls.FORMAT.unpack_from(payload))
 
 
 @dataclass(frozen=True)
