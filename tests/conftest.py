@@ -6,6 +6,7 @@ import errno
 import os
 import shutil
 from pathlib import Path
+from typing import Any
 
 import pytest
 from typer.testing import CliRunner, Result
@@ -129,3 +130,27 @@ def thigh_balance_threshold_n(body: Body) -> float:
         + body.calf_weight_n
         + body.thigh_com_from_hip_m / body.thigh_length_m * body.thigh_weight_n
     )
+
+
+def parse_command_line(argv: list[str], *, resilient: bool = False) -> tuple[list[str], Any]:
+    """Resolve and parse a command line as ``liftcli`` does, without running it: the words of
+    the command it runs (``review SESSION.mcap`` is ``review session``) and that command's
+    parsed click context. A flag the command does not have, a bad choice or a missing argument
+    raises click's UsageError (not with ``resilient``)."""
+    import typer
+    from typer.core import TyperGroup
+
+    from liftcli.cli.app import app
+
+    command = typer.main.get_command(app)
+    ctx = command.make_context("liftcli", list(argv), resilient_parsing=resilient)
+    path: list[str] = []
+    while isinstance(command, TyperGroup):
+        rest = [*ctx._protected_args, *ctx.args]
+        assert rest, f"'liftcli {' '.join(argv)}' names a group, not a command"
+        name, sub, args = command.resolve_command(ctx, rest)
+        assert name is not None and sub is not None, f"'liftcli {' '.join(argv)}': no such command"
+        path.append(name)
+        command = sub
+        ctx = sub.make_context(name, args, parent=ctx, resilient_parsing=resilient)
+    return path, ctx

@@ -14,8 +14,7 @@ from typing import Any
 
 import pytest
 import typer
-from conftest import BUNDLED_PROFILES, EXAMPLES, REPO
-from typer.core import TyperGroup
+from conftest import BUNDLED_PROFILES, EXAMPLES, REPO, parse_command_line
 from typer.testing import CliRunner
 
 from liftcli import __version__
@@ -24,10 +23,9 @@ from liftcli.cli.app import app, app_for
 from liftcli.cli.examples import Example
 
 try:  # typer >= 0.22 vendors click
-    from typer._click import Command, Context
     from typer._click.exceptions import UsageError
 except ImportError:  # pragma: no cover - older typer depends on click
-    from click import Command, Context, UsageError  # type: ignore[no-redef,assignment]
+    from click import UsageError  # type: ignore[no-redef,assignment]
 
 HEAVY = ("torch", "scipy", "rerun", "meshcat", "numpy")
 
@@ -204,24 +202,6 @@ def _argv(example: Example) -> list[str]:
     return words[1:]
 
 
-def parse(argv: list[str], *, resilient: bool = False) -> tuple[list[str], Context]:
-    """Resolve and parse a command line as ``liftcli`` does, without running it: the words of
-    the command it runs and that command's parsed context. A flag the command does not have,
-    a bad choice or a missing argument raises click's UsageError."""
-    command: Command = typer.main.get_command(app)
-    ctx = command.make_context("liftcli", list(argv), resilient_parsing=resilient)
-    path: list[str] = []
-    while isinstance(command, TyperGroup):
-        rest = [*ctx._protected_args, *ctx.args]
-        assert rest, f"'liftcli {' '.join(argv)}' names a group, not a command"
-        name, sub, args = command.resolve_command(ctx, rest)
-        assert name is not None and sub is not None, argv
-        path.append(name)
-        command = sub
-        ctx = sub.make_context(name, args, parent=ctx, resilient_parsing=resilient)
-    return path, ctx
-
-
 def _check_values(path: list[str], params: dict[str, Any]) -> None:
     """For an example the test cannot run: what the command checks first, by the core's own
     parsers (the robot's kind and address, the emulator's faults and address)."""
@@ -243,7 +223,7 @@ def _check_values(path: list[str], params: dict[str, Any]) -> None:
 @pytest.mark.parametrize("example", ALL_EXAMPLES, ids=lambda e: e.line)
 def test_every_example_parses_against_the_cli(example: Example) -> None:
     try:
-        path, ctx = parse(_argv(example))
+        path, ctx = parse_command_line(_argv(example))
     except UsageError as exc:
         pytest.fail(f"'{example.line}' does not parse: {exc.format_message()}")
     assert path and " ".join(path) in table.EXAMPLES
@@ -254,11 +234,11 @@ def test_every_example_parses_against_the_cli(example: Example) -> None:
 def test_a_bad_example_would_fail() -> None:
     """The parse above is the CLI's: a flag the command lacks and a bad choice are refused."""
     with pytest.raises(UsageError, match="--no-such-flag"):
-        parse(["profile", "show", "demo", "--no-such-flag"])
+        parse_command_line(["profile", "show", "demo", "--no-such-flag"])
     with pytest.raises(UsageError, match="blender"):
-        parse(["trajectory", "preview", "demo", "--viewer", "blender"])
+        parse_command_line(["trajectory", "preview", "demo", "--viewer", "blender"])
     with pytest.raises(UsageError, match="Missing parameter"):
-        parse(["profile", "show"])
+        parse_command_line(["profile", "show"])
 
 
 def _writes(example: Example) -> str | None:

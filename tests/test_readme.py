@@ -8,8 +8,7 @@ import re
 
 import pytest
 import typer
-from conftest import REPO
-from typer.core import TyperGroup
+from conftest import REPO, parse_command_line
 
 from liftcli.cli.app import app
 
@@ -55,18 +54,8 @@ def bracketed(span: str) -> list[tuple[str, bool]]:
 def resolve(words: list[str]) -> tuple[list[str], typer.main._click.Command]:  # type: ignore[name-defined]
     """The command a span is written for, found as the CLI finds it (``review SESSION.mcap``
     is ``review session``): its words and the click command."""
-    command = typer.main.get_command(app)
-    ctx = command.make_context("liftcli", list(words), resilient_parsing=True)
-    path: list[str] = []
-    while isinstance(command, TyperGroup):
-        rest = [*ctx._protected_args, *ctx.args]
-        assert rest, f"{' '.join(words)!r} names a group, not a command"
-        name, sub, args = command.resolve_command(ctx, rest)
-        assert sub is not None and name is not None, f"{' '.join(words)!r}: no such command"
-        path.append(name)
-        command = sub
-        ctx = sub.make_context(name, args, parent=ctx, resilient_parsing=True)
-    return path, command
+    path, ctx = parse_command_line(words, resilient=True)
+    return path, ctx.command
 
 
 def leaf_commands() -> set[str]:
