@@ -246,11 +246,15 @@ def message_fields(schema: Any) -> Fields | None:
 # Flat messages
 
 
+def singular_fields(fields: Fields, names: tuple[str, ...], kinds: frozenset[int]) -> bool:
+    """True if every one of ``names`` is a singular field of one of the types ``kinds``."""
+    return all(n in fields and fields[n][1] in kinds and fields[n][2] != REPEATED for n in names)
+
+
 def flat_fields(fields: Fields, names: tuple[str, ...]) -> bool:
     """True if every one of ``names`` is a singular scalar, string or bytes field (what
     :func:`decode_flat` reads)."""
-    kinds = SCALAR | {STRING, BYTES}
-    return all(n in fields and fields[n][1] in kinds and fields[n][2] != REPEATED for n in names)
+    return singular_fields(fields, names, SCALAR | {STRING, BYTES})
 
 
 def _signed(value: int, bits: int) -> int:

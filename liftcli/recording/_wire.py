@@ -15,23 +15,19 @@ import numpy as np
 import numpy.typing as npt
 
 from liftcli.recording._proto import (
-    BOOL,
     DOUBLE,
     ENUM,
-    FIXED32,
-    FIXED64,
     FLOAT,
     INT32,
     INT64,
-    REPEATED,
     SCALAR,
     SFIXED32,
     SFIXED64,
     SINT32,
     SINT64,
-    UINT32,
-    UINT64,
+    WIRE_OF,
     Fields,
+    singular_fields,
 )
 from liftcli.recording._proto import message_fields as message_fields
 
@@ -41,7 +37,7 @@ IntArray = npt.NDArray[np.int64]
 def scalar_fields(fields: Fields, names: tuple[str, ...]) -> bool:
     """True if every one of ``names`` is a singular scalar field (what :func:`decode_wire`
     reads)."""
-    return all(n in fields and fields[n][1] in SCALAR and fields[n][2] != REPEATED for n in names)
+    return singular_fields(fields, names, SCALAR)
 
 
 def _varint(
@@ -78,10 +74,6 @@ def _convert(kind: int, raw: Any, width: int) -> npt.NDArray[np.float64]:
     if kind in (INT32, INT64, ENUM):
         return v.view(np.int64).astype(np.float64)
     return v.astype(np.float64)
-
-
-_WIDTH_KINDS = {0: {INT64, UINT64, INT32, BOOL, UINT32, ENUM, SINT32, SINT64},
-                1: {DOUBLE, FIXED64, SFIXED64}, 5: {FLOAT, FIXED32, SFIXED32}}  # fmt: skip
 
 
 def decode_wire(
@@ -189,7 +181,7 @@ def _store(
         if int(num) not in want:
             continue
         name, kind = want[int(num)]
-        if kind not in _WIDTH_KINDS[w]:
+        if WIRE_OF.get(kind) != w:
             return False
         sel = np.flatnonzero(nums == num) if counts[num] != len(nums) else slice(None)
         out[name][rows[sel]] = _convert(kind, raw[sel], width)
