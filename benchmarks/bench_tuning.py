@@ -48,6 +48,7 @@ REPO = Path(__file__).resolve().parents[1]
 BY = "bench_tuning"
 RETRAIN_SHIFT = {"chest": -0.15}  # the clinic's population: 15 % less chest force
 RETRAIN_SPREAD = 0.10
+NOISY = (0.10, 0.20)  # wrong, unnamed: the noisier answerers, printed beside the default ones
 
 
 @dataclass(frozen=True)
@@ -64,6 +65,7 @@ class Job:
     model_path: str | None
     tag: str  # keeps the profile ids of the runs in one folder apart
     feels: str = "measured"  # what the people compare: "measured" or "plan"
+    habits: tuple[float, float, float] = (0.06, 0.05, 0.10)  # band, wrong, unnamed
 
 
 def training_range(
@@ -91,6 +93,7 @@ def jobs_for(
     tag: str,
     model_path: Path | None = None,
     feels: str = "measured",
+    habits: tuple[float, float, float] = (0.06, 0.05, 0.10),
 ) -> list[Job]:
     (h0, h1), (w0, w1) = training_range()
     rng = np.random.default_rng(seed)
@@ -110,13 +113,14 @@ def jobs_for(
             None if model_path is None else str(model_path),
             tag,
             feels,
+            habits,
         )
         for i in range(n)
     ]
 
 
 def run_one(job: Job) -> TuningRun:
-    from liftcli.comfort.simulated import make_person, tune_person
+    from liftcli.comfort.simulated import Habits, make_person, tune_person
     from liftcli.profiles import make_profile, save_profile
 
     folder = Path(job.folder)
@@ -124,7 +128,10 @@ def run_one(job: Job) -> TuningRun:
     profile = make_profile(f"{job.tag}{job.index:04d}", job.height_mm, job.weight_kg)
     save_profile(profile, profiles)
     feels: Feels = "plan" if job.feels == "plan" else "measured"
-    person = make_person(profile, job.seed, spread=job.spread, shift=job.shift, feels=feels)
+    person = make_person(
+        profile, job.seed, spread=job.spread, shift=job.shift, feels=feels,
+        habits=Habits(*job.habits),
+    )  # fmt: skip
     model = None if job.model_path is None else Path(job.model_path)
     return tune_person(
         person, profiles, logs, max_lifts=job.max_lifts, rate_hz=job.rate_hz, model_path=model
@@ -160,16 +167,20 @@ def lifts_line(runs: Sequence[TuningRun], cap: int) -> str:
 def deviation_rows(runs: Sequence[TuningRun], upto: int) -> list[str]:
     rows = []
     for lift in range(upto):
-        chest, armpit, still = [], [], 0
+        chest, armpit, kf_chest, kf_armpit, still = [], [], [], [], 0
         for r in runs:
             d = r.deviation[min(lift, len(r.deviation) - 1)]  # comfortable: their forces stay
+            k = r.keyframe_deviation[min(lift, len(r.keyframe_deviation) - 1)]
             chest.append(d[0])
             armpit.append(d[1])
-            still += r.lifts_to_comfort is None or r.lifts_to_comfort > lift
+            kf_chest.append(k[0])
+            kf_armpit.append(k[1])
+            still += r.lifts_to_comfort is None or r.lifts_to_comfort > lift + 1
         rows.append(
-            f"  lift {lift + 1:2d}: chest {100 * np.mean(chest):5.1f} %  armpit "
+            f"  lift {lift + 1:2d}: felt chest {100 * np.mean(chest):5.1f} %  armpit "
             f"{100 * np.mean(armpit):5.1f} %  (max {100 * max(chest):5.1f} / "
-            f"{100 * max(armpit):5.1f} %; {still} not yet rated right everywhere)"
+            f"{100 * max(armpit):5.1f} %)   keyframes chest {100 * np.mean(kf_chest):5.1f} %  "
+            f"armpit {100 * np.mean(kf_armpit):5.1f} %   {still} not yet right everywhere"
         )
     return rows
 
@@ -177,7 +188,12 @@ def deviation_rows(runs: Sequence[TuningRun], upto: int) -> list[str]:
 def print_tuning(runs: Sequence[TuningRun], cap: int) -> None:
     print(f"lifts until a lift is rated right everywhere: {lifts_line(runs, cap)}")
     longest = max(len(r.deviation) for r in runs)
-    print("Table 7 deviation of each lift's planned forces from the comfortable ones (mean):")
+    print(
+        "Table 7 deviation from the comfortable forces, mean over the people: felt (the mean "
+        "|felt / comfortable - 1| over the four phases, what they compare) and keyframes (the "
+        "plan's five keyframe forces against the comfortable ones, each phase's factor "
+        "averaged onto its keyframes):"
+    )
     for row in deviation_rows(runs, min(longest, 10)):
         print(row)
     refused = sum(r.refused for r in runs)
@@ -206,6 +222,7 @@ def retrain(args: argparse.Namespace, root: Path, workers: int) -> None:
         "max_lifts": args.max_lifts,
         "rate_hz": args.rate,
         "feels": args.feels,
+        "habits": (args.band, args.wrong, args.unnamed),
     }
     start = time.perf_counter()
     clinic = root / "clinic"
@@ -268,6 +285,42 @@ def retrain(args: argparse.Namespace, root: Path, workers: int) -> None:
         print(f"    refused proposals: {refused}; stopped sessions: {stopped}")
 
 
+def tune_population(
+    args: argparse.Namespace,
+    folder: Path,
+    people: int,
+    habits: tuple[float, float, float],
+    tag: str,
+) -> None:
+    (h0, h1), (w0, w1) = training_range()
+    band, wrong, unnamed = habits
+    print(
+        f"{people} simulated people over the training range {h0:.0f}-{h1:.0f} mm, "
+        f"{w0:g}-{w1:g} kg; comfort +-25 % per part and phase; indifference band {band:.0%}, "
+        f"{wrong:.0%} of named phases named the wrong way, {unnamed:.0%} of phases off left "
+        f"unnamed; sessions on the mock at --speed max, 26 s at {args.rate:g} Hz; they compare "
+        f"the {args.feels} forces; {args.workers} workers"
+    )
+    start = time.perf_counter()
+    runs = run_all(
+        jobs_for(
+            people,
+            args.seed,
+            folder,
+            spread=0.25,
+            shift={},
+            max_lifts=args.max_lifts,
+            rate_hz=args.rate,
+            tag=tag,
+            feels=args.feels,
+            habits=habits,
+        ),
+        args.workers,
+    )
+    print_tuning(runs, args.max_lifts)
+    print(f"[{time.perf_counter() - start:.0f} s]")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--people", type=int, default=200)
@@ -282,6 +335,16 @@ def main() -> None:
         help="what the people compare with their comfort: the recording's measured forces "
         "per phase (default) or the plan's keyframe forces",
     )
+    parser.add_argument("--band", type=float, default=0.06, help="their indifference band")
+    parser.add_argument("--wrong", type=float, default=0.05, help="named the wrong way round")
+    parser.add_argument("--unnamed", type=float, default=0.10, help="phases off left unnamed")
+    parser.add_argument(
+        "--noisy-people",
+        type=int,
+        default=100,
+        help=f"also tune this many people who answer worse ({NOISY[0]:.0%} wrong, "
+        f"{NOISY[1]:.0%} unnamed); 0: not",
+    )
     parser.add_argument("--retrain", action="store_true", help="also point 4's benchmark")
     parser.add_argument("--clinic-people", type=int, default=60)
     parser.add_argument("--new-people", type=int, default=40)
@@ -291,28 +354,12 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="bench-tuning-") as tmp:
         root = Path(tmp)
         if not args.skip_tuning:
-            (h0, h1), (w0, w1) = training_range()
-            print(
-                f"{args.people} simulated people over the training range {h0:.0f}-{h1:.0f} mm, "
-                f"{w0:g}-{w1:g} kg; comfort +-25 % per part and phase; sessions on the mock at "
-                f"--speed max, 26 s at {args.rate:g} Hz; they compare the {args.feels} forces; "
-                f"{args.workers} workers"
-            )
-            runs = run_all(
-                jobs_for(
-                    args.people,
-                    args.seed,
-                    root / "tuning",
-                    spread=0.25,
-                    shift={},
-                    max_lifts=args.max_lifts,
-                    rate_hz=args.rate,
-                    tag="sim",
-                    feels=args.feels,
-                ),
-                args.workers,
-            )
-            print_tuning(runs, args.max_lifts)
+            habits = (args.band, args.wrong, args.unnamed)
+            tune_population(args, root / "tuning", args.people, habits, "sim")
+            if args.noisy_people:
+                print()
+                noisy = (args.band, NOISY[0], NOISY[1])
+                tune_population(args, root / "noisy", args.noisy_people, noisy, "noisy")
             print(f"wall time: {time.perf_counter() - wall:.0f} s")
         if args.retrain:
             retrain(args, root, args.workers)

@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import errno
+import json
 import os
 import shutil
+import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
+import typer.testing
 from typer.testing import CliRunner, Result
 
 from liftcli.forces.table import read_forces_csv
@@ -71,6 +75,65 @@ def subject_profile(subject: int) -> Profile:
 def subject_forces(subject: int) -> tuple[ComfortForces, ...]:
     """Table 5's comfort forces for one subject, read from the bundled example file."""
     return read_forces_csv(EXAMPLES / "forces" / f"subject{subject}.csv")
+
+
+_build_command = typer.testing._get_command
+_built: list[tuple[object, Any]] = []  # (liftcli's typer app, its click command)
+
+
+def cli_command() -> Any:
+    """liftcli's whole app as click's objects, built once per run (``typer.main.get_command``
+    rebuilds all of it, about 35 ms, each time). click's commands are made to be invoked again
+    and again: every invocation gets a fresh context."""
+    from liftcli.cli.app import app
+
+    if not _built or _built[0][0] is not app:
+        _built[:] = [(app, _build_command(app))]
+    return _built[0][1]
+
+
+def _get_command(typer_app: Any) -> Any:
+    cli_app = sys.modules.get("liftcli.cli.app")
+    if cli_app is not None and typer_app is getattr(cli_app, "app", None):
+        return cli_command()
+    return _build_command(typer_app)  # app_for's one-command roots, a test's own app
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _one_click_command_for_the_app() -> Iterator[None]:
+    """typer's CliRunner turns the app into click's objects on every invoke, several hundred
+    times a run: it gets liftcli's whole app from ``cli_command`` instead. Any other app
+    (``app_for``'s one-command roots, a test's own) is built afresh on every invoke as before."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(typer.testing, "_get_command", _get_command)
+        yield
+
+
+@pytest.fixture(scope="session")
+def demo_session(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
+    """The README's lift (``SESSION_RUN``) recorded once per run at ``--speed max``, 15 s (the
+    demo's shortest lift on the default robot is 14.7 s), and what ``session run --json`` said
+    of it. The mock robot is seeded: every such run records the same lift, but for its session
+    id and wall-clock stamps. Shared by every module that reads this lift: never change the
+    file, take a copy (``copy_recording``)."""
+    from liftcli.cli.app import app
+
+    out = tmp_path_factory.mktemp("demo-session") / "demo.mcap"
+    args = [*SESSION_RUN, "--speed", "max", "--duration", "15", "--json", "--out", str(out)]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.stderr
+    doc = json.loads(result.stdout)
+    assert doc["outcome"] == "completed" and doc["recording_ok"], doc
+    assert out.is_file()
+    return out, doc
+
+
+def copy_recording(source: Path, dest: Path) -> Path:
+    """A module's own copy of a shared recording, at the path it names (mode and times kept:
+    the file as the recorder left it)."""
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copy2(source, dest)
+    return dest
 
 
 @pytest.fixture
@@ -137,12 +200,9 @@ def parse_command_line(argv: list[str], *, resilient: bool = False) -> tuple[lis
     the command it runs (``review SESSION.mcap`` is ``review session``) and that command's
     parsed click context. A flag the command does not have, a bad choice or a missing argument
     raises click's UsageError (not with ``resilient``)."""
-    import typer
     from typer.core import TyperGroup
 
-    from liftcli.cli.app import app
-
-    command = typer.main.get_command(app)
+    command = cli_command()
     ctx = command.make_context("liftcli", list(argv), resilient_parsing=resilient)
     path: list[str] = []
     while isinstance(command, TyperGroup):

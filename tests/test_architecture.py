@@ -10,9 +10,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-import typer.main
+from conftest import cli_command
 
-from liftcli.cli.app import app
 from liftcli.cli.flags import FLAGS, flag
 from liftcli.errors import OPTION_WORDS, InputError, LiftError, Remedy, render_parts
 
@@ -120,7 +119,7 @@ def _cli_flags() -> set[str]:
         for sub in getattr(command, "commands", {}).values():
             walk(sub)
 
-    walk(typer.main.get_command(app))
+    walk(cli_command())
     return names
 
 
@@ -188,8 +187,9 @@ def test_the_robot_layer_does_not_import_the_planner() -> None:
 
 
 def _defaults(path: str) -> dict[str, object]:
-    """The defaults of a command's options, by flag: ``path`` like ``"session run"``."""
-    command: Any = typer.main.get_command(app)
+    """The defaults of a command's options, by flag: ``path`` like ``"session run"`` (in the
+    app as click's objects, built once per run: conftest's cli_command)."""
+    command: Any = cli_command()
     for word in path.split():
         command = command.commands[word]
     return {o: p.default for p in command.params for o in p.opts if o.startswith("--")}
@@ -221,6 +221,7 @@ def test_the_cli_defaults_are_the_cores() -> None:
     assert _defaults("robot conformance")["--rate"] == conformance["rate_hz"].default
 
 
+@pytest.mark.slow  # over 1 s alone: it imports torch
 def test_model_train_defaults_are_the_training_configs() -> None:
     """torch stays out of ``liftcli --help``, so the CLI writes these numbers; they must agree."""
     pytest.importorskip("torch")

@@ -14,7 +14,7 @@ from typing import Any
 
 import pytest
 import typer
-from conftest import BUNDLED_PROFILES, EXAMPLES, REPO, parse_command_line
+from conftest import BUNDLED_PROFILES, EXAMPLES, REPO, cli_command, parse_command_line
 from typer.testing import CliRunner
 
 from liftcli import __version__
@@ -41,7 +41,7 @@ def _command_paths(*, hidden: bool = False) -> list[list[str]]:
             if hidden or not getattr(sub, "hidden", False):
                 walk(sub, [*path, name])
 
-    walk(typer.main.get_command(app), [])
+    walk(cli_command(), [])  # the app as click's objects, built once per run
     return paths
 
 

@@ -111,6 +111,7 @@ def test_a_cohort_without_split_column_trains_and_evaluates_on_the_drawn_split(
         assert doc["mae_n"][split] == pytest.approx(model.metrics[f"{split}_mae_n"], rel=1e-12)
 
 
+@pytest.mark.slow  # over 1 s alone: it imports torch
 def test_train_refuses_a_bad_cohort_naming_the_subject(runner: CliRunner, tmp_path: Path) -> None:
     pytest.importorskip("torch")
     lines = bundled_cohort_path().read_text().splitlines()
@@ -123,6 +124,7 @@ def test_train_refuses_a_bad_cohort_naming_the_subject(runner: CliRunner, tmp_pa
     assert not (tmp_path / MODEL_FILE).exists()
 
 
+@pytest.mark.slow  # over 1 s alone: it imports torch
 @pytest.mark.parametrize(
     ("args", "message"),
     [

@@ -6,10 +6,11 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
-from conftest import BUNDLED_PROFILES, assert_bad_input
+from conftest import BUNDLED_PROFILES, assert_bad_input, copy_recording
 from typer.testing import CliRunner
 
 from liftcli.cli.app import app
@@ -22,13 +23,15 @@ def invoke(*args: str):  # type: ignore[no-untyped-def]
 
 
 @pytest.fixture(scope="module")
-def sessions(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+def sessions(
+    demo_session: tuple[Path, dict[str, Any]], tmp_path_factory: pytest.TempPathFactory
+) -> dict[str, Path]:
     """Three recorded sessions: two complete 15 s lifts and one stopped early (the demo's
-    shortest lift on the default robot is 14.7 s)."""
+    shortest lift on the default robot is 14.7 s). "a" is the plain one, recorded once per run
+    (conftest's demo_session)."""
     root = tmp_path_factory.mktemp("logs")
-    out = {}
-    for name, extra in (("a", []), ("b", ["--control", "compliant"]),
-                        ("stop", ["--fault", "chest-spike@3"])):  # fmt: skip
+    out = {"a": copy_recording(demo_session[0], root / "demo" / "a.mcap")}
+    for name, extra in (("b", ["--control", "compliant"]), ("stop", ["--fault", "chest-spike@3"])):
         path = root / "demo" / f"{name}.mcap"
         result = invoke("session", "run", *PLAN, "--robot", "mock", "--speed", "max",
                         "--duration", "15", "--out", str(path), *extra)  # fmt: skip

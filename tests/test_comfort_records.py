@@ -428,7 +428,7 @@ def _session(
 ) -> Result:
     import liftcli.cli.session as cli_session
 
-    monkeypatch.setattr(cli_session, "stdin_is_terminal", lambda: terminal)
+    monkeypatch.setattr(cli_session, "person_at_terminal", lambda: terminal)
     monkeypatch.setenv("LIFTCLI_OPERATOR", "nurse-a")
     return CliRunner().invoke(
         app,
@@ -563,3 +563,32 @@ def test_answers_that_could_not_be_written_are_said_as_a_command(
         f"record it with: liftcli review rate {out} --overall 6 --chest C1-C2=less "
         f"--profiles-dir {profiles_dir}"
     ) in " ".join(result.stderr.split())
+
+
+def test_a_question_is_asked_only_where_a_person_sees_and_answers_it(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    # stdin a terminal and stderr sent to a file (``2>&1 | tail``): the questions, on stderr,
+    # would wait for an answer nobody was shown a question for
+    import os
+
+    import liftcli.cli.session as cli_session
+
+    primary, secondary = os.openpty()
+    with (
+        open(secondary, closefd=False) as tty_in,
+        open(secondary, "w", closefd=False) as tty_err,
+        open(tmp_path / "err.txt", "w") as file_err,
+    ):
+        monkeypatch.setattr("sys.stdin", tty_in)
+        monkeypatch.setattr("sys.stderr", tty_err)
+        assert cli_session.person_at_terminal()
+        monkeypatch.setattr("sys.stderr", file_err)
+        assert not cli_session.person_at_terminal()
+        with open(os.devnull) as null:
+            monkeypatch.setattr("sys.stdin", null)
+            monkeypatch.setattr("sys.stderr", tty_err)
+            assert not cli_session.person_at_terminal()
+            monkeypatch.undo()
+    os.close(primary)
+    os.close(secondary)

@@ -8,6 +8,7 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -32,7 +33,12 @@ from liftcli.forces.table import read_forces_csv
 from liftcli.mechanics.body import Body
 from liftcli.mechanics.statics import ComfortForces, check_forces
 
-network = pytest.importorskip("liftcli.forces.network")
+
+@pytest.fixture(scope="module")
+def network() -> Any:
+    """liftcli's torch training (a test of it skips without torch), imported by the first test
+    that trains, not at collection: importing torch alone is over 1.5 s."""
+    return pytest.importorskip("liftcli.forces.network")
 
 
 @functools.cache
@@ -46,7 +52,7 @@ def shipped():  # type: ignore[no-untyped-def]
 
 
 @pytest.fixture(scope="module")
-def retrained(shipped):  # type: ignore[no-untyped-def]
+def retrained(shipped, network: Any):  # type: ignore[no-untyped-def]
     """The default model trained again from the bundled cohort with the shipped settings."""
     t = shipped.training
     config = network.TrainConfig(
@@ -72,7 +78,7 @@ def table5(subject: int) -> np.ndarray:
 
 
 @pytest.mark.slow
-def test_numpy_inference_equals_the_torch_forward_pass(shipped, retrained) -> None:  # type: ignore[no-untyped-def]
+def test_numpy_inference_equals_the_torch_forward_pass(shipped, retrained, network: Any) -> None:  # type: ignore[no-untyped-def]
     rng = np.random.default_rng(3)
     h = rng.uniform(1.4, 2.0, 200)
     w = rng.uniform(35, 120, 200)
@@ -82,6 +88,7 @@ def test_numpy_inference_equals_the_torch_forward_pass(shipped, retrained) -> No
         )
 
 
+@pytest.mark.slow  # the retraining alone is over 2 s
 def test_retraining_from_the_bundled_cohort_reproduces_the_shipped_model(
     shipped,
     retrained,  # type: ignore[no-untyped-def]
@@ -95,7 +102,7 @@ def test_retraining_from_the_bundled_cohort_reproduces_the_shipped_model(
 
 
 @pytest.mark.slow
-def test_training_twice_gives_identical_weights() -> None:
+def test_training_twice_gives_identical_weights(network: Any) -> None:
     cohort = read_cohort_csv(bundled_cohort_path())
     config = network.TrainConfig(members=2, hidden=6, max_epochs=150, patience=50, seed=7)
     first, second = network.train(cohort, config), network.train(cohort, config)
@@ -106,7 +113,8 @@ def test_training_twice_gives_identical_weights() -> None:
     assert not np.array_equal(first.w1, other.w1)  # the seed matters
 
 
-def test_training_restores_torch_global_settings() -> None:
+@pytest.mark.slow  # over 1 s alone: the first training imports torch's compiler
+def test_training_restores_torch_global_settings(network: Any) -> None:
     import torch
 
     threads, deterministic = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
@@ -125,7 +133,8 @@ def test_early_stopping_ends_training_before_max_epochs(shipped) -> None:  # typ
     assert len(set(t["member_seeds"])) == shipped.members >= 3
 
 
-def test_progress_is_reported_every_epoch() -> None:
+@pytest.mark.slow  # over 1 s alone: the first training imports torch's compiler
+def test_progress_is_reported_every_epoch(network: Any) -> None:
     seen: list[tuple[int, int]] = []
     model = network.train(
         read_cohort_csv(bundled_cohort_path()),
@@ -136,10 +145,11 @@ def test_progress_is_reported_every_epoch() -> None:
     assert model.training["epochs_run"] == 40
 
 
+@pytest.mark.slow  # over 1 s alone: it imports torch
 @pytest.mark.parametrize(
     ("field", "value"), [("members", 0), ("hidden", 0), ("max_epochs", 0), ("learning_rate", -1.0)]
 )
-def test_bad_training_settings_are_refused(field: str, value: float) -> None:
+def test_bad_training_settings_are_refused(field: str, value: float, network: Any) -> None:
     with pytest.raises(ModelError):
         network.TrainConfig(**{field: value}).check()
 
@@ -281,6 +291,7 @@ def test_vectorised_guard_agrees_with_the_scalar_guard(height_m: float, weight_k
 # Artefact files.
 
 
+@pytest.mark.slow  # needs the retraining, over 2 s
 def test_save_and_load_round_trip(tmp_path: Path, retrained) -> None:  # type: ignore[no-untyped-def]
     path = save_model(retrained, tmp_path / "m")
     loaded = load_model(tmp_path / "m")

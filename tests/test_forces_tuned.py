@@ -304,6 +304,7 @@ def test_bad_derived_weight_and_hold_out_are_refused(clinic: Path, tmp_path: Pat
     assert not (tmp_path / "model.json").exists()
 
 
+@pytest.mark.slow  # over 1 s alone: it imports torch
 def test_the_cli_default_weight_is_the_training_configs() -> None:
     pytest.importorskip("torch")
     from liftcli.cli.model import DERIVED_WEIGHT
@@ -430,7 +431,8 @@ def _damage(folder: Path, pid: str) -> None:
     log.write_bytes(log.read_bytes().replace(b'"chest_n": ', b'"chest_n": 1', 1))
 
 
-@pytest.mark.parametrize("command", ["train", "evaluate"])
+# "train" imports torch: over 1 s alone
+@pytest.mark.parametrize("command", [pytest.param("train", marks=pytest.mark.slow), "evaluate"])
 def test_a_profiles_folder_that_does_not_exist_is_one_line(command: str, tmp_path: Path) -> None:
     args = ["model", command, COHORT, "--tuned", str(tmp_path / "nowhere")]
     if command == "train":
@@ -440,7 +442,8 @@ def test_a_profiles_folder_that_does_not_exist_is_one_line(command: str, tmp_pat
     assert "nowhere" in line and "does not exist" in line
 
 
-@pytest.mark.parametrize("command", ["train", "evaluate"])
+# "train" imports torch: over 1 s alone
+@pytest.mark.parametrize("command", [pytest.param("train", marks=pytest.mark.slow), "evaluate"])
 def test_a_damaged_comfort_log_is_refused_naming_it(
     command: str, clinic: Path, tmp_path: Path
 ) -> None:

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import BUNDLED_PROFILES
+from conftest import BUNDLED_PROFILES, copy_recording
 
 from liftcli.recording import foxglove, schemas
 from liftcli.replay.figure import ARROW_M_PER_N, Ball, Capsule, Slab, force_colors
@@ -26,15 +26,11 @@ TITLE_KEYS = ("foxglovePanelTitle", "lichtblickPanelTitle")  # a panel's title i
 
 
 @pytest.fixture(scope="module")
-def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("fox") / "lift.mcap"
-    result = run_session(
-        SessionRequest(
-            "demo", profiles_folder=BUNDLED_PROFILES, duration_s=15.0, speed="max", out=out
-        )
-    )
-    assert result.outcome == "completed" and result.recording_ok
-    return out
+def recording(
+    demo_session: tuple[Path, dict[str, Any]], tmp_path_factory: pytest.TempPathFactory
+) -> Path:
+    """The demo's 15 s session at --speed max (recorded once per run: conftest's demo_session)."""
+    return copy_recording(demo_session[0], tmp_path_factory.mktemp("fox") / "lift.mcap")
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,8 @@ lost link ends the question at once.
 
 The "link" robot here is the mock behind the link's name (as in ``test_transfer.py``), so the
 go path runs at ``--speed max``; the real link's own guard (ENABLE never clears a fault nobody
-named) is tested against a scripted robot over TCP at the end.
+named) is tested against a scripted robot over the simulated serial line at the end. SIGTERM
+and the terminal's key read are real time (a signal, a pty): marked ``realtime``.
 """
 
 from __future__ import annotations
@@ -22,13 +23,13 @@ from typing import Any
 
 import pytest
 from conftest import BUNDLED_PROFILES
-from hostile_robot import hostile_robot, on_every_state
+from hostile_robot import on_every_state
+from test_simlink_rig import hostile
 from test_transfer import request as transfer_request
 
 import liftcli.robot.factory as factory
 from liftcli.errors import LinkError, PreflightError
 from liftcli.link import protocol as p
-from liftcli.link.client import LinkRobot
 from liftcli.pipeline import plan
 from liftcli.recording.reader import open_recording
 from liftcli.robot.interface import Flag, RobotInfo, RobotState
@@ -37,6 +38,7 @@ from liftcli.robot.person import PersonModel
 from liftcli.session.runner import GoQuestion, SessionRequest, run_session
 from liftcli.session.safety import SafetyLimits, SafetyMonitor
 from liftcli.session.vocabulary import TripCode
+from liftcli.simtime import SimTime
 
 PLAN = plan("demo", profiles_folder=BUNDLED_PROFILES)
 START = tuple(float(v) for v in PLAN.trajectory.evaluate(0.0)[0])
@@ -233,22 +235,23 @@ def test_an_unanswered_go_expires(tmp_path: Path, monkeypatch: pytest.MonkeyPatc
 
 
 def test_a_link_never_enables_through_a_fault_nobody_named() -> None:
-    """The link's own guard, over TCP: a robot that latches EMERGENCY_STOP while disabled;
-    ENABLE is never sent, whatever the host's caller asks."""
+    """The link's own guard, over the simulated serial line: a robot that latches
+    EMERGENCY_STOP while disabled; ENABLE is never sent, whatever the host's caller asks."""
     stopped = on_every_state(after_s=-1e9, mode=p.Mode.STOPPED, fault=p.Fault.EMERGENCY_STOP)
-    armed = threading.Event()
+    armed = [False]
 
     def rewrite(request: p.Frame, answer: p.Message) -> p.Message | bytes | None:
-        return stopped(request, answer) if armed.is_set() else answer
+        return stopped(request, answer) if armed[0] else answer
 
-    with hostile_robot(PLAN, rewrite) as robot:
-        link = LinkRobot(robot.url, plan=PLAN)
-        link.connect()
-        link.tare()
-        armed.set()
-        with pytest.raises(LinkError, match=r"emergency-stop latched .*needs the operator.s go"):
-            link.enable()
-        link.close()
+    emu, robot = hostile(PLAN, rewrite)
+    link = emu.robot(SimTime(), plan=PLAN)
+    link.connect()
+    link.tare()
+    armed[0] = True
+    with pytest.raises(LinkError, match=r"emergency-stop latched .*needs the operator.s go"):
+        link.enable()
+    link.close()
+    assert robot.got(p.MsgType.TARE)  # the robot heard the host until then
     assert p.MsgType.ENABLE not in robot.received
 
 
@@ -356,6 +359,8 @@ def test_a_retry_after_a_refused_go_tares_clear_of_the_person(
 # -- 6: the go question ends on SIGTERM and on a lost link -------------------------------------
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 def test_sigterm_during_the_go_question_ends_it_at_once(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -387,6 +392,8 @@ def test_a_link_lost_during_the_go_question_withdraws_it(
     assert calls.count("enable") == 1
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 def test_the_terminal_key_read_ends_when_withdrawn(monkeypatch: pytest.MonkeyPatch) -> None:
     """A real terminal (a pty): a key is read in cbreak mode, and a withdrawal ends the read
     within its 50 ms poll."""
@@ -411,6 +418,8 @@ def test_the_terminal_key_read_ends_when_withdrawn(monkeypatch: pytest.MonkeyPat
         os.close(slave)
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 def test_the_clear_fault_question_is_withdrawn_on_sigterm(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -22,9 +22,10 @@ import threading
 import tracemalloc
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import pytest
-from conftest import BUNDLED_PROFILES, EXAMPLES, REPO, FullFile, snapshot
+from conftest import BUNDLED_PROFILES, EXAMPLES, REPO, FullFile, copy_recording, snapshot
 from typer.testing import CliRunner, Result
 
 from liftcli.cli.app import app
@@ -52,11 +53,12 @@ def failed(result: Result, code: int = 2) -> str:
 
 
 @pytest.fixture(scope="module")
-def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("rec") / "demo.mcap"
-    result = invoke(*SESSION, "--out", str(out))
-    assert result.exit_code == 0, result.stderr
-    return out
+def recording(
+    demo_session: tuple[Path, dict[str, Any]], tmp_path_factory: pytest.TempPathFactory
+) -> Path:
+    """SESSION's recording: the demo's 15 s session at --speed max (recorded once per run:
+    conftest's demo_session)."""
+    return copy_recording(demo_session[0], tmp_path_factory.mktemp("rec") / "demo.mcap")
 
 
 @pytest.fixture

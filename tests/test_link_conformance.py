@@ -34,9 +34,10 @@ from liftcli.pipeline import plan
 from liftcli.robot.interface import Flag
 from liftcli.robot.interface import Setpoint as RobotSetpoint
 
-# Slow: the conformance run against the emulator on a socket, in real time (about 2 s).
-# `pytest -m "not slow"` leaves it out; CI runs everything.
-pytestmark = pytest.mark.slow
+# Every test here is real time, marked `slow` and `realtime` one by one: conformance (and the
+# CLI's `robot conformance`) opens its own port and paces its clauses on the wall clock (about
+# 2 s a run), so it runs against the emulator on a socket. It has no hook for a simulated line
+# (a port opener and a clock to run on); with one, all but the CLI's tests could run on it.
 
 CLAUSES = (
     "no-session", "vectors", "handshake", "one-answer-each", "corrupt-dropped",
@@ -109,6 +110,8 @@ def first_state(url: str) -> p.State:
         robot.close()
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 def test_the_emulator_passes_every_clause(
     emulator: BackgroundEmulator, make: EndpointFactory
 ) -> None:
@@ -126,6 +129,8 @@ def test_the_emulator_passes_every_clause(
     assert (state.mode, state.fault) == (p.Mode.DISABLED, p.Fault.NONE)
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 def test_conformance_command_prints_a_line_per_clause_and_exits_0(
     emulator: BackgroundEmulator,
 ) -> None:
@@ -136,6 +141,8 @@ def test_conformance_command_prints_a_line_per_clause_and_exits_0(
     assert lines[-1] == f"{len(CLAUSES)} of {len(CLAUSES)} clauses pass"
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 def test_conformance_json(emulator: BackgroundEmulator) -> None:
     result = CliRunner().invoke(
         app, ["robot", "conformance", "--port", emulator.socket_url, "--json"]
@@ -146,6 +153,8 @@ def test_conformance_json(emulator: BackgroundEmulator) -> None:
     assert [c["clause"] for c in doc["clauses"]] == list(CLAUSES)
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 def test_a_robot_that_breaks_a_clause_fails_it_by_name_exit_2(demo: Any) -> None:
     # An emulator powered up pressed into the seated person's chest refuses the tare, as it
     # must: conformance reports the clauses that need one.
@@ -159,6 +168,8 @@ def test_a_robot_that_breaks_a_clause_fails_it_by_name_exit_2(demo: Any) -> None
     assert len(err) == 1 and "robot conformance failed:" in err[0] and "tare" in err[0]
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 def test_no_robot_on_the_port_fails_in_one_line() -> None:
     result = CliRunner().invoke(app, ["robot", "conformance", "--port", "socket://127.0.0.1:9"])
     assert result.exit_code == 2
@@ -168,6 +179,8 @@ def test_no_robot_on_the_port_fails_in_one_line() -> None:
 # -- issue 18, finding 2: a fault latched before conformance is never cleared by it ----------
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 def test_conformance_refuses_a_robot_with_a_latched_fault_and_leaves_it_latched(
     emulator: BackgroundEmulator, make: EndpointFactory
 ) -> None:
@@ -189,6 +202,8 @@ def test_conformance_refuses_a_robot_with_a_latched_fault_and_leaves_it_latched(
         run_conformance(emulator.socket_url)
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 def test_conformance_sends_no_enable_over_a_fault_it_did_not_latch(make: EndpointFactory) -> None:
     # The robot's own emergency stop where the watchdog clause expects WATCHDOG: enable-clears
     # is not sent (ENABLE would clear it), and the run ends there.
@@ -209,6 +224,8 @@ def test_conformance_sends_no_enable_over_a_fault_it_did_not_latch(make: Endpoin
 # -- issue 18, finding 9: a robot that cannot run a session cannot pass -----------------------
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 def test_a_robot_answering_plan_unsupported_fails_the_plan_clause(make: EndpointFactory) -> None:
     unsupported = on_answer_to(p.MsgType.PLAN, ack_result=int(p.Ack.UNSUPPORTED))
     with rewritten(make, unsupported) as emu:
@@ -218,6 +235,8 @@ def test_a_robot_answering_plan_unsupported_fails_the_plan_clause(make: Endpoint
     assert "answered UNSUPPORTED" in clause.detail and "expected OK" in clause.detail
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 def test_a_robot_that_does_not_move_fails_the_motion_clause(
     demo: Any, make: EndpointFactory
 ) -> None:
@@ -263,6 +282,8 @@ class _FollowsAfterStop(RobotEndpoint):
         return state, t_us
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 def test_a_robot_that_follows_a_setpoint_after_stop_fails(make: EndpointFactory) -> None:
     with BackgroundEmulator(endpoints(make, _FollowsAfterStop)) as emu:
         report = run_conformance(emu.socket_url)
@@ -271,6 +292,8 @@ def test_a_robot_that_follows_a_setpoint_after_stop_fails(make: EndpointFactory)
     assert "x moved" in clause.detail and "toward them" in clause.detail
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 def test_a_robot_that_takes_a_setpoint_after_stop_fails(make: EndpointFactory) -> None:
     # Answers OK where the protocol says FAULT_LATCHED (the honest robot behind it still holds).
     stopped = False

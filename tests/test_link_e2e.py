@@ -1,14 +1,22 @@
 """The hardware link end to end: the robot's side of the protocol, the client's judgement of the
-link, and real sessions (``liftcli session run --robot link``) against the emulator running
-in a separate process, one per fault.
+link, and whole sessions over it, one per fault.
 
-Sessions run in real time on a fast robot configuration (faster axes, both for the emulator
-and the session), so that a complete lift takes 15 s with its tracking well inside the safety
+Most run over the simulated serial line in simulated time (``liftcli.link.virtual``, issue 20;
+``tests/test_simlink_rig.py``): the emulator's own per-connection logic and link faults, the
+same LinkRobot, the session at ``--robot emulator --speed max``, so that a 15 s lift takes a
+few seconds of CPU and every run is the same. What stays in real time is what the wall clock
+is the point of (marked ``realtime``): one lift over TCP against ``liftcli robot emulate`` in
+its own process with its round-trip figures, a lost TCP connection, the host killed mid-lift
+(the robot's watchdog latches), and the refusals only a socket gives.
+
+Sessions run on a fast robot configuration (faster axes, both for the emulator and the
+session), so that a complete lift takes 15 s with its tracking well inside the safety
 monitor's limit; faulted ones stop a second or two in.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -24,6 +32,7 @@ from typing import Any
 
 import pytest
 from conftest import BUNDLED_PROFILES, FAST_AXES_TOML, REPO
+from test_simlink_rig import SimEmulator
 from typer.testing import CliRunner
 
 from liftcli.cli.app import app
@@ -42,17 +51,19 @@ from liftcli.recording import schemas
 from liftcli.recording.mcapio import scan
 from liftcli.recording.reader import decoded, read_info
 from liftcli.robot.interface import Flag, Setpoint
+from liftcli.robot.kinds import RobotKind
+from liftcli.session.vocabulary import Speed
+from liftcli.simtime import SimTime
 
-# Slow: the hardware link in real time: an emulator on a socket, sessions at 100 Hz.
-# `pytest -m "not slow"` leaves it out; CI runs everything.
-pytestmark = pytest.mark.slow
-
+# Marks are per test: the robot's side and the refusals before any robot are instant; a session
+# over the simulated link takes seconds of CPU (slow); real time is `slow` and `realtime`.
 LIFT_S = 15.0
 FAST_ROBOT = (
     FAST_AXES_TOML
     + """\
-# A quicker approach (about 5 s instead of 10 s from home), so that the real-time sessions of
-# this file fit the suite's time; its rules (standoff, contact search, preload) are the same.
+# A quicker approach (about 5 s instead of 10 s from home), so that the sessions of this file
+# (once real-time, now mostly simulated) fit the suite's time; its rules (standoff, contact
+# search, preload) are the same.
 [approach]
 max_speed_m_s = 0.15
 max_speed_deg_s = 30.0
@@ -211,20 +222,55 @@ def test_the_robot_stops_when_the_host_falls_silent(lift: Any) -> None:
     assert state.fault == p.Fault.WATCHDOG and state.mode in (p.Mode.STOPPING, p.Mode.STOPPED)
 
 
-# -- the client's judgement of the link (emulator in a thread) --------------------------------
+# -- the client's judgement of the link --------------------------------------------------------
+# Over the simulated line, paced on its simulated clock; one twin over TCP (a BackgroundEmulator
+# in a thread, paced on the wall clock) for the lost connection a socket reports.
+
+
+class _Pace:
+    """The clock a test's cycles run on: simulated (``sim``) or the wall's."""
+
+    def __init__(self, sim: SimTime | None = None) -> None:
+        self.sim = sim
+
+    def now_s(self) -> float:
+        return self.sim.now_s() if self.sim is not None else time.monotonic()
+
+    def wait_until_s(self, t_s: float) -> None:
+        if self.sim is not None:
+            self.sim.run_until_ns(round(t_s * 1e9))
+            return
+        delay = t_s - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
 
 
 @contextmanager
-def linked(lift: Any, *faults: LinkFault, seed: int = 0) -> Iterator[LinkRobot]:
-    with BackgroundEmulator(mock_endpoint_factory(lift), faults=faults, seed=seed) as emu:
-        origin = [time.monotonic()]
-        robot = LinkRobot(emu.socket_url, lambda: time.monotonic() - origin[0])
+def linked(
+    lift: Any, *faults: LinkFault, seed: int = 0, tcp: bool = False
+) -> Iterator[tuple[LinkRobot, _Pace]]:
+    """A connected LinkRobot to the emulator with these link faults, and the clock to pace
+    its cycles on: the simulated line's, or (``tcp``) a socket's in real time."""
+    with contextlib.ExitStack() as stack:
+        if tcp:
+            pace = _Pace()
+            emu = stack.enter_context(
+                BackgroundEmulator(mock_endpoint_factory(lift), faults=faults, seed=seed)
+            )
+            make: Any = lambda clock_s: LinkRobot(emu.socket_url, clock_s)  # noqa: E731
+        else:
+            sim = SimTime()
+            pace = _Pace(sim)
+            sim_emu = SimEmulator(mock_endpoint_factory(lift), faults, seed=seed)
+            make = lambda clock_s: sim_emu.robot(sim, clock_s)  # noqa: E731
+        origin = [pace.now_s()]
+        robot = make(lambda: pace.now_s() - origin[0])
         try:
             robot.connect()
             # The session clock starts after the handshake (as a session's does at the lift),
             # so that faults at session time T come T after the test's own cycles start.
-            origin[0] = time.monotonic()
-            yield robot
+            origin[0] = pace.now_s()
+            yield robot, pace
         finally:
             robot.close()
 
@@ -236,32 +282,30 @@ class _Read:
     error: str | None  # the LinkError's message, if the read raised
 
 
-def _reads(robot: LinkRobot, seconds: float, rate_hz: float = 100.0) -> list[_Read]:
+def _reads(robot: LinkRobot, pace: _Pace, seconds: float, rate_hz: float = 100.0) -> list[_Read]:
     """Read the robot every cycle for ``seconds``: each read, and whether it raised."""
     reads: list[_Read] = []
-    start = time.monotonic()
+    start = pace.now_s()
     for k in range(round(seconds * rate_hz)):
-        delay = start + k / rate_hz - time.monotonic()
-        if delay > 0:
-            time.sleep(delay)
-        started = time.monotonic() - start
+        pace.wait_until_s(start + k / rate_hz)
+        started = pace.now_s() - start
         error = None
         try:
             robot.read_state()
         except LinkError as exc:
             error = str(exc)
-        reads.append(_Read(started, time.monotonic() - start, error))
+        reads.append(_Read(started, pace.now_s() - start, error))
     return reads
 
 
-def _cycles(robot: LinkRobot, seconds: float, rate_hz: float = 100.0) -> list[float]:
+def _cycles(robot: LinkRobot, pace: _Pace, seconds: float, rate_hz: float = 100.0) -> list[float]:
     """Read the robot every cycle for ``seconds``; the times (s) of reads that raised."""
-    return [r.ended_s for r in _reads(robot, seconds, rate_hz) if r.error is not None]
+    return [r.ended_s for r in _reads(robot, pace, seconds, rate_hz) if r.error is not None]
 
 
 def test_sporadic_loss_is_tolerated_and_counted(lift: Any) -> None:
-    with linked(lift, LinkFault("drop", 0.0, 0.02), seed=1) as robot:
-        assert _cycles(robot, 2.0) == []
+    with linked(lift, LinkFault("drop", 0.0, 0.02), seed=1) as (robot, pace):
+        assert _cycles(robot, pace, 2.0) == []
         assert robot.health() is None
         stats = robot.link_stats()
     assert stats.lost > 0
@@ -270,8 +314,8 @@ def test_sporadic_loss_is_tolerated_and_counted(lift: Any) -> None:
 
 
 def test_corrupt_frames_are_tolerated_and_counted_on_both_sides(lift: Any) -> None:
-    with linked(lift, LinkFault("corrupt", 0.0, 0.03), seed=2) as robot:
-        assert _cycles(robot, 2.0) == []
+    with linked(lift, LinkFault("corrupt", 0.0, 0.03), seed=2) as (robot, pace):
+        assert _cycles(robot, pace, 2.0) == []
         stats = robot.link_stats()
     assert stats.corrupt > 0 and stats.robot_rx_corrupt > 0
     assert stats.lost >= stats.corrupt  # a corrupt answer leaves its frame unanswered
@@ -280,35 +324,38 @@ def test_corrupt_frames_are_tolerated_and_counted_on_both_sides(lift: Any) -> No
 def test_delay_within_the_watchdog_is_measured_not_fatal(lift: Any) -> None:
     # 25 ms: answers arrive between two reads (at a multiple of the cycle they would arrive
     # just as a read happens, and jitter would decide which read sees them).
-    with linked(lift, LinkFault("delay", 0.0, 0.025)) as robot:
+    with linked(lift, LinkFault("delay", 0.0, 0.025)) as (robot, pace):
         seqs = []
-        start = time.monotonic()
+        start = pace.now_s()
         for k in range(100):
-            time.sleep(max(0.0, start + k * 0.01 - time.monotonic()))
+            pace.wait_until_s(start + k * 0.01)
             seqs.append(robot.read_state().seq)
         stats = robot.link_stats()
         assert robot.health() is None
+    # Measured on the link's clock (here the simulated line's): the delay, the wire's own time
+    # each way, and the wait for the next cycle's read, which finds the answer.
     assert stats.rtt_p50_ms >= 25.0
+    assert stats.rtt_p50_ms <= 25.0 + 10.0 + 1.0
     assert stats.lost == 0
     assert len(set(seqs)) > 90  # late states still arrive every cycle
 
 
 def test_too_many_lost_frames_break_the_budget(lift: Any) -> None:
-    with linked(lift, LinkFault("drop", 1.0, 0.5), seed=3) as robot:
-        reads = _reads(robot, 2.0)
+    with linked(lift, LinkFault("drop", 1.0, 0.5), seed=3) as (robot, pace):
+        reads = _reads(robot, pace, 2.0)
         problem = robot.health()
     assert problem is not None and "frames went unanswered (budget 10 in 100)" in problem
     raised = [k for k, r in enumerate(reads) if r.error is not None]
     assert len(raised) == 1  # once: the session is stopping after that
     # After the losses begin, and within 50 of the client's own frames (half a second at
-    # 100 Hz, fewer if a loaded machine runs the cycles late): counted, not timed.
+    # 100 Hz): counted, not timed.
     first_lossy = next(k for k, r in enumerate(reads) if r.started_s >= 1.0)
     assert first_lossy < raised[0] <= first_lossy + 50, (first_lossy, raised)
 
 
 def test_a_silent_robot_is_found_within_the_watchdog_period(lift: Any) -> None:
-    with linked(lift, LinkFault("silence", 1.0)) as robot:
-        reads = _reads(robot, 2.0)
+    with linked(lift, LinkFault("silence", 1.0)) as (robot, pace):
+        reads = _reads(robot, pace, 2.0)
     raised = [k for k, r in enumerate(reads) if r.error is not None]
     assert len(raised) == 1, [reads[k] for k in raised]  # once: the session stops after that
     k = raised[0]
@@ -316,21 +363,20 @@ def test_a_silent_robot_is_found_within_the_watchdog_period(lift: Any) -> None:
     assert message is not None and message.startswith("link: no valid state from the robot for ")
     # The client's own measure of the silence when it found it (from the last valid state):
     # never early, and found by the first read after the watchdog period ran out. The read
-    # before saw less than 100 ms; this one started one cycle later, however late that cycle
-    # came on a loaded machine (the bound is the cycle's own length, not a fixed slack).
+    # before saw less than 100 ms; this one started one cycle later (the bound is the cycle's
+    # own length, not a fixed slack).
     silent_ms = float(message.rsplit(" for ", 1)[1].removesuffix(" ms"))
     cycle_ms = (reads[k].ended_s - reads[k - 1].started_s) * 1e3
     assert 100.0 <= silent_ms <= 100.0 + cycle_ms + 1.0, (silent_ms, cycle_ms)
     assert reads[k].started_s >= 1.0  # the silence starts at session time 1.0
 
 
-def test_a_lost_connection_is_found_at_once_and_for_good(lift: Any) -> None:
-    with linked(lift, LinkFault("disconnect", 1.0)) as robot:
-        reads = _reads(robot, 1.5)
-        with pytest.raises(LinkError, match="connection lost"):
-            robot.command(Setpoint(0.0, 0.4, 1.2, 0.5))
-        robot.protective_stop()  # best effort, never raises
-        robot.disable()
+def _assert_lost_for_good(robot: LinkRobot, pace: _Pace) -> None:
+    reads = _reads(robot, pace, 1.5)
+    with pytest.raises(LinkError, match="connection lost"):
+        robot.command(Setpoint(0.0, 0.4, 1.2, 0.5))
+    robot.protective_stop()  # best effort, never raises
+    robot.disable()
     first = next(k for k, r in enumerate(reads) if r.error is not None)
     # Never before the fault; and found as a lost connection, not by the 100 ms watchdog
     # (which would name the silence instead): the client saw the connection close.
@@ -342,7 +388,23 @@ def test_a_lost_connection_is_found_at_once_and_for_good(lift: Any) -> None:
     assert all(r.error is None for r in reads[:first])
 
 
-# -- sessions against the emulator in its own process ------------------------------------------
+def test_a_lost_connection_is_found_at_once_and_for_good(lift: Any) -> None:
+    with linked(lift, LinkFault("disconnect", 1.0)) as (robot, pace):
+        _assert_lost_for_good(robot, pace)
+
+
+@pytest.mark.slow
+@pytest.mark.realtime
+def test_a_closed_socket_is_found_at_once_and_for_good(lift: Any) -> None:
+    """The same over TCP: the emulator closes the socket, and the client's port sees it."""
+    with linked(lift, LinkFault("disconnect", 1.0), tcp=True) as (robot, pace):
+        _assert_lost_for_good(robot, pace)
+
+
+# -- sessions ---------------------------------------------------------------------------------
+# Over the simulated line (``--robot emulator --speed max``, the emulator installed as that
+# robot: tests/test_simlink_rig.py), unless real time is the point: then against
+# ``liftcli robot emulate`` in its own process, over TCP.
 
 
 class _Lines:
@@ -412,6 +474,7 @@ def emulator_with_log(
 
 
 def run_session(url: str, fast_robot: Path, out: Path, *extra: str) -> Any:
+    """``session run --robot link --port URL`` in real time (against an emulator process)."""
     args = [
         "session", "run", "demo", "--robot", "link", "--port", url,
         "--profiles-dir", str(BUNDLED_PROFILES),
@@ -421,14 +484,48 @@ def run_session(url: str, fast_robot: Path, out: Path, *extra: str) -> Any:
     return CliRunner().invoke(app, args)
 
 
-def assert_complete(path: Path) -> Any:
+def sim_session(fast_robot: Path, out: Path, *extra: str) -> Any:
+    """The same session over the simulated line: ``--robot emulator --speed max``, the robot
+    being the emulator the test installed (:meth:`SimEmulator.install`)."""
+    args = [
+        "session", "run", "demo", "--robot", "emulator", "--speed", "max",
+        "--profiles-dir", str(BUNDLED_PROFILES),
+        "--robot-config", str(fast_robot), "--duration", f"{LIFT_S:g}",
+        "--out", str(out), "--quiet", "--yes", *extra,
+    ]  # fmt: skip
+    return CliRunner().invoke(app, args)
+
+
+def emulate(
+    monkeypatch: pytest.MonkeyPatch,
+    fast_robot: Path,
+    *faults: str,
+    duration_s: float = LIFT_S,
+    robot_config: Path | None = None,
+    **factory_kw: Any,
+) -> SimEmulator:
+    """``robot emulate --robot-config FAST --duration D --profile demo --fault F...`` as the
+    simulated line's robot of this test's sessions."""
+    own = plan(
+        "demo",
+        profiles_folder=BUNDLED_PROFILES,
+        robot_config=robot_config or fast_robot,
+        duration_s=duration_s,
+    )
+    return SimEmulator.of(own, *faults, **factory_kw).install(monkeypatch)
+
+
+SOCKET, SIMULATED = "socket://127.0.0.1:", "sim://emulator"
+
+
+def assert_complete(path: Path, over: str = SIMULATED) -> Any:
     found = scan(path)
     assert found.complete, found.problem
     info = read_info(path)
     for topic in (schemas.TOPIC_SETPOINT, schemas.TOPIC_STATE, schemas.TOPIC_EVENTS, "/tf"):
         assert info.counts.get(topic, 0) > 0, topic
-    assert info.session["robot_kind"] == "link"
-    assert info.session["robot_link"].startswith("socket://127.0.0.1:")
+    assert info.session["robot_kind"] == ("link" if over == SOCKET else "emulator")
+    assert info.session["robot_link"].startswith(over)
     assert info.session["robot_firmware"] == "liftcli-emu 1"
     assert info.events[-1].message.startswith("end: ")
     for key in (
@@ -443,14 +540,8 @@ def stop_time_s(info: Any) -> float:
     return float(info.end["stopped_at_s"])
 
 
-def test_a_lift_over_the_link_completes_and_records_the_links_figures(
-    fast_robot: Path, tmp_path: Path
-) -> None:
-    out = tmp_path / "lift.mcap"
-    with emulator_process(fast_robot) as url:
-        result = run_session(url, fast_robot, out)
-    assert result.exit_code == 0, result.stderr
-    info = assert_complete(out)
+def _assert_lift_and_figures(out: Path, over: str) -> Any:
+    info = assert_complete(out, over)
     assert info.end["outcome"] == "completed"
     end = info.end
     assert int(end["link_frames_lost"]) == 0 and int(end["link_frames_corrupt"]) == 0
@@ -458,18 +549,47 @@ def test_a_lift_over_the_link_completes_and_records_the_links_figures(
     assert float(end["link_rtt_p99_ms"]) < 20.0
     states = [m for _, m in decoded(scan(out), schemas.TOPIC_STATE)]
     assert all(s.flags & int(Flag.CONNECTED) for s in states)
+    return info
 
 
-def test_the_emulator_lifts_whom_the_session_plans_not_its_own_flags(
+@pytest.mark.slow
+@pytest.mark.realtime
+def test_a_lift_over_the_link_completes_and_records_the_links_figures(
     fast_robot: Path, tmp_path: Path
+) -> None:
+    """The one whole lift over TCP, in real time: its round trips are a socket's."""
+    out = tmp_path / "lift.mcap"
+    with emulator_process(fast_robot) as url:
+        result = run_session(url, fast_robot, out)
+    assert result.exit_code == 0, result.stderr
+    _assert_lift_and_figures(out, SOCKET)
+
+
+@pytest.mark.slow
+def test_a_lift_over_the_simulated_link_records_the_links_figures(
+    fast_robot: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    emulate(monkeypatch, fast_robot)
+    out = tmp_path / "lift.mcap"
+    result = sim_session(fast_robot, out)
+    assert result.exit_code == 0, result.stderr
+    info = _assert_lift_and_figures(out, SIMULATED)
+    # The simulated wire's round trip: 0.5 ms of adapter latency each way and the frames'
+    # bytes at 921600 baud, found by the session's next read.
+    assert 1.0 <= float(info.end["link_rtt_p50_ms"]) <= float(info.end["link_rtt_p99_ms"])
+
+
+@pytest.mark.slow
+def test_the_emulator_lifts_whom_the_session_plans_not_its_own_flags(
+    fast_robot: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     # The emulator is started for another lift duration (in 1.x the session then stopped: "the
     # care-receiver's legs cannot follow the holder pose"): the session's PLAN is the one source
     # of truth, and the lift completes. (The same person: the holder powers up at the start
     # pose of the emulator's own plan, and no approach moves it yet.)
+    emulate(monkeypatch, fast_robot, duration_s=26.0)
     out = tmp_path / "lift.mcap"
-    with emulator_process(fast_robot, duration_s=26.0) as url:
-        result = run_session(url, fast_robot, out)
+    result = sim_session(fast_robot, out)
     assert result.exit_code == 0, result.stderr
     info = assert_complete(out)
     assert info.end["outcome"] == "completed"
@@ -477,34 +597,36 @@ def test_the_emulator_lifts_whom_the_session_plans_not_its_own_flags(
     assert not any(s.flags & int(Flag.POSE_INFEASIBLE) for s in states)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("fault", "figure"),
     [("drop:0.01", "link_frames_lost"), ("corrupt:0.01", "link_frames_corrupt")],
 )
 def test_sporadic_faults_within_the_budget_are_counted_and_ride_out(
-    fast_robot: Path, tmp_path: Path, fault: str, figure: str
+    fast_robot: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fault: str, figure: str
 ) -> None:
+    emulate(monkeypatch, fast_robot, fault)
     out = tmp_path / "lift.mcap"
-    with emulator_process(fast_robot, fault) as url:
-        result = run_session(url, fast_robot, out)
+    result = sim_session(fast_robot, out)
     assert result.exit_code == 0, result.stderr
     info = assert_complete(out)
     assert info.end["outcome"] == "completed"
     assert int(info.end[figure]) + int(info.end["link_robot_rx_corrupt"]) > 0
 
 
+@pytest.mark.slow
 def test_latency_within_the_watchdog_is_ridden_out_and_measured(
-    fast_robot: Path, tmp_path: Path
+    fast_robot: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     out = tmp_path / "lift.mcap"
     # 15 ms: between two reads, and short enough that the state's age keeps the tracking
     # error inside its limit.
-    with emulator_process(fast_robot, "delay:0.015") as url:
-        result = run_session(url, fast_robot, out)
+    emulate(monkeypatch, fast_robot, "delay:0.015")
+    result = sim_session(fast_robot, out)
     assert result.exit_code == 0, result.stderr
     info = assert_complete(out)
     assert info.end["outcome"] == "completed"
-    assert float(info.end["link_rtt_p50_ms"]) >= 15.0
+    assert float(info.end["link_rtt_p50_ms"]) >= 15.0  # on the simulated line's clock
 
 
 # A robot whose samples freeze (or stop coming) is stopped as stale: a sample that is not fresh
@@ -512,6 +634,7 @@ def test_latency_within_the_watchdog_is_ridden_out_and_measured(
 FROZEN_STOPS = {"stale-sensors": "no fresh sensor sample"}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("fault", "rate", "stops", "bound_s"),
     [
@@ -533,20 +656,22 @@ FROZEN_STOPS = {"stale-sensors": "no fresh sensor sample"}
 def test_each_link_fault_ends_in_a_protective_stop(
     fast_robot: Path,
     tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
     fault: str,
     rate: int,
     stops: dict[str, str],
     bound_s: float,
 ) -> None:
     out = tmp_path / "stop.mcap"
-    with emulator_with_log(fast_robot, fault) as (url, log):
-        result = run_session(url, fast_robot, out, "--rate", str(rate))
-        # Where the emulator itself started a link fault (its view of the session clock,
-        # which the host's frames set): the host cannot see it earlier. (On a loaded machine
-        # the session may stop for stale data before the emulator's silence begins.)
-        log.wait_for(" ended (")  # the session's summary: logged after the fault's line
-        kind = fault.split("@")[0].split(":")[0]
-        began = next((ln for ln in log.seen if f"fault {kind} at t = " in ln), "")
+    emu = emulate(monkeypatch, fast_robot, fault)
+    result = sim_session(fast_robot, out, "--rate", str(rate))
+    # Where the emulator itself started a link fault (its view of the session clock, which
+    # the host's frames set): the host cannot see it earlier.
+    assert any(" ended (" in ln for ln in emu.log), emu.log  # the session's summary, logged last
+    kind = fault.split("@")[0].split(":")[0]
+    began = next((ln for ln in emu.log if f"fault {kind} at t = " in ln), "")
+    if kind in ("disconnect", "silence"):
+        assert began, emu.log  # the emulator logs the fault's start
     assert result.exit_code == 3, (result.stdout, result.stderr)
     errors = [ln for ln in result.stderr.splitlines() if ln.startswith("liftcli: error:")]
     assert len(errors) == 1 and errors[0].startswith("liftcli: error: protective stop at t = ")
@@ -559,13 +684,15 @@ def test_each_link_fault_ends_in_a_protective_stop(
                for e in info.events)  # fmt: skip
     # The stop is decided on the session's own clock (the emulator's clock is the host's
     # session clock): never before the fault, and within the bound counted in the session's
-    # own cycles (the setpoints it recorded), not in wall-clock slack: a loaded machine that
-    # runs late cycles runs fewer of them in the bound, never more.
+    # own cycles (the setpoints it recorded). The stop's time is its cycle's (k / rate): a
+    # fault that begins during a cycle (the robot's 2 ms tick after that cycle's frames, as
+    # the emulator logs it) is found by that cycle's read at the earliest, never by one before.
     t_fault = float(fault.rsplit("@", 1)[1])
     if began:
         t_fault = max(t_fault, float(began.split(" at t = ")[1].split()[0]))
     stopped = stop_time_s(info)
-    assert t_fault <= stopped, info.end
+    fault_cycle_s = math.floor(t_fault * rate + 1e-6) / rate
+    assert fault_cycle_s <= stopped, (t_fault, info.end)
     cycles = [t for t in setpoint_times(out) if t_fault <= t <= stopped]
     assert len(cycles) <= math.ceil(bound_s * rate - 1e-9) + 2, (cycles, info.end)
 
@@ -579,7 +706,11 @@ def test_robot_faults_go_to_the_emulator_not_the_session(fast_robot: Path, tmp_p
     assert not (tmp_path / "x.mcap").exists()
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 def test_a_link_session_runs_in_real_time_only(fast_robot: Path, tmp_path: Path) -> None:
+    """A robot over a socket is never simulated: --speed max refused (the socket is the
+    point)."""
     with emulator_process(fast_robot) as url:
         result = run_session(url, fast_robot, tmp_path / "x.mcap", "--speed", "max")
     assert result.exit_code == 2
@@ -587,6 +718,8 @@ def test_a_link_session_runs_in_real_time_only(fast_robot: Path, tmp_path: Path)
     assert not (tmp_path / "x.mcap").exists()
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 def test_no_robot_on_the_port_is_bad_input_and_nothing_is_recorded(
     fast_robot: Path, tmp_path: Path
 ) -> None:
@@ -650,17 +783,19 @@ def setpoint_times(path: Path) -> list[float]:
     return [m.t_s for _, m in decoded(scan(path), schemas.TOPIC_SETPOINT)]
 
 
+@pytest.mark.slow
 def test_a_whole_transfer_over_the_link_approach_lift_and_lowering(
-    fast_robot: Path, tmp_path: Path
+    fast_robot: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """From the robot's home pose: the approach into contact, the lift; then, on the same
     robot (it outlives the connection, the holder where the lift left it), the lowering."""
     lifted, lowered = tmp_path / "lift.mcap", tmp_path / "lower.mcap"
-    with emulator_process(fast_robot) as url:
-        lift_run = run_session(url, fast_robot, lifted)
-        lower_run = run_session(url, fast_robot, lowered, "--lower")
+    emu = emulate(monkeypatch, fast_robot)
+    lift_run = sim_session(fast_robot, lifted)
+    lower_run = sim_session(fast_robot, lowered, "--lower")
     assert lift_run.exit_code == 0, lift_run.stderr
     assert lower_run.exit_code == 0, lower_run.stderr
+    assert len(emu.links) == 2  # two connections to the one robot
     home = plan("demo", profiles_folder=BUNDLED_PROFILES, robot_config=fast_robot).robot.home
     for path, direction in ((lifted, "lift"), (lowered, "lower")):
         info = assert_complete(path)
@@ -688,18 +823,19 @@ def test_a_whole_transfer_over_the_link_approach_lift_and_lowering(
 
 
 def test_a_robot_of_another_geometry_is_refused_before_anything_moves(
-    fast_robot: Path, tmp_path: Path
+    fast_robot: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     other = tmp_path / "other.toml"
     other.write_text(FAST_ROBOT + "[ankle]\nx_m = 0.76\n", encoding="utf-8")
     out = tmp_path / "x.mcap"
-    with emulator_process(other) as url:
-        result = run_session(url, fast_robot, out)
+    emu = emulate(monkeypatch, fast_robot, robot_config=other)
+    result = sim_session(fast_robot, out)
     assert result.exit_code == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and "the robot reports ankle x 760 mm" in lines[0], lines
     assert "has ankle x 750 mm" in lines[0]
     assert not out.exists()
+    assert "SETPOINT" not in emu.machine.received and "ENABLE" not in emu.machine.received
 
 
 def _pressed_in(lift: Any) -> tuple[float, float, float]:
@@ -707,14 +843,16 @@ def _pressed_in(lift: Any) -> tuple[float, float, float]:
     return (x + 0.03, y, a)  # 30 mm into the seated person's chest: about 60 N
 
 
-def test_a_tare_under_load_refuses_the_session(lift: Any, fast_robot: Path, tmp_path: Path) -> None:
+def test_a_tare_under_load_refuses_the_session(
+    lift: Any, fast_robot: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """The robot powered up with the holder pressed into the person's chest: no TARE (it would
     blind the force monitor by that load) and no back-off through a force above the approach's
     limit: the session refused, nothing moved."""
     make = mock_endpoint_factory(lift, power_up=_pressed_in(lift))
     out = tmp_path / "x.mcap"
-    with BackgroundEmulator(make) as emu:
-        result = run_session(emu.socket_url, fast_robot, out)
+    SimEmulator(make).install(monkeypatch)
+    result = sim_session(fast_robot, out)
     assert result.exit_code == 2, result.stderr
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and "pressing with a chest force of" in lines[0], lines
@@ -732,7 +870,20 @@ def _link_request(url: str, fast_robot: Path, out: Path, **kw: Any) -> Any:
     )  # fmt: skip
 
 
-def test_a_refused_go_over_the_link_lifts_nothing(fast_robot: Path, tmp_path: Path) -> None:
+def _sim_request(fast_robot: Path, out: Path, **kw: Any) -> Any:
+    """:func:`_link_request` over the simulated line (the installed emulator)."""
+    from liftcli.session.runner import SessionRequest
+
+    return SessionRequest(
+        "demo", robot_kind=RobotKind.EMULATOR, speed=Speed.MAX, profiles_folder=BUNDLED_PROFILES,
+        robot_config=fast_robot, duration_s=LIFT_S, out=out, **kw,
+    )  # fmt: skip
+
+
+@pytest.mark.slow
+def test_a_refused_go_over_the_link_lifts_nothing(
+    fast_robot: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     from liftcli.session.runner import GoQuestion
     from liftcli.session.runner import run_session as session
 
@@ -743,8 +894,8 @@ def test_a_refused_go_over_the_link_lifts_nothing(fast_robot: Path, tmp_path: Pa
         return False
 
     out = tmp_path / "refused.mcap"
-    with emulator_process(fast_robot) as url:
-        result = session(_link_request(url, fast_robot, out), confirm=refuse)
+    emulate(monkeypatch, fast_robot)
+    result = session(_sim_request(fast_robot, out), confirm=refuse)
     assert result.outcome == "go-refused" and result.phase == "go", result.reason
     [question] = asked
     assert question.kind == "lift" and question.contact_chest_n is not None
@@ -755,20 +906,19 @@ def test_a_refused_go_over_the_link_lifts_nothing(fast_robot: Path, tmp_path: Pa
     assert any("waiting for the operator's go" in e.message for e in info.events)
 
 
-def test_a_retry_after_a_refused_go_over_the_link_lifts(fast_robot: Path, tmp_path: Path) -> None:
+@pytest.mark.slow
+def test_a_retry_after_a_refused_go_over_the_link_lifts(
+    fast_robot: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """The refused go leaves the holder resting on the chest; the emulated robot keeps it there
     for the next host, and its tare takes whatever load its sensors carry. The retry backs off,
     tares at the standoff, and lifts: its forces read as the first session's did."""
     from liftcli.session.runner import run_session as session
 
-    with emulator_process(fast_robot) as url:
-        first = session(
-            _link_request(url, fast_robot, tmp_path / "refused.mcap"), confirm=lambda q: False
-        )
-        assert first.outcome == "go-refused", first.reason
-        retry = session(
-            _link_request(url, fast_robot, tmp_path / "retry.mcap"), confirm=lambda q: True
-        )
+    emulate(monkeypatch, fast_robot)
+    first = session(_sim_request(fast_robot, tmp_path / "refused.mcap"), confirm=lambda q: False)
+    assert first.outcome == "go-refused", first.reason
+    retry = session(_sim_request(fast_robot, tmp_path / "retry.mcap"), confirm=lambda q: True)
     assert retry.outcome == "completed", retry.reason
     info = assert_complete(tmp_path / "retry.mcap")
     assert any("tared at the standoff" in e.message for e in info.events)
@@ -777,6 +927,8 @@ def test_a_retry_after_a_refused_go_over_the_link_lifts(fast_robot: Path, tmp_pa
     assert abs(retry.approach.contact_chest_n - first.approach.contact_chest_n) < 8.0
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 def test_a_session_killed_mid_lift_leaves_watchdog_latched_cleared_only_by_the_go(
     fast_robot: Path, tmp_path: Path
 ) -> None:

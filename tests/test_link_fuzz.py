@@ -22,9 +22,9 @@ from hypothesis import strategies as st
 from liftcli.errors import ProtocolError
 from liftcli.link import protocol as p
 
-# Slow: hypothesis over damaged byte streams: many examples.
-# `pytest -m "not slow"` leaves it out; CI runs everything.
-pytestmark = pytest.mark.slow
+# Marks are per test: the hypothesis runs are slow (many examples; `pytest -m "not slow"`
+# leaves them out, CI runs everything), the check of their budget is instant. Nothing here is
+# real time: no link, no clock.
 
 CASES = {"decode": 3000, "garbage": 3000, "damage": 4000}  # 10,000 in all
 
@@ -85,6 +85,7 @@ def _feed_in_chunks(decoder: p.FrameDecoder, data: bytes, cuts: bytes) -> list[p
     return out
 
 
+@pytest.mark.slow
 @fuzz(CASES["decode"])
 @given(data=st.binary(max_size=400))
 def test_decode_raises_only_protocol_errors(data: bytes) -> None:
@@ -95,6 +96,7 @@ def test_decode_raises_only_protocol_errors(data: bytes) -> None:
     assert isinstance(frame, p.Frame)
 
 
+@pytest.mark.slow
 @fuzz(CASES["garbage"])
 @given(garbage=st.binary(max_size=600), frame=FRAMES, cuts=st.binary(max_size=16))
 def test_valid_frame_after_random_garbage_is_decoded(
@@ -109,6 +111,7 @@ def test_valid_frame_after_random_garbage_is_decoded(
 _DAMAGE = ("flip", "truncate", "insert", "delete")
 
 
+@pytest.mark.slow
 @fuzz(CASES["damage"])
 @given(
     frames=st.lists(FRAMES, min_size=1, max_size=5),
@@ -158,5 +161,5 @@ def test_fuzz_budget_is_at_least_ten_thousand_cases() -> None:
         test_valid_frame_after_random_garbage_is_decoded,
         test_damaged_stream_yields_only_sent_frames_and_every_intact_one,
     )
-    budget = sum(t._hypothesis_internal_use_settings.max_examples for t in tests)  # type: ignore[attr-defined]
+    budget = sum(t._hypothesis_internal_use_settings.max_examples for t in tests)
     assert budget == sum(CASES.values()) >= 10_000

@@ -9,6 +9,11 @@ lift can use.
 
 Then the emulator under abuse: an idle or half-open connection holds nobody up, a second host
 gets the documented BUSY answer at once, and nothing legitimate is refused.
+
+The client's handshake and the sessions run over the simulated serial line in simulated time
+(``tests/test_simlink_rig.py``: the same rewrites behind the same endpoint, ``--robot emulator
+--speed max``). ``robot check`` (it paces its reads on the wall clock and opens its own port)
+and the emulator's TCP server under abuse stay on a socket in real time (marked ``realtime``).
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ from hostile_robot import (
     stop_answering_after,
     wait_until,
 )
+from test_simlink_rig import hostile
 from typer.testing import CliRunner, Result
 
 from liftcli.cli.app import app
@@ -47,13 +53,13 @@ from liftcli.link.emulator import (
     BackgroundEmulator,
     mock_endpoint_factory,
 )
+from liftcli.link.virtual import VIRTUAL_URL
 from liftcli.pipeline import plan
 from liftcli.robot.interface import Flag
+from liftcli.simtime import SimTime
 
-# Slow: misbehaving robots on a real socket, with the link's real-time timeouts.
-# `pytest -m "not slow"` leaves it out; CI runs everything.
-pytestmark = pytest.mark.slow
-
+# Marks are per test: real time (a socket, the wall clock's timeouts) is `slow` and `realtime`;
+# a session over the simulated line that runs the lift takes seconds of CPU (`slow`).
 LIFT_S = 15.0
 A = p.AxisInfo
 T = p.MsgType
@@ -68,13 +74,19 @@ def check(url: str, *extra: str) -> Result:
     return CliRunner().invoke(app, ["robot", "check", "--port", url, "--duration", "0.3", *extra])
 
 
-def session(url: str, out: Path) -> Result:
+def session(
+    demo: Any, rewrite: Any, out: Path, monkeypatch: pytest.MonkeyPatch
+) -> tuple[Result, Any]:
+    """``session run --robot emulator --speed max`` against a hostile robot (``rewrite``) on
+    the simulated line; the result and the robot (what the host sent it)."""
+    emu, robot = hostile(demo, rewrite)
+    emu.install(monkeypatch)
     args = [
-        "session", "run", "demo", "--robot", "link", "--port", url,
+        "session", "run", "demo", "--robot", "emulator", "--speed", "max",
         "--profiles-dir", str(BUNDLED_PROFILES), "--duration", f"{LIFT_S:g}",
         "--out", str(out), "--quiet", "--yes",
     ]  # fmt: skip
-    return CliRunner().invoke(app, args)
+    return CliRunner().invoke(app, args), robot
 
 
 def one_line(result: Result, code: int, *fragments: str) -> str:
@@ -91,6 +103,8 @@ def one_line(result: Result, code: int, *fragments: str) -> str:
 # --- robot check judges what a lift needs -------------------------------------------------
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 def test_an_honest_robot_passes_the_check(demo: Any) -> None:
     with hostile_robot(demo, honest) as robot:
         result = check(robot.url)
@@ -98,6 +112,8 @@ def test_an_honest_robot_passes_the_check(demo: Any) -> None:
     assert result.stdout.rstrip().endswith("OK: robot and link fit for a lift")
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 @pytest.mark.parametrize(
     ("changes", "fragments"),
     [
@@ -150,6 +166,8 @@ def test_check_names_what_makes_the_robot_unfit(
     assert robot.received and set(robot.received) <= {T.HELLO, T.HEARTBEAT}  # nothing moved
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 def test_check_finds_frozen_sensors(demo: Any) -> None:
     with hostile_robot(demo, on_every_state(sample_seq=7)) as robot:
         result = check(robot.url)
@@ -160,6 +178,8 @@ def test_check_finds_frozen_sensors(demo: Any) -> None:
     )
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 def test_check_json_is_the_report_as_data(demo: Any) -> None:
     with hostile_robot(demo, on_hello_ack(sensors=p.Sensor.CHEST, watchdog_ms=0)) as robot:
         result = check(robot.url, "--json")
@@ -174,6 +194,8 @@ def test_check_json_is_the_report_as_data(demo: Any) -> None:
     assert doc["mode"] == "disabled" and doc["fault"] is None
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 def test_check_json_of_a_sound_robot(demo: Any) -> None:
     with hostile_robot(demo, honest) as robot:
         result = check(robot.url, "--json")
@@ -199,13 +221,19 @@ def test_check_json_of_a_sound_robot(demo: Any) -> None:
 def test_a_failed_handshake_says_what_came_instead(demo: Any, rewrite: Any, fragment: str) -> None:
     # The client's own handshake, on a short timeout (robot check's 2 s is tested below and
     # in test_cli_robot.py: this is the same LinkError, one line, exit 2).
-    with hostile_robot(demo, rewrite) as robot, pytest.raises(LinkError) as raised:
-        LinkRobot(robot.url, connect_timeout_s=0.5).connect()
+    emu, _ = hostile(demo, rewrite)
+    sim = SimTime()
+    link = emu.robot(sim, connect_timeout_s=0.5)
+    with pytest.raises(LinkError) as raised:
+        link.connect()
     assert raised.value.exit_code == 2
-    assert f"{robot.url}: no answer to the handshake within 0.5 s (" in str(raised.value)
+    assert f"{VIRTUAL_URL}: no answer to the handshake within 0.5 s (" in str(raised.value)
     assert fragment in str(raised.value)
+    assert sim.now_s() >= 0.5  # it waited out its timeout (in simulated time)
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 @pytest.mark.parametrize(
     ("rewrite", "kwargs", "fragments"),
     [
@@ -321,30 +349,32 @@ def test_a_robot_that_breaks_the_protocol_fails_the_check_in_one_line(
     ],
 )
 def test_a_hostile_robot_is_refused_before_motion(
-    demo: Any, tmp_path: Path, rewrite: Any, fragments: list[str]
+    demo: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, rewrite: Any, fragments: list[str]
 ) -> None:
-    with hostile_robot(demo, rewrite) as robot:
-        result = session(robot.url, tmp_path / "x.mcap")
+    result, robot = session(demo, rewrite, tmp_path / "x.mcap", monkeypatch)
     one_line(result, 2, *fragments)
     assert not robot.got(T.SETPOINT)  # nothing moved
 
 
-def test_a_robot_without_all_sensors_is_refused_before_motion(demo: Any, tmp_path: Path) -> None:
-    with hostile_robot(demo, on_hello_ack(sensors=p.Sensor.CHEST | p.Sensor.FOOT_X)) as robot:
-        result = session(robot.url, tmp_path / "x.mcap")
+def test_a_robot_without_all_sensors_is_refused_before_motion(
+    demo: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    rewrite = on_hello_ack(sensors=p.Sensor.CHEST | p.Sensor.FOOT_X)
+    result, robot = session(demo, rewrite, tmp_path / "x.mcap", monkeypatch)
     line = one_line(result, 2)
     assert "armpit" in line and "foot_y" in line, line
     assert not robot.got(T.ENABLE) and not robot.got(T.SETPOINT)
     assert not (tmp_path / "x.mcap").exists()
 
 
+@pytest.mark.slow  # the approach and half a second of the lift, over the simulated line
 @pytest.mark.parametrize("chest_n", [0.0, -500.0], ids=["zero", "negative"])
 def test_an_impossible_chest_force_during_the_lift_is_a_protective_stop(
-    demo: Any, tmp_path: Path, chest_n: float
+    demo: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, chest_n: float
 ) -> None:
     # From t = 0.5 s of the lift, after an approach from home that ended in contact.
-    with hostile_robot(demo, on_every_state(0.5, chest_n=chest_n)) as robot:
-        result = session(robot.url, tmp_path / "x.mcap")
+    rewrite = on_every_state(0.5, chest_n=chest_n)
+    result, robot = session(demo, rewrite, tmp_path / "x.mcap", monkeypatch)
     one_line(result, 3, "protective stop at t = 0.5", "chest force")
     assert robot.got(T.STOP)
 
@@ -352,19 +382,37 @@ def test_an_impossible_chest_force_during_the_lift_is_a_protective_stop(
 @pytest.mark.parametrize(
     ("after_s", "code", "where"),
     [
-        pytest.param(0.5, p.Ack.NOT_ENABLED, "protective stop at t = 0.5", id="lift-not-enabled"),
-        pytest.param(0.5, p.Ack.FAULT_LATCHED, "protective stop at t = 0.5", id="lift-latched"),
+        # (the approach and half a second of the lift: slow)
+        pytest.param(
+            0.5,
+            p.Ack.NOT_ENABLED,
+            "protective stop at t = 0.5",
+            id="lift-not-enabled",
+            marks=pytest.mark.slow,
+        ),
+        pytest.param(
+            0.5,
+            p.Ack.FAULT_LATCHED,
+            "protective stop at t = 0.5",
+            id="lift-latched",
+            marks=pytest.mark.slow,
+        ),
         pytest.param(-1e9, p.Ack.NOT_ALLOWED, "during the approach", id="approach-not-allowed"),
     ],
 )
 def test_a_robot_refusing_setpoints_is_a_protective_stop_naming_the_code(
-    demo: Any, tmp_path: Path, after_s: float, code: p.Ack, where: str
+    demo: Any,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    after_s: float,
+    code: p.Ack,
+    where: str,
 ) -> None:
     """A SETPOINT answered with a refusal: the robot is not carrying out the lift; the session
     stops at the answer (its own trip code, robot-refused), not 15 mm of drift later."""
     out = tmp_path / "x.mcap"
-    with hostile_robot(demo, on_answer_to(T.SETPOINT, after_s, ack_result=code)) as robot:
-        result = session(robot.url, out)
+    rewrite = on_answer_to(T.SETPOINT, after_s, ack_result=code)
+    result, robot = session(demo, rewrite, out, monkeypatch)
     name = code.name.lower().replace("_", "-")
     line = one_line(result, 3, where, f"with {name}")
     assert robot.got(T.STOP), line
@@ -375,6 +423,7 @@ def test_a_robot_refusing_setpoints_is_a_protective_stop_naming_the_code(
     assert "refused SETPOINT" in end["reason"] and name in end["reason"]
 
 
+@pytest.mark.slow  # the approach and half a second of the lift, over the simulated line
 @pytest.mark.parametrize(
     ("rewrite", "fragment"),
     [
@@ -391,10 +440,9 @@ def test_a_robot_refusing_setpoints_is_a_protective_stop_naming_the_code(
     ],
 )
 def test_a_nonsensical_answer_during_the_lift_is_a_protective_stop(
-    demo: Any, tmp_path: Path, rewrite: Any, fragment: str
+    demo: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, rewrite: Any, fragment: str
 ) -> None:
-    with hostile_robot(demo, rewrite) as robot:
-        result = session(robot.url, tmp_path / "x.mcap")
+    result, robot = session(demo, rewrite, tmp_path / "x.mcap", monkeypatch)
     line = one_line(result, 3, "protective stop at t = 0.5", fragment)
     assert robot.got(T.SETPOINT) and robot.got(T.STOP), line
 
@@ -439,6 +487,8 @@ def _hello(conn: socket.socket) -> p.HelloAck:
             return frame.message
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 def test_idle_noisy_and_half_sent_connections_do_not_hold_up_robot_check(
     emulator: BackgroundEmulator,
 ) -> None:
@@ -464,6 +514,8 @@ def test_idle_noisy_and_half_sent_connections_do_not_hold_up_robot_check(
     assert ended == ["no HELLO within 2 s"] * 3 + ["the host closed the connection"]
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 def test_a_flood_of_idle_connections_does_not_lock_a_host_out(
     emulator: BackgroundEmulator,
 ) -> None:
@@ -477,6 +529,8 @@ def test_a_flood_of_idle_connections_does_not_lock_a_host_out(
             conn.close()
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 def test_a_second_host_gets_the_busy_answer_at_once(emulator: BackgroundEmulator) -> None:
     first = LinkRobot(emulator.socket_url)
     try:
@@ -497,6 +551,8 @@ def test_a_second_host_gets_the_busy_answer_at_once(emulator: BackgroundEmulator
     assert check(emulator.socket_url).exit_code == 0
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 def test_a_half_open_session_is_closed_after_the_idle_timeout(
     emulator: BackgroundEmulator,
 ) -> None:
@@ -513,6 +569,8 @@ def test_a_half_open_session_is_closed_after_the_idle_timeout(
     assert any("closed as half-open" in r.ended for r in emulator.server.reports)
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 def test_the_emulator_refuses_nothing_legitimate(emulator: BackgroundEmulator) -> None:
     # Hosts that close a session and open the next at once are never told BUSY.
     for _ in range(3):

@@ -9,19 +9,19 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import pytest
 from conftest import BUNDLED_PROFILES, FAST_AXES_TOML
-from hostile_robot import hostile_robot
+from test_simlink_rig import HostileEndpoints, SimEmulator
 
 from liftcli.errors import LinkError
 from liftcli.link import protocol as p
 from liftcli.link.client import LinkRobot, SetpointRefused
 from liftcli.link.emulator import (
-    BackgroundEmulator,
     LinkFault,
     RobotEndpoint,
     mock_endpoint_factory,
@@ -30,6 +30,7 @@ from liftcli.link.emulator import (
 )
 from liftcli.pipeline import plan
 from liftcli.robot.interface import Setpoint
+from liftcli.simtime import SimTime
 
 FAST_ROBOT = FAST_AXES_TOML
 # The mock powers up at home, clear of the person: a TARE there is carried out. The tests of a
@@ -79,6 +80,20 @@ class Host:
     def hold(self) -> p.Setpoint:
         s = self.state(p.Heartbeat())
         return p.Setpoint(s.x_m, s.y_m, s.alpha_rad, 0.0, 0.0, 0.0)
+
+
+@contextmanager
+def on_the_line(
+    make: Any, *faults: LinkFault, **robot_kw: Any
+) -> Iterator[tuple[LinkRobot, SimTime]]:
+    """A LinkRobot (not yet connected) to the endpoints ``make`` over the simulated serial line,
+    and the line's simulated time (a test's waits advance it); closed at the end."""
+    sim = SimTime()
+    robot = SimEmulator(make, faults).robot(sim, **robot_kw)
+    try:
+        yield robot, sim
+    finally:
+        robot.close()
 
 
 def host_in(lift: Any, mode: str) -> Host:
@@ -221,29 +236,24 @@ def test_a_tare_under_load_is_refused_by_the_robot(lift: Any) -> None:
 
 
 def test_a_tare_under_load_is_refused_to_the_session_in_one_line(lift: Any) -> None:
-    with BackgroundEmulator(mock_endpoint_factory(lift, power_up=pressed_in(lift))) as emu:
-        robot = LinkRobot(emu.socket_url, lambda: -5.0, plan=lift)
-        try:
-            robot.connect()
-            with pytest.raises(
-                LinkError, match=r"refused TARE \(not-allowed: it tares only disabled"
-            ):
-                robot.tare()
-        finally:
-            robot.close()
+    make = mock_endpoint_factory(lift, power_up=pressed_in(lift))
+    with on_the_line(make, clock_s=lambda: -5.0, plan=lift) as (robot, _):
+        robot.connect()
+        with pytest.raises(LinkError, match=r"refused TARE \(not-allowed: it tares only disabled"):
+            robot.tare()
 
 
 @pytest.mark.parametrize("delay_s", [0.045, 0.075])
-def test_a_slow_tare_resent_by_the_host_is_carried_out_once(lift: Any, delay_s: float) -> None:
+def test_a_slow_tare_on_the_simulated_line_is_resent_and_carried_out_once(
+    lift: Any, delay_s: float
+) -> None:
     make = mock_endpoint_factory(lift)
-    with BackgroundEmulator(make, faults=(LinkFault("slow-tare", -math.inf, delay_s),)) as emu:
-        robot = LinkRobot(emu.socket_url)
-        try:
-            robot.connect()
-            robot.tare()
-            assert robot.wire_state is not None and robot.wire_state.flags & p.StateFlag.TARED
-        finally:
-            robot.close()
+    with on_the_line(make, LinkFault("slow-tare", -math.inf, delay_s)) as (robot, sim):
+        robot.connect()
+        asked_at = sim.now_s()
+        robot.tare()
+        assert robot.wire_state is not None and robot.wire_state.flags & p.StateFlag.TARED
+        assert sim.now_s() - asked_at >= delay_s  # the answer waited for the tare
     # The host resent it every 25 ms while the robot was busy; it tared once.
     assert make.machine.received["TARE"] >= 2
     assert make.machine.tares_done == 1
@@ -289,21 +299,20 @@ def _enabled_link(robot: LinkRobot) -> None:
 def test_a_refused_setpoint_fails_the_link_naming_the_code(
     lift: Any, code: int, fragment: str
 ) -> None:
-    with hostile_robot(lift, _answer_with(p.MsgType.SETPOINT, code)) as bad:
-        robot = LinkRobot(bad.url)
-        try:
-            _enabled_link(robot)
-            s = robot.read_state()
-            with pytest.raises(SetpointRefused, match=fragment) as raised:
-                robot.command(Setpoint(0.0, s.x_m, s.y_m, s.alpha_rad))
-                for _ in range(50):  # found on the answer: by the next read at the latest
-                    robot.read_state()
-                    time.sleep(0.002)
-            assert raised.value.code == code
-            assert robot.health() is not None
-            robot.read_state()  # raised once: the stop that follows still reads the robot
-        finally:
-            robot.close()
+    with on_the_line(HostileEndpoints(lift, _answer_with(p.MsgType.SETPOINT, code))) as (
+        robot,
+        sim,
+    ):
+        _enabled_link(robot)
+        s = robot.read_state()
+        with pytest.raises(SetpointRefused, match=fragment) as raised:
+            robot.command(Setpoint(0.0, s.x_m, s.y_m, s.alpha_rad))
+            for _ in range(50):  # found on the answer: by the next read at the latest
+                robot.read_state()
+                sim.advance_s(0.002)
+        assert raised.value.code == code
+        assert robot.health() is not None
+        robot.read_state()  # raised once: the stop that follows still reads the robot
 
 
 @pytest.mark.parametrize(
@@ -317,18 +326,17 @@ def test_a_refused_setpoint_fails_the_link_naming_the_code(
 def test_a_setpoint_answer_no_sound_robot_gives_fails_the_link(
     lift: Any, code: int, fragment: str
 ) -> None:
-    with hostile_robot(lift, _answer_with(p.MsgType.SETPOINT, code)) as bad:
-        robot = LinkRobot(bad.url)
-        try:
-            _enabled_link(robot)
-            s = robot.read_state()
-            with pytest.raises(LinkError, match=fragment):
-                robot.command(Setpoint(0.0, s.x_m, s.y_m, s.alpha_rad))
-                for _ in range(50):
-                    robot.read_state()
-                    time.sleep(0.002)
-        finally:
-            robot.close()
+    with on_the_line(HostileEndpoints(lift, _answer_with(p.MsgType.SETPOINT, code))) as (
+        robot,
+        sim,
+    ):
+        _enabled_link(robot)
+        s = robot.read_state()
+        with pytest.raises(LinkError, match=fragment):
+            robot.command(Setpoint(0.0, s.x_m, s.y_m, s.alpha_rad))
+            for _ in range(50):
+                robot.read_state()
+                sim.advance_s(0.002)
 
 
 @pytest.mark.parametrize("kind", [p.MsgType.TARE, p.MsgType.ENABLE, p.MsgType.PLAN])
@@ -338,14 +346,10 @@ def test_a_setpoint_answer_no_sound_robot_gives_fails_the_link(
 def test_a_refused_command_refuses_the_session_naming_command_and_code(
     lift: Any, kind: p.MsgType, code: p.Ack
 ) -> None:
-    with hostile_robot(lift, _answer_with(kind, code)) as bad:
-        robot = LinkRobot(bad.url, plan=lift)
-        try:
-            with pytest.raises(LinkError) as raised:
-                _enabled_link(robot)
-        finally:
-            robot.close()
-        assert not bad.got(p.MsgType.SETPOINT)
+    bad = HostileEndpoints(lift, _answer_with(kind, code))
+    with on_the_line(bad, plan=lift) as (robot, _), pytest.raises(LinkError) as raised:
+        _enabled_link(robot)
+    assert not bad.got(p.MsgType.SETPOINT)
     message = str(raised.value)
     name = "the plan" if kind == p.MsgType.PLAN else kind.name
     assert f"refused {name}" in message
@@ -358,14 +362,10 @@ def test_a_refused_command_refuses_the_session_naming_command_and_code(
 def test_a_nonsense_answer_to_any_frame_fails_the_link_before_motion(
     lift: Any, kind: p.MsgType, code: int
 ) -> None:
-    with hostile_robot(lift, _answer_with(kind, code)) as bad:
-        robot = LinkRobot(bad.url, plan=lift)
-        try:
-            with pytest.raises(LinkError):
-                _enabled_link(robot)
-        finally:
-            robot.close()
-        assert not bad.got(p.MsgType.SETPOINT)
+    bad = HostileEndpoints(lift, _answer_with(kind, code))
+    with on_the_line(bad, plan=lift) as (robot, _), pytest.raises(LinkError):
+        _enabled_link(robot)
+    assert not bad.got(p.MsgType.SETPOINT)
 
 
 # -- the robot's geometry, a latched fault, the plan from the session --------------------------
@@ -375,10 +375,10 @@ def test_a_robot_of_another_geometry_is_refused_at_the_handshake(lift: Any, tmp_
     other = tmp_path / "other.toml"
     other.write_text(FAST_ROBOT + "[ankle]\nx_m = 0.76\n", encoding="utf-8")
     theirs = plan("demo", profiles_folder=BUNDLED_PROFILES, robot_config=other, duration_s=15)
-    with BackgroundEmulator(mock_endpoint_factory(theirs)) as emu:
-        robot = LinkRobot(emu.socket_url, plan=lift)
-        with pytest.raises(LinkError) as raised:
-            robot.connect()
+    make = mock_endpoint_factory(theirs)
+    with on_the_line(make, plan=lift) as (robot, _), pytest.raises(LinkError) as raised:
+        robot.connect()
+    assert "PLAN" not in make.machine.received  # refused at the handshake, before the plan
     line = str(raised.value)
     assert "the robot reports ankle x 760 mm" in line
     assert "has ankle x 750 mm" in line and "\n" not in line
@@ -386,61 +386,53 @@ def test_a_robot_of_another_geometry_is_refused_at_the_handshake(lift: Any, tmp_
 
 def test_a_fault_latched_by_an_earlier_session_is_shown_and_needs_the_go(lift: Any) -> None:
     make = mock_endpoint_factory(lift)
-    with BackgroundEmulator(make) as emu:
-        first = LinkRobot(emu.socket_url)
-        _enabled_link(first)
-        first.close()  # gone mid-lift, enabled: the robot stops on its own (WATCHDOG)
-        second = LinkRobot(emu.socket_url)
-        try:
-            deadline = time.monotonic() + 2.0
-            while make.machine.fault != p.Fault.WATCHDOG and time.monotonic() < deadline:
-                time.sleep(0.01)  # the emulator ends the first session on its own thread
-            info = second.connect()
-            assert info.latched_fault == "watchdog"
-            tares = make.machine.received.get("TARE", 0)
-            with pytest.raises(LinkError, match=r"not taring: .* fault watchdog latched"):
-                second.tare()
-            assert make.machine.received.get("TARE", 0) == tares  # never sent
-            with pytest.raises(LinkError, match="needs the operator's go"):
-                second.enable()
-            assert "ENABLE" not in make.machine.received or make.machine.fault
-            second.acknowledge_fault()
+    sim = SimTime()
+    emu = SimEmulator(make)
+    first = emu.robot(sim)
+    _enabled_link(first)
+    first.close()  # gone mid-lift, enabled: the robot stops on its own (WATCHDOG)
+    sim.advance_s(0.2)  # and its watchdog's 100 ms are over, whatever ended the first session
+    assert make.machine.fault == p.Fault.WATCHDOG
+    second = emu.robot(sim)
+    try:
+        info = second.connect()
+        assert info.latched_fault == "watchdog"
+        tares = make.machine.received.get("TARE", 0)
+        with pytest.raises(LinkError, match=r"not taring: .* fault watchdog latched"):
+            second.tare()
+        assert make.machine.received.get("TARE", 0) == tares  # never sent
+        with pytest.raises(LinkError, match="needs the operator's go"):
             second.enable()
-            assert second.wire_state is not None and second.wire_state.fault == p.Fault.NONE
-        finally:
-            second.close()
+        assert "ENABLE" not in make.machine.received or make.machine.fault
+        second.acknowledge_fault()
+        second.enable()
+        assert second.wire_state is not None and second.wire_state.fault == p.Fault.NONE
+    finally:
+        second.close()
 
 
 def test_the_host_never_tares_a_moving_robot(lift: Any) -> None:
     """TARE only disabled: where the holder is (clear of the person or not) is the session's
     judgement (``runner._preflight``; ``test_go_and_contact.py`` tests it), that it holds still
     is the link's."""
-    with BackgroundEmulator(mock_endpoint_factory(lift)) as emu:
-        robot = LinkRobot(emu.socket_url)
-        try:
-            _enabled_link(robot)
-            s = robot.read_state()
-            robot.command(Setpoint(0.0, s.x_m, s.y_m, s.alpha_rad))
-            with pytest.raises(LinkError, match="not taring: the robot reports mode enabled"):
-                robot.tare()
-        finally:
-            robot.close()
+    with on_the_line(mock_endpoint_factory(lift)) as (robot, _):
+        _enabled_link(robot)
+        s = robot.read_state()
+        robot.command(Setpoint(0.0, s.x_m, s.y_m, s.alpha_rad))
+        with pytest.raises(LinkError, match="not taring: the robot reports mode enabled"):
+            robot.tare()
 
 
 def test_the_emulator_simulates_the_plan_the_session_sends(lift: Any, fast_robot: Path) -> None:
     own = plan("subject3", profiles_folder=BUNDLED_PROFILES, robot_config=fast_robot, duration_s=26)
     make = mock_endpoint_factory(own)
-    with BackgroundEmulator(make) as emu:
-        robot = LinkRobot(emu.socket_url, plan=lift)
-        try:
-            robot.connect()
-            robot.read_state()  # the PLAN is answered by now
-            sent = make.machine.plan
-            simulated = make.machine.robot
-            assert simulated is not None
-            duration_s = simulated.person.duration_s  # type: ignore[attr-defined]
-        finally:
-            robot.close()
+    with on_the_line(make, plan=lift) as (robot, _):
+        robot.connect()
+        robot.read_state()  # the PLAN is answered by now
+        sent = make.machine.plan
+        simulated = make.machine.robot
+        assert simulated is not None
+        duration_s = simulated.person.duration_s  # type: ignore[attr-defined]
     assert sent is not None and sent.profile == "demo"
     assert sent.duration_s == pytest.approx(15.0)
     assert sent.height_m == pytest.approx(lift.profile.height_m)

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import BUNDLED_PROFILES
+from conftest import BUNDLED_PROFILES, copy_recording
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -31,19 +31,11 @@ PERIOD_NS = 10_000_000
 
 
 @pytest.fixture(scope="module")
-def session_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("rec") / "lift.mcap"
-    result = run_session(
-        SessionRequest(
-            "demo",
-            profiles_folder=BUNDLED_PROFILES,
-            duration_s=15.0,
-            speed="max",
-            out=out,
-        )
-    )
-    assert result.outcome == "completed" and result.recording_ok
-    return out
+def session_file(
+    demo_session: tuple[Path, dict[str, Any]], tmp_path_factory: pytest.TempPathFactory
+) -> Path:
+    """The demo's 15 s session at --speed max (recorded once per run: conftest's demo_session)."""
+    return copy_recording(demo_session[0], tmp_path_factory.mktemp("rec") / "lift.mcap")
 
 
 def _schema_summary(path: Path) -> dict[str, object]:
@@ -470,18 +462,12 @@ def test_compaction_makes_the_file_smaller_and_keeps_every_message(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["lift.mcap"]  # no temporary left
 
 
-def test_the_session_says_how_many_messages_its_finished_file_holds(tmp_path: Path) -> None:
-    """What ``session run`` reports is what ``logs info`` then counts in the file."""
-    from typer.testing import CliRunner
-
-    from liftcli.cli.app import app
-
-    out = tmp_path / "lift.mcap"
-    args = ["session", "run", "demo", "--profiles-dir", str(BUNDLED_PROFILES), "--robot", "mock",
-            "--speed", "max", "--duration", "15", "--json", "--out", str(out)]  # fmt: skip
-    result = CliRunner().invoke(app, args)
-    assert result.exit_code == 0, result.stderr
-    doc = json.loads(result.stdout)
+def test_the_session_says_how_many_messages_its_finished_file_holds(
+    demo_session: tuple[Path, dict[str, Any]],
+) -> None:
+    """What ``session run`` reports is what ``logs info`` then counts in the file (the demo's
+    15 s session at --speed max, --json: conftest's demo_session)."""
+    out, doc = demo_session
     assert doc["messages"] == sum(read_info(out).counts.values()) == len(scan(out).messages)
 
 

@@ -7,9 +7,10 @@ import json
 import subprocess
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
-from conftest import BUNDLED_PROFILES, assert_bad_input
+from conftest import assert_bad_input, copy_recording
 from hostile_mcap import (
     DELETE,
     delimited,
@@ -36,14 +37,12 @@ def invoke(*args: str):  # type: ignore[no-untyped-def]
 
 
 @pytest.fixture(scope="module")
-def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A real 15 s mock session (the demo's shortest lift is 14.7 s)."""
-    out = tmp_path_factory.mktemp("rec") / "demo.mcap"
-    result = invoke("session", "run", "demo", "--robot", "mock", "--profiles-dir",
-                    str(BUNDLED_PROFILES), "--speed", "max", "--duration", "15", "--out", str(out),
-                    "--quiet")  # fmt: skip
-    assert result.exit_code == 0, result.stderr
-    return out
+def recording(
+    demo_session: tuple[Path, dict[str, Any]], tmp_path_factory: pytest.TempPathFactory
+) -> Path:
+    """A real 15 s mock session (the demo's shortest lift is 14.7 s), at --speed max (recorded
+    once per run: conftest's demo_session)."""
+    return copy_recording(demo_session[0], tmp_path_factory.mktemp("rec") / "demo.mcap")
 
 
 @pytest.fixture(scope="module")

@@ -67,7 +67,22 @@ def _link_rig() -> Rig:
     return Rig(robot, wait)
 
 
-ROBOTS: dict[str, Callable[[], Rig]] = {"mock": _mock_rig, "link": _link_rig}
+def _simulated_link_rig() -> Rig:
+    """The same client against the same emulator over a simulated serial line (921600 baud),
+    on one simulated clock: the host's waits for answers run the robot's side."""
+    from liftcli.link.virtual import emulated_robot
+    from liftcli.session.clock import SimulatedClock
+
+    clock = SimulatedClock()
+    robot = emulated_robot(_demo_plan(), clock.now_s, rate_hz=100.0, sim=clock.sim)
+    return Rig(robot, clock.advance_s)
+
+
+ROBOTS: dict[str, Callable[[], Rig]] = {
+    "mock": _mock_rig,
+    "link": _link_rig,
+    "simulated-link": _simulated_link_rig,
+}
 
 
 @pytest.fixture(

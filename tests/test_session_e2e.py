@@ -346,28 +346,27 @@ def test_a_plan_with_an_implausible_posture_is_refused_unless_allowed(tmp_path: 
 
 # -- signals: a real process in real time ---------------------------------------------------------
 
+
 # The CLI itself, with one addition: each /state sample, once the recorder holds it, is reported
 # on stdout ("recorded <session ns>"). That is what the process provably had when it was killed,
 # whatever the scheduler did to it; a wall-clock taken in the test process is not.
-REPORTING_CLI = """
-import os, sys
-from liftcli.recording import writer
-from liftcli.cli import main
+def _reporting_cli() -> str:
+    """The CLI with its recorder reporting every /state sample it is handed, on stdout: what
+    the process held, to count what a kill lost (``benchmarks/bench_kill.py``'s, shared)."""
+    import importlib.util
 
-held = writer.SessionRecorder.state
-
-def state(self, t_ns, st, fresh):
-    held(self, t_ns, st, fresh)
-    os.write(1, b"recorded %d\\n" % t_ns)
-
-writer.SessionRecorder.state = state
-raise SystemExit(main(sys.argv[1:]))
-"""
+    spec = importlib.util.spec_from_file_location(
+        "bench_kill", REPO / "benchmarks" / "bench_kill.py"
+    )
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return str(module.REPORTING_CLI)
 
 
 def _spawn(out: Path, *, quiet: bool = True, report: bool = False) -> subprocess.Popen[str]:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    entry = ["-c", REPORTING_CLI] if report else ["-m", "liftcli"]
+    entry = ["-c", _reporting_cli()] if report else ["-m", "liftcli"]
     return subprocess.Popen(
         [sys.executable, *entry, *SESSION_RUN, "--duration", "15", *(["--quiet"] if quiet else []),
          "--out", str(out)],
@@ -428,9 +427,12 @@ def test_an_operator_abort_is_a_protective_stop(tmp_path: Path, sig: int, name: 
     assert_smooth([(s.t_s, s.vx_m_s, s.vy_m_s, math.radians(s.valpha_deg_s)) for s in states])
 
 
-def test_a_killed_session_is_recovered_with_at_most_100_ms_lost(tmp_path: Path) -> None:
+@pytest.mark.parametrize("phase", ["lift", "approach"])
+def test_a_killed_session_is_recovered_with_at_most_100_ms_lost(tmp_path: Path, phase: str) -> None:
     """Lost is counted in samples the process held, not in wall time: a process the scheduler
-    delayed made fewer samples, and those it never made were not lost."""
+    delayed made fewer samples, and those it never made were not lost. Killed 1 s into the
+    lift, or 2 s into the approach (session time is negative there: the recorder once flushed
+    nothing before the lift, and a kill during the approach lost all of it)."""
     from liftcli.recording.writer import METADATA_START
 
     out = tmp_path / "killed.mcap"
@@ -439,7 +441,20 @@ def test_a_killed_session_is_recovered_with_at_most_100_ms_lost(tmp_path: Path) 
     def recorded_ns(line: str) -> int | None:
         return int(line.split()[1]) if line.startswith("recorded ") else None
 
-    lines = _wait_for_line(proc, lambda ln: (recorded_ns(ln) or 0) >= 1_000_000_000)
+    first: list[int] = []
+
+    def when(line: str) -> bool:
+        t = recorded_ns(line)
+        if t is None:
+            return False
+        first[:] = first or [t]
+        if phase == "approach":
+            return t >= first[0] + 2_000_000_000
+        return t >= 1_000_000_000
+
+    lines = _wait_for_line(proc, when)
+    if phase == "approach":
+        assert recorded_ns(lines[-1]) < 0  # type: ignore[operator]  # still approaching
     proc.send_signal(signal.SIGKILL)  # wherever the loop is now, not at a chosen point
     rest, _ = proc.communicate(timeout=30)  # what it printed before it died is still in the pipe
     assert proc.returncode == -signal.SIGKILL

@@ -453,7 +453,7 @@ def test_cli_link_without_a_terminal_is_refused(
     calls = fake_link(monkeypatch)
     result = CliRunner().invoke(app, [*LINK, "--out", str(tmp_path / "a.mcap")])
     assert result.exit_code == 2
-    assert "stdin is not a terminal" in result.stderr and "--yes" in result.stderr
+    assert "stdin or stderr is not a terminal" in result.stderr and "--yes" in result.stderr
     assert calls == [] and not (tmp_path / "a.mcap").exists()
 
 
@@ -471,7 +471,7 @@ def test_cli_operator_go(
     import liftcli.cli.session as cli_session
 
     fake_link(monkeypatch)
-    monkeypatch.setattr(cli_session, "stdin_is_terminal", lambda: True)
+    monkeypatch.setattr(cli_session, "person_at_terminal", lambda: True)
     if key == "\x03":  # in a raw terminal Ctrl-C is KeyboardInterrupt out of getchar
 
         def interrupted(echo: bool = False) -> str:
@@ -499,7 +499,7 @@ def test_cli_a_go_question_that_cannot_be_shown_is_refused(
     import liftcli.cli.session as cli_session
 
     fake_link(monkeypatch)
-    monkeypatch.setattr(cli_session, "stdin_is_terminal", lambda: True)
+    monkeypatch.setattr(cli_session, "person_at_terminal", lambda: True)
     real_echo = typer.echo
 
     def echo(message: object = None, *args: object, err: bool = False, **kw: object) -> None:

@@ -348,6 +348,19 @@ EXAMPLES: dict[str, tuple[Example, ...]] = {
             needs="a robot on /dev/ttyUSB0",
         ),
     ),
+    "robot simulate": (
+        Example(
+            "liftcli robot simulate --seed 7 --seeds 1",
+            "Run seed 7's fault schedule (a transfer and its faults, in simulated time) and "
+            "show what it did and which invariants held: the replay a failure names.",
+        ),
+        Example(
+            "liftcli robot simulate --seeds 200 --workers 2 --json",
+            "Run 200 seeded schedules on two processes; the figures and any broken invariant "
+            "(with its seed and replay command) as JSON, exit 2 if one broke.",
+            needs="about two minutes of CPU",
+        ),
+    ),
     "robot emulate": (
         Example(
             "liftcli robot emulate --listen tcp://127.0.0.1:5757",

@@ -295,3 +295,96 @@ def conformance(
         typer.echo(f"{passed} of {len(report.clauses)} clauses pass")
     if not report.ok:
         raise conformance_error(report)
+
+
+def replay_command(seed: int) -> str:
+    """The one command that runs schedule ``seed`` again, exactly."""
+    return f"liftcli robot simulate --seed {seed} --seeds 1"
+
+
+@app.command("simulate")
+def simulate(
+    seeds: Annotated[
+        int, typer.Option("--seeds", min=1, help="How many schedules: seeds S .. S+N-1.")
+    ] = 20,
+    seed: Annotated[int, typer.Option("--seed", help="The first seed.")] = 0,
+    workers: Annotated[int, typer.Option("--workers", min=1, help="Processes to run them in.")] = 1,
+    as_json: JsonOption = False,
+) -> None:
+    """Run seeded random fault schedules and check the safety invariants on each.
+
+    Each seed draws a transfer (a lift or a lowering of the demo person, on the emulator over a
+    simulated serial line or on the mock) and up to three faults at random moments of the
+    approach, the go, the lift or lowering and the stop: frame loss, corruption, latency
+    spikes, a disconnect, a robot that stops answering, a chest-force spike, frozen sensors,
+    an axis that stops following, host stalls, the operator's abort. It runs as a real session
+    in simulated time and is judged: no force past its limit beyond the monitor's bound, every
+    harmful fault stopped within its bound and a benign schedule completed, the robot left
+    disabled, the recording complete, an exit code of 0, 2 or 3. A failure prints its seed and
+    the command that replays it exactly. Exit 0 when every invariant holds, 2 otherwise.
+    """
+    import json
+    import time
+
+    from liftcli.errors import InputError
+    from liftcli.session.simulate import Run
+    from liftcli.session.simulate import simulate as run_schedules
+
+    started = time.perf_counter()
+
+    def show(r: Run) -> None:
+        if as_json or (r.ok and seeds > 1):
+            return
+        head = "FAIL" if not r.ok else "ok"
+        stop = "" if r.stopped_at_s is None else f" at t = {r.stopped_at_s:.3f} s"
+        typer.echo(f"{head}  {r.schedule.describe()}")
+        typer.echo(f"      {r.outcome}{stop} (exit {r.exit_code}): {r.reason}")
+        for b in r.broken:
+            typer.echo(f"      broken: {b}")
+        if not r.ok:
+            typer.echo(f"      replay: {replay_command(r.schedule.seed)}")
+
+    runs = run_schedules(seed, seeds, workers=workers, on_run=show)
+    took = time.perf_counter() - started
+    failed = [r for r in runs if not r.ok]
+    outcomes: dict[str, int] = {}
+    for r in runs:
+        outcomes[r.outcome] = outcomes.get(r.outcome, 0) + 1
+    if as_json:
+        typer.echo(
+            json.dumps(
+                {
+                    "seeds": [seed, seed + seeds - 1],
+                    "runs": len(runs),
+                    "failed": len(failed),
+                    "outcomes": outcomes,
+                    "wall_s": round(took, 3),
+                    "failures": [
+                        {
+                            "seed": r.schedule.seed,
+                            "schedule": r.schedule.describe(),
+                            "outcome": r.outcome,
+                            "reason": r.reason,
+                            "broken": r.broken,
+                            "replay": replay_command(r.schedule.seed),
+                        }
+                        for r in failed
+                    ],
+                },
+                indent=1,
+            )
+        )
+    else:
+        counts = ", ".join(f"{n} {k}" for k, n in sorted(outcomes.items()))
+        typer.echo(
+            f"{len(runs)} schedules (seeds {seed}-{seed + seeds - 1}): {counts}; "
+            f"{len(failed)} broke an invariant; {took:.0f} s, "
+            f"{60 * len(runs) / max(took, 1e-9):.0f} schedules a minute"
+        )
+    if failed:
+        raise InputError(
+            f"{len(failed)} of {len(runs)} schedules broke an invariant (seeds "
+            f"{', '.join(str(r.schedule.seed) for r in failed[:10])}"
+            f"{', ...' if len(failed) > 10 else ''}); replay one with: "
+            f"{replay_command(failed[0].schedule.seed)}"
+        )

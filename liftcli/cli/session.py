@@ -41,9 +41,11 @@ KEY_WAIT_S = 0.001  # each look at the go's key waits this long for it (a cycle 
 
 
 ROBOT_HELP = (
-    "Robot to drive: mock (the simulated robot, in-process: no --port, no operator's go) or "
+    "Robot to drive: mock (the simulated robot, in-process: no --port, no operator's go), "
     "link (a robot over the hardware link at --port, a real one or `liftcli robot emulate`; "
-    "asks the operator's go before the lift)."
+    "asks the operator's go before the lift) or emulator (the emulator in-process over the "
+    "link's protocol: on a simulated 921600-baud line at --speed max, on loopback TCP in real "
+    "time; asks the go as link does)."
 )
 
 
@@ -81,13 +83,14 @@ def run(
         Speed,
         typer.Option(
             "--speed",
-            help="realtime: paced by the clock; max: unpaced on a simulated clock (mock only).",
+            help="realtime: paced by the clock; max: unpaced on a simulated clock (mock and "
+            "emulator only).",
         ),
     ] = Speed.REALTIME,
     fault: Annotated[
         list[str] | None,
         fault_option(
-            f"Inject a fault (mock; repeatable): {fault_kinds_help()}; from T_S session "
+            f"Inject a fault (mock, emulator; repeatable): {fault_kinds_help()}; from T_S session "
             "seconds (default 0, the lift's start; negative: in the approach; io-error from 0 "
             "on; no-contact and early-contact take no @T_S)."
         ),
@@ -171,7 +174,8 @@ def run(
     from liftcli.errors import ProtectiveStop
     from liftcli.session.runner import SessionRequest
 
-    _check_arguments(robot, port, tuple(fault or ()), yes)  # bad input first
+    robot_faults, link_faults = _split_faults(robot, tuple(fault or ()))
+    _check_arguments(robot, port, robot_faults, yes, speed)  # bad input first
     forces_path, model_forces = forces_choice(forces)
     request = SessionRequest(
         profile_id=profile_id,
@@ -186,7 +190,8 @@ def run(
         rate_hz=rate,
         control=control,
         speed=speed,
-        faults=tuple(fault or ()),
+        faults=robot_faults,
+        link_faults=link_faults,
         out=out,
         allow_implausible=allow_implausible,
         allow_extrapolation=allow_extrapolation,
@@ -214,8 +219,26 @@ def run(
         raise ProtectiveStop(result.stop_message)
 
 
+def _split_faults(
+    robot: RobotKind, faults: tuple[str, ...]
+) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(the robot's faults, the link's): the emulator in this process takes the link's too
+    (drop, corrupt, delay, silence, disconnect, slow-tare), as ``robot emulate`` does."""
+    if robot is not RobotKind.EMULATOR:
+        return faults, ()
+    from liftcli.link.emulator import LINK_FAULT_KINDS
+
+    def kind(text: str) -> str:
+        return text.split("@")[0].split(":")[0].strip().lower()
+
+    return (
+        tuple(f for f in faults if kind(f) not in LINK_FAULT_KINDS),
+        tuple(f for f in faults if kind(f) in LINK_FAULT_KINDS),
+    )
+
+
 def _check_arguments(
-    robot: RobotKind, port: str | None, faults: tuple[str, ...], yes: bool
+    robot: RobotKind, port: str | None, faults: tuple[str, ...], yes: bool, speed: Speed
 ) -> None:
     """Refuse a bad combination of options before any work: a robot that cannot take them, a
     go that cannot be asked."""
@@ -223,10 +246,19 @@ def _check_arguments(
     from liftcli.robot.factory import check_robot_arguments
 
     check_robot_arguments(robot, port, faults)
-    if robot is RobotKind.LINK and not yes and not stdin_is_terminal():
+    from liftcli.robot.factory import GO_KINDS
+
+    if robot in GO_KINDS and not yes and not person_at_terminal():
         raise InputError(
-            "--robot link asks the operator's go before the lift, and stdin is not a "
-            "terminal: run it from a terminal, or give the go in advance with --yes"
+            f"--robot {robot} asks the operator's go before the lift, on stderr, and stdin or "
+            "stderr is not a terminal: run it from a terminal (stdout may go to a pipe or a "
+            "file), or give the go in advance with --yes"
+        )
+    if robot is RobotKind.EMULATOR and not yes and speed is Speed.MAX:
+        raise InputError(
+            f"--speed max runs the {robot} robot's transfer in simulated time, where nobody can "
+            "be asked the operator's go in time: give it in advance with --yes, or run at "
+            "--speed realtime"
         )
 
 
@@ -247,12 +279,14 @@ def _run_displayed(request: SessionRequest, *, quiet: bool, json_out: bool) -> S
         _shown(lambda: display.__exit__(None, None, None))
 
 
-def stdin_is_terminal() -> bool:
-    """Whether a person can answer the operator's go here (tests replace this)."""
+def person_at_terminal() -> bool:
+    """Whether a person can see and answer a question here (tests replace this): the
+    questions go to stderr and the answers come from stdin, so both must be terminals. A
+    question on a stderr sent to a file would wait for an answer nobody was asked for."""
     import sys
 
     try:
-        return sys.stdin.isatty()
+        return sys.stdin.isatty() and sys.stderr.isatty()
     except (AttributeError, ValueError):
         return False
 
@@ -429,15 +463,16 @@ def render_result(result: SessionResult) -> None:
 
 def comfort_is_asked(result: SessionResult, *, json_out: bool) -> bool:
     """Whether the person's comfort is asked after this session: a lift or a lowering that
-    completed, with its recording whole, and a person at the terminal (stdin one, and not
-    --json, whose output is a program's). Not after a protective stop: the person may still be
-    on the holder and has the technician's whole attention; the lift is rated later, if at
-    all, with 'liftcli review rate' (a stopped lift was not felt to its end)."""
+    completed, with its recording whole, and a person at the terminal (stdin and stderr
+    terminals, and not --json, whose output is a program's). Not after a protective stop:
+    the person may still be on the holder and has the technician's whole attention; the lift
+    is rated later, if at all, with 'liftcli review rate' (a stopped lift was not felt to its
+    end)."""
     return (
         result.outcome == Outcome.COMPLETED
         and result.recording_ok
         and not json_out
-        and stdin_is_terminal()
+        and person_at_terminal()
     )
 
 

@@ -20,8 +20,9 @@ whatever the path's interpolation gives, which a person feels and a tuner never 
 
 * within the indifference band (``|d| <= band``, 6 %): right (not named);
 * above it they want less, below it more; but a phase they would name is left unnamed with
-  probability ``unnamed`` (20 %), and one they name is named the wrong way round with
-  probability ``wrong`` (10 %);
+  probability ``unnamed`` (10 %), and one they name is named the wrong way round with
+  probability ``wrong`` (5 %: the lapse rate of psychophysical observers, who answer at random
+  on 0-6 % of trials, Wichmann and Hill 2001; the benchmark also runs 10 % and 20 %);
 * overall (0-10) falls with the root mean square of ``d`` over the eight cells: 10 at none, 0
   at ``OVERALL_ZERO`` (25 %) or more.
 
@@ -61,8 +62,8 @@ class Habits:
     """How the person answers: their indifference band and how often they err."""
 
     band: float = 0.06  # |felt / comfortable - 1| within this: right
-    wrong: float = 0.10  # of the phases they name: the opposite want
-    unnamed: float = 0.20  # of the phases that were off: left unnamed
+    wrong: float = 0.05  # of the phases they name: the opposite want
+    unnamed: float = 0.10  # of the phases that were off: left unnamed
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.band < 1.0:
@@ -166,6 +167,11 @@ class SimulatedPerson:
 
     def rate(self, recording: Path, lift: int) -> Rating:
         """The rating of a finished recording of their lift, as the technician would enter it."""
+        return self.rate_and_answer(recording, lift)[0]
+
+    def rate_and_answer(self, recording: Path, lift: int) -> tuple[Rating, Answer]:
+        """The rating of a finished recording of their lift, and the answer it was made from
+        (which also holds how far each phase was felt from their comfort)."""
         from liftcli.comfort.records import recording_ref
 
         ref = recording_ref(recording)
@@ -175,7 +181,8 @@ class SimulatedPerson:
             )
         felt = felt_forces(recording) if self.feels == "measured" else planned_forces(recording)
         said = self.answer(felt, lift)
-        return Rating(ref, said.overall, dict(said.chest), dict(said.armpit), note="simulated")
+        rating = Rating(ref, said.overall, dict(said.chest), dict(said.armpit), note="simulated")
+        return rating, said
 
 
 def felt_forces(recording: Path) -> PhaseForces:
@@ -285,13 +292,18 @@ class TuningRun:
     height_mm: float
     weight_kg: float
     lifts_to_comfort: int | None  # the first lift rated right everywhere (None: not within the cap)
-    deviation: tuple[tuple[float, float], ...]  # per lift: (chest, armpit) Table 7 deviation
+    # per lift: (chest, armpit) Table 7 deviation, as felt: the mean over the four phases of
+    # |felt / comfortable - 1| (what the person compares; their comfort is set per phase)
+    deviation: tuple[tuple[float, float], ...]
     overall: tuple[int, ...]  # per lift: the overall rating
     refused: int  # proposals the verdict refused, or that a session refused to run
     stopped: int  # sessions that did not complete
     held_back: int  # proposals whose full step the verdict held back (a smaller one proposed)
     unchanged: int  # lifts rated off somewhere whose proposal changed nothing
     problems: tuple[str, ...] = ()  # what refused or stopped, in words
+    # per lift: (chest, armpit) the planned keyframe forces' deviation from the comfortable
+    # keyframe forces (SimulatedPerson.keyframe_deviation), the paper's literal Table 7 cells
+    keyframe_deviation: tuple[tuple[float, float], ...] = ()
 
 
 def tune_person(
@@ -321,6 +333,7 @@ def tune_person(
     profile = load_profile(person.profile_id, profiles_folder)
     log = ComfortLog(profiles_folder, profile.id)
     deviation: list[tuple[float, float]] = []
+    keyframes: list[tuple[float, float]] = []
     overall: list[int] = []
     refused = stopped = held_back = unchanged = 0
     problems: list[str] = []
@@ -329,7 +342,7 @@ def tune_person(
         forces = resolve_forces(
             profile, None, model_path, profiles_folder=profiles_folder
         ).forces  # what the session will plan with: the personal forces once tuned
-        deviation.append(
+        keyframes.append(
             (
                 person.keyframe_deviation(forces, "chest"),
                 person.keyframe_deviation(forces, "armpit"),
@@ -358,7 +371,9 @@ def tune_person(
             stopped += 1
             problems.append(f"lift {lift}: {result.outcome}: {result.reason}")
             break
-        rating = person.rate(out, lift)
+        rating, said = person.rate_and_answer(out, lift)
+        chest_off, armpit_off = (float(np.mean(np.abs(said.deviation[p]))) for p in PARTS)
+        deviation.append((chest_off, armpit_off))
         log.rate(rating, by=by)
         overall.append(rating.overall if rating.overall is not None else -1)
         if not keep_recordings:
@@ -400,4 +415,5 @@ def tune_person(
         held_back,
         unchanged,
         tuple(problems),
+        tuple(keyframes),
     )

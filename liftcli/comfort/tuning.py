@@ -69,9 +69,9 @@ PRIOR_RANGE = 0.3  # the prior: the person's comfort within +-30 % of the model'
 GRID = np.linspace(-PRIOR_RANGE, PRIOR_RANGE, 241)  # every 0.25 %
 AIM_SLACK = 0.02  # aims this close to the likeliest right one count as as good
 # From the phases' aims to the keyframes (docs/comfort.md, "From phases to keyframes").
-STAY_WEIGHT = 3.0  # a phase not named, against one named: how much keeping it as felt counts
+STAY_WEIGHT = 10.0  # a phase not named, against one named: how much keeping it as felt counts
 SMOOTHING = 0.01  # the ridge on the keyframes' change
-REFINE = 1  # how often the step is corrected by its own felt forces
+REFINE = 3  # how often the step is corrected by its own felt forces
 SENSITIVITY_STEP = 0.02  # the keyframe factors' nudge the sensitivity is measured with
 RECKON_RATE_HZ = 25.0  # the rate the felt forces are reckoned at along the planned path
 
@@ -608,7 +608,8 @@ def _plan(
     sensitivity = reckoner.sensitivity(current)
     step = solve_step(sensitivity, wanted, weight, low, high)
     for _ in range(REFINE):
-        # The sensitivity is a tangent; the felt forces of the step itself correct it once.
+        # The sensitivity is a tangent; the felt forces of the step itself correct it, a few
+        # times (REFINE): a phase's neighbours, kept as felt, then stay within about 1 %.
         try:
             off = reckoner.felt(_apply(current, reckoner.model, step, 1.0)).ravel()
         except LiftError:

@@ -146,6 +146,19 @@ def parse_port(url: str) -> tuple[str, int | None]:
     return url, DEFAULT_BAUD
 
 
+class PortLike(Protocol):
+    """What the link uses of a port: a pyserial one (:class:`_Port`) or a simulated one
+    (:class:`liftcli.link.virtual.VirtualPort`)."""
+
+    description: str
+
+    def write(self, data: bytes) -> None: ...
+
+    def read(self, timeout_s: float) -> bytes: ...
+
+    def close(self) -> None: ...
+
+
 class _Port:
     """A pyserial port used without blocking: select on its descriptor, read what is there."""
 
@@ -450,11 +463,16 @@ class LinkRobot(Robot):
         connect_timeout_s: float = CONNECT_TIMEOUT_S,
         refuse_unfit: bool = True,
         plan: LinkPlan | None = None,
+        monotonic: Callable[[], float] = time.monotonic,
+        open_port: Callable[[str], PortLike] | None = None,
     ) -> None:
         """``refuse_unfit``: connect() refuses a robot :func:`robot_problems` finds unfit
         (``robot check`` turns it off to report the problems instead). ``plan``: the session's
         lift; connect() refuses a robot whose geometry is not the plan's and sends it the plan
-        (PLAN), from which a simulated robot simulates the person."""
+        (PLAN), from which a simulated robot simulates the person. ``monotonic``: the link's
+        clock (the wall clock's, or a simulated one's); ``open_port``: how the address becomes
+        a port (default: pyserial's); a simulated link (:mod:`liftcli.link.virtual`) gives
+        both, and the robot then reports itself simulated (it may run at ``--speed max``)."""
         parse_port(url)  # refuse a malformed address before anything else
         if rate_hz < MIN_RATE_HZ:
             raise InputError(
@@ -467,21 +485,24 @@ class LinkRobot(Robot):
         self.rate_hz = rate_hz
         self.connect_timeout_s = connect_timeout_s
         self.refuse_unfit = refuse_unfit
+        self._mono = monotonic
+        self._open_port: Callable[[str], PortLike] = open_port or _Port
+        self.simulated = open_port is not None
         if clock_s is None:
             # No session clock given (``robot check``, tests): one that never reaches a lift's
             # time zero, as a session's pre-flight (negative session time).
-            origin = time.monotonic() + PRE_LIFT_S
-            clock_s = lambda: time.monotonic() - origin  # noqa: E731
+            origin = monotonic() + PRE_LIFT_S
+            clock_s = lambda: monotonic() - origin  # noqa: E731
         self._clock_s = clock_s
         self.plan = plan
-        self._link_origin = time.monotonic()  # the link clock (t_us): reset when the port opens
+        self._link_origin = monotonic()  # the link clock (t_us): reset when the port opens
         self._request_id = secrets.randbits(32)  # resent copies of a command share theirs
         self._setpoints_sent = 0
         self._latched_at_connect: int = 0  # the fault the robot held when the session began
         self._acknowledged_fault: int | None = None  # the fault the operator's go named
         self._plan_pending = False  # the session's PLAN, held back while a fault is latched
         self._stop_seq: int | None = None
-        self._port: _Port | None = None
+        self._port: PortLike | None = None
         self._decoder = p.FrameDecoder()
         self._counter = LinkCounter()
         self._tx_seq = 0
@@ -515,8 +536,8 @@ class LinkRobot(Robot):
             return self._info  # connected already: the handshake stands
         if self._closed:
             raise RobotStateError("the link was closed; make a new robot")
-        self._port = _Port(self.url)
-        self._link_origin = time.monotonic()
+        self._port = self._open_port(self.url)
+        self._link_origin = self._mono()
         try:
             ack = self._handshake()
             if self.refuse_unfit:
@@ -552,7 +573,7 @@ class LinkRobot(Robot):
             link=self._port.description,
             firmware=ack.firmware,
             axes=(axes[0], axes[1], axes[2]),
-            simulated=False,
+            simulated=self.simulated,
             sensors=frozenset(name for name, bit in _SENSOR_BITS.items() if ack.sensors & bit),
             latched_fault=fault_name(self._latched_at_connect) if self._latched_at_connect else "",
         )
@@ -820,7 +841,7 @@ class LinkRobot(Robot):
 
     # -- frames ---------------------------------------------------------------------------
 
-    def _require_port(self) -> _Port:
+    def _require_port(self) -> PortLike:
         if self._closed:
             raise RobotStateError("the link was closed; make a new robot")
         if self._port is None:
@@ -840,7 +861,7 @@ class LinkRobot(Robot):
         if self._lost_connection():
             return seq
         wire = p.encode(seq, t_us, message)
-        now = time.monotonic()  # before the write: the robot may answer before it returns
+        now = self._mono()  # before the write: the robot may answer before it returns
         try:
             port.write(wire)
         except LinkError as exc:
@@ -867,7 +888,7 @@ class LinkRobot(Robot):
     def _link_us(self) -> int:
         """The link clock (every frame's ``t_us``): microseconds since the port was opened,
         mod 2^32; it never restarts while the connection lasts."""
-        return round((time.monotonic() - self._link_origin) * 1e6) % p.T_US_MODULO
+        return round((self._mono() - self._link_origin) * 1e6) % p.T_US_MODULO
 
     def _session_s(self, t_us: int) -> float:
         """A robot's link-clock stamp on the session clock (which may be re-based)."""
@@ -905,13 +926,13 @@ class LinkRobot(Robot):
         self._awaiting = seq
         try:
             while True:
-                self._poll(max(0.0, deadline - time.monotonic()))
+                self._poll(max(0.0, deadline - self._mono()))
                 if seq not in self._outstanding:
                     self._missed_in_a_row = 0
                     return
                 if self._failure is not None:
                     return
-                if time.monotonic() >= deadline:
+                if self._mono() >= deadline:
                     self._missed_in_a_row += 1
                     return
         finally:
@@ -934,13 +955,13 @@ class LinkRobot(Robot):
             if data:
                 corrupt_before = self._decoder.corrupt
                 frames = self._decoder.feed(data)
-                now = time.monotonic()
+                now = self._mono()
                 if self._decoder.corrupt > corrupt_before:
                     self._counter.on_corrupt(self._decoder.corrupt - corrupt_before)
                 for frame in frames:
                     self._counter.on_received()
                     self._on_frame(frame, now)
-        self._judge(time.monotonic())
+        self._judge(self._mono())
 
     def _on_frame(self, frame: p.Frame, now: float) -> None:
         msg = frame.message
@@ -1052,12 +1073,12 @@ class LinkRobot(Robot):
     def _handshake(self) -> p.HelloAck:
         self._nonce = secrets.randbits(32)
         hello = p.Hello(rate_hz=max(1, min(0xFFFF, round(self.rate_hz))), nonce=self._nonce)
-        deadline = time.monotonic() + self.connect_timeout_s
+        deadline = self._mono() + self.connect_timeout_s
         while self._hello_ack is None:
             self._send(hello)
-            retry = min(deadline, time.monotonic() + HELLO_RETRY_S)
+            retry = min(deadline, self._mono() + HELLO_RETRY_S)
             while self._hello_ack is None and self._failure is None and not self._busy:
-                left = retry - time.monotonic()
+                left = retry - self._mono()
                 if left <= 0:
                     break
                 self._poll(left)
@@ -1065,7 +1086,7 @@ class LinkRobot(Robot):
                 raise LinkError(f"{self.url}: the robot is busy with another session")
             if self._failure is not None:
                 raise LinkError(f"{self.url}: {self._failure}")
-            if self._hello_ack is None and time.monotonic() >= deadline:
+            if self._hello_ack is None and self._mono() >= deadline:
                 raise LinkError(
                     f"{self.url}: no answer to the handshake within {self.connect_timeout_s:g} s"
                     + (self._garbled() or " (is a robot on this port, at this baud rate?)")
@@ -1106,12 +1127,12 @@ class LinkRobot(Robot):
         passed without any answer."""
         self._require_port()
         first = self._tx_seq + 1
-        give_up = time.monotonic() + patience_s
+        give_up = self._mono() + patience_s
         while True:
             self._send(message, watched=patience_s <= p.WATCHDOG_S)
-            retry = min(give_up, time.monotonic() + retry_s)
+            retry = min(give_up, self._mono() + retry_s)
             while not self._answered(first) and self._failure is None:
-                left = retry - time.monotonic()
+                left = retry - self._mono()
                 if left <= 0:
                     break
                 self._poll(left)
@@ -1121,7 +1142,7 @@ class LinkRobot(Robot):
             if self._answered(first):
                 assert self._wire_state is not None
                 return self._wire_state
-            if time.monotonic() >= give_up:
+            if self._mono() >= give_up:
                 raise LinkError(
                     f"{self.url}: the robot did not answer {name} within "
                     f"{patience_s * 1000:.0f} ms{self._garbled()}"

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 import random
 import select
 import socket
@@ -46,7 +47,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from ipaddress import ip_address
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Self
 from urllib.parse import urlsplit
 
 from liftcli.errors import InputError, LiftError, LinkError, Remedy, RobotStateError
@@ -249,7 +250,9 @@ class RobotEndpoint:
         self.firmware = firmware[:16]
         self.max_rate_hz = max_rate_hz
         self._mono = monotonic
-        self._sleep = sleep
+        # how the robot is busy for a while (a slow TARE): the wall clock's sleep, or a
+        # simulated link's hold (its answers and the frames behind them wait)
+        self.sleep = sleep
         self.in_session = False
         self._session_ref: tuple[float, int, float] | None = None  # (session s, t_us, mono s)
         self._frame_t_s: float | None = None  # the session time of the frame being answered
@@ -476,7 +479,7 @@ class RobotEndpoint:
             if self._load_n() > self.tare_max_load_n:
                 return p.Ack.NOT_ALLOWED
             if self.tare_delay_s > 0:
-                self._sleep(self.tare_delay_s)  # the sensors settle: the robot is busy
+                self.sleep(self.tare_delay_s)  # the sensors settle: the robot is busy
             robot.tare()
             m.tares_done += 1
             self._tared = True
@@ -679,20 +682,118 @@ def _corrupt(wire: bytes, rng: random.Random) -> bytes:
     return b"\x00" + p.cobs_encode(bytes(body)) + b"\x00"
 
 
-@dataclass
-class _Connection:
-    """One host's connection to the emulator, as its loop goes."""
+class Conversation:
+    """One host's conversation with the robot, with no I/O of its own: bytes in (:meth:`feed`),
+    answers out through ``send`` (now) or ``later`` (a delay fault's due time), the link's
+    faults between, and the connection's timeouts (:meth:`ended`). The TCP server
+    (:class:`EmulatorServer`) drives it from a socket on the wall clock; a simulated link
+    (:class:`liftcli.link.virtual.VirtualLink`) drives it from a modelled wire on simulated
+    time. ``now`` is that driver's monotonic clock (s)."""
 
-    conn: socket.socket
-    report: ConnectionReport
-    number: int
-    endpoint: RobotEndpoint
-    faults: _Faults
-    accepted_at: float
-    last_valid: float  # when the host's last frame arrived
-    decoder: p.FrameDecoder = field(default_factory=p.FrameDecoder)
-    pending: list[tuple[float, bytes]] = field(default_factory=list)  # (due s, bytes): delayed
-    announced: set[str] = field(default_factory=set)  # the link faults logged as begun
+    def __init__(
+        self,
+        endpoint: RobotEndpoint,
+        faults: _Faults,
+        report: ConnectionReport,
+        *,
+        now: Callable[[], float],
+        send: Callable[[bytes], None],
+        later: Callable[[float, bytes], None],
+        claim: Callable[[p.Frame], bool] = lambda frame: True,
+        log: Callable[[str], None] = lambda line: None,
+        handshake_timeout_s: float = HANDSHAKE_TIMEOUT_S,
+        idle_timeout_s: float = IDLE_TIMEOUT_S,
+    ) -> None:
+        self.endpoint, self.faults, self.report = endpoint, faults, report
+        self._now, self._send, self._later, self._claim, self._log = now, send, later, claim, log
+        self.handshake_timeout_s = handshake_timeout_s
+        self.idle_timeout_s = idle_timeout_s
+        self.accepted_at = self.last_valid = now()  # when the host's last frame arrived
+        self.decoder = p.FrameDecoder()
+        self.announced: set[str] = set()  # the link faults logged as begun
+
+    def ended(self) -> str | None:
+        """Why the connection ends now, if it does: the host's silence or a disconnect."""
+        return self._timed_out() or (self._fault_ends() if self.faults.faults else None)
+
+    def _timed_out(self) -> str | None:
+        """Why the connection ends for its host's silence: no HELLO, or no frame for long."""
+        now = self._now()
+        if not self.report.session and now - self.accepted_at > self.handshake_timeout_s:
+            return f"no HELLO within {self.handshake_timeout_s:g} s"
+        if self.report.session and now - self.last_valid > self.idle_timeout_s:
+            return (
+                f"no valid frame from the host for {self.idle_timeout_s:g} s: closed as half-open"
+            )
+        return None
+
+    def _fault_ends(self) -> str | None:
+        """The link's faults that begin now are logged; a disconnect ends the connection."""
+        t_s = self.endpoint.session_time_s()
+        for kind in ("disconnect", "silence"):
+            if self.faults.on(kind, t_s) and kind not in self.announced:
+                self.announced.add(kind)
+                self._log(f"fault {kind} at t = {t_s:.3f} s")
+        return "disconnect fault" if self.faults.on("disconnect", t_s) else None
+
+    def feed(self, data: bytes) -> bool:
+        """What the host sent, frame by frame; False when the connection is over."""
+        corrupt_before = self.decoder.corrupt
+        frames = self.decoder.feed(data)
+        self.endpoint.rx_corrupt += self.decoder.corrupt - corrupt_before
+        return all(self._on_host_frame(frame) for frame in frames)
+
+    def _on_host_frame(self, frame: p.Frame) -> bool:
+        """One frame from the host, through the link's faults, to the robot and its answer
+        back; False when the connection is over (BUSY: another session runs)."""
+        report, endpoint, faults = self.report, self.endpoint, self.faults
+        report.frames_in += 1
+        # The host is alive: its frame arrived (a simulated loss is still an arrival: the
+        # link's faults must not end the session).
+        arrived = self._now()
+        if report.session:
+            report.longest_silence_s = max(report.longest_silence_s, arrived - self.last_valid)
+        self.last_valid = arrived
+        t_s = endpoint.session_time_s()
+        if faults.happens("drop", t_s):
+            report.dropped_in += 1
+            return True
+        if faults.happens("corrupt", t_s):
+            report.corrupted_in += 1
+            endpoint.rx_corrupt += 1
+            return True
+        msg = frame.message
+        endpoint.tare_delay_s = faults.delay_s(t_s, "slow-tare")
+        if isinstance(msg, p.Hello) and msg.major == p.PROTOCOL_MAJOR and not report.session:
+            if not self._claim(frame):
+                report.ended = "answered BUSY: another session is running"
+                return False
+            report.session = True
+        answer = endpoint.on_frame(frame)
+        if answer is not None:
+            self._send_answer(endpoint.encode(*answer))
+        return True
+
+    def _send_answer(self, wire: bytes) -> None:
+        """The robot's answer through the link's faults: silenced, dropped, corrupted or
+        delayed (``later``)."""
+        report, faults = self.report, self.faults
+        t_s = self.endpoint.session_time_s()
+        if faults.on("silence", t_s):
+            report.silenced_out += 1
+            return
+        if faults.happens("drop", t_s):
+            report.dropped_out += 1
+            return
+        if faults.happens("corrupt", t_s):
+            report.corrupted_out += 1
+            wire = _corrupt(wire, faults.rng)
+        delay = faults.delay_s(t_s)
+        if delay > 0:
+            self._later(self._now() + delay, wire)
+        else:
+            self._send(wire)
+            report.frames_out += 1
 
 
 class EmulatorServer:
@@ -848,32 +949,46 @@ class EmulatorServer:
     ) -> None:
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         conn.settimeout(1.0)  # a host that stops reading must not hang the emulator in a send
-        now = time.monotonic()
-        c = _Connection(
-            conn,
-            report,
-            number,
+        pending: list[tuple[float, bytes]] = []  # (due s, bytes): delayed answers
+
+        def claim(frame: p.Frame) -> bool:
+            if not self._claim(number):
+                self._refuse_busy(conn, c.endpoint, frame)
+                return False
+            with self._cond:
+                self.sessions += 1
+                count = self.sessions
+            self._log(f"session {count} from {report.peer}")
+            return True
+
+        c = Conversation(
             self._make_endpoint(),
             _Faults(self.faults, random.Random(self.seed * 1_000_003 + number)),
-            accepted_at=now,
-            last_valid=now,
+            report,
+            now=time.monotonic,
+            send=conn.sendall,
+            later=lambda due, wire: pending.append((due, wire)),
+            claim=claim,
+            log=self._log,
+            handshake_timeout_s=self.handshake_timeout_s,
+            idle_timeout_s=self.idle_timeout_s,
         )
         try:
             while not halt.is_set():
-                ended = self._timed_out(c) or self._fault_ends(c)
+                ended = c.ended()
                 if ended:
                     report.ended = ended
                     return
                 wait = TICK_S
-                if c.pending:
-                    wait = max(0.0, min(wait, c.pending[0][0] - time.monotonic()))
+                if pending:
+                    wait = max(0.0, min(wait, pending[0][0] - time.monotonic()))
                 ready, _, _ = select.select([conn], [], [], wait)
-                if ready and not self._receive(c):
+                if ready and not self._receive(conn, c):
                     return
                 c.endpoint.tick()
                 now = time.monotonic()
-                while c.pending and c.pending[0][0] <= now:
-                    conn.sendall(c.pending.pop(0)[1])
+                while pending and pending[0][0] <= now:
+                    conn.sendall(pending.pop(0)[1])
                     report.frames_out += 1
             report.ended = "the emulator is stopping"
         except OSError as exc:
@@ -881,93 +996,137 @@ class EmulatorServer:
         finally:
             c.endpoint.close()
 
-    def _timed_out(self, c: _Connection) -> str | None:
-        """Why the connection ends for its host's silence: no HELLO, or no frame for long."""
-        now = time.monotonic()
-        if not c.report.session and now - c.accepted_at > self.handshake_timeout_s:
-            return f"no HELLO within {self.handshake_timeout_s:g} s"
-        if c.report.session and now - c.last_valid > self.idle_timeout_s:
-            return (
-                f"no valid frame from the host for {self.idle_timeout_s:g} s: closed as half-open"
-            )
-        return None
-
-    def _fault_ends(self, c: _Connection) -> str | None:
-        """The link's faults that begin now are logged; a disconnect ends the connection."""
-        t_s = c.endpoint.session_time_s()
-        for kind in ("disconnect", "silence"):
-            if c.faults.on(kind, t_s) and kind not in c.announced:
-                c.announced.add(kind)
-                self._log(f"fault {kind} at t = {t_s:.3f} s")
-        return "disconnect fault" if c.faults.on("disconnect", t_s) else None
-
-    def _receive(self, c: _Connection) -> bool:
-        """What the host sent, frame by frame; False when the connection is over."""
-        data = c.conn.recv(65536)
+    @staticmethod
+    def _receive(conn: socket.socket, c: Conversation) -> bool:
+        """What the host sent; False when the connection is over."""
+        data = conn.recv(65536)
         if not data:
             c.report.ended = c.report.ended or "the host closed the connection"
             return False
-        corrupt_before = c.decoder.corrupt
-        frames = c.decoder.feed(data)
-        c.endpoint.rx_corrupt += c.decoder.corrupt - corrupt_before
-        return all(self._on_host_frame(c, frame) for frame in frames)
+        return c.feed(data)
 
-    def _on_host_frame(self, c: _Connection, frame: p.Frame) -> bool:
-        """One frame from the host, through the link's faults, to the robot and its answer
-        back; False when the connection is over (BUSY: another session runs)."""
-        report, endpoint, faults = c.report, c.endpoint, c.faults
-        report.frames_in += 1
-        # The host is alive: its frame arrived (a simulated loss is still an arrival: the
-        # link's faults must not end the session).
-        arrived = time.monotonic()
-        if report.session:
-            report.longest_silence_s = max(report.longest_silence_s, arrived - c.last_valid)
-        c.last_valid = arrived
-        t_s = endpoint.session_time_s()
-        if faults.happens("drop", t_s):
-            report.dropped_in += 1
-            return True
-        if faults.happens("corrupt", t_s):
-            report.corrupted_in += 1
-            endpoint.rx_corrupt += 1
-            return True
-        msg = frame.message
-        endpoint.tare_delay_s = faults.delay_s(t_s, "slow-tare")
-        if isinstance(msg, p.Hello) and msg.major == p.PROTOCOL_MAJOR and not report.session:
-            if not self._claim(c.number):
-                self._refuse_busy(c.conn, endpoint, frame)
-                report.ended = "answered BUSY: another session is running"
-                return False
-            report.session = True
-            with self._cond:
-                self.sessions += 1
-                count = self.sessions
-            self._log(f"session {count} from {report.peer}")
-        answer = endpoint.on_frame(frame)
-        if answer is not None:
-            self._send_answer(c, endpoint.encode(*answer))
-        return True
 
-    def _send_answer(self, c: _Connection, wire: bytes) -> None:
-        """The robot's answer through the link's faults: silenced, dropped, corrupted or
-        delayed (queued in ``c.pending``)."""
-        report, faults = c.report, c.faults
-        t_s = c.endpoint.session_time_s()
-        if faults.on("silence", t_s):
-            report.silenced_out += 1
-            return
-        if faults.happens("drop", t_s):
-            report.dropped_out += 1
-            return
-        if faults.happens("corrupt", t_s):
-            report.corrupted_out += 1
-            wire = _corrupt(wire, faults.rng)
-        delay = faults.delay_s(t_s)
-        if delay > 0:
-            c.pending.append((time.monotonic() + delay, wire))
-        else:
-            c.conn.sendall(wire)
-            report.frames_out += 1
+class _DaemonEmulator:
+    """An emulator run from a daemon thread until :meth:`close` (a context manager)."""
+
+    def _start(self, target: Callable[[threading.Event], None], name: str) -> None:
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=target, args=(self._stop,), name=name, daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not threading.current_thread():
+            self._thread.join(timeout=5.0)
+        self._released()
+
+    def _released(self) -> None:
+        """What the emulator holds beyond its thread, let go after the thread ends."""
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _appender(pending: list[tuple[float, bytes]]) -> Callable[[float, bytes], None]:
+    return lambda due, wire: pending.append((due, wire))
+
+
+class PtyEmulator(_DaemonEmulator):
+    """The emulator on a pseudo-terminal pair: the host opens :attr:`device` as a serial port
+    (pyserial, any baud: a pty carries bytes as fast as they are written), the robot's side
+    reads and writes the pair's other end. One host at a time, as on a serial line; the same
+    :class:`Conversation` as over TCP, on the wall clock, from a daemon thread. A host that
+    closes the device and opens it again starts a new conversation with the same robot.
+
+    ``with PtyEmulator(factory) as emu: LinkRobot(emu.device)``."""
+
+    def __init__(
+        self,
+        make_endpoint: Callable[[], RobotEndpoint],
+        *,
+        faults: tuple[LinkFault, ...] = (),
+        seed: int = 0,
+        log: Callable[[str], None] | None = None,
+    ) -> None:
+        import termios
+        import tty
+
+        self._make_endpoint = make_endpoint
+        self._faults = faults
+        self._seed = seed
+        self._log = log or (lambda line: None)
+        self._primary, secondary = os.openpty()
+        tty.setraw(secondary)  # bytes as they are: no echo, no line discipline
+        attrs = termios.tcgetattr(secondary)
+        attrs[3] &= ~termios.ECHO
+        termios.tcsetattr(secondary, termios.TCSANOW, attrs)
+        self.device = os.ttyname(secondary)
+        self._secondary = secondary  # kept open: the pair lives while the emulator does
+        self.reports: list[ConnectionReport] = []
+        self._start(self._run, "liftcli-emulator-pty")
+
+    def _run(self, stop: threading.Event) -> None:
+        number = 0
+        while not stop.is_set():
+            number += 1
+            report = ConnectionReport(self.device)
+            pending: list[tuple[float, bytes]] = []
+            c = Conversation(
+                self._make_endpoint(),
+                _Faults(self._faults, random.Random(self._seed * 1_000_003 + number)),
+                report,
+                now=time.monotonic,
+                send=self._write,
+                later=_appender(pending),
+                log=self._log,
+                handshake_timeout_s=math.inf,  # a serial line waits for its host
+            )
+            try:
+                self._converse(c, pending)
+            finally:
+                c.endpoint.close()
+                self.reports.append(report)
+                self._log(report.line())
+
+    def _write(self, wire: bytes) -> None:
+        os.write(self._primary, wire)
+
+    def _converse(self, c: Conversation, pending: list[tuple[float, bytes]]) -> None:
+        while not self._stop.is_set():
+            ended = c.ended()
+            if ended:
+                c.report.ended = ended
+                return
+            wait = TICK_S
+            if pending:
+                wait = max(0.0, min(wait, pending[0][0] - time.monotonic()))
+            ready, _, _ = select.select([self._primary], [], [], wait)
+            if ready:
+                try:
+                    data = os.read(self._primary, 65536)
+                except OSError:  # the host closed the device (EIO until it opens it again)
+                    data = b""
+                if not data:
+                    if c.report.session:
+                        c.report.ended = "the host closed the device"
+                        return
+                    time.sleep(TICK_S)
+                elif not c.feed(data):
+                    return
+            c.endpoint.tick()
+            now = time.monotonic()
+            while pending and pending[0][0] <= now:
+                os.write(self._primary, pending.pop(0)[1])
+                c.report.frames_out += 1
+        c.report.ended = "the emulator is stopping"
+
+    def _released(self) -> None:
+        for fd in (self._primary, self._secondary):
+            with contextlib.suppress(OSError):
+                os.close(fd)
 
 
 def plan_from_message(msg: p.PlanMsg, robot: RobotConfig) -> Trajectory:
@@ -1081,12 +1240,19 @@ class EndpointFactory:
         self.robot_config = robot
         self.tare_max_load_n = tare_max_load_n
 
-    def __call__(self) -> RobotEndpoint:
+    def __call__(
+        self,
+        *,
+        monotonic: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> RobotEndpoint:
         return RobotEndpoint(
             self._make_robot,
             self.robot_config,
             machine=self.machine,
             tare_max_load_n=self.tare_max_load_n,
+            monotonic=monotonic,
+            sleep=sleep,
         )
 
 
@@ -1155,7 +1321,7 @@ def run_emulator(
     return server.sessions
 
 
-class BackgroundEmulator:
+class BackgroundEmulator(_DaemonEmulator):
     """An emulator serving on loopback from a daemon thread: for tests, benchmarks and demos.
 
     ``with BackgroundEmulator(factory) as emu: LinkRobot(emu.socket_url)``.
@@ -1181,26 +1347,8 @@ class BackgroundEmulator:
             handshake_timeout_s=handshake_timeout_s,
             idle_timeout_s=idle_timeout_s,
         )
-        self._stop = threading.Event()
-        self._thread = threading.Thread(
-            target=self.server.serve_forever,
-            args=(self._stop,),
-            name="liftcli-emulator",
-            daemon=True,
-        )
-        self._thread.start()
+        self._start(self.server.serve_forever, "liftcli-emulator")
 
     @property
     def socket_url(self) -> str:
         return f"socket://127.0.0.1:{self.server.port}"
-
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread is not threading.current_thread():
-            self._thread.join(timeout=5.0)
-
-    def __enter__(self) -> BackgroundEmulator:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()

@@ -187,7 +187,7 @@ class SessionRecorder:
         self._seq = dict.fromkeys(schemas.TOPICS, 0)
         self._pending: list[RawMessage] = []
         self._kept: list[RawMessage] = []
-        self._last_flush_ns = 0
+        self._last_flush_ns: int | None = None  # session time of the last flush
         self.failure: str | None = None
         self.failed_at_s: float | None = None
         self.count = 0
@@ -358,7 +358,12 @@ class SessionRecorder:
     # -- flushing and failure -----------------------------------------------------------
 
     def maybe_flush(self, t_ns: int) -> None:
-        if self.failure is None and t_ns - self._last_flush_ns >= FLUSH_INTERVAL_S * 1e9:
+        """Flush when :data:`FLUSH_INTERVAL_S` of session time has passed since the last flush.
+        The session's time is negative before the lift (the approach, the go) and restarts at
+        the lift's start, so the distance counts either way: a first call flushes, and a clock
+        that restarted below the last flush does not hold the flushes back."""
+        last = self._last_flush_ns
+        if self.failure is None and (last is None or abs(t_ns - last) >= FLUSH_INTERVAL_S * 1e9):
             self.flush(t_ns)
 
     def flush(self, t_ns: int) -> None:

@@ -1,4 +1,4 @@
-"""Build the robot a session drives, by its kind (``mock``, ``link``).
+"""Build the robot a session drives, by its kind (``mock``, ``link``, ``emulator``).
 
 Each kind is one builder in :data:`BUILDERS`; the hardware link adds its own line. A builder
 gets what it needs of the session's lift (the mock: the trajectory and the robot to simulate
@@ -21,6 +21,7 @@ if TYPE_CHECKING:
     from liftcli.link.client import LinkPlan
     from liftcli.mechanics.trajectory import Trajectory
     from liftcli.robotconfig import RobotConfig
+    from liftcli.simtime import SimTime
 
 
 @dataclass(frozen=True)
@@ -34,6 +35,8 @@ class RobotRequest:
     seed: int = 0
     link: str | None = None  # a serial device or socket://HOST:PORT, for hardware
     lift: LinkPlan | None = None  # what the link sends the robot (PLAN): the session's plan
+    sim: SimTime | None = None  # the simulated clock's time (--speed max), for the emulator
+    link_faults: tuple[str, ...] = ()  # the emulator's link faults (parsed by the emulator)
 
 
 def _mock(req: RobotRequest) -> Robot:
@@ -55,11 +58,31 @@ def _link(req: RobotRequest) -> Robot:
     return LinkRobot(req.link, req.clock_s, rate_hz=req.rate_hz, plan=req.lift)
 
 
+def _emulator(req: RobotRequest) -> Robot:
+    from liftcli.link.virtual import emulated_robot
+
+    assert req.lift is not None  # a session's robot always has its plan
+    return emulated_robot(
+        req.lift,  # type: ignore[arg-type]  # the session's Plan (a LinkPlan with its robot)
+        req.clock_s,
+        rate_hz=req.rate_hz,
+        faults=req.faults,
+        seed=req.seed,
+        sim=req.sim,
+        link_faults=req.link_faults,
+    )
+
+
 BUILDERS: dict[RobotKind, Callable[[RobotRequest], Robot]] = {
     RobotKind.MOCK: _mock,
     RobotKind.LINK: _link,
+    RobotKind.EMULATOR: _emulator,
 }
-SIMULATED_KINDS = (RobotKind.MOCK,)
+# In-process robots: no --port, faults may be injected, and the person may lie outside the
+# force model's cohort (nobody is lifted).
+SIMULATED_KINDS = (RobotKind.MOCK, RobotKind.EMULATOR)
+# Robots whose lift waits for the operator's go after the approach, as a real robot's does.
+GO_KINDS = (RobotKind.LINK, RobotKind.EMULATOR)
 
 
 def _needs_simulated(fault: str) -> tuple[str | Remedy, ...]:

@@ -245,6 +245,11 @@ class MockRobot(Robot):
             axis.target = axis.p
             axis.target_v = 0.0
 
+    def enabled_now(self) -> bool:
+        """Whether it follows setpoints now (for the fault simulator's check that a session
+        leaves it disabled; the interface's read_state says so too, while it is open)."""
+        return bool(self._flags & _ENABLED)
+
     def command(self, setpoint: Setpoint) -> None:
         self._require_open()
         self._advance()

@@ -16,6 +16,8 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
+from liftcli.simtime import SimTime
+
 SPIN_MARGIN_NS = 2_000_000
 # Before start() session time runs from -PRESTART_NS: the pre-flight (handshake, tare) happens
 # at negative session time, before the approach and the lift, as every robot sees it. Within
@@ -52,28 +54,34 @@ class RealtimeClock:
 
 
 class SimulatedClock:
-    """Time moves only when the loop waits: a 26 s lift runs as fast as the code allows."""
+    """Time moves only when the loop waits: a 26 s lift runs as fast as the code allows.
+
+    The time is a :class:`liftcli.simtime.SimTime`'s, shared with whatever else lives on it (a
+    simulated link: its frames arrive as events, and waiting runs them). Session time is that
+    monotonic time plus an offset, which :meth:`start` re-bases as the real clock's origin is.
+    """
 
     simulated = True
 
-    def __init__(self) -> None:
-        self._t_ns = -PRESTART_NS
+    def __init__(self, sim: SimTime | None = None) -> None:
+        self.sim = sim if sim is not None else SimTime()
+        self._offset_ns = -PRESTART_NS - self.sim.now_ns()
 
     def start(self, lead_ns: int = 0) -> int:
-        self._t_ns = -lead_ns
+        self._offset_ns = -lead_ns - self.sim.now_ns()
         return 0
 
     def now_ns(self) -> int:
-        return self._t_ns
+        return self.sim.now_ns() + self._offset_ns
 
     def now_s(self) -> float:
-        return self._t_ns * 1e-9
+        return self.now_ns() * 1e-9
 
     def wait_until_ns(self, deadline_ns: int) -> None:
-        self._t_ns = max(self._t_ns, deadline_ns)
+        self.sim.run_until_ns(deadline_ns - self._offset_ns)
 
     def advance_s(self, seconds: float) -> None:
-        self._t_ns += round(seconds * 1e9)
+        self.sim.advance_s(seconds)
 
 
 @contextmanager

@@ -145,6 +145,9 @@ class SessionRequest:
     armpit_limit_n: float | None = None
     lower: bool = False  # the reverse transfer: from the saddle back down to the seat
     assume_go: bool = False  # --yes: the operator's go is given in advance (scripted runs)
+    # the emulator's link faults (drop, corrupt, delay, silence, disconnect, slow-tare), for
+    # --robot emulator: on the wire between the session and the emulated robot
+    link_faults: tuple[str, ...] = ()
 
     @property
     def direction(self) -> str:
@@ -455,6 +458,18 @@ def _check_request(req: SessionRequest) -> tuple[Fault, ...]:
             )
         if req.out.exists():
             raise RecordingError(f"{req.out} already exists; recordings are never overwritten")
+    if req.link_faults:
+        from liftcli.link.emulator import LinkFault, parse_emulator_fault
+
+        if req.robot_kind != RobotKind.EMULATOR:
+            raise InputError(
+                "link faults need the emulator in this process (",
+                Remedy("robot_kind", RobotKind.EMULATOR.value, "{option} {value}"),
+                ")",
+            )
+        for text in req.link_faults:
+            if not isinstance(parse_emulator_fault(text), LinkFault):
+                raise InputError(f"{text!r} is not one of the link's faults")
     return parse_faults(req.faults)
 
 
@@ -706,7 +721,8 @@ def _start_metadata(
         "model_id": origin.split(":", 1)[1] if origin.startswith("model:") else "none",
         "forces_origin": origin,
         "in_training_range": json.dumps(plan.source.in_training_range),
-        "robot_kind": info.kind,
+        # the session's kind (mock, link, emulator); the robot's own word for its link
+        "robot_kind": str(req.robot_kind),
         "robot_link": info.link,
         "robot_firmware": info.firmware,
         "robot_config": json.dumps(plan.robot.to_dict()),
@@ -721,6 +737,7 @@ def _start_metadata(
         "control_mode": req.control.value,
         "speed": req.speed.value,
         "faults": json.dumps([f.spec() for f in faults]),
+        **({"link_faults": json.dumps(list(req.link_faults))} if req.link_faults else {}),
         "safety_limits": json.dumps(limits.to_dict()),
         "seed": str(req.seed),
         "direction": req.direction,
@@ -774,9 +791,9 @@ def _mm_deg(pose: Sequence[float] | NDArray[np.float64]) -> list[float]:
 
 
 def _go_policy(req: SessionRequest, spell: Spell | None = None) -> str:
-    from liftcli.robot.factory import SIMULATED_KINDS
+    from liftcli.robot.factory import GO_KINDS
 
-    if req.robot_kind in SIMULATED_KINDS:
+    if req.robot_kind not in GO_KINDS:
         return "not asked (simulated robot)"
     if not req.assume_go:
         return "asked after the approach"
@@ -856,21 +873,24 @@ def run_session(
     on_robot: Callable[[Robot], None] | None = None,
     confirm: Confirm | None = None,
     spell: Spell | None = None,
+    clock: RealtimeClock | SimulatedClock | None = None,
 ) -> SessionResult:
     """The whole ``session run`` job. Bad input and failed pre-flight raise before any motion
     (nothing recorded); once the robot may move, the outcome is returned, never raised.
 
     ``confirm`` asks the operator (:class:`GoQuestion`; True: go). A real robot's lift needs it
     or ``req.assume_go`` (``--yes``); the simulated robot asks no one. ``spell`` names the
-    overrides in what is recorded (the CLI's flags; None: the core's words)."""
+    overrides in what is recorded (the CLI's flags; None: the core's words). ``clock``: the
+    session's clock (default: a simulated one at ``--speed max``, else the real one), given by
+    a caller that schedules on it (``liftcli.session.simulate``)."""
     from liftcli.pipeline import plan_request
 
     obs: Observer = _GuardedObserver(observer) if observer else _NullObserver()
     req = _typed(req)
     faults = _check_request(req)
-    from liftcli.robot.factory import SIMULATED_KINDS
+    from liftcli.robot.factory import GO_KINDS
 
-    needs_go = req.robot_kind not in SIMULATED_KINDS and not req.assume_go
+    needs_go = req.robot_kind in GO_KINDS and not req.assume_go
     if needs_go and confirm is None:
         raise InputError(
             f"a lift on the {req.robot_kind} robot needs the operator's go after the approach: "
@@ -881,9 +901,12 @@ def run_session(
     plan = plan_request(req, rate_hz=req.rate_hz, lower=req.lower)
     limits, warnings = _judge(req, plan, spell)
     go = _go_policy(req, spell)
-    clock: RealtimeClock | SimulatedClock = (
-        SimulatedClock() if req.speed is Speed.MAX else RealtimeClock()
-    )
+    if clock is None:
+        clock = SimulatedClock() if req.speed is Speed.MAX else RealtimeClock()
+    elif clock.simulated != (req.speed is Speed.MAX):
+        raise InputError(
+            f"a {'simulated' if clock.simulated else 'real'} clock at speed {req.speed}"
+        )
     # Memory is locked before the robot is connected and unlocked after it is let go: the
     # lock's time grows with what the process has mapped, and a robot must never wait on it.
     with nullcontext("simulated clock") if clock.simulated else memory_locked() as memory:
@@ -921,6 +944,8 @@ def _connected_session(
             req.seed,
             req.link,
             lift=plan,
+            sim=clock.sim if isinstance(clock, SimulatedClock) else None,
+            link_faults=req.link_faults,
         )
     )
     # From here to the loop's own guard nothing may leave a connected robot or a header-only

@@ -1,0 +1,166 @@
+"""Seeded fault schedules (``liftcli.session.simulate``, ``liftcli robot simulate``): the draws,
+the host's injections on the clock, the invariants' judge, the command, and 200 seeds."""
+
+from __future__ import annotations
+
+import signal
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import pytest
+from typer.testing import CliRunner
+
+from liftcli.cli.app import app
+from liftcli.robot.kinds import RobotKind
+from liftcli.session import simulate as sim
+from liftcli.session.simulate import Injection, Run, Schedule, draw
+
+
+def invoke(args: list[str]) -> Any:
+    return CliRunner().invoke(app, args)
+
+
+# -- the draws ----------------------------------------------------------------------------------
+
+
+def test_a_seed_draws_the_same_schedule_every_time() -> None:
+    assert [draw(s) for s in range(50)] == [draw(s) for s in range(50)]
+    assert len({draw(s).describe() for s in range(50)}) > 40
+
+
+def test_the_draws_cover_every_fault_phase_and_robot() -> None:
+    schedules = [draw(s) for s in range(600)]
+    kinds = Counter(i.kind for s in schedules for i in s.injections)
+    phases = Counter(i.phase for s in schedules for i in s.injections)
+    assert set(kinds) == {
+        "drop", "corrupt", "delay", "silence", "disconnect", "chest-spike", "sensor-freeze",
+        "axis-fault", "host-stall", "abort", "no-contact",
+    }  # fmt: skip
+    assert set(phases) == {"approach", "go", "lift", "lowering", "stop"}
+    assert {s.robot for s in schedules} == {RobotKind.EMULATOR, RobotKind.MOCK}
+    assert any(not s.injections for s in schedules)  # a clean transfer is a case too
+    # the link's faults only where there is a link; both light and heavy ones
+    assert all(
+        i.where != "link" for s in schedules if s.robot is RobotKind.MOCK for i in s.injections
+    )
+    harm = Counter((i.kind, i.harmful) for s in schedules for i in s.injections)
+    for kind in ("drop", "corrupt", "delay", "host-stall"):
+        assert harm[(kind, True)] and harm[(kind, False)], kind
+
+
+def test_a_schedule_names_its_replay() -> None:
+    from liftcli.cli.robot import replay_command
+
+    assert replay_command(17) == "liftcli robot simulate --seed 17 --seeds 1"
+
+
+# -- the host's injections ----------------------------------------------------------------------
+
+
+def _host(kind: str, spec: str, t_s: float) -> Injection:
+    return Injection(kind, spec, t_s, True, 0.1, "lift", "host")
+
+
+def test_a_stall_makes_the_wait_that_crosses_it_longer() -> None:
+    clock = sim._ScheduledClock((_host("host-stall", "host-stall:0.25@1", 1.0),))
+    clock.start(0)
+    clock.wait_until_ns(500_000_000)
+    assert clock.now_ns() == 500_000_000
+    clock.wait_until_ns(1_010_000_000)  # crosses the stall at 1 s: wakes 250 ms late
+    assert clock.now_ns() == 1_250_000_000
+    clock.wait_until_ns(1_260_000_000)  # once only
+    assert clock.now_ns() == 1_260_000_000
+
+
+def test_an_abort_signals_as_the_wait_crosses_it() -> None:
+    got: list[int] = []
+    old = signal.signal(signal.SIGTERM, lambda signum, frame: got.append(signum))
+    try:
+        clock = sim._ScheduledClock((_host("abort", "abort@2", 2.0),))
+        clock.wait_until_ns(3_000_000_000)  # before start(): the pre-flight, nothing happens
+        assert got == []
+        clock.start(0)
+        clock.wait_until_ns(1_990_000_000)
+        assert got == []
+        clock.wait_until_ns(2_000_000_000)
+        assert got == [signal.SIGTERM]
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+# -- the judge ----------------------------------------------------------------------------------
+
+
+def _schedule(*injections: Injection) -> Schedule:
+    return Schedule(0, RobotKind.MOCK, False, injections)
+
+
+SPIKE = Injection("chest-spike", "chest-spike:700@5", 5.0, True, 0.04, "lift", "robot")
+LIGHT = Injection("drop", "drop:0.01@5", 5.0, False, 0.5, "lift", "link")
+
+
+def _judged(run: Run) -> list[str]:
+    return sim.judge(run, Path("/nonexistent/x.mcap"), None)
+
+
+def test_a_harmful_fault_must_stop_within_its_bound() -> None:
+    late = _judged(Run(_schedule(SPIKE), 3, "protective-stop", "chest", 5.1))
+    assert any("after chest-spike:700@5's bound" in b for b in late)
+    missed = _judged(Run(_schedule(SPIKE), 0, "completed", "lift complete", None))
+    assert any("is harmful, and the transfer completed" in b for b in missed)
+
+
+def test_a_benign_schedule_must_complete() -> None:
+    broken = _judged(Run(_schedule(LIGHT), 3, "protective-stop", "stale", 6.0))
+    assert any("nothing harmful was injected" in b for b in broken)
+
+
+def test_exit_code_1_is_always_broken() -> None:
+    assert _judged(Run(_schedule(), 1, "error", "KeyError: 'x'", None)) == [
+        "exit code 1: KeyError: 'x'"
+    ]
+
+
+def test_a_missing_recording_is_broken() -> None:
+    assert "no recording" in _judged(Run(_schedule(SPIKE), 3, "protective-stop", "chest", 5.02))
+
+
+# -- whole runs -----------------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_a_run_is_judged_on_its_recording_and_robot(tmp_path: Path) -> None:
+    spike = Injection("chest-spike", "chest-spike:700@3", 3.0, True, 0.04, "lift", "robot")
+    r = sim.run(Schedule(5, RobotKind.EMULATOR, False, (spike,)), tmp_path)
+    assert r.ok, r.broken
+    assert r.outcome == "protective-stop" and r.exit_code == 3
+    assert r.stopped_at_s is not None and 3.0 <= r.stopped_at_s <= 3.04
+    clean = sim.run(Schedule(6, RobotKind.MOCK, True, ()), tmp_path)
+    assert clean.ok and clean.outcome == "completed", clean.broken
+
+
+def test_the_command_replays_one_seed_and_says_what_held() -> None:
+    result = invoke(["robot", "simulate", "--seeds", "1", "--seed", "7"])
+    assert result.exit_code == 0, result.stderr
+    assert "seed 7:" in result.stdout and "1 schedules (seeds 7-7)" in result.stdout
+    assert "0 broke an invariant" in result.stdout
+
+
+def test_a_broken_invariant_is_exit_2_with_the_replay(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(sim, "judge", lambda run, out, robot: ["made up"])
+    result = invoke(["robot", "simulate", "--seeds", "1", "--seed", "7"])
+    assert result.exit_code == 2
+    assert "broken: made up" in result.stdout
+    assert "replay: liftcli robot simulate --seed 7 --seeds 1" in result.stdout
+    assert "1 of 1 schedules broke an invariant" in result.stderr
+    assert "Traceback" not in result.stderr
+
+
+@pytest.mark.slow
+def test_200_seeded_schedules_hold_every_invariant() -> None:
+    runs = sim.simulate(0, 200, workers=2)
+    failed = [f"{r.schedule.describe()}: {r.broken}" for r in runs if not r.ok]
+    assert not failed, "\n".join(failed)
+    outcomes = Counter(r.outcome for r in runs)
+    assert outcomes["completed"] > 20 and outcomes["protective-stop"] > 20
