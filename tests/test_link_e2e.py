@@ -738,6 +738,7 @@ def _closed_port() -> int:
         return int(s.getsockname()[1])
 
 
+@pytest.mark.slow  # over 2 s: a session on a closed port
 def test_a_lift_on_the_link_refuses_extrapolated_forces_unless_allowed(tmp_path: Path) -> None:
     from liftcli.profiles import make_profile, save_profile
 

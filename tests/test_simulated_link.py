@@ -43,6 +43,7 @@ def lift(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+@pytest.mark.slow  # a whole session: over 1 s of CPU
 def test_a_lift_over_the_simulated_link_completes(lift: Path) -> None:
     info = read_info(lift)
     assert info.end["outcome"] == "completed"
@@ -56,6 +57,7 @@ def test_a_lift_over_the_simulated_link_completes(lift: Path) -> None:
     assert len(states) > 3000 and all(s.flags & int(Flag.CONNECTED) for s in states)
 
 
+@pytest.mark.slow  # a whole session: over 1 s of CPU
 @pytest.mark.parametrize("fault", [None, "chest-spike@5"])
 def test_a_lift_leaves_the_robot_disabled_and_a_stop_leaves_it_holding(
     tmp_path: Path, fault: str | None
@@ -90,6 +92,7 @@ def test_a_lift_leaves_the_robot_disabled_and_a_stop_leaves_it_holding(
         assert last.mode == p.Mode.STOPPED and last.fault != p.Fault.NONE
 
 
+@pytest.mark.slow  # a whole session: over 1 s of CPU
 def test_the_lowering_over_the_simulated_link_completes(tmp_path: Path) -> None:
     result = _run(tmp_path / "lower.mcap", "--lower")
     assert result.exit_code == 0, result.stderr
@@ -128,6 +131,7 @@ def _relative_stamps(msg: Any, wall0: int) -> None:
                 _relative_stamps(item, wall0)
 
 
+@pytest.mark.slow  # a whole session: over 1 s of CPU
 def test_the_same_seed_gives_the_same_recording_byte_for_byte(lift: Path, tmp_path: Path) -> None:
     again = tmp_path / "again.mcap"
     assert _run(again).exit_code == 0
@@ -140,6 +144,7 @@ def test_the_same_seed_gives_the_same_recording_byte_for_byte(lift: Path, tmp_pa
     assert _normalised(other)[0] != a[0]  # another seed: other sensor noise
 
 
+@pytest.mark.slow  # a whole session: over 1 s of CPU
 def test_a_fault_over_the_simulated_link_is_a_protective_stop(tmp_path: Path) -> None:
     out = tmp_path / "spike.mcap"
     result = _run(out, "--fault", "chest-spike@5")
