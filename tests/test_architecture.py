@@ -310,3 +310,57 @@ def test_the_papers_model_is_one_package_below_everything() -> None:
         assert not outside, f"{m} imports {sorted(outside)}"
     for leaf in leaves:  # and the leaves do not reach back into the model
         assert not (graph[leaf] & model), leaf
+
+
+def test_the_sessions_cycle_never_asks_which_clock_it_has() -> None:
+    """Issue 20: the cycle is written once, with two drivers. Outside the one function that
+    picks a speed's driver, runner.py names no driver class and reads no clock's kind to
+    branch on it; what real time needs (the memory lock, the scheduler, the collector, the
+    display's room, the wall stamp, a wait without the loop) is the clock's to say."""
+    tree = ast.parse((PACKAGE / "session" / "runner.py").read_text())
+    askings: list[str] = []
+    for fn in ast.walk(tree):
+        if not isinstance(fn, ast.FunctionDef) or fn.name == "_clock_for":
+            continue
+        for node in ast.walk(fn):
+            if isinstance(node, ast.Name) and node.id in {"SimulatedClock", "RealtimeClock"}:
+                askings.append(f"{fn.name}: names {node.id}")
+            if (
+                isinstance(node, ast.Attribute)
+                and node.attr == "simulated"
+                and "clock" in ast.unparse(node.value)
+            ):
+                askings.append(f"{fn.name}: reads {ast.unparse(node.value)}.simulated")
+            # run_session checks a given clock against the speed asked; nothing else branches
+            if (
+                isinstance(node, ast.If | ast.IfExp)
+                and "clock.kind" in ast.unparse(node.test)
+                and fn.name != "run_session"
+            ):
+                askings.append(f"{fn.name}: branches on the clock's kind")
+    assert askings == []
+
+
+def test_a_third_clock_driver_runs_a_whole_session(tmp_path: Path) -> None:
+    """Anything that meets SessionClock drives the same cycle: a simulated clock that counts
+    its waits runs a mock lift to completion, and every wait went through it."""
+    from liftcli.session.clock import SimulatedClock
+    from liftcli.session.runner import SessionRequest, run_session
+    from liftcli.session.vocabulary import Outcome, Speed
+
+    class Counting(SimulatedClock):
+        waits = 0
+
+        def wait_until_ns(self, deadline_ns: int) -> None:
+            self.waits += 1
+            super().wait_until_ns(deadline_ns)
+
+    clock = Counting()
+    profiles = Path(__file__).resolve().parents[1] / "profiles"
+    req = SessionRequest(
+        "demo", profiles_folder=profiles, speed=Speed.MAX, rate_hz=25.0, out=tmp_path / "l.mcap"
+    )
+    result = run_session(req, clock=clock)
+    assert result.outcome == Outcome.COMPLETED
+    assert result.stats.clock == "simulated"
+    assert clock.waits >= result.stats.cycles

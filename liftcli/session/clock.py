@@ -1,7 +1,12 @@
 """Session clocks: real time with sleep-then-spin pacing, or simulated time (``--speed max``).
 
-Both count session time from an origin (the start of the lift; negative before it) and pace
-the loop with :meth:`wait_until_ns`. The control loop is the same code on either clock.
+The session's cycle is written once (:mod:`liftcli.session.runner`) and is given one of two
+drivers, which both meet :class:`SessionClock`: the loop never asks which it has. Each counts
+session time from an origin (the start of the lift; negative before it), paces the loop with
+:meth:`~SessionClock.wait_until_ns`, and says what real time needs around the loop and
+simulated time does not: the memory lock, the real-time scheduler, the collector held off,
+a display that must not eat the cycle's room. In simulated time each of those is a no-op that
+names itself for the recording.
 
 Real-time pacing sleeps until :data:`SPIN_MARGIN_NS` before the deadline (``time.sleep``
 wakes up to a millisecond or so late on a loaded machine) and spins on ``perf_counter_ns``
@@ -11,10 +16,12 @@ for the rest, which puts the wake-up within microseconds of the deadline.
 from __future__ import annotations
 
 import contextlib
+import gc
 import os
 import time
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager, nullcontext
+from typing import Literal, Protocol
 
 from liftcli.simtime import SimTime
 
@@ -26,8 +33,34 @@ PRESTART_NS = 600_000_000_000
 RT_PRIORITY = 10  # low among real-time priorities: above every normal process, below the kernel's
 
 
+class SessionClock(Protocol):
+    """What the session's cycle needs of time; :class:`RealtimeClock` and
+    :class:`SimulatedClock` are its two drivers."""
+
+    @property
+    def kind(self) -> Literal["realtime", "simulated"]:
+        """What the recording's loop figures name."""
+
+    @property
+    def sim(self) -> SimTime | None:
+        """The simulated time a robot may share (its events run on the waits); None in real
+        time."""
+
+    def start(self, lead_ns: int = 0) -> int: ...
+    def now_ns(self) -> int: ...
+    def now_s(self) -> float: ...
+    def wait_until_ns(self, deadline_ns: int) -> None: ...
+    def sleep_s(self, seconds: float) -> None: ...
+    def wall_ns_at_start(self, lead_ns: int) -> int: ...
+    def has_room(self, deadline_ns: int, budget_ns: float) -> bool: ...
+    def memory_locked(self) -> AbstractContextManager[str]: ...
+    def priority(self) -> AbstractContextManager[str]: ...
+    def collector_held(self) -> AbstractContextManager[None]: ...
+
+
 class RealtimeClock:
-    simulated = False
+    kind: Literal["realtime", "simulated"] = "realtime"
+    sim: SimTime | None = None
 
     def __init__(self) -> None:
         self._origin_ns = time.perf_counter_ns() + PRESTART_NS
@@ -52,6 +85,27 @@ class RealtimeClock:
         while time.perf_counter_ns() < target:
             pass
 
+    def sleep_s(self, seconds: float) -> None:
+        time.sleep(seconds)
+
+    def wall_ns_at_start(self, lead_ns: int) -> int:
+        """The wall clock's reading at session time zero of a :meth:`start` given ``lead_ns``
+        just now."""
+        return time.time_ns() + lead_ns
+
+    def has_room(self, deadline_ns: int, budget_ns: float) -> bool:
+        """Whether ``budget_ns`` of work ends before ``deadline_ns`` (session time)."""
+        return deadline_ns - self.now_ns() >= budget_ns
+
+    def memory_locked(self) -> AbstractContextManager[str]:
+        return memory_locked()
+
+    def priority(self) -> AbstractContextManager[str]:
+        return realtime_priority()
+
+    def collector_held(self) -> AbstractContextManager[None]:
+        return collector_held()
+
 
 class SimulatedClock:
     """Time moves only when the loop waits: a 26 s lift runs as fast as the code allows.
@@ -61,10 +115,10 @@ class SimulatedClock:
     monotonic time plus an offset, which :meth:`start` re-bases as the real clock's origin is.
     """
 
-    simulated = True
+    kind: Literal["realtime", "simulated"] = "simulated"
 
     def __init__(self, sim: SimTime | None = None) -> None:
-        self.sim = sim if sim is not None else SimTime()
+        self.sim: SimTime = sim if sim is not None else SimTime()
         self._offset_ns = -PRESTART_NS - self.sim.now_ns()
 
     def start(self, lead_ns: int = 0) -> int:
@@ -82,6 +136,39 @@ class SimulatedClock:
 
     def advance_s(self, seconds: float) -> None:
         self.sim.advance_s(seconds)
+
+    def sleep_s(self, seconds: float) -> None:
+        self.sim.advance_s(seconds)
+
+    def wall_ns_at_start(self, lead_ns: int) -> int:
+        """The wall clock now: a simulated session's origin is no instant of real time, so its
+        stamp says only when it ran (the one wall-clock stamp of a seeded recording)."""
+        return time.time_ns()
+
+    def has_room(self, deadline_ns: int, budget_ns: float) -> bool:
+        return True  # simulated time does not pass while the display draws
+
+    def memory_locked(self) -> AbstractContextManager[str]:
+        return nullcontext("simulated clock")
+
+    def priority(self) -> AbstractContextManager[str]:
+        return nullcontext("simulated clock")
+
+    def collector_held(self) -> AbstractContextManager[None]:
+        return nullcontext()
+
+
+@contextmanager
+def collector_held() -> Iterator[None]:
+    """Python's cyclic garbage collector off for the block, as it was after: a collection in
+    the loop costs milliseconds of jitter."""
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
 
 
 @contextmanager

@@ -23,7 +23,6 @@ the recording: a session never leaves a moving robot behind.
 from __future__ import annotations
 
 import dataclasses
-import gc
 import json
 import math
 import secrets
@@ -31,7 +30,7 @@ import signal
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import AbstractContextManager, ExitStack, contextmanager, nullcontext, suppress
+from contextlib import ExitStack, contextmanager, suppress
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -63,12 +62,7 @@ from liftcli.session.approach import (
     recentre_s,
     retract_end_s,
 )
-from liftcli.session.clock import (
-    RealtimeClock,
-    SimulatedClock,
-    memory_locked,
-    realtime_priority,
-)
+from liftcli.session.clock import RealtimeClock, SessionClock, SimulatedClock
 from liftcli.session.controller import CONTROL_MODES, Controller
 from liftcli.session.safety import NEGATIVE_TOLERANCE_N, SafetyLimits, SafetyMonitor, Trip
 from liftcli.session.vocabulary import ControlMode, Outcome, Speed, TripCode
@@ -873,7 +867,7 @@ def run_session(
     on_robot: Callable[[Robot], None] | None = None,
     confirm: Confirm | None = None,
     spell: Spell | None = None,
-    clock: RealtimeClock | SimulatedClock | None = None,
+    clock: SessionClock | None = None,
 ) -> SessionResult:
     """The whole ``session run`` job. Bad input and failed pre-flight raise before any motion
     (nothing recorded); once the robot may move, the outcome is returned, never raised.
@@ -902,17 +896,20 @@ def run_session(
     limits, warnings = _judge(req, plan, spell)
     go = _go_policy(req, spell)
     if clock is None:
-        clock = SimulatedClock() if req.speed is Speed.MAX else RealtimeClock()
-    elif clock.simulated != (req.speed is Speed.MAX):
-        raise InputError(
-            f"a {'simulated' if clock.simulated else 'real'} clock at speed {req.speed}"
-        )
+        clock = _clock_for(req.speed)
+    elif clock.kind != _clock_for(req.speed).kind:
+        raise InputError(f"a {clock.kind} clock at speed {req.speed}")
     # Memory is locked before the robot is connected and unlocked after it is let go: the
     # lock's time grows with what the process has mapped, and a robot must never wait on it.
-    with nullcontext("simulated clock") if clock.simulated else memory_locked() as memory:
+    with clock.memory_locked() as memory:
         return _connected_session(
             req, plan, limits, warnings, go, clock, faults, obs, ask, needs_go, memory, on_robot
         )
+
+
+def _clock_for(speed: Speed) -> SessionClock:
+    """The session clock's driver for a speed: simulated time at ``max``, else real time."""
+    return SimulatedClock() if speed is Speed.MAX else RealtimeClock()
 
 
 def _connected_session(
@@ -921,7 +918,7 @@ def _connected_session(
     limits: SafetyLimits,
     warnings: list[str],
     go: str,
-    clock: RealtimeClock | SimulatedClock,
+    clock: SessionClock,
     faults: tuple[Fault, ...],
     obs: Observer,
     ask: Confirm,
@@ -944,7 +941,7 @@ def _connected_session(
             req.seed,
             req.link,
             lift=plan,
-            sim=clock.sim if isinstance(clock, SimulatedClock) else None,
+            sim=clock.sim,
             link_faults=req.link_faults,
         )
     )
@@ -1007,7 +1004,7 @@ class _Loop:
         plan: Plan,
         robot: Robot,
         recorder: SessionRecorder,
-        clock: RealtimeClock | SimulatedClock,
+        clock: SessionClock,
         limits: SafetyLimits,
         faults: tuple[Fault, ...],
         observer: Observer,
@@ -1106,11 +1103,6 @@ class _Loop:
 
     # -- helpers ------------------------------------------------------------------------
 
-    def _priority(self) -> AbstractContextManager[str]:
-        if self.clock.simulated:
-            return nullcontext("simulated clock")
-        return realtime_priority()
-
     def event(self, t_ns: int, level: str, text: str) -> None:
         self.rec.event(t_ns, level, text)
         self.obs.event(t_ns * 1e-9, level, text)
@@ -1146,7 +1138,7 @@ class _Loop:
             max(DISPLAY_BUDGET_S, 2.0 * self.obs.render_cost_s),
             DISPLAY_MAX_SHARE * self.period_ns * 1e-9,
         )
-        if not self.clock.simulated and deadline_ns - self.clock.now_ns() < budget_s * 1e9:
+        if not self.clock.has_room(deadline_ns, budget_s * 1e9):
             return
         self.last_display = t_s
         self._tick(
@@ -1179,11 +1171,12 @@ class _Loop:
         trip: Trip | None = None
         stopped_at: float | None = None
         go_refused: str | None = None
-        # Scheduling and the memory lock first: locking the pages takes a moment, which must
-        # not fall between ENABLE and the first setpoint (the link's watchdog is 100 ms).
+        # The scheduler before ENABLE (the memory is locked already, before the robot was
+        # connected): nothing slow may fall between ENABLE and the first setpoint (the
+        # link's watchdog is 100 ms).
         stack = ExitStack()
         abort = stack.enter_context(operator_abort())
-        policy = stack.enter_context(self._priority())
+        policy = stack.enter_context(self.clock.priority())
         lead_ns = (self.n_approach + 1) * self.period_ns
         # Out of the pre-flight's time (negative, long before the approach) before ENABLE: an
         # enabled robot must not see its clock jump across it.
@@ -1246,8 +1239,7 @@ class _Loop:
         self.controller.step(0.0, None)  # first-use costs before the clock starts
         self.clock.start(lead_ns)
         self.k = -self.n_approach
-        wall_ns = time.time_ns() + (0 if self.clock.simulated else lead_ns)
-        self.rec.begin(wall_ns, metadata)
+        self.rec.begin(self.clock.wall_ns_at_start(lead_ns), metadata)
 
     def _start_event(self) -> None:
         self.event(
@@ -1262,11 +1254,8 @@ class _Loop:
     def _phases(self, abort: _Abort) -> tuple[str | None, Trip | None]:
         """The approach, the operator's go if one is asked, the lift: (the go's refusal, the
         trip), None each when it did not happen."""
-        gc_was_enabled = gc.isenabled()
-        if not self.clock.simulated:
-            gc.disable()  # a collection in the loop costs milliseconds of jitter
         refused: str | None = None
-        try:
+        with self.clock.collector_held():
             trip = self._approach(abort)
             if trip is None and self.ask is not None:
                 self.ended_in = "go"
@@ -1274,9 +1263,6 @@ class _Loop:
             if trip is None and refused is None:
                 self.ended_in = "lift"
                 trip = self._lift(abort)
-        finally:
-            if gc_was_enabled:
-                gc.enable()
         return refused, (None if refused is not None else trip)
 
     def _result(
@@ -1292,7 +1278,7 @@ class _Loop:
             self.work,
             self.period_ns,
             self.overruns,
-            "simulated" if self.clock.simulated else "realtime",
+            self.clock.kind,
         )
         code: TripCode | Literal[""]
         if go_refused is not None:
@@ -1851,10 +1837,7 @@ class _Loop:
             period_s = self.period_ns * 1e-9
             deadline_ns = self.clock.now_ns() + round((self.stop_bound_s + HOLD_S) * 1e9)
             while self.clock.now_ns() < deadline_ns:
-                if isinstance(self.clock, SimulatedClock):
-                    self.clock.advance_s(period_s)
-                else:
-                    time.sleep(period_s)
+                self.clock.sleep_s(period_s)
                 try:
                     held = self.robot.read_state().has(Flag.HELD)
                 except (LiftError, OSError):
