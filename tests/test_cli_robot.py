@@ -1,4 +1,10 @@
-"""``liftcli robot check`` and ``liftcli robot emulate``: reports, exit codes, bad input."""
+"""``liftcli robot check`` and ``liftcli robot emulate``: reports, exit codes, bad input.
+
+The checks run on the emulator's robot over the simulated serial line in simulated time
+(``--port sim://emulator``, a robot of the test's own installed: ``tests/simline.py``); a real
+port's check is what ``tests/test_link_hostile.py``'s abuse of the emulator's TCP server runs,
+and the emulator's own process below.
+"""
 
 from __future__ import annotations
 
@@ -11,23 +17,24 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
 from typing import Any
 
 import pytest
 from conftest import BUNDLED_PROFILES, REPO
-from hostile_robot import hostile_robot, kill_a_lift, on_answer_to
+from hostile_robot import on_answer_to
+from simline import NoWallClock, check_on, endpoints_of, install, kill_a_lift
+from test_simlink_rig import HostileEndpoints
 from typer.testing import CliRunner
 
+import liftcli.link.check as check_module
 from liftcli.cli.app import app
 from liftcli.link import protocol as p
-from liftcli.link.emulator import (
-    BackgroundEmulator,
-    LinkFault,
-    RobotEndpoint,
-    mock_endpoint_factory,
-)
+from liftcli.link.conformance import EmulatorLine
+from liftcli.link.emulator import LinkFault, RobotEndpoint, mock_endpoint_factory
+from liftcli.link.virtual import VIRTUAL_URL
 from liftcli.pipeline import plan
+
+SIM_PORT = f"{VIRTUAL_URL} (921600 baud, simulated)"  # how the check names the line it read
 
 
 def invoke(args: list[str]) -> Any:
@@ -49,9 +56,9 @@ def demo_plan() -> Any:
 
 
 @pytest.fixture
-def emulator(demo_plan: Any) -> Iterator[BackgroundEmulator]:
-    with BackgroundEmulator(mock_endpoint_factory(demo_plan)) as emu:
-        yield emu
+def line(demo_plan: Any, monkeypatch: pytest.MonkeyPatch) -> EmulatorLine:
+    """The robot of ``--port sim://emulator``: the emulator's, simulating the demo lift."""
+    return install(monkeypatch, EmulatorLine(mock_endpoint_factory(demo_plan)))
 
 
 def _closed_port() -> int:
@@ -66,15 +73,12 @@ def test_robot_group_lists_its_commands() -> None:
     assert "check" in result.stdout and "emulate" in result.stdout
 
 
-@pytest.mark.slow
-def test_check_reports_identity_limits_sensors_and_link(
-    emulator: BackgroundEmulator, demo_plan: Any
-) -> None:
-    result = invoke(["robot", "check", "--port", emulator.socket_url, "--duration", "0.3"])
+def test_check_reports_identity_limits_sensors_and_link(line: EmulatorLine, demo_plan: Any) -> None:
+    result = invoke(["robot", "check", "--port", VIRTUAL_URL, "--duration", "0.3"])
     assert result.exit_code == 0, result.stderr
-    out = "\n".join(" ".join(line.split()) for line in result.stdout.splitlines())
+    out = "\n".join(" ".join(text.split()) for text in result.stdout.splitlines())
     assert "robot default piggyback robot, firmware liftcli-emu 1, protocol 2.0" in out
-    assert f"port {emulator.socket_url}" in out
+    assert f"port {SIM_PORT}" in out
     assert "watchdog 100 ms; setpoints up to 1000 Hz" in out
     assert "sensors chest, armpit, foot x, foot y" in out
     assert "mode disabled, no fault" in out
@@ -96,76 +100,82 @@ def test_check_reports_identity_limits_sensors_and_link(
         assert float(found.group(1)) == pytest.approx(want, abs=tol), axis
     assert "geometry ankle at (750, 80) mm, saddle 620 mm" in out
     assert "(not tared)" in out
-    samples = re.search(r"samples 30 read in 0\.\d\d s at 100 Hz, (\d+) fresh", out)
-    assert samples is not None, out
-    assert int(samples.group(1)) >= 28  # a reply later than the read's wait repeats a sample
+    # 30 reads 10 ms apart, each answered within its wait on the simulated line: each fresh.
+    assert "samples 30 read in 0.29 s at 100 Hz, 30 fresh" in out
     assert "32 frames sent, 32 received, 0 lost, 0 corrupt; round trip p50 " in out
     assert "not tried PLAN, TARE, ENABLE and motion (the check only reads); robot " in out
     assert out.endswith("verdict OK: robot and link fit for a lift")
     assert result.stderr == ""
 
 
-@pytest.mark.slow
-def test_check_never_moves_or_tares_the_robot(emulator: BackgroundEmulator) -> None:
-    invoke(["robot", "check", "--port", emulator.socket_url, "--duration", "0.2"])
-    deadline = time.monotonic() + 2.0
-    while not emulator.server.reports and time.monotonic() < deadline:
-        time.sleep(0.01)  # the emulator notices the closed connection
-    [report] = emulator.server.reports
+def test_check_reads_the_given_clock_only(
+    line: EmulatorLine, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(check_module, "time", NoWallClock())
+    report = check_on(line, duration_s=0.5)
+    assert report.ok, report.verdict()
+    assert (report.samples, report.fresh) == (50, 50)
+    # The reads were paced on the line's time: 49 periods of 10 ms and the last round trip.
+    assert report.duration_s == pytest.approx(0.49 + report.stats.rtt_max_ms / 1000, abs=1e-6)
+    assert 0.49 < line.sim.now_s() < 0.6
+
+
+def test_check_never_moves_or_tares_the_robot(line: EmulatorLine) -> None:
+    assert invoke(["robot", "check", "--port", VIRTUAL_URL, "--duration", "0.2"]).exit_code == 0
+    [link] = line.links
+    assert not link.open and link.report.ended == "the host closed the connection"
     # HELLO, the first HEARTBEAT, then only HEARTBEATs: nothing but reading.
-    assert report.frames_in == report.frames_out == 2 + 20
+    assert link.report.frames_in == link.report.frames_out == 2 + 20
+    assert line.make.machine.received == {"HELLO": 1, "HEARTBEAT": 21}  # type: ignore[attr-defined]
 
 
-@pytest.mark.slow
 def test_check_fails_a_robot_with_a_latched_fault_and_leaves_it_latched(
-    demo_plan: Any,
+    line: EmulatorLine,
 ) -> None:
     # Issue 18: "stopped, fault watchdog" before, the fault still there after: the next session
     # must still ask whether anyone is on the holder.
-    make = mock_endpoint_factory(demo_plan)
-    with BackgroundEmulator(make) as emu:
-        kill_a_lift(emu.socket_url, make)
-        enables = make.machine.received.get("ENABLE", 0)
-        result = invoke(["robot", "check", "--port", emu.socket_url, "--duration", "0.2"])
-        line = assert_one_error_line(
-            result, "robot check failed: the robot holds with fault watchdog latched"
-        )
-        assert "may still be on the holder" in line and "interactive `liftcli session run`" in line
-        assert re.search(r"^mode +stopped, fault latched: watchdog$", result.stdout, re.M)
-        assert re.search(
-            r"^verdict +NOT OK: the robot holds with fault watchdog", result.stdout, re.M
-        )
-        assert make.machine.received.get("ENABLE", 0) == enables  # nothing cleared it
-        again = invoke(["robot", "check", "--port", emu.socket_url, "--duration", "0.1", "--json"])
+    kill_a_lift(line)
+    machine = line.make.machine  # type: ignore[attr-defined]
+    enables = machine.received.get("ENABLE", 0)
+    result = invoke(["robot", "check", "--port", VIRTUAL_URL, "--duration", "0.2"])
+    error = assert_one_error_line(
+        result, "robot check failed: the robot holds with fault watchdog latched"
+    )
+    assert error.startswith(f"liftcli: error: {SIM_PORT}: robot check failed: ")
+    assert "may still be on the holder" in error and "interactive `liftcli session run`" in error
+    assert re.search(r"^mode +stopped, fault latched: watchdog$", result.stdout, re.M)
+    assert re.search(r"^verdict +NOT OK: the robot holds with fault watchdog", result.stdout, re.M)
+    assert machine.received.get("ENABLE", 0) == enables  # nothing cleared it
+    again = invoke(["robot", "check", "--port", VIRTUAL_URL, "--duration", "0.1", "--json"])
     assert again.exit_code == 2
     doc = json.loads(again.stdout)
     assert (doc["mode"], doc["fault"]) == ("stopped", "watchdog")
     assert [pr["code"] for pr in doc["problems"]] == ["fault-latched"]
 
 
-@pytest.mark.slow
-def test_check_says_it_does_not_try_a_plan(demo_plan: Any) -> None:
+def test_check_says_it_does_not_try_a_plan(demo_plan: Any, monkeypatch: pytest.MonkeyPatch) -> None:
     # A robot answering every PLAN with UNSUPPORTED cannot run a session. The check only reads
     # (it has no person to plan for), so it cannot find that out: it says what it left to
     # robot conformance, which fails such a robot (tests/test_link_conformance.py).
     no_plan = on_answer_to(p.MsgType.PLAN, ack_result=int(p.Ack.UNSUPPORTED))
-    with hostile_robot(demo_plan, no_plan) as robot:
-        result = invoke(["robot", "check", "--port", robot.url, "--duration", "0.2"])
+    robot = HostileEndpoints(demo_plan, no_plan)
+    install(monkeypatch, EmulatorLine(robot))
+    result = invoke(["robot", "check", "--port", VIRTUAL_URL, "--duration", "0.2"])
     assert result.exit_code == 0, result.stderr
     [line] = [ln for ln in result.stdout.splitlines() if ln.startswith("not tried")]
     assert "PLAN" in line and "robot conformance tries them" in line
     assert set(robot.received) <= {p.MsgType.HELLO, p.MsgType.HEARTBEAT}
 
 
-def test_check_fails_a_lossy_link_with_exit_2() -> None:
-    p_ = plan("demo", profiles_folder=BUNDLED_PROFILES, duration_s=15.0)
+def test_check_fails_a_lossy_link_with_exit_2(
+    demo_plan: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
     faults = (LinkFault("drop", -math.inf, 0.5),)  # robot check runs before any lift
-    with BackgroundEmulator(mock_endpoint_factory(p_), faults=faults, seed=3) as emu:
-        result = invoke(["robot", "check", "--port", emu.socket_url, "--duration", "1"])
-    if "no answer to the handshake" in result.stderr or "did not answer" in result.stderr:
-        pytest.fail(f"the seed lost the handshake: {result.stderr}")
+    install(monkeypatch, EmulatorLine(mock_endpoint_factory(demo_plan), faults=faults, seed=3))
+    result = invoke(["robot", "check", "--port", VIRTUAL_URL, "--duration", "1"])
+    # (Seed 3's losses spare the handshake, the same every run: simulated time.)
     line = assert_one_error_line(result, "frames went unanswered (budget 10 in 100)")
-    assert line.startswith(f"liftcli: error: {emu.socket_url}: ")
+    assert line.startswith(f"liftcli: error: {SIM_PORT}: ")
     assert re.search(r"^verdict +NOT OK: \d+ of the last", result.stdout, re.M)
     assert "link: " not in result.stdout
 
@@ -191,34 +201,14 @@ def test_check_bad_input(args: list[str], fragment: str) -> None:
     assert_one_error_line(invoke(["robot", "check", *args]), fragment)
 
 
-class _SilentServer:
-    """Accepts a connection and never says a word."""
-
-    def __init__(self) -> None:
-        self.sock = socket.create_server(("127.0.0.1", 0))
-        self.port = self.sock.getsockname()[1]
-        self.conns: list[socket.socket] = []
-        self._thread = threading.Thread(target=self._accept, daemon=True)
-        self._thread.start()
-
-    def _accept(self) -> None:
-        conn, _ = self.sock.accept()
-        self.conns.append(conn)
-
-    def close(self) -> None:
-        for c in self.conns:
-            c.close()
-        self.sock.close()
-
-
-@pytest.mark.slow
-def test_check_of_a_port_with_no_robot_on_it_times_out() -> None:
-    server = _SilentServer()
-    try:
-        result = invoke(["robot", "check", "--port", f"socket://127.0.0.1:{server.port}"])
-    finally:
-        server.close()
-    assert_one_error_line(result, "no answer to the handshake within 2 s")
+def test_check_of_a_port_with_no_robot_on_it_times_out(
+    demo_plan: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # A line whose robot never says a word: the handshake's 2 s pass in simulated time.
+    line = install(monkeypatch, EmulatorLine(HostileEndpoints(demo_plan, lambda frame, a: None)))
+    result = invoke(["robot", "check", "--port", VIRTUAL_URL])
+    assert_one_error_line(result, f"{VIRTUAL_URL}: no answer to the handshake within 2 s")
+    assert 2.0 <= line.sim.now_s() < 2.5
 
 
 class _FutureEndpoint(RobotEndpoint):
@@ -232,16 +222,24 @@ class _FutureEndpoint(RobotEndpoint):
         return answer
 
 
-def test_check_refuses_a_robot_of_another_major_version(demo_plan: Any) -> None:
-    make = mock_endpoint_factory(demo_plan)
-
-    def endpoint() -> RobotEndpoint:
-        e = make()
-        return _FutureEndpoint(e._make_robot, e.robot_config, machine=make.machine)
-
-    with BackgroundEmulator(endpoint) as emu:
-        result = invoke(["robot", "check", "--port", emu.socket_url])
+def test_check_refuses_a_robot_of_another_major_version(
+    demo_plan: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    future = endpoints_of(mock_endpoint_factory(demo_plan), _FutureEndpoint)
+    install(monkeypatch, EmulatorLine(future))
+    result = invoke(["robot", "check", "--port", VIRTUAL_URL])
     assert_one_error_line(result, "the robot speaks protocol 3.1, liftcli 2.0")
+
+
+def test_check_of_the_emulator_in_simulated_time() -> None:
+    # --port sim://emulator, nothing installed: the command's own emulator (simulating
+    # conformance's reference person until a PLAN, which the check never sends).
+    result = invoke(["robot", "check", "--port", VIRTUAL_URL, "--duration", "0.5"])
+    assert result.exit_code == 0, result.stderr
+    assert re.search(rf"^port +{re.escape(SIM_PORT)}$", result.stdout, re.M)
+    assert re.search(r"^samples +50 read in 0\.49 s at 100 Hz, 50 fresh$", result.stdout, re.M)
+    assert result.stdout.rstrip().endswith("verdict     OK: robot and link fit for a lift")
+    assert result.stderr == ""
 
 
 @pytest.mark.parametrize(

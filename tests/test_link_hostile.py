@@ -10,10 +10,11 @@ lift can use.
 Then the emulator under abuse: an idle or half-open connection holds nobody up, a second host
 gets the documented BUSY answer at once, and nothing legitimate is refused.
 
-The client's handshake and the sessions run over the simulated serial line in simulated time
-(``tests/test_simlink_rig.py``: the same rewrites behind the same endpoint, ``--robot emulator
---speed max``). ``robot check`` (it paces its reads on the wall clock and opens its own port)
-and the emulator's TCP server under abuse stay on a socket in real time (marked ``realtime``).
+The client's handshake, the sessions and ``robot check`` run over the simulated serial line in
+simulated time (``tests/test_simlink_rig.py``: the same rewrites behind the same endpoint,
+``--robot emulator --speed max``; ``robot check --port sim://emulator`` on a line of the test's
+own, ``tests/simline.py``). The emulator's TCP server under abuse stays on a socket in real
+time (marked ``realtime``).
 """
 
 from __future__ import annotations
@@ -31,7 +32,6 @@ from conftest import BUNDLED_PROFILES
 from hostile_robot import (
     garbage,
     honest,
-    hostile_robot,
     on_answer_to,
     on_every_state,
     on_hello_ack,
@@ -39,18 +39,21 @@ from hostile_robot import (
     stop_answering_after,
     wait_until,
 )
-from test_simlink_rig import hostile
+from simline import install
+from test_simlink_rig import HostileEndpoints, hostile
 from typer.testing import CliRunner, Result
 
 from liftcli.cli.app import app
 from liftcli.errors import LinkError
 from liftcli.link import protocol as p
 from liftcli.link.client import LinkRobot
+from liftcli.link.conformance import EmulatorLine
 from liftcli.link.emulator import (
     HANDSHAKE_TIMEOUT_S,
     IDLE_TIMEOUT_S,
     MAX_CONNECTIONS,
     BackgroundEmulator,
+    LinkFault,
     mock_endpoint_factory,
 )
 from liftcli.link.virtual import VIRTUAL_URL
@@ -72,6 +75,23 @@ def demo() -> Any:
 
 def check(url: str, *extra: str) -> Result:
     return CliRunner().invoke(app, ["robot", "check", "--port", url, "--duration", "0.3", *extra])
+
+
+SIM_PORT = f"{VIRTUAL_URL} (921600 baud, simulated)"  # how the check names the line it read
+
+
+def check_hostile(
+    demo: Any,
+    rewrite: Any,
+    monkeypatch: pytest.MonkeyPatch,
+    *extra: str,
+    faults: tuple[LinkFault, ...] = (),
+) -> tuple[Result, HostileEndpoints, EmulatorLine]:
+    """``robot check --port sim://emulator`` of a hostile robot (``rewrite``) on the simulated
+    line: the result, the robot (what the host sent it) and the line (its simulated time)."""
+    robot = HostileEndpoints(demo, rewrite)
+    line = install(monkeypatch, EmulatorLine(robot, faults=faults))
+    return check(VIRTUAL_URL, *extra), robot, line
 
 
 def session(
@@ -103,17 +123,12 @@ def one_line(result: Result, code: int, *fragments: str) -> str:
 # --- robot check judges what a lift needs -------------------------------------------------
 
 
-@pytest.mark.slow
-@pytest.mark.realtime
-def test_an_honest_robot_passes_the_check(demo: Any) -> None:
-    with hostile_robot(demo, honest) as robot:
-        result = check(robot.url)
+def test_an_honest_robot_passes_the_check(demo: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    result, _, _ = check_hostile(demo, honest, monkeypatch)
     assert result.exit_code == 0, result.stderr
     assert result.stdout.rstrip().endswith("OK: robot and link fit for a lift")
 
 
-@pytest.mark.slow
-@pytest.mark.realtime
 @pytest.mark.parametrize(
     ("changes", "fragments"),
     [
@@ -151,12 +166,11 @@ def test_an_honest_robot_passes_the_check(demo: Any) -> None:
     ],
 )
 def test_check_names_what_makes_the_robot_unfit(
-    demo: Any, changes: dict[str, Any], fragments: list[str]
+    demo: Any, changes: dict[str, Any], fragments: list[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    with hostile_robot(demo, on_hello_ack(**changes)) as robot:
-        result = check(robot.url)
+    result, robot, _ = check_hostile(demo, on_hello_ack(**changes), monkeypatch)
     line = one_line(result, 2, "robot check failed: ", *fragments)
-    assert line.startswith(f"liftcli: error: {robot.url}: ")
+    assert line.startswith(f"liftcli: error: {SIM_PORT}: ")
     verdict = [ln for ln in result.stdout.splitlines() if ln.startswith("verdict")]
     assert len(verdict) == 1 and "NOT OK: " in verdict[0], result.stdout
     assert "OK: robot and link fit" not in result.stdout
@@ -166,11 +180,8 @@ def test_check_names_what_makes_the_robot_unfit(
     assert robot.received and set(robot.received) <= {T.HELLO, T.HEARTBEAT}  # nothing moved
 
 
-@pytest.mark.slow
-@pytest.mark.realtime
-def test_check_finds_frozen_sensors(demo: Any) -> None:
-    with hostile_robot(demo, on_every_state(sample_seq=7)) as robot:
-        result = check(robot.url)
+def test_check_finds_frozen_sensors(demo: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    result, _, _ = check_hostile(demo, on_every_state(sample_seq=7), monkeypatch)
     one_line(
         result,
         2,
@@ -178,11 +189,9 @@ def test_check_finds_frozen_sensors(demo: Any) -> None:
     )
 
 
-@pytest.mark.slow
-@pytest.mark.realtime
-def test_check_json_is_the_report_as_data(demo: Any) -> None:
-    with hostile_robot(demo, on_hello_ack(sensors=p.Sensor.CHEST, watchdog_ms=0)) as robot:
-        result = check(robot.url, "--json")
+def test_check_json_is_the_report_as_data(demo: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    changes = on_hello_ack(sensors=p.Sensor.CHEST, watchdog_ms=0)
+    result, _, _ = check_hostile(demo, changes, monkeypatch, "--json")
     one_line(result, 2, "robot check failed")
     doc = json.loads(result.stdout)
     assert doc["robot"]["watchdog_ms"] == 0 and doc["robot"]["protocol"] == "2.0"
@@ -194,11 +203,8 @@ def test_check_json_is_the_report_as_data(demo: Any) -> None:
     assert doc["mode"] == "disabled" and doc["fault"] is None
 
 
-@pytest.mark.slow
-@pytest.mark.realtime
-def test_check_json_of_a_sound_robot(demo: Any) -> None:
-    with hostile_robot(demo, honest) as robot:
-        result = check(robot.url, "--json")
+def test_check_json_of_a_sound_robot(demo: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    result, _, _ = check_hostile(demo, honest, monkeypatch, "--json")
     assert result.exit_code == 0, result.stderr
     doc = json.loads(result.stdout)  # strict JSON: no NaN anywhere
     assert doc["ok"] is True and doc["problems"] == []
@@ -232,59 +238,64 @@ def test_a_failed_handshake_says_what_came_instead(demo: Any, rewrite: Any, frag
     assert sim.now_s() >= 0.5  # it waited out its timeout (in simulated time)
 
 
-@pytest.mark.slow
-@pytest.mark.realtime
 @pytest.mark.parametrize(
-    ("rewrite", "kwargs", "fragments"),
+    ("rewrite", "faults", "fragments"),
     [
         pytest.param(
             raw_hello_ack_with("x_max_m", math.nan),
-            {},
+            (),
             ["no answer to the handshake within 2 s", "HELLO_ACK: x_max_m is not a finite number"],
             id="nan-limit",
         ),
         pytest.param(
-            honest, {"close_after_answers": 1}, ["connection lost"], id="closes-after-hello"
+            # The emulator's disconnect fault, on from the session's first time stamp: the
+            # robot answers HELLO and closes the connection at the HEARTBEAT after it.
+            honest,
+            (LinkFault("disconnect", -math.inf),),
+            ["connection lost (the robot closed it: disconnect fault)"],
+            id="closes-after-hello",
         ),
         pytest.param(
-            stop_answering_after(T.HEARTBEAT), {}, ["no valid state from the robot"], id="silent"
+            stop_answering_after(T.HEARTBEAT), (), ["no valid state from the robot"], id="silent"
         ),
         pytest.param(
             on_answer_to(T.HEARTBEAT, ack_result=77),
-            {},
+            (),
             ["the robot answered HEARTBEAT with an unknown code 77"],
             id="unknown-code",
         ),
         pytest.param(
             on_answer_to(T.HEARTBEAT, ack_result=p.Ack.NO_SESSION),
-            {},
+            (),
             ["the robot answered HEARTBEAT with no-session"],
             id="no-session",
         ),
         pytest.param(
             on_answer_to(T.HEARTBEAT, ack_result=p.Ack.UNSUPPORTED),
-            {},
+            (),
             ["the robot answered HEARTBEAT with unsupported"],
             id="unsupported",
         ),
         pytest.param(
             on_answer_to(T.HEARTBEAT, mode=9),
-            {},
+            (),
             ["malformed frames received, the last: STATE: unknown mode 9"],
             id="unknown-mode",
         ),
     ],
 )
 def test_a_robot_that_breaks_the_protocol_fails_the_check_in_one_line(
-    demo: Any, rewrite: Any, kwargs: dict[str, Any], fragments: list[str]
+    demo: Any,
+    rewrite: Any,
+    faults: tuple[LinkFault, ...],
+    fragments: list[str],
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    with hostile_robot(demo, rewrite, **kwargs) as robot:
-        started = time.monotonic()
-        result = check(robot.url)
-        elapsed = time.monotonic() - started
+    result, _, line = check_hostile(demo, rewrite, monkeypatch, faults=faults)
     one_line(result, 2, *fragments)
     assert result.stdout == ""
-    assert elapsed < 3.0  # the handshake's 2 s at most, and then the request's 100 ms
+    # The handshake's 2 s at most, and then the request's 100 ms (in simulated time).
+    assert line.sim.now_s() < 2.2, line.sim.now_s()
 
 
 # --- sessions: refused before motion (exit 2), stopped during it (exit 3) --------------------

@@ -372,19 +372,16 @@ def test_logs_list_json_and_a_long_name_in_a_pipe(complete: Path, tmp_path: Path
 
 
 def test_robot_check_json() -> None:
-    from liftcli.link.emulator import BackgroundEmulator, mock_endpoint_factory
-    from liftcli.pipeline import plan
-
-    demo = plan("demo", profiles_folder=BUNDLED_PROFILES, duration_s=15.0)
-    with BackgroundEmulator(mock_endpoint_factory(demo)) as emu:
-        result = invoke("robot", "check", "--port", emu.socket_url, "--duration", "0.2", "--json")
+    # The emulator's robot in this process, in simulated time (--port sim://emulator).
+    result = invoke("robot", "check", "--port", "sim://emulator", "--duration", "0.2", "--json")
     assert result.exit_code == 0, result.stderr
     doc = json.loads(result.stdout)
     keys = ["robot", "sensors", "mode", "fault", "axes", "geometry", "forces_n", "samples",
             "link", "ok", "verdict", "problems"]  # fmt: skip
     assert sorted(doc) == sorted(keys)
     assert doc["ok"] is True and doc["problems"] == [] and doc["fault"] is None
-    assert doc["robot"]["port"] == emu.socket_url and sorted(doc["axes"]) == ["alpha", "x", "y"]
+    assert doc["robot"]["port"] == "sim://emulator (921600 baud, simulated)"
+    assert sorted(doc["axes"]) == ["alpha", "x", "y"]
     assert doc["sensors"]["missing"] == [] and doc["samples"]["read"] == 20
 
 

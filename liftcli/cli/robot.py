@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -42,10 +42,26 @@ PortOption = Annotated[
         "--port",
         metavar="URL",
         help="The robot: a serial device (/dev/ttyUSB0, /dev/ttyUSB0@BAUD; 921600 baud by "
-        "default) or socket://HOST:PORT.",
+        "default) or socket://HOST:PORT; sim://emulator: the emulator's robot in this process, "
+        "in simulated time.",
         show_default=False,
     ),
 ]
+
+
+def _line_for(port: str) -> dict[str, Any]:
+    """How ``robot check`` and ``robot conformance`` reach ``port``: a real port on the wall
+    clock (nothing to give: the core's defaults), or for sim://emulator the emulator's robot on
+    a simulated serial line in simulated time, in this process (its port opener and clock)."""
+    if not port.strip().startswith("sim://"):
+        return {}  # importing the emulator costs a real port's check about 90 ms
+    from liftcli.link.conformance import EmulatorLine
+    from liftcli.link.virtual import VIRTUAL_URL
+
+    if port.strip() != VIRTUAL_URL:
+        return {}  # pyserial refuses it in one line ("protocol 'sim' not known")
+    line = EmulatorLine()
+    return {"open_port": line.open_port, "monotonic": line.monotonic, "sleep": line.sleep}
 
 
 @app.command("check")
@@ -64,7 +80,8 @@ def check(
     limits, fresh sensor samples, lost and corrupt frames within the budget, no fault latched
     (which it never clears). Exit 0 when all hold; 2 (one line naming the problems) when any
     does not, or the robot does not answer. It only reads: PLAN, TARE and motion are left to
-    robot conformance.
+    robot conformance. --port sim://emulator checks the emulator's robot in this process, in
+    simulated time.
 
     --json prints the report as JSON (SI units, null for a missing figure), before the exit-2
     line when the check fails: robot, sensors, mode, fault, axes, geometry, forces_n, samples,
@@ -75,7 +92,7 @@ def check(
     from liftcli.errors import LinkError
     from liftcli.link.check import check_robot
 
-    report = check_robot(port, rate_hz=rate, duration_s=duration)
+    report = check_robot(port, rate_hz=rate, duration_s=duration, **_line_for(port))
     if as_json:
         typer.echo(json.dumps(report.to_dict(), indent=1))
     else:
@@ -278,13 +295,14 @@ def conformance(
     and moves the holder. It refuses to start (exit 2) on a robot holding a fault latched
     before it (an earlier lift's: clear it with the operator's go in an interactive session
     run) and clears none but its own. Prints PASS or FAIL per clause; exit 0 when every clause
-    passes, 2 (one line naming the failed clauses) otherwise.
+    passes, 2 (one line naming the failed clauses) otherwise. --port sim://emulator runs it
+    against the emulator's robot in this process, in simulated time (under a second).
     """
     import json
 
     from liftcli.link.conformance import conformance_error, run_conformance
 
-    report = run_conformance(port, rate_hz=rate)
+    report = run_conformance(port, rate_hz=rate, **_line_for(port))
     if as_json:
         typer.echo(json.dumps(report.to_dict(), indent=1))
     else:

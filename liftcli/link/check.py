@@ -24,6 +24,11 @@ It sends no PLAN, TARE, ENABLE or SETPOINT: it has no person to plan for, and a 
 a reading (a simulated robot simulates the person it names from then on, a real one logs a
 lift). So "OK" says what reading shows, no more: whether the robot takes a session's PLAN,
 tares and follows setpoints is what ``robot conformance`` tries (:data:`NOT_TRIED`).
+
+Time and the port are given (issue 20, one clock), as to the link client: ``monotonic``,
+``sleep`` and ``open_port``, the wall clock and pyserial unless told;
+:class:`liftcli.link.conformance.EmulatorLine` gives all three in simulated time, over the
+emulator's robot on a simulated serial line (``--port sim://emulator``).
 """
 
 from __future__ import annotations
@@ -31,12 +36,20 @@ from __future__ import annotations
 import itertools
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 from liftcli.errors import InputError, LinkError, Remedy
 from liftcli.link import protocol as p
-from liftcli.link.client import MIN_RATE_HZ, LinkRobot, RobotProblem, fault_name, robot_problems
+from liftcli.link.client import (
+    MIN_RATE_HZ,
+    LinkRobot,
+    PortLike,
+    RobotProblem,
+    fault_name,
+    robot_problems,
+)
 from liftcli.link.stats import LinkStats
 from liftcli.robot.interface import SENSORS, Flag, RobotInfo, RobotState
 
@@ -167,7 +180,19 @@ def _fault_problems(state: p.State) -> list[RobotProblem]:
     ]
 
 
-def check_robot(url: str, *, rate_hz: float = 100.0, duration_s: float = 1.0) -> CheckReport:
+def check_robot(
+    url: str,
+    *,
+    rate_hz: float = 100.0,
+    duration_s: float = 1.0,
+    open_port: Callable[[str], PortLike] | None = None,
+    monotonic: Callable[[], float] = time.monotonic,
+    sleep: Callable[[float], None] = time.sleep,
+) -> CheckReport:
+    """The check of the robot on ``url`` (the module's docstring says what it judges).
+
+    ``open_port`` makes ``url`` a port (default: pyserial's), and the link's clock and the
+    pacing of the reads are ``monotonic`` and ``sleep``: a simulated line gives all three."""
     low, high = CHECK_DURATION_RANGE_S
     if not low <= duration_s <= high:
         raise InputError(
@@ -180,25 +205,27 @@ def check_robot(url: str, *, rate_hz: float = 100.0, duration_s: float = 1.0) ->
             f" is outside {MIN_RATE_HZ:g}-1000 Hz",
         )
     # The check reports an unfit robot's problems rather than refusing it at the handshake.
-    robot = LinkRobot(url, rate_hz=rate_hz, refuse_unfit=False)
+    robot = LinkRobot(
+        url, rate_hz=rate_hz, refuse_unfit=False, monotonic=monotonic, open_port=open_port
+    )
     try:
         info = robot.connect()
         assert robot.hello_ack is not None
         period_s = 1.0 / rate_hz
         n = max(1, round(duration_s * rate_hz))
         states: list[RobotState] = []
-        start = time.monotonic()
+        start = monotonic()
         for k in range(n):
-            delay = start + k * period_s - time.monotonic()
+            delay = start + k * period_s - monotonic()
             if delay > 0:
-                time.sleep(delay)
+                sleep(delay)
             try:
                 states.append(robot.read_state())
             except LinkError:
                 if not states:
                     raise
                 break  # the link failed: report what was read, and why
-        elapsed = time.monotonic() - start
+        elapsed = monotonic() - start
         fresh = sum(1 for a, b in itertools.pairwise(states) if b.seq != a.seq)
         problems = list(robot_problems(robot.hello_ack, rate_hz))
         health = robot.health()

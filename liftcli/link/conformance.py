@@ -17,6 +17,12 @@ it sends ENABLE only over no fault or over the one its own clause just provoked.
 Timing is judged on the host's own time stamps (when it sent a frame, when the answer arrived),
 never on how long a sleep took: a silence meant to stay under the watchdog period that turned
 out longer on a loaded host is measured again, not failed.
+
+Time and the port are given (issue 20, one clock): :func:`run_conformance` reads the time from
+``monotonic``, waits with ``sleep`` and opens its ports with ``open_port``; unless told, the
+wall clock and pyserial. :class:`EmulatorLine` gives all three for the emulator's robot on a
+simulated serial line in simulated time (``--port sim://emulator``): the same clauses in one
+process, with no socket and no wall clock, and the same report every run.
 """
 
 from __future__ import annotations
@@ -26,16 +32,19 @@ import secrets
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 from liftcli.errors import LiftError, LinkError
 from liftcli.link import protocol as p
-from liftcli.link.client import LinkPlan, _Port, fault_name, robot_problems
-from liftcli.link.emulator import plan_message
+from liftcli.link.client import LinkPlan, PortLike, _Port, fault_name, robot_problems
+from liftcli.link.emulator import LinkFault, RobotEndpoint, mock_endpoint_factory, plan_message
+from liftcli.link.virtual import VirtualLink, Wire
+from liftcli.simtime import SimTime
 
 if TYPE_CHECKING:
     from liftcli.mechanics.statics import ComfortForces
     from liftcli.mechanics.trajectory import Trajectory
+    from liftcli.pipeline import Plan
     from liftcli.profiles import Profile
     from liftcli.robotconfig import RobotConfig
 
@@ -121,27 +130,29 @@ Pose = tuple[float, float, float]  # x_m, y_m, alpha_rad (or their rates, or off
 
 
 class _Wire:
-    """Frames to and from the robot, one at a time, stamped on a link clock of its own."""
+    """Frames to and from the robot, one at a time, stamped on a link clock of its own (read
+    from ``monotonic``)."""
 
-    def __init__(self, url: str) -> None:
-        self.port = _Port(url)
+    def __init__(self, port: PortLike, monotonic: Callable[[], float]) -> None:
+        self.port = port
+        self.now = monotonic
         self.decoder = p.FrameDecoder()
         self.seq = 0
-        self.origin = time.monotonic()
+        self.origin = self.now()
         self.last_sent_at = self.origin
         self.backlog: list[p.Frame] = []
 
     def link_us(self) -> int:
-        return round((time.monotonic() - self.origin) * 1e6) % p.T_US_MODULO
+        return round((self.now() - self.origin) * 1e6) % p.T_US_MODULO
 
     def session_us(self) -> int:
         # Before any lift, as a session's pre-flight: negative session time (the robot's
         # person, if it simulates one, is seated and not yet on the holder).
-        return round((time.monotonic() - self.origin - PRE_LIFT_S) * 1e6)
+        return round((self.now() - self.origin - PRE_LIFT_S) * 1e6)
 
     def write(self, raw: bytes) -> None:
         self.port.write(raw)
-        self.last_sent_at = time.monotonic()
+        self.last_sent_at = self.now()
 
     def send(self, message: p.Message, seq: int | None = None) -> int:
         self.seq = self.seq + 1 if seq is None else seq
@@ -151,9 +162,9 @@ class _Wire:
     def frames(self, timeout_s: float) -> list[p.Frame]:
         got = self.backlog
         self.backlog = []
-        deadline = time.monotonic() + timeout_s
+        deadline = self.now() + timeout_s
         while not got:
-            left = deadline - time.monotonic()
+            left = deadline - self.now()
             if left <= 0:
                 break
             got += self.decoder.feed(self.port.read(left))
@@ -161,9 +172,9 @@ class _Wire:
 
     def answer(self, seq: int, timeout_s: float = ANSWER_WAIT_S) -> p.Frame | None:
         """The frame answering host frame ``seq`` (earlier answers are dropped)."""
-        deadline = time.monotonic() + timeout_s
+        deadline = self.now() + timeout_s
         while True:
-            left = deadline - time.monotonic()
+            left = deadline - self.now()
             got = self.frames(max(0.0, left))
             for i, frame in enumerate(got):
                 msg = frame.message
@@ -172,7 +183,7 @@ class _Wire:
                 ):
                     self.backlog = got[i + 1 :]
                     return frame
-            if time.monotonic() >= deadline:
+            if self.now() >= deadline:
                 return None
 
     def ask(self, message: p.Message, timeout_s: float = ANSWER_WAIT_S) -> p.State | None:
@@ -199,6 +210,13 @@ def _velocity(state: p.State) -> Pose:
     return (state.vx_m_s, state.vy_m_s, state.valpha_rad_s)
 
 
+def _wanted(value: object) -> str:
+    """A field's wanted value(s) as the report names them: ``mode DISABLED``, ``mode STOPPING
+    or STOPPED`` (not the enums' numbers)."""
+    values = value if isinstance(value, tuple) else (value,)
+    return " or ".join(getattr(v, "name", str(v)) for v in values)
+
+
 def _describe(state: p.State | None) -> str:
     if state is None:
         return "no answer"
@@ -207,13 +225,25 @@ def _describe(state: p.State | None) -> str:
     return f"answered {ack}, mode {state.mode.name}, fault {fault}"
 
 
-def run_conformance(url: str, rate_hz: float = 100.0) -> ConformanceReport:
+def run_conformance(
+    url: str,
+    rate_hz: float = 100.0,
+    *,
+    open_port: Callable[[str], PortLike] | None = None,
+    monotonic: Callable[[], float] = time.monotonic,
+    sleep: Callable[[float], None] = time.sleep,
+) -> ConformanceReport:
     """Every clause of §13 against the robot on ``url``; the report says which held.
+
+    ``open_port`` makes ``url`` a port (default: pyserial's; it is called again for the last
+    clause's new connection); every time read and every wait (the clauses' timeouts, the
+    pacing of the setpoints, the watchdog's silences) go through ``monotonic`` and ``sleep``.
+    :class:`EmulatorLine` gives all three in simulated time.
 
     Raises :class:`ConformanceRefused` (and runs nothing past the handshake) when the robot
     holds a fault latched before it began."""
     report = ConformanceReport(url)
-    run = _Run(url, rate_hz, report)
+    run = _Run(url, rate_hz, report, open_port or _Port, monotonic, sleep)
     try:
         for section in SECTIONS:
             section(run)
@@ -231,14 +261,29 @@ def run_conformance(url: str, rate_hz: float = 100.0) -> ConformanceReport:
 class _Run:
     """One conformance run: the wire it speaks on, the report it fills, what clauses share."""
 
-    def __init__(self, url: str, rate_hz: float, report: ConformanceReport) -> None:
+    def __init__(
+        self,
+        url: str,
+        rate_hz: float,
+        report: ConformanceReport,
+        open_port: Callable[[str], PortLike],
+        monotonic: Callable[[], float],
+        sleep: Callable[[float], None],
+    ) -> None:
         self.url = url
         self.rate_hz = rate_hz
         self.report = report
-        self.wire = _Wire(url)
+        self.open_port = open_port
+        self.now = monotonic
+        self.sleep = sleep
+        self.wire = self.connect()
         self.request = secrets.randbits(31)  # the commands' request ids count up from here
         self.hold: Pose = (0.0, 0.0, 0.0)  # a setpoint at the reported pose, at rest
         self.hello: p.HelloAck | None = None
+
+    def connect(self) -> _Wire:
+        """A new connection to the robot, on the run's clock."""
+        return _Wire(self.open_port(self.url), self.now)
 
     def add(self, name: str, ok: bool, detail: str) -> None:
         self.report.clauses.append(Clause(name, ok, detail))
@@ -256,7 +301,9 @@ class _Run:
         expected = (
             ""
             if ok
-            else f" (expected {ack.name}" + "".join(f", {k} {v}" for k, v in want.items()) + ")"
+            else f" (expected {ack.name}"
+            + "".join(f", {k} {_wanted(v)}" for k, v in want.items())
+            + ")"
         )
         self.add(name, ok, f"{what}: {_describe(state)}{expected}")
         return ok
@@ -360,8 +407,8 @@ def _one_answer_each(run: _Run) -> None:
     wire = run.wire
     seqs = [wire.send(p.Heartbeat(wire.session_us())) for _ in range(10)]
     acked: list[int] = []
-    deadline = time.monotonic() + 4 * ANSWER_WAIT_S
-    while len(acked) < 10 and time.monotonic() < deadline:
+    deadline = run.now() + 4 * ANSWER_WAIT_S
+    while len(acked) < 10 and run.now() < deadline:
         acked += [f.message.ack_seq for f in wire.frames(0.02) if isinstance(f.message, p.State)]
     run.add(
         "one-answer-each",
@@ -534,13 +581,13 @@ def _stream_leg(run: _Run, start: Pose, move: _Move) -> _Leg:
     n_move = math.ceil(move.duration_s * run.rate_hz)
     n_total = n_move + math.ceil(SETTLE_S * run.rate_hz)
     end: Pose = (start[0] + move.offset[0], start[1] + move.offset[1], start[2] + move.offset[2])
-    origin = time.monotonic()
+    origin = run.now()
     at_rest_in_a_row = 0
     last: p.State | None = None
     for k in range(1, n_total + 1):
-        delay = origin + k * period - time.monotonic()
+        delay = origin + k * period - run.now()
         if delay > 0:
-            time.sleep(delay)
+            run.sleep(delay)
         (dx, dy, da), velocity = move.at(k * period)
         target: Pose = (start[0] + dx, start[1] + dy, start[2] + da)
         last = wire.setpoint(target, velocity)
@@ -625,12 +672,12 @@ def _motion(run: _Run) -> None:
 def _watchdog_holds(run: _Run) -> None:
     """6a. The watchdog: fed, it holds; silent for less than 100 ms, it holds."""
     wire = run.wire
-    fed_until = time.monotonic() + 0.3
+    fed_until = run.now() + 0.3
     fed_ok = True
-    while time.monotonic() < fed_until:
+    while run.now() < fed_until:
         s = wire.heartbeat()
         fed_ok = fed_ok and s is not None and s.mode == p.Mode.ENABLED
-        time.sleep(0.02)
+        run.sleep(0.02)
     run.add(
         "watchdog-fed",
         fed_ok,
@@ -639,8 +686,8 @@ def _watchdog_holds(run: _Run) -> None:
     short: tuple[float, p.State | None] | None = None
     for _ in range(5):
         start = wire.last_sent_at
-        time.sleep(SHORT_SILENCE_S)
-        gap = time.monotonic() - start
+        run.sleep(SHORT_SILENCE_S)
+        gap = run.now() - start
         s = wire.heartbeat()
         if gap < p.WATCHDOG_S * 0.9:
             short = (gap, s)
@@ -656,8 +703,8 @@ def _watchdog_holds(run: _Run) -> None:
 def _watchdog_stops(run: _Run) -> None:
     """6b. Silent for longer than the watchdog: it stops, and latches the fault."""
     start = run.wire.last_sent_at
-    time.sleep(LONG_SILENCE_S)
-    gap = time.monotonic() - start
+    run.sleep(LONG_SILENCE_S)
+    gap = run.now() - start
     s = run.wire.heartbeat()
     ok = (
         s is not None
@@ -674,7 +721,7 @@ def _clearing_the_fault(run: _Run) -> None:
     """7a. Out of the latched fault: DISABLE, no TARE, ENABLE clears it (the WATCHDOG the
     previous clause latched, and no other)."""
     wire, request = run.wire, run.request
-    _until_held(wire)
+    _until_held(run)
     run.expect(
         "disable-stopped",
         wire.ask(p.Disable(request + 3)),
@@ -710,7 +757,7 @@ def _stop(run: _Run) -> None:
         mode=(p.Mode.STOPPING, p.Mode.STOPPED),
         fault=p.Fault.HOST_STOP,
     )
-    held = _until_held(wire)
+    held = _until_held(run)
     run.add(
         "stop-holds",
         held is not None,
@@ -750,12 +797,12 @@ def _setpoint_after_stop(run: _Run, held: p.State | None) -> None:
         + f" for {STOPPED_WATCH_S:g} s after STOP"
     )
     period = 1.0 / run.rate_hz
-    origin = time.monotonic()
+    origin = run.now()
     drift = [0.0, 0.0, 0.0]
     for k in range(1, math.ceil(STOPPED_WATCH_S * run.rate_hz) + 1):
-        delay = origin + k * period - time.monotonic()
+        delay = origin + k * period - run.now()
         if delay > 0:
-            time.sleep(delay)
+            run.sleep(delay)
         s = run.wire.setpoint(target)
         if (
             s is None
@@ -786,7 +833,7 @@ def _setpoint_after_stop(run: _Run, held: p.State | None) -> None:
 def _new_connection(run: _Run) -> None:
     """8. A new connection has no session: a STOP is answered NO_SESSION, and carried out."""
     run.wire.close()
-    run.wire = wire = _Wire(run.url)
+    run.wire = wire = run.connect()
     run.expect(
         "stop-before-hello",
         wire.ask(p.Stop(p.StopCause.OTHER)),
@@ -797,7 +844,7 @@ def _new_connection(run: _Run) -> None:
     # Not a clause: clear the stop conformance made itself (a HOST_STOP latched on a robot
     # nobody is on), so that a session after it finds no fault latched by "an earlier lift";
     # any other fault is not conformance's, and stays.
-    held = _until_held(wire)
+    held = _until_held(run)
     if held is None or held.fault != p.Fault.HOST_STOP:
         return
     seq = wire.send(p.Hello(rate_hz=round(run.rate_hz), nonce=secrets.randbits(32)))
@@ -831,13 +878,13 @@ class _Abort(Exception):
     """A clause failed that the rest depend on."""
 
 
-def _until_held(wire: _Wire) -> p.State | None:
-    deadline = time.monotonic() + STOP_BOUND_S
-    while time.monotonic() < deadline:
-        s = wire.heartbeat()
+def _until_held(run: _Run) -> p.State | None:
+    deadline = run.now() + STOP_BOUND_S
+    while run.now() < deadline:
+        s = run.wire.heartbeat()
         if s is not None and s.mode == p.Mode.STOPPED:
             return s
-        time.sleep(0.02)
+        run.sleep(0.02)
     return None
 
 
@@ -879,3 +926,63 @@ def conformance_error(report: ConformanceReport) -> LinkError:
         f"{report.port}: robot conformance failed: {len(report.failed())} of "
         f"{len(report.clauses)} clauses ({names})"
     )
+
+
+# -- in simulated time ------------------------------------------------------------------------
+
+MakeEndpoint = Callable[..., RobotEndpoint]  # (monotonic=, sleep=) -> RobotEndpoint
+
+
+class EmulatorLine:
+    """The emulator's robot on a simulated serial line, in simulated time (issue 20): the
+    ``open_port``, ``monotonic`` and ``sleep`` of :func:`run_conformance` and
+    :func:`liftcli.link.check.check_robot` for ``--port sim://emulator``, and for tests.
+
+    Each :meth:`open_port` is a new connection, a :class:`~liftcli.link.virtual.VirtualLink`
+    (``links``), to an endpoint of ``make``: one robot (an
+    :class:`~liftcli.link.emulator.EndpointFactory`'s machine), which outlives its connections
+    as a real one does. All of them live on ``sim``: :meth:`monotonic` reads it, :meth:`sleep`
+    lets it pass, running what falls due meanwhile (frames arrive, the robot's watchdog ticks).
+    Nothing reads the wall clock: the same ``make``, faults and seed give the same run.
+
+    ``make`` defaults to the emulator's mock robot, powered up at home with nobody on the
+    holder, simulating :func:`reference_plan` until a PLAN arrives (no profile file needed);
+    ``faults`` are the emulator's link faults (``robot emulate --fault``), seeded by ``seed``.
+    """
+
+    def __init__(
+        self,
+        make: MakeEndpoint | None = None,
+        *,
+        faults: tuple[LinkFault, ...] = (),
+        seed: int = 0,
+        sim: SimTime | None = None,
+        wire: Wire | None = None,
+        log: Callable[[str], None] | None = None,
+    ) -> None:
+        if make is None:
+            # The mock uses a plan's trajectory and robot configuration, which the reference
+            # plan has; it is not a pipeline Plan (no verdict, no file behind it).
+            make = mock_endpoint_factory(cast("Plan", reference_plan()), seed=seed)
+        self.make = make
+        self.faults = faults
+        self.seed = seed
+        self.sim = sim if sim is not None else SimTime()
+        self.wire = wire
+        self.log = log
+        self.links: list[VirtualLink] = []
+
+    def open_port(self, url: str) -> PortLike:
+        endpoint = self.make(monotonic=self.sim.now_s, sleep=lambda seconds: None)
+        link = VirtualLink(
+            self.sim, endpoint, wire=self.wire, faults=self.faults, seed=self.seed, log=self.log
+        )
+        self.links.append(link)
+        return link.port
+
+    def monotonic(self) -> float:
+        return self.sim.now_s()
+
+    def sleep(self, seconds: float) -> None:
+        if seconds > 0:
+            self.sim.advance_s(seconds)
