@@ -324,10 +324,10 @@ EXAMPLES: dict[str, tuple[Example, ...]] = {
     ),
     "robot check": (
         Example(
-            f"liftcli robot check --port {EMULATOR}",
-            "Handshake, sensors, limits and link quality of the emulated robot; exit 2 when "
-            "a lift could not run on it.",
-            needs=NEEDS_ROBOT,
+            "liftcli robot check --port sim://emulator",
+            "Handshake, sensors, limits and link quality of the emulated robot (in this "
+            "process, over a simulated serial line in simulated time); exit 2 when a lift "
+            "could not run on it.",
         ),
         Example(
             "liftcli robot check --port /dev/ttyUSB0@921600 --duration 5 --json",
@@ -337,10 +337,10 @@ EXAMPLES: dict[str, tuple[Example, ...]] = {
     ),
     "robot conformance": (
         Example(
-            f"liftcli robot conformance --port {EMULATOR}",
+            "liftcli robot conformance --port sim://emulator",
             "Run the firmware conformance sequence (vectors, handshake, answer codes, watchdog, "
-            "stop) against the emulated robot: pass or fail per clause, exit 2 on a failure.",
-            needs=NEEDS_ROBOT,
+            "stop) against the emulated robot in this process, in simulated time: pass or fail "
+            "per clause, exit 2 on a failure.",
         ),
         Example(
             "liftcli robot conformance --port /dev/ttyUSB0@921600 --json",
