@@ -34,8 +34,8 @@ def test_the_draws_cover_every_fault_phase_and_robot() -> None:
     kinds = Counter(i.kind for s in schedules for i in s.injections)
     phases = Counter(i.phase for s in schedules for i in s.injections)
     assert set(kinds) == {
-        "drop", "corrupt", "delay", "silence", "disconnect", "chest-spike", "sensor-freeze",
-        "axis-fault", "host-stall", "abort", "no-contact",
+        "drop", "corrupt", "reorder", "delay", "silence", "disconnect", "chest-spike",
+        "sensor-freeze", "axis-fault", "host-stall", "abort", "no-contact",
     }  # fmt: skip
     assert set(phases) == {"approach", "go", "lift", "lowering", "stop"}
     assert {s.robot for s in schedules} == {RobotKind.EMULATOR, RobotKind.MOCK}
@@ -45,7 +45,7 @@ def test_the_draws_cover_every_fault_phase_and_robot() -> None:
         i.where != "link" for s in schedules if s.robot is RobotKind.MOCK for i in s.injections
     )
     harm = Counter((i.kind, i.harmful) for s in schedules for i in s.injections)
-    for kind in ("drop", "corrupt", "delay", "host-stall"):
+    for kind in ("drop", "corrupt", "reorder", "delay", "host-stall"):
         assert harm[(kind, True)] and harm[(kind, False)], kind
 
 

@@ -26,9 +26,9 @@ if TYPE_CHECKING:
 # emulator.emulator_fault_kinds_help(), written out: importing the emulator costs every
 # `robot` command about 90 ms (tests/test_faults.py keeps the two the same).
 EMULATOR_FAULT_KINDS_HELP = (
-    "drop[:FRACTION], corrupt[:FRACTION], delay[:SECONDS], disconnect, silence, "
-    "slow-tare[:SECONDS], chest-spike[:N], sensor-freeze, axis-fault[:x|y|alpha], no-contact, "
-    "early-contact[:MM]"
+    "drop[:FRACTION], corrupt[:FRACTION], delay[:SECONDS], reorder[:FRACTION], disconnect, "
+    "silence, slow-tare[:SECONDS], chest-spike[:N], sensor-freeze, axis-fault[:x|y|alpha], "
+    "no-contact, early-contact[:MM]"
 )
 
 app = typer.Typer(

@@ -223,7 +223,7 @@ def _split_faults(
     robot: RobotKind, faults: tuple[str, ...]
 ) -> tuple[tuple[str, ...], tuple[str, ...]]:
     """(the robot's faults, the link's): the emulator in this process takes the link's too
-    (drop, corrupt, delay, silence, disconnect, slow-tare), as ``robot emulate`` does."""
+    (drop, corrupt, delay, reorder, silence, disconnect, slow-tare), as ``robot emulate`` does."""
     if robot is not RobotKind.EMULATOR:
         return faults, ()
     from liftcli.link.emulator import LINK_FAULT_KINDS

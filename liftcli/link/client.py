@@ -8,7 +8,10 @@ Every host frame after HELLO is answered by one STATE, in order (``docs/hardware
 :meth:`LinkRobot.read_state` sends a HEARTBEAT (a request for a sample now) and waits at
 most :data:`REPLY_WAIT_S` for its answer, so the client never blocks for long;
 :meth:`LinkRobot.command` sends a SETPOINT and does not wait. ``read_state`` returns the
-newest state that has arrived (the same ``seq`` again when the robot sent nothing new).
+newest state that has arrived (the same ``seq`` again when the robot sent nothing new); a STATE
+older, by the robot's frame ``seq``, than one already taken (reordered on its way) is dropped,
+and a command's answer is the STATE answering one of its own copies (``docs/hardware-link.md``
+§3, "Frames out of order").
 
 The link's own judgement, :meth:`LinkRobot.health`, is ``None`` while the link is sound and a
 one-line reason once it is not: the connection is gone, no valid state for
@@ -502,6 +505,7 @@ class LinkRobot(Robot):
         self._acknowledged_fault: int | None = None  # the fault the operator's go named
         self._plan_pending = False  # the session's PLAN, held back while a fault is latched
         self._stop_seq: int | None = None
+        self._halted_at = 0  # the seq of the last DISABLE or STOP sent
         self._port: PortLike | None = None
         self._decoder = p.FrameDecoder()
         self._counter = LinkCounter()
@@ -527,6 +531,10 @@ class LinkRobot(Robot):
         self._awaiting: int | None = None  # the frame whose answer we are waiting for
         self._stop_requested = False
         self._rx_prev: tuple[int, int] | None = None
+        self._rx_seq: int | None = None  # the robot's seq of the newest STATE taken
+        self.late_states = 0  # STATEs older than one taken (reordered on their way): ignored
+        self._request_from: int | None = None  # a request's first copy, while it waits
+        self._request_answer: p.State | None = None  # the answer to one of its copies
         self._closed = False
 
     # -- the interface --------------------------------------------------------------------
@@ -854,6 +862,8 @@ class LinkRobot(Robot):
         port = self._require_port()
         self._tx_seq += 1
         seq = self._tx_seq
+        if isinstance(message, p.Disable | p.Stop):
+            self._halted_at = seq
         t_us = self._link_us()
         self._stamps[seq] = (t_us, self._clock_s())
         while len(self._stamps) > 1024:  # answers lost for good: forget the oldest
@@ -977,9 +987,22 @@ class LinkRobot(Robot):
             return
         if not isinstance(msg, p.State):
             return  # a frame type the host does not expect: counted, ignored
+        if self._rx_seq is not None and p.seq_gap(self._rx_seq, frame.seq) >= p.SEQ_MODULO // 2:
+            # Sent before a STATE already taken (reordered on its way): nothing in it is newer
+            # than what the host has; its host frame was counted unanswered (§8).
+            self.late_states += 1
+            return
+        self._rx_seq = frame.seq
         answered = self._tx_seq - ((self._tx_seq - msg.ack_seq) % p.SEQ_MODULO)
         if self._hello_ack is not None:
+            # An answer to a host frame counted unanswered already (a later frame's answer came
+            # first: the robot received the two out of order) is still the robot's newest
+            # state, but the frame's name went with its count: a SETPOINT's refusal in it is
+            # not judged as one (the later frame's answer, and this state's mode and fault,
+            # say what the robot does now).
             self._judge_ack(msg.ack_result, self._names.get(answered, "a frame"), answered)
+        if self._request_from is not None and answered >= self._request_from:
+            self._request_answer = msg
         sent_at = self._outstanding.pop(answered, None)
         if sent_at is not None:
             # Timed only when we were reading as it came (the frame we wait for), or on a slow
@@ -1015,8 +1038,12 @@ class LinkRobot(Robot):
 
     def _judge_ack(self, code: int, answered: str, seq: int) -> None:
         """An answer code no sound robot gives once the session runs fails the link; a refused
-        SETPOINT fails it too (the lift is not carried out: a protective stop follows)."""
+        SETPOINT fails it too (the lift is not carried out: a protective stop follows), unless
+        the host sent a DISABLE or STOP after it: the robot may have received that first (the
+        two reordered on their way) and rightly refused the setpoint behind it."""
         if answered == "SETPOINT" and code in _REFUSED_SETPOINT:
+            if seq < self._halted_at:
+                return
             if self._refusal is None and self._failure is None:
                 self._refusal = code
                 self._fail(
@@ -1126,12 +1153,22 @@ class LinkRobot(Robot):
         every :data:`REQUEST_RETRY_S` until one attempt is answered or a watchdog period has
         passed without any answer."""
         self._require_port()
-        first = self._tx_seq + 1
+        self._request_from, self._request_answer = self._tx_seq + 1, None
+        try:
+            return self._await_request(message, name, retry_s, patience_s)
+        finally:
+            self._request_from, self._request_answer = None, None
+
+    def _await_request(
+        self, message: p.Message, name: str, retry_s: float, patience_s: float
+    ) -> p.State:
+        """:meth:`_request`'s loop: the answer is the newest STATE that answers one of the
+        request's copies (a STATE answering an earlier frame, reordered, is not its answer)."""
         give_up = self._mono() + patience_s
         while True:
             self._send(message, watched=patience_s <= p.WATCHDOG_S)
             retry = min(give_up, self._mono() + retry_s)
-            while not self._answered(first) and self._failure is None:
+            while self._request_answer is None and self._failure is None:
                 left = retry - self._mono()
                 if left <= 0:
                     break
@@ -1139,21 +1176,13 @@ class LinkRobot(Robot):
             if self._failure is not None:
                 garbled = "" if self._lost_connection() else self._garbled()
                 raise LinkError(f"{self.url}: {self._failure}{garbled}")
-            if self._answered(first):
-                assert self._wire_state is not None
-                return self._wire_state
+            if self._request_answer is not None:
+                return self._request_answer
             if self._mono() >= give_up:
                 raise LinkError(
                     f"{self.url}: the robot did not answer {name} within "
                     f"{patience_s * 1000:.0f} ms{self._garbled()}"
                 )
-
-    def _answered(self, seq: int) -> bool:
-        """Has a STATE answered host frame ``seq`` or a later one?"""
-        state = self._wire_state
-        if state is None:
-            return False
-        return (self._tx_seq - ((self._tx_seq - state.ack_seq) % p.SEQ_MODULO)) >= seq
 
     def _lost_connection(self) -> bool:
         return self._failure is not None and self._failure.kind is FailureKind.CONNECTION_LOST

@@ -11,6 +11,8 @@ kind               from ``T_S`` on                                   VALUE (defa
 ``drop``           each frame, either way, is lost with this chance  fraction 0-1 (0.1)
 ``corrupt``        each frame, either way, arrives with a bad CRC    fraction 0-1 (0.1)
 ``delay``          every frame to the host is sent this much later   seconds (0.02)
+``reorder``        each frame, either way, is held back and arrives  fraction 0-1 (0.1)
+                   right after the next one in its direction
 ``disconnect``     the emulator closes the connection                none
 ``silence``        the emulator stops sending (the robot still runs  none
                    and still hears the host)
@@ -20,8 +22,8 @@ kind               from ``T_S`` on                                   VALUE (defa
 plus the mock's ``chest-spike``, ``sensor-freeze``, ``axis-fault``, ``no-contact`` and
 ``early-contact``. ``T_S`` is session time: the host's session clock (HEARTBEAT and SETPOINT
 carry it), negative before the lift (a fault at a negative time comes in the approach); without
-``@T_S`` a ``drop``, ``corrupt``, ``delay`` or ``slow-tare`` is on from the start, a
-``disconnect`` or ``silence`` comes at the lift's start (0).
+``@T_S`` a ``drop``, ``corrupt``, ``delay``, ``reorder`` or ``slow-tare`` is on from the start,
+a ``disconnect`` or ``silence`` comes at the lift's start (0).
 
 One connection is one session, and one session runs at a time: a HELLO on a second connection
 while a session runs is answered BUSY and that connection closed. Connections are served on
@@ -62,13 +64,14 @@ if TYPE_CHECKING:
     from liftcli.mechanics.trajectory import Trajectory
     from liftcli.pipeline import Plan
 
-LINK_FAULT_KINDS = ("drop", "corrupt", "delay", "disconnect", "silence", "slow-tare")
+LINK_FAULT_KINDS = ("drop", "corrupt", "delay", "reorder", "disconnect", "silence", "slow-tare")
 EMULATOR_FAULT_KINDS = LINK_FAULT_KINDS + robot_faults.ROBOT_FAULT_KINDS
 # How each link kind is written, for help texts (the robot's kinds: robot_faults.FAULT_SYNTAX).
 LINK_FAULT_SYNTAX = {
     "drop": "drop[:FRACTION]",
     "corrupt": "corrupt[:FRACTION]",
     "delay": "delay[:SECONDS]",
+    "reorder": "reorder[:FRACTION]",
     "disconnect": "disconnect",
     "silence": "silence",
     "slow-tare": "slow-tare[:SECONDS]",
@@ -90,7 +93,7 @@ DEFAULT_LISTEN = "tcp://127.0.0.1:5757"
 class LinkFault:
     kind: str
     t_s: float = 0.0
-    value: float | None = None  # drop/corrupt: fraction; delay: seconds
+    value: float | None = None  # drop/corrupt/reorder: fraction; delay/slow-tare: seconds
 
     def spec(self) -> str:
         value = "" if self.value is None else f":{self.value:g}"
@@ -258,7 +261,9 @@ class RobotEndpoint:
         self._frame_t_s: float | None = None  # the session time of the frame being answered
         self._frame_link_us = 0  # the link-clock stamp of the frame being answered
         self._frame_at = 0.0  # and when it arrived (monotonic s)
-        self._last_rx_seq: int | None = None
+        self._last_rx_seq: int | None = None  # the newest host frame received (its seq)
+        self._setpoint_seq: int | None = None  # the newest SETPOINT followed (its seq)
+        self._frame_seq = 0  # the seq of the frame being answered
         self.rx_lost = 0
         self.rx_corrupt = 0
         self._last_feed = 0.0
@@ -316,14 +321,30 @@ class RobotEndpoint:
 
     # -- frames ---------------------------------------------------------------------------
 
+    def _late(self, frame: p.Frame) -> bool:
+        """A frame older than the newest host frame received (reordered on its way): it moves
+        nothing back (docs/hardware-link.md §3). A HELLO is never late: a host that opened the
+        port again numbers its frames from 1 again, beginning with a HELLO."""
+        if self._last_rx_seq is None or isinstance(frame.message, p.Hello):
+            return False
+        return p.seq_gap(self._last_rx_seq, frame.seq) >= p.SEQ_MODULO // 2
+
     def on_frame(self, frame: p.Frame) -> tuple[p.Message, int] | None:
         """The answer (message, t_us) to one valid host frame, if any."""
         now = self._mono()
-        self._frame_t_s = self._place(frame, now)
-        self._frame_link_us = frame.t_us
+        late = self._late(frame)
+        if late and self._session_ref is not None:
+            # The robot stays at the newest frame's time: a late frame's session time and link
+            # stamp are older than what it already had.
+            session_s, t_us, at = self._session_ref
+            self._frame_t_s = session_s + (now - at)
+            self._frame_link_us = (t_us + round((now - at) * 1e6)) % p.T_US_MODULO
+        else:
+            self._frame_t_s = self._place(frame, now)
+            self._frame_link_us = frame.t_us
         self._frame_at = now
         try:
-            return self._answer(frame, now)
+            return self._answer(frame, now, late)
         finally:
             self._frame_t_s = None
 
@@ -348,12 +369,14 @@ class RobotEndpoint:
                 raise
             return self._make_robot(clock)  # type: ignore[call-arg]
 
-    def _answer(self, frame: p.Frame, now: float) -> tuple[p.Message, int] | None:
-        if self._last_rx_seq is not None:
-            gap = p.seq_gap(self._last_rx_seq, frame.seq)
-            if gap < p.SEQ_MODULO // 2:  # not a restarted host
-                self.rx_lost += gap
-        self._last_rx_seq = frame.seq
+    def _answer(self, frame: p.Frame, now: float, late: bool) -> tuple[p.Message, int] | None:
+        if not late:
+            if self._last_rx_seq is not None:
+                gap = p.seq_gap(self._last_rx_seq, frame.seq)
+                if gap < p.SEQ_MODULO // 2:  # not a restarted host
+                    self.rx_lost += gap
+            self._last_rx_seq = frame.seq
+        # (A late frame was counted missing when the frame after it came; it stays counted.)
         self._ensure_robot()
         msg = frame.message
         name = f"0x{msg.type_code:02x}" if isinstance(msg, p.Unknown) else msg.TYPE.name
@@ -365,6 +388,7 @@ class RobotEndpoint:
                 self._stop(p.Fault.HOST_STOP)
             return self._state(frame.seq, p.Ack.NO_SESSION)
         self._last_feed = now  # every valid frame of the session's host feeds the watchdog
+        self._frame_seq = frame.seq
         ack = self._apply(msg)
         return self._state(frame.seq, ack)
 
@@ -380,6 +404,7 @@ class RobotEndpoint:
             self.in_session = True
             self.rx_lost = 0
             self.rx_corrupt = 0
+            self._setpoint_seq = None
             self._done.clear()
             self._tared = False
             self._last_feed = self._mono()
@@ -422,6 +447,11 @@ class RobotEndpoint:
         if isinstance(msg, p.Heartbeat):
             return p.Ack.OK
         if isinstance(msg, p.Setpoint):
+            seq, last = self._frame_seq, self._setpoint_seq
+            if last is not None and p.seq_gap(last, seq) >= p.SEQ_MODULO // 2:
+                # Older than the setpoint the robot follows (reordered on its way): answered
+                # as the state table says, not followed (§3).
+                return self._setpoint_refusal() or p.Ack.OK
             # The mock refuses a setpoint unless ENABLED without a fault (no extra sample here:
             # a sample costs the person's statics, and a SETPOINT comes every cycle).
             try:
@@ -437,9 +467,8 @@ class RobotEndpoint:
                     )
                 )
             except RobotStateError:
-                flags = robot.read_state().flags
-                latched = self.machine.fault or flags & (Flag.FAULT | Flag.STOPPING | Flag.HELD)
-                return p.Ack.FAULT_LATCHED if latched else p.Ack.NOT_ENABLED
+                return self._setpoint_refusal() or p.Ack.NOT_ENABLED
+            self._setpoint_seq = seq
             return p.Ack.OK
         if isinstance(msg, p.Stop):
             self._stop(p.Fault.HOST_STOP)
@@ -452,6 +481,16 @@ class RobotEndpoint:
             self._done[int(msg.TYPE)] = (msg.request, ack)
             return ack
         return p.Ack.UNSUPPORTED  # an unknown type, or a robot-to-host message
+
+    def _setpoint_refusal(self) -> p.Ack | None:
+        """How the state table answers a SETPOINT now: None when it is followed (ENABLED, no
+        fault latched), else NOT_ENABLED or FAULT_LATCHED."""
+        assert self.robot is not None
+        flags = self.robot.read_state().flags
+        latched = self.machine.fault or flags & (Flag.FAULT | Flag.STOPPING | Flag.HELD)
+        if latched:
+            return p.Ack.FAULT_LATCHED
+        return None if flags & Flag.ENABLED else p.Ack.NOT_ENABLED
 
     def _command(self, msg: p.Enable | p.Disable | p.Tare | p.PlanMsg) -> p.Ack:
         robot = self.robot
@@ -623,6 +662,8 @@ class ConnectionReport:
     dropped_out: int = 0
     corrupted_in: int = 0
     corrupted_out: int = 0
+    reordered_in: int = 0
+    reordered_out: int = 0
     silenced_out: int = 0
     longest_silence_s: float = 0.0  # the longest wait for a valid frame from the host
     ended: str = ""
@@ -633,8 +674,9 @@ class ConnectionReport:
         return (
             f"session from {self.peer} ended ({self.ended}): {self.frames_in} frames in, "
             f"{self.frames_out} out; faults dropped {self.dropped_in} in / {self.dropped_out} "
-            f"out, corrupted {self.corrupted_in} in / {self.corrupted_out} out, silenced "
-            f"{self.silenced_out}; longest host silence {self.longest_silence_s * 1000:.0f} ms"
+            f"out, corrupted {self.corrupted_in} in / {self.corrupted_out} out, reordered "
+            f"{self.reordered_in} in / {self.reordered_out} out, silenced {self.silenced_out}; "
+            f"longest host silence {self.longest_silence_s * 1000:.0f} ms"
         )
 
 
@@ -688,7 +730,16 @@ class Conversation:
     faults between, and the connection's timeouts (:meth:`ended`). The TCP server
     (:class:`EmulatorServer`) drives it from a socket on the wall clock; a simulated link
     (:class:`liftcli.link.virtual.VirtualLink`) drives it from a modelled wire on simulated
-    time. ``now`` is that driver's monotonic clock (s)."""
+    time. ``now`` is that driver's monotonic clock (s).
+
+    The link's faults act frame by frame, each way, in this order: ``silence`` (robot to host
+    only), ``drop``, ``corrupt``, ``reorder``, then ``delay`` (robot to host only). A reordered
+    frame is held back until the next frame in its direction has passed, and follows it at
+    once: the two swap places. One frame at a time is held each way (the frame that overtakes
+    it is never held itself); a frame held when nothing follows it (the host or the robot falls
+    silent, the connection ends) is never delivered. A byte stream never reorders its bytes:
+    this stands for whatever between the two ends buffers whole frames (an adapter, a bridge, a
+    gateway)."""
 
     def __init__(
         self,
@@ -711,6 +762,8 @@ class Conversation:
         self.accepted_at = self.last_valid = now()  # when the host's last frame arrived
         self.decoder = p.FrameDecoder()
         self.announced: set[str] = set()  # the link faults logged as begun
+        self._held_in: p.Frame | None = None  # a host frame the reorder fault holds back
+        self._held_out: bytes | None = None  # an answer it holds back
 
     def ended(self) -> str | None:
         """Why the connection ends now, if it does: the host's silence or a disconnect."""
@@ -762,6 +815,17 @@ class Conversation:
             report.corrupted_in += 1
             endpoint.rx_corrupt += 1
             return True
+        if self._held_in is None and faults.happens("reorder", t_s):
+            report.reordered_in += 1
+            self._held_in = frame  # it reaches the robot right after the next frame
+            return True
+        held, self._held_in = self._held_in, None
+        return self._to_robot(frame) and (held is None or self._to_robot(held))
+
+    def _to_robot(self, frame: p.Frame) -> bool:
+        """One host frame, past the link's faults, to the robot, and its answer back."""
+        report, endpoint, faults = self.report, self.endpoint, self.faults
+        t_s = endpoint.session_time_s()
         msg = frame.message
         endpoint.tare_delay_s = faults.delay_s(t_s, "slow-tare")
         if isinstance(msg, p.Hello) and msg.major == p.PROTOCOL_MAJOR and not report.session:
@@ -788,12 +852,18 @@ class Conversation:
         if faults.happens("corrupt", t_s):
             report.corrupted_out += 1
             wire = _corrupt(wire, faults.rng)
+        if self._held_out is None and faults.happens("reorder", t_s):
+            report.reordered_out += 1
+            self._held_out = wire  # it goes out right after the next answer
+            return
+        held, self._held_out = self._held_out, None
         delay = faults.delay_s(t_s)
-        if delay > 0:
-            self._later(self._now() + delay, wire)
-        else:
-            self._send(wire)
-            report.frames_out += 1
+        for out in (wire,) if held is None else (wire, held):
+            if delay > 0:
+                self._later(self._now() + delay, out)
+            else:
+                self._send(out)
+                report.frames_out += 1
 
 
 class EmulatorServer:

@@ -6,9 +6,10 @@ modelled serial line on one :class:`liftcli.simtime.SimTime` (issue 20).
 **The wire.** Each direction is a serial line at ``baud`` (921600 unless told), 8N1: a byte
 takes 10 bit times, 10.9 us, and the bytes of one direction leave one after another, so a
 frame waits for the one before it. Each frame then arrives ``latency_s`` later (a USB-UART
-adapter's, 0.5 ms unless told). The emulator's link faults (drop, corrupt, delay, silence,
-disconnect, slow-tare) act exactly as over TCP: they are :class:`Conversation`'s, not this
-module's. A slow TARE keeps the robot busy: the frames behind it wait, as behind a real
+adapter's, 0.5 ms unless told). The emulator's link faults (drop, corrupt, reorder, delay,
+silence, disconnect, slow-tare) act exactly as over TCP: they are :class:`Conversation`'s, not
+this module's (a reordered frame is held back there, whole, and follows the next one in its
+direction). A slow TARE keeps the robot busy: the frames behind it wait, as behind a real
 robot's blocking tare.
 
 **The host's port.** :class:`VirtualPort` has the methods the link client uses of a pyserial
@@ -68,12 +69,10 @@ class _Direction:
     def __init__(self, sim: SimTime, wire: Wire) -> None:
         self.sim, self.wire = sim, wire
         self.free_ns = 0  # when the line has sent everything written so far
-        self.bytes = 0
 
     def send(self, data: bytes, deliver: Callable[[bytes], None], delay_s: float = 0.0) -> None:
         start = max(self.sim.now_ns(), self.free_ns)
         self.free_ns = start + self.wire.bytes_ns(len(data))
-        self.bytes += len(data)
         arrive = self.free_ns + round((self.wire.latency_s + delay_s) * 1e9)
         self.sim.at_ns(arrive, lambda: deliver(data))
 
@@ -248,7 +247,7 @@ def emulated_robot(
     if sim is None:
         emulator = BackgroundEmulator(factory, faults=link_faults, seed=seed)
         return _OwnEmulatorLinkRobot(emulator, clock_s, rate_hz=rate_hz, plan=plan)
-    endpoint = factory(monotonic=sim.now_s, sleep=lambda seconds: None)
+    endpoint = factory(monotonic=sim.now_s)  # its sleep: the line's hold (VirtualLink)
     link = VirtualLink(sim, endpoint, wire=wire, faults=link_faults, seed=seed)
     return SimulatedLinkRobot(link, clock_s, rate_hz=rate_hz, plan=plan)
 

@@ -139,8 +139,8 @@ class SessionRequest:
     armpit_limit_n: float | None = None
     lower: bool = False  # the reverse transfer: from the saddle back down to the seat
     assume_go: bool = False  # --yes: the operator's go is given in advance (scripted runs)
-    # the emulator's link faults (drop, corrupt, delay, silence, disconnect, slow-tare), for
-    # --robot emulator: on the wire between the session and the emulated robot
+    # the emulator's link faults (drop, corrupt, delay, reorder, silence, disconnect,
+    # slow-tare), for --robot emulator: on the wire between the session and the robot
     link_faults: tuple[str, ...] = ()
 
     @property

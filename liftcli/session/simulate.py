@@ -9,9 +9,10 @@ before zero), the go (the last half second before it: over the link the go, give
 is checked there), the lift or the lowering, or the stop (a second fault soon after a first,
 harmful one). The injections:
 
-* the link's (emulator only): frame loss and corruption, a light share (benign, within §8's
-  budget) or most frames (harmful); a latency spike, short (benign) or past the stale-sensor
-  limit (harmful); a robot that stops answering (``silence``); a disconnect;
+* the link's (emulator only): frame loss, corruption and reordering, a light share (benign,
+  within §8's budget: a frame overtaken by the next counts as unanswered) or most frames
+  (harmful); a latency spike, short (benign) or past the stale-sensor limit (harmful); a robot
+  that stops answering (``silence``); a disconnect;
 * the robot's: a chest-force spike, frozen sensors, an axis that stops following (the
   robot's own fault, its answer codes following), nobody in front of the holder;
 * the host's: a stall of the session loop, short (benign) or past the robot's 100 ms watchdog
@@ -105,10 +106,10 @@ def _at(rng: random.Random, phase: str, lower: bool) -> float:
 def _one(rng: random.Random, robot: RobotKind, lower: bool, t_s: float, phase: str) -> Injection:
     kinds = ["chest-spike", "sensor-freeze", "axis-fault", "host-stall", "abort"]
     if robot is RobotKind.EMULATOR:
-        kinds += ["drop", "corrupt", "delay", "silence", "disconnect"]
+        kinds += ["drop", "corrupt", "reorder", "delay", "silence", "disconnect"]
     kind = rng.choice(kinds)
     at = f"@{t_s:g}"
-    if kind in ("drop", "corrupt"):
+    if kind in ("drop", "corrupt", "reorder"):
         heavy = rng.random() < 0.5
         share = round(rng.uniform(0.5, 0.9) if heavy else rng.uniform(0.0, 0.02), 3)
         return Injection(kind, f"{kind}:{share:g}{at}", t_s, heavy, 0.5, phase, "link")
