@@ -400,3 +400,14 @@ def test_examples_are_shown_as_written(monkeypatch: pytest.MonkeyPatch) -> None:
     assert " ".join(described) == odd.what.strip()
     wrapped = [ln for ln in lines if "[red]" in ln]  # the markup is shown, not applied
     assert len(wrapped) > 1 and all(len(ln) <= 78 for ln in wrapped)
+
+
+def test_an_invocation_never_inherits_an_earlier_ones_width(runner: CliRunner) -> None:
+    """The consoles are made afresh per invocation: a narrow run first does not fold a wide
+    one's table (tests run in any order, and in one process)."""
+    args = ["profile", "list", "--profiles-dir", str(BUNDLED_PROFILES)]
+    narrow = runner.invoke(app, args, env={"COLUMNS": "30"})
+    wide = runner.invoke(app, args, env={"COLUMNS": "200"})
+    assert narrow.exit_code == wide.exit_code == 0, (narrow.stderr, wide.stderr)
+    assert max(map(len, wide.stdout.splitlines())) > 30
+    assert max(map(len, narrow.stdout.splitlines())) <= 30

@@ -20,7 +20,7 @@ except ImportError:  # pragma: no cover - older typer depends on click
 
 from liftcli import __version__
 from liftcli.cli import examples, flags
-from liftcli.cli.common import silence
+from liftcli.cli.common import fresh_consoles, silence
 from liftcli.errors import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_OUTPUT_CLOSED, LiftError
 
 
@@ -51,6 +51,7 @@ class LiftGroup(TyperGroup):
 
     def main(self, *args: Any, **kwargs: Any) -> Any:
         kwargs["standalone_mode"] = False
+        fresh_consoles()  # each invocation sees its own streams and width, in-process too
         try:
             rv = super().main(*args, **kwargs)
         except _OutputClosed:

@@ -106,6 +106,15 @@ def silence(stream: TextIO) -> None:
         pass
 
 
+def fresh_consoles() -> None:
+    """Forget the consoles: the next :func:`out_console` and :func:`err_console` are made for the
+    streams and the terminal width of now. Called at the start of every invocation, so that one
+    run in a process (a test's CliRunner, a tool that calls the app twice) never writes at the
+    width or to the streams an earlier one had."""
+    global _stdout, _stderr
+    _stdout = _stderr = None
+
+
 def err_console() -> Console:
     global _stderr
     if _stderr is None:
