@@ -10,8 +10,8 @@ they have:
 
 * ``lift``: the approach (session time < 0), then the lift;
 * ``lower``: ``--lower``, the approach to the saddle, then the lowering;
-* ``stop``: a chest-force spike at a random moment of the lift, then the protective stop and the
-  hold after it;
+* ``stop``: a chest-force spike at a random moment of the lift, killed within the 0.6 s after
+  it (the protective stop, the braking and the hold it records);
 * ``approach-stop``: no contact during the approach (``--fault no-contact``): the approach's
   own stop.
 
@@ -47,6 +47,7 @@ from liftcli.recording.writer import FLUSH_INTERVAL_S, METADATA_START
 REPO = Path(__file__).resolve().parents[1]
 PERIOD_MS = 10.0  # the session's default 100 Hz
 DURATION_S = 15.0
+STOP_SPAN_S = 0.6  # from the spike: the stop decided, the holder braked, the hold recorded
 
 # The CLI, with the recorder made to report every /state sample it is handed (as the e2e test
 # of H14 does): what the process held, to count what the kill lost.
@@ -107,8 +108,8 @@ def one(index: int, transfer: str, folder: Path, rng: np.random.Generator) -> di
     assert proc.stdout is not None
     # The kill's instant: a uniform share of the session's own span, reckoned from its first
     # sample (the approach's length varies with the person): to the transfer's end, DURATION_S
-    # after session time zero, plus 3 s of a stop's hold; for the approach without contact, to
-    # where its approach would have ended.
+    # after session time zero; for the approach without contact, to where its approach would
+    # have ended; for a stop, of the STOP_SPAN_S after the spike.
     share = float(rng.uniform(0.02, 0.98))
     held: list[int] = []
     killed_at: int | None = None
@@ -122,8 +123,14 @@ def one(index: int, transfer: str, folder: Path, rng: np.random.Generator) -> di
             continue
         t = int(line.split()[1])
         held.append(t)
-        end_ns = {"approach-stop": 0.0, "stop": spike_s + 3.0}.get(transfer, DURATION_S) * 1e9
-        if t >= held[0] + share * (end_ns - held[0]):
+        end_ns = {"approach-stop": 0.0}.get(transfer, DURATION_S) * 1e9
+        # A stop's span is short (the stop, then HOLD_S of hold): its kill falls within it.
+        at_ns = (
+            (spike_s + share * STOP_SPAN_S) * 1e9
+            if transfer == "stop"
+            else held[0] + share * (end_ns - held[0])
+        )
+        if t >= at_ns:
             proc.send_signal(signal.SIGKILL)
             killed_at = t
             break
