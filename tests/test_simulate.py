@@ -47,6 +47,28 @@ def test_the_draws_cover_every_fault_phase_and_robot() -> None:
     harm = Counter((i.kind, i.harmful) for s in schedules for i in s.injections)
     for kind in ("drop", "corrupt", "reorder", "delay", "host-stall"):
         assert harm[(kind, True)] and harm[(kind, False)], kind
+    for kind in ("drop", "corrupt", "reorder"):  # a moderate share: either outcome is right
+        assert harm[(kind, None)], kind
+
+
+def test_a_light_share_of_frames_hit_stays_well_within_the_links_budget() -> None:
+    """A benign loss must let the lift complete by the link's own rule (§8: more than 10 of
+    the last 100 frames unanswered stops it). With every benign link fault of a schedule at
+    once, the expected share of unanswered round trips stays at 3 % or under, where a breach
+    of the budget in a window is a 3-in-10^4 event; the first 10,000 draws had a benign band
+    up to 2 %, and seed 2255 (4.6 % together) stopped on the budget, rightly."""
+    from liftcli.session.simulate import LIGHT_SHARE
+
+    worst = 0.0
+    for seed in range(3000):
+        light = [i for i in draw(seed).injections if i.where == "link" and i.harmful is False]
+        shares = [float(i.spec.split(":")[1].split("@")[0]) for i in light if ":" in i.spec]
+        kept = 1.0
+        for share in shares:
+            kept *= (1.0 - share) ** 2  # the host's frame and the robot's answer
+        worst = max(worst, 1.0 - kept)
+        assert all(sh <= LIGHT_SHARE for sh in shares), (seed, shares)
+    assert 0.0 < worst <= 0.031
 
 
 def test_a_schedule_names_its_replay() -> None:

@@ -9,10 +9,11 @@ before zero), the go (the last half second before it: over the link the go, give
 is checked there), the lift or the lowering, or the stop (a second fault soon after a first,
 harmful one). The injections:
 
-* the link's (emulator only): frame loss, corruption and reordering, a light share (benign,
-  within §8's budget: a frame overtaken by the next counts as unanswered) or most frames
-  (harmful); a latency spike, short (benign) or past the stale-sensor limit (harmful); a robot
-  that stops answering (``silence``); a disconnect;
+* the link's (emulator only): frame loss, corruption and reordering, a light share (up to
+  0.5 % of frames each way: benign, well within §8's budget, where a frame overtaken by the
+  next counts as unanswered), a moderate one (2-10 %: either outcome, as the line's luck
+  breaks the budget or not) or most frames (harmful); a latency spike, short (benign) or past
+  the stale-sensor limit (harmful); a robot that stops answering (``silence``); a disconnect;
 * the robot's: a chest-force spike, frozen sensors, an axis that stops following (the
   robot's own fault, its answer codes following), nobody in front of the holder;
 * the host's: a stall of the session loop, short (benign) or past the robot's 100 ms watchdog
@@ -58,6 +59,7 @@ RATE_HZ = 50.0  # half the default rate: half the work, the same monitor (stale 
 PROFILE = "demo"
 WATCHDOG_S = 0.1  # the robot's (docs/hardware-link.md §7)
 PERIOD_S = 1.0 / RATE_HZ
+LIGHT_SHARE = 0.005  # a benign share of frames lost, corrupt or reordered, each way
 
 
 @dataclass(frozen=True)
@@ -110,9 +112,22 @@ def _one(rng: random.Random, robot: RobotKind, lower: bool, t_s: float, phase: s
     kind = rng.choice(kinds)
     at = f"@{t_s:g}"
     if kind in ("drop", "corrupt", "reorder"):
-        heavy = rng.random() < 0.5
-        share = round(rng.uniform(0.5, 0.9) if heavy else rng.uniform(0.0, 0.02), 3)
-        return Injection(kind, f"{kind}:{share:g}{at}", t_s, heavy, 0.5, phase, "link")
+        # Three bands of the share of frames hit, each way. Light: benign. A round trip is
+        # unanswered when either of its frames is hit: one light fault leaves at most 1 % of
+        # them unanswered, and a window of 100 with more than the budget's 10 is a 1-in-10^8
+        # event (Poisson, mean 1); three at once, 3 %: 3 in 10^4 per window. (A light band up
+        # to 2 % let two faults together leave 4.6 %, 0.8 % per window: seed 2255 of the
+        # first 10,000 draws, drop 1.1 % and corrupt 1.2 %, stopped on the budget, as §8 says
+        # it must.) Moderate (2-10 %): either outcome is right, as the line's luck breaks the
+        # budget or not. Heavy (most frames): harmful.
+        band = rng.random()
+        if band < 0.5:
+            share, harmful = round(rng.uniform(0.5, 0.9), 3), True
+        elif band < 0.85:
+            share, harmful = round(rng.uniform(0.0, LIGHT_SHARE), 4), False
+        else:
+            share, harmful = round(rng.uniform(0.02, 0.1), 3), None
+        return Injection(kind, f"{kind}:{share:g}{at}", t_s, harmful, 0.5, phase, "link")
     if kind == "delay":
         long = rng.random() < 0.5
         s = round(rng.uniform(0.2, 0.5) if long else rng.uniform(0.0, 0.005), 4)
