@@ -133,6 +133,20 @@ def test_a_harmful_fault_must_stop_within_its_bound() -> None:
     assert any("is harmful, and the transfer completed" in b for b in missed)
 
 
+def test_a_spike_the_frozen_sensors_hide_is_due_by_the_freezes_bound() -> None:
+    """Seeds 3494 and 3712: a spike a period or less before a freeze, or after it, reaches no
+    fresh sample; the stop is due by the freeze's bound (stale sensors), not the spike's."""
+    freeze = Injection("sensor-freeze", "sensor-freeze@4.997", 4.997, True, 0.2, "lift", "robot")
+    hidden = _schedule(SPIKE, freeze)
+    assert not [
+        b for b in _judged(Run(hidden, 3, "protective-stop", "stale", 5.06)) if "bound" in b
+    ]
+    assert any("bound" in b for b in _judged(Run(hidden, 3, "protective-stop", "stale", 5.3)))
+    later = Injection("sensor-freeze", "sensor-freeze@5.2", 5.2, True, 0.2, "lift", "robot")
+    seen = _schedule(SPIKE, later)  # the spike had fresh samples before the freeze
+    assert any("bound" in b for b in _judged(Run(seen, 3, "protective-stop", "stale", 5.3)))
+
+
 def test_a_benign_schedule_must_complete() -> None:
     broken = _judged(Run(_schedule(LIGHT), 3, "protective-stop", "stale", 6.0))
     assert any("nothing harmful was injected" in b for b in broken)

@@ -287,13 +287,13 @@ def judge(r: Run, out: Path, robot: object | None) -> list[str]:
     if r.exit_code not in (0, 2, 3):
         broken.append(f"exit code {r.exit_code}: {r.reason}")
         return broken
-    due = min((_seen_from(s, i) + i.bound_s for i in s.harmful), default=None)
+    due = min((_due(s, i) for i in s.harmful), default=None)
     if due is None and r.outcome != "completed" and not s.either:
         broken.append(
             f"nothing harmful was injected, and the transfer ended {r.outcome}: {r.reason}"
         )
     if due is not None:
-        first = min(s.harmful, key=lambda i: _seen_from(s, i) + i.bound_s)
+        first = min(s.harmful, key=lambda i: _due(s, i))
         if r.outcome == "completed":
             broken.append(f"{first.spec} is harmful, and the transfer completed")
         elif r.stopped_at_s is not None and r.stopped_at_s > due + 1e-6:
@@ -306,6 +306,20 @@ def judge(r: Run, out: Path, robot: object | None) -> list[str]:
     broken += _recording_problems(out)
     broken += _robot_problems(robot)
     return broken
+
+
+def _due(s: Schedule, injection: Injection) -> float:
+    """The latest session time of the stop a harmful injection calls for. A chest spike that
+    begins while the sensors are frozen, or less than a period before they freeze (no fresh
+    sample need carry it), is never seen: the frozen sensors are, by their own bound (seeds
+    3494 and 3712 of the first 10,000 draws: a spike 3 ms before and 5 ms after a freeze,
+    each stopped as stale within the freeze's bound)."""
+    due = _seen_from(s, injection) + injection.bound_s
+    if injection.kind == "chest-spike":
+        for freeze in s.injections:
+            if freeze.kind == "sensor-freeze" and freeze.t_s <= injection.t_s + PERIOD_S:
+                due = max(due, _seen_from(s, freeze) + freeze.bound_s)
+    return due
 
 
 def _seen_from(s: Schedule, injection: Injection) -> float:
