@@ -147,6 +147,19 @@ def test_a_spike_the_frozen_sensors_hide_is_due_by_the_freezes_bound() -> None:
     assert any("bound" in b for b in _judged(Run(seen, 3, "protective-stop", "stale", 5.3)))
 
 
+def test_a_spike_behind_a_lossy_link_is_due_by_the_stale_bound() -> None:
+    """Seed 4200 of the first draws: drop 61.6 % from 12.019 s, a spike at 12.097 s, stopped
+    at 12.140 s. The state carrying the spike may be lost; the next one, or the samples missed
+    as stale, stop it. A light loss hides nothing: the spike's own bound holds."""
+    heavy = Injection("drop", "drop:0.616@12.019", 12.019, True, 0.5, "lift", "link")
+    spike = Injection("chest-spike", "chest-spike:884@12.097", 12.097, True, 0.04, "stop", "robot")
+    lossy = Schedule(4200, RobotKind.EMULATOR, False, (heavy, spike))
+    assert _judged(Run(lossy, 3, "protective-stop", "chest", 12.14)) == ["no recording"]
+    light = Injection("drop", "drop:0.004@12.019", 12.019, False, 0.5, "lift", "link")
+    clear = Schedule(0, RobotKind.EMULATOR, False, (light, spike))
+    assert any("bound" in b for b in _judged(Run(clear, 3, "protective-stop", "chest", 12.14)))
+
+
 def test_a_benign_schedule_must_complete() -> None:
     broken = _judged(Run(_schedule(LIGHT), 3, "protective-stop", "stale", 6.0))
     assert any("nothing harmful was injected" in b for b in broken)

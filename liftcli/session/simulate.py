@@ -59,6 +59,8 @@ RATE_HZ = 50.0  # half the default rate: half the work, the same monitor (stale 
 PROFILE = "demo"
 WATCHDOG_S = 0.1  # the robot's (docs/hardware-link.md §7)
 PERIOD_S = 1.0 / RATE_HZ
+# frozen or missing samples: stale past 2.5 periods, the stop within the next cycles
+STALE_BOUND_S = 0.2
 LIGHT_SHARE = 0.005  # a benign share of frames lost, corrupt or reordered, each way
 
 
@@ -138,7 +140,7 @@ def _one(rng: random.Random, robot: RobotKind, lower: bool, t_s: float, phase: s
         n = round(rng.uniform(600.0, 900.0))  # past any chest limit of the demo (about 400 N)
         return Injection(kind, f"chest-spike:{n}{at}", t_s, True, 2 * PERIOD_S, phase, "robot")
     if kind == "sensor-freeze":
-        return Injection(kind, f"sensor-freeze{at}", t_s, True, 0.2, phase, "robot")
+        return Injection(kind, f"sensor-freeze{at}", t_s, True, STALE_BOUND_S, phase, "robot")
     if kind == "axis-fault":
         # The robot does not report it: the axis brakes and the monitor sees the tracking
         # error grow, as fast as the setpoint moves away. Neither outcome is wrong by itself:
@@ -313,12 +315,19 @@ def _due(s: Schedule, injection: Injection) -> float:
     begins while the sensors are frozen, or less than a period before they freeze (no fresh
     sample need carry it), is never seen: the frozen sensors are, by their own bound (seeds
     3494 and 3712 of the first 10,000 draws: a spike 3 ms before and 5 ms after a freeze,
-    each stopped as stale within the freeze's bound)."""
+    each stopped as stale within the freeze's bound); nor is one behind a link that loses or
+    holds back frames, until a state arrives or the samples are missed as stale."""
     due = _seen_from(s, injection) + injection.bound_s
-    if injection.kind == "chest-spike":
-        for freeze in s.injections:
-            if freeze.kind == "sensor-freeze" and freeze.t_s <= injection.t_s + PERIOD_S:
-                due = max(due, _seen_from(s, freeze) + freeze.bound_s)
+    if injection.kind != "chest-spike":
+        return due
+    for other in s.injections:
+        if other.kind == "sensor-freeze" and other.t_s <= injection.t_s + PERIOD_S:
+            due = max(due, _seen_from(s, other) + other.bound_s)
+        elif other.where == "link" and other.harmful is not False and other.t_s <= injection.t_s:
+            # Frames lost on the way: the spike is seen on the next state that arrives, or
+            # the samples are missed as stale (seed 4200: drop 61.6 % from 12.019 s, a spike
+            # at 12.097 s, stopped at 12.140 s, 3 ms past the spike's own 40 ms).
+            due = max(due, _seen_from(s, injection) + STALE_BOUND_S)
     return due
 
 
