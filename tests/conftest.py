@@ -49,6 +49,27 @@ max_accel_m_s2 = 2.0
 max_speed_deg_s = 40.0
 max_accel_deg_s2 = 120.0
 """
+# A quicker approach with the same rules (the move to the standoff, the contact search at
+# contact speed, the settling, the preload's check), and a robot parked a few centimetres before
+# the standoff: together about 2.5-4 s before the lift starts instead of 10-11 s. The axes, and
+# so the lift and every stop, stay whatever the rest of the robot file says.
+QUICK_APPROACH_TOML = """\
+[approach]
+max_speed_m_s = 0.15
+max_speed_deg_s = 30.0
+max_accel_m_s2 = 0.4
+max_accel_deg_s2 = 60.0
+contact_speed_m_s = 0.03
+settle_s = 0.3
+"""
+NEAR_HOME_TOML = """\
+[home]
+x_m = 0.62
+y_m = 0.98
+alpha_deg = 37.0
+"""
+NEAR_ROBOT_TOML = NEAR_HOME_TOML + QUICK_APPROACH_TOML  # the default axes
+QUICK_ROBOT_TOML = FAST_AXES_TOML + NEAR_ROBOT_TOML  # the fast axes
 
 SUBJECTS = {1: (1727, 64.3), 2: (1736, 68.8), 3: (1610, 45.3)}
 
@@ -97,6 +118,27 @@ def _get_command(typer_app: Any) -> Any:
     if cli_app is not None and typer_app is getattr(cli_app, "app", None):
         return cli_command()
     return _build_command(typer_app)  # app_for's one-command roots, a test's own app
+
+
+# The modules whose tests wait longest on the wall clock or on subprocesses (measured: the
+# 200 seeded schedules 63 s, the pty transfer 34 s, the e2e and hostile sessions 20-40 s each).
+# They run first, whole (a module's fixtures stay once per worker), so that the two workers
+# finish together instead of one waiting out a long test at the end.
+LONG_FIRST = (
+    "test_simulate.py",
+    "test_pty_link.py",
+    "test_safety_hostile.py",
+    "test_session_e2e.py",
+    "test_link_e2e.py",
+)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    def rank(item: pytest.Item) -> int:
+        name = item.path.name
+        return LONG_FIRST.index(name) if name in LONG_FIRST else len(LONG_FIRST)
+
+    items.sort(key=rank)  # stable: each module keeps its own order
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -31,6 +31,9 @@ from liftcli.profiles import make_profile, save_profile
 from liftcli.session.runner import SessionRequest, run_session
 from liftcli.session.vocabulary import Speed
 
+# its module fixture is costly: one worker computes it once
+pytestmark = pytest.mark.xdist_group("convergence")
+
 COMFORTABLE = PhaseForces((200.0, 210.0, 220.0, 230.0), (15.0, 20.0, 20.0, 18.0))
 MODEL = tuple(ComfortForces(200.0, 15.0, 30.0, 300.0) for _ in range(5))
 
@@ -209,7 +212,12 @@ def test_they_rate_a_real_recording(tmp_path: Path) -> None:
 # ---------------------------------------------------------------------------------------------
 # A short benchmark: a handful of people, seeded.
 
-PEOPLE = ((1700, 62.0), (1760, 75.0), (1660, 80.0), (1810, 60.0))
+# Three people (index, height mm, weight kg; the index names the profile and seeds the person):
+# near the training range's short and heavy corner, near its tall and light one, and one in its
+# upper middle, the slowest of them to be comfortable (7 lifts). Each is about 5 s of CPU (the
+# sessions and the proposals, about half each): a fourth, (1700 mm, 62 kg, comfortable in 5
+# lifts), was left out for its time.
+PEOPLE = ((1, 1760, 75.0), (2, 1660, 80.0), (3, 1810, 60.0))
 MAX_LIFTS = 20
 
 
@@ -219,7 +227,7 @@ def tuned(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[TuningRu
     profiles, logs = root / "profiles", root / "logs"
     logs.mkdir()
     out = []
-    for i, (h, w) in enumerate(PEOPLE):
+    for i, h, w in PEOPLE:
         profile = make_profile(f"sim{i}", h, w)
         save_profile(profile, profiles)
         p = make_person(profile, 1000 + i)
@@ -275,7 +283,7 @@ def test_each_person_is_comfortable_within_the_targets_95th_percentile(
     runs: list[TuningRun],
 ) -> None:
     # the target is median <= 4 lifts and p95 <= 8 over 200 people: the benchmark's
-    # figures (docs/comfort.md, "The benchmark's figures"). Four people say nothing about a
+    # figures (docs/comfort.md, "The benchmark's figures"). Three people say nothing about a
     # median; each of them must still be comfortable within 8 lifts.
     lifts = sorted(r.lifts_to_comfort or MAX_LIFTS + 1 for r in runs)
     assert lifts[-1] <= 8, lifts

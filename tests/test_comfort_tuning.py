@@ -157,9 +157,14 @@ class Person:
 wants = st.dictionaries(st.sampled_from(PHASES), st.sampled_from(["less", "more"]), max_size=4)
 
 
+# Eight people and answer histories (each up to four lifts: about a second of CPU apiece; 12
+# before). Sized by bugs put in by hand: a keyframe step bounded at 16.5 % instead of 15 % (in
+# the step's solve) fails within three examples in each of 8 seeds, and armpit answers ignored
+# (no change where only the armpits were named) within eight in each of 24 seeds (within six in
+# 23, within three in 4 of 8).
 @pytest.mark.slow
 @settings(
-    max_examples=12,
+    max_examples=8,
     deadline=None,
     suppress_health_check=[HealthCheck.function_scoped_fixture],
 )

@@ -11,7 +11,10 @@ its own process with its round-trip figures, a lost TCP connection, the host kil
 
 Sessions run on a fast robot configuration (faster axes, both for the emulator and the
 session), so that a complete lift takes 15 s with its tracking well inside the safety
-monitor's limit; faulted ones stop a second or two in.
+monitor's limit; faulted ones stop a second or two in. The real-time sessions over TCP are
+shorter still (``QUICK_ROBOT``): the same robot parked a few centimetres before the standoff
+(an approach of about 2.5 s), and the one complete lift 12 s (the mock tracks it within about
+11.5 mm of the monitor's 15 mm).
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import contextlib
 import dataclasses
 import json
 import math
+import os
 import queue
 import subprocess
 import sys
@@ -31,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import BUNDLED_PROFILES, FAST_AXES_TOML, REPO
+from conftest import BUNDLED_PROFILES, FAST_AXES_TOML, QUICK_APPROACH_TOML, QUICK_ROBOT_TOML, REPO
 from test_simlink_rig import SimEmulator
 from typer.testing import CliRunner
 
@@ -58,27 +62,28 @@ from liftcli.simtime import SimTime
 # Marks are per test: the robot's side and the refusals before any robot are instant; a session
 # over the simulated link takes seconds of CPU (slow); real time is `slow` and `realtime`.
 LIFT_S = 15.0
-FAST_ROBOT = (
-    FAST_AXES_TOML
-    + """\
 # A quicker approach (about 5 s instead of 10 s from home), so that the sessions of this file
-# (once real-time, now mostly simulated) fit the suite's time; its rules (standoff, contact
-# search, preload) are the same.
-[approach]
-max_speed_m_s = 0.15
-max_speed_deg_s = 30.0
-max_accel_m_s2 = 0.4
-max_accel_deg_s2 = 60.0
-contact_speed_m_s = 0.03
-settle_s = 0.3
-"""
-)
+# (once real-time, now mostly simulated) fit the suite's time; its rules are the same.
+FAST_ROBOT = FAST_AXES_TOML + QUICK_APPROACH_TOML
+
+
+# For the real-time sessions: the fast robot parked near the person (the approach still moves
+# to the standoff, searches for the chest at contact speed, settles and checks the preload).
+QUICK_ROBOT = QUICK_ROBOT_TOML
+REALTIME_LIFT_S = 12.0
 
 
 @pytest.fixture(scope="module")
 def fast_robot(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("robot") / "fast.toml"
     path.write_text(FAST_ROBOT, encoding="utf-8")
+    return path
+
+
+@pytest.fixture(scope="module")
+def quick_robot(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("robot") / "quick.toml"
+    path.write_text(QUICK_ROBOT, encoding="utf-8")
     return path
 
 
@@ -473,12 +478,14 @@ def emulator_with_log(
             proc.stdout.close()
 
 
-def run_session(url: str, fast_robot: Path, out: Path, *extra: str) -> Any:
+def run_session(
+    url: str, fast_robot: Path, out: Path, *extra: str, duration_s: float = LIFT_S
+) -> Any:
     """``session run --robot link --port URL`` in real time (against an emulator process)."""
     args = [
         "session", "run", "demo", "--robot", "link", "--port", url,
         "--profiles-dir", str(BUNDLED_PROFILES),
-        "--robot-config", str(fast_robot), "--duration", f"{LIFT_S:g}",
+        "--robot-config", str(fast_robot), "--duration", f"{duration_s:g}",
         "--out", str(out), "--quiet", "--yes", *extra,
     ]  # fmt: skip
     return CliRunner().invoke(app, args)
@@ -540,12 +547,13 @@ def stop_time_s(info: Any) -> float:
     return float(info.end["stopped_at_s"])
 
 
-def _assert_lift_and_figures(out: Path, over: str) -> Any:
+def _assert_lift_and_figures(out: Path, over: str, lift_s: float = LIFT_S) -> Any:
     info = assert_complete(out, over)
     assert info.end["outcome"] == "completed"
     end = info.end
+    assert max(setpoint_times(out)) >= lift_s  # the whole lift
     assert int(end["link_frames_lost"]) == 0 and int(end["link_frames_corrupt"]) == 0
-    assert int(end["link_frames_sent"]) >= 2 * LIFT_S * 100
+    assert int(end["link_frames_sent"]) >= 2 * lift_s * 100
     assert float(end["link_rtt_p99_ms"]) < 20.0
     states = [m for _, m in decoded(scan(out), schemas.TOPIC_STATE)]
     assert all(s.flags & int(Flag.CONNECTED) for s in states)
@@ -555,14 +563,15 @@ def _assert_lift_and_figures(out: Path, over: str) -> Any:
 @pytest.mark.slow
 @pytest.mark.realtime
 def test_a_lift_over_the_link_completes_and_records_the_links_figures(
-    fast_robot: Path, tmp_path: Path
+    quick_robot: Path, tmp_path: Path
 ) -> None:
-    """The one whole lift over TCP, in real time: its round trips are a socket's."""
+    """The one whole lift over TCP, in real time: its round trips are a socket's (the robot
+    parked near the person, a 12 s lift: about 1,700 round trips in all)."""
     out = tmp_path / "lift.mcap"
-    with emulator_process(fast_robot) as url:
-        result = run_session(url, fast_robot, out)
+    with emulator_process(quick_robot, duration_s=REALTIME_LIFT_S) as url:
+        result = run_session(url, quick_robot, out, duration_s=REALTIME_LIFT_S)
     assert result.exit_code == 0, result.stderr
-    _assert_lift_and_figures(out, SOCKET)
+    _assert_lift_and_figures(out, SOCKET, REALTIME_LIFT_S)
 
 
 @pytest.mark.slow
@@ -931,27 +940,37 @@ def test_a_retry_after_a_refused_go_over_the_link_lifts(
 @pytest.mark.slow
 @pytest.mark.realtime
 def test_a_session_killed_mid_lift_leaves_watchdog_latched_cleared_only_by_the_go(
-    fast_robot: Path, tmp_path: Path
+    quick_robot: Path, tmp_path: Path
 ) -> None:
     from liftcli.errors import PreflightError
     from liftcli.session.runner import GoQuestion
     from liftcli.session.runner import run_session as session
 
-    with emulator_process(fast_robot) as url:
+    fast_robot = quick_robot  # parked near the person: the lift begins about 2.5 s sooner
+    with emulator_with_log(fast_robot) as (url, log):
         killed = subprocess.Popen(
             [sys.executable, "-m", "liftcli", "session", "run", "demo", "--robot", "link",
              "--port", url, "--profiles-dir", str(BUNDLED_PROFILES),
              "--robot-config", str(fast_robot), "--duration", f"{LIFT_S:g}",
              "--out", str(tmp_path / "killed.mcap"), "--quiet", "--yes"],
-            cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
         )  # fmt: skip
         try:
-            time.sleep(6.0)  # into the transfer: enabled and moving (approach or lift)
+            # Mid-lift: the session says the lift has begun, and it runs half a second more
+            # (enabled and moving).
+            _Lines(killed.stdout).wait_for("phase: beginning of lifting")
+            time.sleep(0.5)
             assert killed.poll() is None
         finally:
             killed.kill()  # no STOP, no DISABLE: the robot's watchdog stops it
             killed.wait()
-        time.sleep(0.5)
+            if killed.stdout is not None:
+                killed.stdout.close()
+        recorded = scan(tmp_path / "killed.mcap")  # what the killed host had sent: into the lift
+        sent = [m.t_s for _, m in decoded(recorded, schemas.TOPIC_SETPOINT)]
+        assert 0.3 < max(sent) < LIFT_S - 1.0, max(sent)
+        log.wait_for(" ended (")  # the emulator has seen its host go (and latched the watchdog)
         # --yes never clears it: refused (exit 2), nothing tared or moved.
         yes = run_session(url, fast_robot, tmp_path / "yes.mcap")
         assert yes.exit_code == 2

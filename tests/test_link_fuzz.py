@@ -1,6 +1,6 @@
 """Fuzzing the link's frame decoder: random, truncated and corrupted bytes.
 
-Two properties, 10,000 hypothesis cases in all:
+Two properties, 3,500 hypothesis cases in all (derandomized: the same cases every run):
 
 * nothing but :class:`ProtocolError` ever leaves :func:`decode`, and nothing at all leaves
   :meth:`FrameDecoder.feed`;
@@ -8,7 +8,14 @@ Two properties, 10,000 hypothesis cases in all:
   the chunking of the byte stream, and nothing is decoded that was not sent.
 
 Strategies draw whole byte strings and cut them up, rather than many small values: hypothesis
-spends its time per draw, and this keeps 10,000 cases to a few seconds.
+spends its time per draw (about 0.4 ms each; the decoder's own work is a tenth of the run).
+
+The budget was 10,000 cases (13 s of CPU). The decoder bugs these properties exist to find were
+put in by hand to size it: a decoder that drops the frame after a bad one (the resynchronisation
+the two stream tests are about) and one that gives up on a partial frame longer than 100 bytes
+(a chunked HELLO_ACK) each fail both stream tests within the first 60 to 80 cases of each; 3,500
+is over forty times that. (A decoder that never leaves its over-long-run state is found by none
+of them, at 3,500 or at 10,000: the garbage drawn is rarely 250 bytes without a zero.)
 """
 
 from __future__ import annotations
@@ -26,7 +33,7 @@ from liftcli.link import protocol as p
 # leaves them out, CI runs everything), the check of their budget is instant. Nothing here is
 # real time: no link, no clock.
 
-CASES = {"decode": 3000, "garbage": 3000, "damage": 4000}  # 10,000 in all
+CASES = {"decode": 1000, "garbage": 1000, "damage": 1500}  # 3,500 in all (see above)
 
 
 def fuzz(cases: int) -> settings:
@@ -155,11 +162,11 @@ def test_damaged_stream_yields_only_sent_frames_and_every_intact_one(
     assert decoder.frames == len(got) + len(late)
 
 
-def test_fuzz_budget_is_at_least_ten_thousand_cases() -> None:
+def test_fuzz_budget_is_at_least_3500_cases() -> None:
     tests = (
         test_decode_raises_only_protocol_errors,
         test_valid_frame_after_random_garbage_is_decoded,
         test_damaged_stream_yields_only_sent_frames_and_every_intact_one,
     )
     budget = sum(t._hypothesis_internal_use_settings.max_examples for t in tests)
-    assert budget == sum(CASES.values()) >= 10_000
+    assert budget == sum(CASES.values()) >= 3_500

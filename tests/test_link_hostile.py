@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import BUNDLED_PROFILES
+from conftest import BUNDLED_PROFILES, NEAR_ROBOT_TOML
 from hostile_robot import (
     garbage,
     honest,
@@ -73,6 +73,28 @@ def demo() -> Any:
     return plan("demo", profiles_folder=BUNDLED_PROFILES, duration_s=LIFT_S)
 
 
+# The sessions that run into the lift: the default robot parked a few centimetres before the
+# standoff, with a quicker approach (the same rules: the move, the contact search, the settling,
+# the preload's check), so that the approach takes about 2.5 s of simulated time instead of 10 s
+# of cycles to compute. The axes, and so the lift and its stop, are the default robot's.
+NEAR_ROBOT = NEAR_ROBOT_TOML
+
+
+@pytest.fixture(scope="module")
+def near_robot(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("robot") / "near.toml"
+    path.write_text(NEAR_ROBOT, encoding="utf-8")
+    return path
+
+
+@pytest.fixture(scope="module")
+def near(near_robot: Path) -> Any:
+    """The demo lift on :data:`NEAR_ROBOT` (pass ``near_robot`` to :func:`session` with it)."""
+    return plan(
+        "demo", profiles_folder=BUNDLED_PROFILES, robot_config=near_robot, duration_s=LIFT_S
+    )
+
+
 def check(url: str, *extra: str) -> Result:
     return CliRunner().invoke(app, ["robot", "check", "--port", url, "--duration", "0.3", *extra])
 
@@ -95,15 +117,22 @@ def check_hostile(
 
 
 def session(
-    demo: Any, rewrite: Any, out: Path, monkeypatch: pytest.MonkeyPatch
+    demo: Any,
+    rewrite: Any,
+    out: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    robot_config: Path | None = None,
 ) -> tuple[Result, Any]:
     """``session run --robot emulator --speed max`` against a hostile robot (``rewrite``) on
-    the simulated line; the result and the robot (what the host sent it)."""
+    the simulated line; the result and the robot (what the host sent it). ``demo`` is the
+    emulator's plan, made on ``robot_config`` (None: the default robot), which the session
+    is given too."""
     emu, robot = hostile(demo, rewrite)
     emu.install(monkeypatch)
+    config = ["--robot-config", str(robot_config)] if robot_config is not None else []
     args = [
         "session", "run", "demo", "--robot", "emulator", "--speed", "max",
-        "--profiles-dir", str(BUNDLED_PROFILES), "--duration", f"{LIFT_S:g}",
+        "--profiles-dir", str(BUNDLED_PROFILES), "--duration", f"{LIFT_S:g}", *config,
         "--out", str(out), "--quiet", "--yes",
     ]  # fmt: skip
     return CliRunner().invoke(app, args), robot
@@ -381,11 +410,11 @@ def test_a_robot_without_all_sensors_is_refused_before_motion(
 @pytest.mark.slow  # the approach and half a second of the lift, over the simulated line
 @pytest.mark.parametrize("chest_n", [0.0, -500.0], ids=["zero", "negative"])
 def test_an_impossible_chest_force_during_the_lift_is_a_protective_stop(
-    demo: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, chest_n: float
+    near: Any, near_robot: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, chest_n: float
 ) -> None:
     # From t = 0.5 s of the lift, after an approach from home that ended in contact.
     rewrite = on_every_state(0.5, chest_n=chest_n)
-    result, robot = session(demo, rewrite, tmp_path / "x.mcap", monkeypatch)
+    result, robot = session(near, rewrite, tmp_path / "x.mcap", monkeypatch, near_robot)
     one_line(result, 3, "protective stop at t = 0.5", "chest force")
     assert robot.got(T.STOP)
 
@@ -412,7 +441,8 @@ def test_an_impossible_chest_force_during_the_lift_is_a_protective_stop(
     ],
 )
 def test_a_robot_refusing_setpoints_is_a_protective_stop_naming_the_code(
-    demo: Any,
+    near: Any,
+    near_robot: Path,
     tmp_path: Path,
     monkeypatch: pytest.MonkeyPatch,
     after_s: float,
@@ -423,7 +453,7 @@ def test_a_robot_refusing_setpoints_is_a_protective_stop_naming_the_code(
     stops at the answer (its own trip code, robot-refused), not 15 mm of drift later."""
     out = tmp_path / "x.mcap"
     rewrite = on_answer_to(T.SETPOINT, after_s, ack_result=code)
-    result, robot = session(demo, rewrite, out, monkeypatch)
+    result, robot = session(near, rewrite, out, monkeypatch, near_robot)
     name = code.name.lower().replace("_", "-")
     line = one_line(result, 3, where, f"with {name}")
     assert robot.got(T.STOP), line
@@ -451,9 +481,14 @@ def test_a_robot_refusing_setpoints_is_a_protective_stop_naming_the_code(
     ],
 )
 def test_a_nonsensical_answer_during_the_lift_is_a_protective_stop(
-    demo: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, rewrite: Any, fragment: str
+    near: Any,
+    near_robot: Path,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    rewrite: Any,
+    fragment: str,
 ) -> None:
-    result, robot = session(demo, rewrite, tmp_path / "x.mcap", monkeypatch)
+    result, robot = session(near, rewrite, tmp_path / "x.mcap", monkeypatch, near_robot)
     line = one_line(result, 3, "protective stop at t = 0.5", fragment)
     assert robot.got(T.SETPOINT) and robot.got(T.STOP), line
 

@@ -2,13 +2,17 @@
 floors, impossible readings, robots that cannot be monitored, a failing terminal, SIGHUP.
 
 Each case runs a real session on the mock (in-process through the CLI, or as a subprocess where
-a pipe or a signal is the point) and reads the recording back.
+a pipe or a signal is the point) and reads the recording back. The subprocesses run in real time
+(a pipe's reader and a signal race the session only on the wall clock), kept short: SIGHUP and
+SIGTERM land as the approach begins; the closed pipe's lift, which must run to its end, is a
+12 s lift on a robot with faster axes parked near the person (``QUICK_ROBOT``).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -17,11 +21,13 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import BUNDLED_PROFILES, REPO, assert_bad_input
+from conftest import BUNDLED_PROFILES, QUICK_ROBOT_TOML, REPO, assert_bad_input
 from typer.testing import CliRunner
 
 from liftcli.cli.app import app
-from liftcli.recording.reader import read_info
+from liftcli.recording import schemas
+from liftcli.recording.mcapio import scan
+from liftcli.recording.reader import decoded, read_info
 from liftcli.robot.interface import RobotState
 
 # Slow: real-time sessions under hostile conditions, in processes.
@@ -30,6 +36,11 @@ pytestmark = pytest.mark.slow
 
 DEMO = ["session", "run", "demo", "--robot", "mock", "--profiles-dir", str(BUNDLED_PROFILES)]
 FAST = ["--speed", "max", "--duration", "15", "--quiet"]
+# Faster axes (a 12 s lift the mock tracks well inside the monitor's 15 mm), and the holder
+# parked a few centimetres before the standoff with a quicker approach (the same rules: the
+# move, the contact search, the settling and the preload's check): about 4 s before the lift
+# starts instead of 11 s.
+QUICK_ROBOT = QUICK_ROBOT_TOML
 
 
 def invoke(args: list[str]) -> Any:
@@ -209,9 +220,12 @@ def _cli(*args: str) -> list[str]:
 @pytest.mark.slow
 def test_a_closed_pipe_does_not_abort_the_lift(tmp_path: Path) -> None:
     """``session run ... | head -1``: the display goes, the lift goes on to the end, exit 0,
-    and the recording says the display failed."""
+    and the recording says the display failed. ``head`` takes the first line (the start, before
+    the approach) and goes: the whole transfer after it runs without a display."""
     out = tmp_path / "x.mcap"
-    cmd = " ".join(_cli(*DEMO, "--duration", "15", "--out", str(out)))
+    robot = tmp_path / "quick.toml"
+    robot.write_text(QUICK_ROBOT, encoding="utf-8")
+    cmd = " ".join(_cli(*DEMO, "--robot-config", str(robot), "--duration", "12", "--out", str(out)))
     proc = subprocess.run(
         ["bash", "-c", f"set -o pipefail; {cmd} | head -1"],
         capture_output=True, text=True, timeout=60, cwd=REPO,
@@ -221,6 +235,7 @@ def test_a_closed_pipe_does_not_abort_the_lift(tmp_path: Path) -> None:
     info = read_info(out)
     assert info.complete and info.end["outcome"] == "completed"
     assert any("the display failed" in e.message for e in info.events)
+    assert max(m.t_s for _, m in decoded(scan(out), schemas.TOPIC_SETPOINT)) >= 12.0  # all of it
 
 
 def test_a_full_stdout_does_not_abort_the_lift(tmp_path: Path) -> None:
@@ -238,22 +253,27 @@ def test_a_full_stdout_does_not_abort_the_lift(tmp_path: Path) -> None:
 @pytest.mark.parametrize("sig", [signal.SIGHUP, signal.SIGTERM])
 def test_sighup_is_a_protective_stop_like_sigterm(tmp_path: Path, sig: signal.Signals) -> None:
     """The terminal closing (SIGHUP) stops the lift as SIGTERM does: exit 3, a complete
-    recording with its end record."""
+    recording with its end record. Signalled once the session says its approach has begun
+    (the robot enabled, the recording under way): no fixed wait."""
     out = tmp_path / "x.mcap"
     proc = subprocess.Popen(
         _cli(*DEMO, "--duration", "15", "--quiet", "--out", str(out)),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )  # fmt: skip
+    assert proc.stdout is not None
     deadline = time.monotonic() + 30
-    while not out.exists() or out.stat().st_size < 4096:  # recording under way
-        assert time.monotonic() < deadline and proc.poll() is None
-        time.sleep(0.05)
-    time.sleep(1.0)
+    seen: list[str] = []
+    while not any("phase: approach: to the chest" in line for line in seen):
+        assert time.monotonic() < deadline and proc.poll() is None, seen
+        if select.select([proc.stdout], [], [], 0.1)[0]:
+            seen.append(proc.stdout.readline())
     os.kill(proc.pid, sig)
     _, stderr = proc.communicate(timeout=30)
     assert proc.returncode == 3, stderr
     info = read_info(out)
     assert info.complete and info.end["outcome"] == "protective-stop"
     assert info.end["reason_code"] == "operator-abort"
+    assert float(info.end["stopped_at_s"]) < 0.0  # in the approach, as signalled
     name = "SIGHUP" if sig == signal.SIGHUP else "SIGTERM"
     assert name in info.end["reason"]

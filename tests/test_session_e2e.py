@@ -4,8 +4,10 @@ Each fault kind, an armpit force above its limit, a pose the legs cannot follow,
 SIGTERM end in a protective stop: exit 3, the reason recorded, a smooth deceleration, a complete
 recording. A SIGKILLed session's file is recovered with at most 100 ms of samples lost,
 counted against the samples the process reported holding. Faulted runs use ``--speed max``
-in-process; signals need a real process running in real time (kept short: a 10 s lift,
-signalled once the session reports about a second of its own time).
+in-process; signals and kills need a real process running in real time, kept short: the robot
+parked near the person with a quicker approach (``QUICK_APPROACH``, the default axes: the lift
+and its stop are the default robot's), signalled or killed once the session reports the time
+it waits for (the lift's first second, or two seconds into the approach).
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import BUNDLED_PROFILES, EXAMPLES, REPO, SESSION_RUN
+from conftest import BUNDLED_PROFILES, EXAMPLES, NEAR_ROBOT_TOML, REPO, SESSION_RUN
 from typer.testing import CliRunner
 
 from liftcli.cli.app import app
@@ -41,6 +43,11 @@ pytestmark = pytest.mark.slow
 
 FORCES = EXAMPLES / "forces" / "subject3.csv"
 ROBOT = load_robot_config()
+# The default robot parked a few centimetres before the standoff, with a quicker approach (the
+# same rules: the move to the standoff, the contact search, the settling, the preload's check):
+# about 4 s before the lift starts instead of 11 s. The axes, so the lift and every stop, are
+# the default robot's (``assert_smooth`` holds them to ROBOT's limits).
+QUICK_APPROACH = NEAR_ROBOT_TOML
 
 
 def invoke(args: list[str]) -> Any:
@@ -122,8 +129,8 @@ def test_the_readme_command_records_a_complete_lift(
     states = states_of(files[0])
     assert not any(s.flags & int(Flag.POSE_INFEASIBLE) for s in states)
     assert max(s.chest_n for s in states) < float(info.session_json("safety_limits")["chest_n"])
-    # A second run never overwrites the first.
-    assert invoke([*readme, "--quiet"]).exit_code == 0
+    # A second run never overwrites the first (a shorter lift: the file's name is what counts).
+    assert invoke([*readme, "--quiet", "--duration", "15"]).exit_code == 0
     assert len(list((tmp_path / "logs" / "demo").glob("*.mcap"))) == 2
 
 
@@ -364,12 +371,24 @@ def _reporting_cli() -> str:
     return str(module.REPORTING_CLI)
 
 
-def _spawn(out: Path, *, quiet: bool = True, report: bool = False) -> subprocess.Popen[str]:
+@pytest.fixture(scope="module")
+def quick_approach(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("robot") / "quick-approach.toml"
+    path.write_text(QUICK_APPROACH, encoding="utf-8")
+    return path
+
+
+def _spawn(
+    out: Path, robot: Path | None, *, quiet: bool = True, report: bool = False
+) -> subprocess.Popen[str]:
+    """``session run`` (the README's lift, 15 s) in its own process, on the robot configuration
+    ``robot`` (None: the default robot)."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     entry = ["-c", _reporting_cli()] if report else ["-m", "liftcli"]
+    config = ["--robot-config", str(robot)] if robot is not None else []
     return subprocess.Popen(
-        [sys.executable, *entry, *SESSION_RUN, "--duration", "15", *(["--quiet"] if quiet else []),
-         "--out", str(out)],
+        [sys.executable, *entry, *SESSION_RUN, *config, "--duration", "15",
+         *(["--quiet"] if quiet else []), "--out", str(out)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -409,9 +428,12 @@ def _session_time_s(line: str) -> float | None:
 
 
 @pytest.mark.parametrize(("sig", "name"), [(signal.SIGINT, "Ctrl-C"), (signal.SIGTERM, "SIGTERM")])
-def test_an_operator_abort_is_a_protective_stop(tmp_path: Path, sig: int, name: str) -> None:
+def test_an_operator_abort_is_a_protective_stop(
+    tmp_path: Path, quick_approach: Path, sig: int, name: str
+) -> None:
     out = tmp_path / "abort.mcap"
-    proc = _spawn(out, quiet=False)  # not a terminal: a status line per second of session time
+    # Not a terminal: a status line per second of session time.
+    proc = _spawn(out, quick_approach, quiet=False)
     lines = _wait_for_line(proc, lambda ln: (_session_time_s(ln) or 0.0) >= 0.6)
     reached_s = _session_time_s(lines[-1])
     assert reached_s is not None  # the lift is under way: the stop decelerates a moving robot
@@ -423,20 +445,26 @@ def test_an_operator_abort_is_a_protective_stop(tmp_path: Path, sig: int, name: 
     assert float(end["stopped_at_s"]) >= reached_s
     assert end["clock"] == "realtime"
     states = states_of(out)
+    # Signalled during the lift's motion: the holder was moving when the stop began.
+    k = next(i for i, s in enumerate(states) if s.t_s >= float(end["stopped_at_s"]))
+    assert math.hypot(states[k].vx_m_s, states[k].vy_m_s) > 0.005, states[k]
     assert states[-1].flags & int(Flag.HELD)
     assert_smooth([(s.t_s, s.vx_m_s, s.vy_m_s, math.radians(s.valpha_deg_s)) for s in states])
 
 
 @pytest.mark.parametrize("phase", ["lift", "approach"])
-def test_a_killed_session_is_recovered_with_at_most_100_ms_lost(tmp_path: Path, phase: str) -> None:
+def test_a_killed_session_is_recovered_with_at_most_100_ms_lost(
+    tmp_path: Path, quick_approach: Path, phase: str
+) -> None:
     """Lost is counted in samples the process held, not in wall time: a process the scheduler
     delayed made fewer samples, and those it never made were not lost. Killed 1 s into the
-    lift, or 2 s into the approach (session time is negative there: the recorder once flushed
-    nothing before the lift, and a kill during the approach lost all of it)."""
+    lift (the robot parked near the person: a short approach before it), or 2 s into the
+    default robot's approach of about 10 s (session time is negative there: the recorder once
+    flushed nothing before the lift, and a kill during the approach lost all of it)."""
     from liftcli.recording.writer import METADATA_START
 
     out = tmp_path / "killed.mcap"
-    proc = _spawn(out, report=True)
+    proc = _spawn(out, quick_approach if phase == "lift" else None, report=True)
 
     def recorded_ns(line: str) -> int | None:
         return int(line.split()[1]) if line.startswith("recorded ") else None

@@ -140,6 +140,10 @@ def test_one_slow_render_does_not_silence_the_display_for_good(tmp_path: Path) -
     import signal
     import threading
 
+    # Ctrl-C 1.5 s after the session's first event: its handler is in place by then (a timer
+    # from the test's start could fire while a fresh process still loads the force model).
+    timer = threading.Timer(1.5, lambda: os.kill(os.getpid(), signal.SIGINT))
+
     class SlowFirst:
         render_cost_s = 0.002
 
@@ -147,7 +151,8 @@ def test_one_slow_render_does_not_silence_the_display_for_good(tmp_path: Path) -
             self.ticks = 0
 
         def event(self, t_s: float, level: str, text: str) -> None:
-            pass
+            if not timer.is_alive() and not timer.finished.is_set():
+                timer.start()
 
         def tick(self, snapshot: Any) -> None:
             self.ticks += 1
@@ -155,8 +160,6 @@ def test_one_slow_render_does_not_silence_the_display_for_good(tmp_path: Path) -
                 self.render_cost_s = 0.050  # five periods: a budget twice that never fits
 
     observer = SlowFirst()
-    timer = threading.Timer(1.5, lambda: os.kill(os.getpid(), signal.SIGINT))
-    timer.start()
     try:
         request = dataclasses.replace(_request(tmp_path / "x.mcap"), speed="realtime")
         result = run_session(request, observer)

@@ -1,11 +1,13 @@
 """The plan's verdict (liftcli.verdict): everyone in range is lifted, and the envelope, the plan
 and a real mock session agree on who is.
 
-The sweeps here are coarse (CI); ``benchmarks/bench_sweep.py`` runs the fine grid.
+The sweeps here are coarse (CI); ``benchmarks/bench_sweep.py`` runs the fine grid. Each real
+session runs once per module (``sessions``): the grid's corners are sample cells too.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +25,9 @@ from liftcli.numbers import distinct
 from liftcli.profiles import make_profile, save_profile
 from liftcli.robotconfig import load_robot_config
 from liftcli.verdict import FORECAST_FORCE_FRACTION, ProblemKind, judge
+
+# its module fixture is costly: one worker computes it once
+pytestmark = pytest.mark.xdist_group("verdict")
 
 ROBOT = load_robot_config()
 MODEL = load_model()
@@ -42,25 +47,53 @@ def _session(tmp_path: Path, height_mm: float, weight_kg: float, *extra: str) ->
     return result.exit_code, result.stderr
 
 
+Session = Callable[[float, float], tuple[int, str]]
+
+
+@pytest.fixture(scope="module")
+def sessions(tmp_path_factory: pytest.TempPathFactory) -> Session:
+    """:func:`_session` with no flag, run once per person for the whole module (a real session
+    is about a second of CPU; the same person gives the same answer)."""
+    folder = tmp_path_factory.mktemp("sessions")
+    done: dict[tuple[float, float], tuple[int, str]] = {}
+
+    def run(height_mm: float, weight_kg: float) -> tuple[int, str]:
+        key = (float(height_mm), float(weight_kg))
+        if key not in done:
+            done[key] = _session(folder, *key)
+        return done[key]
+
+    return run
+
+
 # -- everyone in range ------------------------------------------------------------------------
 
 
 def _coarse_grid() -> list[tuple[float, float]]:
+    """3 x 3 over the training range: its four corners, the middles of its four edges and its
+    centre (16 people, 4 x 4, before). Over the 100 x 100 envelope the hardest lifts lie here:
+    the smallest knee margin (1820 mm, 83 kg), the largest chest forecast (1650 mm, 58 kg) and
+    the longest shortest lift (1820 mm, 58 kg) are corners, and the largest armpit forecast
+    (1758 mm, 83 kg) is within 0.01 % of the heavy edge's middle (1735 mm, 83 kg)."""
     return [
         (float(h), float(round(w, 1)))
-        for h in np.linspace(H_LO, H_HI, 4)
-        for w in np.linspace(W_LO, W_HI, 4)
+        for h in np.linspace(H_LO, H_HI, 3)
+        for w in np.linspace(W_LO, W_HI, 3)
     ]
 
 
 @pytest.mark.slow
-def test_everyone_on_a_coarse_grid_over_the_training_range_is_lifted(tmp_path: Path) -> None:
+def test_everyone_on_a_coarse_grid_over_the_training_range_is_lifted(sessions: Session) -> None:
     """A new profile, the model's own forces, the default 26 s and robot, no override: every
-    one of 16 people spanning the training range (corners included) completes, exit 0, and no
-    warning reaches stderr."""
+    one of 9 people spanning the training range (its corners, the middles of its edges and its
+    centre) completes, exit 0, and no warning reaches stderr."""
+    grid = _coarse_grid()
+    heights, weights = {h for h, _ in grid}, {w for _, w in grid}
+    assert (min(heights), max(heights), min(weights), max(weights)) == (H_LO, H_HI, W_LO, W_HI)
+    assert len(grid) == 9
     failed = []
-    for h, w in _coarse_grid():
-        code, stderr = _session(tmp_path, h, w)
+    for h, w in grid:
+        code, stderr = sessions(h, w)
         if code != 0 or stderr:
             failed.append((h, w, code, stderr.strip()[-200:]))
     assert not failed, failed
@@ -78,23 +111,28 @@ def test_the_envelope_says_every_in_range_person_is_served_with_margin() -> None
     assert float(np.max(env.peak_armpit_n / env.armpit_limit_n)) < FORECAST_FORCE_FRACTION
 
 
-# Cells chosen to include every kind of verdict: in range (ok), light and short (implausible
-# postures on extrapolated forces), tall and heavy (beyond the y range or speed limits).
-SAMPLE_CELLS = [(1740, 70.0), (1650, 83.0), (1820, 58.0), (1500, 45.0), (1450, 110.0),
+# Cells chosen to include every kind of verdict: in range (ok: the centre and two corners of the
+# training range, all three on the coarse grid too), light and short (implausible postures on
+# extrapolated forces), tall and heavy (beyond the y range or speed limits).
+SAMPLE_CELLS = [(1735, 70.5), (1650, 83.0), (1820, 58.0), (1500, 45.0), (1450, 110.0),
                 (1950, 110.0), (1950, 40.0), (1600, 50.0)]  # fmt: skip
+# The two corners are left to the coarse grid's sessions (exit 0) and the 10,000-person envelope
+# (ok): together they say the same of them, and a worker of its own (pytest -n) would run both
+# sessions again.
+SESSION_CELLS = [c for c in SAMPLE_CELLS if c not in ((1650, 83.0), (1820, 58.0))]
 
 
 @pytest.mark.slow
-def test_envelope_ok_equals_a_real_mock_session(tmp_path: Path) -> None:
-    """``envelope``'s ok means "a session would complete": on sample cells inside and outside
-    the range, ok is exactly exit 0 of a real mock session; not ok is a refusal (exit 2) or a
-    protective stop (exit 3)."""
-    h = np.array([c[0] for c in SAMPLE_CELLS]) / 1000
-    w = np.array([c[1] for c in SAMPLE_CELLS])
+def test_envelope_ok_equals_a_real_mock_session(sessions: Session) -> None:
+    """``envelope``'s ok means "a session would complete": on sample cells inside (the centre)
+    and outside the range, ok is exactly exit 0 of a real mock session; not ok is a refusal
+    (exit 2) or a protective stop (exit 3)."""
+    h = np.array([c[0] for c in SESSION_CELLS]) / 1000
+    w = np.array([c[1] for c in SESSION_CELLS])
     env = compute_envelope(MODEL, ROBOT, h, w)
     assert env.ok.any() and not env.ok.all()  # the sample holds both answers
-    for i, (hh, ww) in enumerate(SAMPLE_CELLS):
-        code, stderr = _session(tmp_path, hh, ww)
+    for i, (hh, ww) in enumerate(SESSION_CELLS):
+        code, stderr = sessions(hh, ww)
         assert (code == 0) == bool(env.ok[i]), (hh, ww, code, stderr, env.problems(i))
         assert code in (0, 2, 3)
 
