@@ -26,8 +26,8 @@ from liftcli.link.emulator import (
     RobotEndpoint,
     mock_endpoint_factory,
     parse_emulator_faults,
-    plan_message,
 )
+from liftcli.link.protocol import plan_message
 from liftcli.pipeline import plan
 from liftcli.robot.interface import Setpoint
 from liftcli.simtime import SimTime

@@ -588,9 +588,7 @@ class LinkRobot(Robot):
         return self._info
 
     def _send_plan(self, plan: LinkPlan) -> None:
-        from liftcli.link.emulator import plan_message
-
-        msg = plan_message(plan, self._next_request())
+        msg = p.plan_message(plan, self._next_request())
         state = self._request(msg, "PLAN", retry_s=PLAN_RETRY_S, patience_s=PLAN_PATIENCE_S)
         if state.ack_result != p.Ack.OK:
             why: str = {

@@ -37,7 +37,8 @@ from typing import TYPE_CHECKING, cast
 from liftcli.errors import LiftError, LinkError
 from liftcli.link import protocol as p
 from liftcli.link.client import LinkPlan, PortLike, _Port, fault_name, robot_problems
-from liftcli.link.emulator import LinkFault, RobotEndpoint, mock_endpoint_factory, plan_message
+from liftcli.link.emulator import LinkFault, RobotEndpoint, mock_endpoint_factory
+from liftcli.link.protocol import plan_message
 from liftcli.link.virtual import VirtualLink, Wire
 from liftcli.simtime import SimTime
 

@@ -60,7 +60,6 @@ from liftcli.robot.interface import Setpoint as RobotSetpoint
 from liftcli.robotconfig import RobotConfig
 
 if TYPE_CHECKING:
-    from liftcli.link.client import LinkPlan
     from liftcli.mechanics.trajectory import Trajectory
     from liftcli.pipeline import Plan
 
@@ -1248,21 +1247,6 @@ def plan_from_message(msg: p.PlanMsg, robot: RobotConfig) -> Trajectory:
     # A lowering is the lift played backward (``session run --lower``): the same person and
     # forces, from the saddle back to the seat.
     return reversed_transfer(traj) if msg.direction == p.Direction.LOWER else traj
-
-
-def plan_message(plan: LinkPlan, request: int = 0) -> p.PlanMsg:
-    """The PLAN a session sends: its person, comfort forces, duration and direction."""
-    profile = plan.profile
-    return p.PlanMsg(
-        request=request,
-        direction=p.Direction.LOWER if plan.trajectory.direction == "lower" else p.Direction.LIFT,
-        sex=p.SEX_CODES.get(profile.sex, 0),
-        height_m=profile.height_m,
-        weight_kg=profile.weight_kg,
-        duration_s=plan.trajectory.duration_s,
-        profile=profile.id.encode("ascii", "replace")[:24].decode("ascii"),
-        forces_n=tuple(f.as_tuple() for f in plan.source.forces),
-    )
 
 
 def mock_endpoint_factory(

@@ -25,9 +25,12 @@ import struct
 import zlib
 from dataclasses import dataclass, field, fields
 from enum import IntEnum, IntFlag
-from typing import Any, ClassVar, Self
+from typing import TYPE_CHECKING, Any, ClassVar, Self
 
 from liftcli.errors import ProtocolError
+
+if TYPE_CHECKING:
+    from liftcli.link.client import LinkPlan
 
 PROTOCOL_MAJOR = 2
 PROTOCOL_MINOR = 0  # 2.0: link clock, session clock, request ids, PLAN
@@ -709,3 +712,18 @@ def t_us_elapsed(earlier: int, later: int) -> int:
 def seq_gap(previous: int, current: int) -> int:
     """Frames missing between two consecutive received seq values (mod 2^32)."""
     return (current - previous - 1) % SEQ_MODULO
+
+
+def plan_message(plan: LinkPlan, request: int = 0) -> PlanMsg:
+    """The PLAN a session sends: its person, comfort forces, duration and direction."""
+    profile = plan.profile
+    return PlanMsg(
+        request=request,
+        direction=Direction.LOWER if plan.trajectory.direction == "lower" else Direction.LIFT,
+        sex=SEX_CODES.get(profile.sex, 0),
+        height_m=profile.height_m,
+        weight_kg=profile.weight_kg,
+        duration_s=plan.trajectory.duration_s,
+        profile=profile.id.encode("ascii", "replace")[:24].decode("ascii"),
+        forces_n=tuple(f.as_tuple() for f in plan.source.forces),
+    )
