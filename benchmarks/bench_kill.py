@@ -123,13 +123,12 @@ def one(index: int, transfer: str, folder: Path, rng: np.random.Generator) -> di
             continue
         t = int(line.split()[1])
         held.append(t)
-        end_ns = {"approach-stop": 0.0}.get(transfer, DURATION_S) * 1e9
         # A stop's span is short (the stop, then HOLD_S of hold): its kill falls within it.
-        at_ns = (
-            (spike_s + share * STOP_SPAN_S) * 1e9
-            if transfer == "stop"
-            else held[0] + share * (end_ns - held[0])
-        )
+        if transfer == "stop":
+            at_ns = (spike_s + share * STOP_SPAN_S) * 1e9
+        else:
+            end_ns = (0.0 if transfer == "approach-stop" else DURATION_S) * 1e9
+            at_ns = held[0] + share * (end_ns - held[0])
         if t >= at_ns:
             proc.send_signal(signal.SIGKILL)
             killed_at = t

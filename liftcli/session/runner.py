@@ -897,7 +897,7 @@ def run_session(
     go = _go_policy(req, spell)
     if clock is None:
         clock = _clock_for(req.speed)
-    elif clock.kind != _clock_for(req.speed).kind:
+    elif clock.kind != ("simulated" if req.speed is Speed.MAX else "realtime"):
         raise InputError(f"a {clock.kind} clock at speed {req.speed}")
     # Memory is locked before the robot is connected and unlocked after it is let go: the
     # lock's time grows with what the process has mapped, and a robot must never wait on it.
