@@ -13,23 +13,25 @@ they have:
 * ``stop``: a chest-force spike at a random moment of the lift, killed within the 0.6 s after
   it (the protective stop, the braking and the hold it records);
 * ``approach-stop``: no contact during the approach (``--fault no-contact``): the approach's
-  own stop.
-
-The mock has no operator's go (``session run --robot mock`` gives none), so the go is not among
-the phases here; over the link it is the same recorder and the same flush.
+  own stop;
+* ``go``: the operator's go, which the mock does not ask: a real-time transfer over the emulated
+  link (``--robot emulator --speed realtime``, no ``--yes``) on a pseudo-terminal, so that the
+  session asks it, and nobody answers. The kill lands within ``GO_SPAN_S`` of the question, while
+  the session reads, judges and records the robot at its rate.
 
 Printed: per run the transfer, the phase and session time of the kill, the samples held and
 lost; then per phase the worst loss, and the worst of all against the flush interval
 (``liftcli.recording.writer.FLUSH_INTERVAL_S``). A run whose file the recovery refuses, or
 whose recovered samples are not a prefix of what the process held, is printed as a FAILURE.
 
-Run: ``.venv/bin/python benchmarks/bench_kill.py [--kills 30] [--seed S]``
+Run: ``.venv/bin/python benchmarks/bench_kill.py [--kills 30] [--seed S] [--only TRANSFER]``
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import pty
 import select
 import signal
 import subprocess
@@ -37,6 +39,7 @@ import sys
 import tempfile
 import time
 from collections import defaultdict
+from contextlib import suppress
 from pathlib import Path
 
 import numpy as np
@@ -48,6 +51,8 @@ REPO = Path(__file__).resolve().parents[1]
 PERIOD_MS = 10.0  # the session's default 100 Hz
 DURATION_S = 15.0
 STOP_SPAN_S = 0.6  # from the spike: the stop decided, the holder braked, the hold recorded
+GO_SPAN_S = 4.0  # from the go's question: the wait, unanswered (it expires after 120 s)
+GO_EVENT = "waiting for the operator's go"
 
 # The CLI, with the recorder made to report every /state sample it is handed (as the e2e test
 # of H14 does): what the process held, to count what the kill lost.
@@ -62,17 +67,24 @@ def state(self, t_ns, st, fresh):
     held(self, t_ns, st, fresh)
     os.write(1, b"recorded %d\\n" % t_ns)
 
+def event(self, t_ns, level, text):
+    held_event(self, t_ns, level, text)
+    os.write(1, b"event %d %s\\n" % (t_ns, text.encode()))
+
+held_event = writer.SessionRecorder.event
 writer.SessionRecorder.state = state
+writer.SessionRecorder.event = event
 raise SystemExit(main(sys.argv[1:]))
 """
 
-TRANSFERS = ("lift", "lower", "stop", "approach-stop")
+TRANSFERS = ("lift", "lower", "stop", "approach-stop", "go")
 
 
 def command(transfer: str, out: Path, rng: np.random.Generator) -> tuple[list[str], float]:
     """The session's command line, and the session time of its injected chest spike (inf:
     none)."""
-    cmd = [sys.executable, "-c", REPORTING_CLI, "session", "run", "demo", "--robot", "mock",
+    robot = ["emulator", "--speed", "realtime"] if transfer == "go" else ["mock"]
+    cmd = [sys.executable, "-c", REPORTING_CLI, "session", "run", "demo", "--robot", *robot,
            "--profiles-dir", str(REPO / "profiles"), "--duration", f"{DURATION_S:g}",
            "--quiet", "--out", str(out)]  # fmt: skip
     spike = float("inf")
@@ -86,7 +98,9 @@ def command(transfer: str, out: Path, rng: np.random.Generator) -> tuple[list[st
     return cmd, spike
 
 
-def phase_of(t_s: float, transfer: str, spike_s: float) -> str:
+def phase_of(t_s: float, transfer: str, spike_s: float, go_s: float) -> str:
+    if t_s >= go_s:
+        return "go"
     if t_s < 0:
         return "approach (no contact)" if transfer == "approach-stop" else "approach"
     if t_s >= spike_s or transfer == "approach-stop":
@@ -97,15 +111,22 @@ def phase_of(t_s: float, transfer: str, spike_s: float) -> str:
 def one(index: int, transfer: str, folder: Path, rng: np.random.Generator) -> dict[str, object]:
     out = folder / f"kill{index:03d}.mcap"
     cmd, spike_s = command(transfer, out, rng)
+    # The go is asked only of a person at a terminal (stdin and stderr): a pseudo-terminal's,
+    # drained as the session writes to it; the reports still come on a pipe.
+    master, terminal = pty.openpty() if transfer == "go" else (-1, -1)
     proc = subprocess.Popen(
         cmd,
+        stdin=terminal if transfer == "go" else subprocess.DEVNULL,
         stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
+        stderr=terminal if transfer == "go" else subprocess.PIPE,
         text=True,
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
         cwd=REPO,
     )
+    if terminal >= 0:
+        os.close(terminal)
     assert proc.stdout is not None
+    go_ns = float("inf")  # the session time of the go's question
     # The kill's instant: a uniform share of the session's own span, reckoned from its first
     # sample (the approach's length varies with the person): to the transfer's end, DURATION_S
     # after session time zero; for the approach without contact, to where its approach would
@@ -115,16 +136,23 @@ def one(index: int, transfer: str, folder: Path, rng: np.random.Generator) -> di
     killed_at: int | None = None
     deadline = time.monotonic() + 120.0
     while time.monotonic() < deadline and proc.poll() is None:
-        ready, _, _ = select.select([proc.stdout], [], [], 0.05)
-        if not ready:
+        ready, _, _ = select.select([proc.stdout] + ([master] if master >= 0 else []), [], [], 0.05)
+        if master in ready:
+            with suppress(OSError):
+                os.read(master, 65536)
+        if proc.stdout not in ready:
             continue
         line = proc.stdout.readline()
+        if line.startswith("event ") and line.rstrip().endswith(GO_EVENT):
+            go_ns = int(line.split()[1])
         if not line.startswith("recorded "):
             continue
         t = int(line.split()[1])
         held.append(t)
         # A stop's span is short (the stop, then HOLD_S of hold): its kill falls within it.
-        if transfer == "stop":
+        if transfer == "go":
+            at_ns = go_ns + share * GO_SPAN_S * 1e9
+        elif transfer == "stop":
             at_ns = (spike_s + share * STOP_SPAN_S) * 1e9
         else:
             end_ns = (0.0 if transfer == "approach-stop" else DURATION_S) * 1e9
@@ -134,6 +162,8 @@ def one(index: int, transfer: str, folder: Path, rng: np.random.Generator) -> di
             killed_at = t
             break
     rest, _err = proc.communicate(timeout=30)
+    if master >= 0:
+        os.close(master)
     held += [int(ln.split()[1]) for ln in rest.splitlines() if ln.startswith("recorded ")]
     if killed_at is None:
         return {"transfer": transfer, "result": "finished before the kill", "held": len(held)}
@@ -152,7 +182,7 @@ def one(index: int, transfer: str, folder: Path, rng: np.random.Generator) -> di
     lost = len(held) - len(kept)
     return {
         "transfer": transfer,
-        "phase": phase_of(killed_at * 1e-9, transfer, spike_s),
+        "phase": phase_of(killed_at * 1e-9, transfer, spike_s, go_ns * 1e-9),
         "t_s": killed_at * 1e-9,
         "held": len(held),
         "lost": lost,
@@ -167,19 +197,24 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--kills", type=int, default=30)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--only", choices=TRANSFERS, action="append", help="these transfers only (repeatable)"
+    )
     args = parser.parse_args()
+    transfers = tuple(args.only or TRANSFERS)
     rng = np.random.default_rng(args.seed)
     wall = time.perf_counter()
     worst: dict[str, float] = defaultdict(float)
     counts: dict[str, int] = defaultdict(int)
     failures = 0
     print(
-        f"{args.kills} SIGKILLs of real-time mock sessions (demo, {DURATION_S:g} s, 100 Hz), "
+        f"{args.kills} SIGKILLs of real-time sessions (demo, {DURATION_S:g} s, 100 Hz; the go "
+        "over the emulated link, the rest on the mock), "
         f"flush interval {FLUSH_INTERVAL_S * 1000:.0f} ms of session time"
     )
     with tempfile.TemporaryDirectory(prefix="bench-kill-") as tmp:
         for i in range(args.kills):
-            r = one(i, TRANSFERS[i % len(TRANSFERS)], Path(tmp), rng)
+            r = one(i, transfers[i % len(transfers)], Path(tmp), rng)
             if "lost" in r:
                 print(
                     f"  {i + 1:2d} {r['transfer']:<13} killed in the {r['phase']:<21} at "

@@ -34,6 +34,12 @@ SIGNALS = [signal.SIGTERM, signal.SIGINT, signal.SIGHUP]
 START_S = 90.0  # a loaded 2-core machine: reading the session and starting the viewer
 
 
+# Every test here starts a live viewer on its fixed port (meshcat 7000, rerun 9876): one worker
+# runs them one after another, with the other server tests (tests/test_replay_meshcat.py), so
+# that a port found open is this test's viewer and not another worker's.
+pytestmark = pytest.mark.xdist_group("live-viewer-ports")
+
+
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("live") / "demo.mcap"

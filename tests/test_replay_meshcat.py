@@ -180,6 +180,7 @@ def test_meshcats_own_bundle_plays_the_page(page: Path, scene: Any, tmp_path: Pa
     np.testing.assert_allclose(torso["position"][:2], fig.legs.hip_m[i], atol=1e-5)
 
 
+@pytest.mark.xdist_group("live-viewer-ports")  # see tests/test_replay_live.py
 @pytest.mark.slow
 def test_live_server_holds_the_same_animation(scene: Any) -> None:
     """The live viewer: meshcat's own server, and its own static export of what it holds."""
@@ -427,6 +428,7 @@ def port_open(port: int) -> bool:
 needs_proc = pytest.mark.skipif(not Path("/proc/net/tcp").exists(), reason="needs Linux /proc")
 
 
+@pytest.mark.xdist_group("live-viewer-ports")  # see tests/test_replay_live.py
 @pytest.mark.slow
 @needs_proc
 def test_live_server_listens_on_loopback_only_and_close_leaves_nothing(scene: Any) -> None:
@@ -465,6 +467,7 @@ sys.stdin.read()
 """
 
 
+@pytest.mark.xdist_group("live-viewer-ports")  # see tests/test_replay_live.py
 @pytest.mark.slow
 @needs_proc
 def test_live_server_does_not_outlive_a_killed_parent(tmp_path: Path) -> None:
