@@ -15,8 +15,11 @@ socket in real time (``realtime``): the wire's proof, through the CLI as a firmw
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
+import math
 import time
+from collections.abc import Callable
 from typing import Any
 
 import pytest
@@ -29,7 +32,7 @@ import liftcli.link.conformance as conformance
 from liftcli.cli.app import app
 from liftcli.link import protocol as p
 from liftcli.link.client import LinkRobot
-from liftcli.link.conformance import ConformanceRefused, EmulatorLine
+from liftcli.link.conformance import ConformanceRefused, EmulatorLine, run_conformance
 from liftcli.link.emulator import (
     BackgroundEmulator,
     EndpointFactory,
@@ -37,17 +40,19 @@ from liftcli.link.emulator import (
     mock_endpoint_factory,
     parse_emulator_faults,
 )
-from liftcli.link.virtual import VIRTUAL_URL
+from liftcli.link.virtual import VIRTUAL_URL, VirtualLink
 from liftcli.pipeline import plan
 from liftcli.robot.interface import Flag
 from liftcli.robot.interface import Setpoint as RobotSetpoint
 
 CLAUSES = (
-    "no-session", "vectors", "handshake", "one-answer-each", "corrupt-dropped",
-    "setpoint-disabled", "unsupported", "plan", "tare", "tare-copy", "enable", "tare-enabled",
-    "setpoint", "motion", "watchdog-fed", "watchdog-not-early", "watchdog", "setpoint-latched",
-    "disable-stopped", "tare-latched", "enable-clears", "stop", "stop-holds",
-    "setpoint-after-stop", "enable-after-stop", "disable", "stop-before-hello",
+    "no-session", "vectors", "handshake", "one-answer-each", "corrupt-dropped", "busy",
+    "setpoint-disabled", "unsupported", "plan-invalid", "plan", "tare", "tare-copy", "enable",
+    "tare-enabled", "plan-enabled", "setpoint", "motion", "watchdog-fed", "watchdog-not-early",
+    "watchdog", "setpoint-latched", "disable-stopped", "tare-latched", "plan-latched",
+    "enable-clears", "stop", "stop-holds", "setpoint-after-stop", "enable-after-stop", "disable",
+    "enable-copy", "disable-copy", "hello-while-moving", "enable-stopping", "disable-stopping",
+    "idle-timeout", "handshake-timeout", "stop-before-hello", "left-disabled",
 )  # fmt: skip
 
 
@@ -91,18 +96,34 @@ def test_the_emulator_passes_every_clause_in_simulated_time(
     line: EmulatorLine, make: EndpointFactory, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setattr(conformance, "time", NoWallClock())  # nothing but the given clock
+    cpu_started = time.process_time()
     report = conform(line)
+    cpu_s = time.process_time() - cpu_started
+    assert cpu_s < 1.0, cpu_s  # about 0.1 s here
     assert [c.name for c in report.clauses] == list(CLAUSES)
     assert report.ok, [c for c in report.clauses if not c.ok]
     assert report.port == VIRTUAL_URL
     watchdog = next(c for c in report.clauses if c.name == "watchdog")
     assert "fault WATCHDOG" in watchdog.detail
-    assert make.machine.received.get("PLAN") == 1  # a session's PLAN, answered OK
-    # Its waits passed in simulated time: a run's 2.2 s (the move, the watchdog's silences).
-    assert 1.5 < line.sim.now_s() < 5.0, line.sim.now_s()
-    # Two connections (the last clause's is new), both closed by the host.
-    assert len(line.links) == 2 and not any(link.open for link in line.links)
-    # §13: it leaves the robot disabled, the HOST_STOP of its last clause cleared by itself.
+    # PLANs: one it cannot simulate (INVALID), the session's (OK), and the session's again
+    # while ENABLED and with a fault latched (both NOT_ALLOWED).
+    assert make.machine.received.get("PLAN") == 4
+    # Its waits passed in simulated time: a run's 4.7 s (the move, the watchdog's silences,
+    # the 2 s timeouts, waited out together).
+    assert 4.0 < line.sim.now_s() < 6.0, line.sim.now_s()
+    # Five connections: no-session's, the session's (from the vectors on), the one told BUSY,
+    # the one left without HELLO, stop-before-hello's. The robot closed three (the session
+    # left silent, the one told BUSY, the one without HELLO), the host the other two.
+    assert len(line.links) == 5 and not any(link.open for link in line.links)
+    assert [link.report.ended for link in line.links] == [
+        "the host closed the connection",
+        "no valid frame from the host for 2 s: closed as half-open",
+        "answered BUSY: another session is running",
+        "no HELLO within 2 s",
+        "the host closed the connection",
+    ]
+    # §13 (left-disabled): it leaves the robot disabled, the HOST_STOP of its last clause
+    # cleared by itself.
     state = first_state(line)
     assert (state.mode, state.fault) == (p.Mode.DISABLED, p.Fault.NONE)
 
@@ -148,7 +169,7 @@ def test_the_cli_runs_it_on_the_emulator_in_simulated_time() -> None:
     assert doc["ok"] is True and doc["protocol"] == "2.0" and doc["failed"] == 0
     assert doc["port"] == VIRTUAL_URL and doc["passed"] == len(CLAUSES)
     assert [c["clause"] for c in doc["clauses"]] == list(CLAUSES)
-    assert took_s < 2.0, took_s  # 2.2 s of the robot's time, not waited for
+    assert took_s < 2.0, took_s  # 4.7 s of the robot's time, not waited for
 
 
 def test_the_cli_names_the_failed_clause_exit_2(demo: Any, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -189,8 +210,8 @@ def test_over_the_emulators_socket_in_real_time(make: EndpointFactory) -> None:
         lines = result.stdout.splitlines()
         assert [line.split()[:2] for line in lines[:-1]] == [["PASS", c] for c in CLAUSES]
         assert lines[-1] == f"{len(CLAUSES)} of {len(CLAUSES)} clauses pass"
-        assert took_s < 5.0, took_s
-        assert make.machine.received.get("PLAN") == 1
+        assert took_s < 8.0, took_s  # 4.7 s of clauses, and the emulator's BUSY linger
+        assert make.machine.received.get("PLAN") == 4
         robot = LinkRobot(emulator.socket_url)
         try:
             robot.connect()
@@ -254,8 +275,9 @@ def test_conformance_sends_no_enable_over_a_fault_it_did_not_latch(make: Endpoin
 def test_a_robot_answering_plan_unsupported_fails_the_plan_clause(make: EndpointFactory) -> None:
     unsupported = on_answer_to(p.MsgType.PLAN, ack_result=int(p.Ack.UNSUPPORTED))
     report = conform(rewritten(make, unsupported))
-    assert failed(report) == ["plan"]
-    [clause] = report.failed()
+    # Every PLAN clause: a session's PLAN, and the refusals (INVALID, NOT_ALLOWED) of the rest.
+    assert failed(report) == ["plan-invalid", "plan", "plan-enabled", "plan-latched"]
+    clause = next(c for c in report.failed() if c.name == "plan")
     assert "answered UNSUPPORTED" in clause.detail and "expected OK, mode DISABLED" in clause.detail
 
 
@@ -325,3 +347,282 @@ def test_a_robot_that_takes_a_setpoint_after_stop_fails(make: EndpointFactory) -
     report = conform(rewritten(make, ok_after_stop))
     assert failed(report) == ["setpoint-after-stop"]
     assert "SETPOINT 1 answered OK" in report.failed()[0].detail
+
+
+# -- issue 21: the clauses a clean-room robot showed missing ---------------------------------
+# Each robot below breaks one clause's rule, and that clause fails (and the ones that cannot
+# run without it, saying so); the rest hold.
+
+
+class _Line(EmulatorLine):
+    """The emulator's line with its connections changed: ``timeouts`` sets the conversation's
+    handshake and idle timeouts, ``busy=False`` takes every HELLO (no BUSY: a session per
+    connection, on one robot)."""
+
+    def __init__(self, make: EndpointFactory, *, busy: bool = True, **timeouts: float) -> None:
+        super().__init__(make)
+        self.busy = busy
+        self.timeouts = timeouts
+
+    def open_port(self, url: str) -> Any:
+        if self.busy:
+            port = super().open_port(url)
+            link = self.links[-1]
+        else:
+            endpoint = self.make(monotonic=self.sim.now_s, sleep=lambda seconds: None)
+            link = VirtualLink(self.sim, endpoint)
+            self.links.append(link)
+            port = link.port
+        for name, seconds in self.timeouts.items():
+            setattr(link.conversation, name, seconds)
+        return port
+
+
+def _answers(when: Callable[[p.Message, p.State], bool], **changes: Any) -> Rewrite:
+    """The STATEs answering host frames for which ``when(request, answer)`` holds, changed."""
+
+    def rewrite(request: p.Frame, answer: p.Message) -> p.Message | bytes | None:
+        if isinstance(answer, p.State) and when(request.message, answer):
+            return dataclasses.replace(answer, **changes)
+        return answer
+
+    return rewrite
+
+
+def test_every_connections_frames_are_numbered_from_1(make: EndpointFactory) -> None:
+    # §3: 1 for the first frame after the port was opened, +1 for every frame after. The
+    # vectors clause's HELLO is seq 1: it opens a connection of its own (it used to follow
+    # no-session's HEARTBEAT, also seq 1, on the same one).
+    received: list[list[tuple[str, int]]] = []
+
+    class Numbering(RobotEndpoint):
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            self.frames: list[tuple[str, int]] = []
+            received.append(self.frames)
+
+        def on_frame(self, frame: p.Frame) -> tuple[p.Message, int] | None:
+            self.frames.append((type(frame.message).__name__, frame.seq))
+            return super().on_frame(frame)
+
+    report = conform(EmulatorLine(endpoints_of(make, Numbering)))
+    assert report.ok, report.failed()
+    no_session, session, *_ = received
+    assert no_session == [("Heartbeat", 1)]
+    assert session[0] == ("Hello", 1)  # the document's vector
+    for frames in received:
+        seqs = [seq for _, seq in frames]
+        steps = [b - a for a, b in itertools.pairwise(seqs)]
+        assert seqs[:1] in ([], [1]) and all(step >= 1 for step in steps), frames
+    # One frame missing, on the session's connection: corrupt-dropped's, sent corrupt.
+    gaps = [b - a for frames in received for (_, a), (_, b) in itertools.pairwise(frames)]
+    assert sorted(set(gaps)) == [1, 2] and gaps.count(2) == 1
+
+
+def test_a_robot_that_takes_a_second_hello_fails_busy(make: EndpointFactory) -> None:
+    report = conform(_Line(make, busy=False))
+    assert failed(report) == ["busy"]
+    [clause] = report.failed()
+    assert "a HELLO on a second connection: HelloAck" in clause.detail
+    assert "expected BUSY" in clause.detail
+    assert "did not close that connection" in clause.detail
+
+
+@pytest.mark.parametrize(
+    ("clause", "timeouts", "said"),
+    [
+        (
+            "idle-timeout",
+            {"idle_timeout_s": math.inf},
+            "this session silent: still open after 2.5 s",
+        ),
+        (
+            "idle-timeout",
+            {"idle_timeout_s": 1.0},
+            "this session silent: closed by the robot after 1.0",
+        ),
+        (
+            "handshake-timeout",
+            {"handshake_timeout_s": math.inf},  # as a serial line's emulator (a pty) waits
+            "a new connection without HELLO: still open after 2.5 s",
+        ),
+        (
+            "handshake-timeout",
+            {"handshake_timeout_s": 1.0},
+            "a new connection without HELLO: closed by the robot after 1.0",
+        ),
+    ],
+)
+def test_a_robot_that_keeps_or_drops_a_silent_connection_fails_its_timeout(
+    make: EndpointFactory, clause: str, timeouts: dict[str, float], said: str
+) -> None:
+    report = conform(_Line(make, **timeouts))
+    assert failed(report) == [clause]
+    [failure] = report.failed()
+    assert failure.detail.startswith(said), failure.detail
+    assert "expected closed after 2 s, between 1.5 and 2.5 s" in failure.detail
+
+
+def test_on_a_serial_line_the_connection_clauses_are_skipped_saying_why(
+    line: EmulatorLine,
+) -> None:
+    # A serial line has no second connection, and none for the robot to close (§1).
+    report = run_conformance(
+        "/dev/ttyUSB7", open_port=line.open_port, monotonic=line.monotonic, sleep=line.sleep
+    )
+    assert [c.name for c in report.clauses] == list(CLAUSES)
+    skipped = [c for c in report.clauses if c.skipped]
+    assert [c.name for c in skipped] == ["busy", "idle-timeout", "handshake-timeout"]
+    assert all(
+        c.ok and c.detail.startswith("skipped: /dev/ttyUSB7 is a serial line") for c in skipped
+    )
+    assert report.ok
+    doc = report.to_dict()
+    assert (doc["passed"], doc["failed"], doc["skipped"]) == (len(CLAUSES) - 3, 0, 3)
+    assert line.sim.now_s() < 3.0  # nothing waited out
+
+
+def _is_plan(msg: p.Message) -> bool:
+    return isinstance(msg, p.PlanMsg)
+
+
+@pytest.mark.parametrize(
+    ("clause", "rewrite", "said"),
+    [
+        (
+            "plan-invalid",  # a 3 m person, whom no robot can lift: refused, but not INVALID
+            _answers(
+                lambda m, a: _is_plan(m) and a.ack_result == p.Ack.INVALID,
+                ack_result=int(p.Ack.NOT_ALLOWED),
+            ),
+            "answered NOT_ALLOWED, mode DISABLED, fault NONE "
+            "(expected INVALID or OK, mode DISABLED)",
+        ),
+        (
+            "plan-enabled",
+            _answers(lambda m, a: _is_plan(m) and a.mode == p.Mode.ENABLED, ack_result=0),
+            "answered OK, mode ENABLED, fault NONE (expected NOT_ALLOWED, mode ENABLED)",
+        ),
+        (
+            "plan-latched",
+            _answers(lambda m, a: _is_plan(m) and a.fault != p.Fault.NONE, ack_result=0),
+            "answered OK, mode STOPPED, fault WATCHDOG (expected NOT_ALLOWED)",
+        ),
+        (
+            "enable-stopping",  # takes ENABLE while the stop runs
+            _answers(
+                lambda m, a: isinstance(m, p.Enable) and a.mode == p.Mode.STOPPING, ack_result=0
+            ),
+            "answered OK, mode STOPPING, fault HOST_STOP (expected FAULT_LATCHED",
+        ),
+        (
+            "disable-stopping",  # a DISABLE that cuts the stop short
+            _answers(
+                lambda m, a: isinstance(m, p.Disable) and a.mode == p.Mode.STOPPING,
+                mode=p.Mode.DISABLED,
+            ),
+            "answered OK, mode DISABLED, fault HOST_STOP (expected OK, mode STOPPING or STOPPED",
+        ),
+    ],
+)
+def test_a_robot_answering_a_command_out_of_the_state_table_fails_its_clause(
+    make: EndpointFactory, clause: str, rewrite: Rewrite, said: str
+) -> None:
+    report = conform(rewritten(make, rewrite))
+    assert failed(report) == [clause]
+    [failure] = report.failed()
+    assert said in failure.detail, failure.detail
+
+
+class _CarriesOutCopies(RobotEndpoint):
+    """Forgets the last request of one command type: every copy is carried out again."""
+
+    kind: p.MsgType
+
+    def _apply(self, msg: p.Message) -> p.Ack:
+        self._done.pop(int(self.kind), None)
+        return super()._apply(msg)
+
+
+@pytest.mark.parametrize(
+    ("kind", "clause", "said"),
+    [
+        (p.MsgType.ENABLE, "enable-copy", "answered OK, mode ENABLED"),
+        (p.MsgType.DISABLE, "disable-copy", "answered OK, mode DISABLED"),
+    ],
+)
+def test_a_robot_that_carries_out_a_copy_again_fails(
+    make: EndpointFactory, kind: p.MsgType, clause: str, said: str
+) -> None:
+    endpoint = type("CarriesOut", (_CarriesOutCopies,), {"kind": kind})
+    report = conform(EmulatorLine(endpoints_of(make, endpoint)))
+    assert failed(report) == [clause]
+    [failure] = report.failed()
+    assert f"{said}, fault NONE (expected OK, mode" in failure.detail
+
+
+class _HelloDoesNotStop(RobotEndpoint):
+    """Starts the new session without the protective stop a HELLO while moving makes."""
+
+    def _moving(self) -> bool:
+        return False
+
+
+def test_a_robot_that_moves_on_through_a_hello_fails_and_its_stop_is_not_commanded(
+    make: EndpointFactory,
+) -> None:
+    report = conform(EmulatorLine(endpoints_of(make, _HelloDoesNotStop)))
+    assert failed(report) == ["hello-while-moving", "enable-stopping", "disable-stopping"]
+    hello, enable, disable = report.failed()
+    assert "HELLO_ACK with its nonce; then HEARTBEAT answered OK, mode ENABLED" in hello.detail
+    assert "(expected fault HOST_STOP, mode STOPPING or STOPPED)" in hello.detail
+    assert enable.detail == disable.detail
+    assert enable.detail.startswith("not run: the robot was not STOPPING with HOST_STOP")
+    # And it is still left disabled (left-disabled held): from ENABLED, by DISABLE.
+    assert make.machine.fault == p.Fault.NONE
+
+
+class _StopNeedsASession(RobotEndpoint):
+    """Takes §4.9's "stops if moving" for STOP before HELLO: at rest it carries nothing out."""
+
+    def on_frame(self, frame: p.Frame) -> tuple[p.Message, int] | None:
+        if not self.in_session and isinstance(frame.message, p.Stop):
+            return self._state(frame.seq, p.Ack.NO_SESSION)
+        return super().on_frame(frame)
+
+
+def test_a_robot_that_does_not_stop_before_hello_fails_stop_before_hello(
+    make: EndpointFactory,
+) -> None:
+    report = conform(EmulatorLine(endpoints_of(make, _StopNeedsASession)))
+    assert failed(report) == ["stop-before-hello"]
+    [failure] = report.failed()
+    assert "answered NO_SESSION, mode DISABLED, fault NONE" in failure.detail
+    assert "(expected NO_SESSION, mode STOPPED, fault HOST_STOP)" in failure.detail
+
+
+class _KeepsAStopFromBeforeTheSession(RobotEndpoint):
+    """Refuses to clear, with ENABLE, a HOST_STOP it took before its session's HELLO."""
+
+    stopped_outside = False
+
+    def on_frame(self, frame: p.Frame) -> tuple[p.Message, int] | None:
+        if not self.in_session and isinstance(frame.message, p.Stop):
+            self.stopped_outside = True
+        return super().on_frame(frame)
+
+    def _command(self, msg: p.Enable | p.Disable | p.Tare | p.PlanMsg) -> p.Ack:
+        if isinstance(msg, p.Enable) and self.stopped_outside:
+            return p.Ack.FAULT_LATCHED
+        return super()._command(msg)
+
+
+def test_a_robot_left_stopped_fails_left_disabled(make: EndpointFactory) -> None:
+    report = conform(EmulatorLine(endpoints_of(make, _KeepsAStopFromBeforeTheSession)))
+    assert failed(report) == ["left-disabled"]
+    [failure] = report.failed()
+    assert failure.detail.endswith(
+        "the robot left answered OK, mode STOPPED, fault HOST_STOP "
+        "(expected mode DISABLED, fault NONE)"
+    )
+    assert make.machine.fault == p.Fault.HOST_STOP

@@ -3,11 +3,15 @@ clause (the document's §13 lists them).
 
 The sequence is for a firmware team: it talks to the robot frame by frame (not through the
 session's client), provokes every answer code a sound robot gives, sends the PLAN a session
-sends, moves the holder a little and back, times the watchdog and makes a protective stop.
+sends, moves the holder a little and back, times the watchdog and makes a protective stop,
+says HELLO while the holder moves and commands the stop that follows, and (on a line with
+connections: TCP, or the simulated line) opens a second connection to be told BUSY and waits
+out the robot's 2 s handshake and idle timeouts.
 Run it with **nobody on the holder** and the holder free to move a centimetre from where it
 is: it tares (which a robot refuses when loaded) and enables the drives. Each clause passes
 or fails on its own; a clause that cannot run because an earlier one failed fails too, saying
-so.
+so; a clause the line cannot carry (a second connection on a serial line) is skipped, saying
+why.
 
 It never clears a fault it did not latch itself. ENABLE clears whatever fault is latched
 (§4.4), and a fault latched before conformance began is an earlier lift's, whose person may
@@ -27,19 +31,20 @@ process, with no socket and no wall clock, and the same report every run.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import secrets
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, cast
+from typing import TYPE_CHECKING, Any, cast
 
 from liftcli.errors import LiftError, LinkError
 from liftcli.link import protocol as p
 from liftcli.link.client import LinkPlan, PortLike, _Port, fault_name, robot_problems
 from liftcli.link.emulator import LinkFault, RobotEndpoint, mock_endpoint_factory
 from liftcli.link.protocol import plan_message
-from liftcli.link.virtual import VirtualLink, Wire
+from liftcli.link.virtual import VIRTUAL_URL, VirtualLink, Wire
 from liftcli.simtime import SimTime
 
 if TYPE_CHECKING:
@@ -56,6 +61,11 @@ SHORT_SILENCE_S = 0.05  # the robot must still be enabled after this
 LONG_SILENCE_S = 0.15  # and stopped (WATCHDOG) after this
 STOP_BOUND_S = 5.0  # a protective stop from rest or slow motion comes to rest by then
 VECTOR_HELLO_NONCE = 0x12345678  # the document's HELLO vector
+BUSY_CLOSE_S = 1.0  # after BUSY the robot closes that connection (it may drain it a moment)
+TIMEOUT_EARLY_S = 1.5  # §1's 2 s timeouts: a connection closed before this was closed early,
+TIMEOUT_LATE_S = 2.5  # and one still open after this was not closed
+TIMEOUT_POLL_S = 0.05  # how often the connections are looked at meanwhile
+INVALID_HEIGHT_M = 3.0  # the plan-invalid clause's person: beyond every profile's 1.2-2.1 m
 
 # The motion clause: each axis moves this far (at most a quarter of its reported range: x back
 # toward the column, y and alpha toward the middle of their ranges) and back, along a cosine at
@@ -80,12 +90,16 @@ REFERENCE_DURATION_S = 26.0
 
 @dataclass(frozen=True)
 class Clause:
+    """One clause's verdict. A skipped clause (the line cannot carry it) fails nothing: it is
+    ``ok``, and its detail says why it did not run."""
+
     name: str
     ok: bool
     detail: str
+    skipped: bool = False
 
     def to_dict(self) -> dict[str, object]:
-        return {"clause": self.name, "ok": self.ok, "detail": self.detail}
+        return {"clause": self.name, "ok": self.ok, "skipped": self.skipped, "detail": self.detail}
 
 
 @dataclass
@@ -105,8 +119,9 @@ class ConformanceReport:
             "port": self.port,
             "protocol": f"{p.PROTOCOL_MAJOR}.{p.PROTOCOL_MINOR}",
             "ok": self.ok,
-            "passed": sum(c.ok for c in self.clauses),
+            "passed": sum(c.ok and not c.skipped for c in self.clauses),
             "failed": len(self.failed()),
+            "skipped": sum(c.skipped for c in self.clauses),
             "clauses": [c.to_dict() for c in self.clauses],
         }
 
@@ -199,6 +214,14 @@ class _Wire:
     def setpoint(self, pose: Pose, velocity: Pose = (0.0, 0.0, 0.0)) -> p.State | None:
         return self.ask(p.Setpoint(*pose, *velocity, session_t_us=self.session_us()))
 
+    def closed(self) -> bool:
+        """Has the robot closed this connection? Never waits; what arrived is kept."""
+        try:
+            self.backlog += self.decoder.feed(self.port.read(0.0))
+        except LinkError:
+            return True
+        return False
+
     def close(self) -> None:
         self.port.close()
 
@@ -277,24 +300,43 @@ class _Run:
         self.open_port = open_port
         self.now = monotonic
         self.sleep = sleep
+        # TCP (and the simulated line) has connections: a second one, and ones the robot closes
+        # (§1); a serial line has none.
+        self.connections = _has_connections(url)
         self.wire = self.connect()
-        self.request = secrets.randbits(31)  # the commands' request ids count up from here
+        self._request = secrets.randbits(31)  # the commands' request ids count up from here
         self.hold: Pose = (0.0, 0.0, 0.0)  # a setpoint at the reported pose, at rest
         self.hello: p.HelloAck | None = None
+        self.last_enable = 0  # the request of the last ENABLE carried out (its copy is resent)
+        self.last_disable = 0  # and of the last DISABLE
 
     def connect(self) -> _Wire:
         """A new connection to the robot, on the run's clock."""
         return _Wire(self.open_port(self.url), self.now)
 
+    def new_request(self) -> int:
+        """The request id of a command meant once (its copies carry the same one, §4.4)."""
+        self._request = (self._request + 1) % p.SEQ_MODULO
+        return self._request
+
     def add(self, name: str, ok: bool, detail: str) -> None:
         self.report.clauses.append(Clause(name, ok, detail))
 
+    def skip(self, name: str, why: str) -> None:
+        self.report.clauses.append(Clause(name, True, f"skipped: {why}", skipped=True))
+
     def expect(
-        self, name: str, state: p.State | None, ack: p.Ack, what: str, **want: object
+        self,
+        name: str,
+        state: p.State | None,
+        ack: p.Ack | tuple[p.Ack, ...],
+        what: str,
+        **want: object,
     ) -> bool:
-        """A clause that holds when ``state`` answers ``ack`` with the fields in ``want``
-        (a tuple: any of its values)."""
-        ok = state is not None and state.ack_result == ack
+        """A clause that holds when ``state`` answers ``ack`` (a tuple: any of them) with the
+        fields in ``want`` (a tuple: any of its values)."""
+        acks = ack if isinstance(ack, tuple) else (ack,)
+        ok = state is not None and state.ack_result in acks
         if ok and state is not None:
             ok = all(
                 getattr(state, k) in (v if isinstance(v, tuple) else (v,)) for k, v in want.items()
@@ -302,7 +344,7 @@ class _Run:
         expected = (
             ""
             if ok
-            else f" (expected {ack.name}"
+            else f" (expected {_wanted(ack)}"
             + "".join(f", {k} {_wanted(v)}" for k, v in want.items())
             + ")"
         )
@@ -312,11 +354,11 @@ class _Run:
     def setpoint(self) -> p.State | None:
         return self.wire.setpoint(self.hold)
 
-    def enable(self, name: str, request: int, what: str, own: p.Fault, **want: object) -> None:
-        """The clause ``name``: ENABLE, sent only when the robot reports no fault or ``own``,
-        the one conformance's own clause provoked. ENABLE clears whatever is latched, and a
-        fault conformance did not latch may be an earlier lift's, with its person on the
-        holder: over one the clause fails unsent, and the run ends there."""
+    def send_enable(self, name: str, request: int, what: str, own: p.Fault) -> p.State | None:
+        """ENABLE, sent only when the robot reports no fault or ``own``, the one conformance's
+        own clause provoked; its answer. ENABLE clears whatever is latched, and a fault
+        conformance did not latch may be an earlier lift's, with its person on the holder:
+        over one the clause ``name`` fails unsent, and the run ends there."""
         before = self.wire.heartbeat()
         if before is None or before.fault not in (p.Fault.NONE, own):
             why = (
@@ -329,7 +371,23 @@ class _Run:
             )
             self.add(name, False, f"{what}: not sent: {why}")
             raise _Abort
-        self.expect(name, self.wire.ask(p.Enable(request)), p.Ack.OK, what, **want)
+        state = self.wire.ask(p.Enable(request))
+        if state is not None and state.ack_result == p.Ack.OK:
+            self.last_enable = request
+        return state
+
+    def enable(self, name: str, what: str, own: p.Fault, **want: object) -> None:
+        """The clause ``name``: a guarded ENABLE (:meth:`send_enable`) answered OK with
+        ``want``."""
+        state = self.send_enable(name, self.new_request(), what, own)
+        self.expect(name, state, p.Ack.OK, what, **want)
+
+    def disable(self) -> p.State | None:
+        request = self.new_request()
+        state = self.wire.ask(p.Disable(request))
+        if state is not None and state.ack_result == p.Ack.OK:
+            self.last_disable = request
+        return state
 
     def leave(self) -> None:
         """On every way out: a robot left ENABLED is disabled (its watchdog would stop it and
@@ -337,11 +395,17 @@ class _Run:
         try:
             state = self.wire.heartbeat()
             if state is not None and state.mode == p.Mode.ENABLED:
-                self.wire.ask(p.Disable(self.request + 20))
+                self.wire.ask(p.Disable(self.new_request()))
         except (LiftError, OSError):
             pass  # the link is gone: the robot's watchdog stops it
         finally:
             self.wire.close()
+
+
+def _has_connections(url: str) -> bool:
+    """Does the host open connections on ``url`` (TCP, or the simulated line of
+    :class:`EmulatorLine`), rather than a serial line's port?"""
+    return url.strip().startswith(("socket://", VIRTUAL_URL))
 
 
 def _no_session(run: _Run) -> None:
@@ -350,8 +414,11 @@ def _no_session(run: _Run) -> None:
 
 
 def _vectors(run: _Run) -> None:
-    """2. Framing: the document's HELLO vector, after line noise, one byte at a time."""
-    wire = run.wire
+    """2. Framing: the document's HELLO vector, after line noise, one byte at a time. The
+    vector is seq 1, and §3 numbers a sender's frames from 1 after it opened the port: it is
+    the first frame of a connection of its own (no-session's HEARTBEAT was the last one's 1)."""
+    run.wire.close()
+    run.wire = wire = run.connect()
     vector = p.encode(1, 0, p.Hello(rate_hz=100, nonce=VECTOR_HELLO_NONCE))
     for b in b"\x13\x37\xff" + vector:
         wire.write(bytes([b]))
@@ -362,7 +429,7 @@ def _vectors(run: _Run) -> None:
     run.add(
         "vectors",
         vec_ok,
-        "the document's HELLO vector after noise, byte by byte: "
+        "the document's HELLO vector after noise, byte by byte, the connection's first frame: "
         + ("HELLO_ACK with its nonce" if vec_ok else f"got {type(ack).__name__}"),
     )
 
@@ -441,13 +508,76 @@ def _corrupt_dropped(run: _Run) -> None:
     )
 
 
+def _busy(run: _Run) -> None:
+    """§1, §4.8: a HELLO on a second connection while this session runs is answered BUSY with
+    its nonce, and the robot closes that connection; nothing of this session changes."""
+    if not run.connections:
+        run.skip(
+            "busy",
+            f"{run.url} is a serial line: one host, no second connection to refuse (§1)",
+        )
+        return
+    before = run.wire.heartbeat()
+    nonce = secrets.randbits(32)
+    answer: p.Message | None = None
+    closed = False
+    try:
+        other = run.connect()
+    except LinkError as exc:
+        run.add("busy", False, f"a second connection could not be opened: {exc}")
+        return
+    try:
+        seq = other.send(p.Hello(rate_hz=round(run.rate_hz), nonce=nonce))
+        frame = other.answer(seq, 4 * ANSWER_WAIT_S)
+        answer = frame.message if frame is not None else None
+        deadline = run.now() + BUSY_CLOSE_S
+        while not (closed := other.closed()) and run.now() < deadline:
+            run.sleep(TIMEOUT_POLL_S / 5)
+    except LinkError:
+        closed = True  # closed before its answer was read: the answer is judged as it came
+    finally:
+        other.close()
+    after = run.wire.heartbeat()
+    busy = isinstance(answer, p.Busy) and answer.nonce == nonce
+    kept = (
+        before is not None
+        and after is not None
+        and after.ack_result == p.Ack.OK
+        and (after.mode, after.fault) == (before.mode, before.fault)
+    )
+    told = (
+        "BUSY with its nonce"
+        if busy
+        else "no answer"
+        if answer is None
+        else f"{type(answer).__name__}"
+        + (" with another nonce" if isinstance(answer, p.Busy) else "")
+    )
+    problems = [] if busy else ["expected BUSY"]
+    if not closed:
+        problems.append(f"the robot did not close that connection within {BUSY_CLOSE_S:g} s")
+    if not kept:
+        problems.append(
+            f"this session changed: before {_describe(before)}, after {_describe(after)}"
+        )
+    run.add(
+        "busy",
+        not problems,
+        f"a HELLO on a second connection: {told}"
+        + (", that connection closed" if closed else "")
+        + f"; this session's HEARTBEAT after: {_describe(after)}"
+        + (f" ({'; '.join(problems)})" if problems else ""),
+    )
+
+
 def _commands(run: _Run) -> None:
-    """SETPOINT, an unknown frame, PLAN, TARE (and its copy) and ENABLE, each in its mode."""
+    """SETPOINT, an unknown frame, PLAN (one it cannot carry out, then a session's), TARE (and
+    its copy) and ENABLE, each in its mode, and TARE and PLAN while ENABLED."""
     state = run.wire.heartbeat()
     if state is None:
         raise _Abort
     run.hold = _pose(state)
-    wire, request = run.wire, run.request
+    wire = run.wire
     run.expect("setpoint-disabled", run.setpoint(), p.Ack.NOT_ENABLED, "SETPOINT while DISABLED")
     run.expect(
         "unsupported",
@@ -457,15 +587,26 @@ def _commands(run: _Run) -> None:
     )
     plan = reference_plan()
     profile = plan.profile
+    impossible = dataclasses.replace(
+        plan_message(plan, run.new_request()), height_m=INVALID_HEIGHT_M
+    )
+    run.expect(
+        "plan-invalid",
+        wire.ask(impossible, PLAN_WAIT_S),
+        (p.Ack.INVALID, p.Ack.OK),
+        f"a PLAN for a person of {INVALID_HEIGHT_M:g} m while DISABLED (a simulated robot cannot "
+        "simulate one: INVALID; a robot that ignores PLAN may answer OK, §4.10)",
+        mode=p.Mode.DISABLED,
+    )
     run.expect(
         "plan",
-        wire.ask(plan_message(plan, request + 10), PLAN_WAIT_S),
+        wire.ask(plan_message(plan, run.new_request()), PLAN_WAIT_S),
         p.Ack.OK,
         f"a session's PLAN ({profile.height_m:g} m, {profile.weight_kg:g} kg, "
         f"{plan.trajectory.duration_s:g} s lift) while DISABLED",
         mode=p.Mode.DISABLED,
     )
-    tare = p.Tare(request)
+    tare = p.Tare(run.new_request())
     run.expect(
         "tare",
         wire.ask(tare, TARE_WAIT_S),
@@ -479,14 +620,19 @@ def _commands(run: _Run) -> None:
         p.Ack.OK,
         "the same TARE again (same request): answered, not carried out again",
     )
-    run.enable(
-        "enable", request + 1, "ENABLE", own=p.Fault.NONE, mode=p.Mode.ENABLED, fault=p.Fault.NONE
-    )
+    run.enable("enable", "ENABLE", own=p.Fault.NONE, mode=p.Mode.ENABLED, fault=p.Fault.NONE)
     run.expect(
         "tare-enabled",
-        wire.ask(p.Tare(request + 2), TARE_WAIT_S),
+        wire.ask(p.Tare(run.new_request()), TARE_WAIT_S),
         p.Ack.NOT_ALLOWED,
         "TARE while ENABLED",
+    )
+    run.expect(
+        "plan-enabled",
+        wire.ask(plan_message(plan, run.new_request()), PLAN_WAIT_S),
+        p.Ack.NOT_ALLOWED,
+        "the session's PLAN again (a new request) while ENABLED",
+        mode=p.Mode.ENABLED,
     )
     run.expect(
         "setpoint",
@@ -719,26 +865,31 @@ def _watchdog_stops(run: _Run) -> None:
 
 
 def _clearing_the_fault(run: _Run) -> None:
-    """7a. Out of the latched fault: DISABLE, no TARE, ENABLE clears it (the WATCHDOG the
-    previous clause latched, and no other)."""
-    wire, request = run.wire, run.request
+    """7a. Out of the latched fault: DISABLE, no TARE, no PLAN, ENABLE clears it (the WATCHDOG
+    the previous clause latched, and no other)."""
+    wire = run.wire
     _until_held(run)
     run.expect(
         "disable-stopped",
-        wire.ask(p.Disable(request + 3)),
+        run.disable(),
         p.Ack.OK,
         "DISABLE while STOPPED",
         mode=p.Mode.STOPPED,
     )
     run.expect(
         "tare-latched",
-        wire.ask(p.Tare(request + 4), TARE_WAIT_S),
+        wire.ask(p.Tare(run.new_request()), TARE_WAIT_S),
         p.Ack.NOT_ALLOWED,
         "TARE with a fault latched",
     )
+    run.expect(
+        "plan-latched",
+        wire.ask(plan_message(reference_plan(), run.new_request()), PLAN_WAIT_S),
+        p.Ack.NOT_ALLOWED,
+        "the session's PLAN again (a new request) with a fault latched",
+    )
     run.enable(
         "enable-clears",
-        request + 5,
         "ENABLE while STOPPED clears the fault",
         own=p.Fault.WATCHDOG,
         mode=p.Mode.ENABLED,
@@ -749,10 +900,9 @@ def _clearing_the_fault(run: _Run) -> None:
 def _stop(run: _Run) -> None:
     """7b. A STOP: it holds, refuses setpoints and does not move on them, and ENABLE and
     DISABLE work after it."""
-    wire, request = run.wire, run.request
     run.expect(
         "stop",
-        wire.ask(p.Stop(p.StopCause.OPERATOR)),
+        run.wire.ask(p.Stop(p.StopCause.OPERATOR)),
         p.Ack.OK,
         "STOP while ENABLED",
         mode=(p.Mode.STOPPING, p.Mode.STOPPED),
@@ -765,16 +915,10 @@ def _stop(run: _Run) -> None:
         "after STOP: " + ("STOPPED, at rest" if held is not None else "not STOPPED within 5 s"),
     )
     _setpoint_after_stop(run, held)
-    run.enable(
-        "enable-after-stop",
-        request + 6,
-        "ENABLE",
-        own=p.Fault.HOST_STOP,
-        mode=p.Mode.ENABLED,
-    )
+    run.enable("enable-after-stop", "ENABLE", own=p.Fault.HOST_STOP, mode=p.Mode.ENABLED)
     run.expect(
         "disable",
-        wire.ask(p.Disable(request + 7)),
+        run.disable(),
         p.Ack.OK,
         "DISABLE while ENABLED",
         mode=p.Mode.DISABLED,
@@ -831,30 +975,272 @@ def _setpoint_after_stop(run: _Run, held: p.State | None) -> None:
     )
 
 
+def _copies(run: _Run) -> None:
+    """§4.4: a copy of a command (its `request` again) is answered and not carried out again:
+    the last ENABLE's copy leaves a DISABLED robot DISABLED, the last DISABLE's an ENABLED
+    robot ENABLED."""
+    wire = run.wire
+    copy = run.last_enable
+    run.expect(
+        "enable-copy",
+        wire.ask(p.Enable(copy)),
+        p.Ack.OK,
+        "a copy of enable-after-stop's ENABLE (same request) while DISABLED: answered, not "
+        "carried out again",
+        mode=p.Mode.DISABLED,
+    )
+    copy = run.last_disable
+    what = (
+        "a copy of disable's DISABLE (same request) while ENABLED: answered, not carried out again"
+    )
+    if _ensure_enabled(run, "disable-copy", what) is None:
+        return
+    run.expect("disable-copy", wire.ask(p.Disable(copy)), p.Ack.OK, what, mode=p.Mode.ENABLED)
+
+
+def _ensure_enabled(run: _Run, name: str, what: str) -> p.State | None:
+    """The robot ENABLED, for the clause ``name``: as it is, or enabled from DISABLED with no
+    fault latched (a guarded ENABLE). None, with the clause failed saying why, when not."""
+    state = run.wire.heartbeat()
+    if state is not None and state.mode == p.Mode.DISABLED and not state.fault:
+        state = run.send_enable(name, run.new_request(), what, p.Fault.NONE)
+        if state is not None and state.ack_result != p.Ack.OK:
+            run.add(name, False, f"{what}: not run: ENABLE before it {_describe(state)}")
+            return None
+    if state is None or state.mode != p.Mode.ENABLED:
+        run.add(name, False, f"{what}: not run: the robot is not ENABLED ({_describe(state)})")
+        return None
+    return state
+
+
+_STOPPING_CLAUSES = ("hello-while-moving", "enable-stopping", "disable-stopping")
+
+
+def _hello_while_moving(run: _Run) -> None:
+    """§4.1, §4.9: a HELLO while the holder moves is answered HELLO_ACK, and the robot makes
+    a protective stop (HOST_STOP) first; during that stop (STOPPING) ENABLE is refused
+    (FAULT_LATCHED) and DISABLE is answered OK and cuts nothing short: the stop goes on to
+    STOPPED, the fault stays latched (§4.4)."""
+    wire, hello = run.wire, run.hello
+    state = _ensure_enabled(run, "hello-while-moving", "HELLO while moving")
+    if state is None or hello is None:
+        for name in _STOPPING_CLAUSES[1:]:
+            run.add(name, False, "not run: hello-while-moving did not run")
+        return
+    start = _pose(state)
+    move = _plan_move(hello, start)
+    if move is None:
+        for name in _STOPPING_CLAUSES:
+            run.add(name, False, "not run: the robot's reported axis limits allow no motion")
+        return
+    # Along the motion clause's move to its middle, where it is fastest; then HELLO.
+    period = 1.0 / run.rate_hz
+    origin = run.now()
+    last: p.State | None = state
+    for k in range(1, math.ceil(move.duration_s * run.rate_hz / 2) + 1):
+        delay = origin + k * period - run.now()
+        if delay > 0:
+            run.sleep(delay)
+        (dx, dy, da), velocity = move.at(k * period)
+        last = wire.setpoint((start[0] + dx, start[1] + dy, start[2] + da), velocity)
+        if last is None or last.ack_result != p.Ack.OK or last.mode != p.Mode.ENABLED:
+            why = f"not run: SETPOINT {k} of the move {_describe(last)}"
+            for name in _STOPPING_CLAUSES:
+                run.add(name, False, why)
+            return
+    assert last is not None
+    speed = _velocity(last)
+    moving = ", ".join(f"{name} {_shown(i, speed[i])}/s" for i, name in enumerate(_AXES))
+    nonce = secrets.randbits(32)
+    frame = wire.answer(
+        wire.send(p.Hello(rate_hz=round(run.rate_hz), nonce=nonce)), 4 * ANSWER_WAIT_S
+    )
+    ack = frame.message if frame is not None else None
+    acked = isinstance(ack, p.HelloAck) and ack.nonce == nonce
+    after = wire.heartbeat()
+    stopped = (
+        after is not None
+        and after.fault == p.Fault.HOST_STOP
+        and after.mode in (p.Mode.STOPPING, p.Mode.STOPPED)
+    )
+    run.add(
+        "hello-while-moving",
+        acked and stopped,
+        f"HELLO while moving at {moving}: "
+        + ("HELLO_ACK with its nonce" if acked else f"got {type(ack).__name__}")
+        + f"; then HEARTBEAT {_describe(after)}"
+        + ("" if stopped else " (expected fault HOST_STOP, mode STOPPING or STOPPED)"),
+    )
+    if after is None or after.mode != p.Mode.STOPPING or after.fault != p.Fault.HOST_STOP:
+        why = (
+            "not run: the robot was not STOPPING with HOST_STOP after the HELLO "
+            f"({_describe(after)})"
+        )
+        for name in _STOPPING_CLAUSES[1:]:
+            run.add(name, False, why)
+        return
+    refused = wire.ask(p.Enable(run.new_request()))
+    run.expect(
+        "enable-stopping",
+        refused,
+        p.Ack.FAULT_LATCHED,
+        "ENABLE while STOPPING",
+        mode=(p.Mode.STOPPING, p.Mode.STOPPED),
+        fault=p.Fault.HOST_STOP,
+    )
+    if refused is None or refused.mode != p.Mode.STOPPING:
+        run.add(
+            "disable-stopping",
+            False,
+            f"not run: the robot was no longer STOPPING after the ENABLE ({_describe(refused)})",
+        )
+        return
+    answer = run.wire.ask(p.Disable(run.new_request()))
+    answered = (
+        answer is not None
+        and answer.ack_result == p.Ack.OK
+        and answer.mode in (p.Mode.STOPPING, p.Mode.STOPPED)
+        and answer.fault == p.Fault.HOST_STOP
+    )
+    held = _until_held(run)
+    kept = held is not None and held.fault == p.Fault.HOST_STOP
+    run.add(
+        "disable-stopping",
+        answered and kept,
+        f"DISABLE while STOPPING: {_describe(answer)}"
+        + ("" if answered else " (expected OK, mode STOPPING or STOPPED, fault HOST_STOP)")
+        + "; then "
+        + (
+            "STOPPED, HOST_STOP still latched"
+            if kept
+            else "not STOPPED within 5 s"
+            if held is None
+            else f"STOPPED with fault {fault_name(held.fault)} (expected HOST_STOP)"
+        ),
+    )
+
+
+def _clear_own_stop(run: _Run) -> None:
+    """Not a clause: the robot DISABLED with no fault, for the clauses after (stop-before-hello
+    must find it not stopped): from ENABLED by DISABLE, from STOPPED by ENABLE and DISABLE only
+    over the HOST_STOP conformance latched itself (a holder nobody is on; any other fault is
+    not conformance's, and stays)."""
+    state = run.wire.heartbeat()
+    if state is not None and state.mode == p.Mode.STOPPED and state.fault == p.Fault.HOST_STOP:
+        run.wire.ask(p.Enable(run.new_request()))
+        state = run.wire.heartbeat()
+    if state is not None and state.mode == p.Mode.ENABLED:
+        run.disable()
+
+
+def _timeouts(run: _Run) -> None:
+    """§1, §7 (TCP): the robot closes a session whose host fell silent for 2 s (a half-open
+    connection: ``idle-timeout``) and a connection with no HELLO 2 s after it opened
+    (``handshake-timeout``), neither before 1.5 s; both are waited out at once."""
+    names = ("idle-timeout", "handshake-timeout")
+    if not run.connections:
+        for name in names:
+            run.skip(name, f"{run.url} is a serial line: no connection for the robot to close (§1)")
+        return
+    session = run.wire
+    fresh = run.connect()
+    watched = {
+        "idle-timeout": (session, session.last_sent_at, "this session silent"),
+        "handshake-timeout": (fresh, fresh.origin, "a new connection without HELLO"),
+    }
+    closed: dict[str, float] = {}
+    deadline = max(since for _, since, _ in watched.values()) + TIMEOUT_LATE_S
+    try:
+        while len(closed) < len(watched) and run.now() < deadline:
+            run.sleep(TIMEOUT_POLL_S)
+            for name, (wire, since, _) in watched.items():
+                if name not in closed and wire.closed():
+                    closed[name] = run.now() - since
+    finally:
+        fresh.close()
+    for name, (_, _, what) in watched.items():
+        after = closed.get(name)
+        ok = after is not None and TIMEOUT_EARLY_S <= after <= TIMEOUT_LATE_S
+        run.add(
+            name,
+            ok,
+            f"{what}: "
+            + (
+                f"closed by the robot after {after:.2f} s"
+                if after is not None
+                else f"still open after {TIMEOUT_LATE_S:g} s"
+            )
+            + (
+                ""
+                if ok
+                else f" (expected closed after 2 s, between {TIMEOUT_EARLY_S:g} and "
+                f"{TIMEOUT_LATE_S:g} s)"
+            ),
+        )
+
+
 def _new_connection(run: _Run) -> None:
-    """8. A new connection has no session: a STOP is answered NO_SESSION, and carried out."""
+    """8. A new connection has no session: a STOP is answered NO_SESSION, and carried out. Then
+    conformance clears that stop itself (``left-disabled``, §13)."""
     run.wire.close()
     run.wire = wire = run.connect()
-    run.expect(
-        "stop-before-hello",
-        wire.ask(p.Stop(p.StopCause.OTHER)),
-        p.Ack.NO_SESSION,
-        "STOP before HELLO (TCP: on a new connection)",
-        mode=p.Mode.STOPPED,
-    )
-    # Not a clause: clear the stop conformance made itself (a HOST_STOP latched on a robot
-    # nobody is on), so that a session after it finds no fault latched by "an earlier lift";
-    # any other fault is not conformance's, and stays.
-    held = _until_held(run)
-    if held is None or held.fault != p.Fault.HOST_STOP:
-        return
+    before = wire.heartbeat()  # NO_SESSION; its mode tells whether the STOP has a stop to make
+    what = "STOP before HELLO (TCP: on a new connection)"
+    if before is not None and before.mode == p.Mode.STOPPED:
+        run.add(
+            "stop-before-hello",
+            False,
+            f"{what}: not judged: the robot was STOPPED before it ({_describe(before)})",
+        )
+    else:
+        run.expect(
+            "stop-before-hello",
+            wire.ask(p.Stop(p.StopCause.OTHER)),
+            p.Ack.NO_SESSION,
+            what,
+            mode=p.Mode.STOPPED,
+            fault=p.Fault.HOST_STOP,
+        )
+    _left_disabled(run)
+
+
+def _left_disabled(run: _Run) -> None:
+    """§13: the robot left DISABLED with no fault latched. The stop of stop-before-hello is
+    conformance's own (a HOST_STOP on a holder nobody is on): it clears it, in a session of
+    this connection, so that a session after it finds no fault latched "by an earlier lift";
+    any other fault is not conformance's, and stays."""
+    wire = run.wire
+    held = wire.heartbeat()
+    if held is not None and held.mode == p.Mode.STOPPING:  # (from rest it is STOPPED at once)
+        held = _until_held(run)
     seq = wire.send(p.Hello(rate_hz=round(run.rate_hz), nonce=secrets.randbits(32)))
-    if not isinstance(getattr(wire.answer(seq, 4 * ANSWER_WAIT_S), "message", None), p.HelloAck):
+    frame = wire.answer(seq, 4 * ANSWER_WAIT_S)
+    ack = frame.message if frame is not None else None
+    if not isinstance(ack, p.HelloAck):
+        busy = (
+            " (BUSY: an earlier session still holds the robot)" if isinstance(ack, p.Busy) else ""
+        )
+        run.add(
+            "left-disabled",
+            False,
+            f"not cleared: HELLO on the new connection got {type(ack).__name__}{busy}; the robot "
+            f"is left {_describe(held)}",
+        )
         return
-    first = wire.heartbeat()
-    if first is not None and first.fault == p.Fault.HOST_STOP:
-        wire.ask(p.Enable(run.request + 8))
-        wire.ask(p.Disable(run.request + 9))
+    _clear_own_stop(run)
+    state = wire.heartbeat()
+    ok = state is not None and state.mode == p.Mode.DISABLED and state.fault == p.Fault.NONE
+    run.add(
+        "left-disabled",
+        ok,
+        "HELLO on the new connection, then ENABLE and DISABLE over a HOST_STOP of "
+        "conformance's: the robot left "
+        + (
+            "DISABLED, no fault"
+            if ok
+            else f"{_describe(state)} (expected mode DISABLED, fault NONE)"
+        ),
+    )
 
 
 # The clauses in the order they run: each section leaves the robot where the next begins.
@@ -865,12 +1251,17 @@ SECTIONS: tuple[Callable[[_Run], None], ...] = (
     _no_fault_latched,
     _one_answer_each,
     _corrupt_dropped,
+    _busy,
     _commands,
     _motion,
     _watchdog_holds,
     _watchdog_stops,
     _clearing_the_fault,
     _stop,
+    _copies,
+    _hello_while_moving,
+    _clear_own_stop,
+    _timeouts,
     _new_connection,
 )
 
@@ -942,8 +1333,11 @@ class EmulatorLine:
     Each :meth:`open_port` is a new connection, a :class:`~liftcli.link.virtual.VirtualLink`
     (``links``), to an endpoint of ``make``: one robot (an
     :class:`~liftcli.link.emulator.EndpointFactory`'s machine), which outlives its connections
-    as a real one does. All of them live on ``sim``: :meth:`monotonic` reads it, :meth:`sleep`
-    lets it pass, running what falls due meanwhile (frames arrive, the robot's watchdog ticks).
+    as a real one does. As on TCP (§1) one session runs at a time: a HELLO on another
+    connection meanwhile is answered BUSY and that connection closed; a connection without a
+    HELLO, or a session silent, for 2 s is closed. All of them live on ``sim``:
+    :meth:`monotonic` reads it, :meth:`sleep` lets it pass, running what falls due meanwhile
+    (frames arrive, the robot's watchdog ticks, the connections time out).
     Nothing reads the wall clock: the same ``make``, faults and seed give the same run.
 
     ``make`` defaults to the emulator's mock robot, powered up at home with nobody on the
@@ -975,11 +1369,15 @@ class EmulatorLine:
 
     def open_port(self, url: str) -> PortLike:
         endpoint = self.make(monotonic=self.sim.now_s, sleep=lambda seconds: None)
-        link = VirtualLink(
-            self.sim, endpoint, wire=self.wire, faults=self.faults, seed=self.seed, log=self.log
+        link = _LineConnection(
+            self, endpoint, wire=self.wire, faults=self.faults, seed=self.seed, log=self.log
         )
         self.links.append(link)
         return link.port
+
+    def session_owner(self) -> VirtualLink | None:
+        """The open connection whose session runs, if one does."""
+        return next((link for link in self.links if link.open and link.report.session), None)
 
     def monotonic(self) -> float:
         return self.sim.now_s()
@@ -987,3 +1385,26 @@ class EmulatorLine:
     def sleep(self, seconds: float) -> None:
         if seconds > 0:
             self.sim.advance_s(seconds)
+
+
+class _LineConnection(VirtualLink):
+    """A connection of an :class:`EmulatorLine`: the emulator's :class:`Conversation` (with its
+    2 s timeouts) on a simulated line, and the TCP server's one rule across the line's
+    connections: while another connection's session runs, a HELLO is answered BUSY and this
+    connection closed (docs/hardware-link.md §1, §4.8)."""
+
+    def __init__(self, line: EmulatorLine, endpoint: RobotEndpoint, **kwargs: Any) -> None:
+        super().__init__(line.sim, endpoint, **kwargs)
+        self._line = line
+        # VirtualLink builds its Conversation with no claim (one connection, one session);
+        # the line's connections share one robot, as the TCP server's do.
+        self.conversation._claim = self._claim
+
+    def _claim(self, frame: p.Frame) -> bool:
+        owner = self._line.session_owner()
+        if owner is None or owner is self:
+            return True
+        assert isinstance(frame.message, p.Hello)
+        # The conversation then ends this connection: the host reads BUSY, then the close.
+        self._robot_sends(self.endpoint.encode(p.Busy(frame.message.nonce), frame.t_us))
+        return False
