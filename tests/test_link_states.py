@@ -351,8 +351,7 @@ def test_a_refused_command_refuses_the_session_naming_command_and_code(
         _enabled_link(robot)
     assert not bad.got(p.MsgType.SETPOINT)
     message = str(raised.value)
-    name = "the plan" if kind == p.MsgType.PLAN else kind.name
-    assert f"refused {name}" in message
+    assert f"refused {kind.name}" in message  # PLAN too (issue 21: a PLAN refusal names PLAN)
     assert code.name.lower().replace("_", "-") in message
     assert "\n" not in message
 

@@ -18,9 +18,11 @@ one-line reason once it is not: the connection is gone, no valid state for
 :data:`~liftcli.link.protocol.WATCHDOG_S` although frames are waiting for an answer (the
 host's watchdog), more lost or corrupt frames than the budget in :mod:`liftcli.link.stats`
 allows, or an answer no sound robot gives (an unknown answer code, NO_SESSION after the
-handshake, UNSUPPORTED for a message of the protocol). ``read_state`` raises
-:class:`~liftcli.errors.LinkError` with that reason, and the session runner makes a protective
-stop on it.
+handshake, UNSUPPORTED for a message of the protocol, anything but OK to a HEARTBEAT or a STOP).
+Every answer code of every message gets the reaction of ``docs/hardware-link.md`` §4.6's table
+(:func:`host_reaction`). ``read_state`` raises :class:`LinkFailed` with that reason and its
+kind, and the session runner makes a protective stop on it (:func:`robot_error_reason` words
+it by what the robot did).
 
 Protocol 2.0: every frame's ``t_us`` is the link clock (microseconds since the port opened,
 monotonic for the connection); the session clock, which the runner re-bases at the lift's
@@ -113,18 +115,47 @@ PRE_LIFT_S = 600.0  # without a session clock: session time runs from -PRE_LIFT_
 GEOMETRY_TOL_M = 0.001  # the robot's ankle and saddle may differ from the host's this much
 
 
-class SetpointRefused(LinkError):
+class FailureKind(StrEnum):
+    CONNECTION_LOST = "connection-lost"  # the port itself failed: nothing more is sent
+    REFUSED = "refused"  # a SETPOINT answered with a refusal code
+    NONSENSE = "nonsense"  # an answer code no sound robot gives once the session runs
+    SILENT = "silent"  # no valid state within the watchdog
+    BUDGET = "budget"  # more frames lost or corrupt than the link's budget
+
+
+class LinkFailed(LinkError):
+    """The link failed (:meth:`LinkRobot.health`): ``kind`` says how, so that a stop's reason
+    says what the robot did (went quiet, or answered what no sound robot answers)."""
+
+    def __init__(self, message: str, kind: FailureKind) -> None:
+        super().__init__(message)
+        self.kind = kind
+
+
+class SetpointRefused(LinkFailed):
     """The robot answered a SETPOINT with a refusal (NOT_ENABLED, FAULT_LATCHED, ...): the
     lift is not being carried out; a protective stop follows. ``code`` is the answer code."""
 
     def __init__(self, message: str, code: int) -> None:
-        super().__init__(message)
+        super().__init__(message, FailureKind.REFUSED)
         self.code = code
 
     @property
     def code_name(self) -> str:
         """The answer code as the protocol names it (``not-enabled``, ``fault-latched``, ...)."""
         return _ack_name(self.code)
+
+
+def robot_error_reason(exc: LiftError) -> str:
+    """A robot's error once the holder moves, as its protective stop's reason: what the robot
+    did (it went quiet, answered what no sound robot answers, or its line lost frames), so
+    that a robot that answered is never said to have stopped answering."""
+    kind = exc.kind if isinstance(exc, LinkFailed) else None
+    if kind is FailureKind.NONSENSE:
+        return f"the robot broke the protocol: {exc}"
+    if kind is FailureKind.BUDGET:
+        return f"the link to the robot loses too many frames: {exc}"
+    return f"the robot stopped answering: {exc}"
 
 
 def parse_port(url: str) -> tuple[str, int | None]:
@@ -259,10 +290,12 @@ def _changed_while_waiting(before: p.State | None, now: p.State) -> str | None:
 
 
 def fault_name(code: int) -> str:
+    """A fault code as §4.6's fault table names it (``axis-fault``, ``emergency-stop``); one
+    not in the table by its number (``code 9``: "the robot reports fault code 9")."""
     try:
         return p.Fault(code).name.lower().replace("_", "-")
     except ValueError:
-        return f"fault {code}"
+        return f"code {code}"
 
 
 def _ack_name(code: int) -> str:
@@ -275,12 +308,47 @@ def _ack_name(code: int) -> str:
 _SENSOR_BITS = dict(
     zip(SENSORS, (p.Sensor.CHEST, p.Sensor.ARMPIT, p.Sensor.FOOT_X, p.Sensor.FOOT_Y), strict=True)
 )
-# Answers a sound robot of this major version never gives to a frame of the host's, once the
-# session runs: the host only sends 1.x messages, after HELLO.
-_NONSENSE_ACKS: dict[int, str] = {
-    p.Ack.NO_SESSION: "no-session",
-    p.Ack.UNSUPPORTED: "unsupported",
+
+
+class Reaction(StrEnum):
+    """What the host does with an answer code, by the message it answers (§4.6's table)."""
+
+    USED = "used"  # carried out: the state is taken
+    CHECKED = "checked"  # carried out: the state must show it (ENABLE: enabled; TARE: TARED)
+    REFUSED = "refused"  # the command was not carried out: the session is refused before motion
+    STOP = "stop"  # a SETPOINT not carried out: the link fails at once, a protective stop
+    LINK_FAILS = "link fails"  # an answer no sound robot gives to that frame
+    IGNORED = "ignored"  # DISABLE: its STATE's mode is what the host judges next
+
+
+# The refusal codes: a command the robot's state machine did not carry out (§4.9).
+_REFUSALS = (p.Ack.NOT_ENABLED, p.Ack.FAULT_LATCHED, p.Ack.NOT_ALLOWED, p.Ack.INVALID)
+# §4.6, "The host's reaction to every answer code": message -> (OK's reaction, a refusal's);
+# NO_SESSION, UNSUPPORTED and a code not in the table fail the link for every message but
+# DISABLE, whose every answer but OK is ignored.
+_REACTIONS: dict[str, tuple[Reaction, Reaction]] = {
+    "HEARTBEAT": (Reaction.USED, Reaction.LINK_FAILS),
+    "SETPOINT": (Reaction.USED, Reaction.STOP),
+    "ENABLE": (Reaction.CHECKED, Reaction.REFUSED),
+    "DISABLE": (Reaction.USED, Reaction.IGNORED),
+    "TARE": (Reaction.CHECKED, Reaction.REFUSED),
+    "PLAN": (Reaction.USED, Reaction.REFUSED),
+    "STOP": (Reaction.USED, Reaction.LINK_FAILS),
 }
+# Why a refusal code to these is nonsense: the state table (§4.9) answers them OK in every mode.
+_ALWAYS_OK = frozenset({"HEARTBEAT", "STOP"})
+
+
+def host_reaction(message: str, code: int) -> Reaction:
+    """The host's reaction to answer ``code`` to a frame of type ``message`` (its name, as
+    ``MsgType`` spells it), as §4.6's table gives it. A message the host does not send (or
+    whose name it has forgotten) fails the link on every code no robot gives any host frame."""
+    ok, refusal = _REACTIONS.get(message, (Reaction.USED, Reaction.IGNORED))
+    if code == p.Ack.OK:
+        return ok
+    if code in _REFUSALS:
+        return refusal
+    return Reaction.IGNORED if message == "DISABLE" else Reaction.LINK_FAILS
 
 
 @dataclass(frozen=True)
@@ -394,14 +462,6 @@ _LEFT_TO_THE_SESSION = frozenset({"sensors"})
 _ACK_CODES = frozenset(int(a) for a in p.Ack)
 
 
-class FailureKind(StrEnum):
-    CONNECTION_LOST = "connection-lost"  # the port itself failed: nothing more is sent
-    REFUSED = "refused"  # a SETPOINT answered with a refusal code
-    NONSENSE = "nonsense"  # an answer code no sound robot gives once the session runs
-    SILENT = "silent"  # no valid state within the watchdog
-    BUDGET = "budget"  # more frames lost or corrupt than the link's budget
-
-
 @dataclass(frozen=True)
 class LinkFailure:
     """Why the link failed, once: what it is (``kind``) and the words for it (``text``)."""
@@ -411,6 +471,21 @@ class LinkFailure:
 
     def __str__(self) -> str:
         return self.text
+
+
+def _nonsense(answered: str, code: int) -> str:
+    """An answer no sound robot gives to that frame, named with what it answered."""
+    if code not in _ACK_CODES:
+        return f"the robot answered {answered} with an unknown code {code}"
+    if code == p.Ack.NO_SESSION:
+        why = " (the robot lost the session: did it restart?)"
+    elif code == p.Ack.UNSUPPORTED:
+        why = f" ({answered} is a message of its own protocol, {p.PROTOCOL_MAJOR}.x)"
+    elif answered in _ALWAYS_OK:
+        why = f" (a robot answers {answered} OK in every mode)"
+    else:
+        why = ""
+    return f"the robot answered {answered} with {_ack_name(code)}{why}"
 
 
 def _message_name(message: p.Message) -> str:
@@ -432,6 +507,15 @@ _REFUSED_SETPOINT: dict[int, str] = {
     p.Ack.NOT_ALLOWED: "not allowed in the robot's state",
     p.Ack.INVALID: "values the robot cannot carry out",
 }
+
+
+def _refusal_words(code: int, fault: int) -> str:
+    """Why the robot refused a SETPOINT, with the fault its STATE reports named (§4.6)."""
+    if not fault:
+        return _REFUSED_SETPOINT[code]
+    if code == p.Ack.FAULT_LATCHED:
+        return f"fault {fault_name(fault)} is latched on the robot"
+    return f"{_REFUSED_SETPOINT[code]}; the robot reports fault {fault_name(fault)}"
 
 
 def geometry_mismatch(ack: p.HelloAck, robot: RobotConfig) -> tuple[MessagePart, ...] | None:
@@ -596,8 +680,8 @@ class LinkRobot(Robot):
                 p.Ack.INVALID: "it cannot carry out this plan",
             }.get(p.Ack(state.ack_result) if state.ack_result in _ACK_CODES else p.Ack.OK, "")
             raise LinkError(
-                f"{self.url}: the robot refused the plan for {plan.profile.id} "
-                f"({plan.trajectory.duration_s:g} s lift): {_ack_name(state.ack_result)}"
+                f"{self.url}: the robot refused PLAN, the plan for {plan.profile.id} "
+                f"({plan.trajectory.duration_s:g} s lift), with {_ack_name(state.ack_result)}"
                 + (f": {why}" if why else "")
                 + f" (mode {state.mode.name.lower()}"
                 + (f", fault {fault_name(state.fault)})" if state.fault else ")")
@@ -703,6 +787,11 @@ class LinkRobot(Robot):
             )
         if state.ack_result != p.Ack.OK:
             raise LinkError(f"{self.url}: the robot refused TARE ({_ack_name(state.ack_result)})")
+        if not state.flags & p.StateFlag.TARED:
+            raise LinkError(
+                f"{self.url}: the robot answered TARE OK, but the force sensors are not tared "
+                "(its STATE's flag TARED is clear)"
+            )
 
     def enable(self) -> None:
         # A HEARTBEAT first: the robot places ENABLE (which carries no session time) on the
@@ -744,7 +833,7 @@ class LinkRobot(Robot):
     def command(self, setpoint: Setpoint) -> None:
         self._require_port()
         if self._lost_connection():
-            raise LinkError(self.health() or "link: connection lost")
+            raise LinkFailed(self.health() or "link: connection lost", FailureKind.CONNECTION_LOST)
         state = self._wire_state
         if (
             self._stop_requested
@@ -794,7 +883,8 @@ class LinkRobot(Robot):
         problem = self.health()
         if problem is not None and (self._lost_connection() or not self._failure_raised):
             self._failure_raised = True
-            raise LinkError(problem)
+            assert self._failure is not None
+            raise LinkFailed(problem, self._failure.kind)
         assert self._state is not None  # connect() waited for the first state
         return self._state
 
@@ -998,7 +1088,7 @@ class LinkRobot(Robot):
             # state, but the frame's name went with its count: a SETPOINT's refusal in it is
             # not judged as one (the later frame's answer, and this state's mode and fault,
             # say what the robot does now).
-            self._judge_ack(msg.ack_result, self._names.get(answered, "a frame"), answered)
+            self._judge_ack(msg, self._names.get(answered, "a frame"), answered)
         if self._request_from is not None and answered >= self._request_from:
             self._request_answer = msg
         sent_at = self._outstanding.pop(answered, None)
@@ -1034,12 +1124,16 @@ class LinkRobot(Robot):
             flags=_flags(msg),
         )
 
-    def _judge_ack(self, code: int, answered: str, seq: int) -> None:
-        """An answer code no sound robot gives once the session runs fails the link; a refused
-        SETPOINT fails it too (the lift is not carried out: a protective stop follows), unless
-        the host sent a DISABLE or STOP after it: the robot may have received that first (the
-        two reordered on their way) and rightly refused the setpoint behind it."""
-        if answered == "SETPOINT" and code in _REFUSED_SETPOINT:
+    def _judge_ack(self, state: p.State, answered: str, seq: int) -> None:
+        """An answer code judged as §4.6's table says (:func:`host_reaction`): an answer no
+        sound robot gives to that frame fails the link; a refused SETPOINT fails it too (the
+        lift is not carried out: a protective stop follows), unless the host sent a DISABLE or
+        STOP after it: the robot may have received that first (the two reordered on their way)
+        and rightly refused the setpoint behind it. A refused command is its request's to
+        judge (:meth:`tare`, :meth:`enable`, :meth:`_send_plan`)."""
+        code = state.ack_result
+        reaction = host_reaction(answered, code)
+        if reaction is Reaction.STOP:
             if seq < self._halted_at:
                 return
             if self._refusal is None and self._failure is None:
@@ -1047,21 +1141,10 @@ class LinkRobot(Robot):
                 self._fail(
                     FailureKind.REFUSED,
                     f"the robot refused SETPOINT {seq} with {_ack_name(code)} "
-                    f"({_REFUSED_SETPOINT[code]})",
+                    f"({_refusal_words(code, state.fault)})",
                 )
-            return
-        if code in _NONSENSE_ACKS:
-            why = (
-                " (the robot lost the session: did it restart?)" if code == p.Ack.NO_SESSION else ""
-            )
-            self._fail(
-                FailureKind.NONSENSE,
-                f"the robot answered {answered} with {_NONSENSE_ACKS[code]}{why}",
-            )
-        elif code not in _ACK_CODES:
-            self._fail(
-                FailureKind.NONSENSE, f"the robot answered {answered} with an unknown code {code}"
-            )
+        elif reaction is Reaction.LINK_FAILS:
+            self._fail(FailureKind.NONSENSE, _nonsense(answered, code))
 
     def _track_robot_counters(self, msg: p.State) -> None:
         now = (msg.rx_lost, msg.rx_corrupt)
@@ -1173,7 +1256,7 @@ class LinkRobot(Robot):
                 self._poll(left)
             if self._failure is not None:
                 garbled = "" if self._lost_connection() else self._garbled()
-                raise LinkError(f"{self.url}: {self._failure}{garbled}")
+                raise LinkFailed(f"{self.url}: {self._failure}{garbled}", self._failure.kind)
             if self._request_answer is not None:
                 return self._request_answer
             if self._mono() >= give_up:

@@ -48,7 +48,7 @@ from liftcli.errors import (
     Spell,
     render_parts,
 )
-from liftcli.link.client import SetpointRefused
+from liftcli.link.client import SetpointRefused, robot_error_reason
 from liftcli.mechanics.compensation import PAPER_DURATION_S
 from liftcli.mechanics.trajectory import DEFAULT_RATE_HZ
 from liftcli.robot.faults import Fault, parse_faults
@@ -1190,6 +1190,9 @@ class _Loop:
                 self._start_event()
                 go_refused, trip = self._phases(abort)
                 if go_refused is None and trip is not None:
+                    if trip.code is TripCode.ROBOT_FAULT:  # named as the robot reports it
+                        msg = trip.message.replace("the robot reports a fault", self._named(""))
+                        trip = Trip(trip.code, msg)
                     stopped_at = self.k * self.period_ns * 1e-9
                     self._stop(trip)
                 elif go_refused is None:
@@ -1428,7 +1431,7 @@ class _Loop:
         except SetpointRefused as exc:
             return None, False, _refused(exc)
         except LiftError as exc:
-            return None, False, Trip(TripCode.ROBOT_ERROR, f"the robot stopped answering: {exc}")
+            return None, False, Trip(TripCode.ROBOT_ERROR, robot_error_reason(exc))
         fresh = state.seq != a.last_seq
         a.last_seq = state.seq
         trip = a.monitor.check(
@@ -1744,7 +1747,7 @@ class _Loop:
             except SetpointRefused as exc:  # the answer to an earlier cycle's setpoint
                 return _refused(exc)
             except LiftError as exc:  # a failing link, once moving, is a protective stop
-                return Trip(TripCode.ROBOT_ERROR, f"the robot stopped answering: {exc}")
+                return Trip(TripCode.ROBOT_ERROR, robot_error_reason(exc))
             trip = self.monitor.check(
                 state,
                 last_sp,
