@@ -139,12 +139,19 @@ def test_check_fails_a_robot_with_a_latched_fault_and_leaves_it_latched(
     enables = machine.received.get("ENABLE", 0)
     result = invoke(["robot", "check", "--port", VIRTUAL_URL, "--duration", "0.2"])
     error = assert_one_error_line(
-        result, "robot check failed: the robot holds with fault watchdog latched"
+        result,
+        "robot check failed: the robot reports a fault latched by an earlier lift (watchdog), "
+        "mode stopped",
     )
     assert error.startswith(f"liftcli: error: {SIM_PORT}: robot check failed: ")
     assert "may still be on the holder" in error and "interactive `liftcli session run`" in error
+    assert error.endswith("(--yes never clears a fault)")  # the remedy, in the CLI's flags
     assert re.search(r"^mode +stopped, fault latched: watchdog$", result.stdout, re.M)
-    assert re.search(r"^verdict +NOT OK: the robot holds with fault watchdog", result.stdout, re.M)
+    assert re.search(
+        r"^verdict +NOT OK: the robot reports a fault latched by an earlier lift \(watchdog",
+        result.stdout,
+        re.M,
+    )
     assert machine.received.get("ENABLE", 0) == enables  # nothing cleared it
     again = invoke(["robot", "check", "--port", VIRTUAL_URL, "--duration", "0.1", "--json"])
     assert again.exit_code == 2
@@ -285,7 +292,7 @@ def test_emulate_serves_until_sigterm_and_keeps_listening() -> None:
     """The emulator as users run it: a process that serves session after session."""
     cmd = [
         sys.executable, "-m", "liftcli", "robot", "emulate", "--listen", "tcp://127.0.0.1:0",
-        "--profiles-dir", str(BUNDLED_PROFILES), "--duration", "15",
+        "--profile", "demo", "--profiles-dir", str(BUNDLED_PROFILES), "--duration", "15",
     ]  # fmt: skip
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)  # fmt: skip

@@ -71,16 +71,20 @@ def check(
     duration: Annotated[
         float, typer.Option("--duration", help="How long to read the sensors, in seconds.")
     ] = 1.0,
+    robot_config: RobotConfigOption = None,
     as_json: JsonOption = False,
 ) -> None:
     """Handshake, read the sensors without moving, judge the robot and the link.
 
-    Reports identity, limits, sensors, readings and link quality, and judges what a lift needs:
-    a watchdog of 1-100 ms, the rate within the robot's, all four force sensors, sane axis
-    limits, fresh sensor samples, lost and corrupt frames within the budget, no fault latched
-    (which it never clears). Exit 0 when all hold; 2 (one line naming the problems) when any
-    does not, or the robot does not answer. It only reads: PLAN, TARE and motion are left to
-    robot conformance. --port sim://emulator checks the emulator's robot in this process, in
+    Reports identity, limits, sensors, readings and link quality, and judges the robot as a
+    session's pre-flight does: a watchdog of 1-100 ms, the rate within the robot's, all four
+    force sensors, sane axis limits, the ankle and saddle within 1 mm of the robot
+    configuration (--robot-config, as the session's), the mode, the holder's pose within the
+    reported ranges, no fault latched (which it never clears: an interactive session run's go
+    does); and, from reading, fresh sensor samples and lost and corrupt frames within the
+    budget. Exit 0 when all hold; 2 (one line naming the problems) when any does not, or the
+    robot does not answer. It only reads: PLAN, TARE and motion are left to robot
+    conformance. --port sim://emulator checks the emulator's robot in this process, in
     simulated time.
 
     --json prints the report as JSON (SI units, null for a missing figure), before the exit-2
@@ -92,14 +96,15 @@ def check(
     from liftcli.errors import LinkError
     from liftcli.link.check import check_robot
 
-    report = check_robot(port, rate_hz=rate, duration_s=duration, **_line_for(port))
+    report = check_robot(
+        port, rate_hz=rate, duration_s=duration, robot_config=robot_config, **_line_for(port)
+    )
     if as_json:
         typer.echo(json.dumps(report.to_dict(), indent=1))
     else:
         render_check(report)
     if not report.ok:
-        problems = "; ".join(pr.message for pr in report.problems)
-        raise LinkError(f"{report.info.link}: robot check failed: {problems}")
+        raise LinkError(f"{report.info.link}: robot check failed: ", *report.problem_parts())
 
 
 def render_check(r: CheckReport) -> None:
@@ -161,6 +166,7 @@ def _axis_lines(r: CheckReport) -> list[tuple[str, str]]:
 def _reading_lines(r: CheckReport) -> list[tuple[str, str]]:
     """What the check read: geometry, forces, samples, the link's figures, what it did not
     try, the verdict."""
+    from liftcli.cli.flags import flag
     from liftcli.link.check import NOT_TRIED
     from liftcli.robot.interface import Flag
 
@@ -193,7 +199,7 @@ def _reading_lines(r: CheckReport) -> list[tuple[str, str]]:
             "corrupt",
         ),
         ("not tried", NOT_TRIED),
-        ("verdict", r.verdict()),
+        ("verdict", r.verdict(flag)),
     ]
 
 
@@ -215,8 +221,16 @@ def emulate(
         ),
     ] = None,
     profile_id: Annotated[
-        str, typer.Option("--profile", metavar="ID", help="Whom the simulated robot lifts.")
-    ] = "demo",
+        str | None,
+        typer.Option(
+            "--profile",
+            metavar="ID",
+            help="A person of the emulator's own, for a host that sends no PLAN (with --forces, "
+            "--model, --duration, --profiles-dir). Default: none; each session's PLAN says whom "
+            "it lifts, and a host that sends none is refused ENABLE.",
+            show_default=False,
+        ),
+    ] = None,
     forces: ForcesOption = None,
     model: ModelOption = None,
     duration: DurationOption = PAPER_DURATION_S,
@@ -244,14 +258,31 @@ def emulate(
     silent for 2 s (a host gone without closing), is closed; idle connections hold nobody up.
 
     A session (and robot conformance) sends its plan (person, forces, duration) and the
-    emulator simulates that lift; --profile, --forces and --duration say whom it simulates for
-    a host that sends no plan (robot check). Stops on Ctrl-C or SIGTERM.
+    emulator simulates that lift: it needs no profile, and runs anywhere. A host that sends no
+    PLAN is refused ENABLE (not-allowed), unless --profile gives the emulator a person of its
+    own (--forces, --model, --duration and --profiles-dir then say that person's lift).
+    Stops on Ctrl-C or SIGTERM.
     """
     import signal
     import threading
 
     from liftcli.link.emulator import EmulatorRequest, run_emulator
 
+    if profile_id is None:
+        # Scripts written for 1.x hosts pass them; every host now sends its PLAN, so they say
+        # nothing without a person of the emulator's own: a warning, not a refusal.
+        for name, given in (
+            ("--forces", forces is not None),
+            ("--model", model is not None),
+            ("--duration", duration != PAPER_DURATION_S),
+            ("--profiles-dir", profiles_dir is not None),
+        ):
+            if given:
+                warn(
+                    f"{name} is not used: it says the lift of the emulator's own person (--profile "
+                    "ID), for a host that sends no PLAN; without one the emulator simulates each "
+                    "session's PLAN"
+                )
     request = EmulatorRequest(
         listen=listen,
         faults=tuple(fault or ()),

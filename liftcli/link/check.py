@@ -5,18 +5,20 @@ states (HEARTBEAT) at the control rate for a while, which is exactly the traffic
 without the setpoints. A robot that was moving is stopped by the HELLO itself (a new session
 never inherits motion).
 
-It judges what a session needs of the robot, so that "OK" means a session would not refuse it
-for what the robot reports (``docs/hardware-link.md``, section 12):
+It judges the robot with the session's own pre-flight judgment,
+:func:`liftcli.session.preflight.judge_robot`, so that "OK" means a session's pre-flight would
+refuse it for nothing it reports, and a refusal reads the same in both
+(``docs/hardware-link.md``, section 12): the handshake (watchdog, rate, finite numbers, axis
+limits), the four force sensors, the geometry (ankle and saddle) against the robot
+configuration a session plans on (``robot_config``: the built-in one unless told), the mode,
+the holder's pose within the reported ranges, and a fault latched by an earlier lift (whose
+person may still be on the holder: the check names it and never clears it, it sends no
+ENABLE; a session's go clears it with the operator's word). On top, what reading for a while
+shows, which a session's monitor stops a lift on:
 
-* the handshake (:func:`~liftcli.link.client.robot_problems`): a watchdog of 1-100 ms, the
-  control rate within ``max_rate_hz``, all four force sensors the safety monitor needs, axis
-  ranges with min < max, positive speed and acceleration limits, finite numbers;
-* the sensors: they delivered fresh samples while read (a ``sample_seq`` that stands still is
-  a frozen sensor, which the monitor stops a lift on);
-* the link: lost and corrupt frames within the budget of :mod:`liftcli.link.stats`;
-* no fault latched: a robot holding one (an earlier lift's, e.g. WATCHDOG after its host
-  vanished) may still have that lift's person on the holder, and a session asks the operator
-  before it clears it. The check reports it and never clears it (it sends no ENABLE).
+* the sensors delivered fresh samples while read (a ``sample_seq`` that stands still is a
+  frozen sensor);
+* the link: lost and corrupt frames within the budget of :mod:`liftcli.link.stats`.
 
 Every problem is named in the report; the check fails (exit 2) when there is any.
 
@@ -38,26 +40,23 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
-from liftcli.errors import InputError, LinkError, Remedy
+from liftcli.errors import InputError, LinkError, MessagePart, Remedy, Spell, render_parts
 from liftcli.link import protocol as p
-from liftcli.link.client import (
-    MIN_RATE_HZ,
-    LinkRobot,
-    PortLike,
-    RobotProblem,
-    fault_name,
-    robot_problems,
-)
+from liftcli.link.client import MIN_RATE_HZ, LinkRobot, PortLike, fault_name
 from liftcli.link.stats import LinkStats
 from liftcli.robot.interface import SENSORS, Flag, RobotInfo, RobotState
+from liftcli.robotconfig import load_robot_config
+from liftcli.session.preflight import FAULT_LATCHED, Problem, judge_robot
 
 CHECK_DURATION_RANGE_S = (0.1, 60.0)
 FROZEN_AFTER_READS = 3  # reads without a new sample: what the monitor calls stale
 NOT_TRIED = (
     "PLAN, TARE, ENABLE and motion (the check only reads); robot conformance tries them, "
-    "with nobody on the holder"
+    "with nobody on the holder; a session also checks its own lift against the axis limits "
+    "reported"
 )
 
 
@@ -73,16 +72,26 @@ class CheckReport:
     duration_s: float
     rate_hz: float
     stats: LinkStats
-    problems: tuple[RobotProblem, ...]  # empty: fit for a lift
+    problems: tuple[Problem, ...]  # empty: fit for a lift
+    robot_name: str = ""  # the robot configuration the geometry was judged against
 
     @property
     def ok(self) -> bool:
         return not self.problems
 
-    def verdict(self) -> str:
+    def problem_parts(self) -> tuple[MessagePart, ...]:
+        """Every problem, in parts, one after another ("; " between)."""
+        parts: list[MessagePart] = []
+        for k, pr in enumerate(self.problems):
+            parts += ["; "] if k else []
+            parts += pr.parts
+        return tuple(parts)
+
+    def verdict(self, spell: Spell | None = None) -> str:
+        """One line; ``spell`` names the settings a problem names (the CLI's flags)."""
         if self.ok:
             return "OK: robot and link fit for a lift"
-        return "NOT OK: " + "; ".join(pr.message for pr in self.problems)
+        return "NOT OK: " + render_parts(self.problem_parts(), spell)
 
     def to_dict(self) -> dict[str, Any]:
         """The report as data (``robot check --json``): SI units, None for a missing figure."""
@@ -154,30 +163,19 @@ def _num(value: float) -> float | None:
     return value if math.isfinite(value) else None  # JSON has no NaN
 
 
-def _sensor_problems(states: list[RobotState]) -> list[RobotProblem]:
+def _sensor_problems(states: list[RobotState]) -> list[Problem]:
     if len(states) >= FROZEN_AFTER_READS and all(s.seq == states[0].seq for s in states):
         return [
-            RobotProblem(
+            Problem(
                 "frozen-sensors",
-                f"the force sensors delivered no new sample in {len(states)} reads (sample_seq "
-                f"stands at {states[0].seq}, so a lift would stop on stale sensors at once)",
+                (
+                    f"the force sensors delivered no new sample in {len(states)} reads "
+                    f"(sample_seq stands at {states[0].seq}, so a lift would stop on stale "
+                    "sensors at once)",
+                ),
             )
         ]
     return []
-
-
-def _fault_problems(state: p.State) -> list[RobotProblem]:
-    if not state.fault:
-        return []
-    return [
-        RobotProblem(
-            "fault-latched",
-            f"the robot holds with fault {fault_name(state.fault)} latched (mode "
-            f"{state.mode.name.lower()}): an earlier lift's person may still be on the holder; "
-            "the check does not clear it: check that no one is on the holder and clear it with "
-            "the operator's go in an interactive `liftcli session run`",
-        )
-    ]
 
 
 def check_robot(
@@ -185,11 +183,14 @@ def check_robot(
     *,
     rate_hz: float = 100.0,
     duration_s: float = 1.0,
+    robot_config: Path | None = None,
     open_port: Callable[[str], PortLike] | None = None,
     monotonic: Callable[[], float] = time.monotonic,
     sleep: Callable[[float], None] = time.sleep,
 ) -> CheckReport:
-    """The check of the robot on ``url`` (the module's docstring says what it judges).
+    """The check of the robot on ``url`` (the module's docstring says what it judges), its
+    geometry against ``robot_config`` (a TOML file over the built-in configuration, as a
+    session's ``robot_config``).
 
     ``open_port`` makes ``url`` a port (default: pyserial's), and the link's clock and the
     pacing of the reads are ``monotonic`` and ``sleep``: a simulated line gives all three."""
@@ -204,6 +205,7 @@ def check_robot(
             Remedy("rate_hz", rate_hz, "{option} {value:g} Hz"),
             f" is outside {MIN_RATE_HZ:g}-1000 Hz",
         )
+    config = load_robot_config(robot_config)  # bad input before anything is sent
     # The check reports an unfit robot's problems rather than refusing it at the handshake.
     robot = LinkRobot(
         url, rate_hz=rate_hz, refuse_unfit=False, monotonic=monotonic, open_port=open_port
@@ -214,6 +216,7 @@ def check_robot(
         period_s = 1.0 / rate_hz
         n = max(1, round(duration_s * rate_hz))
         states: list[RobotState] = []
+        fault = ""  # the robot's fault as the first state names it (as the session reads it)
         start = monotonic()
         for k in range(n):
             delay = start + k * period_s - monotonic()
@@ -221,21 +224,29 @@ def check_robot(
                 sleep(delay)
             try:
                 states.append(robot.read_state())
+                if k == 0:
+                    fault = info.latched_fault or robot.fault_description()
             except LinkError:
                 if not states:
                     raise
                 break  # the link failed: report what was read, and why
         elapsed = monotonic() - start
         fresh = sum(1 for a, b in itertools.pairwise(states) if b.seq != a.seq)
-        problems = list(robot_problems(robot.hello_ack, rate_hz))
+        # What the session's pre-flight judges, on the first state as the session reads it.
+        problems = list(
+            judge_robot(
+                info, states[0], config, hello=robot.hello_ack, rate_hz=rate_hz, fault=fault
+            )
+        )
         health = robot.health()
         if health is None:
             problems += _sensor_problems(states)
         else:  # a silent link repeats its last sample too: the link is the problem named
-            problems.append(RobotProblem("link", health.removeprefix("link: ")))
+            problems.append(Problem("link", (health.removeprefix("link: "),)))
+        # A latched fault first: it stands before any other (the person may be on the holder).
+        problems.sort(key=lambda pr: pr.code != FAULT_LATCHED)
         wire = robot.wire_state
         assert wire is not None
-        problems[:0] = _fault_problems(wire)  # first: what stands before any other
         return CheckReport(
             info=info,
             hello=robot.hello_ack,
@@ -248,6 +259,7 @@ def check_robot(
             rate_hz=rate_hz,
             stats=robot.link_stats(),
             problems=tuple(problems),
+            robot_name=config.name,
         )
     finally:
         robot.close()

@@ -31,8 +31,14 @@ their own threads, so an idle or half-open one cannot hold the others up: a conn
 a HELLO within :data:`HANDSHAKE_TIMEOUT_S`, or a session silent for :data:`IDLE_TIMEOUT_S`, is
 closed. The simulated robot outlives a connection as a real one does (its pose, its motion, a
 latched fault, its tare); it simulates the person and lift of the session's PLAN
-(docs/hardware-link.md §4.10) until that session ends, and the emulator's own plan otherwise.
-A PLAN it cannot simulate is answered INVALID (:func:`plan_from_message` states the bounds).
+(docs/hardware-link.md §4.10) until that session ends. A PLAN it cannot simulate is answered
+INVALID (:func:`plan_from_message` states the bounds).
+
+It needs no profile of its own: between sessions the mock holds :data:`IDLE_PERSON`, a
+placeholder nobody is lifted as, and a host that sends no PLAN is refused the motion (ENABLE
+from DISABLED, and SETPOINT, answered NOT_ALLOWED). Given a lift of its own
+(:func:`mock_endpoint_factory` with a plan: ``robot emulate --profile``, and the tests), it
+simulates that person for a host that sends no PLAN, as in 1.x.
 """
 
 from __future__ import annotations
@@ -86,6 +92,15 @@ BUSY_GRACE_S = 0.1  # how long a HELLO waits for the last session to end before 
 BUSY_LINGER_S = 0.5  # after BUSY: how long to drain the refused host's frames before closing
 MAX_CONNECTIONS = 16  # open at once; one more closes the oldest that has no session
 DEFAULT_LISTEN = "tcp://127.0.0.1:5757"
+# Whom the mock holds between sessions when the emulator has no lift of its own: conformance's
+# reference figures (id, height_m, weight_kg), on the shipped force model's forces and the
+# paper's duration. Nobody is lifted as this person: a session's PLAN replaces them.
+IDLE_PERSON = ("emulator-idle", 1.74, 70.0)
+NO_PLAN_NOTE = (
+    "the host sent no PLAN in this session: the emulator simulates the person of each "
+    "session's PLAN (docs/hardware-link.md §4.10) and moves no one without one (a host that "
+    "cannot send PLAN needs an emulator started with a profile of its own)"
+)
 
 
 @dataclass(frozen=True)
@@ -207,7 +222,8 @@ class Machine:
     the next host's first STATE reports it (and a TARE is refused until ENABLE clears it). A
     session that ends with the holder on the chest (a refused go) leaves it there. The plan is
     the session's own and is forgotten when the session ends: the next host starts with the
-    emulator's own person until it sends a PLAN."""
+    emulator's own person (or, with no lift of its own, :data:`IDLE_PERSON`) until it sends a
+    PLAN."""
 
     robot: Robot | None = None
     fault: p.Fault = p.Fault.NONE
@@ -231,6 +247,11 @@ class RobotEndpoint:
     Implements the state table of ``docs/hardware-link.md`` §4.9. The robot (shared through
     :class:`Machine` with the sessions before and after this one) is built on the first valid
     frame and connected at once; the protocol's session starts at HELLO.
+
+    ``needs_plan``: the emulator has no lift of its own, so a session that sent no PLAN is
+    refused the motion: ENABLE from DISABLED and a SETPOINT it would follow are answered
+    NOT_ALLOWED (ENABLE from STOPPED still clears a fault: the host's clear-fault step comes
+    before its PLAN, §4.6), and :attr:`note` says why, for the emulator's log.
     """
 
     def __init__(
@@ -244,9 +265,13 @@ class RobotEndpoint:
         monotonic: Callable[[], float] = time.monotonic,
         sleep: Callable[[float], None] = time.sleep,
         tare_max_load_n: float = TARE_MAX_LOAD_N,
+        needs_plan: bool = False,
     ) -> None:
         self._make_robot = make_robot
         self.tare_max_load_n = tare_max_load_n
+        self.needs_plan = needs_plan
+        self.note: str | None = None  # why the last frame was refused, for the log
+        self._noted: set[str] = set()  # the refusals logged in this session
         self.robot_config = robot_config
         self.machine = machine or Machine()
         self.firmware = firmware[:16]
@@ -405,6 +430,7 @@ class RobotEndpoint:
             self.rx_corrupt = 0
             self._setpoint_seq = None
             self._done.clear()
+            self._noted.clear()
             self._tared = False
             self._last_feed = self._mono()
         cfg = self.robot_config
@@ -451,6 +477,8 @@ class RobotEndpoint:
                 # Older than the setpoint the robot follows (reordered on its way): answered
                 # as the state table says, not followed (§3).
                 return self._setpoint_refusal() or p.Ack.OK
+            if self._planless() and self._setpoint_refusal() is None:
+                return self._refuse_planless("SETPOINT")
             # The mock refuses a setpoint unless ENABLED without a fault (no extra sample here:
             # a sample costs the person's statics, and a SETPOINT comes every cycle).
             try:
@@ -481,6 +509,18 @@ class RobotEndpoint:
             return ack
         return p.Ack.UNSUPPORTED  # an unknown type, or a robot-to-host message
 
+    def _planless(self) -> bool:
+        """No lift to simulate: the emulator has none of its own, and this session sent none."""
+        return self.needs_plan and self.machine.plan is None
+
+    def _refuse_planless(self, what: str) -> p.Ack:
+        """NOT_ALLOWED for motion in a session with no PLAN; the log hears it once a session
+        for each kind of frame (a host may stream refused setpoints at its rate)."""
+        if what not in self._noted:
+            self._noted.add(what)
+            self.note = f"{what} refused (not-allowed): {NO_PLAN_NOTE}"
+        return p.Ack.NOT_ALLOWED
+
     def _setpoint_refusal(self) -> p.Ack | None:
         """How the state table answers a SETPOINT now: None when it is followed (ENABLED, no
         fault latched), else NOT_ENABLED or FAULT_LATCHED."""
@@ -499,6 +539,8 @@ class RobotEndpoint:
         if isinstance(msg, p.Enable):
             if mode == p.Mode.STOPPING:
                 return p.Ack.FAULT_LATCHED
+            if mode == p.Mode.DISABLED and self._planless():
+                return self._refuse_planless("ENABLE")
             try:
                 robot.enable()
             except RobotStateError:
@@ -833,6 +875,10 @@ class Conversation:
                 return False
             report.session = True
         answer = endpoint.on_frame(frame)
+        note = getattr(endpoint, "note", None)  # why it refused (a test's stand-in has none)
+        if note is not None:
+            self._log(note)
+            endpoint.note = None
         if answer is not None:
             self._send_answer(endpoint.encode(*answer))
         return True
@@ -1249,32 +1295,57 @@ def plan_from_message(msg: p.PlanMsg, robot: RobotConfig) -> Trajectory:
     return reversed_transfer(traj) if msg.direction == p.Direction.LOWER else traj
 
 
+def idle_trajectory(robot: RobotConfig) -> Trajectory:
+    """The lift of :data:`IDLE_PERSON` on ``robot``: whom the mock holds between sessions
+    when the emulator has no lift of its own (no profile file needed)."""
+    from liftcli.defaults import PAPER_DURATION_S
+    from liftcli.forces.model import load_model, predict
+    from liftcli.mechanics.trajectory import build_trajectory
+    from liftcli.profiles import Profile
+
+    name, height_m, weight_kg = IDLE_PERSON
+    forces = predict(load_model(None), height_m, weight_kg).forces
+    return build_trajectory(Profile(name, height_m, weight_kg), forces, robot, PAPER_DURATION_S)
+
+
 def mock_endpoint_factory(
-    plan: Plan,
+    plan: Plan | None,
     robot_faults_: tuple[robot_faults.Fault, ...] = (),
     seed: int = 0,
     *,
+    robot_config: RobotConfig | None = None,
     tare_max_load_n: float = TARE_MAX_LOAD_N,
     power_up: tuple[float, float, float] | None = None,
 ) -> EndpointFactory:
     """Endpoints backed by one mock robot, which outlives each connection as a real robot
-    does. It simulates ``plan`` until a session sends its own PLAN, and that one after.
+    does. It simulates each session's PLAN, and between sessions (and for a host that sends
+    none) ``plan``, the emulator's own lift. With no ``plan`` it has none: the mock holds
+    :data:`IDLE_PERSON` between sessions, on ``robot_config`` (default: the built-in
+    configuration), and a session that sends no PLAN is refused the motion
+    (:class:`RobotEndpoint`'s ``needs_plan``).
 
     ``tare_max_load_n``: the load above which a TARE is refused. ``power_up``: where the
     holder is when the robot powers up (default: the robot configuration's home pose; tests
     power it up pressed into the chest to see a TARE refused under load)."""
     from liftcli.robot.mock import MockConfig, MockRobot
     from liftcli.robot.person import PersonModel
+    from liftcli.robotconfig import load_robot_config
+
+    if plan is not None:
+        robot, own = plan.robot, plan.trajectory
+    else:
+        robot = robot_config if robot_config is not None else load_robot_config(None)
+        own = idle_trajectory(robot)
 
     def make_robot_for(
         clock_s: Callable[[], float],
         msg: p.PlanMsg | None = None,
         start: tuple[float, float, float] | None = None,
     ) -> Robot:
-        traj = plan.trajectory if msg is None else plan_from_message(msg, plan.robot)
-        person = PersonModel(traj, plan.robot)
+        traj = own if msg is None else plan_from_message(msg, robot)
+        person = PersonModel(traj, robot)
         return MockRobot(
-            plan.robot,
+            robot,
             person,
             clock_s,
             start=start if start is not None else power_up,
@@ -1282,17 +1353,26 @@ def mock_endpoint_factory(
             config=MockConfig(seed=seed),
         )
 
-    return EndpointFactory(make_robot_for, plan.robot, tare_max_load_n)
+    return EndpointFactory(make_robot_for, robot, tare_max_load_n, needs_plan=plan is None)
 
 
 class EndpointFactory:
-    """One endpoint per connection, all on the same :class:`Machine` (``.machine``)."""
+    """One endpoint per connection, all on the same :class:`Machine` (``.machine``);
+    ``needs_plan``: the emulator has no lift of its own (:class:`RobotEndpoint`)."""
 
-    def __init__(self, make_robot: MakeRobot, robot: RobotConfig, tare_max_load_n: float) -> None:
+    def __init__(
+        self,
+        make_robot: MakeRobot,
+        robot: RobotConfig,
+        tare_max_load_n: float,
+        *,
+        needs_plan: bool = False,
+    ) -> None:
         self.machine = Machine()
         self._make_robot = make_robot
         self.robot_config = robot
         self.tare_max_load_n = tare_max_load_n
+        self.needs_plan = needs_plan
 
     def __call__(
         self,
@@ -1307,22 +1387,25 @@ class EndpointFactory:
             tare_max_load_n=self.tare_max_load_n,
             monotonic=monotonic,
             sleep=sleep,
+            needs_plan=self.needs_plan,
         )
 
 
 @dataclass(frozen=True)
 class EmulatorRequest:
-    """``liftcli robot emulate``: where to listen, whom the simulated robot lifts, which faults.
+    """``liftcli robot emulate``: where to listen, which faults, on which robot.
 
     A session sends its plan (PLAN: person, comfort forces, duration) and the emulator simulates
-    that person along that lift: one source of truth. The profile, forces and duration given
-    here are whom it simulates for a host that sends no plan (``robot check``),
-    and between sessions.
+    that person along that lift: one source of truth, and no profile needed. ``profile_id``
+    (with ``forces_path``, ``model_forces``, ``model_path``, ``profiles_folder`` and
+    ``duration_s``) gives it a lift of its own, for a host that cannot send PLAN: whom it
+    simulates for such a host and between sessions. Without one, a host that sends no PLAN is
+    refused ENABLE (NOT_ALLOWED, docs/hardware-link.md §4.10).
     """
 
     listen: str = DEFAULT_LISTEN
     faults: tuple[str, ...] = ()
-    profile_id: str = "demo"
+    profile_id: str | None = None
     forces_path: Path | None = None
     model_forces: bool = False  # the force model's even when the person has personal forces
     model_path: Path | None = None
@@ -1334,6 +1417,37 @@ class EmulatorRequest:
     tare_max_load_n: float = TARE_MAX_LOAD_N
 
 
+def emulator_robot(
+    req: EmulatorRequest, warn: Callable[[str], None] = lambda text: None
+) -> tuple[EndpointFactory, str]:
+    """The robot ``robot emulate`` serves for ``req`` (its endpoints, the mock's faults in it)
+    and, in words, whom it simulates. With no ``profile_id`` it needs no profile and no file:
+    each session's PLAN, and a refusal for a host that sends none."""
+    from liftcli.robotconfig import load_robot_config
+
+    _, mock_faults = parse_emulator_faults(req.faults)
+    if req.profile_id is None:
+        factory = mock_endpoint_factory(
+            None,
+            mock_faults,
+            req.seed,
+            robot_config=load_robot_config(req.robot_config),
+            tare_max_load_n=req.tare_max_load_n,
+        )
+        return factory, "a host that sends none is refused ENABLE"
+    from liftcli.pipeline import plan_request
+
+    plan = plan_request(req)  # type: ignore[arg-type]  # a LiftRequest, with its profile
+    for message in plan.source.warnings:
+        warn(message)
+    factory = mock_endpoint_factory(
+        plan, mock_faults, req.seed, tare_max_load_n=req.tare_max_load_n
+    )
+    return factory, (
+        f"{plan.profile.id}'s {plan.trajectory.duration_s:g} s lift for a host that sends none"
+    )
+
+
 def run_emulator(
     req: EmulatorRequest,
     stop: threading.Event,
@@ -1341,27 +1455,15 @@ def run_emulator(
     warn: Callable[[str], None] = lambda text: None,
 ) -> int:
     """Serve sessions until ``stop`` is set; returns how many sessions were served."""
-    from liftcli.pipeline import plan_request
-
     host, port = parse_listen(req.listen, allow_remote=req.allow_remote)
     link_faults, mock_faults = parse_emulator_faults(req.faults)
-    plan = plan_request(req)
-    for message in plan.source.warnings:
-        warn(message)
-    server = EmulatorServer(
-        mock_endpoint_factory(plan, mock_faults, req.seed, tare_max_load_n=req.tare_max_load_n),
-        host,
-        port,
-        faults=link_faults,
-        seed=req.seed,
-        log=log,
-    )
+    factory, whom = emulator_robot(req, warn)
+    server = EmulatorServer(factory, host, port, faults=link_faults, seed=req.seed, log=log)
     specs = [f.spec() for f in link_faults] + [f.spec() for f in mock_faults]
     faults = ", ".join(specs) or "none"
     log(
-        f"listening on {server.url}: the mock robot, simulating each session's own plan "
-        f"({plan.profile.id}, {plan.trajectory.duration_s:g} s lift until a session sends "
-        f"one); faults: {faults}"
+        f"listening on {server.url}: the mock robot, simulating each session's PLAN ({whom}); "
+        f"faults: {faults}"
     )
     # The emulator stands for a robot's controller, which runs on its own real-time core: on
     # a shared machine an ordinary process is preempted long enough for the host to see its

@@ -48,7 +48,7 @@ from liftcli.errors import (
     Spell,
     render_parts,
 )
-from liftcli.link.client import SetpointRefused
+from liftcli.link.client import LinkRobot, SetpointRefused
 from liftcli.mechanics.compensation import PAPER_DURATION_S
 from liftcli.mechanics.trajectory import DEFAULT_RATE_HZ
 from liftcli.robot.faults import Fault, parse_faults
@@ -64,6 +64,8 @@ from liftcli.session.approach import (
 )
 from liftcli.session.clock import RealtimeClock, SessionClock, SimulatedClock
 from liftcli.session.controller import CONTROL_MODES, Controller
+from liftcli.session.preflight import FAULT_LATCHED, Problem, check_ready, judge_robot, refuse_unfit
+from liftcli.session.preflight import check_path as _check_path
 from liftcli.session.safety import NEGATIVE_TOLERANCE_N, SafetyLimits, SafetyMonitor, Trip
 from liftcli.session.vocabulary import ControlMode, Outcome, Speed, TripCode
 
@@ -109,8 +111,6 @@ CONTACT_SAMPLES = 3  # fresh samples in a row at the preload: contact (one spike
 # asked about is that old); the wait runs at negative session time, within the lead.
 GO_TIMEOUT_S = 120.0
 PROMPT_POLL_S = 0.02  # a question asked outside the loop is polled this often
-# A pose this far outside an axis's reported range is a sensing error, not rounding.
-POSE_SLACK = {"m": 0.001, "rad": math.radians(0.1)}
 LEAN_IN_S = 0.5  # the lift's chest floor is armed once reached, or this long after t = 0
 APPROACH_MARGIN_S = 0.5
 
@@ -541,30 +541,28 @@ def _preflight(
     robot: Robot, plan: Plan, req: SessionRequest, limits: SafetyLimits, ask: Confirm
 ) -> Preflight:
     """Before any motion: handshake, limits, the reported pose, a fault latched by an earlier
-    lift, tare. Raises PreflightError."""
+    lift (judged by :func:`liftcli.session.preflight.judge_robot`, as ``robot check`` judges),
+    tare. Raises PreflightError."""
     from liftcli.mechanics.trajectory import limit_violations
 
     info = robot.connect()
-    missing = info.missing_sensors()
-    if missing:
-        raise PreflightError(
-            f"the robot does not report the {', '.join(missing)} force sensor"
-            f"{'s' if len(missing) > 1 else ''} the safety monitor needs; a lift it cannot "
-            "monitor is refused (check the robot's sensors and firmware)"
-        )
+    state = robot.read_state()
+    hello = robot.hello_ack if isinstance(robot, LinkRobot) else None
+    fault = info.latched_fault or robot.fault_description()
+    found = judge_robot(info, state, plan.robot, hello=hello, rate_hz=req.rate_hz, fault=fault)
+    refuse_unfit(found)
     if req.speed is Speed.MAX and not info.simulated:
         raise PreflightError(
             Remedy("speed", "max", "{option} {value}"),
             f" needs a simulated robot; {info.kind} runs in real time",
         )
     reported = dataclasses.replace(plan.robot, x=info.axes[0], y=info.axes[1], alpha=info.axes[2])
-    found = limit_violations(plan.trajectory, reported)
-    if found:
-        raise PreflightError(f"the robot reports tighter limits: {found[0].message()}")
-    state = robot.read_state()
-    _check_pose(state, info)
-    if info.latched_fault or state.has(Flag.FAULT):
-        _clear_latched_fault(robot, plan, req, limits, info, ask)
+    tighter = limit_violations(plan.trajectory, reported)
+    if tighter:
+        raise PreflightError(f"the robot reports tighter limits: {tighter[0].message()}")
+    latched = [pr for pr in found if pr.code == FAULT_LATCHED]
+    if latched:
+        _clear_latched_fault(robot, plan, req, limits, fault, latched[0], ask)
         state = robot.read_state()
     start, _, _ = plan.trajectory.evaluate(0.0)
     start_pose = (float(start[0]), float(start[1]), float(start[2]))
@@ -595,44 +593,6 @@ def _preflight(
     return Preflight(info, state, tare_pending=False)
 
 
-def _check_pose(state: RobotState, info: RobotInfo) -> None:
-    """The holder's reported pose lies within the axis limits the robot itself reported: a
-    robot that says otherwise is not believed, and nothing is planned from it (exit 2)."""
-    outside = _outside(info, state.position())
-    if outside is not None:
-        raise PreflightError(
-            f"the robot reports the holder at {outside}: its position sensing cannot be "
-            "trusted; nothing was moved (check the axis encoders and the robot's homing)"
-        )
-
-
-def _outside(info: RobotInfo, pose: Sequence[float], whose: str = "its own") -> str | None:
-    """The first axis of ``pose`` outside the robot's reported range (or not finite), in the
-    edge's units ("y = 5000.0 mm, outside its own y range 300.0 to 1700.0 mm"); None if none."""
-    for axis, value in zip(info.axes, pose, strict=True):
-        slack = POSE_SLACK[axis.unit]
-        if math.isfinite(value) and axis.min - slack <= value <= axis.max + slack:
-            continue
-        scale, unit = (1000.0, "mm") if axis.unit == "m" else (180.0 / math.pi, "deg")
-        return (
-            f"{axis.name} = {value * scale:.1f} {unit}, outside {whose} {axis.name} range "
-            f"{axis.min * scale:.1f} to {axis.max * scale:.1f} {unit}"
-        )
-    return None
-
-
-def _check_path(path: ApproachPath, info: RobotInfo) -> None:
-    """Every pose the approach would command lies within the robot's reported limits (its legs
-    are straight, so their ends decide)."""
-    for leg in path.legs:
-        for pose in (leg.start, leg.end):
-            outside = _outside(info, pose, "the robot's")
-            if outside is not None:
-                raise PreflightError(
-                    f"the approach's {leg.kind} would command {outside}; nothing was moved"
-                )
-
-
 def _ask_and_wait(robot: Robot, ask: Confirm, question: GoQuestion) -> tuple[bool, str]:
     """A question asked before the session's loop runs (the clear-fault question): the link
     kept alive meanwhile, SIGTERM, SIGINT and a lost link withdraw it. (given, why not)."""
@@ -654,12 +614,13 @@ def _clear_latched_fault(
     plan: Plan,
     req: SessionRequest,
     limits: SafetyLimits,
-    info: RobotInfo,
+    fault: str,
+    problem: Problem,
     ask: Confirm,
 ) -> None:
     """A fault latched before this session (an aborted lift): the person may still be on the
     holder, so nothing is tared or moved until the operator says the holder is clear."""
-    what = info.latched_fault or robot.fault_description() or "a latched fault"
+    what = fault or "a latched fault"
     question = GoQuestion(
         "clear-fault",
         plan.profile.id,
@@ -674,17 +635,9 @@ def _clear_latched_fault(
     given, why = (False, "") if req.assume_go else _ask_and_wait(robot, ask, question)
     if not given:
         raise PreflightError(
-            f"the robot reports a fault latched by an earlier lift ({what}); the person may "
-            "still be on the holder: nothing was tared or moved"
-            + (f" (the question was withdrawn: {why})" if why and why != "not confirmed" else "")
-            + ". Check that no one is on the holder and clear it with the operator's go (an "
-            "interactive session; ",
-            Remedy(
-                "assume_go",
-                text="{option} never clears a fault",
-                plain="a go given in advance never clears a fault",
-            ),
-            ")",
+            *problem.parts,
+            "; nothing was tared or moved"
+            + (f" (the question was withdrawn: {why})" if why and why != "not confirmed" else ""),
         )
     try:
         robot.acknowledge_fault()  # the operator's word: ENABLE may clear this fault
@@ -1717,15 +1670,7 @@ class _Loop:
     def _check_ready(self, state: RobotState) -> None:
         """Before any ENABLE: the robot reports no fault and is disabled. ENABLE clears a
         latched fault; only the operator's go that named it may (the pre-flight)."""
-        if state.has(Flag.FAULT):
-            fault = self.robot.fault_description()
-            raise PreflightError(
-                "the robot reports a fault"
-                + (f" ({fault})" if fault else "")
-                + ": not enabling (ENABLE would clear it)"
-            )
-        if state.has(Flag.ENABLED) or state.has(Flag.STOPPING):
-            raise PreflightError("the robot is not disabled: not enabling")
+        check_ready(state, self.robot.fault_description())
 
     def _lift(self, abort: _Abort) -> Trip | None:
         last_sp = self.last_sp
