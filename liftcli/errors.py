@@ -43,6 +43,7 @@ OPTION_WORDS: dict[str, str] = {
     "faults": "fault",
     "force": "the force option",
     "forces_path": "a comfort-forces file",
+    "lean_in": "a lean-in time",
     "link": "the robot's link",
     "listen": "the listening address",
     "out": "the output file",

@@ -218,8 +218,19 @@ def test_frames_move_at_the_reduced_rate_and_follow_the_figure(
     states = decoded[schemas.TOPIC_STATE]
     times = np.array([t for t, _ in tfs], dtype=np.int64)
     gaps_s = np.diff(times) * 1e-9
-    # FIGURE_RATE_HZ from the 100 Hz states, the postures and the last state besides
-    assert (gaps_s > 0).all() and (gaps_s <= 1.0 / foxglove.FIGURE_RATE_HZ + 1e-6).all()
+    # FIGURE_RATE_HZ from the 100 Hz states, the postures and the last state besides; the one
+    # longer gap is the session clock's own jump forward to the lift once the person leaned on
+    # (no state falls in it either)
+    period_s = 1.0 / foxglove.FIGURE_RATE_HZ
+    state_ns = np.array([t for t, _ in states], dtype=np.int64)
+    (jumps,) = np.nonzero(gaps_s > period_s + 1e-6)
+    assert len(jumps) == 1
+    i = int(jumps[0])
+    inside = state_ns[(state_ns > times[i]) & (state_ns < times[i + 1])]
+    state_gaps_s = np.diff(np.r_[times[i], inside, times[i + 1]]) * 1e-9
+    assert state_gaps_s.max() >= gaps_s[i] - period_s
+    gaps_s = np.delete(gaps_s, i)
+    assert (gaps_s > 0).all() and (gaps_s <= period_s + 1e-6).all()
     assert np.mean(np.isclose(gaps_s, 1.0 / foxglove.FIGURE_RATE_HZ, atol=1e-6)) > 0.9
     assert len(tfs) <= len(states) / 3
     assert tfs[-1][0] == states[-1][0]

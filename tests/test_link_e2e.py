@@ -159,14 +159,14 @@ def test_the_robots_state_machine_answers_each_command(lift: Any) -> None:
     # Powered up pressed into the seated person's chest (before the lift): loaded, the robot
     # refuses to tare.
     loaded = _Host(mock_endpoint_factory(lift, power_up=_pressed_in(lift))())
-    loaded.t_s = -5.0
+    loaded.t_s = -15.0  # before the leaning-on phase
     loaded.send(p.Hello(rate_hz=100, nonce=1))
     assert loaded.state(p.Heartbeat()).chest_n > 40
     refused = loaded.state(p.Tare())
     assert refused.ack_result == p.Ack.NOT_ALLOWED and not refused.flags & p.StateFlag.TARED
     # Powered up at home, clear of the person, before the lift: tared.
     host = _Host(mock_endpoint_factory(lift)())
-    host.t_s = -5.0
+    host.t_s = -15.0
     host.send(p.Hello(rate_hz=100, nonce=1))
     start = host.state(p.Heartbeat())
     target = p.Setpoint(start.x_m + 0.01, start.y_m, start.alpha_rad, 0, 0, 0)

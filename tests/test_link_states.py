@@ -58,8 +58,8 @@ class Host:
         self.seq = 0
         # The session clock, before the lift (the pre-flight and the approach run at negative
         # session time: the person sits, the holder carries nothing until it reaches the
-        # chest); the link clock runs 10 s ahead of it.
-        self.t_s = -5.0
+        # chest, and the leaning-on phase has not begun); the link clock runs 20 s ahead of it.
+        self.t_s = -15.0
 
     def send(self, message: p.Message) -> p.Message:
         self.seq += 1
@@ -67,7 +67,7 @@ class Host:
             message = dataclasses.replace(message, session_t_us=round(self.t_s * 1e6))
         elif isinstance(message, p.Enable | p.Disable | p.Tare | p.PlanMsg) and not message.request:
             message = dataclasses.replace(message, request=self.seq)
-        t_us = round((self.t_s + 10.0) * 1e6)
+        t_us = round((self.t_s + 20.0) * 1e6)
         answer = self.endpoint.on_frame(p.Frame(self.seq, t_us, message))
         assert answer is not None
         return answer[0]
@@ -536,18 +536,18 @@ def test_a_session_after_a_refused_go_finds_the_holder_on_the_chest(lift: Any) -
 
 
 def test_a_robot_fault_at_a_negative_time_comes_in_the_approach(lift: Any) -> None:
-    # ``robot emulate --fault chest-spike:100@-3``: the holder powered up on the start pose,
-    # the seated person's chest under the approach's preload.
+    # ``robot emulate --fault chest-spike:100@-11``: the holder powered up on the start pose,
+    # the seated person's chest under the approach's preload (before the leaning-on phase).
     x, y, a = (float(v) for v in lift.trajectory.evaluate(0.0)[0])
-    _, mock_faults = parse_emulator_faults(["chest-spike:100@-3"])
+    _, mock_faults = parse_emulator_faults(["chest-spike:100@-11"])
     host = Host(mock_endpoint_factory(lift, mock_faults, power_up=(x, y, a))())
     host.send(p.Hello(rate_hz=100, nonce=1))
     readings = {}
-    for t_s in (-5.0, -3.5, -3.0, -2.0):
+    for t_s in (-13.0, -11.5, -11.0, -10.0):
         host.t_s = t_s
         readings[t_s] = host.state(p.Heartbeat()).chest_n
     preload = lift.robot.approach.preload_n
-    assert readings[-5.0] == pytest.approx(readings[-3.5], abs=8.0)
-    assert readings[-5.0] < preload + 20.0  # the preload and a bias, no spike yet
-    assert readings[-3.0] - readings[-3.5] > 90.0
-    assert readings[-2.0] - readings[-3.5] > 90.0
+    assert readings[-13.0] == pytest.approx(readings[-11.5], abs=8.0)
+    assert readings[-13.0] < preload + 20.0  # the preload and a bias, no spike yet
+    assert readings[-11.0] - readings[-11.5] > 90.0
+    assert readings[-10.0] - readings[-11.5] > 90.0

@@ -337,15 +337,16 @@ def test_chest_spike_adds_its_force_from_its_time() -> None:
 
 
 def test_a_chest_spike_before_the_lift_is_on_from_its_negative_time() -> None:
-    # The approach runs at negative session time: the holder at the start pose, the person
-    # seated, the contact's preload on the chest; a spike at -3 s comes there.
+    # The approach runs at negative session time, before the leaning-on phase: the holder at
+    # the start pose, the person seated, the contact's preload on the chest; a spike at -11 s
+    # comes there.
     clock = SimulatedClock()
-    clock.start(round(5e9))  # t = -5 s
+    clock.start(round(13e9))  # t = -13 s
     robot = MockRobot(
         PLAN.robot,
         PersonModel(PLAN.trajectory, PLAN.robot),
         clock.now_s,
-        faults=(parse_fault("chest-spike:100@-3"),),
+        faults=(parse_fault("chest-spike:100@-11"),),
         config=QUIET,
         start=LIFT_START,
     )
@@ -356,7 +357,7 @@ def test_a_chest_spike_before_the_lift_is_on_from_its_negative_time() -> None:
         states.append(robot.read_state())
     preload = PLAN.robot.approach.preload_n
     for s in states:
-        spike = 100.0 if s.t_s >= -3.0 - 1e-9 else 0.0
+        spike = 100.0 if s.t_s >= -11.0 - 1e-9 else 0.0
         assert s.chest_n == pytest.approx(preload + spike, abs=1.0), s.t_s
 
 
@@ -364,7 +365,7 @@ def test_a_tare_under_load_offsets_every_later_reading() -> None:
     """Tared with the holder on the seated person's chest, the sensors take that contact force
     for zero: on the chest it reads 0, and backed off it reads minus that load."""
     clock = SimulatedClock()
-    clock.start(round(5e9))  # before the lift: the person seated
+    clock.start(round(13e9))  # before leaning on: the person seated
     pressed = (LIFT_START[0] + 0.0023, *LIFT_START[1:])  # past the start pose: about 18.5 N
     config = MockConfig(seed=2)  # noise and a bias, as on the machine
     robot = MockRobot(

@@ -3,6 +3,7 @@ the host's injections on the clock, the invariants' judge, the command, and 200 
 
 from __future__ import annotations
 
+import math
 import signal
 from collections import Counter
 from pathlib import Path
@@ -35,9 +36,13 @@ def test_the_draws_cover_every_fault_phase_and_robot() -> None:
     phases = Counter(i.phase for s in schedules for i in s.injections)
     assert set(kinds) == {
         "drop", "corrupt", "reorder", "delay", "silence", "disconnect", "chest-spike",
-        "sensor-freeze", "axis-fault", "host-stall", "abort", "no-contact",
+        "sensor-freeze", "axis-fault", "host-stall", "abort", "no-contact", "no-lean",
     }  # fmt: skip
-    assert set(phases) == {"approach", "go", "lift", "lowering", "stop"}
+    assert set(phases) == {"approach", "go", "lean", "lift", "lowering", "stop"}
+    lean_in = [s.lean_in_s for s in schedules]
+    assert 0.01 < sum(math.isinf(v) for v in lean_in) / len(lean_in) < 0.1
+    finite = [v for v in lean_in if math.isfinite(v)]
+    assert min(finite) < 0.7 and max(finite) > 3.8 and all(0.5 <= v <= 4.0 for v in finite)
     assert {s.robot for s in schedules} == {RobotKind.EMULATOR, RobotKind.MOCK}
     assert any(not s.injections for s in schedules)  # a clean transfer is a case too
     # the link's faults only where there is a link; both light and heavy ones

@@ -23,6 +23,7 @@ FLAGS: dict[str, str] = {
     "faults": "--fault",
     "force": "--force",
     "forces_path": "--forces",
+    "lean_in": "--lean-in",
     "link": "--port",
     "listen": "--listen",
     "out": "--out",

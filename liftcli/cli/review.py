@@ -409,7 +409,18 @@ def transfer_lines(t: TransferSummary) -> list[str]:
         end = f"end: {t.outcome} {t.where}".rstrip() + at + code
         if t.reason:
             end += f": {t.reason}"
-    return [end, _approach_line(t), _go_line(t)]
+    return [end, _approach_line(t), _go_line(t), _lean_line(t)]
+
+
+def _lean_line(t: TransferSummary) -> str:
+    lean = t.lean
+    if lean is None:
+        reached = t.ended_in not in ("approach", "go")
+        return "leaning on: not recorded" if reached else "leaning on: not reached"
+    if not lean.leaned:
+        return "leaning on: the person did not lean on; nothing was lifted"
+    took = "" if lean.took_s is None else f" in {lean.took_s:.2f} s"
+    return f"leaning on: leaned on{took}"
 
 
 def _approach_line(t: TransferSummary) -> str:

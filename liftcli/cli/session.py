@@ -141,6 +141,15 @@ def run(
         ),
     ] = None,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the mock's sensor noise.")] = 0,
+    lean_in: Annotated[
+        str | None,
+        typer.Option(
+            "--lean-in",
+            help="SECONDS or never: how long the simulated person (mock, emulator) takes to "
+            "lean onto the holder after the go (default 1.5 s). The session waits for them.",
+            show_default=False,
+        ),
+    ] = None,
     lower: Annotated[
         bool,
         typer.Option(
@@ -172,10 +181,12 @@ def run(
     real robot the operator's go, then the lift (exit 3 on a protective stop or a refused go).
     """
     from liftcli.errors import ProtectiveStop
+    from liftcli.robot.person import parse_lean_in
     from liftcli.session.runner import SessionRequest
 
     robot_faults, link_faults = _split_faults(robot, tuple(fault or ()))
-    _check_arguments(robot, port, robot_faults, yes, speed)  # bad input first
+    lean_in_s = None if lean_in is None else parse_lean_in(lean_in)
+    _check_arguments(robot, port, robot_faults, yes, speed, lean_in_s)  # bad input first
     forces_path, model_forces = forces_choice(forces)
     request = SessionRequest(
         profile_id=profile_id,
@@ -200,6 +211,7 @@ def run(
         armpit_limit_n=armpit_limit,
         lower=lower,
         assume_go=yes,
+        lean_in_s=lean_in_s,
     )
     result = _run_displayed(request, quiet=quiet, json_out=json_out)
     if result.compaction_failure:
@@ -238,14 +250,19 @@ def _split_faults(
 
 
 def _check_arguments(
-    robot: RobotKind, port: str | None, faults: tuple[str, ...], yes: bool, speed: Speed
+    robot: RobotKind,
+    port: str | None,
+    faults: tuple[str, ...],
+    yes: bool,
+    speed: Speed,
+    lean_in_s: float | None = None,
 ) -> None:
     """Refuse a bad combination of options before any work: a robot that cannot take them, a
     go that cannot be asked."""
     from liftcli.errors import InputError
     from liftcli.robot.factory import check_robot_arguments
 
-    check_robot_arguments(robot, port, faults)
+    check_robot_arguments(robot, port, faults, lean_in_s)
     from liftcli.robot.factory import GO_KINDS
 
     if robot in GO_KINDS and not yes and not person_at_terminal():

@@ -1256,6 +1256,7 @@ def mock_endpoint_factory(
     *,
     tare_max_load_n: float = TARE_MAX_LOAD_N,
     power_up: tuple[float, float, float] | None = None,
+    lean_in_s: float | None = None,
 ) -> EndpointFactory:
     """Endpoints backed by one mock robot, which outlives each connection as a real robot
     does. It simulates ``plan`` until a session sends its own PLAN, and that one after.
@@ -1272,7 +1273,11 @@ def mock_endpoint_factory(
         start: tuple[float, float, float] | None = None,
     ) -> Robot:
         traj = plan.trajectory if msg is None else plan_from_message(msg, plan.robot)
-        person = PersonModel(traj, plan.robot)
+        person = (
+            PersonModel(traj, plan.robot)
+            if lean_in_s is None
+            else PersonModel(traj, plan.robot, lean_in_s=lean_in_s)
+        )
         return MockRobot(
             plan.robot,
             person,

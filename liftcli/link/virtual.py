@@ -236,13 +236,14 @@ def emulated_robot(
     sim: SimTime | None = None,
     wire: Wire | None = None,
     link_faults: tuple[LinkFault, ...] | tuple[str, ...] = (),
+    lean_in_s: float | None = None,
 ) -> LinkRobot:
     """``--robot emulator``: the emulator's mock robot (simulating ``plan`` until the session's
     PLAN arrives, as ``robot emulate`` does) behind the hardware link, in this process. With
     ``sim`` (``--speed max``): over a :class:`VirtualLink` on that simulated time. Without: a
     :class:`BackgroundEmulator` on loopback TCP, in real time. The host side is the same
     :class:`LinkRobot` a real robot gets either way."""
-    factory = mock_endpoint_factory(plan, faults, seed)
+    factory = mock_endpoint_factory(plan, faults, seed, lean_in_s=lean_in_s)
     link_faults = tuple(f if isinstance(f, LinkFault) else _link_fault(f) for f in link_faults)
     if sim is None:
         emulator = BackgroundEmulator(factory, faults=link_faults, seed=seed)

@@ -235,6 +235,7 @@ FIELDS: dict[str, dict[str, Kind]] = {
         "ended_in": TEXT,
         "go": TEXT,
         "go_wait_s": NUMBER,
+        "lean_s": NUMBER,
         "approach": OBJECT_OR_NULL,
         "compaction_failure": TEXT,
     },

@@ -75,7 +75,7 @@ class SessionEvent:
     text: str
 
 
-PHASES_ENDED_IN = ("approach", "go", "lift")  # the end record's ``ended_in``
+PHASES_ENDED_IN = ("approach", "go", "lean", "lift")  # the end record's ``ended_in``
 # "withdrawn": the session took the question back (a fault, a force, the link, no answer)
 GO_STATUSES = ("given", "refused", "withdrawn", "given in advance", "not asked")
 ANSWERED = ("given", "refused", "withdrawn")
@@ -85,6 +85,7 @@ _GO_ANSWER = re.compile(
     r"operator's go (?:was (?:refused|withdrawn) \(.*\) |given )after (\d+(?:\.\d+)?) s"
 )
 _GO_WAITING = "waiting for the operator's go"
+_LEANED = re.compile(r"leaned on in (\d+(?:\.\d+)?) s")
 
 
 @dataclass(frozen=True)
@@ -109,6 +110,15 @@ class GoSummary:
 
 
 @dataclass(frozen=True)
+class LeanSummary:
+    """The leaning-on phase: whether the person leaned on, and in how long (None: the
+    recording does not say)."""
+
+    leaned: bool
+    took_s: float | None
+
+
+@dataclass(frozen=True)
 class TransferSummary:
     """The whole transfer a recording holds: the approach, the go, and where and how the
     session ended (the lift itself is the review's)."""
@@ -121,6 +131,7 @@ class TransferSummary:
     approach: ApproachSummary | None
     go: GoSummary
     direction: str = "lift"  # "lift" or "lower"
+    lean: LeanSummary | None = None  # None: the session did not reach the phase
 
     @property
     def reached_lift(self) -> bool:
@@ -132,9 +143,11 @@ class TransferSummary:
         ("in the lowering"); "" if the recording does not tell."""
         if self.ended_in == "lift":
             return "in the lowering" if self.direction == "lower" else "in the lift"
-        return {"approach": "in the approach", "go": "at the operator's go"}.get(
-            self.ended_in or "", ""
-        )
+        return {
+            "approach": "in the approach",
+            "go": "at the operator's go",
+            "lean": "while the person leaned on",
+        }.get(self.ended_in or "", "")
 
 
 @dataclass(frozen=True)
@@ -286,7 +299,25 @@ class SessionRecording:
             approach=_approach_summary(end.get("approach")),
             go=self._go(ended_in),
             direction=direction_of(self.session),
+            lean=self._lean(ended_in),
         )
+
+    def _lean(self, ended_in: str | None) -> LeanSummary | None:
+        """The leaning-on phase, from the end record's ``lean_s`` (or the phase's event)."""
+        value = self.end.get("lean_s")
+        try:
+            took = float(value) if value else math.nan
+        except ValueError:
+            took = math.nan
+        if math.isfinite(took) and took >= 0:
+            return LeanSummary(True, took)
+        for e in self.events:
+            m = _LEANED.search(e.text)
+            if m:
+                return LeanSummary(True, float(m.group(1)))
+        if ended_in == "lean":
+            return LeanSummary(False, None)
+        return None
 
     def _ended_in_by_data(self) -> str | None:
         """Where a recording without ``ended_in`` ended (made before liftcli recorded it, or cut

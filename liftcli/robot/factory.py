@@ -37,13 +37,18 @@ class RobotRequest:
     lift: LinkPlan | None = None  # what the link sends the robot (PLAN): the session's plan
     sim: SimTime | None = None  # the simulated clock's time (--speed max), for the emulator
     link_faults: tuple[str, ...] = ()  # the emulator's link faults (parsed by the emulator)
+    lean_in_s: float | None = None  # the simulated person's lean-in time (None: the default)
 
 
 def _mock(req: RobotRequest) -> Robot:
     from liftcli.robot.mock import MockConfig, MockRobot
     from liftcli.robot.person import PersonModel
 
-    person = PersonModel(req.trajectory, req.robot)
+    person = (
+        PersonModel(req.trajectory, req.robot)
+        if req.lean_in_s is None
+        else PersonModel(req.trajectory, req.robot, lean_in_s=req.lean_in_s)
+    )
     return MockRobot(
         req.robot, person, req.clock_s, faults=req.faults, config=MockConfig(seed=req.seed)
     )
@@ -70,6 +75,7 @@ def _emulator(req: RobotRequest) -> Robot:
         seed=req.seed,
         sim=req.sim,
         link_faults=req.link_faults,
+        lean_in_s=req.lean_in_s,
     )
 
 
@@ -99,7 +105,10 @@ def robot_kinds() -> tuple[str, ...]:
 
 
 def check_robot_arguments(
-    kind: RobotKind | str, link: str | None, faults: tuple[str, ...] = ()
+    kind: RobotKind | str,
+    link: str | None,
+    faults: tuple[str, ...] = (),
+    lean_in_s: float | None = None,
 ) -> None:
     """The robot's kind, address and faults, checked before any planning: bad input first."""
     if kind not in BUILDERS:
@@ -117,6 +126,13 @@ def check_robot_arguments(
             " needs ",
             Remedy("link", "URL", "{option} {value}", "a link address"),
             ": a serial device or socket://HOST:PORT",
+        )
+    if lean_in_s is not None and kind not in SIMULATED_KINDS:
+        raise InputError(
+            Remedy("lean_in"),
+            " sets a simulated person's lean-in time (",
+            Remedy("robot_kind", RobotKind.MOCK.value, "{option} {value}"),
+            "); on a real robot the person leans on in their own time, and the session waits",
         )
     if faults and kind not in SIMULATED_KINDS:
         first = faults[0].split(":")[0].split("@")[0]

@@ -55,6 +55,12 @@ class Flag(enum.IntFlag):
         return [f.name.lower() for f in Flag if f and f in self and f.name]
 
 
+# The session clock's "leaning on" phase (docs/sessions.md, docs/hardware-link.md §3): from
+# session time -LEAN_PHASE_S the holder holds the lift's start pose while the person is asked
+# to lean on; the lift starts at 0, the clock jumping forward to it as soon as they have. A
+# simulated person starts to lean on at -LEAN_PHASE_S; nothing before it carries them.
+LEAN_PHASE_S = 8.0
+
 # The force sensors a lift is monitored with: the safety monitor needs every one of them.
 SENSORS = ("chest", "armpit", "foot_x", "foot_y")
 

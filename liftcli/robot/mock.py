@@ -42,8 +42,8 @@ from dataclasses import dataclass
 
 from liftcli.errors import RobotStateError
 from liftcli.robot.faults import Fault, chest_offset_m
-from liftcli.robot.interface import Flag, Robot, RobotInfo, RobotState, Setpoint
-from liftcli.robot.person import LoadSample, PersonModel
+from liftcli.robot.interface import LEAN_PHASE_S, Flag, Robot, RobotInfo, RobotState, Setpoint
+from liftcli.robot.person import LoadSample, PersonModel, lean_share
 from liftcli.robotconfig import AXES, AxisLimits, RobotConfig
 
 MOCK_FIRMWARE = "liftcli-mock 1"
@@ -199,7 +199,10 @@ class MockRobot(Robot):
         self._angles: tuple[float | None, float | None] = person.start_angles
         self._cushion_n: float | None = None
         self._cushion_ref_n = 0.0
-        self._leaned = False  # the person leans onto the holder at the lift's start
+        self._leaned = False  # the lift has begun (session time reached 0)
+        # How long the person had been leaning on at the last sample before the lift (inf: no
+        # sample before it, a person leaning on from the start); see _lean_s.
+        self._lean_before_lift_s = math.inf
         self._feasible = True
         self._stop_end_t: float | None = None
         self._closed = False
@@ -316,6 +319,7 @@ class MockRobot(Robot):
         self._angles = self.person.start_angles
         self._cushion_n = None
         self._leaned = False
+        self._lean_before_lift_s = math.inf
         self._feasible = True
 
     # -- simulation -----------------------------------------------------------------------
@@ -330,6 +334,7 @@ class MockRobot(Robot):
             self.robot_config,
             hand_support_scale=person.hand_support_scale,
             chest_offset_m=offset,
+            lean_in_s=person.lean_in_s,
         )
 
     def _now(self) -> float:
@@ -402,30 +407,42 @@ class MockRobot(Robot):
         self._flags |= _HELD
         self._stop_end_t = None
 
+    def _lean_s(self, t: float) -> float:
+        """How long the person has been leaning on at session time ``t``.
+
+        Before the lift it is the time since the session's "leaning on" phase began
+        (``t + LEAN_PHASE_S``; negative: not yet asked). The session clock jumps forward to the
+        lift's zero once the person has leaned on, and that jump took no time for them: in the
+        lift it is the last value before the lift, plus the lift's own time."""
+        if t < 0.0:
+            return t + LEAN_PHASE_S
+        if not self._leaned:
+            self._leaned = True
+            before = self._last.t_s if self._last is not None else -math.inf
+            if before < 0.0 and math.isfinite(before):
+                self._lean_before_lift_s = max(0.0, before + LEAN_PHASE_S)
+        return self._lean_before_lift_s + t
+
     def _truth(self, t: float) -> tuple[tuple[float, float, float], LoadSample, float]:
         """The holder's pose, the person's load on it and the chest cushion's force at ``t``:
         what the sensors carry, before bias, tare, noise and faults. Stores only what happens
-        once (the cushion's first value, the person leaning on at the lift's start)."""
+        once (the cushion's first value, the lift's start)."""
         c = self.config
         x, y, a = (axis.p for axis in self._axes)
+        share = lean_share(self._lean_s(t), self.person.lean_in_s)
         # The cushion's compression beyond its preload moves the chest along the holder
         # normal n = (sin a, cos a), away from the holder when the cushion relaxes.
-        # Its preload is the plan's start chest force (the person leaning on it at t = 0);
-        # before the lift the contact's own stiffness holds the cushion in (no shift).
+        # Its preload is the plan's start chest force (the person leaning on it); before the
+        # lift the contact's own stiffness holds the cushion in (no shift).
         if self._cushion_n is None:
-            first = self.person.load(t, x, y, a, self._angles)
+            first = self.person.load(t, x, y, a, self._angles, share)
             self._cushion_n = first.forces.chest_n
             self._cushion_ref_n = self.person.start_forces.chest_n
         shift_m = 0.0
         if t >= 0.0:
-            if not self._leaned:
-                # The lift begins: the person leans onto the holder at once (the plan's start
-                # forces); the cushion starts compressed to its preload.
-                self._leaned = True
-                self._cushion_n = self._cushion_ref_n
             shift_m = -(self._cushion_n - self._cushion_ref_n) / c.cushion_stiffness_n_m
         load = self.person.load(
-            t, x + shift_m * math.sin(a), y + shift_m * math.cos(a), a, self._angles
+            t, x + shift_m * math.sin(a), y + shift_m * math.cos(a), a, self._angles, share
         )
         dt = 0.0 if self._last is None else max(0.0, t - self._last.t_s)
         relax = 1.0 - math.exp(-dt / c.cushion_time_constant_s) if dt > 0 else 0.0

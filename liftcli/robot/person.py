@@ -33,9 +33,21 @@ chest's surface lies in front of the lift's start pose along x by ``preload / st
 holder within :data:`CONTACT_WINDOW_M` (y) and :data:`CONTACT_WINDOW_RAD` (alpha) of the start
 pose that goes past it pushes with ``CONTACT_STIFFNESS_N_M`` times the penetration (chest and
 foam together), so the approach's preload is met at the start pose itself. The armpit and foot
-sensors see the same share of the start posture's forces as the chest force is of its own. At
-t = 0 the person leans onto the holder as the lift begins and the forces are the forward
-statics of the start pose: the plan's C0 forces (for a lowering, C4's).
+sensors see the same share of the start posture's forces as the chest force is of its own.
+
+**Leaning on, in their own time.** Asked to lean on (session time
+:data:`~liftcli.robot.interface.LEAN_PHASE_S` before the lift, the session's "leaning on"
+phase), the person shifts their weight from the seat onto the holder and the pedal over their
+own lean-in time ``lean_in_s`` (0.5-4 s for most people; ``math.inf``: one who never leans on).
+The share they have shifted, :func:`lean_share`, rises as a half cosine, so the forces are
+continuous and their rate is bounded (at most ``pi / 2 / lean_in_s`` of the difference per
+second): every force is ``seated + share * (leaning - seated)``, where *leaning* is the
+forward statics of the pose (at the start pose, the plan's C0 forces; for a lowering, C4's).
+The seat carries what the holder, the pedal and the hands do not (:attr:`LoadSample.seat_n`,
+modelled: no sensor reads it), so its share falls as the holder's rises. A lift that starts
+before the shift is done (the session starts it once the forces are within its band) carries
+on with the same share rising: the statics of the lift, less what the person still leaves on
+the seat.
 """
 
 from __future__ import annotations
@@ -47,7 +59,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from liftcli.errors import InfeasiblePoseError
+from liftcli.errors import InfeasiblePoseError, InputError, Remedy
 from liftcli.mechanics.body import Body
 from liftcli.mechanics.statics import (
     ComfortForces,
@@ -62,6 +74,37 @@ _MIN_RAW_M = 1e-3  # below this a raw coordinate cannot carry a ratio; fall back
 CONTACT_STIFFNESS_N_M = 1500.0  # a seated chest and the holder's foam, pushed together
 CONTACT_WINDOW_M = 0.06  # the holder meets the chest only this close to the start pose in y
 CONTACT_WINDOW_RAD = math.radians(15.0)  # ... and in alpha
+LEAN_IN_S = 1.5  # a person's default lean-in time: how long they take to shift onto the holder
+
+
+LEAN_IN_RANGE_S = (0.1, 60.0)  # what --lean-in takes, besides "never"
+
+
+def parse_lean_in(text: str) -> float:
+    """``--lean-in``: seconds, or ``never`` (``math.inf``: a person who never leans on)."""
+    if text.strip().lower() == "never":
+        return math.inf
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    lo, hi = LEAN_IN_RANGE_S
+    if not (lo <= value <= hi):
+        raise InputError(
+            Remedy("lean_in", repr(text), "{option} {value}"),
+            f": a lean-in time is seconds from {lo:g} to {hi:g}, or never",
+        )
+    return value
+
+
+def lean_share(lean_s: float, lean_in_s: float) -> float:
+    """The share of their weight a person has shifted onto the holder ``lean_s`` after being
+    asked to lean on, with lean-in time ``lean_in_s``: 0 before, a half cosine up to 1."""
+    if lean_s <= 0.0 or not math.isfinite(lean_in_s):
+        return 0.0
+    if lean_s >= lean_in_s:
+        return 1.0
+    return 0.5 - 0.5 * math.cos(math.pi * lean_s / lean_in_s)
 
 
 class ScalarHermite:
@@ -138,6 +181,7 @@ class LoadSample:
     calf_rad: float | None
     thigh_rad: float | None
     feasible: bool
+    seat_n: float = 0.0  # what the seat carries (modelled): the weight the others leave over
 
 
 class PersonModel:
@@ -150,9 +194,14 @@ class PersonModel:
         *,
         hand_support_scale: float = 1.0,
         chest_offset_m: float = 0.0,
+        lean_in_s: float = LEAN_IN_S,
     ) -> None:
         """``chest_offset_m``: how much further from the robot than the plan expects the
-        person sits (negative: closer), for the approach's faults."""
+        person sits (negative: closer), for the approach's faults; ``lean_in_s``: how long
+        they take to lean on (``math.inf``: never)."""
+        if not (lean_in_s > 0.0):
+            raise ValueError(f"a lean-in time is positive, not {lean_in_s}")
+        self.lean_in_s = lean_in_s
         self.trajectory = trajectory
         self.robot = robot
         self.hand_support_scale = hand_support_scale
@@ -182,16 +231,20 @@ class PersonModel:
         self.chest_offset_m = chest_offset_m
         self.chest_surface_x_m = start[0] - preload / CONTACT_STIFFNESS_N_M + chest_offset_m
 
+    def touches(self, x_m: float, y_m: float, alpha_rad: float) -> bool:
+        """Whether the holder at this pose touches the seated person's chest."""
+        _, y0, a0 = self.start_pose
+        return (
+            x_m > self.chest_surface_x_m
+            and abs(y_m - y0) <= CONTACT_WINDOW_M
+            and abs(alpha_rad - a0) <= CONTACT_WINDOW_RAD
+        )
+
     def seated_load(self, x_m: float, y_m: float, alpha_rad: float) -> LoadSample:
         """The forces before the lift: nothing until the holder reaches the chest, then a
         contact force rising with the penetration (see the module's docstring)."""
-        _, y0, a0 = self.start_pose
         depth = x_m - self.chest_surface_x_m
-        if (
-            depth <= 0.0
-            or abs(y_m - y0) > CONTACT_WINDOW_M
-            or abs(alpha_rad - a0) > (CONTACT_WINDOW_RAD)
-        ):
+        if not self.touches(x_m, y_m, alpha_rad):
             return LoadSample(ComfortForces(0.0, 0.0, 0.0, 0.0), *self.start_angles, True)
         chest = CONTACT_STIFFNESS_N_M * depth
         f0 = self.start_forces
@@ -247,14 +300,71 @@ class PersonModel:
         y_m: float,
         alpha_rad: float,
         angles: tuple[float | None, float | None] = (None, None),
+        share: float | None = None,
     ) -> LoadSample:
         """Forces on the person with the holder joint at (x, y, alpha) in robot coordinates.
 
-        ``angles`` (calf, thigh) picks the knee branch: pass the previous sample's. Before the
-        lift (``t_s < 0``) the person is seated: :meth:`seated_load`.
+        ``angles`` (calf, thigh) picks the knee branch: pass the previous sample's. ``share``:
+        how much of their weight the person has shifted onto the holder (:func:`lean_share`);
+        by default none before the lift (``t_s < 0``: :meth:`seated_load`) and all of it in
+        the lift. In between the forces are ``seated + share * (leaning - seated)``, with the
+        forward statics of the pose (at lift time 0 before the lift) as *leaning*.
         """
-        if t_s < 0.0:
-            return self.seated_load(x_m, y_m, alpha_rad)
+        if share is None:
+            share = 0.0 if t_s < 0.0 else 1.0
+        if t_s < 0.0 and not self.touches(x_m, y_m, alpha_rad):
+            share = 0.0  # nobody leans on a holder that is not at their chest
+        if share <= 0.0:
+            return self._seated(self.seated_load(x_m, y_m, alpha_rad), t_s)
+        leaning = self._leaning(max(t_s, 0.0), x_m, y_m, alpha_rad, angles)
+        if share >= 1.0:
+            return leaning
+        seated = self.seated_load(x_m, y_m, alpha_rad).forces
+        f = leaning.forces
+        forces = ComfortForces(
+            *(
+                s + share * (v - s)
+                for s, v in zip(
+                    (seated.chest_n, seated.armpit_n, seated.foot_x_n, seated.foot_y_n),
+                    (f.chest_n, f.armpit_n, f.foot_x_n, f.foot_y_n),
+                    strict=True,
+                )
+            )
+        )
+        return LoadSample(
+            forces,
+            leaning.calf_rad,
+            leaning.thigh_rad,
+            leaning.feasible,
+            self._seat_n(t_s, forces, share),
+        )
+
+    def _seated(self, sample: LoadSample, t_s: float) -> LoadSample:
+        return LoadSample(
+            sample.forces,
+            sample.calf_rad,
+            sample.thigh_rad,
+            sample.feasible,
+            self._seat_n(t_s, sample.forces, 0.0),
+        )
+
+    def _seat_n(self, t_s: float, forces: ComfortForces, share: float) -> float:
+        """The seat's modelled share: the weight the holder, the pedal and the hands (which
+        take theirs as the person leans on) leave over."""
+        a = self.start_pose[2] if t_s < 0.0 else self.raw_pose(t_s)[2]
+        carried = forces.foot_y_n + forces.chest_n * math.cos(a) + forces.armpit_n * math.sin(a)
+        hands = share * self.hand_support_n(max(t_s, 0.0))
+        return max(0.0, self.body.modelled_weight_n - hands - carried)
+
+    def _leaning(
+        self,
+        t_s: float,
+        x_m: float,
+        y_m: float,
+        alpha_rad: float,
+        angles: tuple[float | None, float | None],
+    ) -> LoadSample:
+        """The forward statics at lift time ``t_s``: the person's whole lean on the holder."""
         xc, yc, ac = self.uncompensate(t_s, x_m, y_m, alpha_rad)
         hands = self.hand_support_n(t_s)
         pose = HolderPose(xc, yc, ac, angles[0], angles[1])

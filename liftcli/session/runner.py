@@ -1,11 +1,12 @@
 """``liftcli session run``: plan, pre-flight, the approach, the operator's go, a fixed-rate
 control loop, the stop, the record.
 
-A session has up to three phases on one session clock: the **approach** (negative session time:
+A session has up to four phases on one session clock: the **approach** (negative session time:
 the holder from where the robot reports it to the lift's start pose and into contact with the
-chest, :mod:`liftcli.session.approach`), the **operator's go** (on a real robot), and the
-**lift** (or the lowering, ``--lower``) from session time zero. The approach and the lift run
-the same cycle, each with its own monitor limits.
+chest, :mod:`liftcli.session.approach`), the **operator's go** (on a real robot), **leaning
+on** (from ``-LEAN_PHASE_S``: the holder holds the start pose while the person shifts their
+weight onto it, :mod:`liftcli.session.lean`), and the **lift** (or the lowering, ``--lower``)
+from session time zero. Every phase runs the same cycle, each with its own monitor limits.
 
 One cycle, at session time t_k = k / rate:
 
@@ -52,7 +53,7 @@ from liftcli.link.client import SetpointRefused
 from liftcli.mechanics.compensation import PAPER_DURATION_S
 from liftcli.mechanics.trajectory import DEFAULT_RATE_HZ
 from liftcli.robot.faults import Fault, parse_faults
-from liftcli.robot.interface import Flag, Robot, RobotInfo, RobotState, Setpoint
+from liftcli.robot.interface import LEAN_PHASE_S, Flag, Robot, RobotInfo, RobotState, Setpoint
 from liftcli.robot.kinds import RobotKind
 from liftcli.robotconfig import home_and_approach_dict
 from liftcli.session.approach import (
@@ -64,6 +65,7 @@ from liftcli.session.approach import (
 )
 from liftcli.session.clock import RealtimeClock, SessionClock, SimulatedClock
 from liftcli.session.controller import CONTROL_MODES, Controller
+from liftcli.session.lean import LEAN_HOLD_S, LeanJudge, LeanTarget
 from liftcli.session.safety import NEGATIVE_TOLERANCE_N, SafetyLimits, SafetyMonitor, Trip
 from liftcli.session.vocabulary import ControlMode, Outcome, Speed, TripCode
 
@@ -111,8 +113,8 @@ GO_TIMEOUT_S = 120.0
 PROMPT_POLL_S = 0.02  # a question asked outside the loop is polled this often
 # A pose this far outside an axis's reported range is a sensing error, not rounding.
 POSE_SLACK = {"m": 0.001, "rad": math.radians(0.1)}
-LEAN_IN_S = 0.5  # the lift's chest floor is armed once reached, or this long after t = 0
 APPROACH_MARGIN_S = 0.5
+LEAN_PHASE = "leaning on"  # the phase's name, in the recording's events and on the display
 
 
 @dataclass(frozen=True)
@@ -142,6 +144,7 @@ class SessionRequest:
     # the emulator's link faults (drop, corrupt, delay, reorder, silence, disconnect,
     # slow-tare), for --robot emulator: on the wire between the session and the robot
     link_faults: tuple[str, ...] = ()
+    lean_in_s: float | None = None  # --lean-in: the simulated person's (None: the default)
 
     @property
     def direction(self) -> str:
@@ -288,7 +291,7 @@ class SessionResult:
     duration_s: float
     warnings: tuple[str, ...]
     direction: str = "lift"
-    phase: str = "lift"  # where it ended: "approach", "go" or "lift"
+    phase: str = "lift"  # where it ended: "approach", "go", "lean" or "lift"
     approach: ApproachReport | None = None
     go: str = ""  # "given", "refused", "withdrawn", "given in advance (--yes)", "not asked ..."
     compaction_failure: str = ""  # the finished file could not be compacted (it lacks the figure)
@@ -435,7 +438,7 @@ def _typed(req: SessionRequest) -> SessionRequest:
         raise InputError(f"speed {req.speed!r} is not one of: {', '.join(SPEEDS)}")
     from liftcli.robot.factory import check_robot_arguments
 
-    check_robot_arguments(req.robot_kind, req.link, req.faults)
+    check_robot_arguments(req.robot_kind, req.link, req.faults, req.lean_in_s)
     return dataclasses.replace(
         req,
         control=ControlMode(req.control),
@@ -943,6 +946,7 @@ def _connected_session(
             lift=plan,
             sim=clock.sim,
             link_faults=req.link_faults,
+            lean_in_s=req.lean_in_s,
         )
     )
     # From here to the loop's own guard nothing may leave a connected robot or a header-only
@@ -1037,15 +1041,21 @@ class _Loop:
         self.phase = ""
         self.direction = plan.trajectory.direction
         ap = plan.robot.approach
-        # The lift's chest floor waits for the person to lean on (LEAN_IN_S): at t = 0 the
-        # chest force rises from the approach's small preload to the start posture's. Until
-        # then the contact's own floor holds: a contact that fades is a stop at once.
+        # The lift's chest floor is armed from its first sample: the leaning-on phase before
+        # it ended with the chest near the start posture's force, far above the floor.
         self.lift_limits = dataclasses.replace(
             limits,
-            floor_arm_s=LEAN_IN_S,
+            floor_arm_s=0.0,
             contact_floor_n=min(ap.contact_floor_n, limits.chest_floor_n),
         )
         self.monitor = SafetyMonitor(self.lift_limits)
+        # Leaning on: the lift's force limits (the person's whole lean is on the holder), the
+        # contact's floor (a chest that falls off the holder is a stop), not yet the lift's.
+        self.lean_limits = dataclasses.replace(
+            limits, chest_floor_n=ap.contact_floor_n, floor_arm_s=0.0
+        )
+        self.n_lean = math.ceil(LEAN_PHASE_S * req.rate_hz)
+        self.lean_s: float | None = None  # how long the person took to lean on
         # The go wait: the holder at the start pose in contact, the robot disabled. Watched
         # as the approach's contact: its force limits, the contact's floor, no fault.
         self.go_limits = dataclasses.replace(
@@ -1098,7 +1108,7 @@ class _Loop:
         )
         if ask is not None:
             budget_s += GO_TIMEOUT_S
-        self.n_approach = math.ceil(budget_s * self.req.rate_hz)
+        self.n_approach = math.ceil(budget_s * self.req.rate_hz) + self.n_lean
         self.ask = ask
 
     # -- helpers ------------------------------------------------------------------------
@@ -1261,6 +1271,9 @@ class _Loop:
                 self.ended_in = "go"
                 refused, trip = self._go(abort)
             if trip is None and refused is None:
+                self.ended_in = "lean"
+                trip = self._lean(abort)
+            if trip is None and refused is None:
                 self.ended_in = "lift"
                 trip = self._lift(abort)
         return refused, (None if refused is not None else trip)
@@ -1295,6 +1308,7 @@ class _Loop:
             "ended_in": self.ended_in,
             "go": self.go,
             **({"go_wait_s": f"{self.go_wait_s:.3f}"} if self.go_wait_s is not None else {}),
+            **({"lean_s": f"{self.lean_s:.3f}"} if self.lean_s is not None else {}),
             "approach": json.dumps(
                 self.approach_report.to_dict() if self.approach_report else None
             ),
@@ -1355,7 +1369,7 @@ class _Loop:
                 )
         self.limits = self.approach_limits  # for the display
         prev_start: int | None = None
-        while self.k < 0:
+        while self.k < -self.n_lean:
             t_ns = self.k * self.period_ns
             prev_start = self._wait(t_ns, prev_start)
             work_start = time.perf_counter_ns()
@@ -1649,7 +1663,7 @@ class _Loop:
                 given = False
             # Judged after the answer is taken: a go is given only to a robot judged since.
             problem = self._go_problem(monitor, abort, t_ns)
-            if problem is None and self.k >= -1 and given is None:
+            if problem is None and self.k >= -self.n_lean - 1 and given is None:
                 problem = f"no answer within {GO_TIMEOUT_S:g} s"
             if problem is not None:
                 given, why = False, problem
@@ -1672,16 +1686,20 @@ class _Loop:
             self.event(t_ns, "warning", reason)
             return reason, None
         self.go = "given"
-        self.limits = self.lift_limits
-        self.clock.start(self.period_ns)  # the lift's session time zero: one period from now
-        self.k = 0
+        # The leaning-on phase's start, one period from now: the clock jumps forward to it.
+        self.clock.start((self.n_lean + 1) * self.period_ns)
+        self.k = -self.n_lean
         try:
             self.robot.enable()
         except LiftError as exc:
             return None, Trip(
                 TripCode.ROBOT_ERROR, f"the robot would not enable after the go: {exc}"
             )
-        self.event(0, "info", f"operator's go given after {waited:.1f} s; the lift starts")
+        self.event(
+            self.k * self.period_ns,
+            "info",
+            f"operator's go given after {waited:.1f} s; the person leans on",
+        )
         return None, None
 
     def _go_problem(self, monitor: SafetyMonitor, abort: _Abort, t_ns: int) -> str | None:
@@ -1726,6 +1744,77 @@ class _Loop:
             )
         if state.has(Flag.ENABLED) or state.has(Flag.STOPPING):
             raise PreflightError("the robot is not disabled: not enabling")
+
+    def _lean(self, abort: _Abort) -> Trip | None:
+        """The person leans on (:mod:`liftcli.session.lean`): the holder holds the start pose,
+        enabled, while the chest and foot forces rise to the start's; once they are there the
+        clock jumps forward to zero and the lift starts. Past the phase's bound, a stop."""
+        assert self.path is not None and self.last_sp is not None
+        x, y, a = self.path.start_pose
+        judge = LeanJudge(LeanTarget.of(self.person.start_forces))
+        monitor = SafetyMonitor(self.lean_limits)
+        self.limits = self.lean_limits  # for the display
+        self.phase = LEAN_PHASE
+        t_ns = self.k * self.period_ns
+        self.event(t_ns, "info", f"phase: {LEAN_PHASE}")
+        self.event(
+            t_ns,
+            "info",
+            f"leaning on: the holder holds the start pose while the person leans on; the "
+            f"{self._what()} starts at {judge.target.describe()}, held "
+            f"{LEAN_HOLD_S:g} s, within {LEAN_PHASE_S:g} s",
+        )
+        prev_start: int | None = None
+        while self.k < 0:
+            t_ns = self.k * self.period_ns
+            prev_start = self._wait(t_ns, prev_start)
+            work_start = time.perf_counter_ns()
+            t_s = t_ns * 1e-9
+            try:
+                state = self._read(t_ns)
+            except SetpointRefused as exc:
+                return _refused(exc)
+            except LiftError as exc:
+                return Trip(TripCode.ROBOT_ERROR, f"the robot stopped answering: {exc}")
+            trip = monitor.check(
+                state,
+                self.last_sp,
+                abort=abort.reason,
+                io_error=self.rec.failure,
+                now_s=self.clock.now_ns() * 1e-9,
+            )
+            for w in monitor.warnings:
+                self.event(t_ns, "warning", w)
+            if trip is not None:
+                return trip
+            if judge.update(t_s, state):
+                self.lean_s = judge.took_s(t_s)
+                self.event(
+                    t_ns,
+                    "info",
+                    f"leaned on in {self.lean_s:.2f} s: chest {state.chest_n:.1f} N, foot "
+                    f"{state.foot_y_n:.1f} N; the {self._what()} starts",
+                )
+                self.rec.flush(t_ns)
+                self.limits = self.lift_limits
+                self.clock.start(self.period_ns)  # the lift's session time zero, a period on
+                self.k = 0
+                return None
+            sp = Setpoint(t_s, x, y, a, 0.0, 0.0, 0.0)
+            try:
+                self.robot.command(sp)
+            except SetpointRefused as exc:
+                return _refused(exc)
+            except LiftError as exc:
+                return Trip(TripCode.ROBOT_ERROR, f"the robot refused a setpoint: {exc}")
+            self.rec.setpoint(t_ns, sp, 0.0, 0.0)
+            self.last_sp = sp
+            self.rec.maybe_flush(t_ns)
+            next_deadline = t_ns + self.period_ns
+            self._show(t_s, state, None, False, next_deadline)
+            self.work.append(time.perf_counter_ns() - work_start)
+            self._next_slot(next_deadline)
+        return Trip(TripCode.DID_NOT_LEAN_ON, judge.not_leaned())
 
     def _lift(self, abort: _Abort) -> Trip | None:
         last_sp = self.last_sp

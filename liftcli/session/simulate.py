@@ -48,7 +48,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from liftcli.robot.interface import LEAN_PHASE_S
 from liftcli.robot.kinds import RobotKind
+from liftcli.robot.person import LEAN_IN_S
 from liftcli.session.clock import SimulatedClock
 
 if TYPE_CHECKING:
@@ -73,8 +75,8 @@ class Injection:
     t_s: float  # the session time it begins
     harmful: bool | None  # must end in a protective stop (None: as the motion makes it)
     bound_s: float  # a harmful one: the stop's latest time after t_s
-    phase: str  # where t_s was drawn: approach, go, lift, lowering, stop
-    where: str  # "link", "robot" or "host"
+    phase: str  # where t_s was drawn: approach, go, lean, lift, lowering, stop
+    where: str  # "link", "robot", "host" or "person"
 
 
 @dataclass(frozen=True)
@@ -83,6 +85,7 @@ class Schedule:
     robot: RobotKind
     lower: bool
     injections: tuple[Injection, ...]
+    lean_in_s: float = LEAN_IN_S  # the simulated person's (inf: never leans on)
 
     @property
     def harmful(self) -> tuple[Injection, ...]:
@@ -96,14 +99,20 @@ class Schedule:
     def describe(self) -> str:
         what = "lowering" if self.lower else "lift"
         faults = ", ".join(f"{i.spec} ({i.phase})" for i in self.injections) or "no faults"
-        return f"seed {self.seed}: {self.robot} {what}; {faults}"
+        return f"seed {self.seed}: {self.robot} {what}, lean-in {self.lean_in_s:g} s; {faults}"
 
 
-def _at(rng: random.Random, phase: str, lower: bool) -> float:
+def _at(rng: random.Random, phase: str, lean_in_s: float) -> float:
+    """A moment of ``phase``: the approach runs before the leaning-on phase (which begins at
+    -LEAN_PHASE_S); with the go given in advance, the holder holds at the chest just before
+    it, where the go is asked; leaning on lasts about the person's lean-in time."""
     if phase == "approach":
-        return round(rng.uniform(-8.0, -1.0), 3)
+        return round(rng.uniform(-LEAN_PHASE_S - 8.0, -LEAN_PHASE_S - 1.0), 3)
     if phase == "go":
-        return round(rng.uniform(-0.5, -0.02), 3)
+        return round(rng.uniform(-LEAN_PHASE_S - 0.5, -LEAN_PHASE_S - 0.02), 3)
+    if phase == "lean":
+        span = min(lean_in_s, LEAN_PHASE_S - 0.5)
+        return round(rng.uniform(-LEAN_PHASE_S + 0.02, -LEAN_PHASE_S + span), 3)
     return round(rng.uniform(0.2, DURATION_S - 0.5), 3)  # the lift or the lowering
 
 
@@ -164,20 +173,29 @@ def draw(seed: int) -> Schedule:
     rng = random.Random(seed)
     robot = rng.choice([RobotKind.EMULATOR, RobotKind.MOCK])
     lower = rng.random() < 0.3
+    # The person's lean-in time, 0.5-4 s; one in 20 never leans on: stopped by the phase's
+    # bound (its last cycle before session time zero), nothing lifted.
+    lean_in_s = math.inf if rng.random() < 0.05 else round(rng.uniform(0.5, 4.0), 2)
     injections: list[Injection] = []
     if rng.random() < 0.05:  # nobody in front of the holder: the approach's own stop
         injections.append(
             Injection("no-contact", "no-contact", -10.0, True, 30.0, "approach", "robot")
         )
+    if math.isinf(lean_in_s):
+        injections.append(
+            Injection(
+                "no-lean", "lean-in:never", -LEAN_PHASE_S, True, LEAN_PHASE_S, "lean", "person"
+            )
+        )
     for _ in range(rng.choice([0, 1, 1, 1, 2, 2, 3])):
-        phase = rng.choice(["approach", "go", "transfer", "transfer", "transfer"])
+        phase = rng.choice(["approach", "go", "lean", "transfer", "transfer", "transfer"])
         phase = ("lowering" if lower else "lift") if phase == "transfer" else phase
-        injections.append(_one(rng, robot, lower, _at(rng, phase, lower), phase))
+        injections.append(_one(rng, robot, lower, _at(rng, phase, lean_in_s), phase))
     first = min((i for i in injections if i.harmful is True), key=lambda i: i.t_s, default=None)
     if first is not None and rng.random() < 0.3:  # a second fault during the stop
         t = round(first.t_s + rng.uniform(0.0, 0.8), 3)
         injections.append(_one(rng, robot, lower, t, "stop"))
-    return Schedule(seed, robot, lower, tuple(sorted(injections, key=lambda i: i.t_s)))
+    return Schedule(seed, robot, lower, tuple(sorted(injections, key=lambda i: i.t_s)), lean_in_s)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -259,6 +277,7 @@ def run(schedule: Schedule, folder: Path) -> Run:
                 seed=schedule.seed,
                 lower=schedule.lower,
                 assume_go=True,
+                lean_in_s=schedule.lean_in_s,
             ),
             on_robot=robots.append,
             clock=clock,

@@ -47,4 +47,5 @@ class TripCode(StrEnum):
     APPROACH_EARLY_CONTACT = "approach-early-contact"
     APPROACH_NO_CONTACT = "approach-no-contact"
     APPROACH_CONTACT = "approach-contact"
+    DID_NOT_LEAN_ON = "did-not-lean-on"
     GO_REFUSED = "go-refused"
