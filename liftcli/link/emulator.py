@@ -1316,6 +1316,7 @@ def mock_endpoint_factory(
     robot_config: RobotConfig | None = None,
     tare_max_load_n: float = TARE_MAX_LOAD_N,
     power_up: tuple[float, float, float] | None = None,
+    lean_in_s: float | None = None,
 ) -> EndpointFactory:
     """Endpoints backed by one mock robot, which outlives each connection as a real robot
     does. It simulates each session's PLAN, and between sessions (and for a host that sends
@@ -1343,7 +1344,11 @@ def mock_endpoint_factory(
         start: tuple[float, float, float] | None = None,
     ) -> Robot:
         traj = own if msg is None else plan_from_message(msg, robot)
-        person = PersonModel(traj, robot)
+        person = (
+            PersonModel(traj, robot)
+            if lean_in_s is None
+            else PersonModel(traj, robot, lean_in_s=lean_in_s)
+        )
         return MockRobot(
             robot,
             person,
