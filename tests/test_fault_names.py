@@ -267,4 +267,4 @@ def test_robot_check_names_the_fault(
     result = CliRunner().invoke(app, ["robot", "check", "--port", VIRTUAL_URL, "--duration", "0.3"])
     assert result.exit_code == 2, (result.stdout, result.stderr)
     assert f"fault latched: {name}" in result.stdout, result.stdout
-    assert f"the robot holds with fault {name} latched" in result.stderr, result.stderr
+    assert f"a fault latched by an earlier lift ({name})" in result.stderr, result.stderr

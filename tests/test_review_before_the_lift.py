@@ -160,8 +160,9 @@ def test_review_of_a_refused_go_shows_the_approach_the_go_and_the_end(refused: P
         f"force {approach['peak_chest_n']:.1f} N"
     )
     assert lines[3] == "  go: refused after 0.0 s"
-    assert lines[4].startswith("  lift: not begun (the session ended at the operator's go)")
-    assert len(lines) == 5 and "per lift phase" not in result.stdout  # no table of nothing
+    assert lines[4] == "  leaning on: not reached"
+    assert lines[5].startswith("  lift: not begun (the session ended at the operator's go)")
+    assert len(lines) == 6 and "per lift phase" not in result.stdout  # no table of nothing
 
 
 def test_review_of_a_stopped_approach_shows_the_stop_and_its_reason(early: Path) -> None:
@@ -180,7 +181,8 @@ def test_review_of_a_stopped_approach_shows_the_stop_and_its_reason(early: Path)
         f"  approach: stopped after {took:.2f} s, no contact; peak chest force {peak:.1f} N"
     )
     assert lines[3] == "  go: not asked (simulated robot)"
-    assert lines[4].startswith("  lift: not begun (the session ended in the approach)")
+    assert lines[4] == "  leaning on: not reached"
+    assert lines[5].startswith("  lift: not begun (the session ended in the approach)")
 
 
 def _key_paths(doc: Any, prefix: str = "") -> set[str]:
@@ -219,6 +221,7 @@ def test_review_json_before_the_lift_has_the_keys_of_a_lift(
             "recorded": "refused",
             "wait_s": 0.01,
         },  # the wait: the answer is taken on the next cycle, one period on
+        "lean": {"leaned_on": None, "took_s": None},  # not reached
     }
     recorded = _end(refused)["approach"]  # as recorded, from_mm_deg aside
     assert session["approach"] == {k: v for k, v in recorded.items() if k != "from_mm_deg"}
@@ -234,6 +237,7 @@ def test_review_json_before_the_lift_has_the_keys_of_a_lift(
     lift = docs["lifted"]["session"]
     assert lift["ended_in"] == "lift" and lift["lift_reached"] and lift["outcome"] == "completed"
     assert lift["approach"]["outcome"] == "contact"
+    assert lift["lean"]["leaned_on"] is True and 0.5 <= lift["lean"]["took_s"] <= 4.5
 
 
 def test_review_compare_of_a_session_without_a_lift_is_one_line(

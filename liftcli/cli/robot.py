@@ -235,6 +235,15 @@ def emulate(
     model: ModelOption = None,
     duration: DurationOption = PAPER_DURATION_S,
     seed: Annotated[int, typer.Option("--seed", help="Seed of noise and link faults.")] = 0,
+    lean_in: Annotated[
+        str | None,
+        typer.Option(
+            "--lean-in",
+            help="SECONDS or never: how long the simulated person takes to lean onto the "
+            "holder once asked (default 1.5 s).",
+            show_default=False,
+        ),
+    ] = None,
     allow_remote: Annotated[
         bool,
         typer.Option("--allow-remote", help="Allow a --listen address other than loopback."),
@@ -283,6 +292,8 @@ def emulate(
                     "ID), for a host that sends no PLAN; without one the emulator simulates each "
                     "session's PLAN"
                 )
+    from liftcli.robot.person import parse_lean_in
+
     request = EmulatorRequest(
         listen=listen,
         faults=tuple(fault or ()),
@@ -296,6 +307,7 @@ def emulate(
         seed=seed,
         allow_remote=allow_remote,
         tare_max_load_n=tare_limit,
+        lean_in_s=None if lean_in is None else parse_lean_in(lean_in),
     )
     stop = threading.Event()
     previous = {}

@@ -1420,6 +1420,7 @@ class EmulatorRequest:
     seed: int = 0
     allow_remote: bool = False
     tare_max_load_n: float = TARE_MAX_LOAD_N
+    lean_in_s: float | None = None  # the simulated person's lean-in time (None: the default)
 
 
 def emulator_robot(
@@ -1438,6 +1439,7 @@ def emulator_robot(
             req.seed,
             robot_config=load_robot_config(req.robot_config),
             tare_max_load_n=req.tare_max_load_n,
+            lean_in_s=req.lean_in_s,
         )
         return factory, "a host that sends none is refused ENABLE"
     from liftcli.pipeline import plan_request
@@ -1446,7 +1448,7 @@ def emulator_robot(
     for message in plan.source.warnings:
         warn(message)
     factory = mock_endpoint_factory(
-        plan, mock_faults, req.seed, tare_max_load_n=req.tare_max_load_n
+        plan, mock_faults, req.seed, tare_max_load_n=req.tare_max_load_n, lean_in_s=req.lean_in_s
     )
     return factory, (
         f"{plan.profile.id}'s {plan.trajectory.duration_s:g} s lift for a host that sends none"

@@ -555,7 +555,10 @@ def transfer_document(t: TransferSummary) -> dict[str, object]:
         "lift_reached": t.reached_lift,
         "approach": approach,
         "go": {"status": t.go.status, "recorded": t.go.recorded or None, "wait_s": t.go.wait_s},
-        "lean": None if t.lean is None else {"leaned_on": t.lean.leaned, "took_s": t.lean.took_s},
+        "lean": {
+            "leaned_on": None if t.lean is None else t.lean.leaned,
+            "took_s": None if t.lean is None else t.lean.took_s,
+        },
     }
 
 
