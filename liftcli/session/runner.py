@@ -1306,8 +1306,8 @@ class _Loop:
         """From where the holder is to the start pose, into contact: the path's legs, then a
         hold at the contact while it settles, then back to the start pose at contact speed.
         Monitored with the approach's own limits. On the simulated robot (or with the go given
-        in advance) it holds at the start pose until session time zero; with a go to ask, it
-        ends as soon as the contact is verified."""
+        in advance) it holds at the start pose until the leaning-on phase (-LEAN_PHASE_S); with
+        a go to ask, it ends as soon as the contact is verified."""
         assert self.path is not None  # prepare_approach
         a = _Approach(
             path=self.path,
