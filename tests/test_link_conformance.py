@@ -482,6 +482,30 @@ def test_on_a_serial_line_the_connection_clauses_are_skipped_saying_why(
     assert line.sim.now_s() < 3.0  # nothing waited out
 
 
+def test_the_cli_prints_skip_for_a_clause_the_line_cannot_carry(
+    line: EmulatorLine, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import liftcli.cli.robot as robot_cli
+
+    monkeypatch.setattr(
+        robot_cli,
+        "_line_for",
+        lambda port: {
+            "open_port": line.open_port,
+            "monotonic": line.monotonic,
+            "sleep": line.sleep,
+        },
+    )
+    result = CliRunner().invoke(app, ["robot", "conformance", "--port", "/dev/ttyUSB7"])
+    assert result.exit_code == 0, result.output
+    lines = result.stdout.splitlines()
+    skipped = [ln.split()[1] for ln in lines if ln.startswith("SKIP")]
+    assert skipped == ["busy", "idle-timeout", "handshake-timeout"]
+    assert not any(ln.startswith("PASS") and "skipped:" in ln for ln in lines)
+    run = len(CLAUSES) - 3
+    assert lines[-1] == f"{run} of {run} clauses pass (3 skipped: this line cannot carry them)"
+
+
 def _is_plan(msg: p.Message) -> bool:
     return isinstance(msg, p.PlanMsg)
 

@@ -337,9 +337,10 @@ def conformance(
     stop and setpoints after it. Run it with nobody on the holder: it tares, enables the drives
     and moves the holder. It refuses to start (exit 2) on a robot holding a fault latched
     before it (an earlier lift's: clear it with the operator's go in an interactive session
-    run) and clears none but its own. Prints PASS or FAIL per clause; exit 0 when every clause
-    passes, 2 (one line naming the failed clauses) otherwise. --port sim://emulator runs it
-    against the emulator's robot in this process, in simulated time (under a second).
+    run) and clears none but its own. Prints PASS, FAIL or SKIP (a clause the line cannot
+    carry) per clause; exit 0 when every clause run passes, 2 (one line naming the failed
+    clauses) otherwise. --port sim://emulator runs it against the emulator's robot in this
+    process, in simulated time (under a second).
     """
     import json
 
@@ -351,9 +352,13 @@ def conformance(
     else:
         width = max((len(c.name) for c in report.clauses), default=0)
         for c in report.clauses:
-            typer.echo(f"{'PASS' if c.ok else 'FAIL'}  {c.name:<{width}}  {c.detail}")
-        passed = sum(c.ok for c in report.clauses)
-        typer.echo(f"{passed} of {len(report.clauses)} clauses pass")
+            verdict = "SKIP" if c.skipped else "PASS" if c.ok else "FAIL"
+            typer.echo(f"{verdict}  {c.name:<{width}}  {c.detail}")
+        passed = sum(c.ok and not c.skipped for c in report.clauses)
+        skipped = sum(c.skipped for c in report.clauses)
+        run = len(report.clauses) - skipped
+        tail = f" ({skipped} skipped: this line cannot carry them)" if skipped else ""
+        typer.echo(f"{passed} of {run} clauses pass{tail}")
     if not report.ok:
         raise conformance_error(report)
 

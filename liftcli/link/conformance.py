@@ -1394,11 +1394,9 @@ class _LineConnection(VirtualLink):
     connection closed (docs/hardware-link.md §1, §4.8)."""
 
     def __init__(self, line: EmulatorLine, endpoint: RobotEndpoint, **kwargs: Any) -> None:
-        super().__init__(line.sim, endpoint, **kwargs)
         self._line = line
-        # VirtualLink builds its Conversation with no claim (one connection, one session);
-        # the line's connections share one robot, as the TCP server's do.
-        self.conversation._claim = self._claim
+        # The line's connections share one robot, as the TCP server's do.
+        super().__init__(line.sim, endpoint, claim=self._claim, **kwargs)
 
     def _claim(self, frame: p.Frame) -> bool:
         owner = self._line.session_owner()

@@ -45,6 +45,7 @@ from liftcli.link.emulator import (
 from liftcli.simtime import SimTime
 
 if TYPE_CHECKING:
+    from liftcli.link import protocol as p
     from liftcli.pipeline import Plan
     from liftcli.robot.faults import Fault
 
@@ -89,7 +90,10 @@ class VirtualLink:
         faults: tuple[LinkFault, ...] = (),
         seed: int = 0,
         log: Callable[[str], None] | None = None,
+        claim: Callable[[p.Frame], bool] | None = None,
     ) -> None:
+        """``claim``: whether a HELLO may open a session on this connection (the TCP server's
+        one-session rule, for several connections to one robot); default: always."""
         self.sim = sim
         self.wire = wire or Wire()
         self.report = ConnectionReport(VIRTUAL_URL)
@@ -104,6 +108,7 @@ class VirtualLink:
             send=self._robot_sends,
             later=self._robot_sends_at,
             log=self._log,
+            **({} if claim is None else {"claim": claim}),
         )
         self.endpoint = endpoint
         endpoint.sleep = self._hold  # a slow TARE holds the robot, not this thread

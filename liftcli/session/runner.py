@@ -49,7 +49,7 @@ from liftcli.errors import (
     Spell,
     render_parts,
 )
-from liftcli.link.client import LinkRobot, SetpointRefused, robot_error_reason
+from liftcli.link.client import LinkFailed, LinkRobot, SetpointRefused, robot_error_reason
 from liftcli.mechanics.compensation import PAPER_DURATION_S
 from liftcli.mechanics.trajectory import DEFAULT_RATE_HZ
 from liftcli.robot.faults import Fault, parse_faults
@@ -760,6 +760,14 @@ def _phase(t_s: float, knots: list[float], direction: str = "lift") -> str:
         if t_s < knots[i + 1]:
             return names[min(i, len(names) - 1)]
     return names[-1]
+
+
+def _command_failed(exc: LiftError) -> str:
+    """A SETPOINT that could not be given: refused by the robot itself (not enabled), or a link
+    that failed on the way (named as the link's failure, never as a refusal)."""
+    if isinstance(exc, LinkFailed):
+        return robot_error_reason(exc)
+    return f"the robot refused a setpoint: {exc}"
 
 
 def _refused(exc: SetpointRefused) -> Trip:
@@ -1564,7 +1572,7 @@ class _Loop:
         except SetpointRefused as exc:
             return _refused(exc)
         except LiftError as exc:
-            return Trip(TripCode.ROBOT_ERROR, f"the robot refused a setpoint: {exc}")
+            return Trip(TripCode.ROBOT_ERROR, _command_failed(exc))
         self.rec.setpoint(t_ns, sp, 0.0, 0.0)
         a.last_sp = sp
         self.rec.maybe_flush(t_ns)
@@ -1754,7 +1762,7 @@ class _Loop:
             except SetpointRefused as exc:
                 return _refused(exc)
             except LiftError as exc:
-                return Trip(TripCode.ROBOT_ERROR, f"the robot refused a setpoint: {exc}")
+                return Trip(TripCode.ROBOT_ERROR, _command_failed(exc))
             self.rec.setpoint(t_ns, sp, 0.0, 0.0)
             self.last_sp = sp
             self.rec.maybe_flush(t_ns)
@@ -1803,7 +1811,7 @@ class _Loop:
             except SetpointRefused as exc:
                 return _refused(exc)
             except LiftError as exc:
-                return Trip(TripCode.ROBOT_ERROR, f"the robot refused a setpoint: {exc}")
+                return Trip(TripCode.ROBOT_ERROR, _command_failed(exc))
             self.rec.setpoint(t_ns, step.setpoint, step.alpha_offset_rad, step.predicted_chest_n)
             last_sp = step.setpoint
             self.rec.maybe_flush(t_ns)
