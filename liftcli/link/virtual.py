@@ -108,7 +108,7 @@ class VirtualLink:
             send=self._robot_sends,
             later=self._robot_sends_at,
             log=self._log,
-            **({} if claim is None else {"claim": claim}),
+            claim=claim or (lambda frame: True),
         )
         self.endpoint = endpoint
         endpoint.sleep = self._hold  # a slow TARE holds the robot, not this thread
