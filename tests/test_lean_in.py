@@ -272,3 +272,28 @@ def test_the_cli_takes_lean_in_and_refuses_it_for_a_real_robot(
     assert code == 2 and "--lean-in" in err and "own time" in err
     code = main([*SESSION_RUN, "--lean-in", "soon"])
     assert code == 2 and "--lean-in 'soon'" in capsys.readouterr().err
+
+
+class _Watcher:
+    render_cost_s = 0.0
+
+    def __init__(self) -> None:
+        self.snaps: list[Any] = []
+
+    def event(self, t_s: float, level: str, text: str) -> None:
+        pass
+
+    def tick(self, snapshot: Any) -> None:
+        self.snaps.append(snapshot)
+
+
+def test_the_display_shows_what_the_phase_waits_for(tmp_path: Path) -> None:
+    watcher = _Watcher()
+    result = run_session(request(tmp_path / "shown.mcap", lean_in_s=3.0), watcher)
+    assert result.outcome is Outcome.COMPLETED, result.reason
+    leaning = [s for s in watcher.snaps if s.phase == "leaning on"]
+    assert leaning and all(s.t_s < 0 for s in leaning)
+    first, last = leaning[0].note, leaning[-1].note
+    assert first.startswith("leaning on: chest ") and f"of {C0.chest_n:.0f} N" in first
+    assert "s left)" in last and "the lift starts within 15% held 0.5 s" in last
+    assert all(s.note == "" for s in watcher.snaps if s.t_s >= 0)

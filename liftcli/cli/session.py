@@ -800,7 +800,9 @@ class _LiveDisplay:
             share = max(0.0, min(1.0, value / limit))
             text.append(f"{name:<8}{value:6.0f}{limit:7.0f}  ")
             text.append(_bar(share, 30) + "\n", style="red" if share > 0.8 else "green")
-        if math.isfinite(snap.predicted_chest_n):
+        if snap.note:
+            text.append(snap.note)
+        elif math.isfinite(snap.predicted_chest_n):
             text.append(
                 f"predicted chest {snap.predicted_chest_n:.0f} N   compliant offset "
                 f"{math.degrees(snap.alpha_offset_rad):+.1f} deg"

@@ -65,7 +65,7 @@ from liftcli.session.approach import (
 )
 from liftcli.session.clock import RealtimeClock, SessionClock, SimulatedClock
 from liftcli.session.controller import CONTROL_MODES, Controller
-from liftcli.session.lean import LEAN_HOLD_S, LeanJudge, LeanTarget
+from liftcli.session.lean import LEAN_BAND, LEAN_HOLD_S, LeanJudge, LeanTarget
 from liftcli.session.preflight import FAULT_LATCHED, Problem, check_ready, judge_robot, refuse_unfit
 from liftcli.session.preflight import check_path as _check_path
 from liftcli.session.safety import NEGATIVE_TOLERANCE_N, SafetyLimits, SafetyMonitor, Trip
@@ -249,6 +249,7 @@ class Snapshot:
     predicted_chest_n: float
     alpha_offset_rad: float
     stopping: bool
+    note: str = ""  # what the phase waits for, in words ("" for the lift: its own figures)
 
 
 @dataclass(frozen=True)
@@ -1122,7 +1123,16 @@ class _Loop:
                 predicted_chest_n=step.predicted_chest_n if step else math.nan,
                 alpha_offset_rad=step.alpha_offset_rad if step else 0.0,
                 stopping=stopping,
+                note=self._lean_note(t_s, state) if self.phase == LEAN_PHASE else "",
             )
+        )
+
+    def _lean_note(self, t_s: float, state: RobotState) -> str:
+        target = LeanTarget.of(self.person.start_forces)
+        return (
+            f"leaning on: chest {state.chest_n:.0f} of {target.chest_n:.0f} N, foot "
+            f"{state.foot_y_n:.0f} of {target.foot_y_n:.0f} N; the {self._what()} starts "
+            f"within {LEAN_BAND:.0%} held {LEAN_HOLD_S:g} s ({-t_s:.1f} s left)"
         )
 
     def _tick(self, snapshot: Snapshot) -> None:
