@@ -225,12 +225,43 @@ def test_the_chest_floor_arms_at_the_phases_end_not_before(tmp_path: Path) -> No
     assert (st_.values["chest_n"][leaning] < floor).sum() > 50  # > 0.5 s under it, no stop
 
 
-def test_a_lowering_waits_for_the_person_to_lean_on_too(tmp_path: Path) -> None:
+@pytest.mark.parametrize("lean_in_s", [0.5, 2.0, 4.0])
+def test_a_lowering_waits_for_the_person_to_lean_on_and_ends_as_they_sit_back(
+    tmp_path: Path, lean_in_s: float
+) -> None:
     out = tmp_path / "lower.mcap"
-    result = run_session(request(out, lower=True, lean_in_s=2.0))
+    result = run_session(request(out, lower=True, lean_in_s=lean_in_s))
     assert result.outcome is Outcome.COMPLETED, result.reason
     texts = [x for _, x in _events(out)]
     assert any(x.startswith("leaned on in ") and x.endswith("the lowering starts") for x in texts)
+    assert "phase: sitting back" in texts
+    rec = read_session(out)
+    took = float(rec.end["sit_back_s"])
+    assert 0.3 <= took <= lean_in_s + LEAN_HOLD_S + 0.1
+    # the seat takes the weight again: at the end the holder and the pedal carry little, and
+    # the forces fell smoothly (no floor stop on the way down)
+    end = rec.state.t_s >= rec.duration_s
+    chest, foot = rec.state.values["chest_n"][end], rec.state.values["foot_y_n"][end]
+    last = PLAN.trajectory.forces[0]  # a lowering ends at C0's forces
+    assert chest[0] > 0.8 * last.chest_n and foot[0] > 0.8 * last.foot_y_n
+    assert chest[-1] <= max(LEAN_BAND * last.chest_n, LEAN_BAND_MIN_N)
+    assert _max_step_n(out) <= MAX_STEP_N
+    # the holder held its last pose while they sat back
+    sp = rec.setpoint
+    sitting = sp.t_s > rec.duration_s
+    assert sitting.any() and np.ptp(sp.values["y_m"][sitting]) < 1e-9
+    assert rec.transfer().sit_back_s == pytest.approx(took)
+
+
+def test_the_person_sits_back_only_at_a_lowerings_end() -> None:
+    lower = plan("demo", profiles_folder=BUNDLED_PROFILES, lower=True)
+    person = PersonModel(lower.trajectory, lower.robot, lean_in_s=2.0)
+    t_end = lower.trajectory.duration_s
+    assert person.sat_back_share(t_end - 0.01) == 1.0
+    assert person.sat_back_share(t_end + 1.0) == pytest.approx(0.5)
+    assert person.sat_back_share(t_end + 2.0) == 0.0
+    lift = PersonModel(PLAN.trajectory, PLAN.robot, lean_in_s=2.0)
+    assert lift.sat_back_share(PLAN.trajectory.duration_s + 5.0) == 1.0
 
 
 def test_the_cli_takes_lean_in_and_refuses_it_for_a_real_robot(

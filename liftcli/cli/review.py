@@ -409,7 +409,10 @@ def transfer_lines(t: TransferSummary) -> list[str]:
         end = f"end: {t.outcome} {t.where}".rstrip() + at + code
         if t.reason:
             end += f": {t.reason}"
-    return [end, _approach_line(t), _go_line(t), _lean_line(t)]
+    lines = [end, _approach_line(t), _go_line(t), _lean_line(t)]
+    if t.sit_back_s is not None:
+        lines.append(f"sitting back: sat back in {t.sit_back_s:.2f} s")
+    return lines
 
 
 def _lean_line(t: TransferSummary) -> str:

@@ -236,6 +236,7 @@ FIELDS: dict[str, dict[str, Kind]] = {
         "go": TEXT,
         "go_wait_s": NUMBER,
         "lean_s": NUMBER,
+        "sit_back_s": NUMBER,
         "approach": OBJECT_OR_NULL,
         "compaction_failure": TEXT,
     },

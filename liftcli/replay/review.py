@@ -559,6 +559,7 @@ def transfer_document(t: TransferSummary) -> dict[str, object]:
             "leaned_on": None if t.lean is None else t.lean.leaned,
             "took_s": None if t.lean is None else t.lean.took_s,
         },
+        "sit_back_s": t.sit_back_s,
     }
 
 

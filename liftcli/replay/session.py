@@ -132,6 +132,7 @@ class TransferSummary:
     go: GoSummary
     direction: str = "lift"  # "lift" or "lower"
     lean: LeanSummary | None = None  # None: the session did not reach the phase
+    sit_back_s: float | None = None  # a lowering's end: how long the person took to sit back
 
     @property
     def reached_lift(self) -> bool:
@@ -300,6 +301,7 @@ class SessionRecording:
             go=self._go(ended_in),
             direction=direction_of(self.session),
             lean=self._lean(ended_in),
+            sit_back_s=_seconds(self.end.get("sit_back_s")),
         )
 
     def _lean(self, ended_in: str | None) -> LeanSummary | None:
@@ -365,6 +367,14 @@ class SessionRecording:
             if m:
                 return float(m.group(1))
         return None
+
+
+def _seconds(value: str | None) -> float | None:
+    try:
+        s = float(value) if value else math.nan
+    except ValueError:
+        return None
+    return s if math.isfinite(s) and s >= 0 else None
 
 
 def keyframe_forces(session: dict[str, str]) -> tuple[ComfortForces, ...] | None:

@@ -429,7 +429,7 @@ class MockRobot(Robot):
         once (the cushion's first value, the lift's start)."""
         c = self.config
         x, y, a = (axis.p for axis in self._axes)
-        share = lean_share(self._lean_s(t), self.person.lean_in_s)
+        share = lean_share(self._lean_s(t), self.person.lean_in_s) * self.person.sat_back_share(t)
         # The cushion's compression beyond its preload moves the chest along the holder
         # normal n = (sin a, cos a), away from the holder when the cushion relaxes.
         # Its preload is the plan's start chest force (the person leaning on it); before the

@@ -48,6 +48,11 @@ modelled: no sensor reads it), so its share falls as the holder's rises. A lift 
 before the shift is done (the session starts it once the forces are within its band) carries
 on with the same share rising: the statics of the lift, less what the person still leaves on
 the seat.
+
+**Sitting back.** A lowering is the reverse: at its end (lift time ``duration_s``, the holder
+at the seat) the person sits back over the same lean-in time, the share falling as a half
+cosine from 1 to 0 (:meth:`PersonModel.sat_back_share`), so the seat takes the weight again and
+the holder, the pedal and the hands let it go.
 """
 
 from __future__ import annotations
@@ -230,6 +235,15 @@ class PersonModel:
         preload = robot.approach.preload_n
         self.chest_offset_m = chest_offset_m
         self.chest_surface_x_m = start[0] - preload / CONTACT_STIFFNESS_N_M + chest_offset_m
+
+    def sat_back_share(self, t_s: float) -> float:
+        """The share of their weight still on the holder as they sit back: 1 but at the end of
+        a lowering, where it falls to 0 over the lean-in time (a lift's person stays on)."""
+        if self.trajectory.direction != "lower" or t_s < self.duration_s:
+            return 1.0
+        if not math.isfinite(self.lean_in_s):
+            return 1.0  # nobody who never leaned on got this far
+        return 1.0 - lean_share(t_s - self.duration_s, self.lean_in_s)
 
     def touches(self, x_m: float, y_m: float, alpha_rad: float) -> bool:
         """Whether the holder at this pose touches the seated person's chest."""

@@ -11,6 +11,14 @@ session time zero and the lift begins, with the lift's chest floor armed from it
 sample. Past the phase's bound (``LEAN_PHASE_S``: twice the slowest lean-in, 4 s, that the
 sweeps draw) the session makes a protective stop, and nothing has been lifted.
 
+A lowering ends the same way in reverse, **sitting back** (:class:`SitBackTarget`): at its
+end, the holder at the seat, it holds the last pose while the person sits back onto the seat,
+until the chest and the vertical foot force have both fallen to at most :data:`LEAN_BAND` of
+the lowering's last keyframe forces (or :data:`LEAN_BAND_MIN_N`), held :data:`LEAN_HOLD_S`,
+within ``LEAN_PHASE_S``. The chest floor is off then: the chest leaves the holder by design.
+A person still on the holder past the bound is no stop (nothing moves; the holder rests at
+the seat): the session completes with a warning that says so.
+
 During the phase the monitor keeps the lift's force limits (the person's whole lean may exceed
 the approach's limits) and the contact's floor: a chest that falls off the holder is a stop at
 once, as in the go's wait. This module only judges the forces; the runner owns the cycle.
@@ -54,10 +62,38 @@ class LeanTarget:
         )
 
 
-class LeanJudge:
-    """Whether the person has leaned on, one sample at a time (session time in seconds)."""
+@dataclass(frozen=True)
+class SitBackTarget:
+    """What "sat back" means at a lowering's end: the holder and the pedal carry at most the
+    band of the lowering's last keyframe forces."""
 
-    def __init__(self, target: LeanTarget, begin_s: float = -LEAN_PHASE_S) -> None:
+    chest_n: float
+    foot_y_n: float
+
+    @classmethod
+    def of(cls, forces: ComfortForces) -> SitBackTarget:
+        return cls(forces.chest_n, forces.foot_y_n)
+
+    def band_n(self, force_n: float) -> float:
+        return max(LEAN_BAND * abs(force_n), LEAN_BAND_MIN_N)
+
+    def within(self, state: RobotState) -> bool:
+        return state.chest_n <= self.band_n(self.chest_n) and state.foot_y_n <= self.band_n(
+            self.foot_y_n
+        )
+
+    def describe(self) -> str:
+        return (
+            f"chest at most {self.band_n(self.chest_n):.0f} N and foot at most "
+            f"{self.band_n(self.foot_y_n):.0f} N"
+        )
+
+
+class LeanJudge:
+    """Whether the person has leaned on (or sat back), one sample at a time (session time in
+    seconds)."""
+
+    def __init__(self, target: LeanTarget | SitBackTarget, begin_s: float = -LEAN_PHASE_S) -> None:
         self.target = target
         self.begin_s = begin_s
         self.since_s: float | None = None  # in the band, fresh sample after fresh sample, since

@@ -65,7 +65,7 @@ from liftcli.session.approach import (
 )
 from liftcli.session.clock import RealtimeClock, SessionClock, SimulatedClock
 from liftcli.session.controller import CONTROL_MODES, Controller
-from liftcli.session.lean import LEAN_BAND, LEAN_HOLD_S, LeanJudge, LeanTarget
+from liftcli.session.lean import LEAN_BAND, LEAN_HOLD_S, LeanJudge, LeanTarget, SitBackTarget
 from liftcli.session.preflight import FAULT_LATCHED, Problem, check_ready, judge_robot, refuse_unfit
 from liftcli.session.preflight import check_path as _check_path
 from liftcli.session.safety import NEGATIVE_TOLERANCE_N, SafetyLimits, SafetyMonitor, Trip
@@ -115,6 +115,7 @@ GO_TIMEOUT_S = 120.0
 PROMPT_POLL_S = 0.02  # a question asked outside the loop is polled this often
 APPROACH_MARGIN_S = 0.5
 LEAN_PHASE = "leaning on"  # the phase's name, in the recording's events and on the display
+SIT_BACK_PHASE = "sitting back"  # a lowering's end
 
 
 @dataclass(frozen=True)
@@ -1018,6 +1019,15 @@ class _Loop:
         )
         self.n_lean = math.ceil(LEAN_PHASE_S * req.rate_hz)
         self.lean_s: float | None = None  # how long the person took to lean on
+        # Sitting back at a lowering's end: the lift's force limits, no floor (the chest
+        # leaves the holder by design).
+        self.sit_back_limits = dataclasses.replace(
+            limits,
+            chest_floor_n=-NEGATIVE_TOLERANCE_N,
+            contact_floor_n=-NEGATIVE_TOLERANCE_N,
+            floor_arm_s=math.inf,
+        )
+        self.sit_back_s: float | None = None  # how long the person took to sit back
         # The go wait: the holder at the start pose in contact, the robot disabled. Watched
         # as the approach's contact: its force limits, the contact's floor, no fault.
         self.go_limits = dataclasses.replace(
@@ -1250,6 +1260,8 @@ class _Loop:
             if trip is None and refused is None:
                 self.ended_in = "lift"
                 trip = self._lift(abort)
+            if trip is None and refused is None and self.direction == "lower":
+                trip = self._sit_back(abort)
         return refused, (None if refused is not None else trip)
 
     def _result(
@@ -1283,6 +1295,7 @@ class _Loop:
             "go": self.go,
             **({"go_wait_s": f"{self.go_wait_s:.3f}"} if self.go_wait_s is not None else {}),
             **({"lean_s": f"{self.lean_s:.3f}"} if self.lean_s is not None else {}),
+            **({"sit_back_s": f"{self.sit_back_s:.3f}"} if self.sit_back_s is not None else {}),
             "approach": json.dumps(
                 self.approach_report.to_dict() if self.approach_report else None
             ),
@@ -1782,10 +1795,88 @@ class _Loop:
             self._next_slot(next_deadline)
         return Trip(TripCode.DID_NOT_LEAN_ON, judge.not_leaned())
 
+    def _sit_back(self, abort: _Abort) -> Trip | None:
+        """A lowering's end (:mod:`liftcli.session.lean`): the holder holds its last pose at
+        the seat while the person sits back; done once the chest and foot carry little, or,
+        past the bound, with a warning (nothing moves: no stop)."""
+        assert self.last_sp is not None
+        end = self.last_sp
+        hold = Setpoint(end.t_s, end.x_m, end.y_m, end.alpha_rad, 0.0, 0.0, 0.0)
+        begin_s = self.k * self.period_ns * 1e-9
+        judge = LeanJudge(SitBackTarget.of(self.person.trajectory.forces[-1]), begin_s)
+        monitor = SafetyMonitor(self.sit_back_limits)
+        self.limits = self.sit_back_limits  # for the display
+        self.phase = SIT_BACK_PHASE
+        t_ns = self.k * self.period_ns
+        self.event(t_ns, "info", f"phase: {SIT_BACK_PHASE}")
+        self.event(
+            t_ns,
+            "info",
+            f"sitting back: the holder holds at the seat while the person sits back; done at "
+            f"{judge.target.describe()}, held {LEAN_HOLD_S:g} s, within {LEAN_PHASE_S:g} s",
+        )
+        n_end = self.k + self.n_lean
+        prev_start: int | None = None
+        while self.k < n_end:
+            t_ns = self.k * self.period_ns
+            prev_start = self._wait(t_ns, prev_start)
+            work_start = time.perf_counter_ns()
+            t_s = t_ns * 1e-9
+            try:
+                state = self._read(t_ns)
+            except SetpointRefused as exc:
+                return _refused(exc)
+            except LiftError as exc:
+                return Trip(TripCode.ROBOT_ERROR, robot_error_reason(exc))
+            trip = monitor.check(
+                state,
+                hold,
+                abort=abort.reason,
+                io_error=self.rec.failure,
+                now_s=self.clock.now_ns() * 1e-9,
+            )
+            for w in monitor.warnings:
+                self.event(t_ns, "warning", w)
+            if trip is not None:
+                return trip
+            if judge.update(t_s, state) and t_s - begin_s >= SETTLE_S - 1e-9:
+                self.sit_back_s = judge.took_s(t_s)
+                self.event(
+                    t_ns,
+                    "info",
+                    f"sat back in {self.sit_back_s:.2f} s: chest {state.chest_n:.1f} N, foot "
+                    f"{state.foot_y_n:.1f} N",
+                )
+                return None
+            sp = dataclasses.replace(hold, t_s=t_s)
+            try:
+                self.robot.command(sp)
+            except SetpointRefused as exc:
+                return _refused(exc)
+            except LiftError as exc:
+                return Trip(TripCode.ROBOT_ERROR, _command_failed(exc))
+            self.rec.setpoint(t_ns, sp, 0.0, 0.0)
+            self.last_sp = sp
+            self.rec.maybe_flush(t_ns)
+            next_deadline = t_ns + self.period_ns
+            self._show(t_s, state, None, False, next_deadline)
+            self.work.append(time.perf_counter_ns() - work_start)
+            self._next_slot(next_deadline)
+        last = judge.last
+        seen = f"chest {last.chest_n:.1f} N, foot {last.foot_y_n:.1f} N" if last else "no sample"
+        self.event(
+            self.k * self.period_ns,
+            "warning",
+            f"the person has not sat back within {LEAN_PHASE_S:g} s ({seen}): the holder rests "
+            "at the seat; help them sit back before it is moved",
+        )
+        return None
+
     def _lift(self, abort: _Abort) -> Trip | None:
         last_sp = self.last_sp
         prev_start: int | None = None
-        total = self.n_lift + self.n_settle
+        # A lowering's settling is its sitting back (_sit_back), watched without a floor.
+        total = self.n_lift + (0 if self.direction == "lower" else self.n_settle)
         while self.k < total:
             t_ns = self.k * self.period_ns
             prev_start = self._wait(t_ns, prev_start)
@@ -1829,6 +1920,7 @@ class _Loop:
             self._show(t_s, state, step, False, next_deadline)
             self.work.append(time.perf_counter_ns() - work_start)
             self._next_slot(next_deadline)
+        self.last_sp = last_sp
         return None
 
     def _next_slot(self, next_deadline: int) -> None:
