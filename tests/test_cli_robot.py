@@ -181,7 +181,7 @@ def test_check_fails_a_lossy_link_with_exit_2(
     install(monkeypatch, EmulatorLine(mock_endpoint_factory(demo_plan), faults=faults, seed=3))
     result = invoke(["robot", "check", "--port", VIRTUAL_URL, "--duration", "1"])
     # (Seed 3's losses spare the handshake, the same every run: simulated time.)
-    line = assert_one_error_line(result, "frames went unanswered (budget 10 in 100)")
+    line = assert_one_error_line(result, "frames went unanswered (budget 12 in 100)")
     assert line.startswith(f"liftcli: error: {SIM_PORT}: ")
     assert re.search(r"^verdict +NOT OK: \d+ of the last", result.stdout, re.M)
     assert "link: " not in result.stdout

@@ -349,7 +349,7 @@ def test_too_many_lost_frames_break_the_budget(lift: Any) -> None:
     with linked(lift, LinkFault("drop", 1.0, 0.5), seed=3) as (robot, pace):
         reads = _reads(robot, pace, 2.0)
         problem = robot.health()
-    assert problem is not None and "frames went unanswered (budget 10 in 100)" in problem
+    assert problem is not None and "frames went unanswered (budget 12 in 100)" in problem
     raised = [k for k, r in enumerate(reads) if r.error is not None]
     assert len(raised) == 1  # once: the session is stopping after that
     # After the losses begin, and within 50 of the client's own frames (half a second at

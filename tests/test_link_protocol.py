@@ -323,14 +323,15 @@ def test_percentile_is_numpys_linear_rule() -> None:
     assert math.isnan(percentile([], 50))
 
 
-def test_budget_allows_ten_unanswered_in_a_hundred_not_eleven() -> None:
+def test_budget_allows_twelve_unanswered_in_a_hundred_not_thirteen() -> None:
     counter = LinkCounter()
     for i in range(100):
         counter.on_sent()
-        if i % 10 == 0:
+        if i % 8 == 0 and i < 96:  # 0, 8, ..., 88: twelve
             counter.on_lost()
         else:
             counter.on_answered(0.001)
+    assert counter.lost == 12
     assert counter.budget_problem() is None
     counter.on_sent()
     counter.on_answered(0.001)  # the first loss leaves the window ...
@@ -339,21 +340,24 @@ def test_budget_allows_ten_unanswered_in_a_hundred_not_eleven() -> None:
         counter.on_sent()
         counter.on_lost()
     problem = counter.budget_problem()
-    assert problem == "11 of the last 100 frames went unanswered (budget 10 in 100)"
+    assert problem == "13 of the last 100 frames went unanswered (budget 12 in 100)"
     # ... and a window later it has passed.
     for _ in range(100):
         counter.on_sent()
         counter.on_answered(0.001)
     assert counter.budget_problem() is None
-    assert counter.lost == 12 and counter.sent == 203
+    assert counter.lost == 14 and counter.sent == 203
 
 
 def test_budget_for_corrupt_frames_looks_at_the_last_hundred_sent() -> None:
     counter = LinkCounter()
-    for _ in range(11):
+    for _ in range(12):
         counter.on_sent()
         counter.on_corrupt()
-    assert counter.budget_problem() == ("11 corrupt frames arrived within the last 100 (budget 10)")
+    assert counter.budget_problem() is None
+    counter.on_sent()
+    counter.on_corrupt()
+    assert counter.budget_problem() == ("13 corrupt frames arrived within the last 100 (budget 12)")
     for _ in range(100):
         counter.on_sent()
     assert counter.budget_problem() is None

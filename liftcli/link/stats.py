@@ -11,9 +11,11 @@ The host counts, per session:
 * ``rtt``: the time from writing a frame to decoding its answer, for the answers the host was
   reading for as they came (every cycle's HEARTBEAT, and commands).
 
-The budget (``docs/hardware-link.md``, "Tolerance budget"): within any 100 consecutive host
-frames at most 10 may go unanswered, and at most 10 corrupt frames may arrive. That is 10 %
-at any rate: sporadic noise passes (and is counted); a link that loses more is not fit to
+The budget (``docs/hardware-link.md`` §8, "Tolerance budget"): within any 100 consecutive host
+frames at most 12 may go unanswered, and at most 12 corrupt frames may arrive. It is sized
+against a whole transfer (up to 20,000 host frames): a sound link, at most 1 % of its frames
+hit, breaks it with a probability below 10^-7 per transfer (:func:`trip_probability`), and a
+broken one, 10 % of its frames hit, within about a second; a link that loses more is not fit to
 carry a lift, and the session makes a protective stop.
 """
 
@@ -24,8 +26,31 @@ from collections import deque
 from dataclasses import dataclass
 
 BUDGET_WINDOW_FRAMES = 100
-BUDGET_LOST_FRAMES = 10
-BUDGET_CORRUPT_FRAMES = 10
+BUDGET_LOST_FRAMES = 12  # the smallest count a sound link breaks less than once in 10^6 transfers
+BUDGET_CORRUPT_FRAMES = 12
+SOUND_SHARE = 0.01  # what a sound link may lose, or corrupt: 1 % of its frames (§8)
+TRANSFER_FRAMES = 20_000  # a whole transfer's host frames: 100 s at 100 Hz, two a cycle (§8)
+
+
+def trip_probability(
+    share: float,
+    *,
+    frames: int = TRANSFER_FRAMES,
+    budget: int = BUDGET_LOST_FRAMES,
+    window: int = BUDGET_WINDOW_FRAMES,
+) -> float:
+    """An upper bound on the chance that ``frames`` frames, each hit independently with
+    probability ``share``, break the budget somewhere (§8's derivation).
+
+    A sliding window first holds more than ``budget`` either at its first full position or
+    when it moves on by one frame from exactly ``budget`` (the frame that enters is hit, the one
+    that leaves is not): the union of those events bounds the chance from above, and is tight
+    when it is small."""
+    from scipy.stats import binom  # only for the derivation: never on a session's way
+
+    first = float(binom.sf(budget, window, share))
+    step = share * (1.0 - share) * float(binom.pmf(budget, window - 1, share))
+    return min(1.0, first + max(0, frames - window) * step)
 
 
 @dataclass(frozen=True)

@@ -44,7 +44,10 @@ ARMPIT_LIMIT_MARGIN_N = 30.0
 CHEST_FLOOR_FRACTION = 0.5  # of the smallest predicted chest force: below it, contact is lost
 TRACKING_LIMIT_M = 0.015
 TRACKING_LIMIT_RAD = math.radians(2.0)
-STALE_AFTER_S = 0.05  # no fresh sample for this long (5 periods at 100 Hz) is a stale sensor
+# No fresh sample for this long (5 periods at 100 Hz) is a stale sensor: the one figure of
+# docs/hardware-link.md §7, docs/sessions.md and docs/risks.md H6 (tests/test_protocol_figures.py
+# reads them). Below it a loaded host's late cycle, or a lost frame or two, would stop a lift.
+STALE_AFTER_S = 0.05
 STALE_PERIODS = 2.5  # ... or this many control periods, at slow rates
 NEGATIVE_TOLERANCE_N = 5.0  # about six sigma of the sensors' noise below zero
 FROZEN_SAMPLES = 10  # fresh samples with a bit-identical force value: a frozen sensor
@@ -210,10 +213,13 @@ class SafetyMonitor:
             return None
         age = now - self._last_fresh_s
         if age >= self.limits.stale_after_s - 1e-6:  # session times are whole nanoseconds
+            # The host's session time of the last fresh sample, not the stale sample's own
+            # ``t_s``: the age is counted from it, and the two figures add up to the stop's time.
             return Trip(
                 TripCode.STALE_SENSORS,
                 f"no fresh sensor sample for {age * 1000:.0f} ms (limit "
-                f"{self.limits.stale_after_s * 1000:.0f} ms; last at t = {state.t_s:.2f} s)",
+                f"{self.limits.stale_after_s * 1000:.0f} ms); the last fresh one at "
+                f"t = {self._last_fresh_s:.3f} s",
             )
         return None
 

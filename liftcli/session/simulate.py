@@ -10,10 +10,11 @@ is checked there), the lift or the lowering, or the stop (a second fault soon af
 harmful one). The injections:
 
 * the link's (emulator only): frame loss, corruption and reordering, a light share (up to
-  0.5 % of frames each way: benign, well within §8's budget, where a frame overtaken by the
-  next counts as unanswered), a moderate one (2-10 %: either outcome, as the line's luck
-  breaks the budget or not) or most frames (harmful); a latency spike, short (benign) or past
-  the stale-sensor limit (harmful); a robot that stops answering (``silence``); a disconnect;
+  0.5 % of frames each way: benign, §8's sound link, within its budget, where a frame
+  overtaken by the next counts as unanswered), a moderate one (2-10 %: either outcome, as
+  the line's luck breaks the budget or not) or most frames (harmful); a latency spike, short
+  (benign) or past the stale-sensor limit (harmful); a robot that stops answering
+  (``silence``); a disconnect;
 * the robot's: a chest-force spike, frozen sensors, an axis that stops following (the
   robot's own fault, its answer codes following), nobody in front of the holder;
 * the host's: a stall of the session loop, short (benign) or past the robot's 100 ms watchdog
@@ -125,12 +126,13 @@ def _one(rng: random.Random, robot: RobotKind, lower: bool, t_s: float, phase: s
     if kind in ("drop", "corrupt", "reorder"):
         # Three bands of the share of frames hit, each way. Light: benign. A round trip is
         # unanswered when either of its frames is hit: one light fault leaves at most 1 % of
-        # them unanswered, and a window of 100 with more than the budget's 10 is a 1-in-10^8
-        # event (Poisson, mean 1); three at once, 3 %: 3 in 10^4 per window. (A light band up
-        # to 2 % let two faults together leave 4.6 %, 0.8 % per window: seed 2255 of the
-        # first 10,000 draws, drop 1.1 % and corrupt 1.2 %, stopped on the budget, as §8 says
-        # it must.) Moderate (2-10 %): either outcome is right, as the line's luck breaks the
-        # budget or not. Heavy (most frames): harmful.
+        # them unanswered, §8's sound link, which breaks the budget (12 in 100) in fewer than
+        # one transfer in 10^7; three at once, 3 %: 1.6 in 10^5 per window (Poisson, mean 3).
+        # (A light band up to 2 % let two faults together leave 4.6 %, 10^-3 per window: a
+        # link §8 calls failing, stopped on the budget as it may be; with the budget at 10,
+        # seed 2255 of the first 10,000 draws, drop 1.1 % and corrupt 1.2 %.) Moderate
+        # (2-10 %, §8's failing to broken links): either outcome is right, as the line's luck
+        # breaks the budget or not. Heavy (most frames): harmful, past the budget at once.
         band = rng.random()
         if band < 0.5:
             share, harmful = round(rng.uniform(0.5, 0.9), 3), True
