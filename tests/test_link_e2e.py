@@ -921,8 +921,8 @@ def test_a_retry_after_a_refused_go_over_the_link_lifts(
     fast_robot: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """The refused go leaves the holder resting on the chest; the emulated robot keeps it there
-    for the next host, and its tare takes whatever load its sensors carry. The retry backs off,
-    tares at the standoff, and lifts: its forces read as the first session's did."""
+    for the next host, and its zero (TARED since power-up). The retry keeps that zero, backs off
+    and lifts: its forces read as the first session's did."""
     from liftcli.session.runner import run_session as session
 
     emulate(monkeypatch, fast_robot)
@@ -931,7 +931,8 @@ def test_a_retry_after_a_refused_go_over_the_link_lifts(
     retry = session(_sim_request(fast_robot, tmp_path / "retry.mcap"), confirm=lambda q: True)
     assert retry.outcome == "completed", retry.reason
     info = assert_complete(tmp_path / "retry.mcap")
-    assert any("tared at the standoff" in e.message for e in info.events)
+    # The robot still holds the first session's zero (taken at home, unloaded): kept, no TARE
+    assert any("kept the robot's zero" in e.message for e in info.events)
     assert retry.approach is not None and retry.approach.contact_chest_n is not None
     assert first.approach is not None and first.approach.contact_chest_n is not None
     assert abs(retry.approach.contact_chest_n - first.approach.contact_chest_n) < 8.0

@@ -518,17 +518,14 @@ def test_a_session_after_a_refused_go_finds_the_holder_on_the_chest(lift: Any) -
     assert (found.x_m, found.y_m, found.alpha_rad) == pytest.approx(
         (contact.x_m, contact.y_m, contact.alpha_rad), abs=1e-3
     )
-    assert not found.flags & p.StateFlag.TARED  # the first session's tare, not this one's
+    assert found.flags & p.StateFlag.TARED  # the first session's zero: since power-up
     assert second.state(plan_message(lift)).ack_result == p.Ack.OK
     again = second.state(p.Heartbeat())
     assert again.chest_n == pytest.approx(contact.chest_n, abs=4.0)  # the same contact
-    tared = second.state(p.Tare())
-    assert tared.ack_result == p.Ack.OK and tared.flags & p.StateFlag.TARED
-    robot = make.machine.robot
-    assert robot is not None
-    load_n = robot.untared_forces_n()[0]  # type: ignore[attr-defined]
-    assert load_n > 15.0  # still pressed into the chest
-    assert second.state(p.Heartbeat()).chest_n == pytest.approx(0.0, abs=4.0)  # and tared away
+    # A TARE there is refused (the chest loaded above 3 N): the person is not tared away
+    refused = second.state(p.Tare())
+    assert refused.ack_result == p.Ack.NOT_ALLOWED and refused.flags & p.StateFlag.CHEST_LOADED
+    assert make.machine.tares_done == 1
 
 
 # -- faults before the lift --------------------------------------------------------------------

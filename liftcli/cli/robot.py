@@ -255,10 +255,10 @@ def emulate(
         typer.Option(
             "--tare-limit",
             metavar="N",
-            help="Refuse a TARE with more than N newtons on the chest or armpit sensor (the "
-            "holder is loaded).",
+            help="Refuse a TARE with more than N newtons on any force sensor, from its "
+            "factory zero (docs/hardware-link.md §4.4: 3 N).",
         ),
-    ] = 20.0,
+    ] = 3.0,
 ) -> None:
     """Serve the wire protocol on the mock robot's physics, one session per connection.
 

@@ -258,6 +258,15 @@ class _Port:
             self._ser.close()
 
 
+# The sensors a refused TARE's STATE names loaded (protocol 2.1, docs/hardware-link.md §4.7)
+_LOADED = (
+    (p.StateFlag.CHEST_LOADED, "chest"),
+    (p.StateFlag.ARMPIT_LOADED, "armpit"),
+    (p.StateFlag.FOOT_X_LOADED, "foot x"),
+    (p.StateFlag.FOOT_Y_LOADED, "foot y"),
+)
+
+
 def _flags(state: p.State) -> int:
     flags = Flag.CONNECTED
     if state.flags & p.StateFlag.TARED:
@@ -779,11 +788,14 @@ class LinkRobot(Robot):
         self._send_pending_plan()
         state = self._request(p.Tare(self._next_request()), "TARE")
         if state.ack_result == p.Ack.NOT_ALLOWED:
+            loaded = [name for flag, name in _LOADED if state.flags & flag]  # since 2.1
             raise LinkError(
                 f"{self.url}: the robot refused TARE (not-allowed: it tares only disabled, "
-                "with no fault latched and the holder unloaded; it reports mode "
+                "with no fault latched and every sensor unloaded; it reports mode "
                 f"{state.mode.name.lower()}"
-                + (f", fault {fault_name(state.fault)})" if state.fault else ")")
+                + (f", fault {fault_name(state.fault)}" if state.fault else "")
+                + (f", the {' and '.join(loaded)} sensor loaded" if loaded else "")
+                + ")"
             )
         if state.ack_result != p.Ack.OK:
             raise LinkError(f"{self.url}: the robot refused TARE ({_ack_name(state.ack_result)})")

@@ -209,7 +209,16 @@ def parse_listen(url: str, *, allow_remote: bool = False) -> tuple[str, int]:
 # --- the robot's side of one session ---------------------------------------------------------
 
 
-TARE_MAX_LOAD_N = 20.0  # TARE is refused when the chest or armpit sensor carries more
+# TARE is refused when any sensor reads more than this from its factory zero: below the
+# approach's lowest preload (15 - 10 N) by 2 N, and far above a tare's averaged noise (0.1 N)
+TARE_MAX_LOAD_N = 3.0
+SENSOR_NAMES = ("chest", "armpit", "foot x", "foot y")
+LOADED_FLAGS = (
+    p.StateFlag.CHEST_LOADED,
+    p.StateFlag.ARMPIT_LOADED,
+    p.StateFlag.FOOT_X_LOADED,
+    p.StateFlag.FOOT_Y_LOADED,
+)
 DEFAULT_TARE_DELAY_S = 0.045
 
 
@@ -292,7 +301,9 @@ class RobotEndpoint:
         self.rx_corrupt = 0
         self._last_feed = 0.0
         self._done: dict[int, tuple[int, p.Ack]] = {}  # type -> (request, answer) carried out
-        self._tared = False  # in this session: STATE's TARED flag means that (§4.7)
+        self._loaded = p.StateFlag(0)  # the answer to a TARE: the sensors it found loaded
+        self._last_tare_reading_n: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+        self._answering: p.Message | None = None  # the frame the next STATE answers
         self.tare_delay_s = 0.0  # the slow-tare fault: how long a TARE takes
         self.tx_seq = 0
 
@@ -414,7 +425,11 @@ class RobotEndpoint:
         self._last_feed = now  # every valid frame of the session's host feeds the watchdog
         self._frame_seq = frame.seq
         ack = self._apply(msg)
-        return self._state(frame.seq, ack)
+        self._answering = msg
+        try:
+            return self._state(frame.seq, ack)
+        finally:
+            self._answering = None
 
     def tick(self) -> None:
         """The robot's watchdog: enabled, and no valid frame for 100 ms -> stop."""
@@ -431,7 +446,6 @@ class RobotEndpoint:
             self._setpoint_seq = None
             self._done.clear()
             self._noted.clear()
-            self._tared = False
             self._last_feed = self._mono()
         cfg = self.robot_config
         return p.HelloAck(
@@ -556,28 +570,50 @@ class RobotEndpoint:
         if mode != p.Mode.DISABLED or m.fault:
             return p.Ack.NOT_ALLOWED
         if isinstance(msg, p.Tare):
-            if self._load_n() > self.tare_max_load_n:
+            self._loaded = self.loaded_sensors()
+            if self._loaded:
+                self.note = f"TARE refused (not-allowed): {self.loaded_text()}"
                 return p.Ack.NOT_ALLOWED
             if self.tare_delay_s > 0:
                 self.sleep(self.tare_delay_s)  # the sensors settle: the robot is busy
             robot.tare()
             m.tares_done += 1
-            self._tared = True
             return p.Ack.OK
         return self._replan(msg)
 
-    def _load_n(self) -> float:
-        """The larger of the chest and armpit load, from the sensors' factory zero (not the
-        session's tare): what a TARE would wrongly zero."""
+    def loaded_sensors(self) -> p.StateFlag:
+        """The sensors that read more than :attr:`tare_max_load_n` (either way) from their
+        factory zero, averaged over a tare's samples: a TARE now would take that load for
+        zero, so it is refused (``docs/hardware-link.md`` §4.4). Every sensor counts: the
+        chest's preload, an armpit, a foot on the pedal."""
         robot = self.robot
         assert robot is not None
-        untared = getattr(robot, "untared_forces_n", None)  # the mock's, without its tare
-        if callable(untared):
-            chest, armpit, _, _ = untared()
+        reading = getattr(robot, "tare_reading_n", None)  # the mock's, from its factory zero
+        if callable(reading):
+            forces = reading()
         else:  # another simulated robot: its readings as they are
             s = robot.read_state()
-            chest, armpit = s.chest_n, s.armpit_n
-        return max(abs(chest), abs(armpit))
+            forces = (s.chest_n, s.armpit_n, s.foot_x_n, s.foot_y_n)
+        self._last_tare_reading_n = tuple(forces)
+        loaded = p.StateFlag(0)
+        for flag, force in zip(LOADED_FLAGS, forces, strict=True):
+            if not abs(force) <= self.tare_max_load_n:
+                loaded |= flag
+        return loaded
+
+    def loaded_text(self) -> str:
+        """The last TARE's loaded sensors, with their readings, for the emulator's log."""
+        named = [
+            f"{name} {force:.1f} N"
+            for name, flag, force in zip(
+                SENSOR_NAMES, LOADED_FLAGS, self._last_tare_reading_n, strict=True
+            )
+            if self._loaded & flag
+        ]
+        return (
+            f"loaded ({', '.join(named)} from the factory zero; the limit is "
+            f"{self.tare_max_load_n:g} N)"
+        )
 
     def _replan(self, msg: p.PlanMsg) -> p.Ack:
         """Simulate the session's person along its lift; INVALID for a plan it cannot."""
@@ -643,8 +679,10 @@ class RobotEndpoint:
         if mode in (p.Mode.STOPPING, p.Mode.STOPPED):
             m.armed = False
         flags = p.StateFlag(0)
-        if s.flags & Flag.TARED and self._tared:
+        if s.flags & Flag.TARED:  # a zero taken since power-up: it outlives sessions (§4.7)
             flags |= p.StateFlag.TARED
+        if isinstance(self._answering, p.Tare):
+            flags |= self._loaded
         for ours, theirs in (
             (p.StateFlag.AT_LIMIT, Flag.AT_LIMIT),
             (p.StateFlag.POSE_INFEASIBLE, Flag.POSE_INFEASIBLE),

@@ -33,7 +33,7 @@ if TYPE_CHECKING:
     from liftcli.link.client import LinkPlan
 
 PROTOCOL_MAJOR = 2
-PROTOCOL_MINOR = 0  # 2.0: link clock, session clock, request ids, PLAN
+PROTOCOL_MINOR = 0  # 2.0: link clock, session clock, request ids, PLAN (2.1, TARE: to bump)
 
 DELIMITER = 0x00
 HEADER = struct.Struct("<BII")  # type, seq, t_us (the host's link clock, mod 2^32)
@@ -107,9 +107,15 @@ class Sensor(IntFlag):
 class StateFlag(IntFlag):
     """STATE.flags."""
 
-    TARED = 1 << 0  # the force sensors were zeroed in this session
+    TARED = 1 << 0  # the force sensors hold a zero taken since the robot powered up (2.1)
     AT_LIMIT = 1 << 1  # an axis sits on its range limit
     POSE_INFEASIBLE = 1 << 2  # simulated robots only: the simulated person's legs cannot follow
+    # Since 2.1, in the STATE answering a TARE only: the sensors that read more than the
+    # robot's unloaded limit from their factory zero (why a TARE was refused)
+    CHEST_LOADED = 1 << 3
+    ARMPIT_LOADED = 1 << 4
+    FOOT_X_LOADED = 1 << 5
+    FOOT_Y_LOADED = 1 << 6
 
 
 def crc32(data: bytes) -> int:

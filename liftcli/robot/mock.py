@@ -225,17 +225,30 @@ class MockRobot(Robot):
         self._require(_CONNECTED, "tare")
         self._advance()
         t = self._sim_t if self._sim_t is not None else self._now()
+        # Zero is what the sensors read now: their bias and whatever load they carry, the
+        # person's contact included (a tare cannot tell the two apart). An injected
+        # chest-spike is not a load: it stays on top of every reading.
+        self._offset = [b + v for b, v in zip(self._bias, self.tare_reading_n(t), strict=True)]
+        self._flags |= _TARED
+
+    def tare_reading_n(self, t: float | None = None) -> tuple[float, float, float, float]:
+        """What the four sensors (chest, armpit, foot x, foot y) read from their factory zero,
+        averaged over a tare's 50 samples: the load they carry and a residue of the noise.
+
+        The robot knows its sensors' factory calibration: the power-up bias (what the host
+        sees before its TARE) is modelled as known to the robot, so an unloaded sensor reads
+        about 0 here. The emulator refuses a TARE when any of them reads more than its
+        unloaded limit (``docs/hardware-link.md`` §4.4)."""
+        if t is None:
+            self._advance()
+            t = self._sim_t if self._sim_t is not None else self._now()
         _, load, chest_n = self._truth(t)
         carried = (chest_n, load.forces.armpit_n, load.forces.foot_x_n, load.forces.foot_y_n)
-        # Zero is what the sensors read now: their bias and whatever load they carry, the
-        # person's contact included (a tare cannot tell the two apart). Averaging 50 samples
-        # leaves a residue of the noise. An injected chest-spike is not a load: it stays on
-        # top of every reading.
-        self._offset = [
-            b + v + self._rng.gauss(0.0, s / math.sqrt(50.0))
-            for b, v, s in zip(self._bias, carried, self._sigma, strict=True)
-        ]
-        self._flags |= _TARED
+        gauss = self._rng.gauss
+        a, b, c, d = (
+            v + gauss(0.0, s / math.sqrt(50.0)) for v, s in zip(carried, self._sigma, strict=True)
+        )
+        return (a, b, c, d)
 
     def enable(self) -> None:
         self._require(_CONNECTED, "enable")

@@ -533,11 +533,13 @@ def _judge(
 class Preflight:
     """What the pre-flight found: the handshake, the state the approach starts from, and
     whether the tare waits for the approach's retract (the holder started close enough to the
-    person to be resting on them: a tare there would take their weight for zero)."""
+    person to be resting on them: a tare there would take their weight for zero), or whether
+    the robot's zero from an earlier tare in this power cycle is kept instead."""
 
     info: RobotInfo
     state: RobotState
     tare_pending: bool
+    kept_zero: bool = False
 
 
 def _preflight(
@@ -585,7 +587,11 @@ def _preflight(
                     f"the approach's limit {limit:g} N: nothing was tared or moved; relieve the "
                     "person with the robot's own controls, then start the session again"
                 )
-        return Preflight(info, state, tare_pending=True)
+        # A zero the robot took since it powered up (TARED: an earlier session's, taken with
+        # the holder clear, as every tare of this host is) is kept: the holder may carry the
+        # person now (a lowering right after a lift), and the robot refuses a tare under load.
+        kept = state.has(Flag.TARED)
+        return Preflight(info, state, tare_pending=not kept, kept_zero=kept)
     # Tare only with the holder clear of the person, with no fault latched by an earlier lift
     # (or the operator's word that no one is on the holder): a tare under load would blind the
     # force monitor by that load.
@@ -1027,6 +1033,7 @@ class _Loop:
         )
         self.path: ApproachPath | None = None
         self.tare_pending = False
+        self.kept_zero = False
         self.from_tared = True
         self.from_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self.ask: Confirm | None = None
@@ -1054,6 +1061,7 @@ class _Loop:
         self.path = plan_approach(self.from_pose, start_pose, ap, pre.info.axes)
         _check_path(self.path, pre.info)
         self.tare_pending = pre.tare_pending
+        self.kept_zero = pre.kept_zero
         self.from_tared = pre.state.has(Flag.TARED)
         verify_s = (CONTACT_SAMPLES + 1) / self.req.rate_hz
         budget_s = (
@@ -1323,6 +1331,13 @@ class _Loop:
                 a.monitor = SafetyMonitor(
                     dataclasses.replace(self.approach_limits, negative_tolerance_n=math.inf)
                 )
+        if self.kept_zero:
+            self.event(
+                a.t_begin_ns,
+                "info",
+                "kept the robot's zero from its earlier tare in this power cycle, not tared "
+                "again: the holder began close to the person, who may rest on it",
+            )
         self.limits = self.approach_limits  # for the display
         prev_start: int | None = None
         while self.k < -self.n_lean:
