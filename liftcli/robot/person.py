@@ -28,7 +28,9 @@ which the robot reports as ``POSE_INFEASIBLE`` for the safety monitor.
 
 **Before the lift** (session time t < 0: the approach, ``docs/sessions.md``) the person sits on
 the seat, upright, and the holder is not yet carrying any of them: no force on any sensor while
-the holder is away from the chest (the feet's resting weight on the pedal is in the tare). The
+the holder is away from the chest (the model puts none of the seated person's weight on the
+pedal: a robot tares only unloaded, docs/hardware-link.md §4.4, so their feet come onto it
+with the lean). The
 chest's surface lies in front of the lift's start pose along x by ``preload / stiffness``; a
 holder within :data:`CONTACT_WINDOW_M` (y) and :data:`CONTACT_WINDOW_RAD` (alpha) of the start
 pose that goes past it pushes with ``CONTACT_STIFFNESS_N_M`` times the penetration (chest and
