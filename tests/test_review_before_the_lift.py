@@ -222,6 +222,7 @@ def test_review_json_before_the_lift_has_the_keys_of_a_lift(
             "wait_s": 0.01,
         },  # the wait: the answer is taken on the next cycle, one period on
         "lean": {"leaned_on": None, "took_s": None},  # not reached
+        "sit_back_s": None,  # a lowering's end
     }
     recorded = _end(refused)["approach"]  # as recorded, from_mm_deg aside
     assert session["approach"] == {k: v for k, v in recorded.items() if k != "from_mm_deg"}
