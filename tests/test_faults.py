@@ -82,10 +82,10 @@ def test_a_chest_spike_in_the_approach_trips_its_force_limit(tmp_path: Path) -> 
         profiles_folder=BUNDLED_PROFILES,
         duration_s=15.0,
         speed="max",
-        faults=("chest-spike:100@-3",),
+        faults=("chest-spike:100@-10",),  # in the approach, before leaning on
         out=tmp_path / "spike.mcap",
     )
     result = run_session(req)
     assert result.outcome == Outcome.PROTECTIVE_STOP
     assert result.reason_code == TripCode.APPROACH_FORCE, result.reason
-    assert result.stopped_at_s == pytest.approx(-3.0, abs=0.015)
+    assert result.stopped_at_s == pytest.approx(-10.0, abs=0.015)

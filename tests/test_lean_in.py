@@ -328,3 +328,12 @@ def test_the_display_shows_what_the_phase_waits_for(tmp_path: Path) -> None:
     assert first.startswith("leaning on: chest ") and f"of {C0.chest_n:.0f} N" in first
     assert "s left)" in last and "the lift starts within 15% held 0.5 s" in last
     assert all(s.note == "" for s in watcher.snaps if s.t_s >= 0)
+
+
+def test_a_real_time_session_above_the_hosts_rate_is_bad_input(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """docs/hardware-link.md §7: liftcli's host keeps the 50 ms rule up to 250 Hz."""
+    code = main([*SESSION_RUN, "--rate", "500", "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and "--rate 500 Hz" in err and "250 Hz" in err and "Traceback" not in err

@@ -94,10 +94,12 @@ def test_a_recording_reads_back_with_the_mcap_library(session_file: Path) -> Non
         events = [m for *_, m in reader.iter_decoded_messages(topics=["/events"])]
         metadata = {m.name: m.metadata for m in reader.iter_metadata()}
     n = 1501 + 30  # the 15 s lift at 100 Hz, then 0.3 s settling, after the approach
-    approach = sum(1 for s in setpoints if s.t_s < 0)
+    approach = sum(1 for s in setpoints if s.t_s < 0)  # and the leaning on
     assert approach > 0 and setpoints[approach].t_s == 0.0
     assert counts["/setpoint"] == len(setpoints) == approach + n
-    assert counts["/state"] == len(states) == approach + n
+    # the leaning-on phase's last cycle reads the state that ends it, and sends no setpoint:
+    # the lift's first comes at t = 0
+    assert counts["/state"] == len(states) == approach + n + 1
     # /tf, thinned on the clean finish to the figure's instants (tests/test_foxglove.py)
     assert counts["/tf"] == len(tfs) == counts["/figure/tf"]  # the first and last are among them
     lift = setpoints[approach:]

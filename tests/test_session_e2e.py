@@ -234,11 +234,12 @@ def test_an_armpit_force_above_its_limit_is_a_smooth_protective_stop(
 ) -> None:
     """The demo plan's largest armpit force along the lift is 22.1 N (the forecast, near C2),
     and the runner refuses a limit at or below it. So the one armpit limit an unfaulted lift
-    can break is just above it: 22.2 N. The sensor's noise first crosses it with the holder
-    moving, so the stop is a real deceleration, on the first sample above the limit."""
+    can break is just above it: 22.2 N. With seed 9 the sensor's noise first crosses it with
+    the holder moving (not while the person leans on, the holder at rest at C0's 20 N), so
+    the stop is a real deceleration, on the first sample above the limit."""
     out = tmp_path / "armpit.mcap"
     result, truth, states = run_watched(
-        monkeypatch, ["--armpit-limit", "22.2", "--seed", "7", "--out", str(out)]
+        monkeypatch, ["--armpit-limit", "22.2", "--seed", "9", "--out", str(out)]
     )
     assert result.exit_code == 3, result.stderr
     assert_one_error_line(result, "liftcli: error: protective stop at t = ")

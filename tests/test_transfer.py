@@ -139,6 +139,7 @@ def test_a_lift_starts_with_an_approach_from_home_that_ends_in_contact(tmp_path:
         "approach: to the chest",
         "approach: contact search",
         "approach: in contact",
+        "leaning on",
         "beginning of lifting (C0-C1)",
         "rising (C1-C2)",
         "falling (C2-C3)",
@@ -373,11 +374,12 @@ def test_a_lowering_end_to_end(tmp_path: Path) -> None:
     assert start["direction"] == "lower"
     assert direction_label(start) == "lowering (saddle to seat)"
     assert phases(events)[3:] == [
+        "leaning on",
         "lifting off the saddle (C4-C3)",
         "rising (C3-C2)",
         "lowering (C2-C1)",
         "putting down on the seat (C1-C0)",
-        "settling at the end of the lowering",
+        "sitting back",
     ]
     c4 = PLAN.trajectory.keyframes[-1]
     first = next(sp for sp in setpoints if sp.t_s >= 0)

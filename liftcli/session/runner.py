@@ -114,6 +114,9 @@ CONTACT_SAMPLES = 3  # fresh samples in a row at the preload: contact (one spike
 GO_TIMEOUT_S = 120.0
 PROMPT_POLL_S = 0.02  # a question asked outside the loop is polled this often
 APPROACH_MARGIN_S = 0.5
+# The highest real-time control rate whose frames this host keeps within the link's 50 ms rule
+# on a loaded 2-core machine (benchmarks/bench_rate.py; docs/hardware-link.md §7).
+HOST_MAX_RATE_HZ = 250.0
 LEAN_PHASE = "leaning on"  # the phase's name, in the recording's events and on the display
 SIT_BACK_PHASE = "sitting back"  # a lowering's end
 
@@ -450,6 +453,13 @@ def _typed(req: SessionRequest) -> SessionRequest:
 
 
 def _check_request(req: SessionRequest) -> tuple[Fault, ...]:
+    if req.speed == Speed.REALTIME and req.rate_hz > HOST_MAX_RATE_HZ:
+        raise InputError(
+            Remedy("rate_hz", f"{req.rate_hz:g}", "{option} {value}"),
+            f" Hz: in real time this host keeps the link's 50 ms rule up to "
+            f"{HOST_MAX_RATE_HZ:g} Hz (docs/hardware-link.md §7; at 500 Hz a loaded host once left "
+            "its frames 56 ms apart)",
+        )
     if req.out is not None:
         if req.out.suffix != ".mcap":
             raise InputError(
@@ -763,7 +773,8 @@ def _go_policy(req: SessionRequest, spell: Spell | None = None) -> str:
 def _phase(t_s: float, knots: list[float], direction: str = "lift") -> str:
     names = LOWER_PHASES if direction == "lower" else PHASES
     if t_s >= knots[-1]:
-        return "settling at the end of the " + ("lowering" if direction == "lower" else "lift")
+        # a lowering's end is the person's sitting back (_sit_back)
+        return SIT_BACK_PHASE if direction == "lower" else "settling at the end of the lift"
     for i in range(len(knots) - 1):
         if t_s < knots[i + 1]:
             return names[min(i, len(names) - 1)]
@@ -1821,9 +1832,10 @@ class _Loop:
         judge = LeanJudge(SitBackTarget.of(self.person.trajectory.forces[-1]), begin_s)
         monitor = SafetyMonitor(self.sit_back_limits)
         self.limits = self.sit_back_limits  # for the display
-        self.phase = SIT_BACK_PHASE
         t_ns = self.k * self.period_ns
-        self.event(t_ns, "info", f"phase: {SIT_BACK_PHASE}")
+        if self.phase != SIT_BACK_PHASE:
+            self.phase = SIT_BACK_PHASE
+            self.event(t_ns, "info", f"phase: {SIT_BACK_PHASE}")
         self.event(
             t_ns,
             "info",
