@@ -77,7 +77,7 @@ def test_check_reports_identity_limits_sensors_and_link(line: EmulatorLine, demo
     result = invoke(["robot", "check", "--port", VIRTUAL_URL, "--duration", "0.3"])
     assert result.exit_code == 0, result.stderr
     out = "\n".join(" ".join(text.split()) for text in result.stdout.splitlines())
-    assert "robot default piggyback robot, firmware liftcli-emu 1, protocol 2.0" in out
+    assert "robot default piggyback robot, firmware liftcli-emu 1, protocol 2.1" in out
     assert f"port {SIM_PORT}" in out
     assert "watchdog 100 ms; setpoints up to 1000 Hz" in out
     assert "sensors chest, armpit, foot x, foot y" in out
@@ -235,7 +235,7 @@ def test_check_refuses_a_robot_of_another_major_version(
     future = endpoints_of(mock_endpoint_factory(demo_plan), _FutureEndpoint)
     install(monkeypatch, EmulatorLine(future))
     result = invoke(["robot", "check", "--port", VIRTUAL_URL])
-    assert_one_error_line(result, "the robot speaks protocol 3.1, liftcli 2.0")
+    assert_one_error_line(result, "the robot speaks protocol 3.1, liftcli 2.1")
 
 
 def test_check_of_the_emulator_in_simulated_time() -> None:

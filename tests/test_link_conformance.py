@@ -166,7 +166,7 @@ def test_the_cli_runs_it_on_the_emulator_in_simulated_time() -> None:
     took_s = time.monotonic() - started
     assert result.exit_code == 0, result.output
     doc = json.loads(result.stdout)
-    assert doc["ok"] is True and doc["protocol"] == "2.0" and doc["failed"] == 0
+    assert doc["ok"] is True and doc["protocol"] == "2.1" and doc["failed"] == 0
     assert doc["port"] == VIRTUAL_URL and doc["passed"] == len(CLAUSES)
     assert [c["clause"] for c in doc["clauses"]] == list(CLAUSES)
     assert took_s < 2.0, took_s  # 4.7 s of the robot's time, not waited for

@@ -223,7 +223,7 @@ def test_check_json_is_the_report_as_data(demo: Any, monkeypatch: pytest.MonkeyP
     result, _, _ = check_hostile(demo, changes, monkeypatch, "--json")
     one_line(result, 2, "robot check failed")
     doc = json.loads(result.stdout)
-    assert doc["robot"]["watchdog_ms"] == 0 and doc["robot"]["protocol"] == "2.0"
+    assert doc["robot"]["watchdog_ms"] == 0 and doc["robot"]["protocol"] == "2.1"
     assert doc["sensors"] == {"present": ["chest"], "missing": ["armpit", "foot_x", "foot_y"]}
     assert doc["ok"] is False and doc["verdict"].startswith("NOT OK: ")
     assert [pr["code"] for pr in doc["problems"]] == ["watchdog", "sensors"]

@@ -6,6 +6,7 @@ and the code cannot drift apart.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import random
 import re
@@ -22,9 +23,39 @@ from liftcli.link.stats import LinkCounter, percentile
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "hardware-link.md"
 
-# The examples of the document's section 10, as (seq, t_us, message).
+# The document's section 10 PLAN, as a 2.0 robot is sent it (no key postures).
+PLAN_2_0 = p.PlanMsg(
+    request=0x0A0B0C0E,
+    direction=p.Direction.LIFT,
+    sex=2,
+    height_m=1.75,
+    weight_kg=70.0,
+    duration_s=26.0,
+    profile="subject3",
+    forces_n=(
+        (257.5, 20.75, 5.5, 89.0),
+        (260.0, 15.0, 2.0, 79.0),
+        (269.5, 12.5, 3.0, 77.0),
+        (252.5, 14.25, 5.5, 102.5),
+        (239.5, 16.25, 7.25, 100.0),
+    ),
+)
+# ... and as a 2.1 robot is: with this person's knots on the default robot.
+PLAN_2_1 = dataclasses.replace(
+    PLAN_2_0,
+    keys=(
+        p.KeyPosture(0.0, 0.3559, 1.3219, 0.4752),
+        p.KeyPosture(5.0, 0.3544, 1.4161, 0.4388),
+        p.KeyPosture(10.0, 0.3329, 1.4888, 0.431),
+        p.KeyPosture(18.0, 0.318, 1.2898, 0.4516),
+        p.KeyPosture(26.0, 0.2906, 1.2939, 0.4715),
+    ),
+)
+
+# The examples of the document's section 10, as (seq, t_us, message). HELLO and HELLO_ACK are
+# 2.0 peers' (minor 0): their bytes are the same in 2.1 but for that byte.
 EXAMPLES = [
-    (1, 0, p.Hello(rate_hz=100, nonce=0x12345678)),
+    (1, 0, p.Hello(rate_hz=100, nonce=0x12345678, minor=0)),
     (
         1,
         1500,
@@ -41,29 +72,11 @@ EXAMPLES = [
             x=p.AxisInfo(-0.2, 0.8, 0.15, 0.3),
             y=p.AxisInfo(0.3, 1.5, 0.15, 0.3),
             alpha=p.AxisInfo(0.0, math.radians(80), math.radians(15), math.radians(30)),
+            minor=0,
         ),
     ),
     (2, 2000, p.Tare(request=0x0A0B0C0D)),
-    (
-        3,
-        3000,
-        p.PlanMsg(
-            request=0x0A0B0C0E,
-            direction=p.Direction.LIFT,
-            sex=2,
-            height_m=1.75,
-            weight_kg=70.0,
-            duration_s=26.0,
-            profile="subject3",
-            forces_n=(
-                (257.5, 20.75, 5.5, 89.0),
-                (260.0, 15.0, 2.0, 79.0),
-                (269.5, 12.5, 3.0, 77.0),
-                (252.5, 14.25, 5.5, 102.5),
-                (239.5, 16.25, 7.25, 100.0),
-            ),
-        ),
-    ),
+    (3, 3000, PLAN_2_1),
     (5, 10000, p.Setpoint(0.5, 1.25, 0.5, 0.01, -0.02, 0.0, session_t_us=250000)),
     (
         4,
@@ -92,6 +105,7 @@ EXAMPLES = [
     (6, 20000, p.Heartbeat(session_t_us=260000)),
     (7, 30000, p.Stop(p.StopCause.SAFETY_LIMIT)),
     (1, 0, p.Busy(nonce=0x12345678)),
+    (3, 3000, PLAN_2_0),  # last: the tests index the examples above
 ]
 
 
@@ -167,12 +181,12 @@ def test_payload_sizes_are_the_documented_ones() -> None:
         p.Disable: 4,
         p.Stop: 1,
         p.Tare: 4,
-        p.PlanMsg: 124,
+        p.PlanMsg: 204,  # 2.1's, with the key postures (2.0's 124: FORMAT, without them)
         p.State: 60,
         p.Busy: 4,
     }
     for cls, size in sizes.items():
-        assert cls.FORMAT.size == size, cls
+        assert len(_default(cls).pack()) == size, cls
         assert cls.FORMAT.format.startswith("<")
         name = cls.TYPE.name
         row = re.search(
@@ -183,6 +197,10 @@ def test_payload_sizes_are_the_documented_ones() -> None:
         assert int(row.group(2)) == len(p.encode(1, 0, _default(cls)))
         if size:
             assert f"Struct `{cls.FORMAT.format}`" in doc, name
+    assert p.PlanMsg.FORMAT.size + p.PlanMsg.KEYS_FORMAT.size == sizes[p.PlanMsg]
+    assert f"Struct `{p.PlanMsg.KEYS_FORMAT.format}`, 80 bytes, 204 in all" in doc
+    assert "| 0x08 | PLAN | host → robot | 204 | 220 | STATE (to a 2.0 robot: 124 and 140 " in doc
+    assert len(p.encode(1, 0, PLAN_2_0)) == 140
 
 
 def _default(cls: type) -> p.Message:

@@ -461,7 +461,8 @@ def test_a_plan_the_robot_cannot_simulate_is_answered_invalid(
 ) -> None:
     host = host_in(lift, "DISABLED")
     before = host.endpoint.machine.robot
-    answer = host.state(dataclasses.replace(plan_message(lift), **change))
+    # A 2.0 PLAN (no key postures): the bounds alone refuse it, not stale key postures.
+    answer = host.state(dataclasses.replace(plan_message(lift, robot_minor=0), **change))
     assert p.Ack(answer.ack_result) == p.Ack.INVALID
     assert host.endpoint.machine.plan is None  # nothing kept, for this host or a later one
     assert host.endpoint.machine.robot is before
@@ -471,7 +472,8 @@ def test_a_plan_the_robot_cannot_simulate_is_answered_invalid(
 def test_a_plan_at_the_bounds_is_simulated(lift: Any) -> None:
     host = host_in(lift, "DISABLED")
     for change in ({"height_m": 1.6, "weight_kg": 30.0}, {"duration_s": 600.0}):
-        answer = host.state(dataclasses.replace(plan_message(lift), **change))
+        # A 2.0 PLAN: the key postures of another person's lift would be refused (INVALID).
+        answer = host.state(dataclasses.replace(plan_message(lift, robot_minor=0), **change))
         assert p.Ack(answer.ack_result) == p.Ack.OK, change
 
 

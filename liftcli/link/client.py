@@ -672,7 +672,10 @@ class LinkRobot(Robot):
         return self._info
 
     def _send_plan(self, plan: LinkPlan) -> None:
-        msg = p.plan_message(plan, self._next_request())
+        # The key postures go to a robot of minor 1 or later only: a 2.0 robot gets the 2.0
+        # layout it knows (docs/hardware-link.md §11).
+        minor = self._hello_ack.minor if self._hello_ack is not None else 0
+        msg = p.plan_message(plan, self._next_request(), robot_minor=minor)
         state = self._request(msg, "PLAN", retry_s=PLAN_RETRY_S, patience_s=PLAN_PATIENCE_S)
         if state.ack_result != p.Ack.OK:
             why: str = {

@@ -580,10 +580,12 @@ class RobotEndpoint:
         return max(abs(chest), abs(armpit))
 
     def _replan(self, msg: p.PlanMsg) -> p.Ack:
-        """Simulate the session's person along its lift; INVALID for a plan it cannot."""
+        """Simulate the session's person along its lift; INVALID for a plan it cannot (the
+        log hears why: the wire has no room for it)."""
         try:
             self._simulate(msg)
-        except (LiftError, TypeError, ValueError):
+        except (LiftError, TypeError, ValueError) as exc:
+            self.note = f"PLAN refused (invalid): {exc}"
             return p.Ack.INVALID
         return p.Ack.OK
 
@@ -1256,7 +1258,12 @@ def plan_from_message(msg: p.PlanMsg, robot: RobotConfig) -> Trajectory:
       five knots sit at the paper's fractions of it);
     * comfort forces the planner cannot turn into a lift (not finite, a chest force above the
       person's weight, a posture the four-link model has no solution for), or a lift whose
-      knots put the holder outside the robot's axis ranges.
+      knots put the holder outside the robot's axis ranges;
+    * since 2.1, key postures (``msg.keys``) that are not this lift's knots within
+      :data:`KEY_TIME_TOLERANCE_S`, :data:`KEY_POSITION_TOLERANCE_M` and
+      :data:`KEY_ALPHA_TOLERANCE_RAD`: the host would command a lift other than the one the
+      simulated person is simulated along. The emulator checks them and does not follow them:
+      its person is simulated on its own planner's lift, whose knots they must be.
     """
     from liftcli.mechanics.statics import ComfortForces
     from liftcli.mechanics.trajectory import (
@@ -1292,7 +1299,42 @@ def plan_from_message(msg: p.PlanMsg, robot: RobotConfig) -> Trajectory:
         raise InputError(f"PLAN: the lift leaves the robot's axis ranges: {outside[0].message()}")
     # A lowering is the lift played backward (``session run --lower``): the same person and
     # forces, from the saddle back to the seat.
-    return reversed_transfer(traj) if msg.direction == p.Direction.LOWER else traj
+    if msg.direction == p.Direction.LOWER:
+        traj = reversed_transfer(traj)
+    if msg.keys is not None:
+        _check_key_postures(msg.keys, traj)
+    return traj
+
+
+# How far PLAN's key postures may be from the knots the emulator plans from the same person,
+# forces and duration. The handshake admits a robot whose ankle is up to 1 mm from the host's
+# (docs/hardware-link.md §4.2), and the compensation scales positions by up to about 1.45: the
+# same lift planned on both sides may differ by 1.5 mm. f32 rounding is below 1 um and 1 us.
+KEY_TIME_TOLERANCE_S = 0.001
+KEY_POSITION_TOLERANCE_M = 0.002
+KEY_ALPHA_TOLERANCE_RAD = math.radians(0.2)
+
+
+def _check_key_postures(keys: tuple[p.KeyPosture, ...], traj: Trajectory) -> None:
+    """An InputError naming the first key posture that is not ``traj``'s knot."""
+    for i, (key, knot) in enumerate(zip(keys, p.key_postures(traj), strict=True)):
+        # (what, how far off, the tolerance), in the units the message gives
+        for what, off, most in (
+            ("time (s)", abs(key.t_s - knot.t_s), KEY_TIME_TOLERANCE_S),
+            ("x (mm)", abs(key.x_m - knot.x_m) * 1000.0, KEY_POSITION_TOLERANCE_M * 1000.0),
+            ("y (mm)", abs(key.y_m - knot.y_m) * 1000.0, KEY_POSITION_TOLERANCE_M * 1000.0),
+            (
+                "alpha (deg)",
+                math.degrees(abs(key.alpha_rad - knot.alpha_rad)),
+                math.degrees(KEY_ALPHA_TOLERANCE_RAD),
+            ),
+        ):
+            if not off <= most:  # NaN included
+                raise InputError(
+                    f"PLAN: key posture {i} (at {key.t_s:g} s) is {off:.3g} off in {what} "
+                    f"from the lift the simulated robot plans for this person, forces and "
+                    f"duration (at most {most:g}): the host commands another lift"
+                )
 
 
 def idle_trajectory(robot: RobotConfig) -> Trajectory:

@@ -12,7 +12,9 @@ its host-side implementation and must agree with it byte for byte. In short:
   a robot's refusal of a second host). 2.0 made ``t_us`` the host's link clock (monotonic for
   the whole connection), added the session clock to HEARTBEAT and SETPOINT, a request id to
   TARE, ENABLE and DISABLE (a resent command is carried out once), and PLAN (whom the lift is
-  for: a simulated robot simulates that person).
+  for: a simulated robot simulates that person). 2.1 appended the five key postures (their
+  times and holder poses, the start pose first) to PLAN; a host sends them only to a robot
+  whose HELLO_ACK names minor 1 or later, so a 2.0 robot gets the 2.0 layout it knows.
 
 Only :class:`~liftcli.errors.ProtocolError` leaves this module: :func:`decode` raises it for a
 bad frame; :class:`FrameDecoder` counts bad frames instead and keeps going.
@@ -31,9 +33,10 @@ from liftcli.errors import ProtocolError
 
 if TYPE_CHECKING:
     from liftcli.link.client import LinkPlan
+    from liftcli.mechanics.trajectory import Trajectory
 
 PROTOCOL_MAJOR = 2
-PROTOCOL_MINOR = 0  # 2.0: link clock, session clock, request ids, PLAN
+PROTOCOL_MINOR = 1  # 2.0: link clock, session clock, request ids, PLAN; 2.1: PLAN's key postures
 
 DELIMITER = 0x00
 HEADER = struct.Struct("<BII")  # type, seq, t_us (the host's link clock, mod 2^32)
@@ -409,14 +412,31 @@ N_POSTURES = 5
 
 
 @dataclass(frozen=True)
+class KeyPosture:
+    """One of PLAN's key postures (since 2.1): a knot of the trajectory the host commands, in
+    the order the holder passes them, so the first is the start pose. ``t_s`` is session time
+    (0 at the lift's start, the duration at its end); the pose is compensated, exactly what
+    the SETPOINTs pass through at ``t_s``."""
+
+    t_s: float
+    x_m: float
+    y_m: float
+    alpha_rad: float
+
+
+@dataclass(frozen=True)
 class PlanMsg:
     """Host -> robot, since 2.0, after HELLO_ACK and before ENABLE: whom the session lifts.
 
     A real robot logs it (and may ignore it); a simulated robot simulates this person along
-    this lift. ``forces_n`` is (chest, armpit, foot_x, foot_y) at each of the five postures."""
+    this lift. ``forces_n`` is (chest, armpit, foot_x, foot_y) at each of the five postures.
+    ``keys`` (since 2.1: an 80-byte tail after the 2.0 layout) are the five key postures; None
+    in a 2.0 PLAN, the one a host sends a 2.0 robot and a 2.0 host sends."""
 
     TYPE: ClassVar[MsgType] = MsgType.PLAN
-    FORMAT: ClassVar[struct.Struct] = struct.Struct("<IBBH3f24s20f")
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<IBBH3f24s20f")  # the 2.0 layout
+    KEYS_FORMAT: ClassVar[struct.Struct] = struct.Struct("<20f")  # 2.1: 5 x (t, x, y, alpha)
+    KEYS_SINCE_MINOR: ClassVar[int] = 1
     FLOAT_FIELDS: ClassVar[tuple[str, ...]] = ("height_m", "weight_kg", "duration_s")
 
     request: int
@@ -427,10 +447,11 @@ class PlanMsg:
     duration_s: float
     profile: str  # at most 24 ASCII characters
     forces_n: tuple[tuple[float, float, float, float], ...]
+    keys: tuple[KeyPosture, ...] | None = None
 
     def pack(self) -> bytes:
         flat = [v for row in self.forces_n for v in row]
-        return self.FORMAT.pack(
+        base = self.FORMAT.pack(
             self.request,
             self.direction,
             self.sex,
@@ -440,6 +461,13 @@ class PlanMsg:
             self.duration_s,
             _pad(self.profile, 24, "profile"),
             *flat,
+        )
+        if self.keys is None:
+            return base
+        if len(self.keys) != N_POSTURES:
+            raise ProtocolError(f"PLAN: {len(self.keys)} key postures, not {N_POSTURES}")
+        return base + self.KEYS_FORMAT.pack(
+            *(v for k in self.keys for v in (k.t_s, k.x_m, k.y_m, k.alpha_rad))
         )
 
     @classmethod
@@ -457,7 +485,28 @@ class PlanMsg:
             d,
             _ascii(profile, "PLAN: profile"),
             rows,
+            cls._unpack_keys(payload),
         )
+
+    @classmethod
+    def _unpack_keys(cls, payload: bytes) -> tuple[KeyPosture, ...] | None:
+        """2.1's tail, if there is one. A payload longer than 2.0's and shorter than 2.1's is
+        neither (no sound host sends one): malformed. Bytes beyond 2.1's are a later minor's."""
+        base, full = cls.FORMAT.size, cls.FORMAT.size + cls.KEYS_FORMAT.size
+        if len(payload) == base:
+            return None
+        if len(payload) < full:
+            raise ProtocolError(
+                f"PLAN payload of {len(payload)} bytes: 2.0's is {base}, 2.1's {full}"
+            )
+        flat = cls.KEYS_FORMAT.unpack_from(payload, base)
+        names = tuple(
+            f"key posture {i} {name}"
+            for i in range(N_POSTURES)
+            for name in ("t_s", "x_m", "y_m", "alpha_rad")
+        )
+        _finite("PLAN", names, flat)
+        return tuple(KeyPosture(*flat[4 * i : 4 * i + 4]) for i in range(N_POSTURES))
 
 
 class StopCause(IntEnum):
@@ -714,8 +763,16 @@ def seq_gap(previous: int, current: int) -> int:
     return (current - previous - 1) % SEQ_MODULO
 
 
-def plan_message(plan: LinkPlan, request: int = 0) -> PlanMsg:
-    """The PLAN a session sends: its person, comfort forces, duration and direction."""
+def key_postures(trajectory: Trajectory) -> tuple[KeyPosture, ...]:
+    """PLAN's key postures: ``trajectory``'s knots in time order (a lowering's start at its
+    C4), their compensated poses, as ``trajectory generate --json`` lists its keyframes."""
+    return tuple(KeyPosture(k.t_s, k.x_m, k.y_m, k.alpha_rad) for k in trajectory.keyframes)
+
+
+def plan_message(plan: LinkPlan, request: int = 0, *, robot_minor: int = PROTOCOL_MINOR) -> PlanMsg:
+    """The PLAN a session sends: its person, comfort forces, duration and direction, and to a
+    robot of minor version ``robot_minor`` 1 or later (its HELLO_ACK's) the key postures; a 2.0
+    robot gets the 2.0 layout, which it knows byte for byte (§11)."""
     profile = plan.profile
     return PlanMsg(
         request=request,
@@ -726,4 +783,5 @@ def plan_message(plan: LinkPlan, request: int = 0) -> PlanMsg:
         duration_s=plan.trajectory.duration_s,
         profile=profile.id.encode("ascii", "replace")[:24].decode("ascii"),
         forces_n=tuple(f.as_tuple() for f in plan.source.forces),
+        keys=(key_postures(plan.trajectory) if robot_minor >= PlanMsg.KEYS_SINCE_MINOR else None),
     )
