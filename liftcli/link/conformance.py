@@ -310,6 +310,12 @@ class _Run:
         self.last_enable = 0  # the request of the last ENABLE carried out (its copy is resent)
         self.last_disable = 0  # and of the last DISABLE
 
+    @property
+    def robot_minor(self) -> int:
+        """The robot's minor version (its HELLO_ACK's; ours before one): a 2.0 robot is sent
+        the 2.0 PLAN, as a session sends it (§11)."""
+        return self.hello.minor if self.hello is not None else p.PROTOCOL_MINOR
+
     def connect(self) -> _Wire:
         """A new connection to the robot, on the run's clock."""
         return _Wire(self.open_port(self.url), self.now)
@@ -588,7 +594,8 @@ def _commands(run: _Run) -> None:
     plan = reference_plan()
     profile = plan.profile
     impossible = dataclasses.replace(
-        plan_message(plan, run.new_request()), height_m=INVALID_HEIGHT_M
+        plan_message(plan, run.new_request(), robot_minor=run.robot_minor),
+        height_m=INVALID_HEIGHT_M,
     )
     run.expect(
         "plan-invalid",
@@ -600,7 +607,7 @@ def _commands(run: _Run) -> None:
     )
     run.expect(
         "plan",
-        wire.ask(plan_message(plan, run.new_request()), PLAN_WAIT_S),
+        wire.ask(plan_message(plan, run.new_request(), robot_minor=run.robot_minor), PLAN_WAIT_S),
         p.Ack.OK,
         f"a session's PLAN ({profile.height_m:g} m, {profile.weight_kg:g} kg, "
         f"{plan.trajectory.duration_s:g} s lift) while DISABLED",
@@ -629,7 +636,7 @@ def _commands(run: _Run) -> None:
     )
     run.expect(
         "plan-enabled",
-        wire.ask(plan_message(plan, run.new_request()), PLAN_WAIT_S),
+        wire.ask(plan_message(plan, run.new_request(), robot_minor=run.robot_minor), PLAN_WAIT_S),
         p.Ack.NOT_ALLOWED,
         "the session's PLAN again (a new request) while ENABLED",
         mode=p.Mode.ENABLED,
@@ -884,7 +891,10 @@ def _clearing_the_fault(run: _Run) -> None:
     )
     run.expect(
         "plan-latched",
-        wire.ask(plan_message(reference_plan(), run.new_request()), PLAN_WAIT_S),
+        wire.ask(
+            plan_message(reference_plan(), run.new_request(), robot_minor=run.robot_minor),
+            PLAN_WAIT_S,
+        ),
         p.Ack.NOT_ALLOWED,
         "the session's PLAN again (a new request) with a fault latched",
     )
