@@ -17,7 +17,12 @@ they have:
 * ``go``: the operator's go, which the mock does not ask: a real-time transfer over the emulated
   link (``--robot emulator --speed realtime``, no ``--yes``) on a pseudo-terminal, so that the
   session asks it, and nobody answers. The kill lands within ``GO_SPAN_S`` of the question, while
-  the session reads, judges and records the robot at its rate.
+  the session reads, judges and records the robot at its rate;
+* ``lean``: the leaning-on phase, a person who takes ``LEAN_IN_S`` (``--lean-in``): the kill
+  lands within that time of the phase's start.
+
+The phase of each kill is read from the session's own events (the last ``phase: ...`` before
+it, a protective stop, the go's question), not reckoned from its time.
 
 Printed: per run the transfer, the phase and session time of the kill, the samples held and
 lost; then per phase the worst loss, and the worst of all against the flush interval
@@ -46,6 +51,7 @@ import numpy as np
 
 from liftcli.recording.mcapio import scan
 from liftcli.recording.writer import FLUSH_INTERVAL_S, METADATA_START
+from liftcli.robot.interface import LEAN_PHASE_S
 
 REPO = Path(__file__).resolve().parents[1]
 PERIOD_MS = 10.0  # the session's default 100 Hz
@@ -53,6 +59,8 @@ DURATION_S = 15.0
 STOP_SPAN_S = 0.6  # from the spike: the stop decided, the holder braked, the hold recorded
 GO_SPAN_S = 4.0  # from the go's question: the wait, unanswered (it expires after 120 s)
 GO_EVENT = "waiting for the operator's go"
+LEAN_EVENT = "phase: leaning on"
+LEAN_IN_S = 3.0  # the ``lean`` transfer's person
 
 # The CLI, with the recorder made to report every /state sample it is handed (as the e2e test
 # of H14 does): what the process held, to count what the kill lost.
@@ -77,7 +85,7 @@ writer.SessionRecorder.event = event
 raise SystemExit(main(sys.argv[1:]))
 """
 
-TRANSFERS = ("lift", "lower", "stop", "approach-stop", "go")
+TRANSFERS = ("lift", "lower", "stop", "approach-stop", "go", "lean")
 
 
 def command(transfer: str, out: Path, rng: np.random.Generator) -> tuple[list[str], float]:
@@ -95,17 +103,30 @@ def command(transfer: str, out: Path, rng: np.random.Generator) -> tuple[list[st
         cmd += ["--fault", f"chest-spike@{spike:.2f}"]
     elif transfer == "approach-stop":
         cmd += ["--fault", "no-contact"]
+    elif transfer == "lean":
+        cmd += ["--lean-in", f"{LEAN_IN_S:g}"]
     return cmd, spike
 
 
-def phase_of(t_s: float, transfer: str, spike_s: float, go_s: float) -> str:
-    if t_s >= go_s:
-        return "go"
-    if t_s < 0:
-        return "approach (no contact)" if transfer == "approach-stop" else "approach"
-    if t_s >= spike_s or transfer == "approach-stop":
-        return "stop"  # (no contact: the approach's own stop holds on past t = 0)
-    return "lowering" if transfer == "lower" else "lift"
+def phase_of(events: list[tuple[int, str]], killed_ns: int, transfer: str) -> str:
+    """The phase the session was in when it was killed, by its own events up to then."""
+    phase = "before the approach"
+    for t_ns, text in events:
+        if t_ns > killed_ns:
+            break
+        if text.startswith("protective stop"):
+            return "stop"
+        if text == GO_EVENT:
+            phase = "go"
+        elif text.startswith("phase: approach"):
+            phase = "approach (no contact)" if transfer == "approach-stop" else "approach"
+        elif text == LEAN_EVENT:
+            phase = "leaning on"
+        elif text.startswith("phase: sitting back"):
+            phase = "sitting back"
+        elif text.startswith("phase: "):
+            phase = "lowering" if transfer == "lower" else "lift"
+    return phase
 
 
 def one(index: int, transfer: str, folder: Path, rng: np.random.Generator) -> dict[str, object]:
@@ -127,6 +148,8 @@ def one(index: int, transfer: str, folder: Path, rng: np.random.Generator) -> di
         os.close(terminal)
     assert proc.stdout is not None
     go_ns = float("inf")  # the session time of the go's question
+    lean_ns = float("inf")  # and of the leaning-on phase's start
+    events: list[tuple[int, str]] = []
     # The kill's instant: a uniform share of the session's own span, reckoned from its first
     # sample (the approach's length varies with the person): to the transfer's end, DURATION_S
     # after session time zero; for the approach without contact, to where its approach would
@@ -143,8 +166,13 @@ def one(index: int, transfer: str, folder: Path, rng: np.random.Generator) -> di
         if proc.stdout not in ready:
             continue
         line = proc.stdout.readline()
-        if line.startswith("event ") and line.rstrip().endswith(GO_EVENT):
-            go_ns = int(line.split()[1])
+        if line.startswith("event "):
+            _, t_text, text = line.rstrip("\n").split(" ", 2)
+            events.append((int(t_text), text))
+            if text == GO_EVENT:
+                go_ns = int(t_text)
+            elif text == LEAN_EVENT:
+                lean_ns = int(t_text)
         if not line.startswith("recorded "):
             continue
         t = int(line.split()[1])
@@ -152,16 +180,22 @@ def one(index: int, transfer: str, folder: Path, rng: np.random.Generator) -> di
         # A stop's span is short (the stop, then HOLD_S of hold): its kill falls within it.
         if transfer == "go":
             at_ns = go_ns + share * GO_SPAN_S * 1e9
+        elif transfer == "lean":
+            at_ns = lean_ns + share * LEAN_IN_S * 1e9
         elif transfer == "stop":
             at_ns = (spike_s + share * STOP_SPAN_S) * 1e9
         else:
-            end_ns = (0.0 if transfer == "approach-stop" else DURATION_S) * 1e9
+            end_ns = (-LEAN_PHASE_S if transfer == "approach-stop" else DURATION_S) * 1e9
             at_ns = held[0] + share * (end_ns - held[0])
         if t >= at_ns:
             proc.send_signal(signal.SIGKILL)
             killed_at = t
             break
     rest, _err = proc.communicate(timeout=30)
+    for ln in rest.splitlines():
+        if ln.startswith("event "):
+            _, t_text, text = ln.split(" ", 2)
+            events.append((int(t_text), text))
     if master >= 0:
         os.close(master)
     held += [int(ln.split()[1]) for ln in rest.splitlines() if ln.startswith("recorded ")]
@@ -182,7 +216,7 @@ def one(index: int, transfer: str, folder: Path, rng: np.random.Generator) -> di
     lost = len(held) - len(kept)
     return {
         "transfer": transfer,
-        "phase": phase_of(killed_at * 1e-9, transfer, spike_s, go_ns * 1e-9),
+        "phase": phase_of(events, killed_at, transfer),
         "t_s": killed_at * 1e-9,
         "held": len(held),
         "lost": lost,
