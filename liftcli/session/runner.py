@@ -1754,13 +1754,10 @@ class _Loop:
         """The person leans on (:mod:`liftcli.session.lean`): the holder holds the start pose,
         enabled, while the chest and foot forces rise to the start's; once they are there the
         clock jumps forward to zero and the lift starts. Past the phase's bound, a stop."""
-        assert self.path is not None and self.last_sp is not None
-        x, y, a = self.path.start_pose
+        assert self.path is not None
         judge = LeanJudge(LeanTarget.of(self.person.start_forces))
-        monitor = SafetyMonitor(self.lean_limits)
-        self.limits = self.lean_limits  # for the display
-        self.phase = LEAN_PHASE
         t_ns = self.k * self.period_ns
+        self.phase = LEAN_PHASE
         self.event(t_ns, "info", f"phase: {LEAN_PHASE}")
         self.event(
             t_ns,
@@ -1769,8 +1766,89 @@ class _Loop:
             f"{self._what()} starts at {judge.target.describe()}, held "
             f"{LEAN_HOLD_S:g} s, within {LEAN_PHASE_S:g} s",
         )
+        x, y, a = self.path.start_pose
+        done, trip = self._hold(
+            abort, judge, self.lean_limits, Setpoint(t_ns * 1e-9, x, y, a), end_k=0
+        )
+        if trip is not None:
+            return trip
+        if done is None:
+            return Trip(TripCode.DID_NOT_LEAN_ON, judge.not_leaned())
+        t_ns, state = done
+        self.lean_s = judge.took_s(t_ns * 1e-9)
+        self.event(
+            t_ns,
+            "info",
+            f"leaned on in {self.lean_s:.2f} s: chest {state.chest_n:.1f} N, foot "
+            f"{state.foot_y_n:.1f} N; the {self._what()} starts",
+        )
+        self.rec.flush(t_ns)
+        self.limits = self.lift_limits
+        self.clock.start(self.period_ns)  # the lift's session time zero, a period on
+        self.k = 0
+        return None
+
+    def _sit_back(self, abort: _Abort) -> Trip | None:
+        """A lowering's end (:mod:`liftcli.session.lean`): the holder holds its last pose at
+        the seat while the person sits back; done once the chest and foot carry little, or,
+        past the bound, with a warning (nothing moves: no stop)."""
+        assert self.last_sp is not None
+        t_ns = self.k * self.period_ns
+        judge = LeanJudge(SitBackTarget.of(self.person.trajectory.forces[-1]), t_ns * 1e-9)
+        if self.phase != SIT_BACK_PHASE:
+            self.phase = SIT_BACK_PHASE
+            self.event(t_ns, "info", f"phase: {SIT_BACK_PHASE}")
+        self.event(
+            t_ns,
+            "info",
+            f"sitting back: the holder holds at the seat while the person sits back; done at "
+            f"{judge.target.describe()}, held {LEAN_HOLD_S:g} s, within {LEAN_PHASE_S:g} s",
+        )
+        end = self.last_sp
+        hold = Setpoint(end.t_s, end.x_m, end.y_m, end.alpha_rad)
+        done, trip = self._hold(
+            abort, judge, self.sit_back_limits, hold, end_k=self.k + self.n_lean, least_s=SETTLE_S
+        )
+        if trip is not None or done is not None:
+            if done is not None:
+                t_ns, state = done
+                self.sit_back_s = judge.took_s(t_ns * 1e-9)
+                self.event(
+                    t_ns,
+                    "info",
+                    f"sat back in {self.sit_back_s:.2f} s: chest {state.chest_n:.1f} N, foot "
+                    f"{state.foot_y_n:.1f} N",
+                )
+            return trip
+        last = judge.last
+        seen = f"chest {last.chest_n:.1f} N, foot {last.foot_y_n:.1f} N" if last else "no sample"
+        self.event(
+            self.k * self.period_ns,
+            "warning",
+            f"the person has not sat back within {LEAN_PHASE_S:g} s ({seen}): the holder rests "
+            "at the seat; help them sit back before it is moved",
+        )
+        return None
+
+    def _hold(
+        self,
+        abort: _Abort,
+        judge: LeanJudge,
+        limits: SafetyLimits,
+        pose: Setpoint,
+        *,
+        end_k: int,
+        least_s: float = 0.0,
+    ) -> tuple[tuple[int, RobotState] | None, Trip | None]:
+        """The cycles of a phase that holds the holder at ``pose`` (at rest) while the person
+        shifts their weight: read, judge, record, and each cycle the same setpoint, until
+        ``judge`` says they are there (at least ``least_s`` in): ((its time, its state), None);
+        a trip: (None, the trip); the cycle ``end_k`` reached first: (None, None)."""
+        monitor = SafetyMonitor(limits)
+        self.limits = limits  # for the display
+        begin_ns = self.k * self.period_ns
         prev_start: int | None = None
-        while self.k < 0:
+        while self.k < end_k:
             t_ns = self.k * self.period_ns
             prev_start = self._wait(t_ns, prev_start)
             work_start = time.perf_counter_ns()
@@ -1778,9 +1856,9 @@ class _Loop:
             try:
                 state = self._read(t_ns)
             except SetpointRefused as exc:
-                return _refused(exc)
+                return None, _refused(exc)
             except LiftError as exc:
-                return Trip(TripCode.ROBOT_ERROR, robot_error_reason(exc))
+                return None, Trip(TripCode.ROBOT_ERROR, robot_error_reason(exc))
             trip = monitor.check(
                 state,
                 self.last_sp,
@@ -1791,27 +1869,16 @@ class _Loop:
             for w in monitor.warnings:
                 self.event(t_ns, "warning", w)
             if trip is not None:
-                return trip
-            if judge.update(t_s, state):
-                self.lean_s = judge.took_s(t_s)
-                self.event(
-                    t_ns,
-                    "info",
-                    f"leaned on in {self.lean_s:.2f} s: chest {state.chest_n:.1f} N, foot "
-                    f"{state.foot_y_n:.1f} N; the {self._what()} starts",
-                )
-                self.rec.flush(t_ns)
-                self.limits = self.lift_limits
-                self.clock.start(self.period_ns)  # the lift's session time zero, a period on
-                self.k = 0
-                return None
-            sp = Setpoint(t_s, x, y, a, 0.0, 0.0, 0.0)
+                return None, trip
+            if judge.update(t_s, state) and (t_ns - begin_ns) * 1e-9 >= least_s - 1e-9:
+                return (t_ns, state), None
+            sp = dataclasses.replace(pose, t_s=t_s)
             try:
                 self.robot.command(sp)
             except SetpointRefused as exc:
-                return _refused(exc)
+                return None, _refused(exc)
             except LiftError as exc:
-                return Trip(TripCode.ROBOT_ERROR, _command_failed(exc))
+                return None, Trip(TripCode.ROBOT_ERROR, _command_failed(exc))
             self.rec.setpoint(t_ns, sp, 0.0, 0.0)
             self.last_sp = sp
             self.rec.maybe_flush(t_ns)
@@ -1819,85 +1886,7 @@ class _Loop:
             self._show(t_s, state, None, False, next_deadline)
             self.work.append(time.perf_counter_ns() - work_start)
             self._next_slot(next_deadline)
-        return Trip(TripCode.DID_NOT_LEAN_ON, judge.not_leaned())
-
-    def _sit_back(self, abort: _Abort) -> Trip | None:
-        """A lowering's end (:mod:`liftcli.session.lean`): the holder holds its last pose at
-        the seat while the person sits back; done once the chest and foot carry little, or,
-        past the bound, with a warning (nothing moves: no stop)."""
-        assert self.last_sp is not None
-        end = self.last_sp
-        hold = Setpoint(end.t_s, end.x_m, end.y_m, end.alpha_rad, 0.0, 0.0, 0.0)
-        begin_s = self.k * self.period_ns * 1e-9
-        judge = LeanJudge(SitBackTarget.of(self.person.trajectory.forces[-1]), begin_s)
-        monitor = SafetyMonitor(self.sit_back_limits)
-        self.limits = self.sit_back_limits  # for the display
-        t_ns = self.k * self.period_ns
-        if self.phase != SIT_BACK_PHASE:
-            self.phase = SIT_BACK_PHASE
-            self.event(t_ns, "info", f"phase: {SIT_BACK_PHASE}")
-        self.event(
-            t_ns,
-            "info",
-            f"sitting back: the holder holds at the seat while the person sits back; done at "
-            f"{judge.target.describe()}, held {LEAN_HOLD_S:g} s, within {LEAN_PHASE_S:g} s",
-        )
-        n_end = self.k + self.n_lean
-        prev_start: int | None = None
-        while self.k < n_end:
-            t_ns = self.k * self.period_ns
-            prev_start = self._wait(t_ns, prev_start)
-            work_start = time.perf_counter_ns()
-            t_s = t_ns * 1e-9
-            try:
-                state = self._read(t_ns)
-            except SetpointRefused as exc:
-                return _refused(exc)
-            except LiftError as exc:
-                return Trip(TripCode.ROBOT_ERROR, robot_error_reason(exc))
-            trip = monitor.check(
-                state,
-                hold,
-                abort=abort.reason,
-                io_error=self.rec.failure,
-                now_s=self.clock.now_ns() * 1e-9,
-            )
-            for w in monitor.warnings:
-                self.event(t_ns, "warning", w)
-            if trip is not None:
-                return trip
-            if judge.update(t_s, state) and t_s - begin_s >= SETTLE_S - 1e-9:
-                self.sit_back_s = judge.took_s(t_s)
-                self.event(
-                    t_ns,
-                    "info",
-                    f"sat back in {self.sit_back_s:.2f} s: chest {state.chest_n:.1f} N, foot "
-                    f"{state.foot_y_n:.1f} N",
-                )
-                return None
-            sp = dataclasses.replace(hold, t_s=t_s)
-            try:
-                self.robot.command(sp)
-            except SetpointRefused as exc:
-                return _refused(exc)
-            except LiftError as exc:
-                return Trip(TripCode.ROBOT_ERROR, _command_failed(exc))
-            self.rec.setpoint(t_ns, sp, 0.0, 0.0)
-            self.last_sp = sp
-            self.rec.maybe_flush(t_ns)
-            next_deadline = t_ns + self.period_ns
-            self._show(t_s, state, None, False, next_deadline)
-            self.work.append(time.perf_counter_ns() - work_start)
-            self._next_slot(next_deadline)
-        last = judge.last
-        seen = f"chest {last.chest_n:.1f} N, foot {last.foot_y_n:.1f} N" if last else "no sample"
-        self.event(
-            self.k * self.period_ns,
-            "warning",
-            f"the person has not sat back within {LEAN_PHASE_S:g} s ({seen}): the holder rests "
-            "at the seat; help them sit back before it is moved",
-        )
-        return None
+        return None, None
 
     def _lift(self, abort: _Abort) -> Trip | None:
         last_sp = self.last_sp
