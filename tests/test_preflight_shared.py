@@ -90,7 +90,13 @@ CASES: list[tuple[str, Rewrite, Callable[[HostileEndpoints], None], str | None, 
         "mode",
         "the robot reports mode enabled with no fault latched",
     ),
-    ("another-major", on_hello_ack(major=3, minor=0), _nothing, None, "the robot speaks protocol 3.0"),
+    (
+        "another-major",
+        on_hello_ack(major=3, minor=0),
+        _nothing,
+        None,
+        "the robot speaks protocol 3.0",
+    ),
 ]
 
 

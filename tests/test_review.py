@@ -64,8 +64,8 @@ def test_deviation_is_scale_free(values: list[float], factor: float) -> None:
     r = np.array(values)
     a = r + 1.0
     d = deviation_percent(a, r)
-    if d is None:
-        assert np.all(r == 0)
+    if d is None:  # a reference of zeros, or one whose mean magnitude is not a normal double
+        assert np.mean(np.abs(r)) < np.finfo(float).tiny
         return
     assert deviation_percent(a * factor, r * factor) == pytest.approx(d, rel=1e-9)
 
@@ -295,3 +295,10 @@ def test_stopped_session_reviews_the_phases_it_reached(tmp_path: Path) -> None:
     assert math.isnan(r.phases[3].stats["chest_n"].mean)
     doc = review_document(r)
     assert doc["phases"][3]["chest_n"] == {"peak": None, "mean": None}  # type: ignore[index]
+
+
+def test_a_reference_below_the_smallest_normal_double_has_no_deviation() -> None:
+    # found by hypothesis: mean |r| of [0, 5e-324] rounds to 0, and of [5e-324, 5e-324] the
+    # ratio is infinite
+    assert deviation_percent(np.array([1.0, 1.0]), np.array([0.0, 5e-324])) is None
+    assert deviation_percent(np.array([1.0, 1.0]), np.array([5e-324, 5e-324])) is None

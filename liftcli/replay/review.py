@@ -194,12 +194,13 @@ def time_above_s(t_s: FloatArray, values: FloatArray, limit: float) -> float:
 
 
 def deviation_percent(a: FloatArray, r: FloatArray) -> float | None:
-    """The paper's average deviation: 100 * mean|a - r| / mean|r|; None if mean|r| is 0."""
+    """The paper's average deviation: 100 * mean|a - r| / mean|r|; None if mean|r| is 0 (or
+    below the smallest normal double, where the ratio is rounding, not a deviation)."""
     ok = np.isfinite(a) & np.isfinite(r)
     if not ok.any():
         return None
     scale = float(np.mean(np.abs(r[ok])))
-    if scale == 0.0:
+    if scale < np.finfo(float).tiny:
         return None
     return 100.0 * float(np.mean(np.abs(a[ok] - r[ok]))) / scale
 
