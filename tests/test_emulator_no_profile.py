@@ -66,6 +66,7 @@ def test_the_emulator_with_no_options_needs_no_profile(elsewhere: Path) -> None:
     assert not (elsewhere / "profiles").exists()
 
 
+@pytest.mark.slow
 def test_it_serves_a_whole_session_from_its_plan_outside_the_clone(
     elsewhere: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

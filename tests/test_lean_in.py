@@ -163,6 +163,7 @@ def _max_step_n(path: Path) -> float:
     return float(max(np.abs(np.diff(v[k])).max() for k in ("chest_n", "foot_y_n")))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("lean_in_s", [0.5, 2.0, 4.0])
 def test_the_lift_waits_for_the_person_to_lean_on(tmp_path: Path, lean_in_s: float) -> None:
     out = tmp_path / "lift.mcap"
@@ -211,6 +212,7 @@ def test_a_person_who_never_leans_on_is_stopped_with_nothing_lifted(tmp_path: Pa
     assert summary.where == "while the person leaned on"
 
 
+@pytest.mark.slow
 def test_the_chest_floor_arms_at_the_phases_end_not_before(tmp_path: Path) -> None:
     """A slow lean-in (4 s) lies under the lift's chest floor (half the smallest comfort chest
     force) for seconds: before the phase, a lift armed its floor 0.5 s after t = 0 and stopped
@@ -225,6 +227,7 @@ def test_the_chest_floor_arms_at_the_phases_end_not_before(tmp_path: Path) -> No
     assert (st_.values["chest_n"][leaning] < floor).sum() > 50  # > 0.5 s under it, no stop
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("lean_in_s", [0.5, 2.0, 4.0])
 def test_a_lowering_waits_for_the_person_to_lean_on_and_ends_as_they_sit_back(
     tmp_path: Path, lean_in_s: float
@@ -264,6 +267,7 @@ def test_the_person_sits_back_only_at_a_lowerings_end() -> None:
     assert lift.sat_back_share(PLAN.trajectory.duration_s + 5.0) == 1.0
 
 
+@pytest.mark.slow
 def test_the_cli_takes_lean_in_and_refuses_it_for_a_real_robot(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -318,6 +322,7 @@ class _Watcher:
         self.snaps.append(snapshot)
 
 
+@pytest.mark.slow
 def test_the_display_shows_what_the_phase_waits_for(tmp_path: Path) -> None:
     watcher = _Watcher()
     result = run_session(request(tmp_path / "shown.mcap", lean_in_s=3.0), watcher)

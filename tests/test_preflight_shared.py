@@ -179,6 +179,7 @@ def test_a_latched_fault_is_named_with_its_remedy(
     assert make.machine.fault == p.Fault.WATCHDOG
 
 
+@pytest.mark.slow
 def test_both_accept_a_sound_robot(
     demo: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
