@@ -32,7 +32,6 @@ LIFT_S = 15.0  # the demo's shortest lift on the default robot is 14.7 s
 def start_emulator() -> tuple[subprocess.Popen[str], int]:
     cmd = [
         sys.executable, "-m", "liftcli", "robot", "emulate", "--listen", "tcp://127.0.0.1:0",
-        "--profiles-dir", str(PROFILES), "--duration", str(LIFT_S),
     ]  # fmt: skip
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, text=True)
     lines: queue.Queue[str] = queue.Queue()

@@ -71,10 +71,10 @@ def _session_run(out: Path, *extra: str) -> subprocess.CompletedProcess[str]:
 
 
 def _emulator(lift_s: float) -> tuple[subprocess.Popen[str], str]:
-    """``robot emulate`` on a free loopback port, in its own process; (it, the host's URL)."""
+    """``robot emulate`` on a free loopback port, in its own process; (it, the host's URL). It
+    needs no profile: it simulates each session's PLAN (``lift_s`` is the sessions' own)."""
     emu = subprocess.Popen(
-        [*LIFTCLI, "robot", "emulate", "--listen", "tcp://127.0.0.1:0",
-         "--profiles-dir", str(PROFILES), "--duration", f"{lift_s:g}"],
+        [*LIFTCLI, "robot", "emulate", "--listen", "tcp://127.0.0.1:0"],
         cwd=REPO, stdout=subprocess.PIPE, text=True,
     )  # fmt: skip
     assert emu.stdout is not None
