@@ -267,23 +267,27 @@ _LOADED = (
 )
 
 
+# Plain ints for the per-STATE path (_flags): IntFlag arithmetic goes through enum machinery.
+_W_TARED, _W_AT_LIMIT = int(p.StateFlag.TARED), int(p.StateFlag.AT_LIMIT)
+_W_POSE_INFEASIBLE = int(p.StateFlag.POSE_INFEASIBLE)
+_CONNECTED, _TARED, _AT_LIMIT = int(Flag.CONNECTED), int(Flag.TARED), int(Flag.AT_LIMIT)
+_POSE_INFEASIBLE, _ENABLED = int(Flag.POSE_INFEASIBLE), int(Flag.ENABLED)
+_STOPPING, _HELD, _FAULT = int(Flag.STOPPING), int(Flag.HELD), int(Flag.FAULT)
+_MODE_FLAGS = {p.Mode.ENABLED: _ENABLED, p.Mode.STOPPING: _STOPPING, p.Mode.STOPPED: _HELD}
+
+
 def _flags(state: p.State) -> int:
-    flags = Flag.CONNECTED
-    if state.flags & p.StateFlag.TARED:
-        flags |= Flag.TARED
-    if state.flags & p.StateFlag.AT_LIMIT:
-        flags |= Flag.AT_LIMIT
-    if state.flags & p.StateFlag.POSE_INFEASIBLE:
-        flags |= Flag.POSE_INFEASIBLE
-    if state.mode == p.Mode.ENABLED:
-        flags |= Flag.ENABLED
-    elif state.mode == p.Mode.STOPPING:
-        flags |= Flag.STOPPING
-    elif state.mode == p.Mode.STOPPED:
-        flags |= Flag.HELD
+    wire = int(state.flags)
+    flags = _CONNECTED | _MODE_FLAGS.get(state.mode, 0)
+    if wire & _W_TARED:
+        flags |= _TARED
+    if wire & _W_AT_LIMIT:
+        flags |= _AT_LIMIT
+    if wire & _W_POSE_INFEASIBLE:
+        flags |= _POSE_INFEASIBLE
     if state.fault != p.Fault.NONE:
-        flags |= Flag.FAULT
-    return int(flags)
+        flags |= _FAULT
+    return flags
 
 
 def _changed_while_waiting(before: p.State | None, now: p.State) -> str | None:

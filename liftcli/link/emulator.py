@@ -211,6 +211,14 @@ def parse_listen(url: str, *, allow_remote: bool = False) -> tuple[str, int]:
 
 # TARE is refused when any sensor reads more than this from its factory zero: below the
 # approach's lowest preload (15 - 10 N) by 2 N, and far above a tare's averaged noise (0.1 N)
+# The robot's flags and the wire's, as plain ints for the per-STATE path (RobotEndpoint._state).
+_STOPPING, _HELD, _ENABLED = int(Flag.STOPPING), int(Flag.HELD), int(Flag.ENABLED)
+_FAULT, _TARED = int(Flag.FAULT), int(Flag.TARED)
+_AT_LIMIT, _POSE_INFEASIBLE = int(Flag.AT_LIMIT), int(Flag.POSE_INFEASIBLE)
+_WIRE_TARED = int(p.StateFlag.TARED)
+_WIRE_AT_LIMIT = int(p.StateFlag.AT_LIMIT)
+_WIRE_POSE_INFEASIBLE = int(p.StateFlag.POSE_INFEASIBLE)
+
 TARE_MAX_LOAD_N = 3.0
 SENSOR_NAMES = ("chest", "armpit", "foot x", "foot y")
 LOADED_FLAGS = (
@@ -665,39 +673,39 @@ class RobotEndpoint:
     def _state(self, ack_seq: int, ack: p.Ack) -> tuple[p.State, int]:
         assert self.robot is not None
         s = self.robot.read_state()
-        if s.flags & Flag.STOPPING:
+        # Plain ints: IntFlag arithmetic goes through enum machinery, twice a cycle here.
+        robot_flags = int(s.flags)
+        if robot_flags & _STOPPING:
             mode = p.Mode.STOPPING
-        elif s.flags & Flag.HELD:
+        elif robot_flags & _HELD:
             mode = p.Mode.STOPPED
-        elif s.flags & Flag.ENABLED:
+        elif robot_flags & _ENABLED:
             mode = p.Mode.ENABLED
         else:
             mode = p.Mode.DISABLED
         m = self.machine
-        if not s.flags & Flag.FAULT:
+        if not robot_flags & _FAULT:
             m.fault = p.Fault.NONE
         elif m.fault == p.Fault.NONE:
             m.fault = p.Fault.INTERNAL  # a fault the robot latched on its own
-        if mode in (p.Mode.STOPPING, p.Mode.STOPPED):
+        if mode is p.Mode.STOPPING or mode is p.Mode.STOPPED:
             m.armed = False
-        flags = p.StateFlag(0)
-        if s.flags & Flag.TARED:  # a zero taken since power-up: it outlives sessions (§4.7)
-            flags |= p.StateFlag.TARED
+        flags = 0
+        if robot_flags & _TARED:  # a zero taken since power-up: it outlives sessions (§4.7)
+            flags |= _WIRE_TARED
         if isinstance(self._answering, p.Tare):
-            flags |= self._loaded
-        for ours, theirs in (
-            (p.StateFlag.AT_LIMIT, Flag.AT_LIMIT),
-            (p.StateFlag.POSE_INFEASIBLE, Flag.POSE_INFEASIBLE),
-        ):
-            if s.flags & theirs:
-                flags |= ours
+            flags |= int(self._loaded)
+        if robot_flags & _AT_LIMIT:
+            flags |= _WIRE_AT_LIMIT
+        if robot_flags & _POSE_INFEASIBLE:
+            flags |= _WIRE_POSE_INFEASIBLE
         state = p.State(
             ack_seq=ack_seq,
             ack_result=int(ack),
             mode=mode,
             fault=int(m.fault),
             sample_seq=s.seq % p.SEQ_MODULO,
-            flags=flags,
+            flags=p.StateFlag(flags),
             rx_corrupt=self.rx_corrupt % 0x10000,
             rx_lost=self.rx_lost % 0x10000,
             x_m=s.x_m,
