@@ -306,12 +306,8 @@ class SessionRecording:
 
     def _lean(self, ended_in: str | None) -> LeanSummary | None:
         """The leaning-on phase, from the end record's ``lean_s`` (or the phase's event)."""
-        value = self.end.get("lean_s")
-        try:
-            took = float(value) if value else math.nan
-        except ValueError:
-            took = math.nan
-        if math.isfinite(took) and took >= 0:
+        took = _seconds(self.end.get("lean_s"))
+        if took is not None:
             return LeanSummary(True, took)
         for e in self.events:
             m = _LEANED.search(e.text)
@@ -355,12 +351,8 @@ class SessionRecording:
     def _go_wait_s(self) -> float | None:
         """How long the operator took: the end record's ``go_wait_s`` if it has one, else the
         answer's event ("... after 2.1 s")."""
-        value = self.end.get("go_wait_s")
-        try:
-            wait = float(value) if value else math.nan
-        except ValueError:
-            wait = math.nan
-        if math.isfinite(wait) and wait >= 0:
+        wait = _seconds(self.end.get("go_wait_s"))
+        if wait is not None:
             return wait
         for e in self.events:
             m = _GO_ANSWER.search(e.text)
@@ -370,6 +362,7 @@ class SessionRecording:
 
 
 def _seconds(value: str | None) -> float | None:
+    """An end record's duration in seconds; None if it is missing, not a number, or negative."""
     try:
         s = float(value) if value else math.nan
     except ValueError:

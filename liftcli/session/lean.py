@@ -27,6 +27,7 @@ once, as in the go's wait. This module only judges the forces; the runner owns t
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Self
 
 from liftcli.mechanics.statics import ComfortForces
 from liftcli.robot.interface import LEAN_PHASE_S, RobotState
@@ -37,18 +38,23 @@ LEAN_HOLD_S = 0.5  # and held there on every fresh sample for this long
 
 
 @dataclass(frozen=True)
-class LeanTarget:
-    """What "leaned on" means for one lift: the start's chest and vertical foot forces."""
+class _Target:
+    """A keyframe's chest and vertical foot forces, and the band about each."""
 
     chest_n: float
     foot_y_n: float
 
     @classmethod
-    def of(cls, forces: ComfortForces) -> LeanTarget:
+    def of(cls, forces: ComfortForces) -> Self:
         return cls(forces.chest_n, forces.foot_y_n)
 
     def band_n(self, force_n: float) -> float:
         return max(LEAN_BAND * abs(force_n), LEAN_BAND_MIN_N)
+
+
+@dataclass(frozen=True)
+class LeanTarget(_Target):
+    """What "leaned on" means for one lift: the start's chest and vertical foot forces."""
 
     def within(self, state: RobotState) -> bool:
         return abs(state.chest_n - self.chest_n) <= self.band_n(self.chest_n) and abs(
@@ -63,19 +69,9 @@ class LeanTarget:
 
 
 @dataclass(frozen=True)
-class SitBackTarget:
+class SitBackTarget(_Target):
     """What "sat back" means at a lowering's end: the holder and the pedal carry at most the
     band of the lowering's last keyframe forces."""
-
-    chest_n: float
-    foot_y_n: float
-
-    @classmethod
-    def of(cls, forces: ComfortForces) -> SitBackTarget:
-        return cls(forces.chest_n, forces.foot_y_n)
-
-    def band_n(self, force_n: float) -> float:
-        return max(LEAN_BAND * abs(force_n), LEAN_BAND_MIN_N)
 
     def within(self, state: RobotState) -> bool:
         return state.chest_n <= self.band_n(self.chest_n) and state.foot_y_n <= self.band_n(
