@@ -411,6 +411,55 @@ def test_the_sessions_cycle_never_asks_which_clock_it_has() -> None:
     assert askings == []
 
 
+def test_every_phase_runs_on_the_one_cycle() -> None:
+    """Issue 22: the cycle (sense, judge, command, record) is written once, in cycle.py, and
+    every phase runs on it: the approach, the go's wait, leaning on, the lift, sitting back and
+    the protective stop. Outside cycle.py no session module waits for a slot, reads a state
+    into the recording or gives a setpoint, and none loops on its own; the one exception is the
+    emergency stop, which runs when the loop itself has failed and records nothing."""
+    cycle_steps = {"wait", "read", "command"}
+    found: list[str] = []
+    loop_and_phases = ("runner", "display", "end", "approach", "go", "hold", "lift", "stop")
+    for path in (PACKAGE / "session" / f"{name}.py" for name in loop_and_phases):
+        tree = ast.parse(path.read_text())
+        for fn in (n for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)):
+            if fn.name == "emergency":
+                continue
+            for node in ast.walk(fn):
+                if isinstance(node, ast.While):
+                    found.append(f"{path.name}: {fn.name} loops on its own")
+                if (
+                    isinstance(node, ast.Call)
+                    and isinstance(node.func, ast.Attribute)
+                    and node.func.attr in cycle_steps
+                    and "loop" in ast.unparse(node.func.value)
+                ):
+                    found.append(f"{path.name}: {fn.name} calls {ast.unparse(node.func)}")
+    assert found == []
+    phases = {"Approach", "_Waiting", "_Held", "Lift", "_Stopping"}
+    import liftcli.session.approach
+    import liftcli.session.go
+    import liftcli.session.hold
+    import liftcli.session.lift
+    import liftcli.session.stop
+    from liftcli.session.cycle import Phase
+
+    modules = (
+        liftcli.session.approach,
+        liftcli.session.go,
+        liftcli.session.hold,
+        liftcli.session.lift,
+        liftcli.session.stop,
+    )
+    subclasses = {
+        name
+        for m in modules
+        for name, obj in vars(m).items()
+        if isinstance(obj, type) and issubclass(obj, Phase) and obj is not Phase
+    }
+    assert subclasses == phases
+
+
 def test_a_third_clock_driver_runs_a_whole_session(tmp_path: Path) -> None:
     """Anything that meets SessionClock drives the same cycle: a simulated clock that counts
     its waits runs a mock lift to completion, and every wait went through it."""

@@ -20,16 +20,19 @@ from typing import TYPE_CHECKING, Literal
 
 from liftcli.errors import LiftError
 from liftcli.robot.interface import Flag, RobotState, Setpoint
-from liftcli.session.approach_path import retract_end_s
-from liftcli.session.cycle import Command, Cycle, Done
+from liftcli.session.approach_path import plan_approach, recentre_s, retract_end_s
+from liftcli.session.cycle import Command, Cycle, Done, Phase
 from liftcli.session.lean import LeanTarget
+from liftcli.session.preflight import check_path
 from liftcli.session.result import ApproachReport
 from liftcli.session.safety import SafetyMonitor, Trip
 from liftcli.session.vocabulary import TripCode
 
 if TYPE_CHECKING:
+    from liftcli.pipeline import Plan
     from liftcli.robotconfig import ApproachLimits
     from liftcli.session.approach_path import ApproachPath
+    from liftcli.session.preflight_session import Preflight
     from liftcli.session.runner import _Loop
     from liftcli.session.signals import Abort
 
@@ -40,6 +43,7 @@ APPROACH_PHASES = {
     "contact": "approach: in contact",
 }
 CONTACT_SAMPLES = 3  # fresh samples in a row at the preload: contact (one spike is not)
+APPROACH_MARGIN_S = 0.5  # the approach's time budget, beyond its path, settle and verification
 
 
 def contact_problem(
@@ -69,12 +73,60 @@ def contact_problem(
     return None
 
 
+@dataclass(frozen=True)
+class Start:
+    """Where a session's holder begins, from its pre-flight, and how it reaches the lift's
+    start pose: along an approach's path into contact, or (a lowering whose person already
+    rests on the holder there, ``rest_state``) with no approach at all."""
+
+    from_pose: tuple[float, float, float]
+    start_pose: tuple[float, float, float]
+    path: ApproachPath | None  # None: no approach (the person rests on the holder)
+    rest_state: RobotState | None  # the pre-flight's state of a person resting on the holder
+    tare_pending: bool  # the tare waits for the approach's retract (the holder began close)
+    kept_zero: bool  # the robot's zero from an earlier tare in this power cycle is kept
+    from_tared: bool
+
+    @classmethod
+    def of(cls, pre: Preflight, plan: Plan) -> Start:
+        """The start from the pre-flight's findings; a path the robot cannot follow is a failed
+        pre-flight (:func:`liftcli.session.preflight.check_path`)."""
+        start, _, _ = plan.trajectory.evaluate(0.0)
+        start_pose = (float(start[0]), float(start[1]), float(start[2]))
+        from_pose = pre.state.position()
+        path = None
+        if not pre.resting:
+            path = plan_approach(from_pose, start_pose, plan.robot.approach, pre.info.axes)
+            check_path(path, pre.info)
+        return cls(
+            from_pose,
+            start_pose,
+            path,
+            pre.state if pre.resting else None,
+            pre.tare_pending,
+            pre.kept_zero,
+            pre.state.has(Flag.TARED),
+        )
+
+    @property
+    def resting(self) -> bool:
+        return self.rest_state is not None
+
+    def budget_s(self, ap: ApproachLimits, rate_hz: float) -> float:
+        """The approach's time budget: its path, the settle at the contact, the recentring,
+        the contact's verification, and a margin; none with no approach."""
+        if self.path is None:
+            return 0.0
+        verify_s = (CONTACT_SAMPLES + 1) / rate_hz
+        return self.path.duration_s + ap.settle_s + recentre_s(ap) + verify_s + APPROACH_MARGIN_S
+
+
 _ApproachStep = tuple[tuple[float, float, float], tuple[float, float, float], str]
 """One approach cycle's setpoint: pose, velocity, and the phase it belongs to."""
 
 
 @dataclass
-class Approach:
+class Approach(Phase):
     """The approach's state machine, one object per approach, driven by the session's loop
     (:class:`liftcli.session.runner._Loop`): what its cycles share (the path and its limits,
     how far it got) and its decision each cycle (search or settle)."""
@@ -100,22 +152,22 @@ class Approach:
 
     @classmethod
     def start(cls, loop: _Loop) -> Approach:
-        """The approach from the loop's current cycle, on the path ``prepare_approach`` planned."""
-        assert loop.path is not None  # prepare_approach
+        """The approach from the loop's current cycle, on the start's path."""
+        assert loop.start.path is not None  # an approach with no path is from_rest
         a = cls(
             loop=loop,
-            path=loop.path,
+            path=loop.start.path,
             ap=loop.plan.robot.approach,
-            monitor=SafetyMonitor(loop.approach_limits),
+            monitor=SafetyMonitor(loop.phase_limits.approach),
             t_begin_ns=loop.k * loop.period_ns,
             tracking_m=loop.limits.tracking_m,
             tracking_rad=loop.limits.tracking_rad,
         )
-        if loop.tare_pending:
-            a.tare_at_s = retract_end_s(loop.path)
-            if not loop.from_tared:  # untared sensors read their bias until the tare
+        if loop.start.tare_pending:
+            a.tare_at_s = retract_end_s(loop.start.path)
+            if not loop.start.from_tared:  # untared sensors read their bias until the tare
                 a.monitor = SafetyMonitor(
-                    dataclasses.replace(loop.approach_limits, negative_tolerance_n=math.inf)
+                    dataclasses.replace(loop.phase_limits.approach, negative_tolerance_n=math.inf)
                 )
         return a
 
@@ -125,13 +177,13 @@ class Approach:
         Monitored with the approach's own limits. On the simulated robot (or with the go given
         in advance) it holds at the start pose until the leaning-on phase (-LEAN_PHASE_S); with
         a go to ask, it ends as soon as the contact is verified."""
-        if self.loop.kept_zero:
+        if self.loop.start.kept_zero:
             kept_zero_event(self.loop, self.t_begin_ns)
-        self.loop.limits = self.loop.approach_limits  # for the display
+        self.loop.limits = self.loop.phase_limits.approach  # for the display
         ended = Cycle(self.loop).drive(self, abort, end_k=-self.loop.n_lean)
         if isinstance(ended, Trip):
             return self._tripped(ended, self.loop.k * self.loop.period_ns)
-        self.loop.limits = self.loop.lift_limits
+        self.loop.limits = self.loop.phase_limits.lift
         if not self.verified:  # the budget covers the whole path: only a late loop gets here
             return self._tripped(
                 Trip(
@@ -143,7 +195,7 @@ class Approach:
 
     def _report(self, outcome: TripCode | Literal["contact"], t_ns: int) -> None:
         self.loop.approach_report = ApproachReport(
-            self.loop.from_pose,
+            self.loop.start.from_pose,
             (t_ns - self.t_begin_ns) * 1e-9,
             self.contact_n,
             self.error_m,
@@ -163,9 +215,6 @@ class Approach:
             trip = Trip(trip.code, f"during the approach: {trip.message}")
         self._report(trip.code, t_ns)
         return trip
-
-    def before(self, t_s: float) -> None:
-        pass
 
     def decide(self, t_ns: int, state: RobotState, fresh: bool) -> Command | Trip | Done:
         """The cycle's setpoint: the tare at the standoff when it is due, then along the path
@@ -301,7 +350,6 @@ class Approach:
         the retract has brought the holder to the standoff, clear of the chest: hold, disable,
         tare, enable again, on with the approach."""
         self.tare_at_s = None
-        self.loop.tare_pending = False
         try:
             self.loop.robot.disable()
             self.loop.robot.tare()
@@ -313,7 +361,7 @@ class Approach:
         except LiftError as exc:
             return Trip(TripCode.ROBOT_ERROR, f"the tare at the standoff failed: {exc}")
         self.monitor = SafetyMonitor(
-            self.loop.approach_limits
+            self.loop.phase_limits.approach
         )  # the readings jumped by the old tare
         self.loop.event(
             t_ns,
@@ -327,8 +375,8 @@ def from_rest(loop: _Loop) -> Trip | None:
     """A lowering whose person rests on the holder at its start pose: no approach (backing
     off would take away what they lean on), the robot's zero kept. The approach's report
     is the contact the holder already had; the go (if asked) and leaning on follow."""
-    state = loop.rest_state
-    assert state is not None  # prepare_approach
+    state = loop.start.rest_state
+    assert state is not None  # a start at rest
     t_ns = loop.k * loop.period_ns
     kept_zero_event(loop, t_ns)
     target = LeanTarget.of(loop.person.start_forces)
@@ -337,18 +385,18 @@ def from_rest(loop: _Loop) -> Trip | None:
         "info",
         f"no approach: the person rests on the holder at the {loop.what()}'s start pose "
         f"(chest {state.chest_n:.1f} N, foot {state.foot_y_n:.1f} N; leaning on is "
-        f"{target.describe()}), {(state.x_m - loop.start_pose[0]) * 1000:+.1f} mm from it "
+        f"{target.describe()}), {(state.x_m - loop.start.start_pose[0]) * 1000:+.1f} mm from it "
         "in x: nothing backs off",
     )
     loop.approach_report = ApproachReport(
-        loop.from_pose,
+        loop.start.from_pose,
         0.0,
         state.chest_n,
-        state.x_m - loop.start_pose[0],
+        state.x_m - loop.start.start_pose[0],
         state.chest_n,
         "contact",
     )
-    loop.limits = loop.lift_limits
+    loop.limits = loop.phase_limits.lift
     return None
 
 

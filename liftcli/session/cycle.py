@@ -1,7 +1,8 @@
-"""The session's cycle, written once: sense, judge, command, record (:class:`Cycle`). Each
-phase that moves the holder (the approach, leaning on, the lift, sitting back) supplies only
-what differs (:class:`Phase`): its monitor, a hook before sensing, and its decision each
-cycle; the cycle never asks which phase it runs, nor which clock drives it.
+"""The session's cycle, written once: sense, judge, command, record (:class:`Cycle`). Every
+phase of a session runs on it (the approach, the operator's go, leaning on, the lift, sitting
+back, the protective stop) and supplies only what differs (:class:`Phase`): its monitor, a hook
+before sensing, what a state that cannot be read means, and its decision each cycle; the cycle
+never asks which phase it runs, nor which clock drives it.
 
 Also here: a robot error turned into the words and trips the session stops on."""
 
@@ -9,7 +10,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal, Protocol
+from typing import TYPE_CHECKING, Literal
 
 from liftcli.errors import LiftError
 from liftcli.link.client import LinkFailed, SetpointRefused, robot_error_reason
@@ -36,17 +37,33 @@ class Command:
     step: ControlStep | None = None
 
 
-class Phase(Protocol):
-    """What a phase gives the cycle."""
+class Phase:
+    """What a phase gives the cycle. The defaults are those of a phase that moves the holder;
+    a phase in which the robot holds by itself (the go's wait, disabled; a protective stop)
+    overrides what differs."""
 
-    @property
-    def monitor(self) -> SafetyMonitor: ...
+    monitor: SafetyMonitor | None
+    """The judge of each state read; None: recorded, not judged (a protective stop under way:
+    nothing a judge found could change what the robot is already doing)."""
 
-    def before(self, t_s: float) -> None:
-        """Before sensing (an injected fault's moment)."""
+    def before(self, t_s: float) -> Done | None:
+        """Before sensing (an injected fault's moment, the operator's answer); ``"done"`` ends
+        the phase there, with nothing read."""
+        return None
 
-    def decide(self, t_ns: int, state: RobotState, fresh: bool) -> Command | Trip | Done:
-        """The cycle's decision on a state judged safe."""
+    def unread(self, t_ns: int, exc: LiftError) -> Trip | Done:
+        """A state that could not be read. Once the holder moves, a protective stop: named by
+        the robot's answer code when it refused an earlier cycle's setpoint, else by what the
+        link did."""
+        if isinstance(exc, SetpointRefused):
+            return refused(exc)
+        return Trip(TripCode.ROBOT_ERROR, robot_error_reason(exc))
+
+    def decide(self, t_ns: int, state: RobotState, fresh: bool) -> Command | Trip | Done | None:
+        """The cycle's decision on a state judged safe: a setpoint to give, a trip, the phase's
+        end, or None: nothing to command this cycle (the robot holds by itself), on to the
+        next."""
+        raise NotImplementedError
 
 
 class Cycle:
@@ -56,10 +73,10 @@ class Cycle:
         self.loop = loop
         self.prev_start: int | None = None
 
-    def drive(self, phase: Phase, abort: Abort, end_k: int) -> Trip | Done | None:
-        """The phase's cycles until the cycle ``end_k``: the trip or ``"done"`` that ended it
-        sooner, else None."""
-        while self.loop.k < end_k:
+    def drive(self, phase: Phase, abort: Abort, end_k: int | None = None) -> Trip | Done | None:
+        """The phase's cycles until the cycle ``end_k`` (None: until the phase ends): the trip
+        or ``"done"`` that ended it sooner, else None."""
+        while end_k is None or self.loop.k < end_k:
             ended = self.run(phase, abort)
             if ended is not None:
                 return ended
@@ -70,30 +87,32 @@ class Cycle:
         t_ns = self.loop.k * self.loop.period_ns
         self.prev_start = self.loop.wait(t_ns, self.prev_start)
         work_start = time.perf_counter_ns()
-        phase.before(t_ns * 1e-9)
-        state = self._sense_and_judge(phase.monitor, abort, t_ns)
-        if isinstance(state, Trip):
+        if phase.before(t_ns * 1e-9) is not None:
+            return "done"
+        state = self._sense_and_judge(phase, abort, t_ns)
+        if isinstance(state, (Trip, str)):  # a trip, or the phase's end
             return state
         decision = phase.decide(t_ns, state, self.loop.fresh)
-        if not isinstance(decision, Command):
+        if isinstance(decision, Command):
+            trip = self._command(decision, t_ns)
+            if trip is not None:
+                return trip
+        elif decision is not None:
             return decision
-        trip = self._command(decision, t_ns)
-        if trip is not None:
-            return trip
-        self._record(t_ns, state, decision.step, work_start)
+        self._record(t_ns, state, decision, work_start)
         return None
 
-    def _sense_and_judge(
-        self, monitor: SafetyMonitor, abort: Abort, t_ns: int
-    ) -> RobotState | Trip:
-        """The robot's state, read, recorded and checked by the phase's monitor; or the trip."""
+    def _sense_and_judge(self, phase: Phase, abort: Abort, t_ns: int) -> RobotState | Trip | Done:
+        """The robot's state, read, recorded and checked by the phase's monitor; or the trip
+        (or the end) the phase makes of it."""
         loop = self.loop
         try:
             state = loop.read(t_ns)
-        except SetpointRefused as exc:  # the answer to an earlier cycle's setpoint
-            return refused(exc)
-        except LiftError as exc:  # a failing link, once moving, is a protective stop
-            return Trip(TripCode.ROBOT_ERROR, robot_error_reason(exc))
+        except LiftError as exc:  # a refused setpoint's answer, a failing link
+            return phase.unread(t_ns, exc)
+        monitor = phase.monitor
+        if monitor is None:
+            return state
         trip = monitor.check(
             state,
             loop.last_sp,
@@ -127,15 +146,18 @@ class Cycle:
         return None
 
     def _record(
-        self, t_ns: int, state: RobotState, step: ControlStep | None, work_start: int
+        self, t_ns: int, state: RobotState, decision: Command | None, work_start: int
     ) -> None:
-        """The cycle's end: the recording flushed when due, the display, the cycle's work
-        time, on to the next slot."""
+        """The cycle's end: the recording flushed when due, the display, the work time of a
+        cycle that commanded (the loop's statistics are the commanding cycles'), on to the
+        next slot."""
         loop = self.loop
         loop.rec.maybe_flush(t_ns)
         next_deadline = t_ns + loop.period_ns
-        loop.display.show(t_ns * 1e-9, state, step, False, next_deadline)
-        loop.work.append(time.perf_counter_ns() - work_start)
+        step = decision.step if decision is not None else None
+        loop.display.show(t_ns * 1e-9, state, step, next_deadline)
+        if decision is not None:
+            loop.work.append(time.perf_counter_ns() - work_start)
         loop.next_slot(next_deadline)
 
 

@@ -26,16 +26,19 @@ class Display:
 
     def __init__(self, loop: _Loop) -> None:
         self.loop = loop
+        self.stopping = False  # a protective stop under way: shown as such
+        self.paused = False  # the operator's go is asked: the terminal is the question's
+        self.last_s = -math.inf  # the session time last shown
+        self.failed = False  # the display's failure is recorded (once)
 
     def show(
         self,
         t_s: float,
         state: RobotState,
         step: ControlStep | None,
-        stopping: bool,
         deadline_ns: int,
     ) -> None:
-        if t_s - self.loop.last_display < DISPLAY_INTERVAL_S - 1e-9:
+        if self.paused or t_s - self.last_s < DISPLAY_INTERVAL_S - 1e-9:
             return
         # Twice what a tick costs, but never more than DISPLAY_MAX_SHARE of a period: a
         # budget above the cycle's room would silence the display for good after one slow
@@ -46,7 +49,7 @@ class Display:
         )
         if not self.loop.clock.has_room(deadline_ns, budget_s * 1e9):
             return
-        self.loop.last_display = t_s
+        self.last_s = t_s
         self._tick(
             Snapshot(
                 t_s=t_s,
@@ -56,7 +59,7 @@ class Display:
                 limits=self.loop.limits,
                 predicted_chest_n=step.predicted_chest_n if step else math.nan,
                 alpha_offset_rad=step.alpha_offset_rad if step else 0.0,
-                stopping=stopping,
+                stopping=self.stopping,
                 note=self._lean_note(t_s, state) if self.loop.phase == LEAN_PHASE else "",
             )
         )
@@ -72,4 +75,12 @@ class Display:
 
     def _tick(self, snapshot: Snapshot) -> None:
         self.loop.obs.tick(snapshot)
-        self.loop.note_display(round(snapshot.t_s * 1e9))
+        self.note_failure(round(snapshot.t_s * 1e9))
+
+    def note_failure(self, t_ns: int) -> None:
+        """A display that failed (the observer says why) is recorded once, as a warning; the
+        session goes on without it."""
+        failure = getattr(self.loop.obs, "failure", None)
+        if failure and not self.failed:
+            self.failed = True
+            self.loop.rec.event(t_ns, "warning", failure)

@@ -22,31 +22,14 @@ def finish(
     warnings: list[str],
 ) -> SessionResult:
     """The session's end record, the recording finished, and the result."""
-    stats = loop_stats(
-        loop.periods,
-        loop.work,
-        loop.period_ns,
-        loop.overruns,
-        loop.clock.kind,
-    )
-    code: TripCode | Literal[""]
-    if go_refused is not None:
-        outcome, code, reason = Outcome.GO_REFUSED, TripCode.GO_REFUSED, go_refused
-    elif trip is not None:
-        outcome, code, reason = Outcome.PROTECTIVE_STOP, trip.code, trip.message
-    else:
-        outcome, code, reason = Outcome.COMPLETED, "", f"{loop.what()} complete"
+    stats = loop_stats(loop.periods, loop.work, loop.period_ns, loop.overruns, loop.clock.kind)
+    outcome, code, reason = _outcome(loop, trip, go_refused)
     end = {
         "outcome": outcome.value,
         "reason_code": str(code),
         "reason": reason,
         "stopped_at_s": "" if stopped_at is None else f"{stopped_at:.3f}",
-        "ended_in": loop.ended_in,
-        "go": loop.go,
-        **({"go_wait_s": f"{loop.go_wait_s:.3f}"} if loop.go_wait_s is not None else {}),
-        **({"lean_s": f"{loop.lean_s:.3f}"} if loop.lean_s is not None else {}),
-        **({"sit_back_s": f"{loop.sit_back_s:.3f}"} if loop.sit_back_s is not None else {}),
-        "approach": json.dumps(loop.approach_report.to_dict() if loop.approach_report else None),
+        **_phases_metadata(loop),
         **stats.to_metadata(),
         **loop.robot.session_metadata(),
     }
@@ -80,3 +63,26 @@ def finish(
         go=loop.go,
         compaction_failure=report.compaction_failure,
     )
+
+
+def _outcome(
+    loop: _Loop, trip: Trip | None, go_refused: str | None
+) -> tuple[Outcome, TripCode | Literal[""], str]:
+    """The session's outcome, its reason's code and its words."""
+    if go_refused is not None:
+        return Outcome.GO_REFUSED, TripCode.GO_REFUSED, go_refused
+    if trip is not None:
+        return Outcome.PROTECTIVE_STOP, trip.code, trip.message
+    return Outcome.COMPLETED, "", f"{loop.what()} complete"
+
+
+def _phases_metadata(loop: _Loop) -> dict[str, str]:
+    """What the end record says of the phases: where the session ended, the go, how long the
+    go's wait, leaning on and sitting back took (each only when it happened), the approach."""
+    took = {"go_wait_s": loop.go_wait_s, "lean_s": loop.lean_s, "sit_back_s": loop.sit_back_s}
+    return {
+        "ended_in": loop.ended_in,
+        "go": loop.go,
+        **{key: f"{s:.3f}" for key, s in took.items() if s is not None},
+        "approach": json.dumps(loop.approach_report.to_dict() if loop.approach_report else None),
+    }

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from liftcli.robot.interface import LEAN_PHASE_S, RobotState, Setpoint
-from liftcli.session.cycle import Command, Cycle, Done
+from liftcli.session.cycle import Command, Cycle, Done, Phase
 from liftcli.session.lean import LEAN_HOLD_S, LeanJudge, LeanTarget, SitBackTarget
 from liftcli.session.safety import SafetyLimits, SafetyMonitor, Trip
 from liftcli.session.vocabulary import TripCode
@@ -36,33 +36,26 @@ class Hold:
         clock jumps forward to zero and the lift starts. Past the phase's bound, a stop."""
         judge = LeanJudge(LeanTarget.of(self.loop.person.start_forces))
         t_ns = self.loop.k * self.loop.period_ns
-        self.loop.phase = LEAN_PHASE
-        self.loop.event(t_ns, "info", f"phase: {LEAN_PHASE}")
-        self.loop.event(
+        self._enter(
+            LEAN_PHASE,
             t_ns,
-            "info",
             f"leaning on: the holder holds the start pose while the person leans on; the "
             f"{self.loop.what()} starts at {judge.target.describe()}, held "
             f"{LEAN_HOLD_S:g} s, within {LEAN_PHASE_S:g} s",
         )
-        x, y, a = self.loop.start_pose
+        x, y, a = self.loop.start.start_pose
         done, trip = self._cycles(
-            abort, judge, self.loop.lean_limits, Setpoint(t_ns * 1e-9, x, y, a), end_k=0
+            abort, judge, self.loop.phase_limits.lean, Setpoint(t_ns * 1e-9, x, y, a), end_k=0
         )
         if trip is not None:
             return trip
         if done is None:
             return Trip(TripCode.DID_NOT_LEAN_ON, judge.not_leaned())
-        t_ns, state = done
-        self.loop.lean_s = judge.took_s(t_ns * 1e-9)
-        self.loop.event(
-            t_ns,
-            "info",
-            f"leaned on in {self.loop.lean_s:.2f} s: chest {state.chest_n:.1f} N, foot "
-            f"{state.foot_y_n:.1f} N; the {self.loop.what()} starts",
+        self.loop.lean_s = self._arrived(
+            judge, done, "leaned on", f"; the {self.loop.what()} starts"
         )
-        self.loop.rec.flush(t_ns)
-        self.loop.limits = self.loop.lift_limits
+        self.loop.rec.flush(done[0])
+        self.loop.limits = self.loop.phase_limits.lift
         self.loop.clock.start(self.loop.period_ns)  # the lift's session time zero, a period on
         self.loop.k = 0
         return None
@@ -74,12 +67,9 @@ class Hold:
         assert self.loop.last_sp is not None
         t_ns = self.loop.k * self.loop.period_ns
         judge = LeanJudge(SitBackTarget.of(self.loop.person.trajectory.forces[-1]), t_ns * 1e-9)
-        if self.loop.phase != SIT_BACK_PHASE:
-            self.loop.phase = SIT_BACK_PHASE
-            self.loop.event(t_ns, "info", f"phase: {SIT_BACK_PHASE}")
-        self.loop.event(
+        self._enter(
+            SIT_BACK_PHASE,
             t_ns,
-            "info",
             f"sitting back: the holder holds at the seat while the person sits back; done at "
             f"{judge.target.describe()}, held {LEAN_HOLD_S:g} s, within {LEAN_PHASE_S:g} s",
         )
@@ -88,21 +78,14 @@ class Hold:
         done, trip = self._cycles(
             abort,
             judge,
-            self.loop.sit_back_limits,
+            self.loop.phase_limits.sit_back,
             hold,
             end_k=self.loop.k + self.loop.n_lean,
             least_s=SETTLE_S,
         )
         if trip is not None or done is not None:
             if done is not None:
-                t_ns, state = done
-                self.loop.sit_back_s = judge.took_s(t_ns * 1e-9)
-                self.loop.event(
-                    t_ns,
-                    "info",
-                    f"sat back in {self.loop.sit_back_s:.2f} s: chest {state.chest_n:.1f} N, foot "
-                    f"{state.foot_y_n:.1f} N",
-                )
+                self.loop.sit_back_s = self._arrived(judge, done, "sat back")
             return trip
         last = judge.last
         seen = f"chest {last.chest_n:.1f} N, foot {last.foot_y_n:.1f} N" if last else "no sample"
@@ -113,6 +96,27 @@ class Hold:
             "at the seat; help them sit back before it is moved",
         )
         return None
+
+    def _arrived(
+        self, judge: LeanJudge, done: tuple[int, RobotState], what: str, then: str = ""
+    ) -> float:
+        """The person is there: how long it took them, recorded with the forces they reached."""
+        t_ns, state = done
+        took_s = judge.took_s(t_ns * 1e-9)
+        self.loop.event(
+            t_ns,
+            "info",
+            f"{what} in {took_s:.2f} s: chest {state.chest_n:.1f} N, foot {state.foot_y_n:.1f} N"
+            + then,
+        )
+        return took_s
+
+    def _enter(self, phase: str, t_ns: int, what: str) -> None:
+        """The phase named (an event when it changes) and what it waits for."""
+        if self.loop.phase != phase:
+            self.loop.phase = phase
+            self.loop.event(t_ns, "info", f"phase: {phase}")
+        self.loop.event(t_ns, "info", what)
 
     def _cycles(
         self,
@@ -135,7 +139,7 @@ class Hold:
 
 
 @dataclass
-class _Held:
+class _Held(Phase):
     """A holding phase's part of the cycle: the held pose, until the judge says done."""
 
     monitor: SafetyMonitor
@@ -144,9 +148,6 @@ class _Held:
     begin_ns: int
     least_s: float
     done: tuple[int, RobotState] | None = None
-
-    def before(self, t_s: float) -> None:
-        pass
 
     def decide(self, t_ns: int, state: RobotState, fresh: bool) -> Command | Done:
         t_s = t_ns * 1e-9

@@ -4,10 +4,11 @@ as it changes."""
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
-from liftcli.session.cycle import Command, Cycle
-from liftcli.session.hold import SIT_BACK_PHASE
+from liftcli.session.cycle import Command, Cycle, Phase
+from liftcli.session.hold import SETTLE_S, SIT_BACK_PHASE
 from liftcli.session.safety import Trip
 
 if TYPE_CHECKING:
@@ -40,7 +41,7 @@ def phase_at(t_s: float, knots: list[float], direction: str = "lift") -> str:
     return names[-1]
 
 
-class Lift:
+class Lift(Phase):
     """The lift's cycles, on the session's one cycle (:class:`liftcli.session.cycle.Cycle`),
     driven by the session's loop (:class:`liftcli.session.runner._Loop`): each cycle the
     controller's setpoint for its time, the phase named by the keyframes."""
@@ -48,20 +49,23 @@ class Lift:
     def __init__(self, loop: _Loop) -> None:
         self.loop = loop
         self.monitor = loop.monitor
+        self.knots = [float(t) for t in loop.plan.trajectory.knot_times_s]
+        self.io_faults = [f for f in loop.faults if f.kind == "io-error"]
+        self.n_settle = math.ceil(SETTLE_S * loop.req.rate_hz)
 
     def run(self, abort: Abort) -> Trip | None:
         # A lowering's settling is its sitting back (_sit_back), watched without a floor.
-        total = self.loop.n_lift + (0 if self.loop.direction == "lower" else self.loop.n_settle)
+        total = self.loop.n_lift + (0 if self.loop.direction == "lower" else self.n_settle)
         ended = Cycle(self.loop).drive(self, abort, end_k=total)
         return ended if isinstance(ended, Trip) else None
 
     def before(self, t_s: float) -> None:
         """The recorder's injected failure (``io-error``), at its moment."""
-        for f in self.loop.io_faults:
+        for f in self.io_faults:
             if f.active(t_s) and not self.loop.rec.failure_injected:
                 self.loop.rec.inject_failure()
 
     def decide(self, t_ns: int, state: RobotState, fresh: bool) -> Command:
         t_s = t_ns * 1e-9
         step = self.loop.controller.step(min(t_s, self.loop.duration_s), state)
-        return Command(step.setpoint, phase_at(t_s, self.loop.knots, self.loop.direction), step)
+        return Command(step.setpoint, phase_at(t_s, self.knots, self.loop.direction), step)

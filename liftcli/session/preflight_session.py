@@ -41,7 +41,7 @@ def judge_plan(
     or the limits to monitor and the warnings to record (their overrides spelled by ``spell``,
     the CLI's flags: a recording says what the operator was shown)."""
     from liftcli.robot.factory import SIMULATED_KINDS
-    from liftcli.verdict import MEASURE_ADVICE, ProblemKind, judge
+    from liftcli.verdict import ProblemKind, judge
 
     verdict = judge(
         plan.trajectory,
@@ -72,25 +72,31 @@ def judge_plan(
             advice += ("; ", Remedy("allow_implausible", text="{option} runs it anyway"))
         raise PreflightError(f"{problem.message}; ", *advice)
     if plan.source.in_training_range is False and req.robot_kind not in SIMULATED_KINDS:
-        if not req.allow_extrapolation:
-            raise PreflightError(
-                f"{plan.profile.id} is outside the force model's training cohort, so its comfort "
-                f"forces are extrapolated ({'; '.join(plan.source.warnings)}); ",
-                *MEASURE_ADVICE,
-                "; ",
-                Remedy(
-                    "allow_extrapolation",
-                    req.robot_kind,
-                    "{option} lifts on the {value} robot anyway",
-                ),
-            )
-        allowed_with: tuple[MessagePart, ...] = (
-            "comfort forces extrapolated (allowed with ",
-            Remedy("allow_extrapolation"),
-            ")",
-        )
-        warnings.append(render_parts(allowed_with, spell))
+        warnings.append(_extrapolation_allowed(req, plan, spell))
     return verdict.limits.for_rate(req.rate_hz), warnings
+
+
+def _extrapolation_allowed(req: SessionRequest, plan: Plan, spell: Spell | None) -> str:
+    """A real robot's lift of a person outside the force model's training cohort: refused,
+    unless the operator allowed it; then the warning to record."""
+    from liftcli.verdict import MEASURE_ADVICE
+
+    if not req.allow_extrapolation:
+        raise PreflightError(
+            f"{plan.profile.id} is outside the force model's training cohort, so its comfort "
+            f"forces are extrapolated ({'; '.join(plan.source.warnings)}); ",
+            *MEASURE_ADVICE,
+            "; ",
+            Remedy(
+                "allow_extrapolation", req.robot_kind, "{option} lifts on the {value} robot anyway"
+            ),
+        )
+    allowed_with: tuple[MessagePart, ...] = (
+        "comfort forces extrapolated (allowed with ",
+        Remedy("allow_extrapolation"),
+        ")",
+    )
+    return render_parts(allowed_with, spell)
 
 
 @dataclass(frozen=True)
@@ -115,14 +121,69 @@ def preflight(
     """Before any motion: handshake, limits, the reported pose, a fault latched by an earlier
     lift (judged by :func:`liftcli.session.preflight.judge_robot`, as ``robot check`` judges),
     tare. Raises PreflightError."""
-    from liftcli.mechanics.trajectory import limit_violations
-
     info = robot.connect()
     state = robot.read_state()
     hello = robot.hello_ack if isinstance(robot, LinkRobot) else None
     fault = info.latched_fault or robot.fault_description()
     found = judge_robot(info, state, plan.robot, hello=hello, rate_hz=req.rate_hz, fault=fault)
     refuse_unfit(found)
+    _check_reported(info, plan, req)
+    latched = [pr for pr in found if pr.code == FAULT_LATCHED]
+    if latched:
+        clear_latched_fault(robot, plan, req, limits, fault, latched[0], ask)
+        state = robot.read_state()
+    start, _, _ = plan.trajectory.evaluate(0.0)
+    start_pose = (float(start[0]), float(start[1]), float(start[2]))
+    if not holder_clear(state.position(), start_pose, plan.robot.approach, info.axes):
+        return _close_to_the_person(info, state, start_pose, plan)
+    # Tare only with the holder clear of the person, with no fault latched by an earlier lift
+    # (or the operator's word that no one is on the holder): a tare under load would blind the
+    # force monitor by that load.
+    robot.tare()
+    state = robot.read_state()
+    if not state.has(Flag.TARED):
+        raise PreflightError("the force sensors are not tared")
+    return Preflight(info, state, tare_pending=False)
+
+
+def _close_to_the_person(
+    info: RobotInfo, state: RobotState, start_pose: tuple[float, float, float], plan: Plan
+) -> Preflight:
+    """A holder that starts closer to the person than the approach's standoff: it may rest
+    on the chest (a refused go leaves it there). Tared here, the person's weight would read
+    as zero for the whole lift; the approach backs off first and tares at the standoff.
+    Refused when it presses harder than the approach allows."""
+    ap = plan.robot.approach
+    if plan.trajectory.direction == "lower" and judge_lowering_start(
+        state, start_pose, plan.trajectory.forces[0], ap
+    ):
+        # The person rests on the holder at the lowering's start pose, as the lift left
+        # them: backing off would take away what they lean on. The zero is the robot's
+        # (judge_lowering_start refuses a robot with none), and leaning on starts at once.
+        return Preflight(info, state, tare_pending=False, kept_zero=True, resting=True)
+    for name, value, limit in (
+        ("chest", state.chest_n, ap.max_chest_n),
+        ("armpit", state.armpit_n, ap.max_armpit_n),
+    ):
+        if not value <= limit:
+            raise PreflightError(
+                f"the holder starts {(state.x_m - start_pose[0]) * 1000:+.0f} mm from the "
+                f"lift's start pose, pressing with a {name} force of {value:.1f} N, above "
+                f"the approach's limit {limit:g} N: nothing was tared or moved; relieve the "
+                "person with the robot's own controls, then start the session again"
+            )
+    # A zero the robot took since it powered up (TARED: an earlier session's, taken with
+    # the holder clear, as every tare of this host is) is kept: the holder may carry the
+    # person now (a lowering right after a lift), and the robot refuses a tare under load.
+    kept = state.has(Flag.TARED)
+    return Preflight(info, state, tare_pending=not kept, kept_zero=kept)
+
+
+def _check_reported(info: RobotInfo, plan: Plan, req: SessionRequest) -> None:
+    """What the robot reports against what the session needs: a simulated robot for a
+    simulated clock, and limits no tighter than the plan's."""
+    from liftcli.mechanics.trajectory import limit_violations
+
     if req.speed is Speed.MAX and not info.simulated:
         raise PreflightError(
             Remedy("speed", "max", "{option} {value}"),
@@ -132,48 +193,6 @@ def preflight(
     tighter = limit_violations(plan.trajectory, reported)
     if tighter:
         raise PreflightError(f"the robot reports tighter limits: {tighter[0].message()}")
-    latched = [pr for pr in found if pr.code == FAULT_LATCHED]
-    if latched:
-        clear_latched_fault(robot, plan, req, limits, fault, latched[0], ask)
-        state = robot.read_state()
-    start, _, _ = plan.trajectory.evaluate(0.0)
-    start_pose = (float(start[0]), float(start[1]), float(start[2]))
-    if not holder_clear(state.position(), start_pose, plan.robot.approach, info.axes):
-        # Closer to the person than the approach's standoff: the holder may rest on the chest
-        # (a refused go leaves it there). Tared here, the person's weight would read as zero
-        # for the whole lift; the approach backs off first and tares at the standoff.
-        ap = plan.robot.approach
-        if plan.trajectory.direction == "lower" and judge_lowering_start(
-            state, start_pose, plan.trajectory.forces[0], ap
-        ):
-            # The person rests on the holder at the lowering's start pose, as the lift left
-            # them: backing off would take away what they lean on. The zero is the robot's
-            # (judge_lowering_start refuses a robot with none), and leaning on starts at once.
-            return Preflight(info, state, tare_pending=False, kept_zero=True, resting=True)
-        for name, value, limit in (
-            ("chest", state.chest_n, ap.max_chest_n),
-            ("armpit", state.armpit_n, ap.max_armpit_n),
-        ):
-            if not value <= limit:
-                raise PreflightError(
-                    f"the holder starts {(state.x_m - start_pose[0]) * 1000:+.0f} mm from the "
-                    f"lift's start pose, pressing with a {name} force of {value:.1f} N, above "
-                    f"the approach's limit {limit:g} N: nothing was tared or moved; relieve the "
-                    "person with the robot's own controls, then start the session again"
-                )
-        # A zero the robot took since it powered up (TARED: an earlier session's, taken with
-        # the holder clear, as every tare of this host is) is kept: the holder may carry the
-        # person now (a lowering right after a lift), and the robot refuses a tare under load.
-        kept = state.has(Flag.TARED)
-        return Preflight(info, state, tare_pending=not kept, kept_zero=kept)
-    # Tare only with the holder clear of the person, with no fault latched by an earlier lift
-    # (or the operator's word that no one is on the holder): a tare under load would blind the
-    # force monitor by that load.
-    robot.tare()
-    state = robot.read_state()
-    if not state.has(Flag.TARED):
-        raise PreflightError("the force sensors are not tared")
-    return Preflight(info, state, tare_pending=False)
 
 
 def ask_and_wait(robot: Robot, ask: Confirm, question: GoQuestion) -> tuple[bool, str]:

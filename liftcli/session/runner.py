@@ -25,19 +25,20 @@ the recording: a session never leaves a moving robot behind.
 
 This module holds the loop (:class:`_Loop`: the clock, the cycle's shared steps, the order of
 the phases) and nothing else. The cycle itself (sense, judge, command, record) is written once,
-:class:`liftcli.session.cycle.Cycle`, and the phases that move the holder supply only their
-monitor and their decision each cycle. The phases it drives: :mod:`~liftcli.session.approach`,
+:class:`liftcli.session.cycle.Cycle`, and every phase runs on it, supplying only what differs
+(its monitor, what it does before sensing and with a state it cannot read, its decision each
+cycle). The phases it drives: :mod:`~liftcli.session.approach`,
 :mod:`~liftcli.session.go`, :mod:`~liftcli.session.hold` (leaning on, sitting back),
 :mod:`~liftcli.session.lift`, :mod:`~liftcli.session.stop`; the request, its checks and the
 operator's question: :mod:`~liftcli.session.request`; the pre-flight:
 :mod:`~liftcli.session.preflight_session`; the result: :mod:`~liftcli.session.result` and
-:mod:`~liftcli.session.end`; the recording's metadata: :mod:`~liftcli.session.metadata`; the
-operator's abort: :mod:`~liftcli.session.signals`; the display: :mod:`~liftcli.session.display`.
+:mod:`~liftcli.session.end`; the recording's metadata: :mod:`~liftcli.session.metadata`; each
+phase's monitor limits: :mod:`~liftcli.session.phase_limits`; the operator's abort:
+:mod:`~liftcli.session.signals`; the display: :mod:`~liftcli.session.display`.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import secrets
 from collections.abc import Callable
@@ -46,20 +47,19 @@ from datetime import UTC, datetime
 from typing import TYPE_CHECKING
 
 from liftcli.errors import InputError, LiftError, PreflightError, Remedy, Spell
-from liftcli.robot.interface import LEAN_PHASE_S, Flag, Robot, RobotState, Setpoint
-from liftcli.session.approach import CONTACT_SAMPLES, Approach, from_rest
-from liftcli.session.approach_path import ApproachPath, plan_approach, recentre_s
+from liftcli.robot.interface import LEAN_PHASE_S, Robot, RobotState, Setpoint
+from liftcli.session.approach import Approach, Start, from_rest
 from liftcli.session.clock import RealtimeClock, SessionClock, SimulatedClock
 from liftcli.session.controller import Controller
 from liftcli.session.display import Display
 from liftcli.session.end import finish
 from liftcli.session.go import GO_TIMEOUT_S, GoWait
-from liftcli.session.hold import SETTLE_S, Hold
+from liftcli.session.hold import Hold
 from liftcli.session.lift import Lift
 from liftcli.session.metadata import go_policy, start_metadata
-from liftcli.session.preflight import check_path as _check_path
+from liftcli.session.phase_limits import PhaseLimits
 from liftcli.session.preflight import check_ready
-from liftcli.session.preflight_session import Preflight, judge_plan, preflight
+from liftcli.session.preflight_session import judge_plan, preflight
 from liftcli.session.request import (
     Confirm,
     SessionRequest,
@@ -74,17 +74,16 @@ from liftcli.session.result import (
     Observer,
     SessionResult,
 )
-from liftcli.session.safety import NEGATIVE_TOLERANCE_N, SafetyLimits, SafetyMonitor, Trip
+from liftcli.session.safety import SafetyLimits, SafetyMonitor, Trip
 from liftcli.session.signals import Abort, operator_abort
-from liftcli.session.stop import STOP_MARGIN_S, Stop
+from liftcli.session.stop import Stop, stop_bound_s
 from liftcli.session.vocabulary import Speed, TripCode
 
 if TYPE_CHECKING:
     from liftcli.pipeline import Plan
     from liftcli.recording.writer import SessionRecorder
+    from liftcli.robot.factory import RobotRequest
     from liftcli.robot.faults import Fault
-
-APPROACH_MARGIN_S = 0.5
 
 
 def run_session(
@@ -156,24 +155,9 @@ def _connected_session(
     """The session from the robot's creation to its result (the memory lock held around it)."""
     from liftcli.recording.writer import SessionRecorder
     from liftcli.replay.foxglove_view import scene_from_recording
-    from liftcli.robot.factory import RobotRequest, make_robot
+    from liftcli.robot.factory import make_robot
 
-    robot = make_robot(
-        RobotRequest(
-            req.robot_kind,
-            plan.trajectory,
-            plan.robot,
-            plan.rate_hz,
-            clock.now_s,
-            faults,
-            req.seed,
-            req.link,
-            lift=plan,
-            sim=clock.sim,
-            link_faults=req.link_faults,
-            lean_in_s=req.lean_in_s,
-        )
-    )
+    robot = make_robot(_robot_request(req, plan, clock, faults))
     # From here to the loop's own guard nothing may leave a connected robot or a header-only
     # recording behind, whatever is raised (an error, Ctrl-C): close the robot, drop the file.
     recorder: SessionRecorder | None = None
@@ -181,6 +165,7 @@ def _connected_session(
         if on_robot is not None:
             on_robot(robot)
         pre = preflight(robot, plan, req, limits, ask)
+        start = Start.of(pre, plan)  # a path the robot cannot follow: refused, no file
         started = datetime.now(UTC)
         session_id = secrets.token_hex(4)
         recorder = SessionRecorder(
@@ -188,13 +173,35 @@ def _connected_session(
         )
         metadata = start_metadata(req, plan, pre.info, limits, faults, session_id, started, go)
         loop = _Loop(req, plan, robot, recorder, clock, limits, faults, obs, go)
-        loop.prepare_approach(pre, ask if needs_go else None)
+        loop.prepare(start, ask if needs_go else None)
     except BaseException:
         if recorder is not None:
             recorder.discard()
         robot.close()
         raise
     return loop.run({**metadata, "memory_lock": memory}, warnings)
+
+
+def _robot_request(
+    req: SessionRequest, plan: Plan, clock: SessionClock, faults: tuple[Fault, ...]
+) -> RobotRequest:
+    """The robot the session asks for: its kind, the plan it runs, its clock and faults."""
+    from liftcli.robot.factory import RobotRequest
+
+    return RobotRequest(
+        req.robot_kind,
+        plan.trajectory,
+        plan.robot,
+        plan.rate_hz,
+        clock.now_s,
+        faults,
+        req.seed,
+        req.link,
+        lift=plan,
+        sim=clock.sim,
+        link_faults=req.link_faults,
+        lean_in_s=req.lean_in_s,
+    )
 
 
 class _Loop:
@@ -216,6 +223,7 @@ class _Loop:
 
         self.req = req
         self.plan = plan
+        self.faults = faults
         self.robot: Robot = robot
         self.rec = recorder
         self.clock = clock
@@ -226,109 +234,37 @@ class _Loop:
         self.period_ns = round(1e9 / req.rate_hz)
         self.duration_s = plan.trajectory.duration_s
         self.n_lift = round(self.duration_s * req.rate_hz) + 1
-        self.n_settle = math.ceil(SETTLE_S * req.rate_hz)
-        self.knots = [float(t) for t in plan.trajectory.knot_times_s]
-        self.io_faults = [f for f in faults if f.kind == "io-error"]
         self.periods: list[int] = []
         self.work: list[int] = []
         self.overruns = 0
         self.k = 0
         self.last_seq: int | None = None
         self.fresh = False  # the last state read is a new sample
-        self.last_display = -math.inf
-        self.display_failed = False
         self.phase = ""
         self.direction = plan.trajectory.direction
-        ap = plan.robot.approach
-        # The lift's chest floor is armed from its first sample: the leaning-on phase before
-        # it ended with the chest near the start posture's force, far above the floor.
-        self.lift_limits = dataclasses.replace(
-            limits,
-            floor_arm_s=0.0,
-            contact_floor_n=min(ap.contact_floor_n, limits.chest_floor_n),
-        )
-        self.monitor = SafetyMonitor(self.lift_limits)
-        # Leaning on: the lift's force limits (the person's whole lean is on the holder), the
-        # contact's floor (a chest that falls off the holder is a stop), not yet the lift's.
-        self.lean_limits = dataclasses.replace(
-            limits, chest_floor_n=ap.contact_floor_n, floor_arm_s=0.0
-        )
+        self.phase_limits = PhaseLimits.of(limits, plan.robot.approach)
+        self.monitor = SafetyMonitor(self.phase_limits.lift)
         self.n_lean = math.ceil(LEAN_PHASE_S * req.rate_hz)
         self.lean_s: float | None = None  # how long the person took to lean on
-        # Sitting back at a lowering's end: the lift's force limits, no floor (the chest
-        # leaves the holder by design).
-        self.sit_back_limits = dataclasses.replace(
-            limits,
-            chest_floor_n=-NEGATIVE_TOLERANCE_N,
-            contact_floor_n=-NEGATIVE_TOLERANCE_N,
-            floor_arm_s=math.inf,
-        )
         self.sit_back_s: float | None = None  # how long the person took to sit back
-        # The go wait: the holder at the start pose in contact, the robot disabled. Watched
-        # as the approach's contact: its force limits, the contact's floor, no fault.
-        self.go_limits = dataclasses.replace(
-            limits,
-            chest_n=ap.max_chest_n,
-            armpit_n=ap.max_armpit_n,
-            chest_floor_n=ap.contact_floor_n,
-            floor_arm_s=0.0,
-        )
-        self.approach_limits = dataclasses.replace(
-            limits,
-            chest_n=ap.max_chest_n,
-            armpit_n=ap.max_armpit_n,
-            chest_floor_n=-NEGATIVE_TOLERANCE_N,  # no contact yet: the readings check rules
-            floor_arm_s=0.0,
-        )
-        self.path: ApproachPath | None = None
-        self.start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
-        self.resting = False  # a lowering whose person rests on the holder: no approach
-        self.rest_state: RobotState | None = None
-        self.tare_pending = False
-        self.kept_zero = False
-        self.from_tared = True
-        self.from_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self.ask: Confirm | None = None
         self.go_wait_s: float | None = None
         self.disabled = False  # at the session's end (a go wait's DISABLE is not the end)
-        self.n_approach = 0
         self.approach_report: ApproachReport | None = None
         self.go = go
         self.ended_in = "approach"
         self.last_sp: Setpoint | None = None
-        worst = max(
-            a.max_speed / (0.9 * a.max_accel)
-            for a in (plan.robot.x, plan.robot.y, plan.robot.alpha)
-        )
-        self.stop_bound_s = worst + STOP_MARGIN_S
+        self.stop_bound_s = stop_bound_s(plan.robot)
         self.display = Display(self)
 
-    def prepare_approach(self, pre: Preflight, ask: Confirm | None) -> None:
-        """The approach's path from where the robot reports the holder, and its time budget:
-        the approach (and the go wait, when a go is asked) runs at negative session time and
-        the lift starts at zero."""
-        self.from_pose = pre.state.position()
-        start, _, _ = self.plan.trajectory.evaluate(0.0)
-        start_pose = (float(start[0]), float(start[1]), float(start[2]))
-        self.start_pose = start_pose
-        ap = self.plan.robot.approach
-        self.tare_pending = pre.tare_pending
-        self.kept_zero = pre.kept_zero
-        self.from_tared = pre.state.has(Flag.TARED)
-        self.resting = pre.resting
-        if pre.resting:
-            # No approach: the holder is where the lowering starts, with the person on it.
-            # The go's wait watches them as leaning on does (their whole lean on the holder).
-            self.rest_state = pre.state
-            self.go_limits = self.lean_limits
-            budget_s = 0.0
-        else:
-            self.path = plan_approach(self.from_pose, start_pose, ap, pre.info.axes)
-            _check_path(self.path, pre.info)
-            verify_s = (CONTACT_SAMPLES + 1) / self.req.rate_hz
-            budget_s = (
-                self.path.duration_s + ap.settle_s + recentre_s(ap) + verify_s + APPROACH_MARGIN_S
-            )
+    def prepare(self, start: Start, ask: Confirm | None) -> None:
+        """Where the holder starts (:class:`liftcli.session.approach.Start`) and the time
+        budget of what comes before the lift: the approach (and the go wait, when a go is
+        asked) runs at negative session time and the lift starts at zero."""
+        self.start = start
+        if start.resting:
+            self.phase_limits = self.phase_limits.resting()
+        budget_s = start.budget_s(self.plan.robot.approach, self.req.rate_hz)
         if ask is not None:
             budget_s += GO_TIMEOUT_S
         self.n_approach = math.ceil(budget_s * self.req.rate_hz) + self.n_lean
@@ -339,13 +275,7 @@ class _Loop:
     def event(self, t_ns: int, level: str, text: str) -> None:
         self.rec.event(t_ns, level, text)
         self.obs.event(t_ns * 1e-9, level, text)
-        self.note_display(t_ns)
-
-    def note_display(self, t_ns: int) -> None:
-        failure = getattr(self.obs, "failure", None)
-        if failure and not self.display_failed:
-            self.display_failed = True
-            self.rec.event(t_ns, "warning", failure)
+        self.display.note_failure(t_ns)
 
     def read(self, t_ns: int) -> RobotState:
         state = self.robot.read_state()
@@ -391,7 +321,7 @@ class _Loop:
                         msg = trip.message.replace("the robot reports a fault", self.named(""))
                         trip = Trip(trip.code, msg)
                     stopped_at = self.k * self.period_ns * 1e-9
-                    Stop(self).protective(trip)
+                    Stop(self).protective(trip, abort)
                 elif go_refused is None:
                     self.event(self.k * self.period_ns, "info", f"{self.what()} complete")
                 # Disabled before the stack restores signals and the scheduler: nothing that
@@ -456,7 +386,7 @@ class _Loop:
         trip), None each when it did not happen."""
         refused: str | None = None
         with self.clock.collector_held():
-            trip = from_rest(self) if self.resting else self._approach(abort)
+            trip = from_rest(self) if self.start.resting else self._approach(abort)
             if trip is None and self.ask is not None:
                 self.ended_in = "go"
                 refused, trip = GoWait(self).run(abort)
