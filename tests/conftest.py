@@ -256,6 +256,42 @@ def demo_session(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[s
     return out, doc
 
 
+# A test's own recording starts at 2023-11-14 22:13:20 UTC (SessionRecorder.begin's wall clock).
+START_WALL_NS = 1_700_000_000_000_000_000
+
+
+def demo_start_metadata(duration_s: float, **more: str) -> dict[str, str]:
+    """The session metadata a test's own recording begins with (``SessionRecorder.begin``):
+    the demo person as Table 4's third subject, started at :data:`START_WALL_NS`, a trajectory
+    of ``duration_s``, and ``more``."""
+    return {
+        "profile_id": "demo",
+        "profile_height_mm": "1610",
+        "profile_weight_kg": "45.3",
+        "started_utc": "2023-11-14T22:13:20+00:00",
+        "trajectory": json.dumps({"duration_s": duration_s}),
+        **more,
+    }
+
+
+# The one record that makes an MCAP file a liftcli session recording, with nothing recorded.
+BARE_SESSION = {"liftcli.session": {"profile_id": "demo", "start_wall_ns": "0"}}
+
+
+def bare_mcap(path: Path, metadata: dict[str, dict[str, str]] | None = None) -> Path:
+    """An MCAP file written by mcap's own writer with no channel and no message: nothing but
+    the ``metadata`` records (name: data), if any."""
+    from mcap.writer import Writer
+
+    with path.open("wb") as fh:
+        writer = Writer(fh)
+        writer.start()
+        for name, data in (metadata or {}).items():
+            writer.add_metadata(name, data)
+        writer.finish()
+    return path
+
+
 def copy_recording(source: Path, dest: Path) -> Path:
     """A module's own copy of a shared recording, at the path it names (mode and times kept:
     the file as the recorder left it)."""
@@ -269,6 +305,22 @@ def runner(monkeypatch: pytest.MonkeyPatch) -> CliRunner:
     """typer's CliRunner (stdout and stderr apart), with no profile folder from the environment."""
     monkeypatch.delenv("LIFTCLI_PROFILES", raising=False)
     return CliRunner()
+
+
+def python_process(
+    *args: str, env: dict[str, str] | None = None, check: bool = False, timeout: float | None = 60
+) -> subprocess.CompletedProcess[str]:
+    """``python ARGS`` with this interpreter, in a process of its own started in the
+    repository's folder, its output captured as text (the test is marked ``subprocess``)."""
+    return subprocess.run(
+        [sys.executable, *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=check,
+        env=env,
+        cwd=REPO,
+    )
 
 
 def snapshot(root: Path) -> dict[str, bytes | None]:

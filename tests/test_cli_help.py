@@ -8,13 +8,19 @@ import os
 import shlex
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
 import typer
-from conftest import BUNDLED_PROFILES, EXAMPLES, REPO, cli_command, parse_command_line
+from conftest import (
+    BUNDLED_PROFILES,
+    EXAMPLES,
+    REPO,
+    cli_command,
+    parse_command_line,
+    python_process,
+)
 from typer.testing import CliRunner
 
 from liftcli import __version__
@@ -119,9 +125,7 @@ sys.stderr.write("\\nRESULT " + json.dumps({{"code": code, "heavy": heavy}}) + "
 @pytest.mark.subprocess
 def test_help_imports_nothing_heavy() -> None:
     """In a fresh interpreter: import the app, run ``liftcli --help``, inspect sys.modules."""
-    done = subprocess.run(
-        [sys.executable, "-c", DRIVER], capture_output=True, text=True, timeout=60, check=False
-    )
+    done = python_process("-c", DRIVER)
     result_line = [ln for ln in done.stderr.splitlines() if ln.startswith("RESULT ")]
     assert result_line, done.stderr
     result = json.loads(result_line[-1].removeprefix("RESULT "))
@@ -134,13 +138,7 @@ def test_help_imports_nothing_heavy() -> None:
 def test_python_m_liftcli_help_import_time() -> None:
     """``python -m liftcli --help`` as a whole process: it works, and -X importtime shows no
     heavy package (a second look, independent of the driver above)."""
-    done = subprocess.run(
-        [sys.executable, "-X", "importtime", "-m", "liftcli", "--help"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        check=False,
-    )
+    done = python_process("-X", "importtime", "-m", "liftcli", "--help")
     assert done.returncode == 0, done.stderr[-2000:]
     assert "Usage: liftcli" in done.stdout
     imported = {
@@ -314,15 +312,7 @@ def test_help_offers_completion() -> None:
 
 
 def _liftcli(args: list[str], env: dict[str, str]) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "liftcli", *args],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        check=False,
-        env={**os.environ, **env},
-        cwd=REPO,
-    )
+    return python_process("-m", "liftcli", *args, env={**os.environ, **env})
 
 
 @pytest.mark.subprocess
@@ -370,9 +360,7 @@ def test_help_imports_only_typer_beside_the_standard_library() -> None:
         "new = {m.split('.')[0] for m in set(sys.modules) - before}\n"
         "print(json.dumps(sorted(new - set(sys.stdlib_module_names))))\n"
     )
-    done = subprocess.run(
-        [sys.executable, "-c", probe], capture_output=True, text=True, timeout=60, check=False
-    )
+    done = python_process("-c", probe)
     assert done.returncode == 0, done.stderr
     outside = set(json.loads(done.stdout))
     assert outside <= {"liftcli", "typer", "shellingham", "annotated_doc"}, sorted(outside)

@@ -5,13 +5,12 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import REPO, SUBJECTS, assert_bad_input
+from conftest import REPO, SUBJECTS, assert_bad_input, python_process
 from typer.testing import CliRunner
 
 import liftcli.forces
@@ -422,9 +421,7 @@ def test_generate_with_the_model_imports_neither_torch_nor_scipy(
         "print(code, 'torch' in sys.modules, 'scipy' in sys.modules)\n"
     )
     env = {k: v for k, v in os.environ.items() if k != "LIFTCLI_PROFILES"}
-    out = subprocess.run(
-        [sys.executable, "-c", probe], capture_output=True, text=True, cwd=REPO, env=env
-    )
+    out = python_process("-c", probe, env=env, timeout=None)
     assert out.stdout.strip().splitlines()[-1] == "0 False False", out.stderr
     assert (tmp_path / "t.csv").exists()
 
@@ -442,7 +439,5 @@ def test_help_lists_the_model_group_and_imports_nothing_heavy() -> None:
         "print('model' in buf.getvalue(), 'envelope' in buf.getvalue(),"
         " [m for m in ('torch', 'numpy', 'scipy') if m in sys.modules])\n"
     )
-    out = subprocess.run(
-        [sys.executable, "-c", probe], check=True, capture_output=True, text=True, cwd=REPO
-    )
+    out = python_process("-c", probe, check=True, timeout=None)
     assert out.stdout.strip().splitlines()[-1] == "True True []"

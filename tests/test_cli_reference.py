@@ -6,12 +6,10 @@ from __future__ import annotations
 
 import os
 import re
-import subprocess
-import sys
 
 import pytest
 from cogapp import Cog
-from conftest import REPO, cli_command
+from conftest import REPO, cli_command, python_process
 from typer.models import CommandInfo
 
 from liftcli.cli import profile
@@ -153,12 +151,8 @@ def test_the_page_is_what_the_installed_command_prints() -> None:
     written = pages(DOC.read_text(encoding="utf-8"))
     env = {k: v for k, v in os.environ.items() if k != "COLUMNS"}
     for columns, same in ((None, True), ("60", False)):
-        done = subprocess.run(
-            [sys.executable, "-m", "liftcli", "session", "run", "--help"],
-            capture_output=True,
-            text=True,
-            timeout=60,
-            check=True,
-            env=env if columns is None else {**env, "COLUMNS": columns},
-        )
+        done = python_process(
+            "-m", "liftcli", "session", "run", "--help",
+            env=env if columns is None else {**env, "COLUMNS": columns}, check=True,
+        )  # fmt: skip
         assert (done.stdout == written["liftcli session run"] + "\n") is same, columns

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import BUNDLED_PROFILES, assert_bad_input, copy_recording
+from conftest import BARE_SESSION, BUNDLED_PROFILES, assert_bad_input, bare_mcap, copy_recording
 from typer.testing import CliRunner
 
 from liftcli.cli.app import app
@@ -79,14 +79,7 @@ def test_replay_bad_inputs(sessions: dict[str, Path], tmp_path: Path) -> None:
     assert "not an MCAP file" in line
     line = assert_bad_input(invoke("replay", str(tmp_path / "missing.mcap")))
     assert "no such file" in line
-    from mcap.writer import Writer
-
-    foreign = tmp_path / "foreign.mcap"
-    with foreign.open("wb") as fh:
-        w = Writer(fh)
-        w.start()
-        w.add_metadata("liftcli.session", {"profile_id": "demo", "start_wall_ns": "0"})
-        w.finish()
+    foreign = bare_mcap(tmp_path / "foreign.mcap", BARE_SESSION)
     line = assert_bad_input(invoke("replay", str(foreign), "--save", str(tmp_path / "x.rrd")))
     assert "no /state messages" in line
     # an --out name the viewer cannot write: refused before reading anything

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import BUNDLED_PROFILES, assert_bad_input
+from conftest import BUNDLED_PROFILES, assert_bad_input, bare_mcap
 from typer.testing import CliRunner, Result
 
 from liftcli.cli.app import app
@@ -373,8 +373,6 @@ def test_review_rate_bad_input(lift: Path, profiles_dir: Path, args: list[str], 
 def test_review_rate_refuses_what_is_not_a_session_recording(
     tmp_path: Path, profiles_dir: Path
 ) -> None:
-    from mcap.writer import Writer
-
     text = tmp_path / "x.mcap"
     text.write_text("not mcap")
     line = assert_bad_input(_rate(str(text), "--overall", "5", profiles=profiles_dir))
@@ -383,11 +381,7 @@ def test_review_rate_refuses_what_is_not_a_session_recording(
         _rate(str(tmp_path / "none.mcap"), "--overall", "5", profiles=profiles_dir)
     )
     assert "no such file" in line
-    plain = tmp_path / "plain.mcap"
-    with plain.open("wb") as fh:
-        w = Writer(fh)
-        w.start()
-        w.finish()
+    plain = bare_mcap(tmp_path / "plain.mcap")
     line = assert_bad_input(_rate(str(plain), "--overall", "5", profiles=profiles_dir))
     assert "is not a liftcli session recording" in line
 

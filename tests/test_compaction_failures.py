@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import BUNDLED_PROFILES, REPO, FullFile, assert_bad_input
+from conftest import BUNDLED_PROFILES, REPO, SESSION_RUN, FullFile, assert_bad_input
 from typer.testing import CliRunner
 
 import liftcli.recording.compaction as compaction
@@ -113,13 +113,24 @@ def test_a_compaction_on_a_full_disk_is_reported_and_marked_in_the_file(
 
 
 @pytest.mark.slow
-def test_a_full_session_on_a_full_disk_keeps_its_recording_marked(
+def test_a_full_session_on_a_full_disk_keeps_its_recording_marked_and_says_so(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    """``session run --json`` (the README's lift) with the compaction's copy on a full disk:
+    the crash-safe file stays, marked, and the failure is a warning on stderr and in the JSON
+    (issue 18 point 8)."""
     out = tmp_path / "lift.mcap"
     _full_for_compaction(monkeypatch, room=64 * 1024)
-    _session(out)
+    args = [*SESSION_RUN, "--speed", "max", "--duration", "15", "--out", str(out), "--json"]
+    result = CliRunner().invoke(app, args)
     monkeypatch.undo()
+    assert result.exit_code == 0, result.stderr
+    data = json.loads(result.stdout)
+    assert data["outcome"] == "completed" and data["recording_ok"] is True
+    assert "was not compacted and lacks the 3-D figure" in data["compaction_failure"]
+    assert data["compaction_failure"] in data["warnings"]
+    [line] = [ln for ln in result.stderr.splitlines() if "not compacted" in ln]
+    assert line.startswith("liftcli: warning: ") and "No space left on device" in line
     found = scan(out)
     assert found.complete and not any(t.startswith("/figure") for t in found.channels)
     end = found.metadata_named(METADATA_END)

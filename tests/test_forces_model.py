@@ -5,14 +5,12 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from conftest import EXAMPLES, REPO, SUBJECTS
+from conftest import EXAMPLES, SUBJECTS, python_process
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -362,9 +360,7 @@ def test_inference_needs_no_torch() -> None:
         "assert len(p.forces) == 5\n"
         "print('torch' in sys.modules, 'scipy' in sys.modules)\n"
     )
-    out = subprocess.run(
-        [sys.executable, "-c", probe], check=True, capture_output=True, text=True, cwd=REPO
-    )
+    out = python_process("-c", probe, check=True, timeout=None)
     assert out.stdout.strip() == "False False"
 
 

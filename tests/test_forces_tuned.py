@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import assert_bad_input
+from test_cli_model import COHORT, QUICK  # the bundled cohort; a small, quick training
 from typer.testing import CliRunner
 
 from liftcli.cli.app import app
@@ -38,8 +39,6 @@ from liftcli.mechanics.body import Body
 from liftcli.mechanics.statics import ComfortForces, check_forces
 from liftcli.profiles import ProfileError, make_profile, save_profile
 
-COHORT = str(bundled_cohort_path())
-QUICK = ["--members", "2", "--hidden", "6", "--max-epochs", "120", "--patience", "40"]
 CHEST_FACTOR = 0.85  # this clinic's people all want 15 % less chest force than the model gives
 # Inside the bundled ranges (1650-1820 mm, 58-83 kg), spread over them.
 PEOPLE = {

@@ -22,8 +22,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import BUNDLED_PROFILES, demo_plan, demo_start
+from conftest import demo_plan, demo_start
 from hostile_robot import on_every_state
+from mock_as_link import MockAsLink
 from test_simlink_rig import hostile
 from test_transfer import request as transfer_request
 
@@ -66,22 +67,14 @@ class Prompt:
         self.withdrawn = reason
 
 
-class Linkish(MockRobot):
+class Linkish(MockAsLink):
     """The mock as a link robot, with a hand to latch a fault or cut the link during the go
     wait (``fail_after_disable``: reads after the go's DISABLE before it happens)."""
 
-    calls: list[str]
     fault_after_disable: int | None = None
     lost_after_disable: int | None = None
     chest_scale_from_t: tuple[float, float] | None = None  # (t_s, factor)
     reported_start: tuple[float, float, float] | None = None
-
-    def connect(self) -> RobotInfo:
-        return dataclasses.replace(super().connect(), kind="link")
-
-    def tare(self) -> None:
-        self.calls.append("tare")
-        super().tare()
 
     def enable(self) -> None:
         self.calls.append("enable")
@@ -447,31 +440,5 @@ def test_the_clear_fault_question_is_withdrawn_on_sigterm(
     assert "enable" not in calls and "tare" not in calls
 
 
-# -- 8 (wired here): a compaction that fails is said -----------------------------------------
-
-
-@pytest.mark.slow
-def test_a_failed_compaction_is_a_warning_on_stderr_and_in_the_json(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    import json
-
-    from test_compaction_failures import _full_for_compaction
-    from typer.testing import CliRunner
-
-    from liftcli.cli.app import app
-
-    out = tmp_path / "lift.mcap"
-    _full_for_compaction(monkeypatch, room=64 * 1024)
-    result = CliRunner().invoke(
-        app,
-        ["session", "run", "demo", "--robot", "mock", "--profiles-dir", str(BUNDLED_PROFILES),
-         "--speed", "max", "--duration", "15", "--out", str(out), "--json"],
-    )  # fmt: skip
-    assert result.exit_code == 0, result.stderr
-    data = json.loads(result.stdout)
-    assert data["recording_ok"] is True
-    assert "was not compacted and lacks the 3-D figure" in data["compaction_failure"]
-    assert data["compaction_failure"] in data["warnings"]
-    [line] = [ln for ln in result.stderr.splitlines() if "not compacted" in ln]
-    assert line.startswith("liftcli: warning: ") and "No space left on device" in line
+# -- 8: a compaction that fails is said, on stderr and in the JSON: with the rest of a session
+# on a full disk, in test_compaction_failures.py.

@@ -6,7 +6,6 @@ no input costs them more than time and memory in proportion to its size."""
 
 from __future__ import annotations
 
-import json
 import math
 import struct
 import time
@@ -18,7 +17,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import assert_bad_input
+from conftest import START_WALL_NS, assert_bad_input, demo_start_metadata
 from google.protobuf import descriptor_pb2
 from google.protobuf.message import DecodeError
 from hostile_mcap import delimited, hostile_copy, nested_schema, tag, varint
@@ -36,12 +35,7 @@ MiB = 1 << 20
 def _small_session(path: Path) -> Path:
     """A 0.2 s session (21 cycles) that logs info, replay, review and review compare read."""
     rec = SessionRecorder(path, compact=False)
-    rec.begin(
-        1_700_000_000_000_000_000,
-        {"profile_id": "demo", "profile_height_mm": "1610", "profile_weight_kg": "45.3",
-         "started_utc": "2023-11-14T22:13:20+00:00",
-         "trajectory": json.dumps({"duration_s": 0.2})},
-    )  # fmt: skip
+    rec.begin(START_WALL_NS, demo_start_metadata(0.2))
     rec.event(0, "info", "start")
     for k in range(21):
         t_s = k / 100

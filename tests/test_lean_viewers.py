@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import subprocess
 from pathlib import Path
 from typing import Any
 
@@ -242,57 +241,21 @@ def test_the_page_keys_each_frame_at_its_own_play_time(lift_scene: Scene) -> Non
     assert len(view["chest_n"]) == fig.n_frames
 
 
-PHASE_CHECK = r"""
-const fs = require('fs');
-const [scriptPath, hash] = process.argv.slice(2);
-const els = {};
-const el = (id) => (els[id] = els[id] || { id, style: {}, textContent: '', value: '0' });
-global.window = { location: { hash }, WebGLRenderingContext: {} };
-global.document = { getElementById: el, activeElement: null,
-  createElement: () => ({ getContext: () => ({}) }) };
-global.requestAnimationFrame = () => 0;
-const v3 = () => ({ x: 0, y: 0, z: 0, set(x, y, z) { this.x = x; this.y = y; this.z = z; } });
-global.MeshCat = { Viewer: function (pane) {
-  this.camera = { position: v3(), fov: 75 };
-  this.controls = { target: v3(), update() {} };
-  this.set_3d_pane_size = () => 0;
-  this.set_property = () => 0;
-  this.animator = { time: 0, duration: 1e9, playing: true, seeks: [],
-    pause() { this.playing = false; }, play() { this.playing = true; },
-    reset() { this.time = 0; }, seek(t) { this.seeks.push(t); },
-    display_progress(t) { this.time = t; } };
-} };
-el('meshcat-pane').clientWidth = 1280; el('meshcat-pane').clientHeight = 800;
-eval(fs.readFileSync(scriptPath, 'utf8'));
-const viewer = liftcliStart(() => 0);
-console.log(JSON.stringify({ seek: viewer.animator.seeks[0],
-  clock: els['liftcli-clock'].textContent, span: els['liftcli-span'].textContent,
-  caption: els['liftcli-caption'].textContent,
-  strip: els['liftcli-spans'].innerHTML }));
-"""
-
-
 @pytest.mark.subprocess  # node runs the page's script
 @pytest.mark.skipif(shutil.which("node") is None, reason="node is not on PATH")
 def test_the_page_opened_in_the_leaning_on_says_so(lift_scene: Scene, tmp_path: Path) -> None:
     """``#t=-6.5`` opens the page in the leaning on: the clock says the session's time, the
     label the phase, how far in and the chest force (as ``phase_line`` says it), and the span
     is marked over the slider."""
-    from liftcli.replay.meshcat_view import page_view, render_html
+    from test_replay_meshcat import run_page_script
 
-    html = render_html(lift_scene)
-    script = html.split("<script>")[-1].split("var liftcliCommands")[0]
-    (tmp_path / "page.js").write_text(script)
-    (tmp_path / "check.js").write_text(PHASE_CHECK)
-    result = subprocess.run(
-        ["node", str(tmp_path / "check.js"), str(tmp_path / "page.js"), "#t=-6.5"],
-        capture_output=True, text=True, timeout=60,
-    )  # fmt: skip
-    assert result.returncode == 0, result.stderr[-2000:]
-    got = json.loads(result.stdout.strip().splitlines()[-1])
+    from liftcli.replay.meshcat_view import page_view
+
+    # an animation of no end (1e9 s): the page's seek is never clamped to it
+    got = run_page_script(lift_scene, tmp_path, "#t=-6.5", webgl=True, duration_s=1e9)
     view = page_view(lift_scene)
     points = np.array(view["clock"])
-    assert got["seek"] == pytest.approx(float(np.interp(-6.5, points[:, 1], points[:, 0])))
+    assert got["seeks"][0] == pytest.approx(float(np.interp(-6.5, points[:, 1], points[:, 0])))
     assert got["clock"] == "t = -6.50 s"
     fig = lift_scene.figure
     i = int(np.argmin(np.abs(fig.t_s - -6.5)))

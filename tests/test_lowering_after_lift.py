@@ -10,7 +10,6 @@ zero, is refused before anything moves."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -18,8 +17,9 @@ from typing import Any
 
 import pytest
 from conftest import BUNDLED_PROFILES
+from mock_as_link import MockAsLink
 from test_simlink_rig import SimEmulator
-from test_tare_rule import Host, events, session
+from test_tare_rule import Host, events, lift_on_one_robot, session
 
 import liftcli.robot.factory as factory
 from liftcli.errors import PreflightError
@@ -29,7 +29,7 @@ from liftcli.pipeline import plan
 from liftcli.recording import schemas
 from liftcli.recording.mcapio import scan
 from liftcli.recording.reader import decoded, read_info
-from liftcli.robot.interface import Flag, RobotInfo, RobotState
+from liftcli.robot.interface import Flag, RobotState
 from liftcli.robot.mock import MockConfig, MockRobot
 from liftcli.robot.person import PersonModel
 from liftcli.session.lean import LEAN_HOLD_S, LeanTarget
@@ -218,11 +218,7 @@ def test_a_lowering_with_no_zero_and_the_person_on_the_holder_is_refused_before_
 def test_a_lift_then_a_lowering_on_one_emulated_robot_starts_from_rest(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    make = mock_endpoint_factory(None)  # the emulator with no profile of its own
-    SimEmulator(make).install(monkeypatch)
-    lift, lower = tmp_path / "lift.mcap", tmp_path / "lower.mcap"
-    first = session(lift)
-    assert first.exit_code == 0, first.stderr
+    make, lift, lower = lift_on_one_robot(tmp_path, monkeypatch)
     left = states(lift)[-1]
     assert left.chest_n == pytest.approx(C4.chest_n, abs=LEANING.band_n(C4.chest_n))
     tares = make.machine.received["TARE"]
@@ -235,18 +231,9 @@ def test_a_lift_then_a_lowering_on_one_emulated_robot_starts_from_rest(
     assert abs(states(lower)[0].chest_n - left.chest_n) <= 6.0
 
 
-class _Kept(MockRobot):
+class _Kept(MockAsLink):
     """The mock as a robot that outlives its host's session (the link's kind, so the go is
     asked): closing it is the host leaving, the person staying (``rest``)."""
-
-    calls: list[str]
-
-    def connect(self) -> RobotInfo:
-        return dataclasses.replace(super().connect(), kind="link")
-
-    def tare(self) -> None:
-        self.calls.append("tare")
-        super().tare()
 
     def close(self) -> None:
         self.disable()

@@ -17,7 +17,7 @@ from types import SimpleNamespace
 from typing import Any
 
 import pytest
-from conftest import BUNDLED_PROFILES
+from conftest import BUNDLED_PROFILES, START_WALL_NS, demo_start_metadata
 from hostile_mcap import record_boundaries
 from typer.testing import CliRunner
 
@@ -42,17 +42,8 @@ def write_session(path: Path) -> Path:
     """A 2 s session at 100 Hz by liftcli's recorder in its crash-safe form (before the clean
     finish compacts it): some 40 chunks flushed as it goes, the form a crash leaves."""
     rec = SessionRecorder(path, compact=False)
-    rec.begin(
-        1_700_000_000_000_000_000,
-        {
-            "profile_id": "demo",
-            "profile_height_mm": "1610",
-            "profile_weight_kg": "45.3",
-            "started_utc": "2023-11-14T22:13:20+00:00",
-            "trajectory": json.dumps({"duration_s": DURATION_S}),
-            "safety_limits": json.dumps({"chest_n": 300.0, "armpit_n": 50.0}),
-        },
-    )
+    limits = json.dumps({"chest_n": 300.0, "armpit_n": 50.0})
+    rec.begin(START_WALL_NS, demo_start_metadata(DURATION_S, safety_limits=limits))
     rec.event(0, "info", "start")
     for k in range(round(DURATION_S * 100) + 1):
         t = k / 100

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import assert_bad_input, copy_recording
+from conftest import assert_bad_input, copy_recording, python_process
 from hostile_mcap import (
     DELETE,
     delimited,
@@ -391,29 +391,17 @@ def test_logs_list_skips_leftovers_with_a_note(recording: Path, tmp_path: Path) 
 def test_logs_list_never_opens_a_fifo_blocking(recording: Path, tmp_path: Path) -> None:
     """In a subprocess: a listing that opened the FIFO would wait for a writer for ever."""
     import os
-    import sys
 
     (tmp_path / "good.mcap").write_bytes(recording.read_bytes())
     os.mkfifo(tmp_path / "pipe.mcap")
-    done = subprocess.run(
-        [sys.executable, "-m", "liftcli", "logs", "list", str(tmp_path)],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        check=False,
-        env={**os.environ, "COLUMNS": "200"},
+    done = python_process(
+        "-m", "liftcli", "logs", "list", str(tmp_path), env={**os.environ, "COLUMNS": "200"}
     )
     assert done.returncode == 0, done.stderr
     pipe = next(line for line in done.stdout.splitlines() if "pipe.mcap" in line)
     assert "unreadable: it is a FIFO (named pipe), not a regular file" in pipe
     line = assert_bad_input_text(
-        subprocess.run(
-            [sys.executable, "-m", "liftcli", "logs", "info", str(tmp_path / "pipe.mcap")],
-            capture_output=True,
-            text=True,
-            timeout=60,
-            check=False,
-        )
+        python_process("-m", "liftcli", "logs", "info", str(tmp_path / "pipe.mcap"))
     )
     assert "FIFO" in line
 

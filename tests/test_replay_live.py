@@ -23,7 +23,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from conftest import BUNDLED_PROFILES, REPO, assert_bad_input
+from conftest import BUNDLED_PROFILES, REPO, assert_bad_input, python_process
 from typer.testing import CliRunner
 
 from liftcli.cli.app import app
@@ -288,13 +288,7 @@ def test_no_display_is_one_line_and_suggests_a_file(
 def _replay_refused(recording: Path, env: dict[str, str]) -> str:
     """``liftcli replay`` in a subprocess with ``env`` (no Wayland): exit 2 and its one line."""
     env.pop("WAYLAND_DISPLAY", None)
-    out = subprocess.run(
-        [sys.executable, "-m", "liftcli", "replay", str(recording)],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=120,
-    )
+    out = python_process("-m", "liftcli", "replay", str(recording), env=env, timeout=120)
     assert out.returncode == 2, out.stderr
     (line,) = out.stderr.splitlines()
     return line

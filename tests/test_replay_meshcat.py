@@ -216,9 +216,9 @@ def test_save_refuses_bad_names(scene: Any, tmp_path: Path) -> None:
 
 PAGE_SCRIPT_CHECK = r"""
 // Run the page's own script in node against a stand-in viewer and DOM: where it puts the
-// camera, what the time bar does, and what it shows without WebGL.
+// camera, what the time bar does, what it shows without WebGL, and what its phase line says.
 const fs = require('fs');
-const [scriptPath, hash, webgl] = process.argv.slice(2);
+const [scriptPath, hash, webgl, duration] = process.argv.slice(2);
 const els = {};
 const el = (id) => (els[id] = els[id] || { id, style: {}, textContent: '', value: '0' });
 global.window = { location: { hash }, WebGLRenderingContext: webgl === '1' ? {} : undefined };
@@ -234,7 +234,7 @@ global.MeshCat = { Viewer: function (pane) {
   this.controls = { target: v3(), update() { calls.push('controls.update'); } };
   this.set_3d_pane_size = () => calls.push('resize');
   this.set_property = (path, k, v) => calls.push(['set_property', path, k, v]);
-  this.animator = { time: 0, duration: 26.0, playing: true, seeks: [],
+  this.animator = { time: 0, duration: Number(duration), playing: true, seeks: [],
     pause() { this.playing = false; }, play() { this.playing = true; },
     reset() { this.time = 0; }, seek(t) { this.seeks.push(t); },
     display_progress(t) { this.time = t; } };
@@ -252,6 +252,8 @@ if (viewer) {
   out.seeks = viewer.animator.seeks.slice();
   out.playing = viewer.animator.playing;
   out.clock = els['liftcli-clock'].textContent;
+  out.span = el('liftcli-span').textContent; out.caption = el('liftcli-caption').textContent;
+  out.strip = el('liftcli-spans').innerHTML;
   el('liftcli-time').value = '7.5'; els['liftcli-time'].oninput();
   out.slider_seek = viewer.animator.seeks[viewer.animator.seeks.length - 1];
   els['liftcli-play'].onclick();
@@ -264,7 +266,11 @@ console.log(JSON.stringify(out));
 needs_node = pytest.mark.skipif(shutil.which("node") is None, reason="node is not on PATH")
 
 
-def run_page_script(scene: Any, tmp_path: Path, hash_: str, webgl: bool) -> dict[str, Any]:
+def run_page_script(
+    scene: Any, tmp_path: Path, hash_: str, webgl: bool, duration_s: float = 26.0
+) -> dict[str, Any]:
+    """The page's own script run in node (``PAGE_SCRIPT_CHECK``) opened at ``hash_``, with or
+    without WebGL, against a viewer whose animation lasts ``duration_s``: what it did."""
     html = render_html(scene)
     view = json.loads(re.search(r"var LIFTCLI_VIEW = (\{.*?\});", html).group(1))  # type: ignore[union-attr]
     assert view == page_view(scene)
@@ -273,7 +279,7 @@ def run_page_script(scene: Any, tmp_path: Path, hash_: str, webgl: bool) -> dict
     (tmp_path / "check.js").write_text(PAGE_SCRIPT_CHECK)
     result = subprocess.run(
         ["node", str(tmp_path / "check.js"), str(tmp_path / "page.js"), hash_,
-         "1" if webgl else "0"],
+         "1" if webgl else "0", f"{duration_s!r}"],
         capture_output=True, text=True, timeout=60,
     )  # fmt: skip
     assert result.returncode == 0, result.stderr[-2000:]

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import BUNDLED_PROFILES
+from conftest import BARE_SESSION, BUNDLED_PROFILES, bare_mcap
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
@@ -193,12 +193,7 @@ def test_mcap_without_the_session_parts(tmp_path: Path) -> None:
         w.finish()
     with pytest.raises(InputError, match=r"no liftcli\.session metadata"):
         read_session(foreign)
-    topicless = tmp_path / "topicless.mcap"
-    with topicless.open("wb") as fh:
-        w = Writer(fh)
-        w.start()
-        w.add_metadata("liftcli.session", {"profile_id": "demo", "start_wall_ns": "0"})
-        w.finish()
+    topicless = bare_mcap(tmp_path / "topicless.mcap", BARE_SESSION)
     # still a session recording (as one that stopped before its first cycle is), with nothing
     # to draw
     rec = read_session(topicless)

@@ -8,6 +8,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from conftest import START_WALL_NS, demo_start_metadata
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -194,17 +195,7 @@ def record(
     import json
 
     rec = SessionRecorder(path, scene=scene_from_recording)
-    rec.begin(
-        1_700_000_000_000_000_000,
-        {
-            "profile_id": "demo",
-            "profile_height_mm": "1610",
-            "profile_weight_kg": "45.3",
-            "started_utc": "2023-11-14T22:13:20+00:00",
-            "trajectory": json.dumps({"duration_s": duration_s}),
-            "safety_limits": json.dumps(LIMITS),
-        },
-    )
+    rec.begin(START_WALL_NS, demo_start_metadata(duration_s, safety_limits=json.dumps(LIMITS)))
     n = round(duration_s * rate_hz) + 1
     for k in range(n):
         t = k / rate_hz

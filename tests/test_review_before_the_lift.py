@@ -17,6 +17,7 @@ from typing import Any
 
 import pytest
 from conftest import BUNDLED_PROFILES, assert_bad_input
+from mock_as_link import MockAsLink
 from typer.testing import CliRunner
 
 import liftcli.robot.factory as factory
@@ -24,7 +25,7 @@ from liftcli.cli.app import app
 from liftcli.errors import LiftError
 from liftcli.recording.writer import SessionRecorder
 from liftcli.replay.foxglove_view import scene_from_recording
-from liftcli.robot.interface import Flag, RobotInfo, RobotState
+from liftcli.robot.interface import Flag, RobotState
 from liftcli.robot.mock import MockConfig, MockRobot
 from liftcli.robot.person import PersonModel
 from liftcli.session.request import SessionRequest
@@ -61,13 +62,6 @@ def _mock(cls: type[MockRobot]) -> Callable[[factory.RobotRequest], MockRobot]:
         return cls(req.robot, person, req.clock_s, config=MockConfig(seed=req.seed))
 
     return build
-
-
-class _Link(MockRobot):
-    """The mock, reporting itself as a hardware link: the session asks for the go."""
-
-    def connect(self) -> RobotInfo:
-        return dataclasses.replace(super().connect(), kind="link")
 
 
 class _FaultOnEnable(MockRobot):
@@ -109,8 +103,8 @@ def root(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def refused(root: Path) -> Path:
-    link = "socket://127.0.0.1:9"
-    return _run(root / "refused.mcap", _mock(_Link), robot_kind="link", link=link)
+    link = "socket://127.0.0.1:9"  # a link robot: the session asks for the go
+    return _run(root / "refused.mcap", _mock(MockAsLink), robot_kind="link", link=link)
 
 
 @pytest.fixture(scope="module")

@@ -175,15 +175,24 @@ def test_a_person_closer_than_planned_pressing_at_the_standoff_refuses_the_sessi
     assert make.machine.tares_done == 0 and "SETPOINT" not in make.machine.received
 
 
-@pytest.mark.slow  # two whole sessions
-def test_a_lift_then_a_lowering_on_one_robot_completes_on_the_lifts_zero(
+def lift_on_one_robot(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    make = mock_endpoint_factory(None)  # the emulator with no profile of its own
+) -> tuple[EndpointFactory, Path, Path]:
+    """The emulator with no profile of its own, installed, and a lift on it that completed: the
+    emulator's factory, the lift's recording and where a lowering's is to go."""
+    make = mock_endpoint_factory(None)
     SimEmulator(make).install(monkeypatch)
     lift, lower = tmp_path / "lift.mcap", tmp_path / "lower.mcap"
     first = session(lift)
     assert first.exit_code == 0, first.stderr
+    return make, lift, lower
+
+
+@pytest.mark.slow  # two whole sessions
+def test_a_lift_then_a_lowering_on_one_robot_completes_on_the_lifts_zero(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    make, _, lower = lift_on_one_robot(tmp_path, monkeypatch)
     assert make.machine.tares_done == 1
     robot = make.machine.robot
     assert robot is not None

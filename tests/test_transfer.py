@@ -16,6 +16,7 @@ from typing import Any
 
 import pytest
 from conftest import BUNDLED_PROFILES, demo_plan, demo_start
+from mock_as_link import MockAsLink
 from typer.testing import CliRunner
 
 import liftcli.robot.factory as factory
@@ -69,19 +70,13 @@ def phases(events: list[tuple[float, str]]) -> list[str]:
     return [text.removeprefix("phase: ") for _, text in events if text.startswith("phase: ")]
 
 
-class _LinkLike(MockRobot):
+class _LinkLike(MockAsLink):
     """The mock, reporting itself as a hardware link (and, if asked, a latched fault)."""
 
     latched = ""
-    calls: list[str]
 
     def connect(self) -> RobotInfo:
-        info = super().connect()
-        return dataclasses.replace(info, kind="link", latched_fault=self.latched)
-
-    def tare(self) -> None:
-        self.calls.append("tare")
-        super().tare()
+        return dataclasses.replace(super().connect(), latched_fault=self.latched)
 
     def enable(self) -> None:
         self.calls.append("enable")

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
@@ -50,6 +50,7 @@ from liftcli.mechanics.trajectory import DEFAULT_RATE_HZ
 
 if TYPE_CHECKING:
     from liftcli.profiles import Profile
+    from liftcli.session.request import SessionRequest
 
 Feels = Literal["measured", "plan"]
 PART_FIELDS = {"chest": "chest_n", "armpit": "armpit_n"}
@@ -321,99 +322,158 @@ def tune_person(
     speed), let them rate the lift, propose and accept their next forces, until a lift is rated
     right everywhere or ``max_lifts`` lifts were made. The person's profile must exist in
     ``profiles_folder``; their comfort log there grows with every lift."""
-    from liftcli.comfort.records import ComfortLog
-    from liftcli.comfort.tuning import accept, propose
-    from liftcli.errors import LiftError
-    from liftcli.pipeline import resolve_forces
     from liftcli.profiles import load_profile
     from liftcli.session.request import SessionRequest
-    from liftcli.session.runner import run_session
-    from liftcli.session.vocabulary import Outcome, Speed
+    from liftcli.session.vocabulary import Speed
 
     profile = load_profile(person.profile_id, profiles_folder)
-    log = ComfortLog(profiles_folder, profile.id)
-    deviation: list[tuple[float, float]] = []
-    keyframes: list[tuple[float, float]] = []
-    overall: list[int] = []
-    refused = stopped = held_back = unchanged = 0
-    problems: list[str] = []
-    converged: int | None = None
+    sessions = SessionRequest(
+        profile.id,
+        profiles_folder=profiles_folder,
+        model_path=model_path,
+        duration_s=duration_s,
+        rate_hz=rate_hz,
+        speed=Speed.MAX,
+        logs_dir=logs_dir,
+    )
+    tuner = _Tuner(person, profile, sessions, by=by, keep_recordings=keep_recordings)
     for lift in range(1, max_lifts + 1):
+        tuner.note_planned_forces()
+        rating = tuner.lift(lift)
+        if rating is None:
+            break
+        if rating.right_everywhere():
+            tuner.tally.converged = lift
+            break
+        if lift == max_lifts or not tuner.retune(lift):
+            break
+    return tuner.tally.run(profile)
+
+
+@dataclass
+class _Tally:
+    """What a tuning counts as it goes, lift by lift: a :class:`TuningRun` once it is over."""
+
+    deviation: list[tuple[float, float]] = field(default_factory=list)
+    keyframes: list[tuple[float, float]] = field(default_factory=list)
+    overall: list[int] = field(default_factory=list)
+    refused: int = 0
+    stopped: int = 0
+    held_back: int = 0
+    unchanged: int = 0
+    problems: list[str] = field(default_factory=list)
+    converged: int | None = None
+
+    def refusal(self, problem: str) -> None:
+        """A plan or a proposal refused: counted, and said in words."""
+        self.refused += 1
+        self.problems.append(problem)
+
+    def run(self, profile: Profile) -> TuningRun:
+        return TuningRun(
+            profile.id,
+            profile.height_mm,
+            profile.weight_kg,
+            self.converged,
+            tuple(self.deviation),
+            tuple(self.overall),
+            self.refused,
+            self.stopped,
+            self.held_back,
+            self.unchanged,
+            tuple(self.problems),
+            tuple(self.keyframes),
+        )
+
+
+class _Tuner:
+    """One person's tuning (their ``profile``), a lift at a time: the session on the mock robot
+    (``sessions``, with the lift's recording and seed), the person's rating of it in their
+    comfort log, and the proposal that gives the next lift its forces."""
+
+    def __init__(
+        self,
+        person: SimulatedPerson,
+        profile: Profile,
+        sessions: SessionRequest,
+        *,
+        by: str,
+        keep_recordings: bool,
+    ) -> None:
+        from liftcli.comfort.records import ComfortLog
+
+        self.person, self.profile, self.sessions = person, profile, sessions
+        self.by, self.keep_recordings = by, keep_recordings
+        self.log = ComfortLog(sessions.profiles_folder, profile.id)
+        self.tally = _Tally()
+
+    def note_planned_forces(self) -> None:
+        """How far the forces the next session will plan with (the personal forces once tuned)
+        lie from the person's comfortable keyframe forces."""
+        from liftcli.pipeline import resolve_forces
+
+        req = self.sessions
         forces = resolve_forces(
-            profile, None, model_path, profiles_folder=profiles_folder
-        ).forces  # what the session will plan with: the personal forces once tuned
-        keyframes.append(
+            self.profile, None, req.model_path, profiles_folder=req.profiles_folder
+        ).forces
+        self.tally.keyframes.append(
             (
-                person.keyframe_deviation(forces, "chest"),
-                person.keyframe_deviation(forces, "armpit"),
+                self.person.keyframe_deviation(forces, "chest"),
+                self.person.keyframe_deviation(forces, "armpit"),
             )
         )
-        out = logs_dir / f"{profile.id}-lift{lift:02d}.mcap"
+
+    def lift(self, lift: int) -> Rating | None:
+        """Lift number ``lift``, rated by the person (the rating logged); None when the session
+        refused the plan or did not complete (counted, and said in the tally's problems)."""
+        from liftcli.errors import LiftError
+        from liftcli.session.runner import run_session
+        from liftcli.session.vocabulary import Outcome
+
+        out = self.sessions.logs_dir / f"{self.profile.id}-lift{lift:02d}.mcap"
         try:
-            result = run_session(
-                SessionRequest(
-                    profile.id,
-                    profiles_folder=profiles_folder,
-                    model_path=model_path,
-                    duration_s=duration_s,
-                    rate_hz=rate_hz,
-                    speed=Speed.MAX,
-                    out=out,
-                    logs_dir=logs_dir,
-                    seed=lift,
-                )
-            )
+            result = run_session(replace(self.sessions, out=out, seed=lift))
         except LiftError as exc:  # refused before any motion: the plan or its pre-flight
-            refused += 1
-            problems.append(f"lift {lift}: the session refused the plan: {exc}")
-            break
+            self.tally.refusal(f"lift {lift}: the session refused the plan: {exc}")
+            return None
         if result.outcome is not Outcome.COMPLETED:
-            stopped += 1
-            problems.append(f"lift {lift}: {result.outcome}: {result.reason}")
-            break
-        rating, said = person.rate_and_answer(out, lift)
+            self.tally.stopped += 1
+            self.tally.problems.append(f"lift {lift}: {result.outcome}: {result.reason}")
+            return None
+        rating, said = self.person.rate_and_answer(out, lift)
         chest_off, armpit_off = (float(np.mean(np.abs(said.deviation[p]))) for p in PARTS)
-        deviation.append((chest_off, armpit_off))
-        log.rate(rating, by=by)
-        overall.append(rating.overall if rating.overall is not None else -1)
-        if not keep_recordings:
+        self.tally.deviation.append((chest_off, armpit_off))
+        self.log.rate(rating, by=self.by)
+        self.tally.overall.append(rating.overall if rating.overall is not None else -1)
+        if not self.keep_recordings:
             out.unlink()
-        if rating.right_everywhere():
-            converged = lift
-            break
-        if lift == max_lifts:
-            break
+        return rating
+
+    def retune(self, lift: int) -> bool:
+        """Propose the next lift's forces from the ratings so far and accept them. False when
+        the proposal failed or the verdict refused it (counted, and said); a proposal that
+        changes nothing is counted and not accepted: the next lift, on the same forces, is
+        asked again."""
+        from liftcli.comfort.tuning import accept, propose
+        from liftcli.errors import LiftError
+
+        req = self.sessions
         try:
             proposal = propose(
-                profile.id,
-                profiles_folder=profiles_folder,
-                model_path=model_path,
-                duration_s=duration_s,
+                self.profile.id,
+                profiles_folder=req.profiles_folder,
+                model_path=req.model_path,
+                duration_s=req.duration_s,
             )
         except LiftError as exc:
-            refused += 1
-            problems.append(f"lift {lift}: the proposal failed: {exc}")
-            break
+            self.tally.refusal(f"lift {lift}: the proposal failed: {exc}")
+            return False
         if not proposal.verdict.ok:
-            refused += 1
-            problems.append(f"lift {lift}: the verdict refused the proposal")
-            break
-        held_back += any("refused" in note for note in proposal.notes)
+            self.tally.refusal(f"lift {lift}: the verdict refused the proposal")
+            return False
+        self.tally.held_back += any("refused" in note for note in proposal.notes)
         if not proposal.changed:
-            unchanged += 1
-            continue  # the next lift, on the same forces, is asked again
-        accept(proposal, by=by, profiles_folder=profiles_folder)
-    return TuningRun(
-        profile.id,
-        profile.height_mm,
-        profile.weight_kg,
-        converged,
-        tuple(deviation),
-        tuple(overall),
-        refused,
-        stopped,
-        held_back,
-        unchanged,
-        tuple(problems),
-        tuple(keyframes),
-    )
+            self.tally.unchanged += 1
+        else:
+            accept(proposal, by=self.by, profiles_folder=req.profiles_folder)
+        return True
