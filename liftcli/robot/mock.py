@@ -41,23 +41,30 @@ It behaves like the machine rather than echoing its commands:
   person sits upright until asked to lean on (the module :mod:`liftcli.robot.person`). Nor has
   one whose latched fault an ENABLE cleared: that takes the operator's word that nobody is on
   the holder, so the person stopped on it was helped off.
+
+The machine's parts have modules of their own: the axes (:mod:`liftcli.robot.mock_axes`), the
+sensors (:mod:`liftcli.robot.mock_sensors`) and the person as the mock follows them
+(:mod:`liftcli.robot.mock_person`); each carries the injected faults that act on it.
 """
 
 from __future__ import annotations
 
 import math
-import random
 from collections.abc import Callable
 from dataclasses import dataclass
 
 from liftcli.errors import RobotStateError
-from liftcli.robot.faults import Fault, chest_offset_m
-from liftcli.robot.interface import LEAN_PHASE_S, Flag, Robot, RobotInfo, RobotState, Setpoint
-from liftcli.robot.person import LoadSample, PersonModel, lean_share
-from liftcli.robotconfig import AXES, AxisLimits, RobotConfig
+from liftcli.robot.faults import Fault
+from liftcli.robot.interface import Flag, Robot, RobotInfo, RobotState, Setpoint
+from liftcli.robot.mock_axes import STOP_ACCEL_FRACTION, Axes
+from liftcli.robot.mock_person import HeldPerson
+from liftcli.robot.mock_sensors import Sensors
+from liftcli.robot.person import PersonModel
+from liftcli.robotconfig import AXES, RobotConfig
+
+__all__ = ["MAX_GAP_S", "MOCK_FIRMWARE", "STOP_ACCEL_FRACTION", "MockConfig", "MockRobot"]
 
 MOCK_FIRMWARE = "liftcli-mock 1"
-STOP_ACCEL_FRACTION = 0.9  # of each axis's acceleration limit, during a protective stop
 MAX_GAP_S = 5.0  # a clock jump longer than this, moving: at rest by then (not integrated)
 
 # Plain ints: IntFlag arithmetic goes through enum machinery, too slow for every substep.
@@ -88,76 +95,11 @@ class MockConfig:
     hand_support_scale: float = 1.0  # 1: the hands carry what the prediction leaves over
 
 
-class _Axis:
-    __slots__ = ("braking", "limits", "p", "stop_a", "target", "target_v", "v")
-
-    def __init__(self, limits: AxisLimits, p: float) -> None:
-        self.limits = limits
-        self.p = p
-        self.v = 0.0
-        self.target = p
-        self.target_v = 0.0
-        self.stop_a = 0.0
-        self.braking = False  # axis fault: brakes to rest and ignores setpoints
-
-    def track(self, dt: float, lag_s: float) -> None:
-        # Written out with comparisons rather than min/max: this runs for every axis and
-        # substep of the session.
-        lim = self.limits
-        if self.braking:
-            v_want = 0.0
-        else:
-            err = self.target - self.p
-            v_want = err / lag_s
-            # Approach no faster than it can still match the setpoint's own velocity within
-            # the remaining distance (at 80 % of the acceleration limit): without this the
-            # accel limit makes a large step overshoot and ring.
-            v_close = math.sqrt(1.6 * lim.max_accel * abs(err))
-            if err > 0 and v_want > self.target_v + v_close:
-                v_want = self.target_v + v_close
-            elif err < 0 and v_want < self.target_v - v_close:
-                v_want = self.target_v - v_close
-            if v_want > lim.max_speed:
-                v_want = lim.max_speed
-            elif v_want < -lim.max_speed:
-                v_want = -lim.max_speed
-        dv = v_want - self.v
-        dv_max = lim.max_accel * dt
-        if dv > dv_max:
-            dv = dv_max
-        elif dv < -dv_max:
-            dv = -dv_max
-        v_new = self.v + dv
-        self.p += 0.5 * (self.v + v_new) * dt
-        self.v = v_new
-        if self.p < lim.min or self.p > lim.max:
-            self._clamp()
-
-    def stop_step(self, dt: float) -> None:
-        v_new = self.v + self.stop_a * dt
-        if self.v == 0.0 or (v_new > 0) != (self.v > 0):
-            # The stop ends inside this step: integrate only up to v = 0.
-            t_rest = abs(self.v / self.stop_a) if self.stop_a else 0.0
-            self.p += self.v * t_rest + 0.5 * self.stop_a * t_rest * t_rest
-            self.v = 0.0
-        else:
-            self.p += 0.5 * (self.v + v_new) * dt
-            self.v = v_new
-        self._clamp()
-
-    def _clamp(self) -> None:
-        lim = self.limits
-        if self.p < lim.min or self.p > lim.max:
-            self.p = min(max(self.p, lim.min), lim.max)
-            self.v = 0.0
-
-    @property
-    def at_limit(self) -> bool:
-        return self.p <= self.limits.min or self.p >= self.limits.max
-
-
 class MockRobot(Robot):
-    """A simulated piggyback robot with a simulated care-receiver on it."""
+    """A simulated piggyback robot with a simulated care-receiver on it: its modes and
+    flags over :class:`~liftcli.robot.mock_axes.Axes`,
+    :class:`~liftcli.robot.mock_sensors.Sensors` and
+    :class:`~liftcli.robot.mock_person.HeldPerson`, on the session clock ``clock_s``."""
 
     def __init__(
         self,
@@ -173,52 +115,25 @@ class MockRobot(Robot):
         self.robot_config = robot
         self.config = config or MockConfig()
         self._clock_s = clock_s
-        self._faults = tuple(f for f in faults if f.kind != "io-error")
-        self.person = self._placed(person)
-        if start is None:
-            # At home; a configuration whose ranges exclude its home powers up at the nearest
-            # pose in range (the axes' own end stops).
-            hx, hy, ha = (
-                min(max(p, robot.axis(name).min), robot.axis(name).max)
-                for name, p in zip(AXES, robot.home.values(), strict=True)
-            )
-            start = (hx, hy, ha)
-        self._axes = [_Axis(robot.axis(name), p) for name, p in zip(AXES, start, strict=True)]
-        # Per axis, when an axis-fault makes it stop following (inf: never).
-        self._axis_fault_t = [
-            min(
-                (f.t_s for f in self._faults if f.kind == "axis-fault" and f.axis == name),
-                default=math.inf,
-            )
-            for name in AXES
-        ]
-        # Python's generator, not numpy's: four numbers a sample cost less without arrays.
-        self._rng = random.Random(self.config.seed)
-        self._sigma = (
-            self.config.force_noise_n,
-            self.config.force_noise_n,
-            self.config.foot_noise_n,
-            self.config.foot_noise_n,
-        )
-        self._bias = [self._rng.gauss(0.0, self.config.sensor_bias_n) for _ in range(4)]
-        self._offset = [0.0] * 4
+        faults = tuple(f for f in faults if f.kind != "io-error")
+        self._held = HeldPerson(person, robot, faults)
+        self._axes = Axes(robot, start if start is not None else _home(robot), faults)
+        self._sensors = Sensors(self.config, faults)
         self._flags = 0
         self._sim_t: float | None = None
         self._seq = 0
         self._last: RobotState | None = None
-        self._angles: tuple[float | None, float | None] = person.start_angles
-        self._cushion_n: float | None = None
-        self._cushion_ref_n = 0.0
-        self._leaned = False  # the lift has begun (session time reached 0)
-        # How long the person had been leaning on at the last sample before the lift (inf: no
-        # sample before it, a person leaning on from the start); see _lean_s.
-        self._lean_before_lift_s = math.inf
-        self._feasible = True
-        self._stop_end_t: float | None = None
         self._closed = False
-        # The person as the last host left them (rest): (their lift time, the share of their
-        # weight on the holder); None: a person who follows the session clock from seated.
-        self._rest: tuple[float, float] | None = None
+
+    @property
+    def person(self) -> PersonModel:
+        """Whom the robot holds now (where the approach's faults seat them)."""
+        return self._held.person
+
+    @person.setter
+    def person(self, person: PersonModel) -> None:
+        """Seat ``person`` as they are, nowhere else (:meth:`seat` places and seats them)."""
+        self._held.person = person
 
     # -- the interface --------------------------------------------------------------------
 
@@ -237,11 +152,10 @@ class MockRobot(Robot):
     def tare(self) -> None:
         self._require(_CONNECTED, "tare")
         self._advance()
-        t = self._sim_t if self._sim_t is not None else self._now()
         # Zero is what the sensors read now: their bias and whatever load they carry, the
         # person's contact included (a tare cannot tell the two apart). An injected
         # chest-spike is not a load: it stays on top of every reading.
-        self._offset = [b + v for b, v in zip(self._bias, self.tare_reading_n(t), strict=True)]
+        self._sensors.zero(self.tare_reading_n(self._t()))
         self._flags |= _TARED
 
     def tare_reading_n(self, t: float | None = None) -> tuple[float, float, float, float]:
@@ -254,14 +168,10 @@ class MockRobot(Robot):
         unloaded limit (``docs/hardware-link.md`` §4.4)."""
         if t is None:
             self._advance()
-            t = self._sim_t if self._sim_t is not None else self._now()
-        _, load, chest_n = self._truth(t)
-        carried = (chest_n, load.forces.armpit_n, load.forces.foot_x_n, load.forces.foot_y_n)
-        gauss = self._rng.gauss
-        a, b, c, d = (
-            v + gauss(0.0, s / math.sqrt(50.0)) for v, s in zip(carried, self._sigma, strict=True)
-        )
-        return (a, b, c, d)
+            t = self._t()
+        load, chest_n = self._held.truth(t, self._last_t(), self._axes.position(), self.config)
+        f = load.forces
+        return self._sensors.averaged((chest_n, f.armpit_n, f.foot_x_n, f.foot_y_n))
 
     def enable(self) -> None:
         self._require(_CONNECTED, "enable")
@@ -272,12 +182,10 @@ class MockRobot(Robot):
             # ENABLE clears a latched fault only on the operator's word that nobody is on the
             # holder (docs/hardware-link.md §4.6): the person stopped on it was helped off, and
             # sits as before their lift.
-            self._seated_again()
+            self._held.seated_again()
         self._flags &= ~(_FAULT | _HELD)
         self._flags |= _ENABLED
-        for axis in self._axes:
-            axis.target = axis.p
-            axis.target_v = 0.0
+        self._axes.stay()
 
     def enabled_now(self) -> bool:
         """Whether it follows setpoints now (for the fault simulator's check that a session
@@ -292,17 +200,15 @@ class MockRobot(Robot):
         values = setpoint.position()
         if not all(math.isfinite(v) for v in values):
             raise RobotStateError(f"setpoint is not finite: {values}")
-        for axis, value, speed in zip(self._axes, values, setpoint.velocity(), strict=True):
-            axis.target = value
-            axis.target_v = speed if math.isfinite(speed) else 0.0
+        self._axes.follow(values, setpoint.velocity())
 
     def read_state(self) -> RobotState:
         self._require_open()
         self._advance()
         # Stamped with the physics' own time (on a real-time clock a later reading of the
         # clock would pair the velocities with a time they were not reached at).
-        t = self._sim_t if self._sim_t is not None else self._now()
-        if self._last is not None and self._fault_active("sensor-freeze", t):
+        t = self._t()
+        if self._last is not None and self._sensors.frozen(t):
             return self._last  # the sensors stopped: same seq, same values
         self._last = self._sample(t)
         return self._last
@@ -313,25 +219,13 @@ class MockRobot(Robot):
             return
         self._flags |= _STOPPING | _FAULT
         self._flags &= ~_ENABLED
-        t_stop = 0.0
-        for axis in self._axes:
-            a = STOP_ACCEL_FRACTION * axis.limits.max_accel
-            t_stop = max(t_stop, abs(axis.v) / a)
-        for axis in self._axes:
-            axis.stop_a = -axis.v / t_stop if t_stop > 0 else 0.0
-            axis.target = axis.p
-            axis.target_v = 0.0
-        self._stop_end_t = self._now() + t_stop
-        if t_stop == 0.0:
+        if self._axes.begin_stop(self._now()):
             self._hold()
 
     def disable(self) -> None:
         self._advance()
         self._flags &= ~_ENABLED
-        for axis in self._axes:
-            axis.v = 0.0  # brakes
-            axis.target = axis.p
-            axis.target_v = 0.0
+        self._axes.brake()
 
     def close(self) -> None:
         if self._closed:
@@ -343,25 +237,11 @@ class MockRobot(Robot):
         """Someone else sits in front of the holder: the emulator simulates each session's
         PLAN, and its own person between sessions. The machine stays as it is (pose, motion,
         a latched fault, the sensors' bias and tare); the new person's chest is where their
-        own lift puts it, so the same person seated again meets the holder as before."""
+        own lift puts it, so the same person seated again meets the holder as before. They
+        lean on the holder as the one before did, from their own start."""
         self._require_open()
         self._advance()
-        t = self._sim_t if self._sim_t is not None else self._now()
-        _, share = self._person_at(t)
-        self.person = self._placed(person)
-        self._seated_again()
-        # Whoever sits there now leans on the holder as the one before did, from their own
-        # start: a lowering's person after its lift rests on the holder at C4.
-        self._rest = (0.0, share) if share > 0.0 else None
-
-    def _seated_again(self) -> None:
-        """The person sits as before their lift: not leaning on, their lift not begun."""
-        self._rest = None
-        self._angles = self.person.start_angles
-        self._cushion_n = None
-        self._leaned = False
-        self._lean_before_lift_s = math.inf
-        self._feasible = True
+        self._held.seat(person, self._t(), self._last_t())
 
     def rest(self) -> bool:
         """The host that moved the person left: they stay as they are (their lift time and
@@ -369,43 +249,37 @@ class MockRobot(Robot):
         says. True if they bear on the holder (leaning on it, or the holder at their chest)."""
         self._require_open()
         self._advance()
-        t = self._sim_t if self._sim_t is not None else self._now()
-        t_person, share = self._person_at(t)
-        self._rest = (self.person.phase_s(t_person), share) if share > 0.0 else None
-        x, y, a = (axis.p for axis in self._axes)
-        return share > 0.0 or (t_person < 0.0 and self.person.touches(x, y, a))
+        return self._held.rest(self._t(), self._last_t(), self._axes.position())
+
+    def untared_forces_n(self) -> tuple[float, float, float, float]:
+        """A fresh sample's four forces (chest, armpit, foot x, foot y) from the sensors'
+        factory zero, without this session's tare: what a TARE now would zero. The emulator
+        refuses a TARE when the holder carries more than its limit."""
+        s = self.read_state()
+        return self._sensors.untared((s.chest_n, s.armpit_n, s.foot_x_n, s.foot_y_n))
+
+    # -- for tests and the display: the simulation's truth, not what the sensors say ------
+
+    def true_position(self) -> tuple[float, float, float]:
+        self._advance()
+        return self._axes.position()
+
+    def true_velocity(self) -> tuple[float, float, float]:
+        self._advance()
+        return self._axes.velocity()
 
     # -- simulation -----------------------------------------------------------------------
 
-    def _person_at(self, t: float) -> tuple[float, float]:
-        """(the person's lift time, the share of their weight on the holder) at session time
-        ``t``: the session's own (leaning on from -LEAN_PHASE_S, sitting back at a lowering's
-        end), but never less than the lean they rested with, and before the lift at the lift time
-        they rested at (:meth:`rest`)."""
-        share = lean_share(self._lean_s(t), self.person.lean_in_s)
-        t_person = t
-        if self._rest is not None:
-            rest_t, rest_share = self._rest
-            share = max(share, rest_share)
-            if t < 0.0 and rest_t > 0.0:
-                t_person = rest_t
-        return t_person, share * self.person.sat_back_share(t)
-
-    def _placed(self, person: PersonModel) -> PersonModel:
-        """``person`` where the approach's faults (no-contact, early-contact) seat them."""
-        offset = chest_offset_m(self._faults)
-        if offset == person.chest_offset_m:
-            return person
-        return PersonModel(
-            person.trajectory,
-            self.robot_config,
-            hand_support_scale=person.hand_support_scale,
-            chest_offset_m=offset,
-            lean_in_s=person.lean_in_s,
-        )
-
     def _now(self) -> float:
         return self._clock_s()
+
+    def _t(self) -> float:
+        """The physics' own time (the session clock's, once it has been read)."""
+        return self._sim_t if self._sim_t is not None else self._now()
+
+    def _last_t(self) -> float | None:
+        """The session time of the last fresh sample (None: none yet)."""
+        return None if self._last is None else self._last.t_s
 
     def _require_open(self) -> None:
         if self._closed:
@@ -416,136 +290,67 @@ class MockRobot(Robot):
             name = (Flag(flag).name or "ready").lower()
             raise RobotStateError(f"cannot {what}: the robot is not {name}")
 
-    def _fault_active(self, kind: str, t_s: float) -> bool:
-        return any(f.kind == kind and f.active(t_s) for f in self._faults)
-
     def _advance(self) -> None:
+        """The physics up to the session clock's now."""
         now = self._now()
         if self._sim_t is None or now < self._sim_t:
             # First contact, or the session clock was re-based at the start of the lift.
             self._sim_t = now
             return
+        axes = self._axes
         if not self._flags & (_ENABLED | _STOPPING):
             # Nothing moves while disabled (brakes): skip to now, however long it was.
-            for i, t_fault in enumerate(self._axis_fault_t):
-                if now >= t_fault:
-                    self._axes[i].braking = True
+            axes.brake_faulted(now)
             self._sim_t = now
             return
+        stopping = bool(self._flags & _STOPPING)
         if now - self._sim_t > MAX_GAP_S:
             # The clock jumped far ahead (the emulator's next host runs its own session clock):
             # whatever was moving has long come to rest; integrating the gap would take
             # seconds of substeps for nothing.
-            if self._flags & _STOPPING:
-                for axis in self._axes:
-                    axis.stop_step(now - self._sim_t)
+            axes.jump(now - self._sim_t, stopping)
+            if stopping:
                 self._hold()
-            else:
-                for axis in self._axes:
-                    if not axis.braking:
-                        axis.p = min(max(axis.target, axis.limits.min), axis.limits.max)
-                    axis.v = 0.0
             self._sim_t = now
             return
-        lag = self.config.lag_s
-        while self._sim_t < now:
-            dt = min(self.config.substep_s, now - self._sim_t)
-            t_next = self._sim_t + dt
-            for i, t_fault in enumerate(self._axis_fault_t):
-                if t_next >= t_fault:
-                    self._axes[i].braking = True
-            if self._flags & _STOPPING:
-                for axis in self._axes:
-                    axis.stop_step(dt)
-                if self._stop_end_t is not None and t_next >= self._stop_end_t - 1e-12:
-                    self._hold()
-            elif self._flags & _ENABLED:
-                for axis in self._axes:
-                    axis.track(dt, lag)
-            self._sim_t = t_next
+        c = self.config
+        enabled = bool(self._flags & _ENABLED)
+        self._sim_t, held = axes.run(self._sim_t, now, stopping, enabled, c.lag_s, c.substep_s)
+        if held:
+            self._held_flags()
 
     def _hold(self) -> None:
-        for axis in self._axes:
-            axis.v = 0.0
-            axis.stop_a = 0.0
-            axis.target = axis.p
-            axis.target_v = 0.0
+        """The protective stop is over: the axes hold, with FAULT still latched."""
+        self._axes.hold()
+        self._held_flags()
+
+    def _held_flags(self) -> None:
         self._flags &= ~_STOPPING
         self._flags |= _HELD
-        self._stop_end_t = None
-
-    def _lean_s(self, t: float) -> float:
-        """How long the person has been leaning on at session time ``t``.
-
-        Before the lift it is the time since the session's "leaning on" phase began
-        (``t + LEAN_PHASE_S``; negative: not yet asked). The session clock jumps forward to the
-        lift's zero once the person has leaned on, and that jump took no time for them: in the
-        lift it is the last value before the lift, plus the lift's own time."""
-        if t < 0.0:
-            return t + LEAN_PHASE_S
-        if not self._leaned:
-            self._leaned = True
-            before = self._last.t_s if self._last is not None else -math.inf
-            if before < 0.0 and math.isfinite(before):
-                self._lean_before_lift_s = max(0.0, before + LEAN_PHASE_S)
-        return self._lean_before_lift_s + t
-
-    def _truth(self, t: float) -> tuple[tuple[float, float, float], LoadSample, float]:
-        """The holder's pose, the person's load on it and the chest cushion's force at ``t``:
-        what the sensors carry, before bias, tare, noise and faults. Stores only what happens
-        once (the cushion's first value, the lift's start)."""
-        c = self.config
-        x, y, a = (axis.p for axis in self._axes)
-        t_person, share = self._person_at(t)
-        # The cushion's compression beyond its preload moves the chest along the holder
-        # normal n = (sin a, cos a), away from the holder when the cushion relaxes.
-        # Its preload is the plan's start chest force (the person leaning on it); before the
-        # lift the contact's own stiffness holds the cushion in (no shift).
-        if self._cushion_n is None:
-            first = self.person.load(t_person, x, y, a, self._angles, share)
-            self._cushion_n = first.forces.chest_n
-            self._cushion_ref_n = self.person.start_forces.chest_n
-        shift_m = 0.0
-        if t_person >= 0.0:
-            shift_m = -(self._cushion_n - self._cushion_ref_n) / c.cushion_stiffness_n_m
-        load = self.person.load(
-            t_person, x + shift_m * math.sin(a), y + shift_m * math.cos(a), a, self._angles, share
-        )
-        dt = 0.0 if self._last is None else max(0.0, t - self._last.t_s)
-        relax = 1.0 - math.exp(-dt / c.cushion_time_constant_s) if dt > 0 else 0.0
-        return (x, y, a), load, self._cushion_n + (load.forces.chest_n - self._cushion_n) * relax
 
     def _sample(self, t: float) -> RobotState:
         self._seq += 1
-        c = self.config
-        (x, y, a), load, self._cushion_n = self._truth(t)
-        self._feasible = load.feasible
-        if load.feasible:
-            self._angles = (load.calf_rad, load.thigh_rad)
-        true = (self._cushion_n, load.forces.armpit_n, load.forces.foot_x_n, load.forces.foot_y_n)
-        gauss = self._rng.gauss
-        measured = [
-            v + b - o + gauss(0.0, s)
-            for v, b, o, s in zip(true, self._bias, self._offset, self._sigma, strict=True)
-        ]
-        spike = sum(
-            f.force_n or 0.0 for f in self._faults if f.kind == "chest-spike" and f.active(t)
-        )
-        measured[0] += spike
+        x, y, a = self._axes.position()
+        load, cushion_n = self._held.truth(t, self._last_t(), (x, y, a), self.config)
+        self._held.sampled(load, cushion_n)
+        f = load.forces
+        measured = self._sensors.measure((cushion_n, f.armpit_n, f.foot_x_n, f.foot_y_n), t)
         flags = self._flags
-        if not self._feasible:
+        if not load.feasible:
             flags |= _POSE_INFEASIBLE
-        if any(axis.at_limit for axis in self._axes):
+        if self._axes.at_limit():
             flags |= _AT_LIMIT
+        x_m, y_m, alpha_rad = self._sensors.pose(x, y, a)
+        vx, vy, va = self._axes.velocity()
         return RobotState(
             seq=self._seq,
             t_s=t,
-            x_m=x + gauss(0.0, c.position_noise_m),
-            y_m=y + gauss(0.0, c.position_noise_m),
-            alpha_rad=a + gauss(0.0, c.angle_noise_rad),
-            vx_m_s=self._axes[0].v,
-            vy_m_s=self._axes[1].v,
-            valpha_rad_s=self._axes[2].v,
+            x_m=x_m,
+            y_m=y_m,
+            alpha_rad=alpha_rad,
+            vx_m_s=vx,
+            vy_m_s=vy,
+            valpha_rad_s=va,
             chest_n=measured[0],
             armpit_n=measured[1],
             foot_x_n=measured[2],
@@ -553,24 +358,12 @@ class MockRobot(Robot):
             flags=int(flags),
         )
 
-    def untared_forces_n(self) -> tuple[float, float, float, float]:
-        """A fresh sample's four forces (chest, armpit, foot x, foot y) from the sensors'
-        factory zero, without this session's tare: what a TARE now would zero. The emulator
-        refuses a TARE when the holder carries more than its limit."""
-        s = self.read_state()
-        return (
-            s.chest_n + self._offset[0] - self._bias[0],
-            s.armpit_n + self._offset[1] - self._bias[1],
-            s.foot_x_n + self._offset[2] - self._bias[2],
-            s.foot_y_n + self._offset[3] - self._bias[3],
-        )
 
-    # -- for tests and the display: the simulation's truth, not what the sensors say ------
-
-    def true_position(self) -> tuple[float, float, float]:
-        self._advance()
-        return (self._axes[0].p, self._axes[1].p, self._axes[2].p)
-
-    def true_velocity(self) -> tuple[float, float, float]:
-        self._advance()
-        return (self._axes[0].v, self._axes[1].v, self._axes[2].v)
+def _home(robot: RobotConfig) -> tuple[float, float, float]:
+    """Where the holder powers up: at home; a configuration whose ranges exclude its home
+    powers up at the nearest pose in range (the axes' own end stops)."""
+    hx, hy, ha = (
+        min(max(p, robot.axis(name).min), robot.axis(name).max)
+        for name, p in zip(AXES, robot.home.values(), strict=True)
+    )
+    return (hx, hy, ha)
