@@ -69,6 +69,9 @@ RobotConfigOption = Annotated[
     ),
 ]
 
+PlotWidthOption = Annotated[int, typer.Option("--width", help="Plot width in characters.")]
+PlotHeightOption = Annotated[int, typer.Option("--height", help="Plot height in lines.")]
+
 
 def fault_option(help_text: str) -> Any:
     """``--fault KIND[:VALUE][@T_S]``, repeatable; each command lists the kinds it injects."""

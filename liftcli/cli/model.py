@@ -18,10 +18,17 @@ from liftcli.cli.common import (
 )
 
 if TYPE_CHECKING:
-    from collections.abc import Sequence
+    from collections.abc import Callable, Sequence
 
+    from liftcli.comfort.learning import Trained
     from liftcli.forces.cohort import CohortSubject
-    from liftcli.forces.model import Deviation, ForceModel, Prediction, TunedEvaluation
+    from liftcli.forces.model import (
+        Deviation,
+        Evaluation,
+        ForceModel,
+        Prediction,
+        TunedEvaluation,
+    )
 
 app = typer.Typer(
     help="The comfort-force model: train, evaluate, inspect, predict.", no_args_is_help=True
@@ -66,6 +73,26 @@ def _network() -> Any:
     return network
 
 
+HoldOutOption = Annotated[
+    int,
+    typer.Option(
+        "--hold-out",
+        metavar="N",
+        help="Tuned people (drawn with --seed) kept out of training, as the test split, for "
+        "model evaluate --tuned.",
+    ),
+]
+DerivedWeightOption = Annotated[
+    float,
+    typer.Option(
+        "--derived-weight",
+        metavar="W",
+        help="Weight in the loss of a derived row (the bundled cohort's, or origin=derived), "
+        "a measured or tuned row's being 1.",
+    ),
+]
+
+
 @app.command("train")
 def train(
     cohort: CohortArgument,
@@ -80,30 +107,12 @@ def train(
         int, typer.Option("--patience", help="Epochs without validation progress before stopping.")
     ] = 300,
     tuned: TunedOption = None,
-    hold_out: Annotated[
-        int,
-        typer.Option(
-            "--hold-out",
-            metavar="N",
-            help="Tuned people (drawn with --seed) kept out of training, as the test split, for "
-            "model evaluate --tuned.",
-        ),
-    ] = 0,
-    derived_weight: Annotated[
-        float,
-        typer.Option(
-            "--derived-weight",
-            metavar="W",
-            help="Weight in the loss of a derived row (the bundled cohort's, or origin=derived), "
-            "a measured or tuned row's being 1.",
-        ),
-    ] = DERIVED_WEIGHT,
+    hold_out: HoldOutOption = 0,
+    derived_weight: DerivedWeightOption = DERIVED_WEIGHT,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing model.json.")] = False,
 ) -> None:
     """Train an ensemble on a cohort, and on a clinic's tuned people (early stopping on the
     validation split)."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
     from liftcli.comfort.learning import train_file
     from liftcli.errors import InputError
 
@@ -119,40 +128,57 @@ def train(
         derived_weight=derived_weight,
     )
     config.check()  # refuse bad settings before reading anything
-    bar = Progress(
-        TextColumn("training"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("epochs"),
-        TimeElapsedColumn(),
-        console=err_console(),
-        transient=True,
-    )
-    tasks: list[Any] = []
-
-    def on_epoch(done: int, total: int) -> None:
-        if not tasks:  # start at the first epoch: a refused cohort leaves stderr one line
-            bar.start()
-            tasks.append(bar.add_task("train", total=total))
-        bar.update(tasks[0], completed=done)
-
-    try:
+    with _EpochBar() as on_epoch:
         trained = train_file(
-            cohort,
-            out,
-            config,
-            on_epoch,
-            tuned_folder=tuned,
-            hold_out=hold_out,
-            overwrite=force,
+            cohort, out, config, on_epoch, tuned_folder=tuned, hold_out=hold_out, overwrite=force
         )
-    finally:
-        if tasks:
-            bar.stop()
-    model, path = trained.model, trained.path
     if tuned is not None and not trained.tuned:
         warn(f"no profile in {tuned} has an accepted tuning: trained on {cohort.name} alone")
-    run = model.training
+    _render_trained(trained, config.weight_of()["tuned"], tuned)
+
+
+class _EpochBar:
+    """The training's progress on stderr, as ``on_epoch(done, total)``: shown from the first
+    epoch (a refused cohort leaves stderr its one line) and gone when the training ends."""
+
+    def __init__(self) -> None:
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+        )
+
+        self._bar = Progress(
+            TextColumn("training"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("epochs"),
+            TimeElapsedColumn(),
+            console=err_console(),
+            transient=True,
+        )
+        self._task: Any = None
+
+    def __enter__(self) -> Callable[[int, int], None]:
+        return self._on_epoch
+
+    def __exit__(self, *exc: object) -> None:
+        if self._task is not None:
+            self._bar.stop()
+
+    def _on_epoch(self, done: int, total: int) -> None:
+        if self._task is None:
+            self._bar.start()
+            self._task = self._bar.add_task("train", total=total)
+        self._bar.update(self._task, completed=done)
+
+
+def _render_trained(trained: Trained, tuned_weight: float, tuned: Path | None) -> None:
+    """What was trained: the ensemble and its epochs, the cohort's rows, the tuned people
+    and their weight in the loss, the errors per split, where it was written."""
+    model, run = trained.model, trained.model.training
     typer.echo(
         f"trained {model.members} networks 2-{model.hidden}-20 on {model.cohort.source}"
         f"{_tuned_words(trained.tuned, tuned)}: "
@@ -162,10 +188,9 @@ def train(
         if row.kind != "tuned":
             typer.echo(f"  {row.describe()}")
     if trained.tuned:
-        weight = config.weight_of()["tuned"]
-        typer.echo(f"  {_split_counts(trained.tuned)} tuned people, weight {weight:g}")
+        typer.echo(f"  {_split_counts(trained.tuned)} tuned people, weight {tuned_weight:g}")
     _metrics_table(model)
-    typer.echo(f"wrote {path} (model {model.model_id})")
+    typer.echo(f"wrote {trained.path} (model {model.model_id})")
 
 
 def _tuned_words(people: Sequence[CohortSubject], folder: Path | None) -> str:
@@ -230,27 +255,42 @@ def evaluate(
             f"({', '.join(outside)}): their forces are extrapolated"
         )
     if as_json:
-        doc: dict[str, Any] = {
-            "model_id": result.model_id,
-            "cohort": result.cohort_source,
-            "mae_n": result.by_split,
-            "subjects": [
-                {
-                    "subject": s.subject,
-                    "split": s.split,
-                    "height_mm": s.height_mm,
-                    "weight_kg": s.weight_kg,
-                    "mae_n": s.mae_n,
-                    "relative_mae": s.relative_mae,
-                    "in_training_range": s.in_training_range,
-                }
-                for s in result.subjects
-            ],
-        }
-        if people is not None:
-            doc["tuned"] = tuned_document(people)
-        typer.echo(json.dumps(doc, indent=1))
+        typer.echo(json.dumps(evaluation_document(result, people), indent=1))
         return
+    _evaluation_table(result)
+    typer.echo(
+        "MAE (N): " + ", ".join(f"{name} {value:.2f}" for name, value in result.by_split.items())
+    )
+    if people is not None:
+        _tuned_table(people)
+
+
+def evaluation_document(result: Evaluation, people: TunedEvaluation | None) -> dict[str, Any]:
+    """``model evaluate --json``: the errors per split and per subject; with --tuned, the
+    first lifts against the tuned people's forces (:func:`tuned_document`)."""
+    doc: dict[str, Any] = {
+        "model_id": result.model_id,
+        "cohort": result.cohort_source,
+        "mae_n": result.by_split,
+        "subjects": [
+            {
+                "subject": s.subject,
+                "split": s.split,
+                "height_mm": s.height_mm,
+                "weight_kg": s.weight_kg,
+                "mae_n": s.mae_n,
+                "relative_mae": s.relative_mae,
+                "in_training_range": s.in_training_range,
+            }
+            for s in result.subjects
+        ],
+    }
+    if people is not None:
+        doc["tuned"] = tuned_document(people)
+    return doc
+
+
+def _evaluation_table(result: Evaluation) -> None:
     from rich.table import Table
 
     table = Table(
@@ -274,11 +314,6 @@ def evaluate(
             "yes" if s.in_training_range else "NO",
         )
     out_console().print(table)
-    typer.echo(
-        "MAE (N): " + ", ".join(f"{name} {value:.2f}" for name, value in result.by_split.items())
-    )
-    if people is not None:
-        _tuned_table(people)
 
 
 def _deviation_doc(d: Deviation | None) -> dict[str, float] | None:

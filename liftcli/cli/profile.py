@@ -18,9 +18,14 @@ from liftcli.cli.common import (
 )
 
 if TYPE_CHECKING:
+    from liftcli.comfort.records import Entry
     from liftcli.comfort.tuning import Proposal
 
 app = typer.Typer(help="Care-receiver profiles (pseudonymous ids).", no_args_is_help=True)
+
+
+IdArgument = Annotated[str, typer.Argument(metavar="ID")]
+MachineJsonOption = Annotated[bool, typer.Option("--json", help="Machine-readable output.")]
 
 
 class Sex(StrEnum):
@@ -51,7 +56,7 @@ def create(
 @app.command("list")
 def list_(
     profiles_dir: ProfilesDirOption = None,
-    as_json: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+    as_json: MachineJsonOption = False,
 ) -> None:
     """A table of the profiles in the folder."""
     from liftcli import profiles
@@ -83,9 +88,9 @@ def _shown(text: str) -> str:
 
 @app.command("show")
 def show(
-    profile_id: Annotated[str, typer.Argument(metavar="ID")],
+    profile_id: IdArgument,
     profiles_dir: ProfilesDirOption = None,
-    as_json: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+    as_json: MachineJsonOption = False,
 ) -> None:
     """One profile, with the body model derived from it."""
     from liftcli import profiles
@@ -130,26 +135,30 @@ def validate(
     )
 
 
+AcceptOption = Annotated[
+    bool,
+    typer.Option(
+        "--accept",
+        help="Store the proposal as the person's personal forces (a tuning entry in their "
+        "comfort log); their next lifts use them by default.",
+    ),
+]
+AcceptedByOption = Annotated[
+    str | None,
+    typer.Option(
+        "--by",
+        help="Who accepts it (default: $LIFTCLI_OPERATOR, else the login name).",
+        show_default=False,
+    ),
+]
+
+
 @app.command("tune")
 def tune(
-    profile_id: Annotated[str, typer.Argument(metavar="ID")],
-    accept: Annotated[
-        bool,
-        typer.Option(
-            "--accept",
-            help="Store the proposal as the person's personal forces (a tuning entry in their "
-            "comfort log); their next lifts use them by default.",
-        ),
-    ] = False,
-    by: Annotated[
-        str | None,
-        typer.Option(
-            "--by",
-            help="Who accepts it (default: $LIFTCLI_OPERATOR, else the login name).",
-            show_default=False,
-        ),
-    ] = None,
-    as_json: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+    profile_id: IdArgument,
+    accept: AcceptOption = False,
+    by: AcceptedByOption = None,
+    as_json: MachineJsonOption = False,
     profiles_dir: ProfilesDirOption = None,
     model: ModelOption = None,
     robot_config: RobotConfigOption = None,
@@ -178,16 +187,25 @@ def tune(
         typer.echo(json.dumps(doc, indent=1))
         return
     render_proposal(proposal)
+    line = _acceptance_line(profile_id, proposal, entry, asked=accept)
+    if line:
+        out_console().print(line)
+
+
+def _acceptance_line(profile_id: str, p: Proposal, entry: Entry | None, *, asked: bool) -> str:
+    """After the proposal: that it was stored, that there was nothing to store, or how to
+    store it (nothing when it changes nothing and was not asked to be stored)."""
     if entry is not None:
-        out_console().print(
+        return (
             f"accepted: entry {entry.seq} of {profile_id}'s comfort log, by {_shown(entry.by)} "
             f"at {entry.at_utc}; their next lifts use these forces (--forces model goes back "
             "to the model)"
         )
-    elif accept:
-        out_console().print("nothing to accept: the proposal changes nothing")
-    elif proposal.changed:
-        out_console().print(f"store it with: liftcli profile tune {profile_id} --accept")
+    if asked:
+        return "nothing to accept: the proposal changes nothing"
+    if p.changed:
+        return f"store it with: liftcli profile tune {profile_id} --accept"
+    return ""
 
 
 def render_proposal(p: Proposal) -> None:

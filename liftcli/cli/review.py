@@ -11,7 +11,13 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 from typer.core import TyperGroup
 
-from liftcli.cli.common import ProfileIdArgument, ProfilesDirOption, table_console
+from liftcli.cli.common import (
+    PlotHeightOption,
+    PlotWidthOption,
+    ProfileIdArgument,
+    ProfilesDirOption,
+    table_console,
+)
 
 if TYPE_CHECKING:
     from liftcli.comfort.records import Entry, Rating
@@ -107,6 +113,18 @@ def compare(
     render(compare_trajectories(a, b, profiles_dir), as_json, profiles_dir)
 
 
+# review rate's longer options, in the order its help lists them
+OverallOption = Annotated[
+    int,
+    typer.Option(
+        "--overall",
+        metavar="N",
+        help="How the lift felt overall: 0 (worst imaginable) to 10 (could not be better).",
+        show_default=False,
+    ),
+]
+
+
 def _wants_option(flag: str, where: str) -> Any:
     return typer.Option(
         flag,
@@ -118,54 +136,51 @@ def _wants_option(flag: str, where: str) -> Any:
     )
 
 
+RatedByOption = Annotated[
+    str | None,
+    typer.Option(
+        "--by",
+        metavar="NAME",
+        help="Who gives the rating (default: $LIFTCLI_OPERATOR, else the login name).",
+        show_default=False,
+    ),
+]
+LeanOption = Annotated[
+    str | None,
+    typer.Option(
+        "--lean",
+        metavar="right|rushed|waited",
+        help="How leaning onto the holder before the lift felt: right, rushed (the lift "
+        "began before they were ready) or waited (kept leaning on the holder longer than "
+        "they needed). Not given: not asked.",
+        show_default=False,
+    ),
+]
+WhoseOption = Annotated[
+    str | None,
+    typer.Option(
+        "--profile",
+        metavar="ID",
+        help="Whose lift you mean it to be: refused if the recording is another person's.",
+        show_default=False,
+    ),
+]
+
+
 @app.command("rate")
 def rate(
     recording: Annotated[
         Path, typer.Argument(metavar="FILE.mcap", help="The session recording rated.")
     ],
-    overall: Annotated[
-        int,
-        typer.Option(
-            "--overall",
-            metavar="N",
-            help="How the lift felt overall: 0 (worst imaginable) to 10 (could not be better).",
-            show_default=False,
-        ),
-    ],
+    overall: OverallOption,
     chest: Annotated[list[str] | None, _wants_option("--chest", "chest")] = None,
     armpit: Annotated[list[str] | None, _wants_option("--armpit", "armpits")] = None,
-    by: Annotated[
-        str | None,
-        typer.Option(
-            "--by",
-            metavar="NAME",
-            help="Who gives the rating (default: $LIFTCLI_OPERATOR, else the login name).",
-            show_default=False,
-        ),
-    ] = None,
+    by: RatedByOption = None,
     note: Annotated[
         str, typer.Option("--note", metavar="TEXT", help="A note kept with the rating.")
     ] = "",
-    lean: Annotated[
-        str | None,
-        typer.Option(
-            "--lean",
-            metavar="right|rushed|waited",
-            help="How leaning onto the holder before the lift felt: right, rushed (the lift "
-            "began before they were ready) or waited (kept leaning on the holder longer than "
-            "they needed). Not given: not asked.",
-            show_default=False,
-        ),
-    ] = None,
-    profile: Annotated[
-        str | None,
-        typer.Option(
-            "--profile",
-            metavar="ID",
-            help="Whose lift you mean it to be: refused if the recording is another person's.",
-            show_default=False,
-        ),
-    ] = None,
+    lean: LeanOption = None,
+    profile: WhoseOption = None,
     profiles_dir: ProfilesDirOption = None,
 ) -> None:
     """Record how a recorded lift felt to the person, or correct an earlier rating of it.
@@ -175,15 +190,37 @@ def rate(
     is never touched. Rating the same recording again supersedes the earlier rating, which
     stays in the log. The rating is also written for Foxglove to FILE.comfort.mcap beside the
     recording (liftcli logs comfort FILE rewrites it)."""
+    from liftcli.comfort.records import ComfortLog, default_operator
+    from liftcli.errors import ComfortRecordError
+
+    rating = _rating(recording, overall, chest, armpit, note, lean)
+    ref = rating.recording
+    if profile is not None and profile != ref.profile_id:
+        raise ComfortRecordError(
+            f"{recording} is a recording of {ref.profile_id!r}, not of {profile!r}: "
+            "nothing recorded"
+        )
+    log = ComfortLog(profiles_dir, ref.profile_id)
+    entry = log.rate(rating, by=default_operator() if by is None else by)
+    for line in rated_lines(entry, log.path):
+        typer.echo(line)
+    for line in sidecar_lines(recording, profiles_dir):  # written once the rating is said
+        typer.echo(line)
+
+
+def _rating(
+    recording: Path,
+    overall: int,
+    chest: list[str] | None,
+    armpit: list[str] | None,
+    note: str,
+    lean: str | None,
+) -> Rating:
+    """``review rate``'s answers as a rating of ``recording``, each checked in the order given
+    before the recording is read."""
     from liftcli.comfort.phases import parse_lean
-    from liftcli.comfort.records import (
-        ComfortLog,
-        Rating,
-        default_operator,
-        parse_wants,
-        recording_ref,
-    )
-    from liftcli.errors import ComfortRecordError, InputError
+    from liftcli.comfort.records import Rating, parse_wants, recording_ref
+    from liftcli.errors import InputError
 
     if not 0 <= overall <= 10:
         raise InputError(
@@ -192,21 +229,7 @@ def rate(
     chest_wants = parse_wants(",".join(chest or ()), "--chest")
     armpit_wants = parse_wants(",".join(armpit or ()), "--armpit")
     lean_answer = None if lean is None else parse_lean(lean)
-    ref = recording_ref(recording)
-    if profile is not None and profile != ref.profile_id:
-        raise ComfortRecordError(
-            f"{recording} is a recording of {ref.profile_id!r}, not of {profile!r}: "
-            "nothing recorded"
-        )
-    log = ComfortLog(profiles_dir, ref.profile_id)
-    entry = log.rate(
-        Rating(ref, overall, chest_wants, armpit_wants, note, lean_answer),
-        by=default_operator() if by is None else by,
-    )
-    for line in rated_lines(entry, log.path):
-        typer.echo(line)
-    for line in sidecar_lines(recording, profiles_dir):
-        typer.echo(line)
+    return Rating(recording_ref(recording), overall, chest_wants, armpit_wants, note, lean_answer)
 
 
 def sidecar_lines(recording: Path, profiles_folder: Path | None) -> list[str]:
@@ -326,8 +349,6 @@ def warn_rating_problem(*lookups: RatingLookup | None) -> None:
 
 
 def render(review: Review, as_json: bool, profiles_folder: Path | None = None) -> None:
-    from rich.table import Table
-
     from liftcli.replay.review import review_document
 
     doc = review_document(review)
@@ -341,33 +362,46 @@ def render(review: Review, as_json: bool, profiles_folder: Path | None = None) -
     from liftcli.fileio import printable
 
     console = table_console()  # in a pipe: as wide as the tables, nothing cut
-
-    def say(text: str, indent: int = 0) -> None:
+    lines = [(_review_head(review), 0)]
+    lines += [(line, 2) for line in _review_notes(review, profiles_folder)]
+    for text, indent in lines:
         # text from a file: no control characters, no rich markup; a line folded on a
         # terminal keeps its indent
         console.print(Padding(escape(printable(text)), (0, 0, 0, indent), expand=False))
-
-    if review.direction is None:
-        say(f"{review.subject}: {review.kind}, {review.duration_s:g} s lift")
-    else:
-        from liftcli.recording.metadata import DIRECTION_LABELS
-
-        label = DIRECTION_LABELS[review.direction]
-        planned = "" if review.has_lift else " planned"
-        say(f"{review.subject}: {review.kind}, {label}, {review.duration_s:g} s{planned}")
-    if review.transfer is not None:
-        for line in transfer_lines(review.transfer):
-            say(line, 2)
-        if review.reference_transfer is not None:
-            for line in transfer_phase_lines(review.transfer, review.reference_transfer):
-                say(line, 2)
-    for note in review.notes:
-        say(note, 2)
-    for line in comfort_lines(review, profiles_folder):
-        say(line, 2)
     if not review.has_lift:
         return  # no lift: no phase, no tracking, no deviation to show
-    phases: list[dict[str, Any]] = doc["phases"]  # type: ignore[assignment]
+    for table in _lift_tables(review, doc):
+        console.print(table)
+
+
+def _review_head(review: Review) -> str:
+    """What was reviewed: "D1: session, lift, 20 s" (a trajectory file has no direction)."""
+    if review.direction is None:
+        return f"{review.subject}: {review.kind}, {review.duration_s:g} s lift"
+    from liftcli.recording.metadata import DIRECTION_LABELS
+
+    label = DIRECTION_LABELS[review.direction]
+    planned = "" if review.has_lift else " planned"
+    return f"{review.subject}: {review.kind}, {label}, {review.duration_s:g} s{planned}"
+
+
+def _review_notes(review: Review, profiles_folder: Path | None) -> list[str]:
+    """The lines under the head: the session's end, approach and go (side by side with the
+    reference's leaning on), the review's notes, the person's rating."""
+    lines = []
+    if review.transfer is not None:
+        lines += transfer_lines(review.transfer)
+        if review.reference_transfer is not None:
+            lines += transfer_phase_lines(review.transfer, review.reference_transfer)
+    return [*lines, *review.notes, *comfort_lines(review, profiles_folder)]
+
+
+def _lift_tables(review: Review, doc: dict[str, Any]) -> list[Any]:
+    """The lift's tables, from its review document: per phase, the tracking error, the time
+    above each limit, and against a reference its deviations (Tables 6 and 7)."""
+    from rich.table import Table
+
+    phases: list[dict[str, Any]] = doc["phases"]
     names = [k for k in phases[0] if k not in ("phase", "t_start_s", "t_end_s")] if phases else []
     table = Table(
         "peak / mean",
@@ -376,29 +410,35 @@ def render(review: Review, as_json: bool, profiles_folder: Path | None = None) -
     )
     for n in names:
         table.add_row(n, *(f"{_fmt(p[n]['peak'])} / {_fmt(p[n]['mean'])}" for p in phases))
-    console.print(table)
-    tracking: dict[str, dict[str, Any]] = doc["tracking_error"]  # type: ignore[assignment]
+    tracking: dict[str, dict[str, Any]] = doc["tracking_error"]
     t = Table("axis", "mean |e|", "max |e|", "RMS", title=f"tracking error ({review.tracking_of})")
     for name, e in tracking.items():
         t.add_row(name, _fmt(e["mean_abs"], 2), _fmt(e["max_abs"], 2), _fmt(e["rms"], 2))
-    console.print(t)
-    above: dict[str, dict[str, Any]] = doc["time_above_limit_s"]  # type: ignore[assignment]
+    tables = [table, t]
+    above: dict[str, dict[str, Any]] = doc["time_above_limit_s"]
     if above:
         t = Table("quantity", "limit", "time above (s)", title="time above each limit")
         for name, a in above.items():
             t.add_row(name, _fmt(a["limit"], 2), _fmt(a["seconds"], 2))
-        console.print(t)
-    ref: dict[str, Any] | None = doc["reference"]  # type: ignore[assignment]
-    if ref is not None:
-        devs: dict[str, float | None] = ref["deviation_percent"]
-        t = Table(*devs, title=f"average deviation (%) against {ref['subject']}")
-        t.add_row(*(_fmt(v, 2) for v in devs.values()))
-        console.print(t)
-        forces: dict[str, float | None] | None = ref["planned_forces_deviation_percent"]
-        if forces:
-            t = Table("planned forces at C0-C4 (Table 7)", *forces)
-            t.add_row("average deviation (%)", *(_fmt(v, 2) for v in forces.values()))
-            console.print(t)
+        tables.append(t)
+    ref: dict[str, Any] | None = doc["reference"]
+    return tables if ref is None else [*tables, *_reference_tables(ref)]
+
+
+def _reference_tables(ref: dict[str, Any]) -> list[Any]:
+    """Against the reference: the average deviation per axis (Table 6) and, for two
+    sessions, of their planned forces at the keyframes (Table 7)."""
+    from rich.table import Table
+
+    devs: dict[str, float | None] = ref["deviation_percent"]
+    t = Table(*devs, title=f"average deviation (%) against {ref['subject']}")
+    t.add_row(*(_fmt(v, 2) for v in devs.values()))
+    forces: dict[str, float | None] | None = ref["planned_forces_deviation_percent"]
+    if not forces:
+        return [t]
+    f = Table("planned forces at C0-C4 (Table 7)", *forces)
+    f.add_row("average deviation (%)", *(_fmt(v, 2) for v in forces.values()))
+    return [t, f]
 
 
 def comfort_lines(review: Review, profiles_folder: Path | None) -> list[str]:
@@ -529,8 +569,8 @@ def history(
             show_default=False,
         ),
     ] = None,
-    width: Annotated[int, typer.Option("--width", help="Plot width in characters.")] = 100,
-    height: Annotated[int, typer.Option("--height", help="Plot height in lines.")] = 24,
+    width: PlotWidthOption = 100,
+    height: PlotHeightOption = 24,
 ) -> None:
     """A person's lifts in time order: outcome, rating, the planned forces at the keyframes,
     where they came from (model:ID, or personal:SEQ, the tuning in the comfort log) and what
@@ -554,89 +594,108 @@ def history(
 
 
 def render_history(h: History, width: int, height: int) -> None:
-    from rich.markup import escape
-    from rich.table import Table
-
     from liftcli.comfort.records import Rating, describe
-    from liftcli.fileio import printable
-    from liftcli.replay.history import origin_words
 
     console = table_console()
-
-    def cell(text: object) -> str:  # text from a file: no control characters, no markup
-        return escape(printable(str(text)))
-
     n = len(h.lifts)
     console.print(
-        cell(
+        _cell(
             f"{h.profile_id}: {n} lift{'s' if n != 1 else ''} in {h.logs_folder}; comfort log "
             f"{h.log}"
         )
     )
     for path, why in h.skipped:
-        console.print(cell(f"  skipped {path}: {why}"))
+        console.print(_cell(f"  skipped {path}: {why}"))
     if not h.lifts:
-        console.print(f"no recordings of {cell(h.profile_id)} in {cell(h.logs_folder)}")
+        console.print(f"no recordings of {_cell(h.profile_id)} in {_cell(h.logs_folder)}")
     else:
-        table = Table(
-            "#", "recording", "started (UTC)", "outcome", "leaned on", "forces from", "rating",
-            "rated by", title="lifts",
-        )  # fmt: skip
-        for x in h.lifts:
-            r = x.comfort.rating
-            e = x.comfort.entry
-            if r is None or e is None:
-                rating, rated = ("-" if h.problem else "not rated"), ""
-            else:
-                rating = describe(r) + (f"; note: {r.note}" if r.note else "")
-                rated = f"{e.by}, {e.at_utc} (entry {e.seq}"
-                rated += f", corrects {e.supersedes})" if e.supersedes else ")"
-            inside = x.path.is_relative_to(h.logs_folder)
-            table.add_row(
-                str(x.number),
-                cell(x.path.relative_to(h.logs_folder) if inside else x.path),
-                cell(x.started_utc[:19]),
-                cell(x.outcome),
-                cell(_lean_cell(x.lean_s, x.sit_back_s)),
-                cell(origin_words(x)),
-                cell(rating),
-                cell(rated),
-            )
-        console.print(table)
+        console.print(_lifts_table(h))
         for part, field, label in (
             ("chest", "chest_n", "chest"),
             ("armpit", "armpit_n", "armpit"),
         ):
-            t = Table(
-                "#",
-                *(f"C{k}" for k in range(5)),
-                title=f"planned {label} force at the keyframes (N; change from the lift before)",
-            )
-            for x in h.lifts:
-                cells = []
-                for k in range(5):
-                    if x.forces is None:
-                        cells.append("-")
-                        continue
-                    text = f"{getattr(x.forces[k], field):.1f}"
-                    if x.change is not None:
-                        kc = x.change.keyframes[k]
-                        dn, dp = getattr(kc, f"{part}_n"), getattr(kc, f"{part}_pct")
-                        if dn != 0.0:
-                            pct = "" if dp is None else f", {dp:+.1f} %"
-                            text += f" ({dn:+.1f} N{pct})"
-                    cells.append(text)
-                t.add_row(str(x.number), *cells)
-            console.print(t)
+            console.print(_keyframe_forces_table(h, part, field, label))
         typer.echo(render_history_plot(h, width, height))
     for e in h.unmatched:
         if isinstance(e.body, Rating):
             console.print(
-                cell(
+                _cell(
                     f"rated, recording not under {h.logs_folder}: {e.body.recording.name} "
                     f"(sha256 {e.body.recording.sha256[:12]}, entry {e.seq}): {describe(e.body)}"
                 )
             )
+
+
+def _cell(text: object) -> str:
+    """Text from a file, for a rich table or line: no control characters, no markup."""
+    from rich.markup import escape
+
+    from liftcli.fileio import printable
+
+    return escape(printable(str(text)))
+
+
+def _lifts_table(h: History) -> Any:
+    """The person's lifts, one row each: recording, start, outcome, leaning on, where the
+    forces came from, the rating that stands and who gave it."""
+    from rich.table import Table
+
+    from liftcli.comfort.records import describe
+    from liftcli.replay.history import origin_words
+
+    table = Table(
+        "#", "recording", "started (UTC)", "outcome", "leaned on", "forces from", "rating",
+        "rated by", title="lifts",
+    )  # fmt: skip
+    for x in h.lifts:
+        r = x.comfort.rating
+        e = x.comfort.entry
+        if r is None or e is None:
+            rating, rated = ("-" if h.problem else "not rated"), ""
+        else:
+            rating = describe(r) + (f"; note: {r.note}" if r.note else "")
+            rated = f"{e.by}, {e.at_utc} (entry {e.seq}"
+            rated += f", corrects {e.supersedes})" if e.supersedes else ")"
+        inside = x.path.is_relative_to(h.logs_folder)
+        table.add_row(
+            str(x.number),
+            _cell(x.path.relative_to(h.logs_folder) if inside else x.path),
+            _cell(x.started_utc[:19]),
+            _cell(x.outcome),
+            _cell(_lean_cell(x.lean_s, x.sit_back_s)),
+            _cell(origin_words(x)),
+            _cell(rating),
+            _cell(rated),
+        )
+    return table
+
+
+def _keyframe_forces_table(h: History, part: str, field: str, label: str) -> Any:
+    """One force (``field`` of the planned forces; ``part`` of the change) at the keyframes,
+    per lift, with its change from the lift before (N and %)."""
+    from rich.table import Table
+
+    t = Table(
+        "#",
+        *(f"C{k}" for k in range(5)),
+        title=f"planned {label} force at the keyframes (N; change from the lift before)",
+    )
+    for x in h.lifts:
+        cells = []
+        for k in range(5):
+            if x.forces is None:
+                cells.append("-")
+                continue
+            text = f"{getattr(x.forces[k], field):.1f}"
+            if x.change is not None:
+                kc = x.change.keyframes[k]
+                dn, dp = getattr(kc, f"{part}_n"), getattr(kc, f"{part}_pct")
+                if dn != 0.0:
+                    pct = "" if dp is None else f", {dp:+.1f} %"
+                    text += f" ({dn:+.1f} N{pct})"
+            cells.append(text)
+        t.add_row(str(x.number), *cells)
+    return t
 
 
 def _lean_cell(lean_s: float | None, sit_back_s: float | None) -> str:

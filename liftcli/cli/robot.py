@@ -21,7 +21,11 @@ from liftcli.cli.common import (
 from liftcli.defaults import DEFAULT_RATE_HZ, PAPER_DURATION_S
 
 if TYPE_CHECKING:
+    from pathlib import Path
+
     from liftcli.link.check import CheckReport
+    from liftcli.link.emulator import EmulatorRequest
+    from liftcli.session.simulate import Run
 
 # emulator.emulator_fault_kinds_help(), written out: importing the emulator costs every
 # `robot` command about 90 ms (tests/test_faults.py keeps the two the same).
@@ -203,62 +207,70 @@ def _reading_lines(r: CheckReport) -> list[tuple[str, str]]:
     ]
 
 
+ListenOption = Annotated[
+    str,
+    typer.Option(
+        "--listen",
+        metavar="tcp://HOST:PORT",
+        help="Where to listen (loopback only unless --allow-remote; port 0 picks one).",
+    ),
+]
+AllowRemoteOption = Annotated[
+    bool,
+    typer.Option("--allow-remote", help="Allow a --listen address other than loopback."),
+]
+EmulatorProfileOption = Annotated[
+    str | None,
+    typer.Option(
+        "--profile",
+        metavar="ID",
+        help="A person of the emulator's own, for a host that sends no PLAN (with --forces, "
+        "--model, --duration, --profiles-dir). Default: none; each session's PLAN says whom "
+        "it lifts, and a host that sends none is refused ENABLE.",
+        show_default=False,
+    ),
+]
+EmulatorLeanInOption = Annotated[
+    str | None,
+    typer.Option(
+        "--lean-in",
+        help="SECONDS or never: how long the simulated person takes to lean onto the "
+        "holder once asked (default 1.5 s).",
+        show_default=False,
+    ),
+]
+EmulatorFaultOption = Annotated[
+    list[str] | None,
+    fault_option(
+        "Inject a fault (repeatable; from T_S session seconds, negative before the lift): "
+        f"{EMULATOR_FAULT_KINDS_HELP}."
+    ),
+]
+TareLimitOption = Annotated[
+    float,
+    typer.Option(
+        "--tare-limit",
+        metavar="N",
+        help="Refuse a TARE with more than N newtons on any force sensor, from its "
+        "factory zero (docs/hardware-link.md §4.4: 3 N).",
+    ),
+]
+
+
 @app.command("emulate")
 def emulate(
-    listen: Annotated[
-        str,
-        typer.Option(
-            "--listen",
-            metavar="tcp://HOST:PORT",
-            help="Where to listen (loopback only unless --allow-remote; port 0 picks one).",
-        ),
-    ] = "tcp://127.0.0.1:5757",
-    fault: Annotated[
-        list[str] | None,
-        fault_option(
-            "Inject a fault (repeatable; from T_S session seconds, negative before the lift): "
-            f"{EMULATOR_FAULT_KINDS_HELP}."
-        ),
-    ] = None,
-    profile_id: Annotated[
-        str | None,
-        typer.Option(
-            "--profile",
-            metavar="ID",
-            help="A person of the emulator's own, for a host that sends no PLAN (with --forces, "
-            "--model, --duration, --profiles-dir). Default: none; each session's PLAN says whom "
-            "it lifts, and a host that sends none is refused ENABLE.",
-            show_default=False,
-        ),
-    ] = None,
+    listen: ListenOption = "tcp://127.0.0.1:5757",
+    fault: EmulatorFaultOption = None,
+    profile_id: EmulatorProfileOption = None,
     forces: ForcesOption = None,
     model: ModelOption = None,
     duration: DurationOption = PAPER_DURATION_S,
     seed: Annotated[int, typer.Option("--seed", help="Seed of noise and link faults.")] = 0,
-    lean_in: Annotated[
-        str | None,
-        typer.Option(
-            "--lean-in",
-            help="SECONDS or never: how long the simulated person takes to lean onto the "
-            "holder once asked (default 1.5 s).",
-            show_default=False,
-        ),
-    ] = None,
-    allow_remote: Annotated[
-        bool,
-        typer.Option("--allow-remote", help="Allow a --listen address other than loopback."),
-    ] = False,
+    lean_in: EmulatorLeanInOption = None,
+    allow_remote: AllowRemoteOption = False,
     profiles_dir: ProfilesDirOption = None,
     robot_config: RobotConfigOption = None,
-    tare_limit: Annotated[
-        float,
-        typer.Option(
-            "--tare-limit",
-            metavar="N",
-            help="Refuse a TARE with more than N newtons on any force sensor, from its "
-            "factory zero (docs/hardware-link.md §4.4: 3 N).",
-        ),
-    ] = 3.0,
+    tare_limit: TareLimitOption = 3.0,
 ) -> None:
     """Serve the wire protocol on the mock robot's physics, one session per connection.
 
@@ -272,28 +284,11 @@ def emulate(
     own (--forces, --model, --duration and --profiles-dir then say that person's lift).
     Stops on Ctrl-C or SIGTERM.
     """
-    import signal
-    import threading
-
-    from liftcli.link.emulator import EmulatorRequest, run_emulator
-
-    if profile_id is None:
-        # Scripts written for 1.x hosts pass them; every host now sends its PLAN, so they say
-        # nothing without a person of the emulator's own: a warning, not a refusal.
-        for name, given in (
-            ("--forces", forces is not None),
-            ("--model", model is not None),
-            ("--duration", duration != PAPER_DURATION_S),
-            ("--profiles-dir", profiles_dir is not None),
-        ):
-            if given:
-                warn(
-                    f"{name} is not used: it says the lift of the emulator's own person (--profile "
-                    "ID), for a host that sends no PLAN; without one the emulator simulates each "
-                    "session's PLAN"
-                )
+    from liftcli.link.emulator import EmulatorRequest
     from liftcli.robot.person import parse_lean_in
 
+    if profile_id is None:
+        _warn_unused_person_options(forces, model, duration, profiles_dir)
     request = EmulatorRequest(
         listen=listen,
         faults=tuple(fault or ()),
@@ -309,17 +304,49 @@ def emulate(
         tare_max_load_n=tare_limit,
         lean_in_s=None if lean_in is None else parse_lean_in(lean_in),
     )
+    served = _serve_until_signalled(request)
+    typer.echo(f"stopped after {served} session{'s' if served != 1 else ''}")
+
+
+def _warn_unused_person_options(
+    forces: str | None, model: Path | None, duration: float, profiles_dir: Path | None
+) -> None:
+    """Without --profile, the options that say the emulator's own person's lift say nothing.
+    Scripts written for 1.x hosts pass them; every host now sends its PLAN: a warning each,
+    not a refusal."""
+    for name, given in (
+        ("--forces", forces is not None),
+        ("--model", model is not None),
+        ("--duration", duration != PAPER_DURATION_S),
+        ("--profiles-dir", profiles_dir is not None),
+    ):
+        if given:
+            warn(
+                f"{name} is not used: it says the lift of the emulator's own person (--profile "
+                "ID), for a host that sends no PLAN; without one the emulator simulates each "
+                "session's PLAN"
+            )
+
+
+def _serve_until_signalled(request: EmulatorRequest) -> int:
+    """Run the emulator until Ctrl-C or SIGTERM sets its stop (the handlers go in only on the
+    main thread, the one Python delivers signals to), then put the earlier handlers back.
+    The number of sessions served."""
+    import signal
+    import threading
+
+    from liftcli.link.emulator import run_emulator
+
     stop = threading.Event()
     previous = {}
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             previous[sig] = signal.signal(sig, lambda *_: stop.set())
     try:
-        served = run_emulator(request, stop, typer.echo, warn)
+        return run_emulator(request, stop, typer.echo, warn)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    typer.echo(f"stopped after {served} session{'s' if served != 1 else ''}")
 
 
 @app.command("conformance")
@@ -393,60 +420,22 @@ def simulate(
     import time
 
     from liftcli.errors import InputError
-    from liftcli.session.simulate import Run
     from liftcli.session.simulate import simulate as run_schedules
 
     started = time.perf_counter()
 
-    def show(r: Run) -> None:
+    def show(r: Run) -> None:  # as each is judged: a failure, or the one schedule asked for
         if as_json or (r.ok and seeds > 1):
             return
-        head = "FAIL" if not r.ok else "ok"
-        stop = "" if r.stopped_at_s is None else f" at t = {r.stopped_at_s:.3f} s"
-        typer.echo(f"{head}  {r.schedule.describe()}")
-        typer.echo(f"      {r.outcome}{stop} (exit {r.exit_code}): {r.reason}")
-        for b in r.broken:
-            typer.echo(f"      broken: {b}")
-        if not r.ok:
-            typer.echo(f"      replay: {replay_command(r.schedule.seed)}")
+        _print_run(r)
 
     runs = run_schedules(seed, seeds, workers=workers, on_run=show)
     took = time.perf_counter() - started
     failed = [r for r in runs if not r.ok]
-    outcomes: dict[str, int] = {}
-    for r in runs:
-        outcomes[r.outcome] = outcomes.get(r.outcome, 0) + 1
     if as_json:
-        typer.echo(
-            json.dumps(
-                {
-                    "seeds": [seed, seed + seeds - 1],
-                    "runs": len(runs),
-                    "failed": len(failed),
-                    "outcomes": outcomes,
-                    "wall_s": round(took, 3),
-                    "failures": [
-                        {
-                            "seed": r.schedule.seed,
-                            "schedule": r.schedule.describe(),
-                            "outcome": r.outcome,
-                            "reason": r.reason,
-                            "broken": r.broken,
-                            "replay": replay_command(r.schedule.seed),
-                        }
-                        for r in failed
-                    ],
-                },
-                indent=1,
-            )
-        )
+        typer.echo(json.dumps(simulation_document(runs, (seed, seed + seeds - 1), took), indent=1))
     else:
-        counts = ", ".join(f"{n} {k}" for k, n in sorted(outcomes.items()))
-        typer.echo(
-            f"{len(runs)} schedules (seeds {seed}-{seed + seeds - 1}): {counts}; "
-            f"{len(failed)} broke an invariant; {took:.0f} s, "
-            f"{60 * len(runs) / max(took, 1e-9):.0f} schedules a minute"
-        )
+        typer.echo(_simulation_summary(runs, (seed, seed + seeds - 1), took))
     if failed:
         raise InputError(
             f"{len(failed)} of {len(runs)} schedules broke an invariant (seeds "
@@ -454,3 +443,59 @@ def simulate(
             f"{', ...' if len(failed) > 10 else ''}); replay one with: "
             f"{replay_command(failed[0].schedule.seed)}"
         )
+
+
+def _print_run(r: Run) -> None:
+    """One schedule's run: what it drew, how it ended, each invariant it broke and, for a
+    failure, the command that replays it."""
+    head = "FAIL" if not r.ok else "ok"
+    stop = "" if r.stopped_at_s is None else f" at t = {r.stopped_at_s:.3f} s"
+    typer.echo(f"{head}  {r.schedule.describe()}")
+    typer.echo(f"      {r.outcome}{stop} (exit {r.exit_code}): {r.reason}")
+    for b in r.broken:
+        typer.echo(f"      broken: {b}")
+    if not r.ok:
+        typer.echo(f"      replay: {replay_command(r.schedule.seed)}")
+
+
+def _outcome_counts(runs: list[Run]) -> dict[str, int]:
+    """How many runs ended each way, in the order the outcomes first came."""
+    outcomes: dict[str, int] = {}
+    for r in runs:
+        outcomes[r.outcome] = outcomes.get(r.outcome, 0) + 1
+    return outcomes
+
+
+def simulation_document(runs: list[Run], seeds: tuple[int, int], wall_s: float) -> dict[str, Any]:
+    """``robot simulate --json``: the seeds (first, last), the counts, and each failure with
+    the command that replays it."""
+    failed = [r for r in runs if not r.ok]
+    return {
+        "seeds": list(seeds),
+        "runs": len(runs),
+        "failed": len(failed),
+        "outcomes": _outcome_counts(runs),
+        "wall_s": round(wall_s, 3),
+        "failures": [
+            {
+                "seed": r.schedule.seed,
+                "schedule": r.schedule.describe(),
+                "outcome": r.outcome,
+                "reason": r.reason,
+                "broken": r.broken,
+                "replay": replay_command(r.schedule.seed),
+            }
+            for r in failed
+        ],
+    }
+
+
+def _simulation_summary(runs: list[Run], seeds: tuple[int, int], wall_s: float) -> str:
+    """The one line after the runs: outcomes, failures, how long, how fast."""
+    counts = ", ".join(f"{n} {k}" for k, n in sorted(_outcome_counts(runs).items()))
+    failed = sum(not r.ok for r in runs)
+    return (
+        f"{len(runs)} schedules (seeds {seeds[0]}-{seeds[1]}): {counts}; "
+        f"{failed} broke an invariant; {wall_s:.0f} s, "
+        f"{60 * len(runs) / max(wall_s, 1e-9):.0f} schedules a minute"
+    )

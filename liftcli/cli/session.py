@@ -50,131 +50,150 @@ ROBOT_HELP = (
 )
 
 
+# session run's longer options. The robot, and how it is driven:
+RobotKindOption = Annotated[
+    RobotKind,
+    typer.Option("--robot", help=ROBOT_HELP, show_default=False, case_sensitive=False),
+]
+PortOption = Annotated[
+    str | None,
+    typer.Option(
+        "--port",
+        help="A hardware robot's link: serial device, DEVICE@BAUD or socket://HOST:PORT "
+        "(the mock takes none).",
+        show_default=False,
+    ),
+]
+SpeedOption = Annotated[
+    Speed,
+    typer.Option(
+        "--speed",
+        help="realtime: paced by the clock; max: unpaced on a simulated clock (mock and "
+        "emulator only).",
+    ),
+]
+FaultOption = Annotated[
+    list[str] | None,
+    fault_option(
+        f"Inject a fault (mock, emulator; repeatable): {fault_kinds_help()}; from T_S session "
+        "seconds (default 0, the lift's start; negative: in the approach; io-error from 0 "
+        "on; no-contact and early-contact take no @T_S)."
+    ),
+]
+LeanInOption = Annotated[
+    str | None,
+    typer.Option(
+        "--lean-in",
+        help="SECONDS or never: how long the simulated person (mock, emulator) takes to "
+        "lean onto the holder after the go (default 1.5 s). The session waits for them.",
+        show_default=False,
+    ),
+]
+YesOption = Annotated[
+    bool,
+    typer.Option(
+        "--yes",
+        help="Give the operator's go in advance (--robot link: scripted runs, CI). Never "
+        "clears a fault latched by an earlier lift.",
+    ),
+]
+# the lift and its limits:
+ControlOption = Annotated[
+    ControlMode,
+    typer.Option(
+        "--control",
+        help="Follow the reference, or comply with the chest "
+        "force (bounded holder-angle correction).",
+    ),
+]
+LowerOption = Annotated[
+    bool,
+    typer.Option(
+        "--lower",
+        help="Put the person down: the reverse transfer, from the saddle back to the seat "
+        "or bed (same model, limits, monitor and recording).",
+    ),
+]
+ChestLimitOption = Annotated[
+    float | None,
+    typer.Option(
+        "--chest-limit",
+        help="Chest force limit in N (default: 1.5 x the largest predicted chest force).",
+        show_default=False,
+    ),
+]
+ArmpitLimitOption = Annotated[
+    float | None,
+    typer.Option(
+        "--armpit-limit",
+        help="Armpit force limit in N (default: "
+        "the larger of 1.5 x and +30 N over the largest predicted).",
+        show_default=False,
+    ),
+]
+AllowImplausibleOption = Annotated[
+    bool,
+    typer.Option(
+        "--allow-implausible",
+        help="Run even if a keyframe's statics "
+        "posture is outside human joint ranges (recorded as a warning).",
+    ),
+]
+AllowExtrapolationOption = Annotated[
+    bool,
+    typer.Option(
+        "--allow-extrapolation",
+        help="Lift on a real robot (--robot link) even if the person is outside the force "
+        "model's training ranges (recorded as a warning).",
+    ),
+]
+# what it writes:
+OutOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--out",
+        help="Recording path (.mcap; default "
+        "logs/ID/<UTC time>-<session id>.mcap). Never overwritten.",
+        show_default=False,
+    ),
+]
+JsonResultOption = Annotated[
+    bool,
+    typer.Option(
+        "--json",
+        help="Print the result as one JSON object on stdout (outcome, stop code and "
+        "reason, recording path, approach and loop figures); events are not printed.",
+    ),
+]
+
+
 @app.command("run")
 def run(
     profile_id: ProfileIdArgument,
-    robot: Annotated[
-        RobotKind,
-        typer.Option("--robot", help=ROBOT_HELP, show_default=False, case_sensitive=False),
-    ],
-    port: Annotated[
-        str | None,
-        typer.Option(
-            "--port",
-            help="A hardware robot's link: serial device, DEVICE@BAUD or socket://HOST:PORT "
-            "(the mock takes none).",
-            show_default=False,
-        ),
-    ] = None,
+    robot: RobotKindOption,
+    port: PortOption = None,
     forces: ForcesOption = None,
     model: ModelOption = None,
     duration: DurationOption = PAPER_DURATION_S,
     rate: Annotated[
         float, typer.Option("--rate", help="Control loop rate in Hz.")
     ] = DEFAULT_RATE_HZ,
-    control: Annotated[
-        ControlMode,
-        typer.Option(
-            "--control",
-            help="Follow the reference, or comply with the chest "
-            "force (bounded holder-angle correction).",
-        ),
-    ] = ControlMode.POSITION,
-    speed: Annotated[
-        Speed,
-        typer.Option(
-            "--speed",
-            help="realtime: paced by the clock; max: unpaced on a simulated clock (mock and "
-            "emulator only).",
-        ),
-    ] = Speed.REALTIME,
-    fault: Annotated[
-        list[str] | None,
-        fault_option(
-            f"Inject a fault (mock, emulator; repeatable): {fault_kinds_help()}; from T_S session "
-            "seconds (default 0, the lift's start; negative: in the approach; io-error from 0 "
-            "on; no-contact and early-contact take no @T_S)."
-        ),
-    ] = None,
-    out: Annotated[
-        Path | None,
-        typer.Option(
-            "--out",
-            help="Recording path (.mcap; default "
-            "logs/ID/<UTC time>-<session id>.mcap). Never overwritten.",
-            show_default=False,
-        ),
-    ] = None,
+    control: ControlOption = ControlMode.POSITION,
+    speed: SpeedOption = Speed.REALTIME,
+    fault: FaultOption = None,
+    out: OutOption = None,
     quiet: Annotated[
         bool, typer.Option("--quiet", help="Plain lines: events and the result only.")
     ] = False,
-    allow_implausible: Annotated[
-        bool,
-        typer.Option(
-            "--allow-implausible",
-            help="Run even if a keyframe's statics "
-            "posture is outside human joint ranges (recorded as a warning).",
-        ),
-    ] = False,
-    allow_extrapolation: Annotated[
-        bool,
-        typer.Option(
-            "--allow-extrapolation",
-            help="Lift on a real robot (--robot link) even if the person is outside the force "
-            "model's training ranges (recorded as a warning).",
-        ),
-    ] = False,
-    chest_limit: Annotated[
-        float | None,
-        typer.Option(
-            "--chest-limit",
-            help="Chest force limit in N (default: 1.5 x the largest predicted chest force).",
-            show_default=False,
-        ),
-    ] = None,
-    armpit_limit: Annotated[
-        float | None,
-        typer.Option(
-            "--armpit-limit",
-            help="Armpit force limit in N (default: "
-            "the larger of 1.5 x and +30 N over the largest predicted).",
-            show_default=False,
-        ),
-    ] = None,
+    allow_implausible: AllowImplausibleOption = False,
+    allow_extrapolation: AllowExtrapolationOption = False,
+    chest_limit: ChestLimitOption = None,
+    armpit_limit: ArmpitLimitOption = None,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the mock's sensor noise.")] = 0,
-    lean_in: Annotated[
-        str | None,
-        typer.Option(
-            "--lean-in",
-            help="SECONDS or never: how long the simulated person (mock, emulator) takes to "
-            "lean onto the holder after the go (default 1.5 s). The session waits for them.",
-            show_default=False,
-        ),
-    ] = None,
-    lower: Annotated[
-        bool,
-        typer.Option(
-            "--lower",
-            help="Put the person down: the reverse transfer, from the saddle back to the seat "
-            "or bed (same model, limits, monitor and recording).",
-        ),
-    ] = False,
-    yes: Annotated[
-        bool,
-        typer.Option(
-            "--yes",
-            help="Give the operator's go in advance (--robot link: scripted runs, CI). Never "
-            "clears a fault latched by an earlier lift.",
-        ),
-    ] = False,
-    json_out: Annotated[
-        bool,
-        typer.Option(
-            "--json",
-            help="Print the result as one JSON object on stdout (outcome, stop code and "
-            "reason, recording path, approach and loop figures); events are not printed.",
-        ),
-    ] = False,
+    lean_in: LeanInOption = None,
+    lower: LowerOption = False,
+    yes: YesOption = False,
+    json_out: JsonResultOption = False,
     profiles_dir: ProfilesDirOption = None,
     robot_config: RobotConfigOption = None,
 ) -> None:
@@ -215,9 +234,20 @@ def run(
         lean_in_s=lean_in_s,
     )
     result = _run_displayed(request, quiet=quiet, json_out=json_out)
+    _print_result(result, json_out=json_out)
+    if comfort_is_asked(result, json_out=json_out):
+        ask_comfort(result, profiles_dir)
+    if result.outcome != Outcome.COMPLETED:
+        raise ProtectiveStop(result.stop_message)
+
+
+def _print_result(result: SessionResult, *, json_out: bool) -> None:
+    """The result on stdout, as JSON or as lines, after the warning of a recording left
+    uncompacted (it is whole, only not compacted). A closed pipe or a full stdout loses the
+    result's lines, never the session's exit code."""
     if result.compaction_failure:
-        warn(result.compaction_failure)  # the recording is whole, only not compacted
-    try:  # a closed pipe or a full stdout loses the result's lines, never its exit code
+        warn(result.compaction_failure)
+    try:
         if json_out:
             import json
 
@@ -226,10 +256,6 @@ def run(
             render_result(result)
     except OSError:
         silence(sys.stdout)
-    if comfort_is_asked(result, json_out=json_out):
-        ask_comfort(result, profiles_dir)
-    if result.outcome != Outcome.COMPLETED:
-        raise ProtectiveStop(result.stop_message)
 
 
 def _split_faults(

@@ -15,6 +15,8 @@ from liftcli.cli.common import (
     DurationOption,
     ForcesOption,
     ModelOption,
+    PlotHeightOption,
+    PlotWidthOption,
     ProfileIdArgument,
     ProfilesDirOption,
     RobotConfigOption,
@@ -37,6 +39,7 @@ LowerOption = Annotated[
         help="The reverse transfer: from the saddle back down to the seat (C4 to C0).",
     ),
 ]
+ReplaceOutOption = Annotated[bool, typer.Option("--force", help="Replace an existing --out file.")]
 
 
 def _plan(
@@ -90,7 +93,7 @@ def generate(
     as_json: Annotated[
         bool, typer.Option("--json", help="Print the JSON document on stdout.")
     ] = False,
-    force: Annotated[bool, typer.Option("--force", help="Replace an existing --out file.")] = False,
+    force: ReplaceOutOption = False,
     profiles_dir: ProfilesDirOption = None,
     robot_config: RobotConfigOption = None,
     model: ModelOption = None,
@@ -130,6 +133,27 @@ class PreviewViewer(StrEnum):
     meshcat = "meshcat"
 
 
+ViewerOption = Annotated[
+    PreviewViewer,
+    typer.Option(
+        "--viewer",
+        help="terminal: keyframe table and plot; rerun or meshcat: the 3-D figure of the "
+        "person and the holder, animated, beside the curves.",
+        case_sensitive=False,
+    ),
+]
+SaveOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--out",
+        "--save",
+        help="With --viewer rerun or meshcat: write .rrd or a self-contained .html here "
+        "instead of opening a viewer. --save is an alias.",
+        show_default=False,
+    ),
+]
+
+
 @app.command("preview")
 def preview(
     profile_id: ProfileIdArgument,
@@ -137,28 +161,11 @@ def preview(
     duration: DurationOption = PAPER_DURATION_S,
     profiles_dir: ProfilesDirOption = None,
     robot_config: RobotConfigOption = None,
-    width: Annotated[int, typer.Option("--width", help="Plot width in characters.")] = 100,
-    height: Annotated[int, typer.Option("--height", help="Plot height in lines.")] = 24,
-    viewer: Annotated[
-        PreviewViewer,
-        typer.Option(
-            "--viewer",
-            help="terminal: keyframe table and plot; rerun or meshcat: the 3-D figure of the "
-            "person and the holder, animated, beside the curves.",
-            case_sensitive=False,
-        ),
-    ] = PreviewViewer.terminal,
-    out: Annotated[
-        Path | None,
-        typer.Option(
-            "--out",
-            "--save",
-            help="With --viewer rerun or meshcat: write .rrd or a self-contained .html here "
-            "instead of opening a viewer. --save is an alias.",
-            show_default=False,
-        ),
-    ] = None,
-    force: Annotated[bool, typer.Option("--force", help="Replace an existing --out file.")] = False,
+    width: PlotWidthOption = 100,
+    height: PlotHeightOption = 24,
+    viewer: ViewerOption = PreviewViewer.terminal,
+    out: SaveOption = None,
+    force: ReplaceOutOption = False,
     lower: LowerOption = False,
 ) -> None:
     """A keyframe table and a terminal plot of x, y and alpha against time, or the planned
