@@ -30,6 +30,7 @@ until it is accepted, and at worst nothing changes.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from datetime import datetime
@@ -466,89 +467,141 @@ def propose(
     """The forces of the person's next lift from their current ratings (lifts and lowerings:
     a rating names phases by their keyframes, so a lowering's ``C3-C4``, its first part, is the
     lift's ``C3-C4``). Nothing rated, or the latest lift right everywhere: no change."""
-    from liftcli.comfort.records import ComfortLog
-    from liftcli.pipeline import resolve_forces
-    from liftcli.profiles import load_profile, profiles_dir
-    from liftcli.robotconfig import load_robot_config
-
-    profile = load_profile(profile_id, profiles_dir(profiles_folder))
-    robot = load_robot_config(robot_config)
-    model_source = resolve_forces(profile, None, model_path, model_forces=True)
-    model = model_source.forces
-    log = ComfortLog(profiles_folder, profile.id)
-    entries = log.entries()
-    tunings = [e for e in entries if e.kind == "tuning"]
-    personal = log.personal_forces()
-    if personal is not None:
-        assert isinstance(personal.body, Tuning)
-        current, started_from = personal.body.forces, f"personal:{personal.seq}"
-    else:
-        current, started_from = model, model_source.origin
-    notes: list[str] = []
-    history: list[tuple[Entry, tuple[ComfortForces, ...]]] = []
-    for entry in sorted(log.ratings(), key=_lift_order):
-        forces = _forces_of_lift(entry, tunings, model)
-        if forces is None:
-            notes.append(
-                f"rating {entry.seq} is of a lift on a forces file, which the log does not "
-                "hold: not used"
-            )
-            continue
-        history.append((entry, forces))
-    used = tuple(e for e, _ in history)
-    before_traj = _trajectory(profile, current, robot, duration_s)
-
-    def unchanged(reason: str, cells: tuple[Cell, ...] = ()) -> Proposal:
-        verdict = _verdict(before_traj, robot)
-        return Proposal(
-            profile.id, current, current, started_from, used, (0.0,) * len(current),
-            verdict, False, STEP_BOUND_TEXT, cells, (0.0,) * len(current), 0.0, 0.0, 0.0,
-            (*notes, reason), model,
-        )  # fmt: skip
-
-    if not history:
-        return unchanged("no rated lifts: nothing to tune")
-    latest = _rating(history[-1][0])
-    if history[-1][1] != current:
+    basis = _Basis.load(profile_id, profiles_folder, robot_config, model_path, duration_s)
+    if not basis.history:
+        return basis.unchanged("no rated lifts: nothing to tune")
+    latest = _rating(basis.history[-1][0])
+    if basis.history[-1][1] != basis.current:
         # Each proposal rests on a lift made with the forces it changes: accepting twice on
         # the same answers would take two steps for one lift.
-        return unchanged(
-            f"the latest rated lift (rating {history[-1][0].seq}) was not made with the "
-            f"current forces ({started_from}): nothing to tune until a lift on them is rated"
+        return basis.unchanged(
+            f"the latest rated lift (rating {basis.history[-1][0].seq}) was not made with the "
+            f"current forces ({basis.started_from}): nothing to tune until a lift on them is "
+            "rated"
         )
-    reckoner = Reckoner(profile, model, robot, duration_s)
-    cells, step = _plan(reckoner, history, current, latest, notes)
+    reckoner = Reckoner(basis.profile, basis.model, basis.robot, basis.duration_s)
+    cells, step = _plan(reckoner, basis.history, basis.current, latest, basis.notes)
     if latest.right_everywhere():
-        return unchanged("the latest lift was rated right everywhere: no change", cells)
+        return basis.unchanged("the latest lift was rated right everywhere: no change", cells)
     if not np.any(step):
-        return unchanged("no named phase could move: no change", cells)
+        return basis.unchanged("no named phase could move: no change", cells)
+    return _step_down(basis, reckoner, cells, step)
+
+
+@dataclass
+class _Basis:
+    """What a proposal rests on: the person, the robot and the lift's duration; the model's
+    forces and the current ones (and where those came from); the rated lifts, in the order
+    they started, each with the forces it was made with; the current forces' lift; and the
+    notes so far."""
+
+    profile: Profile
+    robot: RobotConfig
+    duration_s: float
+    model: tuple[ComfortForces, ...]
+    current: tuple[ComfortForces, ...]
+    started_from: str
+    history: list[tuple[Entry, tuple[ComfortForces, ...]]]
+    notes: list[str]
+    before: Trajectory
+
+    @classmethod
+    def load(
+        cls,
+        profile_id: str,
+        profiles_folder: Path | None,
+        robot_config: Path | None,
+        model_path: Path | None,
+        duration_s: float,
+    ) -> _Basis:
+        """The basis of ``profile_id``'s proposal, from their profile and comfort log."""
+        from liftcli.comfort.records import ComfortLog
+        from liftcli.pipeline import resolve_forces
+        from liftcli.profiles import load_profile, profiles_dir
+        from liftcli.robotconfig import load_robot_config
+
+        profile = load_profile(profile_id, profiles_dir(profiles_folder))
+        robot = load_robot_config(robot_config)
+        model_source = resolve_forces(profile, None, model_path, model_forces=True)
+        model = model_source.forces
+        log = ComfortLog(profiles_folder, profile.id)
+        tunings = [e for e in log.entries() if e.kind == "tuning"]
+        personal = log.personal_forces()
+        if personal is not None:
+            assert isinstance(personal.body, Tuning)
+            current, started_from = personal.body.forces, f"personal:{personal.seq}"
+        else:
+            current, started_from = model, model_source.origin
+        notes: list[str] = []
+        history: list[tuple[Entry, tuple[ComfortForces, ...]]] = []
+        for entry in sorted(log.ratings(), key=_lift_order):
+            forces = _forces_of_lift(entry, tunings, model)
+            if forces is None:
+                notes.append(
+                    f"rating {entry.seq} is of a lift on a forces file, which the log does not "
+                    "hold: not used"
+                )
+                continue
+            history.append((entry, forces))
+        before = _trajectory(profile, current, robot, duration_s)
+        return cls(profile, robot, duration_s, model, current, started_from, history, notes, before)
+
+    @property
+    def used(self) -> tuple[Entry, ...]:
+        """The rating entries the estimate rests on."""
+        return tuple(e for e, _ in self.history)
+
+    def unchanged(self, reason: str, cells: tuple[Cell, ...] = ()) -> Proposal:
+        """The proposal to keep the current forces, for ``reason`` (the last note)."""
+        verdict = _verdict(self.before, self.robot)
+        n = len(self.current)
+        return Proposal(
+            self.profile.id, self.current, self.current, self.started_from, self.used,
+            (0.0,) * n, verdict, False, STEP_BOUND_TEXT, cells, (0.0,) * n, 0.0, 0.0, 0.0,
+            (*self.notes, reason), self.model,
+        )  # fmt: skip
+
+    def changed(
+        self,
+        after: tuple[ComfortForces, ...],
+        traj: Trajectory,
+        verdict: Verdict,
+        cells: tuple[Cell, ...],
+        scale: float,
+    ) -> Proposal:
+        """The proposal of the forces ``after`` (their lift ``traj``, judged ``verdict``), made
+        with ``scale`` of the full step."""
+        shift, turn, largest, at = _shifts(self.before, traj)
+        return Proposal(
+            self.profile.id, self.current, after, self.started_from, self.used, shift, verdict,
+            True, STEP_BOUND_TEXT, cells, turn, largest, at, scale, tuple(self.notes),
+            self.model,
+        )  # fmt: skip
+
+
+def _step_down(
+    basis: _Basis, reckoner: Reckoner, cells: tuple[Cell, ...], step: np.ndarray
+) -> Proposal:
+    """The proposal of the keyframe factors' change ``step``, or of half of it when the verdict
+    would refuse that, and so on :data:`HALVINGS` times; at worst, no change."""
     for halving in range(HALVINGS + 1):
         scale = 0.5**halving
-        after = _apply(current, model, step, scale)
-        refusal, traj, verdict = _judged(profile, after, robot, duration_s)
+        after = _apply(basis.current, basis.model, step, scale)
+        refusal, traj, verdict = _judged(basis.profile, after, basis.robot, basis.duration_s)
         if refusal is None and traj is not None and verdict is not None:
             if halving:
-                notes.append(f"the full step was refused, so {scale:.0%} of it is proposed")
-            shift, turn, largest, at = _shifts(before_traj, traj)
+                basis.notes.append(f"the full step was refused, so {scale:.0%} of it is proposed")
             felt = reckoner.felt(after)
-            cells = tuple(
-                Cell(
-                    c.part,
-                    c.phase,
-                    c.answer,
-                    c.factor_before,
-                    c.estimate,
-                    float(felt[PARTS.index(c.part), PHASES.index(c.phase)]),
-                    c.answers,
+            felt_after = tuple(
+                dataclasses.replace(
+                    c, factor_after=float(felt[PARTS.index(c.part), PHASES.index(c.phase)])
                 )
                 for c in cells
             )
-            return Proposal(
-                profile.id, current, after, started_from, used, shift, verdict, True,
-                STEP_BOUND_TEXT, cells, turn, largest, at, scale, tuple(notes), model,
-            )  # fmt: skip
-        notes.append(f"a step of {scale:.0%} would be refused: {refusal}")
-    return unchanged(f"every step down to {0.5**HALVINGS:.0%} would be refused: no change", cells)
+            return basis.changed(after, traj, verdict, felt_after, scale)
+        basis.notes.append(f"a step of {scale:.0%} would be refused: {refusal}")
+    why = f"every step down to {0.5**HALVINGS:.0%} would be refused: no change"
+    return basis.unchanged(why, cells)
 
 
 def _plan(
@@ -572,36 +625,57 @@ def _plan(
                 for (e, _), f in zip(history, felt, strict=True)
             ]
             direction = _answer(latest, part, phase)
-            x = float(now[pi, i])
-            if direction == 0:
-                estimate, target = posterior_median(answers), x
-            else:
-                estimate, target = aim(answers, x, direction)
-                if target == x:
-                    notes.append(
-                        f"{part} {phase}: the latest lift asked for "
-                        f"{'less' if direction < 0 else 'more'}, but the earlier answers "
-                        f"place the comfortable force at {estimate:+.1%} of the model's: "
-                        "not moved (the next lift's answer decides)"
-                    )
-                else:
-                    target = x + direction * min(abs(target - x), STEP_BOUND)
-                    wanted[pi * len(PHASES) + i] = target - x
-                    weight[pi * len(PHASES) + i] = 1.0
-            cells.append(
-                Cell(
-                    part,
-                    phase,
-                    {-1: "less", 0: "right", 1: "more"}[direction],
-                    x,
-                    estimate,
-                    target,
-                    sum(1 for a, _ in answers if a != 0),
-                )
-            )
-    step = np.zeros(len(current) * len(PARTS))
+            cell, moves = _cell(part, phase, answers, direction, float(now[pi, i]), notes)
+            if moves:
+                wanted[pi * len(PHASES) + i] = cell.factor_after - cell.factor_before
+                weight[pi * len(PHASES) + i] = 1.0
+            cells.append(cell)
     if not np.any(wanted):
-        return tuple(cells), step
+        return tuple(cells), np.zeros(len(current) * len(PARTS))
+    return tuple(cells), _solve(reckoner, current, now, wanted, weight)
+
+
+def _cell(
+    part: str,
+    phase: str,
+    answers: list[tuple[int, float]],
+    direction: int,
+    now: float,
+    notes: list[str],
+) -> tuple[Cell, bool]:
+    """The cell ``part`` in ``phase``, felt at ``now`` on the current forces, from its
+    ``answers`` ((answer, felt factor) per rated lift) and the latest lift's ``direction``:
+    its estimate and aim, and whether the step is to move it there (a cell not named stays
+    where it is felt; one named that the history says to leave gets a note)."""
+    if direction == 0:
+        estimate, target, moves = posterior_median(answers), now, False
+    else:
+        estimate, target = aim(answers, now, direction)
+        moves = target != now
+        if moves:
+            target = now + direction * min(abs(target - now), STEP_BOUND)
+        else:
+            notes.append(
+                f"{part} {phase}: the latest lift asked for "
+                f"{'less' if direction < 0 else 'more'}, but the earlier answers "
+                f"place the comfortable force at {estimate:+.1%} of the model's: "
+                "not moved (the next lift's answer decides)"
+            )
+    answer = {-1: "less", 0: "right", 1: "more"}[direction]
+    named = sum(1 for a, _ in answers if a != 0)
+    return Cell(part, phase, answer, now, estimate, target, named), moves
+
+
+def _solve(
+    reckoner: Reckoner,
+    current: tuple[ComfortForces, ...],
+    now: np.ndarray,
+    wanted: np.ndarray,
+    weight: np.ndarray,
+) -> np.ndarray:
+    """The keyframe factors' change whose felt change (from ``now``) comes nearest ``wanted``
+    in the ``weight``-ed squares, within the step bound and the factor range: solved on the
+    sensitivity around ``current``, then corrected by the step's own felt forces."""
     factors = keyframe_factors(current, reckoner.model)
     low = np.minimum(0.0, np.maximum(-STEP_BOUND, FACTOR_RANGE[0] - factors))
     high = np.maximum(0.0, np.minimum(STEP_BOUND, FACTOR_RANGE[1] - factors))
@@ -617,7 +691,7 @@ def _plan(
         miss = off - now.ravel() - sensitivity @ step
         step = solve_step(sensitivity, wanted - miss, weight, low, high)
     step[np.abs(step) < 1e-6] = 0.0
-    return tuple(cells), step
+    return step
 
 
 def _apply(

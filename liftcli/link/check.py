@@ -48,7 +48,7 @@ from liftcli.link import protocol as p
 from liftcli.link.client import MIN_RATE_HZ, LinkRobot, PortLike, fault_name
 from liftcli.link.stats import LinkStats
 from liftcli.robot.interface import SENSORS, Flag, RobotInfo, RobotState
-from liftcli.robotconfig import load_robot_config
+from liftcli.robotconfig import RobotConfig, load_robot_config
 from liftcli.session.preflight import FAULT_LATCHED, Problem, judge_robot
 
 CHECK_DURATION_RANGE_S = (0.1, 60.0)
@@ -95,45 +95,22 @@ class CheckReport:
 
     def to_dict(self) -> dict[str, Any]:
         """The report as data (``robot check --json``): SI units, None for a missing figure."""
-        h, s, st = self.hello, self.last, self.stats
+        st = self.stats
         return {
-            "robot": {
-                "name": h.name,
-                "firmware": h.firmware,
-                "protocol": f"{h.major}.{h.minor}",
-                "port": self.info.link,
-                "watchdog_ms": h.watchdog_ms,
-                "max_rate_hz": h.max_rate_hz,
-            },
+            "robot": _robot_dict(self.hello, self.info),
             "sensors": {
                 "present": [n for n in SENSORS if n in self.info.sensors],
                 "missing": list(self.info.missing_sensors()),
             },
             "mode": self.wire.mode.name.lower(),
             "fault": fault_name(self.wire.fault) if self.wire.fault else None,
-            "axes": {
-                a.name: {
-                    "unit": a.unit,
-                    "min": _num(a.min),
-                    "max": _num(a.max),
-                    "max_speed": _num(a.max_speed),
-                    "max_accel": _num(a.max_accel),
-                    "now": _num(pos),
-                }
-                for a, pos in zip(self.info.axes, s.position(), strict=True)
-            },
+            "axes": _axes_dict(self.info, self.last),
             "geometry": {
-                "ankle_x_m": _num(h.ankle_x_m),
-                "ankle_y_m": _num(h.ankle_y_m),
-                "saddle_height_m": _num(h.saddle_height_m),
+                "ankle_x_m": _num(self.hello.ankle_x_m),
+                "ankle_y_m": _num(self.hello.ankle_y_m),
+                "saddle_height_m": _num(self.hello.saddle_height_m),
             },
-            "forces_n": {
-                "chest": _num(s.chest_n),
-                "armpit": _num(s.armpit_n),
-                "foot_x": _num(s.foot_x_n),
-                "foot_y": _num(s.foot_y_n),
-                "tared": s.has(Flag.TARED),
-            },
+            "forces_n": _forces_dict(self.last),
             "samples": {
                 "read": self.samples,
                 "fresh": self.fresh,
@@ -157,6 +134,45 @@ class CheckReport:
             "verdict": self.verdict(),
             "problems": [{"code": pr.code, "message": pr.message} for pr in self.problems],
         }
+
+
+def _robot_dict(hello: p.HelloAck, info: RobotInfo) -> dict[str, Any]:
+    """Who the robot says it is, on which port, and its watchdog and rate."""
+    return {
+        "name": hello.name,
+        "firmware": hello.firmware,
+        "protocol": f"{hello.major}.{hello.minor}",
+        "port": info.link,
+        "watchdog_ms": hello.watchdog_ms,
+        "max_rate_hz": hello.max_rate_hz,
+    }
+
+
+def _axes_dict(info: RobotInfo, state: RobotState) -> dict[str, dict[str, Any]]:
+    """Each axis's reported limits and where ``state`` has it, as :meth:`CheckReport.to_dict`
+    gives them."""
+    return {
+        a.name: {
+            "unit": a.unit,
+            "min": _num(a.min),
+            "max": _num(a.max),
+            "max_speed": _num(a.max_speed),
+            "max_accel": _num(a.max_accel),
+            "now": _num(pos),
+        }
+        for a, pos in zip(info.axes, state.position(), strict=True)
+    }
+
+
+def _forces_dict(state: RobotState) -> dict[str, Any]:
+    """The four forces ``state`` measured (N), and whether they were tared."""
+    return {
+        "chest": _num(state.chest_n),
+        "armpit": _num(state.armpit_n),
+        "foot_x": _num(state.foot_x_n),
+        "foot_y": _num(state.foot_y_n),
+        "tared": state.has(Flag.TARED),
+    }
 
 
 def _num(value: float) -> float | None:
@@ -194,6 +210,40 @@ def check_robot(
 
     ``open_port`` makes ``url`` a port (default: pyserial's), and the link's clock and the
     pacing of the reads are ``monotonic`` and ``sleep``: a simulated line gives all three."""
+    _check_settings(duration_s, rate_hz)
+    config = load_robot_config(robot_config)  # bad input before anything is sent
+    # The check reports an unfit robot's problems rather than refusing it at the handshake.
+    robot = LinkRobot(
+        url, rate_hz=rate_hz, refuse_unfit=False, monotonic=monotonic, open_port=open_port
+    )
+    try:
+        info = robot.connect()
+        assert robot.hello_ack is not None
+        reading = _Reading.of(robot, info, rate_hz, duration_s, monotonic, sleep)
+        states = reading.states
+        problems = _problems(robot, info, reading, config, rate_hz)
+        wire = robot.wire_state
+        assert wire is not None
+        return CheckReport(
+            info=info,
+            hello=robot.hello_ack,
+            wire=wire,
+            first=states[0],
+            last=states[-1],
+            samples=len(states),
+            fresh=reading.fresh() + 1,
+            duration_s=reading.elapsed_s,
+            rate_hz=rate_hz,
+            stats=robot.link_stats(),
+            problems=problems,
+            robot_name=config.name,
+        )
+    finally:
+        robot.close()
+
+
+def _check_settings(duration_s: float, rate_hz: float) -> None:
+    """An :class:`InputError` for a duration or a rate the check does not read at."""
     low, high = CHECK_DURATION_RANGE_S
     if not low <= duration_s <= high:
         raise InputError(
@@ -205,14 +255,30 @@ def check_robot(
             Remedy("rate_hz", rate_hz, "{option} {value:g} Hz"),
             f" is outside {MIN_RATE_HZ:g}-1000 Hz",
         )
-    config = load_robot_config(robot_config)  # bad input before anything is sent
-    # The check reports an unfit robot's problems rather than refusing it at the handshake.
-    robot = LinkRobot(
-        url, rate_hz=rate_hz, refuse_unfit=False, monotonic=monotonic, open_port=open_port
-    )
-    try:
-        info = robot.connect()
-        assert robot.hello_ack is not None
+
+
+@dataclass(frozen=True)
+class _Reading:
+    """The states the check read, at least one; the fault the first one names, as the session
+    reads it; how long the reading took (s)."""
+
+    states: list[RobotState]
+    fault: str
+    elapsed_s: float
+
+    @classmethod
+    def of(
+        cls,
+        robot: LinkRobot,
+        info: RobotInfo,
+        rate_hz: float,
+        duration_s: float,
+        monotonic: Callable[[], float],
+        sleep: Callable[[float], None],
+    ) -> _Reading:
+        """The states of the connected ``robot`` over ``duration_s``, one per period of
+        ``rate_hz`` (at least one). A link that fails after the first is reported with what
+        was read (its health says why); one that fails on the first raises."""
         period_s = 1.0 / rate_hz
         n = max(1, round(duration_s * rate_hz))
         states: list[RobotState] = []
@@ -230,36 +296,31 @@ def check_robot(
                 if not states:
                     raise
                 break  # the link failed: report what was read, and why
-        elapsed = monotonic() - start
-        fresh = sum(1 for a, b in itertools.pairwise(states) if b.seq != a.seq)
-        # What the session's pre-flight judges, on the first state as the session reads it.
-        problems = list(
-            judge_robot(
-                info, states[0], config, hello=robot.hello_ack, rate_hz=rate_hz, fault=fault
-            )
+        return cls(states, fault, monotonic() - start)
+
+    def fresh(self) -> int:
+        """How many states after the first carried a new sensor sample."""
+        return sum(1 for a, b in itertools.pairwise(self.states) if b.seq != a.seq)
+
+
+def _problems(
+    robot: LinkRobot, info: RobotInfo, reading: _Reading, config: RobotConfig, rate_hz: float
+) -> tuple[Problem, ...]:
+    """What the session's pre-flight judges, on the first state as the session reads it, and
+    what reading for a while shows: frozen sensors, or the link's health. A latched fault
+    first."""
+    assert robot.hello_ack is not None
+    states = reading.states
+    problems = list(
+        judge_robot(
+            info, states[0], config, hello=robot.hello_ack, rate_hz=rate_hz, fault=reading.fault
         )
-        health = robot.health()
-        if health is None:
-            problems += _sensor_problems(states)
-        else:  # a silent link repeats its last sample too: the link is the problem named
-            problems.append(Problem("link", (health.removeprefix("link: "),)))
-        # A latched fault first: it stands before any other (the person may be on the holder).
-        problems.sort(key=lambda pr: pr.code != FAULT_LATCHED)
-        wire = robot.wire_state
-        assert wire is not None
-        return CheckReport(
-            info=info,
-            hello=robot.hello_ack,
-            wire=wire,
-            first=states[0],
-            last=states[-1],
-            samples=len(states),
-            fresh=fresh + 1,
-            duration_s=elapsed,
-            rate_hz=rate_hz,
-            stats=robot.link_stats(),
-            problems=tuple(problems),
-            robot_name=config.name,
-        )
-    finally:
-        robot.close()
+    )
+    health = robot.health()
+    if health is None:
+        problems += _sensor_problems(states)
+    else:  # a silent link repeats its last sample too: the link is the problem named
+        problems.append(Problem("link", (health.removeprefix("link: "),)))
+    # A latched fault first: it stands before any other (the person may be on the holder).
+    problems.sort(key=lambda pr: pr.code != FAULT_LATCHED)
+    return tuple(problems)

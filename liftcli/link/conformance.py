@@ -35,7 +35,7 @@ import dataclasses
 import math
 import secrets
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, cast
 
@@ -208,6 +208,13 @@ class _Wire:
             return None
         return frame.message
 
+    def say_hello(self, rate_hz: float, nonce: int) -> p.Message | None:
+        """HELLO at ``rate_hz`` with ``nonce``; the message answering it (None: none came)."""
+        frame = self.answer(
+            self.send(p.Hello(rate_hz=round(rate_hz), nonce=nonce)), 4 * ANSWER_WAIT_S
+        )
+        return frame.message if frame is not None else None
+
     def heartbeat(self) -> p.State | None:
         return self.ask(p.Heartbeat(self.session_us()))
 
@@ -247,6 +254,17 @@ def _describe(state: p.State | None) -> str:
     ack = p.Ack(state.ack_result).name if state.ack_result in set(p.Ack) else state.ack_result
     fault = p.Fault(state.fault).name if state.fault in set(p.Fault) else state.fault
     return f"answered {ack}, mode {state.mode.name}, fault {fault}"
+
+
+def _shifted(pose: Pose, by: Pose) -> Pose:
+    """``pose`` moved by ``by``, axis by axis."""
+    return (pose[0] + by[0], pose[1] + by[1], pose[2] + by[2])
+
+
+def _not_run(run: _Run, names: tuple[str, ...], why: str) -> None:
+    """The clauses ``names`` failed, unrun, for the same reason ``why``."""
+    for name in names:
+        run.add(name, False, why)
 
 
 def run_conformance(
@@ -324,6 +342,11 @@ class _Run:
         """The request id of a command meant once (its copies carry the same one, §4.4)."""
         self._request = (self._request + 1) % p.SEQ_MODULO
         return self._request
+
+    def plan(self, plan: LinkPlan) -> p.PlanMsg:
+        """``plan``'s PLAN as a session sends it to this robot (its minor version's layout), as
+        a new request."""
+        return plan_message(plan, self.new_request(), robot_minor=self.robot_minor)
 
     def add(self, name: str, ok: bool, detail: str) -> None:
         self.report.clauses.append(Clause(name, ok, detail))
@@ -443,9 +466,7 @@ def _vectors(run: _Run) -> None:
 def _handshake(run: _Run) -> None:
     """3. The handshake of this session (the rest depends on it)."""
     nonce = secrets.randbits(32)
-    seq = run.wire.send(p.Hello(rate_hz=round(run.rate_hz), nonce=nonce))
-    frame = run.wire.answer(seq, 4 * ANSWER_WAIT_S)
-    hello = frame.message if frame is not None else None
+    hello = run.wire.say_hello(run.rate_hz, nonce)
     if not isinstance(hello, p.HelloAck):
         run.add("handshake", False, f"no HELLO_ACK (got {type(hello).__name__})")
         raise _Abort
@@ -525,24 +546,12 @@ def _busy(run: _Run) -> None:
         return
     before = run.wire.heartbeat()
     nonce = secrets.randbits(32)
-    answer: p.Message | None = None
-    closed = False
     try:
         other = run.connect()
     except LinkError as exc:
         run.add("busy", False, f"a second connection could not be opened: {exc}")
         return
-    try:
-        seq = other.send(p.Hello(rate_hz=round(run.rate_hz), nonce=nonce))
-        frame = other.answer(seq, 4 * ANSWER_WAIT_S)
-        answer = frame.message if frame is not None else None
-        deadline = run.now() + BUSY_CLOSE_S
-        while not (closed := other.closed()) and run.now() < deadline:
-            run.sleep(TIMEOUT_POLL_S / 5)
-    except LinkError:
-        closed = True  # closed before its answer was read: the answer is judged as it came
-    finally:
-        other.close()
+    answer, closed = _hello_elsewhere(run, other, nonce)
     after = run.wire.heartbeat()
     busy = isinstance(answer, p.Busy) and answer.nonce == nonce
     kept = (
@@ -550,14 +559,6 @@ def _busy(run: _Run) -> None:
         and after is not None
         and after.ack_result == p.Ack.OK
         and (after.mode, after.fault) == (before.mode, before.fault)
-    )
-    told = (
-        "BUSY with its nonce"
-        if busy
-        else "no answer"
-        if answer is None
-        else f"{type(answer).__name__}"
-        + (" with another nonce" if isinstance(answer, p.Busy) else "")
     )
     problems = [] if busy else ["expected BUSY"]
     if not closed:
@@ -569,11 +570,39 @@ def _busy(run: _Run) -> None:
     run.add(
         "busy",
         not problems,
-        f"a HELLO on a second connection: {told}"
+        f"a HELLO on a second connection: {_told(answer, busy)}"
         + (", that connection closed" if closed else "")
         + f"; this session's HEARTBEAT after: {_describe(after)}"
         + (f" ({'; '.join(problems)})" if problems else ""),
     )
+
+
+def _hello_elsewhere(run: _Run, other: _Wire, nonce: int) -> tuple[p.Message | None, bool]:
+    """HELLO with ``nonce`` on the second connection ``other``: its answer, and whether the
+    robot closed that connection within :data:`BUSY_CLOSE_S`. ``other`` is closed after."""
+    answer: p.Message | None = None
+    closed = False
+    try:
+        answer = other.say_hello(run.rate_hz, nonce)
+        deadline = run.now() + BUSY_CLOSE_S
+        while not (closed := other.closed()) and run.now() < deadline:
+            run.sleep(TIMEOUT_POLL_S / 5)
+    except LinkError:
+        closed = True  # closed before its answer was read: the answer is judged as it came
+    finally:
+        other.close()
+    return answer, closed
+
+
+def _told(answer: p.Message | None, busy: bool) -> str:
+    """What the HELLO on a second connection was answered, as the busy clause says it
+    (``busy``: BUSY with the HELLO's nonce)."""
+    if busy:
+        return "BUSY with its nonce"
+    if answer is None:
+        return "no answer"
+    other = " with another nonce" if isinstance(answer, p.Busy) else ""
+    return type(answer).__name__ + other
 
 
 def _commands(run: _Run) -> None:
@@ -583,20 +612,24 @@ def _commands(run: _Run) -> None:
     if state is None:
         raise _Abort
     run.hold = _pose(state)
-    wire = run.wire
     run.expect("setpoint-disabled", run.setpoint(), p.Ack.NOT_ENABLED, "SETPOINT while DISABLED")
     run.expect(
         "unsupported",
-        wire.ask(p.Unknown(0x7E, b"")),
+        run.wire.ask(p.Unknown(0x7E, b"")),
         p.Ack.UNSUPPORTED,
         "a frame of unknown type 0x7E",
     )
     plan = reference_plan()
-    profile = plan.profile
-    impossible = dataclasses.replace(
-        plan_message(plan, run.new_request(), robot_minor=run.robot_minor),
-        height_m=INVALID_HEIGHT_M,
-    )
+    _commands_disabled(run, plan)
+    run.enable("enable", "ENABLE", own=p.Fault.NONE, mode=p.Mode.ENABLED, fault=p.Fault.NONE)
+    _commands_enabled(run, plan)
+
+
+def _commands_disabled(run: _Run, plan: LinkPlan) -> None:
+    """While DISABLED: a PLAN for a person no robot can lift, the session's ``plan``, a TARE
+    and the same TARE again."""
+    wire, profile = run.wire, plan.profile
+    impossible = dataclasses.replace(run.plan(plan), height_m=INVALID_HEIGHT_M)
     run.expect(
         "plan-invalid",
         wire.ask(impossible, PLAN_WAIT_S),
@@ -607,7 +640,7 @@ def _commands(run: _Run) -> None:
     )
     run.expect(
         "plan",
-        wire.ask(plan_message(plan, run.new_request(), robot_minor=run.robot_minor), PLAN_WAIT_S),
+        wire.ask(run.plan(plan), PLAN_WAIT_S),
         p.Ack.OK,
         f"a session's PLAN ({profile.height_m:g} m, {profile.weight_kg:g} kg, "
         f"{plan.trajectory.duration_s:g} s lift) while DISABLED",
@@ -627,16 +660,19 @@ def _commands(run: _Run) -> None:
         p.Ack.OK,
         "the same TARE again (same request): answered, not carried out again",
     )
-    run.enable("enable", "ENABLE", own=p.Fault.NONE, mode=p.Mode.ENABLED, fault=p.Fault.NONE)
+
+
+def _commands_enabled(run: _Run, plan: LinkPlan) -> None:
+    """While ENABLED: TARE and the session's ``plan`` refused, a SETPOINT at the pose taken."""
     run.expect(
         "tare-enabled",
-        wire.ask(p.Tare(run.new_request()), TARE_WAIT_S),
+        run.wire.ask(p.Tare(run.new_request()), TARE_WAIT_S),
         p.Ack.NOT_ALLOWED,
         "TARE while ENABLED",
     )
     run.expect(
         "plan-enabled",
-        wire.ask(plan_message(plan, run.new_request(), robot_minor=run.robot_minor), PLAN_WAIT_S),
+        run.wire.ask(run.plan(plan), PLAN_WAIT_S),
         p.Ack.NOT_ALLOWED,
         "the session's PLAN again (a new request) while ENABLED",
         mode=p.Mode.ENABLED,
@@ -675,12 +711,29 @@ class _Move:
         x, y, a = self.offset
         return (x * s, y * s, a * s), (x * ds, y * ds, a * ds)
 
+    def along(self, start: Pose, t_s: float) -> tuple[Pose, Pose]:
+        """(setpoint, velocity) at ``t_s`` into the move from ``start``."""
+        travelled, velocity = self.at(t_s)
+        return _shifted(start, travelled), velocity
+
     def reverse(self) -> _Move:
         x, y, a = self.offset
         return _Move((-x, -y, -a), self.duration_s)
 
     def peak_speed(self, axis: int) -> float:
         return abs(self.offset[axis]) * 0.5 * math.pi / self.duration_s
+
+
+def _ticks(run: _Run, n: int) -> Iterator[int]:
+    """1 to ``n``, each at its period of the link rate from the first (the pacing of a stream
+    of setpoints); a tick already late is not waited for."""
+    period = 1.0 / run.rate_hz
+    origin = run.now()
+    for k in range(1, n + 1):
+        delay = origin + k * period - run.now()
+        if delay > 0:
+            run.sleep(delay)
+        yield k
 
 
 def _plan_move(hello: p.HelloAck, pose: Pose) -> _Move | None:
@@ -726,63 +779,77 @@ class _Leg:
     settled_after_s: float | None = None  # at the target and at rest this long after the move
     problems: list[str] = field(default_factory=list)
 
+    def saw(self, move: _Move, setpoint: Pose, state: p.State, moving: bool) -> None:
+        """The state answering ``setpoint``: its distance from it (while ``moving``, not once
+        the move ended) and its speed the move's way."""
+        pose, speed = _pose(state), _velocity(state)
+        for i in range(3):
+            if moving:
+                self.tracking[i] = max(self.tracking[i], abs(pose[i] - setpoint[i]))
+            if move.offset[i] * speed[i] > 0 and abs(speed[i]) > abs(self.peak_speed[i]):
+                self.peak_speed[i] = speed[i]
+
+    def judge(self, move: _Move, end: Pose, last: p.State | None) -> None:
+        """The leg's problems once streamed (``last``: its last state): not settled at ``end``,
+        an axis that did not follow its setpoints, a reported velocity that stayed short of the
+        commanded one."""
+        if self.settled_after_s is None and last is not None:
+            pose, speed = _pose(last), _velocity(last)
+            off = ", ".join(
+                f"{name} {_shown(i, pose[i] - end[i])} off at {_shown(i, speed[i])}/s"
+                for i, name in enumerate(_AXES)
+            )
+            self.problems.append(
+                f"not at the target and at rest {SETTLE_S:g} s after the move: {off}"
+            )
+        for i, name in enumerate(_AXES):
+            if self.tracking[i] > TRACKING_FRACTION * abs(move.offset[i]):
+                self.problems.append(
+                    f"{name} did not follow: {_shown(i, self.tracking[i]).lstrip('+')} from the "
+                    f"setpoint while moving {_shown(i, move.offset[i])}"
+                )
+            if abs(self.peak_speed[i]) < VELOCITY_FRACTION * move.peak_speed(i):
+                self.problems.append(
+                    f"{name}'s reported velocity peaked at {_shown(i, self.peak_speed[i])}/s, "
+                    f"commanded {_shown(i, math.copysign(move.peak_speed(i), move.offset[i]))}/s"
+                )
+
+
+def _at_rest(move: _Move, end: Pose, state: p.State) -> bool:
+    """Is the holder at the move's ``end`` (within :data:`ARRIVED_FRACTION` of the move) and at
+    rest (every speed under :data:`REST_FRACTION` of the move's peak)?"""
+    pose, speed = _pose(state), _velocity(state)
+    return all(
+        abs(pose[i] - end[i]) <= ARRIVED_FRACTION * abs(move.offset[i])
+        and abs(speed[i]) <= REST_FRACTION * move.peak_speed(i)
+        for i in range(3)
+    )
+
 
 def _stream_leg(run: _Run, start: Pose, move: _Move) -> _Leg:
     """Setpoints at the link rate from ``start`` along ``move``, then at its end until the
     holder is there and at rest (3 states in a row); every one must be answered OK."""
-    wire, leg = run.wire, _Leg()
+    leg = _Leg()
     period = 1.0 / run.rate_hz
     n_move = math.ceil(move.duration_s * run.rate_hz)
     n_total = n_move + math.ceil(SETTLE_S * run.rate_hz)
-    end: Pose = (start[0] + move.offset[0], start[1] + move.offset[1], start[2] + move.offset[2])
-    origin = run.now()
+    end = _shifted(start, move.offset)
     at_rest_in_a_row = 0
     last: p.State | None = None
-    for k in range(1, n_total + 1):
-        delay = origin + k * period - run.now()
-        if delay > 0:
-            run.sleep(delay)
-        (dx, dy, da), velocity = move.at(k * period)
-        target: Pose = (start[0] + dx, start[1] + dy, start[2] + da)
-        last = wire.setpoint(target, velocity)
+    for k in _ticks(run, n_total):
+        setpoint, velocity = move.along(start, k * period)
+        last = run.wire.setpoint(setpoint, velocity)
         if last is None or last.ack_result != p.Ack.OK or last.mode != p.Mode.ENABLED:
             leg.problems.append(f"SETPOINT {k} of the move {_describe(last)}")
             return leg
-        pose, speed = _pose(last), _velocity(last)
-        for i in range(3):
-            if k <= n_move:
-                leg.tracking[i] = max(leg.tracking[i], abs(pose[i] - target[i]))
-            if move.offset[i] * speed[i] > 0 and abs(speed[i]) > abs(leg.peak_speed[i]):
-                leg.peak_speed[i] = speed[i]
+        leg.saw(move, setpoint, last, moving=k <= n_move)
         if k < n_move:
             continue
-        arrived = all(
-            abs(pose[i] - end[i]) <= ARRIVED_FRACTION * abs(move.offset[i])
-            and abs(speed[i]) <= REST_FRACTION * move.peak_speed(i)
-            for i in range(3)
-        )
-        at_rest_in_a_row = at_rest_in_a_row + 1 if arrived else 0
+        at_rest_in_a_row = at_rest_in_a_row + 1 if _at_rest(move, end, last) else 0
         if at_rest_in_a_row >= 3:
             leg.settled_after_s = (k - n_move) * period
             break
-    if leg.settled_after_s is None and last is not None:
-        pose, speed = _pose(last), _velocity(last)
-        off = ", ".join(
-            f"{name} {_shown(i, pose[i] - end[i])} off at {_shown(i, speed[i])}/s"
-            for i, name in enumerate(_AXES)
-        )
-        leg.problems.append(f"not at the target and at rest {SETTLE_S:g} s after the move: {off}")
-    for i, name in enumerate(_AXES):
-        if leg.tracking[i] > TRACKING_FRACTION * abs(move.offset[i]):
-            leg.problems.append(
-                f"{name} did not follow: {_shown(i, leg.tracking[i]).lstrip('+')} from the "
-                f"setpoint while moving {_shown(i, move.offset[i])}"
-            )
-        if abs(leg.peak_speed[i]) < VELOCITY_FRACTION * move.peak_speed(i):
-            leg.problems.append(
-                f"{name}'s reported velocity peaked at {_shown(i, leg.peak_speed[i])}/s, "
-                f"commanded {_shown(i, math.copysign(move.peak_speed(i), move.offset[i]))}/s"
-            )
+    leg.judge(move, end, last)
     return leg
 
 
@@ -800,8 +867,7 @@ def _motion(run: _Run) -> None:
         run.add("motion", False, "not run: the robot's reported axis limits allow no motion")
         return
     out = _stream_leg(run, start, move)
-    there: Pose = (start[0] + move.offset[0], start[1] + move.offset[1], start[2] + move.offset[2])
-    back = _stream_leg(run, there, move.reverse())
+    back = _stream_leg(run, _shifted(start, move.offset), move.reverse())
     run.hold = start
     problems = [f"out: {pr}" for pr in out.problems] + [f"back: {pr}" for pr in back.problems]
     moved = ", ".join(f"{name} {_shown(i, move.offset[i])}" for i, name in enumerate(_AXES))
@@ -891,10 +957,7 @@ def _clearing_the_fault(run: _Run) -> None:
     )
     run.expect(
         "plan-latched",
-        wire.ask(
-            plan_message(reference_plan(), run.new_request(), robot_minor=run.robot_minor),
-            PLAN_WAIT_S,
-        ),
+        wire.ask(run.plan(reference_plan()), PLAN_WAIT_S),
         p.Ack.NOT_ALLOWED,
         "the session's PLAN again (a new request) with a fault latched",
     )
@@ -945,19 +1008,14 @@ def _setpoint_after_stop(run: _Run, held: p.State | None) -> None:
     start = _pose(held)
     move = _plan_move(hello, start)
     offset = move.offset if move is not None else (MOVE_M, MOVE_M, MOVE_RAD)
-    target: Pose = (start[0] + offset[0], start[1] + offset[1], start[2] + offset[2])
+    target = _shifted(start, offset)
     what = (
         "SETPOINTs toward "
         + ", ".join(f"{name} {_shown(i, offset[i])}" for i, name in enumerate(_AXES))
         + f" for {STOPPED_WATCH_S:g} s after STOP"
     )
-    period = 1.0 / run.rate_hz
-    origin = run.now()
     drift = [0.0, 0.0, 0.0]
-    for k in range(1, math.ceil(STOPPED_WATCH_S * run.rate_hz) + 1):
-        delay = origin + k * period - run.now()
-        if delay > 0:
-            run.sleep(delay)
+    for k in _ticks(run, math.ceil(STOPPED_WATCH_S * run.rate_hz)):
         s = run.wire.setpoint(target)
         if (
             s is None
@@ -1031,65 +1089,28 @@ def _hello_while_moving(run: _Run) -> None:
     a protective stop (HOST_STOP) first; during that stop (STOPPING) ENABLE is refused
     (FAULT_LATCHED) and DISABLE is answered OK and cuts nothing short: the stop goes on to
     STOPPED, the fault stays latched (§4.4)."""
-    wire, hello = run.wire, run.hello
     state = _ensure_enabled(run, "hello-while-moving", "HELLO while moving")
-    if state is None or hello is None:
-        for name in _STOPPING_CLAUSES[1:]:
-            run.add(name, False, "not run: hello-while-moving did not run")
+    if state is None or run.hello is None:
+        _not_run(run, _STOPPING_CLAUSES[1:], "not run: hello-while-moving did not run")
         return
-    start = _pose(state)
-    move = _plan_move(hello, start)
+    move = _plan_move(run.hello, _pose(state))
     if move is None:
-        for name in _STOPPING_CLAUSES:
-            run.add(name, False, "not run: the robot's reported axis limits allow no motion")
+        why = "not run: the robot's reported axis limits allow no motion"
+        _not_run(run, _STOPPING_CLAUSES, why)
         return
-    # Along the motion clause's move to its middle, where it is fastest; then HELLO.
-    period = 1.0 / run.rate_hz
-    origin = run.now()
-    last: p.State | None = state
-    for k in range(1, math.ceil(move.duration_s * run.rate_hz / 2) + 1):
-        delay = origin + k * period - run.now()
-        if delay > 0:
-            run.sleep(delay)
-        (dx, dy, da), velocity = move.at(k * period)
-        last = wire.setpoint((start[0] + dx, start[1] + dy, start[2] + da), velocity)
-        if last is None or last.ack_result != p.Ack.OK or last.mode != p.Mode.ENABLED:
-            why = f"not run: SETPOINT {k} of the move {_describe(last)}"
-            for name in _STOPPING_CLAUSES:
-                run.add(name, False, why)
-            return
-    assert last is not None
-    speed = _velocity(last)
-    moving = ", ".join(f"{name} {_shown(i, speed[i])}/s" for i, name in enumerate(_AXES))
-    nonce = secrets.randbits(32)
-    frame = wire.answer(
-        wire.send(p.Hello(rate_hz=round(run.rate_hz), nonce=nonce)), 4 * ANSWER_WAIT_S
-    )
-    ack = frame.message if frame is not None else None
-    acked = isinstance(ack, p.HelloAck) and ack.nonce == nonce
-    after = wire.heartbeat()
-    stopped = (
-        after is not None
-        and after.fault == p.Fault.HOST_STOP
-        and after.mode in (p.Mode.STOPPING, p.Mode.STOPPED)
-    )
-    run.add(
-        "hello-while-moving",
-        acked and stopped,
-        f"HELLO while moving at {moving}: "
-        + ("HELLO_ACK with its nonce" if acked else f"got {type(ack).__name__}")
-        + f"; then HEARTBEAT {_describe(after)}"
-        + ("" if stopped else " (expected fault HOST_STOP, mode STOPPING or STOPPED)"),
-    )
+    moving = _to_the_middle(run, state, move)
+    if isinstance(moving, str):
+        _not_run(run, _STOPPING_CLAUSES, moving)
+        return
+    after = _hello_stops(run, moving)
     if after is None or after.mode != p.Mode.STOPPING or after.fault != p.Fault.HOST_STOP:
         why = (
             "not run: the robot was not STOPPING with HOST_STOP after the HELLO "
             f"({_describe(after)})"
         )
-        for name in _STOPPING_CLAUSES[1:]:
-            run.add(name, False, why)
+        _not_run(run, _STOPPING_CLAUSES[1:], why)
         return
-    refused = wire.ask(p.Enable(run.new_request()))
+    refused = run.wire.ask(p.Enable(run.new_request()))
     run.expect(
         "enable-stopping",
         refused,
@@ -1105,6 +1126,51 @@ def _hello_while_moving(run: _Run) -> None:
             f"not run: the robot was no longer STOPPING after the ENABLE ({_describe(refused)})",
         )
         return
+    _disable_stopping(run)
+
+
+def _to_the_middle(run: _Run, state: p.State, move: _Move) -> p.State | str:
+    """Setpoints along the motion clause's ``move`` from ``state``'s pose to its middle, where
+    it is fastest: the last state, or why the clauses of a HELLO while moving cannot run."""
+    start, period = _pose(state), 1.0 / run.rate_hz
+    last: p.State | None = state
+    for k in _ticks(run, math.ceil(move.duration_s * run.rate_hz / 2)):
+        last = run.wire.setpoint(*move.along(start, k * period))
+        if last is None or last.ack_result != p.Ack.OK or last.mode != p.Mode.ENABLED:
+            return f"not run: SETPOINT {k} of the move {_describe(last)}"
+    assert last is not None
+    return last
+
+
+def _hello_stops(run: _Run, moving: p.State) -> p.State | None:
+    """The clause hello-while-moving, the holder moving as ``moving`` says: HELLO, answered
+    HELLO_ACK with its nonce, and the HEARTBEAT after it, which must find the robot stopping
+    (HOST_STOP). That HEARTBEAT's state."""
+    speed = _velocity(moving)
+    moving_at = ", ".join(f"{name} {_shown(i, speed[i])}/s" for i, name in enumerate(_AXES))
+    nonce = secrets.randbits(32)
+    ack = run.wire.say_hello(run.rate_hz, nonce)
+    acked = isinstance(ack, p.HelloAck) and ack.nonce == nonce
+    after = run.wire.heartbeat()
+    stopped = (
+        after is not None
+        and after.fault == p.Fault.HOST_STOP
+        and after.mode in (p.Mode.STOPPING, p.Mode.STOPPED)
+    )
+    run.add(
+        "hello-while-moving",
+        acked and stopped,
+        f"HELLO while moving at {moving_at}: "
+        + ("HELLO_ACK with its nonce" if acked else f"got {type(ack).__name__}")
+        + f"; then HEARTBEAT {_describe(after)}"
+        + ("" if stopped else " (expected fault HOST_STOP, mode STOPPING or STOPPED)"),
+    )
+    return after
+
+
+def _disable_stopping(run: _Run) -> None:
+    """The clause disable-stopping, the robot STOPPING with HOST_STOP: DISABLE answered OK, and
+    the stop carried on to STOPPED with HOST_STOP still latched."""
     answer = run.wire.ask(p.Disable(run.new_request()))
     answered = (
         answer is not None
@@ -1223,9 +1289,7 @@ def _left_disabled(run: _Run) -> None:
     held = wire.heartbeat()
     if held is not None and held.mode == p.Mode.STOPPING:  # (from rest it is STOPPED at once)
         held = _until_held(run)
-    seq = wire.send(p.Hello(rate_hz=round(run.rate_hz), nonce=secrets.randbits(32)))
-    frame = wire.answer(seq, 4 * ANSWER_WAIT_S)
-    ack = frame.message if frame is not None else None
+    ack = wire.say_hello(run.rate_hz, secrets.randbits(32))
     if not isinstance(ack, p.HelloAck):
         busy = (
             " (BUSY: an earlier session still holds the robot)" if isinstance(ack, p.Busy) else ""

@@ -139,8 +139,26 @@ def recover(
     elif dest.exists() or dest.is_symlink():
         raise RecordingError(*_exists(dest))
     found = scan(src)
-    metadata = list(found.metadata)
     messages = found.messages
+    metadata = _recovered_metadata(src, found)
+    scene_channels, drawn = _scene(found, scene)
+    write_indexed(
+        dest,
+        {**found.channels, **scene_channels},
+        sorted(messages + drawn, key=lambda m: m.log_time_ns) if drawn else messages,
+        metadata,
+        library=library_id(),
+        replace=force,
+        exists_message=_exists(dest),
+    )
+    return _report(src, dest, found)
+
+
+def _recovered_metadata(src: Path, found: Scan) -> list[tuple[str, dict[str, str]]]:
+    """The metadata of the file recovered from ``src``: what it kept, an end record saying
+    the session was interrupted if it wrote none, and a ``liftcli.recovery`` record of the
+    recovery (which marks the file as one that ``force`` may replace)."""
+    metadata = list(found.metadata)
     if not found.has_metadata(METADATA_END):
         metadata.append(
             (
@@ -157,22 +175,18 @@ def recover(
             {
                 "source": str(src),
                 "source_complete": json.dumps(found.complete),
-                "kept_messages": str(len(messages)),
+                "kept_messages": str(len(found.messages)),
                 "dropped_bytes": str(found.dropped_bytes),
                 "problem": found.problem,
             },
         )
     )
-    scene_channels, drawn = _scene(found, scene)
-    write_indexed(
-        dest,
-        {**found.channels, **scene_channels},
-        sorted(messages + drawn, key=lambda m: m.log_time_ns) if drawn else messages,
-        metadata,
-        library=library_id(),
-        replace=force,
-        exists_message=_exists(dest),
-    )
+    return metadata
+
+
+def _report(src: Path, dest: Path, found: Scan) -> RecoveryReport:
+    """What the recovery of ``src`` to ``dest`` kept (the Foxglove figure not counted)."""
+    messages = found.messages
     t0 = min((m.log_time_ns for m in messages), default=None)
     t1 = max((m.log_time_ns for m in messages), default=None)
     return RecoveryReport(

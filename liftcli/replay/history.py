@@ -108,28 +108,95 @@ def person_history(
     """The person's lifts (their recordings under ``logs_folder/ID``), oldest first, each
     with its forces, their origin, its rating and its change from the lift before."""
     from liftcli.profiles import load_profile, profiles_dir
-    from liftcli.replay.session import end_seconds, keyframe_forces, list_sessions
     from liftcli.session.request import DEFAULT_LOGS_DIR
 
     load_profile(profile_id, profiles_dir(profiles_folder))  # a person who exists
     log = ComfortLog(profiles_folder, profile_id)
     root = logs_folder if logs_folder is not None else DEFAULT_LOGS_DIR
     folder = root / log.profile_id
-    entries: tuple[Entry, ...] = ()
-    problem = ""
-    try:
-        entries = log.entries()
-    except (ComfortRecordError, fileio.FileAccessError) as exc:
-        problem = f"no rating shown: {exc}"
-    rated = any(e.kind == "rating" for e in entries)
-    found = list_sessions(folder, missing_ok=True)
+    ratings = _Ratings.read(log)
+    recorded, skipped = _recordings(folder, log.profile_id)
+    lifts: list[HistoryLift] = []
+    for n, rec in enumerate(recorded, 1):
+        before = next((x for x in reversed(lifts) if x.forces is not None), None)
+        lifts.append(_history_lift(n, rec, before, ratings))
+    return History(
+        log.profile_id,
+        folder,
+        log.path,
+        tuple(lifts),
+        ratings.unmatched({x.sha256 for x in lifts}),
+        tuple(skipped),
+        ratings.problem,
+    )
+
+
+@dataclass(frozen=True)
+class _Ratings:
+    """The person's comfort log as their history reads it: its entries, whether any is a
+    rating, and why no rating is shown (``problem``: the log could not be read)."""
+
+    profile_id: str
+    log: Path
+    entries: tuple[Entry, ...]
+    rated: bool
+    problem: str
+
+    @classmethod
+    def read(cls, log: ComfortLog) -> _Ratings:
+        """``log`` read; a damaged one gives no entries, and the problem."""
+        entries: tuple[Entry, ...] = ()
+        problem = ""
+        try:
+            entries = log.entries()
+        except (ComfortRecordError, fileio.FileAccessError) as exc:
+            problem = f"no rating shown: {exc}"
+        rated = any(e.kind == "rating" for e in entries)
+        return cls(log.profile_id, log.path, entries, rated, problem)
+
+    def of(self, path: Path) -> tuple[str, RatingLookup]:
+        """The recording's SHA-256 ("" when the log holds no rating to look for) and the
+        rating that stands for it."""
+        sha = file_sha256(path) if self.rated else ""
+        comfort = (
+            RatingLookup(path, self.profile_id, self.log, None, problem=self.problem)
+            if self.problem
+            else lookup_in(path, self.profile_id, self.log, self.entries, sha)
+        )
+        return sha, comfort
+
+    def unmatched(self, shas: set[str]) -> tuple[Entry, ...]:
+        """The standing ratings of recordings whose SHA-256 is not among ``shas``."""
+        return tuple(
+            e
+            for e in current_ratings(self.entries)
+            if isinstance(e.body, Rating) and e.body.recording.sha256 not in shas
+        )
+
+
+@dataclass(frozen=True)
+class _Recorded:
+    """One of the person's session recordings: where, when it started, its start and end
+    metadata."""
+
+    started_utc: str
+    path: Path
+    session: dict[str, str]
+    end: dict[str, str]
+
+
+def _recordings(folder: Path, profile_id: str) -> tuple[list[_Recorded], list[tuple[Path, str]]]:
+    """The recordings of ``profile_id``'s lifts under ``folder`` in the order they started,
+    and the files there that are not (each with why)."""
+    from liftcli.replay.session import list_sessions
+
     skipped: list[tuple[Path, str]] = []
-    rows: list[tuple[str, Path, dict[str, str], dict[str, str]]] = []
-    for s in found:
+    recorded: list[_Recorded] = []
+    for s in list_sessions(folder, missing_ok=True):
         if s.problem and s.outcome in ("unreadable", "not a session", "damaged"):
             skipped.append((s.path, s.problem))
             continue
-        if s.profile_id != log.profile_id:
+        if s.profile_id != profile_id:
             skipped.append((s.path, f"a recording of {s.profile_id!r}"))
             continue
         try:
@@ -137,45 +204,37 @@ def person_history(
         except LiftError as exc:
             skipped.append((s.path, str(exc)))
             continue
-        rows.append((s.started_utc, s.path, session, end))
-    rows.sort(key=lambda r: (r[0], str(r[1])))
-    lifts: list[HistoryLift] = []
-    for n, (started, path, session, end) in enumerate(rows, 1):
-        sha = file_sha256(path) if rated else ""
-        comfort = (
-            RatingLookup(path, log.profile_id, log.path, None, problem=problem)
-            if problem
-            else lookup_in(path, log.profile_id, log.path, entries, sha)
-        )
-        origin = session.get("forces_origin", "")
-        forces = keyframe_forces(session)
-        before = next((x for x in reversed(lifts) if x.forces is not None), None)
-        lifts.append(
-            HistoryLift(
-                number=n,
-                path=path,
-                sha256=sha,
-                session_id=session.get("session_id", ""),
-                started_utc=started,
-                direction=session.get("direction", "lift") or "lift",
-                outcome=end.get("outcome", "") or _no_end(end),
-                forces_origin=origin,
-                tuning=_tuning_of(origin, entries),
-                forces=forces,
-                comfort=comfort,
-                change=None if before is None else _change(before, origin, forces),
-                lean_s=end_seconds(end.get("lean_s")),
-                sit_back_s=end_seconds(end.get("sit_back_s")),
-            )
-        )
-    shas = {x.sha256 for x in lifts}
-    unmatched = tuple(
-        e
-        for e in current_ratings(entries)
-        if isinstance(e.body, Rating) and e.body.recording.sha256 not in shas
-    )
-    return History(
-        log.profile_id, folder, log.path, tuple(lifts), unmatched, tuple(skipped), problem
+        recorded.append(_Recorded(s.started_utc, s.path, session, end))
+    recorded.sort(key=lambda r: (r.started_utc, str(r.path)))
+    return recorded, skipped
+
+
+def _history_lift(
+    number: int, rec: _Recorded, before: HistoryLift | None, ratings: _Ratings
+) -> HistoryLift:
+    """The history's lift ``number``, of the recording ``rec``; its change from ``before``,
+    the last lift before it with known forces."""
+    from liftcli.replay.session import end_seconds, keyframe_forces
+
+    session, end = rec.session, rec.end
+    sha, comfort = ratings.of(rec.path)
+    origin = session.get("forces_origin", "")
+    forces = keyframe_forces(session)
+    return HistoryLift(
+        number=number,
+        path=rec.path,
+        sha256=sha,
+        session_id=session.get("session_id", ""),
+        started_utc=rec.started_utc,
+        direction=session.get("direction", "lift") or "lift",
+        outcome=end.get("outcome", "") or _no_end(end),
+        forces_origin=origin,
+        tuning=_tuning_of(origin, ratings.entries),
+        forces=forces,
+        comfort=comfort,
+        change=None if before is None else _change(before, origin, forces),
+        lean_s=end_seconds(end.get("lean_s")),
+        sit_back_s=end_seconds(end.get("sit_back_s")),
     )
 
 

@@ -465,7 +465,7 @@ def session_scene(rec: SessionRecording) -> Scene:
     the planned chest force, and the events. A session that ended before the lift is drawn
     over what it recorded (the approach, the go's wait) against the approach's limits, the
     ones that held there; one with no state at all has nothing to draw (:class:`InputError`)."""
-    st, sp = rec.state, rec.setpoint
+    st = rec.state
     transfer = rec.transfer()
     if len(st.t_s) == 0:
         raise InputError(_nothing_to_draw(rec, transfer))
@@ -483,6 +483,32 @@ def session_scene(rec: SessionRecording) -> Scene:
         start_model_pose=rec.start_model_pose(),
         prefer_calf_rad=rec.knee_reference(st.t_s),
     )
+    plots = _session_plots(rec, transfer, pose, limits)
+    spans = phase_spans(rec, transfer)
+    plots += target_plots(rec, spans)
+    events = [
+        Event(e.t_s, RERUN_LEVELS.get(e.level, "ERROR"), e.text) for e in rec.events
+    ] + figure_events(fig)
+    return Scene(
+        _session_title(rec, transfer),
+        fig,
+        tuple(plots),
+        tuple(sorted(events, key=lambda e: e.t_s)),
+        spans=spans,
+        captions=session_captions(rec.events, st.t_s),
+    )
+
+
+def _session_plots(
+    rec: SessionRecording,
+    transfer: TransferSummary,
+    pose: FloatArray,
+    limits: dict[str, float],
+) -> list[Plot]:
+    """The plots of a recorded session: setpoint against the measured ``pose`` per axis, the
+    planned chest force (of a session that reached the lift), the four measured forces and
+    their ``limits`` over the recording."""
+    st, sp = rec.state, rec.setpoint
     plots: list[Plot] = [*pose_plots("measured", st.t_s, pose)]
     if len(sp.t_s):  # none if the session stopped on its first cycle
         sp_pose = np.column_stack([sp.values["x_m"], sp.values["y_m"], sp.values["alpha_rad"]])
@@ -496,25 +522,17 @@ def session_scene(rec: SessionRecording) -> Scene:
         ("foot_y", "foot_y_n"),
     ):
         plots.append(Plot(chart, "measured", st.t_s, st.values[name]))
-    t0, t1 = float(st.t_s[0]), float(st.t_s[-1])
-    plots += limit_plots(limits, t0, t1)
-    spans = phase_spans(rec, transfer)
-    plots += target_plots(rec, spans)
-    events = [
-        Event(e.t_s, RERUN_LEVELS.get(e.level, "ERROR"), e.text) for e in rec.events
-    ] + figure_events(fig)
+    plots += limit_plots(limits, float(st.t_s[0]), float(st.t_s[-1]))
+    return plots
+
+
+def _session_title(rec: SessionRecording, transfer: TransferSummary) -> str:
+    """The scene's title: the person, the start, the direction and how it ended (where, for a
+    session that ended before the lift)."""
     profile = rec.session.get("profile_id", "?")
     started = rec.session.get("started_utc", "")[:19]
     ended = rec.outcome if transfer.reached_lift else f"{rec.outcome} {transfer.where}".strip()
-    title = f"session {profile} {started}: {direction_label(rec.session)} ({ended})"
-    return Scene(
-        title,
-        fig,
-        tuple(plots),
-        tuple(sorted(events, key=lambda e: e.t_s)),
-        spans=spans,
-        captions=session_captions(rec.events, st.t_s),
-    )
+    return f"session {profile} {started}: {direction_label(rec.session)} ({ended})"
 
 
 # The runner's events that say what the session is doing from then on (docs/sessions.md,
@@ -771,49 +789,49 @@ def list_sessions(folder: Path, missing_ok: bool = False) -> tuple[SessionEntry,
     for p in sorted(folder.rglob("*.mcap")):
         if p.is_dir():
             continue  # a FIFO or a device is listed as unreadable (and never read blocking)
-        try:
-            rec = open_recording(p)
-            session, end, span = (
-                rec.metadata(METADATA_START),
-                rec.metadata(METADATA_END),
-                rec.span_ns,
-            )
-        except InputError as exc:
-            why = _without_path(str(exc), p)
-            if _cut_in_magic(p):
-                out.append(SessionEntry(p, "?", "", None, "damaged", why, damaged=True))
-            else:
-                out.append(SessionEntry(p, "?", "", None, "unreadable", why))
-            continue
-        duration = None if span is None else (span[1] - span[0]) * 1e-9
-        if not session and _is_sidecar(rec):
-            continue  # a recording's comfort sidecar for Foxglove (replay/comfort.py)
-        if not session:
-            if not end and not rec.complete:
-                why = f"no session metadata ({rec.problem})"
-                out.append(SessionEntry(p, "?", "", duration, "damaged", why, damaged=True))
-            else:
-                why = "no session metadata"
-                out.append(SessionEntry(p, "?", "", duration, "not a session", why))
-            continue
-        try:
-            typed = check_metadata(METADATA_START, session, p)
-            check_metadata(METADATA_END, end, p)
-        except RecordingError as exc:
-            why = _without_path(str(exc), p)
-            out.append(SessionEntry(p, "?", "", duration, "unreadable", why))
-            continue
-        started = session.get("started_utc", "")
-        if not started and typed.get("start_wall_ns"):
-            started = datetime.fromtimestamp(typed["start_wall_ns"] * 1e-9, UTC).isoformat()
-        if end:
-            outcome = end.get("outcome", "unknown")
-        else:
-            outcome = "no end record" if rec.complete else "interrupted (truncated)"
-        out.append(
-            SessionEntry(p, session.get("profile_id", "?"), started, duration, outcome, rec.problem)
-        )
+        entry = _session_entry(p)
+        if entry is not None:
+            out.append(entry)
     return tuple(sorted(out, key=lambda e: (e.started_utc, str(e.path)), reverse=True))
+
+
+def _session_entry(p: Path) -> SessionEntry | None:
+    """The file ``p`` as :func:`list_sessions` lists it; None for a recording's comfort
+    sidecar, which is not listed."""
+    try:
+        rec = open_recording(p)
+        session, end, span = (
+            rec.metadata(METADATA_START),
+            rec.metadata(METADATA_END),
+            rec.span_ns,
+        )
+    except InputError as exc:
+        why = _without_path(str(exc), p)
+        if _cut_in_magic(p):
+            return SessionEntry(p, "?", "", None, "damaged", why, damaged=True)
+        return SessionEntry(p, "?", "", None, "unreadable", why)
+    duration = None if span is None else (span[1] - span[0]) * 1e-9
+    if not session and _is_sidecar(rec):
+        return None  # a recording's comfort sidecar for Foxglove (replay/comfort.py)
+    if not session:
+        if not end and not rec.complete:
+            why = f"no session metadata ({rec.problem})"
+            return SessionEntry(p, "?", "", duration, "damaged", why, damaged=True)
+        return SessionEntry(p, "?", "", duration, "not a session", "no session metadata")
+    try:
+        typed = check_metadata(METADATA_START, session, p)
+        check_metadata(METADATA_END, end, p)
+    except RecordingError as exc:
+        return SessionEntry(p, "?", "", duration, "unreadable", _without_path(str(exc), p))
+    started = session.get("started_utc", "")
+    if not started and typed.get("start_wall_ns"):
+        started = datetime.fromtimestamp(typed["start_wall_ns"] * 1e-9, UTC).isoformat()
+    if end:
+        outcome = end.get("outcome", "unknown")
+    else:
+        outcome = "no end record" if rec.complete else "interrupted (truncated)"
+    profile_id = session.get("profile_id", "?")
+    return SessionEntry(p, profile_id, started, duration, outcome, rec.problem)
 
 
 LIST_FORMAT = "liftcli-sessions"
