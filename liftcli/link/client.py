@@ -102,7 +102,6 @@ __all__ = [
     "Reaction",
     "RobotProblem",
     "SetpointRefused",
-    "_Port",
     "fault_name",
     "geometry_mismatch",
     "host_reaction",
@@ -110,8 +109,6 @@ __all__ = [
     "robot_error_reason",
     "robot_problems",
 ]
-
-_Port = SerialPort  # the name liftcli.link.conformance imports
 
 
 class LinkForces(Protocol):

@@ -41,8 +41,9 @@ from typing import TYPE_CHECKING, Any, cast
 
 from liftcli.errors import LiftError, LinkError
 from liftcli.link import protocol as p
-from liftcli.link.client import LinkPlan, PortLike, _Port, fault_name, robot_problems
+from liftcli.link.client import LinkPlan, PortLike, fault_name, robot_problems
 from liftcli.link.emulator import LinkFault, RobotEndpoint, mock_endpoint_factory
+from liftcli.link.port import SerialPort
 from liftcli.link.protocol import plan_message
 from liftcli.link.virtual import VIRTUAL_URL, VirtualLink, Wire
 from liftcli.simtime import SimTime
@@ -285,7 +286,7 @@ def run_conformance(
     Raises :class:`ConformanceRefused` (and runs nothing past the handshake) when the robot
     holds a fault latched before it began."""
     report = ConformanceReport(url)
-    run = _Run(url, rate_hz, report, open_port or _Port, monotonic, sleep)
+    run = _Run(url, rate_hz, report, open_port or SerialPort, monotonic, sleep)
     try:
         for section in SECTIONS:
             section(run)
