@@ -15,7 +15,8 @@ from typer.testing import CliRunner
 from liftcli.cli.app import app
 from liftcli.robot.kinds import RobotKind
 from liftcli.session import simulate as sim
-from liftcli.session.simulate import Injection, Run, Schedule, draw
+from liftcli.session.schedule import Injection, Schedule, draw
+from liftcli.session.simulate import Run
 
 
 def invoke(args: list[str]) -> Any:
@@ -62,7 +63,7 @@ def test_a_light_share_of_frames_hit_stays_well_within_the_links_budget() -> Non
     once, the expected share of unanswered round trips stays at 3 % or under, where a breach
     of the budget in a window is a 3-in-10^4 event; the first 10,000 draws had a benign band
     up to 2 %, and seed 2255 (4.6 % together) stopped on the budget, rightly."""
-    from liftcli.session.simulate import LIGHT_SHARE
+    from liftcli.session.schedule import LIGHT_SHARE
 
     worst = 0.0
     for seed in range(3000):

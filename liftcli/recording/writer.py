@@ -173,6 +173,72 @@ def _motion_fields(motion: Motion) -> dict[str, float]:
     }
 
 
+def _create_file(path: Path) -> tuple[BinaryIO, tuple[Path, ...]]:
+    """The file, created exclusively (mode 0600): a recording is never overwritten. The
+    folder's leftovers of killed compactions are removed first (and named: the second)."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RecordingError(f"cannot create {path}: {fileio.reason(exc)}") from None
+    from liftcli.recording.leftovers import remove_leftovers
+
+    # before the new file: on a disk that a killed compaction filled, its copy's room
+    leftovers = remove_leftovers(path.parent)
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    except FileExistsError:
+        raise RecordingError(f"{path} already exists; recordings are never overwritten") from None
+    except OSError as exc:
+        raise RecordingError(f"cannot create {path}: {fileio.reason(exc)}") from None
+    return os.fdopen(fd, "wb"), leftovers
+
+
+def _start_writer(stream: _GuardedStream, fh: BinaryIO, path: Path) -> Writer:
+    """mcap's writer with the header on disk (and the folder's entry), or the file removed:
+    a file that exists is a recording."""
+    from mcap.writer import CompressionType, Writer
+
+    try:
+        writer = Writer(
+            stream,  # type: ignore[arg-type]  # file-like: write, tell, flush
+            chunk_size=CHUNK_SIZE_BYTES,
+            compression=CompressionType.ZSTD,
+        )
+        writer.start(profile="", library=library_id())
+        # The header on disk before anything else: a file that exists is a recording.
+        stream.flush()
+        os.fsync(fh.fileno())
+        fileio.fsync_folder(path.parent)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            fh.close()
+        with contextlib.suppress(OSError):
+            os.unlink(path)
+        raise RecordingError(
+            f"cannot create {path}: {fileio.reason(exc)}; nothing was recorded"
+        ) from None
+    return writer
+
+
+def _register_channels(
+    writer: Writer, classes: dict[str, Any]
+) -> tuple[dict[str, ChannelInfo], dict[str, int]]:
+    """Every topic's channel and schema (as :func:`write_indexed` would copy them), and the
+    writer's id of each."""
+    from mcap.well_known import MessageEncoding, SchemaEncoding
+
+    channels: dict[str, ChannelInfo] = {}
+    channel_ids: dict[str, int] = {}
+    schema_ids: dict[SchemaInfo, int] = {}
+    for topic, cls in classes.items():
+        info = SchemaInfo(
+            cls.DESCRIPTOR.full_name, SchemaEncoding.Protobuf, schemas.file_descriptor_set(cls)
+        )
+        channels[topic] = ChannelInfo(topic, MessageEncoding.Protobuf, info)
+        channel_ids[topic] = register_channel(writer, channels[topic], schema_ids)
+    return channels, channel_ids
+
+
 class SessionRecorder:
     """Writes one session to ``path`` (created exclusively: never overwrites); ``compact``
     False keeps the crash-safe file as it is at a clean finish (for measuring). ``scene``
@@ -190,11 +256,10 @@ class SessionRecorder:
         self._limits: dict[str, float] | None = None
         self._last_t_ns = 0
         # the temporaries of killed compactions the recorder removed from its folder
-        self.leftovers_removed: tuple[Path, ...] = ()
-        self._fh = self._create_file()
+        self._fh, self.leftovers_removed = _create_file(self.path)
         self._stream = _GuardedStream(self._fh)
-        self._writer = self._start_writer()
-        self.channels, self._channel_ids = self._register_channels()
+        self._writer = _start_writer(self._stream, self._fh, self.path)
+        self.channels, self._channel_ids = _register_channels(self._writer, self._classes)
         self._metadata: list[tuple[str, dict[str, str]]] = []
         self._seq = dict.fromkeys(schemas.TOPICS, 0)
         self._pending: list[RawMessage] = []
@@ -210,66 +275,6 @@ class SessionRecorder:
         self._Tf = self._classes[schemas.TOPIC_TF]
         self._Log = self._classes[schemas.TOPIC_EVENTS]
         self._Limits = self._classes[schemas.TOPIC_LIMITS]
-
-    def _create_file(self) -> BinaryIO:
-        """The file, created exclusively (mode 0600): a recording is never overwritten. The
-        folder's leftovers of killed compactions are removed first."""
-        try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise RecordingError(f"cannot create {self.path}: {fileio.reason(exc)}") from None
-        from liftcli.recording.leftovers import remove_leftovers
-
-        # before the new file: on a disk that a killed compaction filled, its copy's room
-        self.leftovers_removed = remove_leftovers(self.path.parent)
-        try:
-            fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-        except FileExistsError:
-            raise RecordingError(
-                f"{self.path} already exists; recordings are never overwritten"
-            ) from None
-        except OSError as exc:
-            raise RecordingError(f"cannot create {self.path}: {fileio.reason(exc)}") from None
-        return os.fdopen(fd, "wb")
-
-    def _start_writer(self) -> Writer:
-        """mcap's writer with the header on disk (and the folder's entry), or the file removed:
-        a file that exists is a recording."""
-        from mcap.writer import CompressionType, Writer
-
-        try:
-            writer = Writer(
-                self._stream,  # type: ignore[arg-type]  # file-like: write, tell, flush
-                chunk_size=CHUNK_SIZE_BYTES,
-                compression=CompressionType.ZSTD,
-            )
-            writer.start(profile="", library=library_id())
-            # The header on disk before anything else: a file that exists is a recording.
-            self._stream.flush()
-            os.fsync(self._fh.fileno())
-            fileio.fsync_folder(self.path.parent)
-        except OSError as exc:
-            self._discard()
-            raise RecordingError(
-                f"cannot create {self.path}: {fileio.reason(exc)}; nothing was recorded"
-            ) from None
-        return writer
-
-    def _register_channels(self) -> tuple[dict[str, ChannelInfo], dict[str, int]]:
-        """Every topic's channel and schema (as :func:`write_indexed` would copy them), and
-        the writer's id of each."""
-        from mcap.well_known import MessageEncoding, SchemaEncoding
-
-        channels: dict[str, ChannelInfo] = {}
-        channel_ids: dict[str, int] = {}
-        schema_ids: dict[SchemaInfo, int] = {}
-        for topic, cls in self._classes.items():
-            info = SchemaInfo(
-                cls.DESCRIPTOR.full_name, SchemaEncoding.Protobuf, schemas.file_descriptor_set(cls)
-            )
-            channels[topic] = ChannelInfo(topic, MessageEncoding.Protobuf, info)
-            channel_ids[topic] = register_channel(self._writer, channels[topic], schema_ids)
-        return channels, channel_ids
 
     def begin(self, start_wall_ns: int, metadata: dict[str, str]) -> None:
         """Session time zero is ``start_wall_ns`` (UTC ns): log time = it + session time.
