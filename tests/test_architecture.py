@@ -62,6 +62,7 @@ def _allowed(rel: str, literal: str) -> bool:
     return any(rel == module and literal.startswith(start) for module, start in ALLOWED)
 
 
+@pytest.mark.slow  # over 0.3 s of CPU
 def test_the_core_spells_no_cli_flag() -> None:
     """A core message names a setting as a Remedy (liftcli.errors); cli/flags.py spells it."""
     found = []

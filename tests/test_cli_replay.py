@@ -120,6 +120,7 @@ def test_preview_in_the_viewers(tmp_path: Path) -> None:
     assert ".rrd" in line
 
 
+@pytest.mark.slow  # over 0.3 s of CPU
 def test_review_session_json(sessions: dict[str, Path]) -> None:
     result = invoke("review", str(sessions["a"]), "--json")
     assert result.exit_code == 0, result.stderr

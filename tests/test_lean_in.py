@@ -201,6 +201,7 @@ def test_the_lift_waits_for_the_person_to_lean_on(tmp_path: Path, lean_in_s: flo
     assert _max_step_n(out) <= MAX_STEP_N
 
 
+@pytest.mark.slow  # over 0.3 s of CPU
 def test_a_person_who_never_leans_on_is_stopped_with_nothing_lifted(tmp_path: Path) -> None:
     out = tmp_path / "never.mcap"
     result = run_session(request(out, lean_in_s=math.inf))

@@ -93,6 +93,7 @@ keys_or_none = st.none() | st.tuples(*[st.builds(p.KeyPosture, f32s, f32s, f32s,
     forces=st.tuples(*[st.tuples(f32s, f32s, f32s, f32s)] * 5),
     keys=keys_or_none,
 )
+@pytest.mark.slow  # over 0.3 s of CPU
 def test_a_plan_round_trips_with_or_without_its_key_postures(
     request: int,
     direction: int,

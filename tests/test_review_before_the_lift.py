@@ -192,6 +192,7 @@ def _key_paths(doc: Any, prefix: str = "") -> set[str]:
     return {prefix}
 
 
+@pytest.mark.slow  # over 0.3 s of CPU
 def test_review_json_before_the_lift_has_the_keys_of_a_lift(
     refused: Path, early: Path, lifted: Path
 ) -> None:
@@ -236,6 +237,7 @@ def test_review_json_before_the_lift_has_the_keys_of_a_lift(
     assert lift["lean"]["leaned_on"] is True and 0.5 <= lift["lean"]["took_s"] <= 4.5
 
 
+@pytest.mark.slow  # over 0.3 s of CPU
 def test_review_compare_of_a_session_without_a_lift_is_one_line(
     refused: Path, early: Path, lifted: Path
 ) -> None:

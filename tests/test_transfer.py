@@ -229,6 +229,7 @@ def test_a_person_closer_than_planned_stops_the_approach(tmp_path: Path) -> None
     )
 
 
+@pytest.mark.slow  # over 0.3 s of CPU
 def test_excessive_force_during_the_approach(tmp_path: Path) -> None:
     """A contact search as fast as the free move (80 mm/s): the holder runs on past the
     preload for the three samples contact takes and its own lag, and the chest force passes
