@@ -7,6 +7,7 @@ time). The tests only use the :class:`liftcli.robot.interface.Robot` interface.
 
 from __future__ import annotations
 
+import gc
 import itertools
 import math
 from collections.abc import Callable, Iterator
@@ -18,6 +19,7 @@ from conftest import BUNDLED_PROFILES
 from liftcli.errors import RobotStateError
 from liftcli.pipeline import plan
 from liftcli.robot.interface import Flag, Robot, RobotState, Setpoint
+from liftcli.session.clock import collector_held
 
 DT_S = 0.01
 
@@ -94,7 +96,12 @@ ROBOTS: dict[str, Callable[[], Rig]] = {
 )
 def rig(request: pytest.FixtureRequest) -> Iterator[Rig]:
     r = ROBOTS[request.param]()
-    yield r
+    # The collector held, as a real-time session holds it (session.clock.collector_held): a
+    # full collection in a test worker that has run hundreds of tests stops the in-process
+    # emulator and the host together, for longer than the link's 4 ms wait for an answer.
+    gc.collect()
+    with collector_held():
+        yield r
     r.robot.close()
 
 
