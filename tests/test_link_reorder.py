@@ -31,10 +31,10 @@ from liftcli.link.emulator import (
     Conversation,
     LinkFault,
     RobotEndpoint,
-    _Faults,
     mock_endpoint_factory,
     parse_emulator_fault,
 )
+from liftcli.link.link_faults import ConnectionFaults
 from liftcli.link.virtual import VIRTUAL_URL, VirtualLink
 from liftcli.pipeline import plan
 from liftcli.robot.interface import Setpoint
@@ -100,7 +100,7 @@ def _conversation(
     endpoint = _Numbered()
     sent: list[bytes] = []
     report = ConnectionReport("test")
-    faults = _Faults((LinkFault("reorder", -math.inf, share),), random.Random(seed))
+    faults = ConnectionFaults((LinkFault("reorder", -math.inf, share),), random.Random(seed))
     c = Conversation(
         endpoint,  # type: ignore[arg-type]
         faults,
@@ -300,12 +300,12 @@ def test_a_disable_that_overtakes_a_setpoint_is_no_refusal_of_the_lift(lift: Any
         robot.tare()
         robot.enable()
         state = robot.read_state()
-        link.conversation.faults = _Faults(
+        link.conversation.faults = ConnectionFaults(
             (LinkFault("reorder", -math.inf, 1.0),), random.Random(0)
         )
         robot.command(Setpoint(sim.now_s(), state.x_m, state.y_m, state.alpha_rad))  # held
         robot.disable()  # overtakes it, and is sent again until a copy's answer comes
-        link.conversation.faults = _Faults((), random.Random(0))
+        link.conversation.faults = ConnectionFaults((), random.Random(0))
         assert robot.wire_state is not None and robot.wire_state.mode == p.Mode.DISABLED
         robot.read_state()
         assert robot.health() is None  # no "refused SETPOINT": the robot did as told

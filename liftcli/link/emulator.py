@@ -89,7 +89,6 @@ from liftcli.link.link_faults import (
     EMULATOR_FAULT_KINDS,
     LINK_FAULT_KINDS,
     LINK_FAULT_SYNTAX,
-    ConnectionFaults,
     LinkFault,
     emulator_fault_kinds_help,
     parse_emulator_fault,
@@ -149,7 +148,6 @@ __all__ = [
     "MockRobotMaker",
     "PtyEmulator",
     "RobotEndpoint",
-    "_Faults",
     "emulator_fault_kinds_help",
     "emulator_robot",
     "idle_trajectory",
@@ -162,7 +160,6 @@ __all__ = [
 ]
 
 DEFAULT_LISTEN = "tcp://127.0.0.1:5757"
-_Faults = ConnectionFaults  # the name the simulated link and the tests know it by
 
 
 def parse_listen(url: str, *, allow_remote: bool = False) -> tuple[str, int]:

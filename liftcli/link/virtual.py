@@ -39,9 +39,9 @@ from liftcli.link.emulator import (
     Conversation,
     LinkFault,
     RobotEndpoint,
-    _Faults,
     mock_endpoint_factory,
 )
+from liftcli.link.link_faults import ConnectionFaults
 from liftcli.simtime import SimTime
 
 if TYPE_CHECKING:
@@ -102,7 +102,7 @@ class VirtualLink:
         self._log = log or (lambda line: None)
         self.conversation = Conversation(
             endpoint,
-            _Faults(faults, random.Random(seed * 1_000_003 + 1)),
+            ConnectionFaults(faults, random.Random(seed * 1_000_003 + 1)),
             self.report,
             now=sim.now_s,
             send=self._robot_sends,
