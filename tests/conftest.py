@@ -157,7 +157,9 @@ LONG_FIRST = (
 
 # The marks, per test (pyproject.toml registers them): `realtime` waits for the wall clock,
 # `subprocess` starts a process, `slow` by hand takes over about 0.3 s of CPU in the test's own
-# process. The quick loop, -m "not slow", neither waits for the wall clock nor starts a process:
+# process run on its own, its fixtures included (a fixture's recorded session counts for every test
+# that asks for it), each parametrized case on its own (benchmarks/bench_marks.py audits them).
+# The quick loop, -m "not slow", neither waits for the wall clock nor starts a process:
 # every `realtime` and `subprocess` test is given `slow` here, before -m selects (tryfirst:
 # pytest's own hook deselects after this one), and that is the only `slow` it has.
 NOT_QUICK = ("realtime", "subprocess")

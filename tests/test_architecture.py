@@ -461,6 +461,7 @@ def test_every_phase_runs_on_the_one_cycle() -> None:
     assert subclasses == phases
 
 
+@pytest.mark.slow  # a whole session
 def test_a_third_clock_driver_runs_a_whole_session(tmp_path: Path) -> None:
     """Anything that meets SessionClock drives the same cycle: a simulated clock that counts
     its waits runs a mock lift to completion, and every wait went through it."""
@@ -487,6 +488,7 @@ def test_a_third_clock_driver_runs_a_whole_session(tmp_path: Path) -> None:
     assert clock.waits >= result.stats.cycles
 
 
+@pytest.mark.slow
 def test_the_scene_types_are_a_leaf() -> None:
     """Issue 22: the viewers' scene types import nothing of liftcli but the model."""
     outside = {

@@ -71,7 +71,6 @@ def test_the_walk_finds_the_commands() -> None:
         assert expected in names
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("path", COMMANDS, ids=lambda p: " ".join(p) or "liftcli")
 @pytest.mark.parametrize("flag", ["--help", "-h"])
 def test_every_command_has_help(path: list[str], flag: str) -> None:
@@ -157,7 +156,6 @@ def _page_id(path: list[str]) -> str:
     return " ".join(["liftcli", *path])
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("path", ALL_COMMANDS, ids=_page_id)
 def test_every_help_ends_with_its_examples(path: list[str]) -> None:
     key = " ".join(path)
@@ -219,7 +217,6 @@ def _check_values(path: list[str], params: dict[str, Any]) -> None:
         parse_listen(params["listen"], allow_remote=params["allow_remote"])
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("example", ALL_EXAMPLES, ids=lambda e: e.line)
 def test_every_example_parses_against_the_cli(example: Example) -> None:
     try:

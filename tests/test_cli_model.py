@@ -255,7 +255,6 @@ def test_predict_json(runner: CliRunner) -> None:
         assert row["chest_n"] == f.chest_n and row["foot_y_sd_n"] == sd.foot_y_n
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize(
     "args",
     [
@@ -304,7 +303,6 @@ def test_predict_outside_the_cohort_warns_and_says_so_in_json(
     assert "EXTRAPOLATED" in table.stdout
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize(
     ("args", "message"),
     [

@@ -246,7 +246,6 @@ BAD_INPUTS: dict[str, tuple[Setup, list[str], str]] = {
 }  # fmt: skip
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("case", sorted(BAD_INPUTS))
 def test_bad_input(case: str, runner: CliRunner, profiles_dir: Path) -> None:
     setup, args, phrase = BAD_INPUTS[case]

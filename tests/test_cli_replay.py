@@ -154,6 +154,7 @@ def test_review_session_table(sessions: dict[str, Path], csvs: dict[str, Path]) 
     assert "average deviation" in result.stdout
 
 
+@pytest.mark.slow  # its fixture records three sessions
 def test_review_bad_inputs(
     sessions: dict[str, Path], csvs: dict[str, Path], tmp_path: Path
 ) -> None:
@@ -212,6 +213,7 @@ def test_review_compare(csvs: dict[str, Path]) -> None:
     assert "same time span" in line and "long.csv" in line
 
 
+@pytest.mark.slow  # its fixture records three sessions
 def test_logs_list(sessions: dict[str, Path], tmp_path: Path) -> None:
     root = sessions["a"].parent.parent
     result = CliRunner().invoke(app, ["logs", "list", str(root)], env={"COLUMNS": "200"})
@@ -265,6 +267,7 @@ def test_viewer_commands_stay_light() -> None:
 MISSING = [("rerun", "rerun", "x.rrd"), ("meshcat", "meshcat", "x.html")]
 
 
+@pytest.mark.slow  # its fixture records three sessions
 @pytest.mark.parametrize(("module", "viewer", "name"), MISSING)
 def test_a_missing_viewer_says_how_to_install_it(
     module: str,

@@ -33,7 +33,6 @@ def one_error_line(result: Any) -> str:
     return errors[0]
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize(
     ("extra", "message"),
     [

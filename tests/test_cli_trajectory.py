@@ -382,7 +382,6 @@ def _args(case: str, work: Path) -> list[str]:
     return [*out, "--profiles-dir", str(work / "profiles")]
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("existing_out", [False, True], ids=["new-out", "existing-out"])
 @pytest.mark.parametrize("case", sorted(BAD_INPUTS))
 def test_bad_input(

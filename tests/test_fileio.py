@@ -341,7 +341,6 @@ def test_printable_escapes_what_a_terminal_would_obey() -> None:
     assert fileio.has_control_characters("bell\x07")
 
 
-@pytest.mark.slow
 @given(st.text())
 def test_printable_output_holds_no_control_character(text: str) -> None:
     shown = fileio.printable(text)

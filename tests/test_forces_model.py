@@ -274,6 +274,7 @@ def test_every_cohort_subject_is_in_range(shipped) -> None:  # type: ignore[no-u
         assert float(shipped.nearest_distance(h_mm / 1000, w)) == pytest.approx(0, abs=1e-12)
 
 
+@pytest.mark.slow
 @settings(max_examples=200, deadline=None)
 @given(st.floats(1.2, 2.1), st.floats(30, 150))
 def test_vectorised_guard_agrees_with_the_scalar_guard(height_m: float, weight_kg: float) -> None:

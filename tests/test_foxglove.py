@@ -187,6 +187,7 @@ def test_every_entity_hangs_on_a_frame_whose_chain_reaches_the_robot(
     assert len(decoded[foxglove.TOPIC_FIGURE_SCENE]) == 1  # the static geometry, once
 
 
+@pytest.mark.slow
 def test_the_scene_is_the_replay_figure_part_by_part(
     recording: Path, decoded: dict[str, list[tuple[int, Any]]]
 ) -> None:
@@ -214,6 +215,7 @@ def test_the_scene_is_the_replay_figure_part_by_part(
     assert foxglove.FORCE_ENTITY in moving_ids
 
 
+@pytest.mark.slow
 def test_frames_move_at_the_reduced_rate_and_follow_the_figure(
     recording: Path, decoded: dict[str, list[tuple[int, Any]]]
 ) -> None:
@@ -254,6 +256,7 @@ def test_frames_move_at_the_reduced_rate_and_follow_the_figure(
     )
 
 
+@pytest.mark.slow
 def test_tf_is_kept_at_the_figures_instants_and_state_at_every_cycle(
     recording: Path, decoded: dict[str, list[tuple[int, Any]]]
 ) -> None:
@@ -286,6 +289,7 @@ def test_without_the_figure_every_tf_is_kept() -> None:
     assert [m for m in thinned_tf(msgs, scene) if m.topic == "/state"] == msgs[::2]
 
 
+@pytest.mark.slow
 def test_a_seek_to_a_posture_shows_that_posture(
     recording: Path, decoded: dict[str, list[tuple[int, Any]]]
 ) -> None:
@@ -341,6 +345,7 @@ def test_the_figure_frame_puts_the_sagittal_plane_upright() -> None:
     assert rotated == pytest.approx([0.3, 0.0, 1.1])
 
 
+@pytest.mark.slow
 def test_the_chest_force_arrow_is_scaled_and_coloured_against_its_limit(
     recording: Path, decoded: dict[str, list[tuple[int, Any]]]
 ) -> None:
@@ -366,6 +371,7 @@ def test_the_chest_force_arrow_is_scaled_and_coloured_against_its_limit(
     assert checked > 100
 
 
+@pytest.mark.slow
 def test_limits_are_plottable_from_the_start_to_the_end(
     recording: Path, decoded: dict[str, list[tuple[int, Any]]]
 ) -> None:

@@ -172,6 +172,7 @@ def test_a_fault_during_the_go_withdraws_the_question_and_nothing_enables(
     assert any(f & Flag.FAULT for f in flags_recorded(out))
 
 
+@pytest.mark.slow
 def test_a_go_given_to_a_robot_that_faulted_since_the_last_look_is_refused(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -249,6 +250,7 @@ def test_a_link_never_enables_through_a_fault_nobody_named() -> None:
 # -- 3: contact where and when the lift starts -------------------------------------------------
 
 
+@pytest.mark.slow
 def test_a_person_further_back_loses_contact_at_the_start_pose(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -368,6 +370,7 @@ def test_sigterm_during_the_go_question_ends_it_at_once(
     assert prompt.withdrawn == "SIGTERM" and prompt.seen < 30
 
 
+@pytest.mark.slow
 def test_a_link_lost_during_the_go_question_withdraws_it(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -364,6 +364,7 @@ def test_a_failed_write_is_one_line_and_leaves_nothing(
     assert list(folder.iterdir()) == []  # no output, no temporary file or folder
 
 
+@pytest.mark.slow
 def test_a_denied_folder_and_a_missing_one_are_one_line(
     cut: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -427,6 +428,7 @@ def test_an_unreadable_input_is_one_line_naming_it(
     assert snapshot(inputs) == before
 
 
+@pytest.mark.slow
 def test_listings_go_on_past_an_unreadable_file(
     inputs: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -241,7 +241,8 @@ def test_the_stop_moment_is_zero_above_the_stop_monotone_and_continuous_past_it(
     lo, hi = min(a, b), max(a, b)
     m_lo, m_hi = float(knee_stop_moment_nm(lo)), float(knee_stop_moment_nm(hi))
     assert m_lo >= m_hi >= 0.0
-    assert m_lo - m_hi <= k * (hi - lo) * (1 + 1e-12)
+    # Lipschitz up to the rounding of the moments themselves (a few ulps of 565 N m at -pi)
+    assert m_lo - m_hi <= k * (hi - lo) * (1 + 1e-12) + 4 * math.ulp(m_lo)
     for flexion, moment in ((lo, m_lo), (hi, m_hi)):
         assert (moment == 0.0) == (flexion >= KNEE_STOP_FLEXION_RAD)
         assert moment == pytest.approx(k * max(0.0, KNEE_STOP_FLEXION_RAD - flexion), rel=1e-15)

@@ -773,6 +773,7 @@ def test_a_lift_on_the_link_refuses_extrapolated_forces_unless_allowed(tmp_path:
     assert not (tmp_path / "x.mcap").exists()
 
 
+@pytest.mark.slow
 def test_a_link_session_below_20_hz_is_refused(fast_robot: Path, tmp_path: Path) -> None:
     result = run_session(f"socket://127.0.0.1:{_closed_port()}", fast_robot, tmp_path / "x.mcap",
                          "--rate", "10")  # fmt: skip

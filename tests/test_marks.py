@@ -1,6 +1,7 @@
 """The marks say what they mark (issue 22 point 5): ``realtime`` waits for the wall clock,
-``subprocess`` starts a process, ``slow`` takes over 1 s of CPU, each given per test. The quick
-loop, ``-m "not slow"``, is left with neither (``conftest.py`` gives every ``realtime`` and
+``subprocess`` starts a process, ``slow`` takes over about 0.3 s of CPU (pyproject.toml says why
+not 1 s), each given per test, and per case of a parametrized test. The quick loop,
+``-m "not slow"``, is left with neither (``conftest.py`` gives every ``realtime`` and
 ``subprocess`` test ``slow`` as well), and a test that starts a process without its mark fails
 (``conftest.py`` holds every way of starting one for each test that lacks it)."""
 

@@ -72,6 +72,7 @@ def _table(cls: Any) -> _proto.Layout:
     return layout
 
 
+@pytest.mark.slow  # 200 examples
 @given(
     level=st.integers(-(2**31), 2**31 - 1),
     message=st.text(),

@@ -53,6 +53,7 @@ def test_the_stale_message_names_the_last_fresh_samples_time() -> None:
     )
 
 
+@pytest.mark.slow
 def test_the_loss_budget_is_section_8s_and_holds_its_derivation() -> None:
     link = (DOCS / "hardware-link.md").read_text(encoding="utf-8")
     s8 = _section(link, "## 8. Tolerance budget")
@@ -73,6 +74,7 @@ def test_the_loss_budget_is_section_8s_and_holds_its_derivation() -> None:
     assert trip_probability(SOUND_SHARE) == pytest.approx(7.6e-8, rel=0.01)
 
 
+@pytest.mark.slow
 def test_the_bound_is_an_upper_bound_on_a_simulated_link() -> None:
     """At 3 % the bound (0.02 per transfer) holds over short transfers drawn at random."""
     import random

@@ -81,7 +81,6 @@ def test_the_table_is_found() -> None:
     assert len(ROWS) >= 15, ROWS
 
 
-@pytest.mark.slow
 def test_every_command_is_in_the_table() -> None:
     listed = {" ".join(resolve(words_of(span))[0]) for span in ROWS}
     missing = sorted(leaf_commands() - listed)
@@ -126,7 +125,6 @@ def check_span(span: str) -> None:
             assert not unknown, f"{where}: {word} has no choice {', '.join(unknown)}"
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("span", ROWS)
 def test_every_flag_the_table_names_exists(span: str) -> None:
     check_span(span)

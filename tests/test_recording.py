@@ -416,6 +416,7 @@ def _compacted(path: Path) -> bool:
     return len(small) <= 2
 
 
+@pytest.mark.slow
 def test_the_sparse_topics_have_a_chunk_of_their_own(session_file: Path) -> None:
     """`logs info` reads the events: they sit in the small first chunk, so it decompresses
     that one and not the lift."""
@@ -467,6 +468,7 @@ def test_compaction_makes_the_file_smaller_and_keeps_every_message(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["lift.mcap"]  # no temporary left
 
 
+@pytest.mark.slow
 def test_the_session_says_how_many_messages_its_finished_file_holds(
     demo_session: tuple[Path, dict[str, Any]],
 ) -> None:
@@ -476,6 +478,7 @@ def test_the_session_says_how_many_messages_its_finished_file_holds(
     assert doc["messages"] == sum(read_info(out).counts.values()) == len(scan(out).messages)
 
 
+@pytest.mark.slow
 def test_a_finished_session_is_compacted_with_its_scene(session_file: Path, tmp_path: Path) -> None:
     found = scan(session_file)
     assert found.complete and _compacted(session_file)

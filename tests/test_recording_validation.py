@@ -126,6 +126,7 @@ def test_a_recovery_record_of_the_wrong_kind_is_exit_2(recovered: Path, tmp_path
     assert "liftcli.recovery.kept_messages is 'x', not a whole number" in line
 
 
+@pytest.mark.slow
 def test_missing_and_empty_fields_are_allowed(recording: Path, tmp_path: Path) -> None:
     """Older recordings lack fields: each reader does without them."""
     path = hostile_copy(
@@ -251,6 +252,7 @@ def test_corrupt_messages_and_schemas_are_exit_2_naming_the_topic(
         assert str(path) in line and phrase in line, (name, line)
 
 
+@pytest.mark.slow
 def test_an_events_topic_with_another_message_type_is_refused(
     recording: Path, tmp_path: Path
 ) -> None:
@@ -266,6 +268,7 @@ def test_an_events_topic_with_another_message_type_is_refused(
         assert "/events" in line, (name, line)
 
 
+@pytest.mark.slow
 def test_text_from_a_recording_never_reaches_the_terminal_raw(
     recording: Path, tmp_path: Path
 ) -> None:
@@ -367,6 +370,7 @@ def test_logs_info_and_list_say_why_a_cut_file_is_incomplete(tmp_path: Path) -> 
 # -- leftovers of a session that never began ----------------------------------------------------
 
 
+@pytest.mark.slow
 def test_logs_list_skips_leftovers_with_a_note(recording: Path, tmp_path: Path) -> None:
     folder = tmp_path / "logs"
     (folder / "demo").mkdir(parents=True)

@@ -92,6 +92,7 @@ def test_plan_compensation_is_the_mock_persons(subject: int, duration_s: float) 
         assert delta[0] == pytest.approx(k.compensation.delta_rad)
 
 
+@pytest.mark.slow
 @given(
     calf=st.floats(math.radians(40), math.radians(140)),
     knee=st.floats(math.radians(-60), math.radians(60)).filter(lambda k: abs(k) > 1e-3),

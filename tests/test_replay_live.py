@@ -266,16 +266,16 @@ def test_rerun_viewer_missing_everywhere_is_bad_input(
         rerun_view.viewer_executable()
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("command", ["replay", "preview"])
+# replay's case reads a recorded session (its fixture records one); preview's plans the demo only
+@pytest.mark.parametrize("command", [pytest.param("replay", marks=pytest.mark.slow), "preview"])
 def test_no_display_is_one_line_and_suggests_a_file(
-    command: str, recording: Path, monkeypatch: pytest.MonkeyPatch
+    command: str, request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     monkeypatch.setattr(sys, "platform", "linux")
     args = (
-        ["replay", str(recording)]
+        ["replay", str(request.getfixturevalue("recording"))]
         if command == "replay"
         else ["trajectory", "preview", "demo", "--profiles-dir", str(BUNDLED_PROFILES)]
     )

@@ -138,6 +138,7 @@ def _end(path: Path) -> dict[str, Any]:
 # -- review ----------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_review_of_a_refused_go_shows_the_approach_the_go_and_the_end(refused: Path) -> None:
     result = invoke("review", str(refused))
     assert result.exit_code == 0, result.stderr
@@ -300,6 +301,7 @@ def test_replay_of_a_session_with_no_state_says_what_it_holds(silent: Path, tmp_
 # -- replay ----------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_replay_of_a_refused_go_draws_the_approach(refused: Path, tmp_path: Path) -> None:
     from liftcli.replay.session import read_session, session_scene
 

@@ -203,6 +203,7 @@ def test_the_approach_path_keeps_its_limits() -> None:
     assert v_end == (0.0, 0.0, 0.0)
 
 
+@pytest.mark.slow
 def test_a_contact_that_never_comes_is_a_protective_stop(tmp_path: Path) -> None:
     out = tmp_path / "nobody.mcap"
     result = run_session(request(out, faults=("no-contact",)))
@@ -272,6 +273,7 @@ def test_a_link_lift_needs_the_go_or_yes(tmp_path: Path, monkeypatch: pytest.Mon
     assert not (tmp_path / "x.mcap").exists()
 
 
+@pytest.mark.slow
 def test_a_refused_go_ends_the_session_without_a_lift(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -324,6 +326,7 @@ def test_yes_gives_the_go_in_advance(tmp_path: Path, monkeypatch: pytest.MonkeyP
     assert result.outcome == "completed" and result.go == "given in advance (--yes)"
 
 
+@pytest.mark.slow
 def test_a_latched_fault_is_not_tared_away(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """A fault latched by an earlier lift: the person may be on the holder. --yes never clears
     it; the operator's go does, and only then the sensors are tared."""
