@@ -66,7 +66,8 @@ def main() -> None:
         args.rows.write_text("".join(json.dumps(r) + "\n" for r in rows), encoding="utf-8")
     summary = done.stdout.strip().splitlines()[-1] if done.stdout.strip() else "(no output)"
     print(f"pytest {' '.join(selection)}: {took:.1f} s wall, exit {done.returncode}: {summary}")
-    print(f"{'mark':<11} {'tests':>6} {'CPU s':>8} {'wall s':>8}  (each test's, summed)")
+    print(f"{'mark':<11} {'tests':>6} {'CPU s':>8} {'wall s':>8}  (each test's, summed; a test")
+    print("            that starts a process and waits for the clock counts as subprocess)")
     for name in ("quick", "slow", "realtime", "subprocess"):
         group = [r for r in rows if kind(r["marks"]) == name]
         cpu = sum(r["cpu_s"] for r in group)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import _posixsubprocess
 import errno
 import functools
+import gc
 import json
 import os
 import shutil
@@ -227,6 +228,24 @@ def pytest_runtest_protocol(
         return (yield)
     finally:
         _test_may_start_processes[0] = True
+        if nextitem is None or nextitem.module is not item.module:
+            _freeze_survivors()
+
+
+def _freeze_survivors() -> None:
+    """Once a module's tests and fixtures are done: collect, then move what survives (imported
+    modules, collected tests, caches) out of the collector's reach. A worker that has run
+    hundreds of tests otherwise traverses all of it in every full collection: measured on the
+    slow tests (three workers), 7.3-8.0 s of full collections per worker, 2.1-2.5 s with this.
+    A cycle among frozen objects that is dropped later is never freed; a test worker's life is
+    minutes."""
+    gc.collect()
+    gc.freeze()
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_collection_finish(session: pytest.Session) -> None:
+    _freeze_survivors()  # the test modules and their items, before the first test
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -96,9 +96,14 @@ ROBOTS: dict[str, Callable[[], Rig]] = {
 )
 def rig(request: pytest.FixtureRequest) -> Iterator[Rig]:
     r = ROBOTS[request.param]()
-    # The collector held, as a real-time session holds it (session.clock.collector_held): a
-    # full collection in a test worker that has run hundreds of tests stops the in-process
-    # emulator and the host together, for longer than the link's 4 ms wait for an answer.
+    if request.param != "link":  # simulated time: a collection only takes longer
+        yield r
+        r.robot.close()
+        return
+    # In real time, the collector held, as a real-time session holds it
+    # (session.clock.collector_held): a full collection in a test worker that has run hundreds
+    # of tests stops the in-process emulator and the host together, for longer than the link's
+    # 4 ms wait for an answer. Collected first: about 0.3 s of CPU in such a worker.
     gc.collect()
     with collector_held():
         yield r
