@@ -221,11 +221,9 @@ def test_the_cli_defaults_are_the_cores() -> None:
     assert _defaults("robot conformance")["--rate"] == conformance["rate_hz"].default
 
 
-@pytest.mark.slow  # over 1 s alone: it imports torch
 def test_model_train_defaults_are_the_training_configs() -> None:
-    """torch stays out of ``liftcli --help``, so the CLI writes these numbers; they must agree."""
-    pytest.importorskip("torch")
-    from liftcli.forces.network import TrainConfig
+    """numpy stays out of ``liftcli --help``, so the CLI writes these numbers; they must agree."""
+    from liftcli.forces.training import TrainConfig
 
     train = _defaults("model train")
     config = TrainConfig()

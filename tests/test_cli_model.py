@@ -110,9 +110,25 @@ def test_a_cohort_without_split_column_trains_and_evaluates_on_the_drawn_split(
         assert doc["mae_n"][split] == pytest.approx(model.metrics[f"{split}_mae_n"], rel=1e-12)
 
 
-@pytest.mark.slow  # over 1 s alone: it imports torch
-def test_train_refuses_a_bad_cohort_naming_the_subject(runner: CliRunner, tmp_path: Path) -> None:
-    pytest.importorskip("torch")
+@pytest.fixture
+def no_torch(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The test runs as in an environment without torch installed."""
+
+    class NoTorch:
+        def find_spec(self, name: str, path: object, target: object = None) -> None:
+            if name == "torch":
+                raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+
+    monkeypatch.delitem(sys.modules, "torch", raising=False)
+    monkeypatch.delitem(sys.modules, "liftcli.forces.network", raising=False)
+    monkeypatch.delattr(liftcli.forces, "network", raising=False)
+    monkeypatch.setattr(sys, "meta_path", [NoTorch(), *sys.meta_path])
+
+
+# Bad input is refused before torch is imported (1.5 s): without torch, the same line.
+def test_train_refuses_a_bad_cohort_naming_the_subject(
+    runner: CliRunner, tmp_path: Path, no_torch: None
+) -> None:
     lines = bundled_cohort_path().read_text().splitlines()
     kept = [line for line in lines if line.split(",")[:4:3] != ["D07", "3"]]  # subject, posture
     assert len(kept) == len(lines) - 1  # exactly D07's posture-3 row is gone
@@ -123,7 +139,6 @@ def test_train_refuses_a_bad_cohort_naming_the_subject(runner: CliRunner, tmp_pa
     assert not (tmp_path / MODEL_FILE).exists()
 
 
-@pytest.mark.slow  # over 1 s alone: it imports torch
 @pytest.mark.parametrize(
     ("args", "message"),
     [
@@ -134,25 +149,17 @@ def test_train_refuses_a_bad_cohort_naming_the_subject(runner: CliRunner, tmp_pa
         (["model", "train", COHORT, "--out", "{w}/file.txt"], "not a directory"),
     ],
 )
-def test_train_bad_input(runner: CliRunner, tmp_path: Path, args: list[str], message: str) -> None:
-    pytest.importorskip("torch")
+def test_train_bad_input(
+    runner: CliRunner, tmp_path: Path, args: list[str], message: str, no_torch: None
+) -> None:
     (tmp_path / "file.txt").write_text("x")
     args = [a.replace("{w}", str(tmp_path)) for a in args]
     assert message in assert_bad_input(invoke(runner, *args))
 
 
 def test_train_without_torch_says_what_to_install(
-    runner: CliRunner, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    runner: CliRunner, tmp_path: Path, no_torch: None
 ) -> None:
-    class NoTorch:  # behaves as an environment without torch installed
-        def find_spec(self, name: str, path: object, target: object = None) -> None:
-            if name == "torch":
-                raise ModuleNotFoundError(f"No module named {name!r}", name=name)
-
-    monkeypatch.delitem(sys.modules, "torch", raising=False)
-    monkeypatch.delitem(sys.modules, "liftcli.forces.network", raising=False)
-    monkeypatch.delattr(liftcli.forces, "network", raising=False)
-    monkeypatch.setattr(sys, "meta_path", [NoTorch(), *sys.meta_path])
     line = assert_bad_input(invoke(runner, "model", "train", COHORT, "--out", str(tmp_path)))
     assert "needs torch" in line and "liftcli[model]" in line
 

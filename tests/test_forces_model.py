@@ -143,13 +143,14 @@ def test_progress_is_reported_every_epoch(network: Any) -> None:
     assert model.training["epochs_run"] == 40
 
 
-@pytest.mark.slow  # over 1 s alone: it imports torch
 @pytest.mark.parametrize(
     ("field", "value"), [("members", 0), ("hidden", 0), ("max_epochs", 0), ("learning_rate", -1.0)]
 )
-def test_bad_training_settings_are_refused(field: str, value: float, network: Any) -> None:
+def test_bad_training_settings_are_refused(field: str, value: float) -> None:
+    from liftcli.forces.training import TrainConfig  # no torch: refused before it is imported
+
     with pytest.raises(ModelError):
-        network.TrainConfig(**{field: value}).check()
+        TrainConfig(**{field: value}).check()
 
 
 def test_shipped_artefact_records_what_the_issue_asks_for(shipped) -> None:  # type: ignore[no-untyped-def]

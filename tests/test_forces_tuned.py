@@ -303,11 +303,9 @@ def test_bad_derived_weight_and_hold_out_are_refused(clinic: Path, tmp_path: Pat
     assert not (tmp_path / "model.json").exists()
 
 
-@pytest.mark.slow  # over 1 s alone: it imports torch
 def test_the_cli_default_weight_is_the_training_configs() -> None:
-    pytest.importorskip("torch")
     from liftcli.cli.model import DERIVED_WEIGHT
-    from liftcli.forces.network import TrainConfig
+    from liftcli.forces.training import TrainConfig
 
     assert TrainConfig().derived_weight == DERIVED_WEIGHT
 

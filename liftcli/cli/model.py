@@ -60,19 +60,6 @@ TunedOption = Annotated[
 DERIVED_WEIGHT = 0.5
 
 
-def _network() -> Any:
-    """The torch training module, or a one-line 'install liftcli[model]' error."""
-    try:
-        from liftcli.forces import network
-    except ModuleNotFoundError as exc:
-        if exc.name == "torch":
-            from liftcli.errors import MissingDependencyError
-
-            raise MissingDependencyError("torch", "model") from None
-        raise
-    return network
-
-
 HoldOutOption = Annotated[
     int,
     typer.Option(
@@ -115,11 +102,11 @@ def train(
     validation split)."""
     from liftcli.comfort.learning import train_file
     from liftcli.errors import InputError
+    from liftcli.forces.training import TrainConfig
 
     if hold_out and tuned is None:
         raise InputError("--hold-out holds tuned people out: give --tuned PROFILES_DIR too")
-    network = _network()
-    config = network.TrainConfig(
+    config = TrainConfig(
         members=members,
         hidden=hidden,
         seed=seed,

@@ -21,12 +21,13 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
+from types import ModuleType
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from liftcli.comfort.records import LOG_SUFFIX, ComfortLog, Tuning
-from liftcli.errors import InfeasibleForcesError, ModelError
+from liftcli.errors import InfeasibleForcesError, MissingDependencyError, ModelError
 from liftcli.forces.cohort import MAX_FORCE_N, N_POSTURES, CohortSubject, TunedFrom
 from liftcli.mechanics.body import Body
 from liftcli.mechanics.statics import check_forces
@@ -34,7 +35,7 @@ from liftcli.profiles import ProfileError, list_profiles
 
 if TYPE_CHECKING:
     from liftcli.forces.model import ForceModel, TunedEvaluation
-    from liftcli.forces.network import ProgressCallback, TrainConfig
+    from liftcli.forces.training import ProgressCallback, TrainConfig
 
 VALIDATION_FRACTION = 0.1
 
@@ -130,20 +131,33 @@ def train_file(
     overwrite: bool = False,
 ) -> Trained:
     """``model train``: the cohort file and every tuned person in ``tuned_folder``, trained
-    into ``DIR/model.json`` (torch needed). The held-out people are drawn with the training
-    seed."""
-    from liftcli.forces import network
+    into ``DIR/model.json``. The held-out people are drawn with the training seed. Settings,
+    people, rows and the output folder are checked before torch is imported (1.5 s), which only
+    the training needs."""
+    from liftcli.forces.model import save_model
+    from liftcli.forces.training import TrainConfig, training_rows
 
-    config = config or network.TrainConfig()
+    config = config or TrainConfig()
+    config.check()
     people: tuple[CohortSubject, ...] = ()
     if tuned_folder is not None:
         people = tuned_people(tuned_folder, hold_out=hold_out, seed=config.seed)
     elif hold_out:
         raise ModelError("people can be held out only from a folder of tuned people")
-    model, path = network.train_file(
-        cohort_path, out_dir, config, progress, overwrite=overwrite, tuned=people
-    )
-    return Trained(model, path, people)
+    rows = training_rows(cohort_path, out_dir, overwrite=overwrite, tuned=people)
+    model = _torch_network().train(rows, config, progress)
+    return Trained(model, save_model(model, out_dir, force=overwrite), people)
+
+
+def _torch_network() -> ModuleType:
+    """The torch training module, or a one-line 'install liftcli[model]' error."""
+    try:
+        from liftcli.forces import network
+    except ModuleNotFoundError as exc:
+        if exc.name == "torch":
+            raise MissingDependencyError("torch", "model") from None
+        raise
+    return network
 
 
 def evaluate_tuned_folder(

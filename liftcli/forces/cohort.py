@@ -23,7 +23,7 @@ Format (CSV, UTF-8), one row per subject and posture::
   ``derived``, the same on every row of the subject. Without the column every row is
   ``measured``, except in the bundled cohort (the file whose bytes are
   :func:`bundled_cohort_path`'s), which is ``derived``. Training weighs derived rows below
-  measured ones (``liftcli.forces.network.TrainConfig.derived_weight``).
+  measured ones (``liftcli.forces.training.TrainConfig.derived_weight``).
 
 A third kind of row, ``tuned``, never comes from a file: it is a person's accepted personal
 forces, read from their comfort log (``liftcli.comfort.learning``), with the entry it came from

@@ -703,7 +703,7 @@ def save_model(model: ForceModel, directory: str | Path, *, force: bool = False)
     derived from a cohort's health data); returns the file's path. Without ``force`` an
     existing ``model.json`` is never replaced, even by a concurrent writer.
 
-    ``force`` defaults to True only because :func:`liftcli.forces.network.train_file` checks
+    ``force`` defaults to True only because :func:`liftcli.forces.training.training_rows` checks
     for an existing file itself before training; it should pass its ``overwrite`` through.
     """
     from liftcli import fileio

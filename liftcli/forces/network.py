@@ -24,16 +24,15 @@ settings gives the same weights bit for bit (on the same torch build).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
-from pathlib import Path
 
 import numpy as np
 import torch
 
 from liftcli import __version__
-from liftcli.errors import ModelError, Remedy
+from liftcli.errors import ModelError
 from liftcli.forces.cohort import (
     N_OUTPUTS,
     SPLITS,
@@ -42,54 +41,10 @@ from liftcli.forces.cohort import (
     assign_splits,
     check_trainable,
     inputs_array,
-    read_cohort_csv,
     targets_array,
-    with_tuned,
 )
-from liftcli.forces.model import MODEL_FILE, CohortSummary, ForceModel, mae_n, save_model
-
-ProgressCallback = Callable[[int, int], None]  # (epochs done, max_epochs)
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    members: int = 5
-    hidden: int = 16
-    seed: int = 0
-    max_epochs: int = 3000
-    patience: int = 300
-    learning_rate: float = 0.01
-    weight_decay: float = 1e-3  # L2 on the weights: keeps the fit smooth between subjects
-    min_delta: float = 1e-7  # a smaller fall in validation loss does not count as progress
-    # A derived row's weight in the loss, a measured or tuned row's being 1: derived rows keep
-    # the fit's shape across the range where a clinic has few people of its own, and give way
-    # where it has them (docs/force-model.md, "Weights").
-    derived_weight: float = 0.5
-
-    def weight_of(self) -> dict[str, float]:
-        """Each kind of row's weight in the loss."""
-        return {"measured": 1.0, "derived": self.derived_weight, "tuned": 1.0}
-
-    def check(self) -> None:
-        for name, value, low in (
-            ("members", self.members, 1),
-            ("hidden", self.hidden, 1),
-            ("max_epochs", self.max_epochs, 1),
-            ("patience", self.patience, 1),
-        ):
-            if value < low:
-                raise ModelError(f"{name} must be at least {low}, got {value}")
-        if self.members > 50 or self.hidden > 256:
-            raise ModelError("at most 50 members of at most 256 hidden units")
-        if not (math.isfinite(self.learning_rate) and self.learning_rate > 0):
-            raise ModelError(f"learning rate must be positive, got {self.learning_rate}")
-        if not (math.isfinite(self.weight_decay) and self.weight_decay >= 0):
-            raise ModelError(f"weight decay must not be negative, got {self.weight_decay}")
-        if not (math.isfinite(self.derived_weight) and 0 < self.derived_weight <= 1):
-            raise ModelError(
-                f"the derived rows' weight must be above 0 and at most 1 (a measured row's), "
-                f"got {self.derived_weight:g}"
-            )
+from liftcli.forces.model import CohortSummary, ForceModel, mae_n
+from liftcli.forces.training import ProgressCallback, TrainConfig
 
 
 def forward(
@@ -290,26 +245,3 @@ def _training_record(config: TrainConfig, fitted: _Fitted) -> dict[str, object]:
         "best_epochs": fitted.best_epochs,
         "torch_version": torch.__version__,
     }
-
-
-def train_file(
-    cohort_path: Path,
-    out_dir: Path,
-    config: TrainConfig | None = None,
-    progress: ProgressCallback | None = None,
-    *,
-    overwrite: bool = False,
-    tuned: Sequence[CohortSubject] = (),
-) -> tuple[ForceModel, Path]:
-    """The whole ``model train`` job: read the cohort, add the ``tuned`` people to it (each
-    with its split: ``liftcli.comfort.learning.tuned_people``), train, write
-    ``DIR/model.json``."""
-    target = out_dir / MODEL_FILE
-    if target.exists() and not overwrite:
-        raise ModelError(
-            f"{target} already exists; ", Remedy("force", text="pass {option} to overwrite it")
-        )
-    if out_dir.exists() and not out_dir.is_dir():
-        raise ModelError(f"{out_dir}: exists and is not a directory")
-    model = train(with_tuned(read_cohort_csv(cohort_path), tuned), config, progress)
-    return model, save_model(model, out_dir, force=overwrite)
