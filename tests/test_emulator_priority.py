@@ -1,5 +1,5 @@
 """The emulator in the host's process runs as a robot's firmware would: ahead of the machine's
-other processes, under SCHED_FIFO where the OS allows it (``firmware_priority``), so that a host
+other processes, under SCHED_FIFO where the OS allows it (``realtime_priority``), so that a host
 loop under SCHED_FIFO never waits for the interpreter's lock behind a thread of the emulator
 that the machine's other processes preempted. Its connections' threads inherit the policy."""
 
@@ -15,8 +15,7 @@ from conftest import demo_plan
 
 from liftcli.link.client import LinkRobot
 from liftcli.link.emulator import BackgroundEmulator, PtyEmulator, mock_endpoint_factory
-from liftcli.link.emulator_server import FIRMWARE_RT_PRIORITY, firmware_priority
-from liftcli.session.clock import SimulatedClock
+from liftcli.session.clock import RT_PRIORITY, SimulatedClock, realtime_priority
 
 needs_policies = pytest.mark.skipif(
     not hasattr(os, "sched_getscheduler"), reason="no scheduling policies on this platform"
@@ -26,9 +25,12 @@ needs_policies = pytest.mark.skipif(
 def _fifo_allowed() -> bool:
     """Whether a thread of this process may take SCHED_FIFO (asked from a thread that ends)."""
     allowed: list[bool] = []
-    thread = threading.Thread(
-        target=lambda: allowed.append(firmware_priority().startswith("SCHED_FIFO"))
-    )
+
+    def probe() -> None:
+        with realtime_priority() as policy:
+            allowed.append(policy.startswith("SCHED_FIFO"))
+
+    thread = threading.Thread(target=probe)
     thread.start()
     thread.join()
     return allowed[0]
@@ -56,9 +58,9 @@ def test_the_emulators_thread_runs_under_sched_fifo_where_it_may(kind: str) -> N
         native = emulator._thread.native_id
         assert native is not None
         if allowed:
-            assert said == f"SCHED_FIFO priority {FIRMWARE_RT_PRIORITY}"
+            assert said == f"SCHED_FIFO priority {RT_PRIORITY}"
             assert os.sched_getscheduler(native) == os.SCHED_FIFO
-            assert os.sched_getparam(native).sched_priority == FIRMWARE_RT_PRIORITY
+            assert os.sched_getparam(native).sched_priority == RT_PRIORITY
         else:
             assert said.startswith("SCHED_OTHER (SCHED_FIFO refused")
             assert os.sched_getscheduler(native) == os.SCHED_OTHER

@@ -309,39 +309,26 @@ class EmulatorServer:
         return c.feed(data)
 
 
-# As the host loop's (liftcli.session.clock.RT_PRIORITY): the two take turns, neither preempts
-FIRMWARE_RT_PRIORITY = 10
-
-
-def firmware_priority() -> str:
-    """The calling thread under SCHED_FIFO where the OS allows it; the policy it runs under.
-
-    A robot's firmware has a processor of its own. An emulator serving from a thread of the
-    host's process shares the interpreter's lock with the host's loop, which runs under
-    SCHED_FIFO (:func:`liftcli.session.clock.realtime_priority`): an ordinary thread holding
-    the lock is preempted by the machine's other processes while the loop waits for it. Beside
-    four CPU-bound processes that held the loop past the robot's 100 ms watchdog (1 pty
-    transfer in 7 stopped). Refused (no privilege, not Linux): the thread runs as before."""
-    if not hasattr(os, "sched_setscheduler"):
-        return "default (no sched_setscheduler on this platform)"
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(FIRMWARE_RT_PRIORITY))
-    except OSError as exc:
-        return f"SCHED_OTHER (SCHED_FIFO refused: {exc.strerror})"
-    return f"SCHED_FIFO priority {FIRMWARE_RT_PRIORITY}"
-
-
 class _DaemonEmulator:
-    """An emulator run from a daemon thread until :meth:`close` (a context manager), under
-    SCHED_FIFO where it may be (:func:`firmware_priority`; its connections' threads inherit
-    the policy)."""
+    """An emulator run from a daemon thread until :meth:`close` (a context manager).
+
+    The thread runs under SCHED_FIFO where the OS allows it, as ``robot emulate`` does
+    (:func:`liftcli.session.clock.realtime_priority`, at the host loop's priority; its
+    connections' threads inherit the policy): a robot's firmware has a processor of its own.
+    Here the emulator also shares the interpreter's lock with a host loop under SCHED_FIFO in
+    the same process, and an ordinary thread holding the lock is preempted by the machine's
+    other processes while the loop waits. Beside four CPU-bound processes that held the loop
+    past the robot's 100 ms watchdog (1 pty transfer in 7 stopped)."""
 
     def _start(self, target: Callable[[threading.Event], None], name: str) -> None:
+        from liftcli.session.clock import realtime_priority
+
         self._stop = threading.Event()
 
         def run(stop: threading.Event) -> None:
-            self.policy = firmware_priority()
-            target(stop)
+            with realtime_priority() as policy:
+                self.policy = policy
+                target(stop)
 
         self.policy = ""
         self._thread = threading.Thread(target=run, args=(self._stop,), name=name, daemon=True)
