@@ -7,6 +7,7 @@ time). The tests only use the :class:`liftcli.robot.interface.Robot` interface.
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import itertools
 import math
@@ -96,16 +97,14 @@ ROBOTS: dict[str, Callable[[], Rig]] = {
 )
 def rig(request: pytest.FixtureRequest) -> Iterator[Rig]:
     r = ROBOTS[request.param]()
-    if request.param != "link":  # simulated time: a collection only takes longer
-        yield r
-        r.robot.close()
-        return
     # In real time, the collector held, as a real-time session holds it
     # (session.clock.collector_held): a full collection in a test worker that has run hundreds
     # of tests stops the in-process emulator and the host together, for longer than the link's
-    # 4 ms wait for an answer. Collected first: about 0.3 s of CPU in such a worker.
-    gc.collect()
-    with collector_held():
+    # 4 ms wait for an answer. In simulated time a collection only takes longer.
+    real_time = request.param == "link"
+    if real_time:
+        gc.collect()
+    with collector_held() if real_time else contextlib.nullcontext():
         yield r
     r.robot.close()
 

@@ -114,7 +114,6 @@ def train(
         patience=patience,
         derived_weight=derived_weight,
     )
-    config.check()  # refuse bad settings before reading anything
     with _EpochBar() as on_epoch:
         trained = train_file(
             cohort, out, config, on_epoch, tuned_folder=tuned, hold_out=hold_out, overwrite=force
