@@ -8,9 +8,12 @@ import functools
 import gc
 import json
 import os
+import queue
 import shutil
 import subprocess
 import sys
+import threading
+import time
 from collections.abc import Generator, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -342,6 +345,30 @@ def python_process(
         env=env,
         cwd=REPO,
     )
+
+
+class StdoutLines:
+    """A process's stdout, line by line, read on a thread (select on a buffered pipe lies)."""
+
+    def __init__(self, stream: Any) -> None:
+        self._queue: queue.Queue[str] = queue.Queue()
+        self.seen: list[str] = []
+        threading.Thread(target=self._pump, args=(stream,), daemon=True).start()
+
+    def _pump(self, stream: Any) -> None:
+        for line in stream:
+            self._queue.put(line)
+
+    def wait_for(self, fragment: str, count: int = 1, timeout_s: float = 30.0) -> str:
+        """The ``count``-th line holding ``fragment``, once it has come (AssertionError, with
+        every line seen, after ``timeout_s``)."""
+        deadline = time.monotonic() + timeout_s
+        while sum(fragment in line for line in self.seen) < count:
+            try:
+                self.seen.append(self._queue.get(timeout=max(0.0, deadline - time.monotonic())))
+            except queue.Empty:
+                raise AssertionError(f"no {fragment!r} in {self.seen}") from None
+        return [line for line in self.seen if fragment in line][count - 1]
 
 
 def snapshot(root: Path) -> dict[str, bytes | None]:

@@ -10,17 +10,14 @@ from __future__ import annotations
 
 import json
 import math
-import queue
 import re
 import socket
 import subprocess
 import sys
-import threading
-import time
 from typing import Any
 
 import pytest
-from conftest import BUNDLED_PROFILES, REPO
+from conftest import BUNDLED_PROFILES, REPO, StdoutLines
 from hostile_robot import on_answer_to
 from simline import NoWallClock, check_on, endpoints_of, install, kill_a_lift
 from test_simlink_rig import HostileEndpoints
@@ -265,28 +262,6 @@ def test_emulate_bad_input(args: list[str], fragment: str) -> None:
     assert_one_error_line(result, fragment)
 
 
-class _Lines:
-    """A process's stdout, line by line, read on a thread (select on a buffered pipe lies)."""
-
-    def __init__(self, stream: Any) -> None:
-        self._queue: queue.Queue[str] = queue.Queue()
-        self.seen: list[str] = []
-        threading.Thread(target=self._pump, args=(stream,), daemon=True).start()
-
-    def _pump(self, stream: Any) -> None:
-        for line in stream:
-            self._queue.put(line)
-
-    def wait_for(self, fragment: str, count: int = 1, timeout_s: float = 30.0) -> str:
-        deadline = time.monotonic() + timeout_s
-        while sum(fragment in line for line in self.seen) < count:
-            try:
-                self.seen.append(self._queue.get(timeout=max(0.0, deadline - time.monotonic())))
-            except queue.Empty:
-                raise AssertionError(f"no {fragment!r} in {self.seen}") from None
-        return [line for line in self.seen if fragment in line][count - 1]
-
-
 @pytest.mark.realtime
 @pytest.mark.subprocess
 def test_emulate_serves_until_sigterm_and_keeps_listening() -> None:
@@ -298,7 +273,7 @@ def test_emulate_serves_until_sigterm_and_keeps_listening() -> None:
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)  # fmt: skip
     try:
-        lines = _Lines(proc.stdout)
+        lines = StdoutLines(proc.stdout)
         first = lines.wait_for("listening on tcp://127.0.0.1:")
         port = int(first.split("tcp://127.0.0.1:")[1].split(":")[0])
         for i in range(2):  # one session per connection, and the next

@@ -15,17 +15,13 @@ protocol, and the real process over TCP once (``realtime``, ``subprocess``).
 from __future__ import annotations
 
 import os
-import queue
 import signal
 import subprocess
 import sys
-import threading
-import time
 from pathlib import Path
-from typing import Any
 
 import pytest
-from conftest import BUNDLED_PROFILES, REPO
+from conftest import BUNDLED_PROFILES, REPO, StdoutLines
 from test_simlink_rig import SimEmulator
 from typer.testing import CliRunner
 
@@ -178,28 +174,6 @@ def test_a_lift_of_its_own_without_a_person_is_named_as_unused(
     assert emulator_robot(req)[1] == "a host that sends none is refused ENABLE"
 
 
-class _Lines:
-    """A process's stdout, line by line, read on a thread."""
-
-    def __init__(self, stream: Any) -> None:
-        self._queue: queue.Queue[str] = queue.Queue()
-        self.seen: list[str] = []
-        threading.Thread(target=self._pump, args=(stream,), daemon=True).start()
-
-    def _pump(self, stream: Any) -> None:
-        for line in stream:
-            self._queue.put(line)
-
-    def wait_for(self, fragment: str, timeout_s: float = 30.0) -> str:
-        deadline = time.monotonic() + timeout_s
-        while not any(fragment in line for line in self.seen):
-            try:
-                self.seen.append(self._queue.get(timeout=max(0.0, deadline - time.monotonic())))
-            except queue.Empty:
-                raise AssertionError(f"no {fragment!r} in {self.seen}") from None
-        return next(line for line in self.seen if fragment in line)
-
-
 @pytest.mark.realtime
 @pytest.mark.subprocess
 def test_robot_emulate_started_outside_the_clone_serves_and_refuses_a_planless_host(
@@ -214,7 +188,7 @@ def test_robot_emulate_started_outside_the_clone_serves_and_refuses_a_planless_h
         cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
     try:
-        lines = _Lines(proc.stdout)
+        lines = StdoutLines(proc.stdout)
         first = lines.wait_for("listening on tcp://127.0.0.1:")
         assert "simulating each session's PLAN (a host that sends none is refused ENABLE)" in first
         port = int(first.split("tcp://127.0.0.1:")[1].split(":")[0])

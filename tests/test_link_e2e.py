@@ -24,10 +24,8 @@ import dataclasses
 import json
 import math
 import os
-import queue
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -35,7 +33,14 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import BUNDLED_PROFILES, FAST_AXES_TOML, QUICK_APPROACH_TOML, QUICK_ROBOT_TOML, REPO
+from conftest import (
+    BUNDLED_PROFILES,
+    FAST_AXES_TOML,
+    QUICK_APPROACH_TOML,
+    QUICK_ROBOT_TOML,
+    REPO,
+    StdoutLines,
+)
 from test_simlink_rig import SimEmulator
 from typer.testing import CliRunner
 
@@ -412,28 +417,6 @@ def test_a_closed_socket_is_found_at_once_and_for_good(lift: Any) -> None:
 # ``liftcli robot emulate`` in its own process, over TCP.
 
 
-class _Lines:
-    """A process's stdout, line by line, read on a thread (select on a buffered pipe lies)."""
-
-    def __init__(self, stream: Any) -> None:
-        self._queue: queue.Queue[str] = queue.Queue()
-        self.seen: list[str] = []
-        threading.Thread(target=self._pump, args=(stream,), daemon=True).start()
-
-    def _pump(self, stream: Any) -> None:
-        for line in stream:
-            self._queue.put(line)
-
-    def wait_for(self, fragment: str, timeout_s: float = 30.0) -> str:
-        deadline = time.monotonic() + timeout_s
-        while not any(fragment in line for line in self.seen):
-            try:
-                self.seen.append(self._queue.get(timeout=max(0.0, deadline - time.monotonic())))
-            except queue.Empty:
-                raise AssertionError(f"no {fragment!r} in {self.seen}") from None
-        return next(line for line in self.seen if fragment in line)
-
-
 @contextmanager
 def emulator_process(
     fast_robot: Path, *faults: str, duration_s: float = LIFT_S, profile: str = "demo"
@@ -449,7 +432,7 @@ def emulator_process(
 @contextmanager
 def emulator_with_log(
     fast_robot: Path, *faults: str, duration_s: float = LIFT_S, profile: str = "demo"
-) -> Iterator[tuple[str, _Lines]]:
+) -> Iterator[tuple[str, StdoutLines]]:
     """:func:`emulator_process`, and the emulator's log lines (it logs when a link fault
     begins, on its own view of the session clock)."""
     cmd = [
@@ -463,7 +446,7 @@ def emulator_with_log(
         cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
     )
     try:
-        lines = _Lines(proc.stdout)
+        lines = StdoutLines(proc.stdout)
         first = lines.wait_for("listening on tcp://127.0.0.1:")
         port = int(first.split("tcp://127.0.0.1:")[1].split(":")[0])
         yield f"socket://127.0.0.1:{port}", lines
@@ -967,7 +950,7 @@ def test_a_session_killed_mid_lift_leaves_watchdog_latched_cleared_only_by_the_g
         try:
             # Mid-lift: the session says the lift has begun, and it runs half a second more
             # (enabled and moving).
-            _Lines(killed.stdout).wait_for("phase: beginning of lifting")
+            StdoutLines(killed.stdout).wait_for("phase: beginning of lifting")
             time.sleep(0.5)
             assert killed.poll() is None
         finally:
