@@ -3,9 +3,11 @@
 A leaf (numpy and the planner's keyframe times only): the comfort review
 (:mod:`liftcli.replay.review`), the replay of a session (:mod:`liftcli.replay.session`) and the
 comfort tuning (:mod:`liftcli.comfort.tuning`) share it, so none of them imports another for it.
-The phases are those of ``docs/replay.md``: C0-C1 ... C3-C4, between the keyframe times of a
-lift of the reviewed duration; a sample at a boundary belongs to the phase it starts, the last
-one to C3-C4. A phase's **peak** is its sample of largest magnitude, with its sign.
+The phases are those of ``docs/replay.md``: C0-C1 ... C3-C4, each named by the two keyframes
+it runs between, at the keyframe times of a transfer of the reviewed duration, in time order: a
+lift runs C0-C1 first, a lowering (keyframe C_i at T - t_i) C3-C4 first and C0-C1 last. A sample
+at a boundary belongs to the phase it starts, the last one to the last phase. A phase's **peak**
+is its sample of largest magnitude, with its sign.
 """
 
 from __future__ import annotations
@@ -59,9 +61,21 @@ class PhaseStats:
     stats: dict[str, Stats]
 
 
-def phase_bounds_s(t0_s: float, duration_s: float) -> tuple[float, ...]:
-    """The five keyframe times of a lift starting at ``t0_s`` and lasting ``duration_s``."""
-    return tuple(t0_s + t for t in knot_times_s(duration_s))
+Span = tuple[str, float, float]  # a phase's name, start and end (s)
+
+
+def phase_spans_s(t0_s: float, duration_s: float, direction: str = "lift") -> tuple[Span, ...]:
+    """The four phases of a transfer starting at ``t0_s`` and lasting ``duration_s``, in time
+    order, each with its start and end: a lift's C0-C1 ... C3-C4; a lowering (``"lower"``),
+    which passes keyframe C_i at T - t_i, runs C3-C4 (lifting off the saddle) first and C0-C1
+    (putting down on the seat) last. A phase keeps its name either way: it is the same two
+    keyframes, and a rating of it speaks of the same forces (docs/comfort.md)."""
+    knots = knot_times_s(duration_s)
+    if direction == "lower":
+        times, names = [duration_s - t for t in reversed(knots)], PHASES[::-1]
+    else:
+        times, names = list(knots), PHASES
+    return tuple((name, t0_s + times[i], t0_s + times[i + 1]) for i, name in enumerate(names))
 
 
 def peak(values: FloatArray) -> float:
@@ -72,12 +86,12 @@ def peak(values: FloatArray) -> float:
     return float(finite[int(np.argmax(np.abs(finite)))])
 
 
-def phase_stats(series: Series, bounds_s: tuple[float, ...]) -> tuple[PhaseStats, ...]:
+def phase_stats(series: Series, spans: tuple[Span, ...]) -> tuple[PhaseStats, ...]:
+    """Each phase's statistics (``spans``: :func:`phase_spans_s`), in the spans' order."""
     out = []
     t = series.t_s
-    for i, name in enumerate(PHASES):
-        a, b = bounds_s[i], bounds_s[i + 1]
-        last = i == len(PHASES) - 1
+    for i, (name, a, b) in enumerate(spans):
+        last = i == len(spans) - 1
         mask = (t >= a) & ((t <= b) if last else (t < b))
         stats = {}
         for q, v in series.values.items():

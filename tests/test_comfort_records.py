@@ -447,7 +447,9 @@ def test_the_session_asks_the_persons_comfort(
     assert result.exit_code == 0, result.stderr
     err = result.stderr
     assert "How did the lift feel to demo?" in err
-    assert "Overall, from 0 (worst imaginable) to 10 (could not be better):" in err
+    assert (
+        "Overall, from 0 (worst imaginable) to 10 (could not be better)? (Enter: not given):" in err
+    )
     assert "2 C1-C2 rising" in err and "4 C3-C4 putting on the saddle" in err
     assert "'maybe' is neither less (l) nor more (m)" in err
     assert "recorded: comfort entry 1" in err and "by nurse-a" in err

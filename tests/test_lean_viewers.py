@@ -160,7 +160,7 @@ def test_a_lowering_scene_marks_both_ends(lowering: Path) -> None:
     assert back.t_start_s == pytest.approx(rec.duration_s)
     forces = rec.keyframe_forces()
     assert forces is not None
-    target = SitBackTarget.of(forces[-1])  # the lowering's last keyframe: C0, at the seat
+    target = SitBackTarget.of(forces[0])  # C0 (forces run C0..C4): the lowering's end, at the seat
     by = {(p.chart, p.series): p for p in scene.plots}
     np.testing.assert_allclose(by[("chest", "sit_back")].values, target.band_n(target.chest_n))
     chest = by[("chest", "measured")]

@@ -25,7 +25,7 @@ from liftcli.replay.review import (
     review_session,
     time_above_s,
 )
-from liftcli.series import PHASES, Series, peak, phase_bounds_s, phase_stats
+from liftcli.series import PHASES, Series, peak, phase_spans_s, phase_stats
 
 
 def write_csv(
@@ -68,20 +68,41 @@ def test_deviation_is_scale_free(values: list[float], factor: float) -> None:
     assert deviation_percent(a * factor, r * factor) == pytest.approx(d, rel=1e-9)
 
 
+def _bounds(spans: tuple[tuple[str, float, float], ...]) -> tuple[float, ...]:
+    return (*(a for _, a, _ in spans), spans[-1][2])
+
+
 def test_phases_follow_the_keyframe_times() -> None:
-    assert phase_bounds_s(0.0, 26.0) == pytest.approx((0, 5, 10, 18, 26))
-    assert phase_bounds_s(2.0, 13.0) == pytest.approx((2, 4.5, 7, 11, 15))
+    assert _bounds(phase_spans_s(0.0, 26.0)) == pytest.approx((0, 5, 10, 18, 26))
+    assert _bounds(phase_spans_s(2.0, 13.0)) == pytest.approx((2, 4.5, 7, 11, 15))
+    assert [name for name, _, _ in phase_spans_s(0.0, 26.0)] == list(PHASES)
     t = np.arange(0, 2601) / 100.0
     # value = the phase number: a step function
     v = np.searchsorted([5.0, 10.0, 18.0], t, side="right").astype(float)
     v[t == 26.0] = 3.0
     s = Series(t, {"chest_n": v, "x_m": -v})
-    phases = phase_stats(s, phase_bounds_s(0.0, 26.0))
+    phases = phase_stats(s, phase_spans_s(0.0, 26.0))
     assert [p.phase for p in phases] == list(PHASES)
     for i, p in enumerate(phases):
         assert p.stats["chest_n"].mean == pytest.approx(i)
         assert p.stats["chest_n"].peak == pytest.approx(i)
         assert p.stats["x_m"].peak == pytest.approx(-i)  # signed: largest magnitude
+
+
+def test_a_lowerings_phases_run_c3_c4_first_at_its_own_keyframe_times() -> None:
+    """A lowering passes keyframe C_i at T - t_i: C4 at 0 s, C3 at 8 s, C2 at 16 s, C1 at 21 s,
+    C0 at 26 s. Each phase keeps the name of its two keyframes (a rating's), in time order."""
+    spans = phase_spans_s(0.0, 26.0, "lower")
+    assert [name for name, _, _ in spans] == ["C3-C4", "C2-C3", "C1-C2", "C0-C1"]
+    assert _bounds(spans) == pytest.approx((0, 8, 16, 21, 26))
+    t = np.arange(0, 2601) / 100.0
+    # the lowering's C3-C4 (0-8 s) reads 3, its C0-C1 (21-26 s) reads 0
+    v = 3.0 - np.searchsorted([8.0, 16.0, 21.0], t, side="right").astype(float)
+    v[t == 26.0] = 0.0
+    by_name = {p.phase: p for p in phase_stats(Series(t, {"chest_n": v}), spans)}
+    for i, name in enumerate(PHASES):
+        assert by_name[name].stats["chest_n"].mean == pytest.approx(i)
+    assert (by_name["C3-C4"].t_start_s, by_name["C3-C4"].t_end_s) == pytest.approx((0, 8))
 
 
 def test_peak_keeps_its_sign_and_ignores_nan() -> None:

@@ -31,7 +31,7 @@ RECORD = Example(
     "Lift the demo person on the mock robot on a simulated clock (no waiting) and record it "
     f"to {RECORDING}; without --out it goes to logs/demo/<UTC time>-<session id>.mcap. A "
     "recording is never overwritten: give a new name the next time. On a terminal it then "
-    "asks how the lift felt (Enter skips a question).",
+    "asks how the lift felt (Enter gives the answer in brackets).",
 )
 PLAN_DEMO = Example(
     f"liftcli trajectory generate demo --out {PLANNED}",

@@ -570,18 +570,22 @@ def ask_comfort(result: SessionResult, profiles_folder: Path | None) -> None:
 def comfort_answers(
     direction: str, profile_id: str
 ) -> tuple[int | None, dict[str, Want], dict[str, Want], Lean] | None:
-    """The questions, one line each; Enter skips one (the leaning on's Enter: right). None
-    when every one was skipped."""
+    """The questions, one line each; Enter gives the answer each names in brackets (the
+    overall: not given; the leaning on: right; the parts: right throughout). None when every
+    one was answered with Enter: nothing was said."""
     from liftcli.comfort.phases import PHASES
 
     what = "lowering" if direction == "lower" else "lift"
     names = phase_words(direction)
     order = PHASES[::-1] if direction == "lower" else PHASES  # as the person went through them
     _say(
-        f"How did the {what} feel to {profile_id}? Ask them. Enter skips a question; Ctrl-C "
-        "records nothing."
+        f"How did the {what} feel to {profile_id}? Ask them. Enter gives the answer in "
+        "brackets; Ctrl-C records nothing."
     )
-    overall = _ask("  Overall, from 0 (worst imaginable) to 10 (could not be better): ", _overall)
+    overall = _ask(
+        "  Overall, from 0 (worst imaginable) to 10 (could not be better)? (Enter: not given): ",
+        _overall,
+    )
     # as the person went through it: the leaning on came first, before the lift moved
     lean: Lean | None = _ask(
         f"  Leaning on, before the {what}: r rushed (the {what} began before they were "
@@ -606,7 +610,7 @@ def comfort_answers(
             if want is None:
                 want = _ask(
                     f"    {phase} {names[phase]}: less or more force on the {where}? "
-                    "(l/m; Enter: skip): ",
+                    "(l/m; Enter: neither, the part dropped): ",
                     _want,
                 )
             if want is not None:
@@ -635,7 +639,7 @@ def _say(line: str) -> None:
 
 def _ask(prompt: str, parse: Any) -> Any:
     """One line from the person at the terminal, parsed; a line that does not parse is said
-    why and asked again. Enter (an empty line) is None: the question skipped."""
+    why and asked again. Enter (an empty line) is None: the answer the prompt names."""
     from liftcli.errors import InputError
 
     while True:
@@ -652,7 +656,7 @@ def _ask(prompt: str, parse: Any) -> Any:
         try:
             return parse(text)
         except InputError as exc:
-            _say(f"    {exc}; again, or Enter to skip")
+            _say(f"    {exc}; again, or Enter for the answer in brackets")
 
 
 def _overall(text: str) -> int:
@@ -691,7 +695,7 @@ def _phases_named(text: str) -> dict[str, Want | None]:
     """``"2"``, ``"c1-c2, 4"``, ``"all"``, ``"2=less 4=more"`` -> the phases named, each with
     its want when given with it (None: asked next). A number is the phase's (1 = C0-C1); a
     lowering's phase may be named either way round (C4-C3 is C3-C4)."""
-    from liftcli.comfort.phases import PHASES
+    from liftcli.comfort.phases import PHASES, phase_named
     from liftcli.errors import InputError
 
     found: dict[str, Want | None] = {}
@@ -703,10 +707,8 @@ def _phases_named(text: str) -> dict[str, Want | None]:
             phases: tuple[str, ...] = PHASES
         elif key.isdigit() and 1 <= int(key) <= len(PHASES):
             phases = (PHASES[int(key) - 1],)
-        elif key in PHASES:
-            phases = (key,)
-        elif "-" in key and "-".join(key.split("-")[::-1]) in PHASES:
-            phases = ("-".join(key.split("-")[::-1]),)  # C4-C3, as a lowering runs it
+        elif (named := phase_named(key)) is not None:
+            phases = (named,)  # C4-C3, as a lowering runs it, is C3-C4
         else:
             raise InputError(f"{name!r} is not a part: 1-{len(PHASES)}, {', '.join(PHASES)} or all")
         for phase in phases:

@@ -34,12 +34,14 @@ def parse_lean(text: str) -> Lean:
     return cast(Lean, word)
 
 
-def parse_phase(text: str) -> str:
-    """``"c1-c2"`` -> ``"C1-C2"``; anything else is bad input (exit 2)."""
+def phase_named(text: str) -> str | None:
+    """``"c1-c2"`` -> ``"C1-C2"``, and either way round: a lowering runs ``C4-C3``, which is
+    ``C3-C4`` (a phase is the two keyframes it runs between); None for anything else."""
     name = text.strip().upper()
-    if name not in PHASES:
-        raise InputError(f"phase {text!r} is not one of: {', '.join(PHASES)} (or all)")
-    return name
+    if name in PHASES:
+        return name
+    turned = "-".join(reversed(name.split("-")))
+    return turned if turned in PHASES else None
 
 
 def knots_of(phase: str) -> tuple[int, int]:

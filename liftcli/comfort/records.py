@@ -45,7 +45,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, cast
 
 from liftcli import fileio
-from liftcli.comfort.phases import LEAN_ANSWERS, LEAN_WORDS, PHASES, Lean
+from liftcli.comfort.phases import LEAN_ANSWERS, LEAN_WORDS, PHASES, Lean, phase_named
 from liftcli.errors import ComfortRecordError, InputError
 from liftcli.profiles import load_profile, profiles_dir, validate_id
 
@@ -224,10 +224,11 @@ def parse_wants(text: str, part: str) -> dict[str, Want]:
 
 
 def _phase(text: str, part: str) -> str:
-    name = text.strip().upper()
-    if name not in PHASES:
+    name = phase_named(text)
+    if name is None:
         raise InputError(
-            f"{part}: phase {text.strip()!r} is not one of {', '.join(PHASES)} or {ALL_PHASES}"
+            f"{part}: phase {text.strip()!r} is not one of {', '.join(PHASES)} (either way "
+            f"round: a lowering's C4-C3 is C3-C4) or {ALL_PHASES}"
         )
     return name
 

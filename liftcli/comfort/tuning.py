@@ -45,7 +45,7 @@ from liftcli.errors import InputError, LiftError
 from liftcli.mechanics.compensation import PAPER_DURATION_S
 from liftcli.mechanics.statics import FORCE_FIELDS, ComfortForces
 from liftcli.mechanics.trajectory import DEFAULT_RATE_HZ
-from liftcli.series import Series, phase_bounds_s, phase_stats
+from liftcli.series import Series, phase_spans_s, phase_stats
 
 if TYPE_CHECKING:
     from liftcli.mechanics.trajectory import Trajectory
@@ -215,10 +215,11 @@ def path_forces(
         chest.append(load.forces.chest_n)
         armpit.append(load.forces.armpit_n)
     series = Series(samples.t_s, {"chest_n": np.asarray(chest), "armpit_n": np.asarray(armpit)})
-    stats = phase_stats(series, phase_bounds_s(0.0, trajectory.duration_s))
+    spans = phase_spans_s(0.0, trajectory.duration_s, trajectory.direction)
+    by_phase = {s.phase: s.stats for s in phase_stats(series, spans)}
     return PhaseForces(
-        tuple(s.stats["chest_n"].mean for s in stats),
-        tuple(s.stats["armpit_n"].mean for s in stats),
+        tuple(by_phase[p]["chest_n"].mean for p in PHASES),
+        tuple(by_phase[p]["armpit_n"].mean for p in PHASES),
     )
 
 

@@ -36,11 +36,13 @@ import numpy as np
 import numpy.typing as npt
 
 from liftcli.errors import InputError, Remedy
+from liftcli.recording.metadata import direction_of
 from liftcli.series import (
     FloatArray,
     PhaseStats,
     Series,
-    phase_bounds_s,
+    Span,
+    phase_spans_s,
     phase_stats,
 )
 
@@ -276,11 +278,12 @@ class Lift:
     forces_origin: str | None = None  # a session's: where its plan's forces came from
     keyframe_forces: tuple[ComfortForces, ...] | None = None  # a session's plan's, C0..C4
     comfort: RatingLookup | None = None  # a session's rating
+    direction: str = "lift"  # a session's, from its metadata; a trajectory file's: a lift
 
     @property
-    def bounds_s(self) -> tuple[float, ...]:
+    def spans_s(self) -> tuple[Span, ...]:
         t0 = 0.0 if self.kind == "session" else float(self.series.t_s[0])
-        return phase_bounds_s(t0, self.duration_s)
+        return phase_spans_s(t0, self.duration_s, self.direction)
 
 
 def read_lift(path: Path, profiles_folder: Path | None = None) -> Lift:
@@ -311,6 +314,17 @@ def read_lift(path: Path, profiles_folder: Path | None = None) -> Lift:
         forces_origin=rec.session.get("forces_origin") or None,
         keyframe_forces=rec.keyframe_forces(),
         comfort=session_rating(rec, profiles_folder),
+        direction=direction_of(rec.session),
+    )
+
+
+def _directions_note(a: str, b: str) -> str:
+    """What a comparison of a lift with a lowering compares: in time, the one against the
+    other's reverse motion; the planned forces, keyframe by keyframe."""
+    words = {"lift": "a lift", "lower": "a lowering"}
+    return (
+        f"A is {words[a]} and B {words[b]}: the deviations and B's phases are taken in time, on "
+        "A's phases; the planned forces keyframe by keyframe (C0-C4)"
     )
 
 
@@ -330,6 +344,8 @@ def compare_trajectories(path_a: Path, path_b: Path, profiles_folder: Path | Non
     notes = [f"A: {path_a} ({a.kind}); B: {path_b} ({b.kind})"]
     if a.forces_origin or b.forces_origin:
         notes.append(f"forces: A {_origin_words(a)}; B {_origin_words(b)}")
+    if a.direction != b.direction:
+        notes.append(_directions_note(a.direction, b.direction))
     forces_devs = keyframe_deviations(a.keyframe_forces, b.keyframe_forces)
     if "chest" not in devs and "session" in (a.kind, b.kind):
         devs["chest"] = None  # as a session's review against a trajectory says
@@ -341,10 +357,10 @@ def compare_trajectories(path_a: Path, path_b: Path, profiles_folder: Path | Non
         subject=str(path_a),
         kind="session" if a.kind == "session" else "trajectory",
         duration_s=a.duration_s,
-        phases=phase_stats(a.series, a.bounds_s),
+        phases=phase_stats(a.series, a.spans_s),
         tracking={q: error_stats(av[q] - bv[q]) for q in AXES},
         reference=f"{path_b} ({b.kind})",
-        reference_phases=phase_stats(b.series, a.bounds_s),
+        reference_phases=phase_stats(b.series, a.spans_s),
         deviations=devs,
         notes=tuple(notes),
         tracking_of="A - B",
@@ -580,14 +596,13 @@ def review_session(
         raise InputError(f"{path}: no state samples within the lift (0-{duration:g} s)")
     measured = Series(lift.t_s, {q: lift.values[q] for q in AXES + FORCES})
     t_track, errors = _tracking_errors(lift, rec.setpoint)
-    from liftcli.recording.metadata import direction_of
-
+    direction = direction_of(rec.session)
     review = Review(
         subject=str(path),
         kind="session",
-        direction=direction_of(rec.session),
+        direction=direction,
         duration_s=duration,
-        phases=phase_stats(measured, phase_bounds_s(0.0, duration)),
+        phases=phase_stats(measured, phase_spans_s(0.0, duration, direction)),
         tracking={q: error_stats(e) for q, e in errors.items()},
         time_above=tuple(_time_above(rec.limits, rec.state, t_track, errors)),
         notes=tuple(_session_notes(rec, transfer)),
@@ -646,7 +661,7 @@ def _against_reference(
     notes.append(f"deviation grid: {len(grid)} samples, {grid[0]:g}-{grid[-1]:g} s")
     ref_phases = phase_stats(
         Series(ref.t_s, {q: v for q, v in ref.values.items() if q in AXES + FORCES}),
-        phase_bounds_s(0.0, review.duration_s),
+        phase_spans_s(0.0, review.duration_s, review.direction or "lift"),
     )
     # replace(): everything else of the session's review is kept (its direction was dropped
     # here before)

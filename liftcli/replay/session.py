@@ -215,8 +215,8 @@ class SessionRecording:
         return out
 
     def keyframe_forces(self) -> tuple[ComfortForces, ...] | None:
-        """The comfort forces the lift was planned with, at C0..C4 (the ``trajectory``
-        metadata's forces per knot); None if the recording lacks them."""
+        """The comfort forces the lift (or lowering) was planned with, at C0..C4 (the
+        ``trajectory`` metadata's forces per knot); None if the recording lacks them."""
         return keyframe_forces(self.session)
 
     def _keyframes(self) -> list[dict[str, Any]] | None:
@@ -374,9 +374,10 @@ def end_seconds(value: str | None) -> float | None:
 
 
 def keyframe_forces(session: dict[str, str]) -> tuple[ComfortForces, ...] | None:
-    """The plan's comfort forces at its five keyframes, from a recording's session metadata
-    (``trajectory``: forces per knot); None if it lacks them or they are not five sets of
-    finite numbers."""
+    """The plan's comfort forces at its five keyframes C0..C4, from a recording's session
+    metadata (``trajectory``: forces per knot, in the knots' time order: a lowering's run C4 to
+    C0, and are put back in C0..C4 order here); None if it lacks them or they are not five sets
+    of finite numbers."""
     try:
         knots = json.loads(session.get("trajectory") or "{}")["forces"]
         forces = tuple(ComfortForces(*(float(k[name]) for name in FORCE_FIELDS)) for k in knots)
@@ -384,7 +385,7 @@ def keyframe_forces(session: dict[str, str]) -> tuple[ComfortForces, ...] | None
         return None
     if len(forces) != 5 or not all(math.isfinite(v) for f in forces for v in f.as_tuple()):
         return None
-    return forces
+    return forces[::-1] if direction_of(session) == "lower" else forces
 
 
 def _number_or_none(value: Any) -> float | None:
@@ -616,9 +617,11 @@ def target_plots(rec: SessionRecording, spans: tuple[Span, ...]) -> list[Plot]:
     keyframe forces."""
     from liftcli.session.lean import LeanTarget, SitBackTarget
 
-    forces = rec.keyframe_forces()  # in the transfer's own order: a lowering's C4 first
+    forces = rec.keyframe_forces()  # C0..C4
     if forces is None:
         return []
+    if direction_of(rec.session) == "lower":
+        forces = forces[::-1]  # in the transfer's own order: a lowering leans on at C4
     out = []
     for span in spans:
         t = np.array([span.t_start_s, span.t_end_s])
