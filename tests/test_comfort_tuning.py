@@ -77,6 +77,32 @@ def test_right_everywhere_proposes_no_change(profiles_dir: Path) -> None:
     assert p.verdict.ok
 
 
+def test_a_cell_at_the_end_of_the_range_says_no_answer_moves_it_and_what_to_do() -> None:
+    """A person who keeps asking for less where the lift is already felt at -29.5 % of the
+    model's: the range the tuning searches ends at -30 %, so no answer can move the cell. The
+    note says so and what a clinician does; it does not promise that the next answer decides."""
+    notes: list[str] = []
+    answers = [(-1, 0.0), (-1, -0.15), (-1, -0.25), (-1, -0.295)]
+    cell, moves = tuning._cell("chest", "C1-C2", answers, -1, -0.295, notes)
+    assert not moves and cell.factor_after == cell.factor_before == -0.295
+    [note] = notes
+    assert "at the end of the range the tuning searches (±30% of the model's)" in note
+    assert "no later answer will move it further" in note
+    assert "--forces FILE" in note and "model train --tuned" in note
+    assert "the next lift's answer decides" not in note
+
+
+def test_a_cell_the_history_places_on_the_other_side_waits_for_the_next_answer() -> None:
+    """Three "more" and then one "less" at +10 %: the history places the comfortable force
+    above, so the lone "less" is not followed, and the next lift's answer decides."""
+    notes: list[str] = []
+    answers = [(1, 0.0), (1, 0.05), (1, 0.08), (-1, 0.10)]
+    cell, moves = tuning._cell("armpit", "C2-C3", answers, -1, 0.10, notes)
+    assert not moves and cell.factor_after == 0.10
+    [note] = notes
+    assert "the next lift's answer decides" in note and "end of the range" not in note
+
+
 @pytest.mark.slow
 def test_repeated_less_lowers_and_a_reversal_halves_the_step(profiles_dir: Path) -> None:
     rate(profiles_dir, chest={"C1-C2": "less"}, started="2026-01-01T10:00:00+00:00")

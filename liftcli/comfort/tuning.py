@@ -653,12 +653,22 @@ def _cell(
     else:
         estimate, target = aim(answers, now, direction)
         moves = target != now
+        asked = "less" if direction < 0 else "more"
         if moves:
             target = now + direction * min(abs(target - now), STEP_BOUND)
+        elif not ((GRID - now) * direction >= MIN_STEP).any():
+            # No answer can move it: the cell is felt at the end of the range searched.
+            notes.append(
+                f"{part} {phase}: the latest lift asked for {asked}, but it is felt at "
+                f"{now:+.1%} of the model's, at the end of the range the tuning searches "
+                f"(±{PRIOR_RANGE:.0%} of the model's): not moved, and no later answer will "
+                "move it further. The force model is far from this person here: a clinician "
+                "sets their forces (a forces file, --forces FILE), and the clinic's model "
+                "learns from its tuned people (model train --tuned)"
+            )
         else:
             notes.append(
-                f"{part} {phase}: the latest lift asked for "
-                f"{'less' if direction < 0 else 'more'}, but the earlier answers "
+                f"{part} {phase}: the latest lift asked for {asked}, but the earlier answers "
                 f"place the comfortable force at {estimate:+.1%} of the model's: "
                 "not moved (the next lift's answer decides)"
             )
