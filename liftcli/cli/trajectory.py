@@ -225,7 +225,9 @@ def render_keyframes(result: Plan) -> None:
         "μ",
         "knee (deg)",
         title=f"{p.id}: {p.height_mm:.0f} mm, {p.weight_kg:g} kg, "
-        f"{result.trajectory.duration_s:g} s lift (forces: {_forces_shown(result.source)})",
+        f"{result.trajectory.duration_s:g} s "
+        f"{'lowering' if result.trajectory.direction == 'lower' else 'lift'} "
+        f"(forces: {_forces_shown(result.source)})",
     )
     for k in result.trajectory.keyframes:
         assert k.raw.calf_rad is not None
