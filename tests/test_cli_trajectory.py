@@ -253,7 +253,6 @@ def test_preview(runner: CliRunner, profiles_dir: Path) -> None:
     assert result.stderr.splitlines() == [REFUSAL]
 
 
-
 def test_a_lowerings_preview_is_titled_a_lowering(runner: CliRunner, profiles_dir: Path) -> None:
     result = runner.invoke(
         app,
@@ -265,6 +264,7 @@ def test_a_lowerings_preview_is_titled_a_lowering(runner: CliRunner, profiles_di
     assert result.exit_code == 0, result.stderr
     assert "subject3: 1610 mm, 45.3 kg, 26 s lowering" in result.stdout
     assert "26 s lift" not in result.stdout
+
 
 @pytest.mark.subprocess
 def test_generate_imports_neither_torch_nor_scipy(tmp_path: Path, profiles_dir: Path) -> None:
