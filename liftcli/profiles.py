@@ -152,6 +152,8 @@ def parse_profile(text: str, source: str) -> Profile:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ProfileError(f"{source}: not valid TOML ({exc})") from None
+    except RecursionError:  # tomllib parses nested arrays and tables by recursion
+        raise ProfileError(f"{source}: not valid TOML (nested too deeply)") from None
     unknown = sorted(set(data) - _KEYS)
     if unknown:
         raise ProfileError(f"{source}: unknown field {unknown[0]!r}")

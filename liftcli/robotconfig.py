@@ -227,6 +227,8 @@ def _read_toml(text: str, source: str) -> dict[str, Any]:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"robot config {source}: not valid TOML ({exc})") from None
+    except RecursionError:  # tomllib parses nested arrays and tables by recursion
+        raise ConfigError(f"robot config {source}: not valid TOML (nested too deeply)") from None
 
 
 def _default_dict() -> dict[str, Any]:

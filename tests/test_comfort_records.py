@@ -31,6 +31,7 @@ from liftcli.comfort.records import (
     recording_ref,
 )
 from liftcli.errors import ComfortRecordError, InputError, ProfileNotFoundError
+from liftcli.fileio import FileAccessError
 from liftcli.mechanics.statics import ComfortForces
 
 
@@ -233,6 +234,38 @@ def test_a_torn_last_line_is_reported_with_its_recovery(three: ComfortLog) -> No
     three.path.write_bytes(data[:-40])
     message = _refused(three, "line 3 is cut short")
     assert "lines 1-2 are intact" in message and "remove the incomplete last line" in message
+
+
+@pytest.mark.parametrize("fails", ["write", "fsync"])
+def test_a_full_disk_in_the_middle_of_an_append_leaves_the_log_as_it_was(
+    three: ComfortLog, monkeypatch: pytest.MonkeyPatch, fails: str
+) -> None:
+    """The disk takes part of the line, then is full (or the line is written and its fsync
+    fails): the part is cut off again. The log is whole, and the next rating is written."""
+    import errno
+    import os
+
+    from liftcli.comfort import records
+
+    before = three.path.read_bytes()
+
+    def half_then_full(fd: int, data: bytes) -> None:
+        os.write(fd, data[: len(data) // 2])
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    def no_fsync(fd: int) -> None:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    with monkeypatch.context() as m:
+        if fails == "write":
+            m.setattr(records, "_write_all", half_then_full)
+        else:
+            m.setattr(records.os, "fsync", no_fsync)
+        with pytest.raises(FileAccessError, match="No space left on device"):
+            three.rate(rating(4, 4), by="nurse-a")
+    assert three.path.read_bytes() == before
+    assert [e.seq for e in three.entries()] == [1, 2, 3]
+    assert three.rate(rating(4, 4), by="nurse-a").seq == 4
 
 
 def test_a_rating_of_another_person_in_the_log_is_found(three: ComfortLog) -> None:

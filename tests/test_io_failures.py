@@ -788,3 +788,29 @@ def test_a_closed_stdout_never_stops_a_lift(tmp_path: Path) -> None:
     (path,) = (tmp_path / "logs").rglob("*.mcap")
     found = scan(path)
     assert found.complete and found.metadata_named("liftcli.session.end")["outcome"] == "completed"
+
+
+@pytest.mark.subprocess
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["logs", "list", "logs"],
+        ["model", "info", "--json"],
+        ["profile", "list"],
+        ["trajectory", "generate", "demo", "--json"],
+    ],
+    ids=["logs list", "model info --json", "profile list", "trajectory generate --json"],
+)
+def test_a_full_stdout_is_one_line_and_exit_2(args: list[str]) -> None:
+    """stdout on a full device (``>/dev/full``) is the environment, not a bug: exit 2 and
+    one line that says so, never "internal error" and exit 1."""
+    with open("/dev/full", "w") as full:
+        proc = subprocess.run(
+            [sys.executable, "-m", "liftcli", *args], stdout=full, stderr=subprocess.PIPE,
+            text=True, timeout=60, cwd=REPO,
+        )  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.splitlines() == [
+        "liftcli: error: cannot write to stdout: No space left on device; what the command "
+        "wrote to files before its report stays written"
+    ]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import errno
 import os
 import sys
 import traceback
@@ -73,6 +74,15 @@ class LiftGroup(TyperGroup):
         except KeyboardInterrupt:
             _fail("interrupted", 130)
         except Exception as exc:  # a bug: say so in one line, keep the traceback for a developer
+            if isinstance(exc, OSError) and _stdout_refuses(exc):
+                # stdout on a full device (or a failing one): the environment, not a bug
+                silence(sys.stdout)
+                said = os.strerror(exc.errno or 0)
+                _fail(
+                    f"error: cannot write to stdout: {said}; what the command wrote to files "
+                    "before its report stays written",
+                    EXIT_BAD_INPUT,
+                )
             if os.environ.get("LIFTCLI_DEBUG"):
                 traceback.print_exc()
             _fail(
@@ -80,6 +90,24 @@ class LiftGroup(TyperGroup):
                 EXIT_INTERNAL,
             )
         sys.exit(rv if isinstance(rv, int) else 0)
+
+
+_DEVICE_ERRORS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EIO})
+
+
+def _stdout_refuses(exc: OSError) -> bool:
+    """Whether ``exc`` is stdout's: a full or failing device (``>/dev/full``, a full disk), not
+    a bug elsewhere. Told by asking stdout to take one newline itself (the stream's buffer is
+    gone with the error): a device that refuses it refuses the output."""
+    if exc.errno not in _DEVICE_ERRORS:
+        return False
+    try:
+        os.write(sys.stdout.fileno(), b"\n")
+    except OSError as again:
+        return again.errno in _DEVICE_ERRORS
+    except ValueError:  # no descriptor (a test's captured stream): not a device
+        return False
+    return False
 
 
 class _OutputClosed(Exception):

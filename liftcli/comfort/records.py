@@ -337,7 +337,8 @@ class ComfortLog:
         try:
             self._check_regular(fd)
             with _locked(fd, exclusive=True):
-                entries = self._verify(_read_all(fd, self.path))
+                data = _read_all(fd, self.path)
+                entries = self._verify(data)
                 kind, supersedes, body = make(entries)
                 prev = entries[-1].sha256 if entries else GENESIS
                 seq = len(entries) + 1
@@ -346,6 +347,12 @@ class ComfortLog:
                     _write_all(fd, line + b"\n")
                     os.fsync(fd)  # on disk before the lock goes: the next writer chains to it
                 except OSError as exc:
+                    # A full disk can take part of the line: cut it off again, still under the
+                    # lock, so that the log stays whole and the next rating or lift is not
+                    # refused for a torn last line nobody wrote on purpose.
+                    with contextlib.suppress(OSError):
+                        os.ftruncate(fd, len(data))
+                        os.fsync(fd)
                     raise fileio.write_error(self.path, exc) from None
         finally:
             os.close(fd)

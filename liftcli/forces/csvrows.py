@@ -41,15 +41,19 @@ class CsvTable:
     rows: tuple[CsvRow, ...]
 
 
-def content_rows(text: str) -> list[CsvRow]:
-    """Every row that is neither blank nor a comment, with its line number in the file."""
+def content_rows(text: str, source: str, error: type[LiftError]) -> list[CsvRow]:
+    """Every row that is neither blank nor a comment, with its line number in the file; a line
+    the csv module cannot split (a cell over its 128 KiB limit) is ``error``."""
     rows = []
     # Line by line (not one csv.reader over the text), so the number is the line's own: none
     # of these formats quotes a line break into a cell.
     for line_no, line in enumerate(text.removeprefix("\ufeff").splitlines(), start=1):
         if line.lstrip().startswith(COMMENT):
             continue
-        cells = tuple(cell.strip() for cell in next(csv.reader([line]), []))
+        try:
+            cells = tuple(cell.strip() for cell in next(csv.reader([line]), []))
+        except csv.Error as exc:
+            raise error(f"{source} line {line_no}: not a CSV row ({exc})") from None
         if any(cells):
             rows.append(CsvRow(line_no, cells))
     return rows
@@ -65,7 +69,7 @@ def read_table(
 ) -> CsvTable:
     """The header (one of ``headers``) and the rows after it; ``shown`` is the header as a
     message spells it, ``empty`` what is said of a file with no content at all."""
-    rows = content_rows(text)
+    rows = content_rows(text, source, error)
     if not rows:
         raise error(f"{source}: {empty}")
     header = rows[0]

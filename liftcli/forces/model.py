@@ -691,6 +691,8 @@ def load_model(path: str | Path | None = None) -> ForceModel:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise ModelError(f"{file}: not valid JSON ({exc.msg}, line {exc.lineno})") from None
+    except RecursionError:  # arrays in arrays, deeper than the parser goes
+        raise ModelError(f"{file}: not valid JSON (nested too deeply)") from None
     return model_from_dict(data, str(file))
 
 

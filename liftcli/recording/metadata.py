@@ -51,7 +51,10 @@ def _finite_float(text: str) -> float:
 
 def _json(text: str) -> Any:
     # strict JSON: no NaN or Infinity, and no number too big for a float (1e999)
-    return json.loads(text, parse_constant=_reject_constant, parse_float=_finite_float)
+    try:
+        return json.loads(text, parse_constant=_reject_constant, parse_float=_finite_float)
+    except RecursionError:  # a hostile file's arrays in arrays: not a liftcli recording's
+        raise ValueError("nested too deeply") from None
 
 
 def _number(value: Any) -> float:

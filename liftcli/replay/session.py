@@ -174,7 +174,7 @@ class SessionRecording:
             return default
         try:
             return json.loads(value)
-        except json.JSONDecodeError:
+        except (json.JSONDecodeError, RecursionError):
             raise InputError(f"{self.path}: session metadata {key!r} is not valid JSON") from None
 
     @property
@@ -381,7 +381,7 @@ def keyframe_forces(session: dict[str, str]) -> tuple[ComfortForces, ...] | None
     try:
         knots = json.loads(session.get("trajectory") or "{}")["forces"]
         forces = tuple(ComfortForces(*(float(k[name]) for name in FORCE_FIELDS)) for k in knots)
-    except (KeyError, TypeError, ValueError, json.JSONDecodeError):
+    except (KeyError, TypeError, ValueError, RecursionError):
         return None
     if len(forces) != 5 or not all(math.isfinite(v) for f in forces for v in f.as_tuple()):
         return None
