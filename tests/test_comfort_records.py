@@ -8,6 +8,7 @@ import hashlib
 import json
 import multiprocessing
 import shutil
+import signal
 import stat
 import threading
 from pathlib import Path
@@ -549,6 +550,33 @@ def test_when_nothing_is_recorded(
         assert "How did" not in err
     else:
         assert said in err and "liftcli review rate" in err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP], ids=["SIGTERM", "SIGHUP"])
+def test_a_signal_during_the_questions_ends_them_as_ctrl_c_does(
+    profiles_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, sig: signal.Signals
+) -> None:
+    """The lift is over when the questions are asked: SIGTERM or SIGHUP (the terminal closing)
+    then records nothing and keeps the session's exit 0, as Ctrl-C does; it had killed the
+    process without a word. The signals are the session's again afterwards."""
+    import os
+
+    import liftcli.cli.session as cli_session
+
+    real = cli_session._overall
+
+    def signalled(text: str) -> int:
+        os.kill(os.getpid(), sig)  # the signal arrives while the first answer is read
+        return real(text)
+
+    monkeypatch.setattr(cli_session, "_overall", signalled)
+    before = signal.getsignal(sig)
+    result = _session(profiles_dir, tmp_path / "s.mcap", "7\n", "--quiet", monkeypatch=monkeypatch)
+    assert result.exit_code == 0, result.stderr
+    assert "comfort: not recorded (no answer); rate it later: liftcli review rate" in result.stderr
+    assert not log_path(profiles_dir, "demo").exists()
+    assert signal.getsignal(sig) == before
 
 
 def _damage_after_the_lift(monkeypatch: pytest.MonkeyPatch, path: Path, data: bytes) -> None:

@@ -305,6 +305,42 @@ def test_review_rate_writes_the_foxglove_sidecar(lift: tuple[Path, Path]) -> Non
 
 
 @pytest.mark.slow
+def test_ratings_made_at_once_leave_the_sidecar_with_the_standing_one(
+    lift: tuple[Path, Path],
+) -> None:
+    """Eight ratings of one lift at once, each writing the sidecar after its rating: the
+    sidecar ends with the rating that stands (the log's last), as one after the other would.
+    Before, a writer that found another's file half made left an earlier rating in place."""
+    import threading
+
+    from liftcli.replay.comfort import write_sidecar
+
+    path, profiles = lift
+    ref = recording_ref(path)
+    errors: list[BaseException] = []
+    start = threading.Barrier(8)
+
+    def rate(n: int) -> None:
+        try:
+            start.wait()
+            ComfortLog(profiles, "demo").rate(Rating(ref, n, {}, {}), by=f"nurse-{n}")
+            write_sidecar(path, profiles)
+        except BaseException as exc:  # any failure, said by the assertion below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=rate, args=(n,)) for n in range(1, 9)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == []
+    last = ComfortLog(profiles, "demo").entries()[-1]
+    meta, messages, _ = read_sidecar(sidecar_path(path))
+    assert meta["entry"] == str(last.seq) == "8"
+    assert f"overall {last.body.overall}/10" in messages[0][1].message
+
+
+@pytest.mark.slow
 def test_logs_comfort_regenerates_and_refuses(lift: tuple[Path, Path]) -> None:
     path, profiles = lift
     args = ("logs", "comfort", str(path), "--profiles-dir", str(profiles))

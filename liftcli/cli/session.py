@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -545,7 +547,8 @@ def ask_comfort(result: SessionResult, profiles_folder: Path | None) -> None:
         warn(f"the person's comfort is not asked: {flags.message(exc)}")
         return
     try:
-        answers = comfort_answers(result.direction, result.profile_id)
+        with _signals_end_the_questions():
+            answers = comfort_answers(result.direction, result.profile_id)
         if answers is None:
             _say(f"comfort: nothing recorded (every question skipped); rate it later: {later}")
             return
@@ -561,10 +564,31 @@ def ask_comfort(result: SessionResult, profiles_folder: Path | None) -> None:
             return
         for line in [*rated_lines(entry, log.path), *sidecar_lines(result.path, profiles_folder)]:
             _say(line)
-    except _NoAnswer:
+    except (_NoAnswer, KeyboardInterrupt):  # Ctrl-C, SIGTERM or SIGHUP between two reads too
         _say(f"\ncomfort: not recorded (no answer); rate it later: {later}")
     except OSError:  # stderr closed: the questions cannot be shown
         silence(sys.stderr)
+
+
+@contextlib.contextmanager
+def _signals_end_the_questions() -> Iterator[None]:
+    """While the person's comfort is asked, SIGTERM and SIGHUP (the terminal closing) end the
+    questions as Ctrl-C does: nothing is recorded, the command to rate the lift later is said,
+    and the session's own exit code stands (the lift is over; only the questions are cut)."""
+    import signal
+
+    def interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    before = {}
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        with contextlib.suppress(ValueError):  # not the main thread: the signals stay as they are
+            before[sig] = signal.signal(sig, interrupt)
+    try:
+        yield
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, handler)
 
 
 def comfort_answers(

@@ -17,8 +17,11 @@ sidecar is ever replaced.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import os
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -223,19 +226,41 @@ def write_sidecar(recording: Path, profiles_folder: Path | None) -> Sidecar:
     profile_id = session.get("profile_id", "")
     if not profile_id:
         raise InputError(f"{recording} is not a liftcli session recording (no session metadata)")
-    lookup = rating_lookup(recording, profiles_folder, profile_id)
-    if lookup.problem:
-        raise ComfortRecordError(f"{recording}: nothing written for Foxglove, {lookup.problem}")
-    if lookup.entry is None or lookup.rating is None:
-        raise InputError(
-            f"{recording} has no rating in {lookup.log}: nothing to write for Foxglove"
-        )
     start_ns, last_s = _clock(rec, session)
     t_s = lift_end_s(rec.path, session, rec.metadata(METADATA_END), last_s)
     dest = sidecar_path(Path(recording))
-    replaced = _check_replaceable(dest)
-    _write(dest, lookup, start_ns + round(t_s * 1e9), replace=replaced)
+    # One writer at a time per recording, each writing the rating that stands when it holds
+    # the lock: of two ratings made at once, the sidecar ends with the later one, as when
+    # they are made one after the other (the second writer had found the first one's file
+    # half made and left the earlier rating in place).
+    with _one_writer(Path(recording)):
+        lookup = rating_lookup(recording, profiles_folder, profile_id)
+        if lookup.problem:
+            raise ComfortRecordError(f"{recording}: nothing written for Foxglove, {lookup.problem}")
+        if lookup.entry is None or lookup.rating is None:
+            raise InputError(
+                f"{recording} has no rating in {lookup.log}: nothing to write for Foxglove"
+            )
+        replaced = _check_replaceable(dest)
+        _write(dest, lookup, start_ns + round(t_s * 1e9), replace=replaced)
     return Sidecar(dest, lookup, t_s, replaced)
+
+
+@contextlib.contextmanager
+def _one_writer(recording: Path) -> Iterator[None]:
+    """An exclusive ``flock`` on the recording itself (read-only: the recording is never
+    written) while its sidecar is written."""
+    import fcntl
+
+    try:
+        fd = os.open(recording, os.O_RDONLY | getattr(os, "O_CLOEXEC", 0))
+    except OSError as exc:
+        raise fileio.read_error(recording, exc) from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # the lock goes with the descriptor
 
 
 def _clock(rec: Recording, session: dict[str, str]) -> tuple[int, float | None]:
