@@ -574,6 +574,34 @@ def test_verification_catches_a_damaged_chunk(crash_safe_file: Path, tmp_path: P
             verify(path, counts, names)
 
 
+@pytest.mark.slow
+def test_a_flipped_byte_is_said_as_damage_not_as_a_cut(session_file: Path, tmp_path: Path) -> None:
+    """A byte flipped inside the compacted file's large chunk: review and recover say the file
+    is damaged (nothing after the damage is read), not that it was cut short, and review does
+    not call the session interrupted: its end record is past the damage, not missing."""
+    from typer.testing import CliRunner
+
+    from liftcli.cli.app import app
+
+    data = bytearray(session_file.read_bytes())
+    data[len(data) // 3] ^= 0x55
+    damaged = tmp_path / "d.mcap"
+    damaged.write_bytes(bytes(data))
+    result = CliRunner().invoke(
+        app, ["review", str(damaged), "--profiles-dir", str(BUNDLED_PROFILES)]
+    )
+    assert result.exit_code == 0, result.stderr
+    assert "the recording is damaged (record at offset" in result.stdout
+    assert "nothing after the damage is read" in result.stdout
+    assert "end: unknown (the file is damaged: its end record is past the damage)" in result.stdout
+    assert "truncated" not in result.stdout
+    result = CliRunner().invoke(
+        app, ["logs", "recover", str(damaged), "--out", str(tmp_path / "r.mcap")]
+    )
+    assert result.exit_code == 0, result.stderr
+    assert result.stdout.startswith(f"{damaged} was damaged (record at offset")
+
+
 @pytest.mark.subprocess
 def test_rerun_does_not_flag_a_compacted_recording_for_chunk_excess(
     session_file: Path, tmp_path: Path

@@ -210,7 +210,9 @@ def recover(
         ),
     ] = False,
 ) -> None:
-    """Turn a truncated recording (a killed session) into a complete, indexed file."""
+    """Turn a truncated recording (a killed session) into a complete, indexed file: every
+    whole record up to the cut, or up to a damaged one."""
+    from liftcli.recording.mcapio import cut_or_damaged
     from liftcli.recording.recovery import recover as do_recover
     from liftcli.replay.foxglove_view import scene_from_recording
 
@@ -219,7 +221,10 @@ def recover(
     state = (
         "was already complete"
         if r.was_complete
-        else (f"was truncated ({r.problem or 'no summary'}; {r.dropped_bytes} bytes dropped)")
+        else (
+            f"was {cut_or_damaged(r.problem)} ({r.problem or 'no summary'}; "
+            f"{r.dropped_bytes} bytes dropped)"
+        )
     )
     span = f", {r.last_s:.2f} s" if r.last_s is not None else ""
     typer.echo(f"{r.source} {state}")

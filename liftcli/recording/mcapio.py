@@ -232,8 +232,17 @@ def cut_problem(length: int, offset: int) -> str:
     return f"the last record ({length} bytes at offset {offset}) is cut off"
 
 
+DAMAGED = "is damaged"  # in a problem: the file is not cut short but has a bad record
+
+
 def damaged_problem(offset: int, exc: BaseException) -> str:
-    return f"record at offset {offset} is damaged ({type(exc).__name__})"
+    return f"record at offset {offset} {DAMAGED} ({type(exc).__name__})"
+
+
+def cut_or_damaged(problem: str) -> str:
+    """What a read that stopped early says of the file: "damaged" (a record fails its check:
+    a flipped byte, nothing after it is read) or "truncated" (it is cut short)."""
+    return "damaged" if DAMAGED in problem else "truncated"
 
 
 def end_problem(size_bytes: int, offset: int) -> str:

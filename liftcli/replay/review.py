@@ -638,7 +638,11 @@ def _session_notes(rec: SessionRecording, transfer: TransferSummary) -> list[str
             f"lift: not begun (the session ended{where}): no lift phase or tracking error to review"
         )
     if not rec.complete:
-        notes.append(f"the recording is truncated ({rec.problem or 'no summary'})")
+        from liftcli.recording.mcapio import cut_or_damaged
+
+        how = cut_or_damaged(rec.problem)
+        after = ": nothing after the damage is read" if how == "damaged" else ""
+        notes.append(f"the recording is {how} ({rec.problem or 'no summary'}){after}")
     return notes
 
 

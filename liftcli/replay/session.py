@@ -26,6 +26,7 @@ from liftcli.mechanics.compensation import Compensator, TableCompensation
 from liftcli.mechanics.statics import FORCE_FIELDS, ComfortForces
 from liftcli.mechanics.trajectory import PlanCompensation
 from liftcli.recording import schemas
+from liftcli.recording.mcapio import cut_or_damaged
 from liftcli.recording.metadata import (
     METADATA_END,
     METADATA_START,
@@ -265,7 +266,11 @@ class SessionRecording:
     def outcome(self) -> str:
         if self.end:
             return self.end.get("outcome", "unknown")
-        return "unknown (no end record)" if self.complete else "interrupted (truncated file)"
+        if self.complete:
+            return "unknown (no end record)"
+        if cut_or_damaged(self.problem) == "damaged":
+            return "unknown (the file is damaged: its end record is past the damage)"
+        return "interrupted (truncated file)"
 
     def lift(self, series: Series) -> Series:
         """The samples within the lift, [0, duration] (no settling, no stopping); none if the
