@@ -139,6 +139,22 @@ def test_the_live_display_on_a_terminal(tmp_path: Path, monkeypatch: pytest.Monk
         "protective stop: chest force",
     ):
         assert expected in text, expected
+    stopping = text[text.rindex("STOPPING") :]  # the last frame: the stop's, not the approach's
+    assert "protective stop: the holder brings the person to rest and holds them" in stopping
+    assert "slow, limited, monitored" not in stopping
+
+
+def test_a_force_line_says_each_force_once_with_its_unit() -> None:
+    """chest and armpit with their limits, the foot's two components named (it read
+    "foot 42/278 N", like a value over its limit), and never "-0"."""
+    from types import SimpleNamespace
+
+    import liftcli.cli.session as session_cli
+
+    state = SimpleNamespace(chest_n=263.4, armpit_n=-0.3, foot_x_n=42.2, foot_y_n=float("nan"))
+    limits = SimpleNamespace(chest_n=480.0, armpit_n=52.0)
+    line = session_cli._force_line(SimpleNamespace(state=state, limits=limits))  # type: ignore[arg-type]
+    assert line == "chest 263 N (limit 480), armpit 0 N (limit 52), foot x 42 N, y nan N"
 
 
 @pytest.mark.slow

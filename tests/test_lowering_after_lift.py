@@ -299,4 +299,4 @@ def test_review_says_a_lowering_from_rest_had_no_approach() -> None:
         peak_chest_n=16.2,
     )
     line = _approach_line(SimpleNamespace(approach=moved, reason_code=""))  # type: ignore[arg-type]
-    assert line.startswith("approach: in contact after 9.92 s: chest 15.9 N")
+    assert line.startswith("approach: done in 9.92 s, in contact: chest 15.9 N once the contact")

@@ -150,8 +150,8 @@ def test_review_of_a_refused_go_shows_the_approach_the_go_and_the_end(refused: P
         " after 0.0 s: nothing was lifted; the holder rests at the chest, disabled"
     )
     assert lines[2] == (
-        f"  approach: in contact after {approach['duration_s']:.2f} s: chest "
-        f"{approach['contact_chest_n']:.1f} N at the contact, "
+        f"  approach: done in {approach['duration_s']:.2f} s, in contact: chest "
+        f"{approach['contact_chest_n']:.1f} N once the contact had settled, "
         f"{approach['contact_error_mm']:+.1f} mm from the lift's start pose in x; peak chest "
         f"force {approach['peak_chest_n']:.1f} N"
     )

@@ -517,12 +517,13 @@ def _approach_line(t: TransferSummary) -> str:
     if a.outcome == "contact" and a.duration_s == 0.0 and a.contact_chest_n is not None:
         return f"no approach: the person rested on the holder at {a.contact_chest_n:.1f} N"
     if a.outcome == "contact":
-        line = f"approach: in contact{took}"
+        took = "" if a.duration_s is None else f" in {a.duration_s:.2f} s"
+        line = f"approach: done{took}, in contact"
     else:  # its code, unless the end's line says it already
         code = "" if a.outcome == t.reason_code else f" ({a.outcome})"
         line = f"approach: stopped{took}{code}"
     if a.contact_chest_n is not None:
-        line += f": chest {a.contact_chest_n:.1f} N at the contact"
+        line += f": chest {a.contact_chest_n:.1f} N once the contact had settled"
         if a.contact_error_m is not None:
             line += f", {a.contact_error_m * 1000:+.1f} mm from the lift's start pose in x"
     elif a.outcome != "contact":

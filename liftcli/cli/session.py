@@ -482,8 +482,9 @@ def render_result(result: SessionResult) -> None:
         typer.echo(f"no approach: the person rested on the holder at {a.contact_chest_n:.1f} N")
     elif a is not None and a.contact_chest_n is not None:
         typer.echo(
-            f"approach: {a.duration_s:.2f} s to contact at {a.contact_chest_n:.1f} N "
-            f"({(a.contact_error_m or 0.0) * 1000:+.1f} mm from the start pose in x)"
+            f"approach: done in {a.duration_s:.2f} s, in contact: chest "
+            f"{a.contact_chest_n:.1f} N once the contact had settled, "
+            f"{(a.contact_error_m or 0.0) * 1000:+.1f} mm from the start pose in x"
         )
     if result.outcome == Outcome.COMPLETED:
         typer.echo(
@@ -742,12 +743,18 @@ def _phases_named(text: str) -> dict[str, Want | None]:
     return {p: found[p] for p in PHASES if p in found}
 
 
+def _newtons(value: float) -> str:
+    """A force in whole newtons as a line shows it: never "-0" (a reading of -0.3 N is 0 N),
+    and "nan" for a reading that is not a number (the monitor stops on it)."""
+    return f"{round(value):d}" if math.isfinite(value) else "nan"
+
+
 def _force_line(snap: Snapshot) -> str:
     st = snap.state
     return (
-        f"chest {st.chest_n:.0f}/{snap.limits.chest_n:.0f} N, "
-        f"armpit {st.armpit_n:.0f}/{snap.limits.armpit_n:.0f} N, "
-        f"foot {st.foot_x_n:.0f}/{st.foot_y_n:.0f} N"
+        f"chest {_newtons(st.chest_n)} N (limit {snap.limits.chest_n:.0f}), "
+        f"armpit {_newtons(st.armpit_n)} N (limit {snap.limits.armpit_n:.0f}), "
+        f"foot x {_newtons(st.foot_x_n)} N, y {_newtons(st.foot_y_n)} N"
     )
 
 
@@ -872,13 +879,15 @@ class _LiveDisplay:
             ("foot y", st.foot_y_n, None),
         ):
             if limit is None:
-                text.append(f"{name:<8}{value:6.0f}{'-':>7}\n")
+                text.append(f"{name:<8}{_newtons(value):>6}{'-':>7}\n")
                 continue
-            share = max(0.0, min(1.0, value / limit))
-            text.append(f"{name:<8}{value:6.0f}{limit:7.0f}  ")
+            share = max(0.0, min(1.0, value / limit)) if math.isfinite(value) else 0.0
+            text.append(f"{name:<8}{_newtons(value):>6}{limit:7.0f}  ")
             text.append(_bar(share, 30) + "\n", style="red" if share > 0.8 else "green")
         if snap.note:
             text.append(snap.note)
+        elif snap.stopping:
+            text.append("protective stop: the holder brings the person to rest and holds them")
         elif math.isfinite(snap.predicted_chest_n):
             text.append(
                 f"predicted chest {snap.predicted_chest_n:.0f} N   compliant offset "
