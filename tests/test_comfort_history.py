@@ -166,6 +166,31 @@ def test_history_table_and_plot(person: dict[str, Any]) -> None:
     assert out.index("z.mcap") < out.index("m.mcap") < out.index("a.mcap")
 
 
+def test_the_history_plots_span_every_lift_and_tell_the_phases_apart() -> None:
+    """Lifts 1 and 2 rated, 3 and 4 not: the rating plot spans all four lifts as the force
+    plot does (it had spanned the rated ones only, so its line seemed to reach lift 4), and
+    the four phases are drawn with their numbers as markers (the plots have no colour)."""
+    from types import SimpleNamespace
+
+    from liftcli.cli.review import render_history_plot
+
+    def lift(n: int, overall: int | None) -> SimpleNamespace:
+        rating = None if overall is None else SimpleNamespace(overall=overall)
+        chest = (200.0 + n, 220.0 + n, 240.0 + n, 260.0 + n)
+        return SimpleNamespace(
+            number=n, comfort=SimpleNamespace(rating=rating), chest_per_phase_n=chest
+        )
+
+    h = SimpleNamespace(lifts=[lift(1, 5), lift(2, 7), lift(3, None), lift(4, None)])
+    import re
+
+    out = re.sub(r"\x1b\[[0-9;]*m", "", render_history_plot(h, 100, 30))  # type: ignore[arg-type]
+    ticks = [line.split() for line in out.splitlines() if line.split() == ["1", "2", "3", "4"]]
+    assert len(ticks) == 2, out  # both plots: lifts 1 to 4
+    for marker, phase in zip("1234", ("C0-C1", "C1-C2", "C2-C3", "C3-C4"), strict=True):
+        assert f"{marker}{marker} {phase}" in out, out
+
+
 @pytest.mark.slow
 def test_history_of_a_damaged_log(person: dict[str, Any], tmp_path: Path) -> None:
     """One line says the log is damaged; the lifts are listed, with no rating."""

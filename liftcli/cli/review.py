@@ -644,10 +644,10 @@ def _lifts_table(h: History) -> Any:
     from liftcli.comfort.records import describe
     from liftcli.replay.history import origin_words
 
-    table = Table(
-        "#", "recording", "started (UTC)", "outcome", "leaned on", "forces from", "rating",
-        "rated by", title="lifts",
-    )  # fmt: skip
+    table = Table(title="lifts")
+    for name in ("#", "recording", "started (UTC)", "outcome", "leaned on", "forces from",
+                 "rating", "rated by"):  # fmt: skip
+        table.add_column(name, overflow="fold")  # a narrow terminal wraps a cell, never cuts it
     for x in h.lifts:
         r = x.comfort.rating
         e = x.comfort.entry
@@ -655,13 +655,13 @@ def _lifts_table(h: History) -> Any:
             rating, rated = ("-" if h.problem else "not rated"), ""
         else:
             rating = describe(r) + (f"; note: {r.note}" if r.note else "")
-            rated = f"{e.by}, {e.at_utc} (entry {e.seq}"
+            rated = f"{e.by}, {_utc_words(e.at_utc)} (entry {e.seq}"
             rated += f", corrects {e.supersedes})" if e.supersedes else ")"
         inside = x.path.is_relative_to(h.logs_folder)
         table.add_row(
             str(x.number),
             _cell(x.path.relative_to(h.logs_folder) if inside else x.path),
-            _cell(x.started_utc[:19]),
+            _cell(_utc_words(x.started_utc)),
             _cell(x.outcome),
             _cell(_lean_cell(x.lean_s, x.sit_back_s)),
             _cell(origin_words(x)),
@@ -669,6 +669,12 @@ def _lifts_table(h: History) -> Any:
             _cell(rated),
         )
     return table
+
+
+def _utc_words(stamp: str) -> str:
+    """``2026-12-24T08:34:30.281295+00:00`` (or ``...Z``) -> ``2026-12-24 08:34:30``: the
+    date and the time as separate words, so that a narrow column wraps between them."""
+    return stamp[:19].replace("T", " ")
 
 
 def _keyframe_forces_table(h: History, part: str, field: str, label: str) -> Any:
@@ -708,6 +714,9 @@ def _lean_cell(lean_s: float | None, sit_back_s: float | None) -> str:
     return text
 
 
+PHASE_MARKERS = ("1", "2", "3", "4")  # the history plot's phases, as the questions number them
+
+
 def render_history_plot(h: History, width: int, height: int) -> str:
     """The overall rating (0-10) and the planned chest force per phase, across the lifts."""
     from liftcli.cli.common import plotext_figure
@@ -718,17 +727,20 @@ def render_history_plot(h: History, width: int, height: int) -> str:
     plt.theme("clear")
     plt.subplots(2, 1)
     numbers = [x.number for x in h.lifts]
+    span = (numbers[0] - 0.5, numbers[-1] + 0.5)  # both plots over every lift, rated or not
     plt.subplot(1, 1)
-    rated = [
-        (x.number, x.comfort.rating.overall)
+    rated = {
+        x.number: x.comfort.rating.overall
         for x in h.lifts
         if x.comfort.rating is not None and x.comfort.rating.overall is not None
-    ]
+    }
+    for n, overall in rated.items():  # a line only between lifts next to each other, both rated
+        if n + 1 in rated:
+            plt.plot([n, n + 1], [overall, rated[n + 1]], marker="braille")
     if rated:
-        xs, ys = zip(*rated, strict=True)
-        plt.plot(list(xs), list(ys), marker="braille")
-        plt.scatter(list(xs), list(ys), marker="o")
+        plt.scatter(list(rated), list(rated.values()), marker="o")
     plt.ylim(0, 10)
+    plt.xlim(*span)
     plt.xticks(numbers)
     plt.title("overall rating (0-10)" + ("" if rated else ": none"))
     plt.subplot(2, 1)
@@ -738,9 +750,10 @@ def render_history_plot(h: History, width: int, height: int) -> str:
             plt.plot(
                 [n for n, _ in per_phase],
                 [v[i] for _, v in per_phase if v is not None],
-                marker="braille",
+                marker=PHASE_MARKERS[i],  # told apart without colour (the plots have none)
                 label=phase,
             )
+    plt.xlim(*span)
     plt.xticks(numbers)
     plt.title("planned chest force per phase (N)")
     plt.xlabel("lift")
