@@ -287,6 +287,11 @@ def test_cli_tune_shows_and_accepts(runner: CliRunner, profiles_dir: Path) -> No
     out = shown.stdout
     assert "tuned on 2 rated lifts" in out and "chest C1-C2: less" in out
     assert "holder moves (mm)" in out and "largest move along the lift" in out
+    assert "each % is of the current force; the step bound below is of the model's" in out
+    # every phase as felt, the named ones and the ones kept (why a neighbour's keyframe moves)
+    assert "felt per phase, % of the model's lift" in out
+    assert out.count("(right)") == 6 and "(less)" in out and "(more)" in out
+    assert "-0.0%" not in out
     assert f"at most {tuning.STEP_BOUND:.1%}" in out
     assert "verdict: a session would run this lift" in out
     assert "liftcli profile tune demo --accept" in out

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from enum import StrEnum
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -241,7 +241,12 @@ def render_proposal(p: Proposal) -> None:
         columns = ["posture", "chest (N)", "armpit (N)"]
         if feet:
             columns += ["foot x (N)", "foot y (N)"]
-        table = Table(*columns, "holder moves (mm)", "turns (deg)")
+        table = Table(
+            *columns,
+            "holder moves (mm)",
+            "turns (deg)",
+            caption="each % is of the current force; the step bound below is of the model's",
+        )
         for i, (b, a) in enumerate(zip(p.before, p.after, strict=True)):
             row = [f"C{i}", _change(b.chest_n, a.chest_n), _change(b.armpit_n, a.armpit_n)]
             if feet:
@@ -252,12 +257,47 @@ def render_proposal(p: Proposal) -> None:
             ]
             table.add_row(*row)
         console.print(table)
+        console.print(_felt_table(p))
         console.print(
             f"largest move along the lift: {p.largest_shift_m * 1000:.1f} mm at "
             f"t = {p.largest_shift_t_s:.1f} s" + ("" if feet else "; the foot forces are kept")
         )
     console.print(f"step bound: {p.step_bound}")
     console.print(f"verdict: {p.verdict.summary(flags.flag)}")
+
+
+def _felt_table(p: Proposal) -> Any:
+    """Every phase as the person would feel it, against the model's lift, now and with the
+    proposal: the named ones move toward their aim, the others stay where they were felt (why
+    a keyframe next to a right phase can move against the answer: docs/comfort.md)."""
+    from rich.table import Table
+
+    from liftcli.comfort.phases import PHASES
+
+    table = Table(
+        "felt",
+        *PHASES,
+        caption="felt per phase, % of the model's lift: a phase named moves toward its aim, "
+        "one rated right stays where it was felt",
+    )
+    for part in ("chest", "armpit"):
+        cells = {c.phase: c for c in p.cells if c.part == part}
+        row = []
+        for phase in PHASES:
+            c = cells.get(phase)
+            if c is None:
+                row.append("-")
+                continue
+            said = "right" if c.answer == "right" else c.answer
+            row.append(f"{_pct(c.factor_before)} -> {_pct(c.factor_after)} ({said})")
+        table.add_row(part, *row)
+    return table
+
+
+def _pct(share: float) -> str:
+    """``-0.00004`` -> ``+0.0%``: a share as a signed percentage, never "-0.0%"."""
+    shown = round(share, 3)
+    return f"{shown if shown != 0 else 0.0:+.1%}"
 
 
 def _change(before: float, after: float) -> str:
