@@ -247,7 +247,14 @@ def test_preview(runner: CliRunner, profiles_dir: Path) -> None:
     for posture in ("C0", "C1", "C2", "C3", "C4"):
         assert posture in result.stdout
     assert "subject3: 1610 mm, 45.3 kg, 26 s lift" in result.stdout
-    assert "x (mm)" in result.stdout and "alpha (deg)" in result.stdout
+    assert "x (mm)" in result.stdout and "α (deg)" in result.stdout
+    # each quantity above its own plot, the time axis named once, under the last
+    lines = result.stdout.splitlines()
+    titles = [i for i, line in enumerate(lines) if line.strip() in ("x (mm)", "y (mm)", "α (deg)")]
+    assert len(titles) == 3 and all("┌" in lines[i + 1] for i in titles), result.stdout
+    words = " ".join(result.stdout.split())
+    assert "x raw" in words and "λ, μ: the paper's compensation coefficients" in words
+    assert "…" not in result.stdout  # at 80 columns no header or number is cut
     assert len(result.stdout.splitlines()) > 30  # the table and three plots
     assert "verdict: a session would refuse this lift: at t = 5.00 s" in result.stdout
     assert result.stderr.splitlines() == [REFUSAL]

@@ -213,22 +213,18 @@ def render_keyframes(result: Plan) -> None:
 
     p = result.profile
     table = Table(
-        "posture",
-        "t (s)",
-        "x (mm)",
-        "y (mm)",
-        "α (deg)",
-        "x raw",
-        "y raw",
-        "α raw",
-        "λ",
-        "μ",
-        "knee (deg)",
+        pad_edge=False,
         title=f"{p.id}: {p.height_mm:.0f} mm, {p.weight_kg:g} kg, "
         f"{result.trajectory.duration_s:g} s "
         f"{'lowering' if result.trajectory.direction == 'lower' else 'lift'} "
         f"(forces: {_forces_shown(result.source)})",
+        caption="raw: the statics model's posture before the time-varying compensation; "
+        "λ, μ: the paper's compensation coefficients at the keyframe (docs/model.md)",
     )
+    # headers on two lines, no wider than the numbers: the table fits 80 columns
+    for name in ("", "t\n(s)", "x\n(mm)", "y\n(mm)", "α\n(°)", "x raw\n(mm)", "y raw\n(mm)",
+                 "α raw\n(°)", "λ", "μ", "knee\n(°)"):  # fmt: skip
+        table.add_column(name)
     for k in result.trajectory.keyframes:
         assert k.raw.calf_rad is not None
         table.add_row(
@@ -258,7 +254,7 @@ def render_plot(result: Plan, width: int, height: int) -> str:
     rows: tuple[tuple[str, list[float]], ...] = (
         ("x (mm)", (s.position[:, 0] * 1000).tolist()),
         ("y (mm)", (s.position[:, 1] * 1000).tolist()),
-        ("alpha (deg)", [math.degrees(a) for a in s.position[:, 2]]),
+        ("α (deg)", [math.degrees(a) for a in s.position[:, 2]]),
     )
     for row, (label, values) in enumerate(rows, start=1):
         plt.subplot(row, 1)
@@ -268,7 +264,7 @@ def render_plot(result: Plan, width: int, height: int) -> str:
             (k.x_m * 1000, k.y_m * 1000, k.alpha_deg)[row - 1] for k in result.trajectory.keyframes
         ]
         plt.scatter(kt, kv, marker="o")
-        plt.ylabel(label)
+        plt.title(label)  # above its plot: plotext's ylabel sits under the time axis
         if row == 3:
             plt.xlabel("t (s)")
     return plt.build()
