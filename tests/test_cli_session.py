@@ -4,6 +4,7 @@ plain and live output, nothing written on bad input."""
 from __future__ import annotations
 
 import io
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -183,7 +184,9 @@ def test_logs_info_and_recover(tmp_path: Path) -> None:
     assert info.exit_code == 0, info.stderr
     text = info.stdout
     assert f"{out}: complete, indexed" in text
-    assert "profile demo (1740 mm, 70 kg)" in text
+    assert "profile demo (1740 mm, 70 kg); forces model:" in text
+    assert "; model " not in text  # the model's own forces name it once
+    assert re.search(r"limits: chest \d+ N, chest floor \d+ N, armpit \d+ N", text), text
     assert "robot mock (in-process); position control at 100 Hz, max speed" in text
     assert "faults: axis-fault:x@4" in text
     assert "outcome: protective-stop at t = " in text and "axis x is" in text

@@ -141,11 +141,13 @@ def _print_info(r: RecordingInfo, rating: list[str] | None = None) -> None:
 
 def _print_start(s: Mapping[str, str]) -> None:
     """The session's start metadata: whom, with which forces and robot, under which limits."""
+    origin, model = s.get("forces_origin"), s.get("model_id")
+    # the model's own forces name the model already: "model:ID", not "model:ID; model ID"
+    forces = f"forces {origin}" + ("" if origin == f"model:{model}" else f"; model {model}")
     typer.echo(
         _t(
             f"profile {s.get('profile_id')} ({s.get('profile_height_mm')} mm, "
-            f"{s.get('profile_weight_kg')} kg); forces {s.get('forces_origin')}; "
-            f"model {s.get('model_id')}"
+            f"{s.get('profile_weight_kg')} kg); {forces}"
         )
     )
     typer.echo(
@@ -160,8 +162,10 @@ def _print_start(s: Mapping[str, str]) -> None:
         typer.echo(_t(f"faults: {', '.join(faults)}"))
     limits = json.loads(s.get("safety_limits") or "{}")
     if limits:
+        floor = limits.get("chest_floor_n")
+        floor_text = "" if floor is None else f", chest floor {_num(floor, '.0f')} N"
         typer.echo(
-            f"limits: chest {_num(limits.get('chest_n'), '.0f')} N, armpit "
+            f"limits: chest {_num(limits.get('chest_n'), '.0f')} N{floor_text}, armpit "
             f"{_num(limits.get('armpit_n'), '.0f')} N, tracking "
             f"{_num(limits.get('tracking_mm'), 'g')} mm / "
             f"{_num(limits.get('tracking_deg'), 'g')} deg"
