@@ -211,8 +211,10 @@ def record(
     x_error_m: float = 0.0,
     rate_hz: float = 100.0,
     stop_at_s: float | None = None,
+    stopped: bool = False,
 ) -> Path:
-    """A session recording, written by liftcli's recorder, with chosen measured values."""
+    """A session recording, written by liftcli's recorder, with chosen measured values; with
+    ``stopped``, ended by a protective stop at ``stop_at_s``."""
     import json
 
     rec = SessionRecorder(path, scene=scene_from_recording)
@@ -233,7 +235,12 @@ def record(
         rec.setpoint(tn, sp, 0.0, 250.0)
         rec.maybe_flush(tn)
     rec.event(0, "info", "start")
-    rec.finish({"outcome": "completed", "reason": "lift complete"})
+    if stop_at_s is not None and stopped:
+        rec.finish(
+            {"outcome": "protective-stop", "reason": "chest force", "stopped_at_s": str(stop_at_s)}
+        )
+    else:
+        rec.finish({"outcome": "completed", "reason": "lift complete"})
     return path
 
 
@@ -304,6 +311,21 @@ def test_stopped_session_reviews_the_phases_it_reached(tmp_path: Path) -> None:
     assert math.isnan(r.phases[3].stats["chest_n"].mean)
     doc = review_document(r)
     assert doc["phases"][3]["chest_n"] == {"peak": None, "mean": None}  # type: ignore[index]
+
+
+def test_the_phase_a_stop_cut_short_says_so_in_its_heading(tmp_path: Path) -> None:
+    """A stop at 7 s, in C1-C2 (5-10 s): its column's figures cover 5-7 s, and its heading
+    says so; the phases before and after it keep their plain headings."""
+    from typer.testing import CliRunner
+
+    from liftcli.cli.app import app
+
+    path = record(tmp_path / "s.mcap", 26.0, lambda t: 250.0, stop_at_s=7.0, stopped=True)
+    result = CliRunner().invoke(app, ["review", str(path), "--profiles-dir", str(tmp_path)])
+    assert result.exit_code == 0, result.stderr
+    words = " ".join(result.stdout.split())
+    assert "C1-C2 (5-10 s, to the stop at 7.00 s)" in words, result.stdout
+    assert "C0-C1 (0-5 s)" in words and "C2-C3 (10-18 s)" in words
 
 
 def test_a_reference_below_the_smallest_normal_double_has_no_deviation() -> None:

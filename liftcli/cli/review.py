@@ -403,11 +403,15 @@ def _lift_tables(review: Review, doc: dict[str, Any]) -> list[Any]:
 
     phases: list[dict[str, Any]] = doc["phases"]
     names = [k for k in phases[0] if k not in ("phase", "t_start_s", "t_end_s")] if phases else []
-    table = Table(
-        "peak / mean",
-        *(f"{p['phase']} ({p['t_start_s']:g}-{p['t_end_s']:g} s)" for p in phases),
-        title="per lift phase",
-    )
+    stop = review.transfer.stopped_at_s if review.transfer is not None else None
+
+    def heading(p: dict[str, Any]) -> str:
+        span = f"{p['phase']} ({p['t_start_s']:g}-{p['t_end_s']:g} s"
+        if stop is not None and p["t_start_s"] <= stop < p["t_end_s"]:
+            span += f", to the stop at {stop:.2f} s"  # its figures cover only that much
+        return span + ")"
+
+    table = Table("peak / mean", *(heading(p) for p in phases), title="per lift phase")
     for n in names:
         table.add_row(n, *(f"{_fmt(p[n]['peak'])} / {_fmt(p[n]['mean'])}" for p in phases))
     tracking: dict[str, dict[str, Any]] = doc["tracking_error"]
