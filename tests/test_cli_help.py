@@ -82,6 +82,20 @@ def test_every_command_has_help(path: list[str], flag: str) -> None:
     assert "Traceback" not in result.stdout
 
 
+GROUPS = [p for p in COMMANDS if any(q[: len(p)] == p and len(q) == len(p) + 1 for q in COMMANDS)]
+
+
+@pytest.mark.parametrize("path", GROUPS, ids=lambda p: " ".join(p) or "liftcli")
+def test_a_groups_listing_says_each_command_whole_at_80_columns(path: list[str]) -> None:
+    """click cuts a command's first sentence to fit its listing ("Replay a session: the 3-D
+    figure on the session's timeline;..."): each command says itself in a short help that fits."""
+    result = CliRunner().invoke(app, [*path, "--help"], env={"COLUMNS": "80"})
+    assert result.exit_code == 0, result.stderr
+    listing = result.stdout.split("Commands:\n", 1)[1].split("\n\n", 1)[0]
+    cut = [line.strip() for line in listing.splitlines() if line.rstrip().endswith("...")]
+    assert cut == []
+
+
 @pytest.mark.parametrize("path", ALL_COMMANDS[1:], ids=lambda p: " ".join(p))
 def test_the_root_with_one_command_says_what_the_whole_says(path: list[str]) -> None:
     """``liftcli.cli.main`` runs a command through ``app_for``: the root with that command

@@ -173,12 +173,16 @@ def _register() -> None:
     app.add_typer(profile.app, name="profile")
     app.add_typer(model.app, name="model")
     app.add_typer(trajectory.app, name="trajectory")
-    trajectory.app.command("envelope")(envelope.envelope)
+    trajectory.app.command(
+        "envelope", short_help="Which people the robot's workspace and limits serve."
+    )(envelope.envelope)
     app.add_typer(session.app, name="session")
-    app.command("replay")(replay.replay)
-    app.add_typer(review.app, name="review")
+    app.command("replay", short_help="Replay a session in 3-D with its force plots.")(replay.replay)
+    app.add_typer(review.app, name="review", short_help="Review, compare and rate recorded lifts.")
     app.add_typer(logs.app, name="logs")
-    app.add_typer(robot.app, name="robot")
+    app.add_typer(
+        robot.app, name="robot", short_help="The hardware link: check or emulate a robot."
+    )
 
 
 def _add_examples(typer_app: typer.Typer, path: tuple[str, ...] = ()) -> None:

@@ -56,7 +56,7 @@ ListJsonOption = Annotated[
 ]
 
 
-@app.command("info")
+@app.command("info", short_help="Summarise a recording: whom, robot, outcome, rating.")
 def info(
     file: FileArgument, as_json: InfoJsonOption = False, profiles_dir: ProfilesDirOption = None
 ) -> None:
@@ -84,7 +84,7 @@ def info(
         _print_info(r, rating_lines(lookup, profiles_dir))
 
 
-@app.command("comfort")
+@app.command("comfort", short_help="Write a recording's rating for Foxglove (FILE.comfort.mcap).")
 def comfort(file: FileArgument, profiles_dir: ProfilesDirOption = None) -> None:
     """Write FILE's rating for Foxglove: FILE.comfort.mcap beside it, one foxglove.Log
     message on /comfort at the lift's end, from the person's comfort log.
@@ -194,7 +194,7 @@ def _print_end(e: Mapping[str, str]) -> None:
         typer.echo(_t(f"compaction: {e[MARK]}"))
 
 
-@app.command("recover")
+@app.command("recover", short_help="Turn a truncated recording into a complete one.")
 def recover(
     file: FileArgument,
     out: Annotated[
@@ -235,7 +235,7 @@ def recover(
     typer.echo(f"wrote {r.out}: kept {r.kept_total} messages ({_t(kept)}){span}")
 
 
-@app.command("list")
+@app.command("list", short_help="The recorded sessions under DIR, one row each.")
 def list_(
     folder: Annotated[
         Path | None,

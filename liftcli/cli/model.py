@@ -80,7 +80,7 @@ DerivedWeightOption = Annotated[
 ]
 
 
-@app.command("train")
+@app.command("train", short_help="Train a model on a cohort and a clinic's tuned people.")
 def train(
     cohort: CohortArgument,
     out: Annotated[
@@ -206,7 +206,7 @@ def _metrics_table(model: ForceModel) -> None:
     out_console().print(table)
 
 
-@app.command("evaluate")
+@app.command("evaluate", short_help="A model's errors on a cohort (and on tuned people).")
 def evaluate(
     cohort: CohortArgument,
     model: ModelOption = None,
@@ -380,7 +380,7 @@ def _tuned_table(t: TunedEvaluation) -> None:
         )
 
 
-@app.command("info")
+@app.command("info", short_help="What a model is: id, cohort, ranges, training.")
 def info(model: ModelOption = None, as_json: JsonOption = False) -> None:
     """What a model is: id, versions, architecture, training cohort, metrics."""
     from liftcli.forces.model import load_model
@@ -421,7 +421,7 @@ def info(model: ModelOption = None, as_json: JsonOption = False) -> None:
         typer.echo(f"{key:<{width}}  {value}")
 
 
-@app.command("predict")
+@app.command("predict", short_help="A person's comfort forces at the five postures.")
 def predict(
     profile_id: Annotated[
         str | None,

@@ -33,7 +33,7 @@ class Sex(StrEnum):
     male = "male"
 
 
-@app.command("create")
+@app.command("create", short_help="Write a new profile (profiles/ID.toml).")
 def create(
     profile_id: Annotated[str, typer.Argument(metavar="ID", help="Pseudonymous id.")],
     height_mm: Annotated[float, typer.Option("--height-mm", help="Height, 1200-2100 mm.")],
@@ -119,7 +119,7 @@ def show(
         console.print(f"  {key}: {value}")
 
 
-@app.command("validate")
+@app.command("validate", short_help="Check one profile file (exit 2 with the reason).")
 def validate(
     path: Annotated[Path, typer.Argument(help="A profile TOML file.")],
 ) -> None:
@@ -153,7 +153,7 @@ AcceptedByOption = Annotated[
 ]
 
 
-@app.command("tune")
+@app.command("tune", short_help="Propose the next lift's forces from the person's ratings.")
 def tune(
     profile_id: IdArgument,
     accept: AcceptOption = False,

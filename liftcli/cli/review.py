@@ -84,7 +84,7 @@ def session(
     render(review_session(recording, reference, profiles_dir), as_json, profiles_dir)
 
 
-@app.command("compare")
+@app.command("compare", short_help="Lift A against lift B (sessions or trajectory files).")
 def compare(
     a: Annotated[
         Path,
@@ -167,7 +167,7 @@ WhoseOption = Annotated[
 ]
 
 
-@app.command("rate")
+@app.command("rate", short_help="Record how a recorded lift felt to the person.")
 def rate(
     recording: Annotated[
         Path, typer.Argument(metavar="FILE.mcap", help="The session recording rated.")
@@ -551,7 +551,7 @@ def _go_line(t: TransferSummary) -> str:
     return f"go: {go.status} (the session ended {t.where})"
 
 
-@app.command("history")
+@app.command("history", short_help="A person's lifts in time order, rated and tuned.")
 def history(
     profile_id: ProfileIdArgument,
     as_json: Annotated[

@@ -68,7 +68,7 @@ def _line_for(port: str) -> dict[str, Any]:
     return {"open_port": line.open_port, "monotonic": line.monotonic, "sleep": line.sleep}
 
 
-@app.command("check")
+@app.command("check", short_help="Handshake with a robot and judge it as a session would.")
 def check(
     port: PortOption,
     rate: Annotated[float, typer.Option("--rate", help="Read rate in Hz.")] = DEFAULT_RATE_HZ,
@@ -257,7 +257,7 @@ TareLimitOption = Annotated[
 ]
 
 
-@app.command("emulate")
+@app.command("emulate", short_help="Serve an emulated robot on loopback.")
 def emulate(
     listen: ListenOption = "tcp://127.0.0.1:5757",
     fault: EmulatorFaultOption = None,
@@ -349,7 +349,7 @@ def _serve_until_signalled(request: EmulatorRequest) -> int:
             signal.signal(sig, handler)
 
 
-@app.command("conformance")
+@app.command("conformance", short_help="Check a robot against the protocol, clause by clause.")
 def conformance(
     port: PortOption,
     rate: Annotated[
@@ -395,7 +395,7 @@ def replay_command(seed: int) -> str:
     return f"liftcli robot simulate --seed {seed} --seeds 1"
 
 
-@app.command("simulate")
+@app.command("simulate", short_help="Seeded random fault schedules, checked for safety.")
 def simulate(
     seeds: Annotated[
         int, typer.Option("--seeds", min=1, help="How many schedules: seeds S .. S+N-1.")

@@ -169,7 +169,7 @@ JsonResultOption = Annotated[
 ]
 
 
-@app.command("run")
+@app.command("run", short_help="Run a whole transfer for a profile and record it.")
 def run(
     profile_id: ProfileIdArgument,
     robot: RobotKindOption,

@@ -75,7 +75,7 @@ def _plan(
     return result
 
 
-@app.command("generate")
+@app.command("generate", short_help="Compute a profile's lift and its verdict; export it.")
 def generate(
     profile_id: ProfileIdArgument,
     forces: ForcesOption = None,
@@ -154,7 +154,7 @@ SaveOption = Annotated[
 ]
 
 
-@app.command("preview")
+@app.command("preview", short_help="Keyframes and a plot of a lift, or a 3-D preview.")
 def preview(
     profile_id: ProfileIdArgument,
     forces: ForcesOption = None,
