@@ -88,7 +88,7 @@ def test_a_cell_at_the_end_of_the_range_says_no_answer_moves_it_and_what_to_do()
     [note] = notes
     assert "at the end of the range the tuning searches (±30% of the model's)" in note
     assert "no later answer will move it further" in note
-    assert "--forces FILE" in note and "model train --tuned" in note
+    assert "a forces file for the session" in note and "retrained on them" in note
     assert "the next lift's answer decides" not in note
 
 

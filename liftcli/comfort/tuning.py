@@ -663,8 +663,8 @@ def _cell(
                 f"{now:+.1%} of the model's, at the end of the range the tuning searches "
                 f"(±{PRIOR_RANGE:.0%} of the model's): not moved, and no later answer will "
                 "move it further. The force model is far from this person here: a clinician "
-                "sets their forces (a forces file, --forces FILE), and the clinic's model "
-                "learns from its tuned people (model train --tuned)"
+                "sets their forces in a forces file for the session, and the clinic's model "
+                "learns from its tuned people once it is retrained on them (docs/comfort.md)"
             )
         else:
             notes.append(
