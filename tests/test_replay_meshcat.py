@@ -339,6 +339,12 @@ def test_page_holds_the_message_and_the_controls(page: Path) -> None:
     assert "open the recording in rerun" in body and "--" not in body.split("<script")[0]
     assert '<button id="liftcli-play"' in body and '<input id="liftcli-time" type="range"' in body
     assert "<noscript>" in body
+    # what the marks mean, in the corner, from the figure's own figures (it had no legend)
+    legend = body.split('<div id="liftcli-legend">')[1].split("</div>")[0]
+    assert "chest force: the arrow, 1.5 mm per N; green under 80% of the limit" in legend
+    assert (
+        "a tick every 100 N" in legend and "Faint outline: where the holder is commanded" in legend
+    )
     # the bar is shown by default, the message hidden until the script finds no WebGL
     style = html.split("<style>")[1].split("</style>")[0]
     bar = style.split("#liftcli-bar {")[1].split("}")[0]

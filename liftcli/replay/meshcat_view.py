@@ -438,6 +438,20 @@ def _fragment(name: str) -> str:
     return page_file(name).removesuffix("\n")
 
 
+def legend_text() -> str:
+    """What the figure's marks mean, in the page's corner: the chest arrow's length and
+    colours, its gauge, the commanded outline (docs/replay.md), from the figure's own figures."""
+    from liftcli.replay.figure import ARROW_M_PER_N, GAUGE_TICK_N, NEAR_LIMIT_FRACTION
+
+    near = f"{NEAR_LIMIT_FRACTION:.0%}"
+    return (
+        f"chest force: the arrow, {ARROW_M_PER_N * 1000:g} mm per N; green under {near} of "
+        "the limit, amber up to it, red over it (blue: no limit known). White rod: its gauge, "
+        f"a tick every {GAUGE_TICK_N:g} N, amber at {near}, red at the limit. Faint outline: "
+        "where the holder is commanded (the compensated pose)."
+    )
+
+
 def _page(scene: Scene, max_frames: int, *, viewer: str, start: str) -> str:
     """page.html filled in: every value is escaped for where it goes, and a placeholder left
     unfilled (or a stray ``$``) is a KeyError or ValueError, never a page with a hole."""
@@ -450,6 +464,7 @@ def _page(scene: Scene, max_frames: int, *, viewer: str, start: str) -> str:
     return Template(page_file("page.html")).substitute(
         title=title,
         comfort=comfort,
+        legend=_escape(legend_text()),
         style=_fragment("page.css"),
         viewer=viewer,
         view=view,

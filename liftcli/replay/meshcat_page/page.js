@@ -12,6 +12,7 @@ function liftcliStart(feed) {
     pane.style.display = "none";
     document.getElementById("liftcli-bar").style.display = "none";
     document.getElementById("liftcli-title").style.display = "none";
+    document.getElementById("liftcli-legend").style.display = "none";
     document.getElementById("liftcli-phase").style.display = "none";
     document.getElementById("liftcli-nowebgl").style.display = "block";
     return null;
