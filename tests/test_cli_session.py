@@ -145,6 +145,22 @@ def test_the_live_display_on_a_terminal(tmp_path: Path, monkeypatch: pytest.Monk
     assert "slow, limited, monitored" not in stopping
 
 
+@pytest.mark.parametrize(
+    ("stamp", "shown"),
+    [
+        ("2026-12-24T08:57:20.163910+00:00", "2026-12-24 08:57:20 UTC"),  # a session's start
+        ("2026-12-24T08:35:42Z", "2026-12-24 08:35:42 UTC"),  # a comfort entry's
+        ("2026-12-24T09:57:20+01:00", "2026-12-24 08:57:20 UTC"),  # another zone, in UTC
+        ("yesterday\x1b[2J", "yesterday\\x1b[2J"),  # not a time: shown, never obeyed
+    ],
+)
+def test_every_command_shows_a_time_one_way(stamp: str, shown: str) -> None:
+    """logs info, review and review history had shown four spellings of a time."""
+    from liftcli.cli.common import utc_time
+
+    assert utc_time(stamp) == shown
+
+
 def test_a_force_line_says_each_force_once_with_its_unit() -> None:
     """chest and armpit with their limits, the foot's two components named (it read
     "foot 42/278 N", like a value over its limit), and never "-0"."""

@@ -160,3 +160,17 @@ def plotext_figure() -> Any:
 
     core._figure = glob.figure = _figure_class()
     return plt
+
+
+def utc_time(stamp: str) -> str:
+    """An ISO time from a record (``2026-12-24T08:57:20.163910+00:00``, ``...Z``) as every
+    command shows one: ``2026-12-24 08:57:20 UTC``; text that is not one, made printable."""
+    from datetime import UTC, datetime
+
+    from liftcli.fileio import printable
+
+    try:
+        when = datetime.fromisoformat(stamp).astimezone(UTC)
+    except ValueError:
+        return printable(stamp)
+    return f"{when:%Y-%m-%d %H:%M:%S} UTC"

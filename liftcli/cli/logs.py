@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from liftcli.cli.common import ProfilesDirOption
+from liftcli.cli.common import ProfilesDirOption, utc_time
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
@@ -154,7 +154,7 @@ def _print_start(s: Mapping[str, str]) -> None:
         _t(
             f"robot {s.get('robot_kind')} ({s.get('robot_link')}); {s.get('control_mode')} "
             f"control at {s.get('rate_hz')} Hz, {s.get('speed')} speed; started "
-            f"{s.get('started_utc')}; session {s.get('session_id')}"
+            f"{utc_time(str(s.get('started_utc', '')))}; session {s.get('session_id')}"
         )
     )
     faults = json.loads(s.get("faults") or "[]")

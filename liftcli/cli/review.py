@@ -295,15 +295,9 @@ def rated_lines(entry: Entry, log: Path) -> list[str]:
 
 
 def _started(started_utc: str) -> str:
-    from datetime import UTC, datetime
+    from liftcli.cli.common import utc_time
 
-    from liftcli.fileio import printable
-
-    try:
-        when = datetime.fromisoformat(started_utc).astimezone(UTC)
-    except ValueError:
-        return f"started {printable(started_utc)}" if started_utc else "(start not recorded)"
-    return f"started {when:%Y-%m-%d %H:%M:%S} UTC"
+    return f"started {utc_time(started_utc)}" if started_utc else "(start not recorded)"
 
 
 def _fmt(value: Any, digits: int = 1) -> str:
@@ -676,9 +670,11 @@ def _lifts_table(h: History) -> Any:
 
 
 def _utc_words(stamp: str) -> str:
-    """``2026-12-24T08:34:30.281295+00:00`` (or ``...Z``) -> ``2026-12-24 08:34:30``: the
-    date and the time as separate words, so that a narrow column wraps between them."""
-    return stamp[:19].replace("T", " ")
+    """A record's time as every command shows one (``2026-12-24 08:34:30 UTC``): the date and
+    the time as separate words, so that a narrow column wraps between them."""
+    from liftcli.cli.common import utc_time
+
+    return utc_time(stamp)
 
 
 def _keyframe_forces_table(h: History, part: str, field: str, label: str) -> Any:
