@@ -14,6 +14,7 @@ from liftcli.cli.common import (
     ProfilesDirOption,
     RobotConfigOption,
     out_console,
+    utc_time,
     warn,
 )
 
@@ -198,8 +199,8 @@ def _acceptance_line(profile_id: str, p: Proposal, entry: Entry | None, *, asked
     if entry is not None:
         return (
             f"accepted: entry {entry.seq} of {profile_id}'s comfort log, by {_shown(entry.by)} "
-            f"at {entry.at_utc}; their next lifts use these forces (--forces model goes back "
-            "to the model)"
+            f"at {utc_time(entry.at_utc)}; their next lifts use these forces (--forces model "
+            "goes back to the model)"
         )
     if asked:
         return "nothing to accept: the proposal changes nothing"

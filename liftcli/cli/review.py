@@ -280,7 +280,8 @@ def rated_lines(entry: Entry, log: Path) -> list[str]:
     assert isinstance(rating, Rating)
     ref = rating.recording
     lines = [
-        f"recorded: comfort entry {entry.seq} in {log}, by {printable(entry.by)} at {entry.at_utc}",
+        f"recorded: comfort entry {entry.seq} in {log}, by {printable(entry.by)} at "
+        f"{_utc_words(entry.at_utc)}",
         f"  of {printable(ref.name)} (sha256 {ref.sha256[:12]}): {printable(ref.profile_id)}'s "
         f"{'lowering' if ref.direction == 'lower' else 'lift'} {_started(ref.started_utc)}"
         + (f", {printable(ref.outcome)}" if ref.outcome else ""),
@@ -323,12 +324,13 @@ def rating_lines(lookup: RatingLookup | None, profiles_folder: Path | None = Non
     note = f"; note: {rating.note}" if rating.note else ""
     lines = [
         f"comfort: {describe(rating)}{note}",
-        f"  rated by {entry.by} at {entry.at_utc} (entry {entry.seq} of {lookup.log})",
+        f"  rated by {entry.by} at {_utc_words(entry.at_utc)} (entry {entry.seq} of {lookup.log})",
     ]
     old = lookup.superseded
     if old is not None and isinstance(old.body, Rating):
         lines.append(
-            f"  corrects entry {old.seq}, by {old.by} at {old.at_utc}: {describe(old.body)}"
+            f"  corrects entry {old.seq}, by {old.by} at {_utc_words(old.at_utc)}: "
+            f"{describe(old.body)}"
         )
     return lines
 
