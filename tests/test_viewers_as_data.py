@@ -67,7 +67,7 @@ def assert_filled_in(page: str, title: str) -> None:
 
 def test_the_live_page_renders_with_no_placeholder_left(scene: Any) -> None:
     assert _placeholders("page.html") == {
-        "title", "comfort", "style", "viewer", "view", "script", "start",
+        "title", "comfort", "legend", "style", "viewer", "view", "script", "start",
     }  # fmt: skip
     assert _placeholders("offline.js") == {"commands"}
     live = meshcat_view.live_page_html(scene)
