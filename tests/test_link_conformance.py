@@ -268,6 +268,32 @@ def test_conformance_sends_no_enable_over_a_fault_it_did_not_latch(make: Endpoin
     assert make.machine.fault == p.Fault.WATCHDOG  # (the emulator's own, behind the rewrite)
 
 
+@pytest.mark.parametrize(
+    ("changes", "words"),
+    [
+        ({"x": p.AxisInfo(0.0, 0.0, 0.4, 1.0)}, "axis x: range 0 to 0 m is empty or inverted"),
+        ({"sensors": p.Sensor(0)}, "sensor"),
+    ],
+    ids=["empty x range", "no sensors"],
+)
+def test_a_failed_handshake_ends_the_run_before_anything_moves(
+    make: EndpointFactory, changes: dict[str, Any], words: str
+) -> None:
+    """§13: the handshake is a clause the rest depend on. A robot it judges unfit is sent no
+    PLAN, TARE or ENABLE (found by a hostile robot: the run went on, enabled it and moved)."""
+
+    def unfit(request: p.Frame, answer: p.Message) -> p.Message | bytes | None:
+        if isinstance(answer, p.HelloAck):
+            return dataclasses.replace(answer, **changes)
+        return answer
+
+    report = conform(rewritten(make, unfit))
+    assert report.clauses[-1].name == "handshake" and not report.clauses[-1].ok
+    assert words in report.clauses[-1].detail
+    for kind in ("PLAN", "TARE", "ENABLE", "SETPOINT"):
+        assert make.machine.received.get(kind, 0) == 0, kind
+
+
 # -- issue 18, finding 9: a robot that cannot run a session cannot pass -----------------------
 
 

@@ -484,7 +484,9 @@ def _handshake(run: _Run) -> None:
         or f"protocol {hello.major}.{hello.minor}, watchdog "
         f"{hello.watchdog_ms} ms, up to {hello.max_rate_hz} Hz, all four sensors",
     )
-    if hello.major != p.PROTOCOL_MAJOR:
+    if problems:
+        # The rest depends on it (docs/hardware-link.md §13): a robot judged unfit here is not
+        # sent PLAN, TARE or ENABLE (it had been enabled and moved with an empty axis range).
         raise _Abort
 
 
