@@ -85,6 +85,9 @@ def _lifted(make: Any, *, tare: bool) -> None:
     if tare:  # the holder clear of the emulator's idle person: unloaded
         assert host.answer(p.Tare(0)).ack_result == p.Ack.OK
     assert host.answer(p.plan_message(LIFT)).ack_result == p.Ack.OK
+    # the robot held the person for the lift (a host that never enabled it held nobody)
+    assert host.answer(p.Enable(1)).ack_result == p.Ack.OK
+    assert host.answer(p.Disable(2)).ack_result == p.Ack.OK
     at_end = host.endpoint.on_frame(
         p.Frame(host.seq + 1, 0, p.Heartbeat(round(LIFT.trajectory.duration_s * 1e6)))
     )

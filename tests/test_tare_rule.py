@@ -214,3 +214,25 @@ def test_tared_means_a_zero_since_power_up_and_outlives_the_session() -> None:
     first.endpoint.close()
     second = Host(make)  # the next host's session: the robot still holds that zero
     assert second.answer(p.Heartbeat(0)).flags & p.StateFlag.TARED
+
+
+@pytest.mark.slow  # a whole session
+def test_a_host_that_enabled_nothing_leaves_the_person_as_they_were(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A host that says HELLO and sends HEARTBEATs at a session time just before its lift's
+    start, and leaves: it never enabled the robot, so it held nobody, and the person is as
+    before it (seated, not leaning on). Found by a hostile host: the person had been left
+    leaning on fully, and the next, sound session stopped in its approach at 63 N."""
+    make = mock_endpoint_factory(None)
+    SimEmulator(make).install(monkeypatch)
+    bad = make()
+    bad.on_frame(p.Frame(1, 1000, p.Hello(rate_hz=100, nonce=7)))
+    for k in range(10):
+        bad.on_frame(p.Frame(2 + k, 2000 + 1000 * k, p.Heartbeat(-1)))
+    bad.close()
+    assert "ENABLE" not in make.machine.received
+    out = tmp_path / "after.mcap"
+    result = session(out)
+    assert result.exit_code == 0, result.stderr
+    assert read_info(out).end["outcome"] == "completed"

@@ -32,7 +32,8 @@ a HELLO within :data:`HANDSHAKE_TIMEOUT_S`, or a session silent for :data:`IDLE_
 closed. The simulated robot outlives a connection as a real one does (its pose, its motion, a
 latched fault, its tare), and so does its person: as the last host left them, leaning on the
 holder as much as they did (after a lift: resting on it at C4), whatever the next host's clock
-says. It simulates the person and lift of the session's PLAN (docs/hardware-link.md §4.10) until
+says; a host that never had the robot enabled held nobody and leaves them as it found them.
+It simulates the person and lift of the session's PLAN (docs/hardware-link.md §4.10) until
 that session ends; a PLAN's person takes over the lean of the one before, at the PLAN's start
 (a lowering after its lift: on the holder at C4 from its first STATE). A PLAN it cannot simulate
 is answered INVALID (:func:`plan_from_message` states the bounds).

@@ -67,6 +67,7 @@ class Machine:
     tares_done: int = 0  # tares carried out (the idempotence of a resent TARE is tested on it)
     received: dict[str, int] = field(default_factory=dict)  # valid host frames, by type name
     clock_s: Callable[[], float] = lambda: 0.0
+    enabled_in_session: bool = False  # this session's host had the robot enabled (held anyone)
 
     # -- the robot, built once and seated again -----------------------------------------------
 
@@ -127,8 +128,17 @@ class Machine:
         <liftcli.robot.mock.MockRobot.rest>`), and its plan ends. A person who bears on the
         holder (after a lift, resting on it at C4) stays the robot's until a PLAN seats
         another; otherwise the robot, where it is, simulates the emulator's own person again."""
-        rest = getattr(self.robot, "rest", None)
-        bears = bool(rest()) if callable(rest) else False
+        if self.enabled_in_session:
+            rest = getattr(self.robot, "rest", None)
+            bears = bool(rest()) if callable(rest) else False
+        else:
+            # A host that never enabled the robot held nobody: the person is as the host
+            # before left them, whatever this one's clock said (a host that only sent
+            # HEARTBEATs just before its lift's start had left the person leaning on fully,
+            # and the next session's approach met 63 N at the contact).
+            resting = getattr(self.robot, "resting", None)
+            bears = bool(resting()) if callable(resting) else False
+        self.enabled_in_session = False
         if self.plan is not None:
             if bears:
                 self.plan = None  # the plan ends; the person on the holder stays
@@ -160,6 +170,7 @@ class Machine:
             return p.Ack.FAULT_LATCHED
         self.fault = p.Fault.NONE
         self.armed = True
+        self.enabled_in_session = True
         return p.Ack.OK
 
     def disable(self, mode: p.Mode) -> p.Ack:

@@ -251,6 +251,11 @@ class MockRobot(Robot):
         self._advance()
         return self._held.rest(self._t(), self._last_t(), self._axes.position())
 
+    def resting(self) -> bool:
+        """Whether a person rests on the holder as an earlier host left them (:meth:`rest`),
+        without asking this session's clock."""
+        return self._held.resting()
+
     def untared_forces_n(self) -> tuple[float, float, float, float]:
         """A fresh sample's four forces (chest, armpit, foot x, foot y) from the sensors'
         factory zero, without this session's tare: what a TARE now would zero. The emulator

@@ -81,6 +81,10 @@ class HeldPerson:
         x, y, a = pose
         return share > 0.0 or (t_person < 0.0 and self.person.touches(x, y, a))
 
+    def resting(self) -> bool:
+        """A person left resting on the holder by an earlier host (:meth:`rest`)."""
+        return self._rest is not None and self._rest[1] > 0.0
+
     def at(self, t: float, last_t: float | None) -> tuple[float, float]:
         """(the person's lift time, the share of their weight on the holder) at session time
         ``t``: the session's own (leaning on from -LEAN_PHASE_S, sitting back at a lowering's
