@@ -85,6 +85,7 @@ def main() -> None:
             "examples/forces/subject3.csv",
             "--out",
             str(out),
+            "--force",  # each repetition replaces the last one's file (never a recording)
         ]
         env = dict(os.environ, LIFTCLI_PROFILES=str(REPO / "profiles"))
         gen_t = wall(cmd, max(3, args.repeat // 2), env)
