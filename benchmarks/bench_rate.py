@@ -9,7 +9,7 @@ between two host writes over the whole session (approach, leaning on, lift), how
 passed 20 ms and 50 ms, when the largest ones came (session start = 0), and the session's
 outcome, the loop's own jitter and overruns as it recorded them.
 
-Run: ``.venv/bin/python benchmarks/bench_rate.py [--rates 100,500] [--duration S]``
+Run: ``.venv/bin/python benchmarks/bench_rate.py [--rates 100,250] [--duration S]``
 """
 
 from __future__ import annotations
@@ -103,6 +103,10 @@ def run(robot_port: int, rate_hz: float, duration_s: float, display: str) -> Non
         relay.join()
         end = read_info(out).end if out.exists() else {}
     stamps = relay.host_writes_ns
+    if len(stamps) < 2:  # refused before its handshake: say why, nothing to measure
+        why = (done.stderr.strip().splitlines() or ["(no stderr)"])[-1]
+        print(f"{rate_hz:5.0f} Hz: exit {done.returncode}, no session to measure: {why}")
+        return
     gaps = sorted(((b - a) * 1e-9, (a - stamps[0]) * 1e-9) for a, b in itertools.pairwise(stamps))
     # The handshake's and the end's waits are not ENABLED: the largest gaps are listed with
     # their times, and the lift is what the rule is about.
@@ -150,7 +154,8 @@ def _session(cmd: list[str], *, live: bool) -> subprocess.CompletedProcess[str]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--rates", default="100,500", help="comma-separated control rates, Hz")
+    # 250 Hz: the most a real-time session takes (a 500 Hz one is refused, docs/hardware-link.md §7)
+    ap.add_argument("--rates", default="100,250", help="comma-separated control rates, Hz")
     ap.add_argument("--duration", type=float, default=15.0, help="the lift's duration, s")
     ap.add_argument(
         "--display",
@@ -159,14 +164,16 @@ def main() -> None:
         help="the session's output: --quiet, plain lines (a pipe) or the live panel (a terminal)",
     )
     args = ap.parse_args()
-    proc, port = start_emulator()
-    try:
-        for rate in (float(r) for r in args.rates.split(",")):
+    for rate in (float(r) for r in args.rates.split(",")):
+        # An emulator of its own per rate: after a lift the emulated person rests on the saddle
+        # (docs/sessions.md), and a second lift on the same robot rightly stops at the contact.
+        proc, port = start_emulator()
+        try:
             print(f"display: {args.display}")
             run(port, rate, args.duration, args.display)
-    finally:
-        proc.terminate()
-        proc.wait(timeout=10)
+        finally:
+            proc.terminate()
+            proc.wait(timeout=10)
     print(f"load average: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
 
 

@@ -94,17 +94,18 @@ def main() -> None:
               f"{os.getloadavg()[0]:.2f}")  # fmt: skip
         r = opts.repeat
         measure("replay 600 s session -> .rrd", ["replay", str(long), "--viewer", "rerun",
-                "--save", str(tmp / "long.rrd")], r, 3.0)  # fmt: skip
+                "--save", str(tmp / "long.rrd"), "--force"], r, 3.0)  # fmt: skip
         measure("replay 26 s session -> meshcat .html", ["replay", str(short), "--viewer",
-                "meshcat", "--save", str(tmp / "short.html")], r, 2.0)  # fmt: skip
+                "meshcat", "--save", str(tmp / "short.html"), "--force"], r, 2.0)  # fmt: skip
         measure("replay 26 s session -> .rrd", ["replay", str(short), "--viewer", "rerun",
-                "--save", str(tmp / "short.rrd")], r, None)  # fmt: skip
+                "--save", str(tmp / "short.rrd"), "--force"], r, None)  # fmt: skip
         measure("replay 600 s session -> .html (6000 frames)", ["replay", str(long), "--viewer",
-                "meshcat", "--save", str(tmp / "long.html")], r, None)  # fmt: skip
+                "meshcat", "--save", str(tmp / "long.html"), "--force"], r, None)  # fmt: skip
         measure("trajectory preview --viewer rerun --save", ["trajectory", "preview", *PLAN,
-                "--viewer", "rerun", "--save", str(tmp / "p.rrd")], r, None)  # fmt: skip
+                "--viewer", "rerun", "--save", str(tmp / "p.rrd"), "--force"], r, None)  # fmt: skip
         measure("trajectory preview --viewer meshcat --save", ["trajectory", "preview", *PLAN,
-                "--viewer", "meshcat", "--save", str(tmp / "p.html")], r, None)  # fmt: skip
+                "--viewer", "meshcat", "--save", str(tmp / "p.html"), "--force"],
+                r, None)  # fmt: skip
         measure("review 600 s session --json", ["review", str(long), "--json"], r, None)
         measure("logs list (2 sessions)", ["logs", "list", str(tmp / "logs")], r, None)
         sizes = {p.name: p.stat().st_size / 1e6 for p in sorted(tmp.glob("*.*")) if p.is_file()}
