@@ -71,7 +71,10 @@ def main() -> None:
     predict_t = wall([*liftcli, "model", "predict", "subject1"], args.repeat, env)
     report("liftcli model predict subject1 (whole process)", predict_t, "-")
     with tempfile.TemporaryDirectory() as tmp:
-        cmd = [*liftcli, "trajectory", "generate", "subject1", "--out", str(Path(tmp) / "t.csv")]
+        # --force: each repetition replaces the last one's file (outputs are never replaced
+        # without it)
+        out = str(Path(tmp) / "t.csv")
+        cmd = [*liftcli, "trajectory", "generate", "subject1", "--out", out, "--force"]
         gen_t = wall(cmd, args.repeat, env)
     report("liftcli trajectory generate, model forces", gen_t, "< 1000 ms")
     envelope(max(args.repeat, 5))

@@ -51,7 +51,8 @@ def drive(port: int, rate_hz: float, seconds: float) -> dict[str, float]:
 
     lift = plan("demo", profiles_folder=PROFILES, duration_s=LIFT_S)
     clock = RealtimeClock()
-    robot = LinkRobot(f"socket://127.0.0.1:{port}", clock.now_s, rate_hz=rate_hz)
+    # plan: the session's lift, sent as PLAN; the emulator enables only a host that sent one
+    robot = LinkRobot(f"socket://127.0.0.1:{port}", clock.now_s, rate_hz=rate_hz, plan=lift)
     robot.connect()
     robot.tare()
     robot.enable()

@@ -342,8 +342,9 @@ def main() -> None:
         "--noisy-people",
         type=int,
         default=100,
-        help=f"also tune this many people who answer worse ({NOISY[0]:.0%} wrong, "
-        f"{NOISY[1]:.0%} unnamed); 0: not",
+        # argparse formats help with %: the percentages' signs are doubled
+        help=f"also tune this many people who answer worse ({NOISY[0] * 100:.0f}%% wrong, "
+        f"{NOISY[1] * 100:.0f}%% unnamed); 0: not",
     )
     parser.add_argument("--retrain", action="store_true", help="also point 4's benchmark")
     parser.add_argument("--clinic-people", type=int, default=60)
