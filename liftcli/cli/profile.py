@@ -289,8 +289,7 @@ def _felt_table(p: Proposal) -> Any:
             if c is None:
                 row.append("-")
                 continue
-            said = "right" if c.answer == "right" else c.answer
-            row.append(f"{_pct(c.factor_before)} -> {_pct(c.factor_after)} ({said})")
+            row.append(f"{_pct(c.factor_before)} -> {_pct(c.factor_after)} ({c.answer})")
         table.add_row(part, *row)
     return table
 

@@ -17,6 +17,7 @@ from liftcli.cli.common import (
     ProfileIdArgument,
     ProfilesDirOption,
     table_console,
+    utc_time,
 )
 
 if TYPE_CHECKING:
@@ -281,7 +282,7 @@ def rated_lines(entry: Entry, log: Path) -> list[str]:
     ref = rating.recording
     lines = [
         f"recorded: comfort entry {entry.seq} in {log}, by {printable(entry.by)} at "
-        f"{_utc_words(entry.at_utc)}",
+        f"{utc_time(entry.at_utc)}",
         f"  of {printable(ref.name)} (sha256 {ref.sha256[:12]}): {printable(ref.profile_id)}'s "
         f"{'lowering' if ref.direction == 'lower' else 'lift'} {_started(ref.started_utc)}"
         + (f", {printable(ref.outcome)}" if ref.outcome else ""),
@@ -296,8 +297,6 @@ def rated_lines(entry: Entry, log: Path) -> list[str]:
 
 
 def _started(started_utc: str) -> str:
-    from liftcli.cli.common import utc_time
-
     return f"started {utc_time(started_utc)}" if started_utc else "(start not recorded)"
 
 
@@ -324,12 +323,12 @@ def rating_lines(lookup: RatingLookup | None, profiles_folder: Path | None = Non
     note = f"; note: {rating.note}" if rating.note else ""
     lines = [
         f"comfort: {describe(rating)}{note}",
-        f"  rated by {entry.by} at {_utc_words(entry.at_utc)} (entry {entry.seq} of {lookup.log})",
+        f"  rated by {entry.by} at {utc_time(entry.at_utc)} (entry {entry.seq} of {lookup.log})",
     ]
     old = lookup.superseded
     if old is not None and isinstance(old.body, Rating):
         lines.append(
-            f"  corrects entry {old.seq}, by {old.by} at {_utc_words(old.at_utc)}: "
+            f"  corrects entry {old.seq}, by {old.by} at {utc_time(old.at_utc)}: "
             f"{describe(old.body)}"
         )
     return lines
@@ -513,15 +512,14 @@ def _approach_line(t: TransferSummary) -> str:
     a = t.approach
     if a is None:
         return "approach: not recorded"
-    took = "" if a.duration_s is None else f" after {a.duration_s:.2f} s"
     if a.outcome == "contact" and a.duration_s == 0.0 and a.contact_chest_n is not None:
         return f"no approach: the person rested on the holder at {a.contact_chest_n:.1f} N"
+    took = "" if a.duration_s is None else f"{a.duration_s:.2f} s"
     if a.outcome == "contact":
-        took = "" if a.duration_s is None else f" in {a.duration_s:.2f} s"
-        line = f"approach: done{took}, in contact"
+        line = f"approach: done{f' in {took}' if took else ''}, in contact"
     else:  # its code, unless the end's line says it already
         code = "" if a.outcome == t.reason_code else f" ({a.outcome})"
-        line = f"approach: stopped{took}{code}"
+        line = f"approach: stopped{f' after {took}' if took else ''}{code}"
     if a.contact_chest_n is not None:
         line += f": chest {a.contact_chest_n:.1f} N once the contact had settled"
         if a.contact_error_m is not None:
@@ -655,13 +653,13 @@ def _lifts_table(h: History) -> Any:
             rating, rated = ("-" if h.problem else "not rated"), ""
         else:
             rating = describe(r) + (f"; note: {r.note}" if r.note else "")
-            rated = f"{e.by}, {_utc_words(e.at_utc)} (entry {e.seq}"
+            rated = f"{e.by}, {utc_time(e.at_utc)} (entry {e.seq}"
             rated += f", corrects {e.supersedes})" if e.supersedes else ")"
         inside = x.path.is_relative_to(h.logs_folder)
         table.add_row(
             str(x.number),
             _cell(x.path.relative_to(h.logs_folder) if inside else x.path),
-            _cell(_utc_words(x.started_utc)),
+            _cell(utc_time(x.started_utc)),
             _cell(x.outcome),
             _cell(_lean_cell(x.lean_s, x.sit_back_s)),
             _cell(origin_words(x)),
@@ -669,14 +667,6 @@ def _lifts_table(h: History) -> Any:
             _cell(rated),
         )
     return table
-
-
-def _utc_words(stamp: str) -> str:
-    """A record's time as every command shows one (``2026-12-24 08:34:30 UTC``): the date and
-    the time as separate words, so that a narrow column wraps between them."""
-    from liftcli.cli.common import utc_time
-
-    return utc_time(stamp)
 
 
 def _keyframe_forces_table(h: History, part: str, field: str, label: str) -> Any:

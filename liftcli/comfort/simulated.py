@@ -205,28 +205,19 @@ def felt_forces(recording: Path) -> PhaseForces:
 
 def planned_forces(recording: Path) -> PhaseForces:
     """Per phase, the mean of the chest and armpit forces the recorded plan puts at its two
-    keyframes (the session's metadata: the lift's knots and their forces)."""
-    import json
-
+    keyframes (the session's metadata: the plan's forces at C0..C4, a lowering's too)."""
     from liftcli.recording.metadata import METADATA_START
     from liftcli.recording.reader import open_recording
+    from liftcli.replay.session import keyframe_forces
 
     felt_forces(recording)  # the same refusals: a lift that did not complete is not rated
-    knots = json.loads(open_recording(recording).metadata(METADATA_START)["trajectory"])
-    forces = knots["forces"]
-    if knots_direction(recording) == "lower":
-        forces = forces[::-1]  # the lowering's knots run C4 -> C0
+    forces = keyframe_forces(open_recording(recording).metadata(METADATA_START))
+    if forces is None:
+        raise InputError(f"{recording}: its metadata holds no planned forces at C0-C4")
     return PhaseForces(
-        keyframe_means([float(f["chest_n"]) for f in forces]),
-        keyframe_means([float(f["armpit_n"]) for f in forces]),
+        keyframe_means([f.chest_n for f in forces]),
+        keyframe_means([f.armpit_n for f in forces]),
     )
-
-
-def knots_direction(recording: Path) -> str:
-    from liftcli.recording.metadata import METADATA_START, direction_of
-    from liftcli.recording.reader import open_recording
-
-    return direction_of(open_recording(recording).metadata(METADATA_START))
 
 
 def keyframe_means(values: list[float]) -> tuple[float, ...]:

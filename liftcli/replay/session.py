@@ -625,19 +625,20 @@ def target_plots(rec: SessionRecording, spans: tuple[Span, ...]) -> list[Plot]:
     forces = rec.keyframe_forces()  # C0..C4
     if forces is None:
         return []
-    if direction_of(rec.session) == "lower":
-        forces = forces[::-1]  # in the transfer's own order: a lowering leans on at C4
+    # where the person leans on and where they sit back: a lowering leans on at C4
+    lowering = direction_of(rec.session) == "lower"
+    first, last = (forces[-1], forces[0]) if lowering else (forces[0], forces[-1])
     out = []
     for span in spans:
         t = np.array([span.t_start_s, span.t_end_s])
         if span.name == "leaning on":
-            lean = LeanTarget.of(forces[0])
+            lean = LeanTarget.of(first)
             for chart, force in (("chest", lean.chest_n), ("foot_y", lean.foot_y_n)):
                 band = lean.band_n(force)
                 out.append(Plot(chart, "lean_low", t, np.full(2, force - band)))
                 out.append(Plot(chart, "lean_high", t, np.full(2, force + band)))
         else:
-            back = SitBackTarget.of(forces[-1])
+            back = SitBackTarget.of(last)
             for chart, force in (("chest", back.chest_n), ("foot_y", back.foot_y_n)):
                 out.append(Plot(chart, "sit_back", t, np.full(2, back.band_n(force))))
     return out
