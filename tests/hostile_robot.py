@@ -102,8 +102,9 @@ class HostileRobot:
         answers = 0
         try:
             while not self._stop.is_set():
+                looked_s = time.monotonic()  # the host's silence is known up to here
                 ready, _, _ = select.select([conn], [], [], 0.002)
-                endpoint.tick()
+                endpoint.tick(looked_s)
                 if not ready:
                     continue
                 data = conn.recv(65536)

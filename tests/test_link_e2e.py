@@ -233,6 +233,50 @@ def test_the_robot_stops_when_the_host_falls_silent(lift: Any) -> None:
     assert state.fault == p.Fault.WATCHDOG and state.mode in (p.Mode.STOPPING, p.Mode.STOPPED)
 
 
+def test_the_watchdog_judges_the_silence_up_to_the_last_look_at_the_wire(lift: Any) -> None:
+    """The emulator's thread held up for 150 ms between an empty look at the wire and the
+    watchdog's judgement (a loaded machine, no real-time priority) while the host's frame
+    waited unread: the host was not silent, and the robot must not stop (a pty transfer in
+    CI stopped so, "the robot reports fault watchdog", at the lowering's end)."""
+    import threading
+
+    from liftcli.link.conversation import ConnectionReport, Conversation
+    from liftcli.link.emulator_server import _converse, _Delayed, _faults
+
+    now = [100.0]
+    proto = mock_endpoint_factory(lift)()
+    endpoint = RobotEndpoint(
+        proto._make_robot, proto.robot_config, machine=Machine(), monotonic=lambda: now[0]
+    )
+    host = _Host(endpoint)
+    host.send(p.Hello(rate_hz=100, nonce=1))
+    assert host.state(p.Enable()).mode == p.Mode.ENABLED
+    stopping = threading.Event()
+    c = Conversation(
+        endpoint,
+        _faults((), 0, 1),
+        ConnectionReport("test"),
+        now=lambda: now[0],
+        send=lambda wire: None,
+        later=lambda due_s, wire: None,
+    )
+    looks = 0
+
+    def receive(wait_s: float) -> bool:
+        nonlocal looks
+        looks += 1
+        if looks == 1:
+            now[0] += 0.150  # nothing on the wire yet; then the thread is held up
+        else:
+            host.send(p.Heartbeat())  # the frame that arrived meanwhile, read at last
+            stopping.set()
+        return True
+
+    _converse(c, _Delayed(), stopping, receive, lambda wire: None)
+    assert looks == 2
+    assert host.state(p.Heartbeat()).fault == p.Fault.NONE
+
+
 # -- the client's judgement of the link --------------------------------------------------------
 # Over the simulated line, paced on its simulated clock; one twin over TCP (a BackgroundEmulator
 # in a thread, paced on the wall clock) for the lost connection a socket reports.

@@ -33,6 +33,17 @@ def invoke(args: list[str]) -> Any:
     return CliRunner().invoke(app, args)
 
 
+def _host_figures(path: Path) -> str:
+    """What a failure needs said: whether the host kept its cycle (its scheduling, overruns,
+    worst lateness and work) or the robot's side fell behind (the link's round trips)."""
+    if not path.exists():
+        return ""
+    info = read_info(path)
+    keys = ("overruns", "jitter_max_ms", "work_max_ms", "link_rtt_max_ms", "link_frames_lost")
+    figures = ", ".join(f"{k} {info.end.get(k, '?')}" for k in keys)
+    return f"\nhost: {info.session.get('scheduler', '?')}; {figures}"
+
+
 @pytest.mark.realtime
 @pytest.mark.subprocess
 def test_a_whole_transfer_over_a_serial_device(tmp_path: Path) -> None:
@@ -46,9 +57,9 @@ def test_a_whole_transfer_over_a_serial_device(tmp_path: Path) -> None:
                   "--quiet", "--duration", f"{LIFT_S:g}", "--robot-config", str(robot),
                   "--profiles-dir", str(BUNDLED_PROFILES)]  # fmt: skip
         lift = invoke([*common, "--out", str(tmp_path / "lift.mcap")])
-        assert lift.exit_code == 0, lift.stderr
+        assert lift.exit_code == 0, lift.stderr + _host_figures(tmp_path / "lift.mcap")
         lower = invoke([*common, "--lower", "--out", str(tmp_path / "lower.mcap")])
-        assert lower.exit_code == 0, lower.stderr
+        assert lower.exit_code == 0, lower.stderr + _host_figures(tmp_path / "lower.mcap")
     for name in ("lift", "lower"):
         info = read_info(tmp_path / f"{name}.mcap")
         assert info.end["outcome"] == "completed"

@@ -99,6 +99,10 @@ class Conversation:
         self._held_in: p.Frame | None = None  # a host frame the reorder fault holds back
         self._held_out: bytes | None = None  # an answer it holds back
 
+    def now(self) -> float:
+        """The driver's monotonic clock (s)."""
+        return self._now()
+
     def ended(self) -> str | None:
         """Why the connection ends now, if it does: the host's silence or a disconnect."""
         return self._timed_out() or (self._fault_ends() if self.faults.faults else None)

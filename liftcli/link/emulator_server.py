@@ -95,9 +95,14 @@ def _converse(
         if ended:
             c.report.ended = ended
             return
+        # The host's silence is known only up to when the wire was last looked at: a thread
+        # the machine held up between an empty look and the watchdog's judgement would find
+        # the host silent while its frames wait unread (a pty transfer stopped so, beside
+        # CPU-bound processes, with no real-time priority to be had).
+        looked_s = c.now()
         if not receive(delayed.wait_s()):
             return
-        c.endpoint.tick()
+        c.endpoint.tick(looked_s)
         delayed.flush(send, c.report)
     c.report.ended = "the emulator is stopping"
 

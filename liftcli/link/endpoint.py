@@ -144,9 +144,12 @@ class RobotEndpoint:
         finally:
             self._answering = None
 
-    def tick(self) -> None:
-        """The robot's watchdog: enabled, and no valid frame for 100 ms -> stop."""
-        if self.machine.armed and self._mono() - self._last_feed > p.WATCHDOG_S:
+    def tick(self, now: float | None = None) -> None:
+        """The robot's watchdog: enabled, and no valid frame for 100 ms -> stop. ``now``: the
+        moment up to which the host is known to have sent nothing (when its driver last looked
+        at the wire, before it read what was there); by default the clock's now."""
+        now = self._mono() if now is None else now
+        if self.machine.armed and now - self._last_feed > p.WATCHDOG_S:
             self._stop(p.Fault.WATCHDOG)
 
     def _hello(self, msg: p.Hello) -> p.HelloAck:
