@@ -77,6 +77,7 @@ def rerun_flag(path: Path, tmp: Path) -> str:
 
 def measure(label: str, duration_s: float, tmp: Path, with_rerun: bool) -> None:
     from liftcli.recording.compaction import compact
+    from liftcli.replay.foxglove_view import scene_from_recording
 
     raw = tmp / f"{label}.mcap"
     start = time.perf_counter()
@@ -91,7 +92,7 @@ def measure(label: str, duration_s: float, tmp: Path, with_rerun: bool) -> None:
         copy = tmp / f"{label}-{'scene' if scene else 'plain'}.mcap"
         shutil.copyfile(raw, copy)
         cpu0 = time.process_time()
-        done = compact(copy, scene=scene)
+        done = compact(copy, scene=scene_from_recording if scene else None)
         cpu = time.process_time() - cpu0
         assert done.ok, done.problem
         after = copy.stat().st_size

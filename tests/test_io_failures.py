@@ -614,7 +614,7 @@ def test_the_recover_command_after_a_really_full_disk(tmp_path: Path) -> None:
         logs = mnt / "logs dir"
         logs.mkdir()
         filler = logs / "filler"
-        filler.write_bytes(b"\0" * (700 * 1024))  # the 15 s session needs about 480 KiB
+        filler.write_bytes(b"\0" * (700 * 1024))  # the 15 s session needs about 1.3 MB
         out = logs / "s.mcap"
         result = invoke(*SESSION, "--out", str(out))
         failed(result, code=3)
@@ -630,10 +630,10 @@ def test_the_recover_command_after_a_really_full_disk(tmp_path: Path) -> None:
 @pytest.mark.subprocess
 def test_a_compaction_on_a_really_full_disk_keeps_the_recording_marked(tmp_path: Path) -> None:
     """The crash-safe file fits, its compacted copy does not (issue 18: a 600 s session into a
-    24 MiB tmpfs; here 15 s into 1 MiB)."""
+    24 MiB tmpfs; here 15 s, about 1.3 MB crash-safe and 0.6 MB compacted, into 1.5 MiB)."""
     from liftcli.recording.compaction import MARK, NOT_COMPACTED
 
-    with tmpfs(tmp_path / "mnt", "1m") as mnt:
+    with tmpfs(tmp_path / "mnt", "1536k") as mnt:
         out = mnt / "s.mcap"
         result = invoke(*SESSION, "--out", str(out))
         assert result.exit_code == 0, result.stderr

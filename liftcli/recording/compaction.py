@@ -1,7 +1,7 @@
 """Compacting a cleanly finished recording: large compressed chunks, plus the 3-D scene.
 
 While a session runs, the recorder closes a chunk every 50 ms so that a crash loses little
-(:mod:`liftcli.recording.writer`); those chunks hold 0.15-2.4 KB each and compress poorly. Once
+(:mod:`liftcli.recording.writer`); those chunks hold 0.15-2.4 KB each, uncompressed. Once
 the session has finished cleanly, :func:`compact` rewrites the file once with chunks of
 :data:`CHUNK_SIZE_BYTES`, zstd tuned for its numbers (:data:`ZSTD_PARAMETERS`), and adds what
 only the whole session gives: the Foxglove 3-D figure, drawn by the builder it is given
@@ -77,10 +77,12 @@ from liftcli.recording.schemas import TOPIC_EVENTS, TOPIC_LIMITS, TOPIC_TF
 CHUNK_SIZE_BYTES = 1024 * 1024
 # Topics with a handful of messages per session, written in their own first chunk.
 SPARSE_TOPICS = frozenset({TOPIC_EVENTS, TOPIC_LIMITS, TOPIC_FIGURE_FRAME, TOPIC_FIGURE_SCENE})
-# zstd's optimal parser (btopt) with a small search: the float-heavy payload packs about 20 %
-# tighter than at zstd's default level 3, at about a tenth of level 19's time
+# zstd's lazy matcher with a 3-byte minimum match: the float-heavy payload packs 3 % tighter
+# than at zstd's default level 3. The optimal parser (btopt, with the same tables) packed it
+# 10 % tighter again, at 6 times the CPU: 90 ms of every lift's 0.9 s at --speed max, paid by
+# every session of the test suite (2026-12-24, benchmarks/bench_recording_size.py).
 ZSTD_PARAMETERS = {
-    "strategy": 7,  # ZSTD_btopt
+    "strategy": 4,  # ZSTD_lazy
     "window_log": 18,
     "chain_log": 14,
     "hash_log": 14,

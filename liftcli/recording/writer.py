@@ -202,7 +202,10 @@ def _start_writer(stream: _GuardedStream, fh: BinaryIO, path: Path) -> Writer:
         writer = Writer(
             stream,  # type: ignore[arg-type]  # file-like: write, tell, flush
             chunk_size=CHUNK_SIZE_BYTES,
-            compression=CompressionType.ZSTD,
+            # Uncompressed: a 50 ms chunk of 0.15-2.4 KB packed by only 35 %, for a compressor
+            # started afresh at every flush (5 % of a session's CPU, in the loop's cycle). The
+            # compaction at a clean finish compresses the whole file; CRCs guard both.
+            compression=CompressionType.NONE,
         )
         writer.start(profile="", library=library_id())
         # The header on disk before anything else: a file that exists is a recording.
