@@ -577,8 +577,9 @@ def test_verification_catches_a_damaged_chunk(crash_safe_file: Path, tmp_path: P
 @pytest.mark.slow
 def test_a_flipped_byte_is_said_as_damage_not_as_a_cut(session_file: Path, tmp_path: Path) -> None:
     """A byte flipped inside the compacted file's large chunk: review and recover say the file
-    is damaged (nothing after the damage is read), not that it was cut short, and review does
-    not call the session interrupted: its end record is past the damage, not missing."""
+    is damaged, not that it was cut short; only that chunk is lost. The records after it are
+    read: review finds the end record (the session completed), and recover keeps every
+    message of the other chunks, up to the session's last."""
     from typer.testing import CliRunner
 
     from liftcli.cli.app import app
@@ -591,15 +592,26 @@ def test_a_flipped_byte_is_said_as_damage_not_as_a_cut(session_file: Path, tmp_p
         app, ["review", str(damaged), "--profiles-dir", str(BUNDLED_PROFILES)]
     )
     assert result.exit_code == 0, result.stderr
-    assert "the recording is damaged (record at offset" in result.stdout
-    assert "nothing after the damage is read" in result.stdout
-    assert "end: unknown (the file is damaged: its end record is past the damage)" in result.stdout
-    assert "truncated" not in result.stdout
-    result = CliRunner().invoke(
-        app, ["logs", "recover", str(damaged), "--out", str(tmp_path / "r.mcap")]
-    )
+    assert "the recording is damaged (the chunk at offset" in result.stdout
+    assert "bytes skipped, the records after it read)" in result.stdout
+    assert "end: completed" in result.stdout
+    assert "truncated" not in result.stdout and "nothing after the damage" not in result.stdout
+    out = tmp_path / "r.mcap"
+    result = CliRunner().invoke(app, ["logs", "recover", str(damaged), "--out", str(out)])
     assert result.exit_code == 0, result.stderr
-    assert result.stdout.startswith(f"{damaged} was damaged (record at offset")
+    assert result.stdout.startswith(f"{damaged} was damaged (the chunk at offset")
+    whole, kept = scan(session_file), scan(out)
+    lost = {(m.topic, m.sequence) for m in whole.messages} - {
+        (m.topic, m.sequence) for m in kept.messages
+    }
+    assert lost and kept.complete
+    # the states after the damaged chunk are kept, up to the last, and the lost ones are one
+    # stretch of the session: the chunk's
+    states = [m.log_time_ns for m in whole.messages if m.topic == schemas.TOPIC_STATE]
+    kept_states = [m.log_time_ns for m in kept.messages if m.topic == schemas.TOPIC_STATE]
+    assert kept_states[-1] == states[-1]
+    gone = sorted(set(states) - set(kept_states))
+    assert gone and [t for t in states if gone[0] <= t <= gone[-1]] == gone
 
 
 @pytest.mark.subprocess

@@ -215,7 +215,7 @@ def recover(
     ] = False,
 ) -> None:
     """Turn a truncated recording (a killed session) into a complete, indexed file: every
-    whole record up to the cut, or up to a damaged one."""
+    whole record up to the cut (a damaged chunk is skipped, and what follows it kept)."""
     from liftcli.recording.mcapio import cut_or_damaged
     from liftcli.recording.recovery import recover as do_recover
     from liftcli.replay.foxglove_view import scene_from_recording

@@ -16,9 +16,10 @@ is drawn; the replay budget is 3 s). Here:
    with :mod:`liftcli.recording._wire` for flat messages of scalar fields).
 
 Like the recovery scan (:func:`liftcli.recording.mcapio.scan`), a truncated file gives every
-whole record before the cut, reading stops at the first damaged record (the same
-:func:`~liftcli.recording.mcapio.damage_errors`), and a file without its footer always says
-why (``problem``). An internal module: read recordings with
+whole record before the cut, a damaged chunk is skipped and the records after it read, any
+other damaged record ends the read (the same :func:`~liftcli.recording.mcapio.damage_errors`
+and :class:`~liftcli.recording.mcapio.Skipped`), and a file without its footer always says why
+(``problem``). An internal module: read recordings with
 :func:`liftcli.recording.reader.open_recording`.
 """
 
@@ -47,6 +48,7 @@ from liftcli.recording.mcapio import (
     PREFIX,
     ChannelInfo,
     SchemaInfo,
+    Skipped,
     cut_problem,
     damage_errors,
     damaged_problem,
@@ -188,28 +190,33 @@ class _Walk:
 
 
 def _walk_top(data: bytes, messages: bool) -> _Walk:
-    """Every whole top-level record up to the footer, the first damaged record or the cut."""
+    """Every whole top-level record up to the footer, the cut or a damaged record that is not
+    a chunk (a damaged chunk is skipped: :class:`~liftcli.recording.mcapio.Skipped`)."""
     w = _Walk(data, messages)
     out = w.out
     off, n = len(MAGIC), len(data)
+    skipped, stopped = Skipped(), ""
     while off + PREFIX.size <= n:
         op, length = PREFIX.unpack_from(data, off)
         body, end = off + PREFIX.size, off + PREFIX.size + length
         if end > n:
-            out.problem = cut_problem(length, off)
+            stopped = cut_problem(length, off)
             break
         if op == OP_FOOTER:
-            out.complete = data[end : end + len(MAGIC)] == MAGIC
-            out.problem = "" if out.complete else NO_CLOSING_MAGIC
+            out.complete = data[end : end + len(MAGIC)] == MAGIC and not skipped
+            stopped = "" if data[end : end + len(MAGIC)] == MAGIC else NO_CLOSING_MAGIC
             break
         try:
             w.record(op, off, body, end)
         except damage_errors() as exc:
-            out.problem = damaged_problem(off, exc)
-            break
+            if not skipped.passes(op, off, end, exc):
+                stopped = damaged_problem(off, exc)
+                break
+            w.current = -1  # the skipped chunk's message indexes point into nothing read
         off = end
     else:
-        out.problem = out.problem or end_problem(n, off)
+        stopped = end_problem(n, off)
+    out.problem = skipped.problem(stopped)
     out.span_ns = None if w.lo is None or w.hi is None else (int(w.lo), int(w.hi))
     return w
 

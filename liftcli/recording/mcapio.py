@@ -11,8 +11,9 @@ This is the lowest layer of :mod:`liftcli.recording`; readers go through
 * :func:`scan`, the recovery scan: the ``mcap`` library streams records in order but a file cut
   off mid-record (a killed process, a full disk) ends its stream with an exception and no way to
   tell what was whole. :func:`scan` walks the top-level records itself: a record counts only if
-  all of its bytes are in the file, and a chunk only if its CRC matches; each record is then
-  parsed by the library's own record classes. A file that ends without its footer always says
+  all of its bytes are in the file, and a chunk only if its CRC matches (a damaged chunk is
+  skipped, and what follows it read: :class:`Skipped`); each record is then parsed by the
+  library's own record classes. A file that ends without its footer always says
   why (:attr:`Scan.problem`), wherever the cut fell: inside a record, inside a record's header,
   or exactly between two records;
 * :func:`write_indexed`: whatever a scan found, written back as a complete, indexed file.
@@ -125,13 +126,14 @@ class Scan:
     channels: dict[str, ChannelInfo] = field(default_factory=dict)  # by topic
     messages: list[RawMessage] = field(default_factory=list)
     metadata: list[tuple[str, dict[str, str]]] = field(default_factory=list)
-    complete: bool = False  # the footer and closing magic are there
+    complete: bool = False  # the footer and closing magic are there, and nothing was damaged
     used_bytes: int = 0  # end of the last whole record
-    problem: str = ""  # why the scan stopped early, if it did
+    problem: str = ""  # why the scan stopped early or skipped a chunk, if it did
+    skipped: Skipped = field(default_factory=lambda: Skipped())  # damaged chunks passed over
 
     @property
     def dropped_bytes(self) -> int:
-        return self.size_bytes - self.used_bytes if not self.complete else 0
+        return self.size_bytes - self.used_bytes + self.skipped.bytes if not self.complete else 0
 
     def metadata_named(self, name: str) -> dict[str, str]:
         """The record called ``name``; ``{}`` if absent (see :meth:`has_metadata`)."""
@@ -193,34 +195,38 @@ def _scan_record(state: _ScanState, blob: bytes) -> Any:
 
 
 def scan(path: str | Path) -> Scan:
-    """Every whole record of ``path``; raises RecordingError if it is not an MCAP file."""
+    """Every whole record of ``path`` (past a damaged chunk: :class:`Skipped`); raises
+    RecordingError if it is not an MCAP file."""
     p = Path(path)
     data = read_recording(p)
     out = Scan(path=p, size_bytes=len(data), used_bytes=len(MAGIC))
     state = _ScanState(out)
     offset = len(MAGIC)
+    stopped = ""
     while offset + PREFIX.size <= len(data):
         opcode, length = PREFIX.unpack_from(data, offset)
         end = offset + PREFIX.size + length
         if end > len(data):
-            out.problem = cut_problem(length, offset)
+            stopped = cut_problem(length, offset)
             break
         try:
             if opcode in _KEPT:  # indexes and statistics are rebuilt, never needed: not parsed
                 _scan_record(state, data[offset:end])
         except damage_errors() as exc:
-            out.problem = damaged_problem(offset, exc)
-            break
+            if not out.skipped.passes(opcode, offset, end, exc):
+                stopped = damaged_problem(offset, exc)
+                break
         out.used_bytes = offset = end
         if opcode == OP_FOOTER:
-            out.complete = data[end : end + len(MAGIC)] == MAGIC
-            if out.complete:
+            if data[end : end + len(MAGIC)] == MAGIC:
                 out.used_bytes = end + len(MAGIC)
+                out.complete = not out.skipped
             else:
-                out.problem = NO_CLOSING_MAGIC
+                stopped = NO_CLOSING_MAGIC
             break
     else:
-        out.problem = out.problem or end_problem(len(data), offset)
+        stopped = end_problem(len(data), offset)
+    out.problem = out.skipped.problem(stopped)
     return out
 
 
@@ -241,8 +247,57 @@ def damaged_problem(offset: int, exc: BaseException) -> str:
 
 def cut_or_damaged(problem: str) -> str:
     """What a read that stopped early says of the file: "damaged" (a record fails its check:
-    a flipped byte, nothing after it is read) or "truncated" (it is cut short)."""
+    a flipped byte) or "truncated" (it is cut short)."""
     return "damaged" if DAMAGED in problem else "truncated"
+
+
+SKIPPED = "skipped, the records after it read"  # in a problem: the read went on past the damage
+
+
+@dataclass
+class Skipped:
+    """The damaged chunks a read passed over. A chunk whose record is whole (its length fits
+    the file) but whose contents fail their check (a flipped byte: its CRC, its compression)
+    loses only its own messages: the records after it are read, so one flipped byte costs the
+    chunk's stretch of the session (a 50 ms chunk while recording, under a minute of a lift
+    after the compaction), not the rest of the file. Any other damaged record ends the read,
+    as before: past a record that is not a chunk the framing itself is not to be trusted."""
+
+    chunks: list[tuple[int, int, str]] = field(default_factory=list)  # offset, bytes, error
+
+    def __bool__(self) -> bool:
+        return bool(self.chunks)
+
+    @property
+    def bytes(self) -> int:
+        return sum(n for _, n, _ in self.chunks)
+
+    def passes(self, opcode: int, offset: int, end: int, exc: BaseException) -> bool:
+        """Whether the read goes on past this damaged record (it is a chunk): noted if so."""
+        if opcode != OP_CHUNK:
+            return False
+        self.chunks.append((offset, end - offset, type(exc).__name__))
+        return True
+
+    def problem(self, stopped: str) -> str:
+        """The read's problem: the chunks it skipped, then why it stopped early, if it did."""
+        if not self.chunks:
+            return stopped
+        offset, _, error = self.chunks[0]
+        if len(self.chunks) == 1:
+            said = f"the chunk at offset {offset} {DAMAGED} ({error}): its {self.bytes} bytes"
+        else:
+            said = (
+                f"{len(self.chunks)} chunks are damaged (the first at offset {offset}, {error}): "
+                f"their {self.bytes} bytes"
+            )
+        said += f" {SKIPPED}"
+        return f"{said}; {stopped}" if stopped else said
+
+
+def read_past_damage(problem: str) -> bool:
+    """Whether a read with this problem went on past a damaged chunk (:class:`Skipped`)."""
+    return SKIPPED in problem
 
 
 def end_problem(size_bytes: int, offset: int) -> str:

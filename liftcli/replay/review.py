@@ -638,10 +638,13 @@ def _session_notes(rec: SessionRecording, transfer: TransferSummary) -> list[str
             f"lift: not begun (the session ended{where}): no lift phase or tracking error to review"
         )
     if not rec.complete:
-        from liftcli.recording.mcapio import cut_or_damaged
+        from liftcli.recording.mcapio import cut_or_damaged, read_past_damage
 
         how = cut_or_damaged(rec.problem)
+        # a skipped chunk says itself that what follows it is read
         after = ": nothing after the damage is read" if how == "damaged" else ""
+        if read_past_damage(rec.problem):
+            after = ""
         notes.append(f"the recording is {how} ({rec.problem or 'no summary'}){after}")
     return notes
 

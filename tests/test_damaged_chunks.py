@@ -1,0 +1,154 @@
+"""A flipped byte costs its chunk, not the rest of the file: the recovery scan
+(:func:`liftcli.recording.mcapio.scan`) and the columnar reader (``review``, ``replay``) skip a
+damaged chunk and read the records after it, and say so; any other damaged record still ends
+the read. One policy, :class:`liftcli.recording.mcapio.Skipped`, for both walkers."""
+
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+from conftest import START_WALL_NS, demo_start_metadata
+from mcap.reader import make_reader
+
+from liftcli.recording import schemas
+from liftcli.recording.mcapio import (
+    OP_METADATA,
+    PREFIX,
+    cut_or_damaged,
+    read_past_damage,
+    scan,
+)
+from liftcli.recording.reader import Recording, open_recording
+from liftcli.recording.recovery import recover
+from liftcli.recording.writer import SessionRecorder
+
+CYCLES = 100  # 1 s at 100 Hz: 20 chunks of 50 ms
+
+
+@pytest.fixture(scope="module")
+def crash_safe(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A second of states as the recorder writes them while a session runs: a chunk every
+    50 ms, uncompressed, complete and not compacted."""
+    path = tmp_path_factory.mktemp("damaged") / "s.mcap"
+    rec = SessionRecorder(path, compact=False)
+    rec.begin(START_WALL_NS, demo_start_metadata(1.0))
+    for k in range(CYCLES):
+        t_ns = k * 10_000_000
+        state = SimpleNamespace(t_s=k / 100, seq=k, x_m=0.4 + k * 1e-4, y_m=1.2, alpha_rad=0.45,
+                                vx_m_s=0.0, vy_m_s=0.0, valpha_rad_s=0.0, chest_n=250.0,
+                                armpit_n=10.0, foot_x_n=5.0, foot_y_n=90.0, flags=0)  # fmt: skip
+        rec.state(t_ns, state, True)
+        rec.maybe_flush(t_ns)
+    rec.finish({"outcome": "completed", "reason": "lift complete"})
+    return path
+
+
+def _chunks(path: Path) -> list[tuple[int, int]]:
+    """(offset, length) of every chunk record, from the file's index."""
+    with path.open("rb") as fh:
+        summary = make_reader(fh).get_summary()
+    assert summary is not None
+    return [(c.chunk_start_offset, c.chunk_length) for c in summary.chunk_indexes]
+
+
+def _flipped(source: Path, out: Path, *offsets: int) -> Path:
+    data = bytearray(source.read_bytes())
+    for at in offsets:
+        data[at] ^= 0x55
+    out.write_bytes(bytes(data))
+    return out
+
+
+def _state_seqs(path: Path) -> list[int]:
+    return [int(m.sequence) for m in scan(path).messages if m.topic == schemas.TOPIC_STATE]
+
+
+def _middle(chunk: tuple[int, int]) -> int:
+    return chunk[0] + chunk[1] - 8  # inside the chunk's records, before its end
+
+
+def test_a_damaged_chunk_costs_its_own_messages_and_no_others(
+    crash_safe: Path, tmp_path: Path
+) -> None:
+    chunks = _chunks(crash_safe)
+    assert len(chunks) >= 10
+    offset, length = chunks[len(chunks) // 2]
+    damaged = _flipped(crash_safe, tmp_path / "d.mcap", _middle((offset, length)))
+    whole, found = scan(crash_safe), scan(damaged)
+    assert whole.complete and not found.complete
+    assert found.problem.startswith(f"the chunk at offset {offset} is damaged (")
+    assert read_past_damage(found.problem) and cut_or_damaged(found.problem) == "damaged"
+    assert found.dropped_bytes == length  # the chunk record, and nothing else
+    # the end record is past the damage, and read
+    assert found.metadata_named("liftcli.session.end")["outcome"] == "completed"
+    lost = sorted(set(_state_seqs(crash_safe)) - set(_state_seqs(damaged)))
+    assert 0 < len(lost) <= 6 and lost == list(range(lost[0], lost[-1] + 1))  # one 50 ms
+    assert _state_seqs(damaged)[-1] == CYCLES  # the last state (seq 1-based) is kept
+    # the columnar reader (review, replay) reads the same messages and says the same
+    rec = open_recording(damaged)
+    columns = rec.columns(schemas.TOPIC_STATE, ("seq",))
+    assert [int(s) for s in columns.values["seq"]] == [
+        k for k in range(CYCLES) if k + 1 not in lost
+    ]
+    assert not rec.complete and read_past_damage(rec.problem)
+
+
+def test_recover_keeps_what_follows_a_damaged_chunk(crash_safe: Path, tmp_path: Path) -> None:
+    chunks = _chunks(crash_safe)
+    damaged = _flipped(crash_safe, tmp_path / "d.mcap", _middle(chunks[3]))
+    done = recover(damaged, tmp_path / "r.mcap")
+    assert not done.was_complete and done.dropped_bytes == chunks[3][1]
+    assert scan(tmp_path / "r.mcap").complete
+    assert _state_seqs(tmp_path / "r.mcap") == _state_seqs(damaged)
+    assert len(_state_seqs(damaged)) >= CYCLES - 6
+
+
+def test_two_damaged_chunks_are_both_skipped_and_counted(crash_safe: Path, tmp_path: Path) -> None:
+    chunks = _chunks(crash_safe)
+    damaged = _flipped(crash_safe, tmp_path / "d.mcap", _middle(chunks[2]), _middle(chunks[7]))
+    found = scan(damaged)
+    assert found.problem.startswith(f"2 chunks are damaged (the first at offset {chunks[2][0]}")
+    assert found.dropped_bytes == chunks[2][1] + chunks[7][1]
+    assert _read_whole(damaged).problem.startswith("2 chunks are damaged")
+
+
+def test_a_damaged_chunk_then_a_cut_says_both(crash_safe: Path, tmp_path: Path) -> None:
+    chunks = _chunks(crash_safe)
+    damaged = _flipped(crash_safe, tmp_path / "d.mcap", _middle(chunks[2]))
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(damaged.read_bytes()[: chunks[9][0] + 20])  # inside chunk 9's record
+    for problem in (scan(cut).problem, _read_whole(cut).problem):
+        skipped, stopped = problem.split("; ")
+        assert read_past_damage(skipped)
+        assert stopped == f"the last record ({chunks[9][1] - PREFIX.size} bytes at offset " + (
+            f"{chunks[9][0]}) is cut off"
+        )
+    assert cut_or_damaged(scan(cut).problem) == "damaged"
+
+
+def _read_whole(path: Path) -> Recording:
+    """The recording as review and replay read it: every message (a summary's light read
+    decompresses no chunk, and cannot see a damaged one)."""
+    rec = open_recording(path)
+    rec.columns(schemas.TOPIC_STATE, ("seq",))
+    return rec
+
+
+def test_a_damaged_record_that_is_not_a_chunk_still_ends_the_read(
+    crash_safe: Path, tmp_path: Path
+) -> None:
+    """Past a damaged record that is not a chunk (here the start metadata, whose name's length
+    runs past its record) the framing is not to be trusted: nothing after it is read."""
+    data = bytearray(crash_safe.read_bytes())
+    at = 8 + PREFIX.size + PREFIX.unpack_from(data, 8)[1]  # the record after the header
+    assert data[at] == OP_METADATA
+    struct.pack_into("<I", data, at + PREFIX.size, 0xFFFFFF)  # the name's length
+    damaged = tmp_path / "d.mcap"
+    damaged.write_bytes(bytes(data))
+    for problem in (scan(damaged).problem, _read_whole(damaged).problem):
+        assert problem.startswith(f"record at offset {at} is damaged (")
+        assert not read_past_damage(problem)
+    assert scan(damaged).messages == []
