@@ -152,3 +152,17 @@ def test_a_damaged_record_that_is_not_a_chunk_still_ends_the_read(
         assert problem.startswith(f"record at offset {at} is damaged (")
         assert not read_past_damage(problem)
     assert scan(damaged).messages == []
+
+
+def test_a_damaged_first_chunk_loses_its_own_messages_not_the_channels_it_held(
+    crash_safe: Path, tmp_path: Path
+) -> None:
+    """The crash-safe file's first chunk holds the schema and channel records; a flipped byte
+    in it costs its messages, and the summary's copies of the channels name the rest, in the
+    recovery scan as in the columnar reader."""
+    chunks = _chunks(crash_safe)
+    damaged = _flipped(crash_safe, tmp_path / "d.mcap", _middle(chunks[0]))
+    kept = _state_seqs(damaged)
+    assert kept and kept[-1] == CYCLES and len(kept) >= CYCLES - 6
+    columns = _read_whole(damaged).columns(schemas.TOPIC_STATE, ("seq",))
+    assert [int(s) + 1 for s in columns.values["seq"]] == kept

@@ -150,6 +150,9 @@ class _ScanState:
         self.out = out
         self.schemas: dict[int, SchemaInfo] = {}
         self.channels: dict[int, ChannelInfo] = {}
+        # messages by channel id, in file order: named once the whole file is walked, so that
+        # a channel known only from the summary (its chunk was damaged) still names them
+        self.messages: list[tuple[int, int, int, int, bytes]] = []
 
     def take(self, record: Any) -> None:
         from mcap.records import Channel, Header, Message, Metadata, Schema
@@ -167,16 +170,21 @@ class _ScanState:
             self.channels[record.id] = info
             out.channels.setdefault(record.topic, info)
         elif isinstance(record, Message):
-            ch = self.channels.get(record.channel_id)
-            if ch is not None:
-                out.messages.append(
-                    RawMessage(ch.topic, record.sequence, record.log_time, record.publish_time,
-                               bytes(record.data))
-                )  # fmt: skip
+            self.messages.append((record.channel_id, record.sequence, record.log_time,
+                                  record.publish_time, bytes(record.data)))  # fmt: skip
         elif isinstance(record, Header):
             out.library, out.profile = record.library, record.profile
         elif isinstance(record, Metadata):
             out.metadata.append((record.name, dict(record.metadata)))
+
+    def named(self) -> list[RawMessage]:
+        """Every message whose channel the file names, anywhere in it, in file order."""
+        channels = self.channels
+        return [
+            RawMessage(channels[cid].topic, seq, log_ns, pub_ns, data)
+            for cid, seq, log_ns, pub_ns, data in self.messages
+            if cid in channels
+        ]
 
 
 def _scan_record(state: _ScanState, blob: bytes) -> Any:
@@ -227,6 +235,7 @@ def scan(path: str | Path) -> Scan:
     else:
         stopped = end_problem(len(data), offset)
     out.problem = out.skipped.problem(stopped)
+    out.messages = state.named()
     return out
 
 
