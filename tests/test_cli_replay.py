@@ -209,6 +209,9 @@ def test_review_compare(csvs: dict[str, Path]) -> None:
     assert np.isclose(doc["phases"][3]["t_end_s"], 15.0)
     result = invoke("review", "compare", str(csvs["fifteen"]), str(csvs["fifteen50"]))
     assert result.exit_code == 0 and "average deviation" in result.stdout
+    # each lift's phases in a table of its own, named (one table, A's, read as both before)
+    assert f"per lift phase: A, {csvs['fifteen']}" in result.stdout
+    assert f"per lift phase: B, {csvs['fifteen50']}" in result.stdout
     line = assert_bad_input(invoke("review", "compare", str(csvs["fifteen"]), str(csvs["long"])))
     assert "same time span" in line and "long.csv" in line
 

@@ -4,6 +4,7 @@ plain and live output, nothing written on bad input."""
 from __future__ import annotations
 
 import io
+import math
 import re
 import subprocess
 import sys
@@ -140,6 +141,7 @@ def test_the_live_display_on_a_terminal(tmp_path: Path, monkeypatch: pytest.Monk
         "protective stop: chest force",
     ):
         assert expected in text, expected
+    assert "compliant offset" not in text  # position control: there is none to show
     stopping = text[text.rindex("STOPPING") :]  # the last frame: the stop's, not the approach's
     assert "protective stop: the holder brings the person to rest and holds them" in stopping
     assert "slow, limited, monitored" not in stopping
@@ -259,3 +261,54 @@ def test_the_command_modules_import_nothing_heavy() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+@pytest.mark.parametrize(("offset_rad", "shown"), [(math.nan, False), (0.0175, True)])
+def test_the_compliant_offset_is_shown_under_compliant_control_only(
+    offset_rad: float, shown: bool
+) -> None:
+    """Under position control the panel said "compliant offset +0.0 deg" all lift long."""
+    from types import SimpleNamespace
+
+    from liftcli.cli.session import _LiveDisplay
+    from liftcli.session.result import Snapshot
+
+    state = SimpleNamespace(chest_n=200.0, armpit_n=10.0, foot_x_n=40.0, foot_y_n=300.0)
+    limits = SimpleNamespace(chest_n=480.0, armpit_n=52.0)
+    snap = Snapshot(5.0, 26.0, "rising (C1-C2)", state, limits, 210.0, offset_rad, False)  # type: ignore[arg-type]
+    text = _LiveDisplay._render(snap).plain
+    assert "predicted chest 210 N" in text
+    assert ("compliant offset +1.0 deg" in text) is shown
+
+
+def test_a_reports_line_on_a_terminal_wraps_at_words(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The closing lines of a session were cut mid-word by the terminal ("0 over|runs");
+    piped, a line stays one line."""
+    from rich.console import Console
+
+    import liftcli.cli.common as common
+
+    line = "loop (realtime clock): 4132 cycles, jitter p99 0.013 ms, 0 overruns; work 1.2 ms mean"
+    buf = io.StringIO()
+    terminal = Console(file=buf, force_terminal=True, width=40, color_system=None)
+    monkeypatch.setattr(common, "out_console", lambda: terminal)
+    common.say(line)
+    shown = buf.getvalue().splitlines()
+    assert len(shown) > 1 and all(len(row) <= 40 for row in shown)
+    assert " ".join(row.strip() for row in shown) == line  # every break at a space
+    piped = Console(file=io.StringIO(), force_terminal=False, width=40)
+    monkeypatch.setattr(common, "out_console", lambda: piped)
+    result = CliRunner().invoke(typer_app_printing(common.say, line))
+    assert result.stdout == line + "\n"
+
+
+def typer_app_printing(say: Any, line: str) -> Any:
+    import typer
+
+    app = typer.Typer()
+
+    @app.command()
+    def main() -> None:
+        say(line)
+
+    return app

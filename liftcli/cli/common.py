@@ -132,6 +132,16 @@ def out_console() -> Console:
     return _stdout
 
 
+def say(line: str) -> None:
+    """One line of a report on stdout: on a terminal wrapped at words, as the session's events
+    are (the terminal itself would cut words in two); elsewhere (a pipe, a file) as it is."""
+    out = out_console()
+    if out.is_terminal:
+        out.print(line, markup=False, highlight=False)
+    else:
+        typer.echo(line)
+
+
 def warn(message: str) -> None:
     """A warning: one line on stderr, never a failure (not even with stderr closed)."""
     try:

@@ -397,7 +397,6 @@ def _lift_tables(review: Review, doc: dict[str, Any]) -> list[Any]:
     from rich.table import Table
 
     phases: list[dict[str, Any]] = doc["phases"]
-    names = [k for k in phases[0] if k not in ("phase", "t_start_s", "t_end_s")] if phases else []
     stop = review.transfer.stopped_at_s if review.transfer is not None else None
 
     def heading(p: dict[str, Any]) -> str:
@@ -406,14 +405,36 @@ def _lift_tables(review: Review, doc: dict[str, Any]) -> list[Any]:
             span += f", to the stop at {stop:.2f} s"  # its figures cover only that much
         return span + ")"
 
-    table = Table("peak / mean", *(heading(p) for p in phases), title="per lift phase")
-    for n in names:
-        table.add_row(n, *(f"{_fmt(p[n]['peak'])} / {_fmt(p[n]['mean'])}" for p in phases))
+    def phase_table(rows: list[dict[str, Any]], title: str) -> Any:
+        """One table of ``rows`` (a session's or a trajectory's quantities: its own names) on
+        A's phases."""
+        table = Table("peak / mean", *(heading(p) for p in phases), title=title)
+        for n in [
+            k for k in (rows[0] if rows else {}) if k not in ("phase", "t_start_s", "t_end_s")
+        ]:
+            table.add_row(n, *(f"{_fmt(p[n]['peak'])} / {_fmt(p[n]['mean'])}" for p in rows))
+        return table
+
+    reference = doc["reference"]
+    if reference is None or not reference["phases"]:
+        tables = [phase_table(phases, "per lift phase")]
+    else:  # side by side on A's phases: each its own table, named
+        from rich.markup import escape
+
+        from liftcli.fileio import printable
+
+        def named(which: str, subject: str) -> str:  # a file's name: no markup, no controls
+            return f"per lift phase: {which}, {escape(printable(subject))}"
+
+        tables = [
+            phase_table(phases, named("A", review.subject)),
+            phase_table(reference["phases"], named("B", reference["subject"])),
+        ]
     tracking: dict[str, dict[str, Any]] = doc["tracking_error"]
     t = Table("axis", "mean |e|", "max |e|", "RMS", title=f"tracking error ({review.tracking_of})")
     for name, e in tracking.items():
         t.add_row(name, _fmt(e["mean_abs"], 2), _fmt(e["max_abs"], 2), _fmt(e["rms"], 2))
-    tables = [table, t]
+    tables.append(t)
     above: dict[str, dict[str, Any]] = doc["time_above_limit_s"]
     if above:
         t = Table("quantity", "limit", "time above (s)", title="time above each limit")

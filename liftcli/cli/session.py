@@ -23,6 +23,7 @@ from liftcli.cli.common import (
     fault_option,
     forces_choice,
     out_console,
+    say,
     silence,
     warn,
 )
@@ -479,29 +480,29 @@ def render_result(result: SessionResult) -> None:
     a = result.approach
     if a is not None and a.contact_chest_n is not None and a.duration_s == 0.0:
         # a lowering from rest (docs/sessions.md "Where a lowering starts"): nothing moved
-        typer.echo(f"no approach: the person rested on the holder at {a.contact_chest_n:.1f} N")
+        say(f"no approach: the person rested on the holder at {a.contact_chest_n:.1f} N")
     elif a is not None and a.contact_chest_n is not None:
-        typer.echo(
+        say(
             f"approach: done in {a.duration_s:.2f} s, in contact: chest "
             f"{a.contact_chest_n:.1f} N once the contact had settled, "
             f"{(a.contact_error_m or 0.0) * 1000:+.1f} mm from the start pose in x"
         )
     if result.outcome == Outcome.COMPLETED:
-        typer.echo(
+        say(
             f"completed: {result.profile_id}, {result.duration_s:g} s {what}; "
             f"recorded {result.messages} messages to {result.path}"
         )
     else:
         if result.outcome == Outcome.GO_REFUSED:
-            typer.echo(f"not started: {result.reason}")
+            say(f"not started: {result.reason}")
         else:
-            typer.echo(f"protective stop at t = {result.stopped_at_s:.2f} s: {result.reason}")
+            say(f"protective stop at t = {result.stopped_at_s:.2f} s: {result.reason}")
         if result.recording_ok:
-            typer.echo(
+            say(
                 f"recorded {result.messages} messages to {result.path}"
                 + (" (rebuilt after the I/O error)" if result.recording_rebuilt else "")
             )
-    typer.echo(
+    say(
         f"loop ({s.clock} clock): {s.cycles} cycles, period {s.period_mean_ms:.3f} ms mean, "
         f"jitter p99 {s.jitter_p99_ms:.3f} ms, max {s.jitter_max_ms:.3f} ms, "
         f"{s.overruns} overruns; work {s.work_mean_ms:.3f} ms mean"
@@ -889,10 +890,9 @@ class _LiveDisplay:
         elif snap.stopping:
             text.append("protective stop: the holder brings the person to rest and holds them")
         elif math.isfinite(snap.predicted_chest_n):
-            text.append(
-                f"predicted chest {snap.predicted_chest_n:.0f} N   compliant offset "
-                f"{math.degrees(snap.alpha_offset_rad):+.1f} deg"
-            )
+            text.append(f"predicted chest {snap.predicted_chest_n:.0f} N")
+            if math.isfinite(snap.alpha_offset_rad):  # under compliant control
+                text.append(f"   compliant offset {math.degrees(snap.alpha_offset_rad):+.1f} deg")
         else:
             text.append("approach: slow, limited, monitored; the lift starts at t = 0")
         return text

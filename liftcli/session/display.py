@@ -10,6 +10,7 @@ from liftcli.robot.interface import LEAN_PHASE_S
 from liftcli.session.hold import LEAN_PHASE
 from liftcli.session.lean import LEAN_BAND, LEAN_HOLD_S, LeanTarget
 from liftcli.session.result import Snapshot
+from liftcli.session.vocabulary import ControlMode
 
 if TYPE_CHECKING:
     from liftcli.robot.interface import RobotState
@@ -58,7 +59,12 @@ class Display:
                 state=state,
                 limits=self.loop.limits,
                 predicted_chest_n=step.predicted_chest_n if step else math.nan,
-                alpha_offset_rad=step.alpha_offset_rad if step else 0.0,
+                # the compliant correction, under compliant control only (none: nan)
+                alpha_offset_rad=(
+                    step.alpha_offset_rad
+                    if step and self.loop.req.control == ControlMode.COMPLIANT
+                    else math.nan
+                ),
                 stopping=self.stopping,
                 note=self._lean_note(t_s, state) if self.loop.phase == LEAN_PHASE else "",
             )

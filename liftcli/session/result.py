@@ -59,7 +59,7 @@ class Snapshot:
     state: RobotState
     limits: SafetyLimits
     predicted_chest_n: float
-    alpha_offset_rad: float
+    alpha_offset_rad: float  # the compliant correction; nan under position control
     stopping: bool
     note: str = ""  # what the phase waits for, in words ("" for the lift: its own figures)
 
