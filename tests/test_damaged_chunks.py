@@ -18,6 +18,7 @@ from liftcli.recording.mcapio import (
     OP_METADATA,
     PREFIX,
     cut_or_damaged,
+    ended_by_damage,
     read_past_damage,
     scan,
 )
@@ -166,3 +167,118 @@ def test_a_damaged_first_chunk_loses_its_own_messages_not_the_channels_it_held(
     assert kept and kept[-1] == CYCLES and len(kept) >= CYCLES - 6
     columns = _read_whole(damaged).columns(schemas.TOPIC_STATE, ("seq",))
     assert [int(s) + 1 for s in columns.values["seq"]] == kept
+
+
+# -- a hostile reviewer's flips (one bit each), in the fields that say how big a chunk is ------
+
+
+@pytest.fixture(scope="module")
+def compacted(tmp_path_factory: pytest.TempPathFactory, crash_safe: Path) -> Path:
+    """The same second, compacted: zstd chunks (a chunk of 1 MiB holds it all, so here the
+    compaction's chunks are made small enough to be several)."""
+    import liftcli.recording.compaction as compaction
+
+    path = tmp_path_factory.mktemp("compacted") / "c.mcap"
+    path.write_bytes(crash_safe.read_bytes())
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(compaction, "CHUNK_SIZE_BYTES", 4096)
+        assert compaction.compact(path).ok
+    return path
+
+
+def _chunk_fields(path: Path, k: int) -> int:
+    """Where chunk ``k``'s fields begin (its record's start plus the 9-byte prefix)."""
+    return _chunks(path)[k][0] + PREFIX.size
+
+
+def _both_read(path: Path) -> tuple[list[int], Recording]:
+    """The recovery scan's /state sequences and the columnar reader (which must agree)."""
+    rec = _read_whole(path)
+    scanned = _state_seqs(path)
+    columns = rec.columns(schemas.TOPIC_STATE, ("seq",))
+    assert [int(s) + 1 for s in columns.values["seq"]] == scanned
+    return scanned, rec
+
+
+@pytest.mark.parametrize(
+    ("what", "at", "mask"),
+    [
+        ("the top bit of the declared size", 16 + 7, 0x80),  # was OverflowError, exit 1
+        ("the zstd frame's content-size flag", 32 + 4 + 8 + 4, 0x40),  # was MemoryError
+        ("the compression name", 32 + 1, 0x01),
+    ],
+)
+def test_a_flipped_size_or_name_of_a_chunk_costs_that_chunk_and_no_traceback(
+    compacted: Path, tmp_path: Path, what: str, at: int, mask: int
+) -> None:
+    assert len(_chunks(compacted)) >= 4
+    damaged = _flipped(compacted, tmp_path / "d.mcap", _chunk_fields(compacted, 2) + at)
+    data = bytearray(damaged.read_bytes())  # _flipped flips with 0x55: this mask instead
+    data[_chunk_fields(compacted, 2) + at] ^= 0x55 ^ mask
+    damaged.write_bytes(bytes(data))
+    scanned, rec = _both_read(damaged)
+    assert read_past_damage(rec.problem) and read_past_damage(scan(damaged).problem), what
+    assert 0 < len(scanned) < CYCLES and scanned[-1] == CYCLES
+
+
+def test_a_flipped_message_index_never_moves_a_message_to_another_topic(
+    compacted: Path, tmp_path: Path
+) -> None:
+    """The index names a channel and points at a record; the record's own channel wins (the
+    index has no CRC): a flipped bit made /tf's messages /state's, and review found tracking
+    errors of 667 mm in a file it called complete."""
+    data = bytearray(compacted.read_bytes())
+    offset, length = _chunks(compacted)[1]
+    at = offset + length  # the chunk's message indexes follow it
+    while data[at] == 0x07:  # MESSAGE_INDEX: channel id u16 after the prefix
+        (channel,) = struct.unpack_from("<H", data, at + PREFIX.size)
+        if channel != 1:  # not /state's own: make it claim to be another topic's
+            struct.pack_into("<H", data, at + PREFIX.size, channel ^ 1)
+            break
+        at += PREFIX.size + PREFIX.unpack_from(data, at)[1]
+    else:
+        pytest.skip("no index of another channel after chunk 1")
+    damaged = tmp_path / "d.mcap"
+    damaged.write_bytes(bytes(data))
+    whole = _read_whole(compacted)
+    rec = _read_whole(damaged)
+    for topic in whole.counts:
+        assert len(rec.columns(topic, ()).log_ns) == len(whole.columns(topic, ()).log_ns), topic
+
+
+def test_a_chunk_whose_length_is_flipped_ends_the_read_as_damage_not_as_a_cut(
+    crash_safe: Path, tmp_path: Path
+) -> None:
+    """A skip trusts a chunk's length only when its own fields add up to it: a flipped length
+    walked on from the wrong byte and called the file cut short."""
+    offset, _ = _chunks(crash_safe)[4]
+    data = bytearray(crash_safe.read_bytes())
+    data[offset + 1] ^= 0x01  # the record's length, one byte more
+    damaged = tmp_path / "d.mcap"
+    damaged.write_bytes(bytes(data))
+    for problem in (scan(damaged).problem, _read_whole(damaged).problem):
+        assert problem.startswith(f"record at offset {offset} is damaged"), problem
+        assert not read_past_damage(problem) and ended_by_damage(problem)
+
+
+def test_two_damaged_chunks_are_said_as_damage(crash_safe: Path, tmp_path: Path) -> None:
+    chunks = _chunks(crash_safe)
+    damaged = _flipped(crash_safe, tmp_path / "d.mcap", _middle(chunks[2]), _middle(chunks[5]))
+    assert cut_or_damaged(scan(damaged).problem) == "damaged"
+    assert not ended_by_damage(scan(damaged).problem)
+
+
+def test_messages_whose_channels_were_lost_are_said_and_counted(
+    crash_safe: Path, tmp_path: Path
+) -> None:
+    """A killed session's file (no summary) whose first chunk, with every channel record, is
+    damaged: nothing can be named, and the scan says so and counts what it drops."""
+    chunks = _chunks(crash_safe)
+    damaged = _flipped(crash_safe, tmp_path / "d.mcap", _middle(chunks[0]))
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(damaged.read_bytes()[: chunks[-1][0]])  # the end, summary and footer gone
+    found = scan(cut)
+    assert found.messages == [] and found.unnamed > 0
+    assert "messages name a channel that no record of the file defines" in found.problem
+    assert found.dropped_bytes > found.skipped.bytes + 20 * found.unnamed
+    assert "messages name a channel" in _read_whole(cut).problem

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import io
 import struct
-import zlib
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -35,6 +34,7 @@ import numpy as np
 import numpy.typing as npt
 
 from liftcli.recording.mcapio import (
+    CHUNK_HEADER,
     MAGIC,
     NO_CLOSING_MAGIC,
     OP_CHANNEL,
@@ -49,15 +49,15 @@ from liftcli.recording.mcapio import (
     ChannelInfo,
     SchemaInfo,
     Skipped,
+    chunk_contents,
     cut_problem,
     damage_errors,
     damaged_problem,
-    decompress,
     end_problem,
     metadata_named,
+    unnamed_problem,
 )
 
-_CHUNK = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
 MESSAGE_HEADER = 22  # channel id u16, sequence u32, log time u64, publish time u64
 
 IntArray = npt.NDArray[np.int64]
@@ -143,19 +143,12 @@ class _Walk:
         return len(self.chunk_base) - 1
 
     def chunk(self, body: int, end: int) -> None:
-        data = self.data
-        start_ns, end_ns, size, crc, clen = _CHUNK.unpack_from(data, body)
-        self.time(start_ns, end_ns)
         if not self.messages:
+            start_ns, end_ns, *_ = CHUNK_HEADER.unpack_from(self.data, body)
+            self.time(start_ns, end_ns)
             return
-        p = body + _CHUNK.size
-        compression = data[p : p + clen].decode()
-        (dlen,) = struct.unpack_from("<Q", data, p + clen)
-        if p + clen + 8 + dlen > end:
-            raise ValueError("chunk data overruns its record")
-        inner = decompress(compression, data[p + clen + 8 : p + clen + 8 + dlen], size)
-        if len(inner) != size or (crc and zlib.crc32(inner) != crc):
-            raise ValueError("chunk CRC or size mismatch")
+        start_ns, end_ns, inner = chunk_contents(self.data, body, end)  # as the scan checks
+        self.time(start_ns, end_ns)
         self.current = self.add_part(inner, walk=False)
 
     def record(self, op: int, off: int, body: int, end: int) -> None:
@@ -259,9 +252,12 @@ def _indexed_messages(w: _Walk, buf: npt.NDArray[np.uint8]) -> tuple[IntArray, I
     ok[np.unique(rec_chunk[~inside])] = False
     rec_off, rec_chan, rec_chunk = rec_off[inside], rec_chan[inside], rec_chunk[inside]
     is_msg = buf[rec_off] == OP_MESSAGE
+    # the channel is the message record's own (the index, which has no CRC, only points at it)
+    own = buf[rec_off + 9].astype(np.int64) | (buf[rec_off + 10].astype(np.int64) << 8)
+    wrong = ~is_msg | (own != rec_chan)
     sizes = 9 + _u64_at(buf, rec_off + 1).astype(np.float64)
     per_chunk = np.bincount(rec_chunk, weights=sizes, minlength=nchunks)
-    bad = np.bincount(rec_chunk, weights=(~is_msg).astype(float), minlength=nchunks) > 0
+    bad = np.bincount(rec_chunk, weights=wrong.astype(float), minlength=nchunks) > 0
     ok &= (per_chunk == sizes_b.astype(np.float64)) & ~bad
     keep = ok[rec_chunk]
     return rec_off[keep], rec_chan[keep], ok
@@ -343,4 +339,8 @@ def read_contents(data: bytes, messages: bool = True) -> Contents:
     infos = _channel_infos(w)
     out.channels = {ch.topic: ch for ch in reversed(infos.values())}
     out.topics = _topics(buf, infos, all_off, all_chan)
+    unnamed = int(np.count_nonzero(~np.isin(all_chan, list(infos))))
+    if unnamed:  # as the recovery scan says it
+        out.complete = False
+        out.problem = unnamed_problem(out.problem, unnamed)
     return out

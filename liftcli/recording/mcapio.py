@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import io
 import struct
+import zlib
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from functools import cache
@@ -35,6 +36,8 @@ from liftcli.errors import RecordingError, Remedy
 MAGIC = b"\x89MCAP0\r\n"
 PREFIX = struct.Struct("<BQ")  # opcode, record length
 _PREFIX = PREFIX  # the name the writer's branch knew
+# a message record's fields before its data: channel id, sequence, log time, publish time
+MESSAGE_FIELDS = struct.Struct("<HIQQ")
 FOOTER = struct.Struct("<BQQQI")  # opcode, length, summary start, summary offsets start, CRC
 # the record opcodes of the MCAP specification
 (OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX,
@@ -58,7 +61,46 @@ def damage_errors() -> tuple[type[BaseException], ...]:
         IndexError,
         zstandard.ZstdError,
         RuntimeError,  # lz4.frame's error on a corrupt frame
+        OverflowError,  # a length too large for the platform
     )
+
+
+CHUNK_HEADER = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
+# No chunk of a recording declares more (liftcli's hold 4 MiB at most): a larger declared size
+# is a damaged field, never an allocation to attempt.
+MAX_CHUNK_BYTES = 1 << 30
+
+
+class DamagedChunk(ValueError):
+    """A chunk record that is framed right (its own lengths add up to the record's) but whose
+    contents fail their check: a read may skip it (:class:`Skipped`)."""
+
+
+def chunk_contents(data: bytes, body: int, end: int) -> tuple[int, int, bytes]:
+    """The chunk record whose fields span ``data[body:end]``: its start and end times and its
+    records, decompressed and checked. ValueError when its lengths disagree with the record's
+    (the framing is damaged: what follows cannot be trusted); :class:`DamagedChunk` when only
+    its contents are (a flipped byte in its data, its CRC, its sizes or its compression)."""
+    start_ns, end_ns, size, crc, clen = CHUNK_HEADER.unpack_from(data, body)
+    p = body + CHUNK_HEADER.size
+    if p + clen + 8 > end:
+        raise ValueError("the chunk's compression name overruns its record")
+    (dlen,) = struct.unpack_from("<Q", data, p + clen)
+    if p + clen + 8 + dlen != end:
+        raise ValueError("the chunk's lengths disagree with its record's")
+    records = data[p + clen + 8 : end]
+    if size > MAX_CHUNK_BYTES:
+        raise DamagedChunk(f"the chunk declares {size} bytes")
+    try:
+        inner = decompress(data[p : p + clen].decode(), records, size)
+    except (*damage_errors(), MemoryError) as exc:  # type: ignore[misc]
+        raise DamagedChunk(f"the chunk does not decompress ({type(exc).__name__})") from None
+    if crc and zlib.crc32(inner) != crc:
+        raise DamagedChunk("the chunk's CRC does not match its records")
+    if not crc and len(inner) != size:
+        raise DamagedChunk("the chunk's size does not match its records")
+    # a size field flipped beside records whose CRC holds: the records are whole, and kept
+    return start_ns, end_ns, inner
 
 
 def decompress(compression: str, data: bytes, size: int) -> bytes:
@@ -66,6 +108,11 @@ def decompress(compression: str, data: bytes, size: int) -> bytes:
     if compression == "":
         return data
     if compression == "zstd":
+        import zstandard
+
+        declared = zstandard.frame_content_size(data)  # -1: the frame does not say
+        if declared > size:  # a damaged frame header must not size the allocation
+            raise ValueError(f"the zstd frame declares {declared} bytes, the chunk {size}")
         return bytes(_zstd().decompress(data, max_output_size=size))
     if compression == "lz4":
         import lz4.frame
@@ -130,10 +177,14 @@ class Scan:
     used_bytes: int = 0  # end of the last whole record
     problem: str = ""  # why the scan stopped early or skipped a chunk, if it did
     skipped: Skipped = field(default_factory=lambda: Skipped())  # damaged chunks passed over
+    unnamed: int = 0  # messages of a channel no record defines (lost with a damaged chunk)
+    unnamed_bytes: int = 0
 
     @property
     def dropped_bytes(self) -> int:
-        return self.size_bytes - self.used_bytes + self.skipped.bytes if not self.complete else 0
+        if self.complete:
+            return 0
+        return self.size_bytes - self.used_bytes + self.skipped.bytes + self.unnamed_bytes
 
     def metadata_named(self, name: str) -> dict[str, str]:
         """The record called ``name``; ``{}`` if absent (see :meth:`has_metadata`)."""
@@ -178,28 +229,43 @@ class _ScanState:
             out.metadata.append((record.name, dict(record.metadata)))
 
     def named(self) -> list[RawMessage]:
-        """Every message whose channel the file names, anywhere in it, in file order."""
-        channels = self.channels
-        return [
-            RawMessage(channels[cid].topic, seq, log_ns, pub_ns, data)
-            for cid, seq, log_ns, pub_ns, data in self.messages
-            if cid in channels
-        ]
+        """Every message whose channel the file names, anywhere in it, in file order; the
+        others (their channel's record was in a damaged chunk) are counted in the scan."""
+        channels, out, named = self.channels, self.out, []
+        for cid, seq, log_ns, pub_ns, data in self.messages:
+            if cid in channels:
+                named.append(RawMessage(channels[cid].topic, seq, log_ns, pub_ns, data))
+            else:
+                out.unnamed += 1
+                out.unnamed_bytes += PREFIX.size + MESSAGE_FIELDS.size + len(data)
+        return named
 
 
-def _scan_record(state: _ScanState, blob: bytes) -> Any:
-    """Parse one whole top-level record (a chunk's records too, CRC checked)."""
-    from mcap.records import Chunk
-    from mcap.stream_reader import StreamReader, breakup_chunk
+def _scan_record(state: _ScanState, data: bytes, offset: int, end: int) -> None:
+    """Parse one whole top-level record: a chunk's records from its checked contents
+    (:func:`chunk_contents`, as the columnar reader reads them), any other by ``mcap``."""
+    from mcap.stream_reader import StreamReader
 
-    reader = StreamReader(io.BytesIO(blob), skip_magic=True, emit_chunks=True)
-    record = next(iter(reader.records))
-    if isinstance(record, Chunk):
-        for inner in breakup_chunk(record, validate_crc=True):
-            state.take(inner)
-    else:
-        state.take(record)
-    return record
+    def one(blob: bytes) -> Any:
+        return next(iter(StreamReader(io.BytesIO(blob), skip_magic=True).records))
+
+    if data[offset] != OP_CHUNK:
+        state.take(one(data[offset:end]))
+        return
+    _, _, inner = chunk_contents(data, offset + PREFIX.size, end)
+    at, n = 0, len(inner)
+    while at < n:
+        op, length = PREFIX.unpack_from(inner, at)
+        body, stop = at + PREFIX.size, at + PREFIX.size + length
+        if stop > n:
+            raise DamagedChunk("a record overruns its chunk")
+        if op == OP_MESSAGE:  # the bulk of a chunk: its fields by hand, as the spec lays them
+            channel_id, seq, log_ns, pub_ns = MESSAGE_FIELDS.unpack_from(inner, body)
+            data_at = body + MESSAGE_FIELDS.size
+            state.messages.append((channel_id, seq, log_ns, pub_ns, inner[data_at:stop]))
+        else:
+            state.take(one(inner[at:stop]))
+        at = stop
 
 
 def scan(path: str | Path) -> Scan:
@@ -219,7 +285,7 @@ def scan(path: str | Path) -> Scan:
             break
         try:
             if opcode in _KEPT:  # indexes and statistics are rebuilt, never needed: not parsed
-                _scan_record(state, data[offset:end])
+                _scan_record(state, data, offset, end)
         except damage_errors() as exc:
             if not out.skipped.passes(opcode, offset, end, exc):
                 stopped = damaged_problem(offset, exc)
@@ -234,9 +300,21 @@ def scan(path: str | Path) -> Scan:
             break
     else:
         stopped = end_problem(len(data), offset)
-    out.problem = out.skipped.problem(stopped)
     out.messages = state.named()
+    out.problem = out.skipped.problem(stopped)
+    if out.unnamed:
+        out.complete = False
+        out.problem = unnamed_problem(out.problem, out.unnamed)
     return out
+
+
+def unnamed_problem(problem: str, n: int) -> str:
+    """``problem``, and the ``n`` messages a read could not name."""
+    said = (
+        f"{n} messages name a channel that no record of the file defines (its record was lost "
+        "with the damage): they cannot be read"
+    )
+    return f"{problem}; {said}" if problem else said
 
 
 _KEPT = (OP_HEADER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_METADATA)
@@ -257,7 +335,7 @@ def damaged_problem(offset: int, exc: BaseException) -> str:
 def cut_or_damaged(problem: str) -> str:
     """What a read that stopped early says of the file: "damaged" (a record fails its check:
     a flipped byte) or "truncated" (it is cut short)."""
-    return "damaged" if DAMAGED in problem else "truncated"
+    return "damaged" if DAMAGED in problem or read_past_damage(problem) else "truncated"
 
 
 SKIPPED = "skipped, the records after it read"  # in a problem: the read went on past the damage
@@ -282,10 +360,11 @@ class Skipped:
         return sum(n for _, n, _ in self.chunks)
 
     def passes(self, opcode: int, offset: int, end: int, exc: BaseException) -> bool:
-        """Whether the read goes on past this damaged record (it is a chunk): noted if so."""
-        if opcode != OP_CHUNK:
+        """Whether the read goes on past this damaged record (a chunk framed right, whose
+        contents alone are damaged): noted if so."""
+        if opcode != OP_CHUNK or not isinstance(exc, DamagedChunk):
             return False
-        self.chunks.append((offset, end - offset, type(exc).__name__))
+        self.chunks.append((offset, end - offset, str(exc)))
         return True
 
     def problem(self, stopped: str) -> str:
@@ -307,6 +386,11 @@ class Skipped:
 def read_past_damage(problem: str) -> bool:
     """Whether a read with this problem went on past a damaged chunk (:class:`Skipped`)."""
     return SKIPPED in problem
+
+
+def ended_by_damage(problem: str) -> bool:
+    """Whether a read with this problem ended at a damaged record (not at a cut or the end)."""
+    return DAMAGED in (problem.split(SKIPPED, 1)[1] if SKIPPED in problem else problem)
 
 
 def end_problem(size_bytes: int, offset: int) -> str:

@@ -26,7 +26,7 @@ from liftcli.mechanics.compensation import Compensator, TableCompensation
 from liftcli.mechanics.statics import FORCE_FIELDS, ComfortForces
 from liftcli.mechanics.trajectory import PlanCompensation
 from liftcli.recording import schemas
-from liftcli.recording.mcapio import cut_or_damaged
+from liftcli.recording.mcapio import ended_by_damage, read_past_damage
 from liftcli.recording.metadata import (
     METADATA_END,
     METADATA_START,
@@ -268,8 +268,10 @@ class SessionRecording:
             return self.end.get("outcome", "unknown")
         if self.complete:
             return "unknown (no end record)"
-        if cut_or_damaged(self.problem) == "damaged":
+        if ended_by_damage(self.problem):
             return "unknown (the file is damaged: its end record is past the damage)"
+        if read_past_damage(self.problem):
+            return "interrupted (truncated file, a damaged chunk skipped)"
         return "interrupted (truncated file)"
 
     def lift(self, series: Series) -> Series:
