@@ -20,12 +20,19 @@ from typing import TYPE_CHECKING, Any
 
 import pytest
 import typer.testing
+from hypothesis import settings
 from typer.testing import CliRunner, Result
 
 from liftcli.forces.table import read_forces_csv
 from liftcli.mechanics.body import Body
 from liftcli.mechanics.statics import ComfortForces
 from liftcli.profiles import Profile, make_profile
+
+# CI (.ci/run sets CI) draws the same hypothesis examples every run: a red CI is a change's,
+# never a new random draw's; a developer's run draws afresh and finds what CI would not.
+settings.register_profile("ci", derandomize=True, print_blob=True)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
 
 if TYPE_CHECKING:
     from liftcli.pipeline import Plan

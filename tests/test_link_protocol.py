@@ -14,7 +14,7 @@ import struct
 from pathlib import Path
 
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from liftcli.errors import InputError, ProtocolError
@@ -140,7 +140,10 @@ COBS_VECTORS = [
 
 
 def _cobs_decode_by_groups(data: bytes) -> bytes | None:
-    """COBS decoding as the standard states it, one group at a time (None: not valid COBS)."""
+    """COBS decoding as the standard states it, one group at a time (None: not valid COBS:
+    a code byte of zero or past the end, or a zero anywhere, which COBS never writes)."""
+    if b"\x00" in data:
+        return None
     out, i = bytearray(), 0
     while i < len(data):
         code = data[i]
@@ -154,6 +157,7 @@ def _cobs_decode_by_groups(data: bytes) -> bytes | None:
 
 
 @given(st.binary(max_size=300))
+@example(b"\x07\x00\x00\x00\x00\x00\x00")  # zeros inside a group: the reference took them
 def test_cobs_decoding_is_the_standards_on_any_bytes(data: bytes) -> None:
     """Both of the decoder's paths (a frame under 255 bytes, and any longer run) read any
     bytes as the group-by-group definition does, and refuse what it refuses."""
