@@ -80,7 +80,7 @@ def test_a_damaged_chunk_costs_its_own_messages_and_no_others(
     damaged = _flipped(crash_safe, tmp_path / "d.mcap", _middle((offset, length)))
     whole, found = scan(crash_safe), scan(damaged)
     assert whole.complete and not found.complete
-    assert found.problem.startswith(f"the chunk at offset {offset} is damaged (")
+    assert found.problem.startswith(f"the record at offset {offset} is damaged (")
     assert read_past_damage(found.problem) and cut_or_damaged(found.problem) == "damaged"
     assert found.dropped_bytes == length  # the chunk record, and nothing else
     # the end record is past the damage, and read
@@ -111,9 +111,9 @@ def test_two_damaged_chunks_are_both_skipped_and_counted(crash_safe: Path, tmp_p
     chunks = _chunks(crash_safe)
     damaged = _flipped(crash_safe, tmp_path / "d.mcap", _middle(chunks[2]), _middle(chunks[7]))
     found = scan(damaged)
-    assert found.problem.startswith(f"2 chunks are damaged (the first at offset {chunks[2][0]}")
+    assert found.problem.startswith(f"2 records are damaged (the first at offset {chunks[2][0]}")
     assert found.dropped_bytes == chunks[2][1] + chunks[7][1]
-    assert _read_whole(damaged).problem.startswith("2 chunks are damaged")
+    assert _read_whole(damaged).problem.startswith("2 records are damaged")
 
 
 def test_a_damaged_chunk_then_a_cut_says_both(crash_safe: Path, tmp_path: Path) -> None:
@@ -138,21 +138,34 @@ def _read_whole(path: Path) -> Recording:
     return rec
 
 
-def test_a_damaged_record_that_is_not_a_chunk_still_ends_the_read(
+def _without_summary(path: Path, out: Path) -> Path:
+    """``path`` as a killed session leaves it: cut before its summary (no index to resume at)."""
+    data = path.read_bytes()
+    out.write_bytes(data[: _chunks(path)[-1][0] + _chunks(path)[-1][1]])
+    return out
+
+
+def test_a_damaged_record_that_is_not_a_chunk_ends_the_read_without_an_index(
     crash_safe: Path, tmp_path: Path
 ) -> None:
     """Past a damaged record that is not a chunk (here the start metadata, whose name's length
-    runs past its record) the framing is not to be trusted: nothing after it is read."""
+    runs past its record) the framing is not to be trusted: without the file's index nothing
+    after it is read; with it, the read resumes at the next chunk the index names."""
     data = bytearray(crash_safe.read_bytes())
     at = 8 + PREFIX.size + PREFIX.unpack_from(data, 8)[1]  # the record after the header
     assert data[at] == OP_METADATA
     struct.pack_into("<I", data, at + PREFIX.size, 0xFFFFFF)  # the name's length
-    damaged = tmp_path / "d.mcap"
-    damaged.write_bytes(bytes(data))
-    for problem in (scan(damaged).problem, _read_whole(damaged).problem):
+    indexed = tmp_path / "d.mcap"
+    indexed.write_bytes(bytes(data))
+    cut = _without_summary(indexed, tmp_path / "cut.mcap")
+    for problem in (scan(cut).problem, _read_whole(cut).problem):
         assert problem.startswith(f"record at offset {at} is damaged (")
-        assert not read_past_damage(problem)
-    assert scan(damaged).messages == []
+        assert not read_past_damage(problem) and ended_by_damage(problem)
+    assert scan(cut).messages == []
+    resumed = scan(indexed)
+    assert resumed.problem.startswith(f"the record at offset {at} is damaged (")
+    assert read_past_damage(resumed.problem)
+    assert _state_seqs(indexed) == list(range(1, CYCLES + 1))  # the metadata alone is lost
 
 
 def test_a_damaged_first_chunk_loses_its_own_messages_not_the_channels_it_held(
@@ -246,19 +259,28 @@ def test_a_flipped_message_index_never_moves_a_message_to_another_topic(
         assert len(rec.columns(topic, ()).log_ns) == len(whole.columns(topic, ()).log_ns), topic
 
 
-def test_a_chunk_whose_length_is_flipped_ends_the_read_as_damage_not_as_a_cut(
-    crash_safe: Path, tmp_path: Path
+@pytest.mark.parametrize(("bit", "runs_past"), [(0x01, False), (0x80, True)])
+def test_a_chunk_whose_length_is_flipped_is_damage_not_a_cut(
+    crash_safe: Path, tmp_path: Path, bit: int, runs_past: bool
 ) -> None:
     """A skip trusts a chunk's length only when its own fields add up to it: a flipped length
-    walked on from the wrong byte and called the file cut short."""
+    walked on from the wrong byte and called the file cut short. Without the file's index the
+    read ends there, as damage; with it, it resumes at the next chunk the index names."""
     offset, _ = _chunks(crash_safe)[4]
     data = bytearray(crash_safe.read_bytes())
-    data[offset + 1] ^= 0x01  # the record's length, one byte more
-    damaged = tmp_path / "d.mcap"
-    damaged.write_bytes(bytes(data))
-    for problem in (scan(damaged).problem, _read_whole(damaged).problem):
-        assert problem.startswith(f"record at offset {offset} is damaged"), problem
-        assert not read_past_damage(problem) and ended_by_damage(problem)
+    data[offset + 1 + (4 if runs_past else 0)] ^= bit  # one byte more, or far past the file
+    indexed = tmp_path / "d.mcap"
+    indexed.write_bytes(bytes(data))
+    cut = _without_summary(indexed, tmp_path / "cut.mcap")
+    if not runs_past:
+        for problem in (scan(cut).problem, _read_whole(cut).problem):
+            assert problem.startswith(f"record at offset {offset} is damaged (the chunk"), problem
+            assert not read_past_damage(problem) and ended_by_damage(problem)
+    for problem in (scan(indexed).problem, _read_whole(indexed).problem):
+        assert problem.startswith(f"the record at offset {offset} is damaged ("), problem
+        assert read_past_damage(problem) and cut_or_damaged(problem) == "damaged"
+    lost = set(range(1, CYCLES + 1)) - set(_state_seqs(indexed))
+    assert 0 < len(lost) <= 6  # one chunk's
 
 
 def test_two_damaged_chunks_are_said_as_damage(crash_safe: Path, tmp_path: Path) -> None:
@@ -280,5 +302,5 @@ def test_messages_whose_channels_were_lost_are_said_and_counted(
     found = scan(cut)
     assert found.messages == [] and found.unnamed > 0
     assert "messages name a channel that no record of the file defines" in found.problem
-    assert found.dropped_bytes > found.skipped.bytes + 20 * found.unnamed
+    assert found.dropped_bytes > found.skipped.total_bytes + 20 * found.unnamed
     assert "messages name a channel" in _read_whole(cut).problem

@@ -592,14 +592,14 @@ def test_a_flipped_byte_is_said_as_damage_not_as_a_cut(session_file: Path, tmp_p
         app, ["review", str(damaged), "--profiles-dir", str(BUNDLED_PROFILES)]
     )
     assert result.exit_code == 0, result.stderr
-    assert "the recording is damaged (the chunk at offset" in result.stdout
+    assert "the recording is damaged (the record at offset" in result.stdout
     assert "bytes skipped, the records after it read)" in result.stdout
     assert "end: completed" in result.stdout
     assert "truncated" not in result.stdout and "nothing after the damage" not in result.stdout
     out = tmp_path / "r.mcap"
     result = CliRunner().invoke(app, ["logs", "recover", str(damaged), "--out", str(out)])
     assert result.exit_code == 0, result.stderr
-    assert result.stdout.startswith(f"{damaged} was damaged (the chunk at offset")
+    assert result.stdout.startswith(f"{damaged} was damaged (the record at offset")
     whole, kept = scan(session_file), scan(out)
     lost = {(m.topic, m.sequence) for m in whole.messages} - {
         (m.topic, m.sequence) for m in kept.messages

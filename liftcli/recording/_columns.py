@@ -52,6 +52,7 @@ from liftcli.recording.mcapio import (
     chunk_contents,
     cut_problem,
     damage_errors,
+    damage_reason,
     damaged_problem,
     end_problem,
     metadata_named,
@@ -193,8 +194,12 @@ def _walk_top(data: bytes, messages: bool) -> _Walk:
         op, length = PREFIX.unpack_from(data, off)
         body, end = off + PREFIX.size, off + PREFIX.size + length
         if end > n:
-            stopped = cut_problem(length, off)
-            break
+            resumed = skipped.resumes(data, off, "its length runs past the file")
+            if resumed is None:
+                stopped = cut_problem(length, off)
+                break
+            off, w.current = resumed, -1
+            continue
         if op == OP_FOOTER:
             out.complete = data[end : end + len(MAGIC)] == MAGIC and not skipped
             stopped = "" if data[end : end + len(MAGIC)] == MAGIC else NO_CLOSING_MAGIC
@@ -202,10 +207,14 @@ def _walk_top(data: bytes, messages: bool) -> _Walk:
         try:
             w.record(op, off, body, end)
         except damage_errors() as exc:
-            if not skipped.passes(op, off, end, exc):
-                stopped = damaged_problem(off, exc)
-                break
             w.current = -1  # the skipped chunk's message indexes point into nothing read
+            if not skipped.passes(op, off, end, exc):
+                resumed = skipped.resumes(data, off, damage_reason(exc))
+                if resumed is None:
+                    stopped = damaged_problem(off, exc)
+                    break
+                off = resumed
+                continue
         off = end
     else:
         stopped = end_problem(n, off)

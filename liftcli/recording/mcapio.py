@@ -71,6 +71,11 @@ CHUNK_HEADER = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, co
 MAX_CHUNK_BYTES = 1 << 30
 
 
+class ChunkFraming(ValueError):
+    """A chunk record whose own lengths disagree with the record's: what follows it cannot be
+    found, so a read ends there."""
+
+
 class DamagedChunk(ValueError):
     """A chunk record that is framed right (its own lengths add up to the record's) but whose
     contents fail their check: a read may skip it (:class:`Skipped`)."""
@@ -78,16 +83,17 @@ class DamagedChunk(ValueError):
 
 def chunk_contents(data: bytes, body: int, end: int) -> tuple[int, int, bytes]:
     """The chunk record whose fields span ``data[body:end]``: its start and end times and its
-    records, decompressed and checked. ValueError when its lengths disagree with the record's
-    (the framing is damaged: what follows cannot be trusted); :class:`DamagedChunk` when only
-    its contents are (a flipped byte in its data, its CRC, its sizes or its compression)."""
+    records, decompressed and checked. :class:`ChunkFraming` when its lengths disagree with
+    the record's (the framing is damaged: what follows cannot be trusted); :class:`DamagedChunk`
+    when only its contents are (a flipped byte in its data, its CRC, its sizes or its
+    compression)."""
     start_ns, end_ns, size, crc, clen = CHUNK_HEADER.unpack_from(data, body)
     p = body + CHUNK_HEADER.size
     if p + clen + 8 > end:
-        raise ValueError("the chunk's compression name overruns its record")
+        raise ChunkFraming("the chunk's compression name overruns its record")
     (dlen,) = struct.unpack_from("<Q", data, p + clen)
     if p + clen + 8 + dlen != end:
-        raise ValueError("the chunk's lengths disagree with its record's")
+        raise ChunkFraming("the chunk's lengths disagree with its record's")
     records = data[p + clen + 8 : end]
     if size > MAX_CHUNK_BYTES:
         raise DamagedChunk(f"the chunk declares {size} bytes")
@@ -184,7 +190,7 @@ class Scan:
     def dropped_bytes(self) -> int:
         if self.complete:
             return 0
-        return self.size_bytes - self.used_bytes + self.skipped.bytes + self.unnamed_bytes
+        return self.size_bytes - self.used_bytes + self.skipped.total_bytes + self.unnamed_bytes
 
     def metadata_named(self, name: str) -> dict[str, str]:
         """The record called ``name``; ``{}`` if absent (see :meth:`has_metadata`)."""
@@ -281,15 +287,23 @@ def scan(path: str | Path) -> Scan:
         opcode, length = PREFIX.unpack_from(data, offset)
         end = offset + PREFIX.size + length
         if end > len(data):
-            stopped = cut_problem(length, offset)
-            break
+            resumed = out.skipped.resumes(data, offset, "its length runs past the file")
+            if resumed is None:
+                stopped = cut_problem(length, offset)
+                break
+            offset = resumed
+            continue
         try:
             if opcode in _KEPT:  # indexes and statistics are rebuilt, never needed: not parsed
                 _scan_record(state, data, offset, end)
         except damage_errors() as exc:
             if not out.skipped.passes(opcode, offset, end, exc):
-                stopped = damaged_problem(offset, exc)
-                break
+                resumed = out.skipped.resumes(data, offset, damage_reason(exc))
+                if resumed is None:
+                    stopped = damaged_problem(offset, exc)
+                    break
+                offset = resumed
+                continue
         out.used_bytes = offset = end
         if opcode == OP_FOOTER:
             if data[end : end + len(MAGIC)] == MAGIC:
@@ -328,8 +342,12 @@ def cut_problem(length: int, offset: int) -> str:
 DAMAGED = "is damaged"  # in a problem: the file is not cut short but has a bad record
 
 
+def damage_reason(exc: BaseException) -> str:
+    return str(exc) if isinstance(exc, ChunkFraming) else type(exc).__name__
+
+
 def damaged_problem(offset: int, exc: BaseException) -> str:
-    return f"record at offset {offset} {DAMAGED} ({type(exc).__name__})"
+    return f"record at offset {offset} {DAMAGED} ({damage_reason(exc)})"
 
 
 def cut_or_damaged(problem: str) -> str:
@@ -347,8 +365,11 @@ class Skipped:
     the file) but whose contents fail their check (a flipped byte: its CRC, its compression)
     loses only its own messages: the records after it are read, so one flipped byte costs the
     chunk's stretch of the session (a 50 ms chunk while recording, under a minute of a lift
-    after the compaction), not the rest of the file. Any other damaged record ends the read,
-    as before: past a record that is not a chunk the framing itself is not to be trusted."""
+    after the compaction), not the rest of the file. Past any other damaged record (one whose
+    framing is damaged: a chunk whose lengths disagree, a length that runs past the file) the
+    next record cannot be found by walking; the read resumes at the next chunk the file's own
+    index names (:func:`chunk_starts`, checked to be a chunk framed right), and without an
+    index (a killed session's file) it ends there."""
 
     chunks: list[tuple[int, int, str]] = field(default_factory=list)  # offset, bytes, error
 
@@ -356,8 +377,19 @@ class Skipped:
         return bool(self.chunks)
 
     @property
-    def bytes(self) -> int:
+    def total_bytes(self) -> int:
         return sum(n for _, n, _ in self.chunks)
+
+    def resumes(self, data: bytes, offset: int, why: str) -> int | None:
+        """Where a read that met damage it cannot pass over at ``offset`` (a record whose
+        framing is damaged, or whose length runs past the file) goes on: the next chunk the
+        file's own index names, if the file has an index and that offset starts a chunk whose
+        lengths add up (noted as skipped); None: the read ends here."""
+        nxt = next((at for at in chunk_starts(data) if at > offset), None)
+        if nxt is None or not _framed_chunk(data, nxt):
+            return None
+        self.chunks.append((offset, nxt - offset, why))
+        return nxt
 
     def passes(self, opcode: int, offset: int, end: int, exc: BaseException) -> bool:
         """Whether the read goes on past this damaged record (a chunk framed right, whose
@@ -372,15 +404,53 @@ class Skipped:
         if not self.chunks:
             return stopped
         offset, _, error = self.chunks[0]
+        n_bytes = self.total_bytes
         if len(self.chunks) == 1:
-            said = f"the chunk at offset {offset} {DAMAGED} ({error}): its {self.bytes} bytes"
+            said = f"the record at offset {offset} {DAMAGED} ({error}): its {n_bytes} bytes"
         else:
             said = (
-                f"{len(self.chunks)} chunks are damaged (the first at offset {offset}, {error}): "
-                f"their {self.bytes} bytes"
+                f"{len(self.chunks)} records are damaged (the first at offset {offset}, "
+                f"{error}): their {n_bytes} bytes"
             )
         said += f" {SKIPPED}"
         return f"{said}; {stopped}" if stopped else said
+
+
+def chunk_starts(data: bytes) -> list[int]:
+    """The chunk offsets the file's summary lists (its chunk indexes), in file order; [] for a
+    file without a footer, or a summary that cannot be walked."""
+    n = len(data)
+    at = n - len(MAGIC) - FOOTER.size
+    if at < len(MAGIC) or data[n - len(MAGIC) :] != MAGIC or data[at] != OP_FOOTER:
+        return []
+    _, _, summary_start, _, _ = FOOTER.unpack_from(data, at)
+    starts, off = [], summary_start
+    while len(MAGIC) <= off and off + PREFIX.size <= at:
+        op, length = PREFIX.unpack_from(data, off)
+        if off + PREFIX.size + length > at:
+            break
+        if op == OP_CHUNK_INDEX and length >= 24:  # start time, end time, chunk start offset
+            (chunk_at,) = struct.unpack_from("<Q", data, off + PREFIX.size + 16)
+            if len(MAGIC) <= chunk_at < summary_start:
+                starts.append(chunk_at)
+        off += PREFIX.size + length
+    return sorted(starts)
+
+
+def _framed_chunk(data: bytes, offset: int) -> bool:
+    """Whether a chunk record starts at ``offset`` whose own lengths add up to its record's."""
+    if offset + PREFIX.size + CHUNK_HEADER.size + 8 > len(data) or data[offset] != OP_CHUNK:
+        return False
+    (length,) = struct.unpack_from("<Q", data, offset + 1)
+    body, end = offset + PREFIX.size, offset + PREFIX.size + length
+    if end > len(data):
+        return False
+    clen = CHUNK_HEADER.unpack_from(data, body)[4]
+    p = body + CHUNK_HEADER.size
+    if p + clen + 8 > end:
+        return False
+    (dlen,) = struct.unpack_from("<Q", data, p + clen)
+    return p + clen + 8 + dlen == end
 
 
 def read_past_damage(problem: str) -> bool:
