@@ -72,8 +72,8 @@ MAX_CHUNK_BYTES = 1 << 30
 
 
 class ChunkFraming(ValueError):
-    """A chunk record whose own lengths disagree with the record's: what follows it cannot be
-    found, so a read ends there."""
+    """A chunk record whose own lengths disagree with the record's: the record after it cannot
+    be found by walking (a read resumes only where the file's index says a chunk starts)."""
 
 
 class DamagedChunk(ValueError):
@@ -87,18 +87,14 @@ def chunk_contents(data: bytes, body: int, end: int) -> tuple[int, int, bytes]:
     the record's (the framing is damaged: what follows cannot be trusted); :class:`DamagedChunk`
     when only its contents are (a flipped byte in its data, its CRC, its sizes or its
     compression)."""
-    start_ns, end_ns, size, crc, clen = CHUNK_HEADER.unpack_from(data, body)
-    p = body + CHUNK_HEADER.size
-    if p + clen + 8 > end:
-        raise ChunkFraming("the chunk's compression name overruns its record")
-    (dlen,) = struct.unpack_from("<Q", data, p + clen)
-    if p + clen + 8 + dlen != end:
-        raise ChunkFraming("the chunk's lengths disagree with its record's")
-    records = data[p + clen + 8 : end]
+    p = _chunk_records_at(data, body, end)
+    start_ns, end_ns, size, crc, _ = CHUNK_HEADER.unpack_from(data, body)
+    records = data[p:end]
     if size > MAX_CHUNK_BYTES:
         raise DamagedChunk(f"the chunk declares {size} bytes")
+    name = data[body + CHUNK_HEADER.size : p - 8]
     try:
-        inner = decompress(data[p : p + clen].decode(), records, size)
+        inner = decompress(name.decode(), records, size)
     except (*damage_errors(), MemoryError) as exc:  # type: ignore[misc]
         raise DamagedChunk(f"the chunk does not decompress ({type(exc).__name__})") from None
     if crc and zlib.crc32(inner) != crc:
@@ -107,6 +103,21 @@ def chunk_contents(data: bytes, body: int, end: int) -> tuple[int, int, bytes]:
         raise DamagedChunk("the chunk's size does not match its records")
     # a size field flipped beside records whose CRC holds: the records are whole, and kept
     return start_ns, end_ns, inner
+
+
+def _chunk_records_at(data: bytes, body: int, end: int) -> int:
+    """Where the records of the chunk whose fields span ``data[body:end]`` begin;
+    :class:`ChunkFraming` unless its compression name and records fill the record exactly."""
+    if body + CHUNK_HEADER.size > end:
+        raise ChunkFraming("the chunk's header overruns its record")
+    clen = CHUNK_HEADER.unpack_from(data, body)[4]
+    p = body + CHUNK_HEADER.size
+    if p + clen + 8 > end:
+        raise ChunkFraming("the chunk's compression name overruns its record")
+    (dlen,) = struct.unpack_from("<Q", data, p + clen)
+    if p + clen + 8 + dlen != end:
+        raise ChunkFraming("the chunk's lengths disagree with its record's")
+    return p + clen + 8
 
 
 def decompress(compression: str, data: bytes, size: int) -> bytes:
@@ -361,7 +372,7 @@ SKIPPED = "skipped, the records after it read"  # in a problem: the read went on
 
 @dataclass
 class Skipped:
-    """The damaged chunks a read passed over. A chunk whose record is whole (its length fits
+    """The damaged records a read passed over. A chunk whose record is whole (its length fits
     the file) but whose contents fail their check (a flipped byte: its CRC, its compression)
     loses only its own messages: the records after it are read, so one flipped byte costs the
     chunk's stretch of the session (a 50 ms chunk while recording, under a minute of a lift
@@ -372,6 +383,7 @@ class Skipped:
     index (a killed session's file) it ends there."""
 
     chunks: list[tuple[int, int, str]] = field(default_factory=list)  # offset, bytes, error
+    _starts: list[int] | None = field(default=None, repr=False)  # the index's, read once
 
     def __bool__(self) -> bool:
         return bool(self.chunks)
@@ -385,7 +397,9 @@ class Skipped:
         framing is damaged, or whose length runs past the file) goes on: the next chunk the
         file's own index names, if the file has an index and that offset starts a chunk whose
         lengths add up (noted as skipped); None: the read ends here."""
-        nxt = next((at for at in chunk_starts(data) if at > offset), None)
+        if self._starts is None:
+            self._starts = chunk_starts(data)
+        nxt = next((at for at in self._starts if at > offset), None)
         if nxt is None or not _framed_chunk(data, nxt):
             return None
         self.chunks.append((offset, nxt - offset, why))
@@ -439,18 +453,17 @@ def chunk_starts(data: bytes) -> list[int]:
 
 def _framed_chunk(data: bytes, offset: int) -> bool:
     """Whether a chunk record starts at ``offset`` whose own lengths add up to its record's."""
-    if offset + PREFIX.size + CHUNK_HEADER.size + 8 > len(data) or data[offset] != OP_CHUNK:
+    if offset + PREFIX.size > len(data) or data[offset] != OP_CHUNK:
         return False
     (length,) = struct.unpack_from("<Q", data, offset + 1)
-    body, end = offset + PREFIX.size, offset + PREFIX.size + length
+    end = offset + PREFIX.size + length
     if end > len(data):
         return False
-    clen = CHUNK_HEADER.unpack_from(data, body)[4]
-    p = body + CHUNK_HEADER.size
-    if p + clen + 8 > end:
+    try:
+        _chunk_records_at(data, offset + PREFIX.size, end)
+    except ChunkFraming:
         return False
-    (dlen,) = struct.unpack_from("<Q", data, p + clen)
-    return p + clen + 8 + dlen == end
+    return True
 
 
 def read_past_damage(problem: str) -> bool:
