@@ -274,11 +274,15 @@ def test_the_compliant_offset_is_shown_under_compliant_control_only(
     from liftcli.session.result import Snapshot
 
     state = SimpleNamespace(chest_n=200.0, armpit_n=10.0, foot_x_n=40.0, foot_y_n=300.0)
-    limits = SimpleNamespace(chest_n=480.0, armpit_n=52.0)
+    limits = SimpleNamespace(chest_n=480.0, armpit_n=52.0, chest_floor_n=71.0)
     snap = Snapshot(5.0, 26.0, "rising (C1-C2)", state, limits, 210.0, offset_rad, False)  # type: ignore[arg-type]
     text = _LiveDisplay._render(snap).plain
     assert "predicted chest 210 N" in text
     assert ("compliant offset +1.0 deg" in text) is shown
+    # the chest's floor beside its limit (a stop below it was a surprise on the panel)
+    rows = {line.split()[0]: line.split() for line in text.splitlines() if line.strip()}
+    assert rows["force"][-2:] == ["limit", "floor"]
+    assert rows["chest"][1:4] == ["200", "480", "71"] and rows["armpit"][1:4] == ["10", "52", "-"]
 
 
 def test_a_reports_line_on_a_terminal_wraps_at_words(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -872,18 +872,21 @@ class _LiveDisplay:
             style="bold red" if snap.stopping else "bold",
         )
         text.append(_bar(progress, 60) + "\n", style="cyan")
-        text.append(f"{'force':<8}{'N':>6}{'limit':>7}\n", style="bold")
-        for name, value, limit in (
-            ("chest", st.chest_n, snap.limits.chest_n),
-            ("armpit", st.armpit_n, snap.limits.armpit_n),
-            ("foot x", st.foot_x_n, None),
-            ("foot y", st.foot_y_n, None),
+        text.append(f"{'force':<8}{'N':>6}{'limit':>7}{'floor':>7}\n", style="bold")
+        # the chest's floor, where the phase has one: below it, a stop (the person is not held)
+        floor = snap.limits.chest_floor_n
+        for name, value, limit, low in (
+            ("chest", st.chest_n, snap.limits.chest_n, floor if floor > 0 else None),
+            ("armpit", st.armpit_n, snap.limits.armpit_n, None),
+            ("foot x", st.foot_x_n, None, None),
+            ("foot y", st.foot_y_n, None, None),
         ):
+            under = "-" if low is None else f"{low:.0f}"
             if limit is None:
-                text.append(f"{name:<8}{_newtons(value):>6}{'-':>7}\n")
+                text.append(f"{name:<8}{_newtons(value):>6}{'-':>7}{under:>7}\n")
                 continue
             share = max(0.0, min(1.0, value / limit)) if math.isfinite(value) else 0.0
-            text.append(f"{name:<8}{_newtons(value):>6}{limit:7.0f}  ")
+            text.append(f"{name:<8}{_newtons(value):>6}{limit:7.0f}{under:>7}  ")
             text.append(_bar(share, 30) + "\n", style="red" if share > 0.8 else "green")
         if snap.note:
             text.append(snap.note)
