@@ -46,13 +46,13 @@ from liftcli.recording.mcapio import (
     OP_METADATA,
     OP_SCHEMA,
     PREFIX,
+    RUNS_PAST,
     ChannelInfo,
     SchemaInfo,
     Skipped,
     chunk_contents,
     cut_problem,
     damage_errors,
-    damage_reason,
     damaged_problem,
     end_problem,
     metadata_named,
@@ -184,8 +184,8 @@ class _Walk:
 
 
 def _walk_top(data: bytes, messages: bool) -> _Walk:
-    """Every whole top-level record up to the footer, the cut or a damaged record that is not
-    a chunk (a damaged chunk is skipped: :class:`~liftcli.recording.mcapio.Skipped`)."""
+    """Every whole top-level record up to the footer or the cut; past damage where
+    :class:`~liftcli.recording.mcapio.Skipped` says it goes on."""
     w = _Walk(data, messages)
     out = w.out
     off, n = len(MAGIC), len(data)
@@ -194,7 +194,7 @@ def _walk_top(data: bytes, messages: bool) -> _Walk:
         op, length = PREFIX.unpack_from(data, off)
         body, end = off + PREFIX.size, off + PREFIX.size + length
         if end > n:
-            resumed = skipped.resumes(data, off, "its length runs past the file")
+            resumed = skipped.resumes(data, off, RUNS_PAST)
             if resumed is None:
                 stopped = cut_problem(length, off)
                 break
@@ -208,13 +208,12 @@ def _walk_top(data: bytes, messages: bool) -> _Walk:
             w.record(op, off, body, end)
         except damage_errors() as exc:
             w.current = -1  # the skipped chunk's message indexes point into nothing read
-            if not skipped.passes(op, off, end, exc):
-                resumed = skipped.resumes(data, off, damage_reason(exc))
-                if resumed is None:
-                    stopped = damaged_problem(off, exc)
-                    break
-                off = resumed
-                continue
+            resumed = skipped.past_damage(data, op, off, end, exc)
+            if resumed is None:
+                stopped = damaged_problem(off, exc)
+                break
+            off = resumed
+            continue
         off = end
     else:
         stopped = end_problem(n, off)

@@ -298,23 +298,22 @@ def scan(path: str | Path) -> Scan:
         opcode, length = PREFIX.unpack_from(data, offset)
         end = offset + PREFIX.size + length
         if end > len(data):
-            resumed = out.skipped.resumes(data, offset, "its length runs past the file")
+            resumed = out.skipped.resumes(data, offset, RUNS_PAST)
             if resumed is None:
                 stopped = cut_problem(length, offset)
                 break
-            offset = resumed
+            out.used_bytes = offset = resumed
             continue
         try:
             if opcode in _KEPT:  # indexes and statistics are rebuilt, never needed: not parsed
                 _scan_record(state, data, offset, end)
         except damage_errors() as exc:
-            if not out.skipped.passes(opcode, offset, end, exc):
-                resumed = out.skipped.resumes(data, offset, damage_reason(exc))
-                if resumed is None:
-                    stopped = damaged_problem(offset, exc)
-                    break
-                offset = resumed
-                continue
+            resumed = out.skipped.past_damage(data, opcode, offset, end, exc)
+            if resumed is None:
+                stopped = damaged_problem(offset, exc)
+                break
+            out.used_bytes = offset = resumed
+            continue
         out.used_bytes = offset = end
         if opcode == OP_FOOTER:
             if data[end : end + len(MAGIC)] == MAGIC:
@@ -368,6 +367,7 @@ def cut_or_damaged(problem: str) -> str:
 
 
 SKIPPED = "skipped, the records after it read"  # in a problem: the read went on past the damage
+RUNS_PAST = "its length runs past the file"  # why a record's bytes were skipped to the index's
 
 
 @dataclass
@@ -391,6 +391,17 @@ class Skipped:
     @property
     def total_bytes(self) -> int:
         return sum(n for _, n, _ in self.chunks)
+
+    def past_damage(
+        self, data: bytes, opcode: int, offset: int, end: int, exc: BaseException
+    ) -> int | None:
+        """Where a read that found the record at ``offset`` damaged goes on (noted as
+        skipped): past it, if it is a chunk framed right whose contents alone are damaged
+        (:meth:`passes`); else where the file's index resumes it (:meth:`resumes`); None: the
+        read ends here."""
+        if self.passes(opcode, offset, end, exc):
+            return end
+        return self.resumes(data, offset, damage_reason(exc))
 
     def resumes(self, data: bytes, offset: int, why: str) -> int | None:
         """Where a read that met damage it cannot pass over at ``offset`` (a record whose

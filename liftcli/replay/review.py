@@ -642,9 +642,8 @@ def _session_notes(rec: SessionRecording, transfer: TransferSummary) -> list[str
 
         how = cut_or_damaged(rec.problem)
         # a skipped chunk says itself that what follows it is read
-        after = ": nothing after the damage is read" if how == "damaged" else ""
-        if read_past_damage(rec.problem):
-            after = ""
+        stopped = how == "damaged" and not read_past_damage(rec.problem)
+        after = ": nothing after the damage is read" if stopped else ""
         notes.append(f"the recording is {how} ({rec.problem or 'no summary'}){after}")
     return notes
 
