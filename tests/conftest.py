@@ -28,6 +28,13 @@ from liftcli.mechanics.body import Body
 from liftcli.mechanics.statics import ComfortForces
 from liftcli.profiles import Profile, make_profile
 
+# pytest rewrites each test module's asserts, and caches the result beside it unless bytecode is
+# not to be written. Where the machine sets PYTHONDONTWRITEBYTECODE (this one does), every run
+# and every worker would rewrite all of tests/ again: 3 of the quick loop's 18 s (measured
+# 2026-12-24, collection 5.1 s against 2.1 s). The tests' own process writes its bytecode (to
+# the __pycache__ folders git ignores); the processes the tests start keep the machine's setting.
+sys.dont_write_bytecode = False
+
 # CI (.ci/run sets CI) draws the same hypothesis examples every run: a red CI is a change's,
 # never a new random draw's; a developer's run draws afresh and finds what CI would not.
 settings.register_profile("ci", derandomize=True, print_blob=True)
