@@ -46,6 +46,7 @@ OPTION_WORDS: dict[str, str] = {
     "lean_in": "a lean-in time",
     "link": "the robot's link",
     "listen": "the listening address",
+    "lower": "the lowering",
     "out": "the output file",
     "rate_hz": "rate",
     "robot_config": "the robot configuration",

@@ -90,3 +90,8 @@ def test_a_chest_spike_in_the_approach_trips_its_force_limit(tmp_path: Path) -> 
     assert result.outcome == Outcome.PROTECTIVE_STOP
     assert result.reason_code == TripCode.APPROACH_FORCE, result.reason
     assert result.stopped_at_s == pytest.approx(-10.0, abs=0.015)
+    # The approach's peak is the force it stopped on (115.2 N), not the last one it moved on
+    # (18.5 N): review said "peak chest force 18.5 N" under a stop at 115.2 N.
+    tripped_n = float(result.reason.split("chest force ")[1].split(" N")[0])
+    assert result.approach is not None
+    assert round(result.approach.peak_chest_n, 1) == tripped_n

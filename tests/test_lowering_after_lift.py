@@ -111,6 +111,21 @@ def test_the_emulated_person_rests_on_the_holder_across_sessions_and_a_new_plan(
         assert (state.x_m, state.y_m) == pytest.approx(C4_POSE[:2], abs=1e-3)
 
 
+def test_a_lift_plan_after_a_lift_finds_the_person_still_on_the_saddle() -> None:
+    """A second lift's PLAN after a lift: the person is where the lift left them, on the
+    saddle at C4 resting on the holder; not seated again in front of the robot with their
+    whole lean, to fall on the holder at the first touch (202 N within 0.1 s of contact,
+    an approach stopped at 63.7 N, before the fix)."""
+    make = mock_endpoint_factory(None, power_up=C4_POSE)
+    _lifted(make, tare=True)
+    host = Host(make)
+    assert host.answer(p.plan_message(LIFT)).ack_result == p.Ack.OK
+    state = host.answer(p.Heartbeat(0))
+    assert abs(state.chest_n - C4.chest_n) <= 5.0, state  # 229 N at C4, not 0
+    assert abs(state.foot_y_n - C4.foot_y_n) <= 5.0, state
+    assert (state.x_m, state.y_m) == pytest.approx(C4_POSE[:2], abs=1e-3)
+
+
 def test_with_nobody_on_the_holder_the_emulator_seats_its_idle_person_between_sessions() -> None:
     """Nobody bears on the holder (a fresh robot, holder at home): the emulator simulates its
     idle person between sessions, as before."""
@@ -203,6 +218,28 @@ def _refused_lowering(make: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
     return lines[0]
 
 
+def test_a_load_on_a_holder_clear_of_the_start_pose_is_refused_by_its_zero() -> None:
+    from liftcli.session.preflight_session import _refuse_a_load_away_from_the_person as refuse
+
+    on_saddle = _state(C4.chest_n, C4.foot_y_n)
+    with pytest.raises(PreflightError) as lifted:
+        refuse(on_saddle, LIFT)
+    assert f"(chest {C4.chest_n:.1f} N, above the approach's limit 60 N)" in str(lifted.value)
+    assert "put them down first (a lowering)" in str(lifted.value)  # the core's plain words
+    with pytest.raises(PreflightError, match="relieve the holder with the robot's own") as low:
+        refuse(_armpit(AP.max_armpit_n + 1.0), LOWER)
+    assert "armpit 41.0 N, above the approach's limit 40 N" in str(low.value)
+    assert "--lower" not in str(low.value) and "a lowering" not in str(low.value)
+    refuse(_state(AP.max_chest_n, 0.0), LIFT)  # at the limit: the approach's own judgement
+    refuse(_state(C4.chest_n, C4.foot_y_n, tared=False), LIFT)  # bias in it: the robot's tare
+
+
+def _armpit(armpit_n: float) -> RobotState:
+    x, y, a = C4_POSE
+    flags = int(Flag.CONNECTED) | int(Flag.TARED)
+    return RobotState(1, -20.0, x, y, a, 0.0, 0.0, 0.0, 0.0, armpit_n, 0.0, 0.0, flags)
+
+
 def test_a_lowering_with_no_zero_and_the_person_on_the_holder_is_refused_before_motion(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -232,6 +269,28 @@ def test_a_lift_then_a_lowering_on_one_emulated_robot_starts_from_rest(
     # Where the lift left them: the lowering's first sample within a few newtons of the lift's
     # last (noise and the cushion), not the 15 N a seated person gave before.
     assert abs(states(lower)[0].chest_n - left.chest_n) <= 6.0
+
+
+@pytest.mark.slow  # two whole sessions
+def test_a_lift_right_after_a_lift_on_one_robot_is_refused_before_motion_and_says_lower(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The technician runs the lift again with the person still on the saddle: refused in
+    the pre-flight, nothing tared or moved, and told to put them down first."""
+    make, _, _ = lift_on_one_robot(tmp_path, monkeypatch)
+    tares = make.machine.received["TARE"]
+    again = tmp_path / "again.mcap"
+    second = session(again)
+    assert second.exit_code == 2, second.stderr
+    line = second.stderr.strip()
+    assert line.startswith("liftcli: error: the holder carries a load away from the lift's"), line
+    assert "chest " in line and "above the approach's limit 60 N" in line
+    assert "put them down first (the same command with --lower)" in line
+    assert make.machine.received["TARE"] == tares
+    assert not again.exists()
+    lowered = session(tmp_path / "lower.mcap", "--lower")  # the advice, taken
+    assert lowered.exit_code == 0, lowered.stderr
+    assert_resting_start(tmp_path / "lower.mcap")
 
 
 class _Kept(MockAsLink):

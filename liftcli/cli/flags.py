@@ -26,6 +26,7 @@ FLAGS: dict[str, str] = {
     "lean_in": "--lean-in",
     "link": "--port",
     "listen": "--listen",
+    "lower": "--lower",
     "out": "--out",
     "rate_hz": "--rate",
     "robot_config": "--robot-config",

@@ -56,12 +56,16 @@ class HeldPerson:
         )
 
     def seat(self, person: PersonModel, t: float, last_t: float | None) -> None:
-        """``person`` sits there now, and leans on the holder as the one before did at ``t``,
-        from their own start: a lowering's person after its lift rests on the holder at C4."""
-        _, share = self.at(t, last_t)
+        """``person`` is there now, where the one before was at ``t`` (as far along from the
+        seat to the saddle, in their own lift), leaning on the holder as that one did: a
+        lowering's person after its lift rests on the holder at C4, at the lowering's start; a
+        lift's person after a lift is still on the saddle, at the lift's end."""
+        t_person, share = self.at(t, last_t)
+        before = self.person
         self.person = self.placed(person)
         self.seated_again()
-        self._rest = (0.0, share) if share > 0.0 else None
+        if share > 0.0:
+            self._rest = (lift_time_at(self.person, progress(before, t_person)), share)
 
     def seated_again(self) -> None:
         """The person sits as before their lift: not leaning on, their lift not begun."""
@@ -151,3 +155,16 @@ class HeldPerson:
         self.cushion_n = cushion_n
         if load.feasible:
             self.angles = (load.calf_rad, load.thigh_rad)
+
+
+def progress(person: PersonModel, t_s: float) -> float:
+    """How far ``person`` is from the seat (0) to the saddle (1) at their lift time ``t_s``."""
+    done = person.phase_s(t_s) / person.duration_s
+    return 1.0 - done if person.trajectory.direction == "lower" else done
+
+
+def lift_time_at(person: PersonModel, progress_: float) -> float:
+    """The lift time at which ``person``'s own lift (or lowering) is ``progress_`` from the seat
+    to the saddle."""
+    done = 1.0 - progress_ if person.trajectory.direction == "lower" else progress_
+    return done * person.duration_s

@@ -205,8 +205,12 @@ class Approach(Phase):
 
     def _tripped(self, trip: Trip | None, t_ns: int) -> Trip:
         """The approach's stop: a force over its limit is the approach's own code, anything
-        else says it happened during the approach."""
+        else says it happened during the approach. The peak counts the reading the monitor
+        stopped on: the phase decided nothing on it, so it is not yet in :attr:`peak`."""
         assert trip is not None
+        state = self.loop.state
+        if state is not None and math.isfinite(state.chest_n):
+            self.peak = max(self.peak, state.chest_n)
         if trip.code in (TripCode.CHEST_FORCE, TripCode.ARMPIT_FORCE):
             trip = Trip(
                 TripCode.APPROACH_FORCE, f"excessive force during the approach: {trip.message}"

@@ -136,6 +136,7 @@ def preflight(
     start_pose = (float(start[0]), float(start[1]), float(start[2]))
     if not holder_clear(state.position(), start_pose, plan.robot.approach, info.axes):
         return _close_to_the_person(info, state, start_pose, plan)
+    _refuse_a_load_away_from_the_person(state, plan)
     # Tare only with the holder clear of the person, with no fault latched by an earlier lift
     # (or the operator's word that no one is on the holder): a tare under load would blind the
     # force monitor by that load.
@@ -144,6 +145,39 @@ def preflight(
     if not state.has(Flag.TARED):
         raise PreflightError("the force sensors are not tared")
     return Preflight(info, state, tare_pending=False)
+
+
+def _refuse_a_load_away_from_the_person(state: RobotState, plan: Plan) -> None:
+    """A holder clear of the lift's start pose that carries a load, read against the zero the
+    robot took since it powered up (``TARED``): someone rests on it, such as the person on the
+    saddle after a lift. A tare would take their weight for zero (the robot refuses one under
+    load anyway), and the approach would move them. Untared readings carry the sensors'
+    power-up bias: the robot's own tare judges those."""
+    if not state.has(Flag.TARED):
+        return
+    ap = plan.robot.approach
+    loads = [
+        f"{name} {value:.1f} N, above the approach's limit {limit:g} N"
+        for name, value, limit in (
+            ("chest", state.chest_n, ap.max_chest_n),
+            ("armpit", state.armpit_n, ap.max_armpit_n),
+        )
+        if value > limit
+    ]
+    if not loads:
+        return
+    found = (
+        f"the holder carries a load away from the lift's start pose ({'; '.join(loads)}): "
+        "someone rests on it; nothing was tared or moved; "
+    )
+    if plan.trajectory.direction == "lift":
+        raise PreflightError(
+            found,
+            "if the person is on the saddle, put them down first (",
+            Remedy("lower", True, "the same command with {option}", "a lowering"),
+            "), else relieve the holder with the robot's own controls",
+        )
+    raise PreflightError(found, "relieve the holder with the robot's own controls")
 
 
 def _close_to_the_person(

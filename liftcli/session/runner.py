@@ -239,6 +239,7 @@ class _Loop:
         self.overruns = 0
         self.k = 0
         self.last_seq: int | None = None
+        self.state: RobotState | None = None  # the last state read: what the phase's trip judged
         self.fresh = False  # the last state read is a new sample
         self.phase = ""
         self.direction = plan.trajectory.direction
@@ -282,6 +283,7 @@ class _Loop:
         fresh = state.seq != self.last_seq
         self.last_seq = state.seq
         self.fresh = fresh
+        self.state = state
         self.rec.state(t_ns, state, fresh)
         return state
 
