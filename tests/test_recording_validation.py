@@ -23,9 +23,10 @@ from hostile_mcap import (
 from typer.testing import CliRunner
 
 from liftcli.cli.app import app
+from liftcli.errors import RecordingError
 from liftcli.recording.mcapio import scan
 from liftcli.recording.reader import open_recording
-from liftcli.recording.recovery import recover
+from liftcli.recording.recovery import default_out, recover
 from liftcli.recording.writer import SessionRecorder
 from liftcli.robot.interface import RobotState, Setpoint
 
@@ -341,7 +342,12 @@ def test_a_cut_at_every_boundary_and_inside_every_record_says_why(tmp_path: Path
         where = "at a boundary" if cut in boundaries else "inside a record"
         assert not found.complete and found.problem, (cut, where)
         assert not fast.complete and fast.problem, (cut, where)
-        if cut in boundaries:  # the case that used to say nothing
+        if cut in boundaries and not found.messages and not found.metadata:
+            # before the session's start record: nothing to recover, and no file written
+            with pytest.raises(RecordingError, match="nothing of a session to recover"):
+                recover(part)
+            assert not default_out(part).exists()
+        elif cut in boundaries:  # the case that used to say nothing
             assert "without its footer" in found.problem, (cut, found.problem)
             out = recover(part)  # and what survives is a prefix: nothing invented, no gaps
             kept = scan(out.out)
@@ -349,6 +355,22 @@ def test_a_cut_at_every_boundary_and_inside_every_record_says_why(tmp_path: Path
             assert [(m.topic, m.sequence) for m in kept.messages] == before[: len(kept.messages)]
             out.out.unlink()
         part.unlink()
+
+
+def test_a_file_cut_inside_its_start_record_is_nothing_to_recover(tmp_path: Path) -> None:
+    """A session killed as it began, its start record cut: recover says so in one line, exit
+    2, and writes no file (it wrote an empty "recovered" file that logs info called an
+    interrupted session, and that review refused as no session)."""
+    full = _small_recording(tmp_path / "full.mcap")
+    start = next(off for off, op, _ in record_boundaries(full) if op == 0x0C)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(full.read_bytes()[: start + 20])
+    line = assert_bad_input(invoke("logs", "recover", str(cut)))
+    assert line.startswith(f"liftcli: error: {cut}: nothing of a session to recover (the last ")
+    assert line.endswith(
+        f" bytes at offset {start}) is cut off; kept nothing of it): no file was written"
+    )
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.mcap", "full.mcap"]
 
 
 def test_logs_info_and_list_say_why_a_cut_file_is_incomplete(tmp_path: Path) -> None:

@@ -22,7 +22,7 @@ from liftcli.errors import MessagePart, RecordingError, Remedy
 from liftcli.recording.foxglove import SceneBuilder
 from liftcli.recording.leftovers import recording_of
 from liftcli.recording.mcapio import MAGIC, ChannelInfo, RawMessage, Scan, scan, write_indexed
-from liftcli.recording.metadata import METADATA_END, METADATA_RECOVERY
+from liftcli.recording.metadata import METADATA_END, METADATA_RECOVERY, METADATA_START
 from liftcli.recording.writer import library_id
 
 
@@ -139,6 +139,16 @@ def recover(
     elif dest.exists() or dest.is_symlink():
         raise RecordingError(*_exists(dest))
     found = scan(src)
+    if not found.messages and not found.has_metadata(METADATA_START):
+        # A session's start record is its first (written and flushed before anything moves):
+        # with neither it nor a message there is nothing of a session to recover, and an empty
+        # "recovered" file would read as an interrupted session. (Messages without it, past a
+        # damaged start, are kept: a recovery never drops what it could read.)
+        why = found.problem or f"it holds no {METADATA_START} record and no message"
+        raise RecordingError(
+            f"{src}: nothing of a session to recover ({why}; kept nothing of it): no file "
+            "was written"
+        )
     messages = found.messages
     metadata = _recovered_metadata(src, found)
     scene_channels, drawn = _scene(found, scene)
