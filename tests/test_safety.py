@@ -7,6 +7,7 @@ import copy
 import dataclasses
 import functools
 import math
+from pathlib import Path
 
 import pytest
 from conftest import demo_plan
@@ -211,6 +212,43 @@ def test_position_control_follows_the_reference_exactly() -> None:
         assert step.setpoint.position() == pytest.approx(tuple(pos))
         assert step.alpha_offset_rad == 0.0
     assert ctl.step(26.0, None).setpoint.velocity() == (0.0, 0.0, 0.0)
+
+
+@given(st.floats(-300, 600), st.floats(-100, 200), st.floats(-200, 200), st.floats(-300, 600))
+def test_the_mocks_pads_push_and_never_pull(
+    chest_n: float, armpit_n: float, foot_x_n: float, foot_y_n: float
+) -> None:
+    from liftcli.robot.person import pushed_only
+
+    given_forces = ComfortForces(chest_n, armpit_n, foot_x_n, foot_y_n)
+    carried = pushed_only(given_forces)
+    assert carried.chest_n == max(chest_n, 0.0) and carried.armpit_n == max(armpit_n, 0.0)
+    assert carried.foot_y_n == max(foot_y_n, 0.0)
+    assert carried.foot_x_n == foot_x_n  # the pedal's friction has both signs
+    if min(chest_n, armpit_n, foot_y_n) >= 0.0:
+        assert carried is given_forces
+
+
+@pytest.mark.slow  # two whole sessions
+@pytest.mark.parametrize("lower", [False, True], ids=["lift", "lowering"])
+def test_a_tall_light_person_is_lifted_and_lowered_under_compliant_control(
+    lower: bool, tmp_path: Path
+) -> None:
+    """1820 mm and 58 kg, a corner of the force model's range, with its own forces: the
+    compliant controller's alpha offset tilts the holder where the four-link statics asks the
+    armpit pad to pull (-4 N). Before the pads pushed only, the lift stopped at 2.71 s on
+    "armpit force reads -5.4 N: a force sensor cannot pull (broken sensor ...)", and the
+    lowering at about 23.2 s; 4 of 24 random in-range people were stopped that way."""
+    from liftcli.profiles import make_profile, save_profile
+    from liftcli.session.request import SessionRequest
+    from liftcli.session.runner import run_session
+
+    save_profile(make_profile("tall", 1820, 58), tmp_path)
+    result = run_session(
+        SessionRequest("tall", profiles_folder=tmp_path, speed="max", control="compliant",
+                       lower=lower, seed=0, out=tmp_path / "s.mcap")
+    )  # fmt: skip
+    assert result.outcome == "completed", result.reason
 
 
 def _lift_chest_error_rms(mode: str, hand_support_scale: float) -> float:

@@ -24,7 +24,9 @@ model the trajectory came from. Two things sit between the robot's pose and that
 Where the legs cannot reach the pose (the hip beyond the legs' length, a straight knee) the
 forward statics has no solution; the person then hangs from the holder with the feet unloaded
 (foot forces 0, chest and armpit carrying the rest) and :attr:`LoadSample.feasible` is False,
-which the robot reports as ``POSE_INFEASIBLE`` for the safety monitor.
+which the robot reports as ``POSE_INFEASIBLE`` for the safety monitor. The pads push and never
+pull (:func:`pushed_only`): where the statics asks the chest cushion, the armpit pad or the
+pedal to pull, it carries nothing.
 
 **Before the lift** (session time t < 0: the approach, ``docs/sessions.md``) the person sits on
 the seat, upright, and the holder is not yet carrying any of them: no force on any sensor while
@@ -389,7 +391,7 @@ class PersonModel:
             carried = self.body.modelled_weight_n - hands
             forces = ComfortForces(carried * math.cos(ac), carried * math.sin(ac), 0.0, 0.0)
             return LoadSample(forces, angles[0], angles[1], feasible=False)
-        return LoadSample(forces, calf, thigh, feasible=True)
+        return LoadSample(pushed_only(forces), calf, thigh, feasible=True)
 
     def chest_gain_n_per_rad(self, t_s: float, step_rad: float = math.radians(0.5)) -> float:
         """d(chest force)/d(alpha) at the planned pose: the sign and size a compliant
@@ -407,6 +409,22 @@ class PersonModel:
         i = min(range(len(self._knots)), key=lambda j: abs(self._knots[j] - t))
         k = self.trajectory.keyframes[i].raw
         return (k.calf_rad, k.thigh_rad)
+
+
+def pushed_only(forces: ComfortForces) -> ComfortForces:
+    """What the pads carry of the statics' contact forces: the chest cushion, the armpit pad
+    and the pedal push and never pull, so where the statics asks one of them to pull it
+    carries nothing. The four-link model has no unilateral contacts: tilted off its plan (a
+    compliant controller's alpha offset), its armpit force goes below zero for a tall, light
+    person (-4 N at 2.7 s into p1820_58's lift, 1820 mm and 58 kg), where the arm would in fact
+    lift off the pad; the sensors read 0, not a force no pad can carry (which the monitor
+    would take for a broken sensor). The pedal's friction (foot x) has both signs."""
+    if forces.chest_n >= 0.0 and forces.armpit_n >= 0.0 and forces.foot_y_n >= 0.0:
+        return forces
+    return ComfortForces(
+        max(forces.chest_n, 0.0), max(forces.armpit_n, 0.0), forces.foot_x_n,
+        max(forces.foot_y_n, 0.0),
+    )  # fmt: skip
 
 
 def hand_share_n(body: Body, alpha_rad: float, forces: ComfortForces) -> float:
