@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import multiprocessing
 import shutil
 import signal
@@ -433,6 +434,50 @@ def test_review_rate_refuses_a_missing_profile_and_a_damaged_log(
     path.write_bytes(path.read_bytes().replace(b'"overall": 5', b'"overall": 6'))
     line = assert_bad_input(_rate(str(lift), "--overall", "5", profiles=profiles_dir))
     assert f"{path}: line 1 was changed after it was written" in line
+
+
+def test_the_phases_a_stopped_lift_went_through() -> None:
+    from liftcli.comfort.phases import PHASES, phases_reached
+
+    knots = (0.0, 5.0, 10.0, 18.0, 26.0)
+    assert phases_reached("lift", knots, None) == PHASES  # completed
+    assert phases_reached("lift", knots, 12.0) == ("C0-C1", "C1-C2", "C2-C3")
+    assert phases_reached("lift", knots, 10.0) == ("C0-C1", "C1-C2")  # C2-C3 not begun
+    assert phases_reached("lift", knots, 0.01) == ("C0-C1",)
+    assert phases_reached("lift", knots, -math.inf) == ()  # in the approach or the go
+    lowering = (0.0, 8.0, 16.0, 21.0, 26.0)  # C4 -> C0: C3-C4 first
+    assert phases_reached("lower", lowering, 12.0) == ("C2-C3", "C3-C4")
+
+
+@pytest.mark.slow  # two whole sessions
+@pytest.mark.parametrize("lower", [False, True], ids=["lift", "lowering"])
+def test_a_stopped_lift_is_rated_only_on_the_phases_it_went_through(
+    lower: bool, profiles_dir: Path, tmp_path: Path
+) -> None:
+    """A lift stopped at 12 s (in C2-C3) never reached C3-C4: a rating of it there was taken,
+    and `profile tune` then proposed -11.9 % of chest in C3-C4 from it."""
+    out = tmp_path / "stopped.mcap"
+    extra = ("--lower",) if lower else ()
+    ran = CliRunner().invoke(
+        app,
+        [*("session", "run", "demo", "--robot", "mock", "--speed", "max", "--quiet"),
+         *("--fault", "chest-spike@12", "--out", str(out), "--profiles-dir", str(profiles_dir)),
+         *extra],
+    )  # fmt: skip
+    assert ran.exit_code == 3, ran.stderr
+    what, never, went = (
+        ("lowering", "C0-C1", "C2-C3, C3-C4") if lower else ("lift", "C3-C4", "C0-C1, C1-C2, C2-C3")
+    )
+    line = assert_bad_input(_rate(str(out), "--overall", "2", "--chest", f"{never}=less",
+                                  profiles=profiles_dir))  # fmt: skip
+    assert line == (
+        f"liftcli: error: chest {never}: the {what} stopped at t = 12.00 s, before that phase; "
+        f"a rating names only the phases the person went through ({went})"
+    )
+    assert not (profiles_dir / "demo.comfort.jsonl").exists()
+    felt = went.split(", ")[0]
+    rated = _rate(str(out), "--overall", "2", "--armpit", f"{felt}=more", profiles=profiles_dir)
+    assert rated.exit_code == 0, rated.stderr
 
 
 @pytest.mark.slow

@@ -4,6 +4,7 @@ rating judges by its pace (:data:`LEAN_ANSWERS`)."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Literal, cast
 
 from liftcli.errors import InputError
@@ -48,3 +49,16 @@ def knots_of(phase: str) -> tuple[int, int]:
     """The two keyframes (0-4) a phase runs between."""
     i = PHASES.index(phase)
     return i, i + 1
+
+
+def phases_reached(
+    direction: str, knot_times_s: Sequence[float], stopped_in_lift_at_s: float | None
+) -> tuple[str, ...]:
+    """The phases a lift (or lowering) went through, wholly or in part, in :data:`PHASES`'
+    order: all four unless it stopped in its lift at ``stopped_in_lift_at_s``, then those that
+    had begun (a lowering runs them from C3-C4 back to C0-C1)."""
+    if stopped_in_lift_at_s is None:
+        return PHASES
+    in_time = PHASES[::-1] if direction == "lower" else PHASES
+    begun = {p for p, t in zip(in_time, knot_times_s, strict=False) if t < stopped_in_lift_at_s}
+    return tuple(p for p in PHASES if p in begun)

@@ -35,6 +35,7 @@ import errno
 import getpass
 import hashlib
 import json
+import math
 import os
 import re
 import stat
@@ -45,7 +46,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, cast
 
 from liftcli import fileio
-from liftcli.comfort.phases import LEAN_ANSWERS, LEAN_WORDS, PHASES, Lean, phase_named
+from liftcli.comfort.phases import (
+    LEAN_ANSWERS,
+    LEAN_WORDS,
+    PHASES,
+    Lean,
+    phase_named,
+    phases_reached,
+)
 from liftcli.errors import ComfortRecordError, InputError
 from liftcli.profiles import load_profile, profiles_dir, validate_id
 
@@ -78,6 +86,10 @@ class RecordingRef:
     profile_id: str
     outcome: str = ""  # how the session ended: "completed", "protective-stop", ... ("": unknown)
     forces_origin: str = ""  # the lift's forces: "model:<id>", "personal:<seq>", "file:..."
+    # The phases the person went through (a lift stopped in C2-C3 never reached C3-C4): what a
+    # rating made now may name. Read from the recording, not kept in the log.
+    reached: tuple[str, ...] = field(default=PHASES, compare=False)
+    stopped_at_s: float | None = field(default=None, compare=False)
 
 
 @dataclass(frozen=True)
@@ -188,6 +200,8 @@ def recording_ref(path: Path) -> RecordingRef:
         )
     typed = check_metadata(METADATA_START, start, rec.path)
     end = check_metadata(METADATA_END, rec.metadata(METADATA_END), rec.path)
+    stopped_at_s = _stopped_in_lift_at_s(end)
+    knots = (typed.get("trajectory") or {}).get("knot_times_s") or ()
     return RecordingRef(
         sha256=file_sha256(Path(path)),
         name=Path(path).name,
@@ -197,7 +211,24 @@ def recording_ref(path: Path) -> RecordingRef:
         profile_id=str(typed["profile_id"]),
         outcome=str(end.get("outcome", "")),
         forces_origin=str(typed.get("forces_origin", "")),
+        reached=phases_reached(direction_of(typed), knots, stopped_at_s),
+        stopped_at_s=stopped_at_s,
     )
+
+
+def _stopped_in_lift_at_s(end: Mapping[str, Any]) -> float | None:
+    """Where a session that did not complete stopped, in lift time: -inf before its lift (the
+    approach, the go, the leaning on: no phase reached), None when it completed or says
+    nothing."""
+    if end.get("outcome") in (None, "", "completed"):
+        return None
+    if end.get("ended_in") not in (None, "", "lift"):
+        return -math.inf
+    try:
+        t = float(end.get("stopped_at_s", "nan"))
+    except (TypeError, ValueError):
+        return None
+    return t if math.isfinite(t) else None
 
 
 def parse_wants(text: str, part: str) -> dict[str, Want]:
@@ -668,10 +699,29 @@ def _check_rating(rating: Rating, profile_id: str) -> None:
     if not re.fullmatch(r"[0-9a-f]{64}", ref.sha256):
         raise InputError(f"{ref.name}: its sha256 {ref.sha256!r} is not 64 hex digits")
     _check_values(rating)
+    _check_reached(rating)
     if fileio.has_control_characters(rating.note.replace("\n", " ")):
         raise InputError("the note holds control characters")
     if len(rating.note) > MAX_NOTE_CHARS:
         raise InputError(f"the note is {len(rating.note)} characters, more than {MAX_NOTE_CHARS}")
+
+
+def _check_reached(rating: Rating) -> None:
+    """A stopped lift's rating names only the phases the person went through: one that never
+    began was not felt (and would tune the next lift where nothing was said of it)."""
+    ref = rating.recording
+    for part in PARTS:
+        missed = [p for p in getattr(rating, part) if p not in ref.reached]
+        if not missed:
+            continue
+        what = "lowering" if ref.direction == "lower" else "lift"
+        t = ref.stopped_at_s
+        when = f"at t = {t:.2f} s" if t is not None and math.isfinite(t) else "before it began"
+        went = ", ".join(ref.reached) or "none: rate it overall only"
+        raise InputError(
+            f"{part} {', '.join(missed)}: the {what} stopped {when}, before that phase; a "
+            f"rating names only the phases the person went through ({went})"
+        )
 
 
 def _check_values(rating: Rating) -> None:
