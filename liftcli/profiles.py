@@ -284,7 +284,14 @@ def list_profiles(folder: Path) -> ProfileListing:
         raise ProfileError(f"cannot read profile folder {folder}: {fileio.reason(exc)}") from None
     for path in paths:
         try:
-            good.append(load_profile_file(path))
+            profile = load_profile_file(path)
         except ProfileError as exc:
             bad.append((path.name, str(exc)))
+            continue
+        if path.stem != profile.id:
+            # `profile show`, `session run` and the rest find a profile by its file's name:
+            # listed by the id inside, it would be one nobody can use
+            bad.append((path.name, f"{path}: holds id {profile.id!r}, not {path.stem!r}"))
+            continue
+        good.append(profile)
     return ProfileListing(tuple(good), tuple(bad))

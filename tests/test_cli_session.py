@@ -285,6 +285,25 @@ def test_the_compliant_offset_is_shown_under_compliant_control_only(
     assert rows["chest"][1:4] == ["200", "480", "71"] and rows["armpit"][1:4] == ["10", "52", "-"]
 
 
+@pytest.mark.parametrize("what", ["lift", "lowering"])
+def test_the_panel_names_the_approach_before_the_transfer_only(what: str) -> None:
+    """A lowering's panel said "the lift starts at t = 0" while the person sat back, after
+    the lowering had ended."""
+    from types import SimpleNamespace
+
+    from liftcli.cli.session import _LiveDisplay
+    from liftcli.session.result import Snapshot
+
+    state = SimpleNamespace(chest_n=20.0, armpit_n=1.0, foot_x_n=4.0, foot_y_n=30.0)
+    limits = SimpleNamespace(chest_n=60.0, armpit_n=40.0, chest_floor_n=0.0)
+    nan = math.nan
+    before = Snapshot(-9.0, 26.0, "approach: contact search", state, limits, nan, nan, False)  # type: ignore[arg-type]
+    after = Snapshot(27.0, 26.0, "sitting back", state, limits, nan, nan, False)  # type: ignore[arg-type]
+    said = f"approach: slow, limited, monitored; the {what} starts at t = 0"
+    assert _LiveDisplay._render(before, what).plain.rstrip().endswith(said)
+    assert "approach" not in _LiveDisplay._render(after, what).plain
+
+
 def test_a_reports_line_on_a_terminal_wraps_at_words(monkeypatch: pytest.MonkeyPatch) -> None:
     """The closing lines of a session were cut mid-word by the terminal ("0 over|runs");
     piped, a line stays one line."""

@@ -287,6 +287,19 @@ def test_list_skips_invalid_files_with_reason(profiles_dir: Path) -> None:
         list_profiles(profiles_dir / "missing")
 
 
+def test_list_skips_a_file_whose_id_is_not_its_name(profiles_dir: Path) -> None:
+    """Listed by the id inside, a profile nobody could use: `profile show other` said not
+    found, `profile show mismatch` said it holds id 'other'."""
+    (profiles_dir / "mismatch.toml").write_text(
+        'id = "other"\nheight_mm = 1700\nweight_kg = 70\n', encoding="utf-8"
+    )
+    listing = list_profiles(profiles_dir)
+    assert "other" not in {p.id for p in listing.profiles}
+    assert dict(listing.invalid) == {
+        "mismatch.toml": f"{profiles_dir / 'mismatch.toml'}: holds id 'other', not 'mismatch'"
+    }
+
+
 def test_profile_to_dict() -> None:
     p = Profile("p1", 1.736, 68.8, "male", "n")
     assert p.to_dict() == {

@@ -373,6 +373,20 @@ def test_a_file_cut_inside_its_start_record_is_nothing_to_recover(tmp_path: Path
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.mcap", "full.mcap"]
 
 
+def test_logs_info_calls_a_flipped_byte_damage_and_a_cut_truncation(tmp_path: Path) -> None:
+    full = _small_recording(tmp_path / "full.mcap")
+    start = next(off for off, op, _ in record_boundaries(full) if op == 0x0C)
+    data = bytearray(full.read_bytes())
+    data[start + 30 : start + 34] = b"\xff\xff\xff\xff"  # inside the start record's text
+    flipped = tmp_path / "flipped.mcap"
+    flipped.write_bytes(bytes(data))
+    first = invoke("logs", "info", str(flipped)).stdout.splitlines()[0]
+    assert first.startswith(f"{flipped}: DAMAGED (the record at offset {start} is damaged"), first
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(full.read_bytes()[: full.stat().st_size // 2])
+    assert f"{cut}: TRUNCATED (" in invoke("logs", "info", str(cut)).stdout
+
+
 def test_logs_info_and_list_say_why_a_cut_file_is_incomplete(tmp_path: Path) -> None:
     full = _small_recording(tmp_path / "full.mcap")
     chunks = [offset for offset, opcode, _ in record_boundaries(full) if opcode == 0x06]

@@ -107,17 +107,21 @@ def _print_info(r: RecordingInfo, rating: list[str] | None = None) -> None:
     from liftcli.recording.writer import recover_command
 
     original = recording_of(r.path)
+    word = "TRUNCATED"
+    if r.problem:  # a flipped byte is damage, not a cut (the problem says which)
+        from liftcli.recording.mcapio import cut_or_damaged
+
+        word = cut_or_damaged(r.problem).upper()
     if r.complete:
         state = "complete, indexed"
     elif original is not None:  # `logs recover` refuses it: no advice to run it
         state = (
-            f"TRUNCATED ({_t(r.problem or 'no summary')}); the temporary copy of a compaction "
+            f"{word} ({_t(r.problem or 'no summary')}); the temporary copy of a compaction "
             f"of {_t(original.name)} that did not finish, not a recording"
         )
     else:
         state = (
-            f"TRUNCATED ({_t(r.problem or 'no summary')}); recover it with "
-            f"{recover_command(r.path)}"
+            f"{word} ({_t(r.problem or 'no summary')}); recover it with {recover_command(r.path)}"
         )
     typer.echo(f"{r.path}: {state}; {r.size_bytes / 1024:.0f} KiB, {_t(r.library)}")
     if r.session:

@@ -384,10 +384,17 @@ def _review_notes(review: Review, profiles_folder: Path | None) -> list[str]:
     """The lines under the head: the session's end, approach and go (side by side with the
     reference's leaning on), the review's notes, the person's rating."""
     lines = []
-    if review.transfer is not None:
-        lines += transfer_lines(review.transfer)
-        if review.reference_transfer is not None:
-            lines += transfer_phase_lines(review.transfer, review.reference_transfer)
+    a, b = review.transfer, review.reference_transfer
+    if a is not None and b is not None:
+        # two sessions: each one's end, approach and go, named (B's were not shown: a B that
+        # stopped, or was approached another way, read as A's), then their leaning on apart
+        for label, t in (("A", a), ("B", b)):
+            for line in transfer_lines(t)[:3]:
+                name, _, rest = line.partition(": ")
+                lines.append(f"{name} ({label}): {rest}")
+        lines += transfer_phase_lines(a, b)
+    elif a is not None:
+        lines += transfer_lines(a)
     return [*lines, *review.notes, *comfort_lines(review, profiles_folder)]
 
 

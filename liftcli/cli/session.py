@@ -315,7 +315,9 @@ def _run_displayed(request: SessionRequest, *, quiet: bool, json_out: bool) -> S
 
     live = not quiet and not json_out and out_console().is_terminal
     display: _LiveDisplay | _PlainDisplay = (
-        _LiveDisplay() if live else _PlainDisplay(quiet, silent=json_out)
+        _LiveDisplay("lowering" if request.lower else "lift")
+        if live
+        else _PlainDisplay(quiet, silent=json_out)
     )
     # The display never decides a lift's outcome: a closed pipe or a full stdout switches it
     # off (the runner guards it during the lift; here its set-up, tear-down and the result).
@@ -802,9 +804,10 @@ class _LiveDisplay:
     Rendered from the control loop when there is time left in the cycle (never from a
     second thread, whose hold on the GIL would cost the loop its timing)."""
 
-    def __init__(self) -> None:
+    def __init__(self, what: str = "lift") -> None:
         from rich.live import Live
 
+        self.what = what  # "lift" or "lowering": what the panel names
         self._live = Live(console=out_console(), auto_refresh=False, transient=False)
         self._last = -math.inf
         self._events: list[tuple[str, str]] = []
@@ -815,7 +818,7 @@ class _LiveDisplay:
 
         self._live.__enter__()
         # The first render pays for rich's set-up: do it now, not inside a control cycle.
-        self._live.update(Text("preparing the lift ..."), refresh=True)
+        self._live.update(Text(f"preparing the {self.what} ..."), refresh=True)
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -852,13 +855,13 @@ class _LiveDisplay:
             return  # at --speed max session time runs faster than a terminal can follow
         self._last = now
         self._print_events()
-        self._live.update(self._render(snap), refresh=True)
+        self._live.update(self._render(snap, self.what), refresh=True)
         spent = time.perf_counter() - now
         # The loop renders only when the cycle has room for this (see Observer.render_cost_s).
         self.render_cost_s = max(spent, 0.8 * self.render_cost_s)
 
     @staticmethod
-    def _render(snap: Snapshot) -> Any:
+    def _render(snap: Snapshot, what: str = "lift") -> Any:
         """Plain text with block bars: about a tenth of the cost of rich's tables and
         progress bars, which matters inside a 10 ms cycle."""
         from rich.text import Text
@@ -896,8 +899,8 @@ class _LiveDisplay:
             text.append(f"predicted chest {snap.predicted_chest_n:.0f} N")
             if math.isfinite(snap.alpha_offset_rad):  # under compliant control
                 text.append(f"   compliant offset {math.degrees(snap.alpha_offset_rad):+.1f} deg")
-        else:
-            text.append("approach: slow, limited, monitored; the lift starts at t = 0")
+        elif snap.t_s < 0.0:  # before the lift; after it (settling, sitting back) nothing
+            text.append(f"approach: slow, limited, monitored; the {what} starts at t = 0")
         return text
 
 
