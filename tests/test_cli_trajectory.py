@@ -260,6 +260,23 @@ def test_preview(runner: CliRunner, profiles_dir: Path) -> None:
     assert result.stderr.splitlines() == [REFUSAL]
 
 
+def test_the_previews_plots_are_labelled_at_the_datas_ends(
+    runner: CliRunner, profiles_dir: Path
+) -> None:
+    """A plot a few rows high was labelled at its rows' values: x's lowest label read 414 mm
+    where the lift ends at 347 mm (1820 mm, 58 kg)."""
+    from liftcli.cli.trajectory import render_plot
+    from liftcli.pipeline import plan
+
+    demo = plan("demo", profiles_folder=profiles_dir)
+    text = render_plot(demo, 80, 20)
+    x_mm = demo.samples.position[:, 0] * 1000
+    alpha = np.degrees(demo.samples.position[:, 2])
+    labels = [line.split("┤")[0].strip() for line in text.splitlines() if "┤" in line]
+    assert f"{x_mm.max():.0f}" in labels and f"{x_mm.min():.0f}" in labels, labels
+    assert f"{alpha.max():.1f}" in labels and f"{alpha.min():.1f}" in labels, labels
+
+
 def test_a_lowerings_preview_is_titled_a_lowering(runner: CliRunner, profiles_dir: Path) -> None:
     result = runner.invoke(
         app,

@@ -172,6 +172,18 @@ def plotext_figure() -> Any:
     return plt
 
 
+def label_y_by_data(plt: Any, values: list[float], digits: int) -> None:
+    """The current subplot's y axis from the data's least to its greatest, labelled there and
+    half-way: plotext's own labels sit at its rows' values, so a plot a few rows high read
+    414 mm at its bottom row where the lift ends at 347 mm."""
+    lo, hi = min(values), max(values)
+    if hi - lo < 10.0**-digits:
+        lo, hi = lo - 10.0**-digits, hi + 10.0**-digits
+    ticks = [lo, (lo + hi) / 2, hi]
+    plt.ylim(lo, hi)
+    plt.yticks(ticks, [f"{v:.{digits}f}" for v in ticks])
+
+
 def utc_time(stamp: str) -> str:
     """An ISO time from a record (``2026-12-24T08:57:20.163910+00:00``, ``...Z``) as every
     command shows one: ``2026-12-24 08:57:20 UTC``; text that is not one, made printable."""

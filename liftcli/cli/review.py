@@ -739,7 +739,7 @@ PHASE_MARKERS = ("1", "2", "3", "4")  # the history plot's phases, as the questi
 
 def render_history_plot(h: History, width: int, height: int) -> str:
     """The overall rating (0-10) and the planned chest force per phase, across the lifts."""
-    from liftcli.cli.common import plotext_figure
+    from liftcli.cli.common import label_y_by_data, plotext_figure
     from liftcli.comfort.phases import PHASES
 
     plt = plotext_figure()
@@ -760,6 +760,7 @@ def render_history_plot(h: History, width: int, height: int) -> str:
     if rated:
         plt.scatter(list(rated), list(rated.values()), marker="o")
     plt.ylim(0, 10)
+    plt.yticks([0, 5, 10])
     plt.xlim(*span)
     plt.xticks(numbers)
     plt.title("overall rating (0-10)" + ("" if rated else ": none"))
@@ -773,6 +774,8 @@ def render_history_plot(h: History, width: int, height: int) -> str:
                 marker=PHASE_MARKERS[i],  # told apart without colour (the plots have none)
                 label=phase,
             )
+    if per_phase:
+        label_y_by_data(plt, [f for _, v in per_phase for f in v], 1)
     plt.xlim(*span)
     plt.xticks(numbers)
     plt.title("planned chest force per phase (N)")

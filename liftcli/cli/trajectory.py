@@ -244,7 +244,7 @@ def render_keyframes(result: Plan) -> None:
 
 
 def render_plot(result: Plan, width: int, height: int) -> str:
-    from liftcli.cli.common import plotext_figure
+    from liftcli.cli.common import label_y_by_data, plotext_figure
 
     plt = plotext_figure()
     s = result.samples
@@ -264,6 +264,7 @@ def render_plot(result: Plan, width: int, height: int) -> str:
             (k.x_m * 1000, k.y_m * 1000, k.alpha_deg)[row - 1] for k in result.trajectory.keyframes
         ]
         plt.scatter(kt, kv, marker="o")
+        label_y_by_data(plt, values, 1 if row == 3 else 0)
         plt.title(label)  # above its plot: plotext's ylabel sits under the time axis
         if row == 3:
             plt.xlabel("t (s)")
