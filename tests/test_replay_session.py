@@ -275,3 +275,30 @@ def test_replay_draws_the_robot_configuration_the_session_ran_with(tmp_path: Pat
     assert json.loads(rec.session["robot_config"])["saddle"]["height_m"] == 0.70
     assert _robot_for(rec).saddle_height_m == 0.70
     assert load_robot_config().saddle_height_m != 0.70
+
+
+@pytest.mark.slow
+def test_a_finished_file_cut_in_its_samples_is_reviewed_as_a_lift_it_kept_none_of(
+    recording: Path, tmp_path: Path
+) -> None:
+    """A compacted file's events come in its first chunk and its samples after: cut in
+    those, review said "end: interrupted (truncated file) in the approach", "lift: not
+    begun", while its events ran to "lift complete"."""
+    from hostile_mcap import record_boundaries
+
+    chunks = [(off, n) for off, op, n in record_boundaries(recording) if op == 0x06]
+    assert len(chunks) >= 2
+    off, n = chunks[1]
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(recording.read_bytes()[: off + n // 2])
+    result = CliRunner().invoke(app, ["review", str(cut)])
+    assert result.exit_code == 0, result.stderr
+    lines = [line.strip() for line in result.stdout.splitlines()]
+    assert "end: interrupted (truncated file) in the lift" in lines, lines
+    assert (
+        "lift: begun (its events name its phases), but the file kept none of its samples: no "
+        "lift phase or tracking error to review"
+    ) in lines
+    compared = CliRunner().invoke(app, ["review", str(cut), "--reference", str(recording)])
+    assert compared.exit_code == 2
+    assert "no lift to compare with" in compared.stderr

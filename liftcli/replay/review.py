@@ -108,11 +108,13 @@ class Review:
     # between two sessions: the plans' keyframe forces, A against B, % (chest, armpit)
     forces_deviations: dict[str, float | None] = field(default_factory=dict)
     reference_transfer: TransferSummary | None = None  # a session reference's approach, go, end
+    lift_kept: bool = True  # False: the lift began, but a cut or damaged file kept none of it
 
     @property
     def has_lift(self) -> bool:
-        """False for a session that ended before its lift: its phases and tracking are None."""
-        return self.transfer is None or self.transfer.reached_lift
+        """False for a session that ended before its lift, or whose file kept none of its
+        samples: its phases and tracking are None."""
+        return (self.transfer is None or self.transfer.reached_lift) and self.lift_kept
 
 
 # ---------------------------------------------------------------------------------------------
@@ -592,7 +594,8 @@ def review_session(
     duration = rec.duration_s
     transfer = rec.transfer()
     lift = rec.lift(rec.state)  # none if the session ended before the lift
-    if transfer.reached_lift and len(lift.t_s) == 0:
+    lift_kept = not (transfer.reached_lift and len(lift.t_s) == 0)
+    if not lift_kept and rec.complete:
         raise InputError(f"{path}: no state samples within the lift (0-{duration:g} s)")
     measured = Series(lift.t_s, {q: lift.values[q] for q in AXES + FORCES})
     t_track, errors = _tracking_errors(lift, rec.setpoint)
@@ -605,8 +608,9 @@ def review_session(
         phases=phase_stats(measured, phase_spans_s(0.0, duration, direction)),
         tracking={q: error_stats(e) for q, e in errors.items()},
         time_above=tuple(_time_above(rec.limits, rec.state, t_track, errors)),
-        notes=tuple(_session_notes(rec, transfer)),
+        notes=tuple(_session_notes(rec, transfer, lift_kept)),
         transfer=transfer,
+        lift_kept=lift_kept,
         comfort=session_rating(rec, profiles_folder),
         forces_origin=rec.session.get("forces_origin") or None,
     )
@@ -614,6 +618,8 @@ def review_session(
         return review
     if not transfer.reached_lift:
         raise InputError(f"{path}: no lift to compare with {reference}: {_no_lift(transfer)}")
+    if not lift_kept:
+        raise InputError(f"{path}: no lift to compare with {reference}: the file kept none of it")
     return _against_reference(review, measured, reference, profiles_folder, rec.keyframe_forces())
 
 
@@ -628,11 +634,18 @@ def _tracking_errors(lift: Series, sp: Series) -> tuple[np.ndarray, dict[str, np
     return t_track, errors
 
 
-def _session_notes(rec: SessionRecording, transfer: TransferSummary) -> list[str]:
+def _session_notes(
+    rec: SessionRecording, transfer: TransferSummary, lift_kept: bool = True
+) -> list[str]:
     """Whether the session has a lift to review, and whether the file is whole (how it
     ended is the review's ``transfer``)."""
     notes = []
-    if not transfer.reached_lift:
+    if not lift_kept:
+        notes.append(
+            "lift: begun (its events name its phases), but the file kept none of its samples: "
+            "no lift phase or tracking error to review"
+        )
+    elif not transfer.reached_lift:
         where = f" {transfer.where}" if transfer.where else ""
         notes.append(
             f"lift: not begun (the session ended{where}): no lift phase or tracking error to review"

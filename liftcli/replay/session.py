@@ -335,6 +335,10 @@ class SessionRecording:
         t = self.state.t_s
         if np.any(t >= -1e-9):
             return "lift"
+        # A compacted file cut in its big chunk of samples keeps its events (their chunk comes
+        # first): phases named from session time zero on say the lift began, samples or not.
+        if any(e.t_s >= -1e-9 and e.text.startswith("phase: ") for e in self.events):
+            return "lift"
         texts = [e.text for e in self.events]
         if any(_GO_WAITING in x for x in texts) and not any("go given" in x for x in texts):
             return "go"
