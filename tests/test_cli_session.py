@@ -304,6 +304,27 @@ def test_the_panel_names_the_approach_before_the_transfer_only(what: str) -> Non
     assert "approach" not in _LiveDisplay._render(after, what).plain
 
 
+def test_a_question_on_a_terminal_folds_at_words(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The comfort questions were cut mid-word at 100 columns ("noth|ing"); in a pipe a
+    question stays one line."""
+    import os
+
+    import liftcli.cli.common as common
+
+    prompt = (
+        "  Chest: where was the force not right? (2 or C1-C2,C3-C4; all; Enter: right throughout): "
+    )
+    monkeypatch.setattr(common.sys.stderr, "isatty", lambda: True, raising=False)
+    monkeypatch.setattr("shutil.get_terminal_size", lambda *a: os.terminal_size((40, 20)))
+    folded = common.fold_for_stderr(prompt)
+    lines = folded.split("\n")
+    assert len(lines) > 1 and all(len(line) <= 40 for line in lines), lines
+    assert " ".join(folded.split()) == " ".join(prompt.split())  # no word cut, none lost
+    assert folded.endswith(": ") and lines[1].startswith("    ")
+    monkeypatch.setattr(common.sys.stderr, "isatty", lambda: False, raising=False)
+    assert common.fold_for_stderr(prompt) == prompt
+
+
 def test_a_reports_line_on_a_terminal_wraps_at_words(monkeypatch: pytest.MonkeyPatch) -> None:
     """The closing lines of a session were cut mid-word by the terminal ("0 over|runs");
     piped, a line stays one line."""

@@ -142,6 +142,27 @@ def say(line: str) -> None:
         typer.echo(line)
 
 
+def fold_for_stderr(text: str) -> str:
+    """``text`` for stderr: on a terminal folded at words to its width (the terminal itself
+    cut a question mid-word: "noth|ing"), its continuation lines indented as its own first
+    line is, a trailing space kept (a prompt's); elsewhere as it is."""
+    import shutil
+    import textwrap
+
+    try:
+        on_terminal = sys.stderr.isatty()
+    except (AttributeError, ValueError):
+        return text
+    width = shutil.get_terminal_size().columns
+    if not on_terminal or len(text) <= width:
+        return text
+    indent = " " * (len(text) - len(text.lstrip(" ")) + 2)
+    folded = textwrap.fill(
+        text, width - 1, subsequent_indent=indent, break_long_words=False, break_on_hyphens=False
+    )
+    return folded + (" " if text.endswith(" ") else "")
+
+
 def warn(message: str) -> None:
     """A warning: one line on stderr, never a failure (not even with stderr closed)."""
     try:

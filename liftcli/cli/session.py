@@ -662,16 +662,19 @@ def phase_words(direction: str) -> dict[str, str]:
 
 
 def _say(line: str) -> None:
-    typer.echo(line, err=True)
+    from liftcli.cli.common import fold_for_stderr
+
+    typer.echo(fold_for_stderr(line), err=True)
 
 
 def _ask(prompt: str, parse: Any) -> Any:
     """One line from the person at the terminal, parsed; a line that does not parse is said
     why and asked again. Enter (an empty line) is None: the answer the prompt names."""
+    from liftcli.cli.common import fold_for_stderr
     from liftcli.errors import InputError
 
     while True:
-        typer.echo(prompt, err=True, nl=False)
+        typer.echo(fold_for_stderr(prompt), err=True, nl=False)
         try:
             line = sys.stdin.readline()
         except KeyboardInterrupt:
