@@ -14,6 +14,7 @@ from liftcli.cli.common import (
     ProfilesDirOption,
     RobotConfigOption,
     out_console,
+    table_console,
     utc_time,
     warn,
 )
@@ -217,7 +218,7 @@ def render_proposal(p: Proposal) -> None:
 
     from liftcli.cli import flags
 
-    console = out_console()
+    console = table_console()  # in a pipe a line stays a line (rich folded it at 80)
     lifts = f"{p.rated_lifts} rated lift{'s' if p.rated_lifts != 1 else ''}"
     used = f" (rating entries {', '.join(str(e.seq) for e in p.used)})" if p.used else ""
     console.print(
