@@ -451,3 +451,28 @@ def assert_bad_input_text(done: subprocess.CompletedProcess[str]) -> str:
     (line,) = done.stderr.splitlines()
     assert line.startswith("liftcli: error:") and done.stdout == ""
     return line
+
+
+@pytest.mark.slow
+def test_a_damaged_session_record_is_said_as_lost_not_as_no_session(
+    recording: Path, tmp_path: Path
+) -> None:
+    """A flipped byte in the start record of a finished file: review, replay and rate said
+    "not a liftcli session recording", and so did they of the file `logs recover` made of it."""
+    start = next(off for off, op, _ in record_boundaries(recording) if op == 0x0C)
+    data = bytearray(recording.read_bytes())
+    data[start + 200 : start + 204] = b"\xff\xff\xff\xff"
+    path = tmp_path / "flipped.mcap"
+    path.write_bytes(bytes(data))
+    lost = f"{path}: its session record (liftcli.session) cannot be read: the file is damaged ("
+    for args in (["review"], ["replay", "--viewer", "meshcat", "--out", str(tmp_path / "v.html")],
+                 ["review", "rate", "--overall", "5"]):  # fmt: skip
+        line = assert_bad_input(invoke(*args, str(path)))
+        assert line.startswith(f"liftcli: error: {lost}"), (args, line)
+        assert line.endswith("without it nothing says whom it lifted or with what plan"), line
+    assert invoke("logs", "recover", str(path)).exit_code == 0
+    line = assert_bad_input(invoke("review", str(default_out(path))))
+    assert (
+        f"it holds no session record (liftcli.session): it was recovered from {path}, which "
+        "was damaged ("
+    ) in line

@@ -182,14 +182,15 @@ def recording_ref(path: Path) -> RecordingRef:
         check_metadata,
         direction_of,
     )
-    from liftcli.recording.reader import open_recording
+    from liftcli.recording.reader import open_recording, session_record_lost
     from liftcli.recording.writer import recover_command
 
     rec = open_recording(path)  # missing, not a regular file, not MCAP: RecordingError
     start = rec.metadata(METADATA_START)
     if not start.get("session_id") or not start.get("profile_id"):
         raise InputError(
-            f"{path} is not a liftcli session recording (it has no session metadata: no "
+            session_record_lost(rec)
+            or f"{path} is not a liftcli session recording (it has no session metadata: no "
             "session id or profile)"
         )
     if not rec.complete:

@@ -294,6 +294,31 @@ def message_decoder(path: Path, topic: str, channel: ChannelInfo) -> Any:
     return each
 
 
+def session_record_lost(rec: Recording) -> str | None:
+    """Why a recording holds no session record, when a damaged or cut file lost it (None: it
+    never had one, or has it): its messages may be whole, but nothing says whom it lifted."""
+    if rec.metadata(METADATA_START):
+        return None
+    from liftcli.recording.mcapio import cut_or_damaged
+    from liftcli.recording.metadata import METADATA_RECOVERY
+
+    lost = "; without it nothing says whom it lifted or with what plan"
+    if rec.problem:
+        return (
+            f"{rec.path}: its session record ({METADATA_START}) cannot be read: the file is "
+            f"{cut_or_damaged(rec.problem)} ({rec.problem}){lost}"
+        )
+    recovered = rec.metadata(METADATA_RECOVERY)
+    problem = recovered.get("problem", "")
+    if problem:  # recovered from a file that had lost it already
+        return (
+            f"{rec.path}: it holds no session record ({METADATA_START}): it was recovered from "
+            f"{recovered.get('source', 'a file')}, which was {cut_or_damaged(problem)} "
+            f"({problem}){lost}"
+        )
+    return None
+
+
 def open_recording(path: str | Path) -> Recording:
     """``path`` opened for reading; a :class:`RecordingError` if it is missing, not a regular
     file, or not an MCAP file. Reads only its ends (the summary) until asked for more."""

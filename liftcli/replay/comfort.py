@@ -217,7 +217,7 @@ def write_sidecar(recording: Path, profiles_folder: Path | None) -> Sidecar:
     itself a sidecar; a recording with no rating; a damaged log; a file at the sidecar's name
     that is not a sidecar (a recording is never replaced)."""
     from liftcli.recording.metadata import METADATA_END, METADATA_START
-    from liftcli.recording.reader import open_recording
+    from liftcli.recording.reader import open_recording, session_record_lost
 
     rec = open_recording(recording)
     if is_sidecar(rec):
@@ -225,7 +225,10 @@ def write_sidecar(recording: Path, profiles_folder: Path | None) -> Sidecar:
     session = rec.metadata(METADATA_START)
     profile_id = session.get("profile_id", "")
     if not profile_id:
-        raise InputError(f"{recording} is not a liftcli session recording (no session metadata)")
+        raise InputError(
+            session_record_lost(rec)
+            or f"{recording} is not a liftcli session recording (no session metadata)"
+        )
     start_ns, last_s = _clock(rec, session)
     t_s = lift_end_s(rec.path, session, rec.metadata(METADATA_END), last_s)
     dest = sidecar_path(Path(recording))

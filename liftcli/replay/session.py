@@ -34,7 +34,7 @@ from liftcli.recording.metadata import (
     direction_label,
     direction_of,
 )
-from liftcli.recording.reader import Recording, events, open_recording
+from liftcli.recording.reader import Recording, events, open_recording, session_record_lost
 from liftcli.replay.figure import build_figure
 from liftcli.replay.scene import figure_events, limit_plots, pose_plots
 from liftcli.replay.scene_types import Caption, Event, Plot, Scene, Span
@@ -443,7 +443,10 @@ def read_session(path: str | Path) -> SessionRecording:
     p = rec.path
     session = rec.metadata(METADATA_START)
     if not session:
-        raise InputError(f"{p}: not a liftcli session recording (no {METADATA_START} metadata)")
+        raise InputError(
+            session_record_lost(rec)
+            or f"{p}: not a liftcli session recording (no {METADATA_START} metadata)"
+        )
     typed = check_metadata(METADATA_START, session, p)
     end = rec.metadata(METADATA_END)
     check_metadata(METADATA_END, end, p)
