@@ -194,13 +194,14 @@ def plotext_figure() -> Any:
 
 
 def label_y_by_data(plt: Any, values: list[float], digits: int) -> None:
-    """The current subplot's y axis from the data's least to its greatest, labelled there and
-    half-way: plotext's own labels sit at its rows' values, so a plot a few rows high read
-    414 mm at its bottom row where the lift ends at 347 mm."""
+    """The current subplot's y axis from the data's least to its greatest, labelled at both:
+    plotext's own labels sit at its rows' values, so a plot a few rows high read 414 mm at its
+    bottom row where the lift ends at 347 mm. (Only the ends: a plot two rows high has no row
+    for a third label, and plotext drew it over the top one.)"""
     lo, hi = min(values), max(values)
     if hi - lo < 10.0**-digits:
         lo, hi = lo - 10.0**-digits, hi + 10.0**-digits
-    ticks = [lo, (lo + hi) / 2, hi]
+    ticks = [lo, hi]
     plt.ylim(lo, hi)
     plt.yticks(ticks, [f"{v:.{digits}f}" for v in ticks])
 

@@ -760,7 +760,7 @@ def render_history_plot(h: History, width: int, height: int) -> str:
     if rated:
         plt.scatter(list(rated), list(rated.values()), marker="o")
     plt.ylim(0, 10)
-    plt.yticks([0, 5, 10])
+    plt.yticks([0, 10])  # the ends only: a low plot has no row for a third
     plt.xlim(*span)
     plt.xticks(numbers)
     plt.title("overall rating (0-10)" + ("" if rated else ": none"))
