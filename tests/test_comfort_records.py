@@ -475,9 +475,60 @@ def test_a_stopped_lift_is_rated_only_on_the_phases_it_went_through(
         f"a rating names only the phases the person went through ({went})"
     )
     assert not (profiles_dir / "demo.comfort.jsonl").exists()
+    line = assert_bad_input(_rate(str(out), "--overall", "2", "--chest", "all=less",
+                                  profiles=profiles_dir))  # fmt: skip
+    missed = [p for p in ("C0-C1", "C1-C2", "C2-C3", "C3-C4") if p not in went.split(", ")]
+    those = "that phase" if len(missed) == 1 else "those phases"
+    assert line == (
+        f"liftcli: error: chest all: it names {', '.join(missed)} too, and the {what} stopped "
+        f"at t = 12.00 s, before {those}; name the phases the person went through ({went})"
+    )
     felt = went.split(", ")[0]
     rated = _rate(str(out), "--overall", "2", "--armpit", f"{felt}=more", profiles=profiles_dir)
     assert rated.exit_code == 0, rated.stderr
+
+
+@pytest.mark.slow
+def test_a_killed_lift_recovered_is_rated_only_on_the_phases_its_samples_reach(
+    profiles_dir: Path, tmp_path: Path
+) -> None:
+    """A killed session's file, recovered, ends "interrupted" with no stop time: every phase
+    was taken (a C3-C4 of a lift killed 11 s in was recorded). Its last state sample says how
+    far it got; cut in the approach, not even the leaning on is rated."""
+    import functools
+
+    import liftcli.recording.writer as writer
+    from liftcli.comfort.phases import PHASES
+    from liftcli.recording.recovery import recover
+
+    out = tmp_path / "raw.mcap"
+    with pytest.MonkeyPatch.context() as mp:  # the file as the recorder writes it, crash-safe
+        mp.setattr(writer, "SessionRecorder", functools.partial(writer.SessionRecorder,
+                                                                compact=False))  # fmt: skip
+        ran = CliRunner().invoke(app, [
+            *("session", "run", "demo", "--robot", "mock", "--speed", "max", "--quiet"),
+            *("--out", str(out), "--profiles-dir", str(profiles_dir)),
+        ])  # fmt: skip
+    assert ran.exit_code == 0, ran.stderr
+    data = out.read_bytes()
+    for share in (0.65, 0.15):  # in the lift, past C1; in the approach
+        cut = tmp_path / f"cut-{share}.mcap"
+        cut.write_bytes(data[: int(len(data) * share)])
+        whole = recover(cut).out
+        ref = recording_ref(whole)
+        assert ref.outcome == "interrupted", ref
+        if share > 0.5:
+            assert ref.stopped_at_s is not None and 5.0 < ref.stopped_at_s < 18.0, ref
+            assert ref.reached in (PHASES[:2], PHASES[:3]), ref
+        else:
+            assert ref.reached == () and not ref.lean_reached, ref
+        never = "C3-C4" if ref.reached else "C0-C1"
+        line = assert_bad_input(_rate(str(whole), "--overall", "4", "--chest", f"{never}=less",
+                                      profiles=profiles_dir))  # fmt: skip
+        assert f"chest {never}: " in line and "a rating names only the phases" in line
+    line = assert_bad_input(_rate(str(whole), "--overall", "4", "--lean", "rushed",
+                                  profiles=profiles_dir))  # fmt: skip
+    assert "leaning on: the session ended before the person was asked to lean on" in line
 
 
 @pytest.mark.slow

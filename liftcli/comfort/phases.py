@@ -57,8 +57,8 @@ def phases_reached(
     """The phases a lift (or lowering) went through, wholly or in part, in :data:`PHASES`'
     order: all four unless it stopped in its lift at ``stopped_in_lift_at_s``, then those that
     had begun (a lowering runs them from C3-C4 back to C0-C1)."""
-    if stopped_in_lift_at_s is None:
-        return PHASES
+    if stopped_in_lift_at_s is None or (len(knot_times_s) != len(PHASES) + 1):
+        return PHASES  # completed, or nothing tells when its phases began: none refused
     in_time = PHASES[::-1] if direction == "lower" else PHASES
     begun = {p for p, t in zip(in_time, knot_times_s, strict=False) if t < stopped_in_lift_at_s}
     return tuple(p for p in PHASES if p in begun)

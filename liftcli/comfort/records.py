@@ -90,6 +90,7 @@ class RecordingRef:
     # rating made now may name. Read from the recording, not kept in the log.
     reached: tuple[str, ...] = field(default=PHASES, compare=False)
     stopped_at_s: float | None = field(default=None, compare=False)
+    lean_reached: bool = field(default=True, compare=False)  # the leaning on began
 
 
 @dataclass(frozen=True)
@@ -201,7 +202,7 @@ def recording_ref(path: Path) -> RecordingRef:
         )
     typed = check_metadata(METADATA_START, start, rec.path)
     end = check_metadata(METADATA_END, rec.metadata(METADATA_END), rec.path)
-    stopped_at_s = _stopped_in_lift_at_s(end)
+    stopped_at_s, lean_reached = _how_far(rec, typed, end)
     knots = (typed.get("trajectory") or {}).get("knot_times_s") or ()
     return RecordingRef(
         sha256=file_sha256(Path(path)),
@@ -214,22 +215,42 @@ def recording_ref(path: Path) -> RecordingRef:
         forces_origin=str(typed.get("forces_origin", "")),
         reached=phases_reached(direction_of(typed), knots, stopped_at_s),
         stopped_at_s=stopped_at_s,
+        lean_reached=lean_reached,
     )
 
 
-def _stopped_in_lift_at_s(end: Mapping[str, Any]) -> float | None:
-    """Where a session that did not complete stopped, in lift time: -inf before its lift (the
-    approach, the go, the leaning on: no phase reached), None when it completed or says
-    nothing."""
+def _how_far(
+    rec: Any, start: Mapping[str, Any], end: Mapping[str, Any]
+) -> tuple[float | None, bool]:
+    """How far a session that did not complete got: (its lift time when it ended: -inf before
+    its lift, None when it completed or nothing tells; whether its leaning on began). The end
+    record says, or else (a killed session's file, recovered: its end record says only
+    "interrupted") the last state sample does, and the events name the leaning on."""
+    from liftcli.recording import schemas
+    from liftcli.recording.reader import events
+
     if end.get("outcome") in (None, "", "completed"):
-        return None
-    if end.get("ended_in") not in (None, "", "lift"):
-        return -math.inf
+        return None, True
+    ended_in = end.get("ended_in")
+    if ended_in in ("approach", "go"):
+        return -math.inf, False
+    if ended_in == "lean":
+        return -math.inf, True
     try:
         t = float(end.get("stopped_at_s", "nan"))
     except (TypeError, ValueError):
-        return None
-    return t if math.isfinite(t) else None
+        t = math.nan
+    if math.isfinite(t):
+        return t, True
+    start_ns = start.get("start_wall_ns")
+    if not isinstance(start_ns, int) or start_ns <= 0:
+        return None, True  # nothing to measure the samples from: nothing is refused
+    log_ns = rec.columns(schemas.TOPIC_STATE, ("x_m",)).log_ns
+    last = float((int(log_ns.max()) - start_ns) * 1e-9) if len(log_ns) else -math.inf
+    if last >= 0.0:
+        return last, True
+    leaned = any(e.message.startswith("phase: leaning on") for e in events(rec, start_ns))
+    return -math.inf, leaned
 
 
 def parse_wants(text: str, part: str) -> dict[str, Want]:
@@ -711,17 +732,36 @@ def _check_reached(rating: Rating) -> None:
     """A stopped lift's rating names only the phases the person went through: one that never
     began was not felt (and would tune the next lift where nothing was said of it)."""
     ref = rating.recording
+    what = "lowering" if ref.direction == "lower" else "lift"
+    t = ref.stopped_at_s
+    ended = (
+        f"the {what} stopped at t = {t:.2f} s"
+        if t is not None and math.isfinite(t)
+        else f"the session ended before its {what} began"
+    )
+    if rating.lean is not None and not ref.lean_reached:
+        raise InputError(
+            "leaning on: the session ended before the person was asked to lean on; rate it "
+            "overall only"
+        )
     for part in PARTS:
-        missed = [p for p in getattr(rating, part) if p not in ref.reached]
+        named = getattr(rating, part)
+        missed = [p for p in named if p not in ref.reached]
         if not missed:
             continue
-        what = "lowering" if ref.direction == "lower" else "lift"
-        t = ref.stopped_at_s
-        when = f"at t = {t:.2f} s" if t is not None and math.isfinite(t) else "before it began"
-        went = ", ".join(ref.reached) or "none: rate it overall only"
+        if ref.reached:
+            went = ", ".join(ref.reached)
+        else:
+            went = "none: rate it overall" + (" and its leaning on" if ref.lean_reached else "")
+        those = "that phase" if len(missed) == 1 else "those phases"
+        if set(named) == set(PHASES) and len(missed) < len(PHASES):  # "all", or each typed
+            raise InputError(
+                f"{part} all: it names {', '.join(missed)} too, and {ended}, before {those}; "
+                f"name the phases the person went through ({went})"
+            )
         raise InputError(
-            f"{part} {', '.join(missed)}: the {what} stopped {when}, before that phase; a "
-            f"rating names only the phases the person went through ({went})"
+            f"{part} {', '.join(missed)}: {ended}, before {those}; a rating names only the "
+            f"phases the person went through ({went})"
         )
 
 
