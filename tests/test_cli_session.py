@@ -315,12 +315,18 @@ def test_a_question_on_a_terminal_folds_at_words(monkeypatch: pytest.MonkeyPatch
         "  Chest: where was the force not right? (2 or C1-C2,C3-C4; all; Enter: right throughout): "
     )
     monkeypatch.setattr(common.sys.stderr, "isatty", lambda: True, raising=False)
-    monkeypatch.setattr("shutil.get_terminal_size", lambda *a: os.terminal_size((40, 20)))
+    monkeypatch.setattr(common.sys.stderr, "fileno", lambda: 2, raising=False)
+    monkeypatch.setattr(common.os, "get_terminal_size", lambda fd: os.terminal_size((40, 20)))
     folded = common.fold_for_stderr(prompt)
     lines = folded.split("\n")
     assert len(lines) > 1 and all(len(line) <= 40 for line in lines), lines
     assert " ".join(folded.split()) == " ".join(prompt.split())  # no word cut, none lost
     assert folded.endswith(": ") and lines[1].startswith("    ")
+    # its own line breaks kept; a command to copy never folded
+    said = "\ncomfort: not recorded (no answer); rate it later: liftcli review rate a.mcap"
+    assert common.fold_for_stderr(said) == said
+    monkeypatch.setattr(common.os, "get_terminal_size", lambda fd: os.terminal_size((1, 20)))
+    assert common.fold_for_stderr(prompt).split("\n")[0] == prompt[:19].rstrip()
     monkeypatch.setattr(common.sys.stderr, "isatty", lambda: False, raising=False)
     assert common.fold_for_stderr(prompt) == prompt
 

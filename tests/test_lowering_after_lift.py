@@ -230,6 +230,9 @@ def test_a_load_on_a_holder_clear_of_the_start_pose_is_refused_by_its_zero() -> 
         refuse(_armpit(AP.max_armpit_n + 1.0), LOWER)
     assert "armpit 41.0 N, above the approach's limit 40 N" in str(low.value)
     assert "--lower" not in str(low.value) and "a lowering" not in str(low.value)
+    assert "clear of the lowering's start pose" in str(low.value)
+    with pytest.raises(PreflightError, match=r"\(chest nan N, above"):
+        refuse(_state(math.nan, 0.0), LIFT)  # a reading that cannot be trusted
     refuse(_state(AP.max_chest_n, 0.0), LIFT)  # at the limit: the approach's own judgement
     refuse(_state(C4.chest_n, C4.foot_y_n, tared=False), LIFT)  # bias in it: the robot's tare
 
@@ -283,7 +286,7 @@ def test_a_lift_right_after_a_lift_on_one_robot_is_refused_before_motion_and_say
     second = session(again)
     assert second.exit_code == 2, second.stderr
     line = second.stderr.strip()
-    assert line.startswith("liftcli: error: the holder carries a load away from the lift's"), line
+    assert line.startswith("liftcli: error: the holder carries a load clear of the lift's"), line
     assert "chest " in line and "above the approach's limit 60 N" in line
     assert "put them down first (the same command with --lower)" in line
     assert make.machine.received["TARE"] == tares

@@ -371,6 +371,10 @@ def test_a_file_cut_inside_its_start_record_is_nothing_to_recover(tmp_path: Path
         f" bytes at offset {start}) is cut off; kept nothing of it): no file was written"
     )
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.mcap", "full.mcap"]
+    # logs info says the same, not "recover it with liftcli logs recover ..."
+    first = invoke("logs", "info", str(cut)).stdout.splitlines()[0]
+    assert "nothing of a session in it: nothing can be replayed or recovered: delete it" in first
+    assert "logs recover" not in first
 
 
 def test_logs_info_calls_a_flipped_byte_damage_and_a_cut_truncation(tmp_path: Path) -> None:
@@ -421,7 +425,8 @@ def test_logs_list_skips_leftovers_with_a_note(recording: Path, tmp_path: Path) 
     for name in ("empty.mcap", "magic.mcap", "header.mcap"):
         assert name not in result.stdout
         note = next(line for line in result.stderr.splitlines() if name in line)
-        assert note.startswith("liftcli: warning: skipped ") and "damaged, not a session" in note
+        # cut short, all three (it said "damaged" of every leftover, a flipped byte or not)
+        assert note.startswith("liftcli: warning: skipped ") and "truncated, not a session" in note
     assert "good.mcap" in result.stdout and "completed" in result.stdout
     assert "junk.mcap" in result.stdout and "unreadable" in result.stdout  # not a leftover
     json.dumps(result.stdout)  # plain text

@@ -224,7 +224,8 @@ def test_the_mocks_pads_push_and_never_pull(
     carried = pushed_only(given_forces)
     assert carried.chest_n == max(chest_n, 0.0) and carried.armpit_n == max(armpit_n, 0.0)
     assert carried.foot_y_n == max(foot_y_n, 0.0)
-    assert carried.foot_x_n == foot_x_n  # the pedal's friction has both signs
+    # the pedal's friction has both signs, and none once the foot leaves the pedal
+    assert carried.foot_x_n == (foot_x_n if foot_y_n >= 0.0 else 0.0)
     if min(chest_n, armpit_n, foot_y_n) >= 0.0:
         assert carried is given_forces
 

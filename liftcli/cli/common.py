@@ -143,24 +143,31 @@ def say(line: str) -> None:
 
 
 def fold_for_stderr(text: str) -> str:
-    """``text`` for stderr: on a terminal folded at words to its width (the terminal itself
-    cut a question mid-word: "noth|ing"), its continuation lines indented as its own first
-    line is, a trailing space kept (a prompt's); elsewhere as it is."""
-    import shutil
+    """``text`` for stderr: on a terminal each of its lines folded at words to the terminal's
+    width (the terminal itself cut a question mid-word: "noth|ing"), continuation lines
+    indented under the line's own indent, a trailing space kept (a prompt's); a line that
+    gives a command to copy (it holds "liftcli ") is left whole, as is everything off a
+    terminal."""
     import textwrap
 
     try:
-        on_terminal = sys.stderr.isatty()
-    except (AttributeError, ValueError):
+        if not sys.stderr.isatty():
+            return text
+        width = max(20, os.get_terminal_size(sys.stderr.fileno()).columns)
+    except (AttributeError, ValueError, OSError):
         return text
-    width = shutil.get_terminal_size().columns
-    if not on_terminal or len(text) <= width:
-        return text
-    indent = " " * (len(text) - len(text.lstrip(" ")) + 2)
-    folded = textwrap.fill(
-        text, width - 1, subsequent_indent=indent, break_long_words=False, break_on_hyphens=False
-    )
-    return folded + (" " if text.endswith(" ") else "")
+
+    def fold(line: str) -> str:
+        if len(line) <= width or "liftcli " in line:
+            return line
+        indent = " " * (len(line) - len(line.lstrip(" ")) + 2)
+        folded = textwrap.fill(
+            line, width - 1, subsequent_indent=indent, break_long_words=False,
+            break_on_hyphens=False,
+        )  # fmt: skip
+        return folded + (" " if line.endswith(" ") else "")
+
+    return "\n".join(fold(line) for line in text.split("\n"))
 
 
 def warn(message: str) -> None:

@@ -119,6 +119,11 @@ def _print_info(r: RecordingInfo, rating: list[str] | None = None) -> None:
             f"{word} ({_t(r.problem or 'no summary')}); the temporary copy of a compaction "
             f"of {_t(original.name)} that did not finish, not a recording"
         )
+    elif not r.session and not sum(r.counts.values()):  # `logs recover` refuses it too
+        state = (
+            f"{word} ({_t(r.problem or 'no summary')}); nothing of a session in it: nothing "
+            "can be replayed or recovered: delete it"
+        )
     else:
         state = (
             f"{word} ({_t(r.problem or 'no summary')}); recover it with {recover_command(r.path)}"
@@ -254,6 +259,7 @@ def list_(
     In a pipe or a file the table is as wide as its longest name (nothing is cut).
     """
     from liftcli.cli.common import warn
+    from liftcli.recording.mcapio import cut_or_damaged
     from liftcli.replay.session import list_document, list_sessions
     from liftcli.session.request import DEFAULT_LOGS_DIR
 
@@ -269,8 +275,8 @@ def list_(
     for e in found:
         if e.damaged:  # a session that never began recording: say so, do not list it
             warn(
-                f"skipped {_t(e.path)}: damaged, not a session ({_t(e.problem)}); nothing in it "
-                "can be replayed or recovered: delete it"
+                f"skipped {_t(e.path)}: {cut_or_damaged(e.problem)}, not a session "
+                f"({_t(e.problem)}); nothing in it can be replayed or recovered: delete it"
             )
     if not entries:
         typer.echo(f"no recordings yet in {root}")

@@ -260,6 +260,7 @@ def render_proposal(p: Proposal) -> None:
             table.add_row(*row)
         console.print(table)
         console.print(_felt_table(p))
+        console.print("a phase named moves toward its aim; one rated right stays where it was felt")
         console.print(
             f"largest move along the lift: {p.largest_shift_m * 1000:.1f} mm at "
             f"t = {p.largest_shift_t_s:.1f} s" + ("" if feet else "; the foot forces are kept")
@@ -279,8 +280,7 @@ def _felt_table(p: Proposal) -> Any:
     table = Table(
         "felt",
         *PHASES,
-        caption="felt per phase, % of the model's lift: a phase named moves toward its aim, "
-        "one rated right stays where it was felt",
+        caption="felt per phase, % of the model's lift",  # the rest under it, as a line
     )
     for part in ("chest", "armpit"):
         cells = {c.phase: c for c in p.cells if c.part == part}

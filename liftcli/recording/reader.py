@@ -297,10 +297,14 @@ def message_decoder(path: Path, topic: str, channel: ChannelInfo) -> Any:
 def session_record_lost(rec: Recording) -> str | None:
     """Why a recording holds no session record, when a damaged or cut file lost it (None: it
     never had one, or has it): its messages may be whole, but nothing says whom it lifted."""
-    if rec.metadata(METADATA_START):
-        return None
     from liftcli.recording.mcapio import cut_or_damaged
     from liftcli.recording.metadata import METADATA_RECOVERY
+
+    if rec.metadata(METADATA_START):
+        return None
+    ours = rec.metadata(METADATA_END) or rec.counts.get(schemas.TOPIC_STATE)
+    if not ours and not rec.metadata(METADATA_RECOVERY):
+        return None  # nothing of liftcli's in it: another program's file, damaged or not
 
     lost = "; without it nothing says whom it lifted or with what plan"
     if rec.problem:

@@ -35,12 +35,14 @@ It behaves like the machine rather than echoing its commands:
   leaves, the person stays as they are, whatever the next host's session clock says: at the lift
   time they had reached, leaning on the holder by the share they had (after a lift: on the
   saddle at C4, their whole lean on the holder, about 229 N chest for the demo person). A new
-  person seated (the next session's PLAN) takes over that lean at their own start: a lowering's
-  person rests on the holder at C4 from the first sample, leans on no less in its leaning-on
-  phase, and lets go only as they sit back at its end. A fresh robot has no such rest: its
-  person sits upright until asked to lean on (the module :mod:`liftcli.robot.person`). Nor has
-  one whose latched fault an ENABLE cleared: that takes the operator's word that nobody is on
-  the holder, so the person stopped on it was helped off.
+  person (the next session's PLAN) takes over that lean where the one before was, as far along
+  from the seat to the saddle in their own transfer: a lowering's person rests on the holder at
+  C4 (the lowering's start) from the first sample, leans on no less in its leaning-on phase,
+  and lets go only as they sit back at its end; a lift's person after a lift is still on the
+  saddle (the lift's end), which the session refuses to lift again. A fresh robot has no such
+  rest: its person sits upright until asked to lean on (the module :mod:`liftcli.robot.person`).
+  Nor has one whose latched fault an ENABLE cleared: that takes the operator's word that nobody
+  is on the holder, so the person stopped on it was helped off.
 
 The machine's parts have modules of their own: the axes (:mod:`liftcli.robot.mock_axes`), the
 sensors (:mod:`liftcli.robot.mock_sensors`) and the person as the mock follows them
@@ -238,7 +240,8 @@ class MockRobot(Robot):
         PLAN, and its own person between sessions. The machine stays as it is (pose, motion,
         a latched fault, the sensors' bias and tare); the new person's chest is where their
         own lift puts it, so the same person seated again meets the holder as before. They
-        lean on the holder as the one before did, from their own start."""
+        are as far along from the seat to the saddle as the one before was, and lean on the
+        holder as that one did (:meth:`HeldPerson.seat`)."""
         self._require_open()
         self._advance()
         self._held.seat(person, self._t(), self._last_t())

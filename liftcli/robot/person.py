@@ -418,12 +418,14 @@ def pushed_only(forces: ComfortForces) -> ComfortForces:
     compliant controller's alpha offset), its armpit force goes below zero for a tall, light
     person (-4 N at 2.7 s into p1820_58's lift, 1820 mm and 58 kg), where the arm would in fact
     lift off the pad; the sensors read 0, not a force no pad can carry (which the monitor
-    would take for a broken sensor). The pedal's friction (foot x) has both signs."""
+    would take for a broken sensor). The pedal's friction (foot x) has both signs, and none
+    with no foot on the pedal."""
     if forces.chest_n >= 0.0 and forces.armpit_n >= 0.0 and forces.foot_y_n >= 0.0:
         return forces
+    foot_y_n = max(forces.foot_y_n, 0.0)
     return ComfortForces(
-        max(forces.chest_n, 0.0), max(forces.armpit_n, 0.0), forces.foot_x_n,
-        max(forces.foot_y_n, 0.0),
+        max(forces.chest_n, 0.0), max(forces.armpit_n, 0.0),
+        forces.foot_x_n if forces.foot_y_n >= 0.0 else 0.0, foot_y_n,
     )  # fmt: skip
 
 

@@ -162,12 +162,13 @@ def _refuse_a_load_away_from_the_person(state: RobotState, plan: Plan) -> None:
             ("chest", state.chest_n, ap.max_chest_n),
             ("armpit", state.armpit_n, ap.max_armpit_n),
         )
-        if value > limit
+        if not value <= limit  # NaN too: a reading that cannot be trusted is no clear holder
     ]
     if not loads:
         return
+    what = "lowering" if plan.trajectory.direction == "lower" else "lift"
     found = (
-        f"the holder carries a load away from the lift's start pose ({'; '.join(loads)}): "
+        f"the holder carries a load clear of the {what}'s start pose ({'; '.join(loads)}): "
         "someone rests on it; nothing was tared or moved; "
     )
     if plan.trajectory.direction == "lift":
