@@ -302,6 +302,9 @@ def test_the_panel_names_the_approach_before_the_transfer_only(what: str) -> Non
     said = f"approach: slow, limited, monitored; the {what} starts at t = 0"
     assert _LiveDisplay._render(before, what).plain.rstrip().endswith(said)
     assert "approach" not in _LiveDisplay._render(after, what).plain
+    # at 50 columns every line of the panel fits (the bars wrapped onto lines of their own)
+    narrow = _LiveDisplay._render(before, what, 50).plain.splitlines()
+    assert max(len(line) for line in narrow[:7]) <= 50, narrow
 
 
 def test_a_question_on_a_terminal_folds_at_words(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -858,13 +858,14 @@ class _LiveDisplay:
             return  # at --speed max session time runs faster than a terminal can follow
         self._last = now
         self._print_events()
-        self._live.update(self._render(snap, self.what), refresh=True)
+        width = self._live.console.width
+        self._live.update(self._render(snap, self.what, width), refresh=True)
         spent = time.perf_counter() - now
         # The loop renders only when the cycle has room for this (see Observer.render_cost_s).
         self.render_cost_s = max(spent, 0.8 * self.render_cost_s)
 
     @staticmethod
-    def _render(snap: Snapshot, what: str = "lift") -> Any:
+    def _render(snap: Snapshot, what: str = "lift", width: int = 100) -> Any:
         """Plain text with block bars: about a tenth of the cost of rich's tables and
         progress bars, which matters inside a 10 ms cycle."""
         from rich.text import Text
@@ -877,7 +878,8 @@ class _LiveDisplay:
             f"{head}   t = {snap.t_s:5.1f} / {snap.duration_s:g} s   {progress:4.0%}\n",
             style="bold red" if snap.stopping else "bold",
         )
-        text.append(_bar(progress, 60) + "\n", style="cyan")
+        # the bars fit the terminal (at 50 columns they wrapped onto lines of their own)
+        text.append(_bar(progress, max(10, min(60, width - 1))) + "\n", style="cyan")
         text.append(f"{'force':<8}{'N':>6}{'limit':>7}{'floor':>7}\n", style="bold")
         # the chest's floor, where the phase has one: below it, a stop (the person is not held)
         floor = snap.limits.chest_floor_n
@@ -893,7 +895,8 @@ class _LiveDisplay:
                 continue
             share = max(0.0, min(1.0, value / limit)) if math.isfinite(value) else 0.0
             text.append(f"{name:<8}{_newtons(value):>6}{limit:7.0f}{under:>7}  ")
-            text.append(_bar(share, 30) + "\n", style="red" if share > 0.8 else "green")
+            force_bar = max(5, min(30, width - 31))
+            text.append(_bar(share, force_bar) + "\n", style="red" if share > 0.8 else "green")
         if snap.note:
             text.append(snap.note)
         elif snap.stopping:
