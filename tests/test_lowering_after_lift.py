@@ -291,6 +291,19 @@ def test_a_lift_right_after_a_lift_on_one_robot_is_refused_before_motion_and_say
     assert "put them down first (the same command with --lower)" in line
     assert make.machine.received["TARE"] == tares
     assert not again.exists()
+    # robot check says so too (it said "fit for a lift"), without refusing the robot
+    from liftcli.cli.flags import flag
+    from liftcli.link.check import check_robot
+    from liftcli.link.virtual import VIRTUAL_URL
+    from liftcli.simtime import SimTime
+
+    sim = SimTime()
+    link = SimEmulator(make).connect(sim)
+    report = check_robot(VIRTUAL_URL, duration_s=0.2, open_port=lambda url: link.port,
+                         monotonic=sim.now_s, sleep=sim.advance_s)  # fmt: skip
+    assert report.ok and report.resting and report.resting[0].startswith("chest 2"), report
+    assert report.verdict(flag).startswith("OK: robot and link fit, but someone rests on the ")
+    assert report.verdict(flag).endswith("a lift is refused until they are put down (--lower)")
     lowered = session(tmp_path / "lower.mcap", "--lower")  # the advice, taken
     assert lowered.exit_code == 0, lowered.stderr
     assert_resting_start(tmp_path / "lower.mcap")

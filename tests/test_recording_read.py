@@ -368,8 +368,9 @@ def test_robot_check_json() -> None:
     assert result.exit_code == 0, result.stderr
     doc = json.loads(result.stdout)
     keys = ["robot", "sensors", "mode", "fault", "axes", "geometry", "forces_n", "samples",
-            "link", "ok", "verdict", "problems"]  # fmt: skip
+            "link", "ok", "verdict", "problems", "resting_on_holder"]  # fmt: skip
     assert sorted(doc) == sorted(keys)
+    assert doc["resting_on_holder"] == []  # a fresh robot: nobody on the holder
     assert doc["ok"] is True and doc["problems"] == [] and doc["fault"] is None
     assert doc["robot"]["port"] == "sim://emulator (921600 baud, simulated)"
     assert sorted(doc["axes"]) == ["alpha", "x", "y"]

@@ -92,8 +92,10 @@ def check(
     simulated time.
 
     --json prints the report as JSON (SI units, null for a missing figure), before the exit-2
-    line when the check fails: robot, sensors, mode, fault, axes, geometry, forces_n, samples,
-    link, ok, verdict, problems (code, message).
+    line when the check fails: robot, sensors, mode, fault, axes, geometry, forces_n,
+    resting_on_holder, samples, link, ok, verdict, problems (code, message). A holder that
+    carries more than the approach's limits against the robot's zero (someone rests on it) is
+    said in the verdict, not refused: a lift is, until the person is put down (--lower).
     """
     import json
 

@@ -49,7 +49,7 @@ from liftcli.link.client import MIN_RATE_HZ, LinkRobot, PortLike, fault_name
 from liftcli.link.stats import LinkStats
 from liftcli.robot.interface import SENSORS, Flag, RobotInfo, RobotState
 from liftcli.robotconfig import RobotConfig, load_robot_config
-from liftcli.session.preflight import FAULT_LATCHED, Problem, judge_robot
+from liftcli.session.preflight import FAULT_LATCHED, Problem, judge_robot, resting_loads
 
 CHECK_DURATION_RANGE_S = (0.1, 60.0)
 FROZEN_AFTER_READS = 3  # reads without a new sample: what the monitor calls stale
@@ -74,6 +74,9 @@ class CheckReport:
     stats: LinkStats
     problems: tuple[Problem, ...]  # empty: fit for a lift
     robot_name: str = ""  # the robot configuration the geometry was judged against
+    # what the holder carries against the robot's zero beyond the approach's limits: someone
+    # rests on it (a lift is refused until they are put down)
+    resting: tuple[str, ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -89,6 +92,17 @@ class CheckReport:
 
     def verdict(self, spell: Spell | None = None) -> str:
         """One line; ``spell`` names the settings a problem names (the CLI's flags)."""
+        if self.ok and self.resting:
+            return render_parts(
+                (
+                    "OK: robot and link fit, but someone rests on the holder ("
+                    + "; ".join(self.resting)
+                    + "): a lift is refused until they are put down (",
+                    Remedy("lower", True, "{option}", "a lowering"),
+                    ")",
+                ),
+                spell,
+            )
         if self.ok:
             return "OK: robot and link fit for a lift"
         return "NOT OK: " + render_parts(self.problem_parts(), spell)
@@ -111,6 +125,7 @@ class CheckReport:
                 "saddle_height_m": _num(self.hello.saddle_height_m),
             },
             "forces_n": _forces_dict(self.last),
+            "resting_on_holder": list(self.resting),
             "samples": {
                 "read": self.samples,
                 "fresh": self.fresh,
@@ -237,6 +252,7 @@ def check_robot(
             stats=robot.link_stats(),
             problems=problems,
             robot_name=config.name,
+            resting=tuple(resting_loads(states[-1], config.approach)),
         )
     finally:
         robot.close()

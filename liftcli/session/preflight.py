@@ -283,3 +283,20 @@ def judge_lowering_start(
         "nothing was tared or moved: relieve the person with the robot's own controls, then "
         "start the session again"
     )
+
+
+def resting_loads(state: RobotState, ap: ApproachLimits) -> list[str]:
+    """What the holder carries beyond the approach's limits, read against the robot's zero
+    (``TARED``): someone rests on it, such as the person on the saddle after a lift. Empty when
+    nothing does, or when the readings carry the sensors' power-up bias (no zero: the robot's
+    own tare judges those). A reading that is not a number counts: it clears nobody."""
+    if not state.has(Flag.TARED):
+        return []
+    return [
+        f"{name} {value:.1f} N, above the approach's limit {limit:g} N"
+        for name, value, limit in (
+            ("chest", state.chest_n, ap.max_chest_n),
+            ("armpit", state.armpit_n, ap.max_armpit_n),
+        )
+        if not value <= limit
+    ]

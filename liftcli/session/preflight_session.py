@@ -22,6 +22,7 @@ from liftcli.session.preflight import (
     judge_lowering_start,
     judge_robot,
     refuse_unfit,
+    resting_loads,
 )
 from liftcli.session.request import Confirm, GoQuestion, SessionRequest, put_question
 from liftcli.session.signals import operator_abort
@@ -153,17 +154,7 @@ def _refuse_a_load_away_from_the_person(state: RobotState, plan: Plan) -> None:
     saddle after a lift. A tare would take their weight for zero (the robot refuses one under
     load anyway), and the approach would move them. Untared readings carry the sensors'
     power-up bias: the robot's own tare judges those."""
-    if not state.has(Flag.TARED):
-        return
-    ap = plan.robot.approach
-    loads = [
-        f"{name} {value:.1f} N, above the approach's limit {limit:g} N"
-        for name, value, limit in (
-            ("chest", state.chest_n, ap.max_chest_n),
-            ("armpit", state.armpit_n, ap.max_armpit_n),
-        )
-        if not value <= limit  # NaN too: a reading that cannot be trusted is no clear holder
-    ]
+    loads = resting_loads(state, plan.robot.approach)
     if not loads:
         return
     what = "lowering" if plan.trajectory.direction == "lower" else "lift"
