@@ -302,3 +302,23 @@ def test_a_finished_file_cut_in_its_samples_is_reviewed_as_a_lift_it_kept_none_o
     compared = CliRunner().invoke(app, ["review", str(cut), "--reference", str(recording)])
     assert compared.exit_code == 2
     assert "no lift to compare with" in compared.stderr
+
+
+@pytest.mark.slow
+def test_a_file_without_its_end_record_says_its_approach_from_its_event(
+    recording: Path, tmp_path: Path
+) -> None:
+    """The end record carries the approach; a file cut before it said "approach: not
+    recorded" though its events held "approach done in 9.90 s: chest 17.6 N"."""
+    from hostile_mcap import record_boundaries
+
+    chunks = [(off, n) for off, op, n in record_boundaries(recording) if op == 0x06]
+    off, n = chunks[1]
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(recording.read_bytes()[: off + n // 2])
+    text = CliRunner().invoke(app, ["review", str(cut)]).stdout
+    line = next(x.strip() for x in text.splitlines() if x.strip().startswith("approach"))
+    assert line.startswith("approach: done in "), line
+    assert line.endswith("(from its event: the file keeps no end record)"), line
+    whole = CliRunner().invoke(app, ["review", str(recording)]).stdout
+    assert "from its event" not in whole  # the end record's, when there is one

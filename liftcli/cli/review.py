@@ -556,6 +556,8 @@ def _approach_line(t: TransferSummary) -> str:
         line += ", no contact"
     if a.peak_chest_n is not None:
         line += f"; peak chest force {a.peak_chest_n:.1f} N"
+    if a.from_events:
+        line += " (from its event: the file keeps no end record)"
     return line
 
 

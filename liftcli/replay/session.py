@@ -90,6 +90,7 @@ _GO_ANSWER = re.compile(
 )
 _GO_WAITING = "waiting for the operator's go"
 _LEANED = re.compile(r"leaned on in (\d+(?:\.\d+)?) s")
+_APPROACHED = re.compile(r"^approach done in (\d+(?:\.\d+)?) s: chest (-?\d+(?:\.\d+)?) N")
 
 
 @dataclass(frozen=True)
@@ -101,6 +102,7 @@ class ApproachSummary:
     contact_chest_n: float | None  # the chest force the contact settled at
     contact_error_m: float | None  # where the contact came, in x, from the lift's start pose
     peak_chest_n: float | None  # the largest chest force during the approach
+    from_events: bool = False  # read from its event: the end record (a killed session's) lacks it
 
 
 @dataclass(frozen=True)
@@ -307,12 +309,22 @@ class SessionRecording:
             reason=self.end.get("reason", ""),
             ended_in=ended_in,
             stopped_at_s=stopped if isinstance(stopped, float) else None,
-            approach=_approach_summary(end.get("approach")),
+            approach=_approach_summary(end.get("approach")) or self._approach_by_events(),
             go=self._go(ended_in),
             direction=direction_of(self.session),
             lean=self._lean(ended_in),
             sit_back_s=end_seconds(self.end.get("sit_back_s")),
         )
+
+    def _approach_by_events(self) -> ApproachSummary | None:
+        """The approach as its event says it ended in contact, where the end record says
+        nothing of it (a killed session's file); None without that event."""
+        for e in self.events:
+            m = _APPROACHED.search(e.text)
+            if m:
+                took, chest = float(m.group(1)), float(m.group(2))
+                return ApproachSummary("contact", took, chest, None, None, from_events=True)
+        return None
 
     def _lean(self, ended_in: str | None) -> LeanSummary | None:
         """The leaning-on phase, from the end record's ``lean_s`` (or the phase's event)."""
