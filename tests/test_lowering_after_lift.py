@@ -369,7 +369,9 @@ def test_review_says_a_lowering_from_rest_had_no_approach() -> None:
     )
     line = _approach_line(SimpleNamespace(approach=rest, reason_code=""))  # type: ignore[arg-type]
     assert line == "no approach: the person rested on the holder at 228.7 N"
-    moved = SimpleNamespace(
+    from liftcli.replay.session import ApproachSummary
+
+    moved = ApproachSummary(
         duration_s=9.92,
         outcome="contact",
         contact_chest_n=15.9,
