@@ -285,18 +285,27 @@ def judge_lowering_start(
     )
 
 
-def resting_loads(state: RobotState, ap: ApproachLimits) -> list[str]:
-    """What the holder carries beyond the approach's limits, read against the robot's zero
-    (``TARED``): someone rests on it, such as the person on the saddle after a lift. Empty when
-    nothing does, or when the readings carry the sensors' power-up bias (no zero: the robot's
-    own tare judges those). A reading that is not a number counts: it clears nobody."""
-    if not state.has(Flag.TARED):
-        return []
+def over_approach_limits(state: RobotState, ap: ApproachLimits) -> list[tuple[str, float, float]]:
+    """The holder's readings above the approach's limits, as (sensor, reading N, limit N); a
+    reading that is not a number counts: it clears nobody."""
     return [
-        f"{name} {value:.1f} N, above the approach's limit {limit:g} N"
+        (name, value, limit)
         for name, value, limit in (
             ("chest", state.chest_n, ap.max_chest_n),
             ("armpit", state.armpit_n, ap.max_armpit_n),
         )
         if not value <= limit
+    ]
+
+
+def resting_loads(state: RobotState, ap: ApproachLimits) -> list[str]:
+    """What the holder carries beyond the approach's limits, read against the robot's zero
+    (``TARED``): someone rests on it, such as the person on the saddle after a lift. Empty when
+    nothing does, or when the readings carry the sensors' power-up bias (no zero: the robot's
+    own tare judges those)."""
+    if not state.has(Flag.TARED):
+        return []
+    return [
+        f"{name} {value:.1f} N, above the approach's limit {limit:g} N"
+        for name, value, limit in over_approach_limits(state, ap)
     ]

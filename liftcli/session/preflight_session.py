@@ -21,6 +21,7 @@ from liftcli.session.preflight import (
     Problem,
     judge_lowering_start,
     judge_robot,
+    over_approach_limits,
     refuse_unfit,
     resting_loads,
 )
@@ -187,17 +188,15 @@ def _close_to_the_person(
         # them: backing off would take away what they lean on. The zero is the robot's
         # (judge_lowering_start refuses a robot with none), and leaning on starts at once.
         return Preflight(info, state, tare_pending=False, kept_zero=True, resting=True)
-    for name, value, limit in (
-        ("chest", state.chest_n, ap.max_chest_n),
-        ("armpit", state.armpit_n, ap.max_armpit_n),
-    ):
-        if not value <= limit:
-            raise PreflightError(
-                f"the holder starts {(state.x_m - start_pose[0]) * 1000:+.0f} mm from the "
-                f"lift's start pose, pressing with a {name} force of {value:.1f} N, above "
-                f"the approach's limit {limit:g} N: nothing was tared or moved; relieve the "
-                "person with the robot's own controls, then start the session again"
-            )
+    pressing = over_approach_limits(state, ap)
+    if pressing:
+        name, value, limit = pressing[0]
+        raise PreflightError(
+            f"the holder starts {(state.x_m - start_pose[0]) * 1000:+.0f} mm from the "
+            f"lift's start pose, pressing with a {name} force of {value:.1f} N, above "
+            f"the approach's limit {limit:g} N: nothing was tared or moved; relieve the "
+            "person with the robot's own controls, then start the session again"
+        )
     # A zero the robot took since it powered up (TARED: an earlier session's, taken with
     # the holder clear, as every tare of this host is) is kept: the holder may carry the
     # person now (a lowering right after a lift), and the robot refuses a tare under load.
